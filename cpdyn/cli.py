@@ -1,0 +1,80 @@
+"""The ``cpdyn`` command line: one sub-command per pipeline step that has a CLI."""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from cpdyn.errors import CpdynError
+from cpdyn.labels import SHAPES
+
+
+def _synth(args: argparse.Namespace) -> int:
+    from cpdyn.synth.generate import SynthConfig, command_line, generate
+    from cpdyn.synth.simulate import DropConfig
+
+    cfg = SynthConfig(
+        seed=args.seed,
+        shapes=tuple(args.shapes),
+        garments_per_shape=args.garments_per_shape,
+        drops=args.drops,
+        frames=args.frames,
+        fps=args.fps,
+        width=args.width,
+        height=args.height,
+        rgb_format=args.rgb_format,
+        drop=DropConfig(mesh_spacing_m=args.mesh_spacing),
+    )
+    out = generate(cfg, args.out, workers=args.workers, progress=not args.quiet, command=command_line())
+    print(f"wrote {cfg.drops * len(cfg.garments())} drops of {cfg.frames} frames to {out}")
+    return 0
+
+
+def _import(args: argparse.Namespace) -> int:
+    from cpdyn.capture_import import import_captures
+
+    result = import_captures(args.source, args.out, on_error=args.on_error, min_frames=args.min_frames, catalogue=args.catalogue)
+    print(result.describe())
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="cpdyn", description="Continuous perception of garments: captures, segmentation, study.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("synth", help="simulate RGB-D captures of garment drops (PyBullet cloth)")
+    s.add_argument("--out", required=True, help="output folder (raw capture layout)")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--shapes", nargs="+", default=list(SHAPES), choices=SHAPES)
+    s.add_argument("--garments-per-shape", type=int, default=4)
+    s.add_argument("--drops", type=int, default=10, help="drops per garment")
+    s.add_argument("--frames", type=int, default=200, help="frames per drop")
+    s.add_argument("--fps", type=float, default=30.0)
+    s.add_argument("--width", type=int, default=640)
+    s.add_argument("--height", type=int, default=480)
+    s.add_argument("--rgb-format", choices=("jpg", "png"), default="jpg")
+    s.add_argument("--mesh-spacing", type=float, default=0.04, help="cloth mesh spacing in metres")
+    s.add_argument("--workers", type=int, default=None, help="parallel processes (default: all cores)")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.set_defaults(func=_synth)
+
+    i = sub.add_parser("import", help="validate captures (raw or release layout) and write manifest.csv")
+    i.add_argument("source", help="capture folder: cpdyn raw sessions, or the published dataset's release layout")
+    i.add_argument("--out", required=True, help="folder for manifest.csv, videos.csv and import_summary.json")
+    i.add_argument("--on-error", choices=("fail", "skip"), default="fail")
+    i.add_argument("--min-frames", type=int, default=4, help="shortest usable video (LSTM window + 1)")
+    i.add_argument("--catalogue", default=None, help="garment catalogue CSV (garment, grams or weight_class) for release data without CSVs")
+    i.set_defaults(func=_import)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except CpdynError as exc:
+        print(f"cpdyn {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,98 @@
+"""Figures for the stage reports: capture strips and segmentation quality."""
+from __future__ import annotations
+
+import cv2
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+import seaborn as sns
+
+from cpdyn.labels import SHAPES
+from cpdyn.segmentation import load_segmented
+
+
+def depth_to_colour(depth_mm: np.ndarray, lo: float | None = None, hi: float | None = None) -> np.ndarray:
+    """Depth (uint16 mm, 0 = missing) as an RGB image; missing pixels are black."""
+    valid = depth_mm > 0
+    if not valid.any():
+        return np.zeros(depth_mm.shape + (3,), np.uint8)
+    lo = np.percentile(depth_mm[valid], 1) if lo is None else lo
+    hi = np.percentile(depth_mm[valid], 99) if hi is None else hi
+    scaled = np.clip((depth_mm.astype(np.float32) - lo) / max(hi - lo, 1.0), 0, 1)
+    colour = cv2.applyColorMap((255 * (1 - scaled)).astype(np.uint8), cv2.COLORMAP_TURBO)[..., ::-1]
+    return np.where(valid[..., None], colour, 0).astype(np.uint8)
+
+
+def pick_frames(n_available: int, n: int) -> np.ndarray:
+    return np.unique(np.linspace(0, n_available - 1, min(n, n_available)).round().astype(int))
+
+
+def capture_strip(video_rows: pd.DataFrame, segmented_path: str | None, n_frames: int = 6, title: str = ""):
+    """Rows RGB, depth, mask, masked depth over one drop (raw frames; the last two from segmentation)."""
+    rows = video_rows.sort_values("frame").reset_index(drop=True)
+    idx = pick_frames(len(rows), n_frames)
+    seg = load_segmented(segmented_path) if segmented_path else None
+    panels = [("RGB", []), ("depth", []), ("mask", []), ("masked depth (model input)", [])]
+    depth_all = [cv2.imread(rows.depth_path[i], cv2.IMREAD_UNCHANGED) for i in idx]
+    depth_all = [d[..., 0] if d.ndim == 3 else d for d in depth_all]
+    valid = np.concatenate([d[d > 0] for d in depth_all]) if any((d > 0).any() for d in depth_all) else np.array([1])
+    lo, hi = np.percentile(valid, 1), np.percentile(valid, 99)
+    for j, i in enumerate(idx):
+        panels[0][1].append(cv2.cvtColor(cv2.imread(rows.rgb_path[i], cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB))
+        panels[1][1].append(depth_to_colour(depth_all[j], lo, hi))
+        if seg is not None:
+            panels[2][1].append(seg["mask"][i])
+            panels[3][1].append(depth_to_colour(seg["depth"][i]))
+    panels = [p for p in panels if p[1]]
+    fig, axes = plt.subplots(len(panels), len(idx), figsize=(1.9 * len(idx), 1.6 * len(panels) + 0.3), squeeze=False)
+    for r, (name, images) in enumerate(panels):
+        for c, img in enumerate(images):
+            ax = axes[r, c]
+            ax.imshow(img, cmap="gray" if img.ndim == 2 else None)
+            ax.set_xticks([]), ax.set_yticks([])
+            if r == 0:
+                ax.set_title(f"frame {int(rows.frame[idx[c]])}", fontsize=8)
+            if c == 0:
+                ax.set_ylabel(name, fontsize=8)
+    fig.suptitle(title, fontsize=10, x=0.01, ha="left")
+    fig.tight_layout()
+    return fig
+
+
+def iou_distribution(frames: pd.DataFrame, target: float = 0.95):
+    """Histogram of per-frame IoU against the ground-truth masks, one colour per shape."""
+    data = frames.dropna(subset=["iou"]).copy()
+    data["shape"] = data["video_id"].str.rsplit("_", n=2).str[0]
+    fig, ax = plt.subplots(figsize=(7, 3))
+    sns.histplot(data=data, x="iou", hue="shape", hue_order=[s for s in SHAPES if s in set(data["shape"])], multiple="stack", bins=30, ax=ax)
+    ax.axvline(target, color="k", ls="--", lw=1)
+    ax.text(target, ax.get_ylim()[1] * 0.95, f" target {target}", fontsize=8, va="top")
+    ax.axvline(data["iou"].mean(), color="tab:red", lw=1)
+    ax.text(data["iou"].mean(), ax.get_ylim()[1] * 0.8, f" mean {data['iou'].mean():.3f}", fontsize=8, va="top", color="tab:red")
+    ax.set_xlabel("IoU of the HSV mask against the simulator's garment mask (per frame)")
+    ax.set_ylabel("frames")
+    fig.tight_layout()
+    return fig
+
+
+def thumbnails_by_shape(manifest: pd.DataFrame, per_shape: int = 4):
+    """One RGB thumbnail (middle frame of drop 1) per garment, a row per shape."""
+    garments = manifest.drop_duplicates("garment")[["shape", "garment"]]
+    shapes = [s for s in SHAPES if s in set(garments["shape"])]
+    fig, axes = plt.subplots(len(shapes), per_shape, figsize=(2.0 * per_shape, 1.7 * len(shapes)), squeeze=False)
+    for r, shape in enumerate(shapes):
+        names = garments[garments["shape"] == shape]["garment"].tolist()[:per_shape]
+        for c in range(per_shape):
+            ax = axes[r, c]
+            ax.set_xticks([]), ax.set_yticks([])
+            if c >= len(names):
+                ax.axis("off")
+                continue
+            rows = manifest[manifest["garment"] == names[c]]
+            rows = rows[rows["video_id"] == rows["video_id"].iloc[0]].sort_values("frame")
+            mid = rows.iloc[len(rows) // 2]
+            ax.imshow(cv2.cvtColor(cv2.imread(mid.rgb_path, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB))
+            label = f"{names[c]} · {mid.weight_class}" + (f" {mid.grams:.0f} g" if mid.grams == mid.grams else "")
+            ax.set_title(label, fontsize=8)
+    fig.tight_layout()
+    return fig

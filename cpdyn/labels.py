@@ -1,0 +1,45 @@
+"""Class vocabularies shared by every stage: shapes, weight classes and their indices.
+
+The indices follow the published dataset's CSVs: ``ID`` is the shape index
+(pant 0 … tshirt 4) and ``ID_W`` the weight index (light 0, medium 1, heavy 2).
+"""
+from __future__ import annotations
+
+SHAPES: tuple[str, ...] = ("pant", "shirt", "sweater", "towel", "tshirt")
+SHAPE_ABBREV = {"pant": "P", "shirt": "SH", "sweater": "SW", "towel": "TW", "tshirt": "TS"}
+WEIGHT_CLASSES: tuple[str, ...] = ("light", "medium", "heavy")
+# The release CSVs spell the garment number as a word: pant_one ... pant_four.
+NUMBER_WORDS = ("one", "two", "three", "four", "five", "six", "seven", "eight", "nine", "ten")
+
+DEFAULT_WEIGHT_THRESHOLDS_G = (180.0, 300.0)
+
+
+def weight_class_from_grams(grams: float, thresholds: tuple[float, float] = DEFAULT_WEIGHT_THRESHOLDS_G) -> str:
+    """Discretise a garment's weight as the paper does.
+
+    light < thresholds[0] <= medium <= thresholds[1] < heavy (grams). The paper
+    says "between 180 g and 300 g" for medium, so both bounds belong to medium.
+    """
+    light_max, heavy_min = thresholds
+    if not light_max < heavy_min:
+        raise ValueError(f"weight thresholds must increase, got {thresholds}")
+    if grams != grams or grams <= 0:
+        raise ValueError(f"a garment's weight must be a positive number of grams, got {grams}")
+    if grams < light_max:
+        return "light"
+    if grams <= heavy_min:
+        return "medium"
+    return "heavy"
+
+
+def shape_index(shape: str) -> int:
+    return SHAPES.index(shape)
+
+
+def weight_index(weight_class: str) -> int:
+    return WEIGHT_CLASSES.index(weight_class)
+
+
+def garment_id(shape: str, number: int) -> str:
+    """``pant_1`` etc.: the garment's id as the release file names spell it."""
+    return f"{shape}_{number}"

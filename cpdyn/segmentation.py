@@ -1,0 +1,205 @@
+"""Step 2, segmentation: remove the green background and the green sleeve, keep the garment.
+
+As in the paper, RGB is converted to HSV and green pixels (floor, wall, the
+operator's sleeve) are thresholded away; morphological opening/closing cleans the
+mask and only connected components of a useful size are kept. Depth and RGB are
+masked, cropped to the garment and resized to the model's input size, and stored
+per video as one ``.npz`` of uint16/uint8 arrays (fast to load for training).
+
+Release-layout frames are already masked: their mask is ``depth > 0``, checked for
+being non-empty, and the frames pass through the same crop and resize.
+"""
+from __future__ import annotations
+
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pandas as pd
+from tqdm.auto import tqdm
+
+from cpdyn.atomic import atomic_path, write_csv
+from cpdyn.errors import CpdynError
+
+
+@dataclass(frozen=True)
+class SegmentParams:
+    hue_min: int = 35  # OpenCV hue, 0..179: green is about 35..90
+    hue_max: int = 90
+    sat_min: int = 120
+    val_min: int = 40  # darker pixels are garment even if greenish (JPEG chroma bleeds into dark fabric)
+    open_px: int = 3
+    close_px: int = 5
+    min_component_frac: float = 0.002  # components smaller than this share of the frame are noise
+    crop: str = "video"  # video: one box per video (keeps motion); frame: per frame; none: whole frame
+    size: int = 64  # output side in pixels (256 at paper scale)
+    pad_frac: float = 0.08
+
+
+def green_mask(bgr: np.ndarray, p: SegmentParams) -> np.ndarray:
+    """uint8 0/255: pixels whose HSV colour is the green of the background and the sleeve."""
+    hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)
+    return cv2.inRange(hsv, (p.hue_min, p.sat_min, p.val_min), (p.hue_max, 255, 255))
+
+
+_KERNELS: dict[int, np.ndarray] = {}
+
+
+def _kernel(px: int) -> np.ndarray:
+    if px not in _KERNELS:
+        _KERNELS[px] = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (px, px))
+    return _KERNELS[px]
+
+
+def segment_frame(bgr: np.ndarray, p: SegmentParams) -> np.ndarray:
+    """Garment mask (bool) of one BGR frame: not green, cleaned, small components dropped."""
+    fg = cv2.bitwise_not(green_mask(bgr, p))
+    if p.open_px > 1:
+        fg = cv2.morphologyEx(fg, cv2.MORPH_OPEN, _kernel(p.open_px))
+    if p.close_px > 1:
+        fg = cv2.morphologyEx(fg, cv2.MORPH_CLOSE, _kernel(p.close_px))
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(fg, connectivity=8)
+    min_area = p.min_component_frac * fg.shape[0] * fg.shape[1]
+    keep = np.zeros(n, bool)
+    keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= min_area
+    return keep[labels]
+
+
+def segment_frames(bgr_frames, p: SegmentParams) -> np.ndarray:
+    """Masks [T, H, W] for a sequence of BGR frames."""
+    return np.stack([segment_frame(f, p) for f in bgr_frames])
+
+
+def mask_iou(pred: np.ndarray, truth: np.ndarray) -> float:
+    """Intersection over union of two boolean masks (1.0 when both are empty)."""
+    union = np.logical_or(pred, truth).sum()
+    return 1.0 if union == 0 else float(np.logical_and(pred, truth).sum() / union)
+
+
+def square_box(mask: np.ndarray, pad_frac: float) -> tuple[int, int, int]:
+    """(y0, x0, side) of a square around the mask's pixels, padded; may extend past the frame."""
+    ys, xs = np.nonzero(mask)
+    if len(ys) == 0:
+        h, w = mask.shape
+        side = max(h, w)
+        return (h - side) // 2, (w - side) // 2, side
+    y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
+    side = int(np.ceil(max(y1 - y0, x1 - x0) * (1 + 2 * pad_frac)))
+    cy, cx = (y0 + y1) / 2, (x0 + x1) / 2
+    return int(round(cy - side / 2)), int(round(cx - side / 2)), max(side, 2)
+
+
+def crop_square(img: np.ndarray, box: tuple[int, int, int]) -> np.ndarray:
+    """Cut a square out of ``img``; parts outside the frame are zero."""
+    y0, x0, side = box
+    out = np.zeros((side, side) + img.shape[2:], img.dtype)
+    h, w = img.shape[:2]
+    sy0, sx0, sy1, sx1 = max(y0, 0), max(x0, 0), min(y0 + side, h), min(x0 + side, w)
+    if sy1 > sy0 and sx1 > sx0:
+        out[sy0 - y0 : sy1 - y0, sx0 - x0 : sx1 - x0] = img[sy0:sy1, sx0:sx1]
+    return out
+
+
+def _read(path: str, flags: int) -> np.ndarray:
+    img = cv2.imread(path, flags)
+    if img is None:
+        raise CpdynError(f"{path}: cannot be read any more (it passed the import check); re-run the import stage")
+    return img
+
+
+def segment_video(rows: pd.DataFrame, p: SegmentParams, layout: str) -> dict:
+    """Segment, mask, crop and resize one video (rows of the manifest, in frame order)."""
+    bgr = [_read(r, cv2.IMREAD_COLOR) for r in rows["rgb_path"]]
+    depth = [_read(r, cv2.IMREAD_UNCHANGED) for r in rows["depth_path"]]
+    if layout == "release":
+        masks = np.stack([(d.reshape(d.shape[0], d.shape[1], -1).max(-1) > 0) | (b.max(-1) > 0) for d, b in zip(depth, bgr)])
+    else:
+        masks = segment_frames(bgr, p)
+    truth = None
+    if "mask_path" in rows and rows["mask_path"].fillna("").astype(bool).all():
+        truth = np.stack([_read(m, cv2.IMREAD_GRAYSCALE) > 127 for m in rows["mask_path"]])
+    ious = np.array([mask_iou(m, t) for m, t in zip(masks, truth)]) if truth is not None else np.full(len(masks), np.nan)
+    if p.crop == "video":
+        boxes = [square_box(masks.any(0), p.pad_frac)] * len(masks)
+    elif p.crop == "frame":
+        boxes = [square_box(m, p.pad_frac) for m in masks]
+    elif p.crop == "none":
+        boxes = [square_box(np.ones_like(masks[0]), 0.0)] * len(masks)
+    else:
+        raise CpdynError(f"segment.crop must be video, frame or none, got {p.crop!r} (params.yaml)")
+    S = p.size
+    out_depth = np.empty((len(masks), S, S), np.uint16)
+    out_rgb = np.empty((len(masks), S, S, 3), np.uint8)
+    out_mask = np.empty((len(masks), S, S), np.uint8)
+    for i, (b, d, m, box) in enumerate(zip(bgr, depth, masks, boxes)):
+        if d.ndim == 3:
+            d = d[..., 0]
+        m8 = m.astype(np.uint8)
+        out_depth[i] = cv2.resize(crop_square(np.where(m, d, 0).astype(np.uint16), box), (S, S), interpolation=cv2.INTER_NEAREST)
+        rgb = cv2.cvtColor(b, cv2.COLOR_BGR2RGB) * m8[..., None]
+        out_rgb[i] = cv2.resize(crop_square(rgb, box), (S, S), interpolation=cv2.INTER_AREA)
+        out_mask[i] = cv2.resize(crop_square(m8 * 255, box), (S, S), interpolation=cv2.INTER_NEAREST)
+    return {
+        "depth": out_depth,
+        "rgb": out_rgb,
+        "mask": out_mask,
+        "frame": rows["frame"].to_numpy(np.int32),
+        "iou": ious.astype(np.float32),
+        "garment_pixels": masks.reshape(len(masks), -1).sum(1).astype(np.int64),
+        "box": np.array(boxes, np.int32),
+    }
+
+
+def _segment_one(job) -> tuple[str, pd.DataFrame]:
+    video_id, rows, p, layout, out_dir = job
+    seg = segment_video(rows, p, layout)
+    with atomic_path(Path(out_dir) / f"{video_id}.npz", ".npz") as tmp:
+        np.savez(tmp, **seg)
+    table = pd.DataFrame(
+        {"video_id": video_id, "frame": seg["frame"], "iou": seg["iou"], "garment_pixels": seg["garment_pixels"],
+         "box_y0": seg["box"][:, 0], "box_x0": seg["box"][:, 1], "box_side": seg["box"][:, 2]}
+    )
+    return video_id, table
+
+
+def segment_manifest(manifest: pd.DataFrame, out_dir: str | os.PathLike, p: SegmentParams, workers: int | None = None, progress: bool = True) -> pd.DataFrame:
+    """Segment every video of the manifest into ``out_dir/{video_id}.npz``; returns the per-frame table."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    layout = str(manifest["layout"].iloc[0])
+    jobs = [(vid, rows.sort_values("frame"), p, layout, str(out)) for vid, rows in manifest.groupby("video_id", sort=False)]
+    workers = min(workers or os.cpu_count() or 1, len(jobs))
+    tables = []
+    bar = tqdm(total=len(jobs), desc="segment", unit="video", disable=not progress)
+    if workers <= 1:
+        for job in jobs:
+            tables.append(_segment_one(job)[1])
+            bar.update()
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            for _, table in pool.map(_segment_one, jobs):
+                tables.append(table)
+                bar.update()
+    bar.close()
+    frames = pd.concat(tables, ignore_index=True)
+    empty = frames[frames.garment_pixels == 0]
+    if len(empty):
+        first = empty.iloc[0]
+        raise CpdynError(
+            f"{len(empty)} frame(s) have an empty garment mask, e.g. {first.video_id} frame {first.frame}; "
+            f"check the segment.hue_*/sat_min/val_min thresholds in params.yaml (a green garment cannot be segmented from a green background)"
+        )
+    write_csv(out / "segments.csv", frames)
+    return frames
+
+
+def load_segmented(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    with np.load(path) as z:
+        return {k: z[k] for k in z.files}
+
+
+def params_dict(p: SegmentParams) -> dict:
+    return asdict(p)

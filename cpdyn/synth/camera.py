@@ -1,0 +1,85 @@
+"""An ASUS Xtion Pro-like RGB-D camera: pinhole intrinsics, structured-light depth noise.
+
+Depth follows the disparity model of structured-light sensors (Khoshelham & Elberink
+2012): the sensor measures disparity ``d = f * b / z`` in 1/8-pixel steps, so the
+depth step grows with ``z^2`` (about 3 mm at 1 m, 11 mm at 2 m); disparity carries
+Gaussian noise; pixels at depth discontinuities (the projector's shadow) and out of
+range come back as 0, as the real sensor reports them.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+
+@dataclass(frozen=True)
+class XtionCamera:
+    width: int = 640
+    height: int = 480
+    fx: float = 570.0
+    fy: float = 570.0
+    baseline_m: float = 0.075
+    disparity_step_px: float = 1.0 / 8.0
+    disparity_noise_px: float = 0.05
+    min_range_m: float = 0.5
+    max_range_m: float = 3.5
+    edge_jump_m: float = 0.04  # a neighbour this much further away casts a projector shadow
+    edge_dropout: float = 0.6  # probability that a shadow-edge pixel is missing
+    rgb_noise: float = 1.0  # std of the RGB sensor noise, 8-bit levels
+    near_plane_m: float = 0.1
+    far_plane_m: float = 8.0
+
+    @property
+    def vertical_fov_deg(self) -> float:
+        return math.degrees(2.0 * math.atan(self.height / 2.0 / self.fy))
+
+    def scaled(self, width: int, height: int) -> "XtionCamera":
+        """The same camera at another resolution (the Xtion also streams QVGA)."""
+        from dataclasses import replace
+
+        return replace(self, width=width, height=height, fx=self.fx * width / self.width, fy=self.fy * height / self.height)
+
+    def depth_buffer_to_metres(self, zbuffer: np.ndarray) -> np.ndarray:
+        """OpenGL z-buffer values in [0, 1] to metric z along the optical axis."""
+        n, f = self.near_plane_m, self.far_plane_m
+        return (f * n / (f - (f - n) * zbuffer.astype(np.float64))).astype(np.float32)
+
+    def sense_depth(self, z_m: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """What the sensor reports for the true depth ``z_m``: uint16 millimetres, 0 = missing."""
+        fb = self.fx * self.baseline_m
+        disparity = fb / np.maximum(z_m, 1e-3)
+        disparity = disparity + rng.normal(0.0, self.disparity_noise_px, size=z_m.shape)
+        disparity = np.round(disparity / self.disparity_step_px) * self.disparity_step_px
+        z = fb / np.maximum(disparity, 1e-6)
+        valid = (z_m >= self.min_range_m) & (z_m <= self.max_range_m)
+        # projector shadow: a pixel whose right neighbour is much further away (the IR
+        # projector sits beside the camera) is often missing
+        jump = np.zeros_like(z_m, dtype=bool)
+        jump[:, :-1] = (z_m[:, 1:] - z_m[:, :-1]) > self.edge_jump_m
+        jump[:, 1:] |= (z_m[:, :-1] - z_m[:, 1:]) > self.edge_jump_m
+        jump = cv2.dilate(jump.astype(np.uint8), np.ones((1, 3), np.uint8)).astype(bool)
+        valid &= ~(jump & (rng.random(z_m.shape) < self.edge_dropout))
+        return np.where(valid, np.round(z * 1000.0), 0).astype(np.uint16)
+
+    def shade_rgb(self, rgb: np.ndarray, z_m: np.ndarray, shade_mask: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Lambertian shading from the depth map's normals on ``shade_mask`` pixels, plus sensor noise.
+
+        The renderer draws soft bodies unlit; shading from the surface normals makes the
+        folds visible in RGB as they are on a real garment.
+        """
+        z = cv2.GaussianBlur(z_m, (5, 5), 0)
+        dzdx = cv2.Sobel(z, cv2.CV_32F, 1, 0, ksize=3) / 8.0 * self.fx / np.maximum(z, 1e-3)
+        dzdy = cv2.Sobel(z, cv2.CV_32F, 0, 1, ksize=3) / 8.0 * self.fy / np.maximum(z, 1e-3)
+        normal = np.stack([-dzdx, -dzdy, np.ones_like(z)], axis=-1)
+        normal /= np.linalg.norm(normal, axis=-1, keepdims=True)
+        light = np.array([0.3, -0.5, 0.81], dtype=np.float32)
+        light /= np.linalg.norm(light)
+        lambert = np.clip(normal @ light, 0.0, 1.0)
+        shade = np.where(shade_mask, 0.35 + 0.65 * lambert, 1.0)[..., None]
+        out = rgb.astype(np.float32) * shade
+        if self.rgb_noise > 0:
+            out += rng.normal(0.0, self.rgb_noise, size=out.shape)
+        return np.clip(np.round(out), 0, 255).astype(np.uint8)

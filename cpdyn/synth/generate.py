@@ -1,0 +1,151 @@
+"""``cpdyn synth``: simulate every drop of every garment and write raw capture sessions.
+
+Raw capture layout (what ``cpdyn import`` reads as layout "raw")::
+
+    OUT/
+      session.json                      camera intrinsics, fps, resolution, seed, command
+      catalogue.csv                     one row per garment: shape, number, grams, weight class, fabric
+      {shape}_{n}/move{k}/              one drop (n = garment 1..4, k = drop 1..10)
+          rgb/{frame:03d}.jpg           RGB, 8-bit (JPEG q90, or .png with --rgb-format png)
+          depth/{frame:03d}.png         depth, uint16 millimetres, 0 = no reading
+          mask/{frame:03d}.png          ground-truth garment mask, 0/255
+          frames.csv                    frame, timestamp_s, phase, grasped, centroid_height_m
+
+Frames are numbered from 001. Each drop is written into a temporary folder and
+renamed into place when complete, so a killed run never leaves a partial drop.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shlex
+import sys
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pandas as pd
+from tqdm.auto import tqdm
+
+from cpdyn.atomic import atomic_dir, write_csv, write_json
+from cpdyn.labels import SHAPES
+from cpdyn.synth.camera import XtionCamera
+from cpdyn.synth.garments import DEFAULT_CATALOGUE, GarmentSpec, catalogue_table
+from cpdyn.synth.simulate import DropConfig, simulate_drop
+
+GENERATOR_VERSION = "1"
+
+
+@dataclass(frozen=True)
+class SynthConfig:
+    seed: int = 0
+    shapes: tuple[str, ...] = SHAPES
+    garments_per_shape: int = 4
+    drops: int = 10
+    frames: int = 200
+    fps: float = 30.0
+    width: int = 640
+    height: int = 480
+    rgb_format: str = "jpg"
+    weight_thresholds_g: tuple[float, float] = (180.0, 300.0)
+    drop: DropConfig = field(default_factory=DropConfig)
+
+    def camera(self) -> XtionCamera:
+        return XtionCamera().scaled(self.width, self.height)
+
+    def garments(self) -> list[GarmentSpec]:
+        chosen = [g for g in DEFAULT_CATALOGUE if g.shape in self.shapes and g.number <= self.garments_per_shape]
+        unknown = set(self.shapes) - set(SHAPES)
+        if unknown:
+            raise ValueError(f"unknown shape(s) {sorted(unknown)}; expected some of {', '.join(SHAPES)}")
+        if self.garments_per_shape > 4:
+            raise ValueError("the default catalogue has 4 garments per shape; --garments-per-shape must be 1..4")
+        return chosen
+
+
+def _drop_seed(seed: int, garment_index: int, drop: int) -> np.random.SeedSequence:
+    # One stream per (garment, drop): the output does not depend on the order the workers run in.
+    return np.random.SeedSequence([seed, garment_index, drop])
+
+
+def _write_drop(job) -> tuple[str, int, int]:
+    cfg, spec, garment_index, drop, out_dir = job
+    final = Path(out_dir) / spec.garment_id / f"move{drop}"
+    if (final / "frames.csv").exists():  # finished by an earlier, interrupted run with the same config
+        return spec.garment_id, drop, 0
+    drop_cfg = DropConfig(**{**asdict(cfg.drop), "frames": cfg.frames, "fps": cfg.fps})
+    rec = simulate_drop(spec, cfg.camera(), drop_cfg, _drop_seed(cfg.seed, garment_index, drop))
+    with atomic_dir(final) as tmp:
+        for sub in ("rgb", "depth", "mask"):
+            (tmp / sub).mkdir()
+        for f in range(cfg.frames):
+            name = f"{f + 1:03d}"
+            bgr = cv2.cvtColor(rec.rgb[f], cv2.COLOR_RGB2BGR)
+            if cfg.rgb_format == "jpg":
+                cv2.imwrite(str(tmp / "rgb" / f"{name}.jpg"), bgr, [cv2.IMWRITE_JPEG_QUALITY, 90])
+            else:
+                cv2.imwrite(str(tmp / "rgb" / f"{name}.png"), bgr, [cv2.IMWRITE_PNG_COMPRESSION, 9])
+            cv2.imwrite(str(tmp / "depth" / f"{name}.png"), rec.depth_mm[f], [cv2.IMWRITE_PNG_COMPRESSION, 9])
+            cv2.imwrite(str(tmp / "mask" / f"{name}.png"), rec.mask[f].astype(np.uint8) * 255, [cv2.IMWRITE_PNG_COMPRESSION, 9])
+        pd.DataFrame(
+            {
+                "frame": np.arange(1, cfg.frames + 1),
+                "timestamp_s": np.round(np.arange(cfg.frames) / cfg.fps, 6),
+                "phase": rec.phase,
+                "grasped": rec.grasped.astype(int),
+                "centroid_height_m": np.round(rec.centroid_height_m, 5),
+            }
+        ).to_csv(tmp / "frames.csv", index=False)
+    return spec.garment_id, drop, cfg.frames
+
+
+def generate(cfg: SynthConfig, out_dir: str | os.PathLike, workers: int | None = None, progress: bool = True, command: str | None = None) -> Path:
+    """Simulate and write every drop; returns the output folder. Deterministic for a given config."""
+    if cfg.rgb_format not in ("jpg", "png"):
+        raise ValueError(f"rgb_format must be 'jpg' or 'png', got {cfg.rgb_format!r}")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    session = out / "session.json"
+    cfg_dict = json.loads(json.dumps(asdict(cfg)))
+    if session.exists():
+        previous = json.loads(session.read_text())
+        if previous.get("config") != cfg_dict:
+            raise SystemExit(
+                f"{session} was written by a different synth configuration; "
+                f"write to an empty folder, or delete {out} to regenerate."
+            )
+    cam = cfg.camera()
+    write_json(
+        session,
+        {
+            "layout": "cpdyn-raw",
+            "generator_version": GENERATOR_VERSION,
+            "command": command,
+            "config": cfg_dict,
+            "camera": {**asdict(cam), "cx": cam.width / 2, "cy": cam.height / 2},
+            "fps": cfg.fps,
+            "width": cfg.width,
+            "height": cfg.height,
+            "frames_per_drop": cfg.frames,
+        },
+    )
+    garments = cfg.garments()
+    write_csv(out / "catalogue.csv", pd.DataFrame(catalogue_table(garments, cfg.weight_thresholds_g)))
+    jobs = [(cfg, g, DEFAULT_CATALOGUE.index(g), k, str(out)) for g in garments for k in range(1, cfg.drops + 1)]
+    workers = workers or os.cpu_count() or 1
+    bar = tqdm(total=len(jobs) * cfg.frames, unit="frame", desc="synth", disable=not progress)
+    if workers == 1:
+        for job in jobs:
+            bar.update(_write_drop(job)[2])
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            for future in as_completed([pool.submit(_write_drop, job) for job in jobs]):
+                bar.update(future.result()[2])
+    bar.close()
+    return out
+
+
+def command_line() -> str:
+    return "cpdyn " + " ".join(shlex.quote(a) for a in sys.argv[1:])
