@@ -3,7 +3,7 @@
 stages:
   import:
     cmd: >-
-      papermill -k python3 --log-level WARNING notebooks/01_import.ipynb reports/01_import.ipynb
+      mkdir -p reports && papermill -k python3 --log-level WARNING notebooks/01_import.ipynb reports/01_import.ipynb
       -p source ${import.source} -p on_error ${import.on_error} -p min_frames ${import.min_frames}
       -p release_depth_bits ${import.release_depth_bits} -p catalogue '${import.catalogue}'
       -p light_max_g ${import.light_max_g} -p heavy_min_g ${import.heavy_min_g}
@@ -33,7 +33,7 @@ stages:
 
   segment:
     cmd: >-
-      papermill -k python3 --log-level WARNING notebooks/02_segment.ipynb reports/02_segment.ipynb
+      mkdir -p reports && papermill -k python3 --log-level WARNING notebooks/02_segment.ipynb reports/02_segment.ipynb
       -p manifest_path build/import/manifest.csv -p out_dir build/segment
       -p hue_min ${segment.hue_min} -p hue_max ${segment.hue_max} -p sat_min ${segment.sat_min}
       -p val_min ${segment.val_min} -p open_px ${segment.open_px} -p close_px ${segment.close_px}

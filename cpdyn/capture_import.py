@@ -277,7 +277,9 @@ def _check_frames(frames: pd.DataFrame, images: dict[str, dict], layout: str, ex
                 problems.append(Problem(path, f"{other} frame {frame} of {vid} has no {modality} frame", f"add the missing {modality} file or remove this one", "frame", vid, frame))
             elif count > 1:
                 dup = group.loc[group.modality == modality, "path"].tolist()
-                problems.append(Problem(dup[1], f"duplicate {modality} frame {frame} of {vid} (also {dup[0]})", "keep exactly one file per frame number", "frame", vid, frame))
+                for path in dup:
+                    others = ", ".join(d for d in dup if d != path)
+                    problems.append(Problem(path, f"duplicate {modality} frame {frame} of {vid} (also {others})", "keep exactly one file per frame number", "frame", vid, frame))
         for row in group.itertuples():
             info = images.get(row.path)
             if info is None:
@@ -319,6 +321,24 @@ def _check_numbering(frames: pd.DataFrame) -> list[Problem]:
             problems.append(Problem(folder, f"video {vid} has a gap in its frame numbering: frame(s) {shown} missing",
                                     "restore the missing frames, or set import.on_error: skip to keep only the frames before the gap", "gap", vid, int(missing[0])))
     return problems
+
+
+def _left_out_with(frames: pd.DataFrame, kept: pd.DataFrame, problems: list[Problem]) -> list[Problem]:
+    """One row for every file that is left out only because its frame or video was: nothing goes silently."""
+    listed = {p.path for p in problems}
+    kept_paths = set(kept["depth"]) | set(kept["rgb"])
+    first_reason: dict[tuple, str] = {}
+    for p in problems:
+        first_reason.setdefault((p.video_id, p.frame), p.reason)
+        first_reason.setdefault((p.video_id, None), p.reason)
+    out = []
+    for row in frames[frames.modality != "mask"].itertuples():
+        if row.path in kept_paths or row.path in listed:
+            continue
+        garment = f"{row.shape}_{row.number}"
+        why = first_reason.get((row.video_id, row.frame)) or first_reason.get((row.video_id, None)) or first_reason.get((garment, None), "")
+        out.append(Problem(row.path, f"left out with frame {row.frame} of {row.video_id}: {why}", "see the problem listed for that frame or video", "companion", row.video_id, row.frame))
+    return out
 
 
 def import_captures(
@@ -371,8 +391,9 @@ def import_captures(
     problems += _check_numbering(frames)
 
     # depth bit depth must agree across the whole dataset (release files may be 8 or 16 bit)
-    depth_info = [images[p] for p in frames.loc[frames.modality == "depth", "path"] if images[p]["ok"] and images[p]["bits"] in (8, 16)]
-    bits_seen = sorted({i["bits"] for i in depth_info})
+    flagged = {p.path for p in problems}
+    depth_paths = [p for p in frames.loc[frames.modality == "depth", "path"] if p not in flagged and images[p]["ok"]]
+    bits_seen = sorted({images[p]["bits"] for p in depth_paths})
     if len(bits_seen) > 1:
         problems.append(Problem(str(source), f"depth files mix {bits_seen[0]}-bit and {bits_seen[1]}-bit PNGs", "export all depth frames with one bit depth", "dataset"))
 
@@ -398,6 +419,8 @@ def import_captures(
         problems.append(Problem(folder, f"video {vid} has {n} usable frame(s), fewer than the {min_frames} an LSTM window needs",
                                 "capture a longer video, or lower import.min_frames", "video", vid))
     pairs = pairs[~pairs.video_id.isin(short.index)]
+    if on_error == "skip":
+        problems += _left_out_with(frames, pairs, problems)
     missing_label_garments = sorted(set(pairs.garment) - set(labels))
 
     if problems and on_error == "fail":
