@@ -22,6 +22,7 @@ def _synth(args: argparse.Namespace) -> int:
         width=args.width,
         height=args.height,
         rgb_format=args.rgb_format,
+        png_compression=args.png_compression,
         drop=DropConfig(mesh_spacing_m=args.mesh_spacing),
     )
     out = generate(cfg, args.out, workers=args.workers, progress=not args.quiet, command=command_line())
@@ -52,6 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--width", type=int, default=640)
     s.add_argument("--height", type=int, default=480)
     s.add_argument("--rgb-format", choices=("jpg", "png"), default="jpg")
+    s.add_argument("--png-compression", type=int, default=3, choices=range(10), metavar="0-9", help="zlib level of the PNGs (the bundled sample uses 9)")
     s.add_argument("--mesh-spacing", type=float, default=0.04, help="cloth mesh spacing in metres")
     s.add_argument("--workers", type=int, default=None, help="parallel processes (default: all cores)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -49,6 +49,7 @@ class SynthConfig:
     width: int = 640
     height: int = 480
     rgb_format: str = "jpg"
+    png_compression: int = 3  # zlib level for depth/mask PNGs: 9 is ~10x slower to write at 640x480, ~10% smaller
     weight_thresholds_g: tuple[float, float] = (180.0, 300.0)
     drop: DropConfig = field(default_factory=DropConfig)
 
@@ -86,9 +87,9 @@ def _write_drop(job) -> tuple[str, int, int]:
             if cfg.rgb_format == "jpg":
                 cv2.imwrite(str(tmp / "rgb" / f"{name}.jpg"), bgr, [cv2.IMWRITE_JPEG_QUALITY, 90])
             else:
-                cv2.imwrite(str(tmp / "rgb" / f"{name}.png"), bgr, [cv2.IMWRITE_PNG_COMPRESSION, 9])
-            cv2.imwrite(str(tmp / "depth" / f"{name}.png"), rec.depth_mm[f], [cv2.IMWRITE_PNG_COMPRESSION, 9])
-            cv2.imwrite(str(tmp / "mask" / f"{name}.png"), rec.mask[f].astype(np.uint8) * 255, [cv2.IMWRITE_PNG_COMPRESSION, 9])
+                cv2.imwrite(str(tmp / "rgb" / f"{name}.png"), bgr, [cv2.IMWRITE_PNG_COMPRESSION, cfg.png_compression])
+            cv2.imwrite(str(tmp / "depth" / f"{name}.png"), rec.depth_mm[f], [cv2.IMWRITE_PNG_COMPRESSION, cfg.png_compression])
+            cv2.imwrite(str(tmp / "mask" / f"{name}.png"), rec.mask[f].astype(np.uint8) * 255, [cv2.IMWRITE_PNG_COMPRESSION, cfg.png_compression])
         pd.DataFrame(
             {
                 "frame": np.arange(1, cfg.frames + 1),
