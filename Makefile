@@ -12,7 +12,7 @@ setup:
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q -r requirements.txt
 	$(BIN)/python -m pip install -q --no-deps -e .
-	$(BIN)/dvc pull --quiet
+	$(BIN)/dvc pull --quiet data.dvc
 	@echo "cpdyn is set up: run 'source $(BIN)/activate' then 'dvc repro', or 'make repro'"
 
 ## test: the test suite (unit tests and one end-to-end dvc repro on a tiny profile)

@@ -33,7 +33,9 @@ def _synth(args: argparse.Namespace) -> int:
 def _import(args: argparse.Namespace) -> int:
     from cpdyn.capture_import import import_captures
 
-    result = import_captures(args.source, args.out, on_error=args.on_error, min_frames=args.min_frames, catalogue=args.catalogue)
+    result = import_captures(args.source, args.out, on_error=args.on_error, min_frames=args.min_frames, catalogue=args.catalogue,
+                             weight_thresholds_g=(args.light_max_g, args.heavy_min_g), release_depth_bits=args.release_depth_bits,
+                             workers=args.workers, progress=not args.quiet)
     print(result.describe())
     return 0
 
@@ -65,6 +67,11 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("--on-error", choices=("fail", "skip"), default="fail")
     i.add_argument("--min-frames", type=int, default=4, help="shortest usable video (LSTM window + 1)")
     i.add_argument("--catalogue", default=None, help="garment catalogue CSV (garment, grams or weight_class) for release data without CSVs")
+    i.add_argument("--release-depth-bits", choices=("auto", "8", "16"), default="auto", help="release layout: expected depth bit depth")
+    i.add_argument("--light-max-g", type=float, default=180.0, help="lighter than this is light")
+    i.add_argument("--heavy-min-g", type=float, default=300.0, help="heavier than this is heavy")
+    i.add_argument("--workers", type=int, default=None, help="parallel processes for the image checks (default: all cores)")
+    i.add_argument("--quiet", action="store_true", help="no progress bar")
     i.set_defaults(func=_import)
     return parser
 
