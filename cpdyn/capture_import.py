@@ -19,7 +19,6 @@ from __future__ import annotations
 import json
 import os
 import re
-from collections import defaultdict
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -112,7 +111,7 @@ def _inspect_all(paths: list[str], workers: int, progress: bool) -> dict[str, di
         return {p: inspect_image(p) for p in tqdm(paths, desc="import: check images", unit="img", disable=not progress)}
     with ProcessPoolExecutor(max_workers=workers) as pool:
         it = pool.map(inspect_image, paths, chunksize=64)
-        return {p: r for p, r in zip(paths, tqdm(it, total=len(paths), desc="import: check images", unit="img", disable=not progress))}
+        return {p: r for p, r in zip(paths, tqdm(it, total=len(paths), desc="import: check images", unit="img", disable=not progress), strict=True)}
 
 
 # --------------------------------------------------------------------------- layouts
@@ -266,7 +265,6 @@ def _check_frames(frames: pd.DataFrame, images: dict[str, dict], layout: str, ex
     """Per-frame checks: pairing, decoding, resolution, bit depth, empty depth."""
     problems = []
     fix_regen = "restore the file from the original capture, or set import.on_error: skip to leave this frame out"
-    seen_bits = set()
     for (vid, frame), group in frames.groupby(["video_id", "frame"], sort=True):
         mods = group["modality"].tolist()
         for modality in ("depth", "rgb"):
@@ -305,7 +303,6 @@ def _check_frames(frames: pd.DataFrame, images: dict[str, dict], layout: str, ex
                 if info["all_zero"]:
                     problems.append(Problem(row.path, "depth frame is all zeros (no reading at all)", "re-capture the frame or set import.on_error: skip", "frame", vid, frame))
                     continue
-                seen_bits.add(info["bits"])
     return problems
 
 
@@ -447,7 +444,7 @@ def import_captures(
             "timestamp_s": np.round((pairs["frame"].values - 1) / fps, 6),
             "rgb_path": pairs["rgb"].values,
             "depth_path": pairs["depth"].values,
-            "mask_path": [masks.get((v, f), "") for v, f in zip(pairs["video_id"], pairs["frame"])],
+            "mask_path": [masks.get((v, f), "") for v, f in zip(pairs["video_id"], pairs["frame"], strict=True)],
             "depth_bits": [info_by_path[p]["bits"] for p in pairs["depth"]],
             "width": [info_by_path[p]["width"] for p in pairs["depth"]],
             "height": [info_by_path[p]["height"] for p in pairs["depth"]],

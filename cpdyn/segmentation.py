@@ -124,13 +124,13 @@ def segment_video(rows: pd.DataFrame, p: SegmentParams, layout: str) -> dict:
     bgr = [_read(r, cv2.IMREAD_COLOR) for r in rows["rgb_path"]]
     depth = [_read(r, cv2.IMREAD_UNCHANGED) for r in rows["depth_path"]]
     if layout == "release":
-        masks = np.stack([(d.reshape(d.shape[0], d.shape[1], -1).max(-1) > 0) | (b.max(-1) > 0) for d, b in zip(depth, bgr)])
+        masks = np.stack([(d.reshape(d.shape[0], d.shape[1], -1).max(-1) > 0) | (b.max(-1) > 0) for d, b in zip(depth, bgr, strict=True)])
     else:
         masks = segment_frames(bgr, p)
     truth = None
     if "mask_path" in rows and rows["mask_path"].fillna("").astype(bool).all():
         truth = np.stack([_read(m, cv2.IMREAD_GRAYSCALE) > 127 for m in rows["mask_path"]])
-    ious = np.array([mask_iou(m, t) for m, t in zip(masks, truth)]) if truth is not None else np.full(len(masks), np.nan)
+    ious = np.array([mask_iou(m, t) for m, t in zip(masks, truth, strict=True)]) if truth is not None else np.full(len(masks), np.nan)
     if p.crop == "video":
         boxes = [square_box(masks.any(0), p.pad_frac)] * len(masks)
     elif p.crop == "frame":
@@ -143,7 +143,7 @@ def segment_video(rows: pd.DataFrame, p: SegmentParams, layout: str) -> dict:
     out_depth = np.empty((len(masks), S, S), np.uint16)
     out_rgb = np.empty((len(masks), S, S, 3), np.uint8)
     out_mask = np.empty((len(masks), S, S), np.uint8)
-    for i, (b, d, m, box) in enumerate(zip(bgr, depth, masks, boxes)):
+    for i, (b, d, m, box) in enumerate(zip(bgr, depth, masks, boxes, strict=True)):
         if d.ndim == 3:
             d = d[..., 0]
         m8 = m.astype(np.uint8)

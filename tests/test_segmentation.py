@@ -1,15 +1,12 @@
 """Segmentation against ground truth, crops, and the release pass-through."""
-from pathlib import Path
 
-import cv2
 import numpy as np
-import pandas as pd
 import pytest
 
 from cpdyn.capture_import import import_captures
 from cpdyn.errors import CpdynError
 from cpdyn.segmentation import SegmentParams, crop_square, mask_iou, segment_frame, segment_manifest, square_box
-from tests.conftest import REPO, make_raw_capture, make_release
+from tests.conftest import REPO, make_release
 
 SAMPLE = REPO / "data" / "captures"
 

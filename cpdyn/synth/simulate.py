@@ -74,15 +74,13 @@ def _rest_configuration(xy: np.ndarray, rng: np.random.Generator, fold_probabili
     return np.c_[xy, z]
 
 
-def _arm_height_profile(cfg: DropConfig, rng: np.random.Generator, ground_z: float):
-    """Arm tip height per frame and the frames at which it grasps and releases."""
-    dt = 1.0 / cfg.fps
+def _arm_timeline(cfg: DropConfig, rng: np.random.Generator) -> tuple[float, float, float, float]:
+    """When the arm grasps and releases (s), how high it lifts (m) and how fast (m/s)."""
     t_grasp = rng.uniform(*cfg.approach_s)
     lift = rng.uniform(*cfg.lift_height_m)
     speed = rng.uniform(*cfg.lift_speed_m_s)
-    t_lift = lift / speed
-    t_release = t_grasp + t_lift + rng.uniform(*cfg.hold_s)
-    return t_grasp, t_release, lift, speed, dt
+    t_release = t_grasp + lift / speed + rng.uniform(*cfg.hold_s)
+    return t_grasp, t_release, lift, speed
 
 
 def simulate_drop(spec: GarmentSpec, camera: XtionCamera, cfg: DropConfig, seed_seq: np.random.SeedSequence) -> DropRecording:
@@ -157,7 +155,8 @@ def simulate_drop(spec: GarmentSpec, camera: XtionCamera, cfg: DropConfig, seed_
             physicsClientId=client,
         )
 
-        t_grasp, t_release, lift, speed, dt = _arm_height_profile(cfg, rng, grasp_xyz[2])
+        t_grasp, t_release, lift, speed = _arm_timeline(cfg, rng)
+        dt = 1.0 / cfg.fps
         t_lift_end = t_grasp + lift / speed
         view = pb.computeViewMatrix(cfg.camera_eye, cfg.camera_target, [0, 0, 1])
         proj = pb.computeProjectionMatrixFOV(camera.vertical_fov_deg, camera.width / camera.height, camera.near_plane_m, camera.far_plane_m)
