@@ -44,7 +44,10 @@ def capture_strip(video_rows: pd.DataFrame, segmented_path: str | None, n_frames
             panels[2][1].append(seg["mask"][i])
             panels[3][1].append(depth_to_colour(seg["depth"][i]))
     panels = [p for p in panels if p[1]]
-    fig, axes = plt.subplots(len(panels), len(idx), figsize=(1.9 * len(idx), 1.6 * len(panels) + 0.3), squeeze=False)
+    col_w = 1.9
+    ratios = [images[0].shape[0] / images[0].shape[1] for _, images in panels]
+    fig, axes = plt.subplots(len(panels), len(idx), figsize=(col_w * len(idx), col_w * sum(ratios) + 0.6), squeeze=False,
+                             gridspec_kw={"height_ratios": ratios})
     for r, (name, images) in enumerate(panels):
         for c, img in enumerate(images):
             ax = axes[r, c]
