@@ -57,8 +57,10 @@ def _kernel(px: int) -> np.ndarray:
 def drop_small_components(fg: np.ndarray, min_area_px: float) -> np.ndarray:
     """Zero the connected blobs of a uint8 mask whose outline encloses less than ``min_area_px``.
 
-    Uses outer contours rather than connectedComponentsWithStats: the same result for
-    blobs (a speck inside a hole of the garment stays) at a tenth of the cost.
+    Uses outer contours rather than connectedComponentsWithStats, at about a twentieth of
+    the cost. The measure differs slightly: ``cv2.contourArea`` is the area inside the
+    outline, a little less than the pixel count (most for thin blobs), and a speck inside
+    a hole of the garment is kept.
     """
     contours, _ = cv2.findContours(fg, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     small = [c for c in contours if cv2.contourArea(c) < min_area_px]

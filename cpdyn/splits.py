@@ -25,8 +25,7 @@ def leave_one_garment_out(videos: pd.DataFrame, fold: int = 1, val_frac: float =
     rng = np.random.default_rng(seed)
     for _, group in videos[numbers != fold].groupby("garment", sort=True):
         ids = sorted(group["video_id"].unique())
-        n_val = int(round(val_frac * len(ids))) if len(ids) > 1 else 0
-        n_val = max(n_val, 1) if len(ids) > 1 and val_frac > 0 else n_val
+        n_val = max(1, round(val_frac * len(ids))) if len(ids) > 1 and val_frac > 0 else 0
         val_ids = set(rng.permutation(ids)[:n_val])
         split[group.index[group["video_id"].isin(val_ids)]] = "val"
     return split
