@@ -55,3 +55,127 @@ stages:
     metrics:
       - reports/metrics/segment.json:
           cache: false
+
+  ablation:
+    cmd: >-
+      mkdir -p reports && papermill -k python3 --log-level WARNING notebooks/03_ablation.ipynb reports/03_ablation.ipynb
+      -p videos_csv build/import/videos.csv -p segment_dir build/segment -p out_dir build/ablation
+      -p checkpoint_dir build/checkpoints/ablation
+      -p backbones ${ablation.backbones} -p modalities ${ablation.modalities} -p tasks ${ablation.tasks}
+      -p networks ${ablation.networks} -p folds ${ablation.folds} -p weights ${ablation.weights} -p head ${ablation.head}
+      -p epochs ${ablation.epochs} -p batch_size ${ablation.batch_size} -p optimiser ${ablation.optimiser}
+      -p lr ${ablation.lr} -p momentum ${ablation.momentum} -p precision ${ablation.precision}
+      -p val_frac ${ablation.val_frac} -p seed ${ablation.seed}
+      -p select_backbone ${ablation.select_backbone} -p select_modality ${ablation.select_modality}
+      -p metrics_path reports/metrics/ablation.json -p plots_dir reports/plots/ablation -p progress console
+      && jupyter nbconvert --log-level WARN --to html --no-input
+      --TagRemovePreprocessor.remove_all_outputs_tags=remove_output reports/03_ablation.ipynb
+    deps:
+      - notebooks/03_ablation.ipynb
+      - cpdyn/ablation.py
+      - cpdyn/models.py
+      - cpdyn/frames.py
+      - cpdyn/training.py
+      - cpdyn/splits.py
+      - build/import/videos.csv
+      - build/segment
+    params:
+      - ablation
+    outs:
+      - build/ablation
+      - reports/03_ablation.ipynb
+      - reports/03_ablation.html
+    metrics:
+      - reports/metrics/ablation.json:
+          cache: false
+    plots:
+      - reports/plots/ablation:
+          cache: false
+          x: epoch
+          y: val_acc
+
+  lstm:
+    cmd: >-
+      mkdir -p reports && papermill -k python3 --log-level WARNING notebooks/04_lstm.ipynb reports/04_lstm.ipynb
+      -p videos_csv build/import/videos.csv -p segment_dir build/segment -p ablation_dir build/ablation
+      -p out_dir build/lstm -p checkpoint_dir build/checkpoints/lstm
+      -p epochs ${lstm.epochs} -p batch_size ${lstm.batch_size} -p lr ${lstm.lr} -p step_size ${lstm.step_size}
+      -p gamma ${lstm.gamma} -p window ${lstm.window} -p ce_weight ${lstm.ce_weight} -p scheme ${lstm.scheme}
+      -p precision ${lstm.precision} -p seed ${lstm.seed}
+      -p metrics_path reports/metrics/lstm.json -p plots_dir reports/plots/lstm -p progress console
+      && jupyter nbconvert --log-level WARN --to html --no-input
+      --TagRemovePreprocessor.remove_all_outputs_tags=remove_output reports/04_lstm.ipynb
+    deps:
+      - notebooks/04_lstm.ipynb
+      - cpdyn/dynamics.py
+      - cpdyn/models.py
+      - cpdyn/frames.py
+      - cpdyn/training.py
+      - build/import/videos.csv
+      - build/segment
+      - build/ablation
+    params:
+      - lstm
+    outs:
+      - build/lstm
+      - reports/04_lstm.ipynb
+      - reports/04_lstm.html
+    metrics:
+      - reports/metrics/lstm.json:
+          cache: false
+    plots:
+      - reports/plots/lstm:
+          cache: false
+          x: epoch
+          y: val_acc
+
+  continuous:
+    cmd: >-
+      mkdir -p reports && papermill -k python3 --log-level WARNING notebooks/05_continuous.ipynb reports/05_continuous.ipynb
+      -p videos_csv build/import/videos.csv -p segment_dir build/segment -p ablation_dir build/ablation
+      -p lstm_dir build/lstm -p out_dir build/continuous
+      -p window ${continuous.window} -p margin ${continuous.margin} -p patience ${continuous.patience}
+      -p n_boot ${continuous.n_boot} -p precision ${continuous.precision} -p seed ${continuous.seed}
+      -p metrics_path reports/metrics/continuous.json -p plots_dir reports/plots/continuous
+      && jupyter nbconvert --log-level WARN --to html --no-input
+      --TagRemovePreprocessor.remove_all_outputs_tags=remove_output reports/05_continuous.ipynb
+    deps:
+      - notebooks/05_continuous.ipynb
+      - cpdyn/continuous.py
+      - cpdyn/dynamics.py
+      - cpdyn/figures.py
+      - build/import/videos.csv
+      - build/segment
+      - build/ablation
+      - build/lstm
+    params:
+      - continuous
+    outs:
+      - build/continuous
+      - reports/05_continuous.ipynb
+      - reports/05_continuous.html
+      - reports/plots/continuous:
+          cache: false
+    metrics:
+      - reports/metrics/continuous.json:
+          cache: false
+
+plots:
+  - Continuous shape decisions (one per test sequence):
+      template: confusion
+      x: predicted
+      y:
+        reports/plots/continuous/confusion_shape.json: actual
+  - Continuous weight decisions (one per test sequence):
+      template: confusion
+      x: predicted
+      y:
+        reports/plots/continuous/confusion_weight.json: actual
+  - Accuracy against frames seen (shape):
+      x: frames
+      y:
+        reports/plots/continuous/early_decision_shape.csv: accuracy
+  - Accuracy against frames seen (weight):
+      x: frames
+      y:
+        reports/plots/continuous/early_decision_weight.csv: accuracy

@@ -20,4 +20,43 @@ segment:
   close_px: 5
   min_component_frac: 0.002
   crop: video                  # video | frame | none
-  size: 64                     # model input side; 256 at paper scale
+  size: 128                    # model input side; 256 at paper scale
+
+ablation:
+  backbones: alexnet,vgg16,resnet18   # comma-separated: alexnet, vgg16, resnet18
+  modalities: depth,rgb               # comma-separated: depth, rgb
+  tasks: shape,weight
+  networks: joint              # joint: one network with a shape and a weight head; separate: one network per task (the paper)
+  folds: "1"                   # 1: the paper's split (garment 1 of every shape is unseen); all: folds 1-4, mean and std
+  weights: none                # none (random init, every layer trains), imagenet (paper: frozen trunk), or a state-dict path
+  head: "1024,256"             # CPU profile: Linear in-1024-256-n. paper: Linear in-9216-512-n (the paper profile; 12x the time here)
+  epochs: 8                    # paper: 35
+  batch_size: 64               # paper: 100
+  optimiser: adam              # paper: sgd (lr 0.001, momentum 0.9) on pretrained features; adam trains random init
+  lr: 0.0001
+  momentum: 0.9
+  precision: bf16              # bf16 autocast (AMX CPUs, GPUs) or fp32
+  val_frac: 0.2
+  seed: 42
+  select_backbone: alexnet     # the extractor handed to the LSTM stage
+  select_modality: depth
+
+lstm:
+  epochs: 20                   # paper: 35
+  batch_size: 32               # windows per step (cached scheme)
+  lr: 0.0001                   # Adam, as the paper
+  step_size: 15                # StepLR, as the paper
+  gamma: 0.1
+  window: 3
+  ce_weight: 1000.0
+  scheme: cached               # cached (backbone once per frame, batched windows) or per_window (the original)
+  precision: bf16
+  seed: 42
+
+continuous:
+  window: 3
+  margin: 0.2                  # early stop: leading MA beats the runner-up by margin ...
+  patience: 3                  # ... for patience consecutive windows
+  n_boot: 2000
+  precision: bf16
+  seed: 42

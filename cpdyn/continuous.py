@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import pandas as pd
 
 
 def moving_average(probs: np.ndarray) -> np.ndarray:
@@ -61,3 +62,123 @@ class ConfusionCounts:
     def accuracy(self) -> float:
         total = self.counts.sum()
         return float(np.trace(self.counts) / total) if total else float("nan")
+
+
+def early_stop(probs: np.ndarray, margin: float, patience: int) -> int:
+    """Windows needed by the early-stop rule: stop at the first window where the same class has led
+    the moving average by at least ``margin`` (over the runner-up) for ``patience`` consecutive
+    windows. Returns the 1-based window count; all windows if the rule never fires."""
+    ma = moving_average(probs)
+    if ma.shape[1] < 2:
+        return 1
+    top2 = np.sort(ma, axis=1)[:, -2:]
+    leader = ma.argmax(1)
+    run, previous = 0, -1
+    for i in range(len(ma)):
+        if top2[i, 1] - top2[i, 0] >= margin:
+            run = run + 1 if leader[i] == previous else 1
+            previous = leader[i]
+        else:
+            run, previous = 0, -1
+        if run >= patience:
+            return i + 1
+    return len(ma)
+
+
+def decision_after(probs: np.ndarray, n: int) -> int:
+    """The decision having seen only the first ``n`` windows (scores = mean of MA_1..MA_n)."""
+    return sequence_decision(np.asarray(probs)[:n])
+
+
+def accuracy_by_windows(sequences: list[tuple[np.ndarray, int]]) -> pd.DataFrame:
+    """Accuracy of the MA decision after 1, 2, ... windows, over sequences (probs, actual index).
+    Sequences shorter than ``n`` keep their final decision."""
+    longest = max((len(p) for p, _ in sequences), default=0)
+    rows = []
+    for n in range(1, longest + 1):
+        ok = [decision_after(p, min(n, len(p))) == y for p, y in sequences]
+        rows.append({"windows": n, "accuracy": float(np.mean(ok))})
+    return pd.DataFrame(rows)
+
+
+def bootstrap_ci(correct: np.ndarray, n_boot: int = 2000, level: float = 0.95, seed: int = 0) -> tuple[float, float]:
+    """Percentile bootstrap interval of the accuracy over sequences (``correct``: 0/1 per sequence)."""
+    correct = np.asarray(correct, dtype=float)
+    if len(correct) == 0:
+        return float("nan"), float("nan")
+    rng = np.random.default_rng(seed)
+    means = correct[rng.integers(0, len(correct), size=(n_boot, len(correct)))].mean(1)
+    lo, hi = np.quantile(means, [(1 - level) / 2, 1 - (1 - level) / 2])
+    return float(lo), float(hi)
+
+
+def majority_class(labels) -> str:
+    """The most frequent label (ties broken by the first in sorted order, for determinism)."""
+    counts = pd.Series(list(labels)).value_counts()
+    return sorted(counts[counts == counts.max()].index)[0]
+
+
+def shape_prior_weights(train_videos: pd.DataFrame) -> dict[str, str]:
+    """The training-majority weight class of each shape (the shape-prior weight baseline)."""
+    return {s: majority_class(g["weight_class"]) for s, g in train_videos.groupby("shape", sort=True)}
+
+
+def sequence_table(window_probs: dict[str, np.ndarray], videos: pd.DataFrame, task: str, classes, margin: float, patience: int,
+                   window: int) -> pd.DataFrame:
+    """One row per sequence: actual, MA decision, per-window accuracy, and the early-stop decision
+    with the frames it used (window i's prediction needs frames 1..i+window-1)."""
+    column = {"shape": "shape", "weight": "weight_class"}[task]
+    rows = []
+    for v in videos.itertuples():
+        probs = window_probs[v.video_id]
+        if len(probs) == 0:
+            continue
+        actual = getattr(v, column)
+        n_early = early_stop(probs, margin, patience)
+        rows.append({"video_id": v.video_id, "garment": v.garment, "shape": v.shape, "actual": actual,
+                     "predicted": classes[sequence_decision(probs)], "windows": len(probs),
+                     "window_acc": float(np.mean([classes[i] == actual for i in probs.argmax(1)])),
+                     "early_predicted": classes[decision_after(probs, n_early)], "early_windows": n_early,
+                     "early_frames": n_early + window - 1, "frames": len(probs) + window - 1})
+    return pd.DataFrame(rows)
+
+
+def summarise_task(seq: pd.DataFrame, classes, n_boot: int, seed: int) -> dict:
+    """Continuous accuracy with its bootstrap CI, per-window accuracy and the early-stop rule's figures."""
+    correct = (seq["actual"] == seq["predicted"]).to_numpy()
+    early_ok = (seq["actual"] == seq["early_predicted"]).to_numpy()
+    cm = ConfusionCounts(tuple(classes)).add(seq["actual"].tolist(), seq["predicted"].tolist())
+    lo, hi = bootstrap_ci(correct, n_boot, seed=seed)
+    elo, ehi = bootstrap_ci(early_ok, n_boot, seed=seed)
+    return {"sequences": int(len(seq)), "continuous_acc": round(float(correct.mean()), 4),
+            "continuous_ci95": [round(lo, 4), round(hi, 4)],
+            "continuous_class_avg_acc": round(float(np.nanmean(list(cm.per_class_accuracy().values()))), 4),
+            "window_acc": round(float(seq["window_acc"].mean()), 4),
+            "early_acc": round(float(early_ok.mean()), 4), "early_ci95": [round(elo, 4), round(ehi, 4)],
+            "early_frames_mean": round(float(seq["early_frames"].mean()), 2), "frames_mean": round(float(seq["frames"].mean()), 2)}
+
+
+def baselines(train_videos: pd.DataFrame, test_seq: dict[str, pd.DataFrame], n_boot: int, seed: int) -> dict:
+    """Chance, majority class (of the training videos) and, for weight, the shape-prior baseline:
+    the training-majority weight class of the predicted shape (and of the true shape)."""
+    out: dict[str, dict] = {}
+    for task, seq in test_seq.items():
+        col = {"shape": "shape", "weight": "weight_class"}[task]
+        n_classes = {"shape": 5, "weight": 3}[task]
+        majority = majority_class(train_videos[col])
+        ok = (seq["actual"] == majority).to_numpy()
+        out[task] = {"chance": round(1 / n_classes, 4), "majority_class": majority, "majority_acc": round(float(ok.mean()), 4),
+                     "majority_ci95": [round(v, 4) for v in bootstrap_ci(ok, n_boot, seed=seed)]}
+    if "weight" in test_seq:
+        prior = shape_prior_weights(train_videos)
+        seq = test_seq["weight"]
+        true_shape_ok = (seq["shape"].map(prior) == seq["actual"]).to_numpy()
+        out["weight"]["shape_prior_true_shape_acc"] = round(float(true_shape_ok.mean()), 4)
+        out["weight"]["shape_prior_true_shape_ci95"] = [round(v, 4) for v in bootstrap_ci(true_shape_ok, n_boot, seed=seed)]
+        if "shape" in test_seq:
+            pred_shape = test_seq["shape"].set_index("video_id")["predicted"]
+            ok = (seq["video_id"].map(pred_shape).map(prior) == seq["actual"]).to_numpy()
+            out["weight"]["shape_prior_predicted_shape_acc"] = round(float(ok.mean()), 4)
+            out["weight"]["shape_prior_predicted_shape_ci95"] = [round(v, 4) for v in bootstrap_ci(ok, n_boot, seed=seed)]
+        out["weight"]["shape_prior"] = prior
+    return out

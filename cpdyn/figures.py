@@ -99,3 +99,74 @@ def thumbnails_by_shape(manifest: pd.DataFrame, per_shape: int = 4):
             ax.set_title(label, fontsize=8)
     fig.tight_layout()
     return fig
+
+
+def confusion_heatmaps(cm, title: str = ""):
+    """Counts and row-normalised confusion matrix side by side (rows actual, columns predicted)."""
+    classes = list(cm.classes)
+    fig, axes = plt.subplots(1, 2, figsize=(4.2 + 1.3 * len(classes), 0.6 * len(classes) + 2.2))
+    sns.heatmap(pd.DataFrame(cm.counts, classes, classes), annot=True, fmt="d", cmap="Blues", cbar=False, ax=axes[0])
+    sns.heatmap(pd.DataFrame(100 * cm.row_normalised(), classes, classes), annot=True, fmt=".0f", cmap="YlGnBu",
+                vmin=0, vmax=100, cbar_kws={"label": "% of the actual class"}, ax=axes[1])
+    for ax, sub in zip(axes, ("counts", "row-normalised (%)"), strict=True):
+        ax.set_xlabel("predicted")
+        ax.set_ylabel("actual")
+        ax.set_title(sub)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
+def training_curves(history: pd.DataFrame, groups: dict[str, list[str]], title: str = "", x: str = "epoch"):
+    """One panel per group of history columns (e.g. {"accuracy": [train_acc, val_acc]})."""
+    fig, axes = plt.subplots(1, len(groups), figsize=(4.2 * len(groups), 3.0), squeeze=False)
+    for ax, (name, cols) in zip(axes[0], groups.items(), strict=True):
+        for c in cols:
+            if c in history:
+                ax.plot(history[x], history[c], marker="o", ms=3, label=c)
+        ax.set_xlabel(x)
+        ax.set_title(name)
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
+def ma_trace(probs: np.ndarray, classes, actual: str, title: str = "", ax=None, first_frame: int = 1):
+    """The moving average of each class over one sequence (the paper's Fig. 3/4 right); the
+    actual class is drawn thick."""
+    from cpdyn.continuous import moving_average
+
+    ma = moving_average(probs)
+    if ax is None:
+        _, ax = plt.subplots(figsize=(5, 2.8))
+    x = np.arange(len(ma)) + first_frame
+    for j, c in enumerate(classes):
+        ax.plot(x, ma[:, j], lw=3 if c == actual else 1.2, label=c + (" (actual)" if c == actual else ""))
+    ax.set_ylim(0, 1)
+    ax.set_xlabel("frames seen")
+    ax.set_ylabel("moving average")
+    ax.set_title(title, fontsize=10)
+    ax.legend(fontsize=7, loc="upper right")
+    ax.grid(alpha=0.3)
+    return ax
+
+
+def early_decision_curve(curves: dict[str, pd.DataFrame], early: dict[str, tuple[float, float]], chance: dict[str, float]):
+    """Accuracy of the MA decision against frames seen, one panel per task, with the early-stop
+    operating point (mean frames used, accuracy) and chance."""
+    fig, axes = plt.subplots(1, len(curves), figsize=(4.6 * len(curves), 3.2), squeeze=False)
+    for ax, (task, curve) in zip(axes[0], curves.items(), strict=True):
+        ax.plot(curve["frames"], 100 * curve["accuracy"], marker="o", ms=3, label="MA decision")
+        frames_used, acc = early[task]
+        ax.scatter([frames_used], [100 * acc], color="crimson", zorder=3, label="early-stop rule")
+        ax.axhline(100 * chance[task], color="grey", ls="--", lw=1, label="chance")
+        ax.set_ylim(0, 100)
+        ax.set_xlabel("frames seen")
+        ax.set_ylabel("accuracy over test sequences (%)")
+        ax.set_title(task)
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig

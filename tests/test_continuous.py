@@ -1,4 +1,5 @@
 import numpy as np
+import pandas as pd
 import pytest
 
 from cpdyn.continuous import ConfusionCounts, moving_average, sequence_decision, sequence_scores
@@ -30,3 +31,59 @@ def test_confusion_counts():
     assert cc.row_normalised()[0].tolist() == [0.5, 0.0, 0.5]
     with pytest.raises(ValueError):
         cc.add([0, 1], [0])
+
+
+from cpdyn.continuous import (accuracy_by_windows, baselines, bootstrap_ci, decision_after, early_stop,  # noqa: E402
+                              sequence_table, shape_prior_weights, summarise_task)
+
+
+def test_early_stop_waits_for_a_lead_held_for_patience_windows():
+    p = np.array([[0.5, 0.5], [0.9, 0.1], [0.9, 0.1], [0.9, 0.1], [0.9, 0.1]])
+    # MA gaps: 0, 0.4, 0.53, 0.6, 0.64 -> with margin 0.3 class 0 leads from window 2; 3 windows in a row at window 4
+    assert early_stop(p, margin=0.3, patience=3) == 4
+    assert early_stop(p, margin=0.3, patience=1) == 2
+    assert early_stop(p, margin=0.99, patience=1) == len(p)  # never fires: all windows
+    # the lead must be held by the same class
+    flip = np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 1.0], [0.0, 1.0], [0.0, 1.0], [0.0, 1.0]])
+    # MA class 0: 1, .5, .33, .25, .2, .17 -> leader 0, tie, 1, 1, 1, 1
+    assert early_stop(flip, margin=0.3, patience=2) == 4
+    assert decision_after(flip, 1) == 0 and decision_after(flip, 6) == 1
+
+
+def test_accuracy_by_windows_and_bootstrap():
+    seqs = [(np.array([[0.9, 0.1], [0.1, 0.9], [0.1, 0.9]]), 1), (np.array([[0.2, 0.8], [0.2, 0.8]]), 1)]
+    curve = accuracy_by_windows(seqs)
+    # after 1 window: seq 1 says 0 (wrong), seq 2 says 1; after 3 windows seq 1's scores are (0.5, 0.5)+... -> still 0
+    assert curve["windows"].tolist() == [1, 2, 3]
+    assert curve["accuracy"].tolist()[0] == 0.5
+    lo, hi = bootstrap_ci(np.array([1, 1, 0, 1, 0, 1, 1, 0, 1, 1]), n_boot=4000, seed=1)
+    assert lo < 0.7 < hi and 0.3 < lo and hi <= 1.0
+    assert bootstrap_ci(np.ones(5)) == (1.0, 1.0)
+    assert (lo, hi) == bootstrap_ci(np.array([1, 1, 0, 1, 0, 1, 1, 0, 1, 1]), n_boot=4000, seed=1)
+
+
+def test_shape_prior_baseline_on_the_papers_class_mix():
+    # the real catalogue: pant M H H H, shirt M M M M, sweater H H H H, towel L L L L, tshirt L L M L (garments 1-4)
+    mix = {"pant": "MHHH", "shirt": "MMMM", "sweater": "HHHH", "towel": "LLLL", "tshirt": "LLML"}
+    name = {"L": "light", "M": "medium", "H": "heavy"}
+    videos = pd.DataFrame([{"video_id": f"{s}_{g + 1}_move1", "garment": f"{s}_{g + 1}", "shape": s, "weight_class": name[w]}
+                           for s, ws in mix.items() for g, w in enumerate(ws)])
+    train, test = videos[~videos.garment.str.endswith("_1")], videos[videos.garment.str.endswith("_1")]
+    assert shape_prior_weights(train) == {"pant": "heavy", "shirt": "medium", "sweater": "heavy", "towel": "light", "tshirt": "light"}
+    seq_w = test.assign(actual=test.weight_class, predicted="heavy")
+    seq_s = test.assign(actual=test["shape"], predicted=test["shape"])
+    base = baselines(train, {"shape": seq_s, "weight": seq_w}, n_boot=200, seed=0)
+    assert base["weight"]["shape_prior_true_shape_acc"] == 0.8  # the 80% the issue quotes for the real split
+    assert base["weight"]["shape_prior_predicted_shape_acc"] == 0.8  # a perfect shape decision
+    assert base["shape"]["chance"] == 0.2 and base["weight"]["chance"] == pytest.approx(0.3333)
+
+
+def test_sequence_table_and_summary():
+    videos = pd.DataFrame([{"video_id": "a", "garment": "pant_1", "shape": "pant"}, {"video_id": "b", "garment": "towel_1", "shape": "towel"}])
+    probs = {"a": np.array([[0.8, 0.2], [0.7, 0.3]]), "b": np.array([[0.6, 0.4], [0.1, 0.9], [0.1, 0.9]])}
+    seq = sequence_table(probs, videos, "shape", ("pant", "towel"), margin=0.5, patience=1, window=3)
+    assert seq["predicted"].tolist() == ["pant", "towel"]  # b: MAs (.6,.4) (.35,.65) (.27,.73), their mean favours towel
+    assert seq["window_acc"].tolist() == [1.0, pytest.approx(2 / 3)]
+    assert seq["frames"].tolist() == [4, 5] and seq["early_frames"].tolist()[0] == 3
+    s = summarise_task(seq, ("pant", "towel"), n_boot=100, seed=0)
+    assert s["continuous_acc"] == 1.0 and s["sequences"] == 2 and s["continuous_class_avg_acc"] == 1.0

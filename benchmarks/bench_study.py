@@ -1,0 +1,132 @@
+"""Throughput of the study's model stages, measured side by side in one run.
+
+    python benchmarks/bench_study.py [--size 128] [--pipeline]
+
+1. Backbone training frames/s, fp32 against bf16 autocast, for every backbone on depth (and
+   RGB), with the default profile's head and batch size (params.yaml ablation:).
+2. LSTM training windows/s on the sample's training videos: the original per-window scheme
+   (4 backbone passes per window, batch 1, one step per window) against cached feature maps
+   trained in batches; the cached figure includes computing the cache once, amortised over
+   the profile's LSTM epochs, and is also given per epoch alone.
+3. With --pipeline: the whole ``dvc repro --force`` of the default profile in a temporary copy
+   of the repository, with the time of each stage.
+"""
+from __future__ import annotations
+
+import argparse
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+import yaml
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from cpdyn import dynamics as dy  # noqa: E402
+from cpdyn.frames import VideoSet, load_videos  # noqa: E402
+from cpdyn.models import build_model  # noqa: E402
+from cpdyn.training import autocast  # noqa: E402
+
+TASKS = {"shape": 5, "weight": 3}
+
+
+def train_fps(backbone: str, modality: str, size: int, head: str, batch: int, precision: str, steps: int = 3) -> float:
+    net = build_model(backbone, modality, TASKS, head=head).to(memory_format=torch.channels_last)
+    opt = torch.optim.Adam([p for p in net.parameters() if p.requires_grad], lr=1e-4)
+    x = torch.rand(batch, 1 if modality == "depth" else 3, size, size).contiguous(memory_format=torch.channels_last)
+    y = {t: torch.randint(0, n, (batch,)) for t, n in TASKS.items()}
+    times = []
+    for _ in range(steps + 1):
+        t0 = time.perf_counter()
+        with autocast(precision):
+            out = net(x)
+        loss = sum(torch.nn.functional.cross_entropy(out[t].float(), y[t]) for t in TASKS)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        times.append(time.perf_counter() - t0)
+    return batch / min(times[1:])
+
+
+def lstm_windows_per_s(params: dict, size_dir: str, n_videos: int) -> None:
+    lp = params["lstm"]
+    data = load_videos(REPO / "build/import/videos.csv", REPO / size_dir, "depth", 1, params["ablation"]["val_frac"], params["ablation"]["seed"])
+    train, val = data.subset("train"), data.subset("val")
+    net = dy.freeze(build_model("alexnet", "depth", TASKS, head=params["ablation"]["head"]))
+    windows = dy.window_index({v: len(train.inputs[v]) for v in train.videos.video_id}, lp["window"])
+    side = next(iter(train.inputs.values())).shape[-1]
+    print(f"\nLSTM training on {len(windows)} windows ({len(train.videos)} training videos, {side}x{side}, alexnet depth, {lp['precision']}):")
+    empty = VideoSet(train.videos.iloc[:0], {})
+    few_videos = train.videos.iloc[:n_videos].reset_index(drop=True)
+    few = VideoSet(few_videos, {v: train.inputs[v] for v in few_videos.video_id})
+    n_few = len(dy.window_index({v: len(few.inputs[v]) for v in few.videos.video_id}, lp["window"]))
+    for precision in dict.fromkeys(("fp32", lp["precision"])):
+        cfg = dy.LSTMConfig(epochs=1, batch_size=1, window=lp["window"], scheme="per_window", precision=precision, seed=0)
+        t0 = time.perf_counter()
+        dy.train_lstm(net, "shape", few, empty, cfg, progress=False)
+        per_window = n_few / (time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        cache = dy.cache_features(net, train, precision, progress=False)
+        cache_s = time.perf_counter() - t0
+        cfg = dy.LSTMConfig(epochs=1, batch_size=lp["batch_size"], window=lp["window"], precision=precision, seed=0)
+        t0 = time.perf_counter()
+        dy.train_lstm(net, "shape", train, empty, cfg, progress=False, train_cache=cache, val_cache={})
+        epoch_s = time.perf_counter() - t0
+        amortised = len(windows) * lp["epochs"] / (cache_s + lp["epochs"] * epoch_s)
+        print(f"  {precision}: per-window recompute {per_window:7.1f} windows/s ({n_few} windows timed) | cached {len(windows) / epoch_s:7.0f} windows/s "
+              f"per epoch, {amortised:7.0f} with the cache ({cache_s:.2f} s) amortised over {lp['epochs']} epochs | "
+              f"speed-up {amortised / per_window:5.0f}x amortised, {len(windows) / epoch_s / per_window:5.0f}x per epoch")
+
+
+def pipeline(tmp: Path) -> None:
+    work = tmp / "repo"
+    subprocess.run(["git", "clone", "-q", str(REPO), str(work)], check=True)
+    shutil.copytree(REPO / "data", work / "data")
+    for path in ("dvc.yaml", "params.yaml", "notebooks", "cpdyn"):  # the working tree, committed or not
+        src = REPO / path
+        shutil.rmtree(work / path, ignore_errors=True) if src.is_dir() else None
+        (shutil.copytree(src, work / path) if src.is_dir() else shutil.copy(src, work / path))
+    stages = [s for s in yaml.safe_load((work / "dvc.yaml").read_text())["stages"]]
+    total = 0.0
+    print("\nFull pipeline (dvc repro --force, default profile), per stage:")
+    for stage in stages:
+        t0 = time.perf_counter()
+        run = subprocess.run(["dvc", "repro", "--force", "--single-item", stage], cwd=work, capture_output=True, text=True)
+        dt = time.perf_counter() - t0
+        total += dt
+        if run.returncode != 0:
+            print(run.stdout[-2000:], run.stderr[-2000:])
+            raise SystemExit(f"stage {stage} failed")
+        print(f"  {stage:12s} {dt:7.1f} s")
+    print(f"  {'total':12s} {total:7.1f} s ({total / 60:.1f} min)")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--pipeline", action="store_true", help="also time a full dvc repro --force in a temporary copy")
+    ap.add_argument("--per-window-videos", type=int, default=2, help="training videos timed for the (slow) per-window scheme")
+    args = ap.parse_args()
+    torch.set_num_threads(max(1, torch.get_num_threads()))
+    params = yaml.safe_load((REPO / "params.yaml").read_text())
+    ab = params["ablation"]
+    size = params["segment"]["size"]
+    print(f"Backbone training throughput ({size}x{size}, head {ab['head']}, batch {ab['batch_size']}, shape+weight heads, Adam), "
+          f"{torch.get_num_threads()} threads:")
+    for backbone in ("alexnet", "vgg16", "resnet18"):
+        for modality in ("depth", "rgb"):
+            fp32 = train_fps(backbone, modality, size, ab["head"], ab["batch_size"], "fp32")
+            bf16 = train_fps(backbone, modality, size, ab["head"], ab["batch_size"], "bf16")
+            print(f"  {backbone:9s} {modality:5s} fp32 {fp32:7.1f} frames/s   bf16 {bf16:7.1f} frames/s   bf16/fp32 {bf16 / fp32:4.2f}x")
+    lstm_windows_per_s(params, "build/segment", args.per_window_videos)
+    if args.pipeline:
+        with tempfile.TemporaryDirectory() as tmp:
+            pipeline(Path(tmp))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,370 @@
+"""Step 3, backbone/modality ablation: single-frame shape and weight classification.
+
+One function trains any backbone x modality x task set (``train_classifier``); ``run_config``
+adds the data, the evaluation on the unseen garments and the checkpoints; the notebook loops
+over the grid from ``params.yaml``. Tables are laid out as the paper's Table 1 (shape) and
+Table 2 (weight): per-class accuracy (recall, %) and its average over classes.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import torch
+from torch import nn
+
+from cpdyn.atomic import write_csv, write_json
+from cpdyn.continuous import ConfusionCounts
+from cpdyn.frames import TASK_CLASSES, VideoSet, load_videos
+from cpdyn.labels import SHAPE_ABBREV
+from cpdyn.models import GarmentNet, build_model
+from cpdyn.progress import bar
+from cpdyn.training import autocast, epoch_batches, resume, save_checkpoint
+
+BACKBONE_TITLES = {"alexnet": "AlexNet", "vgg16": "VGG16", "resnet18": "ResNet18"}
+TABLE_COLUMNS = {"shape": [SHAPE_ABBREV[s] for s in TASK_CLASSES["shape"]], "weight": ["Light", "Medium", "Heavy"]}
+
+# The paper's Table 1 (shape) and Table 2 (weight): per-class accuracy %, then the average.
+PAPER_TABLES = {
+    "shape": {
+        ("alexnet", "depth"): [57.0, 13.0, 71.0, 47.0, 50.0, 47.6],
+        ("alexnet", "rgb"): [18.0, 13.0, 0.0, 0.0, 0.0, 6.2],
+        ("vgg16", "depth"): [25.0, 18.0, 35.0, 20.0, 25.0, 24.6],
+        ("vgg16", "rgb"): [9.0, 14.0, 20.0, 7.0, 11.0, 12.2],
+        ("resnet18", "depth"): [6.0, 10.0, 51.0, 69.0, 5.0, 28.2],
+        ("resnet18", "rgb"): [16.0, 1.0, 2.0, 81.0, 14.0, 22.8],
+    },
+    "weight": {
+        ("alexnet", "depth"): [72.0, 18.0, 55.0, 48.3],
+        ("alexnet", "rgb"): [82.0, 14.0, 7.0, 34.3],
+        ("vgg16", "depth"): [40.0, 48.0, 31.0, 39.7],
+        ("vgg16", "rgb"): [38.0, 3.0, 100.0, 47.0],
+        ("resnet18", "depth"): [51.0, 6.0, 47.0, 34.7],
+        ("resnet18", "rgb"): [41.0, 5.0, 10.0, 18.7],
+    },
+}
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Hyper-parameters of one classifier training (the paper's: SGD, lr 1e-3, momentum 0.9, 35 epochs)."""
+
+    epochs: int = 35
+    batch_size: int = 100
+    lr: float = 1e-3
+    momentum: float = 0.9
+    precision: str = "bf16"
+    seed: int = 42
+    optimiser: str = "sgd"  # sgd (the paper) | adam (same lr; for training from random weights)
+
+
+def make_optimiser(params, cfg: TrainConfig) -> torch.optim.Optimizer:
+    if cfg.optimiser == "sgd":
+        return torch.optim.SGD(params, lr=cfg.lr, momentum=cfg.momentum)
+    if cfg.optimiser == "adam":
+        return torch.optim.Adam(params, lr=cfg.lr)
+    raise ValueError(f"optimiser {cfg.optimiser!r}: use sgd or adam (params.yaml ablation.optimiser)")
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One cell of the ablation grid: a backbone, a modality, the tasks one network learns, a fold."""
+
+    backbone: str
+    modality: str
+    tasks: tuple[str, ...]
+    fold: int = 1
+    weights: str = "none"
+    head: str = "paper"
+
+    @property
+    def name(self) -> str:
+        return f"{self.backbone}-{self.modality}-{'+'.join(self.tasks)}-fold{self.fold}"
+
+
+def ablation_grid(backbones: list[str], modalities: list[str], tasks: list[str], networks: str, folds: list[int],
+                  weights: str = "none", head: str = "paper") -> list[RunSpec]:
+    """Every run of the study: ``networks`` is ``separate`` (one network per task, the paper) or ``joint``
+    (one network, one head per task)."""
+    if networks not in ("separate", "joint"):
+        raise ValueError(f"networks must be separate or joint, got {networks!r} (params.yaml ablation.networks)")
+    task_sets = [(t,) for t in tasks] if networks == "separate" else [tuple(tasks)]
+    return [RunSpec(b, m, ts, f, weights, head) for f in folds for b in backbones for m in modalities for ts in task_sets]
+
+
+def parse_folds(value) -> list[int]:
+    if str(value).strip() == "all":
+        return [1, 2, 3, 4]
+    try:
+        folds = [int(v) for v in str(value).split(",")]
+    except ValueError:
+        folds = []
+    if not folds or any(f not in (1, 2, 3, 4) for f in folds):
+        raise ValueError(f"folds {value!r}: use 1 (the paper's split), all, or a comma-separated list of 1..4 (params.yaml ablation.folds)")
+    return folds
+
+
+def _loss(logits: dict[str, torch.Tensor], labels: dict[str, torch.Tensor]) -> torch.Tensor:
+    return sum(nn.functional.cross_entropy(logits[t].float(), labels[t]) for t in logits)
+
+
+@torch.no_grad()
+def predict_frames(net: GarmentNet, x: torch.Tensor, precision: str, batch_size: int = 128) -> dict[str, np.ndarray]:
+    """Softmax probabilities per task for frames ``x`` ``[N, C, S, S]``."""
+    net.eval()
+    out: dict[str, list[np.ndarray]] = {t: [] for t in net.tasks}
+    for i in range(0, len(x), batch_size):
+        with autocast(precision):
+            logits = net(x[i:i + batch_size].contiguous(memory_format=torch.channels_last))
+        for t, v in logits.items():
+            out[t].append(torch.softmax(v.float(), 1).numpy())
+    return {t: np.concatenate(v) if v else np.zeros((0, n)) for (t, v), n in zip(out.items(), net.tasks.values(), strict=True)}
+
+
+def _evaluate(net: GarmentNet, x, labels, precision: str) -> dict[str, float]:
+    probs = predict_frames(net, x, precision)
+    row = {}
+    for t, p in probs.items():
+        y = labels[t].numpy()
+        row[f"{t}_loss"] = float(-np.log(np.clip(p[np.arange(len(y)), y], 1e-12, None)).mean()) if len(y) else float("nan")
+        row[f"{t}_acc"] = float((p.argmax(1) == y).mean()) if len(y) else float("nan")
+    return row
+
+
+def train_classifier(net: GarmentNet, train: VideoSet, val: VideoSet, cfg: TrainConfig, checkpoint: str | os.PathLike | None = None,
+                     run_params: dict | None = None, progress: bool = True, stop_after_epoch: int | None = None) -> pd.DataFrame:
+    """Train ``net`` on the frames of ``train`` with SGD (cross-entropy summed over its tasks).
+
+    Returns the history (one row per epoch, train and validation loss/accuracy per task). With a
+    ``checkpoint`` path, every epoch is saved and a rerun with the same params resumes after the
+    last saved epoch. ``stop_after_epoch`` simulates an interruption (tests).
+    """
+    x, labels, _ = train.frames()
+    vx, vlabels, _ = val.frames()
+    labels = {t: labels[t] for t in net.tasks}
+    vlabels = {t: vlabels[t] for t in net.tasks}
+    x = x.contiguous(memory_format=torch.channels_last)
+    params = [p for p in net.parameters() if p.requires_grad]
+    optimiser = make_optimiser(params, cfg)
+    run_params = {"train": asdict(cfg), **(run_params or {})}
+    history: list[dict] = []
+    start = 1
+    state = resume(checkpoint, run_params)
+    if state is not None:
+        net.load_state_dict(state["model"])
+        optimiser.load_state_dict(state["optimiser"])
+        history, start = state["history"], state["epoch"] + 1
+    epochs = bar(range(start, cfg.epochs + 1), progress, desc=run_params.get("name", "train"), unit="epoch", initial=start - 1, total=cfg.epochs)
+    for epoch in epochs:
+        net.train()
+        losses, correct = [], {t: 0 for t in net.tasks}
+        for idx in bar(epoch_batches(len(x), cfg.batch_size, cfg.seed, epoch), desc=f"epoch {epoch}", unit="batch", leave=False, progress=progress):
+            with autocast(cfg.precision):
+                logits = net(x[idx])
+            yb = {t: labels[t][idx] for t in net.tasks}
+            loss = _loss(logits, yb)
+            optimiser.zero_grad(set_to_none=True)
+            loss.backward()
+            optimiser.step()
+            losses.append(loss.item() * len(idx))
+            for t in net.tasks:
+                correct[t] += int((logits[t].argmax(1) == yb[t]).sum())
+        row = {"epoch": epoch, "train_loss": sum(losses) / len(x), **{f"train_{t}_acc": correct[t] / len(x) for t in net.tasks}}
+        row.update({f"val_{k}": v for k, v in _evaluate(net, vx, vlabels, cfg.precision).items()})
+        history.append(row)
+        epochs.set_postfix({k: round(v, 3) for k, v in row.items() if k.startswith("val_") and k.endswith("acc")})
+        if checkpoint is not None:
+            save_checkpoint(checkpoint, model=net.state_dict(), optimiser=optimiser.state_dict(), epoch=epoch, history=history, params=run_params)
+        if stop_after_epoch is not None and epoch >= stop_after_epoch:
+            break
+    return pd.DataFrame(history)
+
+
+@dataclass
+class RunResult:
+    spec: RunSpec
+    history: pd.DataFrame
+    predictions: pd.DataFrame  # one row per test frame: video_id, frame index, task, actual, predicted, p_<class>
+    confusion: dict[str, ConfusionCounts] = field(default_factory=dict)
+    net: GarmentNet | None = None
+
+
+def frame_predictions(net: GarmentNet, data: VideoSet, precision: str) -> pd.DataFrame:
+    """Per-frame predictions of ``net`` on ``data`` (long format: one row per frame and task)."""
+    x, labels, video_ids = data.frames()
+    probs = predict_frames(net, x, precision)
+    index = np.concatenate([np.arange(len(data.inputs[v])) for v in data.videos["video_id"]]) if len(x) else np.zeros(0, int)
+    rows = []
+    for t, p in probs.items():
+        classes = TASK_CLASSES[t]
+        df = pd.DataFrame({"video_id": video_ids, "frame_index": index, "task": t,
+                           "actual": [classes[i] for i in labels[t].numpy()], "predicted": [classes[i] for i in p.argmax(1)]})
+        for j, c in enumerate(classes):
+            df[f"p_{c}"] = p[:, j]
+        rows.append(df)
+    return pd.concat(rows, ignore_index=True)
+
+
+def confusion_from_predictions(pred: pd.DataFrame, task: str) -> ConfusionCounts:
+    sub = pred[pred["task"] == task]
+    return ConfusionCounts(TASK_CLASSES[task]).add(sub["actual"].tolist(), sub["predicted"].tolist())
+
+
+def data_fingerprint(videos_csv, segment_dir) -> str:
+    """sha256 over the video table and every segmented video: checkpoints of other data are not reused."""
+    h = hashlib.sha256(Path(videos_csv).read_bytes())
+    for path in sorted(Path(segment_dir).glob("*.npz")):
+        h.update(path.name.encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def run_config(spec: RunSpec, videos_csv, segment_dir, cfg: TrainConfig, val_frac: float, checkpoint_dir: str | os.PathLike | None,
+               progress: bool = True, keep_model: bool = True, fingerprint: str | None = None) -> RunResult:
+    """Train one grid cell on its fold and predict every frame of the unseen (test) garments.
+
+    With a ``checkpoint_dir``, training is saved every epoch (``{name}.pt``) and a finished run
+    leaves ``{name}.done.pt`` (history, predictions and, with ``keep_model``, the weights), so a
+    rerun with the same params and data resumes where it stopped and skips finished cells.
+    """
+    run_params = {"name": spec.name, "spec": asdict(spec), "val_frac": val_frac, "train": asdict(cfg),
+                  "data": fingerprint or data_fingerprint(videos_csv, segment_dir)}
+    ckpt = Path(checkpoint_dir) / f"{spec.name}.pt" if checkpoint_dir else None
+    done = Path(checkpoint_dir) / f"{spec.name}.done.pt" if checkpoint_dir else None
+    tasks = {t: len(TASK_CLASSES[t]) for t in spec.tasks}
+    state = resume(done, run_params)
+    if state is not None and (state.get("model") is not None or not keep_model):
+        net = None
+        if state.get("model") is not None:
+            net = GarmentNet(spec.backbone, spec.modality, tasks, spec.head)
+            net.load_state_dict(state["model"])
+        pred = pd.DataFrame(state["predictions"])
+        return RunResult(spec, pd.DataFrame(state["history"]), pred, {t: confusion_from_predictions(pred, t) for t in spec.tasks}, net)
+    data = load_videos(videos_csv, segment_dir, spec.modality, spec.fold, val_frac, cfg.seed)
+    net = build_model(spec.backbone, spec.modality, tasks, spec.weights, spec.head, seed=cfg.seed)
+    net = net.to(memory_format=torch.channels_last)
+    history = train_classifier(net, data.subset("train"), data.subset("val"), cfg, ckpt, run_params=run_params, progress=progress)
+    pred = frame_predictions(net, data.subset("test"), cfg.precision)
+    if done is not None:
+        save_checkpoint(done, params=run_params, history=history.to_dict("records"), predictions=pred.to_dict("list"),
+                        model=net.state_dict() if keep_model else None)
+        ckpt.unlink(missing_ok=True)
+    return RunResult(spec, history, pred, {t: confusion_from_predictions(pred, t) for t in spec.tasks}, net if keep_model else None)
+
+
+def accuracy_row(cm: ConfusionCounts) -> list[float]:
+    """Per-class accuracy in % and their average (the paper's Average column)."""
+    per = [100 * v for v in cm.per_class_accuracy().values()]
+    return per + [float(np.nanmean(per))]
+
+
+def paper_table(results: list[RunResult], task: str) -> pd.DataFrame:
+    """Table 1 (shape) or 2 (weight): this run's per-class accuracy next to the paper's.
+
+    With several folds a cell is ``mean ± std`` over folds; rows follow the paper's order."""
+    rows = []
+    cols = TABLE_COLUMNS[task] + ["Average"]
+    for (backbone, modality), paper in PAPER_TABLES[task].items():
+        runs = [r for r in results if r.spec.backbone == backbone and r.spec.modality == modality and task in r.spec.tasks]
+        if not runs:
+            continue
+        values = np.array([accuracy_row(r.confusion[task]) for r in runs])
+        label = f"{BACKBONE_TITLES[backbone]} ({modality})"
+        if len(runs) == 1:
+            ours = [f"{v:.1f}" for v in values[0]]
+        else:
+            ours = [f"{m:.1f} ± {s:.1f}" for m, s in zip(np.nanmean(values, 0), np.nanstd(values, 0), strict=True)]
+        rows.append({"Feature extractor": label, "Source": "cpdyn", **dict(zip(cols, ours, strict=True))})
+        rows.append({"Feature extractor": label, "Source": "paper", **dict(zip(cols, [f"{v:.1f}" for v in paper], strict=True))})
+    return pd.DataFrame(rows).set_index(["Feature extractor", "Source"]) if rows else pd.DataFrame()
+
+
+def summary_metrics(results: list[RunResult]) -> dict:
+    """Small, deterministic metrics: per grid cell and task, test accuracy and class-average accuracy
+    (mean and std over folds)."""
+    out: dict[str, dict] = {}
+    cells: dict[tuple, list] = {}
+    for r in results:
+        for t in r.spec.tasks:
+            cells.setdefault((r.spec.backbone, r.spec.modality, t), []).append(r)
+    for (b, m, t), runs in cells.items():
+        avg = [accuracy_row(r.confusion[t])[-1] / 100 for r in runs]
+        acc = [r.confusion[t].accuracy() for r in runs]
+        entry = {"class_avg_acc": round(float(np.mean(avg)), 4), "frame_acc": round(float(np.mean(acc)), 4),
+                 "val_acc": round(float(np.mean([r.history[f"val_{t}_acc"].iloc[-1] for r in runs])), 4)}
+        if len(runs) > 1:
+            entry.update(class_avg_acc_std=round(float(np.std(avg)), 4), folds=len(runs))
+        out.setdefault(f"{b}-{m}", {})[t] = entry
+    return out
+
+
+def history_long(results: list[RunResult]) -> pd.DataFrame:
+    """Training curves of every run in one table (DVC plots: x epoch, one line per run)."""
+    frames = []
+    for r in results:
+        h = r.history.copy()
+        h.insert(0, "run", r.spec.name)
+        frames.append(h)
+    return pd.concat(frames, ignore_index=True)
+
+
+def save_model(path: str | os.PathLike, net: GarmentNet, spec: RunSpec, cfg: TrainConfig, metrics: dict, history: pd.DataFrame) -> None:
+    """The trained network with everything needed to rebuild it, its params and metrics."""
+    save_checkpoint(path, model=net.state_dict(), spec=asdict(spec), train=asdict(cfg), tasks=net.tasks,
+                    metrics=metrics, history=history.to_dict("records"))
+
+
+def load_model(path: str | os.PathLike) -> tuple[GarmentNet, dict]:
+    """A ``GarmentNet`` saved by ``save_model`` (weights none: the saved state is complete)."""
+    from cpdyn.training import load_checkpoint
+
+    state = load_checkpoint(path)
+    spec = state["spec"]
+    net = GarmentNet(spec["backbone"], spec["modality"], state["tasks"], spec["head"])
+    net.load_state_dict(state["model"])
+    net.eval()
+    return net, state
+
+
+def write_predictions(path, results: list[RunResult]) -> None:
+    frames = []
+    for r in results:
+        p = r.predictions.copy()
+        p.insert(0, "run", r.spec.name)
+        frames.append(p)
+    write_csv(path, pd.concat(frames, ignore_index=True))
+
+
+def is_selected(spec: RunSpec, backbone: str, modality: str, fold: int) -> bool:
+    return (spec.backbone, spec.modality, spec.fold) == (backbone, modality, fold)
+
+
+def save_selected(out_dir, results: list[RunResult], backbone: str, modality: str, fold: int, cfg: TrainConfig, metrics: dict) -> dict[str, str]:
+    """Save the chosen extractor(s) for step 4: ``{out_dir}/{run}.pt`` and ``selected.json``
+    mapping each task to its network file."""
+    chosen = [r for r in results if is_selected(r.spec, backbone, modality, fold)]
+    if not chosen:
+        raise ValueError(f"the selected extractor {backbone}/{modality} (fold {fold}) is not in the grid: add it to "
+                         f"ablation.backbones/modalities or change ablation.select_backbone/select_modality (params.yaml)")
+    mapping = {}
+    for r in chosen:
+        path = Path(out_dir) / f"{r.spec.name}.pt"
+        save_model(path, r.net, r.spec, cfg, metrics.get(f"{backbone}-{modality}", {}), r.history)
+        mapping.update({t: path.name for t in r.spec.tasks})
+    write_json(Path(out_dir) / "selected.json", mapping)
+    return mapping
+
+
+def write_curves(plots_dir, results: list[RunResult]) -> None:
+    """One CSV per run and task (epoch, train/val loss and accuracy) for ``dvc plots``."""
+    plots_dir = Path(plots_dir)
+    for r in results:
+        for t in r.spec.tasks:
+            h = r.history
+            curve = pd.DataFrame({"epoch": h["epoch"], "train_loss": h["train_loss"], "train_acc": h[f"train_{t}_acc"],
+                                  "val_loss": h[f"val_{t}_loss"], "val_acc": h[f"val_{t}_acc"]}).round(5)
+            write_csv(plots_dir / f"{r.spec.backbone}-{r.spec.modality}-{t}-fold{r.spec.fold}.csv", curve)

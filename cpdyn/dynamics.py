@@ -1,0 +1,249 @@
+"""Step 4, LSTM dynamics: predict the next frame's feature map from a window of 3 frames.
+
+The extractor and classifier of step 3 are frozen. For a window of frames ``t .. t+2`` the
+LSTM predicts the feature map of frame ``t+3``; the loss is the paper's
+``sum-MSE(predicted, features(frame t+3)) + 1000 * CE(classifier(predicted), label)``.
+
+Two training schemes, same model and loss:
+
+* ``cached`` (default): the frozen backbone runs once per frame; windows are cut from the
+  cached feature maps and trained in batches.
+* ``per_window`` (the original code): for every window the backbone runs on its 3 frames and
+  on frame t+3 (4 passes), batch size 1, one optimiser step per window.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import pandas as pd
+import torch
+
+from cpdyn.frames import TASK_CLASSES, VideoSet
+from cpdyn.models import FeatureLSTM, GarmentNet, window_loss
+from cpdyn.progress import bar
+from cpdyn.training import autocast, epoch_batches, resume, save_checkpoint
+
+SCHEMES = ("cached", "per_window")
+
+
+@dataclass(frozen=True)
+class LSTMConfig:
+    """The paper's LSTM training: Adam lr 1e-4, StepLR(15, 0.1), 35 epochs, window 3, CE weight 1000."""
+
+    epochs: int = 35
+    batch_size: int = 32
+    lr: float = 1e-4
+    step_size: int = 15
+    gamma: float = 0.1
+    window: int = 3
+    ce_weight: float = 1000.0
+    scheme: str = "cached"
+    precision: str = "bf16"
+    seed: int = 42
+
+
+def freeze(net: GarmentNet) -> GarmentNet:
+    net.eval()
+    for p in net.parameters():
+        p.requires_grad_(False)
+    return net
+
+
+@torch.no_grad()
+def feature_maps(net: GarmentNet, frames: torch.Tensor, precision: str, batch_size: int = 64) -> torch.Tensor:
+    """The frozen trunk's feature maps ``[T, C, h, w]`` (float32) for one video's frames."""
+    out = []
+    for i in range(0, len(frames), batch_size):
+        with autocast(precision):
+            out.append(net.features(frames[i:i + batch_size].contiguous(memory_format=torch.channels_last)).float())
+    return torch.cat(out).contiguous()
+
+
+def cache_features(net: GarmentNet, data: VideoSet, precision: str, progress: bool = True) -> dict[str, torch.Tensor]:
+    """Feature maps of every video of ``data``, computed once per frame."""
+    return {v: feature_maps(net, data.inputs[v], precision)
+            for v in bar(data.videos["video_id"], desc="feature cache", unit="video", progress=progress)}
+
+
+def window_index(lengths: dict[str, int], window: int) -> list[tuple[str, int]]:
+    """(video_id, t) of every window: input frames t .. t+window-1, target frame t+window."""
+    return [(v, t) for v, n in lengths.items() for t in range(n - window)]
+
+
+def _labels(data: VideoSet, task: str) -> dict[str, int]:
+    return dict(zip(data.videos["video_id"], data.labels(task).tolist(), strict=True))
+
+
+def _cached_batch(cache, index, window):
+    inputs = torch.stack([cache[v][t:t + window] for v, t in index])
+    targets = torch.stack([cache[v][t + window] for v, t in index])
+    return inputs, targets
+
+
+def _lstm_step(lstm, net, task, inputs, targets, y, cfg, optimiser) -> tuple[np.ndarray, int]:
+    """One forward (and, with an optimiser, backward) pass over a batch of windows; returns the
+    batch's summed (loss, sum-MSE, CE) and its correct predictions."""
+    train = optimiser is not None
+    with torch.set_grad_enabled(train), autocast(cfg.precision):
+        pred = lstm(inputs)
+        logits = net.classify(pred, task)
+    loss, sum_mse, ce = window_loss(pred, targets, logits, y, cfg.ce_weight)
+    if train:
+        optimiser.zero_grad(set_to_none=True)
+        loss.backward()
+        optimiser.step()
+    return np.array([loss.item(), sum_mse.item(), ce.item()]) * len(y), int((logits.argmax(1) == y).sum())
+
+
+def _run_epoch_cached(lstm, net, task, cache, labels, windows, cfg, epoch, optimiser, progress, desc):
+    train = optimiser is not None
+    lstm.train(train)
+    sums, correct = np.zeros(3), 0
+    batches = epoch_batches(len(windows), cfg.batch_size, cfg.seed, epoch, shuffle=train)
+    for idx in bar(batches, desc=desc, unit="batch", leave=False, progress=progress):
+        index = [windows[i] for i in idx.tolist()]
+        inputs, targets = _cached_batch(cache, index, cfg.window)
+        batch_sums, ok = _lstm_step(lstm, net, task, inputs, targets, torch.tensor([labels[v] for v, _ in index]), cfg, optimiser)
+        sums += batch_sums
+        correct += ok
+    return sums, correct
+
+
+def _run_epoch_per_window(lstm, net, task, data, labels, windows, cfg, epoch, optimiser, progress, desc):
+    """The original scheme: 4 backbone passes per window, batch 1, one step per window."""
+    train = optimiser is not None
+    lstm.train(train)
+    sums, correct = np.zeros(3), 0
+    order = epoch_batches(len(windows), 1, cfg.seed, epoch, shuffle=train)
+    for idx in bar(order, desc=desc, unit="window", leave=False, progress=progress):
+        v, t = windows[int(idx)]
+        frames = data.inputs[v]
+        with torch.no_grad(), autocast(cfg.precision):
+            feats = net.features(frames[t:t + cfg.window].contiguous(memory_format=torch.channels_last)).float()
+            target = net.features(frames[t + cfg.window:t + cfg.window + 1].contiguous(memory_format=torch.channels_last)).float()
+        batch_sums, ok = _lstm_step(lstm, net, task, feats[None], target, torch.tensor([labels[v]]), cfg, optimiser)
+        sums += batch_sums
+        correct += ok
+    return sums, correct
+
+
+def train_lstm(net: GarmentNet, task: str, train: VideoSet, val: VideoSet, cfg: LSTMConfig,
+               checkpoint: str | os.PathLike | None = None, run_params: dict | None = None, progress: bool = True,
+               stop_after_epoch: int | None = None, train_cache: dict | None = None, val_cache: dict | None = None) -> tuple[FeatureLSTM, pd.DataFrame]:
+    """Train a ``FeatureLSTM`` for ``task`` on top of the frozen ``net``; returns it and its history.
+
+    History columns per epoch: loss, sum-MSE per window, MSE per feature element, CE and accuracy
+    of the predicted feature map's class, for train and val. Checkpoints/resume as in step 3.
+    """
+    if cfg.scheme not in SCHEMES:
+        raise ValueError(f"LSTM scheme {cfg.scheme!r}: use cached or per_window (params.yaml lstm.scheme)")
+    freeze(net)
+    if cfg.scheme == "cached":
+        train_cache = train_cache if train_cache is not None else cache_features(net, train, cfg.precision, progress)
+        val_cache = val_cache if val_cache is not None else cache_features(net, val, cfg.precision, progress)
+        c, h, w = next(iter(train_cache.values())).shape[1:]
+    else:
+        c, h, w = feature_maps(net, next(iter(train.inputs.values()))[:1], cfg.precision).shape[1:]
+    elements = c * h * w
+    torch.manual_seed(cfg.seed)
+    lstm = FeatureLSTM(h * w)
+    optimiser = torch.optim.Adam(lstm.parameters(), lr=cfg.lr)
+    scheduler = torch.optim.lr_scheduler.StepLR(optimiser, step_size=cfg.step_size, gamma=cfg.gamma)
+    run_params = {"lstm": asdict(cfg), "task": task, **(run_params or {})}
+    history: list[dict] = []
+    start = 1
+    state = resume(checkpoint, run_params)
+    if state is not None:
+        lstm.load_state_dict(state["model"])
+        optimiser.load_state_dict(state["optimiser"])
+        scheduler.load_state_dict(state["scheduler"])
+        history, start = state["history"], state["epoch"] + 1
+    train_labels, val_labels = _labels(train, task), _labels(val, task)
+    lengths = lambda d: {v: len(d.inputs[v]) for v in d.videos["video_id"]}
+    train_windows, val_windows = window_index(lengths(train), cfg.window), window_index(lengths(val), cfg.window)
+    epochs = bar(range(start, cfg.epochs + 1), progress, desc=f"LSTM {task}", unit="epoch", initial=start - 1, total=cfg.epochs)
+    for epoch in epochs:
+        row = {"epoch": epoch, "lr": optimiser.param_groups[0]["lr"]}
+        for split, windows, labels, cache, opt in (("train", train_windows, train_labels, train_cache, optimiser),
+                                                   ("val", val_windows, val_labels, val_cache, None)):
+            if cfg.scheme == "cached":
+                sums, correct = _run_epoch_cached(lstm, net, task, cache, labels, windows, cfg, epoch, opt, progress, f"{split} {epoch}")
+            else:
+                sums, correct = _run_epoch_per_window(lstm, net, task, train if split == "train" else val, labels, windows, cfg, epoch, opt, progress, f"{split} {epoch}")
+            n = max(len(windows), 1)
+            row.update({f"{split}_loss": sums[0] / n, f"{split}_sum_mse": sums[1] / n, f"{split}_mse_per_element": sums[1] / n / elements,
+                        f"{split}_ce": sums[2] / n, f"{split}_acc": correct / n})
+        scheduler.step()
+        history.append(row)
+        epochs.set_postfix(val_acc=round(row["val_acc"], 3), mse=round(row["val_mse_per_element"], 5))
+        if checkpoint is not None:
+            save_checkpoint(checkpoint, model=lstm.state_dict(), optimiser=optimiser.state_dict(), scheduler=scheduler.state_dict(),
+                            epoch=epoch, history=history, params=run_params)
+        if stop_after_epoch is not None and epoch >= stop_after_epoch:
+            break
+    return lstm, pd.DataFrame(history)
+
+
+@torch.no_grad()
+def window_probabilities(lstm: FeatureLSTM, net: GarmentNet, task: str, maps: torch.Tensor, window: int, precision: str) -> np.ndarray:
+    """Softmax class probabilities of every window of one video's feature maps ``[T, C, h, w]``,
+    the window sliding by one frame: ``[T - window + 1, n_classes]``; window i (0-based) covers
+    frames i .. i+window-1 and is available as soon as frame i+window-1 has been seen. (Training
+    windows stop one earlier, since they need frame t+window as the target; a robot deciding
+    online needs no target, so every window counts, and the streaming predictor gives the same.)"""
+    lstm.eval()
+    n = len(maps) - window + 1
+    if n < 1:
+        return np.zeros((0, len(TASK_CLASSES[task])))
+    windows = torch.stack([maps[t:t + window] for t in range(n)])
+    with autocast(precision):
+        logits = net.classify(lstm(windows), task)
+    return torch.softmax(logits.float(), 1).numpy()
+
+
+def save_lstm(path, lstm: FeatureLSTM, task: str, cfg: LSTMConfig, metrics: dict, history: pd.DataFrame, extractor: str) -> None:
+    save_checkpoint(path, model=lstm.state_dict(), map_hw=lstm.map_hw, task=task, lstm=asdict(cfg), metrics=metrics,
+                    history=history.to_dict("records"), extractor=extractor)
+
+
+def load_lstm(path) -> tuple[FeatureLSTM, dict]:
+    from cpdyn.training import load_checkpoint
+
+    state = load_checkpoint(path)
+    lstm = FeatureLSTM(state["map_hw"])
+    lstm.load_state_dict(state["model"])
+    lstm.eval()
+    return lstm, state
+
+
+def videos_window_probabilities(lstm: FeatureLSTM, net: GarmentNet, task: str, data: VideoSet, window: int, precision: str,
+                                cache: dict[str, torch.Tensor] | None = None) -> dict[str, np.ndarray]:
+    """``window_probabilities`` of every video of ``data`` (feature maps computed once per frame)."""
+    cache = cache if cache is not None else cache_features(net, data, precision, progress=False)
+    return {v: window_probabilities(lstm, net, task, cache[v], window, precision) for v in data.videos["video_id"]}
+
+
+def load_extractors(ablation_dir, tasks=None) -> dict[str, tuple[GarmentNet, dict]]:
+    """The frozen extractor (and its classifier) per task, as step 3 selected them; a network
+    shared by both tasks (joint heads) is loaded once."""
+    import json
+    from pathlib import Path
+
+    from cpdyn.ablation import load_model
+    from cpdyn.errors import CpdynError
+
+    selected_path = Path(ablation_dir) / "selected.json"
+    if not selected_path.is_file():
+        raise CpdynError(f"{selected_path} is missing: run the ablation stage first (dvc repro ablation)")
+    selected = json.loads(selected_path.read_text())
+    loaded: dict[str, tuple[GarmentNet, dict]] = {}
+    out = {}
+    for task, name in selected.items():
+        if tasks is not None and task not in tasks:
+            continue
+        if name not in loaded:
+            loaded[name] = load_model(Path(ablation_dir) / name)
+        out[task] = loaded[name]
+    return out

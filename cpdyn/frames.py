@@ -1,0 +1,105 @@
+"""Segmented videos as model inputs: per-video tensors, labels and the leave-one-garment-out split.
+
+Shared by steps 3-5. A video's frames come from ``build/segment/{video_id}.npz`` (step 2);
+depth (mm, 16-bit, or 0-255 for 8-bit release files) is scaled to [0, 1] by its full scale,
+RGB by 255. Frames stay in their video's order so windows can be cut from them.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import torch
+
+from cpdyn.errors import CpdynError
+from cpdyn.labels import SHAPES, WEIGHT_CLASSES
+from cpdyn.segmentation import load_segmented
+from cpdyn.splits import leave_one_garment_out
+
+TASK_CLASSES: dict[str, tuple[str, ...]] = {"shape": SHAPES, "weight": WEIGHT_CLASSES}
+TASK_COLUMN = {"shape": "shape", "weight": "weight_class"}
+DEPTH_FULL_SCALE_MM = 4000.0  # Xtion range; 16-bit depth is in mm
+
+
+def parse_list(value, allowed: tuple[str, ...], name: str) -> list[str]:
+    """``"alexnet,vgg16"`` (or a list) -> checked list; a clear error names the param."""
+    items = [v.strip() for v in (value.split(",") if isinstance(value, str) else value) if str(v).strip()]
+    bad = [v for v in items if v not in allowed]
+    if bad or not items:
+        raise CpdynError(f"params.yaml {name}: {', '.join(bad) or 'nothing'} not allowed; choose from {', '.join(allowed)} (comma-separated)")
+    return items
+
+
+def parse_tasks(value) -> list[str]:
+    return parse_list(value, tuple(TASK_CLASSES), "tasks")
+
+
+def video_input(seg: dict[str, np.ndarray], modality: str, depth_bits: int = 16) -> torch.Tensor:
+    """``[T, C, S, S]`` float32 in [0, 1] for one segmented video."""
+    if modality == "depth":
+        scale = DEPTH_FULL_SCALE_MM if depth_bits == 16 else 255.0
+        x = np.clip(seg["depth"].astype(np.float32) / scale, 0.0, 1.0)[:, None]
+    elif modality == "rgb":
+        x = seg["rgb"].astype(np.float32).transpose(0, 3, 1, 2) / 255.0
+    else:
+        raise CpdynError(f"modality {modality!r} is not depth or rgb (params.yaml)")
+    return torch.from_numpy(np.ascontiguousarray(x))
+
+
+@dataclass
+class VideoSet:
+    """The videos of one split with their labels; ``inputs[video_id]`` is ``[T, C, S, S]``."""
+
+    videos: pd.DataFrame  # video_id, garment, shape, weight_class, split, ...
+    inputs: dict[str, torch.Tensor]
+
+    def labels(self, task: str) -> np.ndarray:
+        classes = TASK_CLASSES[task]
+        return self.videos[TASK_COLUMN[task]].map(classes.index).to_numpy(np.int64)
+
+    def frames(self) -> tuple[torch.Tensor, dict[str, torch.Tensor], np.ndarray]:
+        """All frames stacked: (x [N, C, S, S], labels per task [N], video_id per frame)."""
+        ids = self.videos["video_id"].tolist()
+        counts = [len(self.inputs[v]) for v in ids]
+        x = torch.cat([self.inputs[v] for v in ids]) if ids else torch.empty(0)
+        labels = {t: torch.from_numpy(np.repeat(self.labels(t), counts)) for t in TASK_CLASSES}
+        return x, labels, np.repeat(np.array(ids, dtype=object), counts)
+
+    def subset(self, split: str) -> "VideoSet":
+        v = self.videos[self.videos["split"] == split].reset_index(drop=True)
+        return VideoSet(v, {k: self.inputs[k] for k in v["video_id"]})
+
+
+def load_videos(videos_csv: str | os.PathLike, segment_dir: str | os.PathLike, modality: str, fold: int = 1, val_frac: float = 0.2,
+                seed: int = 42, split_csv: str | os.PathLike | None = None) -> VideoSet:
+    """Every imported video with its split and its model input for ``modality``.
+
+    The split is the leave-one-garment-out ``fold``, or the one saved by step 3 in ``split_csv``
+    (video_id, split), so that steps 4 and 5 use exactly the videos step 3 held out."""
+    videos_csv, segment_dir = Path(videos_csv), Path(segment_dir)
+    if not videos_csv.is_file():
+        raise CpdynError(f"{videos_csv} is missing: run the import stage first (dvc repro import)")
+    videos = pd.read_csv(videos_csv).sort_values("video_id", kind="stable").reset_index(drop=True)
+    if split_csv is not None:
+        saved = pd.read_csv(split_csv).set_index("video_id")["split"]
+        missing = sorted(set(videos["video_id"]) - set(saved.index))
+        if missing:
+            raise CpdynError(f"{split_csv} has no split for {len(missing)} videos (e.g. {missing[0]}): rerun the ablation stage (dvc repro ablation)")
+        videos["split"] = videos["video_id"].map(saved).to_numpy()
+    else:
+        videos["split"] = leave_one_garment_out(videos, fold=fold, val_frac=val_frac, seed=seed).to_numpy()
+    inputs = {}
+    for row in videos.itertuples():
+        path = segment_dir / f"{row.video_id}.npz"
+        if not path.is_file():
+            raise CpdynError(f"{path} is missing for video {row.video_id}: run the segment stage first (dvc repro segment)")
+        inputs[row.video_id] = video_input(load_segmented(path), modality, int(getattr(row, "depth_bits", 16)))
+    return VideoSet(videos, inputs)
+
+
+def class_counts(videos: pd.DataFrame, task: str) -> dict[str, int]:
+    counts = videos[TASK_COLUMN[task]].value_counts()
+    return {c: int(counts.get(c, 0)) for c in TASK_CLASSES[task]}

@@ -1,0 +1,242 @@
+"""Networks of steps 3 and 4: torchvision backbones adapted to depth, the paper's classifier, the LSTM.
+
+``GarmentNet`` splits a torchvision backbone into the parts the study uses separately:
+
+* ``features``: the convolutional trunk, giving the feature map (AlexNet: 256 x 15 x 15 at 256 x 256);
+* ``pool``: the backbone's own adaptive average pooling (AlexNet 6 x 6, VGG16 7 x 7, ResNet18 1 x 1);
+* ``heads``: one classifier per task (``shape``, ``weight``), the paper's by default: three Linear
+  layers ``in -> 9216 -> 512 -> n`` with no ReLU and no dropout.
+
+For depth the first convolution is replaced, for all three backbones alike, by
+``Conv2d(1, 64, kernel_size=7, stride=2, padding=3, bias=False)`` as in the original code;
+RGB keeps the backbone's own 3-channel first convolution.
+
+Weights (``weights=``): ``none`` (random initialisation, the whole network trains: a
+deviation from the paper, which froze ImageNet features; frozen *random* features make no
+sense), ``imagenet`` (torchvision's weights API, read from ``$TORCH_HOME``; the trunk is
+frozen as in the paper, only the new first conv and the classifier train), or a path to a
+state dict (torchvision layout of that backbone, or a saved ``GarmentNet``).
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import torch
+import torchvision
+from torch import nn
+
+from cpdyn.errors import CpdynError
+
+BACKBONES = ("alexnet", "vgg16", "resnet18")
+MODALITIES = ("depth", "rgb")
+PAPER_HIDDEN = (9216, 512)
+
+
+def depth_first_conv() -> nn.Conv2d:
+    return nn.Conv2d(1, 64, kernel_size=7, stride=2, padding=3, bias=False)
+
+
+def make_head(in_features: int, n_classes: int, head: str = "paper") -> nn.Sequential:
+    """The classifier: ``paper`` (Linear in->9216->512->n, nothing between), ``relu-dropout``
+    (the same sizes with torchvision's ReLU + Dropout(0.5) between), or comma-separated hidden
+    sizes of a Linear-only head, e.g. ``"1024,256"``."""
+    if head == "paper":
+        hidden, act = PAPER_HIDDEN, False
+    elif head == "relu-dropout":
+        hidden, act = PAPER_HIDDEN, True
+    else:
+        try:
+            hidden, act = tuple(int(h) for h in str(head).split(",") if h.strip()), False
+        except ValueError:
+            raise CpdynError(f"classifier head {head!r}: use paper, relu-dropout or hidden sizes like '1024,256' (params.yaml ablation.head)") from None
+    layers: list[nn.Module] = []
+    width = in_features
+    for h in hidden:
+        layers.append(nn.Linear(width, h))
+        if act:
+            layers += [nn.ReLU(inplace=True), nn.Dropout(0.5)]
+        width = h
+    layers.append(nn.Linear(width, n_classes))
+    return nn.Sequential(*layers)
+
+
+def _torchvision_model(backbone: str) -> nn.Module:
+    if backbone not in BACKBONES:
+        raise CpdynError(f"backbone {backbone!r} is not one of {', '.join(BACKBONES)} (params.yaml)")
+    return torchvision.models.get_model(backbone, weights=None)
+
+
+def _trunk(backbone: str, tv: nn.Module, modality: str) -> tuple[nn.Sequential, nn.Module, int]:
+    """(features, pool, pooled feature count) of a torchvision model, first conv adapted to ``modality``."""
+    if modality not in MODALITIES:
+        raise CpdynError(f"modality {modality!r} is not one of {', '.join(MODALITIES)} (params.yaml)")
+    if backbone in ("alexnet", "vgg16"):
+        features = tv.features
+        if modality == "depth":
+            features[0] = depth_first_conv()
+        channels = 256 if backbone == "alexnet" else 512
+        pool = tv.avgpool
+        side = pool.output_size if isinstance(pool.output_size, int) else pool.output_size[0]
+        return features, pool, channels * side * side
+    if modality == "depth":
+        tv.conv1 = depth_first_conv()
+    features = nn.Sequential(tv.conv1, tv.bn1, tv.relu, tv.maxpool, tv.layer1, tv.layer2, tv.layer3, tv.layer4)
+    return features, tv.avgpool, tv.fc.in_features
+
+
+class GarmentNet(nn.Module):
+    """A backbone's trunk, its pooling and one classifier head per task."""
+
+    def __init__(self, backbone: str, modality: str, tasks: dict[str, int], head: str = "paper"):
+        super().__init__()
+        self.backbone, self.modality, self.head_spec = backbone, modality, head
+        self.tasks = dict(tasks)
+        self.features, self.pool, n_features = _trunk(backbone, _torchvision_model(backbone), modality)
+        self.heads = nn.ModuleDict({t: make_head(n_features, n, head) for t, n in self.tasks.items()})
+
+    @property
+    def in_channels(self) -> int:
+        return 1 if self.modality == "depth" else 3
+
+    def classify(self, feature_map: torch.Tensor, task: str) -> torch.Tensor:
+        """Logits of ``task`` from feature maps ``[B, C, H, W]`` (pooling, flatten, head)."""
+        return self.heads[task](torch.flatten(self.pool(feature_map), 1))
+
+    def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
+        fmap = self.features(x)
+        return {t: self.classify(fmap, t) for t in self.heads}
+
+    def first_conv(self) -> nn.Conv2d:
+        return self.features[0]
+
+
+def imagenet_state_dict(backbone: str, progress: bool = True) -> dict:
+    """torchvision's ImageNet weights of ``backbone`` through its weights API.
+
+    torchvision reads ``$TORCH_HOME/hub/checkpoints/<file>`` and downloads only when the file is
+    missing; offline, a missing file raises a ``CpdynError`` that says where to put it."""
+    weights = torchvision.models.get_model_weights(backbone).DEFAULT
+    target = Path(torch.hub.get_dir()) / "checkpoints" / os.path.basename(weights.url)
+    try:
+        return weights.get_state_dict(progress=progress, check_hash=False)
+    except Exception as err:  # URLError, timeouts, HTTP errors: all mean "not here and not reachable"
+        raise CpdynError(
+            f"ImageNet weights for {backbone} are not in {target} and could not be downloaded ({type(err).__name__}: {err}). "
+            f"Download {weights.url} on a machine with network access and copy it to {target} "
+            f"(or set TORCH_HOME), or set the weights param to a local state-dict path, or to none."
+        ) from err
+
+
+def _read_state_dict(path: Path) -> dict:
+    if not path.is_file():
+        raise CpdynError(f"weights file {path} does not exist: give a state-dict .pth path, imagenet or none (params.yaml)")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:
+        raise CpdynError(f"weights file {path} is not a readable PyTorch state dict ({err}); save one with torch.save(model.state_dict(), path)") from err
+    if isinstance(state, dict) and "model" in state and isinstance(state["model"], dict):
+        state = state["model"]  # a cpdyn checkpoint
+    if not isinstance(state, dict):
+        raise CpdynError(f"weights file {path} holds a {type(state).__name__}, not a state dict")
+    return state
+
+
+def load_backbone_weights(net: GarmentNet, weights: str, progress: bool = True) -> bool:
+    """Load ``weights`` into ``net``'s trunk; returns True when pretrained weights were loaded.
+
+    A torchvision state dict (keys like ``features.0.weight`` or ``layer1.0.conv1.weight``) fills
+    the trunk; for depth, the 3-channel first conv of that dict is skipped (the 1-channel conv is
+    new, as in the paper). A saved ``GarmentNet`` state dict fills the trunk and any matching heads.
+    """
+    if weights in (None, "", "none"):
+        return False
+    if weights == "imagenet":
+        state, source = imagenet_state_dict(net.backbone, progress), f"torchvision ImageNet weights of {net.backbone}"
+    else:
+        state, source = _read_state_dict(Path(weights)), str(weights)
+    if any(k.startswith(("features.", "heads.")) for k in state) and any(k.startswith("heads.") for k in state):
+        own = net.state_dict()
+        picked = {k: v for k, v in state.items() if k in own and own[k].shape == v.shape}
+        missing = sorted(k for k in own if k.startswith("features.") and k not in picked)
+        if missing:
+            raise CpdynError(f"{source}: a cpdyn {net.backbone}/{net.modality} state dict was expected; {len(missing)} trunk tensors are missing or differ in shape, e.g. {missing[0]}")
+        net.load_state_dict(picked, strict=False)
+        return True
+    tv = _torchvision_model(net.backbone)
+    tv_state = tv.state_dict()
+    unknown = sorted(set(state) - set(tv_state))
+    lacking = sorted(set(tv_state) - set(state))
+    if unknown or lacking:
+        example = (unknown or lacking)[0]
+        raise CpdynError(f"{source} is not a torchvision {net.backbone} state dict ({len(unknown)} unexpected and {len(lacking)} missing keys, e.g. {example!r}); "
+                         f"save one with torch.save(torchvision.models.{net.backbone}().state_dict(), path)")
+    for k, v in state.items():
+        if tv_state[k].shape != v.shape:
+            raise CpdynError(f"{source}: tensor {k} has shape {tuple(v.shape)}, torchvision {net.backbone} expects {tuple(tv_state[k].shape)}")
+    first = "conv1." if net.backbone == "resnet18" else "features.0."
+    if net.modality == "depth":
+        state = {k: v for k, v in state.items() if not k.startswith(first)}
+    tv.load_state_dict(state, strict=False)
+    features, _, _ = _trunk(net.backbone, tv, "rgb")
+    trunk_state = features.state_dict()
+    if net.modality == "depth":
+        trunk_state = {k: v for k, v in trunk_state.items() if not k.startswith("0.")}
+    net.features.load_state_dict(trunk_state, strict=False)
+    return True
+
+
+def freeze_pretrained_trunk(net: GarmentNet) -> None:
+    """The paper's fine-tuning: only the new first conv (depth) and the classifier heads train."""
+    for p in net.features.parameters():
+        p.requires_grad_(False)
+    if net.modality == "depth":
+        for p in net.first_conv().parameters():
+            p.requires_grad_(True)
+
+
+def build_model(backbone: str, modality: str, tasks: dict[str, int], weights: str = "none", head: str = "paper",
+                seed: int = 0, progress: bool = True) -> GarmentNet:
+    """A seeded ``GarmentNet``; pretrained ``weights`` freeze the trunk as in the paper."""
+    torch.manual_seed(seed)
+    net = GarmentNet(backbone, modality, tasks, head)
+    if load_backbone_weights(net, weights, progress):
+        freeze_pretrained_trunk(net)
+    return net
+
+
+class FeatureLSTM(nn.Module):
+    """Predicts the next frame's feature map from a window of feature maps (the paper's LSTM).
+
+    A window ``[B, T, C, H, W]`` is viewed as ``[time=T, batch=B*C, H*W]``: every channel is one
+    sequence of ``H*W`` features, as the original code treats AlexNet's 256 channels as the batch.
+    One LSTM layer with input and hidden size ``H*W`` (225 at 256 x 256); the last output goes
+    through ReLU and back to ``[B, C, H, W]``.
+    """
+
+    def __init__(self, map_hw: int):
+        super().__init__()
+        self.map_hw = map_hw
+        self.lstm = nn.LSTM(map_hw, map_hw, num_layers=1)
+
+    def forward(self, windows: torch.Tensor) -> torch.Tensor:
+        b, t, c, h, w = windows.shape
+        if h * w != self.map_hw:
+            raise ValueError(f"feature maps of {h}x{w} do not match the LSTM's size {self.map_hw}")
+        seq = windows.permute(1, 0, 2, 3, 4).reshape(t, b * c, h * w)
+        out, _ = self.lstm(seq)
+        return torch.relu(out[-1]).reshape(b, c, h, w)
+
+
+def window_loss(pred_maps: torch.Tensor, target_maps: torch.Tensor, logits: torch.Tensor, labels: torch.Tensor,
+                ce_weight: float = 1000.0) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The paper's loss per window, averaged over the windows of a batch:
+    ``sum-MSE(predicted, features of frame t+3) + 1000 * CE(classifier(predicted), label)``.
+
+    Returns (loss, sum-MSE per window, CE per window), both averaged over the batch. With one
+    window per batch this is exactly the original ``mse(reduction='sum') + 1000 * criterion``.
+    """
+    b = pred_maps.shape[0]
+    sum_mse = (pred_maps.float() - target_maps.float()).pow(2).reshape(b, -1).sum(1).mean()
+    ce = nn.functional.cross_entropy(logits.float(), labels)
+    return sum_mse + ce_weight * ce, sum_mse, ce

@@ -1,0 +1,167 @@
+"""Networks of steps 3-4: tensor shapes, the paper's classifier and loss, weight loading."""
+import os
+
+import pytest
+import torch
+import torchvision
+from torch import nn
+
+from cpdyn.errors import CpdynError
+from cpdyn.models import FeatureLSTM, GarmentNet, build_model, make_head, window_loss
+
+TASKS = {"shape": 5, "weight": 3}
+
+
+def _linear_sizes(head):
+    return [(m.in_features, m.out_features) for m in head]
+
+
+def test_alexnet_depth_at_256_matches_the_original_code():
+    net = build_model("alexnet", "depth", TASKS, head="paper")
+    conv = net.first_conv()
+    assert (conv.in_channels, conv.out_channels, conv.kernel_size, conv.stride, conv.padding, conv.bias) == (1, 64, (7, 7), (2, 2), (3, 3), None)
+    x = torch.rand(2, 1, 256, 256)
+    with torch.no_grad():
+        fmap = net.features(x)
+        assert fmap.shape == (2, 256, 15, 15)
+        assert torch.flatten(net.pool(fmap), 1).shape == (2, 9216)
+        logits = net(x)
+    assert logits["shape"].shape == (2, 5) and logits["weight"].shape == (2, 3)
+    # exactly three Linear layers 9216 -> 9216 -> 512 -> n, nothing in between
+    for task, n in TASKS.items():
+        head = net.heads[task]
+        assert all(isinstance(m, nn.Linear) for m in head)
+        assert _linear_sizes(head) == [(9216, 9216), (9216, 512), (512, n)]
+
+
+def test_lstm_on_the_paper_feature_maps_and_at_the_default_size():
+    lstm = FeatureLSTM(225)
+    assert (lstm.lstm.input_size, lstm.lstm.hidden_size, lstm.lstm.num_layers) == (225, 225, 1)
+    out = lstm(torch.rand(1, 3, 256, 15, 15))
+    assert out.shape == (1, 256, 15, 15) and (out >= 0).all()  # ReLU on the last output
+    # default profile: 128 x 128 input gives 256 x 7 x 7 maps
+    net = build_model("alexnet", "depth", TASKS, head="1024,256")
+    with torch.no_grad():
+        fmap = net.features(torch.rand(4, 1, 128, 128))
+    assert fmap.shape == (4, 256, 7, 7)
+    lstm = FeatureLSTM(49)
+    pred = lstm(torch.stack([fmap[:3], fmap[1:]]))
+    assert pred.shape == (2, 256, 7, 7)
+    assert net.classify(pred, "weight").shape == (2, 3)
+
+
+def test_the_lstm_treats_every_channel_as_one_sequence():
+    # the original: [3, 256, 225] is [time, batch=channels, features]; one window in a batch must not see another
+    lstm = FeatureLSTM(4)
+    a, b = torch.rand(1, 3, 5, 2, 2), torch.rand(1, 3, 5, 2, 2)
+    both = lstm(torch.cat([a, b]))
+    assert torch.allclose(both[0], lstm(a)[0], atol=1e-6) and torch.allclose(both[1], lstm(b)[0], atol=1e-6)
+    seq = a[0].reshape(3, 5, 4)
+    out, _ = lstm.lstm(seq)
+    assert torch.allclose(lstm(a)[0], torch.relu(out[-1]).reshape(5, 2, 2), atol=1e-6)
+
+
+@pytest.mark.parametrize("backbone", ["vgg16", "resnet18"])
+def test_the_same_depth_adaptation_for_every_backbone(backbone):
+    net = build_model(backbone, "depth", {"shape": 5}, head="64")
+    conv = net.first_conv()
+    assert (conv.in_channels, conv.out_channels, conv.kernel_size, conv.stride, conv.padding, conv.bias) == (1, 64, (7, 7), (2, 2), (3, 3), None)
+    with torch.no_grad():
+        assert net(torch.rand(2, 1, 64, 64))["shape"].shape == (2, 5)
+    rgb = build_model(backbone, "rgb", {"shape": 5}, head="64")
+    assert rgb.first_conv().in_channels == 3
+
+
+def test_heads():
+    assert _linear_sizes(make_head(100, 3, "32,8")) == [(100, 32), (32, 8), (8, 3)]
+    relu = make_head(100, 3, "relu-dropout")
+    assert sum(isinstance(m, nn.ReLU) for m in relu) == 2 and sum(isinstance(m, nn.Dropout) for m in relu) == 2
+    with pytest.raises(CpdynError, match="ablation.head"):
+        make_head(100, 3, "wide")
+
+
+def test_window_loss_is_the_papers_formula():
+    torch.manual_seed(0)
+    pred, target = torch.rand(1, 256, 15, 15), torch.rand(1, 256, 15, 15)
+    logits, label = torch.randn(1, 5), torch.tensor([3])
+    loss, sum_mse, ce = window_loss(pred, target, logits, label)
+    # the original: mse(reduction='sum')(pred.view(1, -1), target.view(1, -1)) + 1000 * criterion(logits, label)
+    original = nn.MSELoss(reduction="sum")(pred.view(1, -1), target.view(1, -1)) + 1000 * nn.CrossEntropyLoss()(logits, label)
+    assert loss.item() == pytest.approx(original.item(), rel=1e-6)
+    assert sum_mse.item() == pytest.approx(((pred - target) ** 2).sum().item(), rel=1e-6)
+    assert ce.item() == pytest.approx(-torch.log_softmax(logits, 1)[0, 3].item(), rel=1e-6)
+    # a batch averages the per-window losses
+    p2, t2, l2, y2 = torch.rand(2, 4, 3, 3), torch.rand(2, 4, 3, 3), torch.randn(2, 5), torch.tensor([0, 4])
+    batch, _, _ = window_loss(p2, t2, l2, y2, ce_weight=10)
+    single = [window_loss(p2[i:i + 1], t2[i:i + 1], l2[i:i + 1], y2[i:i + 1], ce_weight=10)[0] for i in range(2)]
+    assert batch.item() == pytest.approx(sum(s.item() for s in single) / 2, rel=1e-6)
+
+
+@pytest.fixture(scope="module")
+def resnet_state(tmp_path_factory):
+    torch.manual_seed(123)
+    model = torchvision.models.resnet18()
+    path = tmp_path_factory.mktemp("weights") / "resnet18_mine.pth"
+    torch.save(model.state_dict(), path)
+    return path, model.state_dict()
+
+
+def test_loading_a_local_torchvision_state_dict(resnet_state):
+    path, state = resnet_state
+    net = build_model("resnet18", "depth", TASKS, weights=str(path), head="64", seed=5)
+    trunk = net.features.state_dict()
+    # features = conv1, bn1, relu, maxpool, layer1..4: layer1 is index 4
+    assert torch.equal(trunk["4.0.conv1.weight"], state["layer1.0.conv1.weight"])
+    assert torch.equal(trunk["7.1.bn2.running_var"], state["layer4.1.bn2.running_var"])
+    assert net.first_conv().weight.shape == (64, 1, 7, 7)  # new, not from the 3-channel dict
+    # the paper's fine-tuning: only the new first conv and the classifier train
+    trainable = {n for n, p in net.named_parameters() if p.requires_grad}
+    assert "features.0.weight" in trainable
+    assert not any(n.startswith("features.") and n != "features.0.weight" for n in trainable)
+    assert {n.split(".")[0] for n in trainable} == {"features", "heads"}
+    rgb = build_model("resnet18", "rgb", TASKS, weights=str(path), head="64")
+    assert torch.equal(rgb.first_conv().weight, state["conv1.weight"])
+    assert not any(p.requires_grad for p in rgb.features.parameters())
+    scratch = build_model("resnet18", "depth", TASKS, weights="none", head="64")
+    assert all(p.requires_grad for p in scratch.parameters())  # random init: the whole network trains
+
+
+def test_a_saved_cpdyn_network_loads_back(tmp_path):
+    net = build_model("alexnet", "depth", {"shape": 5}, head="16", seed=3)
+    path = tmp_path / "net.pth"
+    torch.save(net.state_dict(), path)
+    again = build_model("alexnet", "depth", {"shape": 5}, weights=str(path), head="16", seed=99)
+    assert all(torch.equal(a, b) for a, b in zip(net.state_dict().values(), again.state_dict().values(), strict=True))
+
+
+def test_bad_weight_files_get_clear_errors(tmp_path):
+    with pytest.raises(CpdynError, match="does not exist"):
+        build_model("resnet18", "depth", TASKS, weights=str(tmp_path / "missing.pth"))
+    wrong = tmp_path / "wrong.pth"
+    torch.save({"conv.weight": torch.zeros(3)}, wrong)
+    with pytest.raises(CpdynError, match=r"wrong\.pth is not a torchvision resnet18 state dict"):
+        build_model("resnet18", "depth", TASKS, weights=str(wrong))
+    junk = tmp_path / "junk.pth"
+    junk.write_text("not a tensor file")
+    with pytest.raises(CpdynError, match="not a readable PyTorch state dict"):
+        build_model("resnet18", "depth", TASKS, weights=str(junk))
+
+
+def test_imagenet_weights_come_from_torch_home_and_say_where_to_put_them(tmp_path, monkeypatch, resnet_state):
+    path, state = resnet_state
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path))
+
+    def offline(*args, **kwargs):
+        raise OSError("network is unreachable")
+
+    monkeypatch.setattr(torch.hub, "download_url_to_file", offline)
+    url = torchvision.models.ResNet18_Weights.DEFAULT.url
+    target = tmp_path / "hub" / "checkpoints" / os.path.basename(url)
+    with pytest.raises(CpdynError) as err:
+        build_model("resnet18", "rgb", TASKS, weights="imagenet")
+    assert str(target) in str(err.value) and url in str(err.value)
+    # with the file in place, torchvision's weights API reads it (no download)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    torch.save(state, target)
+    net = build_model("resnet18", "rgb", TASKS, weights="imagenet", head="64")
+    assert torch.equal(net.first_conv().weight, state["conv1.weight"])

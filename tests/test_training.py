@@ -1,0 +1,136 @@
+"""Steps 3-4 training: resume after interruption, determinism, the two LSTM schemes, tables."""
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+from cpdyn import ablation as ab
+from cpdyn import dynamics as dy
+from cpdyn.continuous import ConfusionCounts
+from cpdyn.frames import VideoSet
+from cpdyn.labels import SHAPES, WEIGHT_CLASSES
+from cpdyn.models import build_model
+
+WEIGHT_OF = {"pant": "heavy", "shirt": "medium", "sweater": "heavy", "towel": "light", "tshirt": "light"}
+
+
+def toy_videos(frames=6, side=32, drops=2, seed=0) -> VideoSet:
+    """Two garments per shape, each shape a bright square at its own place: learnable in a few epochs."""
+    rng = np.random.default_rng(seed)
+    rows, inputs = [], {}
+    for si, shape in enumerate(SHAPES):
+        for g in (1, 2):
+            for d in range(1, drops + 1):
+                vid = f"{shape}_{g}_move{d}"
+                x = rng.random((frames, 1, side, side), dtype=np.float32) * 0.1
+                x[:, :, 4 * si:4 * si + 10, 4:14] += 0.8
+                inputs[vid] = torch.from_numpy(x)
+                rows.append({"video_id": vid, "garment": f"{shape}_{g}", "shape": shape, "weight_class": WEIGHT_OF[shape],
+                             "split": "test" if g == 1 else ("val" if d == drops else "train")})
+    return VideoSet(pd.DataFrame(rows), inputs)
+
+
+CFG = ab.TrainConfig(epochs=3, batch_size=8, lr=1e-3, optimiser="adam", precision="fp32", seed=7)
+
+
+def _net(seed=7):
+    return build_model("alexnet", "depth", {"shape": 5, "weight": 3}, head="16", seed=seed)
+
+
+def test_classifier_training_is_deterministic_and_learns():
+    data = toy_videos()
+    h1 = ab.train_classifier(_net(), data.subset("train"), data.subset("val"), CFG, progress=False)
+    h2 = ab.train_classifier(_net(), data.subset("train"), data.subset("val"), CFG, progress=False)
+    pd.testing.assert_frame_equal(h1, h2)
+    assert list(h1.epoch) == [1, 2, 3]
+    assert h1.train_loss.iloc[-1] < h1.train_loss.iloc[0]
+
+
+def test_bf16_training_is_deterministic_too():
+    data = toy_videos()
+    cfg = ab.TrainConfig(**{**CFG.__dict__, "precision": "bf16", "epochs": 2})
+    h1 = ab.train_classifier(_net(), data.subset("train"), data.subset("val"), cfg, progress=False)
+    h2 = ab.train_classifier(_net(), data.subset("train"), data.subset("val"), cfg, progress=False)
+    pd.testing.assert_frame_equal(h1, h2)
+
+
+def test_an_interrupted_classifier_training_resumes_from_its_last_epoch(tmp_path):
+    data = toy_videos()
+    ckpt = tmp_path / "run.pt"
+    full_net = _net()
+    full = ab.train_classifier(full_net, data.subset("train"), data.subset("val"), CFG, progress=False)
+    part = ab.train_classifier(_net(), data.subset("train"), data.subset("val"), CFG, ckpt, run_params={"name": "x"}, progress=False, stop_after_epoch=1)
+    assert list(part.epoch) == [1] and ckpt.exists()
+    resumed_net = _net(seed=99)  # a fresh process: the weights come from the checkpoint
+    resumed = ab.train_classifier(resumed_net, data.subset("train"), data.subset("val"), CFG, ckpt, run_params={"name": "x"}, progress=False)
+    pd.testing.assert_frame_equal(resumed, full)
+    assert all(torch.equal(a, b) for a, b in zip(full_net.state_dict().values(), resumed_net.state_dict().values(), strict=True))
+    # other params never continue a stale checkpoint
+    other = ab.train_classifier(_net(), data.subset("train"), data.subset("val"), CFG, ckpt, run_params={"name": "y"}, progress=False, stop_after_epoch=1)
+    assert list(other.epoch) == [1]
+
+
+LCFG = dy.LSTMConfig(epochs=3, batch_size=4, lr=1e-3, precision="fp32", seed=3)
+
+
+def _frozen():
+    data = toy_videos()
+    net = _net()
+    ab.train_classifier(net, data.subset("train"), data.subset("val"), ab.TrainConfig(**{**CFG.__dict__, "epochs": 1}), progress=False)
+    return data, dy.freeze(net)
+
+
+def test_an_interrupted_lstm_training_resumes_and_is_deterministic(tmp_path):
+    data, net = _frozen()
+    lstm_a, full = dy.train_lstm(net, "shape", data.subset("train"), data.subset("val"), LCFG, progress=False)
+    _, again = dy.train_lstm(net, "shape", data.subset("train"), data.subset("val"), LCFG, progress=False)
+    pd.testing.assert_frame_equal(full, again)
+    ckpt = tmp_path / "lstm.pt"
+    dy.train_lstm(net, "shape", data.subset("train"), data.subset("val"), LCFG, ckpt, progress=False, stop_after_epoch=2)
+    lstm_b, resumed = dy.train_lstm(net, "shape", data.subset("train"), data.subset("val"), LCFG, ckpt, progress=False)
+    pd.testing.assert_frame_equal(resumed, full)
+    assert all(torch.equal(a, b) for a, b in zip(lstm_a.state_dict().values(), lstm_b.state_dict().values(), strict=True))
+    assert set(full.columns) >= {"train_mse_per_element", "val_mse_per_element", "train_acc", "val_acc", "lr"}
+
+
+def test_cached_features_train_exactly_like_the_original_per_window_scheme():
+    data, net = _frozen()
+    cfg = dy.LSTMConfig(**{**LCFG.__dict__, "batch_size": 1, "epochs": 2})
+    _, cached = dy.train_lstm(net, "weight", data.subset("train"), data.subset("val"), cfg, progress=False)
+    _, original = dy.train_lstm(net, "weight", data.subset("train"), data.subset("val"), dy.LSTMConfig(**{**cfg.__dict__, "scheme": "per_window"}), progress=False)
+    pd.testing.assert_frame_equal(cached, original, rtol=1e-4)
+
+
+def test_windows_and_window_probabilities():
+    assert dy.window_index({"a": 6, "b": 4}, 3) == [("a", 0), ("a", 1), ("a", 2), ("b", 0)]
+    data, net = _frozen()
+    lstm, _ = dy.train_lstm(net, "shape", data.subset("train"), data.subset("val"), dy.LSTMConfig(**{**LCFG.__dict__, "epochs": 1}), progress=False)
+    maps = dy.feature_maps(net, data.inputs["pant_1_move1"], "fp32")
+    p = dy.window_probabilities(lstm, net, "shape", maps, 3, "fp32")
+    assert p.shape == (6 - 3 + 1, 5) and np.allclose(p.sum(1), 1, atol=1e-5)
+    first = torch.softmax(net.classify(lstm(maps[None, 0:3]), "shape"), 1)[0].detach().numpy()
+    assert np.allclose(p[0], first, atol=1e-5)
+
+
+def test_paper_tables_put_ours_next_to_the_papers():
+    cm = ConfusionCounts(SHAPES).add(["pant", "pant", "shirt", "towel"], ["pant", "shirt", "shirt", "pant"])
+    wm = ConfusionCounts(WEIGHT_CLASSES).add(["light", "heavy"], ["light", "light"])
+    r = ab.RunResult(ab.RunSpec("alexnet", "depth", ("shape", "weight")), pd.DataFrame(), pd.DataFrame(), {"shape": cm, "weight": wm})
+    t1 = ab.paper_table([r], "shape")
+    assert list(t1.columns) == ["P", "SH", "SW", "TW", "TS", "Average"]
+    ours = t1.loc[("AlexNet (depth)", "cpdyn")]
+    assert ours["P"] == "50.0" and ours["SH"] == "100.0" and ours["TW"] == "0.0" and ours["SW"] == "nan"
+    assert ours["Average"] == "50.0"  # mean over the classes present: (50 + 100 + 0) / 3
+    assert t1.loc[("AlexNet (depth)", "paper")]["Average"] == "47.6"
+    t2 = ab.paper_table([r], "weight")
+    assert list(t2.columns) == ["Light", "Medium", "Heavy", "Average"]
+    assert t2.loc[("AlexNet (depth)", "paper")].tolist() == ["72.0", "18.0", "55.0", "48.3"]
+
+
+def test_the_grid_from_params():
+    grid = ab.ablation_grid(["alexnet", "vgg16"], ["depth", "rgb"], ["shape", "weight"], "separate", [1])
+    assert len(grid) == 8 and {g.tasks for g in grid} == {("shape",), ("weight",)}
+    joint = ab.ablation_grid(["alexnet"], ["depth"], ["shape", "weight"], "joint", ab.parse_folds("all"))
+    assert [g.fold for g in joint] == [1, 2, 3, 4] and joint[0].tasks == ("shape", "weight")
+    with pytest.raises(ValueError, match="ablation.folds"):
+        ab.parse_folds("5")
