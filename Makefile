@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 export PATH := $(CURDIR)/$(BIN):$(PATH)
 
-.PHONY: setup test repro bench sample clean-reports
+.PHONY: setup browser test repro bench sample clean-reports
 
 ## setup: create .venv, install pinned requirements and cpdyn, fetch the bundled sample (offline)
 setup:
@@ -15,6 +15,10 @@ setup:
 	$(BIN)/dvc pull --quiet data.dvc
 	@echo "cpdyn is set up: run 'source $(BIN)/activate' then 'dvc repro', or 'make repro'"
 
+## browser: Debian's headless Chromium, for the test that opens every report page (needs root or sudo)
+browser:
+	command -v chromium >/dev/null || (apt-get update -qq && apt-get install -y -qq chromium) || (sudo apt-get update -qq && sudo apt-get install -y -qq chromium)
+
 ## test: the test suite (unit tests and one end-to-end dvc repro on a tiny profile)
 test:
 	$(BIN)/python -m pytest -q
@@ -22,6 +26,7 @@ test:
 repro:
 	dvc repro
 
-## bench: print generator, import and segmentation throughput
+## bench: print the capture path's and the study's throughput figures
 bench:
 	$(BIN)/python benchmarks/bench_capture_path.py
+	$(BIN)/python benchmarks/bench_study.py

@@ -8,10 +8,11 @@ stages:
       -p release_depth_bits ${import.release_depth_bits} -p catalogue '${import.catalogue}'
       -p light_max_g ${import.light_max_g} -p heavy_min_g ${import.heavy_min_g}
       -p out_dir build/import -p metrics_path reports/metrics/import.json
-      && jupyter nbconvert --log-level WARN --to html --no-input
+      && jupyter nbconvert --log-level WARN --to html --no-input --template-file notebooks/templates/offline.html.j2
       --TagRemovePreprocessor.remove_all_outputs_tags=remove_output reports/01_import.ipynb
     deps:
       - notebooks/01_import.ipynb
+      - notebooks/templates/offline.html.j2
       - cpdyn/capture_import.py
       - cpdyn/figures.py
       - ${import.source}
@@ -39,10 +40,11 @@ stages:
       -p val_min ${segment.val_min} -p open_px ${segment.open_px} -p close_px ${segment.close_px}
       -p min_component_frac ${segment.min_component_frac} -p crop ${segment.crop} -p size ${segment.size}
       -p metrics_path reports/metrics/segment.json
-      && jupyter nbconvert --log-level WARN --to html --no-input
+      && jupyter nbconvert --log-level WARN --to html --no-input --template-file notebooks/templates/offline.html.j2
       --TagRemovePreprocessor.remove_all_outputs_tags=remove_output reports/02_segment.ipynb
     deps:
       - notebooks/02_segment.ipynb
+      - notebooks/templates/offline.html.j2
       - cpdyn/segmentation.py
       - cpdyn/figures.py
       - build/import
@@ -68,10 +70,11 @@ stages:
       -p val_frac ${ablation.val_frac} -p seed ${ablation.seed}
       -p select_backbone ${ablation.select_backbone} -p select_modality ${ablation.select_modality}
       -p metrics_path reports/metrics/ablation.json -p plots_dir reports/plots/ablation -p progress console
-      && jupyter nbconvert --log-level WARN --to html --no-input
+      && jupyter nbconvert --log-level WARN --to html --no-input --template-file notebooks/templates/offline.html.j2
       --TagRemovePreprocessor.remove_all_outputs_tags=remove_output reports/03_ablation.ipynb
     deps:
       - notebooks/03_ablation.ipynb
+      - notebooks/templates/offline.html.j2
       - cpdyn/ablation.py
       - cpdyn/models.py
       - cpdyn/frames.py
@@ -103,10 +106,11 @@ stages:
       -p gamma ${lstm.gamma} -p window ${lstm.window} -p ce_weight ${lstm.ce_weight} -p scheme ${lstm.scheme}
       -p precision ${lstm.precision} -p seed ${lstm.seed}
       -p metrics_path reports/metrics/lstm.json -p plots_dir reports/plots/lstm -p progress console
-      && jupyter nbconvert --log-level WARN --to html --no-input
+      && jupyter nbconvert --log-level WARN --to html --no-input --template-file notebooks/templates/offline.html.j2
       --TagRemovePreprocessor.remove_all_outputs_tags=remove_output reports/04_lstm.ipynb
     deps:
       - notebooks/04_lstm.ipynb
+      - notebooks/templates/offline.html.j2
       - cpdyn/dynamics.py
       - cpdyn/models.py
       - cpdyn/frames.py
@@ -137,10 +141,11 @@ stages:
       -p window ${continuous.window} -p margin ${continuous.margin} -p patience ${continuous.patience}
       -p n_boot ${continuous.n_boot} -p precision ${continuous.precision} -p seed ${continuous.seed}
       -p metrics_path reports/metrics/continuous.json -p plots_dir reports/plots/continuous
-      && jupyter nbconvert --log-level WARN --to html --no-input
+      && jupyter nbconvert --log-level WARN --to html --no-input --template-file notebooks/templates/offline.html.j2
       --TagRemovePreprocessor.remove_all_outputs_tags=remove_output reports/05_continuous.ipynb
     deps:
       - notebooks/05_continuous.ipynb
+      - notebooks/templates/offline.html.j2
       - cpdyn/continuous.py
       - cpdyn/dynamics.py
       - cpdyn/figures.py
@@ -159,6 +164,34 @@ stages:
     metrics:
       - reports/metrics/continuous.json:
           cache: false
+
+  report:
+    cmd: >-
+      papermill -k python3 --log-level WARNING notebooks/06_report.ipynb reports/06_report.ipynb
+      -p build_dir build -p reports_dir reports -p params_path params.yaml
+      && jupyter nbconvert --log-level WARN --to html --no-input --template-file notebooks/templates/offline.html.j2
+      --TagRemovePreprocessor.remove_all_outputs_tags=remove_output --output index reports/06_report.ipynb
+    deps:
+      - notebooks/06_report.ipynb
+      - notebooks/templates/offline.html.j2
+      - cpdyn/report.py
+      - cpdyn/figures.py
+      - build/import
+      - build/segment
+      - build/ablation
+      - build/continuous
+      - reports/01_import.ipynb
+      - reports/02_segment.ipynb
+      - reports/03_ablation.ipynb
+      - reports/04_lstm.ipynb
+      - reports/05_continuous.ipynb
+      - reports/metrics
+      - reports/plots/continuous
+    params:
+      - params.yaml:
+    outs:
+      - reports/06_report.ipynb
+      - reports/index.html
 
 plots:
   - Continuous shape decisions (one per test sequence):

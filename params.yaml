@@ -20,7 +20,7 @@ segment:
   close_px: 5
   min_component_frac: 0.002
   crop: video                  # video | frame | none
-  size: 128                    # model input side; 256 at paper scale
+  size: 96                     # model input side (AlexNet depth maps 256x5x5); 256 at paper scale (256x15x15)
 
 ablation:
   backbones: alexnet,vgg16,resnet18   # comma-separated: alexnet, vgg16, resnet18

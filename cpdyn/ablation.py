@@ -23,7 +23,7 @@ from cpdyn.frames import TASK_CLASSES, VideoSet, load_videos
 from cpdyn.labels import SHAPE_ABBREV
 from cpdyn.models import GarmentNet, build_model
 from cpdyn.progress import bar
-from cpdyn.training import autocast, epoch_batches, resume, save_checkpoint
+from cpdyn.training import autocast, device_of, epoch_batches, pick_device, resume, save_checkpoint
 
 BACKBONE_TITLES = {"alexnet": "AlexNet", "vgg16": "VGG16", "resnet18": "ResNet18"}
 TABLE_COLUMNS = {"shape": [SHAPE_ABBREV[s] for s in TASK_CLASSES["shape"]], "weight": ["Light", "Medium", "Heavy"]}
@@ -116,12 +116,13 @@ def _loss(logits: dict[str, torch.Tensor], labels: dict[str, torch.Tensor]) -> t
 def predict_frames(net: GarmentNet, x: torch.Tensor, precision: str, batch_size: int = 128) -> dict[str, np.ndarray]:
     """Softmax probabilities per task for frames ``x`` ``[N, C, S, S]``."""
     net.eval()
+    device = device_of(net)
     out: dict[str, list[np.ndarray]] = {t: [] for t in net.tasks}
     for i in range(0, len(x), batch_size):
-        with autocast(precision):
-            logits = net(x[i:i + batch_size].contiguous(memory_format=torch.channels_last))
+        with autocast(precision, device):
+            logits = net(x[i:i + batch_size].to(device).contiguous(memory_format=torch.channels_last))
         for t, v in logits.items():
-            out[t].append(torch.softmax(v.float(), 1).numpy())
+            out[t].append(torch.softmax(v.float(), 1).cpu().numpy())
     return {t: np.concatenate(v) if v else np.zeros((0, n)) for (t, v), n in zip(out.items(), net.tasks.values(), strict=True)}
 
 
@@ -148,6 +149,7 @@ def train_classifier(net: GarmentNet, train: VideoSet, val: VideoSet, cfg: Train
     labels = {t: labels[t] for t in net.tasks}
     vlabels = {t: vlabels[t] for t in net.tasks}
     x = x.contiguous(memory_format=torch.channels_last)
+    device = device_of(net)
     params = [p for p in net.parameters() if p.requires_grad]
     optimiser = make_optimiser(params, cfg)
     run_params = {"train": asdict(cfg), **(run_params or {})}
@@ -163,9 +165,9 @@ def train_classifier(net: GarmentNet, train: VideoSet, val: VideoSet, cfg: Train
         net.train()
         losses, correct = [], {t: 0 for t in net.tasks}
         for idx in bar(epoch_batches(len(x), cfg.batch_size, cfg.seed, epoch), desc=f"epoch {epoch}", unit="batch", leave=False, progress=progress):
-            with autocast(cfg.precision):
-                logits = net(x[idx])
-            yb = {t: labels[t][idx] for t in net.tasks}
+            with autocast(cfg.precision, device):
+                logits = net(x[idx].to(device, non_blocking=True))
+            yb = {t: labels[t][idx].to(device) for t in net.tasks}
             loss = _loss(logits, yb)
             optimiser.zero_grad(set_to_none=True)
             loss.backward()
@@ -224,7 +226,7 @@ def data_fingerprint(videos_csv, segment_dir) -> str:
 
 
 def run_config(spec: RunSpec, videos_csv, segment_dir, cfg: TrainConfig, val_frac: float, checkpoint_dir: str | os.PathLike | None,
-               progress: bool = True, keep_model: bool = True, fingerprint: str | None = None) -> RunResult:
+               progress: bool = True, keep_model: bool = True, fingerprint: str | None = None, device: str = "auto") -> RunResult:
     """Train one grid cell on its fold and predict every frame of the unseen (test) garments.
 
     With a ``checkpoint_dir``, training is saved every epoch (``{name}.pt``) and a finished run
@@ -246,10 +248,11 @@ def run_config(spec: RunSpec, videos_csv, segment_dir, cfg: TrainConfig, val_fra
         return RunResult(spec, pd.DataFrame(state["history"]), pred, {t: confusion_from_predictions(pred, t) for t in spec.tasks}, net)
     data = load_videos(videos_csv, segment_dir, spec.modality, spec.fold, val_frac, cfg.seed)
     net = build_model(spec.backbone, spec.modality, tasks, spec.weights, spec.head, seed=cfg.seed)
-    net = net.to(memory_format=torch.channels_last)
+    net = net.to(pick_device(device), memory_format=torch.channels_last)
     history = train_classifier(net, data.subset("train"), data.subset("val"), cfg, ckpt, run_params=run_params, progress=progress)
     pred = frame_predictions(net, data.subset("test"), cfg.precision)
     if done is not None:
+        net = net.cpu()
         save_checkpoint(done, params=run_params, history=history.to_dict("records"), predictions=pred.to_dict("list"),
                         model=net.state_dict() if keep_model else None)
         ckpt.unlink(missing_ok=True)

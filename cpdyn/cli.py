@@ -40,6 +40,39 @@ def _import(args: argparse.Namespace) -> int:
     return 0
 
 
+def _stream(args: argparse.Namespace) -> int:
+    from cpdyn.stream import describe, dumps, load_predictor, play_captures, summary_json
+
+    predictor = load_predictor(args.model, args.params, args.precision)
+    current, updates, summaries = None, [], []
+
+    def finish():
+        if updates:
+            summary = {"video_id": current, "summary": summary_json(updates)}
+            summaries.append(summary)
+            if args.json:
+                print(dumps(summary))
+            else:
+                s = summary["summary"]
+                parts = [f"{t} {v['decision']}" + (f" (early stop at frame {v['early_frames']}: {v['early_decision']})" if v["early_stopped"] else " (early stop did not fire)")
+                         for t, v in s.items() if isinstance(v, dict)]
+                print(f"== {current}: {s['frames']} frames; decision: " + "; ".join(parts))
+
+    for video_id, _, update in play_captures(predictor, args.source, args.video):
+        if video_id != current:
+            finish()
+            current, updates = video_id, []
+        updates.append(update)
+        if args.summary_only:
+            continue
+        if args.json:
+            print(dumps({"video_id": video_id, **update.as_json()}))
+        else:
+            print(f"{video_id}  {describe(update)}")
+    finish()
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="cpdyn", description="Continuous perception of garments: captures, segmentation, study.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -73,6 +106,16 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("--workers", type=int, default=None, help="parallel processes for the image checks (default: all cores)")
     i.add_argument("--quiet", action="store_true", help="no progress bar")
     i.set_defaults(func=_import)
+
+    st = sub.add_parser("stream", help="play captures frame by frame through the trained model (continuous perception)")
+    st.add_argument("source", help="capture folder, raw or release layout")
+    st.add_argument("--model", default="build", help="pipeline output folder holding ablation/ and lstm/ (default: build)")
+    st.add_argument("--params", default="params.yaml", help="params.yaml giving segment and continuous settings")
+    st.add_argument("--video", default=None, help="only this video_id (e.g. pant_1_move1)")
+    st.add_argument("--precision", choices=("bf16", "fp32"), default=None, help="default: continuous.precision of the params")
+    st.add_argument("--json", action="store_true", help="JSON lines: one per frame, then one summary per video")
+    st.add_argument("--summary-only", action="store_true", help="print only the per-video summary lines")
+    st.set_defaults(func=_stream)
     return parser
 
 

@@ -23,7 +23,7 @@ import torch
 from cpdyn.frames import TASK_CLASSES, VideoSet
 from cpdyn.models import FeatureLSTM, GarmentNet, window_loss
 from cpdyn.progress import bar
-from cpdyn.training import autocast, epoch_batches, resume, save_checkpoint
+from cpdyn.training import autocast, device_of, epoch_batches, resume, save_checkpoint
 
 SCHEMES = ("cached", "per_window")
 
@@ -55,9 +55,10 @@ def freeze(net: GarmentNet) -> GarmentNet:
 def feature_maps(net: GarmentNet, frames: torch.Tensor, precision: str, batch_size: int = 64) -> torch.Tensor:
     """The frozen trunk's feature maps ``[T, C, h, w]`` (float32) for one video's frames."""
     out = []
+    device = device_of(net)
     for i in range(0, len(frames), batch_size):
-        with autocast(precision):
-            out.append(net.features(frames[i:i + batch_size].contiguous(memory_format=torch.channels_last)).float())
+        with autocast(precision, device):
+            out.append(net.features(frames[i:i + batch_size].to(device).contiguous(memory_format=torch.channels_last)).float())
     return torch.cat(out).contiguous()
 
 
@@ -86,7 +87,9 @@ def _lstm_step(lstm, net, task, inputs, targets, y, cfg, optimiser) -> tuple[np.
     """One forward (and, with an optimiser, backward) pass over a batch of windows; returns the
     batch's summed (loss, sum-MSE, CE) and its correct predictions."""
     train = optimiser is not None
-    with torch.set_grad_enabled(train), autocast(cfg.precision):
+    device = device_of(net)
+    inputs, targets, y = inputs.to(device), targets.to(device), y.to(device)
+    with torch.set_grad_enabled(train), autocast(cfg.precision, device):
         pred = lstm(inputs)
         logits = net.classify(pred, task)
     loss, sum_mse, ce = window_loss(pred, targets, logits, y, cfg.ce_weight)
@@ -120,9 +123,10 @@ def _run_epoch_per_window(lstm, net, task, data, labels, windows, cfg, epoch, op
     for idx in bar(order, desc=desc, unit="window", leave=False, progress=progress):
         v, t = windows[int(idx)]
         frames = data.inputs[v]
-        with torch.no_grad(), autocast(cfg.precision):
-            feats = net.features(frames[t:t + cfg.window].contiguous(memory_format=torch.channels_last)).float()
-            target = net.features(frames[t + cfg.window:t + cfg.window + 1].contiguous(memory_format=torch.channels_last)).float()
+        device = device_of(net)
+        with torch.no_grad(), autocast(cfg.precision, device):
+            feats = net.features(frames[t:t + cfg.window].to(device).contiguous(memory_format=torch.channels_last)).float()
+            target = net.features(frames[t + cfg.window:t + cfg.window + 1].to(device).contiguous(memory_format=torch.channels_last)).float()
         batch_sums, ok = _lstm_step(lstm, net, task, feats[None], target, torch.tensor([labels[v]]), cfg, optimiser)
         sums += batch_sums
         correct += ok
@@ -148,7 +152,7 @@ def train_lstm(net: GarmentNet, task: str, train: VideoSet, val: VideoSet, cfg: 
         c, h, w = feature_maps(net, next(iter(train.inputs.values()))[:1], cfg.precision).shape[1:]
     elements = c * h * w
     torch.manual_seed(cfg.seed)
-    lstm = FeatureLSTM(h * w)
+    lstm = FeatureLSTM(h * w).to(device_of(net))
     optimiser = torch.optim.Adam(lstm.parameters(), lr=cfg.lr)
     scheduler = torch.optim.lr_scheduler.StepLR(optimiser, step_size=cfg.step_size, gamma=cfg.gamma)
     run_params = {"lstm": asdict(cfg), "task": task, **(run_params or {})}
@@ -197,14 +201,14 @@ def window_probabilities(lstm: FeatureLSTM, net: GarmentNet, task: str, maps: to
     n = len(maps) - window + 1
     if n < 1:
         return np.zeros((0, len(TASK_CLASSES[task])))
-    windows = torch.stack([maps[t:t + window] for t in range(n)])
-    with autocast(precision):
+    windows = torch.stack([maps[t:t + window] for t in range(n)]).to(device_of(net))
+    with autocast(precision, device_of(net)):
         logits = net.classify(lstm(windows), task)
-    return torch.softmax(logits.float(), 1).numpy()
+    return torch.softmax(logits.float(), 1).cpu().numpy()
 
 
 def save_lstm(path, lstm: FeatureLSTM, task: str, cfg: LSTMConfig, metrics: dict, history: pd.DataFrame, extractor: str) -> None:
-    save_checkpoint(path, model=lstm.state_dict(), map_hw=lstm.map_hw, task=task, lstm=asdict(cfg), metrics=metrics,
+    save_checkpoint(path, model={k: v.cpu() for k, v in lstm.state_dict().items()}, map_hw=lstm.map_hw, task=task, lstm=asdict(cfg), metrics=metrics,
                     history=history.to_dict("records"), extractor=extractor)
 
 

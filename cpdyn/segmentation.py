@@ -121,38 +121,52 @@ def _read(path: str, flags: int) -> np.ndarray:
     return img
 
 
+def frame_mask(bgr: np.ndarray, depth: np.ndarray, p: SegmentParams, layout: str) -> np.ndarray:
+    """The garment mask of one frame: HSV segmentation for raw captures; release frames are
+    already masked, so their mask is wherever depth or RGB is non-zero."""
+    if layout == "release":
+        return (depth.reshape(depth.shape[0], depth.shape[1], -1).max(-1) > 0) | (bgr.max(-1) > 0)
+    return segment_frame(bgr, p)
+
+
+def mask_crop_resize(bgr: np.ndarray, depth: np.ndarray, mask: np.ndarray, box: tuple[int, int, int], size: int):
+    """Masked depth (uint16), RGB (uint8) and mask (0/255) of one frame, cropped to ``box`` and resized."""
+    if depth.ndim == 3:
+        depth = depth[..., 0]
+    m8 = mask.astype(np.uint8)
+    d = cv2.resize(crop_square(np.where(mask, depth, 0).astype(np.uint16), box), (size, size), interpolation=cv2.INTER_NEAREST)
+    rgb = cv2.resize(crop_square(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB) * m8[..., None], box), (size, size), interpolation=cv2.INTER_AREA)
+    m = cv2.resize(crop_square(m8 * 255, box), (size, size), interpolation=cv2.INTER_NEAREST)
+    return d, rgb, m
+
+
+def crop_boxes(masks: np.ndarray, p: SegmentParams) -> list[tuple[int, int, int]]:
+    """One square box per frame: ``video`` (the union of the video's masks), ``frame`` or ``none``."""
+    if p.crop == "video":
+        return [square_box(masks.any(0), p.pad_frac)] * len(masks)
+    if p.crop == "frame":
+        return [square_box(m, p.pad_frac) for m in masks]
+    if p.crop == "none":
+        return [square_box(np.ones_like(masks[0]), 0.0)] * len(masks)
+    raise CpdynError(f"segment.crop must be video, frame or none, got {p.crop!r} (params.yaml)")
+
+
 def segment_video(rows: pd.DataFrame, p: SegmentParams, layout: str) -> dict:
     """Segment, mask, crop and resize one video (rows of the manifest, in frame order)."""
     bgr = [_read(r, cv2.IMREAD_COLOR) for r in rows["rgb_path"]]
     depth = [_read(r, cv2.IMREAD_UNCHANGED) for r in rows["depth_path"]]
-    if layout == "release":
-        masks = np.stack([(d.reshape(d.shape[0], d.shape[1], -1).max(-1) > 0) | (b.max(-1) > 0) for d, b in zip(depth, bgr, strict=True)])
-    else:
-        masks = segment_frames(bgr, p)
+    masks = np.stack([frame_mask(b, d, p, layout) for b, d in zip(bgr, depth, strict=True)])
     truth = None
     if "mask_path" in rows and rows["mask_path"].fillna("").astype(bool).all():
         truth = np.stack([_read(m, cv2.IMREAD_GRAYSCALE) > 127 for m in rows["mask_path"]])
     ious = np.array([mask_iou(m, t) for m, t in zip(masks, truth, strict=True)]) if truth is not None else np.full(len(masks), np.nan)
-    if p.crop == "video":
-        boxes = [square_box(masks.any(0), p.pad_frac)] * len(masks)
-    elif p.crop == "frame":
-        boxes = [square_box(m, p.pad_frac) for m in masks]
-    elif p.crop == "none":
-        boxes = [square_box(np.ones_like(masks[0]), 0.0)] * len(masks)
-    else:
-        raise CpdynError(f"segment.crop must be video, frame or none, got {p.crop!r} (params.yaml)")
+    boxes = crop_boxes(masks, p)
     S = p.size
     out_depth = np.empty((len(masks), S, S), np.uint16)
     out_rgb = np.empty((len(masks), S, S, 3), np.uint8)
     out_mask = np.empty((len(masks), S, S), np.uint8)
     for i, (b, d, m, box) in enumerate(zip(bgr, depth, masks, boxes, strict=True)):
-        if d.ndim == 3:
-            d = d[..., 0]
-        m8 = m.astype(np.uint8)
-        out_depth[i] = cv2.resize(crop_square(np.where(m, d, 0).astype(np.uint16), box), (S, S), interpolation=cv2.INTER_NEAREST)
-        rgb = cv2.cvtColor(b, cv2.COLOR_BGR2RGB) * m8[..., None]
-        out_rgb[i] = cv2.resize(crop_square(rgb, box), (S, S), interpolation=cv2.INTER_AREA)
-        out_mask[i] = cv2.resize(crop_square(m8 * 255, box), (S, S), interpolation=cv2.INTER_NEAREST)
+        out_depth[i], out_rgb[i], out_mask[i] = mask_crop_resize(b, d, m, box, S)
     return {
         "depth": out_depth,
         "rgb": out_rgb,

@@ -14,17 +14,16 @@ from __future__ import annotations
 
 import collections
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-import cv2
 import numpy as np
 import torch
 
 from cpdyn.errors import CpdynError
 from cpdyn.frames import DEPTH_FULL_SCALE_MM, TASK_CLASSES
 from cpdyn.models import FeatureLSTM, GarmentNet
-from cpdyn.segmentation import SegmentParams, crop_square, segment_frame, square_box
+from cpdyn.segmentation import SegmentParams, crop_boxes, frame_mask, mask_crop_resize
 from cpdyn.training import autocast
 
 
@@ -98,12 +97,11 @@ class StreamingPredictor:
     """
 
     def __init__(self, extractors: dict[str, GarmentNet], lstms: dict[str, FeatureLSTM], window: int = 3, margin: float = 0.2,
-                 patience: int = 3, precision: str = "bf16", segment: SegmentParams | None = None, depth_bits: int = 16,
-                 box: tuple[int, int, int] | None = None):
+                 patience: int = 3, precision: str = "bf16", segment: SegmentParams | None = None, depth_bits: int = 16):
         self.extractors, self.lstms = extractors, lstms
         self.window, self.margin, self.patience, self.precision = window, margin, patience, precision
         self.segment = segment or SegmentParams()
-        self.depth_bits, self.box = depth_bits, box
+        self.depth_bits = depth_bits
         self.nets: list[GarmentNet] = list({id(n): n for n in extractors.values()}.values())
         for net in self.nets:
             net.eval()
@@ -129,21 +127,15 @@ class StreamingPredictor:
             out["rgb"] = torch.from_numpy(rgb.astype(np.float32).transpose(2, 0, 1) / 255.0)[None]
         return out
 
-    def raw_input(self, bgr: np.ndarray, depth_mm: np.ndarray) -> dict[str, torch.Tensor]:
-        """Segment a raw camera frame (BGR uint8, depth uint16 mm) with step 2's code, mask, crop, resize."""
-        mask = segment_frame(bgr, self.segment)
-        if self.box is not None:
-            box = self.box
-        elif self.segment.crop == "none":
-            box = square_box(np.ones_like(mask), 0.0)
-        else:  # frame, or video without a fixed box: the garment's box in this frame
-            box = square_box(mask, self.segment.pad_frac)
-        S = self.segment.size
-        if depth_mm.ndim == 3:
-            depth_mm = depth_mm[..., 0]
-        d = cv2.resize(crop_square(np.where(mask, depth_mm, 0).astype(np.uint16), box), (S, S), interpolation=cv2.INTER_NEAREST)
-        rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB) * mask.astype(np.uint8)[..., None]
-        rgb = cv2.resize(crop_square(rgb, box), (S, S), interpolation=cv2.INTER_AREA)
+    def raw_input(self, bgr: np.ndarray, depth: np.ndarray, layout: str = "raw", box: tuple[int, int, int] | None = None) -> dict[str, torch.Tensor]:
+        """Segment one camera frame with step 2's code (``frame_mask``, ``mask_crop_resize``) and
+        scale it for the model. The crop box: ``box`` if given (a fixed workspace box, or the
+        recording's box to reproduce ``crop: video``), else this frame's garment box (``crop: frame``)
+        or the whole frame (``crop: none``)."""
+        mask = frame_mask(bgr, depth, self.segment, layout)
+        if box is None:
+            box = crop_boxes(mask[None], self.segment if self.segment.crop != "video" else replace(self.segment, crop="frame"))[0]
+        d, rgb, _ = mask_crop_resize(bgr, depth, mask, box, self.segment.size)
         return self.masked_input(d, rgb)
 
     # -- the update -----------------------------------------------------------------------------
@@ -218,3 +210,39 @@ def summary_json(updates: list[StreamUpdate]) -> dict:
 
 def dumps(obj) -> str:
     return json.dumps(obj, sort_keys=True)
+
+
+def play_captures(predictor: StreamingPredictor, source, video: str | None = None, progress: bool = False):
+    """Play a capture folder (either layout) through ``predictor``, one video after another.
+
+    Yields ``(video_id, row, update)`` per frame. The folder is validated by step 1's importer (into
+    a temporary folder; the captures are only read). With ``crop: video`` the crop box is the
+    whole recording's garment box, as the pipeline computes it; a live robot would fix it from its
+    workspace instead.
+    """
+    import tempfile
+
+    import pandas as pd
+
+    from cpdyn.capture_import import import_captures
+    from cpdyn.segmentation import _read
+
+    with tempfile.TemporaryDirectory() as tmp:
+        import_captures(source, tmp, progress=progress)
+        manifest = pd.read_csv(f"{tmp}/manifest.csv")
+    if video is not None:
+        if video not in set(manifest.video_id):
+            raise CpdynError(f"video {video!r} is not in {source}; it has {', '.join(sorted(manifest.video_id.unique())[:8])} ...")
+        manifest = manifest[manifest.video_id == video]
+    for video_id, rows in manifest.groupby("video_id", sort=True):
+        rows = rows.sort_values("frame")
+        layout = rows["layout"].iloc[0]
+        predictor.depth_bits = int(rows["depth_bits"].iloc[0])
+        box = None
+        if predictor.segment.crop == "video":
+            masks = np.stack([frame_mask(_read(r.rgb_path, 1), _read(r.depth_path, -1), predictor.segment, layout) for r in rows.itertuples()])
+            box = crop_boxes(masks, predictor.segment)[0]
+        predictor.reset()
+        for r in rows.itertuples():
+            bgr, depth = _read(r.rgb_path, 1), _read(r.depth_path, -1)
+            yield video_id, r, predictor.push(predictor.raw_input(bgr, depth, layout, box))

@@ -30,9 +30,15 @@ def autocast(precision: str, device: torch.device | str = "cpu"):
 
 
 def pick_device(name: str = "auto") -> torch.device:
+    """``auto``: the GPU when there is one, else the CPU; or any torch device name."""
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     return torch.device(name)
+
+
+def device_of(module: torch.nn.Module) -> torch.device:
+    """Where ``module`` lives: functions move their inputs there, so only the caller picks the device."""
+    return next(module.parameters()).device
 
 
 def epoch_batches(n: int, batch_size: int, seed: int, epoch: int, shuffle: bool = True) -> list[torch.Tensor]:

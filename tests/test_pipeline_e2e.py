@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pandas as pd
+import pytest
 import yaml
 
 from tests.conftest import REPO
@@ -17,7 +19,7 @@ VIDEOS = ["pant_1/move1", "pant_2/move1", "pant_2/move2", "towel_1/move1", "towe
 TINY = {"segment": {"size": 32},
         "ablation": {"backbones": "alexnet", "modalities": "depth", "head": "16", "epochs": 2, "batch_size": 16},
         "lstm": {"epochs": 2, "batch_size": 8},
-        "continuous": {"n_boot": 100}}
+        "continuous": {"n_boot": 100, "precision": "fp32"}}
 
 
 def _run(cmd, cwd):
@@ -25,13 +27,16 @@ def _run(cmd, cwd):
     return subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=900)
 
 
-def test_dvc_repro_tiny_profile(tmp_path):
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    """The whole pipeline, run once on the tiny profile; yields (repo dir, first repro's result)."""
     assert SAMPLE.exists(), f"{SAMPLE} is missing: run 'make setup' (it runs 'dvc pull')"
+    tmp_path = tmp_path_factory.mktemp("e2e")
     work = tmp_path / "repo"
     work.mkdir()
     for item in ("dvc.yaml", "notebooks", "cpdyn"):
         src = REPO / item
-        (shutil.copytree(src, work / item, ignore=shutil.ignore_patterns("__pycache__")) if src.is_dir() else shutil.copy(src, work / item))
+        (shutil.copytree(src, work / item, ignore=shutil.ignore_patterns("__pycache__", ".ipynb_checkpoints")) if src.is_dir() else shutil.copy(src, work / item))
     captures = work / "captures"
     captures.mkdir()
     for name in ("session.json", "catalogue.csv"):
@@ -48,6 +53,11 @@ def test_dvc_repro_tiny_profile(tmp_path):
 
     first = _run(["dvc", "repro"], work)
     assert first.returncode == 0, first.stdout[-3000:] + first.stderr[-3000:]
+    return work
+
+
+def test_dvc_repro_tiny_profile(tiny_run, tmp_path):
+    work = tiny_run
 
     imported = json.loads((work / "reports/metrics/import.json").read_text())
     assert imported == {"layout": "raw", "frames": 96, "videos": 6, "garments": 4, "skipped_count": 0}
@@ -64,16 +74,41 @@ def test_dvc_repro_tiny_profile(tmp_path):
             assert key in cont[task]
     confusion = json.loads((work / "reports/plots/continuous/confusion_shape.json").read_text())
     assert sorted(r["actual"] for r in confusion) == ["pant", "towel"]
-    for page in ("03_ablation", "04_lstm", "05_continuous"):
+    for page in ("03_ablation", "04_lstm", "05_continuous", "index"):
         html = (work / f"reports/{page}.html").read_text()
         visible = re.sub(r"<(style|script)[^>]*>.*?</\1>", "", html, flags=re.S)
-        assert "data:image/png;base64" in html, page
+        assert 'src="data:image/png;base64' in html, page
         for bad in ("Traceback", "Error", "Warning", "warn("):
             assert bad not in visible, (page, bad, visible[max(0, visible.find(bad) - 300):visible.find(bad) + 300])
     assert "Table 1" in (work / "reports/03_ablation.html").read_text()
     assert "Moving-average confusion matrices" in (work / "reports/05_continuous.html").read_text()
+    index = (work / "reports/index.html").read_text()
+    assert "Tables 1 and 2" in index and "03_ablation.html" in index and "git commit" in index
+    assert not re.search(r'<(script|link|img|iframe)[^>]+(src|href)="(https?:)?//', index)  # nothing fetched from a CDN
+
+    # the streaming predictor agrees with the continuous-evaluation stage on every test sequence
+    stream = _run(["cpdyn", "stream", "captures", "--model", "build", "--json"], work)
+    assert stream.returncode == 0, stream.stderr[-3000:]
+    lines = [json.loads(line) for line in stream.stdout.splitlines()]
+    summaries = {d["video_id"]: d["summary"] for d in lines if "summary" in d}
+    frames = {d["video_id"]: d for d in lines if "frame" in d}
+    sequences = pd.read_csv(work / "build/continuous/sequences.csv")
+    assert len(sequences) == 4  # 2 test videos x 2 tasks
+    for r in sequences.itertuples():
+        assert summaries[r.video_id][r.task]["decision"] == r.predicted, (r.video_id, r.task)
+        assert summaries[r.video_id]["frames"] == r.frames
+    windows = pd.read_csv(work / "build/continuous/windows.csv")
+    last = windows[(windows.video_id == "pant_1_move1") & (windows.task == "shape")].sort_values("window").iloc[-1]
+    streamed = frames["pant_1_move1"]["shape"]["window_probs"]  # the last frame's line of that video
+    assert abs(streamed["pant"] - last["p_pant"]) < 2e-3
+
+    # the explore notebook builds its widgets headless on this run
+    explore = _run(["papermill", "-k", "python3", "notebooks/explore.ipynb", str(tmp_path / "explore.ipynb"), "-p", "build_dir", str(work / "build")], work)
+    assert explore.returncode == 0, explore.stderr[-3000:]
+    executed = (tmp_path / "explore.ipynb").read_text()
+    assert "application/vnd.jupyter.widget-view+json" in executed and '"ename"' not in executed
     html = (work / "reports/02_segment.html").read_text()
-    assert "Mean IoU against the ground-truth masks" in html and "data:image/png;base64" in html
+    assert "Mean IoU against the ground-truth masks" in html and 'src="data:image/png;base64' in html
     assert "Traceback" not in html and "import_captures(" not in (work / "reports/01_import.html").read_text()  # no code cells
 
     status = _run(["dvc", "status"], work)
@@ -93,3 +128,25 @@ def test_dvc_repro_tiny_profile(tmp_path):
     assert _run(["git", "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "tiny"], work).returncode == 0
     exp = _run(["dvc", "exp", "show", "--no-pager", "--json"], work)
     assert exp.returncode == 0 and "continuous_acc" in exp.stdout, exp.stderr[-2000:]
+
+
+def test_report_pages_in_a_browser(tiny_run, tmp_path):
+    """Headless Chromium opens every report page from disk: images load, links resolve, no error text."""
+    from cpdyn.report import check_pages_in_browser, find_chromium
+
+    if find_chromium() is None:
+        if os.environ.get("CPDYN_REQUIRE_BROWSER"):
+            pytest.fail("Chromium is required (CPDYN_REQUIRE_BROWSER is set) but not installed: run 'make browser'")
+        pytest.skip("no Chromium here: 'make browser' installs Debian's package")
+    pages = sorted((tiny_run / "reports").glob("*.html"))
+    assert [p.name for p in pages] == ["01_import.html", "02_segment.html", "03_ablation.html", "04_lstm.html", "05_continuous.html", "index.html"]
+    shots = tmp_path / "shots"
+    results = check_pages_in_browser(pages, shots)
+    for name, r in results.items():
+        assert "exception" not in r, (name, r)
+        assert r["unloaded_images"] == 0, (name, r)
+        assert r["images"] > 0 or name == "01_import.html", (name, r)  # every page but the import tables has figures
+        assert r["broken_links"] == [], (name, r["broken_links"])
+        assert r["error_text"] is None, (name, r["error_text"])
+        assert len([h for h in r["links"] if h.endswith(".html")]) >= 6, name  # the bar links every report
+        assert (shots / f"{Path(name).stem}.png").stat().st_size > 10_000, name

@@ -1,0 +1,65 @@
+"""The streaming predictor gives step 5's numbers, one frame at a time."""
+import numpy as np
+import pytest
+import torch
+
+from cpdyn import continuous as cp
+from cpdyn import dynamics as dy
+from cpdyn.frames import TASK_CLASSES
+from cpdyn.segmentation import SegmentParams, segment_video
+from cpdyn.stream import StreamingPredictor
+from tests.test_training import _frozen
+
+
+@pytest.fixture(scope="module")
+def trained():
+    data, net = _frozen()
+    cfg = dy.LSTMConfig(epochs=1, batch_size=4, lr=1e-3, precision="fp32", seed=3)
+    lstms = {t: dy.train_lstm(net, t, data.subset("train"), data.subset("val"), cfg, progress=False)[0] for t in ("shape", "weight")}
+    return data, net, lstms
+
+
+def test_streaming_equals_the_continuous_stage_on_whole_sequences(trained):
+    data, net, lstms = trained
+    predictor = StreamingPredictor({"shape": net, "weight": net}, lstms, window=3, margin=0.05, patience=2, precision="fp32")
+    calls = []
+    net.features.register_forward_hook(lambda m, i, o: calls.append(i[0].shape[0]))
+    for video in data.videos.video_id[:4]:
+        frames = data.inputs[video]
+        predictor.reset()
+        calls.clear()
+        updates = [predictor.push({"depth": frames[i:i + 1]}) for i in range(len(frames))]
+        assert calls == [1] * len(frames)  # one backbone pass per frame, shared by both tasks
+        maps = dy.feature_maps(net, frames, "fp32")
+        for task in ("shape", "weight"):
+            expected = dy.window_probabilities(lstms[task], net, task, maps, 3, "fp32")
+            got = np.stack([u.beliefs[task].window_probs for u in updates if u.beliefs[task].window_probs is not None])
+            assert got.shape == expected.shape and np.allclose(got, expected, atol=1e-5)
+            last = updates[-1].beliefs[task]
+            assert last.decision == TASK_CLASSES[task][cp.sequence_decision(expected)]
+            assert np.allclose(last.moving_average, cp.moving_average(expected)[-1], atol=1e-6)
+            n_early = cp.early_stop(expected, 0.05, 2)
+            fired = next((i + 1 for i, u in enumerate(u for u in updates if u.beliefs[task].windows) if u.beliefs[task].early_stopped), len(expected))
+            assert fired == n_early
+        assert updates[0].beliefs["shape"].decision is None and updates[2].beliefs["shape"].windows == 1
+
+
+def test_raw_frames_are_segmented_like_the_pipeline(trained, tmp_path):
+    from tests.conftest import make_raw_capture
+
+    import pandas as pd
+
+    from cpdyn.capture_import import import_captures
+
+    _, net, lstms = trained
+    src = make_raw_capture(tmp_path / "cap", garments=(("towel", 1),), drops=1, frames=5)
+    import_captures(src, tmp_path / "imp", progress=False)
+    rows = pd.read_csv(tmp_path / "imp" / "manifest.csv")
+    p = SegmentParams(size=32, crop="frame")
+    seg = segment_video(rows, p, "raw")
+    predictor = StreamingPredictor({"shape": net}, {"shape": lstms["shape"]}, precision="fp32", segment=p)
+    import cv2
+
+    for i, r in enumerate(rows.itertuples()):
+        x = predictor.raw_input(cv2.imread(r.rgb_path), cv2.imread(r.depth_path, cv2.IMREAD_UNCHANGED), "raw")
+        assert torch.equal(x["depth"][0, 0], torch.from_numpy(np.clip(seg["depth"][i].astype(np.float32) / 4000.0, 0, 1)))
