@@ -8,7 +8,7 @@ stages:
       -p release_depth_bits ${import.release_depth_bits} -p catalogue '${import.catalogue}'
       -p light_max_g ${import.light_max_g} -p heavy_min_g ${import.heavy_min_g}
       -p out_dir build/import -p metrics_path reports/metrics/import.json
-      && jupyter nbconvert --log-level WARN --to html --no-input --template-file notebooks/templates/offline.html.j2
+      && jupyter nbconvert --log-level ERROR --to html --no-input --template-file notebooks/templates/offline.html.j2
       --TagRemovePreprocessor.remove_all_outputs_tags=remove_output reports/01_import.ipynb
     deps:
       - notebooks/01_import.ipynb
@@ -40,7 +40,7 @@ stages:
       -p val_min ${segment.val_min} -p open_px ${segment.open_px} -p close_px ${segment.close_px}
       -p min_component_frac ${segment.min_component_frac} -p crop ${segment.crop} -p size ${segment.size}
       -p metrics_path reports/metrics/segment.json
-      && jupyter nbconvert --log-level WARN --to html --no-input --template-file notebooks/templates/offline.html.j2
+      && jupyter nbconvert --log-level ERROR --to html --no-input --template-file notebooks/templates/offline.html.j2
       --TagRemovePreprocessor.remove_all_outputs_tags=remove_output reports/02_segment.ipynb
     deps:
       - notebooks/02_segment.ipynb
@@ -70,7 +70,7 @@ stages:
       -p val_frac ${ablation.val_frac} -p seed ${ablation.seed}
       -p select_backbone ${ablation.select_backbone} -p select_modality ${ablation.select_modality}
       -p metrics_path reports/metrics/ablation.json -p plots_dir reports/plots/ablation -p progress console
-      && jupyter nbconvert --log-level WARN --to html --no-input --template-file notebooks/templates/offline.html.j2
+      && jupyter nbconvert --log-level ERROR --to html --no-input --template-file notebooks/templates/offline.html.j2
       --TagRemovePreprocessor.remove_all_outputs_tags=remove_output reports/03_ablation.ipynb
     deps:
       - notebooks/03_ablation.ipynb
@@ -106,7 +106,7 @@ stages:
       -p gamma ${lstm.gamma} -p window ${lstm.window} -p ce_weight ${lstm.ce_weight} -p scheme ${lstm.scheme}
       -p precision ${lstm.precision} -p seed ${lstm.seed}
       -p metrics_path reports/metrics/lstm.json -p plots_dir reports/plots/lstm -p progress console
-      && jupyter nbconvert --log-level WARN --to html --no-input --template-file notebooks/templates/offline.html.j2
+      && jupyter nbconvert --log-level ERROR --to html --no-input --template-file notebooks/templates/offline.html.j2
       --TagRemovePreprocessor.remove_all_outputs_tags=remove_output reports/04_lstm.ipynb
     deps:
       - notebooks/04_lstm.ipynb
@@ -141,7 +141,7 @@ stages:
       -p window ${continuous.window} -p margin ${continuous.margin} -p patience ${continuous.patience}
       -p n_boot ${continuous.n_boot} -p precision ${continuous.precision} -p seed ${continuous.seed}
       -p metrics_path reports/metrics/continuous.json -p plots_dir reports/plots/continuous
-      && jupyter nbconvert --log-level WARN --to html --no-input --template-file notebooks/templates/offline.html.j2
+      && jupyter nbconvert --log-level ERROR --to html --no-input --template-file notebooks/templates/offline.html.j2
       --TagRemovePreprocessor.remove_all_outputs_tags=remove_output reports/05_continuous.ipynb
     deps:
       - notebooks/05_continuous.ipynb
@@ -169,7 +169,7 @@ stages:
     cmd: >-
       papermill -k python3 --log-level WARNING notebooks/06_report.ipynb reports/06_report.ipynb
       -p build_dir build -p reports_dir reports -p params_path params.yaml
-      && jupyter nbconvert --log-level WARN --to html --no-input --template-file notebooks/templates/offline.html.j2
+      && jupyter nbconvert --log-level ERROR --to html --no-input --template-file notebooks/templates/offline.html.j2
       --TagRemovePreprocessor.remove_all_outputs_tags=remove_output --output index reports/06_report.ipynb
     deps:
       - notebooks/06_report.ipynb

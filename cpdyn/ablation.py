@@ -23,7 +23,8 @@ from cpdyn.frames import TASK_CLASSES, VideoSet, load_videos
 from cpdyn.labels import SHAPE_ABBREV
 from cpdyn.models import GarmentNet, build_model
 from cpdyn.progress import bar
-from cpdyn.training import autocast, device_of, epoch_batches, pick_device, resume, save_checkpoint
+from cpdyn.training import (all_reduce_sum, autocast, code_fingerprint, device_of, distributed, epoch_batches, is_main_process, pick_device, resume,
+                            save_checkpoint)
 
 BACKBONE_TITLES = {"alexnet": "AlexNet", "vgg16": "VGG16", "resnet18": "ResNet18"}
 TABLE_COLUMNS = {"shape": [SHAPE_ABBREV[s] for s in TASK_CLASSES["shape"]], "weight": ["Light", "Medium", "Heavy"]}
@@ -160,22 +161,27 @@ def train_classifier(net: GarmentNet, train: VideoSet, val: VideoSet, cfg: Train
         net.load_state_dict(state["model"])
         optimiser.load_state_dict(state["optimiser"])
         history, start = state["history"], state["epoch"] + 1
+    model = distributed(net)
+    progress = progress if is_main_process() else False
     epochs = bar(range(start, cfg.epochs + 1), progress, desc=run_params.get("name", "train"), unit="epoch", initial=start - 1, total=cfg.epochs)
     for epoch in epochs:
         net.train()
-        losses, correct = [], {t: 0 for t in net.tasks}
+        loss_sum, seen, correct = 0.0, 0, {t: 0 for t in net.tasks}
         for idx in bar(epoch_batches(len(x), cfg.batch_size, cfg.seed, epoch), desc=f"epoch {epoch}", unit="batch", leave=False, progress=progress):
             with autocast(cfg.precision, device):
-                logits = net(x[idx].to(device, non_blocking=True))
+                logits = model(x[idx].to(device, non_blocking=True))
             yb = {t: labels[t][idx].to(device) for t in net.tasks}
             loss = _loss(logits, yb)
             optimiser.zero_grad(set_to_none=True)
             loss.backward()
             optimiser.step()
-            losses.append(loss.item() * len(idx))
+            loss_sum += loss.item() * len(idx)
+            seen += len(idx)
             for t in net.tasks:
                 correct[t] += int((logits[t].argmax(1) == yb[t]).sum())
-        row = {"epoch": epoch, "train_loss": sum(losses) / len(x), **{f"train_{t}_acc": correct[t] / len(x) for t in net.tasks}}
+        tally = all_reduce_sum([loss_sum, seen, *correct.values()])
+        loss_sum, seen, correct = tally[0], tally[1], dict(zip(correct, tally[2:], strict=True))
+        row = {"epoch": epoch, "train_loss": loss_sum / seen, **{f"train_{t}_acc": correct[t] / seen for t in net.tasks}}
         row.update({f"val_{k}": v for k, v in _evaluate(net, vx, vlabels, cfg.precision).items()})
         history.append(row)
         epochs.set_postfix({k: round(v, 3) for k, v in row.items() if k.startswith("val_") and k.endswith("acc")})
@@ -216,6 +222,14 @@ def confusion_from_predictions(pred: pd.DataFrame, task: str) -> ConfusionCounts
     return ConfusionCounts(TASK_CLASSES[task]).add(sub["actual"].tolist(), sub["predicted"].tolist())
 
 
+def _code_fingerprint() -> str:
+    import sys
+
+    from cpdyn import frames, models, training
+
+    return code_fingerprint(sys.modules[__name__], models, training, frames)
+
+
 def data_fingerprint(videos_csv, segment_dir) -> str:
     """sha256 over the video table and every segmented video: checkpoints of other data are not reused."""
     h = hashlib.sha256(Path(videos_csv).read_bytes())
@@ -234,7 +248,7 @@ def run_config(spec: RunSpec, videos_csv, segment_dir, cfg: TrainConfig, val_fra
     rerun with the same params and data resumes where it stopped and skips finished cells.
     """
     run_params = {"name": spec.name, "spec": asdict(spec), "val_frac": val_frac, "train": asdict(cfg),
-                  "data": fingerprint or data_fingerprint(videos_csv, segment_dir)}
+                  "data": fingerprint or data_fingerprint(videos_csv, segment_dir), "code": _code_fingerprint()}
     ckpt = Path(checkpoint_dir) / f"{spec.name}.pt" if checkpoint_dir else None
     done = Path(checkpoint_dir) / f"{spec.name}.done.pt" if checkpoint_dir else None
     tasks = {t: len(TASK_CLASSES[t]) for t in spec.tasks}
@@ -255,7 +269,8 @@ def run_config(spec: RunSpec, videos_csv, segment_dir, cfg: TrainConfig, val_fra
         net = net.cpu()
         save_checkpoint(done, params=run_params, history=history.to_dict("records"), predictions=pred.to_dict("list"),
                         model=net.state_dict() if keep_model else None)
-        ckpt.unlink(missing_ok=True)
+        if is_main_process():
+            ckpt.unlink(missing_ok=True)
     return RunResult(spec, history, pred, {t: confusion_from_predictions(pred, t) for t in spec.tasks}, net if keep_model else None)
 
 
@@ -371,3 +386,8 @@ def write_curves(plots_dir, results: list[RunResult]) -> None:
             curve = pd.DataFrame({"epoch": h["epoch"], "train_loss": h["train_loss"], "train_acc": h[f"train_{t}_acc"],
                                   "val_loss": h[f"val_{t}_loss"], "val_acc": h[f"val_{t}_acc"]}).round(5)
             write_csv(plots_dir / f"{r.spec.backbone}-{r.spec.modality}-{t}-fold{r.spec.fold}.csv", curve)
+
+
+# the notebook parameters a torchrun launch needs (cpdyn.train)
+LAUNCH_PARAMS = ("videos_csv", "segment_dir", "checkpoint_dir", "backbones", "modalities", "tasks", "networks", "folds", "weights", "head",
+                 "epochs", "batch_size", "optimiser", "lr", "momentum", "precision", "val_frac", "seed", "select_backbone", "select_modality")

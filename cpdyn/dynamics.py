@@ -23,7 +23,7 @@ import torch
 from cpdyn.frames import TASK_CLASSES, VideoSet
 from cpdyn.models import FeatureLSTM, GarmentNet, window_loss
 from cpdyn.progress import bar
-from cpdyn.training import autocast, device_of, epoch_batches, resume, save_checkpoint
+from cpdyn.training import all_reduce_sum, autocast, device_of, distributed, epoch_batches, is_main_process, resume, save_checkpoint
 
 SCHEMES = ("cached", "per_window")
 
@@ -167,15 +167,21 @@ def train_lstm(net: GarmentNet, task: str, train: VideoSet, val: VideoSet, cfg: 
     train_labels, val_labels = _labels(train, task), _labels(val, task)
     lengths = lambda d: {v: len(d.inputs[v]) for v in d.videos["video_id"]}
     train_windows, val_windows = window_index(lengths(train), cfg.window), window_index(lengths(val), cfg.window)
+    model = distributed(lstm)
+    progress = progress if is_main_process() else False
     epochs = bar(range(start, cfg.epochs + 1), progress, desc=f"LSTM {task}", unit="epoch", initial=start - 1, total=cfg.epochs)
     for epoch in epochs:
         row = {"epoch": epoch, "lr": optimiser.param_groups[0]["lr"]}
         for split, windows, labels, cache, opt in (("train", train_windows, train_labels, train_cache, optimiser),
                                                    ("val", val_windows, val_labels, val_cache, None)):
+            module = model if opt is not None else lstm  # validation: every process sees every window
             if cfg.scheme == "cached":
-                sums, correct = _run_epoch_cached(lstm, net, task, cache, labels, windows, cfg, epoch, opt, progress, f"{split} {epoch}")
+                sums, correct = _run_epoch_cached(module, net, task, cache, labels, windows, cfg, epoch, opt, progress, f"{split} {epoch}")
             else:
-                sums, correct = _run_epoch_per_window(lstm, net, task, train if split == "train" else val, labels, windows, cfg, epoch, opt, progress, f"{split} {epoch}")
+                sums, correct = _run_epoch_per_window(module, net, task, train if split == "train" else val, labels, windows, cfg, epoch, opt, progress, f"{split} {epoch}")
+            if opt is not None:
+                *sums, correct = all_reduce_sum([*sums, correct])
+                sums = np.array(sums)
             n = max(len(windows), 1)
             row.update({f"{split}_loss": sums[0] / n, f"{split}_sum_mse": sums[1] / n, f"{split}_mse_per_element": sums[1] / n / elements,
                         f"{split}_ce": sums[2] / n, f"{split}_acc": correct / n})
@@ -251,3 +257,40 @@ def load_extractors(ablation_dir, tasks=None) -> dict[str, tuple[GarmentNet, dic
             loaded[name] = load_model(Path(ablation_dir) / name)
         out[task] = loaded[name]
     return out
+
+
+def train_stage(videos_csv, segment_dir, ablation_dir, checkpoint_dir, cfg: LSTMConfig, progress=True, device: str = "auto") -> dict:
+    """Step 4 for every task step 3 selected: one LSTM per task on its frozen extractor.
+
+    Returns task -> dict(lstm, history, net, state, data, cache). Feature maps are cached once per
+    extractor (a joint network serves both tasks). Checkpoints in ``checkpoint_dir`` make a rerun
+    resume (and let a torchrun launch hand its finished LSTMs to the notebook)."""
+    from pathlib import Path
+
+    from cpdyn.frames import load_videos
+    from cpdyn.training import pick_device
+
+    extractors = load_extractors(ablation_dir)
+    split_csv = Path(ablation_dir) / "split.csv"
+    caches, out = {}, {}
+    for task, (net, state) in extractors.items():
+        freeze(net.to(pick_device(device)))
+        data = load_videos(videos_csv, segment_dir, net.modality, split_csv=split_csv)
+        if id(net) not in caches:
+            caches[id(net)] = {s: cache_features(net, data.subset(s), cfg.precision, progress if is_main_process() else False) for s in ("train", "val", "test")}
+        cache = caches[id(net)]
+        import sys
+
+        from cpdyn import models, training
+
+        run_params = {"extractor": state["spec"], "extractor_history": state["history"][-1], "split": data.videos[["video_id", "split"]].values.tolist(),
+                      "code": training.code_fingerprint(sys.modules[__name__], models, training)}
+        lstm, history = train_lstm(net, task, data.subset("train"), data.subset("val"), cfg, Path(checkpoint_dir) / f"lstm_{task}.pt", run_params,
+                                   progress, train_cache=cache["train"], val_cache=cache["val"])
+        out[task] = {"lstm": lstm, "history": history, "net": net, "state": state, "data": data, "cache": cache}
+    return out
+
+
+# the notebook parameters a torchrun launch needs (cpdyn.train)
+LAUNCH_PARAMS = ("videos_csv", "segment_dir", "ablation_dir", "checkpoint_dir", "epochs", "batch_size", "lr", "step_size", "gamma", "window",
+                 "ce_weight", "scheme", "precision", "seed")

@@ -170,3 +170,28 @@ def early_decision_curve(curves: dict[str, pd.DataFrame], early: dict[str, tuple
         ax.grid(alpha=0.3)
     fig.tight_layout()
     return fig
+
+
+def shape_strips(videos: pd.DataFrame, segment_dir: str, n_frames: int = 8):
+    """One strip per shape (its first video): RGB the model sees above its masked depth, at frames
+    spread over the drop."""
+    firsts = videos.drop_duplicates("shape").set_index("shape")["video_id"]
+    shapes = [s for s in SHAPES if s in firsts.index]
+    fig, axes = plt.subplots(2 * len(shapes), n_frames, figsize=(1.0 * n_frames, 1.05 * 2 * len(shapes)), squeeze=False)
+    for r, shape in enumerate(shapes):
+        seg = load_segmented(f"{segment_dir}/{firsts[shape]}.npz")
+        picks = pick_frames(len(seg["depth"]), n_frames)
+        for c in range(n_frames):
+            for k, img in enumerate((seg["rgb"][picks[c]] if c < len(picks) else None, depth_to_colour(seg["depth"][picks[c]]) if c < len(picks) else None)):
+                ax = axes[2 * r + k, c]
+                ax.set_xticks([]), ax.set_yticks([])
+                for side in ax.spines.values():
+                    side.set_visible(False)
+                if img is not None:
+                    ax.imshow(img)
+                if c == 0:
+                    ax.set_ylabel(f"{shape}\n{'RGB' if k == 0 else 'depth'}", fontsize=8)
+                if r == 0 and k == 0 and c < len(picks):
+                    ax.set_title(f"frame {int(seg['frame'][picks[c]])}", fontsize=8)
+    fig.tight_layout(h_pad=0.2, w_pad=0.2)
+    return fig

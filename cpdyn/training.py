@@ -41,16 +41,65 @@ def device_of(module: torch.nn.Module) -> torch.device:
     return next(module.parameters()).device
 
 
-def epoch_batches(n: int, batch_size: int, seed: int, epoch: int, shuffle: bool = True) -> list[torch.Tensor]:
-    """Index batches for one epoch; the order depends only on (seed, epoch)."""
-    if shuffle:
-        order = torch.randperm(n, generator=torch.Generator().manual_seed(seed * 100_003 + epoch))
-    else:
-        order = torch.arange(n)
-    return list(order.split(batch_size))
+def dist_info() -> tuple[int, int]:
+    """(rank, world size): (0, 1) unless running under torchrun with a process group."""
+    if torch.distributed.is_available() and torch.distributed.is_initialized():
+        return torch.distributed.get_rank(), torch.distributed.get_world_size()
+    return 0, 1
+
+
+def is_main_process() -> bool:
+    return dist_info()[0] == 0
+
+
+def epoch_batches(n: int, batch_size: int, seed: int, epoch: int, shuffle: bool = True, shard: bool | None = None) -> list[torch.Tensor]:
+    """This process's index batches for one epoch; the order depends only on (seed, epoch).
+
+    A ``DistributedSampler`` shards the epoch's permutation: under torchrun with W processes each
+    takes every W-th index and batches of ``batch_size // W``, so the W local batches of step k
+    together are exactly the single-process run's global batch k. ``shard`` (default: when
+    shuffling, i.e. training) off gives every process every index, for evaluation.
+    """
+    rank, world = dist_info() if (shuffle if shard is None else shard) else (0, 1)
+    sampler = torch.utils.data.DistributedSampler(range(n), num_replicas=world, rank=rank, shuffle=shuffle, seed=seed, drop_last=False)
+    sampler.set_epoch(epoch)
+    local = torch.tensor(list(sampler), dtype=torch.long)
+    return list(local.split(max(1, batch_size // world)))
+
+
+def distributed(module: torch.nn.Module) -> torch.nn.Module:
+    """``module`` wrapped in DistributedDataParallel under torchrun (gradients averaged over
+    processes), else itself."""
+    if dist_info()[1] == 1:
+        return module
+    device = device_of(module)
+    return torch.nn.parallel.DistributedDataParallel(module, device_ids=[device.index] if device.type == "cuda" else None)
+
+
+def all_reduce_sum(values: list[float]) -> list[float]:
+    """Sum per-process tallies (losses, counts) over processes; unchanged in a single process."""
+    if dist_info()[1] == 1:
+        return list(values)
+    t = torch.tensor(values, dtype=torch.float64)
+    torch.distributed.all_reduce(t)
+    return t.tolist()
+
+
+def code_fingerprint(*modules) -> str:
+    """sha256 of the source of ``modules``: checkpoints written by other code are not resumed."""
+    import hashlib
+    import inspect
+
+    h = hashlib.sha256()
+    for m in modules:
+        h.update(inspect.getsource(m).encode())
+    return h.hexdigest()[:16]
 
 
 def save_checkpoint(path: str | os.PathLike, **state) -> None:
+    """Write ``state`` atomically; under torchrun only rank 0 writes."""
+    if not is_main_process():
+        return
     with atomic_path(path, ".pt") as tmp:
         torch.save(state, tmp)
 
