@@ -53,19 +53,22 @@ def train_fps(backbone: str, modality: str, size: int, head: str, batch: int, pr
     return batch / min(times[1:])
 
 
-def lstm_windows_per_s(params: dict, size_dir: str, n_videos: int) -> None:
+def lstm_windows_per_s(params: dict, segment_dir: str | Path, n_videos: int, batch_sizes: list[int]) -> None:
+    """Per-window recompute (the original) against cached feature maps, on the sample's training videos."""
     lp = params["lstm"]
-    data = load_videos(REPO / "build/import/videos.csv", REPO / size_dir, "depth", 1, params["ablation"]["val_frac"], params["ablation"]["seed"])
-    train, val = data.subset("train"), data.subset("val")
+    data = load_videos(REPO / "build/import/videos.csv", segment_dir, "depth", 1, params["ablation"]["val_frac"], params["ablation"]["seed"])
+    train = data.subset("train")
     net = dy.freeze(build_model("alexnet", "depth", TASKS, head=params["ablation"]["head"]))
     windows = dy.window_index({v: len(train.inputs[v]) for v in train.videos.video_id}, lp["window"])
     side = next(iter(train.inputs.values())).shape[-1]
-    print(f"\nLSTM training on {len(windows)} windows ({len(train.videos)} training videos, {side}x{side}, alexnet depth, {lp['precision']}):")
+    fmap = dy.feature_maps(net, next(iter(train.inputs.values()))[:1], "fp32").shape[1:]
+    print(f"\nLSTM training, {side}x{side} input (feature maps {'x'.join(map(str, fmap))}), {len(windows)} windows of {lp['window']} frames "
+          f"from {len(train.videos)} training videos, alexnet depth, head {params['ablation']['head']}:")
     empty = VideoSet(train.videos.iloc[:0], {})
     few_videos = train.videos.iloc[:n_videos].reset_index(drop=True)
     few = VideoSet(few_videos, {v: train.inputs[v] for v in few_videos.video_id})
     n_few = len(dy.window_index({v: len(few.inputs[v]) for v in few.videos.video_id}, lp["window"]))
-    for precision in dict.fromkeys(("fp32", lp["precision"])):
+    for precision in ("fp32", "bf16"):
         cfg = dy.LSTMConfig(epochs=1, batch_size=1, window=lp["window"], scheme="per_window", precision=precision, seed=0)
         t0 = time.perf_counter()
         dy.train_lstm(net, "shape", few, empty, cfg, progress=False)
@@ -73,14 +76,16 @@ def lstm_windows_per_s(params: dict, size_dir: str, n_videos: int) -> None:
         t0 = time.perf_counter()
         cache = dy.cache_features(net, train, precision, progress=False)
         cache_s = time.perf_counter() - t0
-        cfg = dy.LSTMConfig(epochs=1, batch_size=lp["batch_size"], window=lp["window"], precision=precision, seed=0)
-        t0 = time.perf_counter()
-        dy.train_lstm(net, "shape", train, empty, cfg, progress=False, train_cache=cache, val_cache={})
-        epoch_s = time.perf_counter() - t0
-        amortised = len(windows) * lp["epochs"] / (cache_s + lp["epochs"] * epoch_s)
-        print(f"  {precision}: per-window recompute {per_window:7.1f} windows/s ({n_few} windows timed) | cached {len(windows) / epoch_s:7.0f} windows/s "
-              f"per epoch, {amortised:7.0f} with the cache ({cache_s:.2f} s) amortised over {lp['epochs']} epochs | "
-              f"speed-up {amortised / per_window:5.0f}x amortised, {len(windows) / epoch_s / per_window:5.0f}x per epoch")
+        print(f"  {precision}: per-window recompute (4 backbone passes, batch 1, a step per window): {per_window:7.1f} windows/s ({n_few} windows timed); "
+              f"feature cache of {len(train.videos) * len(next(iter(train.inputs.values())))} frames: {cache_s:.2f} s")
+        for batch in batch_sizes:
+            cfg = dy.LSTMConfig(epochs=1, batch_size=batch, window=lp["window"], precision=precision, seed=0)
+            t0 = time.perf_counter()
+            dy.train_lstm(net, "shape", train, empty, cfg, progress=False, train_cache=cache, val_cache={})
+            epoch_s = time.perf_counter() - t0
+            amortised = len(windows) * lp["epochs"] / (cache_s + lp["epochs"] * epoch_s)
+            print(f"        cached, batch {batch:3d}: {len(windows) / epoch_s:7.0f} windows/s per epoch ({len(windows) / epoch_s / per_window:4.0f}x), "
+                  f"{amortised:7.0f} with the cache amortised over {lp['epochs']} epochs ({amortised / per_window:4.0f}x)")
 
 
 def pipeline(tmp: Path) -> None:
@@ -122,7 +127,17 @@ def main() -> None:
             fp32 = train_fps(backbone, modality, size, ab["head"], ab["batch_size"], "fp32")
             bf16 = train_fps(backbone, modality, size, ab["head"], ab["batch_size"], "bf16")
             print(f"  {backbone:9s} {modality:5s} fp32 {fp32:7.1f} frames/s   bf16 {bf16:7.1f} frames/s   bf16/fp32 {bf16 / fp32:4.2f}x")
-    lstm_windows_per_s(params, "build/segment", args.per_window_videos)
+    batches = sorted({params["lstm"]["batch_size"], 128})
+    lstm_windows_per_s(params, REPO / "build/segment", args.per_window_videos, batches)
+    if size != 256:  # the paper's input size: segment the sample at 256 x 256 into a temporary folder
+        import pandas as pd
+
+        from cpdyn.segmentation import SegmentParams, segment_manifest
+
+        with tempfile.TemporaryDirectory() as tmp:
+            seg = {k: v for k, v in params["segment"].items() if k in SegmentParams.__dataclass_fields__}
+            segment_manifest(pd.read_csv(REPO / "build/import/manifest.csv"), tmp, SegmentParams(**{**seg, "size": 256}), progress=False)
+            lstm_windows_per_s(params, tmp, 1, batches)
     if args.pipeline:
         with tempfile.TemporaryDirectory() as tmp:
             pipeline(Path(tmp))

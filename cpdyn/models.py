@@ -111,6 +111,26 @@ class GarmentNet(nn.Module):
         return self.features[0]
 
 
+def fold_linear_head(head: nn.Sequential) -> nn.Module:
+    """A head of Linear layers with nothing between them (the paper's) is one affine map:
+    ``W = W3 W2 W1``, ``b = W3 (W2 b1 + b2) + b3``. Returns that single Linear (computed in
+    float64), or the head unchanged when it has activations. For frozen inference only."""
+    layers = list(head)
+    if not layers or not all(isinstance(m, nn.Linear) for m in layers):
+        return head
+    with torch.no_grad():
+        w = torch.eye(layers[0].in_features, dtype=torch.float64)
+        b = torch.zeros(layers[0].in_features, dtype=torch.float64)
+        for lin in layers:
+            lw = lin.weight.double()
+            w, b = lw @ w, lw @ b + (lin.bias.double() if lin.bias is not None else 0.0)
+        folded = nn.Linear(w.shape[1], w.shape[0])
+        folded.weight.copy_(w.float())
+        folded.bias.copy_(b.float())
+    folded.requires_grad_(False)
+    return folded
+
+
 def imagenet_state_dict(backbone: str, progress: bool = True) -> dict:
     """torchvision's ImageNet weights of ``backbone`` through its weights API.
 

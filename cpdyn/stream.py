@@ -13,6 +13,7 @@ stage's for that sequence.
 from __future__ import annotations
 
 import collections
+import copy
 import json
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -22,9 +23,8 @@ import torch
 
 from cpdyn.errors import CpdynError
 from cpdyn.frames import DEPTH_FULL_SCALE_MM, TASK_CLASSES
-from cpdyn.models import FeatureLSTM, GarmentNet
+from cpdyn.models import FeatureLSTM, GarmentNet, fold_linear_head
 from cpdyn.segmentation import SegmentParams, crop_boxes, frame_mask, mask_crop_resize
-from cpdyn.training import autocast
 
 
 @dataclass
@@ -107,6 +107,13 @@ class StreamingPredictor:
             net.eval()
         for lstm in lstms.values():
             lstm.eval()
+        # inference copies: the trunk in channels_last (and with bf16 weights for bf16: AMX without
+        # casting fp32 weights at every frame), the paper's Linear-only heads folded into one Linear
+        self.trunks = {}
+        for net in self.nets:
+            trunk = copy.deepcopy(net.features).to(memory_format=torch.channels_last)
+            self.trunks[id(net)] = trunk.to(torch.bfloat16) if precision == "bf16" else trunk
+        self.heads = {t: fold_linear_head(net.heads[t]) for t, net in extractors.items()}
         self.reset()
 
     def reset(self) -> None:
@@ -143,12 +150,12 @@ class StreamingPredictor:
     def push(self, inputs: dict[str, torch.Tensor]) -> StreamUpdate:
         """Add one frame (``masked_input`` or ``raw_input`` output); one backbone pass per network."""
         self.frames += 1
+        dtype = torch.bfloat16 if self.precision == "bf16" else torch.float32
         for net in self.nets:
             x = inputs.get(net.modality)
             if x is None:
                 raise CpdynError(f"the {net.backbone} extractor needs a {net.modality} frame; pass it to masked_input/raw_input")
-            with autocast(self.precision):
-                fmap = net.features(x.contiguous(memory_format=torch.channels_last)).float()
+            fmap = self.trunks[id(net)](x.to(dtype).contiguous(memory_format=torch.channels_last)).float()
             self.rings[id(net)].append(fmap[0])
         update = StreamUpdate(self.frames)
         for task, net in self.extractors.items():
@@ -156,8 +163,8 @@ class StreamingPredictor:
             if len(ring) < self.window:
                 update.beliefs[task] = self.states[task].empty()
                 continue
-            with autocast(self.precision):
-                logits = net.classify(self.lstms[task](torch.stack(list(ring))[None]), task)
+            pred = self.lstms[task](torch.stack(list(ring))[None])
+            logits = self.heads[task](torch.flatten(net.pool(pred), 1))
             probs = torch.softmax(logits.float(), 1)[0].numpy().astype(np.float64)
             update.beliefs[task] = self.states[task].update(probs)
         return update

@@ -64,7 +64,7 @@ def epoch_batches(n: int, batch_size: int, seed: int, epoch: int, shuffle: bool 
     sampler = torch.utils.data.DistributedSampler(range(n), num_replicas=world, rank=rank, shuffle=shuffle, seed=seed, drop_last=False)
     sampler.set_epoch(epoch)
     local = torch.tensor(list(sampler), dtype=torch.long)
-    return list(local.split(max(1, batch_size // world)))
+    return list(local.split(max(1, batch_size // world))) if len(local) else []
 
 
 def distributed(module: torch.nn.Module) -> torch.nn.Module:

@@ -165,3 +165,16 @@ def test_imagenet_weights_come_from_torch_home_and_say_where_to_put_them(tmp_pat
     torch.save(state, target)
     net = build_model("resnet18", "rgb", TASKS, weights="imagenet", head="64")
     assert torch.equal(net.first_conv().weight, state["conv1.weight"])
+
+
+def test_the_papers_linear_head_folds_into_one_linear():
+    from cpdyn.models import fold_linear_head
+
+    torch.manual_seed(0)
+    head = make_head(64, 5, "32,16")
+    folded = fold_linear_head(head)
+    assert isinstance(folded, nn.Linear) and (folded.in_features, folded.out_features) == (64, 5)
+    x = torch.randn(7, 64)
+    assert torch.allclose(folded(x), head(x), atol=1e-5)
+    relu = make_head(64, 5, "relu-dropout")
+    assert fold_linear_head(relu) is relu  # activations: not foldable

@@ -23,7 +23,8 @@ def test_streaming_equals_the_continuous_stage_on_whole_sequences(trained):
     data, net, lstms = trained
     predictor = StreamingPredictor({"shape": net, "weight": net}, lstms, window=3, margin=0.05, patience=2, precision="fp32")
     calls = []
-    net.features.register_forward_hook(lambda m, i, o: calls.append(i[0].shape[0]))
+    assert len(predictor.trunks) == 1  # one network serves both tasks
+    next(iter(predictor.trunks.values())).register_forward_hook(lambda m, i, o: calls.append(i[0].shape[0]))
     for video in data.videos.video_id[:4]:
         frames = data.inputs[video]
         predictor.reset()

@@ -1,0 +1,118 @@
+"""Streaming predictor: per-frame latency at the paper's 256x256, and bf16 against fp32 agreement.
+
+    python benchmarks/bench_stream.py [--frames 300]
+
+Latency: AlexNet (depth, the paper's classifier 9216-9216-512, one network with a shape and a
+weight head) and two LSTMs (225 features) at 256x256, random weights (latency does not depend
+on them), on already-masked depth frames, this machine's cores. Three schemes side by side:
+the streaming predictor in bf16 and in fp32 (one backbone pass per new frame, feature maps kept),
+and the naive scheme (the window's 3 frames through the backbone at every frame, fp32).
+
+Agreement: the trained models of the last ``dvc repro`` (build/ablation, build/lstm), every
+window of the sample's unseen test sequences, bf16 argmax against fp32 argmax, per task.
+"""
+from __future__ import annotations
+
+import argparse
+import collections
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from cpdyn import dynamics as dy  # noqa: E402
+from cpdyn.frames import load_videos  # noqa: E402
+from cpdyn.models import FeatureLSTM, build_model  # noqa: E402
+from cpdyn.stream import StreamingPredictor  # noqa: E402
+from cpdyn.training import autocast  # noqa: E402
+
+TASKS = {"shape": 5, "weight": 3}
+
+
+class NaivePredictor:
+    """3 backbone passes per window (the window's frames recomputed at every frame)."""
+
+    def __init__(self, net, lstms, window=3, precision="fp32"):
+        self.net, self.lstms, self.window, self.precision = net, lstms, window, precision
+        self.frames = collections.deque(maxlen=window)
+
+    @torch.no_grad()
+    def push(self, x):
+        self.frames.append(x)
+        if len(self.frames) < self.window:
+            return None
+        with autocast(self.precision):
+            maps = self.net.features(torch.cat(list(self.frames)).contiguous(memory_format=torch.channels_last)).float()
+            return {t: torch.softmax(self.net.classify(lstm(maps[None]), t).float(), 1) for t, lstm in self.lstms.items()}
+
+
+def latency(push, frames: list[torch.Tensor]) -> tuple[float, float, float]:
+    for x in frames[:10]:  # warm-up
+        push(x)
+    times = []
+    for x in frames:
+        t0 = time.perf_counter()
+        push(x)
+        times.append(time.perf_counter() - t0)
+    ms = 1000 * np.array(times[3:])
+    return float(np.median(ms)), float(np.percentile(ms, 99)), float(1000 / ms.mean())
+
+
+def agreement() -> None:
+    """Streaming predictor in bf16 against fp32, trained models, every window of every test sequence."""
+    from cpdyn.stream import load_predictor
+
+    predictors = {p: load_predictor(REPO / "build", REPO / "params.yaml", precision=p) for p in ("fp32", "bf16")}
+    nets = next(iter(predictors.values())).extractors
+    net = next(iter(nets.values()))
+    test = load_videos(REPO / "build/import/videos.csv", REPO / "build/segment", net.modality, split_csv=REPO / "build/ablation/split.csv").subset("test")
+    same = {t: 0 for t in nets}
+    decisions = {t: 0 for t in nets}
+    n = 0
+    for v in test.videos.video_id:
+        last = {}
+        for precision, sp in predictors.items():
+            sp.reset()
+            ups = [sp.push({net.modality: test.inputs[v][i:i + 1]}) for i in range(len(test.inputs[v]))]
+            last[precision] = [u for u in ups if u.beliefs[next(iter(nets))].window_probs is not None]
+        n += len(last["fp32"])
+        for t in nets:
+            same[t] += sum(int(np.argmax(a.beliefs[t].window_probs) == np.argmax(b.beliefs[t].window_probs)) for a, b in zip(last["fp32"], last["bf16"], strict=True))
+            decisions[t] += int(last["fp32"][-1].beliefs[t].decision == last["bf16"][-1].beliefs[t].decision)
+    print(f"\nStreaming bf16 against fp32, trained models of the last dvc repro, {len(test.videos)} unseen test sequences ({n} windows):")
+    for t in nets:
+        print(f"  {t:6s}: window argmax agrees on {same[t]}/{n} = {100 * same[t] / n:.1f}%; final decision on {decisions[t]}/{len(test.videos)} sequences")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--frames", type=int, default=300)
+    ap.add_argument("--size", type=int, default=256)
+    args = ap.parse_args()
+    torch.manual_seed(0)
+    net = build_model("alexnet", "depth", TASKS, head="paper").eval()
+    side = net.features(torch.zeros(1, 1, args.size, args.size)).shape[-1]
+    lstms = {t: FeatureLSTM(side * side).eval() for t in TASKS}
+    frames = [torch.rand(1, 1, args.size, args.size) for _ in range(args.frames)]
+    print(f"Streaming latency per frame, {args.size}x{args.size} depth, AlexNet + paper classifier, shape and weight, {torch.get_num_threads()} threads, "
+          f"{args.frames} frames (camera: 30 frames/s = 33.3 ms):")
+    for name, precision in (("streaming bf16", "bf16"), ("streaming fp32", "fp32")):
+        sp = StreamingPredictor({"shape": net, "weight": net}, lstms, precision=precision)
+        med, p99, fps = latency(lambda x: sp.push({"depth": x}), frames)
+        print(f"  {name:26s} median {med:6.2f} ms   p99 {p99:6.2f} ms   {fps:6.1f} frames/s")
+    naive = NaivePredictor(net, lstms)
+    med, p99, fps = latency(naive.push, frames)
+    print(f"  {'naive (3 passes/window) fp32':26s} median {med:6.2f} ms   p99 {p99:6.2f} ms   {fps:6.1f} frames/s")
+    if (REPO / "build/lstm").is_dir():
+        agreement()
+    else:
+        print("\n(no build/lstm: run dvc repro for the bf16/fp32 agreement on trained models)")
+
+
+if __name__ == "__main__":
+    main()
