@@ -13,6 +13,7 @@ setup:
 	$(BIN)/python -m pip install -q -r requirements.txt
 	$(BIN)/python -m pip install -q --no-deps -e .
 	$(BIN)/dvc pull --quiet data.dvc
+	$(BIN)/python -m cpdyn.plots_html .dvc/plots/offline.html
 	@echo "cpdyn is set up: run 'source $(BIN)/activate' then 'dvc repro', or 'make repro'"
 
 ## browser: Debian's headless Chromium, for the test that opens every report page (needs root or sudo)

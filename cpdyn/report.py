@@ -96,6 +96,7 @@ function next() {
         images: images.length,
         unloaded_images: images.filter(im => !(im.complete && im.naturalWidth > 0)).length,
         links: [...doc.querySelectorAll("a[href]")].map(a => a.getAttribute("href")),
+        charts: doc.querySelectorAll("canvas, svg.marks").length,
         error_text: (doc.body.innerText.match(/.{0,80}(Traceback|Error|Exception|Warning).{0,80}/) || [null])[0],
         title: doc.title,
       };
@@ -124,9 +125,10 @@ def _chromium(binary: str, profile: Path, *args: str, timeout: int = 120) -> sub
 
 
 def check_pages_in_browser(pages: list[str | Path], screenshot_dir: str | Path | None = None, binary: str | None = None) -> dict[str, dict]:
-    """Open every page in headless Chromium from disk; per page: how many images, how many did not
-    load (naturalWidth 0), the relative links that point at no file, and any visible error text.
-    With ``screenshot_dir``, also a full-width screenshot of each page."""
+    """Open every page in headless Chromium from disk; per page (keyed by its path): how many images,
+    how many did not load (naturalWidth 0), how many Vega charts drew, the relative links that
+    point at no file, and any visible error text. With ``screenshot_dir``, also a screenshot of
+    each page (named after its folder and file)."""
     import tempfile
     from urllib.parse import unquote, urlparse
 
@@ -154,9 +156,9 @@ def check_pages_in_browser(pages: list[str | Path], screenshot_dir: str | Path |
                 if parsed.path and not target.exists():
                     broken.append(href)
             r["broken_links"] = broken
-            results[page.name] = r
+            results[str(page)] = r
             if screenshot_dir is not None:
                 Path(screenshot_dir).mkdir(parents=True, exist_ok=True)
                 _chromium(binary, Path(tmp) / "profile", "--hide-scrollbars", "--window-size=1280,6000",
-                          f"--screenshot={Path(screenshot_dir).resolve() / (page.stem + '.png')}", page.as_uri())
+                          f"--screenshot={Path(screenshot_dir).resolve() / (page.parent.name + '_' + page.stem + '.png')}", page.as_uri())
         return results

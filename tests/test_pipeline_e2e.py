@@ -53,6 +53,11 @@ def tiny_run(tmp_path_factory):
 
     first = _run(["dvc", "repro"], work)
     assert first.returncode == 0, first.stdout[-3000:] + first.stderr[-3000:]
+    # dvc plots with the offline template, as make setup configures it
+    assert _run([sys.executable, "-m", "cpdyn.plots_html", ".dvc/plots/offline.html"], work).returncode == 0
+    assert _run(["dvc", "config", "plots.html_template", "plots/offline.html"], work).returncode == 0
+    shown = _run(["dvc", "plots", "show", "-o", "dvc_plots"], work)
+    assert shown.returncode == 0, shown.stderr[-2000:]
     return work
 
 
@@ -141,12 +146,18 @@ def test_report_pages_in_a_browser(tiny_run, tmp_path):
     pages = sorted((tiny_run / "reports").glob("*.html"))
     assert [p.name for p in pages] == ["01_import.html", "02_segment.html", "03_ablation.html", "04_lstm.html", "05_continuous.html", "index.html"]
     shots = tmp_path / "shots"
-    results = check_pages_in_browser(pages, shots)
-    for name, r in results.items():
+    plots_page = tiny_run / "dvc_plots" / "index.html"
+    assert not re.search(r'<script[^>]+src="(https?:)?//', plots_page.read_text())  # Vega inline, no CDN
+    results = check_pages_in_browser([*pages, plots_page], shots)
+    dvc_plots = results.pop(str(plots_page.resolve()))
+    assert dvc_plots["charts"] >= 4 and dvc_plots["error_text"] is None, dvc_plots  # confusion and curve plots drew offline
+    assert len(results) == len(pages)
+    for path, r in results.items():
+        name = Path(path).name
         assert "exception" not in r, (name, r)
         assert r["unloaded_images"] == 0, (name, r)
         assert r["images"] > 0 or name == "01_import.html", (name, r)  # every page but the import tables has figures
         assert r["broken_links"] == [], (name, r["broken_links"])
         assert r["error_text"] is None, (name, r["error_text"])
         assert len([h for h in r["links"] if h.endswith(".html")]) >= 6, name  # the bar links every report
-        assert (shots / f"{Path(name).stem}.png").stat().st_size > 10_000, name
+        assert (shots / f"reports_{Path(name).stem}.png").stat().st_size > 10_000, name
