@@ -14,6 +14,7 @@
 from __future__ import annotations
 
 import argparse
+import copy
 import shutil
 import subprocess
 import sys
@@ -58,7 +59,8 @@ def lstm_windows_per_s(params: dict, segment_dir: str | Path, n_videos: int, bat
     lp = params["lstm"]
     data = load_videos(REPO / "build/import/videos.csv", segment_dir, "depth", 1, params["ablation"]["val_frac"], params["ablation"]["seed"])
     train = data.subset("train")
-    net = dy.freeze(build_model("alexnet", "depth", TASKS, head=params["ablation"]["head"]))
+    original = dy.freeze(build_model("alexnet", "depth", TASKS, head=params["ablation"]["head"]), fold_head=False)  # as the original code
+    net = dy.freeze(copy.deepcopy(original))  # cpdyn's: the frozen Linear-only head folded
     windows = dy.window_index({v: len(train.inputs[v]) for v in train.videos.video_id}, lp["window"])
     side = next(iter(train.inputs.values())).shape[-1]
     fmap = dy.feature_maps(net, next(iter(train.inputs.values()))[:1], "fp32").shape[1:]
@@ -71,7 +73,7 @@ def lstm_windows_per_s(params: dict, segment_dir: str | Path, n_videos: int, bat
     for precision in ("fp32", "bf16"):
         cfg = dy.LSTMConfig(epochs=1, batch_size=1, window=lp["window"], scheme="per_window", precision=precision, seed=0)
         t0 = time.perf_counter()
-        dy.train_lstm(net, "shape", few, empty, cfg, progress=False)
+        dy.train_lstm(original, "shape", few, empty, cfg, progress=False)
         per_window = n_few / (time.perf_counter() - t0)
         t0 = time.perf_counter()
         cache = dy.cache_features(net, train, precision, progress=False)

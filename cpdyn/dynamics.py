@@ -21,7 +21,7 @@ import pandas as pd
 import torch
 
 from cpdyn.frames import TASK_CLASSES, VideoSet
-from cpdyn.models import FeatureLSTM, GarmentNet, window_loss
+from cpdyn.models import FeatureLSTM, GarmentNet, fold_linear_head, window_loss
 from cpdyn.progress import bar
 from cpdyn.training import all_reduce_sum, autocast, device_of, distributed, epoch_batches, is_main_process, resume, save_checkpoint
 
@@ -44,10 +44,15 @@ class LSTMConfig:
     seed: int = 42
 
 
-def freeze(net: GarmentNet) -> GarmentNet:
+def freeze(net: GarmentNet, fold_head: bool = True) -> GarmentNet:
+    """Freeze the step-3 network for steps 4-5. With ``fold_head``, Linear-only heads (the
+    paper's) become the single Linear they compute (``fold_linear_head``): the same function, a
+    fraction of the work per window."""
     net.eval()
     for p in net.parameters():
         p.requires_grad_(False)
+    if fold_head:
+        net.heads = torch.nn.ModuleDict({t: fold_linear_head(h) for t, h in net.heads.items()})
     return net
 
 
@@ -143,7 +148,7 @@ def train_lstm(net: GarmentNet, task: str, train: VideoSet, val: VideoSet, cfg: 
     """
     if cfg.scheme not in SCHEMES:
         raise ValueError(f"LSTM scheme {cfg.scheme!r}: use cached or per_window (params.yaml lstm.scheme)")
-    freeze(net)
+    freeze(net, fold_head=cfg.scheme == "cached")  # per_window is the original code, unfolded head included
     if cfg.scheme == "cached":
         train_cache = train_cache if train_cache is not None else cache_features(net, train, cfg.precision, progress)
         val_cache = val_cache if val_cache is not None else cache_features(net, val, cfg.precision, progress)

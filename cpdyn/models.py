@@ -115,6 +115,8 @@ def fold_linear_head(head: nn.Sequential) -> nn.Module:
     """A head of Linear layers with nothing between them (the paper's) is one affine map:
     ``W = W3 W2 W1``, ``b = W3 (W2 b1 + b2) + b3``. Returns that single Linear (computed in
     float64), or the head unchanged when it has activations. For frozen inference only."""
+    if isinstance(head, nn.Linear):  # already one Linear
+        return head
     layers = list(head)
     if not layers or not all(isinstance(m, nn.Linear) for m in layers):
         return head
