@@ -30,7 +30,12 @@ def load_tables(build_dir: str | Path = "build") -> dict[str, pd.DataFrame]:
     manifest = build_dir / "import" / "manifest.csv"
     if not manifest.is_file():
         raise CpdynError(f"{manifest} is missing: run the pipeline first (dvc repro), or point build_dir at a pipeline's build folder")
-    tables = {"manifest": pd.read_csv(manifest), "videos": pd.read_csv(build_dir / "import" / "videos.csv")}
+    frames = pd.read_csv(manifest)
+    root = build_dir.resolve().parent  # the manifest's paths are relative to the pipeline's folder
+    for col in ("rgb_path", "depth_path", "mask_path"):
+        if col in frames:
+            frames[col] = [p if not isinstance(p, str) or Path(p).is_absolute() else str(root / p) for p in frames[col]]
+    tables = {"manifest": frames, "videos": pd.read_csv(build_dir / "import" / "videos.csv")}
     for name, path in (("split", "ablation/split.csv"), ("windows", "continuous/windows.csv"), ("sequences", "continuous/sequences.csv")):
         if (build_dir / path).is_file():
             tables[name] = pd.read_csv(build_dir / path)
@@ -178,8 +183,9 @@ class Explorer:
         return self.drop.value
 
     def _garment_changed(self) -> None:
-        self.drop.options = drops_of(self.tables["videos"], self.garment.value)
-        self._video_changed()
+        options = drops_of(self.tables["videos"], self.garment.value)
+        self.drop.options = options
+        self.drop.value = options[0][1] if options else None  # renders through the drop's observer
 
     def _video_changed(self) -> None:
         if self.video_id is None:
@@ -216,6 +222,8 @@ class Explorer:
             return
         classes = list(TASK_CLASSES[self.task.value])
         self.actual.options, self.predicted.options = classes, classes
+        self.actual.value = self.actual.value if self.actual.value in classes else classes[0]
+        self.predicted.value = self.predicted.value if self.predicted.value in classes else classes[0]
         self._cell_changed()
 
     def _cell_changed(self) -> None:

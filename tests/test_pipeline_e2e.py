@@ -161,3 +161,39 @@ def test_report_pages_in_a_browser(tiny_run, tmp_path):
         assert r["error_text"] is None, (name, r["error_text"])
         assert len([h for h in r["links"] if h.endswith(".html")]) >= 6, name  # the bar links every report
         assert (shots / f"reports_{Path(name).stem}.png").stat().st_size > 10_000, name
+
+
+def test_explore_functions_on_the_tiny_run(tiny_run):
+    """The explorer's plain functions and its widget wiring, called directly."""
+    import numpy as np
+
+    from cpdyn import explore
+    from cpdyn.continuous import moving_average
+
+    tables = explore.load_tables(tiny_run / "build")
+    assert {"manifest", "videos", "split", "windows", "sequences"} <= set(tables)
+    assert [v for _, v in explore.drops_of(tables["videos"], "pant_2")] == ["pant_2_move1", "pant_2_move2"]
+    labels = dict((g, label) for label, g in explore.garment_options(tables["videos"], tables["split"]))
+    assert "unseen" in labels["pant_1"] and "unseen" not in labels["pant_2"]
+    panels = explore.frame_panels(tables["manifest"], tiny_run / "build/segment", "pant_1_move1", 3)
+    assert list(panels) == ["RGB", "depth", "mask", "masked depth (model input)"]
+    assert all(p.dtype == np.uint8 and p.ndim == 3 and p.shape[2] == 3 for p in panels.values())
+    traces = explore.window_traces(tables["windows"], "pant_1_move1", "shape")
+    probs = traces[[f"p_{c}" for c in ("pant", "shirt", "sweater", "towel", "tshirt")]].to_numpy()
+    assert np.allclose(traces[[f"ma_{c}" for c in ("pant", "shirt", "sweater", "towel", "tshirt")]].to_numpy(), moving_average(probs))
+    assert traces["last_frame"].tolist() == list(range(3, 17))
+    seq = tables["sequences"]
+    row = seq[(seq.task == "weight") & (seq.video_id == "towel_1_move1")].iloc[0]
+    assert explore.sequences_in_cell(seq, "weight", row.actual, row.predicted) == ["towel_1_move1"]
+    assert explore.confusion_table(seq, "shape").to_numpy().sum() == 2
+
+    ui = explore.Explorer(tiny_run / "build")
+    ui.garment.value = "towel_2"
+    assert [v for _, v in ui.drop.options] == ["towel_2_move1", "towel_2_move2"] and ui.frame.max == 16
+    ui.frame.value = 5
+    assert ui.images.value[:4] == b"\x89PNG" and "not a test sequence" in ui.info.value
+    ui.task.value, ui.actual.value, ui.predicted.value = "weight", row.actual, row.predicted
+    assert list(ui.cell.options) == ["towel_1_move1"]
+    ui.show_sequence("towel_1_move1")
+    assert ui.video_id == "towel_1_move1" and ui.frame.value == 1 and ui.traces.value[:4] == b"\x89PNG"
+    assert "continuous decision" in ui.info.value
