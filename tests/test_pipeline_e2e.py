@@ -197,3 +197,16 @@ def test_explore_functions_on_the_tiny_run(tiny_run):
     ui.show_sequence("towel_1_move1")
     assert ui.video_id == "towel_1_move1" and ui.frame.value == 1 and ui.traces.value[:4] == b"\x89PNG"
     assert "continuous decision" in ui.info.value
+
+
+def test_the_ablation_notebook_trains_under_torchrun(tiny_run, tmp_path):
+    """nproc 2: the notebook launches torchrun (2 CPU processes, Gloo), then picks the finished run up."""
+    out = tmp_path / "abl"
+    run = _run(["papermill", "-k", "python3", "notebooks/03_ablation.ipynb", str(tmp_path / "03.ipynb"), "-p", "backbones", "alexnet",
+                "-p", "modalities", "depth", "-p", "head", "16", "-p", "epochs", "1", "-p", "batch_size", "16", "-p", "out_dir", str(out),
+                "-p", "checkpoint_dir", str(tmp_path / "ck"), "-p", "metrics_path", str(tmp_path / "m.json"), "-p", "plots_dir", str(tmp_path / "plots"),
+                "-p", "progress", "False", "-p", "nproc", "2"], tiny_run)
+    assert run.returncode == 0, run.stderr[-3000:]
+    assert (tmp_path / "ck" / "torchrun.json").is_file() and (tmp_path / "ck" / "alexnet-depth-shape+weight-fold1.done.pt").is_file()
+    metrics = json.loads((tmp_path / "m.json").read_text())
+    assert set(metrics["grid"]["alexnet-depth"]) == {"shape", "weight"} and (out / "selected.json").is_file()
