@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import os
 import shutil
 import subprocess
 import sys
@@ -103,7 +104,8 @@ def pipeline(tmp: Path) -> None:
     print("\nFull pipeline (dvc repro --force, default profile), per stage:")
     for stage in stages:
         t0 = time.perf_counter()
-        run = subprocess.run(["dvc", "repro", "--force", "--single-item", stage], cwd=work, capture_output=True, text=True)
+        env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"}  # papermill, jupyter
+        run = subprocess.run([sys.executable, "-m", "dvc", "repro", "--force", "--single-item", stage], cwd=work, capture_output=True, text=True, env=env)
         dt = time.perf_counter() - t0
         total += dt
         if run.returncode != 0:
@@ -116,10 +118,15 @@ def pipeline(tmp: Path) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--pipeline", action="store_true", help="also time a full dvc repro --force in a temporary copy")
+    ap.add_argument("--pipeline-only", action="store_true", help="only the pipeline timing")
     ap.add_argument("--per-window-videos", type=int, default=2, help="training videos timed for the (slow) per-window scheme")
     args = ap.parse_args()
     torch.set_num_threads(max(1, torch.get_num_threads()))
     params = yaml.safe_load((REPO / "params.yaml").read_text())
+    if args.pipeline_only:
+        with tempfile.TemporaryDirectory() as tmp:
+            pipeline(Path(tmp))
+        return
     ab = params["ablation"]
     size = params["segment"]["size"]
     print(f"Backbone training throughput ({size}x{size}, head {ab['head']}, batch {ab['batch_size']}, shape+weight heads, Adam), "
