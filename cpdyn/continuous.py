@@ -64,24 +64,42 @@ class ConfusionCounts:
         return float(np.trace(self.counts) / total) if total else float("nan")
 
 
+class EarlyStopRule:
+    """The early-stop rule, one window at a time: it fires at the first window where the same
+    class has led the moving average by at least ``margin`` (over the runner-up) for ``patience``
+    consecutive windows. Shared by ``early_stop`` (a whole sequence) and the streaming predictor."""
+
+    def __init__(self, margin: float, patience: int):
+        self.margin, self.patience = margin, patience
+        self.windows, self.run, self.leader = 0, 0, -1
+        self.fired_at: int | None = None  # 1-based window count when it fired
+
+    def update(self, ma: np.ndarray) -> bool:
+        """Feed MA_i (one row of ``moving_average``); True once the rule has fired."""
+        self.windows += 1
+        if self.fired_at is None:
+            top2 = np.sort(ma)[-2:]
+            if top2[1] - top2[0] >= self.margin:
+                lead = int(np.argmax(ma))
+                self.run = self.run + 1 if lead == self.leader else 1
+                self.leader = lead
+            else:
+                self.run, self.leader = 0, -1
+            if self.run >= self.patience:
+                self.fired_at = self.windows
+        return self.fired_at is not None
+
+
 def early_stop(probs: np.ndarray, margin: float, patience: int) -> int:
-    """Windows needed by the early-stop rule: stop at the first window where the same class has led
-    the moving average by at least ``margin`` (over the runner-up) for ``patience`` consecutive
-    windows. Returns the 1-based window count; all windows if the rule never fires."""
+    """Windows needed by the early-stop rule (``EarlyStopRule``) over a whole sequence: the 1-based
+    window count where it fires; all windows if it never does."""
     ma = moving_average(probs)
     if ma.shape[1] < 2:
         return 1
-    top2 = np.sort(ma, axis=1)[:, -2:]
-    leader = ma.argmax(1)
-    run, previous = 0, -1
-    for i in range(len(ma)):
-        if top2[i, 1] - top2[i, 0] >= margin:
-            run = run + 1 if leader[i] == previous else 1
-            previous = leader[i]
-        else:
-            run, previous = 0, -1
-        if run >= patience:
-            return i + 1
+    rule = EarlyStopRule(margin, patience)
+    for row in ma:
+        if rule.update(row):
+            return rule.fired_at
     return len(ma)
 
 

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from cpdyn.continuous import EarlyStopRule
 from cpdyn.errors import CpdynError
 from cpdyn.frames import DEPTH_FULL_SCALE_MM, TASK_CLASSES
 from cpdyn.models import FeatureLSTM, GarmentNet, fold_linear_head
@@ -57,33 +58,24 @@ class StreamUpdate:
 
 class _TaskState:
     def __init__(self, classes, margin: float, patience: int):
-        self.classes, self.margin, self.patience = tuple(classes), margin, patience
+        self.classes = tuple(classes)
         self.n = 0
         self.prob_sum = np.zeros(len(classes))
         self.ma_sum = np.zeros(len(classes))
-        self.run, self.leader = 0, -1
-        self.stopped_at: int | None = None
+        self.rule = EarlyStopRule(margin, patience)
         self.early_decision: str | None = None
 
     def update(self, probs: np.ndarray) -> TaskBelief:
-        """Incremental form of ``moving_average``/``sequence_decision``/``early_stop``."""
+        """Incremental form of ``moving_average``/``sequence_decision``; the early stop is step 5's rule."""
         self.n += 1
         self.prob_sum += probs
         ma = self.prob_sum / self.n
         self.ma_sum += ma
         scores = self.ma_sum / self.n
         decision = self.classes[int(np.argmax(scores))]
-        if self.stopped_at is None:
-            top2 = np.sort(ma)[-2:] if len(ma) > 1 else np.array([0.0, 1.0])
-            lead = int(np.argmax(ma))
-            if top2[1] - top2[0] >= self.margin:
-                self.run = self.run + 1 if lead == self.leader else 1
-                self.leader = lead
-            else:
-                self.run, self.leader = 0, -1
-            if self.run >= self.patience:
-                self.stopped_at, self.early_decision = self.n, decision
-        return TaskBelief(self.classes, probs, ma, scores, decision, self.stopped_at is not None, self.early_decision, self.n)
+        if self.rule.update(ma) and self.early_decision is None:
+            self.early_decision = decision
+        return TaskBelief(self.classes, probs, ma, scores, decision, self.early_decision is not None, self.early_decision, self.n)
 
     def empty(self) -> TaskBelief:
         return TaskBelief(self.classes, None, None, None, None, False, None, 0)
