@@ -11,25 +11,20 @@ the user; see the README).
 from __future__ import annotations
 
 import argparse
-import os
-import shutil
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-import yaml
-
 REPO = Path(__file__).resolve().parents[1]
-VIDEOS = ["pant_1/move1", "pant_2/move1", "pant_2/move2", "towel_1/move1", "towel_2/move1", "towel_2/move2"]
-TINY = {"segment": {"size": 64}, "ablation": {"backbones": "alexnet", "modalities": "depth", "head": "16", "epochs": 2, "batch_size": 16},
-        "lstm": {"epochs": 2, "batch_size": 8}, "continuous": {"n_boot": 100}}
+sys.path.insert(0, str(REPO))
+
+from tests.tiny_project import make_tiny_project  # noqa: E402
+from tests.tiny_project import run as _run  # noqa: E402
 
 
 def run(cmd, cwd, check=True):
-    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"}
-    r = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True)
+    r = _run(cmd, cwd)
     if check and r.returncode != 0:
         raise SystemExit(f"{' '.join(cmd)} failed:\n{r.stdout[-2000:]}\n{r.stderr[-2000:]}")
     return r
@@ -40,24 +35,7 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=2)
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        work = Path(tmp) / "repo"
-        work.mkdir()
-        for item in ("dvc.yaml", "notebooks", "cpdyn"):
-            src = REPO / item
-            shutil.copytree(src, work / item, ignore=shutil.ignore_patterns("__pycache__")) if src.is_dir() else shutil.copy(src, work / item)
-        cap = work / "captures"
-        cap.mkdir()
-        for name in ("session.json", "catalogue.csv"):
-            shutil.copy(REPO / "data/captures" / name, cap / name)
-        for v in VIDEOS:
-            shutil.copytree(REPO / "data/captures" / v, cap / v)
-        params = yaml.safe_load((REPO / "params.yaml").read_text())
-        params["import"]["source"] = "captures"
-        for section, values in TINY.items():
-            params[section].update(values)
-        (work / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
-        for cmd in (["git", "init", "-q"], ["dvc", "init", "-q"], ["dvc", "config", "core.analytics", "false"]):
-            run(cmd, work)
+        work = make_tiny_project(Path(tmp) / "repo", {"segment": {"size": 64}})
         t0 = time.perf_counter()
         run(["dvc", "repro"], work)
         base = time.perf_counter() - t0

@@ -2,55 +2,22 @@
 import json
 import os
 import re
-import shutil
-import subprocess
 import sys
 from pathlib import Path
 
 import pandas as pd
 import pytest
-import yaml
 
-from tests.conftest import REPO
-
-SAMPLE = REPO / "data" / "captures"
-# two shapes; garment 1 of each is the unseen test garment, garment 2 gives a training and a validation video
-VIDEOS = ["pant_1/move1", "pant_2/move1", "pant_2/move2", "towel_1/move1", "towel_2/move1", "towel_2/move2"]
-TINY = {"segment": {"size": 32},
-        "ablation": {"backbones": "alexnet", "modalities": "depth", "head": "16", "epochs": 2, "batch_size": 16},
-        "lstm": {"epochs": 2, "batch_size": 8},
-        "continuous": {"n_boot": 100, "precision": "fp32"}}
-
-
-def _run(cmd, cwd):
-    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"}
-    return subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=900)
+from tests.tiny_project import make_tiny_project
+from tests.tiny_project import run as _run
 
 
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
-    """The whole pipeline, run once on the tiny profile; yields (repo dir, first repro's result)."""
-    assert SAMPLE.exists(), f"{SAMPLE} is missing: run 'make setup' (it runs 'dvc pull')"
+    """The whole pipeline, run once on the tiny profile; yields the repo dir."""
     tmp_path = tmp_path_factory.mktemp("e2e")
-    work = tmp_path / "repo"
-    work.mkdir()
-    for item in ("dvc.yaml", "notebooks", "cpdyn"):
-        src = REPO / item
-        (shutil.copytree(src, work / item, ignore=shutil.ignore_patterns("__pycache__", ".ipynb_checkpoints")) if src.is_dir() else shutil.copy(src, work / item))
-    captures = work / "captures"
-    captures.mkdir()
-    for name in ("session.json", "catalogue.csv"):
-        shutil.copy(SAMPLE / name, captures / name)
-    for video in VIDEOS:
-        shutil.copytree(SAMPLE / video, captures / video)
-    params = yaml.safe_load((REPO / "params.yaml").read_text())
-    params["import"]["source"] = "captures"
-    for section, values in TINY.items():
-        params[section].update(values)
-    (work / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
-    for cmd in (["git", "init", "-q"], ["dvc", "init", "-q"], ["dvc", "config", "core.analytics", "false"]):
-        assert _run(cmd, work).returncode == 0
-
+    # the continuous stage in fp32, so that cpdyn stream's probabilities compare tightly
+    work = make_tiny_project(tmp_path / "repo", {"continuous": {"precision": "fp32"}})
     first = _run(["dvc", "repro"], work)
     assert first.returncode == 0, first.stdout[-3000:] + first.stderr[-3000:]
     # dvc plots with the offline template, as make setup configures it

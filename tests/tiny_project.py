@@ -1,0 +1,52 @@
+"""A tiny copy of the project (6 sample videos, a tiny profile) for end-to-end tests and benchmarks."""
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import yaml
+
+REPO = Path(__file__).resolve().parents[1]
+SAMPLE = REPO / "data" / "captures"
+# two shapes; garment 1 of each is the unseen test garment, garment 2 gives a training and a validation video
+VIDEOS = ["pant_1/move1", "pant_2/move1", "pant_2/move2", "towel_1/move1", "towel_2/move1", "towel_2/move2"]
+TINY = {"segment": {"size": 32},
+        "ablation": {"backbones": "alexnet", "modalities": "depth", "head": "16", "epochs": 2, "batch_size": 16},
+        "lstm": {"epochs": 2, "batch_size": 8},
+        "continuous": {"n_boot": 100}}
+
+
+def run(cmd, cwd, timeout: int = 900) -> subprocess.CompletedProcess:
+    """``cmd`` in ``cwd`` with this interpreter's scripts (dvc, papermill, cpdyn) first on PATH."""
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"}
+    return subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
+
+
+def make_tiny_project(work: Path, overrides: dict | None = None) -> Path:
+    """dvc.yaml, notebooks, cpdyn and 6 sample videos in ``work``, params.yaml on the tiny profile
+    (``TINY``, then ``overrides`` per section), as a fresh git + DVC repository."""
+    if not SAMPLE.exists():
+        raise FileNotFoundError(f"{SAMPLE} is missing: run 'make setup' (it runs 'dvc pull')")
+    work.mkdir(parents=True)
+    for item in ("dvc.yaml", "notebooks", "cpdyn"):
+        src = REPO / item
+        (shutil.copytree(src, work / item, ignore=shutil.ignore_patterns("__pycache__", ".ipynb_checkpoints")) if src.is_dir() else shutil.copy(src, work / item))
+    captures = work / "captures"
+    captures.mkdir()
+    for name in ("session.json", "catalogue.csv"):
+        shutil.copy(SAMPLE / name, captures / name)
+    for video in VIDEOS:
+        shutil.copytree(SAMPLE / video, captures / video)
+    params = yaml.safe_load((REPO / "params.yaml").read_text())
+    params["import"]["source"] = "captures"
+    for section, values in TINY.items():
+        params[section].update({**values, **(overrides or {}).get(section, {})})
+    (work / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    for cmd in (["git", "init", "-q"], ["dvc", "init", "-q"], ["dvc", "config", "core.analytics", "false"]):
+        done = run(cmd, work)
+        if done.returncode != 0:
+            raise RuntimeError(f"{' '.join(cmd)} failed in {work}: {done.stderr[-2000:]}")
+    return work
