@@ -320,16 +320,6 @@ def summary_metrics(results: list[RunResult]) -> dict:
     return out
 
 
-def history_long(results: list[RunResult]) -> pd.DataFrame:
-    """Training curves of every run in one table (DVC plots: x epoch, one line per run)."""
-    frames = []
-    for r in results:
-        h = r.history.copy()
-        h.insert(0, "run", r.spec.name)
-        frames.append(h)
-    return pd.concat(frames, ignore_index=True)
-
-
 def save_model(path: str | os.PathLike, net: GarmentNet, spec: RunSpec, cfg: TrainConfig, metrics: dict, history: pd.DataFrame) -> None:
     """The trained network with everything needed to rebuild it, its params and metrics."""
     save_checkpoint(path, model=net.state_dict(), spec=asdict(spec), train=asdict(cfg), tasks=net.tasks,
@@ -388,6 +378,38 @@ def write_curves(plots_dir, results: list[RunResult]) -> None:
             write_csv(plots_dir / f"{r.spec.backbone}-{r.spec.modality}-{t}-fold{r.spec.fold}.csv", curve)
 
 
-# the notebook parameters a torchrun launch needs (cpdyn.train)
+# the notebook parameters ``plan`` and ``run_grid`` read (and a torchrun launch is given)
 LAUNCH_PARAMS = ("videos_csv", "segment_dir", "checkpoint_dir", "backbones", "modalities", "tasks", "networks", "folds", "weights", "head",
                  "epochs", "batch_size", "optimiser", "lr", "momentum", "precision", "val_frac", "seed", "select_backbone", "select_modality")
+
+
+def plan(p: dict) -> tuple[TrainConfig, list[int], list[RunSpec]]:
+    """The training config, the folds and the grid from the stage's parameters (``LAUNCH_PARAMS``),
+    each checked with an error that names its params.yaml key."""
+    from cpdyn.frames import parse_list, parse_tasks
+    from cpdyn.models import BACKBONES, MODALITIES
+    from cpdyn.training import PRECISIONS
+
+    cfg = TrainConfig(epochs=int(p["epochs"]), batch_size=int(p["batch_size"]), lr=float(p["lr"]), momentum=float(p["momentum"]),
+                      precision=parse_list(p["precision"], PRECISIONS, "ablation.precision")[0], seed=int(p["seed"]), optimiser=str(p["optimiser"]))
+    folds = parse_folds(p["folds"])
+    specs = ablation_grid(parse_list(p["backbones"], BACKBONES, "ablation.backbones"), parse_list(p["modalities"], MODALITIES, "ablation.modalities"),
+                          parse_tasks(p["tasks"]), str(p["networks"]), folds, str(p["weights"]), str(p["head"]))
+    return cfg, folds, specs
+
+
+def run_grid(p: dict, progress=True, device: str = "auto") -> list[RunResult]:
+    """Every cell of the grid (``run_config``), keeping the weights of the selected extractor only.
+    Under torchrun every process trains every cell together (DDP), one cell after another."""
+    from cpdyn.training import dist_info
+
+    cfg, folds, specs = plan(p)
+    fingerprint = data_fingerprint(p["videos_csv"], p["segment_dir"])
+    results = []
+    for spec in bar(specs, progress if is_main_process() else False, desc="ablation grid", unit="run"):
+        keep = is_selected(spec, p["select_backbone"], p["select_modality"], folds[0])
+        results.append(run_config(spec, p["videos_csv"], p["segment_dir"], cfg, float(p["val_frac"]), p["checkpoint_dir"], progress=progress,
+                                  keep_model=keep, fingerprint=fingerprint, device=device))
+        if dist_info()[1] > 1:
+            torch.distributed.barrier()
+    return results

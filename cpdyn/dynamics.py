@@ -296,6 +296,12 @@ def train_stage(videos_csv, segment_dir, ablation_dir, checkpoint_dir, cfg: LSTM
     return out
 
 
-# the notebook parameters a torchrun launch needs (cpdyn.train)
+# the notebook parameters ``config_from`` and ``train_stage`` read (and a torchrun launch is given)
 LAUNCH_PARAMS = ("videos_csv", "segment_dir", "ablation_dir", "checkpoint_dir", "epochs", "batch_size", "lr", "step_size", "gamma", "window",
                  "ce_weight", "scheme", "precision", "seed")
+
+
+def config_from(p: dict) -> LSTMConfig:
+    """The ``LSTMConfig`` of the stage's parameters (``LAUNCH_PARAMS``)."""
+    return LSTMConfig(epochs=int(p["epochs"]), batch_size=int(p["batch_size"]), lr=float(p["lr"]), step_size=int(p["step_size"]), gamma=float(p["gamma"]),
+                      window=int(p["window"]), ce_weight=float(p["ce_weight"]), scheme=str(p["scheme"]), precision=str(p["precision"]), seed=int(p["seed"]))

@@ -79,11 +79,6 @@ def segment_frame(bgr: np.ndarray, p: SegmentParams) -> np.ndarray:
     return drop_small_components(fg, p.min_component_frac * fg.shape[0] * fg.shape[1]) > 0
 
 
-def segment_frames(bgr_frames, p: SegmentParams) -> np.ndarray:
-    """Masks [T, H, W] for a sequence of BGR frames."""
-    return np.stack([segment_frame(f, p) for f in bgr_frames])
-
-
 def mask_iou(pred: np.ndarray, truth: np.ndarray) -> float:
     """Intersection over union of two boolean masks (1.0 when both are empty)."""
     union = np.logical_or(pred, truth).sum()

@@ -35,29 +35,15 @@ def init_distributed() -> torch.device:
 
 def train_ablation(cfg: dict, device: torch.device) -> None:
     from cpdyn import ablation as ab
-    from cpdyn.frames import parse_list, parse_tasks
-    from cpdyn.models import BACKBONES, MODALITIES
 
-    train = ab.TrainConfig(epochs=int(cfg["epochs"]), batch_size=int(cfg["batch_size"]), lr=float(cfg["lr"]), momentum=float(cfg["momentum"]),
-                           precision=str(cfg["precision"]), seed=int(cfg["seed"]), optimiser=str(cfg["optimiser"]))
-    folds = ab.parse_folds(cfg["folds"])
-    specs = ab.ablation_grid(parse_list(cfg["backbones"], BACKBONES, "ablation.backbones"), parse_list(cfg["modalities"], MODALITIES, "ablation.modalities"),
-                             parse_tasks(cfg["tasks"]), str(cfg["networks"]), folds, str(cfg["weights"]), str(cfg["head"]))
-    fingerprint = ab.data_fingerprint(cfg["videos_csv"], cfg["segment_dir"])
-    for spec in specs:
-        keep = ab.is_selected(spec, cfg["select_backbone"], cfg["select_modality"], folds[0])
-        ab.run_config(spec, cfg["videos_csv"], cfg["segment_dir"], train, float(cfg["val_frac"]), cfg["checkpoint_dir"], progress="console",
-                      keep_model=keep, fingerprint=fingerprint, device=str(device))
-        torch.distributed.barrier()
+    ab.run_grid(cfg, progress="console", device=str(device))
 
 
 def train_lstms(cfg: dict, device: torch.device) -> None:
     from cpdyn import dynamics as dy
 
-    lstm = dy.LSTMConfig(epochs=int(cfg["epochs"]), batch_size=int(cfg["batch_size"]), lr=float(cfg["lr"]), step_size=int(cfg["step_size"]),
-                         gamma=float(cfg["gamma"]), window=int(cfg["window"]), ce_weight=float(cfg["ce_weight"]), scheme=str(cfg["scheme"]),
-                         precision=str(cfg["precision"]), seed=int(cfg["seed"]))
-    dy.train_stage(cfg["videos_csv"], cfg["segment_dir"], cfg["ablation_dir"], cfg["checkpoint_dir"], lstm, progress="console", device=str(device))
+    dy.train_stage(cfg["videos_csv"], cfg["segment_dir"], cfg["ablation_dir"], cfg["checkpoint_dir"], dy.config_from(cfg), progress="console",
+                   device=str(device))
     torch.distributed.barrier()
 
 
