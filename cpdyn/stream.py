@@ -23,7 +23,7 @@ import torch
 
 from cpdyn.continuous import EarlyStopRule
 from cpdyn.errors import CpdynError
-from cpdyn.frames import DEPTH_FULL_SCALE_MM, TASK_CLASSES
+from cpdyn.frames import TASK_CLASSES, video_input
 from cpdyn.models import FeatureLSTM, GarmentNet, fold_linear_head
 from cpdyn.segmentation import SegmentParams, crop_boxes, frame_mask, mask_crop_resize
 
@@ -117,13 +117,12 @@ class StreamingPredictor:
     # -- inputs ---------------------------------------------------------------------------------
     def masked_input(self, depth: np.ndarray | None = None, rgb: np.ndarray | None = None) -> dict[str, torch.Tensor]:
         """Model inputs ``[1, C, S, S]`` per modality from already-masked, cropped and resized frames
-        (uint16 mm or 8-bit depth ``[S, S]``, uint8 RGB ``[S, S, 3]``), scaled as in ``cpdyn.frames``."""
+        (uint16 mm or 8-bit depth ``[S, S]``, uint8 RGB ``[S, S, 3]``), scaled by ``frames.video_input``."""
         out = {}
         if depth is not None:
-            scale = DEPTH_FULL_SCALE_MM if self.depth_bits == 16 else 255.0
-            out["depth"] = torch.from_numpy(np.clip(depth.astype(np.float32) / scale, 0, 1))[None, None]
+            out["depth"] = video_input({"depth": depth[None]}, "depth", self.depth_bits)
         if rgb is not None:
-            out["rgb"] = torch.from_numpy(rgb.astype(np.float32).transpose(2, 0, 1) / 255.0)[None]
+            out["rgb"] = video_input({"rgb": rgb[None]}, "rgb")
         return out
 
     def raw_input(self, bgr: np.ndarray, depth: np.ndarray, layout: str = "raw", box: tuple[int, int, int] | None = None) -> dict[str, torch.Tensor]:
