@@ -48,7 +48,7 @@ class NaivePredictor:
             return None
         with autocast(self.precision):
             maps = self.net.features(torch.cat(list(self.frames)).contiguous(memory_format=torch.channels_last)).float()
-            return {t: torch.softmax(self.net.classify(lstm(maps[None]), t).float(), 1) for t, lstm in self.lstms.items()}
+            return {t: torch.softmax(self.net.classify(lstm(maps[None], kernel="torch"), t).float(), 1) for t, lstm in self.lstms.items()}
 
 
 def latency(push, frames: list[torch.Tensor]) -> tuple[float, float, float]:
@@ -101,8 +101,9 @@ def main() -> None:
     frames = [torch.rand(1, 1, args.size, args.size) for _ in range(args.frames)]
     print(f"Streaming latency per frame, {args.size}x{args.size} depth, AlexNet + paper classifier, shape and weight, {torch.get_num_threads()} threads, "
           f"{args.frames} frames (camera: 30 frames/s = 33.3 ms):")
-    for name, precision in (("streaming bf16", "bf16"), ("streaming fp32", "fp32")):
-        sp = StreamingPredictor({"shape": net, "weight": net}, lstms, precision=precision)
+    for name, precision, compiled in (("streaming bf16, compiled", "bf16", True), ("streaming bf16", "bf16", False),
+                                      ("streaming fp32", "fp32", False)):
+        sp = StreamingPredictor({"shape": net, "weight": net}, lstms, precision=precision, compile=compiled)
         med, p99, fps = latency(lambda x: sp.push({"depth": x}), frames)
         print(f"  {name:26s} median {med:6.2f} ms   p99 {p99:6.2f} ms   {fps:6.1f} frames/s")
     naive = NaivePredictor(net, lstms)

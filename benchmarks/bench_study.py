@@ -5,9 +5,11 @@
 1. Backbone training frames/s, fp32 against bf16 autocast, for every backbone on depth (and
    RGB), with the default profile's head and batch size (params.yaml ablation:).
 2. LSTM training windows/s on the sample's training videos: the original per-window scheme
-   (4 backbone passes per window, batch 1, one step per window) against cached feature maps
-   trained in batches; the cached figure includes computing the cache once, amortised over
-   the profile's LSTM epochs, and is also given per epoch alone.
+   (4 backbone passes per window, batch 1, torch's LSTM, one step per window) against cached
+   feature maps trained in batches with cpdyn's window LSTM kernel, each in fp32 and bf16; the
+   cached figure is given per epoch and with computing the cache once amortised over the
+   profile's LSTM epochs. Ratios against the fp32 per-window scheme (the original code's
+   precision) and against the per-window scheme in the same precision.
 3. With --pipeline: the whole ``dvc repro --force`` of the default profile in a temporary copy
    of the repository, with the time of each stage.
 """
@@ -55,8 +57,11 @@ def train_fps(backbone: str, modality: str, size: int, head: str, batch: int, pr
     return batch / min(times[1:])
 
 
-def lstm_windows_per_s(params: dict, segment_dir: str | Path, n_videos: int, batch_sizes: list[int]) -> None:
-    """Per-window recompute (the original) against cached feature maps, on the sample's training videos."""
+def lstm_windows_per_s(params: dict, segment_dir: str | Path, n_videos: int, batch_sizes: list[int], epochs: int = 3) -> None:
+    """Per-window recompute (the original) against cached feature maps, on the sample's training videos.
+
+    Both schemes are warmed up first (oneDNN builds its kernels on first use); the cached scheme
+    is then timed over ``epochs`` epochs, the per-window one over ``n_videos`` videos' windows."""
     lp = params["lstm"]
     data = load_videos(REPO / "build/import/videos.csv", segment_dir, "depth", 1, params["ablation"]["val_frac"], params["ablation"]["seed"])
     train = data.subset("train")
@@ -68,27 +73,40 @@ def lstm_windows_per_s(params: dict, segment_dir: str | Path, n_videos: int, bat
     print(f"\nLSTM training, {side}x{side} input (feature maps {'x'.join(map(str, fmap))}), {len(windows)} windows of {lp['window']} frames "
           f"from {len(train.videos)} training videos, alexnet depth, head {params['ablation']['head']}:")
     empty = VideoSet(train.videos.iloc[:0], {})
-    few_videos = train.videos.iloc[:n_videos].reset_index(drop=True)
-    few = VideoSet(few_videos, {v: train.inputs[v] for v in few_videos.video_id})
+
+    def videos(rows):
+        rows = rows.reset_index(drop=True)
+        return VideoSet(rows, {v: train.inputs[v] for v in rows.video_id})
+
+    warm, few = videos(train.videos.iloc[:1]), videos(train.videos.iloc[1:1 + n_videos])
     n_few = len(dy.window_index({v: len(few.inputs[v]) for v in few.videos.video_id}, lp["window"]))
+    baseline = {}
     for precision in ("fp32", "bf16"):
         cfg = dy.LSTMConfig(epochs=1, batch_size=1, window=lp["window"], scheme="per_window", precision=precision, seed=0)
+        dy.train_lstm(original, "shape", warm, empty, cfg, progress=False)
         t0 = time.perf_counter()
         dy.train_lstm(original, "shape", few, empty, cfg, progress=False)
-        per_window = n_few / (time.perf_counter() - t0)
+        baseline[precision] = n_few / (time.perf_counter() - t0)
+    print(f"  per-window recompute (the original: 4 backbone passes, batch 1, torch's LSTM, a step per window; {n_few} windows timed): "
+          f"fp32 {baseline['fp32']:.1f} windows/s, bf16 {baseline['bf16']:.1f} windows/s")
+    for precision in ("fp32", "bf16"):
+        dy.cache_features(net, warm, precision, progress=False)
         t0 = time.perf_counter()
         cache = dy.cache_features(net, train, precision, progress=False)
         cache_s = time.perf_counter() - t0
-        print(f"  {precision}: per-window recompute (4 backbone passes, batch 1, a step per window): {per_window:7.1f} windows/s ({n_few} windows timed); "
-              f"feature cache of {len(train.videos) * len(next(iter(train.inputs.values())))} frames: {cache_s:.2f} s")
+        print(f"  {precision}: feature cache of {sum(len(x) for x in train.inputs.values())} frames {cache_s:.2f} s")
         for batch in batch_sizes:
             cfg = dy.LSTMConfig(epochs=1, batch_size=batch, window=lp["window"], precision=precision, seed=0)
+            dy.train_lstm(net, "shape", train, empty, cfg, progress=False, train_cache=cache, val_cache={})
+            cfg = dy.LSTMConfig(epochs=epochs, batch_size=batch, window=lp["window"], precision=precision, seed=0)
             t0 = time.perf_counter()
             dy.train_lstm(net, "shape", train, empty, cfg, progress=False, train_cache=cache, val_cache={})
-            epoch_s = time.perf_counter() - t0
+            epoch_s = (time.perf_counter() - t0) / epochs
+            per_epoch = len(windows) / epoch_s
             amortised = len(windows) * lp["epochs"] / (cache_s + lp["epochs"] * epoch_s)
-            print(f"        cached, batch {batch:3d}: {len(windows) / epoch_s:7.0f} windows/s per epoch ({len(windows) / epoch_s / per_window:4.0f}x), "
-                  f"{amortised:7.0f} with the cache amortised over {lp['epochs']} epochs ({amortised / per_window:4.0f}x)")
+            print(f"    cached, batch {batch:3d}: {per_epoch:7.0f} windows/s per epoch ({per_epoch / baseline['fp32']:4.0f}x fp32 per-window, "
+                  f"{per_epoch / baseline[precision]:4.0f}x {precision} per-window); {amortised:6.0f} with the cache amortised over "
+                  f"{lp['epochs']} epochs ({amortised / baseline['fp32']:4.0f}x, {amortised / baseline[precision]:4.0f}x)")
 
 
 def pipeline(tmp: Path) -> None:

@@ -43,7 +43,7 @@ def _import(args: argparse.Namespace) -> int:
 def _stream(args: argparse.Namespace) -> int:
     from cpdyn.stream import describe, dumps, load_predictor, play_captures, summary_json
 
-    predictor = load_predictor(args.model, args.params, args.precision)
+    predictor = load_predictor(args.model, args.params, args.precision, compile=args.compile)
     current, updates, summaries = None, [], []
 
     def finish():
@@ -113,6 +113,7 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--params", default="params.yaml", help="params.yaml giving segment and continuous settings")
     st.add_argument("--video", default=None, help="only this video_id (e.g. pant_1_move1)")
     st.add_argument("--precision", choices=("bf16", "fp32"), default=None, help="default: continuous.precision of the params")
+    st.add_argument("--compile", action="store_true", help="compile the backbone with TorchInductor (about 1.4x faster per frame; needs a C++ compiler, a few seconds at start)")
     st.add_argument("--json", action="store_true", help="JSON lines: one per frame, then one summary per video")
     st.add_argument("--summary-only", action="store_true", help="print only the per-video summary lines")
     st.set_defaults(func=_stream)

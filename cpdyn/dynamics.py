@@ -21,7 +21,7 @@ import pandas as pd
 import torch
 
 from cpdyn.frames import TASK_CLASSES, VideoSet
-from cpdyn.models import FeatureLSTM, GarmentNet, fold_linear_head, window_loss
+from cpdyn.models import FeatureLSTM, GarmentNet, fold_linear_head, frozen_classifier, window_loss
 from cpdyn.progress import bar
 from cpdyn.training import all_reduce_sum, autocast, device_of, distributed, epoch_batches, is_main_process, resume, save_checkpoint
 
@@ -45,12 +45,13 @@ class LSTMConfig:
 
 
 def freeze(net: GarmentNet, fold_head: bool = True) -> GarmentNet:
-    """Freeze the step-3 network for steps 4-5. With ``fold_head``, Linear-only heads (the
-    paper's) become the single Linear they compute (``fold_linear_head``): the same function, a
-    fraction of the work per window."""
+    """Freeze the step-3 network for steps 4-5 (in place; weights in channels_last). With
+    ``fold_head``, Linear-only heads (the paper's) become the single Linear they compute
+    (``fold_linear_head``): the same function, a fraction of the work per window."""
     net.eval()
     for p in net.parameters():
         p.requires_grad_(False)
+    net.to(memory_format=torch.channels_last)  # the trunk's weights as its inputs: 1.3x (fp32) to 3x (bf16) faster on a CPU
     if fold_head:
         net.heads = torch.nn.ModuleDict({t: fold_linear_head(h) for t, h in net.heads.items()})
     return net
@@ -58,13 +59,14 @@ def freeze(net: GarmentNet, fold_head: bool = True) -> GarmentNet:
 
 @torch.no_grad()
 def feature_maps(net: GarmentNet, frames: torch.Tensor, precision: str, batch_size: int = 64) -> torch.Tensor:
-    """The frozen trunk's feature maps ``[T, C, h, w]`` (float32) for one video's frames."""
+    """The frozen trunk's feature maps ``[T, C, h, w]`` (float32, channels_last: a window stacked
+    from them reaches the LSTM's feature-major layout by contiguous copies) for one video's frames."""
     out = []
     device = device_of(net)
     for i in range(0, len(frames), batch_size):
         with autocast(precision, device):
             out.append(net.features(frames[i:i + batch_size].to(device).contiguous(memory_format=torch.channels_last)).float())
-    return torch.cat(out).contiguous()
+    return torch.cat(out).contiguous(memory_format=torch.channels_last)
 
 
 def cache_features(net: GarmentNet, data: VideoSet, precision: str, progress: bool = True) -> dict[str, torch.Tensor]:
@@ -88,15 +90,15 @@ def _cached_batch(cache, index, window):
     return inputs, targets
 
 
-def _lstm_step(lstm, net, task, inputs, targets, y, cfg, optimiser) -> tuple[np.ndarray, int]:
+def _lstm_step(lstm, classify, inputs, targets, y, cfg, optimiser, kernel="auto") -> tuple[np.ndarray, int]:
     """One forward (and, with an optimiser, backward) pass over a batch of windows; returns the
     batch's summed (loss, sum-MSE, CE) and its correct predictions."""
     train = optimiser is not None
-    device = device_of(net)
-    inputs, targets, y = inputs.to(device), targets.to(device), y.to(device)
+    device = inputs.device
+    targets, y = targets.to(device), y.to(device)
     with torch.set_grad_enabled(train), autocast(cfg.precision, device):
-        pred = lstm(inputs)
-        logits = net.classify(pred, task)
+        pred = lstm(inputs, kernel=kernel)
+        logits = classify(pred)
     loss, sum_mse, ce = window_loss(pred, targets, logits, y, cfg.ce_weight)
     if train:
         optimiser.zero_grad(set_to_none=True)
@@ -105,7 +107,7 @@ def _lstm_step(lstm, net, task, inputs, targets, y, cfg, optimiser) -> tuple[np.
     return np.array([loss.item(), sum_mse.item(), ce.item()]) * len(y), int((logits.argmax(1) == y).sum())
 
 
-def _run_epoch_cached(lstm, net, task, cache, labels, windows, cfg, epoch, optimiser, progress, desc):
+def _run_epoch_cached(lstm, classify, cache, labels, windows, cfg, epoch, optimiser, progress, desc):
     train = optimiser is not None
     lstm.train(train)
     sums, correct = np.zeros(3), 0
@@ -113,14 +115,15 @@ def _run_epoch_cached(lstm, net, task, cache, labels, windows, cfg, epoch, optim
     for idx in bar(batches, desc=desc, unit="batch", leave=False, progress=progress):
         index = [windows[i] for i in idx.tolist()]
         inputs, targets = _cached_batch(cache, index, cfg.window)
-        batch_sums, ok = _lstm_step(lstm, net, task, inputs, targets, torch.tensor([labels[v] for v, _ in index]), cfg, optimiser)
+        batch_sums, ok = _lstm_step(lstm, classify, inputs, targets, torch.tensor([labels[v] for v, _ in index]), cfg, optimiser)
         sums += batch_sums
         correct += ok
     return sums, correct
 
 
 def _run_epoch_per_window(lstm, net, task, data, labels, windows, cfg, epoch, optimiser, progress, desc):
-    """The original scheme: 4 backbone passes per window, batch 1, one step per window."""
+    """The original scheme: 4 backbone passes per window (one frame each), batch 1, one step per
+    window, torch's own LSTM and the unfolded pooling and head."""
     train = optimiser is not None
     lstm.train(train)
     sums, correct = np.zeros(3), 0
@@ -129,10 +132,11 @@ def _run_epoch_per_window(lstm, net, task, data, labels, windows, cfg, epoch, op
         v, t = windows[int(idx)]
         frames = data.inputs[v]
         device = device_of(net)
-        with torch.no_grad(), autocast(cfg.precision, device):
-            feats = net.features(frames[t:t + cfg.window].to(device).contiguous(memory_format=torch.channels_last)).float()
-            target = net.features(frames[t + cfg.window:t + cfg.window + 1].to(device).contiguous(memory_format=torch.channels_last)).float()
-        batch_sums, ok = _lstm_step(lstm, net, task, feats[None], target, torch.tensor([labels[v]]), cfg, optimiser)
+        with torch.no_grad(), autocast(cfg.precision, device):  # as the original: one frame per pass, window + 1 passes
+            maps = [net.features(frames[i:i + 1].to(device).contiguous(memory_format=torch.channels_last)).float() for i in range(t, t + cfg.window + 1)]
+        feats, target = torch.cat(maps[:-1]), maps[-1]
+        batch_sums, ok = _lstm_step(lstm, lambda maps: net.classify(maps, task), feats[None], target, torch.tensor([labels[v]]), cfg, optimiser,
+                                    kernel="torch")
         sums += batch_sums
         correct += ok
     return sums, correct
@@ -153,6 +157,7 @@ def train_lstm(net: GarmentNet, task: str, train: VideoSet, val: VideoSet, cfg: 
         train_cache = train_cache if train_cache is not None else cache_features(net, train, cfg.precision, progress)
         val_cache = val_cache if val_cache is not None else cache_features(net, val, cfg.precision, progress)
         c, h, w = next(iter(train_cache.values())).shape[1:]
+        classify = frozen_classifier(net, task, (c, h, w))
     else:
         c, h, w = feature_maps(net, next(iter(train.inputs.values()))[:1], cfg.precision).shape[1:]
     elements = c * h * w
@@ -181,7 +186,7 @@ def train_lstm(net: GarmentNet, task: str, train: VideoSet, val: VideoSet, cfg: 
                                                    ("val", val_windows, val_labels, val_cache, None)):
             module = model if opt is not None else lstm  # validation: every process sees every window
             if cfg.scheme == "cached":
-                sums, correct = _run_epoch_cached(module, net, task, cache, labels, windows, cfg, epoch, opt, progress, f"{split} {epoch}")
+                sums, correct = _run_epoch_cached(module, classify, cache, labels, windows, cfg, epoch, opt, progress, f"{split} {epoch}")
             else:
                 sums, correct = _run_epoch_per_window(module, net, task, train if split == "train" else val, labels, windows, cfg, epoch, opt, progress, f"{split} {epoch}")
             if opt is not None:
@@ -202,7 +207,8 @@ def train_lstm(net: GarmentNet, task: str, train: VideoSet, val: VideoSet, cfg: 
 
 
 @torch.no_grad()
-def window_probabilities(lstm: FeatureLSTM, net: GarmentNet, task: str, maps: torch.Tensor, window: int, precision: str) -> np.ndarray:
+def window_probabilities(lstm: FeatureLSTM, net: GarmentNet, task: str, maps: torch.Tensor, window: int, precision: str,
+                         classify: torch.nn.Module | None = None) -> np.ndarray:
     """Softmax class probabilities of every window of one video's feature maps ``[T, C, h, w]``,
     the window sliding by one frame: ``[T - window + 1, n_classes]``; window i (0-based) covers
     frames i .. i+window-1 and is available as soon as frame i+window-1 has been seen. (Training
@@ -213,8 +219,9 @@ def window_probabilities(lstm: FeatureLSTM, net: GarmentNet, task: str, maps: to
     if n < 1:
         return np.zeros((0, len(TASK_CLASSES[task])))
     windows = torch.stack([maps[t:t + window] for t in range(n)]).to(device_of(net))
+    classify = classify if classify is not None else frozen_classifier(net, task, tuple(maps.shape[1:]))
     with autocast(precision, device_of(net)):
-        logits = net.classify(lstm(windows), task)
+        logits = classify(lstm(windows))
     return torch.softmax(logits.float(), 1).cpu().numpy()
 
 
@@ -237,7 +244,8 @@ def videos_window_probabilities(lstm: FeatureLSTM, net: GarmentNet, task: str, d
                                 cache: dict[str, torch.Tensor] | None = None) -> dict[str, np.ndarray]:
     """``window_probabilities`` of every video of ``data`` (feature maps computed once per frame)."""
     cache = cache if cache is not None else cache_features(net, data, precision, progress=False)
-    return {v: window_probabilities(lstm, net, task, cache[v], window, precision) for v in data.videos["video_id"]}
+    classify = frozen_classifier(net, task, tuple(next(iter(cache.values())).shape[1:])) if cache else None
+    return {v: window_probabilities(lstm, net, task, cache[v], window, precision, classify) for v in data.videos["video_id"]}
 
 
 def load_extractors(ablation_dir, tasks=None) -> dict[str, tuple[GarmentNet, dict]]:

@@ -5,14 +5,17 @@ the fly with step 2's code) or an already-masked depth/RGB frame at the model's 
 and returns the current window's shape and weight probabilities, the running moving average,
 the current decision and whether the early-stop rule has fired.
 
-One backbone pass per new frame: the last ``window`` feature maps are kept in a ring, so a
-window is never recomputed. The arithmetic is step 5's (``cpdyn.continuous``): fed a whole
-sequence, the per-window probabilities and the final decision equal the continuous-evaluation
-stage's for that sequence.
+One backbone pass per new frame, and one LSTM input projection per new frame and task: the
+last ``window`` projections ``W_ih x_t + b`` are kept in a ring, so a window only adds its
+recurrent steps (``models.lstm_recurrence``, the same code as training's window kernel). The
+pooling and the Linear-only head are one Linear (``models.FrozenClassifier``). The arithmetic is
+step 5's (``cpdyn.continuous``): fed a whole sequence, the per-window probabilities and the final
+decision equal the continuous-evaluation stage's for that sequence.
 """
 from __future__ import annotations
 
 import collections
+import contextlib
 import copy
 import json
 from dataclasses import dataclass, field, replace
@@ -24,8 +27,29 @@ import torch
 from cpdyn.continuous import EarlyStopRule
 from cpdyn.errors import CpdynError
 from cpdyn.frames import TASK_CLASSES, video_input
-from cpdyn.models import FeatureLSTM, GarmentNet, fold_linear_head
+from cpdyn.models import FeatureLSTM, GarmentNet, frozen_classifier, lstm_recurrence
 from cpdyn.segmentation import SegmentParams, crop_boxes, frame_mask, mask_crop_resize
+
+
+def retain_freed_memory() -> bool:
+    """Keep this process's freed heap memory for reuse instead of returning it to the system.
+
+    glibc hands every block above a size threshold back to the kernel when it is freed, so each
+    frame's feature maps land on fresh pages: page faults at every frame and, now and then, stalls
+    of 30-40 ms (``benchmarks/bench_stream.py`` measured p99 of 19 ms with them, 8-9 ms without).
+    This raises that threshold (``M_MMAP_THRESHOLD``) and the heap-trim threshold
+    (``M_TRIM_THRESHOLD``) with ``mallopt``. Process-wide; the price is that the process keeps
+    its peak memory. Returns False where the C library has no ``mallopt`` (not glibc)."""
+    import ctypes
+    import ctypes.util
+
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):
+        return False
+    m_trim_threshold, m_mmap_threshold = -1, -3  # malloc.h
+    return bool(mallopt(m_mmap_threshold, 1 << 30)) and bool(mallopt(m_trim_threshold, 2**31 - 1))
 
 
 @dataclass
@@ -81,15 +105,61 @@ class _TaskState:
         return TaskBelief(self.classes, None, None, None, None, False, None, 0)
 
 
+class _LSTMGroup:
+    """The LSTMs of the tasks whose feature maps have one size, run as one stacked LSTM: per
+    frame one input projection ``W_ih x_t + b`` for all of them (kept in a ring of the last
+    ``window``), per window the recurrence from those projections."""
+
+    def __init__(self, tasks: list[str], lstms: dict[str, FeatureLSTM], extractors: dict[str, GarmentNet], map_shape, dtype):
+        self.tasks, self.map_shape, self.dtype = tasks, map_shape, dtype
+        weights = [lstms[t].step_weights(dtype) for t in tasks]
+        self.w_ih, self.w_hh, self.bias = (torch.stack(w) for w in zip(*weights, strict=True))  # [G, 4H, H], [G, 4H, H], [G, 4H, 1]
+        self.classifiers = [frozen_classifier(extractors[t], t, map_shape) for t in tasks]
+        self.ring: collections.deque = collections.deque()
+
+    @classmethod
+    def of(cls, predictor: "StreamingPredictor", shapes: dict[str, tuple[int, int, int]]) -> list["_LSTMGroup"]:
+        by_shape: dict[tuple, list[str]] = {}
+        for task, shape in shapes.items():
+            by_shape.setdefault(shape, []).append(task)
+        return [cls(tasks, predictor.lstms, predictor.extractors, shape, predictor.dtype) for shape, tasks in by_shape.items()]
+
+    def push(self, maps: list[torch.Tensor], window: int) -> list[np.ndarray] | None:
+        """Add this frame's feature maps (one per task, ``[C, h, w]``); the window's softmax per
+        task once ``window`` frames were seen, else None."""
+        c, h, w = self.map_shape
+        # feature-major, one sequence per channel: channels_last maps are [h, w, C] in memory
+        features = torch.stack([m.permute(1, 2, 0).reshape(h * w, c) for m in maps]).to(self.dtype)
+        self.ring.append(torch.matmul(self.w_ih, features).float().add_(self.bias))  # [G, 4H, C]
+        while len(self.ring) > window:
+            self.ring.popleft()
+        if len(self.ring) < window:
+            return None
+        last, _ = lstm_recurrence(list(self.ring), self.w_hh)  # [G, H, C]
+        out = []
+        for k, classify in enumerate(self.classifiers):
+            pred = torch.relu(last[k]).T.reshape(1, c, h, w)
+            out.append(torch.softmax(classify(pred).float(), 1)[0].numpy().astype(np.float64))
+        return out
+
+
 class StreamingPredictor:
     """Frame-by-frame shape and weight belief from trained step-3 extractors and step-4 LSTMs.
 
     ``extractors``: task -> frozen ``GarmentNet`` (a network with both heads may serve both tasks;
-    it then runs once per frame); ``lstms``: task -> ``FeatureLSTM``.
+    it then runs once per frame); ``lstms``: task -> ``FeatureLSTM``. Tasks whose feature maps have
+    the same size run their LSTMs together, stacked on a leading dimension.
+
+    ``compile``: compile each trunk with TorchInductor, weights frozen into the graph (about 1.4x
+    faster per frame on a Sapphire Rapids CPU in bf16, measured in ``benchmarks/bench_stream.py``;
+    it needs a C++ compiler and takes a few seconds at the first frame). The eager and compiled
+    trunks agree (tested). ``steady_memory``: call ``retain_freed_memory`` (process-wide), which
+    removes the page-fault stalls that otherwise set the p99 latency.
     """
 
     def __init__(self, extractors: dict[str, GarmentNet], lstms: dict[str, FeatureLSTM], window: int = 3, margin: float = 0.2,
-                 patience: int = 3, precision: str = "bf16", segment: SegmentParams | None = None, depth_bits: int = 16):
+                 patience: int = 3, precision: str = "bf16", segment: SegmentParams | None = None, depth_bits: int = 16,
+                 compile: bool = False, steady_memory: bool = True):
         self.extractors, self.lstms = extractors, lstms
         self.window, self.margin, self.patience, self.precision = window, margin, patience, precision
         self.segment = segment or SegmentParams()
@@ -100,18 +170,23 @@ class StreamingPredictor:
         for lstm in lstms.values():
             lstm.eval()
         # inference copies: the trunk in channels_last (and with bf16 weights for bf16: AMX without
-        # casting fp32 weights at every frame), the paper's Linear-only heads folded into one Linear
+        # casting fp32 weights at every frame); the LSTM weights in the products' dtype
+        self.dtype = torch.bfloat16 if precision == "bf16" else torch.float32
+        self.compiled = compile
+        if steady_memory:
+            retain_freed_memory()
         self.trunks = {}
         for net in self.nets:
-            trunk = copy.deepcopy(net.features).to(memory_format=torch.channels_last)
-            self.trunks[id(net)] = trunk.to(torch.bfloat16) if precision == "bf16" else trunk
-        self.heads = {t: fold_linear_head(net.heads[t]) for t, net in extractors.items()}
+            trunk = copy.deepcopy(net.features).to(memory_format=torch.channels_last).to(self.dtype)
+            self.trunks[id(net)] = torch.compile(trunk) if compile else trunk
+        self.groups: list[_LSTMGroup] | None = None  # made at the first frame: they need the map sizes
         self.reset()
 
     def reset(self) -> None:
         """Start a new sequence (a new grasp)."""
         self.frames = 0
-        self.rings = {id(n): collections.deque(maxlen=self.window) for n in self.nets}
+        for group in self.groups or []:
+            group.ring.clear()
         self.states = {t: _TaskState(TASK_CLASSES[t], self.margin, self.patience) for t in self.extractors}
 
     # -- inputs ---------------------------------------------------------------------------------
@@ -141,27 +216,25 @@ class StreamingPredictor:
     def push(self, inputs: dict[str, torch.Tensor]) -> StreamUpdate:
         """Add one frame (``masked_input`` or ``raw_input`` output); one backbone pass per network."""
         self.frames += 1
-        dtype = torch.bfloat16 if self.precision == "bf16" else torch.float32
-        for net in self.nets:
-            x = inputs.get(net.modality)
-            if x is None:
-                raise CpdynError(f"the {net.backbone} extractor needs a {net.modality} frame; pass it to masked_input/raw_input")
-            fmap = self.trunks[id(net)](x.to(dtype).contiguous(memory_format=torch.channels_last)).float()
-            self.rings[id(net)].append(fmap[0])
+        maps = {}
+        with torch._inductor.config.patch(freezing=True) if self.compiled else contextlib.nullcontext():
+            for net in self.nets:
+                x = inputs.get(net.modality)
+                if x is None:
+                    raise CpdynError(f"the {net.backbone} extractor needs a {net.modality} frame; pass it to masked_input/raw_input")
+                maps[id(net)] = self.trunks[id(net)](x.to(self.dtype).contiguous(memory_format=torch.channels_last))[0]
+        if self.groups is None:
+            self.groups = _LSTMGroup.of(self, {t: tuple(maps[id(net)].shape) for t, net in self.extractors.items()})
         update = StreamUpdate(self.frames)
-        for task, net in self.extractors.items():
-            ring = self.rings[id(net)]
-            if len(ring) < self.window:
-                update.beliefs[task] = self.states[task].empty()
-                continue
-            pred = self.lstms[task](torch.stack(list(ring))[None])
-            logits = self.heads[task](torch.flatten(net.pool(pred), 1))
-            probs = torch.softmax(logits.float(), 1)[0].numpy().astype(np.float64)
-            update.beliefs[task] = self.states[task].update(probs)
+        for group in self.groups:
+            probs = group.push([maps[id(self.extractors[t])] for t in group.tasks], self.window)
+            for task, p in zip(group.tasks, probs if probs is not None else [None] * len(group.tasks), strict=True):
+                update.beliefs[task] = self.states[task].empty() if p is None else self.states[task].update(p)
         return update
 
 
-def load_predictor(model_dir: str | Path = "build", params_path: str | Path = "params.yaml", precision: str | None = None) -> StreamingPredictor:
+def load_predictor(model_dir: str | Path = "build", params_path: str | Path = "params.yaml", precision: str | None = None,
+                   compile: bool = False) -> StreamingPredictor:
     """A predictor from a pipeline run: ``{model_dir}/ablation`` (step 3), ``{model_dir}/lstm``
     (step 4), and the window/early-stop/segmentation params of ``params_path``."""
     import yaml
@@ -183,7 +256,7 @@ def load_predictor(model_dir: str | Path = "build", params_path: str | Path = "p
     segment = SegmentParams(**{k: v for k, v in seg.items() if k in fields})
     return StreamingPredictor(extractors, lstms, window=int(cont.get("window", 3)), margin=float(cont.get("margin", 0.2)),
                               patience=int(cont.get("patience", 3)), precision=precision or str(cont.get("precision", "bf16")),
-                              segment=segment)
+                              segment=segment, compile=compile)
 
 
 def describe(update: StreamUpdate) -> str:

@@ -7,7 +7,7 @@ import torchvision
 from torch import nn
 
 from cpdyn.errors import CpdynError
-from cpdyn.models import FeatureLSTM, GarmentNet, build_model, make_head, window_loss
+from cpdyn.models import FeatureLSTM, GarmentNet, build_model, fold_linear_head, frozen_classifier, lstm_recurrence, make_head, window_loss
 
 TASKS = {"shape": 5, "weight": 3}
 
@@ -59,6 +59,72 @@ def test_the_lstm_treats_every_channel_as_one_sequence():
     seq = a[0].reshape(3, 5, 4)
     out, _ = lstm.lstm(seq)
     assert torch.allclose(lstm(a)[0], torch.relu(out[-1]).reshape(5, 2, 2), atol=1e-6)
+
+
+def _lstm_loss_and_grads(lstm, windows, target, kernel, bf16=False):
+    lstm.zero_grad()
+    with torch.autocast("cpu", torch.bfloat16, enabled=bf16):
+        out = lstm(windows, kernel=kernel)
+    (out.float() - target).pow(2).sum().backward()
+    return out.detach().float(), [p.grad.clone() for p in lstm.parameters()]
+
+
+@pytest.mark.parametrize("side", [2, 5])
+def test_the_window_kernel_is_torchs_lstm_forward_and_backward(side):
+    # the hand-written kernel against nn.LSTM itself: same outputs, same parameter gradients
+    torch.manual_seed(0)
+    lstm = FeatureLSTM(side * side)
+    windows, target = torch.randn(6, 3, 8, side, side), torch.rand(6, 8, side, side)
+    ref, ref_grads = _lstm_loss_and_grads(lstm, windows, target, "torch")
+    out, grads = _lstm_loss_and_grads(lstm, windows, target, "window")
+    assert torch.allclose(out, ref, atol=1e-6)
+    for g, r in zip(grads, ref_grads, strict=True):
+        assert torch.allclose(g, r, rtol=1e-4, atol=1e-5)
+    # bf16 matrix products: close, not equal (float32 state and gradients)
+    out16, grads16 = _lstm_loss_and_grads(lstm, windows, target, "window", bf16=True)
+    assert (out16 - ref).abs().max() < 2e-2 and (out16 - ref).abs().max() > 0
+    for g, r in zip(grads16, ref_grads, strict=True):
+        assert (g - r).norm() / r.norm() < 3e-2
+    # windows are split into chunks of CHUNK_ELEMENTS gates: any split gives the same result
+    small = FeatureLSTM(side * side)
+    small.load_state_dict(lstm.state_dict())
+    small.CHUNK_ELEMENTS = 1
+    chunked, chunked_grads = _lstm_loss_and_grads(small, windows, target, "window")
+    assert torch.allclose(chunked, out, atol=1e-6)
+    assert all(torch.allclose(a, b, rtol=1e-4, atol=1e-6) for a, b in zip(chunked_grads, grads, strict=True))
+
+
+def test_lstm_recurrence_without_keeping_steps_gives_the_same_state():
+    torch.manual_seed(1)
+    a = torch.randn(4 * 3, 4, 7)
+    w = torch.randn(4 * 3, 3)
+    kept, saved = lstm_recurrence(a.clone(), w, keep=True)
+    assert saved[1].shape == (3, 4, 7)  # every step's cell state kept for the backward pass
+    projections = list(a.clone().unbind(1))
+    running, _ = lstm_recurrence(projections, w, keep=False)
+    assert torch.allclose(kept, running, atol=1e-6)  # the same arithmetic up to the products' strides
+    assert all(torch.equal(p, q) for p, q in zip(projections, a.unbind(1)))  # a stream's projections are left as they were
+    # independent LSTMs stacked on a leading dimension run as if alone
+    b, v = torch.randn(4 * 3, 4, 7), torch.randn(4 * 3, 3)
+    both, _ = lstm_recurrence(torch.stack([a, b]), torch.stack([w, v]))
+    assert torch.allclose(both[0], running, atol=1e-6) and torch.allclose(both[1], lstm_recurrence(b.clone(), v)[0], atol=1e-6)
+
+
+@pytest.mark.parametrize("backbone,side", [("alexnet", 96), ("alexnet", 256), ("resnet18", 96), ("vgg16", 64)])
+def test_the_frozen_classifier_folds_pooling_and_head_into_one_linear(backbone, side):
+    net = build_model(backbone, "depth", TASKS, head="64,32").eval()
+    with torch.no_grad():
+        maps = torch.relu(torch.randn((3, *net.features(torch.rand(1, 1, side, side)).shape[1:])))
+        for task in TASKS:
+            folded = frozen_classifier(net, task, tuple(maps.shape[1:]))
+            assert isinstance(folded.linear, nn.Linear) and folded.linear.in_features == maps[0].numel()
+            assert torch.allclose(folded(maps), net.classify(maps, task), rtol=1e-4, atol=1e-5)
+    # a head with ReLU between its layers does not fold: the network's own classify is used
+    relu = build_model("alexnet", "depth", TASKS, head="relu-dropout").eval()
+    assert not isinstance(fold_linear_head(relu.heads["shape"]), nn.Linear)
+    maps = torch.rand(2, 256, 5, 5)
+    with torch.no_grad():
+        assert torch.equal(frozen_classifier(relu, "shape", (256, 5, 5))(maps), relu.classify(maps, "shape"))
 
 
 @pytest.mark.parametrize("backbone", ["vgg16", "resnet18"])

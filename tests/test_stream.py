@@ -64,3 +64,35 @@ def test_raw_frames_are_segmented_like_the_pipeline(trained, tmp_path):
     for i, r in enumerate(rows.itertuples()):
         x = predictor.raw_input(cv2.imread(r.rgb_path), cv2.imread(r.depth_path, cv2.IMREAD_UNCHANGED), "raw")
         assert torch.equal(x["depth"][0, 0], torch.from_numpy(np.clip(seg["depth"][i].astype(np.float32) / 4000.0, 0, 1)))
+
+
+def _stream_probabilities(predictor, frames, task):
+    predictor.reset()
+    updates = [predictor.push({"depth": frames[i:i + 1]}) for i in range(len(frames))]
+    return np.stack([u.beliefs[task].window_probs for u in updates if u.beliefs[task].window_probs is not None])
+
+
+def test_the_compiled_trunk_gives_the_eager_numbers(trained):
+    data, net, lstms = trained
+    frames = data.inputs[data.videos.video_id[0]]
+    eager = StreamingPredictor({"shape": net, "weight": net}, lstms, precision="bf16")
+    compiled = StreamingPredictor({"shape": net, "weight": net}, lstms, precision="bf16", compile=True)
+    for task in ("shape", "weight"):
+        assert np.allclose(_stream_probabilities(compiled, frames, task), _stream_probabilities(eager, frames, task), atol=1e-3)
+
+
+def test_tasks_with_different_extractors_stream_separately():
+    # shape from an AlexNet, weight from a ResNet18: different map sizes, so two LSTM groups
+    from cpdyn.models import FeatureLSTM, build_model
+
+    torch.manual_seed(0)
+    nets = {"shape": dy.freeze(build_model("alexnet", "depth", {"shape": 5}, head="32")),
+            "weight": dy.freeze(build_model("resnet18", "depth", {"weight": 3}, head="32"))}
+    frames = torch.rand(5, 1, 64, 64)
+    maps = {t: dy.feature_maps(n, frames, "fp32") for t, n in nets.items()}
+    lstms = {t: FeatureLSTM(m.shape[-1] * m.shape[-2]).eval() for t, m in maps.items()}
+    predictor = StreamingPredictor(nets, lstms, precision="fp32")
+    for task in nets:
+        expected = dy.window_probabilities(lstms[task], nets[task], task, maps[task], 3, "fp32")
+        assert np.allclose(_stream_probabilities(predictor, frames, task), expected, atol=1e-5)
+    assert len(predictor.groups) == 2 and len(predictor.trunks) == 2
