@@ -113,6 +113,7 @@ stages:
       - notebooks/templates/offline.html.j2
       - cpdyn/dynamics.py
       - cpdyn/models.py
+      - cpdyn/lstm_kernel.py
       - cpdyn/frames.py
       - cpdyn/training.py
       - build/import/videos.csv
@@ -148,6 +149,8 @@ stages:
       - notebooks/templates/offline.html.j2
       - cpdyn/continuous.py
       - cpdyn/dynamics.py
+      - cpdyn/models.py
+      - cpdyn/lstm_kernel.py
       - cpdyn/figures.py
       - build/import/videos.csv
       - build/segment

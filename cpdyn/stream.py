@@ -7,7 +7,7 @@ the current decision and whether the early-stop rule has fired.
 
 One backbone pass per new frame, and one LSTM input projection per new frame and task: the
 last ``window`` projections ``W_ih x_t + b`` are kept in a ring, so a window only adds its
-recurrent steps (``models.lstm_recurrence``, the same code as training's window kernel). The
+recurrent steps (``lstm_kernel.lstm_recurrence``, the same code as training's window kernel). The
 pooling and the Linear-only head are one Linear (``models.FrozenClassifier``). The arithmetic is
 step 5's (``cpdyn.continuous``): fed a whole sequence, the per-window probabilities and the final
 decision equal the continuous-evaluation stage's for that sequence.
@@ -27,7 +27,8 @@ import torch
 from cpdyn.continuous import EarlyStopRule
 from cpdyn.errors import CpdynError
 from cpdyn.frames import TASK_CLASSES, video_input
-from cpdyn.models import FeatureLSTM, GarmentNet, frozen_classifier, lstm_recurrence
+from cpdyn.lstm_kernel import lstm_recurrence
+from cpdyn.models import FeatureLSTM, GarmentNet, frozen_classifier
 from cpdyn.segmentation import SegmentParams, crop_boxes, frame_mask, mask_crop_resize
 
 

@@ -7,7 +7,8 @@ import torchvision
 from torch import nn
 
 from cpdyn.errors import CpdynError
-from cpdyn.models import FeatureLSTM, GarmentNet, build_model, fold_linear_head, frozen_classifier, lstm_recurrence, make_head, window_loss
+from cpdyn.lstm_kernel import lstm_recurrence
+from cpdyn.models import FeatureLSTM, GarmentNet, build_model, fold_linear_head, frozen_classifier, make_head, window_loss
 
 TASKS = {"shape": 5, "weight": 3}
 
