@@ -4,12 +4,16 @@
 
 Latency: AlexNet (depth, the paper's classifier 9216-9216-512, one network with a shape and a
 weight head) and two LSTMs (225 features) at 256x256, random weights (latency does not depend
-on them), on already-masked depth frames, this machine's cores. Three schemes side by side:
-the streaming predictor in bf16 and in fp32 (one backbone pass per new frame, feature maps kept),
-and the naive scheme (the window's 3 frames through the backbone at every frame, fp32).
+on them), on already-masked depth frames, this machine's cores. Four schemes side by side:
+the streaming predictor (one backbone pass and one LSTM input projection per new frame) in bf16
+with the trunk compiled by TorchInductor, in bf16 eager and in fp32 eager, and the naive scheme
+(the window's 3 frames through the backbone at every frame, torch's LSTM, fp32). The predictor
+runs with ``steady_memory`` (its default: freed memory is kept for reuse, no page-fault stalls).
 
 Agreement: the trained models of the last ``dvc repro`` (build/ablation, build/lstm), every
-window of the sample's unseen test sequences, bf16 argmax against fp32 argmax, per task.
+window of the sample's unseen test sequences, bf16 argmax against fp32 argmax, per task; and
+the stream of the raw test captures (as ``cpdyn stream`` plays them) against stage 5's
+decisions and window probabilities (build/continuous), eager and with the compiled trunk.
 """
 from __future__ import annotations
 
@@ -89,6 +93,28 @@ def agreement() -> None:
         print(f"  {t:6s}: window argmax agrees on {same[t]}/{n} = {100 * same[t] / n:.1f}%; final decision on {decisions[t]}/{len(test.videos)} sequences")
 
 
+def stage_agreement(compile: bool) -> None:
+    """``cpdyn stream``'s path (raw captures, segmented on the fly) against stage 5's outputs."""
+    import pandas as pd
+
+    from cpdyn.stream import load_predictor, play_captures
+
+    sequences = pd.read_csv(REPO / "build/continuous/sequences.csv")
+    windows = pd.read_csv(REPO / "build/continuous/windows.csv")
+    predictor = load_predictor(REPO / "build", REPO / "params.yaml", compile=compile)
+    same, worst = 0, 0.0
+    for video in sequences.video_id.unique():
+        updates = [u for _, _, u in play_captures(predictor, REPO / "data/captures", video)]
+        for r in sequences[sequences.video_id == video].itertuples():
+            same += int(updates[-1].beliefs[r.task].decision == r.predicted)
+            stage = windows[(windows.video_id == video) & (windows.task == r.task)].sort_values("window")
+            cols = [f"p_{c}" for c in updates[-1].beliefs[r.task].classes]
+            streamed = np.stack([u.beliefs[r.task].window_probs for u in updates if u.beliefs[r.task].window_probs is not None])
+            worst = max(worst, float(np.abs(streamed - stage[cols].to_numpy()).max()))
+    print(f"  stream ({predictor.precision}{', compiled trunk' if compile else ''}) against stage 5: decision equal on {same}/{len(sequences)} "
+          f"(sequence, task) pairs; largest window-probability difference {worst:.4f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--frames", type=int, default=300)
@@ -111,6 +137,9 @@ def main() -> None:
     print(f"  {'naive (3 passes/window) fp32':26s} median {med:6.2f} ms   p99 {p99:6.2f} ms   {fps:6.1f} frames/s")
     if (REPO / "build/lstm").is_dir():
         agreement()
+        print("\nStreaming the sample's raw test captures (segmented on the fly) against the continuous-evaluation stage:")
+        for compiled in (False, True):
+            stage_agreement(compiled)
     else:
         print("\n(no build/lstm: run dvc repro for the bf16/fp32 agreement on trained models)")
 
