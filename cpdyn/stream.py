@@ -179,7 +179,8 @@ class StreamingPredictor:
         self.trunks = {}
         for net in self.nets:
             trunk = copy.deepcopy(net.features).to(memory_format=torch.channels_last).to(self.dtype)
-            self.trunks[id(net)] = torch.compile(trunk) if compile else trunk
+            # static shapes: a graph per input size (the dynamic-shape graph fails on channels_last convolutions, torch 2.14)
+            self.trunks[id(net)] = torch.compile(trunk, dynamic=False) if compile else trunk
         self.groups: list[_LSTMGroup] | None = None  # made at the first frame: they need the map sizes
         self.reset()
 

@@ -79,6 +79,15 @@ def test_the_compiled_trunk_gives_the_eager_numbers(trained):
     compiled = StreamingPredictor({"shape": net, "weight": net}, lstms, precision="bf16", compile=True)
     for task in ("shape", "weight"):
         assert np.allclose(_stream_probabilities(compiled, frames, task), _stream_probabilities(eager, frames, task), atol=1e-3)
+    # a second input size in the same process compiles its own graph (torch 2.14's dynamic-shape
+    # graph failed on channels_last convolutions here)
+    from cpdyn.models import FeatureLSTM
+
+    bigger = torch.nn.functional.interpolate(frames, scale_factor=2)
+    side = dy.feature_maps(net, bigger[:1], "fp32").shape[-1]
+    lstm = FeatureLSTM(side * side).eval()
+    both = [StreamingPredictor({"shape": net}, {"shape": lstm}, precision="bf16", compile=c) for c in (True, False)]
+    assert np.allclose(*(_stream_probabilities(p, bigger, "shape") for p in both), atol=1e-3)
 
 
 def test_tasks_with_different_extractors_stream_separately():
