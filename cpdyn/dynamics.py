@@ -135,7 +135,7 @@ def _run_epoch_per_window(lstm, net, task, data, labels, windows, cfg, epoch, op
         with torch.no_grad(), autocast(cfg.precision, device):  # as the original: one frame per pass, window + 1 passes
             maps = [net.features(frames[i:i + 1].to(device).contiguous(memory_format=torch.channels_last)).float() for i in range(t, t + cfg.window + 1)]
         feats, target = torch.cat(maps[:-1]), maps[-1]
-        batch_sums, ok = _lstm_step(lstm, lambda maps: net.classify(maps, task), feats[None], target, torch.tensor([labels[v]]), cfg, optimiser,
+        batch_sums, ok = _lstm_step(lstm, lambda pred: net.classify(pred, task), feats[None], target, torch.tensor([labels[v]]), cfg, optimiser,
                                     kernel="torch")
         sums += batch_sums
         correct += ok

@@ -174,6 +174,8 @@ class StreamingPredictor:
         # casting fp32 weights at every frame); the LSTM weights in the products' dtype
         self.dtype = torch.bfloat16 if precision == "bf16" else torch.float32
         self.compiled = compile
+        if compile:
+            import torch._inductor.config  # noqa: F401  (push() patches its freezing flag)
         if steady_memory:
             retain_freed_memory()
         self.trunks = {}
