@@ -17,6 +17,7 @@ from __future__ import annotations
 import collections
 import contextlib
 import copy
+import importlib
 import json
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -175,7 +176,7 @@ class StreamingPredictor:
         self.dtype = torch.bfloat16 if precision == "bf16" else torch.float32
         self.compiled = compile
         if compile:
-            import torch._inductor.config  # noqa: F401  (push() patches its freezing flag)
+            importlib.import_module("torch._inductor.config")  # push() patches its freezing flag
         if steady_memory:
             retain_freed_memory()
         self.trunks = {}
