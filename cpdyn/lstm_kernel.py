@@ -24,6 +24,12 @@ def ifog(w: torch.Tensor) -> torch.Tensor:
     return torch.cat([w.chunk(4)[k] for k in _IFOG])
 
 
+def kernel_weights(w_ih: torch.Tensor, w_hh: torch.Tensor, b_ih: torch.Tensor, b_hh: torch.Tensor, dtype: torch.dtype):
+    """An ``nn.LSTM`` layer's ``(W_ih, W_hh, b_ih + b_hh)`` in the kernel's gate order (i, f, o, g):
+    the matrices in the products' ``dtype``, the bias float32 as a column ``[4H, 1]``."""
+    return ifog(w_ih).to(dtype), ifog(w_hh).to(dtype), ifog(b_ih + b_hh).float()[:, None]
+
+
 def gemm_dtype(windows: torch.Tensor) -> torch.dtype:
     """bf16 for the window kernel's matrix products under CPU bf16 autocast (AMX), else float32."""
     if windows.device.type == "cpu" and torch.is_autocast_enabled("cpu") and torch.get_autocast_dtype("cpu") == torch.bfloat16:
@@ -85,8 +91,8 @@ class _WindowLSTM(torch.autograd.Function):
     def forward(ctx, x, w_ih, w_hh, b_ih, b_hh, dtype):
         hidden, steps, n = x.shape
         with torch.autocast(x.device.type, enabled=False):
-            wi, wh = ifog(w_ih).to(dtype), ifog(w_hh).to(dtype)
-            bias = ifog(b_ih + b_hh).float().view(-1, 1, 1)
+            wi, wh, bias = kernel_weights(w_ih, w_hh, b_ih, b_hh, dtype)
+            bias = bias[:, :, None]  # [4H, 1, 1] against the projections [4H, T, N]
             xg = x.to(dtype)
             a = torch.mm(wi, xg.view(hidden, steps * n)).view(4 * hidden, steps, n)
             a = a.add_(bias) if a.dtype == torch.float32 else a.float().add_(bias)
@@ -114,16 +120,15 @@ class _WindowLSTM(torch.autograd.Function):
                 torch.ops.aten.sigmoid_backward.grad_input(dh * k, o, grad_input=da_o)
                 torch.ops.aten.sigmoid_backward.grad_input(dct * g, i, grad_input=da_i)
                 torch.ops.aten.tanh_backward.grad_input(dct * i, g, grad_input=da_g)
-                if t == 0:
-                    da_f.zero_()
-                    break
-                torch.ops.aten.sigmoid_backward.grad_input(dct * c_all[:, t - 1], f, grad_input=da_f)
-                dc = dct * f
+                if t > 0:
+                    torch.ops.aten.sigmoid_backward.grad_input(dct * c_all[:, t - 1], f, grad_input=da_f)
+                else:
+                    da_f.zero_()  # c_0 = 0: no forget term at the first step
                 if dag is not da:
                     dag[:, t].copy_(da[:, t])
-                dh = torch.mm(wh.t(), dag[:, t]).float()
-            if dag is not da:
-                dag[:, 0].copy_(da[:, 0])
+                if t > 0:
+                    dc = dct * f
+                    dh = torch.mm(wh.t(), dag[:, t]).float()
             db = da.sum((1, 2))
             dw_ih = torch.mm(dag.view(4 * hidden, steps * n), xg.view(hidden, steps * n).t()).float()
             dw_hh = torch.mm(dag[:, 1:].reshape(4 * hidden, -1), h_all[:, :-1].reshape(hidden, -1).t()).float()

@@ -27,7 +27,7 @@ import torchvision
 from torch import nn
 
 from cpdyn.errors import CpdynError
-from cpdyn.lstm_kernel import gemm_dtype, ifog, window_lstm
+from cpdyn.lstm_kernel import gemm_dtype, kernel_weights, window_lstm
 
 BACKBONES = ("alexnet", "vgg16", "resnet18")
 MODALITIES = ("depth", "rgb")
@@ -301,9 +301,7 @@ class FeatureLSTM(nn.Module):
         matrices in ``dtype`` and the bias as a float32 column, for inference outside ``forward``
         (a stream projects each frame once and reuses the projection in every window)."""
         with torch.no_grad():
-            lstm = self.lstm
-            return (ifog(lstm.weight_ih_l0).to(dtype), ifog(lstm.weight_hh_l0).to(dtype),
-                    ifog(lstm.bias_ih_l0 + lstm.bias_hh_l0).float()[:, None])
+            return kernel_weights(self.lstm.weight_ih_l0, self.lstm.weight_hh_l0, self.lstm.bias_ih_l0, self.lstm.bias_hh_l0, dtype)
 
     def forward(self, windows: torch.Tensor, kernel: str | None = None) -> torch.Tensor:
         b, t, c, h, w = windows.shape
@@ -317,7 +315,7 @@ class FeatureLSTM(nn.Module):
             out, _ = self.lstm(seq)
             return torch.relu(out[-1]).reshape(b, c, h, w)
         # feature-major [H*W, T, b*C] per chunk of b windows (column j*C + c: channel c of window
-        # j); chunks keep each step's [4H, b*C] gates around a few MB, in cache, at any batch size
+        # j); chunks bound the kernel's float32 gate arrays [4H, T, b*C] at any batch size
         dtype = gemm_dtype(windows)
         step = max(1, self.CHUNK_ELEMENTS // (4 * h * w * c))
         out = []

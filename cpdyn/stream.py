@@ -112,31 +112,29 @@ class _LSTMGroup:
     frame one input projection ``W_ih x_t + b`` for all of them (kept in a ring of the last
     ``window``), per window the recurrence from those projections."""
 
-    def __init__(self, tasks: list[str], lstms: dict[str, FeatureLSTM], extractors: dict[str, GarmentNet], map_shape, dtype):
+    def __init__(self, tasks: list[str], lstms: dict[str, FeatureLSTM], extractors: dict[str, GarmentNet], map_shape, dtype, window: int):
         self.tasks, self.map_shape, self.dtype = tasks, map_shape, dtype
         weights = [lstms[t].step_weights(dtype) for t in tasks]
         self.w_ih, self.w_hh, self.bias = (torch.stack(w) for w in zip(*weights, strict=True))  # [G, 4H, H], [G, 4H, H], [G, 4H, 1]
         self.classifiers = [frozen_classifier(extractors[t], t, map_shape) for t in tasks]
-        self.ring: collections.deque = collections.deque()
+        self.ring: collections.deque = collections.deque(maxlen=window)
 
     @classmethod
     def of(cls, predictor: "StreamingPredictor", shapes: dict[str, tuple[int, int, int]]) -> list["_LSTMGroup"]:
         by_shape: dict[tuple, list[str]] = {}
         for task, shape in shapes.items():
             by_shape.setdefault(shape, []).append(task)
-        return [cls(tasks, predictor.lstms, predictor.extractors, shape, predictor.dtype) for shape, tasks in by_shape.items()]
+        return [cls(tasks, predictor.lstms, predictor.extractors, shape, predictor.dtype, predictor.window) for shape, tasks in by_shape.items()]
 
-    def push(self, maps: list[torch.Tensor], window: int) -> list[np.ndarray] | None:
-        """Add this frame's feature maps (one per task, ``[C, h, w]``); the window's softmax per
-        task once ``window`` frames were seen, else None."""
+    def push(self, maps: list[torch.Tensor]) -> list[np.ndarray | None]:
+        """Add this frame's feature maps (one per task, ``[C, h, w]``); per task the window's
+        softmax once a full window of frames was seen, else None."""
         c, h, w = self.map_shape
         # feature-major, one sequence per channel: channels_last maps are [h, w, C] in memory
         features = torch.stack([m.permute(1, 2, 0).reshape(h * w, c) for m in maps]).to(self.dtype)
         self.ring.append(torch.matmul(self.w_ih, features).float().add_(self.bias))  # [G, 4H, C]
-        while len(self.ring) > window:
-            self.ring.popleft()
-        if len(self.ring) < window:
-            return None
+        if len(self.ring) < self.ring.maxlen:
+            return [None] * len(self.tasks)
         last, _ = lstm_recurrence(list(self.ring), self.w_hh)  # [G, H, C]
         out = []
         for k, classify in enumerate(self.classifiers):
@@ -232,8 +230,8 @@ class StreamingPredictor:
             self.groups = _LSTMGroup.of(self, {t: tuple(maps[id(net)].shape) for t, net in self.extractors.items()})
         update = StreamUpdate(self.frames)
         for group in self.groups:
-            probs = group.push([maps[id(self.extractors[t])] for t in group.tasks], self.window)
-            for task, p in zip(group.tasks, probs if probs is not None else [None] * len(group.tasks), strict=True):
+            probs = group.push([maps[id(self.extractors[t])] for t in group.tasks])
+            for task, p in zip(group.tasks, probs, strict=True):
                 update.beliefs[task] = self.states[task].empty() if p is None else self.states[task].update(p)
         return update
 
