@@ -6,7 +6,7 @@ export PATH := $(CURDIR)/$(BIN):$(PATH)
 
 .PHONY: setup browser test repro bench sample clean-reports
 
-## setup: create .venv, install pinned requirements and cpdyn, fetch the bundled sample (offline)
+## setup: create .venv, install pinned requirements and cpdyn, fetch the bundled sample (offline), build the LSTM's C cell
 setup:
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
@@ -14,6 +14,7 @@ setup:
 	$(BIN)/python -m pip install -q --no-deps -e .
 	$(BIN)/dvc pull --quiet data.dvc
 	$(BIN)/python -m cpdyn.plots_html .dvc/plots/offline.html
+	$(BIN)/python -m cpdyn.lstm_kernel
 	@echo "cpdyn is set up: run 'source $(BIN)/activate' then 'dvc repro', or 'make repro'"
 
 ## browser: Debian's headless Chromium, for the test that opens every report page (needs root or sudo)

@@ -114,6 +114,7 @@ stages:
       - cpdyn/dynamics.py
       - cpdyn/models.py
       - cpdyn/lstm_kernel.py
+      - cpdyn/lstm_cell.c
       - cpdyn/frames.py
       - cpdyn/training.py
       - build/import/videos.csv
@@ -151,6 +152,7 @@ stages:
       - cpdyn/dynamics.py
       - cpdyn/models.py
       - cpdyn/lstm_kernel.py
+      - cpdyn/lstm_cell.c
       - cpdyn/figures.py
       - build/import/videos.csv
       - build/segment

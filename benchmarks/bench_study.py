@@ -9,7 +9,9 @@
    feature maps trained in batches with cpdyn's window LSTM kernel, each in fp32 and bf16; the
    cached figure is given per epoch and with computing the cache once amortised over the
    profile's LSTM epochs. Ratios against the fp32 per-window scheme (the original code's
-   precision) and against the per-window scheme in the same precision.
+   precision) and against the per-window scheme in the same precision. Then the LSTM layer
+   alone (forward and backward of a batch of windows): torch's nn.LSTM, cpdyn's window kernel
+   with torch's eager elementwise kernels, and with the fused C cell (the default on a CPU).
 3. With --pipeline: the whole ``dvc repro --force`` of the default profile in a temporary copy
    of the repository, with the time of each stage.
 """
@@ -107,6 +109,29 @@ def lstm_windows_per_s(params: dict, segment_dir: str | Path, n_videos: int, bat
             print(f"    cached, batch {batch:3d}: {per_epoch:7.0f} windows/s per epoch ({per_epoch / baseline['fp32']:4.0f}x fp32 per-window, "
                   f"{per_epoch / baseline[precision]:4.0f}x {precision} per-window); {amortised:6.0f} with the cache amortised over "
                   f"{lp['epochs']} epochs ({amortised / baseline['fp32']:4.0f}x, {amortised / baseline[precision]:4.0f}x)")
+    lstm_kernel_ms(fmap[-1], fmap[0], lp["batch_size"])
+
+
+def lstm_kernel_ms(map_side: int, channels: int, batch: int, repeats: int = 10) -> None:
+    """Forward + backward of one FeatureLSTM batch per kernel and precision, the same windows for all."""
+    from cpdyn.models import FeatureLSTM
+
+    torch.manual_seed(0)
+    lstm = FeatureLSTM(map_side * map_side)
+    windows = torch.randn(batch, 3, channels, map_side, map_side)
+    row = []
+    for precision in ("fp32", "bf16"):
+        for kernel in ("torch", "window", "fused"):
+            times = []
+            for _ in range(repeats + 1):
+                t0 = time.perf_counter()
+                with autocast(precision):
+                    out = lstm(windows, kernel=kernel)
+                out.float().square().sum().backward()
+                times.append(time.perf_counter() - t0)
+            row.append(f"{precision} {kernel} {1e3 * min(times[1:]):.1f}")
+    print(f"  LSTM layer alone, batch {batch} ({batch * channels} sequences of {map_side * map_side} features), forward + backward, ms: "
+          + ", ".join(row))
 
 
 def pipeline(tmp: Path) -> None:
@@ -137,7 +162,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--pipeline", action="store_true", help="also time a full dvc repro --force in a temporary copy")
     ap.add_argument("--pipeline-only", action="store_true", help="only the pipeline timing")
-    ap.add_argument("--per-window-videos", type=int, default=2, help="training videos timed for the (slow) per-window scheme")
+    ap.add_argument("--per-window-videos", type=int, default=4, help="training videos timed for the (slow) per-window scheme")
+    ap.add_argument("--lstm-only", action="store_true", help="only the LSTM figures")
     args = ap.parse_args()
     torch.set_num_threads(max(1, torch.get_num_threads()))
     params = yaml.safe_load((REPO / "params.yaml").read_text())
@@ -147,9 +173,10 @@ def main() -> None:
         return
     ab = params["ablation"]
     size = params["segment"]["size"]
-    print(f"Backbone training throughput ({size}x{size}, head {ab['head']}, batch {ab['batch_size']}, shape+weight heads, Adam), "
-          f"{torch.get_num_threads()} threads:")
-    for backbone in ("alexnet", "vgg16", "resnet18"):
+    if not args.lstm_only:
+        print(f"Backbone training throughput ({size}x{size}, head {ab['head']}, batch {ab['batch_size']}, shape+weight heads, Adam), "
+              f"{torch.get_num_threads()} threads:")
+    for backbone in () if args.lstm_only else ("alexnet", "vgg16", "resnet18"):
         for modality in ("depth", "rgb"):
             fp32 = train_fps(backbone, modality, size, ab["head"], ab["batch_size"], "fp32")
             bf16 = train_fps(backbone, modality, size, ab["head"], ab["batch_size"], "bf16")

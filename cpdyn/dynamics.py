@@ -297,7 +297,7 @@ def train_stage(videos_csv, segment_dir, ablation_dir, checkpoint_dir, cfg: LSTM
         from cpdyn import lstm_kernel, models, training
 
         run_params = {"extractor": state["spec"], "extractor_history": state["history"][-1], "split": data.videos[["video_id", "split"]].values.tolist(),
-                      "code": training.code_fingerprint(sys.modules[__name__], models, lstm_kernel, training)}
+                      "code": training.code_fingerprint(sys.modules[__name__], models, lstm_kernel, lstm_kernel.CELL_SOURCE, training)}
         lstm, history = train_lstm(net, task, data.subset("train"), data.subset("val"), cfg, Path(checkpoint_dir) / f"lstm_{task}.pt", run_params,
                                    progress, train_cache=cache["train"], val_cache=cache["val"])
         out[task] = {"lstm": lstm, "history": history, "net": net, "state": state, "data": data, "cache": cache}

@@ -281,11 +281,13 @@ class FeatureLSTM(nn.Module):
 
     ``kernel``: ``torch`` runs ``nn.LSTM`` itself (the original code; cuDNN on a GPU); ``window``
     runs the same layer, with the same parameters, through ``window_lstm`` (hand-written backward,
-    bf16 matrix products under bf16 autocast), several times faster on a CPU; ``auto`` picks
-    ``window`` on a CPU and ``torch`` elsewhere.
+    bf16 matrix products under bf16 autocast), several times faster on a CPU, with torch's eager
+    elementwise kernels; ``fused`` is ``window`` with the elementwise work of each step in one
+    pass of the compiled cell (``lstm_kernel.fused_cell``; ``window`` where no C compiler is
+    found); ``auto`` picks ``fused`` on a CPU and ``torch`` elsewhere.
     """
 
-    KERNELS = ("auto", "torch", "window")
+    KERNELS = ("auto", "torch", "window", "fused")
     CHUNK_ELEMENTS = 1 << 21  # gate elements per window_lstm call
 
     def __init__(self, map_hw: int, kernel: str = "auto"):
@@ -309,7 +311,7 @@ class FeatureLSTM(nn.Module):
             raise ValueError(f"feature maps of {h}x{w} do not match the LSTM's size {self.map_hw}")
         kernel = kernel or self.kernel
         if kernel == "auto":
-            kernel = "window" if windows.device.type == "cpu" else "torch"
+            kernel = "fused" if windows.device.type == "cpu" else "torch"
         if kernel == "torch":
             seq = windows.permute(1, 0, 2, 3, 4).reshape(t, b * c, h * w)
             out, _ = self.lstm(seq)
@@ -323,7 +325,7 @@ class FeatureLSTM(nn.Module):
             n = len(chunk)
             x = torch.empty((h * w, t, n * c), dtype=dtype, device=windows.device)
             x.view(h, w, t, n, c).copy_(chunk.permute(3, 4, 1, 0, 2))  # one pass: layout and dtype
-            last = window_lstm(x, self.lstm)
+            last = window_lstm(x, self.lstm, fused=kernel == "fused")
             out.append(torch.relu(last).view(h, w, n, c).permute(2, 3, 0, 1))
         return out[0] if len(out) == 1 else torch.cat(out)
 

@@ -85,14 +85,16 @@ def all_reduce_sum(values: list[float]) -> list[float]:
     return t.tolist()
 
 
-def code_fingerprint(*modules) -> str:
-    """sha256 of the source of ``modules``: checkpoints written by other code are not resumed."""
+def code_fingerprint(*sources) -> str:
+    """sha256 of the source of ``sources`` (modules, or paths of other source files such as the
+    LSTM's C cell): checkpoints written by other code are not resumed."""
     import hashlib
     import inspect
+    from pathlib import Path
 
     h = hashlib.sha256()
-    for m in modules:
-        h.update(inspect.getsource(m).encode())
+    for m in sources:
+        h.update((Path(m).read_text() if isinstance(m, (str, os.PathLike)) else inspect.getsource(m)).encode())
     return h.hexdigest()[:16]
 
 

@@ -7,6 +7,7 @@ import torchvision
 from torch import nn
 
 from cpdyn.errors import CpdynError
+from cpdyn import lstm_kernel
 from cpdyn.lstm_kernel import lstm_recurrence
 from cpdyn.models import FeatureLSTM, GarmentNet, build_model, fold_linear_head, frozen_classifier, make_head, window_loss
 
@@ -70,19 +71,20 @@ def _lstm_loss_and_grads(lstm, windows, target, kernel, bf16=False):
     return out.detach().float(), [p.grad.clone() for p in lstm.parameters()]
 
 
+@pytest.mark.parametrize("kernel", ["window", "fused"])
 @pytest.mark.parametrize("side", [2, 5])
-def test_the_window_kernel_is_torchs_lstm_forward_and_backward(side):
+def test_the_window_kernel_is_torchs_lstm_forward_and_backward(side, kernel):
     # the hand-written kernel against nn.LSTM itself: same outputs, same parameter gradients
     torch.manual_seed(0)
     lstm = FeatureLSTM(side * side)
     windows, target = torch.randn(6, 3, 8, side, side), torch.rand(6, 8, side, side)
     ref, ref_grads = _lstm_loss_and_grads(lstm, windows, target, "torch")
-    out, grads = _lstm_loss_and_grads(lstm, windows, target, "window")
+    out, grads = _lstm_loss_and_grads(lstm, windows, target, kernel)
     assert torch.allclose(out, ref, atol=1e-6)
     for g, r in zip(grads, ref_grads, strict=True):
         assert torch.allclose(g, r, rtol=1e-4, atol=1e-5)
     # bf16 matrix products: close, not equal (float32 state and gradients)
-    out16, grads16 = _lstm_loss_and_grads(lstm, windows, target, "window", bf16=True)
+    out16, grads16 = _lstm_loss_and_grads(lstm, windows, target, kernel, bf16=True)
     assert (out16 - ref).abs().max() < 2e-2 and (out16 - ref).abs().max() > 0
     for g, r in zip(grads16, ref_grads, strict=True):
         assert (g - r).norm() / r.norm() < 3e-2
@@ -90,9 +92,57 @@ def test_the_window_kernel_is_torchs_lstm_forward_and_backward(side):
     small = FeatureLSTM(side * side)
     small.load_state_dict(lstm.state_dict())
     small.CHUNK_ELEMENTS = 1
-    chunked, chunked_grads = _lstm_loss_and_grads(small, windows, target, "window")
+    chunked, chunked_grads = _lstm_loss_and_grads(small, windows, target, kernel)
     assert torch.allclose(chunked, out, atol=1e-6)
     assert all(torch.allclose(a, b, rtol=1e-4, atol=1e-6) for a, b in zip(chunked_grads, grads, strict=True))
+
+
+def test_the_fused_cell_is_built_here_and_matches_the_eager_kernels():
+    assert lstm_kernel.fused_cell() is not None  # the suite's machine has a C compiler: the fast path is the one tested
+    torch.manual_seed(3)
+    lstm = FeatureLSTM(25)
+    windows, target = torch.randn(4, 3, 16, 5, 5), torch.rand(4, 16, 5, 5)
+    for bf16 in (False, True):
+        eager, eager_grads = _lstm_loss_and_grads(lstm, windows, target, "window", bf16)
+        fused, fused_grads = _lstm_loss_and_grads(lstm, windows, target, "fused", bf16)
+        # the same arithmetic and roundings; only the exp/tanh implementations differ (float32 ulps)
+        assert (fused - eager).abs().max() < (2e-3 if bf16 else 1e-6)
+        for g, r in zip(fused_grads, eager_grads, strict=True):
+            assert (g - r).norm() / r.norm() < (1e-2 if bf16 else 1e-5)
+
+
+def test_auto_runs_the_fused_cell_on_a_cpu(monkeypatch):
+    from cpdyn import models
+
+    seen = []
+    monkeypatch.setattr(models, "window_lstm", lambda x, lstm, fused: seen.append(fused) or torch.zeros(x.shape[0], x.shape[2]))
+    FeatureLSTM(4)(torch.rand(2, 3, 8, 2, 2))
+    FeatureLSTM(4, kernel="window")(torch.rand(2, 3, 8, 2, 2))
+    assert seen == [True, False]
+
+
+def test_without_a_compiler_the_lstm_warns_and_runs_the_eager_kernels(monkeypatch, tmp_path):
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
+    monkeypatch.setenv("CPDYN_CACHE", str(tmp_path / "cache"))
+    with pytest.warns(UserWarning, match="could not be built.*C compiler"):
+        assert lstm_kernel.fused_cell.__wrapped__() is None
+    assert not (tmp_path / "cache").exists() or not any((tmp_path / "cache").iterdir())  # nothing half-built left
+    # the kernel then runs torch's eager elementwise kernels: the same results
+    monkeypatch.setattr(lstm_kernel, "fused_cell", lambda: None)
+    torch.manual_seed(4)
+    lstm, windows = FeatureLSTM(4), torch.randn(2, 3, 8, 2, 2)
+    with torch.no_grad():
+        assert torch.equal(lstm(windows, kernel="fused"), lstm(windows, kernel="window"))
+
+
+def test_the_fused_cell_is_built_into_the_cache_once(monkeypatch, tmp_path):
+    monkeypatch.setenv("CPDYN_CACHE", str(tmp_path))
+    lib = lstm_kernel.fused_cell.__wrapped__()
+    built = list(tmp_path.glob("lstm_cell-*.so"))
+    assert lib is not None and len(built) == 1
+    stamp = built[0].stat().st_mtime_ns
+    lstm_kernel.fused_cell.__wrapped__()
+    assert built[0].stat().st_mtime_ns == stamp and list(tmp_path.iterdir()) == built  # reused, no temporary files left
 
 
 def test_lstm_recurrence_without_keeping_steps_gives_the_same_state():
