@@ -118,7 +118,8 @@ def lstm_kernel_ms(map_side: int, channels: int, batch: int, repeats: int = 10) 
 
     torch.manual_seed(0)
     lstm = FeatureLSTM(map_side * map_side)
-    windows = torch.randn(batch, 3, channels, map_side, map_side)
+    # the layout of windows cut from the channels_last feature cache
+    windows = torch.randn(batch, 3, map_side, map_side, channels).permute(0, 1, 4, 2, 3)
     row = []
     for precision in ("fp32", "bf16"):
         for kernel in ("torch", "window", "fused"):
