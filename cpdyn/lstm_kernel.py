@@ -45,6 +45,18 @@ def cell_cache_dir() -> Path:
     return Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "cpdyn"
 
 
+def _cpu_identity() -> str:
+    """The CPU's model and instruction-set flags (Linux), which ``-march=native`` compiles for."""
+    import platform
+
+    try:
+        info = Path("/proc/cpuinfo").read_text().splitlines()
+    except OSError:
+        info = []
+    keep = [line for line in info if line.startswith(("model name", "flags"))][:2]
+    return "\n".join([platform.machine(), platform.processor(), *keep])
+
+
 def _build_cell(compiler: str, out: Path) -> None:
     """Compile ``lstm_cell.c`` to the shared library ``out``, atomically (a killed build leaves no library)."""
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -67,7 +79,8 @@ def fused_cell() -> ctypes.CDLL | None:
         if compiler is None:
             raise RuntimeError("no C compiler found (cc, gcc or $CC)")
         version = subprocess.run([compiler, "--version"], capture_output=True, text=True).stdout
-        key = hashlib.sha256("\0".join([CELL_SOURCE.read_text(), version, *_COMPILE_FLAGS, *_LINK_FLAGS]).encode()).hexdigest()[:16]
+        # -march=native: a library built on another CPU (a shared home directory) is not reused
+        key = hashlib.sha256("\0".join([CELL_SOURCE.read_text(), version, _cpu_identity(), *_COMPILE_FLAGS, *_LINK_FLAGS]).encode()).hexdigest()[:16]
         path = cell_cache_dir() / f"lstm_cell-{key}.so"
         if not path.is_file():
             _build_cell(compiler, path)

@@ -143,6 +143,9 @@ def test_the_fused_cell_is_built_into_the_cache_once(monkeypatch, tmp_path):
     stamp = built[0].stat().st_mtime_ns
     lstm_kernel.fused_cell.__wrapped__()
     assert built[0].stat().st_mtime_ns == stamp and list(tmp_path.iterdir()) == built  # reused, no temporary files left
+    # built with -march=native: another CPU (a shared home directory) gets its own build
+    monkeypatch.setattr(lstm_kernel, "_cpu_identity", lambda: "another cpu")
+    assert lstm_kernel.fused_cell.__wrapped__() is not None and len(list(tmp_path.glob("lstm_cell-*.so"))) == 2
 
 
 def test_lstm_recurrence_without_keeping_steps_gives_the_same_state():
