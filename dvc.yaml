@@ -15,6 +15,7 @@ stages:
       - notebooks/templates/offline.html.j2
       - cpdyn/capture_import.py
       - cpdyn/figures.py
+      - cpdyn/synth
       - ${import.source}
     params:
       - import.source

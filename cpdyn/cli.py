@@ -8,14 +8,44 @@ from cpdyn.errors import CpdynError
 from cpdyn.labels import SHAPES
 
 
+def _positive(kind, minimum=None):
+    """An argparse type: a number > 0 (or >= ``minimum``), with a message that says which."""
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a {'whole ' if kind is int else ''}number") from None
+        if minimum is not None and not value >= minimum:
+            raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {text}")
+        if minimum is None and not value > 0:
+            raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+        return value
+    return parse
+
+
 def _synth(args: argparse.Namespace) -> int:
-    from cpdyn.synth.generate import SynthConfig, command_line, generate
+    from cpdyn.synth.generate import command_line, generate
+
+    try:
+        cfg = _synth_config(args)
+        cfg.garments()
+    except ValueError as exc:
+        raise CpdynError(f"synth: {exc}") from None
+    out = generate(cfg, args.out, workers=args.workers, progress=not args.quiet, command=command_line())
+    print(f"wrote {cfg.drops * len(cfg.garments())} drops of {cfg.frames} frames to {out}")
+    return 0
+
+
+def _synth_config(args: argparse.Namespace):
+    from cpdyn.synth.generate import SynthConfig
+    from cpdyn.synth.garments import read_catalogue
     from cpdyn.synth.simulate import DropConfig
 
-    cfg = SynthConfig(
+    return SynthConfig(
         seed=args.seed,
         shapes=tuple(args.shapes),
         garments_per_shape=args.garments_per_shape,
+        catalogue=tuple(read_catalogue(args.catalogue)) if args.catalogue else None,
         drops=args.drops,
         frames=args.frames,
         fps=args.fps,
@@ -25,9 +55,6 @@ def _synth(args: argparse.Namespace) -> int:
         png_compression=args.png_compression,
         drop=DropConfig(mesh_spacing_m=args.mesh_spacing),
     )
-    out = generate(cfg, args.out, workers=args.workers, progress=not args.quiet, command=command_line())
-    print(f"wrote {cfg.drops * len(cfg.garments())} drops of {cfg.frames} frames to {out}")
-    return 0
 
 
 def _import(args: argparse.Namespace) -> int:
@@ -77,20 +104,22 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="cpdyn", description="Continuous perception of garments: captures, segmentation, study.")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    s = sub.add_parser("synth", help="simulate RGB-D captures of garment drops (PyBullet cloth)")
+    s = sub.add_parser("synth", help="simulate RGB-D captures of garment drops (cloth in air)")
     s.add_argument("--out", required=True, help="output folder (raw capture layout)")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--shapes", nargs="+", default=list(SHAPES), choices=SHAPES)
-    s.add_argument("--garments-per-shape", type=int, default=4)
-    s.add_argument("--drops", type=int, default=10, help="drops per garment")
-    s.add_argument("--frames", type=int, default=200, help="frames per drop")
-    s.add_argument("--fps", type=float, default=30.0)
-    s.add_argument("--width", type=int, default=640)
-    s.add_argument("--height", type=int, default=480)
+    s.add_argument("--catalogue", default=None, help="garment catalogue CSV (the columns of the catalogue.csv synth writes; "
+                   "columns left out take the default garment's values)")
+    s.add_argument("--garments-per-shape", type=_positive(int), default=None, help="the first N garments of each shape (default: all)")
+    s.add_argument("--drops", type=_positive(int), default=10, help="drops per garment")
+    s.add_argument("--frames", type=_positive(int), default=200, help="frames per drop")
+    s.add_argument("--fps", type=_positive(float), default=30.0)
+    s.add_argument("--width", type=_positive(int, 16), default=640)
+    s.add_argument("--height", type=_positive(int, 16), default=480)
     s.add_argument("--rgb-format", choices=("jpg", "png"), default="jpg")
     s.add_argument("--png-compression", type=int, default=3, choices=range(10), metavar="0-9", help="zlib level of the PNGs (the bundled sample uses 9)")
-    s.add_argument("--mesh-spacing", type=float, default=0.04, help="cloth mesh spacing in metres")
-    s.add_argument("--workers", type=int, default=None, help="parallel processes (default: all cores)")
+    s.add_argument("--mesh-spacing", type=_positive(float), default=0.02, help="cloth mesh spacing in metres")
+    s.add_argument("--workers", type=_positive(int), default=None, help="parallel processes (default: all cores)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=_synth)
 

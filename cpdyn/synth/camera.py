@@ -51,7 +51,7 @@ class XtionCamera:
         """What the sensor reports for the true depth ``z_m``: uint16 millimetres, 0 = missing."""
         fb = self.fx * self.baseline_m
         disparity = fb / np.maximum(z_m, 1e-3)
-        disparity = disparity + rng.normal(0.0, self.disparity_noise_px, size=z_m.shape)
+        disparity = disparity + self.disparity_noise_px * rng.standard_normal(size=z_m.shape, dtype=np.float32)
         disparity = np.round(disparity / self.disparity_step_px) * self.disparity_step_px
         z = fb / np.maximum(disparity, 1e-6)
         valid = (z_m >= self.min_range_m) & (z_m <= self.max_range_m)
@@ -61,7 +61,7 @@ class XtionCamera:
         jump[:, :-1] = (z_m[:, 1:] - z_m[:, :-1]) > self.edge_jump_m
         jump[:, 1:] |= (z_m[:, :-1] - z_m[:, 1:]) > self.edge_jump_m
         jump = cv2.dilate(jump.astype(np.uint8), np.ones((1, 3), np.uint8)).astype(bool)
-        valid &= ~(jump & (rng.random(z_m.shape) < self.edge_dropout))
+        valid &= ~(jump & (rng.random(z_m.shape, dtype=np.float32) < self.edge_dropout))
         return np.where(valid, np.round(z * 1000.0), 0).astype(np.uint16)
 
     def shade_rgb(self, rgb: np.ndarray, z_m: np.ndarray, shade_mask: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -70,16 +70,22 @@ class XtionCamera:
         The renderer draws soft bodies unlit; shading from the surface normals makes the
         folds visible in RGB as they are on a real garment.
         """
-        z = cv2.GaussianBlur(z_m, (5, 5), 0)
-        dzdx = cv2.Sobel(z, cv2.CV_32F, 1, 0, ksize=3) / 8.0 * self.fx / np.maximum(z, 1e-3)
-        dzdy = cv2.Sobel(z, cv2.CV_32F, 0, 1, ksize=3) / 8.0 * self.fy / np.maximum(z, 1e-3)
-        normal = np.stack([-dzdx, -dzdy, np.ones_like(z)], axis=-1)
-        normal /= np.linalg.norm(normal, axis=-1, keepdims=True)
-        light = np.array([0.3, -0.5, 0.81], dtype=np.float32)
-        light /= np.linalg.norm(light)
-        lambert = np.clip(normal @ light, 0.0, 1.0)
-        shade = np.where(shade_mask, 0.35 + 0.65 * lambert, 1.0)[..., None]
-        out = rgb.astype(np.float32) * shade
+        out = rgb.astype(np.float32)
+        rows, cols = np.flatnonzero(shade_mask.any(1)), np.flatnonzero(shade_mask.any(0))
+        if len(rows):  # normals only where they are used: the box around the shaded pixels, plus the blur's reach
+            pad = 4
+            r0, r1 = max(rows[0] - pad, 0), min(rows[-1] + pad + 1, z_m.shape[0])
+            c0, c1 = max(cols[0] - pad, 0), min(cols[-1] + pad + 1, z_m.shape[1])
+            z = cv2.GaussianBlur(np.ascontiguousarray(z_m[r0:r1, c0:c1]), (5, 5), 0)
+            dzdx = cv2.Sobel(z, cv2.CV_32F, 1, 0, ksize=3) / 8.0 * self.fx / np.maximum(z, 1e-3)
+            dzdy = cv2.Sobel(z, cv2.CV_32F, 0, 1, ksize=3) / 8.0 * self.fy / np.maximum(z, 1e-3)
+            normal = np.stack([-dzdx, -dzdy, np.ones_like(z)], axis=-1)
+            normal /= np.linalg.norm(normal, axis=-1, keepdims=True)
+            light = np.array([0.3, -0.5, 0.81], dtype=np.float32)
+            light /= np.linalg.norm(light)
+            lambert = np.clip(normal @ light, 0.0, 1.0)
+            shade = np.where(shade_mask[r0:r1, c0:c1], 0.35 + 0.65 * lambert, 1.0)[..., None]
+            out[r0:r1, c0:c1] *= shade
         if self.rgb_noise > 0:
-            out += rng.normal(0.0, self.rgb_noise, size=out.shape)
-        return np.clip(np.round(out), 0, 255).astype(np.uint8)
+            out += self.rgb_noise * rng.standard_normal(size=out.shape, dtype=np.float32)
+        return np.clip(out + 0.5, 0, 255).astype(np.uint8)  # round half up (out >= 0 after the clip)

@@ -8,13 +8,54 @@ models as one sheet carrying the mass of both.
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+import csv
+import io
+import math
+import os
+from dataclasses import asdict, dataclass, fields, replace
 from functools import reduce
+from pathlib import Path
 
 import numpy as np
 from matplotlib.path import Path as PolygonPath
 
+from cpdyn.errors import CpdynError
 from cpdyn.labels import SHAPES, weight_class_from_grams
+
+
+@dataclass(frozen=True)
+class Fabric:
+    """Mechanical properties of one layer of a fabric, in SI units (see ``FABRICS`` for the sources)."""
+
+    name: str
+    tensile_stiffness_n_m: float  # force per unit width per unit strain, N/m
+    bending_rigidity_un_m: float  # bending rigidity B, micro-newton metres (uN m^2 per m of width)
+    damping_per_s: float  # mass-proportional damping rate of the cloth's motion, 1/s
+    friction: float  # Coulomb friction against the floor
+
+
+# One layer of each fabric of the study (the paper: cotton everywhere, acrylic/nylon sweaters).
+# Bending rigidity and tensile stiffness are representative of the ranges that the Kawabata
+# evaluation system (KES-FB) reports for these fabric types: Kawabata, S. (1980), *The
+# Standardization and Analysis of Hand Evaluation*, 2nd ed., Textile Machinery Society of Japan;
+# Hu, J. (2004), *Structure and Mechanics of Woven Fabrics*, Woodhead (KES bending B and tensile
+# extension EMT at 500 gf/cm). B in gf cm^2/cm converts as 1 gf cm^2/cm = 98.1 uN m; the tensile
+# stiffness is the secant 500 gf/cm / EMT (4.9 N/cm over the strain). Plain cotton shirting bends at
+# B ~ 0.1 gf cm^2/cm and extends 3-5 %; denim and twill are 5-10x stiffer in bending; terry towelling
+# lies between; jersey and acrylic knits bend like shirting or softer but extend 15-40 %.
+# Cross-check: Peirce's bending length c = (B / (areal weight))^(1/3) comes out at 1.4-2.4 cm for
+# the default garments, the range measured for cotton fabrics (Peirce, F. T. (1930), J. Textile
+# Inst. 21, T377). Damping has no standard measurement: it is a chosen rate (1/s), larger for the
+# knits, whose bending hysteresis (KES 2HB) is larger.
+FABRICS: dict[str, Fabric] = {
+    "cotton denim": Fabric("cotton denim", 16000.0, 59.0, 0.8, 0.6),  # B 0.6 gf cm^2/cm, EMT 3 %
+    "cotton shirting": Fabric("cotton shirting", 12000.0, 9.8, 0.6, 0.5),  # B 0.1, EMT 4 %
+    "acrylic-nylon knit": Fabric("acrylic-nylon knit", 1600.0, 14.7, 1.5, 0.6),  # B 0.15, EMT 30 %
+    "cotton terry": Fabric("cotton terry", 6000.0, 29.0, 1.0, 0.7),  # B 0.3, EMT 8 %
+    "cotton jersey": Fabric("cotton jersey", 2500.0, 3.9, 0.8, 0.5),  # B 0.04, EMT 20 %
+}
+SHAPE_FABRIC = {"pant": "cotton denim", "shirt": "cotton shirting", "sweater": "acrylic-nylon knit", "towel": "cotton terry",
+                "tshirt": "cotton jersey"}
 
 
 @dataclass(frozen=True)
@@ -26,11 +67,12 @@ class GarmentSpec:
     scale: float  # multiplies the shape's base pattern dimensions
     areal_density_gsm: float  # grams per square metre of one fabric layer
     layers: int
-    elastic_stiffness: float  # PyBullet mass-spring elastic stiffness
-    bending_stiffness: float  # PyBullet bending-spring stiffness
-    damping: float  # PyBullet spring damping stiffness
+    fabric: str  # a name, for people: the numbers below are what the simulation uses
+    tensile_stiffness_n_m: float  # one layer, N/m
+    bending_rigidity_un_m: float  # one layer, uN m
+    damping_per_s: float
     colour_rgb: tuple[float, float, float]  # base colour, 0..1 (never green)
-    friction: float = 0.8
+    friction: float = 0.5
     sleeve_ratio: float = 1.0  # sleeve length relative to the shape's base pattern
 
     @property
@@ -148,7 +190,7 @@ def mesh_pattern(polygons: list[np.ndarray], spacing: float) -> tuple[np.ndarray
 
 
 def write_obj(path: str, vertices_xyz: np.ndarray, faces: np.ndarray, uv: np.ndarray | None = None) -> None:
-    """Write a triangle mesh as Wavefront OBJ (what PyBullet's loadSoftBody reads)."""
+    """Write a triangle mesh as Wavefront OBJ (for viewing a pattern's mesh in other tools)."""
     lines = [f"v {x:.5f} {y:.5f} {z:.5f}" for x, y, z in vertices_xyz]
     if uv is not None:
         lines += [f"vt {u:.5f} {v:.5f}" for u, v in uv]
@@ -159,37 +201,136 @@ def write_obj(path: str, vertices_xyz: np.ndarray, faces: np.ndarray, uv: np.nda
         fh.write("\n".join(lines) + "\n")
 
 
-def _spec(shape, n, scale, gsm, layers, k_el, k_bend, damp, colour):
-    return GarmentSpec(shape, n, scale, gsm, layers, k_el, k_bend, damp, colour)
+def _spec(shape, n, scale, gsm, layers, stiffer, colour):
+    """A garment of the shape's fabric; ``stiffer`` scales its stretch and bending stiffness (garments differ)."""
+    f = FABRICS[SHAPE_FABRIC[shape]]
+    return GarmentSpec(shape, n, scale, gsm, layers, f.name, round(f.tensile_stiffness_n_m * stiffer, 1),
+                       round(f.bending_rigidity_un_m * stiffer, 2), f.damping_per_s, colour, f.friction)
 
 
 # The default catalogue mirrors the class mix of the real dataset (garment 1 of each
 # shape is the test garment): pant M H H H, shirt M M M M, sweater H H H H,
-# towel L L L L, t-shirt L L M L. Cotton everywhere except the sweaters
-# (acrylic/nylon knit: denser, stiffer in bending, more damped).
+# towel L L L L, t-shirt L L M L. Fabrics: ``SHAPE_FABRIC``; each garment's stiffness is its
+# fabric's times a factor (garments of one shape differ).
 DEFAULT_CATALOGUE: tuple[GarmentSpec, ...] = (
-    _spec("pant", 1, 0.95, 300, 2, 60, 4.0, 0.10, (0.20, 0.25, 0.55)),
-    _spec("pant", 2, 1.00, 420, 2, 80, 6.0, 0.12, (0.12, 0.16, 0.38)),
-    _spec("pant", 3, 1.05, 380, 2, 75, 5.0, 0.12, (0.55, 0.45, 0.30)),
-    _spec("pant", 4, 0.98, 450, 2, 85, 6.5, 0.14, (0.15, 0.15, 0.15)),
-    _spec("shirt", 1, 1.00, 190, 2, 50, 1.5, 0.08, (0.92, 0.92, 0.95)),
-    _spec("shirt", 2, 1.05, 170, 2, 45, 1.2, 0.08, (0.60, 0.75, 0.95)),
-    _spec("shirt", 3, 0.95, 215, 2, 55, 1.8, 0.09, (0.85, 0.30, 0.30)),
-    _spec("shirt", 4, 1.00, 200, 2, 50, 1.6, 0.08, (0.95, 0.85, 0.55)),
-    _spec("sweater", 1, 1.00, 330, 2, 90, 9.0, 0.25, (0.55, 0.10, 0.15)),
-    _spec("sweater", 2, 1.05, 300, 2, 85, 8.0, 0.22, (0.25, 0.25, 0.30)),
-    _spec("sweater", 3, 0.95, 360, 2, 95, 10.0, 0.28, (0.85, 0.80, 0.70)),
-    _spec("sweater", 4, 1.00, 340, 2, 90, 9.5, 0.25, (0.20, 0.30, 0.60)),
-    _spec("towel", 1, 1.00, 380, 1, 70, 3.0, 0.15, (0.95, 0.60, 0.20)),
-    _spec("towel", 2, 0.92, 420, 1, 75, 3.5, 0.15, (0.90, 0.90, 0.90)),
-    _spec("towel", 3, 1.05, 330, 1, 65, 2.5, 0.14, (0.80, 0.20, 0.55)),
-    _spec("towel", 4, 0.95, 360, 1, 70, 3.0, 0.15, (0.30, 0.55, 0.85)),
-    _spec("tshirt", 1, 1.00, 145, 2, 45, 1.2, 0.07, (0.95, 0.95, 0.95)),
-    _spec("tshirt", 2, 0.95, 150, 2, 45, 1.3, 0.07, (0.10, 0.10, 0.12)),
-    _spec("tshirt", 3, 1.20, 190, 2, 50, 1.5, 0.08, (0.85, 0.15, 0.15)),
-    _spec("tshirt", 4, 1.00, 140, 2, 45, 1.2, 0.07, (0.95, 0.80, 0.20)),
+    _spec("pant", 1, 0.95, 300, 2, 1.0, (0.20, 0.25, 0.55)),
+    _spec("pant", 2, 1.00, 420, 2, 1.5, (0.12, 0.16, 0.38)),
+    _spec("pant", 3, 1.05, 380, 2, 1.25, (0.55, 0.45, 0.30)),
+    _spec("pant", 4, 0.98, 450, 2, 1.62, (0.15, 0.15, 0.15)),
+    _spec("shirt", 1, 1.00, 190, 2, 1.0, (0.92, 0.92, 0.95)),
+    _spec("shirt", 2, 1.05, 170, 2, 0.8, (0.60, 0.75, 0.95)),
+    _spec("shirt", 3, 0.95, 215, 2, 1.2, (0.85, 0.30, 0.30)),
+    _spec("shirt", 4, 1.00, 200, 2, 1.07, (0.95, 0.85, 0.55)),
+    _spec("sweater", 1, 1.00, 330, 2, 1.0, (0.55, 0.10, 0.15)),
+    _spec("sweater", 2, 1.05, 300, 2, 0.89, (0.25, 0.25, 0.30)),
+    _spec("sweater", 3, 0.95, 360, 2, 1.11, (0.85, 0.80, 0.70)),
+    _spec("sweater", 4, 1.00, 340, 2, 1.06, (0.20, 0.30, 0.60)),
+    _spec("towel", 1, 1.00, 380, 1, 1.0, (0.95, 0.60, 0.20)),
+    _spec("towel", 2, 0.92, 420, 1, 1.17, (0.90, 0.90, 0.90)),
+    _spec("towel", 3, 1.05, 330, 1, 0.83, (0.80, 0.20, 0.55)),
+    _spec("towel", 4, 0.95, 360, 1, 1.0, (0.30, 0.55, 0.85)),
+    _spec("tshirt", 1, 1.00, 145, 2, 1.0, (0.95, 0.95, 0.95)),
+    _spec("tshirt", 2, 0.95, 150, 2, 1.08, (0.10, 0.10, 0.12)),
+    _spec("tshirt", 3, 1.20, 190, 2, 1.25, (0.85, 0.15, 0.15)),
+    _spec("tshirt", 4, 1.00, 140, 2, 1.0, (0.95, 0.80, 0.20)),
 )
 
 
 def catalogue_table(specs=DEFAULT_CATALOGUE, thresholds=(180.0, 300.0)) -> list[dict]:
     return [s.as_row(thresholds) for s in specs]
+
+
+# ``cpdyn synth --catalogue FILE``: a CSV with the columns of the catalogue.csv that synth writes.
+_SPEC_FIELDS = {f.name: f for f in fields(GarmentSpec)}
+DERIVED_COLUMNS = ("garment", "area_m2", "grams", "weight_class")  # written by synth, recomputed on reading
+
+
+def _parse_value(name: str, text: str):
+    if name == "shape":
+        if text not in SHAPES:
+            raise ValueError(f"unknown shape {text!r}; expected one of {', '.join(SHAPES)}")
+        return text
+    if name == "fabric":
+        return text
+    if name == "colour_rgb":
+        parts = text.replace(",", " ").split()
+        rgb = tuple(float(p) for p in parts)
+        if len(rgb) != 3 or not all(0.0 <= c <= 1.0 for c in rgb):
+            raise ValueError(f"colour_rgb must be three numbers in 0..1 separated by spaces, got {text!r}")
+        return rgb
+    if name in ("number", "layers"):
+        value = float(text)
+        if value != int(value) or value < 1:
+            raise ValueError(f"{name} must be a whole number >= 1, got {text!r}")
+        return int(value)
+    value = float(text)
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be a finite number, got {text!r}")
+    if name in ("damping_per_s", "friction"):
+        if value < 0:
+            raise ValueError(f"{name} must be >= 0, got {text!r}")
+    elif value <= 0:
+        raise ValueError(f"{name} must be > 0, got {text!r}")
+    return value
+
+
+def read_catalogue(path: str | os.PathLike) -> list[GarmentSpec]:
+    """Garments from a catalogue CSV; a column left out (or an empty cell) takes the default garment's value.
+
+    The default is the default catalogue's garment of the same shape and number, or of number 1.
+    Required columns: ``shape`` and ``number``. ``garment``, ``area_m2``, ``grams`` and ``weight_class``
+    are what synth writes; they are recomputed (``garment``, when given, must be ``{shape}_{number}``).
+    Every problem raises ``CpdynError`` naming the file, the line and the column.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise CpdynError(f"{path}: garment catalogue not found; pass a CSV with at least the columns shape,number "
+                         f"(see the catalogue.csv that 'cpdyn synth' writes)")
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise CpdynError(f"{path}: not UTF-8 text (byte {exc.start}); save the catalogue as UTF-8 CSV") from None
+    rows = list(csv.reader(io.StringIO(text)))
+    if not rows or not any(c.strip() for c in rows[0]):
+        raise CpdynError(f"{path}: the catalogue is empty; it needs a header line with at least shape,number")
+    header = [c.strip().lower() for c in rows[0]]
+    unknown = [c for c in header if c not in _SPEC_FIELDS and c not in DERIVED_COLUMNS]
+    if unknown:
+        raise CpdynError(f"{path}: line 1: unknown column(s) {', '.join(map(repr, unknown))}; the columns are "
+                         f"{', '.join(list(_SPEC_FIELDS) + list(DERIVED_COLUMNS))}")
+    missing = [c for c in ("shape", "number") if c not in header]
+    if missing:
+        raise CpdynError(f"{path}: line 1: missing required column(s) {', '.join(missing)}; every row needs its shape and number")
+    if len(set(header)) != len(header):
+        raise CpdynError(f"{path}: line 1: a column appears twice: {header}")
+    specs: list[GarmentSpec] = []
+    seen: dict[str, int] = {}
+    for line, row in enumerate(rows[1:], start=2):
+        if not any(c.strip() for c in row):
+            continue
+        if len(row) != len(header):
+            raise CpdynError(f"{path}: line {line}: {len(row)} fields where the header has {len(header)}; fix the row")
+        cells = {h: c.strip() for h, c in zip(header, row)}
+        values = {}
+        for name in ("shape", "number"):
+            if not cells[name]:
+                raise CpdynError(f"{path}: line {line}, column {name}: empty; every garment needs its {name}")
+        for name, cell in cells.items():
+            if name in DERIVED_COLUMNS or not cell:
+                continue
+            try:
+                values[name] = _parse_value(name, cell)
+            except ValueError as exc:
+                raise CpdynError(f"{path}: line {line}, column {name}: {exc}") from None
+        gid = f"{values['shape']}_{values['number']}"
+        if cells.get("garment") and cells["garment"] != gid:
+            raise CpdynError(f"{path}: line {line}, column garment: {cells['garment']!r} does not match shape and number ({gid})")
+        if gid in seen:
+            raise CpdynError(f"{path}: line {line}, column number: garment {gid} is already on line {seen[gid]}; give each garment its own number")
+        seen[gid] = line
+        base = next((g for g in DEFAULT_CATALOGUE if g.shape == values["shape"] and g.number == values["number"]), None)
+        base = base or next(g for g in DEFAULT_CATALOGUE if g.shape == values["shape"] and g.number == 1)
+        specs.append(replace(base, **values))
+    if not specs:
+        raise CpdynError(f"{path}: the catalogue has a header but no garments; add one row per garment")
+    return specs

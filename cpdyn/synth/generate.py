@@ -35,14 +35,15 @@ from cpdyn.synth.camera import XtionCamera
 from cpdyn.synth.garments import DEFAULT_CATALOGUE, GarmentSpec, catalogue_table
 from cpdyn.synth.simulate import DropConfig, simulate_drop
 
-GENERATOR_VERSION = "1"
+GENERATOR_VERSION = "2"  # 2: own cloth solver with air drag, own renderer
 
 
 @dataclass(frozen=True)
 class SynthConfig:
     seed: int = 0
     shapes: tuple[str, ...] = SHAPES
-    garments_per_shape: int = 4
+    garments_per_shape: int | None = None  # default catalogue: 4; a user catalogue: all its garments
+    catalogue: tuple[GarmentSpec, ...] | None = None  # None: DEFAULT_CATALOGUE
     drops: int = 10
     frames: int = 200
     fps: float = 30.0
@@ -56,13 +57,21 @@ class SynthConfig:
     def camera(self) -> XtionCamera:
         return XtionCamera().scaled(self.width, self.height)
 
+    def all_garments(self) -> tuple[GarmentSpec, ...]:
+        return self.catalogue if self.catalogue is not None else DEFAULT_CATALOGUE
+
     def garments(self) -> list[GarmentSpec]:
-        chosen = [g for g in DEFAULT_CATALOGUE if g.shape in self.shapes and g.number <= self.garments_per_shape]
         unknown = set(self.shapes) - set(SHAPES)
         if unknown:
             raise ValueError(f"unknown shape(s) {sorted(unknown)}; expected some of {', '.join(SHAPES)}")
-        if self.garments_per_shape > 4:
+        per_shape = self.garments_per_shape
+        if per_shape is not None and per_shape < 1:
+            raise ValueError(f"--garments-per-shape must be >= 1, got {per_shape}")
+        if self.catalogue is None and per_shape is not None and per_shape > 4:
             raise ValueError("the default catalogue has 4 garments per shape; --garments-per-shape must be 1..4")
+        chosen = [g for g in self.all_garments() if g.shape in self.shapes and (per_shape is None or g.number <= per_shape)]
+        if not chosen:
+            raise ValueError(f"no garment of the catalogue has a shape among {', '.join(self.shapes)}")
         return chosen
 
 
@@ -134,7 +143,8 @@ def generate(cfg: SynthConfig, out_dir: str | os.PathLike, workers: int | None =
     )
     garments = cfg.garments()
     write_csv(out / "catalogue.csv", pd.DataFrame(catalogue_table(garments, cfg.weight_thresholds_g)))
-    jobs = [(cfg, g, DEFAULT_CATALOGUE.index(g), k, str(out)) for g in garments for k in range(1, cfg.drops + 1)]
+    everything = cfg.all_garments()  # a garment's random streams follow its place in the whole catalogue
+    jobs = [(cfg, g, everything.index(g), k, str(out)) for g in garments for k in range(1, cfg.drops + 1)]
     workers = workers or os.cpu_count() or 1
     bar = tqdm(total=len(jobs) * cfg.frames, unit="frame", desc="synth", disable=not progress)
     if workers == 1:

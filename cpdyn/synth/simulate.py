@@ -1,43 +1,58 @@
-"""One grasp-lift-drop of one garment, simulated with PyBullet's soft-body cloth.
+"""One grasp-lift-drop of one garment: cloth dynamics in air (``cloth``) seen by an RGB-D camera (``render``).
 
-The garment lies on a green floor in front of a green wall. A green-sleeved arm
-comes down, grasps the cloth at a random point (``createSoftBodyAnchor`` on the
-nodes around it), lifts it by about 50 cm at arm speed, holds, lets go and pulls
-away; the garment falls and settles. TinyRenderer draws every frame on the CPU
-to RGB, a z-buffer (turned into Xtion-like depth) and a segmentation buffer
-(the garment's ground-truth mask).
+The garment lies on a green floor in front of a green wall. A green-sleeved arm comes
+down, grasps the cloth at a random point (the nodes within ``pinch_radius_m`` follow the
+gripper), lifts it by about 50 cm at arm speed, holds, lets go and pulls away; the
+garment falls through the air and settles. Every frame is rendered to RGB, Xtion-like
+depth and the garment's ground-truth mask.
 """
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from dataclasses import dataclass
 
 import numpy as np
 
 from cpdyn.synth.camera import XtionCamera
-from cpdyn.synth.garments import GarmentSpec, mesh_pattern, write_obj
+from cpdyn.synth.cloth import AirModel, ClothModel, ClothSolver
+from cpdyn.synth.garments import GarmentSpec, mesh_pattern
+from cpdyn.synth.render import SceneRenderer, cylinder_mesh
 
 FLOOR_RGB = (0.16, 0.55, 0.22)
 WALL_RGB = (0.20, 0.60, 0.26)
 SLEEVE_RGB = (0.12, 0.62, 0.24)
+WALL_Y_M = 1.55  # the wall's front face
+THICKNESS_M = 0.003  # a cloth layer on the floor
 
 
 @dataclass(frozen=True)
 class DropConfig:
     frames: int = 200
     fps: float = 30.0
-    physics_hz: float = 240.0  # PyBullet's cloth is stable at 1/240 s steps; frames are sampled from them
-    mesh_spacing_m: float = 0.04
+    physics_hz: float = 120.0  # implicit steps; frames are sampled from them
+    solver_iterations: int = 10
+    mesh_spacing_m: float = 0.02
+    pinch_radius_m: float = 0.025
     lift_height_m: tuple[float, float] = (0.42, 0.58)
     lift_speed_m_s: tuple[float, float] = (0.35, 0.55)
     hold_s: tuple[float, float] = (0.2, 0.6)
     approach_s: tuple[float, float] = (0.25, 0.5)
     fold_probability: float = 0.6
     settle_s: float = 0.3
+    compression: float = 0.5  # share of in-plane compression the cloth resists (1: like tension; 0: none, collapses to rope)
+    grasp: str = "random"  # random: any node; top: the middle of the pattern's top edge (waist, collar), for previews
+    air: AirModel = AirModel()
     camera_eye: tuple[float, float, float] = (0.0, -0.75, 1.35)
     camera_target: tuple[float, float, float] = (0.0, 0.5, 0.15)
+
+    def __post_init__(self):
+        if not (self.frames >= 1 and self.fps > 0 and self.physics_hz > 0 and self.solver_iterations >= 1 and self.mesh_spacing_m > 0):
+            raise ValueError(f"drop config: frames >= 1, fps > 0, physics_hz > 0, solver_iterations >= 1 and mesh_spacing_m > 0 "
+                             f"are required, got {self}")
+        if self.grasp not in ("random", "top"):
+            raise ValueError(f"drop config: grasp must be 'random' or 'top', got {self.grasp!r}")
+        if isinstance(self.air, dict):  # rebuilt from session.json
+            object.__setattr__(self, "air", AirModel(**self.air))
 
 
 @dataclass
@@ -46,15 +61,19 @@ class DropRecording:
     depth_mm: np.ndarray  # [T, H, W] uint16
     mask: np.ndarray  # [T, H, W] bool, garment ground truth
     grasped: np.ndarray  # [T] bool
-    phase: list[str]  # rest | approach | lift | hold | fall
+    phase: list[str]  # approach | lift | hold | fall
     centroid_height_m: np.ndarray  # [T]
     grasp_node: int
     lift_height_m: float
 
 
-def _rest_configuration(xy: np.ndarray, rng: np.random.Generator, fold_probability: float) -> np.ndarray:
-    """A random rest pose: the flat pattern rotated, shifted and maybe folded over a line."""
+def _rest_configuration(xy: np.ndarray, rng: np.random.Generator, fold_probability: float) -> tuple[np.ndarray, np.ndarray]:
+    """A random rest pose: the flat pattern rotated, shifted and maybe folded over a line.
+
+    Returns the nodes' positions and their floor heights (a folded flap rests on the layer below it).
+    """
     xy = xy - xy.mean(0)
+    layer = np.zeros(len(xy))
     if rng.random() < fold_probability:
         # fold the part beyond a random line through the garment back over it
         angle = rng.uniform(0, 2 * math.pi)
@@ -62,16 +81,14 @@ def _rest_configuration(xy: np.ndarray, rng: np.random.Generator, fold_probabili
         proj = xy @ normal
         offset = rng.uniform(0.15, 0.45) * proj.max()
         beyond = proj > offset
-        z = np.full(len(xy), 0.012)
         xy = xy.copy()
         xy[beyond] -= 2.0 * (proj[beyond] - offset)[:, None] * normal
-        z[beyond] = 0.03
-    else:
-        z = np.full(len(xy), 0.012)
+        layer[beyond] = 1.0
     yaw = rng.uniform(-math.pi, math.pi)
     rot = np.array([[math.cos(yaw), -math.sin(yaw)], [math.sin(yaw), math.cos(yaw)]])
     xy = xy @ rot.T + np.array([rng.uniform(-0.1, 0.1), rng.uniform(0.35, 0.55)])
-    return np.c_[xy, z]
+    floor = THICKNESS_M * (1.0 + 1.5 * layer)
+    return np.c_[xy, floor], floor
 
 
 def _arm_timeline(cfg: DropConfig, rng: np.random.Generator) -> tuple[float, float, float, float]:
@@ -84,124 +101,76 @@ def _arm_timeline(cfg: DropConfig, rng: np.random.Generator) -> tuple[float, flo
 
 
 def simulate_drop(spec: GarmentSpec, camera: XtionCamera, cfg: DropConfig, seed_seq: np.random.SeedSequence) -> DropRecording:
-    import pybullet as pb
-    import pybullet_data
-
     rng = np.random.default_rng(seed_seq)
-    client = pb.connect(pb.DIRECT)
-    try:
-        pb.resetSimulation(pb.RESET_USE_DEFORMABLE_WORLD, physicsClientId=client)
-        pb.setPhysicsEngineParameter(sparseSdfVoxelSize=0.25, physicsClientId=client)
-        pb.setGravity(0, 0, -9.81, physicsClientId=client)
-        substeps = max(1, round(cfg.physics_hz / cfg.fps))
-        pb.setTimeStep(1.0 / (cfg.fps * substeps), physicsClientId=client)
-        pb.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=client)
-        floor = pb.loadURDF("plane.urdf", physicsClientId=client)
-        pb.changeVisualShape(floor, -1, rgbaColor=[*FLOOR_RGB, 1], textureUniqueId=-1, physicsClientId=client)
-        wall_half = [3.0, 0.05, 2.0]
-        pb.createMultiBody(
-            0,
-            pb.createCollisionShape(pb.GEOM_BOX, halfExtents=wall_half, physicsClientId=client),
-            pb.createVisualShape(pb.GEOM_BOX, halfExtents=wall_half, rgbaColor=[*WALL_RGB, 1], physicsClientId=client),
-            basePosition=[0, 1.6, 2.0],
-            physicsClientId=client,
-        )
-        xy, faces = mesh_pattern(spec.polygons(), cfg.mesh_spacing_m)
-        rest = _rest_configuration(xy, rng, cfg.fold_probability)
-        with tempfile.TemporaryDirectory(prefix="cpdyn-cloth-") as tmp:
-            obj = os.path.join(tmp, f"{spec.garment_id}.obj")
-            write_obj(obj, rest, faces)
-            cloth = pb.loadSoftBody(
-                obj,
-                mass=spec.grams() / 1000.0,
-                useNeoHookean=0,
-                useBendingSprings=1,
-                useMassSpring=1,
-                springElasticStiffness=spec.elastic_stiffness,
-                springDampingStiffness=spec.damping,
-                springDampingAllDirections=0,
-                springBendingStiffness=spec.bending_stiffness,
-                useSelfCollision=0,
-                frictionCoeff=spec.friction,
-                useFaceContact=1,
-                collisionMargin=0.005,
-                physicsClientId=client,
-            )
-        pb.changeVisualShape(cloth, -1, rgbaColor=[*spec.colour_rgb, 1], flags=pb.VISUAL_SHAPE_DOUBLE_SIDED, physicsClientId=client)
+    xy, faces = mesh_pattern(spec.polygons(), cfg.mesh_spacing_m)
+    rest, floor = _rest_configuration(xy, rng, cfg.fold_probability)
+    model = ClothModel.from_pattern(
+        xy, faces, cfg.mesh_spacing_m, spec.grams() / 1000.0,
+        tensile_stiffness_n_m=spec.tensile_stiffness_n_m * spec.layers,
+        bending_rigidity_n_m=spec.bending_rigidity_un_m * 1e-6 * spec.layers,
+        damping_per_s=spec.damping_per_s, friction=spec.friction)
+    substeps = max(1, round(cfg.physics_hz / cfg.fps))
+    solver = ClothSolver(model, rest, 1.0 / (cfg.fps * substeps), cfg.air, cfg.solver_iterations, floor_height=floor, wall_y=WALL_Y_M,
+                         compression=cfg.compression)
+    renderer = SceneRenderer(camera, cfg.camera_eye, cfg.camera_target, FLOOR_RGB, WALL_RGB, WALL_Y_M, far_m=camera.far_plane_m)
 
-        def nodes() -> np.ndarray:
-            _, pos = pb.getMeshData(cloth, -1, flags=pb.MESH_DATA_SIMULATION_MESH, physicsClientId=client)
-            return np.asarray(pos, dtype=np.float64)
+    for _ in range(int(round(cfg.settle_s * cfg.fps * substeps))):
+        solver.step()
+    pos = solver.x
+    grasp_node = int(rng.integers(len(pos)))
+    if cfg.grasp == "top":  # the pattern's top edge (y = 0 at the neck or waist), nearest the middle
+        grasp_node = int(np.argmin(np.abs(xy[:, 0]) + 10.0 * (xy[:, 1].max() - xy[:, 1])))
+    grasp_xyz = pos[grasp_node].copy()
+    pinch = np.flatnonzero(np.linalg.norm(pos - grasp_xyz, axis=1) <= max(cfg.pinch_radius_m, cfg.mesh_spacing_m * 1.01))
+    pinch_offsets = pos[pinch] - grasp_xyz
 
-        for _ in range(int(cfg.settle_s * cfg.fps * substeps)):
-            pb.stepSimulation(physicsClientId=client)
-        pos = nodes()
-        grasp_node = int(rng.integers(len(pos)))
-        grasp_xyz = pos[grasp_node].copy()
-        pinch = np.where(np.linalg.norm(pos - grasp_xyz, axis=1) < cfg.mesh_spacing_m * 1.1)[0]
+    # the sleeve: a green cylinder from the gripper tip up and to the side
+    tilt = rng.uniform(0.2, 0.5) * (1 if rng.random() < 0.5 else -1)
+    sleeve_axis = np.array([math.sin(tilt), 0.0, math.cos(tilt)])
+    sleeve_verts, sleeve_faces = cylinder_mesh(np.zeros(3), sleeve_axis, 0.045, 0.8)
+    sleeve_verts = sleeve_verts + sleeve_axis * 0.01
 
-        # the sleeve: a green cylinder from the gripper tip up and to the side
-        tilt = rng.uniform(0.2, 0.5) * (1 if rng.random() < 0.5 else -1)
-        sleeve_len = 0.8
-        orn = pb.getQuaternionFromEuler([0, tilt, 0])
-        arm = pb.createMultiBody(
-            0.0,
-            -1,
-            pb.createVisualShape(
-                pb.GEOM_CYLINDER, radius=0.045, length=sleeve_len, rgbaColor=[*SLEEVE_RGB, 1], visualFramePosition=[0, 0, sleeve_len / 2 + 0.01], physicsClientId=client
-            ),
-            basePosition=(grasp_xyz + [0, 0, 0.3]).tolist(),
-            baseOrientation=orn,
-            physicsClientId=client,
-        )
+    t_grasp, t_release, lift, speed = _arm_timeline(cfg, rng)
+    dt = 1.0 / cfg.fps
+    sub_dt = dt / substeps
+    t_lift_end = t_grasp + lift / speed
 
-        t_grasp, t_release, lift, speed = _arm_timeline(cfg, rng)
-        dt = 1.0 / cfg.fps
-        t_lift_end = t_grasp + lift / speed
-        view = pb.computeViewMatrix(cfg.camera_eye, cfg.camera_target, [0, 0, 1])
-        proj = pb.computeProjectionMatrixFOV(camera.vertical_fov_deg, camera.width / camera.height, camera.near_plane_m, camera.far_plane_m)
-
-        T, H, W = cfg.frames, camera.height, camera.width
-        rgb_out = np.empty((T, H, W, 3), np.uint8)
-        depth_out = np.empty((T, H, W), np.uint16)
-        mask_out = np.empty((T, H, W), bool)
-        grasped = np.zeros(T, bool)
-        phases: list[str] = []
-        heights = np.empty(T)
-        anchors: list[int] = []
-        released = False
-        sub_dt = dt / substeps
-        for f in range(T):
-            for s in range(substeps):
-                t = f * dt + (s + 1) * sub_dt
-                if t < t_grasp:  # approach from above
-                    z = grasp_xyz[2] + 0.3 * (1 - t / t_grasp)
-                    phase = "approach"
-                elif t < t_release:
-                    if not anchors and not released:
-                        anchors = [pb.createSoftBodyAnchor(cloth, int(k), arm, -1, physicsClientId=client) for k in pinch]
-                    z = grasp_xyz[2] + speed * min(t - t_grasp, lift / speed)
-                    phase = "lift" if t < t_lift_end else "hold"
-                else:
-                    if anchors:
-                        for a in anchors:
-                            pb.removeConstraint(a, physicsClientId=client)
-                        anchors, released = [], True
-                    z = grasp_xyz[2] + lift + 1.2 * (t - t_release)  # the arm pulls away
-                    phase = "fall"
-                pb.resetBasePositionAndOrientation(arm, [grasp_xyz[0], grasp_xyz[1], z], orn, physicsClientId=client)
-                pb.stepSimulation(physicsClientId=client)
-            _, _, rgba, zbuf, seg = pb.getCameraImage(W, H, view, proj, renderer=pb.ER_TINY_RENDERER, shadow=0, physicsClientId=client)
-            rgba = np.asarray(rgba, np.uint8).reshape(H, W, 4)
-            z_m = camera.depth_buffer_to_metres(np.asarray(zbuf, np.float32).reshape(H, W))
-            seg = np.asarray(seg).reshape(H, W)
-            mask = seg == cloth
-            rgb_out[f] = camera.shade_rgb(rgba[..., :3], z_m, (seg == cloth) | (seg == arm), rng)
-            depth_out[f] = camera.sense_depth(z_m, rng)
-            mask_out[f] = mask
-            grasped[f] = bool(anchors)
-            phases.append(phase)
-            heights[f] = nodes()[:, 2].mean()
-        return DropRecording(rgb_out, depth_out, mask_out, grasped, phases, heights, grasp_node, lift)
-    finally:
-        pb.disconnect(client)
+    T, H, W = cfg.frames, camera.height, camera.width
+    rgb_out = np.empty((T, H, W, 3), np.uint8)
+    depth_out = np.empty((T, H, W), np.uint16)
+    mask_out = np.empty((T, H, W), bool)
+    grasped = np.zeros(T, bool)
+    phases: list[str] = []
+    heights = np.empty(T)
+    holding = False
+    for f in range(T):
+        for s in range(substeps):
+            t = f * dt + (s + 1) * sub_dt
+            if t < t_grasp:  # approach from above
+                z = grasp_xyz[2] + 0.3 * (1 - t / t_grasp)
+                phase = "approach"
+            elif t < t_release:
+                z = grasp_xyz[2] + speed * min(t - t_grasp, lift / speed)
+                phase = "lift" if t < t_lift_end else "hold"
+            else:
+                z = grasp_xyz[2] + lift + 1.2 * (t - t_release)  # the arm pulls away
+                phase = "fall"
+            gripper = np.array([grasp_xyz[0], grasp_xyz[1], z])
+            if phase in ("lift", "hold"):
+                if not holding:
+                    solver.pin(pinch)
+                    holding = True
+                solver.step(gripper + pinch_offsets)
+            else:
+                if holding:
+                    solver.pin(None)
+                    holding = False
+                solver.step()
+        frame = renderer.render(solver.x, model.faces, spec.colour_rgb, gripper + sleeve_verts, sleeve_faces, SLEEVE_RGB)
+        rgb_out[f] = camera.shade_rgb(frame.rgb, frame.z_m, frame.garment | frame.arm, rng)
+        depth_out[f] = camera.sense_depth(frame.z_m, rng)
+        mask_out[f] = frame.garment
+        grasped[f] = holding
+        phases.append(phase)
+        heights[f] = solver.centroid()[2]
+    return DropRecording(rgb_out, depth_out, mask_out, grasped, phases, heights, grasp_node, lift)

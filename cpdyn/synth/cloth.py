@@ -1,0 +1,253 @@
+"""Cloth dynamics for the capture generator: a mass-spring sheet in air, on a floor.
+
+The garment is a triangle mesh on a regular grid (``garments.mesh_pattern``). Its
+dynamics are implicit Euler steps solved by the local/global method of Liu et al.
+(2013, *Fast simulation of mass-spring systems*, ACM TOG 32(6)): every triangle edge
+is a stretch spring, and bending is the quadratic energy of the second differences
+along the grid lines, ``k_b |x[i-1] - 2 x[i] + x[i+1]|^2`` (zero for a flat sheet,
+invariant to rigid motion), so the system matrix is constant and factorised once per
+set of pinned nodes. External forces per step:
+
+* gravity;
+* air: per triangle, drag along the relative air velocity and lift across it, from
+  the triangle's area, normal and velocity (``aerodynamic_forces``), in still air of
+  density 1.2 kg/m^3. This is what makes a light garment fall slower than a heavy
+  one of the same shape: gravity scales with the mass, the air force with the area;
+* damping of the motion relative to the centre of mass (the fabric's internal friction).
+
+Stretch springs carry tension only (Choi & Ko 2002, *Stable but responsive cloth*): cloth buckles
+rather than carrying compression, so a hanging garment folds and a released one collapses instead
+of standing on the floor like a column.
+
+Contacts: the floor (z = 0) and the wall (y = ``wall_y``) with Coulomb friction;
+grasped nodes move with the gripper. There is no self-collision: a garment that falls
+on itself passes through itself (the renderer shows the upper layer).
+
+Why a solver of our own: PyBullet's deformable world ignores per-node external forces
+(``applyExternalForce`` on a soft-body node leaves its motion unchanged; its legacy
+soft-body world applies them but ignores the stiffness parameters), and Newton 1.8 on
+Warp's CPU backend took 32 ms per VBD step and 88 ms per semi-implicit step for a
+1075-node cloth on this CPU, 10x more than this solver (``docs/physics.md``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.linalg import splu
+
+AIR_DENSITY_KG_M3 = 1.2
+GRAVITY_M_S2 = 9.81
+
+
+@dataclass(frozen=True)
+class AirModel:
+    """Per-triangle aerodynamics of a thin plate in still air.
+
+    Force on a triangle of area A moving at v, at angle of attack alpha (between v and the plate):
+    drag = 1/2 rho A |v|^2 (drag_coefficient sin^2 alpha + friction_coefficient) against v, and
+    lift = 1/2 rho A |v|^2 lift_coefficient |sin alpha| cos alpha across v, away from the side the
+    plate moves into. With drag = lift = 1.17 this is a flat plate's normal pressure force
+    C_N = 1.17 sin(alpha) (Hoerner 1965, *Fluid-Dynamic Drag*, ch. 3: 1.17 for a plate normal to the
+    flow), the model behind cloth simulators' per-triangle drag and lift (e.g. Keckeisen et al. 2004).
+    """
+
+    density_kg_m3: float = AIR_DENSITY_KG_M3
+    drag_coefficient: float = 1.17
+    lift_coefficient: float = 1.17
+    friction_coefficient: float = 0.02  # skin friction of a rough textile, tangential
+
+    def __post_init__(self):
+        for name in ("density_kg_m3", "drag_coefficient", "lift_coefficient", "friction_coefficient"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"air model: {name} must be >= 0, got {getattr(self, name)}")
+
+
+def aerodynamic_forces(x: np.ndarray, v: np.ndarray, faces: np.ndarray, air: AirModel) -> np.ndarray:
+    """Air force on every node (N, 3), newtons: each triangle's drag and lift shared by its 3 nodes."""
+    a, b, c = x[faces[:, 0]], x[faces[:, 1]], x[faces[:, 2]]
+    cross = np.cross(b - a, c - a)
+    twice_area = np.linalg.norm(cross, axis=1)
+    area = 0.5 * twice_area
+    n = cross / np.maximum(twice_area, 1e-12)[:, None]
+    vel = (v[faces[:, 0]] + v[faces[:, 1]] + v[faces[:, 2]]) / 3.0  # the air is still: relative velocity = velocity
+    speed = np.linalg.norm(vel, axis=1)
+    vhat = vel / np.maximum(speed, 1e-9)[:, None]
+    sin_a = np.einsum("ij,ij->i", vhat, n)  # signed: which side of the plate moves into the air
+    q = 0.5 * air.density_kg_m3 * area * speed**2  # dynamic pressure x area
+    drag = -(q * (air.drag_coefficient * sin_a**2 + air.friction_coefficient))[:, None] * vhat
+    # the normal pressure force points against the side moving into the air; its part across v is lift
+    push = -np.sign(sin_a)[:, None] * n
+    lift = (q * air.lift_coefficient * np.abs(sin_a))[:, None] * (push + np.abs(sin_a)[:, None] * vhat)
+    per_face = (drag + lift) / 3.0
+    out = np.zeros_like(x)
+    for k in range(3):
+        for d in range(3):
+            out[:, d] += np.bincount(faces[:, k], weights=per_face[:, d], minlength=len(x))
+    return out
+
+
+def _edges(faces: np.ndarray) -> np.ndarray:
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    return np.unique(np.sort(e, axis=1), axis=0)
+
+
+def _bending_triples(grid_ij: np.ndarray) -> np.ndarray:
+    """(i-1, i, i+1) node triples along the grid's rows and columns, where all three nodes exist."""
+    index = {(int(i), int(j)): k for k, (i, j) in enumerate(grid_ij)}
+    triples = []
+    for k, (i, j) in enumerate(grid_ij):
+        for di, dj in ((1, 0), (0, 1)):
+            lo, hi = index.get((int(i) - di, int(j) - dj)), index.get((int(i) + di, int(j) + dj))
+            if lo is not None and hi is not None:
+                triples.append((lo, k, hi))
+    return np.array(triples, dtype=np.int64).reshape(-1, 3)
+
+
+@dataclass
+class ClothModel:
+    """A garment's mesh with its masses and stiffness, ready to simulate."""
+
+    rest_xy: np.ndarray  # (N, 2) flat pattern, metres
+    faces: np.ndarray  # (M, 3)
+    mass: np.ndarray  # (N,) kg
+    edges: np.ndarray  # (E, 2)
+    rest_length: np.ndarray  # (E,)
+    spring_stiffness: np.ndarray  # (E,) N/m
+    bending: np.ndarray  # (B, 3) node triples
+    bending_stiffness: float  # N/m on the second difference
+    damping_per_s: float
+    friction: float
+
+    @classmethod
+    def from_pattern(cls, xy: np.ndarray, faces: np.ndarray, spacing: float, total_mass_kg: float, tensile_stiffness_n_m: float,
+                     bending_rigidity_n_m: float, damping_per_s: float, friction: float) -> "ClothModel":
+        """Masses from the triangle areas (scaled to ``total_mass_kg``); stiffness from the fabric's measurements.
+
+        ``tensile_stiffness_n_m`` is the fabric's tensile stiffness per unit width (force per width per unit
+        strain, N/m): a grid of springs along the edges carries it with each edge spring at that stiffness.
+        ``bending_rigidity_n_m`` is the bending rigidity B (N m^2 per metre of width): a strip of width ``spacing``
+        bent at curvature kappa stores B spacing^2 kappa^2 / 2 per node, and kappa = |x[i-1] - 2x[i] + x[i+1]| /
+        spacing^2, so the second-difference stiffness is B / spacing^2.
+        """
+        tri_area = 0.5 * np.linalg.norm(np.cross(np.c_[xy[faces[:, 1]] - xy[faces[:, 0]], np.zeros(len(faces))],
+                                                 np.c_[xy[faces[:, 2]] - xy[faces[:, 0]], np.zeros(len(faces))]), axis=1)
+        node_area = np.zeros(len(xy))
+        for k in range(3):
+            node_area += np.bincount(faces[:, k], weights=tri_area / 3.0, minlength=len(xy))
+        mass = node_area / node_area.sum() * total_mass_kg
+        edges = _edges(faces)
+        rest = np.linalg.norm(xy[edges[:, 0]] - xy[edges[:, 1]], axis=1)
+        grid_ij = np.round((xy - xy.min(0)) / spacing).astype(np.int64)
+        return cls(xy, faces, mass, edges, rest, np.full(len(edges), float(tensile_stiffness_n_m)), _bending_triples(grid_ij),
+                   float(bending_rigidity_n_m) / spacing**2, float(damping_per_s), float(friction))
+
+    @property
+    def n(self) -> int:
+        return len(self.mass)
+
+
+class ClothSolver:
+    """Implicit Euler steps of a ``ClothModel`` by local/global iterations (Liu et al. 2013).
+
+    ``pin(nodes)`` fixes nodes to positions the caller sets each step (a grasp); the system matrix is
+    factorised again only when the pinned set changes.
+    """
+
+    def __init__(self, model: ClothModel, x: np.ndarray, dt: float, air: AirModel, iterations: int = 10,
+                 floor_height: np.ndarray | float = 0.003, wall_y: float | None = None, compression: float = 0.0):
+        """``compression``: the share of a compressed edge's shortening that its spring resists (0: none)."""
+        if dt <= 0 or iterations < 1:
+            raise ValueError(f"cloth solver: dt must be > 0 and iterations >= 1, got dt={dt}, iterations={iterations}")
+        self.model, self.dt, self.air, self.iterations = model, float(dt), air, int(iterations)
+        self.compression = float(compression)
+        self.x = np.array(x, dtype=np.float64)
+        self.v = np.zeros_like(self.x)
+        self.floor = np.broadcast_to(np.asarray(floor_height, dtype=np.float64), (model.n,)).copy()
+        self.wall_y = wall_y
+        n, e = model.n, len(model.edges)
+        rows = np.r_[np.arange(e), np.arange(e)]
+        self._J = sp.csr_matrix((np.r_[np.ones(e), -np.ones(e)], (rows, np.r_[model.edges[:, 0], model.edges[:, 1]])), shape=(e, n))
+        b = len(model.bending)
+        br = np.repeat(np.arange(b), 3)
+        D = sp.csr_matrix((np.tile([1.0, -2.0, 1.0], b), (br, model.bending.ravel())), shape=(b, n))
+        k = sp.diags(model.spring_stiffness)
+        self._stiff = (self._J.T @ k @ self._J + model.bending_stiffness * (D.T @ D)).tocsc()
+        self._Jt_k = (self._J.T @ k).tocsr()
+        self._mass_dt2 = model.mass / self.dt**2
+        self.pinned = np.zeros(n, dtype=bool)
+        self._factorise()
+
+    def _factorise(self) -> None:
+        A = (self._stiff + sp.diags(self._mass_dt2)).tocsc()
+        free = np.flatnonzero(~self.pinned)
+        pinned = np.flatnonzero(self.pinned)
+        self._free, self._pin_idx = free, pinned
+        self._A_fp = A[free][:, pinned] if len(pinned) else None
+        self._lu = splu(A[free][:, free].tocsc())
+
+    def pin(self, nodes: np.ndarray | None) -> None:
+        """Hold ``nodes`` (indices) where the caller puts them; ``None`` or empty releases every node."""
+        mask = np.zeros(self.model.n, dtype=bool)
+        if nodes is not None and len(nodes):
+            mask[np.asarray(nodes)] = True
+        if (mask != self.pinned).any():
+            self.pinned = mask
+            self._factorise()
+
+    def step(self, pinned_x: np.ndarray | None = None) -> None:
+        """Advance by dt. ``pinned_x`` (P, 3): where the pinned nodes are at the end of the step."""
+        m, h = self.model, self.dt
+        f_ext = aerodynamic_forces(self.x, self.v, m.faces, self.air)
+        f_ext[:, 2] -= m.mass * GRAVITY_M_S2
+        y = self.x + h * self.v + (h * h / m.mass)[:, None] * f_ext
+        x = y.copy()
+        if self._pin_idx.size:
+            x[self._pin_idx] = pinned_x
+        inertia = self._mass_dt2[:, None] * y
+        free = self._free
+        for _ in range(self.iterations):
+            d = self._J @ x  # x_i - x_j per edge
+            length = np.maximum(np.linalg.norm(d, axis=1), 1e-12)
+            # cloth buckles instead of carrying compression: a compressed edge's target is (nearly) its own length
+            target = np.where(length >= m.rest_length, m.rest_length, length + self.compression * (m.rest_length - length))
+            d *= (target / length)[:, None]
+            rhs = inertia + self._Jt_k @ d
+            rhs_f = rhs[free]
+            if self._A_fp is not None:
+                rhs_f = rhs_f - self._A_fp @ x[self._pin_idx]
+            x[free] = self._lu.solve(rhs_f)
+        v = (x - self.x) / h
+        # damping of the motion relative to the garment's centre of mass: internal friction slows its
+        # swinging and folding, not its fall (that is the air's work)
+        v_mean = (m.mass[:, None] * v).sum(0) / m.mass.sum()
+        v = v_mean + (v - v_mean) * np.exp(-m.damping_per_s * h)
+        self._contacts(x, v)
+        if self._pin_idx.size:
+            v[self._pin_idx] = (x[self._pin_idx] - self.x[self._pin_idx]) / h
+        self.x, self.v = x, v
+
+    def _contacts(self, x: np.ndarray, v: np.ndarray) -> None:
+        """Inelastic contact with the floor (and the wall) with Coulomb friction, applied in place."""
+        mu = self.model.friction
+        below = x[:, 2] < self.floor
+        if below.any():
+            x[below, 2] = self.floor[below]
+            dvn = np.maximum(-v[below, 2], 0.0)
+            v[below, 2] = np.maximum(v[below, 2], 0.0)
+            vt = v[below, :2]
+            speed = np.linalg.norm(vt, axis=1)
+            v[below, :2] = vt * np.clip(1.0 - mu * dvn / np.maximum(speed, 1e-9), 0.0, 1.0)[:, None]
+        if self.wall_y is not None:
+            beyond = x[:, 1] > self.wall_y
+            if beyond.any():
+                x[beyond, 1] = self.wall_y
+                dvn = np.maximum(v[beyond, 1], 0.0)
+                v[beyond, 1] = np.minimum(v[beyond, 1], 0.0)
+                vt = v[beyond][:, [0, 2]]
+                speed = np.linalg.norm(vt, axis=1)
+                v[np.flatnonzero(beyond)[:, None], [0, 2]] = vt * np.clip(1.0 - mu * dvn / np.maximum(speed, 1e-9), 0.0, 1.0)[:, None]
+
+    def centroid(self) -> np.ndarray:
+        return (self.model.mass[:, None] * self.x).sum(0) / self.model.mass.sum()

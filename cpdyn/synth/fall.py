@@ -1,0 +1,74 @@
+"""How a garment falls after the gripper lets go, from the ground truth that ``cpdyn synth`` writes.
+
+Each drop's ``frames.csv`` has the garment's centroid height per frame and the phase (``fall``
+from the release on). The time from release to half the drop height is the figure that shows
+whether weight changes the motion: in air a light garment falls slower than a heavy one of the
+same shape.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+
+def half_drop_time(frames: pd.DataFrame, fraction: float = 0.5) -> float:
+    """Seconds from the release to the first moment the centroid has fallen half (``fraction``) the drop height.
+
+    The drop height is the centroid's height at the release minus its height at the last frame
+    (the garment has settled). Linear interpolation between frames; NaN when the drop holds no release.
+    """
+    fall = np.flatnonzero(frames["phase"].to_numpy() == "fall")
+    if len(fall) < 2:
+        return float("nan")
+    t = frames["timestamp_s"].to_numpy(dtype=float)
+    h = frames["centroid_height_m"].to_numpy(dtype=float)
+    r = fall[0] - 1 if fall[0] > 0 else fall[0]  # the last frame still held: the height at the release
+    half = h[r] - fraction * (h[r] - h[-1])
+    below = np.flatnonzero(h[r:] <= half)
+    if not len(below):
+        return float("nan")
+    k = r + below[0]
+    if k == r:
+        return 0.0
+    frac = (h[k - 1] - half) / max(h[k - 1] - h[k], 1e-12)
+    return float(t[k - 1] + frac * (t[k] - t[k - 1]) - t[r])
+
+
+def drops(captures: str | os.PathLike) -> list[Path]:
+    """Every drop folder of a raw capture session that has ground truth (``frames.csv``)."""
+    return sorted(p.parent for p in Path(captures).glob("*/move*/frames.csv"))
+
+
+def fall_table(captures: str | os.PathLike) -> pd.DataFrame:
+    """One row per drop: garment, drop, weight class, grams and the time from release to half the drop height."""
+    captures = Path(captures)
+    catalogue = pd.read_csv(captures / "catalogue.csv").set_index("garment") if (captures / "catalogue.csv").exists() else None
+    rows = []
+    for d in drops(captures):
+        garment = d.parent.name
+        rows.append({"garment": garment, "drop": d.name, "video_id": f"{garment}_{d.name}",
+                     "weight_class": catalogue.loc[garment, "weight_class"] if catalogue is not None and garment in catalogue.index else "unknown",
+                     "grams": float(catalogue.loc[garment, "grams"]) if catalogue is not None and garment in catalogue.index else float("nan"),
+                     "half_drop_s": half_drop_time(pd.read_csv(d / "frames.csv"))})
+    return pd.DataFrame(rows, columns=["garment", "drop", "video_id", "weight_class", "grams", "half_drop_s"])
+
+
+def fall_curves(captures: str | os.PathLike) -> pd.DataFrame:
+    """Centroid height against time after the release, every frame of every drop (long format)."""
+    table = fall_table(captures).set_index("video_id")
+    parts = []
+    for d in drops(captures):
+        frames = pd.read_csv(d / "frames.csv")
+        fall = np.flatnonzero(frames["phase"].to_numpy() == "fall")
+        if not len(fall):
+            continue
+        r = max(fall[0] - 1, 0)
+        after = frames.iloc[r:]
+        vid = f"{d.parent.name}_{d.name}"
+        parts.append(pd.DataFrame({"video_id": vid, "weight_class": table.loc[vid, "weight_class"],
+                                   "t_after_release_s": after["timestamp_s"].to_numpy() - frames["timestamp_s"].iloc[r],
+                                   "centroid_height_m": after["centroid_height_m"].to_numpy()}))
+    return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(columns=["video_id", "weight_class", "t_after_release_s", "centroid_height_m"])

@@ -1,0 +1,187 @@
+"""The capture generator's physics: air drag makes weight change the fall; cloth drapes; user catalogues."""
+import dataclasses
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from cpdyn.cli import main
+from cpdyn.synth.cloth import AirModel, ClothModel, ClothSolver, aerodynamic_forces
+from cpdyn.synth.fall import fall_table, half_drop_time
+from cpdyn.synth.garments import DEFAULT_CATALOGUE, mesh_pattern, pattern_polygons, read_catalogue
+from cpdyn.synth.generate import SynthConfig
+from cpdyn.synth.simulate import DropConfig, simulate_drop
+
+SQUARE = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 1.0], [1.0, 1.0, 1.0], [0.0, 1.0, 1.0]])
+SQUARE_FACES = np.array([[0, 1, 2], [0, 2, 3]])
+
+
+def test_air_force_of_a_plate_broadside_edge_on_and_either_side():
+    air = AirModel(friction_coefficient=0.0)
+    falling = np.tile([0.0, 0.0, -2.0], (4, 1))
+    f = aerodynamic_forces(SQUARE, falling, SQUARE_FACES, air).sum(0)
+    assert f[2] == pytest.approx(0.5 * 1.2 * 1.0 * 4.0 * 1.17)  # 1/2 rho A v^2 C_d, against the motion
+    assert np.allclose(f[:2], 0)
+    assert np.allclose(aerodynamic_forces(SQUARE, falling, SQUARE_FACES[:, ::-1], air), aerodynamic_forces(SQUARE, falling, SQUARE_FACES, air))
+    edge_on = np.tile([2.0, 0.0, 0.0], (4, 1))
+    assert np.allclose(aerodynamic_forces(SQUARE, edge_on, SQUARE_FACES, air), 0)  # no friction: nothing
+    f_rough = aerodynamic_forces(SQUARE, edge_on, SQUARE_FACES, AirModel(friction_coefficient=0.02)).sum(0)
+    assert f_rough[0] == pytest.approx(-0.5 * 1.2 * 4.0 * 0.02) and abs(f_rough[2]) < 1e-12
+    # at 45 degrees the plate is pushed across the motion too (lift), away from the side it moves into
+    oblique = np.tile([1.0, 0.0, -1.0], (4, 1))
+    f_ob = aerodynamic_forces(SQUARE, oblique, SQUARE_FACES, air).sum(0)
+    assert f_ob[2] > 0 and f_ob[2] > abs(f_ob[0])
+    assert np.allclose(aerodynamic_forces(SQUARE, np.zeros((4, 3)), SQUARE_FACES, air), 0)
+    with pytest.raises(ValueError):
+        AirModel(drag_coefficient=-1)
+
+
+def _free_fall(gsm: float, air: AirModel, seconds: float = 0.4) -> float:
+    """Height a flat 0.4 m towel patch falls in ``seconds`` from 1 m, held horizontal."""
+    xy, faces = mesh_pattern(pattern_polygons("towel", 0.5), 0.04)
+    model = ClothModel.from_pattern(xy, faces, 0.04, gsm * 0.24 * 0.42 / 1000, 5000, 3e-5, 0.0, 0.5)
+    solver = ClothSolver(model, np.c_[xy, np.ones(len(xy))], 1 / 120, air, 5)
+    for _ in range(int(seconds * 120)):
+        solver.step()
+    return 1.0 - solver.centroid()[2]
+
+
+def test_without_air_the_fall_does_not_depend_on_mass_and_with_air_light_falls_slower():
+    still = AirModel(density_kg_m3=0.0)
+    assert _free_fall(120, still) == pytest.approx(_free_fall(480, still), rel=1e-6)
+    assert _free_fall(120, still) == pytest.approx(0.5 * 9.81 * 0.4**2, rel=0.05)  # free fall (implicit Euler lags a little)
+    assert _free_fall(120, AirModel()) < 0.8 * _free_fall(480, AirModel())
+
+
+def _catalogue(tmp_path, name, rows):
+    path = tmp_path / name
+    path.write_text(rows)
+    return path
+
+
+def test_paired_towels_weight_changes_the_motion(tmp_path):
+    """The same towel, same seed, 120 against 480 g/m^2, each through ``cpdyn synth --catalogue``: the same
+    rest pose and grasp, and a different motion. (The time to half the drop height, and the target that the
+    light one take 10 % longer, are measured by benchmarks/bench_fall.py; docs/physics.md has the figures.)"""
+    times, heights = {}, {}
+    for gsm in (120, 480):
+        cat = _catalogue(tmp_path, f"towel_{gsm}.csv", f"garment,shape,number,areal_density_gsm\ntowel_1,towel,1,{gsm}\n")
+        out = tmp_path / f"s{gsm}"
+        assert main(["synth", "--out", str(out), "--catalogue", str(cat), "--seed", "5", "--drops", "4", "--frames", "100",
+                     "--fps", "25", "--width", "48", "--height", "36", "--mesh-spacing", "0.03", "--quiet"]) == 0
+        table = fall_table(out)
+        assert len(table) == 4 and table["half_drop_s"].notna().all()
+        times[gsm] = table["half_drop_s"].to_numpy()
+        heights[gsm] = [pd.read_csv(out / "towel_1" / f"move{k}" / "frames.csv") for k in range(1, 5)]
+        grams = pd.read_csv(out / "catalogue.csv")["grams"].iloc[0]
+        assert grams == pytest.approx(gsm * 0.48 * 0.84, rel=0.02)
+    for light, heavy in zip(heights[120], heights[480]):
+        assert (light["phase"] == heavy["phase"]).all()  # the same random draws: the same arm timeline
+        assert np.abs(light["centroid_height_m"] - heavy["centroid_height_m"]).max() > 0.01  # a different motion
+    assert not np.allclose(times[120], times[480])
+
+
+def test_lifted_garment_hangs_in_folds_and_a_stiff_card_does_not():
+    """Grasped at its top edge and lifted clear of the floor, cloth with a fabric's bending rigidity folds;
+    the same towel 1000x stiffer in bending stays a flat card."""
+    def folds(spec):
+        cfg = DropConfig(frames=40, fps=20, grasp="top", lift_height_m=(1.0, 1.0), lift_speed_m_s=(1.0, 1.0),
+                         hold_s=(2.0, 2.0), approach_s=(0.1, 0.1), fold_probability=0.0, settle_s=0.0)
+        camera = SynthConfig(width=32, height=24).camera()
+        rec = simulate_drop(spec, camera, cfg, np.random.SeedSequence(0))
+        assert rec.phase[-1] == "hold" and rec.grasped[-1]
+        return rec
+
+    towel = DEFAULT_CATALOGUE[12]
+    card = dataclasses.replace(towel, bending_rigidity_un_m=towel.bending_rigidity_un_m * 1000)
+    # measure folds on the mesh directly: the share of neighbouring triangles that meet at more than 30 degrees
+    from cpdyn.synth import simulate as sim
+
+    bent = {}
+    for name, spec in (("cloth", towel), ("card", card)):
+        captured = {}
+        original = sim.SceneRenderer.render
+
+        def spy(self, garment_xyz, faces, *args, **kw):
+            captured["x"], captured["faces"] = garment_xyz.copy(), faces
+            return original(self, garment_xyz, faces, *args, **kw)
+
+        sim.SceneRenderer.render = spy
+        try:
+            folds(spec)
+        finally:
+            sim.SceneRenderer.render = original
+        x, f = captured["x"], captured["faces"]
+        n = np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]])
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        edges = {}
+        pairs = []
+        for t, tri in enumerate(f):
+            for a, b in ((tri[0], tri[1]), (tri[1], tri[2]), (tri[2], tri[0])):
+                key = (min(a, b), max(a, b))
+                if key in edges:
+                    pairs.append((edges[key], t))
+                edges[key] = t
+        pairs = np.array(pairs)
+        cos = np.abs(np.einsum("ij,ij->i", n[pairs[:, 0]], n[pairs[:, 1]]))
+        bent[name] = float((cos < np.cos(np.radians(30))).mean())
+        assert x[:, 2].min() > 0.05  # it hangs clear of the floor
+    assert bent["cloth"] > 0.02 and bent["cloth"] > 5 * bent["card"], bent
+
+
+def test_default_catalogue_weight_classes_are_the_datasets():
+    from cpdyn.labels import weight_class_from_grams
+
+    classes = {}
+    for g in DEFAULT_CATALOGUE:
+        classes.setdefault(g.shape, "")
+        classes[g.shape] += weight_class_from_grams(g.grams())[0].upper()
+    assert classes == {"pant": "MHHH", "shirt": "MMMM", "sweater": "HHHH", "towel": "LLLL", "tshirt": "LLML"}
+
+
+def test_catalogue_columns_left_out_take_the_default_garments_values(tmp_path):
+    cat = _catalogue(tmp_path, "c.csv", "\ufeffShape,Number,areal_density_gsm,colour_rgb\r\ntowel,1,200,0.1 0.2 0.9\r\npant,7,,\r\n")
+    specs = read_catalogue(cat)
+    towel = DEFAULT_CATALOGUE[12]
+    assert specs[0] == dataclasses.replace(towel, areal_density_gsm=200.0, colour_rgb=(0.1, 0.2, 0.9))
+    assert specs[1] == dataclasses.replace(DEFAULT_CATALOGUE[0], number=7)  # no pant_7 in the defaults: pant_1's values
+    # a catalogue that synth wrote reads back to the same garments
+    written = tmp_path / "written.csv"
+    pd.DataFrame([g.as_row((180.0, 300.0)) for g in DEFAULT_CATALOGUE]).to_csv(written, index=False)
+    assert tuple(read_catalogue(written)) == DEFAULT_CATALOGUE
+
+
+@pytest.mark.parametrize("rows, where", [
+    ("shape,number\nsock,1\n", "line 2, column shape: unknown shape 'sock'"),
+    ("shape,number,areal_density_gsm\ntowel,1,0\n", "line 2, column areal_density_gsm: areal_density_gsm must be > 0"),
+    ("shape,number,areal_density_gsm\ntowel,1,-40\n", "line 2, column areal_density_gsm"),
+    ("shape,number\ntowel,1\ntowel,2\ntowel,1\n", "line 4, column number: garment towel_1 is already on line 2"),
+    ("shape,areal_density_gsm\ntowel,100\n", "line 1: missing required column(s) number"),
+    ("shape,number,densty\ntowel,1,100\n", "line 1: unknown column(s) 'densty'"),
+    ("shape,number\ntowel,1,5\n", "line 2: 3 fields where the header has 2"),
+    ("shape,number,colour_rgb\ntowel,1,red\n", "line 2, column colour_rgb"),
+    ("shape,number,layers\ntowel,1,1.5\n", "line 2, column layers"),
+    ("garment,shape,number\ntowel_2,towel,1\n", "line 2, column garment"),
+    ("", "the catalogue is empty"),
+])
+def test_bad_catalogue_rows_name_file_line_and_column(tmp_path, capsys, rows, where):
+    cat = _catalogue(tmp_path, "bad.csv", rows)
+    assert main(["synth", "--out", str(tmp_path / "o"), "--catalogue", str(cat), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert str(cat) in err and where in err, err
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("flag, value", [("--fps", "0"), ("--drops", "-1"), ("--frames", "0"), ("--mesh-spacing", "0"), ("--width", "8")])
+def test_synth_refuses_non_positive_numbers(tmp_path, capsys, flag, value):
+    with pytest.raises(SystemExit) as exc:
+        main(["synth", "--out", str(tmp_path / "o"), flag, value])
+    assert exc.value.code == 2 and flag in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+def test_half_drop_time_interpolates_between_frames():
+    frames = pd.DataFrame({"timestamp_s": [0.0, 0.1, 0.2, 0.3, 0.4], "phase": ["hold", "hold", "fall", "fall", "fall"],
+                           "centroid_height_m": [0.5, 0.5, 0.4, 0.1, 0.1]})
+    assert half_drop_time(frames) == pytest.approx(0.1 + 0.1 * (0.4 - 0.3) / 0.3)  # half of 0.4 m at 0.3 m
+    assert np.isnan(half_drop_time(frames.assign(phase="hold")))
