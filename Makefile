@@ -31,6 +31,7 @@ repro:
 ## bench: print the capture path's, the study's and the streaming predictor's figures (about 15 min)
 bench:
 	$(BIN)/python benchmarks/bench_capture_path.py
+	$(BIN)/python benchmarks/bench_fall.py
 	$(BIN)/python benchmarks/bench_study.py --pipeline
 	$(BIN)/python benchmarks/bench_stream.py
 	$(BIN)/python benchmarks/bench_queue.py
