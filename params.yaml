@@ -20,7 +20,7 @@ segment:
   close_px: 5
   min_component_frac: 0.002
   crop: video                  # video | frame | none
-  size: 96                     # model input side (AlexNet depth maps 256x5x5); 256 at paper scale (256x15x15)
+  size: 64                     # model input side (AlexNet depth maps 256x3x3); 256 at paper scale (256x15x15)
 
 ablation:
   backbones: alexnet,vgg16,resnet18   # comma-separated: alexnet, vgg16, resnet18
@@ -30,16 +30,24 @@ ablation:
   folds: "1"                   # 1: the paper's split (garment 1 of every shape is unseen); all: folds 1-4, mean and std
   weights: none                # none (random init, every layer trains), imagenet (paper: frozen trunk), or a state-dict path
   head: "1024,256"             # CPU profile: Linear in-1024-256-n. paper: Linear in-9216-512-n (the paper profile; 12x the time here)
-  epochs: 8                    # paper: 35
+  epochs: 12                   # paper: 35 (the best validation epoch is kept: select_epoch)
   batch_size: 64               # paper: 100
   optimiser: adam              # paper: sgd (lr 0.001, momentum 0.9) on pretrained features; adam trains random init
-  lr: 0.0001
+  lr: 0.0003
   momentum: 0.9
   precision: bf16              # bf16 autocast (AMX CPUs, GPUs) or fp32
   val_frac: 0.2
   seed: 42
   select_backbone: alexnet     # the extractor handed to the LSTM stage
   select_modality: depth
+  depth_input: garment         # garment: depth relative to the garment's median (0.5), +-300 mm; paper: depth / 4 m (the original)
+  augment_rotate_deg: 20       # on-the-fly augmentation of the training frames; 0 / false / 0 / 0 is the paper's (none)
+  augment_flip: true
+  augment_scale: 0.1
+  augment_depth_noise: 0.01
+  select_epoch: best           # best: keep the epoch with the best validation accuracy; last: the paper's
+  frame_stride_unselected: 4   # the grid's other cells train on every k-th frame (cheaper); the selected cell on all
+  learning_curve: "2,4"        # the selected cell again with this many training drops per garment ("" for none)
 
 lstm:
   epochs: 20                   # paper: 35

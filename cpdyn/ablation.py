@@ -18,6 +18,7 @@ import torch
 from torch import nn
 
 from cpdyn.atomic import write_csv, write_json
+from cpdyn.augment import Augment, augment_batch, batch_generator
 from cpdyn.continuous import ConfusionCounts
 from cpdyn.frames import TASK_CLASSES, VideoSet, load_videos
 from cpdyn.labels import SHAPE_ABBREV
@@ -61,6 +62,14 @@ class TrainConfig:
     precision: str = "bf16"
     seed: int = 42
     optimiser: str = "sgd"  # sgd (the paper) | adam (same lr; for training from random weights)
+    augment: Augment = Augment()  # none: the paper
+    select_epoch: str = "last"  # last (the paper) | best: the epoch with the best validation accuracy
+
+    def __post_init__(self):
+        if isinstance(self.augment, dict):  # rebuilt from a checkpoint's params
+            object.__setattr__(self, "augment", Augment(**self.augment))
+        if self.select_epoch not in ("last", "best"):
+            raise ValueError(f"select_epoch must be last or best, got {self.select_epoch!r} (params.yaml ablation.select_epoch)")
 
 
 def make_optimiser(params, cfg: TrainConfig) -> torch.optim.Optimizer:
@@ -81,20 +90,29 @@ class RunSpec:
     fold: int = 1
     weights: str = "none"
     head: str = "paper"
+    depth_input: str = "paper"  # paper (depth / full scale) | garment (relative to the garment's median depth)
+    train_drops: int = 0  # training drops per garment: 0 = all (a learning curve uses fewer)
+    frame_stride: int = 1  # every k-th training frame (cheaper cells); evaluation always uses every frame
 
     @property
     def name(self) -> str:
-        return f"{self.backbone}-{self.modality}-{'+'.join(self.tasks)}-fold{self.fold}"
+        extra = (f"-drops{self.train_drops}" if self.train_drops else "") + (f"-stride{self.frame_stride}" if self.frame_stride > 1 else "")
+        return f"{self.backbone}-{self.modality}-{'+'.join(self.tasks)}-fold{self.fold}{extra}"
 
 
 def ablation_grid(backbones: list[str], modalities: list[str], tasks: list[str], networks: str, folds: list[int],
-                  weights: str = "none", head: str = "paper") -> list[RunSpec]:
+                  weights: str = "none", head: str = "paper", depth_input: str = "paper", selected: tuple[str, str] | None = None,
+                  stride_unselected: int = 1) -> list[RunSpec]:
     """Every run of the study: ``networks`` is ``separate`` (one network per task, the paper) or ``joint``
-    (one network, one head per task)."""
+    (one network, one head per task). The cells other than the ``selected`` (backbone, modality) train on
+    every ``stride_unselected``-th frame."""
     if networks not in ("separate", "joint"):
         raise ValueError(f"networks must be separate or joint, got {networks!r} (params.yaml ablation.networks)")
+    if stride_unselected < 1:
+        raise ValueError(f"frame_stride_unselected must be >= 1, got {stride_unselected} (params.yaml ablation.frame_stride_unselected)")
     task_sets = [(t,) for t in tasks] if networks == "separate" else [tuple(tasks)]
-    return [RunSpec(b, m, ts, f, weights, head) for f in folds for b in backbones for m in modalities for ts in task_sets]
+    return [RunSpec(b, m, ts, f, weights, head, depth_input, 0, 1 if selected in (None, (b, m)) else stride_unselected)
+            for f in folds for b in backbones for m in modalities for ts in task_sets]
 
 
 def parse_folds(value) -> list[int]:
@@ -156,20 +174,27 @@ def train_classifier(net: GarmentNet, train: VideoSet, val: VideoSet, cfg: Train
     run_params = {"train": asdict(cfg), **(run_params or {})}
     history: list[dict] = []
     start = 1
+    best = {"score": -1.0, "epoch": 0, "model": None}  # the epoch with the best validation accuracy (mean over tasks)
     state = resume(checkpoint, run_params)
     if state is not None:
         net.load_state_dict(state["model"])
         optimiser.load_state_dict(state["optimiser"])
         history, start = state["history"], state["epoch"] + 1
+        best = state.get("best", best)
+    depth = net.modality == "depth"
     model = distributed(net)
     progress = progress if is_main_process() else False
     epochs = bar(range(start, cfg.epochs + 1), progress, desc=run_params.get("name", "train"), unit="epoch", initial=start - 1, total=cfg.epochs)
     for epoch in epochs:
         net.train()
         loss_sum, seen, correct = 0.0, 0, {t: 0 for t in net.tasks}
-        for idx in bar(epoch_batches(len(x), cfg.batch_size, cfg.seed, epoch), desc=f"epoch {epoch}", unit="batch", leave=False, progress=progress):
+        batches = epoch_batches(len(x), cfg.batch_size, cfg.seed, epoch)
+        for b, idx in enumerate(bar(batches, desc=f"epoch {epoch}", unit="batch", leave=False, progress=progress)):
+            xb = x[idx].to(device, non_blocking=True)
+            if cfg.augment.active:
+                xb = augment_batch(xb, cfg.augment, batch_generator(cfg.seed, epoch, b), depth)
             with autocast(cfg.precision, device):
-                logits = model(x[idx].to(device, non_blocking=True))
+                logits = model(xb)
             yb = {t: labels[t][idx].to(device) for t in net.tasks}
             loss = _loss(logits, yb)
             optimiser.zero_grad(set_to_none=True)
@@ -184,12 +209,30 @@ def train_classifier(net: GarmentNet, train: VideoSet, val: VideoSet, cfg: Train
         row = {"epoch": epoch, "train_loss": loss_sum / seen, **{f"train_{t}_acc": correct[t] / seen for t in net.tasks}}
         row.update({f"val_{k}": v for k, v in _evaluate(net, vx, vlabels, cfg.precision).items()})
         history.append(row)
+        score = float(np.mean([row[f"val_{t}_acc"] for t in net.tasks])) if len(vx) else float(epoch)
+        if score > best["score"]:
+            best = {"score": score, "epoch": epoch, "model": {k: v.detach().cpu().clone() for k, v in net.state_dict().items()}}
         epochs.set_postfix({k: round(v, 3) for k, v in row.items() if k.startswith("val_") and k.endswith("acc")})
         if checkpoint is not None:
-            save_checkpoint(checkpoint, model=net.state_dict(), optimiser=optimiser.state_dict(), epoch=epoch, history=history, params=run_params)
+            save_checkpoint(checkpoint, model=net.state_dict(), optimiser=optimiser.state_dict(), epoch=epoch, history=history, params=run_params,
+                            best=best)
         if stop_after_epoch is not None and epoch >= stop_after_epoch:
             break
-    return pd.DataFrame(history)
+    chosen = history[-1]["epoch"] if history else 0
+    if cfg.select_epoch == "best" and best["model"] is not None:
+        net.load_state_dict(best["model"])
+        chosen = best["epoch"]
+    out = pd.DataFrame(history)
+    if len(out):
+        out["selected"] = out["epoch"] == chosen
+    return out
+
+
+def selected_row(history: pd.DataFrame) -> pd.Series:
+    """The history row of the epoch whose weights the run kept (the last one for older histories)."""
+    if "selected" in history and history["selected"].any():
+        return history[history["selected"].astype(bool)].iloc[-1]
+    return history.iloc[-1]
 
 
 @dataclass
@@ -222,12 +265,31 @@ def confusion_from_predictions(pred: pd.DataFrame, task: str) -> ConfusionCounts
     return ConfusionCounts(TASK_CLASSES[task]).add(sub["actual"].tolist(), sub["predicted"].tolist())
 
 
+def training_subset(data: VideoSet, train_drops: int = 0, frame_stride: int = 1) -> VideoSet:
+    """``data`` with its training split cut down: the first ``train_drops`` training videos of each garment
+    (in drop order; 0 keeps all) and every ``frame_stride``-th frame of each. Validation and test stay whole."""
+    from cpdyn.frames import drop_number
+
+    videos = data.videos
+    if train_drops < 0 or frame_stride < 1:
+        raise ValueError(f"train_drops must be >= 0 and frame_stride >= 1, got {train_drops}, {frame_stride}")
+    if train_drops:
+        train = videos[videos["split"] == "train"].assign(_drop=lambda v: v["video_id"].map(drop_number))
+        keep = set(train.sort_values(["garment", "_drop"]).groupby("garment").head(train_drops)["video_id"])
+        videos = videos[(videos["split"] != "train") | videos["video_id"].isin(keep)].reset_index(drop=True)
+    inputs = {v: data.inputs[v] for v in videos["video_id"]}
+    if frame_stride > 1:
+        for v in videos.loc[videos["split"] == "train", "video_id"]:
+            inputs[v] = inputs[v][::frame_stride]
+    return VideoSet(videos, inputs)
+
+
 def _code_fingerprint() -> str:
     import sys
 
-    from cpdyn import frames, models, training
+    from cpdyn import augment, frames, models, training
 
-    return code_fingerprint(sys.modules[__name__], models, training, frames)
+    return code_fingerprint(sys.modules[__name__], models, training, frames, augment)
 
 
 def data_fingerprint(videos_csv, segment_dir) -> str:
@@ -256,12 +318,13 @@ def run_config(spec: RunSpec, videos_csv, segment_dir, cfg: TrainConfig, val_fra
     if state is not None and (state.get("model") is not None or not keep_model):
         net = None
         if state.get("model") is not None:
-            net = GarmentNet(spec.backbone, spec.modality, tasks, spec.head)
+            net = GarmentNet(spec.backbone, spec.modality, tasks, spec.head, spec.depth_input)
             net.load_state_dict(state["model"])
         pred = pd.DataFrame(state["predictions"])
         return RunResult(spec, pd.DataFrame(state["history"]), pred, {t: confusion_from_predictions(pred, t) for t in spec.tasks}, net)
-    data = load_videos(videos_csv, segment_dir, spec.modality, spec.fold, val_frac, cfg.seed)
-    net = build_model(spec.backbone, spec.modality, tasks, spec.weights, spec.head, seed=cfg.seed)
+    data = load_videos(videos_csv, segment_dir, spec.modality, spec.fold, val_frac, cfg.seed, depth_input=spec.depth_input)
+    data = training_subset(data, spec.train_drops, spec.frame_stride)
+    net = build_model(spec.backbone, spec.modality, tasks, spec.weights, spec.head, seed=cfg.seed, depth_input=spec.depth_input)
     net = net.to(pick_device(device), memory_format=torch.channels_last)
     history = train_classifier(net, data.subset("train"), data.subset("val"), cfg, ckpt, run_params=run_params, progress=progress)
     pred = frame_predictions(net, data.subset("test"), cfg.precision)
@@ -313,7 +376,8 @@ def summary_metrics(results: list[RunResult]) -> dict:
         avg = [accuracy_row(r.confusion[t])[-1] / 100 for r in runs]
         acc = [r.confusion[t].accuracy() for r in runs]
         entry = {"class_avg_acc": round(float(np.mean(avg)), 4), "frame_acc": round(float(np.mean(acc)), 4),
-                 "val_acc": round(float(np.mean([r.history[f"val_{t}_acc"].iloc[-1] for r in runs])), 4)}
+                 "val_acc": round(float(np.mean([selected_row(r.history)[f"val_{t}_acc"] for r in runs])), 4),
+                 "epoch": int(np.mean([selected_row(r.history)["epoch"] for r in runs]))}
         if len(runs) > 1:
             entry.update(class_avg_acc_std=round(float(np.std(avg)), 4), folds=len(runs))
         out.setdefault(f"{b}-{m}", {})[t] = entry
@@ -332,7 +396,7 @@ def load_model(path: str | os.PathLike) -> tuple[GarmentNet, dict]:
 
     state = load_checkpoint(path)
     spec = state["spec"]
-    net = GarmentNet(spec["backbone"], spec["modality"], state["tasks"], spec["head"])
+    net = GarmentNet(spec["backbone"], spec["modality"], state["tasks"], spec["head"], spec.get("depth_input", "paper"))
     net.load_state_dict(state["model"])
     net.eval()
     return net, state
@@ -380,7 +444,34 @@ def write_curves(plots_dir, results: list[RunResult]) -> None:
 
 # the notebook parameters ``plan`` and ``run_grid`` read (and a torchrun launch is given)
 LAUNCH_PARAMS = ("videos_csv", "segment_dir", "checkpoint_dir", "backbones", "modalities", "tasks", "networks", "folds", "weights", "head",
-                 "epochs", "batch_size", "optimiser", "lr", "momentum", "precision", "val_frac", "seed", "select_backbone", "select_modality")
+                 "epochs", "batch_size", "optimiser", "lr", "momentum", "precision", "val_frac", "seed", "select_backbone", "select_modality",
+                 "depth_input", "augment_rotate_deg", "augment_flip", "augment_scale", "augment_depth_noise", "select_epoch",
+                 "frame_stride_unselected", "learning_curve")
+
+
+def _flag(value) -> bool:
+    if isinstance(value, bool):
+        return value
+    if str(value).strip().lower() in ("true", "1", "yes"):
+        return True
+    if str(value).strip().lower() in ("false", "0", "no", ""):
+        return False
+    raise ValueError(f"{value!r} is not true or false (params.yaml ablation.augment_flip)")
+
+
+def parse_learning_curve(value) -> list[int]:
+    """``"2,4"`` -> [2, 4]: training drops per garment of the learning curve's extra runs ("" for none)."""
+    text = str(value).strip()
+    if not text:
+        return []
+    try:
+        drops = sorted({int(v) for v in text.split(",")})
+    except ValueError:
+        drops = [0]
+    if any(d < 1 for d in drops):
+        raise ValueError(f"learning_curve {value!r}: comma-separated numbers of training drops per garment, each >= 1, or '' "
+                         f"(params.yaml ablation.learning_curve)")
+    return drops
 
 
 def plan(p: dict) -> tuple[TrainConfig, list[int], list[RunSpec]]:
@@ -390,11 +481,18 @@ def plan(p: dict) -> tuple[TrainConfig, list[int], list[RunSpec]]:
     from cpdyn.models import BACKBONES, MODALITIES
     from cpdyn.training import PRECISIONS
 
+    from cpdyn.frames import DEPTH_INPUTS
+
+    augment = Augment(float(p["augment_rotate_deg"]), _flag(p["augment_flip"]), float(p["augment_scale"]), float(p["augment_depth_noise"]))
     cfg = TrainConfig(epochs=int(p["epochs"]), batch_size=int(p["batch_size"]), lr=float(p["lr"]), momentum=float(p["momentum"]),
-                      precision=parse_list(p["precision"], PRECISIONS, "ablation.precision")[0], seed=int(p["seed"]), optimiser=str(p["optimiser"]))
+                      precision=parse_list(p["precision"], PRECISIONS, "ablation.precision")[0], seed=int(p["seed"]), optimiser=str(p["optimiser"]),
+                      augment=augment, select_epoch=str(p["select_epoch"]))
     folds = parse_folds(p["folds"])
+    depth_input = parse_list(p["depth_input"], DEPTH_INPUTS, "ablation.depth_input")[0]
     specs = ablation_grid(parse_list(p["backbones"], BACKBONES, "ablation.backbones"), parse_list(p["modalities"], MODALITIES, "ablation.modalities"),
-                          parse_tasks(p["tasks"]), str(p["networks"]), folds, str(p["weights"]), str(p["head"]))
+                          parse_tasks(p["tasks"]), str(p["networks"]), folds, str(p["weights"]), str(p["head"]), depth_input,
+                          (str(p["select_backbone"]), str(p["select_modality"])), int(p["frame_stride_unselected"]))
+    parse_learning_curve(p["learning_curve"])
     return cfg, folds, specs
 
 
@@ -413,3 +511,28 @@ def run_grid(p: dict, progress=True, device: str = "auto") -> list[RunResult]:
         if dist_info()[1] > 1:
             torch.distributed.barrier()
     return results
+
+
+def run_learning_curve(p: dict, progress=True, device: str = "auto") -> list[RunResult]:
+    """The selected cell of the first fold again with fewer training drops per garment (``learning_curve``)."""
+    import dataclasses
+
+    cfg, folds, specs = plan(p)
+    chosen = [s for s in specs if is_selected(s, p["select_backbone"], p["select_modality"], folds[0])]
+    fingerprint = data_fingerprint(p["videos_csv"], p["segment_dir"])
+    runs = [dataclasses.replace(s, train_drops=n) for n in parse_learning_curve(p["learning_curve"]) for s in chosen]
+    return [run_config(s, p["videos_csv"], p["segment_dir"], cfg, float(p["val_frac"]), p["checkpoint_dir"], progress=progress, keep_model=False,
+                       fingerprint=fingerprint, device=device) for s in bar(runs, progress, desc="learning curve", unit="run")]
+
+
+def learning_curve_table(full: list[RunResult], curve: list[RunResult], train_videos: pd.DataFrame, backbone: str, modality: str) -> pd.DataFrame:
+    """Test (unseen garments) and validation accuracy per task against training drops per garment:
+    the ``curve`` runs and the selected cell trained on every training drop (``full``)."""
+    all_drops = int(train_videos[train_videos["split"] == "train"].groupby("garment")["video_id"].count().min())
+    rows = []
+    for r in [x for x in full if x.spec.backbone == backbone and x.spec.modality == modality and x.spec.fold == full[0].spec.fold] + curve:
+        drops = r.spec.train_drops or all_drops
+        for t in r.spec.tasks:
+            rows.append({"train_drops": min(drops, all_drops), "task": t, "test_acc": round(r.confusion[t].accuracy(), 4),
+                         "val_acc": round(float(selected_row(r.history)[f"val_{t}_acc"]), 4)})
+    return pd.DataFrame(rows).drop_duplicates(["train_drops", "task"], keep="last").sort_values(["task", "train_drops"]).reset_index(drop=True)

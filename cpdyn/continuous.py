@@ -120,7 +120,7 @@ def accuracy_by_windows(sequences: list[tuple[np.ndarray, int]]) -> pd.DataFrame
 
 
 def bootstrap_ci(correct: np.ndarray, n_boot: int = 2000, level: float = 0.95, seed: int = 0) -> tuple[float, float]:
-    """Percentile bootstrap interval of the accuracy over sequences (``correct``: 0/1 per sequence)."""
+    """Percentile bootstrap interval of the mean over sequences (``correct``: 0/1 per sequence, or any per-sequence value)."""
     correct = np.asarray(correct, dtype=float)
     if len(correct) == 0:
         return float("nan"), float("nan")
@@ -200,3 +200,19 @@ def baselines(train_videos: pd.DataFrame, test_seq: dict[str, pd.DataFrame], n_b
             out["weight"]["shape_prior_predicted_shape_ci95"] = [round(v, 4) for v in bootstrap_ci(ok, n_boot, seed=seed)]
         out["weight"]["shape_prior"] = prior
     return out
+
+
+def paired_difference(seq: pd.DataFrame, single_frames: pd.DataFrame, n_boot: int = 2000, seed: int = 0, level: float = 0.95) -> dict:
+    """Continuous minus single-frame accuracy on the same sequences, with a paired percentile bootstrap interval.
+
+    Per sequence: 1/0 for the continuous decision, and the share of its frames the single-frame network
+    gets right (``single_frames``: video_id, actual, predicted per frame). Resampling sequences keeps each
+    sequence's two numbers together."""
+    single = single_frames.assign(ok=(single_frames["actual"] == single_frames["predicted"]).astype(float)).groupby("video_id")["ok"].mean()
+    missing = sorted(set(seq["video_id"]) - set(single.index))
+    if missing:
+        raise ValueError(f"no single-frame predictions for {len(missing)} test sequences (e.g. {missing[0]}): rerun the ablation stage")
+    diff = (seq["actual"] == seq["predicted"]).astype(float).to_numpy() - single.reindex(seq["video_id"]).to_numpy()
+    lo, hi = bootstrap_ci(diff, n_boot, level, seed)  # the percentile interval of the mean difference
+    mean = float(diff.mean()) if len(diff) else float("nan")
+    return {"continuous_minus_single": round(mean, 4), "continuous_minus_single_ci95": [round(lo, 4), round(hi, 4)]}

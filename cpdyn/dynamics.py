@@ -288,7 +288,7 @@ def train_stage(videos_csv, segment_dir, ablation_dir, checkpoint_dir, cfg: LSTM
     caches, out = {}, {}
     for task, (net, state) in extractors.items():
         freeze(net.to(pick_device(device)))
-        data = load_videos(videos_csv, segment_dir, net.modality, split_csv=split_csv)
+        data = load_videos(videos_csv, segment_dir, net.modality, split_csv=split_csv, depth_input=net.depth_input)
         if id(net) not in caches:
             caches[id(net)] = {s: cache_features(net, data.subset(s), cfg.precision, progress if is_main_process() else False) for s in ("train", "val", "test")}
         cache = caches[id(net)]

@@ -22,6 +22,30 @@ from cpdyn.splits import leave_one_garment_out
 TASK_CLASSES: dict[str, tuple[str, ...]] = {"shape": SHAPES, "weight": WEIGHT_CLASSES}
 TASK_COLUMN = {"shape": "shape", "weight": "weight_class"}
 DEPTH_FULL_SCALE_MM = 4000.0  # Xtion range; 16-bit depth is in mm
+DEPTH_INPUTS = ("garment", "paper")
+GARMENT_DEPTH_RANGE = 0.15  # garment-relative depth: +-7.5 % of full scale (+-300 mm at 16 bits) around the median
+
+
+def garment_relative_depth(depth: np.ndarray, full_scale: float) -> np.ndarray:
+    """Masked depth ``[T, S, S]`` (0 = background) relative to each frame's garment: 0.5 at the median
+    garment depth, nearer is larger, ``GARMENT_DEPTH_RANGE`` of full scale spans 0..1; background stays 0.
+
+    The garment's distance from the camera says where it was dropped, not what it is; its relief says
+    what it is. Frames with no garment pixel stay all zero."""
+    d = depth.astype(np.float32)
+    out = np.zeros_like(d)
+    for t in range(len(d)):
+        on = d[t] > 0
+        if on.any():
+            median = np.median(d[t][on])
+            out[t][on] = np.clip(0.5 + (median - d[t][on]) / (GARMENT_DEPTH_RANGE * full_scale), 0.02, 1.0)
+    return out
+
+
+def drop_number(video_id: str) -> int:
+    """``pant_2_move10`` -> 10: drops in their recorded order (not the string order move1, move10, move2)."""
+    tail = str(video_id).rsplit("_move", 1)[-1]
+    return int(tail) if tail.isdigit() else 0
 
 
 def parse_list(value, allowed: tuple[str, ...], name: str) -> list[str]:
@@ -37,11 +61,17 @@ def parse_tasks(value) -> list[str]:
     return parse_list(value, tuple(TASK_CLASSES), "tasks")
 
 
-def video_input(seg: dict[str, np.ndarray], modality: str, depth_bits: int = 16) -> torch.Tensor:
-    """``[T, C, S, S]`` float32 in [0, 1] for one segmented video."""
+def video_input(seg: dict[str, np.ndarray], modality: str, depth_bits: int = 16, depth_input: str = "paper") -> torch.Tensor:
+    """``[T, C, S, S]`` float32 in [0, 1] for one segmented video. Depth is scaled by its full scale
+    (``paper``, as the original code) or made relative to the garment (``garment``)."""
     if modality == "depth":
         scale = DEPTH_FULL_SCALE_MM if depth_bits == 16 else 255.0
-        x = np.clip(seg["depth"].astype(np.float32) / scale, 0.0, 1.0)[:, None]
+        if depth_input == "garment":
+            x = garment_relative_depth(seg["depth"], scale)[:, None]
+        elif depth_input == "paper":
+            x = np.clip(seg["depth"].astype(np.float32) / scale, 0.0, 1.0)[:, None]
+        else:
+            raise CpdynError(f"depth input {depth_input!r} is not garment or paper (params.yaml ablation.depth_input)")
     elif modality == "rgb":
         x = seg["rgb"].astype(np.float32).transpose(0, 3, 1, 2) / 255.0
     else:
@@ -74,7 +104,7 @@ class VideoSet:
 
 
 def load_videos(videos_csv: str | os.PathLike, segment_dir: str | os.PathLike, modality: str, fold: int = 1, val_frac: float = 0.2,
-                seed: int = 42, split_csv: str | os.PathLike | None = None) -> VideoSet:
+                seed: int = 42, split_csv: str | os.PathLike | None = None, depth_input: str = "paper") -> VideoSet:
     """Every imported video with its split and its model input for ``modality``.
 
     The split is the leave-one-garment-out ``fold``, or the one saved by step 3 in ``split_csv``
@@ -96,7 +126,7 @@ def load_videos(videos_csv: str | os.PathLike, segment_dir: str | os.PathLike, m
         path = segment_dir / f"{row.video_id}.npz"
         if not path.is_file():
             raise CpdynError(f"{path} is missing for video {row.video_id}: run the segment stage first (dvc repro segment)")
-        inputs[row.video_id] = video_input(load_segmented(path), modality, int(getattr(row, "depth_bits", 16)))
+        inputs[row.video_id] = video_input(load_segmented(path), modality, int(getattr(row, "depth_bits", 16)), depth_input)
     return VideoSet(videos, inputs)
 
 

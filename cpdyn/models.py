@@ -89,9 +89,10 @@ def _trunk(backbone: str, tv: nn.Module, modality: str) -> tuple[nn.Sequential, 
 class GarmentNet(nn.Module):
     """A backbone's trunk, its pooling and one classifier head per task."""
 
-    def __init__(self, backbone: str, modality: str, tasks: dict[str, int], head: str = "paper"):
+    def __init__(self, backbone: str, modality: str, tasks: dict[str, int], head: str = "paper", depth_input: str = "paper"):
         super().__init__()
         self.backbone, self.modality, self.head_spec = backbone, modality, head
+        self.depth_input = depth_input  # how its depth frames are scaled (frames.video_input)
         self.tasks = dict(tasks)
         self.features, self.pool, n_features = _trunk(backbone, _torchvision_model(backbone), modality)
         self.heads = nn.ModuleDict({t: make_head(n_features, n, head) for t, n in self.tasks.items()})
@@ -262,10 +263,10 @@ def freeze_pretrained_trunk(net: GarmentNet) -> None:
 
 
 def build_model(backbone: str, modality: str, tasks: dict[str, int], weights: str = "none", head: str = "paper",
-                seed: int = 0, progress: bool = True) -> GarmentNet:
+                seed: int = 0, progress: bool = True, depth_input: str = "paper") -> GarmentNet:
     """A seeded ``GarmentNet``; pretrained ``weights`` freeze the trunk as in the paper."""
     torch.manual_seed(seed)
-    net = GarmentNet(backbone, modality, tasks, head)
+    net = GarmentNet(backbone, modality, tasks, head, depth_input)
     if load_backbone_weights(net, weights, progress):
         freeze_pretrained_trunk(net)
     return net

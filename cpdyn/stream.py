@@ -198,7 +198,8 @@ class StreamingPredictor:
         (uint16 mm or 8-bit depth ``[S, S]``, uint8 RGB ``[S, S, 3]``), scaled by ``frames.video_input``."""
         out = {}
         if depth is not None:
-            out["depth"] = video_input({"depth": depth[None]}, "depth", self.depth_bits)
+            depth_input = next((n.depth_input for n in self.nets if n.modality == "depth"), "paper")
+            out["depth"] = video_input({"depth": depth[None]}, "depth", self.depth_bits, depth_input)
         if rgb is not None:
             out["rgb"] = video_input({"rgb": rgb[None]}, "rgb")
         return out

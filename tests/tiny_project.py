@@ -14,7 +14,7 @@ SAMPLE = REPO / "data" / "captures"
 # two shapes; garment 1 of each is the unseen test garment, garment 2 gives a training and a validation video
 VIDEOS = ["pant_1/move1", "pant_2/move1", "pant_2/move2", "towel_1/move1", "towel_2/move1", "towel_2/move2"]
 TINY = {"segment": {"size": 32},
-        "ablation": {"backbones": "alexnet", "modalities": "depth", "head": "16", "epochs": 2, "batch_size": 16},
+        "ablation": {"backbones": "alexnet", "modalities": "depth", "head": "16", "epochs": 2, "batch_size": 16, "learning_curve": "1"},
         "lstm": {"epochs": 2, "batch_size": 8},
         "continuous": {"n_boot": 100}}
 

@@ -94,7 +94,10 @@ def _write_drop(job) -> tuple[str, int, int]:
             name = f"{f + 1:03d}"
             bgr = cv2.cvtColor(rec.rgb[f], cv2.COLOR_RGB2BGR)
             if cfg.rgb_format == "jpg":
-                cv2.imwrite(str(tmp / "rgb" / f"{name}.jpg"), bgr, [cv2.IMWRITE_JPEG_QUALITY, 90])
+                # full-resolution chroma (4:4:4): 4:2:0 bleeds the green background into the garment's edge,
+                # which cost 0.05 mask IoU at 160x120 (0.94 against 0.985 with 4:4:4 or PNG)
+                cv2.imwrite(str(tmp / "rgb" / f"{name}.jpg"), bgr, [cv2.IMWRITE_JPEG_QUALITY, 90,
+                                                                    cv2.IMWRITE_JPEG_SAMPLING_FACTOR, cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444])
             else:
                 cv2.imwrite(str(tmp / "rgb" / f"{name}.png"), bgr, [cv2.IMWRITE_PNG_COMPRESSION, cfg.png_compression])
             cv2.imwrite(str(tmp / "depth" / f"{name}.png"), rec.depth_mm[f], [cv2.IMWRITE_PNG_COMPRESSION, cfg.png_compression])

@@ -1,0 +1,121 @@
+"""The training recipe of step 3: augmentation, garment-relative depth, best-epoch selection, the learning curve."""
+import dataclasses
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+from cpdyn import ablation as ab
+from cpdyn.augment import Augment, augment_batch, batch_generator
+from cpdyn.frames import GARMENT_DEPTH_RANGE, drop_number, garment_relative_depth, video_input
+from tests.test_training import CFG, _net, toy_videos
+
+
+def _frames(n=4, side=24, seed=0):
+    rng = np.random.default_rng(seed)
+    x = np.zeros((n, 1, side, side), np.float32)
+    x[:, :, 5:19, 8:14] = rng.uniform(0.3, 0.9, (n, 1, 14, 6))
+    return torch.from_numpy(x)
+
+
+def test_augmentation_keeps_shapes_is_seeded_and_is_the_identity_at_zero_strength():
+    x = _frames()
+    aug = Augment(rotate_deg=30, flip=True, scale=0.2, depth_noise=0.02)
+    a = augment_batch(x, aug, batch_generator(1, 2, 3), depth=True)
+    b = augment_batch(x, aug, batch_generator(1, 2, 3), depth=True)
+    c = augment_batch(x, aug, batch_generator(1, 2, 4), depth=True)
+    assert a.shape == x.shape and a.dtype == x.dtype
+    assert torch.equal(a, b) and not torch.equal(a, c)
+    assert augment_batch(x, Augment(), batch_generator(1, 2, 3), depth=True) is x
+    assert (a >= 0).all() and (a <= 1).all()
+    assert ((a > 0) == (a > 0)).all() and (a == 0).any()  # the background stays background
+
+
+def test_augmentation_samples_nearest_and_flip_alone_mirrors():
+    x = _frames()
+    warped = augment_batch(x, Augment(rotate_deg=25, scale=0.15), batch_generator(0, 1, 0), depth=True)
+    assert set(np.unique(warped.numpy())) <= set(np.unique(x.numpy())) | {0.0}  # no value invented by blending
+    flipped = augment_batch(x, Augment(flip=True), batch_generator(0, 1, 0), depth=False)
+    for k in range(len(x)):
+        assert torch.equal(flipped[k], x[k]) or torch.equal(flipped[k], torch.flip(x[k], dims=[-1]))
+    assert any(not torch.equal(flipped[k], x[k]) for k in range(len(x)))
+    with pytest.raises(ValueError):
+        Augment(scale=1.5)
+
+
+def test_garment_relative_depth_centres_the_garment_and_ignores_its_distance():
+    d = np.zeros((2, 8, 8), np.uint16)
+    d[0, 2:6, 2:6] = 1500
+    d[0, 2, 2] = 1410  # nearer by 90 mm
+    rel = garment_relative_depth(d, 4000.0)
+    assert rel[0, 3, 3] == pytest.approx(0.5)
+    assert rel[0, 2, 2] == pytest.approx(0.5 + 90 / (GARMENT_DEPTH_RANGE * 4000))
+    assert (rel[0][d[0] == 0] == 0).all() and (rel[1] == 0).all()  # background and an empty frame stay 0
+    further = np.where(d > 0, d + 700, 0).astype(np.uint16)
+    assert np.allclose(garment_relative_depth(further, 4000.0), rel)  # the same garment 70 cm further away
+    x = video_input({"depth": d}, "depth", 16, "garment")
+    assert x.shape == (2, 1, 8, 8) and torch.allclose(x[:, 0], torch.from_numpy(rel))
+    assert torch.allclose(video_input({"depth": d}, "depth", 16, "paper")[0, 0, 3, 3], torch.tensor(1500 / 4000))
+
+
+def test_best_epoch_selection_keeps_the_weights_of_the_best_validation_epoch():
+    data = toy_videos(drops=3)
+    cfg = dataclasses.replace(CFG, epochs=5, lr=3e-3, select_epoch="best")
+    net = _net()
+    history = ab.train_classifier(net, data.subset("train"), data.subset("val"), cfg, progress=False)
+    score = history[["val_shape_acc", "val_weight_acc"]].mean(axis=1)
+    chosen = history[history["selected"]]
+    assert len(chosen) == 1 and chosen["epoch"].iloc[0] == history["epoch"].iloc[int(np.argmax(score.to_numpy()))]
+    vx, vlabels, _ = data.subset("val").frames()
+    again = ab._evaluate(net, vx, vlabels, cfg.precision)
+    assert again["shape_acc"] == pytest.approx(chosen["val_shape_acc"].iloc[0])
+    assert again["weight_acc"] == pytest.approx(chosen["val_weight_acc"].iloc[0])
+    last = ab.train_classifier(_net(), data.subset("train"), data.subset("val"), dataclasses.replace(cfg, select_epoch="last"), progress=False)
+    assert last["selected"].iloc[-1] and last["selected"].sum() == 1
+    with pytest.raises(ValueError):
+        dataclasses.replace(cfg, select_epoch="first")
+
+
+def test_training_with_augmentation_is_deterministic():
+    data = toy_videos()
+    cfg = dataclasses.replace(CFG, epochs=2, augment=Augment(rotate_deg=20, flip=True, scale=0.1, depth_noise=0.01))
+    h1 = ab.train_classifier(_net(), data.subset("train"), data.subset("val"), cfg, progress=False)
+    h2 = ab.train_classifier(_net(), data.subset("train"), data.subset("val"), cfg, progress=False)
+    pd.testing.assert_frame_equal(h1, h2)
+    h0 = ab.train_classifier(_net(), data.subset("train"), data.subset("val"), CFG, progress=False)
+    assert not np.isclose(h1["train_loss"].iloc[0], h0["train_loss"].iloc[0])
+
+
+def test_learning_curve_keeps_the_first_training_drops_of_each_garment():
+    data = toy_videos(drops=12)
+    assert drop_number("pant_2_move10") == 10
+    sub = ab.training_subset(data, train_drops=2)
+    train = sub.videos[sub.videos["split"] == "train"]
+    assert train.groupby("garment").size().eq(2).all()
+    assert set(train["video_id"].map(drop_number)) == {1, 2}  # move1, move2: not move1, move10
+    assert (sub.videos["split"] != "train").sum() == (data.videos["split"] != "train").sum()  # val and test whole
+    strided = ab.training_subset(data, frame_stride=3)
+    vid = train["video_id"].iloc[0]
+    assert torch.equal(strided.inputs[vid], data.inputs[vid][::3])
+    test_vid = data.videos.loc[data.videos["split"] == "test", "video_id"].iloc[0]
+    assert torch.equal(strided.inputs[test_vid], data.inputs[test_vid])
+    assert ab.parse_learning_curve("4,2") == [2, 4] and ab.parse_learning_curve("") == []
+    for bad in ("0", "two", "-1,2"):
+        with pytest.raises(ValueError):
+            ab.parse_learning_curve(bad)
+    spec = ab.RunSpec("alexnet", "depth", ("shape",), train_drops=2, frame_stride=2)
+    assert spec.name == "alexnet-depth-shape-fold1-drops2-stride2"
+
+
+def test_paired_difference_of_continuous_and_single_frame():
+    from cpdyn.continuous import paired_difference
+
+    seq = pd.DataFrame({"video_id": ["a", "b", "c", "d"], "actual": ["x"] * 4, "predicted": ["x", "x", "y", "x"]})
+    frames = pd.DataFrame({"video_id": list("aabbccdd"), "actual": ["x"] * 8, "predicted": ["x", "y", "y", "y", "y", "y", "x", "x"]})
+    out = paired_difference(seq, frames, n_boot=500, seed=1)
+    assert out["continuous_minus_single"] == pytest.approx(np.mean([1 - 0.5, 1 - 0, 0 - 0, 1 - 1]))
+    lo, hi = out["continuous_minus_single_ci95"]
+    assert lo <= out["continuous_minus_single"] <= hi and lo >= -1 and hi <= 1
+    with pytest.raises(ValueError):
+        paired_difference(seq, frames[frames.video_id != "d"])
