@@ -70,7 +70,7 @@ stages:
       -p lr ${ablation.lr} -p momentum ${ablation.momentum} -p precision ${ablation.precision}
       -p val_frac ${ablation.val_frac} -p seed ${ablation.seed}
       -p select_backbone ${ablation.select_backbone} -p select_modality ${ablation.select_modality}
-      -p depth_input ${ablation.depth_input} -p augment_rotate_deg ${ablation.augment_rotate_deg} -p augment_flip ${ablation.augment_flip} -p augment_scale ${ablation.augment_scale} -p augment_depth_noise ${ablation.augment_depth_noise} -p select_epoch ${ablation.select_epoch} -p frame_stride_unselected ${ablation.frame_stride_unselected} -p learning_curve '${ablation.learning_curve}'
+      -p depth_input ${ablation.depth_input} -p augment_rotate_deg ${ablation.augment_rotate_deg} -p augment_flip ${ablation.augment_flip} -p augment_scale ${ablation.augment_scale} -p augment_depth_noise ${ablation.augment_depth_noise} -p select_epoch ${ablation.select_epoch} -p frame_stride ${ablation.frame_stride} -p frame_stride_unselected ${ablation.frame_stride_unselected} -p learning_curve '${ablation.learning_curve}'
       -p metrics_path reports/metrics/ablation.json -p plots_dir reports/plots/ablation -p progress console
       && jupyter nbconvert --log-level ERROR --to html --no-input --template-file notebooks/templates/offline.html.j2
       --TagRemovePreprocessor.remove_all_outputs_tags=remove_output reports/03_ablation.ipynb

@@ -30,7 +30,7 @@ ablation:
   folds: "1"                   # 1: the paper's split (garment 1 of every shape is unseen); all: folds 1-4, mean and std
   weights: none                # none (random init, every layer trains), imagenet (paper: frozen trunk), or a state-dict path
   head: "1024,256"             # CPU profile: Linear in-1024-256-n. paper: Linear in-9216-512-n (the paper profile; 12x the time here)
-  epochs: 12                   # paper: 35 (the best validation epoch is kept: select_epoch)
+  epochs: 10                   # paper: 35 (the best validation epoch is kept: select_epoch)
   batch_size: 64               # paper: 100
   optimiser: adam              # paper: sgd (lr 0.001, momentum 0.9) on pretrained features; adam trains random init
   lr: 0.0003
@@ -46,7 +46,8 @@ ablation:
   augment_scale: 0.1
   augment_depth_noise: 0.01
   select_epoch: best           # best: keep the epoch with the best validation accuracy; last: the paper's
-  frame_stride_unselected: 4   # the grid's other cells train on every k-th frame (cheaper); the selected cell on all
+  frame_stride: 2              # the selected cell trains on every k-th frame of each drop (10 Hz frames are alike); paper: 1
+  frame_stride_unselected: 16  # the grid's other cells on every k-th (cheaper: 2-3 frames per drop); evaluation uses every frame
   learning_curve: "2,4"        # the selected cell again with this many training drops per garment ("" for none)
 
 lstm:

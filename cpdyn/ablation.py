@@ -102,16 +102,16 @@ class RunSpec:
 
 def ablation_grid(backbones: list[str], modalities: list[str], tasks: list[str], networks: str, folds: list[int],
                   weights: str = "none", head: str = "paper", depth_input: str = "paper", selected: tuple[str, str] | None = None,
-                  stride_unselected: int = 1) -> list[RunSpec]:
+                  stride_unselected: int = 1, stride_selected: int = 1) -> list[RunSpec]:
     """Every run of the study: ``networks`` is ``separate`` (one network per task, the paper) or ``joint``
-    (one network, one head per task). The cells other than the ``selected`` (backbone, modality) train on
-    every ``stride_unselected``-th frame."""
+    (one network, one head per task). The ``selected`` (backbone, modality) cell trains on every
+    ``stride_selected``-th frame, the others on every ``stride_unselected``-th."""
     if networks not in ("separate", "joint"):
         raise ValueError(f"networks must be separate or joint, got {networks!r} (params.yaml ablation.networks)")
-    if stride_unselected < 1:
-        raise ValueError(f"frame_stride_unselected must be >= 1, got {stride_unselected} (params.yaml ablation.frame_stride_unselected)")
+    if stride_unselected < 1 or stride_selected < 1:
+        raise ValueError(f"frame_stride and frame_stride_unselected must be >= 1, got {stride_selected}, {stride_unselected} (params.yaml ablation)")
     task_sets = [(t,) for t in tasks] if networks == "separate" else [tuple(tasks)]
-    return [RunSpec(b, m, ts, f, weights, head, depth_input, 0, 1 if selected in (None, (b, m)) else stride_unselected)
+    return [RunSpec(b, m, ts, f, weights, head, depth_input, 0, stride_selected if selected in (None, (b, m)) else stride_unselected)
             for f in folds for b in backbones for m in modalities for ts in task_sets]
 
 
@@ -446,7 +446,7 @@ def write_curves(plots_dir, results: list[RunResult]) -> None:
 LAUNCH_PARAMS = ("videos_csv", "segment_dir", "checkpoint_dir", "backbones", "modalities", "tasks", "networks", "folds", "weights", "head",
                  "epochs", "batch_size", "optimiser", "lr", "momentum", "precision", "val_frac", "seed", "select_backbone", "select_modality",
                  "depth_input", "augment_rotate_deg", "augment_flip", "augment_scale", "augment_depth_noise", "select_epoch",
-                 "frame_stride_unselected", "learning_curve")
+                 "frame_stride", "frame_stride_unselected", "learning_curve")
 
 
 def _flag(value) -> bool:
@@ -491,7 +491,7 @@ def plan(p: dict) -> tuple[TrainConfig, list[int], list[RunSpec]]:
     depth_input = parse_list(p["depth_input"], DEPTH_INPUTS, "ablation.depth_input")[0]
     specs = ablation_grid(parse_list(p["backbones"], BACKBONES, "ablation.backbones"), parse_list(p["modalities"], MODALITIES, "ablation.modalities"),
                           parse_tasks(p["tasks"]), str(p["networks"]), folds, str(p["weights"]), str(p["head"]), depth_input,
-                          (str(p["select_backbone"]), str(p["select_modality"])), int(p["frame_stride_unselected"]))
+                          (str(p["select_backbone"]), str(p["select_modality"])), int(p["frame_stride_unselected"]), int(p["frame_stride"]))
     parse_learning_curve(p["learning_curve"])
     return cfg, folds, specs
 

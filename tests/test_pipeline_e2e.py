@@ -8,7 +8,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from tests.tiny_project import make_tiny_project
+from tests.tiny_project import VIDEOS, make_tiny_project
 from tests.tiny_project import run as _run
 
 
@@ -32,9 +32,11 @@ def test_dvc_repro_tiny_profile(tiny_run, tmp_path):
     work = tiny_run
 
     imported = json.loads((work / "reports/metrics/import.json").read_text())
-    assert imported == {"layout": "raw", "frames": 96, "videos": 6, "garments": 4, "skipped_count": 0}
+    frames = sum(len(list((work / "captures" / v / "depth").glob("*.png"))) for v in VIDEOS)
+    assert frames >= 6 * 16
+    assert imported == {"layout": "raw", "frames": frames, "videos": 6, "garments": 4, "skipped_count": 0}
     seg = json.loads((work / "reports/metrics/segment.json").read_text())
-    assert seg["frames"] == 96 and seg["size"] == 32 and seg["iou_mean"] >= 0.93
+    assert seg["frames"] == frames and seg["size"] == 32 and seg["iou_mean"] >= 0.93
     abl = json.loads((work / "reports/metrics/ablation.json").read_text())
     assert set(abl["grid"]) == {"alexnet-depth"} and set(abl["grid"]["alexnet-depth"]) == {"shape", "weight"}
     lstm = json.loads((work / "reports/metrics/lstm.json").read_text())
@@ -148,7 +150,8 @@ def test_explore_functions_on_the_tiny_run(tiny_run):
     traces = explore.window_traces(tables["windows"], "pant_1_move1", "shape")
     probs = traces[[f"p_{c}" for c in ("pant", "shirt", "sweater", "towel", "tshirt")]].to_numpy()
     assert np.allclose(traces[[f"ma_{c}" for c in ("pant", "shirt", "sweater", "towel", "tshirt")]].to_numpy(), moving_average(probs))
-    assert traces["last_frame"].tolist() == list(range(3, 17))
+    n_frames = int(tables["manifest"].groupby("video_id").size()["pant_1_move1"])
+    assert traces["last_frame"].tolist() == list(range(3, n_frames + 1))
     seq = tables["sequences"]
     row = seq[(seq.task == "weight") & (seq.video_id == "towel_1_move1")].iloc[0]
     assert explore.sequences_in_cell(seq, "weight", row.actual, row.predicted) == ["towel_1_move1"]
@@ -156,7 +159,7 @@ def test_explore_functions_on_the_tiny_run(tiny_run):
 
     ui = explore.Explorer(tiny_run / "build")
     ui.garment.value = "towel_2"
-    assert [v for _, v in ui.drop.options] == ["towel_2_move1", "towel_2_move2"] and ui.frame.max == 16
+    assert [v for _, v in ui.drop.options] == ["towel_2_move1", "towel_2_move2"] and ui.frame.max == n_frames
     ui.frame.value = 5
     assert ui.images.value[:4] == b"\x89PNG" and "not a test sequence" in ui.info.value
     ui.task.value, ui.actual.value, ui.predicted.value = "weight", row.actual, row.predicted
@@ -172,8 +175,8 @@ def test_the_ablation_notebook_trains_under_torchrun(tiny_run, tmp_path):
     run = _run(["papermill", "-k", "python3", "notebooks/03_ablation.ipynb", str(tmp_path / "03.ipynb"), "-p", "backbones", "alexnet",
                 "-p", "modalities", "depth", "-p", "head", "16", "-p", "epochs", "1", "-p", "batch_size", "16", "-p", "out_dir", str(out),
                 "-p", "checkpoint_dir", str(tmp_path / "ck"), "-p", "metrics_path", str(tmp_path / "m.json"), "-p", "plots_dir", str(tmp_path / "plots"),
-                "-p", "progress", "False", "-p", "nproc", "2"], tiny_run)
+                "-p", "progress", "False", "-p", "nproc", "2", "-p", "learning_curve", ""], tiny_run)
     assert run.returncode == 0, run.stderr[-3000:]
-    assert (tmp_path / "ck" / "torchrun.json").is_file() and (tmp_path / "ck" / "alexnet-depth-shape+weight-fold1.done.pt").is_file()
+    assert (tmp_path / "ck" / "torchrun.json").is_file() and (tmp_path / "ck" / "alexnet-depth-shape+weight-fold1-stride2.done.pt").is_file()
     metrics = json.loads((tmp_path / "m.json").read_text())
     assert set(metrics["grid"]["alexnet-depth"]) == {"shape", "weight"} and (out / "selected.json").is_file()

@@ -75,7 +75,7 @@ def test_bundled_sample_meets_the_iou_target(tmp_path):
     """On the bundled synthetic sample, HSV masks reach mean IoU >= 0.95 against the simulator's masks."""
     assert SAMPLE.exists(), f"{SAMPLE} is missing: run 'make setup' (it runs 'dvc pull')"
     res = import_captures(SAMPLE, tmp_path / "imp", progress=False)
-    assert res.summary["videos"] == 60 and res.summary["garments"] == 20
+    assert res.summary["videos"] == 200 and res.summary["garments"] == 20  # 10 drops per garment
     frames = segment_manifest(res.manifest, tmp_path / "seg", SegmentParams(), progress=False)
     assert frames.iou.mean() >= 0.95
     assert len(frames) == res.summary["frames"]
