@@ -13,8 +13,13 @@ stages:
     deps:
       - notebooks/01_import.ipynb
       - notebooks/templates/offline.html.j2
+      - cpdyn/atomic.py
       - cpdyn/capture_import.py
+      - cpdyn/continuous.py
+      - cpdyn/errors.py
       - cpdyn/figures.py
+      - cpdyn/labels.py
+      - cpdyn/segmentation.py
       - cpdyn/synth
       - ${import.source}
     params:
@@ -46,8 +51,12 @@ stages:
     deps:
       - notebooks/02_segment.ipynb
       - notebooks/templates/offline.html.j2
-      - cpdyn/segmentation.py
+      - cpdyn/atomic.py
+      - cpdyn/continuous.py
+      - cpdyn/errors.py
       - cpdyn/figures.py
+      - cpdyn/labels.py
+      - cpdyn/segmentation.py
       - build/import
     params:
       - segment
@@ -78,11 +87,21 @@ stages:
       - notebooks/03_ablation.ipynb
       - notebooks/templates/offline.html.j2
       - cpdyn/ablation.py
+      - cpdyn/atomic.py
       - cpdyn/augment.py
-      - cpdyn/models.py
+      - cpdyn/continuous.py
+      - cpdyn/dynamics.py
+      - cpdyn/errors.py
+      - cpdyn/figures.py
       - cpdyn/frames.py
-      - cpdyn/training.py
+      - cpdyn/labels.py
+      - cpdyn/lstm_kernel.py
+      - cpdyn/models.py
+      - cpdyn/progress.py
+      - cpdyn/segmentation.py
       - cpdyn/splits.py
+      - cpdyn/train.py
+      - cpdyn/training.py
       - build/import/videos.csv
       - build/segment
     params:
@@ -114,12 +133,23 @@ stages:
     deps:
       - notebooks/04_lstm.ipynb
       - notebooks/templates/offline.html.j2
+      - cpdyn/ablation.py
+      - cpdyn/atomic.py
+      - cpdyn/augment.py
+      - cpdyn/continuous.py
       - cpdyn/dynamics.py
-      - cpdyn/models.py
-      - cpdyn/lstm_kernel.py
-      - cpdyn/lstm_cell.c
+      - cpdyn/errors.py
+      - cpdyn/figures.py
       - cpdyn/frames.py
+      - cpdyn/labels.py
+      - cpdyn/lstm_kernel.py
+      - cpdyn/models.py
+      - cpdyn/progress.py
+      - cpdyn/segmentation.py
+      - cpdyn/splits.py
+      - cpdyn/train.py
       - cpdyn/training.py
+      - cpdyn/lstm_cell.c
       - build/import/videos.csv
       - build/segment
       - build/ablation
@@ -151,12 +181,22 @@ stages:
     deps:
       - notebooks/05_continuous.ipynb
       - notebooks/templates/offline.html.j2
+      - cpdyn/ablation.py
+      - cpdyn/atomic.py
+      - cpdyn/augment.py
       - cpdyn/continuous.py
       - cpdyn/dynamics.py
-      - cpdyn/models.py
-      - cpdyn/lstm_kernel.py
-      - cpdyn/lstm_cell.c
+      - cpdyn/errors.py
       - cpdyn/figures.py
+      - cpdyn/frames.py
+      - cpdyn/labels.py
+      - cpdyn/lstm_kernel.py
+      - cpdyn/models.py
+      - cpdyn/progress.py
+      - cpdyn/segmentation.py
+      - cpdyn/splits.py
+      - cpdyn/training.py
+      - cpdyn/lstm_cell.c
       - build/import/videos.csv
       - build/segment
       - build/ablation
@@ -182,8 +222,15 @@ stages:
     deps:
       - notebooks/06_report.ipynb
       - notebooks/templates/offline.html.j2
-      - cpdyn/report.py
+      - cpdyn/atomic.py
+      - cpdyn/continuous.py
+      - cpdyn/errors.py
       - cpdyn/figures.py
+      - cpdyn/frames.py
+      - cpdyn/labels.py
+      - cpdyn/report.py
+      - cpdyn/segmentation.py
+      - cpdyn/splits.py
       - build/import
       - build/segment
       - build/ablation

@@ -1,0 +1,71 @@
+"""dvc.yaml lists, for every stage, every cpdyn module its notebook imports, directly or through other
+cpdyn modules, so that ``dvc status`` never calls a stage up to date after an edit to code it runs."""
+import ast
+import json
+from pathlib import Path
+
+import pytest
+import yaml
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _module_path(name: str) -> Path | None:
+    rel = Path(*name.split("."))
+    for candidate in (REPO / rel.with_suffix(".py"), REPO / rel / "__init__.py"):
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def _imports(source: str) -> set[str]:
+    """cpdyn modules named by the imports in ``source`` (at any depth: function-level imports count)."""
+    found = set()
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Import):
+            found |= {a.name for a in node.names if a.name.split(".")[0] == "cpdyn"}
+        elif isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "cpdyn" and node.level == 0:
+            found.add(node.module)
+            found |= {f"{node.module}.{a.name}" for a in node.names if _module_path(f"{node.module}.{a.name}")}
+    return {m for m in found if _module_path(m) and m != "cpdyn"}
+
+
+def _closure(modules: set[str]) -> set[Path]:
+    seen: set[str] = set()
+    todo = list(modules)
+    while todo:
+        m = todo.pop()
+        if m in seen:
+            continue
+        seen.add(m)
+        todo += list(_imports(_module_path(m).read_text()) - seen)
+        parts = m.split(".")  # importing cpdyn.synth.cloth runs cpdyn/synth/__init__.py too
+        todo += [".".join(parts[:k]) for k in range(2, len(parts)) if ".".join(parts[:k]) not in seen]
+    return {_module_path(m).relative_to(REPO) for m in seen if _module_path(m).stat().st_size or True}
+
+
+def _notebook_source(path: Path) -> str:
+    cells = json.loads(path.read_text())["cells"]
+    lines = []
+    for c in cells:
+        if c["cell_type"] == "code":
+            lines += [ln for ln in "".join(c["source"]).splitlines() if not ln.lstrip().startswith(("%", "!"))]
+    return "\n".join(lines)
+
+
+STAGES = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"]
+
+
+@pytest.mark.parametrize("stage", sorted(STAGES))
+def test_stage_deps_list_every_cpdyn_module_it_runs(stage):
+    deps = [str(d) for d in STAGES[stage]["deps"]]
+    notebooks = [REPO / d for d in deps if d.startswith("notebooks/") and d.endswith(".ipynb")]
+    assert notebooks, f"stage {stage} has no notebook among its deps"
+    needed = _closure(set().union(*(_imports(_notebook_source(nb)) for nb in notebooks)))
+    needed = {p for p in needed if p.name != "__init__.py" or p.stat().st_size > 0}
+    declared = [Path(d) for d in deps if d.startswith("cpdyn")]
+    covered = lambda p: any(p == d or d in p.parents for d in declared)  # noqa: E731
+    missing = sorted(str(p) for p in needed if not covered(p))
+    assert not missing, f"dvc.yaml stage {stage}: add {missing} to its deps"
+    unused = sorted(str(d) for d in declared if d.suffix == ".py" and d not in needed)
+    assert not unused, f"dvc.yaml stage {stage}: {unused} are deps but the stage does not import them"
