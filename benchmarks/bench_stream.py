@@ -8,7 +8,7 @@ on them), on already-masked depth frames, this machine's cores. Four schemes sid
 the streaming predictor (one backbone pass and one LSTM input projection per new frame) in bf16
 with the trunk compiled by TorchInductor, in bf16 eager and in fp32 eager, and the naive scheme
 (the window's 3 frames through the backbone at every frame, torch's LSTM, fp32). The predictor
-runs with ``steady_memory`` (its default: freed memory is kept for reuse, no page-fault stalls).
+runs with ``steady_memory=True`` (as ``cpdyn stream``: freed memory is kept for reuse, no page-fault stalls).
 
 Agreement: the trained models of the last ``dvc repro`` (build/ablation, build/lstm), every
 window of the sample's unseen test sequences, bf16 argmax against fp32 argmax, per task; and
@@ -71,7 +71,7 @@ def agreement() -> None:
     """Streaming predictor in bf16 against fp32, trained models, every window of every test sequence."""
     from cpdyn.stream import load_predictor
 
-    predictors = {p: load_predictor(REPO / "build", REPO / "params.yaml", precision=p) for p in ("fp32", "bf16")}
+    predictors = {p: load_predictor(REPO / "build", REPO / "params.yaml", precision=p, steady_memory=True) for p in ("fp32", "bf16")}
     nets = next(iter(predictors.values())).extractors
     net = next(iter(nets.values()))
     test = load_videos(REPO / "build/import/videos.csv", REPO / "build/segment", net.modality, split_csv=REPO / "build/ablation/split.csv").subset("test")
@@ -101,7 +101,7 @@ def stage_agreement(compile: bool) -> None:
 
     sequences = pd.read_csv(REPO / "build/continuous/sequences.csv")
     windows = pd.read_csv(REPO / "build/continuous/windows.csv")
-    predictor = load_predictor(REPO / "build", REPO / "params.yaml", compile=compile)
+    predictor = load_predictor(REPO / "build", REPO / "params.yaml", compile=compile, steady_memory=True)
     same, worst = 0, 0.0
     for video in sequences.video_id.unique():
         updates = [u for _, _, u in play_captures(predictor, REPO / "data/captures", video)]
@@ -129,7 +129,7 @@ def main() -> None:
           f"{args.frames} frames (camera: 30 frames/s = 33.3 ms):")
     for name, precision, compiled in (("streaming bf16, compiled", "bf16", True), ("streaming bf16", "bf16", False),
                                       ("streaming fp32", "fp32", False)):
-        sp = StreamingPredictor({"shape": net, "weight": net}, lstms, precision=precision, compile=compiled)
+        sp = StreamingPredictor({"shape": net, "weight": net}, lstms, precision=precision, compile=compiled, steady_memory=True)
         med, p99, fps = latency(lambda x: sp.push({"depth": x}), frames)
         print(f"  {name:26s} median {med:6.2f} ms   p99 {p99:6.2f} ms   {fps:6.1f} frames/s")
     naive = NaivePredictor(net, lstms)

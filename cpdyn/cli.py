@@ -70,7 +70,7 @@ def _import(args: argparse.Namespace) -> int:
 def _stream(args: argparse.Namespace) -> int:
     from cpdyn.stream import describe, dumps, load_predictor, play_captures, summary_json
 
-    predictor = load_predictor(args.model, args.params, args.precision, compile=args.compile)
+    predictor = load_predictor(args.model, args.params, args.precision, compile=args.compile, steady_memory=True)
     current, updates, summaries = None, [], []
 
     def finish():

@@ -153,13 +153,14 @@ class StreamingPredictor:
     ``compile``: compile each trunk with TorchInductor, weights frozen into the graph (about 1.4x
     faster per frame on a Sapphire Rapids CPU in bf16, measured in ``benchmarks/bench_stream.py``;
     it needs a C++ compiler and takes a few seconds at the first frame). The eager and compiled
-    trunks agree (tested). ``steady_memory``: call ``retain_freed_memory`` (process-wide), which
+    trunks agree (tested). ``steady_memory`` (off by default; ``cpdyn stream`` turns it on): call
+    ``retain_freed_memory``, which changes how the whole host process allocates memory and
     removes the page-fault stalls that otherwise set the p99 latency.
     """
 
     def __init__(self, extractors: dict[str, GarmentNet], lstms: dict[str, FeatureLSTM], window: int = 3, margin: float = 0.2,
                  patience: int = 3, precision: str = "bf16", segment: SegmentParams | None = None, depth_bits: int = 16,
-                 compile: bool = False, steady_memory: bool = True):
+                 compile: bool = False, steady_memory: bool = False):
         self.extractors, self.lstms = extractors, lstms
         self.window, self.margin, self.patience, self.precision = window, margin, patience, precision
         self.segment = segment or SegmentParams()
@@ -238,7 +239,7 @@ class StreamingPredictor:
 
 
 def load_predictor(model_dir: str | Path = "build", params_path: str | Path = "params.yaml", precision: str | None = None,
-                   compile: bool = False) -> StreamingPredictor:
+                   compile: bool = False, steady_memory: bool = False) -> StreamingPredictor:
     """A predictor from a pipeline run: ``{model_dir}/ablation`` (step 3), ``{model_dir}/lstm``
     (step 4), and the window/early-stop/segmentation params of ``params_path``."""
     import yaml
@@ -246,7 +247,9 @@ def load_predictor(model_dir: str | Path = "build", params_path: str | Path = "p
     from cpdyn.dynamics import load_extractors, load_lstm
 
     model_dir = Path(model_dir)
-    params = yaml.safe_load(Path(params_path).read_text()) if Path(params_path).is_file() else {}
+    if not Path(params_path).is_file():
+        raise CpdynError(f"{params_path}: no such params file; pass the params.yaml of the pipeline run (--params)")
+    params = yaml.safe_load(Path(params_path).read_text()) or {}
     cont = params.get("continuous", {})
     seg = params.get("segment", {})
     extractors = {t: net for t, (net, _) in load_extractors(model_dir / "ablation").items()}
@@ -260,7 +263,7 @@ def load_predictor(model_dir: str | Path = "build", params_path: str | Path = "p
     segment = SegmentParams(**{k: v for k, v in seg.items() if k in fields})
     return StreamingPredictor(extractors, lstms, window=int(cont.get("window", 3)), margin=float(cont.get("margin", 0.2)),
                               patience=int(cont.get("patience", 3)), precision=precision or str(cont.get("precision", "bf16")),
-                              segment=segment, compile=compile)
+                              segment=segment, compile=compile, steady_memory=steady_memory)
 
 
 def describe(update: StreamUpdate) -> str:

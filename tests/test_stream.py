@@ -105,3 +105,11 @@ def test_tasks_with_different_extractors_stream_separately():
         expected = dy.window_probabilities(lstms[task], nets[task], task, maps[task], 3, "fp32")
         assert np.allclose(_stream_probabilities(predictor, frames, task), expected, atol=1e-5)
     assert len(predictor.groups) == 2 and len(predictor.trunks) == 2
+
+
+def test_stream_with_a_mistyped_params_file_says_so(tmp_path, capsys):
+    from cpdyn.cli import main
+
+    assert main(["stream", str(tmp_path), "--model", str(tmp_path), "--params", str(tmp_path / "params.yml")]) == 2
+    err = capsys.readouterr().err
+    assert "params.yml" in err and "no such params file" in err
