@@ -41,7 +41,7 @@ def _closure(modules: set[str]) -> set[Path]:
         todo += list(_imports(_module_path(m).read_text()) - seen)
         parts = m.split(".")  # importing cpdyn.synth.cloth runs cpdyn/synth/__init__.py too
         todo += [".".join(parts[:k]) for k in range(2, len(parts)) if ".".join(parts[:k]) not in seen]
-    return {_module_path(m).relative_to(REPO) for m in seen if _module_path(m).stat().st_size or True}
+    return {_module_path(m).relative_to(REPO) for m in seen}
 
 
 def _notebook_source(path: Path) -> str:

@@ -14,18 +14,23 @@ import numpy as np
 import pandas as pd
 
 
+def release_index(frames: pd.DataFrame) -> int | None:
+    """Row of the last frame still held (the height at the release), or None when the drop holds no release."""
+    fall = np.flatnonzero(frames["phase"].to_numpy() == "fall")
+    return max(int(fall[0]) - 1, 0) if len(fall) else None
+
+
 def half_drop_time(frames: pd.DataFrame, fraction: float = 0.5) -> float:
     """Seconds from the release to the first moment the centroid has fallen half (``fraction``) the drop height.
 
     The drop height is the centroid's height at the release minus its height at the last frame
     (the garment has settled). Linear interpolation between frames; NaN when the drop holds no release.
     """
-    fall = np.flatnonzero(frames["phase"].to_numpy() == "fall")
-    if len(fall) < 2:
+    if (frames["phase"] == "fall").sum() < 2:
         return float("nan")
     t = frames["timestamp_s"].to_numpy(dtype=float)
     h = frames["centroid_height_m"].to_numpy(dtype=float)
-    r = fall[0] - 1 if fall[0] > 0 else fall[0]  # the last frame still held: the height at the release
+    r = release_index(frames)
     half = h[r] - fraction * (h[r] - h[-1])
     below = np.flatnonzero(h[r:] <= half)
     if not len(below):
@@ -42,33 +47,40 @@ def drops(captures: str | os.PathLike) -> list[Path]:
     return sorted(p.parent for p in Path(captures).glob("*/move*/frames.csv"))
 
 
+def _weight_of(captures: Path) -> dict[str, tuple[str, float]]:
+    """garment -> (weight class, grams) from the session's catalogue.csv (empty without one)."""
+    path = captures / "catalogue.csv"
+    if not path.exists():
+        return {}
+    cat = pd.read_csv(path)
+    return {g: (w, float(grams)) for g, w, grams in zip(cat["garment"], cat["weight_class"], cat["grams"], strict=True)}
+
+
 def fall_table(captures: str | os.PathLike) -> pd.DataFrame:
     """One row per drop: garment, drop, weight class, grams and the time from release to half the drop height."""
     captures = Path(captures)
-    catalogue = pd.read_csv(captures / "catalogue.csv").set_index("garment") if (captures / "catalogue.csv").exists() else None
+    weight = _weight_of(captures)
     rows = []
     for d in drops(captures):
         garment = d.parent.name
-        rows.append({"garment": garment, "drop": d.name, "video_id": f"{garment}_{d.name}",
-                     "weight_class": catalogue.loc[garment, "weight_class"] if catalogue is not None and garment in catalogue.index else "unknown",
-                     "grams": float(catalogue.loc[garment, "grams"]) if catalogue is not None and garment in catalogue.index else float("nan"),
+        w, grams = weight.get(garment, ("unknown", float("nan")))
+        rows.append({"garment": garment, "drop": d.name, "video_id": f"{garment}_{d.name}", "weight_class": w, "grams": grams,
                      "half_drop_s": half_drop_time(pd.read_csv(d / "frames.csv"))})
     return pd.DataFrame(rows, columns=["garment", "drop", "video_id", "weight_class", "grams", "half_drop_s"])
 
 
 def fall_curves(captures: str | os.PathLike) -> pd.DataFrame:
     """Centroid height against time after the release, every frame of every drop (long format)."""
-    table = fall_table(captures).set_index("video_id")
+    captures = Path(captures)
+    weight = _weight_of(captures)
     parts = []
     for d in drops(captures):
         frames = pd.read_csv(d / "frames.csv")
-        fall = np.flatnonzero(frames["phase"].to_numpy() == "fall")
-        if not len(fall):
+        r = release_index(frames)
+        if r is None:
             continue
-        r = max(fall[0] - 1, 0)
         after = frames.iloc[r:]
-        vid = f"{d.parent.name}_{d.name}"
-        parts.append(pd.DataFrame({"video_id": vid, "weight_class": table.loc[vid, "weight_class"],
+        parts.append(pd.DataFrame({"video_id": f"{d.parent.name}_{d.name}", "weight_class": weight.get(d.parent.name, ("unknown",))[0],
                                    "t_after_release_s": after["timestamp_s"].to_numpy() - frames["timestamp_s"].iloc[r],
                                    "centroid_height_m": after["centroid_height_m"].to_numpy()}))
     return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(columns=["video_id", "weight_class", "t_after_release_s", "centroid_height_m"])
