@@ -46,8 +46,8 @@ ablation:
   augment_scale: 0.1
   augment_depth_noise: 0.01
   select_epoch: best           # best: keep the epoch with the best validation accuracy; last: the paper's
-  frame_stride: 2              # the selected cell trains on every k-th frame of each drop (10 Hz frames are alike); paper: 1
-  frame_stride_unselected: 16  # the grid's other cells on every k-th (cheaper: 2-3 frames per drop); evaluation uses every frame
+  frame_stride: 2              # the selected cell trains and validates on every k-th frame of each drop (10 Hz frames are alike); paper: 1
+  frame_stride_unselected: 16  # the grid's other cells on every k-th (cheaper: 2-3 frames per drop); the test uses every frame
   learning_curve: "2,4"        # the selected cell again with this many training drops per garment ("" for none)
 
 lstm:

@@ -94,12 +94,14 @@ def test_learning_curve_keeps_the_first_training_drops_of_each_garment():
     train = sub.videos[sub.videos["split"] == "train"]
     assert train.groupby("garment").size().eq(2).all()
     assert set(train["video_id"].map(drop_number)) == {1, 2}  # move1, move2: not move1, move10
-    assert (sub.videos["split"] != "train").sum() == (data.videos["split"] != "train").sum()  # val and test whole
+    assert (sub.videos["split"] != "train").sum() == (data.videos["split"] != "train").sum()  # every val and test video
     strided = ab.training_subset(data, frame_stride=3)
     vid = train["video_id"].iloc[0]
     assert torch.equal(strided.inputs[vid], data.inputs[vid][::3])
+    val_vid = data.videos.loc[data.videos["split"] == "val", "video_id"].iloc[0]
+    assert torch.equal(strided.inputs[val_vid], data.inputs[val_vid][::3])  # validation is strided too
     test_vid = data.videos.loc[data.videos["split"] == "test", "video_id"].iloc[0]
-    assert torch.equal(strided.inputs[test_vid], data.inputs[test_vid])
+    assert torch.equal(strided.inputs[test_vid], data.inputs[test_vid])  # the test frames stay whole
     assert ab.parse_learning_curve("4,2") == [2, 4] and ab.parse_learning_curve("") == []
     for bad in ("0", "two", "-1,2"):
         with pytest.raises(ValueError):
