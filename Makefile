@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 export PATH := $(CURDIR)/$(BIN):$(PATH)
 
-.PHONY: setup browser test repro bench sample clean-reports
+.PHONY: setup browser test test-fast lint repro bench sample clean-reports
 
 ## setup: create .venv, install pinned requirements and cpdyn, fetch the bundled sample (offline), build the LSTM's C cell
 setup:
@@ -21,9 +21,18 @@ setup:
 browser:
 	command -v chromium >/dev/null || (apt-get update -qq && apt-get install -y -qq chromium) || (sudo apt-get update -qq && sudo apt-get install -y -qq chromium)
 
-## test: the test suite (unit tests and one end-to-end dvc repro on a tiny profile)
+## test: the whole test suite (unit tests and the end-to-end dvc repro on a tiny profile), about 6 min
 test:
 	$(BIN)/python -m pytest -q
+
+## test-fast: the unit tests only (no test marked slow), under a minute
+test-fast:
+	$(BIN)/python -m pytest -q -m "not slow"
+
+## lint: ruff's lint and format checks (line length 120, pyproject.toml); 'ruff format .' fixes the format
+lint:
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
 
 repro:
 	dvc repro

@@ -6,7 +6,7 @@ stages:
       mkdir -p reports && papermill -k python3 --log-level WARNING notebooks/01_import.ipynb reports/01_import.ipynb
       -p source ${import.source} -p on_error ${import.on_error} -p min_frames ${import.min_frames}
       -p release_depth_bits ${import.release_depth_bits} -p catalogue '${import.catalogue}'
-      -p light_max_g ${import.light_max_g} -p heavy_min_g ${import.heavy_min_g}
+      -p light_max_g ${import.light_max_g} -p heavy_min_g ${import.heavy_min_g} -p max_image_pixels ${import.max_image_pixels}
       -p out_dir build/import -p metrics_path reports/metrics/import.json
       && jupyter nbconvert --log-level ERROR --to html --no-input --template-file notebooks/templates/offline.html.j2
       --TagRemovePreprocessor.remove_all_outputs_tags=remove_output reports/01_import.ipynb
@@ -20,6 +20,7 @@ stages:
       - cpdyn/figures.py
       - cpdyn/labels.py
       - cpdyn/segmentation.py
+      - cpdyn/workers.py
       - cpdyn/synth
       - ${import.source}
     params:
@@ -30,6 +31,7 @@ stages:
       - import.catalogue
       - import.light_max_g
       - import.heavy_min_g
+      - import.max_image_pixels
     outs:
       - build/import
       - reports/01_import.ipynb
@@ -57,6 +59,7 @@ stages:
       - cpdyn/figures.py
       - cpdyn/labels.py
       - cpdyn/segmentation.py
+      - cpdyn/workers.py
       - build/import
     params:
       - segment
@@ -102,6 +105,7 @@ stages:
       - cpdyn/splits.py
       - cpdyn/train.py
       - cpdyn/training.py
+      - cpdyn/workers.py
       - build/import/videos.csv
       - build/segment
     params:
@@ -149,6 +153,7 @@ stages:
       - cpdyn/splits.py
       - cpdyn/train.py
       - cpdyn/training.py
+      - cpdyn/workers.py
       - cpdyn/lstm_cell.c
       - build/import/videos.csv
       - build/segment
@@ -196,6 +201,7 @@ stages:
       - cpdyn/segmentation.py
       - cpdyn/splits.py
       - cpdyn/training.py
+      - cpdyn/workers.py
       - cpdyn/lstm_cell.c
       - build/import/videos.csv
       - build/segment
@@ -231,6 +237,7 @@ stages:
       - cpdyn/report.py
       - cpdyn/segmentation.py
       - cpdyn/splits.py
+      - cpdyn/workers.py
       - build/import
       - build/segment
       - build/ablation

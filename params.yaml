@@ -10,6 +10,7 @@ import:
   catalogue: ""                # garment catalogue CSV for release data without split CSVs
   light_max_g: 180             # weight classes: light < 180 g <= medium <= 300 g < heavy
   heavy_min_g: 300
+  max_image_pixels: 16777216    # an image whose header declares more pixels (4096x4096) is refused before decoding
 
 segment:
   hue_min: 35                  # OpenCV HSV: hue 0..179; green background/sleeve in [hue_min, hue_max]

@@ -6,6 +6,7 @@ Generator: one full-resolution drop (640x480, 30 Hz) on one worker, then one dro
 in parallel. Import: the bundled sample (data/captures). Segmentation: HSV + morphology +
 components on 640x480 frames from the generator run, on one core (cv2.setNumThreads(1)).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -43,7 +44,9 @@ def main() -> None:
         print(f"generator 640x480 @30 Hz, shirt, 1 worker:      {gen1:7.1f} frames/s")
         print(f"generator 640x480 @30 Hz, shirt, {cores} workers:     {genp:7.1f} frames/s  ({genp / gen1:.2f}x)")
 
-        frames = [cv2.imread(f) for f in sorted(glob.glob(str(Path(tmp) / "par" / "shirt_1" / "move*" / "rgb" / "*.jpg")))]
+        frames = [
+            cv2.imread(f) for f in sorted(glob.glob(str(Path(tmp) / "par" / "shirt_1" / "move*" / "rgb" / "*.jpg")))
+        ]
         cv2.setNumThreads(1)
         p = SegmentParams()
         segment_frame(frames[0], p)
@@ -61,12 +64,18 @@ def main() -> None:
             t = time.perf_counter()
             res = import_captures(sample, Path(tmp) / "imp", progress=False)
             dt = time.perf_counter() - t
-            print(f"import (bundled sample, {res.summary['frames']} RGB-D pairs at {res.summary['resolution']}, {cores} workers): {res.summary['frames'] / dt:7.1f} frames/s")
+            print(
+                f"import (bundled sample, {res.summary['frames']} RGB-D pairs at {res.summary['resolution']}, {cores} "
+                f"workers): {res.summary['frames'] / dt:7.1f} frames/s"
+            )
             big = Path(tmp) / "par"
             t = time.perf_counter()
             res = import_captures(big, Path(tmp) / "imp2", progress=False)
             dt = time.perf_counter() - t
-            print(f"import (640x480 captures, {res.summary['frames']} RGB-D pairs, {cores} workers): {res.summary['frames'] / dt:7.1f} frames/s")
+            print(
+                f"import (640x480 captures, {res.summary['frames']} RGB-D pairs, {cores} workers): "
+                f"{res.summary['frames'] / dt:7.1f} frames/s"
+            )
         else:
             print("import: data/captures missing (run make setup); skipped")
 

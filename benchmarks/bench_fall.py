@@ -8,6 +8,7 @@ the release to 50, 75 and 90 % of the drop height, and the light/heavy ratios (t
 towel's median time to half the drop height at least 10 % longer). ``--lift 0.95`` lifts both
 towels by 95 cm instead of the protocol's 42-58 cm, so that they hang clear of the floor.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -42,8 +43,16 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for gsm in (120, 480):
             spec = dataclasses.replace(towel, areal_density_gsm=float(gsm))
-            cfg = SynthConfig(seed=5, catalogue=(spec,), drops=args.drops, frames=int(args.seconds * args.fps), fps=args.fps,
-                              width=64, height=48, drop=drop)
+            cfg = SynthConfig(
+                seed=5,
+                catalogue=(spec,),
+                drops=args.drops,
+                frames=int(args.seconds * args.fps),
+                fps=args.fps,
+                width=64,
+                height=48,
+                drop=drop,
+            )
             t = time.perf_counter()
             out = generate(cfg, Path(tmp) / str(gsm), progress=False)
             rows = []
@@ -53,7 +62,10 @@ def main() -> None:
                     raise SystemExit(f"drop {k} of the {gsm} g/m^2 towel holds no release: raise --seconds")
                 rows.append([half_drop_time(frames, f) for f in (0.5, 0.75, 0.9)])
             result[gsm] = np.array(rows)
-            print(f"{gsm} g/m^2 ({spec.grams():.0f} g): {time.perf_counter() - t:.0f} s; per drop, s to 50/75/90 % of the drop:")
+            print(
+                f"{gsm} g/m^2 ({spec.grams():.0f} g): {time.perf_counter() - t:.0f} s; per drop, s to 50/75/90 % of "
+                "the drop:"
+            )
             for k, r in enumerate(rows, 1):
                 print(f"  move{k}: " + "  ".join(f"{v:.3f}" for v in r))
     light, heavy = np.median(result[120], 0), np.median(result[480], 0)
@@ -62,8 +74,10 @@ def main() -> None:
     print(f"  light 120 g/m^2: {light[0]:.3f} / {light[1]:.3f} / {light[2]:.3f}")
     print(f"  heavy 480 g/m^2: {heavy[0]:.3f} / {heavy[1]:.3f} / {heavy[2]:.3f}")
     ratio = light / heavy
-    print(f"  light/heavy:     {ratio[0]:.2f} / {ratio[1]:.2f} / {ratio[2]:.2f}   (target at 50 %: >= 1.10, "
-          f"{'met' if ratio[0] >= 1.10 else 'missed'})")
+    print(
+        f"  light/heavy:     {ratio[0]:.2f} / {ratio[1]:.2f} / {ratio[2]:.2f}   (target at 50 %: >= 1.10, "
+        f"{'met' if ratio[0] >= 1.10 else 'missed'})"
+    )
 
 
 if __name__ == "__main__":

@@ -8,6 +8,7 @@ and ``dvc exp show``. Prints the wall times and the experiments table. On a mach
 several GPUs, each queue worker trains one experiment (CUDA_VISIBLE_DEVICES per worker is up to
 the user; see the README).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -40,9 +41,25 @@ def main() -> None:
         run(["dvc", "repro"], work)
         base = time.perf_counter() - t0
         run(["git", "add", "-A"], work)
-        run(["git", "-c", "user.name=bench", "-c", "user.email=bench@localhost", "commit", "-qm", "tiny baseline"], work)
+        run(
+            ["git", "-c", "user.name=bench", "-c", "user.email=bench@localhost", "commit", "-qm", "tiny baseline"], work
+        )
         for backbone in ("resnet18", "vgg16"):
-            run(["dvc", "exp", "run", "--queue", "-n", f"tiny-{backbone}", "-S", f"ablation.backbones={backbone}", "-S", f"ablation.select_backbone={backbone}"], work)
+            run(
+                [
+                    "dvc",
+                    "exp",
+                    "run",
+                    "--queue",
+                    "-n",
+                    f"tiny-{backbone}",
+                    "-S",
+                    f"ablation.backbones={backbone}",
+                    "-S",
+                    f"ablation.select_backbone={backbone}",
+                ],
+                work,
+            )
         t0 = time.perf_counter()
         run(["dvc", "queue", "start", "-j", str(args.jobs)], work)
         while True:
@@ -52,7 +69,19 @@ def main() -> None:
             time.sleep(2)
         queued = time.perf_counter() - t0
         print(status.strip())
-        shown = run(["dvc", "exp", "show", "--no-pager", "--md", "--drop", "^(?!Experiment|ablation.backbones|shape.continuous_acc|weight.continuous_acc|grid.*class_avg).*$"], work, check=False)
+        shown = run(
+            [
+                "dvc",
+                "exp",
+                "show",
+                "--no-pager",
+                "--md",
+                "--drop",
+                "^(?!Experiment|ablation.backbones|shape.continuous_acc|weight.continuous_acc|grid.*class_avg).*$",
+            ],
+            work,
+            check=False,
+        )
         print(shown.stdout or shown.stderr)
         print(f"baseline dvc repro (tiny profile, 6 videos): {base:.1f} s")
         print(f"2 queued experiments with dvc queue start -j {args.jobs}: {queued:.1f} s wall")

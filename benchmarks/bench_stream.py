@@ -15,6 +15,7 @@ window of the sample's unseen test sequences, bf16 argmax against fp32 argmax, p
 the stream of the raw test captures (as ``cpdyn stream`` plays them) against stage 5's
 decisions and window probabilities (build/continuous), eager and with the compiled trunk.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -29,7 +30,6 @@ import torch
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from cpdyn import dynamics as dy  # noqa: E402
 from cpdyn.frames import load_videos  # noqa: E402
 from cpdyn.models import FeatureLSTM, build_model  # noqa: E402
 from cpdyn.stream import StreamingPredictor  # noqa: E402
@@ -52,7 +52,10 @@ class NaivePredictor:
             return None
         with autocast(self.precision):
             maps = self.net.features(torch.cat(list(self.frames)).contiguous(memory_format=torch.channels_last)).float()
-            return {t: torch.softmax(self.net.classify(lstm(maps[None], kernel="torch"), t).float(), 1) for t, lstm in self.lstms.items()}
+            return {
+                t: torch.softmax(self.net.classify(lstm(maps[None], kernel="torch"), t).float(), 1)
+                for t, lstm in self.lstms.items()
+            }
 
 
 def latency(push, frames: list[torch.Tensor]) -> tuple[float, float, float]:
@@ -71,10 +74,18 @@ def agreement() -> None:
     """Streaming predictor in bf16 against fp32, trained models, every window of every test sequence."""
     from cpdyn.stream import load_predictor
 
-    predictors = {p: load_predictor(REPO / "build", REPO / "params.yaml", precision=p, steady_memory=True) for p in ("fp32", "bf16")}
+    predictors = {
+        p: load_predictor(REPO / "build", REPO / "params.yaml", precision=p, steady_memory=True)
+        for p in ("fp32", "bf16")
+    }
     nets = next(iter(predictors.values())).extractors
     net = next(iter(nets.values()))
-    test = load_videos(REPO / "build/import/videos.csv", REPO / "build/segment", net.modality, split_csv=REPO / "build/ablation/split.csv").subset("test")
+    test = load_videos(
+        REPO / "build/import/videos.csv",
+        REPO / "build/segment",
+        net.modality,
+        split_csv=REPO / "build/ablation/split.csv",
+    ).subset("test")
     same = {t: 0 for t in nets}
     decisions = {t: 0 for t in nets}
     n = 0
@@ -82,15 +93,24 @@ def agreement() -> None:
         last = {}
         for precision, sp in predictors.items():
             sp.reset()
-            ups = [sp.push({net.modality: test.inputs[v][i:i + 1]}) for i in range(len(test.inputs[v]))]
+            ups = [sp.push({net.modality: test.inputs[v][i : i + 1]}) for i in range(len(test.inputs[v]))]
             last[precision] = [u for u in ups if u.beliefs[next(iter(nets))].window_probs is not None]
         n += len(last["fp32"])
         for t in nets:
-            same[t] += sum(int(np.argmax(a.beliefs[t].window_probs) == np.argmax(b.beliefs[t].window_probs)) for a, b in zip(last["fp32"], last["bf16"], strict=True))
+            same[t] += sum(
+                int(np.argmax(a.beliefs[t].window_probs) == np.argmax(b.beliefs[t].window_probs))
+                for a, b in zip(last["fp32"], last["bf16"], strict=True)
+            )
             decisions[t] += int(last["fp32"][-1].beliefs[t].decision == last["bf16"][-1].beliefs[t].decision)
-    print(f"\nStreaming bf16 against fp32, trained models of the last dvc repro, {len(test.videos)} unseen test sequences ({n} windows):")
+    print(
+        f"\nStreaming bf16 against fp32, trained models of the last dvc repro, {len(test.videos)} unseen test "
+        f"sequences ({n} windows):"
+    )
     for t in nets:
-        print(f"  {t:6s}: window argmax agrees on {same[t]}/{n} = {100 * same[t] / n:.1f}%; final decision on {decisions[t]}/{len(test.videos)} sequences")
+        print(
+            f"  {t:6s}: window argmax agrees on {same[t]}/{n} = {100 * same[t] / n:.1f}%; final decision on "
+            f"{decisions[t]}/{len(test.videos)} sequences"
+        )
 
 
 def stage_agreement(compile: bool) -> None:
@@ -109,10 +129,15 @@ def stage_agreement(compile: bool) -> None:
             same += int(updates[-1].beliefs[r.task].decision == r.predicted)
             stage = windows[(windows.video_id == video) & (windows.task == r.task)].sort_values("window")
             cols = [f"p_{c}" for c in updates[-1].beliefs[r.task].classes]
-            streamed = np.stack([u.beliefs[r.task].window_probs for u in updates if u.beliefs[r.task].window_probs is not None])
+            streamed = np.stack(
+                [u.beliefs[r.task].window_probs for u in updates if u.beliefs[r.task].window_probs is not None]
+            )
             worst = max(worst, float(np.abs(streamed - stage[cols].to_numpy()).max()))
-    print(f"  stream ({predictor.precision}{', compiled trunk' if compile else ''}) against stage 5: decision equal on {same}/{len(sequences)} "
-          f"(sequence, task) pairs; largest window-probability difference {worst:.4f}")
+    print(
+        f"  stream ({predictor.precision}{', compiled trunk' if compile else ''}) against stage 5: decision equal on "
+        f"{same}/{len(sequences)} "
+        f"(sequence, task) pairs; largest window-probability difference {worst:.4f}"
+    )
 
 
 def main() -> None:
@@ -125,19 +150,29 @@ def main() -> None:
     side = net.features(torch.zeros(1, 1, args.size, args.size)).shape[-1]
     lstms = {t: FeatureLSTM(side * side).eval() for t in TASKS}
     frames = [torch.rand(1, 1, args.size, args.size) for _ in range(args.frames)]
-    print(f"Streaming latency per frame, {args.size}x{args.size} depth, AlexNet + paper classifier, shape and weight, {torch.get_num_threads()} threads, "
-          f"{args.frames} frames (camera: 30 frames/s = 33.3 ms):")
-    for name, precision, compiled in (("streaming bf16, compiled", "bf16", True), ("streaming bf16", "bf16", False),
-                                      ("streaming fp32", "fp32", False)):
-        sp = StreamingPredictor({"shape": net, "weight": net}, lstms, precision=precision, compile=compiled, steady_memory=True)
-        med, p99, fps = latency(lambda x: sp.push({"depth": x}), frames)
+    print(
+        f"Streaming latency per frame, {args.size}x{args.size} depth, AlexNet + paper classifier, shape and weight, "
+        f"{torch.get_num_threads()} threads, "
+        f"{args.frames} frames (camera: 30 frames/s = 33.3 ms):"
+    )
+    for name, precision, compiled in (
+        ("streaming bf16, compiled", "bf16", True),
+        ("streaming bf16", "bf16", False),
+        ("streaming fp32", "fp32", False),
+    ):
+        sp = StreamingPredictor(
+            {"shape": net, "weight": net}, lstms, precision=precision, compile=compiled, steady_memory=True
+        )
+        med, p99, fps = latency(lambda x, sp=sp: sp.push({"depth": x}), frames)
         print(f"  {name:26s} median {med:6.2f} ms   p99 {p99:6.2f} ms   {fps:6.1f} frames/s")
     naive = NaivePredictor(net, lstms)
     med, p99, fps = latency(naive.push, frames)
     print(f"  {'naive (3 passes/window) fp32':26s} median {med:6.2f} ms   p99 {p99:6.2f} ms   {fps:6.1f} frames/s")
     if (REPO / "build/lstm").is_dir():
         agreement()
-        print("\nStreaming the sample's raw test captures (segmented on the fly) against the continuous-evaluation stage:")
+        print(
+            "\nStreaming the sample's raw test captures (segmented on the fly) against the continuous-evaluation stage:"
+        )
         for compiled in (False, True):
             stage_agreement(compiled)
     else:

@@ -15,6 +15,7 @@
 3. With --pipeline: the whole ``dvc repro --force`` of the default profile in a temporary copy
    of the repository, with the time of each stage.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -59,38 +60,57 @@ def train_fps(backbone: str, modality: str, size: int, head: str, batch: int, pr
     return batch / min(times[1:])
 
 
-def lstm_windows_per_s(params: dict, segment_dir: str | Path, n_videos: int, batch_sizes: list[int], epochs: int = 3) -> None:
+def lstm_windows_per_s(
+    params: dict, segment_dir: str | Path, n_videos: int, batch_sizes: list[int], epochs: int = 3
+) -> None:
     """Per-window recompute (the original) against cached feature maps, on the sample's training videos.
 
     Both schemes are warmed up first (oneDNN builds its kernels on first use); the cached scheme
     is then timed over ``epochs`` epochs, the per-window one over ``n_videos`` videos' windows."""
     lp = params["lstm"]
-    data = load_videos(REPO / "build/import/videos.csv", segment_dir, "depth", 1, params["ablation"]["val_frac"], params["ablation"]["seed"])
+    data = load_videos(
+        REPO / "build/import/videos.csv",
+        segment_dir,
+        "depth",
+        1,
+        params["ablation"]["val_frac"],
+        params["ablation"]["seed"],
+    )
     train = data.subset("train")
-    original = dy.freeze(build_model("alexnet", "depth", TASKS, head=params["ablation"]["head"]), fold_head=False)  # as the original code
+    original = dy.freeze(
+        build_model("alexnet", "depth", TASKS, head=params["ablation"]["head"]), fold_head=False
+    )  # as the original code
     net = dy.freeze(copy.deepcopy(original))  # cpdyn's: the frozen Linear-only head folded
     windows = dy.window_index({v: len(train.inputs[v]) for v in train.videos.video_id}, lp["window"])
     side = next(iter(train.inputs.values())).shape[-1]
     fmap = dy.feature_maps(net, next(iter(train.inputs.values()))[:1], "fp32").shape[1:]
-    print(f"\nLSTM training, {side}x{side} input (feature maps {'x'.join(map(str, fmap))}), {len(windows)} windows of {lp['window']} frames "
-          f"from {len(train.videos)} training videos, alexnet depth, head {params['ablation']['head']}:")
+    print(
+        f"\nLSTM training, {side}x{side} input (feature maps {'x'.join(map(str, fmap))}), {len(windows)} windows of "
+        f"{lp['window']} frames "
+        f"from {len(train.videos)} training videos, alexnet depth, head {params['ablation']['head']}:"
+    )
     empty = VideoSet(train.videos.iloc[:0], {})
 
     def videos(rows):
         rows = rows.reset_index(drop=True)
         return VideoSet(rows, {v: train.inputs[v] for v in rows.video_id})
 
-    warm, few = videos(train.videos.iloc[:1]), videos(train.videos.iloc[1:1 + n_videos])
+    warm, few = videos(train.videos.iloc[:1]), videos(train.videos.iloc[1 : 1 + n_videos])
     n_few = len(dy.window_index({v: len(few.inputs[v]) for v in few.videos.video_id}, lp["window"]))
     baseline = {}
     for precision in ("fp32", "bf16"):
-        cfg = dy.LSTMConfig(epochs=1, batch_size=1, window=lp["window"], scheme="per_window", precision=precision, seed=0)
+        cfg = dy.LSTMConfig(
+            epochs=1, batch_size=1, window=lp["window"], scheme="per_window", precision=precision, seed=0
+        )
         dy.train_lstm(original, "shape", warm, empty, cfg, progress=False)
         t0 = time.perf_counter()
         dy.train_lstm(original, "shape", few, empty, cfg, progress=False)
         baseline[precision] = n_few / (time.perf_counter() - t0)
-    print(f"  per-window recompute (the original: 4 backbone passes, batch 1, torch's LSTM, a step per window; {n_few} windows timed): "
-          f"fp32 {baseline['fp32']:.1f} windows/s, bf16 {baseline['bf16']:.1f} windows/s")
+    print(
+        f"  per-window recompute (the original: 4 backbone passes, batch 1, torch's LSTM, a step per window; {n_few} "
+        "windows timed): "
+        f"fp32 {baseline['fp32']:.1f} windows/s, bf16 {baseline['bf16']:.1f} windows/s"
+    )
     for precision in ("fp32", "bf16"):
         dy.cache_features(net, warm, precision, progress=False)
         t0 = time.perf_counter()
@@ -106,9 +126,13 @@ def lstm_windows_per_s(params: dict, segment_dir: str | Path, n_videos: int, bat
             epoch_s = (time.perf_counter() - t0) / epochs
             per_epoch = len(windows) / epoch_s
             amortised = len(windows) * lp["epochs"] / (cache_s + lp["epochs"] * epoch_s)
-            print(f"    cached, batch {batch:3d}: {per_epoch:7.0f} windows/s per epoch ({per_epoch / baseline['fp32']:4.0f}x fp32 per-window, "
-                  f"{per_epoch / baseline[precision]:4.0f}x {precision} per-window); {amortised:6.0f} with the cache amortised over "
-                  f"{lp['epochs']} epochs ({amortised / baseline['fp32']:4.0f}x, {amortised / baseline[precision]:4.0f}x)")
+            print(
+                f"    cached, batch {batch:3d}: {per_epoch:7.0f} windows/s per epoch "
+                f"({per_epoch / baseline['fp32']:4.0f}x fp32 per-window, "
+                f"{per_epoch / baseline[precision]:4.0f}x {precision} per-window); {amortised:6.0f} with the cache "
+                "amortised over "
+                f"{lp['epochs']} epochs ({amortised / baseline['fp32']:4.0f}x, {amortised / baseline[precision]:4.0f}x)"
+            )
     lstm_kernel_ms(fmap[-1], fmap[0], lp["batch_size"])
 
 
@@ -131,8 +155,10 @@ def lstm_kernel_ms(map_side: int, channels: int, batch: int, repeats: int = 10) 
                 out.float().square().sum().backward()
                 times.append(time.perf_counter() - t0)
             row.append(f"{precision} {kernel} {1e3 * min(times[1:]):.1f}")
-    print(f"  LSTM layer alone, batch {batch} ({batch * channels} sequences of {map_side * map_side} features), forward + backward, ms: "
-          + ", ".join(row))
+    print(
+        f"  LSTM layer alone, batch {batch} ({batch * channels} sequences of {map_side * map_side} features), forward "
+        "+ backward, ms: " + ", ".join(row)
+    )
 
 
 def pipeline(tmp: Path) -> None:
@@ -148,8 +174,17 @@ def pipeline(tmp: Path) -> None:
     print("\nFull pipeline (dvc repro --force, default profile), per stage:")
     for stage in stages:
         t0 = time.perf_counter()
-        env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"}  # papermill, jupyter
-        run = subprocess.run([sys.executable, "-m", "dvc", "repro", "--force", "--single-item", stage], cwd=work, capture_output=True, text=True, env=env)
+        env = {
+            **os.environ,
+            "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}",
+        }  # papermill, jupyter
+        run = subprocess.run(
+            [sys.executable, "-m", "dvc", "repro", "--force", "--single-item", stage],
+            cwd=work,
+            capture_output=True,
+            text=True,
+            env=env,
+        )
         dt = time.perf_counter() - t0
         total += dt
         if run.returncode != 0:
@@ -163,7 +198,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--pipeline", action="store_true", help="also time a full dvc repro --force in a temporary copy")
     ap.add_argument("--pipeline-only", action="store_true", help="only the pipeline timing")
-    ap.add_argument("--per-window-videos", type=int, default=4, help="training videos timed for the (slow) per-window scheme")
+    ap.add_argument(
+        "--per-window-videos", type=int, default=4, help="training videos timed for the (slow) per-window scheme"
+    )
     ap.add_argument("--lstm-only", action="store_true", help="only the LSTM figures")
     args = ap.parse_args()
     torch.set_num_threads(max(1, torch.get_num_threads()))
@@ -175,13 +212,19 @@ def main() -> None:
     ab = params["ablation"]
     size = params["segment"]["size"]
     if not args.lstm_only:
-        print(f"Backbone training throughput ({size}x{size}, head {ab['head']}, batch {ab['batch_size']}, shape+weight heads, Adam), "
-              f"{torch.get_num_threads()} threads:")
+        print(
+            f"Backbone training throughput ({size}x{size}, head {ab['head']}, batch {ab['batch_size']}, shape+weight "
+            "heads, Adam), "
+            f"{torch.get_num_threads()} threads:"
+        )
     for backbone in () if args.lstm_only else ("alexnet", "vgg16", "resnet18"):
         for modality in ("depth", "rgb"):
             fp32 = train_fps(backbone, modality, size, ab["head"], ab["batch_size"], "fp32")
             bf16 = train_fps(backbone, modality, size, ab["head"], ab["batch_size"], "bf16")
-            print(f"  {backbone:9s} {modality:5s} fp32 {fp32:7.1f} frames/s   bf16 {bf16:7.1f} frames/s   bf16/fp32 {bf16 / fp32:4.2f}x")
+            print(
+                f"  {backbone:9s} {modality:5s} fp32 {fp32:7.1f} frames/s   bf16 {bf16:7.1f} frames/s   bf16/fp32 "
+                f"{bf16 / fp32:4.2f}x"
+            )
     batches = sorted({params["lstm"]["batch_size"], 128})
     lstm_windows_per_s(params, REPO / "build/segment", args.per_window_videos, batches)
     if size != 256:  # the paper's input size: segment the sample at 256 x 256 into a temporary folder
@@ -191,7 +234,12 @@ def main() -> None:
 
         with tempfile.TemporaryDirectory() as tmp:
             seg = {k: v for k, v in params["segment"].items() if k in SegmentParams.__dataclass_fields__}
-            segment_manifest(pd.read_csv(REPO / "build/import/manifest.csv"), tmp, SegmentParams(**{**seg, "size": 256}), progress=False)
+            segment_manifest(
+                pd.read_csv(REPO / "build/import/manifest.csv"),
+                tmp,
+                SegmentParams(**{**seg, "size": 256}),
+                progress=False,
+            )
             lstm_windows_per_s(params, tmp, 1, batches)
     if args.pipeline:
         with tempfile.TemporaryDirectory() as tmp:

@@ -5,6 +5,7 @@ adds the data, the evaluation on the unseen garments and the checkpoints; the no
 over the grid from ``params.yaml``. Tables are laid out as the paper's Table 1 (shape) and
 Table 2 (weight): per-class accuracy (recall, %) and its average over classes.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -24,8 +25,18 @@ from cpdyn.frames import TASK_CLASSES, VideoSet, load_videos
 from cpdyn.labels import SHAPE_ABBREV
 from cpdyn.models import GarmentNet, build_model
 from cpdyn.progress import bar
-from cpdyn.training import (all_reduce_sum, autocast, code_fingerprint, device_of, distributed, epoch_batches, is_main_process, pick_device, resume,
-                            save_checkpoint)
+from cpdyn.training import (
+    all_reduce_sum,
+    autocast,
+    code_fingerprint,
+    device_of,
+    distributed,
+    epoch_batches,
+    is_main_process,
+    pick_device,
+    resume,
+    save_checkpoint,
+)
 
 BACKBONE_TITLES = {"alexnet": "AlexNet", "vgg16": "VGG16", "resnet18": "ResNet18"}
 TABLE_COLUMNS = {"shape": [SHAPE_ABBREV[s] for s in TASK_CLASSES["shape"]], "weight": ["Light", "Medium", "Heavy"]}
@@ -69,7 +80,9 @@ class TrainConfig:
         if isinstance(self.augment, dict):  # rebuilt from a checkpoint's params
             object.__setattr__(self, "augment", Augment(**self.augment))
         if self.select_epoch not in ("last", "best"):
-            raise ValueError(f"select_epoch must be last or best, got {self.select_epoch!r} (params.yaml ablation.select_epoch)")
+            raise ValueError(
+                f"select_epoch must be last or best, got {self.select_epoch!r} (params.yaml ablation.select_epoch)"
+            )
 
 
 def make_optimiser(params, cfg: TrainConfig) -> torch.optim.Optimizer:
@@ -97,23 +110,53 @@ class RunSpec:
 
     @property
     def name(self) -> str:
-        extra = (f"-drops{self.train_drops}" if self.train_drops else "") + (f"-stride{self.frame_stride}" if self.frame_stride > 1 else "")
+        extra = (f"-drops{self.train_drops}" if self.train_drops else "") + (
+            f"-stride{self.frame_stride}" if self.frame_stride > 1 else ""
+        )
         return f"{self.backbone}-{self.modality}-{'+'.join(self.tasks)}-fold{self.fold}{extra}"
 
 
-def ablation_grid(backbones: list[str], modalities: list[str], tasks: list[str], networks: str, folds: list[int],
-                  weights: str = "none", head: str = "paper", depth_input: str = "paper", selected: tuple[str, str] | None = None,
-                  stride_unselected: int = 1, stride_selected: int = 1) -> list[RunSpec]:
+def ablation_grid(
+    backbones: list[str],
+    modalities: list[str],
+    tasks: list[str],
+    networks: str,
+    folds: list[int],
+    weights: str = "none",
+    head: str = "paper",
+    depth_input: str = "paper",
+    selected: tuple[str, str] | None = None,
+    stride_unselected: int = 1,
+    stride_selected: int = 1,
+) -> list[RunSpec]:
     """Every run of the study: ``networks`` is ``separate`` (one network per task, the paper) or ``joint``
     (one network, one head per task). The ``selected`` (backbone, modality) cell trains on every
     ``stride_selected``-th frame, the others on every ``stride_unselected``-th."""
     if networks not in ("separate", "joint"):
         raise ValueError(f"networks must be separate or joint, got {networks!r} (params.yaml ablation.networks)")
     if stride_unselected < 1 or stride_selected < 1:
-        raise ValueError(f"frame_stride and frame_stride_unselected must be >= 1, got {stride_selected}, {stride_unselected} (params.yaml ablation)")
+        raise ValueError(
+            f"frame_stride and frame_stride_unselected must be >= 1, got {stride_selected}, {stride_unselected} "
+            "(params.yaml ablation)"
+        )
     task_sets = [(t,) for t in tasks] if networks == "separate" else [tuple(tasks)]
-    return [RunSpec(b, m, ts, f, weights, head, depth_input, 0, stride_selected if selected in (None, (b, m)) else stride_unselected)
-            for f in folds for b in backbones for m in modalities for ts in task_sets]
+    return [
+        RunSpec(
+            b,
+            m,
+            ts,
+            f,
+            weights,
+            head,
+            depth_input,
+            0,
+            stride_selected if selected in (None, (b, m)) else stride_unselected,
+        )
+        for f in folds
+        for b in backbones
+        for m in modalities
+        for ts in task_sets
+    ]
 
 
 def parse_folds(value) -> list[int]:
@@ -124,7 +167,10 @@ def parse_folds(value) -> list[int]:
     except ValueError:
         folds = []
     if not folds or any(f not in (1, 2, 3, 4) for f in folds):
-        raise ValueError(f"folds {value!r}: use 1 (the paper's split), all, or a comma-separated list of 1..4 (params.yaml ablation.folds)")
+        raise ValueError(
+            f"folds {value!r}: use 1 (the paper's split), all, or a comma-separated list of 1..4 (params.yaml "
+            "ablation.folds)"
+        )
     return folds
 
 
@@ -140,10 +186,13 @@ def predict_frames(net: GarmentNet, x: torch.Tensor, precision: str, batch_size:
     out: dict[str, list[np.ndarray]] = {t: [] for t in net.tasks}
     for i in range(0, len(x), batch_size):
         with autocast(precision, device):
-            logits = net(x[i:i + batch_size].to(device).contiguous(memory_format=torch.channels_last))
+            logits = net(x[i : i + batch_size].to(device).contiguous(memory_format=torch.channels_last))
         for t, v in logits.items():
             out[t].append(torch.softmax(v.float(), 1).cpu().numpy())
-    return {t: np.concatenate(v) if v else np.zeros((0, n)) for (t, v), n in zip(out.items(), net.tasks.values(), strict=True)}
+    return {
+        t: np.concatenate(v) if v else np.zeros((0, n))
+        for (t, v), n in zip(out.items(), net.tasks.values(), strict=True)
+    }
 
 
 def _evaluate(net: GarmentNet, x, labels, precision: str) -> dict[str, float]:
@@ -151,13 +200,23 @@ def _evaluate(net: GarmentNet, x, labels, precision: str) -> dict[str, float]:
     row = {}
     for t, p in probs.items():
         y = labels[t].numpy()
-        row[f"{t}_loss"] = float(-np.log(np.clip(p[np.arange(len(y)), y], 1e-12, None)).mean()) if len(y) else float("nan")
+        row[f"{t}_loss"] = (
+            float(-np.log(np.clip(p[np.arange(len(y)), y], 1e-12, None)).mean()) if len(y) else float("nan")
+        )
         row[f"{t}_acc"] = float((p.argmax(1) == y).mean()) if len(y) else float("nan")
     return row
 
 
-def train_classifier(net: GarmentNet, train: VideoSet, val: VideoSet, cfg: TrainConfig, checkpoint: str | os.PathLike | None = None,
-                     run_params: dict | None = None, progress: bool = True, stop_after_epoch: int | None = None) -> pd.DataFrame:
+def train_classifier(
+    net: GarmentNet,
+    train: VideoSet,
+    val: VideoSet,
+    cfg: TrainConfig,
+    checkpoint: str | os.PathLike | None = None,
+    run_params: dict | None = None,
+    progress: bool = True,
+    stop_after_epoch: int | None = None,
+) -> pd.DataFrame:
     """Train ``net`` on the frames of ``train`` with SGD (cross-entropy summed over its tasks).
 
     Returns the history (one row per epoch, train and validation loss/accuracy per task). With a
@@ -185,7 +244,14 @@ def train_classifier(net: GarmentNet, train: VideoSet, val: VideoSet, cfg: Train
     depth = net.modality == "depth"
     model = distributed(net)
     progress = progress if is_main_process() else False
-    epochs = bar(range(start, cfg.epochs + 1), progress, desc=run_params.get("name", "train"), unit="epoch", initial=start - 1, total=cfg.epochs)
+    epochs = bar(
+        range(start, cfg.epochs + 1),
+        progress,
+        desc=run_params.get("name", "train"),
+        unit="epoch",
+        initial=start - 1,
+        total=cfg.epochs,
+    )
     for epoch in epochs:
         net.train()
         loss_sum, seen, correct = 0.0, 0, {t: 0 for t in net.tasks}
@@ -207,16 +273,31 @@ def train_classifier(net: GarmentNet, train: VideoSet, val: VideoSet, cfg: Train
                 correct[t] += int((logits[t].argmax(1) == yb[t]).sum())
         tally = all_reduce_sum([loss_sum, seen, *correct.values()])
         loss_sum, seen, correct = tally[0], tally[1], dict(zip(correct, tally[2:], strict=True))
-        row = {"epoch": epoch, "train_loss": loss_sum / seen, **{f"train_{t}_acc": correct[t] / seen for t in net.tasks}}
+        row = {
+            "epoch": epoch,
+            "train_loss": loss_sum / seen,
+            **{f"train_{t}_acc": correct[t] / seen for t in net.tasks},
+        }
         row.update({f"val_{k}": v for k, v in _evaluate(net, vx, vlabels, cfg.precision).items()})
         history.append(row)
         score = float(np.mean([row[f"val_{t}_acc"] for t in net.tasks])) if len(vx) else float(epoch)
         if score > best["score"]:
-            best = {"score": score, "epoch": epoch, "model": {k: v.detach().cpu().clone() for k, v in net.state_dict().items()}}
+            best = {
+                "score": score,
+                "epoch": epoch,
+                "model": {k: v.detach().cpu().clone() for k, v in net.state_dict().items()},
+            }
         epochs.set_postfix({k: round(v, 3) for k, v in row.items() if k.startswith("val_") and k.endswith("acc")})
         if checkpoint is not None:
-            save_checkpoint(checkpoint, model=net.state_dict(), optimiser=optimiser.state_dict(), epoch=epoch, history=history, params=run_params,
-                            best=best)
+            save_checkpoint(
+                checkpoint,
+                model=net.state_dict(),
+                optimiser=optimiser.state_dict(),
+                epoch=epoch,
+                history=history,
+                params=run_params,
+                best=best,
+            )
         if stop_after_epoch is not None and epoch >= stop_after_epoch:
             break
     chosen = history[-1]["epoch"] if history else 0
@@ -249,12 +330,23 @@ def frame_predictions(net: GarmentNet, data: VideoSet, precision: str) -> pd.Dat
     """Per-frame predictions of ``net`` on ``data`` (long format: one row per frame and task)."""
     x, labels, video_ids = data.frames()
     probs = predict_frames(net, x, precision)
-    index = np.concatenate([np.arange(len(data.inputs[v])) for v in data.videos["video_id"]]) if len(x) else np.zeros(0, int)
+    index = (
+        np.concatenate([np.arange(len(data.inputs[v])) for v in data.videos["video_id"]])
+        if len(x)
+        else np.zeros(0, int)
+    )
     rows = []
     for t, p in probs.items():
         classes = TASK_CLASSES[t]
-        df = pd.DataFrame({"video_id": video_ids, "frame_index": index, "task": t,
-                           "actual": [classes[i] for i in labels[t].numpy()], "predicted": [classes[i] for i in p.argmax(1)]})
+        df = pd.DataFrame(
+            {
+                "video_id": video_ids,
+                "frame_index": index,
+                "task": t,
+                "actual": [classes[i] for i in labels[t].numpy()],
+                "predicted": [classes[i] for i in p.argmax(1)],
+            }
+        )
         for j, c in enumerate(classes):
             df[f"p_{c}"] = p[:, j]
         rows.append(df)
@@ -303,16 +395,32 @@ def data_fingerprint(videos_csv, segment_dir) -> str:
     return h.hexdigest()[:16]
 
 
-def run_config(spec: RunSpec, videos_csv, segment_dir, cfg: TrainConfig, val_frac: float, checkpoint_dir: str | os.PathLike | None,
-               progress: bool = True, keep_model: bool = True, fingerprint: str | None = None, device: str = "auto") -> RunResult:
+def run_config(
+    spec: RunSpec,
+    videos_csv,
+    segment_dir,
+    cfg: TrainConfig,
+    val_frac: float,
+    checkpoint_dir: str | os.PathLike | None,
+    progress: bool = True,
+    keep_model: bool = True,
+    fingerprint: str | None = None,
+    device: str = "auto",
+) -> RunResult:
     """Train one grid cell on its fold and predict every frame of the unseen (test) garments.
 
     With a ``checkpoint_dir``, training is saved every epoch (``{name}.pt``) and a finished run
     leaves ``{name}.done.pt`` (history, predictions and, with ``keep_model``, the weights), so a
     rerun with the same params and data resumes where it stopped and skips finished cells.
     """
-    run_params = {"name": spec.name, "spec": asdict(spec), "val_frac": val_frac, "train": asdict(cfg),
-                  "data": fingerprint or data_fingerprint(videos_csv, segment_dir), "code": _code_fingerprint()}
+    run_params = {
+        "name": spec.name,
+        "spec": asdict(spec),
+        "val_frac": val_frac,
+        "train": asdict(cfg),
+        "data": fingerprint or data_fingerprint(videos_csv, segment_dir),
+        "code": _code_fingerprint(),
+    }
     ckpt = Path(checkpoint_dir) / f"{spec.name}.pt" if checkpoint_dir else None
     done = Path(checkpoint_dir) / f"{spec.name}.done.pt" if checkpoint_dir else None
     tasks = {t: len(TASK_CLASSES[t]) for t in spec.tasks}
@@ -323,20 +431,39 @@ def run_config(spec: RunSpec, videos_csv, segment_dir, cfg: TrainConfig, val_fra
             net = GarmentNet(spec.backbone, spec.modality, tasks, spec.head, spec.depth_input)
             net.load_state_dict(state["model"])
         pred = pd.DataFrame(state["predictions"])
-        return RunResult(spec, pd.DataFrame(state["history"]), pred, {t: confusion_from_predictions(pred, t) for t in spec.tasks}, net)
-    data = load_videos(videos_csv, segment_dir, spec.modality, spec.fold, val_frac, cfg.seed, depth_input=spec.depth_input)
+        return RunResult(
+            spec,
+            pd.DataFrame(state["history"]),
+            pred,
+            {t: confusion_from_predictions(pred, t) for t in spec.tasks},
+            net,
+        )
+    data = load_videos(
+        videos_csv, segment_dir, spec.modality, spec.fold, val_frac, cfg.seed, depth_input=spec.depth_input
+    )
     data = training_subset(data, spec.train_drops, spec.frame_stride)
-    net = build_model(spec.backbone, spec.modality, tasks, spec.weights, spec.head, seed=cfg.seed, depth_input=spec.depth_input)
+    net = build_model(
+        spec.backbone, spec.modality, tasks, spec.weights, spec.head, seed=cfg.seed, depth_input=spec.depth_input
+    )
     net = net.to(pick_device(device), memory_format=torch.channels_last)
-    history = train_classifier(net, data.subset("train"), data.subset("val"), cfg, ckpt, run_params=run_params, progress=progress)
+    history = train_classifier(
+        net, data.subset("train"), data.subset("val"), cfg, ckpt, run_params=run_params, progress=progress
+    )
     pred = frame_predictions(net, data.subset("test"), cfg.precision)
     if done is not None:
         net = net.cpu()
-        save_checkpoint(done, params=run_params, history=history.to_dict("records"), predictions=pred.to_dict("list"),
-                        model=net.state_dict() if keep_model else None)
+        save_checkpoint(
+            done,
+            params=run_params,
+            history=history.to_dict("records"),
+            predictions=pred.to_dict("list"),
+            model=net.state_dict() if keep_model else None,
+        )
         if is_main_process():
             ckpt.unlink(missing_ok=True)
-    return RunResult(spec, history, pred, {t: confusion_from_predictions(pred, t) for t in spec.tasks}, net if keep_model else None)
+    return RunResult(
+        spec, history, pred, {t: confusion_from_predictions(pred, t) for t in spec.tasks}, net if keep_model else None
+    )
 
 
 def accuracy_row(cm: ConfusionCounts) -> list[float]:
@@ -352,7 +479,9 @@ def paper_table(results: list[RunResult], task: str) -> pd.DataFrame:
     rows = []
     cols = TABLE_COLUMNS[task] + ["Average"]
     for (backbone, modality), paper in PAPER_TABLES[task].items():
-        runs = [r for r in results if r.spec.backbone == backbone and r.spec.modality == modality and task in r.spec.tasks]
+        runs = [
+            r for r in results if r.spec.backbone == backbone and r.spec.modality == modality and task in r.spec.tasks
+        ]
         if not runs:
             continue
         values = np.array([accuracy_row(r.confusion[task]) for r in runs])
@@ -362,7 +491,9 @@ def paper_table(results: list[RunResult], task: str) -> pd.DataFrame:
         else:
             ours = [f"{m:.1f} ± {s:.1f}" for m, s in zip(np.nanmean(values, 0), np.nanstd(values, 0), strict=True)]
         rows.append({"Feature extractor": label, "Source": "cpdyn", **dict(zip(cols, ours, strict=True))})
-        rows.append({"Feature extractor": label, "Source": "paper", **dict(zip(cols, [f"{v:.1f}" for v in paper], strict=True))})
+        rows.append(
+            {"Feature extractor": label, "Source": "paper", **dict(zip(cols, [f"{v:.1f}" for v in paper], strict=True))}
+        )
     return pd.DataFrame(rows).set_index(["Feature extractor", "Source"]) if rows else pd.DataFrame()
 
 
@@ -377,19 +508,31 @@ def summary_metrics(results: list[RunResult]) -> dict:
     for (b, m, t), runs in cells.items():
         avg = [accuracy_row(r.confusion[t])[-1] / 100 for r in runs]
         acc = [r.confusion[t].accuracy() for r in runs]
-        entry = {"class_avg_acc": round(float(np.mean(avg)), 4), "frame_acc": round(float(np.mean(acc)), 4),
-                 "val_acc": round(float(np.mean([selected_row(r.history)[f"val_{t}_acc"] for r in runs])), 4),
-                 "epoch": int(np.mean([selected_row(r.history)["epoch"] for r in runs]))}
+        entry = {
+            "class_avg_acc": round(float(np.mean(avg)), 4),
+            "frame_acc": round(float(np.mean(acc)), 4),
+            "val_acc": round(float(np.mean([selected_row(r.history)[f"val_{t}_acc"] for r in runs])), 4),
+            "epoch": int(np.mean([selected_row(r.history)["epoch"] for r in runs])),
+        }
         if len(runs) > 1:
             entry.update(class_avg_acc_std=round(float(np.std(avg)), 4), folds=len(runs))
         out.setdefault(f"{b}-{m}", {})[t] = entry
     return out
 
 
-def save_model(path: str | os.PathLike, net: GarmentNet, spec: RunSpec, cfg: TrainConfig, metrics: dict, history: pd.DataFrame) -> None:
+def save_model(
+    path: str | os.PathLike, net: GarmentNet, spec: RunSpec, cfg: TrainConfig, metrics: dict, history: pd.DataFrame
+) -> None:
     """The trained network with everything needed to rebuild it, its params and metrics."""
-    save_checkpoint(path, model=net.state_dict(), spec=asdict(spec), train=asdict(cfg), tasks=net.tasks,
-                    metrics=metrics, history=history.to_dict("records"))
+    save_checkpoint(
+        path,
+        model=net.state_dict(),
+        spec=asdict(spec),
+        train=asdict(cfg),
+        tasks=net.tasks,
+        metrics=metrics,
+        history=history.to_dict("records"),
+    )
 
 
 def load_model(path: str | os.PathLike) -> tuple[GarmentNet, dict]:
@@ -417,13 +560,17 @@ def is_selected(spec: RunSpec, backbone: str, modality: str, fold: int) -> bool:
     return (spec.backbone, spec.modality, spec.fold) == (backbone, modality, fold)
 
 
-def save_selected(out_dir, results: list[RunResult], backbone: str, modality: str, fold: int, cfg: TrainConfig, metrics: dict) -> dict[str, str]:
+def save_selected(
+    out_dir, results: list[RunResult], backbone: str, modality: str, fold: int, cfg: TrainConfig, metrics: dict
+) -> dict[str, str]:
     """Save the chosen extractor(s) for step 4: ``{out_dir}/{run}.pt`` and ``selected.json``
     mapping each task to its network file."""
     chosen = [r for r in results if is_selected(r.spec, backbone, modality, fold)]
     if not chosen:
-        raise ValueError(f"the selected extractor {backbone}/{modality} (fold {fold}) is not in the grid: add it to "
-                         f"ablation.backbones/modalities or change ablation.select_backbone/select_modality (params.yaml)")
+        raise ValueError(
+            f"the selected extractor {backbone}/{modality} (fold {fold}) is not in the grid: add it to "
+            f"ablation.backbones/modalities or change ablation.select_backbone/select_modality (params.yaml)"
+        )
     mapping = {}
     for r in chosen:
         path = Path(out_dir) / f"{r.spec.name}.pt"
@@ -439,16 +586,50 @@ def write_curves(plots_dir, results: list[RunResult]) -> None:
     for r in results:
         for t in r.spec.tasks:
             h = r.history
-            curve = pd.DataFrame({"epoch": h["epoch"], "train_loss": h["train_loss"], "train_acc": h[f"train_{t}_acc"],
-                                  "val_loss": h[f"val_{t}_loss"], "val_acc": h[f"val_{t}_acc"]}).round(5)
+            curve = pd.DataFrame(
+                {
+                    "epoch": h["epoch"],
+                    "train_loss": h["train_loss"],
+                    "train_acc": h[f"train_{t}_acc"],
+                    "val_loss": h[f"val_{t}_loss"],
+                    "val_acc": h[f"val_{t}_acc"],
+                }
+            ).round(5)
             write_csv(plots_dir / f"{r.spec.backbone}-{r.spec.modality}-{t}-fold{r.spec.fold}.csv", curve)
 
 
 # the notebook parameters ``plan`` and ``run_grid`` read (and a torchrun launch is given)
-LAUNCH_PARAMS = ("videos_csv", "segment_dir", "checkpoint_dir", "backbones", "modalities", "tasks", "networks", "folds", "weights", "head",
-                 "epochs", "batch_size", "optimiser", "lr", "momentum", "precision", "val_frac", "seed", "select_backbone", "select_modality",
-                 "depth_input", "augment_rotate_deg", "augment_flip", "augment_scale", "augment_depth_noise", "select_epoch",
-                 "frame_stride", "frame_stride_unselected", "learning_curve")
+LAUNCH_PARAMS = (
+    "videos_csv",
+    "segment_dir",
+    "checkpoint_dir",
+    "backbones",
+    "modalities",
+    "tasks",
+    "networks",
+    "folds",
+    "weights",
+    "head",
+    "epochs",
+    "batch_size",
+    "optimiser",
+    "lr",
+    "momentum",
+    "precision",
+    "val_frac",
+    "seed",
+    "select_backbone",
+    "select_modality",
+    "depth_input",
+    "augment_rotate_deg",
+    "augment_flip",
+    "augment_scale",
+    "augment_depth_noise",
+    "select_epoch",
+    "frame_stride",
+    "frame_stride_unselected",
+    "learning_curve",
+)
 
 
 def _flag(value) -> bool:
@@ -471,29 +652,52 @@ def parse_learning_curve(value) -> list[int]:
     except ValueError:
         drops = [0]
     if any(d < 1 for d in drops):
-        raise ValueError(f"learning_curve {value!r}: comma-separated numbers of training drops per garment, each >= 1, or '' "
-                         f"(params.yaml ablation.learning_curve)")
+        raise ValueError(
+            f"learning_curve {value!r}: comma-separated numbers of training drops per garment, each >= 1, or '' "
+            f"(params.yaml ablation.learning_curve)"
+        )
     return drops
 
 
 def plan(p: dict) -> tuple[TrainConfig, list[int], list[RunSpec]]:
     """The training config, the folds and the grid from the stage's parameters (``LAUNCH_PARAMS``),
     each checked with an error that names its params.yaml key."""
-    from cpdyn.frames import parse_list, parse_tasks
+    from cpdyn.frames import DEPTH_INPUTS, parse_list, parse_tasks
     from cpdyn.models import BACKBONES, MODALITIES
     from cpdyn.training import PRECISIONS
 
-    from cpdyn.frames import DEPTH_INPUTS
-
-    augment = Augment(float(p["augment_rotate_deg"]), _flag(p["augment_flip"]), float(p["augment_scale"]), float(p["augment_depth_noise"]))
-    cfg = TrainConfig(epochs=int(p["epochs"]), batch_size=int(p["batch_size"]), lr=float(p["lr"]), momentum=float(p["momentum"]),
-                      precision=parse_list(p["precision"], PRECISIONS, "ablation.precision")[0], seed=int(p["seed"]), optimiser=str(p["optimiser"]),
-                      augment=augment, select_epoch=str(p["select_epoch"]))
+    augment = Augment(
+        float(p["augment_rotate_deg"]),
+        _flag(p["augment_flip"]),
+        float(p["augment_scale"]),
+        float(p["augment_depth_noise"]),
+    )
+    cfg = TrainConfig(
+        epochs=int(p["epochs"]),
+        batch_size=int(p["batch_size"]),
+        lr=float(p["lr"]),
+        momentum=float(p["momentum"]),
+        precision=parse_list(p["precision"], PRECISIONS, "ablation.precision")[0],
+        seed=int(p["seed"]),
+        optimiser=str(p["optimiser"]),
+        augment=augment,
+        select_epoch=str(p["select_epoch"]),
+    )
     folds = parse_folds(p["folds"])
     depth_input = parse_list(p["depth_input"], DEPTH_INPUTS, "ablation.depth_input")[0]
-    specs = ablation_grid(parse_list(p["backbones"], BACKBONES, "ablation.backbones"), parse_list(p["modalities"], MODALITIES, "ablation.modalities"),
-                          parse_tasks(p["tasks"]), str(p["networks"]), folds, str(p["weights"]), str(p["head"]), depth_input,
-                          (str(p["select_backbone"]), str(p["select_modality"])), int(p["frame_stride_unselected"]), int(p["frame_stride"]))
+    specs = ablation_grid(
+        parse_list(p["backbones"], BACKBONES, "ablation.backbones"),
+        parse_list(p["modalities"], MODALITIES, "ablation.modalities"),
+        parse_tasks(p["tasks"]),
+        str(p["networks"]),
+        folds,
+        str(p["weights"]),
+        str(p["head"]),
+        depth_input,
+        (str(p["select_backbone"]), str(p["select_modality"])),
+        int(p["frame_stride_unselected"]),
+        int(p["frame_stride"]),
+    )
     parse_learning_curve(p["learning_curve"])
     return cfg, folds, specs
 
@@ -508,11 +712,28 @@ def run_grid(p: dict, progress=True, device: str = "auto") -> list[RunResult]:
     results = []
     for spec in bar(specs, progress if is_main_process() else False, desc="ablation grid", unit="run"):
         keep = is_selected(spec, p["select_backbone"], p["select_modality"], folds[0])
-        results.append(run_config(spec, p["videos_csv"], p["segment_dir"], cfg, float(p["val_frac"]), p["checkpoint_dir"], progress=progress,
-                                  keep_model=keep, fingerprint=fingerprint, device=device))
+        results.append(_run_cell(p, spec, cfg, keep, fingerprint, progress, device))
         if dist_info()[1] > 1:
             torch.distributed.barrier()
     return results
+
+
+def _run_cell(
+    p: dict, spec: RunSpec, cfg: TrainConfig, keep: bool, fingerprint: str, progress, device: str
+) -> RunResult:
+    """``run_config`` of one cell with the stage's paths and validation share from ``p``."""
+    return run_config(
+        spec,
+        p["videos_csv"],
+        p["segment_dir"],
+        cfg,
+        float(p["val_frac"]),
+        p["checkpoint_dir"],
+        progress=progress,
+        keep_model=keep,
+        fingerprint=fingerprint,
+        device=device,
+    )
 
 
 def run_learning_curve(p: dict, progress=True, device: str = "auto") -> list[RunResult]:
@@ -523,18 +744,37 @@ def run_learning_curve(p: dict, progress=True, device: str = "auto") -> list[Run
     chosen = [s for s in specs if is_selected(s, p["select_backbone"], p["select_modality"], folds[0])]
     fingerprint = data_fingerprint(p["videos_csv"], p["segment_dir"])
     runs = [dataclasses.replace(s, train_drops=n) for n in parse_learning_curve(p["learning_curve"]) for s in chosen]
-    return [run_config(s, p["videos_csv"], p["segment_dir"], cfg, float(p["val_frac"]), p["checkpoint_dir"], progress=progress, keep_model=False,
-                       fingerprint=fingerprint, device=device) for s in bar(runs, progress, desc="learning curve", unit="run")]
+    return [
+        _run_cell(p, s, cfg, False, fingerprint, progress, device)
+        for s in bar(runs, progress, desc="learning curve", unit="run")
+    ]
 
 
-def learning_curve_table(full: list[RunResult], curve: list[RunResult], train_videos: pd.DataFrame, backbone: str, modality: str) -> pd.DataFrame:
+def learning_curve_table(
+    full: list[RunResult], curve: list[RunResult], train_videos: pd.DataFrame, backbone: str, modality: str
+) -> pd.DataFrame:
     """Test (unseen garments) and validation accuracy per task against training drops per garment:
     the ``curve`` runs and the selected cell trained on every training drop (``full``)."""
     all_drops = int(train_videos[train_videos["split"] == "train"].groupby("garment")["video_id"].count().min())
     rows = []
-    for r in [x for x in full if x.spec.backbone == backbone and x.spec.modality == modality and x.spec.fold == full[0].spec.fold] + curve:
+    for r in [
+        x
+        for x in full
+        if x.spec.backbone == backbone and x.spec.modality == modality and x.spec.fold == full[0].spec.fold
+    ] + curve:
         drops = r.spec.train_drops or all_drops
         for t in r.spec.tasks:
-            rows.append({"train_drops": min(drops, all_drops), "task": t, "test_acc": round(r.confusion[t].accuracy(), 4),
-                         "val_acc": round(float(selected_row(r.history)[f"val_{t}_acc"]), 4)})
-    return pd.DataFrame(rows).drop_duplicates(["train_drops", "task"], keep="last").sort_values(["task", "train_drops"]).reset_index(drop=True)
+            rows.append(
+                {
+                    "train_drops": min(drops, all_drops),
+                    "task": t,
+                    "test_acc": round(r.confusion[t].accuracy(), 4),
+                    "val_acc": round(float(selected_row(r.history)[f"val_{t}_acc"]), 4),
+                }
+            )
+    return (
+        pd.DataFrame(rows)
+        .drop_duplicates(["train_drops", "task"], keep="last")
+        .sort_values(["task", "train_drops"])
+        .reset_index(drop=True)
+    )

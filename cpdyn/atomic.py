@@ -1,4 +1,5 @@
 """Atomic output: a killed run leaves no half-written file that looks complete."""
+
 from __future__ import annotations
 
 import contextlib

@@ -8,6 +8,7 @@ noise on the garment's pixels. The draws come from a generator seeded by (seed, 
 so a run is deterministic and a resumed run sees the same augmented batches. At zero strength
 the batch is returned unchanged.
 """
+
 from __future__ import annotations
 
 import math
@@ -26,8 +27,10 @@ class Augment:
 
     def __post_init__(self):
         if self.rotate_deg < 0 or not 0 <= self.scale < 1 or self.depth_noise < 0:
-            raise ValueError(f"augmentation needs rotate_deg >= 0, 0 <= scale < 1 and depth_noise >= 0, got {self} "
-                             f"(params.yaml ablation.augment_*)")
+            raise ValueError(
+                f"augmentation needs rotate_deg >= 0, 0 <= scale < 1 and depth_noise >= 0, got {self} "
+                f"(params.yaml ablation.augment_*)"
+            )
 
     @property
     def active(self) -> bool:
@@ -55,4 +58,6 @@ def augment_batch(x: torch.Tensor, aug: Augment, generator: torch.Generator, dep
     if depth and aug.depth_noise > 0:
         noise = torch.randn(out.shape, generator=generator).to(out.device, out.dtype) * aug.depth_noise
         out = torch.where(out > 0, (out + noise).clamp(1e-3, 1.0), out)
-    return out.contiguous(memory_format=torch.channels_last) if x.is_contiguous(memory_format=torch.channels_last) else out
+    return (
+        out.contiguous(memory_format=torch.channels_last) if x.is_contiguous(memory_format=torch.channels_last) else out
+    )

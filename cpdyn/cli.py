@@ -1,4 +1,5 @@
 """The ``cpdyn`` command line: one sub-command per pipeline step that has a CLI."""
+
 from __future__ import annotations
 
 import argparse
@@ -10,6 +11,7 @@ from cpdyn.labels import SHAPES
 
 def _positive(kind, minimum=None):
     """An argparse type: a number > 0 (or >= ``minimum``), with a message that says which."""
+
     def parse(text: str):
         try:
             value = kind(text)
@@ -20,6 +22,7 @@ def _positive(kind, minimum=None):
         if minimum is None and not value > 0:
             raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
         return value
+
     return parse
 
 
@@ -37,8 +40,8 @@ def _synth(args: argparse.Namespace) -> int:
 
 
 def _synth_config(args: argparse.Namespace):
-    from cpdyn.synth.generate import SynthConfig
     from cpdyn.synth.garments import read_catalogue
+    from cpdyn.synth.generate import SynthConfig
     from cpdyn.synth.simulate import DropConfig
 
     return SynthConfig(
@@ -60,9 +63,18 @@ def _synth_config(args: argparse.Namespace):
 def _import(args: argparse.Namespace) -> int:
     from cpdyn.capture_import import import_captures
 
-    result = import_captures(args.source, args.out, on_error=args.on_error, min_frames=args.min_frames, catalogue=args.catalogue,
-                             weight_thresholds_g=(args.light_max_g, args.heavy_min_g), release_depth_bits=args.release_depth_bits,
-                             workers=args.workers, progress=not args.quiet)
+    result = import_captures(
+        args.source,
+        args.out,
+        on_error=args.on_error,
+        min_frames=args.min_frames,
+        catalogue=args.catalogue,
+        weight_thresholds_g=(args.light_max_g, args.heavy_min_g),
+        release_depth_bits=args.release_depth_bits,
+        workers=args.workers,
+        progress=not args.quiet,
+        **({"max_image_pixels": args.max_image_pixels} if args.max_image_pixels else {}),
+    )
     print(result.describe())
     return 0
 
@@ -81,8 +93,16 @@ def _stream(args: argparse.Namespace) -> int:
                 print(dumps(summary))
             else:
                 s = summary["summary"]
-                parts = [f"{t} {v['decision']}" + (f" (early stop at frame {v['early_frames']}: {v['early_decision']})" if v["early_stopped"] else " (early stop did not fire)")
-                         for t, v in s.items() if isinstance(v, dict)]
+                parts = [
+                    f"{t} {v['decision']}"
+                    + (
+                        f" (early stop at frame {v['early_frames']}: {v['early_decision']})"
+                        if v["early_stopped"]
+                        else " (early stop did not fire)"
+                    )
+                    for t, v in s.items()
+                    if isinstance(v, dict)
+                ]
                 print(f"== {current}: {s['frames']} frames; decision: " + "; ".join(parts))
 
     for video_id, _, update in play_captures(predictor, args.source, args.video):
@@ -101,23 +121,41 @@ def _stream(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="cpdyn", description="Continuous perception of garments: captures, segmentation, study.")
+    parser = argparse.ArgumentParser(
+        prog="cpdyn", description="Continuous perception of garments: captures, segmentation, study."
+    )
     sub = parser.add_subparsers(dest="command", required=True)
 
     s = sub.add_parser("synth", help="simulate RGB-D captures of garment drops (cloth in air)")
     s.add_argument("--out", required=True, help="output folder (raw capture layout)")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--shapes", nargs="+", default=list(SHAPES), choices=SHAPES)
-    s.add_argument("--catalogue", default=None, help="garment catalogue CSV (the columns of the catalogue.csv synth writes; "
-                   "columns left out take the default garment's values)")
-    s.add_argument("--garments-per-shape", type=_positive(int), default=None, help="the first N garments of each shape (default: all)")
+    s.add_argument(
+        "--catalogue",
+        default=None,
+        help="garment catalogue CSV (the columns of the catalogue.csv synth writes; "
+        "columns left out take the default garment's values)",
+    )
+    s.add_argument(
+        "--garments-per-shape",
+        type=_positive(int),
+        default=None,
+        help="the first N garments of each shape (default: all)",
+    )
     s.add_argument("--drops", type=_positive(int), default=10, help="drops per garment")
     s.add_argument("--frames", type=_positive(int), default=200, help="frames per drop")
     s.add_argument("--fps", type=_positive(float), default=30.0)
     s.add_argument("--width", type=_positive(int, 16), default=640)
     s.add_argument("--height", type=_positive(int, 16), default=480)
     s.add_argument("--rgb-format", choices=("jpg", "png"), default="jpg")
-    s.add_argument("--png-compression", type=int, default=3, choices=range(10), metavar="0-9", help="zlib level of the PNGs (the bundled sample uses 9)")
+    s.add_argument(
+        "--png-compression",
+        type=int,
+        default=3,
+        choices=range(10),
+        metavar="0-9",
+        help="zlib level of the PNGs (the bundled sample uses 9)",
+    )
     s.add_argument("--mesh-spacing", type=_positive(float), default=0.02, help="cloth mesh spacing in metres")
     s.add_argument("--workers", type=_positive(int), default=None, help="parallel processes (default: all cores)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -127,22 +165,51 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("source", help="capture folder: cpdyn raw sessions, or the published dataset's release layout")
     i.add_argument("--out", required=True, help="folder for manifest.csv, videos.csv and import_summary.json")
     i.add_argument("--on-error", choices=("fail", "skip"), default="fail")
-    i.add_argument("--min-frames", type=int, default=4, help="shortest usable video (LSTM window + 1)")
-    i.add_argument("--catalogue", default=None, help="garment catalogue CSV (garment, grams or weight_class) for release data without CSVs")
-    i.add_argument("--release-depth-bits", choices=("auto", "8", "16"), default="auto", help="release layout: expected depth bit depth")
-    i.add_argument("--light-max-g", type=float, default=180.0, help="lighter than this is light")
-    i.add_argument("--heavy-min-g", type=float, default=300.0, help="heavier than this is heavy")
-    i.add_argument("--workers", type=int, default=None, help="parallel processes for the image checks (default: all cores)")
+    i.add_argument("--min-frames", type=_positive(int), default=4, help="shortest usable video (LSTM window + 1)")
+    i.add_argument(
+        "--catalogue",
+        default=None,
+        help="garment catalogue CSV (garment, grams or weight_class) for release data without CSVs",
+    )
+    i.add_argument(
+        "--release-depth-bits",
+        choices=("auto", "8", "16"),
+        default="auto",
+        help="release layout: expected depth bit depth",
+    )
+    i.add_argument("--light-max-g", type=_positive(float), default=180.0, help="lighter than this is light")
+    i.add_argument("--heavy-min-g", type=_positive(float), default=300.0, help="heavier than this is heavy")
+    i.add_argument(
+        "--max-image-pixels",
+        type=_positive(int),
+        default=None,
+        help="refuse images whose header declares more pixels, before decoding them (default 4096x4096)",
+    )
+    i.add_argument(
+        "--workers",
+        type=_positive(int),
+        default=None,
+        help="parallel processes for the image checks (default: all cores)",
+    )
     i.add_argument("--quiet", action="store_true", help="no progress bar")
     i.set_defaults(func=_import)
 
     st = sub.add_parser("stream", help="play captures frame by frame through the trained model (continuous perception)")
     st.add_argument("source", help="capture folder, raw or release layout")
-    st.add_argument("--model", default="build", help="pipeline output folder holding ablation/ and lstm/ (default: build)")
+    st.add_argument(
+        "--model", default="build", help="pipeline output folder holding ablation/ and lstm/ (default: build)"
+    )
     st.add_argument("--params", default="params.yaml", help="params.yaml giving segment and continuous settings")
     st.add_argument("--video", default=None, help="only this video_id (e.g. pant_1_move1)")
-    st.add_argument("--precision", choices=("bf16", "fp32"), default=None, help="default: continuous.precision of the params")
-    st.add_argument("--compile", action="store_true", help="compile the backbone with TorchInductor (about 1.4x faster per frame; needs a C++ compiler, a few seconds at start)")
+    st.add_argument(
+        "--precision", choices=("bf16", "fp32"), default=None, help="default: continuous.precision of the params"
+    )
+    st.add_argument(
+        "--compile",
+        action="store_true",
+        help="compile the backbone with TorchInductor (about 1.4x faster per frame; "
+        "needs a C++ compiler, a few seconds at start)",
+    )
     st.add_argument("--json", action="store_true", help="JSON lines: one per frame, then one summary per video")
     st.add_argument("--summary-only", action="store_true", help="print only the per-video summary lines")
     st.set_defaults(func=_stream)
@@ -156,6 +223,19 @@ def main(argv: list[str] | None = None) -> int:
     except CpdynError as exc:
         print(f"cpdyn {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"cpdyn {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except Exception:
+        import traceback
+
+        traceback.print_exc()
+        print(
+            f"cpdyn {args.command}: internal error: this is a bug in cpdyn, not a problem with your input; "
+            "please report it with the command and the traceback above",
+            file=sys.stderr,
+        )
+        return 70
 
 
 if __name__ == "__main__":

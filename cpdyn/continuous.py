@@ -5,6 +5,7 @@ probabilities (softmax) for every window. At step i the moving average is
 ``MA_i = mean(p_1 .. p_i)``; the sequence's score per class is the mean of
 ``MA_1 .. MA_N`` and the decision is the class with the highest score.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -41,7 +42,7 @@ class ConfusionCounts:
         if self.counts is None:
             self.counts = np.zeros((len(self.classes), len(self.classes)), dtype=np.int64)
 
-    def add(self, actual, predicted) -> "ConfusionCounts":
+    def add(self, actual, predicted) -> ConfusionCounts:
         """Count pairs given as class indices or class names (scalars or sequences)."""
         a, p = np.atleast_1d(actual), np.atleast_1d(predicted)
         if a.shape != p.shape:
@@ -57,7 +58,9 @@ class ConfusionCounts:
     def per_class_accuracy(self) -> dict[str, float]:
         """Recall of each class (the paper's per-class accuracy); NaN for a class never seen."""
         totals = self.counts.sum(axis=1)
-        return {c: (float(self.counts[i, i] / totals[i]) if totals[i] else float("nan")) for i, c in enumerate(self.classes)}
+        return {
+            c: (float(self.counts[i, i] / totals[i]) if totals[i] else float("nan")) for i, c in enumerate(self.classes)
+        }
 
     def accuracy(self) -> float:
         total = self.counts.sum()
@@ -120,7 +123,9 @@ def accuracy_by_windows(sequences: list[tuple[np.ndarray, int]]) -> pd.DataFrame
 
 
 def bootstrap_ci(correct: np.ndarray, n_boot: int = 2000, level: float = 0.95, seed: int = 0) -> tuple[float, float]:
-    """Percentile bootstrap interval of the mean over sequences (``correct``: 0/1 per sequence, or any per-sequence value)."""
+    """Percentile bootstrap interval of the mean over sequences.
+
+    ``correct``: 0/1 per sequence, or any per-sequence value."""
     correct = np.asarray(correct, dtype=float)
     if len(correct) == 0:
         return float("nan"), float("nan")
@@ -141,8 +146,15 @@ def shape_prior_weights(train_videos: pd.DataFrame) -> dict[str, str]:
     return {s: majority_class(g["weight_class"]) for s, g in train_videos.groupby("shape", sort=True)}
 
 
-def sequence_table(window_probs: dict[str, np.ndarray], videos: pd.DataFrame, task: str, classes, margin: float, patience: int,
-                   window: int) -> pd.DataFrame:
+def sequence_table(
+    window_probs: dict[str, np.ndarray],
+    videos: pd.DataFrame,
+    task: str,
+    classes,
+    margin: float,
+    patience: int,
+    window: int,
+) -> pd.DataFrame:
     """One row per sequence: actual, MA decision, per-window accuracy, and the early-stop decision
     with the frames it used (window i's prediction needs frames 1..i+window-1)."""
     column = {"shape": "shape", "weight": "weight_class"}[task]
@@ -153,11 +165,21 @@ def sequence_table(window_probs: dict[str, np.ndarray], videos: pd.DataFrame, ta
             continue
         actual = getattr(v, column)
         n_early = early_stop(probs, margin, patience)
-        rows.append({"video_id": v.video_id, "garment": v.garment, "shape": v.shape, "actual": actual,
-                     "predicted": classes[sequence_decision(probs)], "windows": len(probs),
-                     "window_acc": float(np.mean([classes[i] == actual for i in probs.argmax(1)])),
-                     "early_predicted": classes[decision_after(probs, n_early)], "early_windows": n_early,
-                     "early_frames": n_early + window - 1, "frames": len(probs) + window - 1})
+        rows.append(
+            {
+                "video_id": v.video_id,
+                "garment": v.garment,
+                "shape": v.shape,
+                "actual": actual,
+                "predicted": classes[sequence_decision(probs)],
+                "windows": len(probs),
+                "window_acc": float(np.mean([classes[i] == actual for i in probs.argmax(1)])),
+                "early_predicted": classes[decision_after(probs, n_early)],
+                "early_windows": n_early,
+                "early_frames": n_early + window - 1,
+                "frames": len(probs) + window - 1,
+            }
+        )
     return pd.DataFrame(rows)
 
 
@@ -168,12 +190,17 @@ def summarise_task(seq: pd.DataFrame, classes, n_boot: int, seed: int) -> dict:
     cm = ConfusionCounts(tuple(classes)).add(seq["actual"].tolist(), seq["predicted"].tolist())
     lo, hi = bootstrap_ci(correct, n_boot, seed=seed)
     elo, ehi = bootstrap_ci(early_ok, n_boot, seed=seed)
-    return {"sequences": int(len(seq)), "continuous_acc": round(float(correct.mean()), 4),
-            "continuous_ci95": [round(lo, 4), round(hi, 4)],
-            "continuous_class_avg_acc": round(float(np.nanmean(list(cm.per_class_accuracy().values()))), 4),
-            "window_acc": round(float(seq["window_acc"].mean()), 4),
-            "early_acc": round(float(early_ok.mean()), 4), "early_ci95": [round(elo, 4), round(ehi, 4)],
-            "early_frames_mean": round(float(seq["early_frames"].mean()), 2), "frames_mean": round(float(seq["frames"].mean()), 2)}
+    return {
+        "sequences": int(len(seq)),
+        "continuous_acc": round(float(correct.mean()), 4),
+        "continuous_ci95": [round(lo, 4), round(hi, 4)],
+        "continuous_class_avg_acc": round(float(np.nanmean(list(cm.per_class_accuracy().values()))), 4),
+        "window_acc": round(float(seq["window_acc"].mean()), 4),
+        "early_acc": round(float(early_ok.mean()), 4),
+        "early_ci95": [round(elo, 4), round(ehi, 4)],
+        "early_frames_mean": round(float(seq["early_frames"].mean()), 2),
+        "frames_mean": round(float(seq["frames"].mean()), 2),
+    }
 
 
 def baselines(train_videos: pd.DataFrame, test_seq: dict[str, pd.DataFrame], n_boot: int, seed: int) -> dict:
@@ -185,33 +212,50 @@ def baselines(train_videos: pd.DataFrame, test_seq: dict[str, pd.DataFrame], n_b
         n_classes = {"shape": 5, "weight": 3}[task]
         majority = majority_class(train_videos[col])
         ok = (seq["actual"] == majority).to_numpy()
-        out[task] = {"chance": round(1 / n_classes, 4), "majority_class": majority, "majority_acc": round(float(ok.mean()), 4),
-                     "majority_ci95": [round(v, 4) for v in bootstrap_ci(ok, n_boot, seed=seed)]}
+        out[task] = {
+            "chance": round(1 / n_classes, 4),
+            "majority_class": majority,
+            "majority_acc": round(float(ok.mean()), 4),
+            "majority_ci95": [round(v, 4) for v in bootstrap_ci(ok, n_boot, seed=seed)],
+        }
     if "weight" in test_seq:
         prior = shape_prior_weights(train_videos)
         seq = test_seq["weight"]
         true_shape_ok = (seq["shape"].map(prior) == seq["actual"]).to_numpy()
         out["weight"]["shape_prior_true_shape_acc"] = round(float(true_shape_ok.mean()), 4)
-        out["weight"]["shape_prior_true_shape_ci95"] = [round(v, 4) for v in bootstrap_ci(true_shape_ok, n_boot, seed=seed)]
+        out["weight"]["shape_prior_true_shape_ci95"] = [
+            round(v, 4) for v in bootstrap_ci(true_shape_ok, n_boot, seed=seed)
+        ]
         if "shape" in test_seq:
             pred_shape = test_seq["shape"].set_index("video_id")["predicted"]
             ok = (seq["video_id"].map(pred_shape).map(prior) == seq["actual"]).to_numpy()
             out["weight"]["shape_prior_predicted_shape_acc"] = round(float(ok.mean()), 4)
-            out["weight"]["shape_prior_predicted_shape_ci95"] = [round(v, 4) for v in bootstrap_ci(ok, n_boot, seed=seed)]
+            out["weight"]["shape_prior_predicted_shape_ci95"] = [
+                round(v, 4) for v in bootstrap_ci(ok, n_boot, seed=seed)
+            ]
         out["weight"]["shape_prior"] = prior
     return out
 
 
-def paired_difference(seq: pd.DataFrame, single_frames: pd.DataFrame, n_boot: int = 2000, seed: int = 0, level: float = 0.95) -> dict:
+def paired_difference(
+    seq: pd.DataFrame, single_frames: pd.DataFrame, n_boot: int = 2000, seed: int = 0, level: float = 0.95
+) -> dict:
     """Continuous minus single-frame accuracy on the same sequences, with a paired percentile bootstrap interval.
 
     Per sequence: 1/0 for the continuous decision, and the share of its frames the single-frame network
     gets right (``single_frames``: video_id, actual, predicted per frame). Resampling sequences keeps each
     sequence's two numbers together."""
-    single = single_frames.assign(ok=(single_frames["actual"] == single_frames["predicted"]).astype(float)).groupby("video_id")["ok"].mean()
+    single = (
+        single_frames.assign(ok=(single_frames["actual"] == single_frames["predicted"]).astype(float))
+        .groupby("video_id")["ok"]
+        .mean()
+    )
     missing = sorted(set(seq["video_id"]) - set(single.index))
     if missing:
-        raise ValueError(f"no single-frame predictions for {len(missing)} test sequences (e.g. {missing[0]}): rerun the ablation stage")
+        raise ValueError(
+            f"no single-frame predictions for {len(missing)} test sequences (e.g. {missing[0]}): rerun the ablation "
+            "stage"
+        )
     diff = (seq["actual"] == seq["predicted"]).astype(float).to_numpy() - single.reindex(seq["video_id"]).to_numpy()
     lo, hi = bootstrap_ci(diff, n_boot, level, seed)  # the percentile interval of the mean difference
     mean = float(diff.mean()) if len(diff) else float("nan")

@@ -11,6 +11,7 @@ Two training schemes, same model and loss:
 * ``per_window`` (the original code): for every window the backbone runs on its 3 frames and
   on frame t+3 (4 passes), batch size 1, one optimiser step per window.
 """
+
 from __future__ import annotations
 
 import os
@@ -23,7 +24,16 @@ import torch
 from cpdyn.frames import TASK_CLASSES, VideoSet
 from cpdyn.models import FeatureLSTM, GarmentNet, fold_linear_head, frozen_classifier, window_loss
 from cpdyn.progress import bar
-from cpdyn.training import all_reduce_sum, autocast, device_of, distributed, epoch_batches, is_main_process, resume, save_checkpoint
+from cpdyn.training import (
+    all_reduce_sum,
+    autocast,
+    device_of,
+    distributed,
+    epoch_batches,
+    is_main_process,
+    resume,
+    save_checkpoint,
+)
 
 SCHEMES = ("cached", "per_window")
 
@@ -51,7 +61,9 @@ def freeze(net: GarmentNet, fold_head: bool = True) -> GarmentNet:
     net.eval()
     for p in net.parameters():
         p.requires_grad_(False)
-    net.to(memory_format=torch.channels_last)  # the trunk's weights as its inputs: 1.3x (fp32) to 3x (bf16) faster on a CPU
+    net.to(
+        memory_format=torch.channels_last
+    )  # the trunk's weights as its inputs: 1.3x (fp32) to 3x (bf16) faster on a CPU
     if fold_head:
         net.heads = torch.nn.ModuleDict({t: fold_linear_head(h) for t, h in net.heads.items()})
     return net
@@ -65,14 +77,20 @@ def feature_maps(net: GarmentNet, frames: torch.Tensor, precision: str, batch_si
     device = device_of(net)
     for i in range(0, len(frames), batch_size):
         with autocast(precision, device):
-            out.append(net.features(frames[i:i + batch_size].to(device).contiguous(memory_format=torch.channels_last)).float())
+            out.append(
+                net.features(
+                    frames[i : i + batch_size].to(device).contiguous(memory_format=torch.channels_last)
+                ).float()
+            )
     return torch.cat(out).contiguous(memory_format=torch.channels_last)
 
 
 def cache_features(net: GarmentNet, data: VideoSet, precision: str, progress: bool = True) -> dict[str, torch.Tensor]:
     """Feature maps of every video of ``data``, computed once per frame."""
-    return {v: feature_maps(net, data.inputs[v], precision)
-            for v in bar(data.videos["video_id"], desc="feature cache", unit="video", progress=progress)}
+    return {
+        v: feature_maps(net, data.inputs[v], precision)
+        for v in bar(data.videos["video_id"], desc="feature cache", unit="video", progress=progress)
+    }
 
 
 def window_index(lengths: dict[str, int], window: int) -> list[tuple[str, int]]:
@@ -85,7 +103,7 @@ def _labels(data: VideoSet, task: str) -> dict[str, int]:
 
 
 def _cached_batch(cache, index, window):
-    inputs = torch.stack([cache[v][t:t + window] for v, t in index])
+    inputs = torch.stack([cache[v][t : t + window] for v, t in index])
     targets = torch.stack([cache[v][t + window] for v, t in index])
     return inputs, targets
 
@@ -115,7 +133,9 @@ def _run_epoch_cached(lstm, classify, cache, labels, windows, cfg, epoch, optimi
     for idx in bar(batches, desc=desc, unit="batch", leave=False, progress=progress):
         index = [windows[i] for i in idx.tolist()]
         inputs, targets = _cached_batch(cache, index, cfg.window)
-        batch_sums, ok = _lstm_step(lstm, classify, inputs, targets, torch.tensor([labels[v] for v, _ in index]), cfg, optimiser)
+        batch_sums, ok = _lstm_step(
+            lstm, classify, inputs, targets, torch.tensor([labels[v] for v, _ in index]), cfg, optimiser
+        )
         sums += batch_sums
         correct += ok
     return sums, correct
@@ -133,18 +153,39 @@ def _run_epoch_per_window(lstm, net, task, data, labels, windows, cfg, epoch, op
         frames = data.inputs[v]
         device = device_of(net)
         with torch.no_grad(), autocast(cfg.precision, device):  # as the original: one frame per pass, window + 1 passes
-            maps = [net.features(frames[i:i + 1].to(device).contiguous(memory_format=torch.channels_last)).float() for i in range(t, t + cfg.window + 1)]
+            maps = [
+                net.features(frames[i : i + 1].to(device).contiguous(memory_format=torch.channels_last)).float()
+                for i in range(t, t + cfg.window + 1)
+            ]
         feats, target = torch.cat(maps[:-1]), maps[-1]
-        batch_sums, ok = _lstm_step(lstm, lambda pred: net.classify(pred, task), feats[None], target, torch.tensor([labels[v]]), cfg, optimiser,
-                                    kernel="torch")
+        batch_sums, ok = _lstm_step(
+            lstm,
+            lambda pred: net.classify(pred, task),
+            feats[None],
+            target,
+            torch.tensor([labels[v]]),
+            cfg,
+            optimiser,
+            kernel="torch",
+        )
         sums += batch_sums
         correct += ok
     return sums, correct
 
 
-def train_lstm(net: GarmentNet, task: str, train: VideoSet, val: VideoSet, cfg: LSTMConfig,
-               checkpoint: str | os.PathLike | None = None, run_params: dict | None = None, progress: bool = True,
-               stop_after_epoch: int | None = None, train_cache: dict | None = None, val_cache: dict | None = None) -> tuple[FeatureLSTM, pd.DataFrame]:
+def train_lstm(
+    net: GarmentNet,
+    task: str,
+    train: VideoSet,
+    val: VideoSet,
+    cfg: LSTMConfig,
+    checkpoint: str | os.PathLike | None = None,
+    run_params: dict | None = None,
+    progress: bool = True,
+    stop_after_epoch: int | None = None,
+    train_cache: dict | None = None,
+    val_cache: dict | None = None,
+) -> tuple[FeatureLSTM, pd.DataFrame]:
     """Train a ``FeatureLSTM`` for ``task`` on top of the frozen ``net``; returns it and its history.
 
     History columns per epoch: loss, sum-MSE per window, MSE per feature element, CE and accuracy
@@ -179,36 +220,75 @@ def train_lstm(net: GarmentNet, task: str, train: VideoSet, val: VideoSet, cfg: 
     train_windows, val_windows = window_index(lengths(train), cfg.window), window_index(lengths(val), cfg.window)
     model = distributed(lstm)
     progress = progress if is_main_process() else False
-    epochs = bar(range(start, cfg.epochs + 1), progress, desc=f"LSTM {task}", unit="epoch", initial=start - 1, total=cfg.epochs)
+    epochs = bar(
+        range(start, cfg.epochs + 1), progress, desc=f"LSTM {task}", unit="epoch", initial=start - 1, total=cfg.epochs
+    )
     for epoch in epochs:
         row = {"epoch": epoch, "lr": optimiser.param_groups[0]["lr"]}
-        for split, windows, labels, cache, opt in (("train", train_windows, train_labels, train_cache, optimiser),
-                                                   ("val", val_windows, val_labels, val_cache, None)):
+        for split, windows, labels, cache, opt in (
+            ("train", train_windows, train_labels, train_cache, optimiser),
+            ("val", val_windows, val_labels, val_cache, None),
+        ):
             module = model if opt is not None else lstm  # validation: every process sees every window
             if cfg.scheme == "cached":
-                sums, correct = _run_epoch_cached(module, classify, cache, labels, windows, cfg, epoch, opt, progress, f"{split} {epoch}")
+                sums, correct = _run_epoch_cached(
+                    module, classify, cache, labels, windows, cfg, epoch, opt, progress, f"{split} {epoch}"
+                )
             else:
-                sums, correct = _run_epoch_per_window(module, net, task, train if split == "train" else val, labels, windows, cfg, epoch, opt, progress, f"{split} {epoch}")
+                sums, correct = _run_epoch_per_window(
+                    module,
+                    net,
+                    task,
+                    train if split == "train" else val,
+                    labels,
+                    windows,
+                    cfg,
+                    epoch,
+                    opt,
+                    progress,
+                    f"{split} {epoch}",
+                )
             if opt is not None:
                 *sums, correct = all_reduce_sum([*sums, correct])
                 sums = np.array(sums)
             n = max(len(windows), 1)
-            row.update({f"{split}_loss": sums[0] / n, f"{split}_sum_mse": sums[1] / n, f"{split}_mse_per_element": sums[1] / n / elements,
-                        f"{split}_ce": sums[2] / n, f"{split}_acc": correct / n})
+            row.update(
+                {
+                    f"{split}_loss": sums[0] / n,
+                    f"{split}_sum_mse": sums[1] / n,
+                    f"{split}_mse_per_element": sums[1] / n / elements,
+                    f"{split}_ce": sums[2] / n,
+                    f"{split}_acc": correct / n,
+                }
+            )
         scheduler.step()
         history.append(row)
         epochs.set_postfix(val_acc=round(row["val_acc"], 3), mse=round(row["val_mse_per_element"], 5))
         if checkpoint is not None:
-            save_checkpoint(checkpoint, model=lstm.state_dict(), optimiser=optimiser.state_dict(), scheduler=scheduler.state_dict(),
-                            epoch=epoch, history=history, params=run_params)
+            save_checkpoint(
+                checkpoint,
+                model=lstm.state_dict(),
+                optimiser=optimiser.state_dict(),
+                scheduler=scheduler.state_dict(),
+                epoch=epoch,
+                history=history,
+                params=run_params,
+            )
         if stop_after_epoch is not None and epoch >= stop_after_epoch:
             break
     return lstm, pd.DataFrame(history)
 
 
 @torch.no_grad()
-def window_probabilities(lstm: FeatureLSTM, net: GarmentNet, task: str, maps: torch.Tensor, window: int, precision: str,
-                         classify: torch.nn.Module | None = None) -> np.ndarray:
+def window_probabilities(
+    lstm: FeatureLSTM,
+    net: GarmentNet,
+    task: str,
+    maps: torch.Tensor,
+    window: int,
+    precision: str,
+    classify: torch.nn.Module | None = None,
+) -> np.ndarray:
     """Softmax class probabilities of every window of one video's feature maps ``[T, C, h, w]``,
     the window sliding by one frame: ``[T - window + 1, n_classes]``; window i (0-based) covers
     frames i .. i+window-1 and is available as soon as frame i+window-1 has been seen. (Training
@@ -218,16 +298,26 @@ def window_probabilities(lstm: FeatureLSTM, net: GarmentNet, task: str, maps: to
     n = len(maps) - window + 1
     if n < 1:
         return np.zeros((0, len(TASK_CLASSES[task])))
-    windows = torch.stack([maps[t:t + window] for t in range(n)]).to(device_of(net))
+    windows = torch.stack([maps[t : t + window] for t in range(n)]).to(device_of(net))
     classify = classify if classify is not None else frozen_classifier(net, task, tuple(maps.shape[1:]))
     with autocast(precision, device_of(net)):
         logits = classify(lstm(windows))
     return torch.softmax(logits.float(), 1).cpu().numpy()
 
 
-def save_lstm(path, lstm: FeatureLSTM, task: str, cfg: LSTMConfig, metrics: dict, history: pd.DataFrame, extractor: str) -> None:
-    save_checkpoint(path, model={k: v.cpu() for k, v in lstm.state_dict().items()}, map_hw=lstm.map_hw, task=task, lstm=asdict(cfg), metrics=metrics,
-                    history=history.to_dict("records"), extractor=extractor)
+def save_lstm(
+    path, lstm: FeatureLSTM, task: str, cfg: LSTMConfig, metrics: dict, history: pd.DataFrame, extractor: str
+) -> None:
+    save_checkpoint(
+        path,
+        model={k: v.cpu() for k, v in lstm.state_dict().items()},
+        map_hw=lstm.map_hw,
+        task=task,
+        lstm=asdict(cfg),
+        metrics=metrics,
+        history=history.to_dict("records"),
+        extractor=extractor,
+    )
 
 
 def load_lstm(path) -> tuple[FeatureLSTM, dict]:
@@ -240,12 +330,21 @@ def load_lstm(path) -> tuple[FeatureLSTM, dict]:
     return lstm, state
 
 
-def videos_window_probabilities(lstm: FeatureLSTM, net: GarmentNet, task: str, data: VideoSet, window: int, precision: str,
-                                cache: dict[str, torch.Tensor] | None = None) -> dict[str, np.ndarray]:
+def videos_window_probabilities(
+    lstm: FeatureLSTM,
+    net: GarmentNet,
+    task: str,
+    data: VideoSet,
+    window: int,
+    precision: str,
+    cache: dict[str, torch.Tensor] | None = None,
+) -> dict[str, np.ndarray]:
     """``window_probabilities`` of every video of ``data`` (feature maps computed once per frame)."""
     cache = cache if cache is not None else cache_features(net, data, precision, progress=False)
     classify = frozen_classifier(net, task, tuple(next(iter(cache.values())).shape[1:])) if cache else None
-    return {v: window_probabilities(lstm, net, task, cache[v], window, precision, classify) for v in data.videos["video_id"]}
+    return {
+        v: window_probabilities(lstm, net, task, cache[v], window, precision, classify) for v in data.videos["video_id"]
+    }
 
 
 def load_extractors(ablation_dir, tasks=None) -> dict[str, tuple[GarmentNet, dict]]:
@@ -260,7 +359,23 @@ def load_extractors(ablation_dir, tasks=None) -> dict[str, tuple[GarmentNet, dic
     selected_path = Path(ablation_dir) / "selected.json"
     if not selected_path.is_file():
         raise CpdynError(f"{selected_path} is missing: run the ablation stage first (dvc repro ablation)")
-    selected = json.loads(selected_path.read_text())
+    try:
+        selected = json.loads(selected_path.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise CpdynError(
+            f"{selected_path} is not valid JSON ({err}): run the ablation stage again (dvc repro ablation)"
+        ) from None
+    if not isinstance(selected, dict):
+        raise CpdynError(
+            f"{selected_path} must map each task to a model file, got a {type(selected).__name__}: run dvc repro "
+            "ablation"
+        )
+    for task, name in selected.items():
+        if not isinstance(name, str) or Path(name).name != name or name in ("", ".", ".."):
+            raise CpdynError(
+                f"{selected_path}: task {task!r} names {name!r}; it must be a file name in {Path(ablation_dir)} (run "
+                "dvc repro ablation)"
+            )
     loaded: dict[str, tuple[GarmentNet, dict]] = {}
     out = {}
     for task, name in selected.items():
@@ -272,7 +387,9 @@ def load_extractors(ablation_dir, tasks=None) -> dict[str, tuple[GarmentNet, dic
     return out
 
 
-def train_stage(videos_csv, segment_dir, ablation_dir, checkpoint_dir, cfg: LSTMConfig, progress=True, device: str = "auto") -> dict:
+def train_stage(
+    videos_csv, segment_dir, ablation_dir, checkpoint_dir, cfg: LSTMConfig, progress=True, device: str = "auto"
+) -> dict:
     """Step 4 for every task step 3 selected: one LSTM per task on its frozen extractor.
 
     Returns task -> dict(lstm, history, net, state, data, cache). Feature maps are cached once per
@@ -290,26 +407,69 @@ def train_stage(videos_csv, segment_dir, ablation_dir, checkpoint_dir, cfg: LSTM
         freeze(net.to(pick_device(device)))
         data = load_videos(videos_csv, segment_dir, net.modality, split_csv=split_csv, depth_input=net.depth_input)
         if id(net) not in caches:
-            caches[id(net)] = {s: cache_features(net, data.subset(s), cfg.precision, progress if is_main_process() else False) for s in ("train", "val", "test")}
+            caches[id(net)] = {
+                s: cache_features(net, data.subset(s), cfg.precision, progress if is_main_process() else False)
+                for s in ("train", "val", "test")
+            }
         cache = caches[id(net)]
         import sys
 
         from cpdyn import lstm_kernel, models, training
 
-        run_params = {"extractor": state["spec"], "extractor_history": state["history"][-1], "split": data.videos[["video_id", "split"]].values.tolist(),
-                      "code": training.code_fingerprint(sys.modules[__name__], models, lstm_kernel, lstm_kernel.CELL_SOURCE, training)}
-        lstm, history = train_lstm(net, task, data.subset("train"), data.subset("val"), cfg, Path(checkpoint_dir) / f"lstm_{task}.pt", run_params,
-                                   progress, train_cache=cache["train"], val_cache=cache["val"])
+        run_params = {
+            "extractor": state["spec"],
+            "extractor_history": state["history"][-1],
+            "split": data.videos[["video_id", "split"]].values.tolist(),
+            "code": training.code_fingerprint(
+                sys.modules[__name__], models, lstm_kernel, lstm_kernel.CELL_SOURCE, training
+            ),
+        }
+        lstm, history = train_lstm(
+            net,
+            task,
+            data.subset("train"),
+            data.subset("val"),
+            cfg,
+            Path(checkpoint_dir) / f"lstm_{task}.pt",
+            run_params,
+            progress,
+            train_cache=cache["train"],
+            val_cache=cache["val"],
+        )
         out[task] = {"lstm": lstm, "history": history, "net": net, "state": state, "data": data, "cache": cache}
     return out
 
 
 # the notebook parameters ``config_from`` and ``train_stage`` read (and a torchrun launch is given)
-LAUNCH_PARAMS = ("videos_csv", "segment_dir", "ablation_dir", "checkpoint_dir", "epochs", "batch_size", "lr", "step_size", "gamma", "window",
-                 "ce_weight", "scheme", "precision", "seed")
+LAUNCH_PARAMS = (
+    "videos_csv",
+    "segment_dir",
+    "ablation_dir",
+    "checkpoint_dir",
+    "epochs",
+    "batch_size",
+    "lr",
+    "step_size",
+    "gamma",
+    "window",
+    "ce_weight",
+    "scheme",
+    "precision",
+    "seed",
+)
 
 
 def config_from(p: dict) -> LSTMConfig:
     """The ``LSTMConfig`` of the stage's parameters (``LAUNCH_PARAMS``)."""
-    return LSTMConfig(epochs=int(p["epochs"]), batch_size=int(p["batch_size"]), lr=float(p["lr"]), step_size=int(p["step_size"]), gamma=float(p["gamma"]),
-                      window=int(p["window"]), ce_weight=float(p["ce_weight"]), scheme=str(p["scheme"]), precision=str(p["precision"]), seed=int(p["seed"]))
+    return LSTMConfig(
+        epochs=int(p["epochs"]),
+        batch_size=int(p["batch_size"]),
+        lr=float(p["lr"]),
+        step_size=int(p["step_size"]),
+        gamma=float(p["gamma"]),
+        window=int(p["window"]),
+        ce_weight=float(p["ce_weight"]),
+        scheme=str(p["scheme"]),
+        precision=str(p["precision"]),
+        seed=int(p["seed"]),
+    )

@@ -6,15 +6,16 @@ the masked depth the model sees), see the model's per-window shape and weight pr
 and their moving average with a cursor at the current frame, and list the sequences of a
 confusion-matrix cell to jump to one.
 """
+
 from __future__ import annotations
 
 import io
 from pathlib import Path
 
 import cv2
-import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from matplotlib.figure import Figure
 
 from cpdyn.continuous import moving_average
 from cpdyn.errors import CpdynError
@@ -29,14 +30,21 @@ def load_tables(build_dir: str | Path = "build") -> dict[str, pd.DataFrame]:
     build_dir = Path(build_dir)
     manifest = build_dir / "import" / "manifest.csv"
     if not manifest.is_file():
-        raise CpdynError(f"{manifest} is missing: run the pipeline first (dvc repro), or point build_dir at a pipeline's build folder")
+        raise CpdynError(
+            f"{manifest} is missing: run the pipeline first (dvc repro), or point build_dir at a pipeline's build "
+            "folder"
+        )
     frames = pd.read_csv(manifest)
     root = build_dir.resolve().parent  # the manifest's paths are relative to the pipeline's folder
     for col in ("rgb_path", "depth_path", "mask_path"):
         if col in frames:
             frames[col] = [p if not isinstance(p, str) or Path(p).is_absolute() else str(root / p) for p in frames[col]]
     tables = {"manifest": frames, "videos": pd.read_csv(build_dir / "import" / "videos.csv")}
-    for name, path in (("split", "ablation/split.csv"), ("windows", "continuous/windows.csv"), ("sequences", "continuous/sequences.csv")):
+    for name, path in (
+        ("split", "ablation/split.csv"),
+        ("windows", "continuous/windows.csv"),
+        ("sequences", "continuous/sequences.csv"),
+    ):
         if (build_dir / path).is_file():
             tables[name] = pd.read_csv(build_dir / path)
     return tables
@@ -74,8 +82,12 @@ def frame_panels(manifest: pd.DataFrame, segment_dir: str | Path, video_id: str,
         depth = depth[..., 0]
     seg = load_segmented(Path(segment_dir) / f"{video_id}.npz")
     mask = seg["mask"][index]
-    return {"RGB": cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), "depth": depth_to_colour(depth),
-            "mask": np.repeat(mask[..., None], 3, axis=2), "masked depth (model input)": depth_to_colour(seg["depth"][index])}
+    return {
+        "RGB": cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB),
+        "depth": depth_to_colour(depth),
+        "mask": np.repeat(mask[..., None], 3, axis=2),
+        "masked depth (model input)": depth_to_colour(seg["depth"][index]),
+    }
 
 
 def window_traces(windows: pd.DataFrame, video_id: str, task: str) -> pd.DataFrame:
@@ -102,11 +114,14 @@ def sequences_in_cell(sequences: pd.DataFrame, task: str, actual: str, predicted
 def confusion_table(sequences: pd.DataFrame, task: str) -> pd.DataFrame:
     classes = list(TASK_CLASSES[task])
     s = sequences[sequences["task"] == task]
-    return pd.crosstab(pd.Categorical(s["actual"], classes), pd.Categorical(s["predicted"], classes), dropna=False).rename_axis(index="actual", columns="predicted")
+    return pd.crosstab(
+        pd.Categorical(s["actual"], classes), pd.Categorical(s["predicted"], classes), dropna=False
+    ).rename_axis(index="actual", columns="predicted")
 
 
 def panels_png(panels: dict[str, np.ndarray], title: str = "") -> bytes:
-    fig, axes = plt.subplots(1, len(panels), figsize=(3.0 * len(panels), 2.6))
+    fig = Figure(figsize=(3.0 * len(panels), 2.6))  # never registered with pyplot: no stray copy in the notebook
+    axes = fig.subplots(1, len(panels))
     for ax, (name, img) in zip(np.atleast_1d(axes), panels.items(), strict=True):
         ax.imshow(img)
         ax.set_title(name, fontsize=9)
@@ -121,7 +136,8 @@ def traces_png(traces: dict[str, pd.DataFrame], frame: int) -> bytes | None:
     traces = {t: d for t, d in traces.items() if not d.empty}
     if not traces:
         return None
-    fig, axes = plt.subplots(1, len(traces), figsize=(5.2 * len(traces), 2.6), squeeze=False)
+    fig = Figure(figsize=(5.2 * len(traces), 2.6))
+    axes = fig.subplots(1, len(traces), squeeze=False)
     for ax, (task, d) in zip(axes[0], traces.items(), strict=True):
         for j, c in enumerate(TASK_CLASSES[task]):
             colour = f"C{j}"
@@ -139,7 +155,6 @@ def traces_png(traces: dict[str, pd.DataFrame], frame: int) -> bytes | None:
 def _png(fig) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=80)
-    plt.close(fig)
     return buf.getvalue()
 
 
@@ -160,7 +175,9 @@ class Explorer:
         self.images = w.Image(format="png")
         self.traces = w.Image(format="png")
         self.info = w.HTML()
-        self.task = w.ToggleButtons(options=[t for t in TASK_CLASSES if "sequences" in self.tables], description="cell of")
+        self.task = w.ToggleButtons(
+            options=[t for t in TASK_CLASSES if "sequences" in self.tables], description="cell of"
+        )
         self.actual = w.Dropdown(description="actual")
         self.predicted = w.Dropdown(description="predicted")
         self.cell = w.Select(description="sequences", rows=4)
@@ -174,9 +191,26 @@ class Explorer:
         self.jump.on_click(lambda _: self.show_sequence(self.cell.value))
         self._task_changed()
         self._garment_changed()
-        cell_box = [w.HTML("<b>From a confusion-matrix cell</b> (continuous decisions on the unseen garments)"),
-                    w.HBox([self.task]), w.HBox([self.actual, self.predicted]), w.HBox([self.cell, self.jump])] if "sequences" in self.tables else []
-        self.widget = w.VBox([w.HBox([self.garment, self.drop]), w.HBox([self.play, self.frame]), self.info, self.images, self.traces, *cell_box])
+        cell_box = (
+            [
+                w.HTML("<b>From a confusion-matrix cell</b> (continuous decisions on the unseen garments)"),
+                w.HBox([self.task]),
+                w.HBox([self.actual, self.predicted]),
+                w.HBox([self.cell, self.jump]),
+            ]
+            if "sequences" in self.tables
+            else []
+        )
+        self.widget = w.VBox(
+            [
+                w.HBox([self.garment, self.drop]),
+                w.HBox([self.play, self.frame]),
+                self.info,
+                self.images,
+                self.traces,
+                *cell_box,
+            ]
+        )
 
     @property
     def video_id(self) -> str | None:
@@ -214,8 +248,13 @@ class Explorer:
         text = ""
         if seq is not None:
             rows = seq[seq["video_id"] == self.video_id]
-            text = " · ".join(f"{r.task}: actual <b>{r.actual}</b>, continuous decision <b>{r.predicted}</b>" for r in rows.itertuples())
-        self.info.value = text or "<i>not a test sequence: the model's windows are computed for the unseen garments only</i>"
+            text = " · ".join(
+                f"{r.task}: actual <b>{r.actual}</b>, continuous decision <b>{r.predicted}</b>"
+                for r in rows.itertuples()
+            )
+        self.info.value = (
+            text or "<i>not a test sequence: the model's windows are computed for the unseen garments only</i>"
+        )
 
     def _task_changed(self) -> None:
         if self.task.value is None:

@@ -1,4 +1,5 @@
 """Figures for the stage reports: capture strips and segmentation quality."""
+
 from __future__ import annotations
 
 import cv2
@@ -46,8 +47,13 @@ def capture_strip(video_rows: pd.DataFrame, segmented_path: str | None, n_frames
     panels = [p for p in panels if p[1]]
     col_w = 1.9
     ratios = [images[0].shape[0] / images[0].shape[1] for _, images in panels]
-    fig, axes = plt.subplots(len(panels), len(idx), figsize=(col_w * len(idx), col_w * sum(ratios) + 0.6), squeeze=False,
-                             gridspec_kw={"height_ratios": ratios})
+    fig, axes = plt.subplots(
+        len(panels),
+        len(idx),
+        figsize=(col_w * len(idx), col_w * sum(ratios) + 0.6),
+        squeeze=False,
+        gridspec_kw={"height_ratios": ratios},
+    )
     for r, (name, images) in enumerate(panels):
         for c, img in enumerate(images):
             ax = axes[r, c]
@@ -67,11 +73,26 @@ def iou_distribution(frames: pd.DataFrame, target: float = 0.95):
     data = frames.dropna(subset=["iou"]).copy()
     data["shape"] = data["video_id"].str.rsplit("_", n=2).str[0]
     fig, ax = plt.subplots(figsize=(7, 3))
-    sns.histplot(data=data, x="iou", hue="shape", hue_order=[s for s in SHAPES if s in set(data["shape"])], multiple="stack", bins=30, ax=ax)
+    sns.histplot(
+        data=data,
+        x="iou",
+        hue="shape",
+        hue_order=[s for s in SHAPES if s in set(data["shape"])],
+        multiple="stack",
+        bins=30,
+        ax=ax,
+    )
     ax.axvline(target, color="k", ls="--", lw=1)
     ax.text(target, ax.get_ylim()[1] * 0.95, f" target {target}", fontsize=8, va="top")
     ax.axvline(data["iou"].mean(), color="tab:red", lw=1)
-    ax.text(data["iou"].mean(), ax.get_ylim()[1] * 0.8, f" mean {data['iou'].mean():.3f}", fontsize=8, va="top", color="tab:red")
+    ax.text(
+        data["iou"].mean(),
+        ax.get_ylim()[1] * 0.8,
+        f" mean {data['iou'].mean():.3f}",
+        fontsize=8,
+        va="top",
+        color="tab:red",
+    )
     ax.set_xlabel("IoU of the HSV mask against the simulator's garment mask (per frame)")
     ax.set_ylabel("frames")
     fig.tight_layout()
@@ -106,8 +127,16 @@ def confusion_heatmaps(cm, title: str = ""):
     classes = list(cm.classes)
     fig, axes = plt.subplots(1, 2, figsize=(4.2 + 1.3 * len(classes), 0.6 * len(classes) + 2.2))
     sns.heatmap(pd.DataFrame(cm.counts, classes, classes), annot=True, fmt="d", cmap="Blues", cbar=False, ax=axes[0])
-    sns.heatmap(pd.DataFrame(100 * cm.row_normalised(), classes, classes), annot=True, fmt=".0f", cmap="YlGnBu",
-                vmin=0, vmax=100, cbar_kws={"label": "% of the actual class"}, ax=axes[1])
+    sns.heatmap(
+        pd.DataFrame(100 * cm.row_normalised(), classes, classes),
+        annot=True,
+        fmt=".0f",
+        cmap="YlGnBu",
+        vmin=0,
+        vmax=100,
+        cbar_kws={"label": "% of the actual class"},
+        ax=axes[1],
+    )
     for ax, sub in zip(axes, ("counts", "row-normalised (%)"), strict=True):
         ax.set_xlabel("predicted")
         ax.set_ylabel("actual")
@@ -153,7 +182,9 @@ def ma_trace(probs: np.ndarray, classes, actual: str, title: str = "", ax=None, 
     return ax
 
 
-def early_decision_curve(curves: dict[str, pd.DataFrame], early: dict[str, tuple[float, float]], chance: dict[str, float]):
+def early_decision_curve(
+    curves: dict[str, pd.DataFrame], early: dict[str, tuple[float, float]], chance: dict[str, float]
+):
     """Accuracy of the MA decision against frames seen, one panel per task, with the early-stop
     operating point (mean frames used, accuracy) and chance."""
     fig, axes = plt.subplots(1, len(curves), figsize=(4.6 * len(curves), 3.2), squeeze=False)
@@ -182,7 +213,12 @@ def shape_strips(videos: pd.DataFrame, segment_dir: str, n_frames: int = 8):
         seg = load_segmented(f"{segment_dir}/{firsts[shape]}.npz")
         picks = pick_frames(len(seg["depth"]), n_frames)
         for c in range(n_frames):
-            for k, img in enumerate((seg["rgb"][picks[c]] if c < len(picks) else None, depth_to_colour(seg["depth"][picks[c]]) if c < len(picks) else None)):
+            for k, img in enumerate(
+                (
+                    seg["rgb"][picks[c]] if c < len(picks) else None,
+                    depth_to_colour(seg["depth"][picks[c]]) if c < len(picks) else None,
+                )
+            ):
                 ax = axes[2 * r + k, c]
                 ax.set_xticks([]), ax.set_yticks([])
                 for side in ax.spines.values():
@@ -203,13 +239,30 @@ def fall_curves_figure(curves: pd.DataFrame, table: pd.DataFrame, fps: float):
     order = [c for c in ("light", "medium", "heavy", "unknown") if c in set(curves["weight_class"])]
     palette = dict(zip(("light", "medium", "heavy", "unknown"), sns.color_palette("viridis", 3) + [(0.5, 0.5, 0.5)]))
     data = curves.assign(t=curves["t_after_release_s"].round(6))
-    sns.lineplot(data=data, x="t", y="centroid_height_m", hue="weight_class", hue_order=order, estimator="median",
-                 errorbar=("pi", 50), palette=palette, marker="o", ax=ax)
+    sns.lineplot(
+        data=data,
+        x="t",
+        y="centroid_height_m",
+        hue="weight_class",
+        hue_order=order,
+        estimator="median",
+        errorbar=("pi", 50),
+        palette=palette,
+        marker="o",
+        ax=ax,
+    )
     medians = table.groupby("weight_class")["half_drop_s"].median()
     counts = table.groupby("weight_class")["half_drop_s"].count()
     handles, labels = ax.get_legend_handles_labels()
-    ax.legend(handles, [f"{c}: median {medians.get(c, float('nan')):.2f} s to half the drop ({counts.get(c, 0)} drops)" for c in labels],
-              fontsize=8, title=None)
+    ax.legend(
+        handles,
+        [
+            f"{c}: median {medians.get(c, float('nan')):.2f} s to half the drop ({counts.get(c, 0)} drops)"
+            for c in labels
+        ],
+        fontsize=8,
+        title=None,
+    )
     ax.set_xlabel(f"time after the release (s), frames at {fps:g} Hz")
     ax.set_ylabel("garment centroid height (m)")
     ax.set_title("How the garments fall, per weight class (median and interquartile range over drops)", fontsize=9)

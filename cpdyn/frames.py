@@ -4,6 +4,7 @@ Shared by steps 3-5. A video's frames come from ``build/segment/{video_id}.npz``
 depth (mm, 16-bit, or 0-255 for 8-bit release files) is scaled to [0, 1] by its full scale,
 RGB by 255. Frames stay in their video's order so windows can be cut from them.
 """
+
 from __future__ import annotations
 
 import os
@@ -53,7 +54,10 @@ def parse_list(value, allowed: tuple[str, ...], name: str) -> list[str]:
     items = [v.strip() for v in (value.split(",") if isinstance(value, str) else value) if str(v).strip()]
     bad = [v for v in items if v not in allowed]
     if bad or not items:
-        raise CpdynError(f"params.yaml {name}: {', '.join(bad) or 'nothing'} not allowed; choose from {', '.join(allowed)} (comma-separated)")
+        raise CpdynError(
+            f"params.yaml {name}: {', '.join(bad) or 'nothing'} not allowed; choose from {', '.join(allowed)} "
+            "(comma-separated)"
+        )
     return items
 
 
@@ -61,7 +65,9 @@ def parse_tasks(value) -> list[str]:
     return parse_list(value, tuple(TASK_CLASSES), "tasks")
 
 
-def video_input(seg: dict[str, np.ndarray], modality: str, depth_bits: int = 16, depth_input: str = "paper") -> torch.Tensor:
+def video_input(
+    seg: dict[str, np.ndarray], modality: str, depth_bits: int = 16, depth_input: str = "paper"
+) -> torch.Tensor:
     """``[T, C, S, S]`` float32 in [0, 1] for one segmented video. Depth is scaled by its full scale
     (``paper``, as the original code) or made relative to the garment (``garment``)."""
     if modality == "depth":
@@ -98,13 +104,21 @@ class VideoSet:
         labels = {t: torch.from_numpy(np.repeat(self.labels(t), counts)) for t in TASK_CLASSES}
         return x, labels, np.repeat(np.array(ids, dtype=object), counts)
 
-    def subset(self, split: str) -> "VideoSet":
+    def subset(self, split: str) -> VideoSet:
         v = self.videos[self.videos["split"] == split].reset_index(drop=True)
         return VideoSet(v, {k: self.inputs[k] for k in v["video_id"]})
 
 
-def load_videos(videos_csv: str | os.PathLike, segment_dir: str | os.PathLike, modality: str, fold: int = 1, val_frac: float = 0.2,
-                seed: int = 42, split_csv: str | os.PathLike | None = None, depth_input: str = "paper") -> VideoSet:
+def load_videos(
+    videos_csv: str | os.PathLike,
+    segment_dir: str | os.PathLike,
+    modality: str,
+    fold: int = 1,
+    val_frac: float = 0.2,
+    seed: int = 42,
+    split_csv: str | os.PathLike | None = None,
+    depth_input: str = "paper",
+) -> VideoSet:
     """Every imported video with its split and its model input for ``modality``.
 
     The split is the leave-one-garment-out ``fold``, or the one saved by step 3 in ``split_csv``
@@ -117,7 +131,10 @@ def load_videos(videos_csv: str | os.PathLike, segment_dir: str | os.PathLike, m
         saved = pd.read_csv(split_csv).set_index("video_id")["split"]
         missing = sorted(set(videos["video_id"]) - set(saved.index))
         if missing:
-            raise CpdynError(f"{split_csv} has no split for {len(missing)} videos (e.g. {missing[0]}): rerun the ablation stage (dvc repro ablation)")
+            raise CpdynError(
+                f"{split_csv} has no split for {len(missing)} videos (e.g. {missing[0]}): rerun the ablation stage "
+                "(dvc repro ablation)"
+            )
         videos["split"] = videos["video_id"].map(saved).to_numpy()
     else:
         videos["split"] = leave_one_garment_out(videos, fold=fold, val_frac=val_frac, seed=seed).to_numpy()
@@ -125,8 +142,12 @@ def load_videos(videos_csv: str | os.PathLike, segment_dir: str | os.PathLike, m
     for row in videos.itertuples():
         path = segment_dir / f"{row.video_id}.npz"
         if not path.is_file():
-            raise CpdynError(f"{path} is missing for video {row.video_id}: run the segment stage first (dvc repro segment)")
-        inputs[row.video_id] = video_input(load_segmented(path), modality, int(getattr(row, "depth_bits", 16)), depth_input)
+            raise CpdynError(
+                f"{path} is missing for video {row.video_id}: run the segment stage first (dvc repro segment)"
+            )
+        inputs[row.video_id] = video_input(
+            load_segmented(path), modality, int(getattr(row, "depth_bits", 16)), depth_input
+        )
     return VideoSet(videos, inputs)
 
 

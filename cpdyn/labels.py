@@ -3,6 +3,7 @@
 The indices follow the published dataset's CSVs: ``ID`` is the shape index
 (pant 0 … tshirt 4) and ``ID_W`` the weight index (light 0, medium 1, heavy 2).
 """
+
 from __future__ import annotations
 
 SHAPES: tuple[str, ...] = ("pant", "shirt", "sweater", "towel", "tshirt")

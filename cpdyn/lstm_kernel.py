@@ -15,6 +15,7 @@ as one pass of the fused cell ``lstm_cell.c`` (``fused=True``), which ``fused_ce
 the system C compiler on first use and loads with ctypes. Without a compiler the eager kernels
 run, with a warning that says so.
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -62,7 +63,10 @@ def _build_cell(compiler: str, out: Path) -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=out.parent) as tmp:
         obj, lib = Path(tmp) / "lstm_cell.o", Path(tmp) / out.name
-        for cmd in ([compiler, *_COMPILE_FLAGS, "-c", str(CELL_SOURCE), "-o", str(obj)], [compiler, *_LINK_FLAGS, str(obj), "-o", str(lib), "-lm"]):
+        for cmd in (
+            [compiler, *_COMPILE_FLAGS, "-c", str(CELL_SOURCE), "-o", str(obj)],
+            [compiler, *_LINK_FLAGS, str(obj), "-o", str(lib), "-lm"],
+        ):
             run = subprocess.run(cmd, capture_output=True, text=True)
             if run.returncode != 0:
                 raise RuntimeError(f"{' '.join(cmd)} failed:\n{run.stderr.strip()[-2000:]}")
@@ -80,14 +84,20 @@ def fused_cell() -> ctypes.CDLL | None:
             raise RuntimeError("no C compiler found (cc, gcc or $CC)")
         version = subprocess.run([compiler, "--version"], capture_output=True, text=True).stdout
         # -march=native: a library built on another CPU (a shared home directory) is not reused
-        key = hashlib.sha256("\0".join([CELL_SOURCE.read_text(), version, _cpu_identity(), *_COMPILE_FLAGS, *_LINK_FLAGS]).encode()).hexdigest()[:16]
+        key = hashlib.sha256(
+            "\0".join([CELL_SOURCE.read_text(), version, _cpu_identity(), *_COMPILE_FLAGS, *_LINK_FLAGS]).encode()
+        ).hexdigest()[:16]
         path = cell_cache_dir() / f"lstm_cell-{key}.so"
         if not path.is_file():
             _build_cell(compiler, path)
         lib = ctypes.CDLL(str(path))
     except (OSError, RuntimeError) as err:
-        warnings.warn(f"cpdyn's fused LSTM cell ({CELL_SOURCE}) could not be built, so the LSTM runs torch's eager kernels (slower, same "
-                      f"results): {err}. Install a C compiler with OpenMP (Debian: apt-get install gcc) or point $CC at one.", stacklevel=2)
+        warnings.warn(
+            f"cpdyn's fused LSTM cell ({CELL_SOURCE}) could not be built, so the LSTM runs torch's eager kernels "
+            "(slower, same "
+            f"results): {err}. Install a C compiler with OpenMP (Debian: apt-get install gcc) or point $CC at one.",
+            stacklevel=2,
+        )
         return None
     lib.cpdyn_lstm_forward_step.argtypes = [_P, _I, _P, _P, _P, _P, _P, _P, _I, _L, _L, _L, _L, _L, _L, _I]
     lib.cpdyn_lstm_backward_step.argtypes = [_P, _P, _P, _P, _I, _P, _P, _I, _P, _L, _L, _L, _L, _I]
@@ -112,7 +122,11 @@ def kernel_weights(w_ih: torch.Tensor, w_hh: torch.Tensor, b_ih: torch.Tensor, b
 
 def gemm_dtype(windows: torch.Tensor) -> torch.dtype:
     """bf16 for the window kernel's matrix products under CPU bf16 autocast (AMX), else float32."""
-    if windows.device.type == "cpu" and torch.is_autocast_enabled("cpu") and torch.get_autocast_dtype("cpu") == torch.bfloat16:
+    if (
+        windows.device.type == "cpu"
+        and torch.is_autocast_enabled("cpu")
+        and torch.get_autocast_dtype("cpu") == torch.bfloat16
+    ):
         return torch.bfloat16
     return torch.float32
 
@@ -149,13 +163,15 @@ def lstm_recurrence(a, w_hh: torch.Tensor, keep: bool = False):
             at = at.add_(recurrent) if keep else torch.add(src, recurrent, out=scratch)
         elif not keep:
             at.copy_(src)
-        at[..., :3 * hidden, :].sigmoid_()
-        at[..., 3 * hidden:, :].tanh_()
+        at[..., : 3 * hidden, :].sigmoid_()
+        at[..., 3 * hidden :, :].tanh_()
         i, f, o, g = at.unflatten(-2, (4, hidden)).unbind(-3)
         if t == 0:
             c = torch.mul(i, g, out=c_all[..., s, :])
         else:
-            c = torch.addcmul(i * g, f, c_all[..., p, :], out=c_all[..., s, :])  # without keep s == p: in place, elementwise
+            c = torch.addcmul(
+                i * g, f, c_all[..., p, :], out=c_all[..., s, :]
+            )  # without keep s == p: in place, elementwise
         k = torch.tanh(c, out=k_all[..., s, :])
         h32 = o * k
         h_all[..., s, :].copy_(h32)
@@ -186,7 +202,6 @@ class _WindowLSTM(torch.autograd.Function):
     @staticmethod
     def backward(ctx, dh):
         xg, wh, a, c_all, k_all, h_all = ctx.saved_tensors
-        dtype = ctx.gemm_dtype
         hidden, steps, n = xg.shape
         with torch.autocast(dh.device.type, enabled=False):
             if ctx.fused is not None:
@@ -200,7 +215,8 @@ class _WindowLSTM(torch.autograd.Function):
 
 
 def _eager_backward(dh, a, c_all, k_all, wh):
-    """The pre-activation gradients ``[4H, T, N]`` in the products' dtype and their sums ``[4H]``, with torch's eager kernels."""
+    """The pre-activation gradients ``[4H, T, N]`` in the products' dtype and their sums ``[4H]``,
+    with torch's eager kernels."""
     dtype = wh.dtype
     hidden, steps, n = c_all.shape
     da = torch.empty_like(a)
@@ -246,8 +262,24 @@ def _fused_recurrence(lib, proj, bias, wh):
     for t in range(steps):
         rec = torch.mm(wh, h_all[:, t - 1]).contiguous() if t > 0 else None
         h, h_row, h_off = (h_last, n, 0) if t == steps - 1 else (h_all, steps * n, t * n)
-        lib.cpdyn_lstm_forward_step(proj.data_ptr(), _is_bf16(proj), bias.data_ptr(), rec.data_ptr() if rec is not None else None, a.data_ptr(),
-                                    c_all.data_ptr(), k_all.data_ptr(), h.data_ptr(), _is_bf16(h), h_row, h_off, hidden, steps, n, t, threads)
+        lib.cpdyn_lstm_forward_step(
+            proj.data_ptr(),
+            _is_bf16(proj),
+            bias.data_ptr(),
+            rec.data_ptr() if rec is not None else None,
+            a.data_ptr(),
+            c_all.data_ptr(),
+            k_all.data_ptr(),
+            h.data_ptr(),
+            _is_bf16(h),
+            h_row,
+            h_off,
+            hidden,
+            steps,
+            n,
+            t,
+            threads,
+        )
     return h_last, (a, c_all, k_all, h_all)
 
 
@@ -260,8 +292,22 @@ def _fused_backward(lib, dh, a, c_all, k_all, wh):
     dh = dh.float().contiguous()
     threads = torch.get_num_threads()
     for t in range(steps - 1, -1, -1):
-        lib.cpdyn_lstm_backward_step(a.data_ptr(), c_all.data_ptr(), k_all.data_ptr(), dh.data_ptr(), _is_bf16(dh), dc.data_ptr(),
-                                     dag.data_ptr(), _is_bf16(dag), db.data_ptr(), hidden, steps, n, t, threads)
+        lib.cpdyn_lstm_backward_step(
+            a.data_ptr(),
+            c_all.data_ptr(),
+            k_all.data_ptr(),
+            dh.data_ptr(),
+            _is_bf16(dh),
+            dc.data_ptr(),
+            dag.data_ptr(),
+            _is_bf16(dag),
+            db.data_ptr(),
+            hidden,
+            steps,
+            n,
+            t,
+            threads,
+        )
         if t > 0:
             dh = torch.mm(wh.t(), dag[:, t]).contiguous()
     return dag, db
@@ -274,9 +320,15 @@ def window_lstm(x: torch.Tensor, lstm: nn.LSTM, fused: bool = True) -> torch.Ten
     cell where it is built (``fused_cell``), else torch's eager kernels."""
     lib = fused_cell() if fused and x.device.type == "cpu" else None
     # the dtype is read here, where the caller's autocast is visible (the Function turns it off)
-    return _WindowLSTM.apply(x, lstm.weight_ih_l0, lstm.weight_hh_l0, lstm.bias_ih_l0, lstm.bias_hh_l0, gemm_dtype(x), lib)
+    return _WindowLSTM.apply(
+        x, lstm.weight_ih_l0, lstm.weight_hh_l0, lstm.bias_ih_l0, lstm.bias_hh_l0, gemm_dtype(x), lib
+    )
 
 
 if __name__ == "__main__":  # make setup: build the fused cell once, so that no stage waits for it
     lib = fused_cell()
-    print(f"fused LSTM cell: {lib._name}" if lib is not None else "fused LSTM cell: not built (see the warning); the LSTM runs torch's eager kernels")
+    print(
+        f"fused LSTM cell: {lib._name}"
+        if lib is not None
+        else "fused LSTM cell: not built (see the warning); the LSTM runs torch's eager kernels"
+    )

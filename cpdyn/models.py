@@ -17,6 +17,7 @@ sense), ``imagenet`` (torchvision's weights API, read from ``$TORCH_HOME``; the 
 frozen as in the paper, only the new first conv and the classifier train), or a path to a
 state dict (torchvision layout of that backbone, or a saved ``GarmentNet``).
 """
+
 from __future__ import annotations
 
 import os
@@ -50,7 +51,10 @@ def make_head(in_features: int, n_classes: int, head: str = "paper") -> nn.Seque
         try:
             hidden, act = tuple(int(h) for h in str(head).split(",") if h.strip()), False
         except ValueError:
-            raise CpdynError(f"classifier head {head!r}: use paper, relu-dropout or hidden sizes like '1024,256' (params.yaml ablation.head)") from None
+            raise CpdynError(
+                f"classifier head {head!r}: use paper, relu-dropout or hidden sizes like '1024,256' (params.yaml "
+                "ablation.head)"
+            ) from None
     layers: list[nn.Module] = []
     width = in_features
     for h in hidden:
@@ -89,7 +93,9 @@ def _trunk(backbone: str, tv: nn.Module, modality: str) -> tuple[nn.Sequential, 
 class GarmentNet(nn.Module):
     """A backbone's trunk, its pooling and one classifier head per task."""
 
-    def __init__(self, backbone: str, modality: str, tasks: dict[str, int], head: str = "paper", depth_input: str = "paper"):
+    def __init__(
+        self, backbone: str, modality: str, tasks: dict[str, int], head: str = "paper", depth_input: str = "paper"
+    ):
         super().__init__()
         self.backbone, self.modality, self.head_spec = backbone, modality, head
         self.depth_input = depth_input  # how its depth frames are scaled (frames.video_input)
@@ -189,7 +195,8 @@ def imagenet_state_dict(backbone: str, progress: bool = True) -> dict:
         return weights.get_state_dict(progress=progress, check_hash=False)
     except Exception as err:  # URLError, timeouts, HTTP errors: all mean "not here and not reachable"
         raise CpdynError(
-            f"ImageNet weights for {backbone} are not in {target} and could not be downloaded ({type(err).__name__}: {err}). "
+            f"ImageNet weights for {backbone} are not in {target} and could not be downloaded ({type(err).__name__}: "
+            f"{err}). "
             f"Download {weights.url} on a machine with network access and copy it to {target} "
             f"(or set TORCH_HOME), or set the weights param to a local state-dict path, or to none."
         ) from err
@@ -197,11 +204,16 @@ def imagenet_state_dict(backbone: str, progress: bool = True) -> dict:
 
 def _read_state_dict(path: Path) -> dict:
     if not path.is_file():
-        raise CpdynError(f"weights file {path} does not exist: give a state-dict .pth path, imagenet or none (params.yaml)")
+        raise CpdynError(
+            f"weights file {path} does not exist: give a state-dict .pth path, imagenet or none (params.yaml)"
+        )
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:
-        raise CpdynError(f"weights file {path} is not a readable PyTorch state dict ({err}); save one with torch.save(model.state_dict(), path)") from err
+        raise CpdynError(
+            f"weights file {path} is not a readable PyTorch state dict ({err}); save one with "
+            "torch.save(model.state_dict(), path)"
+        ) from err
     if isinstance(state, dict) and "model" in state and isinstance(state["model"], dict):
         state = state["model"]  # a cpdyn checkpoint
     if not isinstance(state, dict):
@@ -227,7 +239,10 @@ def load_backbone_weights(net: GarmentNet, weights: str, progress: bool = True) 
         picked = {k: v for k, v in state.items() if k in own and own[k].shape == v.shape}
         missing = sorted(k for k in own if k.startswith("features.") and k not in picked)
         if missing:
-            raise CpdynError(f"{source}: a cpdyn {net.backbone}/{net.modality} state dict was expected; {len(missing)} trunk tensors are missing or differ in shape, e.g. {missing[0]}")
+            raise CpdynError(
+                f"{source}: a cpdyn {net.backbone}/{net.modality} state dict was expected; {len(missing)} trunk "
+                f"tensors are missing or differ in shape, e.g. {missing[0]}"
+            )
         net.load_state_dict(picked, strict=False)
         return True
     tv = _torchvision_model(net.backbone)
@@ -236,11 +251,17 @@ def load_backbone_weights(net: GarmentNet, weights: str, progress: bool = True) 
     lacking = sorted(set(tv_state) - set(state))
     if unknown or lacking:
         example = (unknown or lacking)[0]
-        raise CpdynError(f"{source} is not a torchvision {net.backbone} state dict ({len(unknown)} unexpected and {len(lacking)} missing keys, e.g. {example!r}); "
-                         f"save one with torch.save(torchvision.models.{net.backbone}().state_dict(), path)")
+        raise CpdynError(
+            f"{source} is not a torchvision {net.backbone} state dict ({len(unknown)} unexpected and {len(lacking)} "
+            f"missing keys, e.g. {example!r}); "
+            f"save one with torch.save(torchvision.models.{net.backbone}().state_dict(), path)"
+        )
     for k, v in state.items():
         if tv_state[k].shape != v.shape:
-            raise CpdynError(f"{source}: tensor {k} has shape {tuple(v.shape)}, torchvision {net.backbone} expects {tuple(tv_state[k].shape)}")
+            raise CpdynError(
+                f"{source}: tensor {k} has shape {tuple(v.shape)}, torchvision {net.backbone} expects "
+                f"{tuple(tv_state[k].shape)}"
+            )
     first = "conv1." if net.backbone == "resnet18" else "features.0."
     if net.modality == "depth":
         state = {k: v for k, v in state.items() if not k.startswith(first)}
@@ -262,8 +283,16 @@ def freeze_pretrained_trunk(net: GarmentNet) -> None:
             p.requires_grad_(True)
 
 
-def build_model(backbone: str, modality: str, tasks: dict[str, int], weights: str = "none", head: str = "paper",
-                seed: int = 0, progress: bool = True, depth_input: str = "paper") -> GarmentNet:
+def build_model(
+    backbone: str,
+    modality: str,
+    tasks: dict[str, int],
+    weights: str = "none",
+    head: str = "paper",
+    seed: int = 0,
+    progress: bool = True,
+    depth_input: str = "paper",
+) -> GarmentNet:
     """A seeded ``GarmentNet``; pretrained ``weights`` freeze the trunk as in the paper."""
     torch.manual_seed(seed)
     net = GarmentNet(backbone, modality, tasks, head, depth_input)
@@ -304,7 +333,9 @@ class FeatureLSTM(nn.Module):
         matrices in ``dtype`` and the bias as a float32 column, for inference outside ``forward``
         (a stream projects each frame once and reuses the projection in every window)."""
         with torch.no_grad():
-            return kernel_weights(self.lstm.weight_ih_l0, self.lstm.weight_hh_l0, self.lstm.bias_ih_l0, self.lstm.bias_hh_l0, dtype)
+            return kernel_weights(
+                self.lstm.weight_ih_l0, self.lstm.weight_hh_l0, self.lstm.bias_ih_l0, self.lstm.bias_hh_l0, dtype
+            )
 
     def forward(self, windows: torch.Tensor, kernel: str | None = None) -> torch.Tensor:
         b, t, c, h, w = windows.shape
@@ -331,8 +362,13 @@ class FeatureLSTM(nn.Module):
         return out[0] if len(out) == 1 else torch.cat(out)
 
 
-def window_loss(pred_maps: torch.Tensor, target_maps: torch.Tensor, logits: torch.Tensor, labels: torch.Tensor,
-                ce_weight: float = 1000.0) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def window_loss(
+    pred_maps: torch.Tensor,
+    target_maps: torch.Tensor,
+    logits: torch.Tensor,
+    labels: torch.Tensor,
+    ce_weight: float = 1000.0,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """The paper's loss per window, averaged over the windows of a batch:
     ``sum-MSE(predicted, features of frame t+3) + 1000 * CE(classifier(predicted), label)``.
 

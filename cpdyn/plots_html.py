@@ -6,6 +6,7 @@ instead (bundled by the pinned ``vl-convert-python``), so the page renders witho
     python -m cpdyn.plots_html .dvc/plots/offline.html      # make setup does this
     dvc plots diff exp-a exp-b -o plots/                      # .dvc/config: plots.html_template
 """
+
 from __future__ import annotations
 
 import sys

@@ -4,6 +4,7 @@
 terminal) or ``"console"``: text bars on the process's real stderr, which is how a notebook run by
 papermill under ``dvc repro`` shows its epochs and batches on the command line.
 """
+
 from __future__ import annotations
 
 import sys

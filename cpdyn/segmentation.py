@@ -9,10 +9,10 @@ per video as one ``.npz`` of uint16/uint8 arrays (fast to load for training).
 Release-layout frames are already masked: their mask is ``depth > 0``, checked for
 being non-empty, and the frames pass through the same crop and resize.
 """
+
 from __future__ import annotations
 
 import os
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -21,8 +21,9 @@ import numpy as np
 import pandas as pd
 from tqdm.auto import tqdm
 
-from cpdyn.atomic import atomic_path, write_csv
+from cpdyn.atomic import atomic_dir, atomic_path, write_csv
 from cpdyn.errors import CpdynError
+from cpdyn.workers import process_pool
 
 
 @dataclass(frozen=True)
@@ -129,8 +130,14 @@ def mask_crop_resize(bgr: np.ndarray, depth: np.ndarray, mask: np.ndarray, box: 
     if depth.ndim == 3:
         depth = depth[..., 0]
     m8 = mask.astype(np.uint8)
-    d = cv2.resize(crop_square(np.where(mask, depth, 0).astype(np.uint16), box), (size, size), interpolation=cv2.INTER_NEAREST)
-    rgb = cv2.resize(crop_square(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB) * m8[..., None], box), (size, size), interpolation=cv2.INTER_AREA)
+    d = cv2.resize(
+        crop_square(np.where(mask, depth, 0).astype(np.uint16), box), (size, size), interpolation=cv2.INTER_NEAREST
+    )
+    rgb = cv2.resize(
+        crop_square(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB) * m8[..., None], box),
+        (size, size),
+        interpolation=cv2.INTER_AREA,
+    )
     m = cv2.resize(crop_square(m8 * 255, box), (size, size), interpolation=cv2.INTER_NEAREST)
     return d, rgb, m
 
@@ -154,7 +161,11 @@ def segment_video(rows: pd.DataFrame, p: SegmentParams, layout: str) -> dict:
     truth = None
     if "mask_path" in rows and rows["mask_path"].fillna("").astype(bool).all():
         truth = np.stack([_read(m, cv2.IMREAD_GRAYSCALE) > 127 for m in rows["mask_path"]])
-    ious = np.array([mask_iou(m, t) for m, t in zip(masks, truth, strict=True)]) if truth is not None else np.full(len(masks), np.nan)
+    ious = (
+        np.array([mask_iou(m, t) for m, t in zip(masks, truth, strict=True)])
+        if truth is not None
+        else np.full(len(masks), np.nan)
+    )
     boxes = crop_boxes(masks, p)
     S = p.size
     out_depth = np.empty((len(masks), S, S), np.uint16)
@@ -179,18 +190,38 @@ def _segment_one(job) -> tuple[str, pd.DataFrame]:
     with atomic_path(Path(out_dir) / f"{video_id}.npz", ".npz") as tmp:
         np.savez(tmp, **seg)
     table = pd.DataFrame(
-        {"video_id": video_id, "frame": seg["frame"], "iou": seg["iou"], "garment_pixels": seg["garment_pixels"],
-         "box_y0": seg["box"][:, 0], "box_x0": seg["box"][:, 1], "box_side": seg["box"][:, 2]}
+        {
+            "video_id": video_id,
+            "frame": seg["frame"],
+            "iou": seg["iou"],
+            "garment_pixels": seg["garment_pixels"],
+            "box_y0": seg["box"][:, 0],
+            "box_x0": seg["box"][:, 1],
+            "box_side": seg["box"][:, 2],
+        }
     )
     return video_id, table
 
 
-def segment_manifest(manifest: pd.DataFrame, out_dir: str | os.PathLike, p: SegmentParams, workers: int | None = None, progress: bool = True) -> pd.DataFrame:
-    """Segment every video of the manifest into ``out_dir/{video_id}.npz``; returns the per-frame table."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+def segment_manifest(
+    manifest: pd.DataFrame,
+    out_dir: str | os.PathLike,
+    p: SegmentParams,
+    workers: int | None = None,
+    progress: bool = True,
+) -> pd.DataFrame:
+    """Segment every video of the manifest into ``out_dir/{video_id}.npz`` and ``out_dir/segments.csv``;
+    returns the per-frame table. The folder is written as a whole (a temporary sibling renamed into place):
+    a killed run leaves the previous complete output, or none."""
+    with atomic_dir(out_dir) as tmp:
+        return _segment_into(manifest, tmp, p, workers, progress)
+
+
+def _segment_into(manifest: pd.DataFrame, out: Path, p: SegmentParams, workers: int | None, progress: bool):
     layout = str(manifest["layout"].iloc[0])
-    jobs = [(vid, rows.sort_values("frame"), p, layout, str(out)) for vid, rows in manifest.groupby("video_id", sort=False)]
+    jobs = [
+        (vid, rows.sort_values("frame"), p, layout, str(out)) for vid, rows in manifest.groupby("video_id", sort=False)
+    ]
     workers = min(workers or os.cpu_count() or 1, len(jobs))
     tables = []
     bar = tqdm(total=len(jobs), desc="segment", unit="video", disable=not progress)
@@ -199,7 +230,7 @@ def segment_manifest(manifest: pd.DataFrame, out_dir: str | os.PathLike, p: Segm
             tables.append(_segment_one(job)[1])
             bar.update()
     else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        with process_pool(workers) as pool:
             for _, table in pool.map(_segment_one, jobs):
                 tables.append(table)
                 bar.update()
@@ -210,7 +241,8 @@ def segment_manifest(manifest: pd.DataFrame, out_dir: str | os.PathLike, p: Segm
         first = empty.iloc[0]
         raise CpdynError(
             f"{len(empty)} frame(s) have an empty garment mask, e.g. {first.video_id} frame {first.frame}; "
-            f"check the segment.hue_*/sat_min/val_min thresholds in params.yaml (a green garment cannot be segmented from a green background)"
+            "check the segment.hue_*/sat_min/val_min thresholds in params.yaml (a green garment cannot be segmented "
+            "from a green background)"
         )
     write_csv(out / "segments.csv", frames)
     return frames

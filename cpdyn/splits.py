@@ -5,6 +5,7 @@ the other garments are split into train and validation (``val_frac`` of each gar
 videos, at least one where a garment has two or more). The paper's split is fold 1.
 Splitting by video keeps near-identical consecutive frames out of both train and val.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -19,7 +20,9 @@ def leave_one_garment_out(videos: pd.DataFrame, fold: int = 1, val_frac: float =
     """``split`` per row of ``videos`` (columns ``video_id``, ``garment``): train, val or test."""
     numbers = videos["garment"].map(garment_number)
     if fold not in set(numbers):
-        raise ValueError(f"fold {fold}: no garment number {fold} in the videos (garments are numbered {sorted(set(numbers))})")
+        raise ValueError(
+            f"fold {fold}: no garment number {fold} in the videos (garments are numbered {sorted(set(numbers))})"
+        )
     split = pd.Series("train", index=videos.index, name="split")
     split[numbers == fold] = "test"
     rng = np.random.default_rng(seed)

@@ -12,6 +12,7 @@ pooling and the Linear-only head are one Linear (``models.FrozenClassifier``). T
 step 5's (``cpdyn.continuous``): fed a whole sequence, the per-window probabilities and the final
 decision equal the continuous-evaluation stage's for that sequence.
 """
+
 from __future__ import annotations
 
 import collections
@@ -76,9 +77,18 @@ class StreamUpdate:
     def as_json(self) -> dict:
         out = {"frame": self.frame}
         for t, b in self.beliefs.items():
-            out[t] = {"decision": b.decision, "early_stopped": b.early_stopped, "early_decision": b.early_decision, "windows": b.windows,
-                      "window_probs": None if b.window_probs is None else dict(zip(b.classes, np.round(b.window_probs, 5).tolist())),
-                      "moving_average": None if b.moving_average is None else dict(zip(b.classes, np.round(b.moving_average, 5).tolist()))}
+            out[t] = {
+                "decision": b.decision,
+                "early_stopped": b.early_stopped,
+                "early_decision": b.early_decision,
+                "windows": b.windows,
+                "window_probs": None
+                if b.window_probs is None
+                else dict(zip(b.classes, np.round(b.window_probs, 5).tolist())),
+                "moving_average": None
+                if b.moving_average is None
+                else dict(zip(b.classes, np.round(b.moving_average, 5).tolist())),
+            }
         return out
 
 
@@ -101,7 +111,9 @@ class _TaskState:
         decision = self.classes[int(np.argmax(scores))]
         if self.rule.update(ma) and self.early_decision is None:
             self.early_decision = decision
-        return TaskBelief(self.classes, probs, ma, scores, decision, self.early_decision is not None, self.early_decision, self.n)
+        return TaskBelief(
+            self.classes, probs, ma, scores, decision, self.early_decision is not None, self.early_decision, self.n
+        )
 
     def empty(self) -> TaskBelief:
         return TaskBelief(self.classes, None, None, None, None, False, None, 0)
@@ -112,19 +124,32 @@ class _LSTMGroup:
     frame one input projection ``W_ih x_t + b`` for all of them (kept in a ring of the last
     ``window``), per window the recurrence from those projections."""
 
-    def __init__(self, tasks: list[str], lstms: dict[str, FeatureLSTM], extractors: dict[str, GarmentNet], map_shape, dtype, window: int):
+    def __init__(
+        self,
+        tasks: list[str],
+        lstms: dict[str, FeatureLSTM],
+        extractors: dict[str, GarmentNet],
+        map_shape,
+        dtype,
+        window: int,
+    ):
         self.tasks, self.map_shape, self.dtype = tasks, map_shape, dtype
         weights = [lstms[t].step_weights(dtype) for t in tasks]
-        self.w_ih, self.w_hh, self.bias = (torch.stack(w) for w in zip(*weights, strict=True))  # [G, 4H, H], [G, 4H, H], [G, 4H, 1]
+        self.w_ih, self.w_hh, self.bias = (
+            torch.stack(w) for w in zip(*weights, strict=True)
+        )  # [G, 4H, H], [G, 4H, H], [G, 4H, 1]
         self.classifiers = [frozen_classifier(extractors[t], t, map_shape) for t in tasks]
         self.ring: collections.deque = collections.deque(maxlen=window)
 
     @classmethod
-    def of(cls, predictor: "StreamingPredictor", shapes: dict[str, tuple[int, int, int]]) -> list["_LSTMGroup"]:
+    def of(cls, predictor: StreamingPredictor, shapes: dict[str, tuple[int, int, int]]) -> list[_LSTMGroup]:
         by_shape: dict[tuple, list[str]] = {}
         for task, shape in shapes.items():
             by_shape.setdefault(shape, []).append(task)
-        return [cls(tasks, predictor.lstms, predictor.extractors, shape, predictor.dtype, predictor.window) for shape, tasks in by_shape.items()]
+        return [
+            cls(tasks, predictor.lstms, predictor.extractors, shape, predictor.dtype, predictor.window)
+            for shape, tasks in by_shape.items()
+        ]
 
     def push(self, maps: list[torch.Tensor]) -> list[np.ndarray | None]:
         """Add this frame's feature maps (one per task, ``[C, h, w]``); per task the window's
@@ -158,9 +183,19 @@ class StreamingPredictor:
     removes the page-fault stalls that otherwise set the p99 latency.
     """
 
-    def __init__(self, extractors: dict[str, GarmentNet], lstms: dict[str, FeatureLSTM], window: int = 3, margin: float = 0.2,
-                 patience: int = 3, precision: str = "bf16", segment: SegmentParams | None = None, depth_bits: int = 16,
-                 compile: bool = False, steady_memory: bool = False):
+    def __init__(
+        self,
+        extractors: dict[str, GarmentNet],
+        lstms: dict[str, FeatureLSTM],
+        window: int = 3,
+        margin: float = 0.2,
+        patience: int = 3,
+        precision: str = "bf16",
+        segment: SegmentParams | None = None,
+        depth_bits: int = 16,
+        compile: bool = False,
+        steady_memory: bool = False,
+    ):
         self.extractors, self.lstms = extractors, lstms
         self.window, self.margin, self.patience, self.precision = window, margin, patience, precision
         self.segment = segment or SegmentParams()
@@ -181,7 +216,8 @@ class StreamingPredictor:
         self.trunks = {}
         for net in self.nets:
             trunk = copy.deepcopy(net.features).to(memory_format=torch.channels_last).to(self.dtype)
-            # static shapes: a graph per input size (the dynamic-shape graph fails on channels_last convolutions, torch 2.14)
+            # static shapes: a graph per input size
+            # (the dynamic-shape graph fails on channels_last convolutions, torch 2.14)
             self.trunks[id(net)] = torch.compile(trunk, dynamic=False) if compile else trunk
         self.groups: list[_LSTMGroup] | None = None  # made at the first frame: they need the map sizes
         self.reset()
@@ -205,14 +241,18 @@ class StreamingPredictor:
             out["rgb"] = video_input({"rgb": rgb[None]}, "rgb")
         return out
 
-    def raw_input(self, bgr: np.ndarray, depth: np.ndarray, layout: str = "raw", box: tuple[int, int, int] | None = None) -> dict[str, torch.Tensor]:
+    def raw_input(
+        self, bgr: np.ndarray, depth: np.ndarray, layout: str = "raw", box: tuple[int, int, int] | None = None
+    ) -> dict[str, torch.Tensor]:
         """Segment one camera frame with step 2's code (``frame_mask``, ``mask_crop_resize``) and
         scale it for the model. The crop box: ``box`` if given (a fixed workspace box, or the
         recording's box to reproduce ``crop: video``), else this frame's garment box (``crop: frame``)
         or the whole frame (``crop: none``)."""
         mask = frame_mask(bgr, depth, self.segment, layout)
         if box is None:
-            box = crop_boxes(mask[None], self.segment if self.segment.crop != "video" else replace(self.segment, crop="frame"))[0]
+            box = crop_boxes(
+                mask[None], self.segment if self.segment.crop != "video" else replace(self.segment, crop="frame")
+            )[0]
         d, rgb, _ = mask_crop_resize(bgr, depth, mask, box, self.segment.size)
         return self.masked_input(d, rgb)
 
@@ -226,7 +266,9 @@ class StreamingPredictor:
             for net in self.nets:
                 x = inputs.get(net.modality)
                 if x is None:
-                    raise CpdynError(f"the {net.backbone} extractor needs a {net.modality} frame; pass it to masked_input/raw_input")
+                    raise CpdynError(
+                        f"the {net.backbone} extractor needs a {net.modality} frame; pass it to masked_input/raw_input"
+                    )
                 maps[id(net)] = self.trunks[id(net)](x.to(self.dtype).contiguous(memory_format=torch.channels_last))[0]
         if self.groups is None:
             self.groups = _LSTMGroup.of(self, {t: tuple(maps[id(net)].shape) for t, net in self.extractors.items()})
@@ -238,8 +280,13 @@ class StreamingPredictor:
         return update
 
 
-def load_predictor(model_dir: str | Path = "build", params_path: str | Path = "params.yaml", precision: str | None = None,
-                   compile: bool = False, steady_memory: bool = False) -> StreamingPredictor:
+def load_predictor(
+    model_dir: str | Path = "build",
+    params_path: str | Path = "params.yaml",
+    precision: str | None = None,
+    compile: bool = False,
+    steady_memory: bool = False,
+) -> StreamingPredictor:
     """A predictor from a pipeline run: ``{model_dir}/ablation`` (step 3), ``{model_dir}/lstm``
     (step 4), and the window/early-stop/segmentation params of ``params_path``."""
     import yaml
@@ -261,9 +308,17 @@ def load_predictor(model_dir: str | Path = "build", params_path: str | Path = "p
         lstms[task] = load_lstm(path)[0]
     fields = SegmentParams.__dataclass_fields__
     segment = SegmentParams(**{k: v for k, v in seg.items() if k in fields})
-    return StreamingPredictor(extractors, lstms, window=int(cont.get("window", 3)), margin=float(cont.get("margin", 0.2)),
-                              patience=int(cont.get("patience", 3)), precision=precision or str(cont.get("precision", "bf16")),
-                              segment=segment, compile=compile, steady_memory=steady_memory)
+    return StreamingPredictor(
+        extractors,
+        lstms,
+        window=int(cont.get("window", 3)),
+        margin=float(cont.get("margin", 0.2)),
+        patience=int(cont.get("patience", 3)),
+        precision=precision or str(cont.get("precision", "bf16")),
+        segment=segment,
+        compile=compile,
+        steady_memory=steady_memory,
+    )
 
 
 def describe(update: StreamUpdate) -> str:
@@ -274,16 +329,28 @@ def describe(update: StreamUpdate) -> str:
             parts.append(f"{t}: (waiting for a full window)")
             continue
         top = b.classes[int(np.argmax(b.window_probs))]
-        parts.append(f"{t}: window {top} {b.window_probs.max():.2f} | decision {b.decision}" + (" [early stop: " + b.early_decision + "]" if b.early_stopped else ""))
+        parts.append(
+            f"{t}: window {top} {b.window_probs.max():.2f} | decision {b.decision}"
+            + (" [early stop: " + b.early_decision + "]" if b.early_stopped else "")
+        )
     return "  ".join(parts)
 
 
 def summary_json(updates: list[StreamUpdate]) -> dict:
     last = updates[-1] if updates else StreamUpdate(0)
-    return {"frames": last.frame, **{t: {"decision": b.decision, "windows": b.windows, "early_stopped": b.early_stopped,
-                                         "early_decision": b.early_decision,
-                                         "early_frames": next((u.frame for u in updates if u.beliefs[t].early_stopped), None)}
-                                     for t, b in last.beliefs.items()}}
+    return {
+        "frames": last.frame,
+        **{
+            t: {
+                "decision": b.decision,
+                "windows": b.windows,
+                "early_stopped": b.early_stopped,
+                "early_decision": b.early_decision,
+                "early_frames": next((u.frame for u in updates if u.beliefs[t].early_stopped), None),
+            }
+            for t, b in last.beliefs.items()
+        },
+    }
 
 
 def dumps(obj) -> str:
@@ -310,7 +377,9 @@ def play_captures(predictor: StreamingPredictor, source, video: str | None = Non
         manifest = pd.read_csv(f"{tmp}/manifest.csv")
     if video is not None:
         if video not in set(manifest.video_id):
-            raise CpdynError(f"video {video!r} is not in {source}; it has {', '.join(sorted(manifest.video_id.unique())[:8])} ...")
+            raise CpdynError(
+                f"video {video!r} is not in {source}; it has {', '.join(sorted(manifest.video_id.unique())[:8])} ..."
+            )
         manifest = manifest[manifest.video_id == video]
     for video_id, rows in manifest.groupby("video_id", sort=True):
         rows = rows.sort_values("frame")
@@ -318,7 +387,12 @@ def play_captures(predictor: StreamingPredictor, source, video: str | None = Non
         predictor.depth_bits = int(rows["depth_bits"].iloc[0])
         box = None
         if predictor.segment.crop == "video":
-            masks = np.stack([frame_mask(_read(r.rgb_path, 1), _read(r.depth_path, -1), predictor.segment, layout) for r in rows.itertuples()])
+            masks = np.stack(
+                [
+                    frame_mask(_read(r.rgb_path, 1), _read(r.depth_path, -1), predictor.segment, layout)
+                    for r in rows.itertuples()
+                ]
+            )
             box = crop_boxes(masks, predictor.segment)[0]
         predictor.reset()
         for r in rows.itertuples():

@@ -10,6 +10,7 @@ rank 0 writes checkpoints and finished runs into the checkpoint folder; the note
 the finished runs up from there exactly as it resumes an interrupted run, so the pipeline's
 outputs are written once, by the notebook, as without torchrun.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -42,8 +43,15 @@ def train_ablation(cfg: dict, device: torch.device) -> None:
 def train_lstms(cfg: dict, device: torch.device) -> None:
     from cpdyn import dynamics as dy
 
-    dy.train_stage(cfg["videos_csv"], cfg["segment_dir"], cfg["ablation_dir"], cfg["checkpoint_dir"], dy.config_from(cfg), progress="console",
-                   device=str(device))
+    dy.train_stage(
+        cfg["videos_csv"],
+        cfg["segment_dir"],
+        cfg["ablation_dir"],
+        cfg["checkpoint_dir"],
+        dy.config_from(cfg),
+        progress="console",
+        device=str(device),
+    )
     torch.distributed.barrier()
 
 
@@ -59,14 +67,31 @@ def launch(stage: str, params: dict, nproc: int, config_path: str | Path) -> Non
 
     Path(config_path).parent.mkdir(parents=True, exist_ok=True)
     Path(config_path).write_text(json.dumps(params, default=str))
-    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", str(nproc), "-m", "cpdyn.train", stage, "--config", str(config_path)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--standalone",
+        "--nproc_per_node",
+        str(nproc),
+        "-m",
+        "cpdyn.train",
+        stage,
+        "--config",
+        str(config_path),
+    ]
     run = subprocess.run(cmd, stdout=sys.__stderr__, stderr=sys.__stderr__)
     if run.returncode != 0:
-        raise CpdynError(f"torchrun {stage} training failed (exit {run.returncode}); its output is above. Rerun with nproc 1 to train in this process.")
+        raise CpdynError(
+            f"torchrun {stage} training failed (exit {run.returncode}); its output is above. Rerun with nproc 1 to "
+            "train in this process."
+        )
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m cpdyn.train", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        prog="python -m cpdyn.train", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("stage", choices=tuple(STAGES))
     ap.add_argument("--config", required=True, help="JSON file with the stage notebook's parameters")
     args = ap.parse_args(argv)

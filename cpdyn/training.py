@@ -6,12 +6,17 @@ current run's, so changing ``params.yaml`` never continues a stale run. Batches 
 permutation seeded by ``(seed, epoch)``, so a resumed run sees the same batches as an
 uninterrupted one and gives identical numbers.
 """
+
 from __future__ import annotations
 
 import contextlib
 import os
+import pickle
+import warnings
+import zipfile
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from cpdyn.atomic import atomic_path
@@ -52,7 +57,9 @@ def is_main_process() -> bool:
     return dist_info()[0] == 0
 
 
-def epoch_batches(n: int, batch_size: int, seed: int, epoch: int, shuffle: bool = True, shard: bool | None = None) -> list[torch.Tensor]:
+def epoch_batches(
+    n: int, batch_size: int, seed: int, epoch: int, shuffle: bool = True, shard: bool | None = None
+) -> list[torch.Tensor]:
     """This process's index batches for one epoch; the order depends only on (seed, epoch).
 
     A ``DistributedSampler`` shards the epoch's permutation: under torchrun with W processes each
@@ -61,7 +68,9 @@ def epoch_batches(n: int, batch_size: int, seed: int, epoch: int, shuffle: bool 
     shuffling, i.e. training) off gives every process every index, for evaluation.
     """
     rank, world = dist_info() if (shuffle if shard is None else shard) else (0, 1)
-    sampler = torch.utils.data.DistributedSampler(range(n), num_replicas=world, rank=rank, shuffle=shuffle, seed=seed, drop_last=False)
+    sampler = torch.utils.data.DistributedSampler(
+        range(n), num_replicas=world, rank=rank, shuffle=shuffle, seed=seed, drop_last=False
+    )
     sampler.set_epoch(epoch)
     local = torch.tensor(list(sampler), dtype=torch.long)
     return list(local.split(max(1, batch_size // world))) if len(local) else []
@@ -73,7 +82,9 @@ def distributed(module: torch.nn.Module) -> torch.nn.Module:
     if dist_info()[1] == 1:
         return module
     device = device_of(module)
-    return torch.nn.parallel.DistributedDataParallel(module, device_ids=[device.index] if device.type == "cuda" else None)
+    return torch.nn.parallel.DistributedDataParallel(
+        module, device_ids=[device.index] if device.type == "cuda" else None
+    )
 
 
 def all_reduce_sum(values: list[float]) -> list[float]:
@@ -98,24 +109,74 @@ def code_fingerprint(*sources) -> str:
     return h.hexdigest()[:16]
 
 
+def plain_state(value):
+    """``value`` as tensors and plain Python data only (what ``torch.load(weights_only=True)`` reads):
+    numpy scalars become Python numbers, numpy arrays tensors, tuples lists; anything else is a bug."""
+    if isinstance(value, np.generic):  # before float: numpy's float64 is a float subclass, and pickles as numpy
+        return value.item()
+    if isinstance(value, torch.Tensor) or value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    if isinstance(value, np.ndarray):
+        return torch.from_numpy(np.ascontiguousarray(value))
+    if isinstance(value, dict):
+        return {plain_state(k): plain_state(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [plain_state(v) for v in value]
+    raise TypeError(f"a checkpoint holds tensors and plain data only, not {type(value).__name__}")
+
+
 def save_checkpoint(path: str | os.PathLike, **state) -> None:
-    """Write ``state`` atomically; under torchrun only rank 0 writes."""
+    """Write ``state`` (tensors and plain data: ``plain_state``) atomically; under torchrun only rank 0 writes."""
     if not is_main_process():
         return
+    state = plain_state(state)
     with atomic_path(path, ".pt") as tmp:
         torch.save(state, tmp)
 
 
 def load_checkpoint(path: str | os.PathLike) -> dict:
+    """A checkpoint's tensors and plain data. ``weights_only=True``: a file that holds anything else
+    (a pickled object, code) is refused before any of it runs."""
+    path = Path(path)
+    if not path.is_file():
+        raise CpdynError(
+            f"checkpoint {path} does not exist (or is not a regular file): run the stage that writes it (dvc repro)"
+        )
+    if not zipfile.is_zipfile(path):
+        raise CpdynError(
+            f"checkpoint {path} cannot be read (not a PyTorch checkpoint file); delete it, or write it again "
+            "with dvc repro"
+        )
     try:
-        return torch.load(path, map_location="cpu", weights_only=False)
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as err:
+        raise CpdynError(
+            f"checkpoint {path} holds more than tensors and plain data, so it was not loaded (nothing in it ran): "
+            f"only load model files you trust, and write them again with this version of cpdyn (dvc repro). "
+            f"({str(err).splitlines()[0]})"
+        ) from None
     except Exception as err:
-        raise CpdynError(f"checkpoint {path} cannot be read ({err}); delete it to start that training afresh") from err
+        raise CpdynError(
+            f"checkpoint {path} cannot be read ({type(err).__name__}: {err}); delete it to start that training afresh"
+        ) from None
+    if not isinstance(state, dict):
+        raise CpdynError(
+            f"checkpoint {path} holds a {type(state).__name__}, not a cpdyn checkpoint (a dict): write it again with "
+            "dvc repro"
+        )
+    return state
 
 
 def resume(path: str | os.PathLike | None, params: dict) -> dict | None:
-    """The checkpoint at ``path`` if it was written by a run with exactly these ``params``."""
+    """The checkpoint at ``path`` if it was written by a run with exactly these ``params``.
+
+    A checkpoint that cannot be read safely (another version's, or not ours) is not resumed:
+    a warning names it, and the training starts afresh and overwrites it."""
     if path is None or not Path(path).is_file():
         return None
-    state = load_checkpoint(path)
-    return state if state.get("params") == params else None
+    try:
+        state = load_checkpoint(path)
+    except CpdynError as err:
+        warnings.warn(f"{err} Training afresh.", stacklevel=2)
+        return None
+    return state if state.get("params") == plain_state(params) else None

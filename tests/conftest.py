@@ -1,4 +1,5 @@
 """Shared fixtures: small capture folders written directly (no physics), in both layouts."""
+
 from __future__ import annotations
 
 import hashlib
@@ -31,12 +32,16 @@ def _frame(h: int, w: int, t: int, rng: np.random.Generator):
     return bgr, depth, mask
 
 
-def make_raw_capture(root: Path, garments=(("towel", 1), ("pant", 1)), drops: int = 1, frames: int = 5, size=(60, 80), seed: int = 0) -> Path:
+def make_raw_capture(
+    root: Path, garments=(("towel", 1), ("pant", 1)), drops: int = 1, frames: int = 5, size=(60, 80), seed: int = 0
+) -> Path:
     h, w = size
     rng = np.random.default_rng(seed)
     root.mkdir(parents=True, exist_ok=True)
     (root / "session.json").write_text(json.dumps({"layout": "cpdyn-raw", "width": w, "height": h, "fps": 30.0}))
-    cat = [{"garment": f"{s}_{n}", "shape": s, "number": n, "grams": 150.0 if s == "towel" else 320.0} for s, n in garments]
+    cat = [
+        {"garment": f"{s}_{n}", "shape": s, "number": n, "grams": 150.0 if s == "towel" else 320.0} for s, n in garments
+    ]
     pd.DataFrame(cat).to_csv(root / "catalogue.csv", index=False)
     for shape, n in garments:
         for k in range(1, drops + 1):
@@ -51,8 +56,15 @@ def make_raw_capture(root: Path, garments=(("towel", 1), ("pant", 1)), drops: in
     return root
 
 
-def make_release(root: Path, garments=(("pant", 1, "medium"), ("towel", 2, "light")), drops: int = 1, frames: int = 4,
-                 depth_bits: int = 8, with_csv: bool = True, original_repo: bool = False) -> Path:
+def make_release(
+    root: Path,
+    garments=(("pant", 1, "medium"), ("towel", 2, "light")),
+    drops: int = 1,
+    frames: int = 4,
+    depth_bits: int = 8,
+    with_csv: bool = True,
+    original_repo: bool = False,
+) -> Path:
     """The published layout: flat folders of *_depth_masked.png / *_rgb_masked.png (480x640) and split CSVs."""
     from cpdyn.labels import NUMBER_WORDS, SHAPES, WEIGHT_CLASSES
 
@@ -73,7 +85,17 @@ def make_release(root: Path, garments=(("pant", 1, "medium"), ("towel", 2, "ligh
                 cv2.imwrite(str(depth_dir / f"{base}_depth_masked.png"), masked_depth)
                 cv2.imwrite(str(rgb_dir / f"{base}_rgb_masked.png"), bgr * (mask[..., None] > 0))
                 sid = SHAPES.index(shape) if shape in SHAPES else 9
-                rows.append([f"{base}_depth_masked.png", f"{shape}_{NUMBER_WORDS[n - 1]}", shape.upper(), weight, sid, sid + 1, WEIGHT_CLASSES.index(weight)])
+                rows.append(
+                    [
+                        f"{base}_depth_masked.png",
+                        f"{shape}_{NUMBER_WORDS[n - 1]}",
+                        shape.upper(),
+                        weight,
+                        sid,
+                        sid + 1,
+                        WEIGHT_CLASSES.index(weight),
+                    ]
+                )
     if with_csv:
         csv_dir = root / "csv_clothes" / "real" / "depth" if original_repo else root
         csv_dir.mkdir(parents=True, exist_ok=True)

@@ -1,4 +1,5 @@
 """Capture import: both layouts, labels, and every bad-input case (raw data never modified)."""
+
 import shutil
 
 import cv2
@@ -16,7 +17,18 @@ def test_raw_layout_manifest(raw_capture, tmp_path):
     res = import_captures(raw_capture, tmp_path / "out", progress=False)
     m = pd.read_csv(tmp_path / "out" / "manifest.csv")
     assert res.layout == "raw" and len(m) == 10
-    assert set(m.columns) >= {"video_id", "garment", "shape", "weight_class", "grams", "drop", "frame", "timestamp_s", "rgb_path", "depth_path"}
+    assert set(m.columns) >= {
+        "video_id",
+        "garment",
+        "shape",
+        "weight_class",
+        "grams",
+        "drop",
+        "frame",
+        "timestamp_s",
+        "rgb_path",
+        "depth_path",
+    }
     towel = m[m.garment == "towel_1"]
     assert (towel.weight_class == "light").all() and (towel.grams == 150).all()
     assert (m[m.garment == "pant_1"].weight_class == "heavy").all()
@@ -203,7 +215,9 @@ def test_release_conflicting_weight_labels_name_the_csv_row(tmp_path):
     t = pd.read_csv(csv)
     t.loc[t.index[-1], ["Weight", "ID_W"]] = ["heavy", 2]
     t.to_csv(csv, index=False)
-    with pytest.raises(CaptureImportError, match=r"LOOD_75_full.csv:\d+: garment towel_2 has conflicting weight labels"):
+    with pytest.raises(
+        CaptureImportError, match=r"LOOD_75_full.csv:\d+: garment towel_2 has conflicting weight labels"
+    ):
         import_captures(root, tmp_path / "out", progress=False)
 
 

@@ -2,7 +2,20 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from cpdyn.continuous import ConfusionCounts, moving_average, sequence_decision, sequence_scores
+from cpdyn.continuous import (
+    ConfusionCounts,
+    accuracy_by_windows,
+    baselines,
+    bootstrap_ci,
+    decision_after,
+    early_stop,
+    moving_average,
+    sequence_decision,
+    sequence_scores,
+    sequence_table,
+    shape_prior_weights,
+    summarise_task,
+)
 
 
 def test_moving_average_against_a_hand_computed_example():
@@ -31,10 +44,6 @@ def test_confusion_counts():
     assert cc.row_normalised()[0].tolist() == [0.5, 0.0, 0.5]
     with pytest.raises(ValueError):
         cc.add([0, 1], [0])
-
-
-from cpdyn.continuous import (accuracy_by_windows, baselines, bootstrap_ci, decision_after, early_stop,  # noqa: E402
-                              sequence_table, shape_prior_weights, summarise_task)
 
 
 def test_early_stop_waits_for_a_lead_held_for_patience_windows():
@@ -66,10 +75,21 @@ def test_shape_prior_baseline_on_the_papers_class_mix():
     # the real catalogue: pant M H H H, shirt M M M M, sweater H H H H, towel L L L L, tshirt L L M L (garments 1-4)
     mix = {"pant": "MHHH", "shirt": "MMMM", "sweater": "HHHH", "towel": "LLLL", "tshirt": "LLML"}
     name = {"L": "light", "M": "medium", "H": "heavy"}
-    videos = pd.DataFrame([{"video_id": f"{s}_{g + 1}_move1", "garment": f"{s}_{g + 1}", "shape": s, "weight_class": name[w]}
-                           for s, ws in mix.items() for g, w in enumerate(ws)])
+    videos = pd.DataFrame(
+        [
+            {"video_id": f"{s}_{g + 1}_move1", "garment": f"{s}_{g + 1}", "shape": s, "weight_class": name[w]}
+            for s, ws in mix.items()
+            for g, w in enumerate(ws)
+        ]
+    )
     train, test = videos[~videos.garment.str.endswith("_1")], videos[videos.garment.str.endswith("_1")]
-    assert shape_prior_weights(train) == {"pant": "heavy", "shirt": "medium", "sweater": "heavy", "towel": "light", "tshirt": "light"}
+    assert shape_prior_weights(train) == {
+        "pant": "heavy",
+        "shirt": "medium",
+        "sweater": "heavy",
+        "towel": "light",
+        "tshirt": "light",
+    }
     seq_w = test.assign(actual=test.weight_class, predicted="heavy")
     seq_s = test.assign(actual=test["shape"], predicted=test["shape"])
     base = baselines(train, {"shape": seq_s, "weight": seq_w}, n_boot=200, seed=0)
@@ -79,10 +99,18 @@ def test_shape_prior_baseline_on_the_papers_class_mix():
 
 
 def test_sequence_table_and_summary():
-    videos = pd.DataFrame([{"video_id": "a", "garment": "pant_1", "shape": "pant"}, {"video_id": "b", "garment": "towel_1", "shape": "towel"}])
+    videos = pd.DataFrame(
+        [
+            {"video_id": "a", "garment": "pant_1", "shape": "pant"},
+            {"video_id": "b", "garment": "towel_1", "shape": "towel"},
+        ]
+    )
     probs = {"a": np.array([[0.8, 0.2], [0.7, 0.3]]), "b": np.array([[0.6, 0.4], [0.1, 0.9], [0.1, 0.9]])}
     seq = sequence_table(probs, videos, "shape", ("pant", "towel"), margin=0.5, patience=1, window=3)
-    assert seq["predicted"].tolist() == ["pant", "towel"]  # b: MAs (.6,.4) (.35,.65) (.27,.73), their mean favours towel
+    assert seq["predicted"].tolist() == [
+        "pant",
+        "towel",
+    ]  # b: MAs (.6,.4) (.35,.65) (.27,.73), their mean favours towel
     assert seq["window_acc"].tolist() == [1.0, pytest.approx(2 / 3)]
     assert seq["frames"].tolist() == [4, 5] and seq["early_frames"].tolist()[0] == 3
     s = summarise_task(seq, ("pant", "towel"), n_boot=100, seed=0)

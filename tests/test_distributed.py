@@ -1,14 +1,15 @@
 """torchrun with 2 CPU processes (Gloo, DDP) matches one process with the same global batch."""
+
 import os
 import subprocess
 import sys
-from pathlib import Path
 
+import pytest
 import torch
 
 from tests.conftest import REPO
 
-SCRIPT = r'''
+SCRIPT = r"""
 import sys, torch
 sys.path.insert(0, {repo!r})
 from tests.test_training import toy_videos
@@ -27,19 +28,41 @@ if rank == 0:
     torch.save({{"state": net.state_dict(), "history": history.to_dict("list"), "world": world}}, sys.argv[1])
 if world > 1:
     torch.distributed.destroy_process_group()
-'''
+"""
 
 TOLERANCE = 1e-4  # max abs difference of any weight after 2 epochs (float sums in another order)
 
 
+@pytest.mark.slow
 def test_torchrun_two_processes_match_one(tmp_path):
     script = tmp_path / "train_tiny.py"
     script.write_text(SCRIPT.format(repo=str(REPO)))
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    single = subprocess.run([sys.executable, str(script), str(tmp_path / "single.pt"), "--single"], capture_output=True, text=True, env=env, timeout=300)
+    single = subprocess.run(
+        [sys.executable, str(script), str(tmp_path / "single.pt"), "--single"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
     assert single.returncode == 0, single.stderr[-3000:]
-    ddp = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", "29517", str(script), str(tmp_path / "ddp.pt")],
-                         capture_output=True, text=True, env=env, timeout=300)
+    ddp = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "torch.distributed.run",
+            "--nproc_per_node",
+            "2",
+            "--master_port",
+            "29517",
+            str(script),
+            str(tmp_path / "ddp.pt"),
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
     assert ddp.returncode == 0, ddp.stderr[-3000:]
     a, b = torch.load(tmp_path / "single.pt"), torch.load(tmp_path / "ddp.pt")
     assert a["world"] == 1 and b["world"] == 2

@@ -7,7 +7,15 @@ from cpdyn.synth.garments import DEFAULT_CATALOGUE, mesh_pattern, pattern_area_m
 
 @pytest.mark.parametrize(
     "grams, expected",
-    [(1, "light"), (179.99, "light"), (180, "medium"), (250, "medium"), (300, "medium"), (300.01, "heavy"), (900, "heavy")],
+    [
+        (1, "light"),
+        (179.99, "light"),
+        (180, "medium"),
+        (250, "medium"),
+        (300, "medium"),
+        (300.01, "heavy"),
+        (900, "heavy"),
+    ],
 )
 def test_weight_class_from_grams_paper_thresholds(grams, expected):
     assert weight_class_from_grams(grams) == expected
@@ -45,4 +53,7 @@ def test_pattern_area_and_mesh():
     legs = v[v[:, 1] < -0.40]
     assert not np.any(np.abs(legs[:, 0]) < 0.02)
     # long sleeves reach further than short ones
-    assert np.ptp(np.concatenate(pattern_polygons("shirt"))[:, 0]) > np.ptp(np.concatenate(pattern_polygons("tshirt"))[:, 0]) + 0.6
+    assert (
+        np.ptp(np.concatenate(pattern_polygons("shirt"))[:, 0])
+        > np.ptp(np.concatenate(pattern_polygons("tshirt"))[:, 0]) + 0.6
+    )

@@ -1,4 +1,5 @@
 """Networks of steps 3-4: tensor shapes, the paper's classifier and loss, weight loading."""
+
 import os
 
 import pytest
@@ -6,10 +7,17 @@ import torch
 import torchvision
 from torch import nn
 
-from cpdyn.errors import CpdynError
 from cpdyn import lstm_kernel
+from cpdyn.errors import CpdynError
 from cpdyn.lstm_kernel import lstm_recurrence
-from cpdyn.models import FeatureLSTM, GarmentNet, build_model, fold_linear_head, frozen_classifier, make_head, window_loss
+from cpdyn.models import (
+    FeatureLSTM,
+    build_model,
+    fold_linear_head,
+    frozen_classifier,
+    make_head,
+    window_loss,
+)
 
 TASKS = {"shape": 5, "weight": 3}
 
@@ -21,7 +29,14 @@ def _linear_sizes(head):
 def test_alexnet_depth_at_256_matches_the_original_code():
     net = build_model("alexnet", "depth", TASKS, head="paper")
     conv = net.first_conv()
-    assert (conv.in_channels, conv.out_channels, conv.kernel_size, conv.stride, conv.padding, conv.bias) == (1, 64, (7, 7), (2, 2), (3, 3), None)
+    assert (conv.in_channels, conv.out_channels, conv.kernel_size, conv.stride, conv.padding, conv.bias) == (
+        1,
+        64,
+        (7, 7),
+        (2, 2),
+        (3, 3),
+        None,
+    )
     x = torch.rand(2, 1, 256, 256)
     with torch.no_grad():
         fmap = net.features(x)
@@ -115,7 +130,9 @@ def test_auto_runs_the_fused_cell_on_a_cpu(monkeypatch):
     from cpdyn import models
 
     seen = []
-    monkeypatch.setattr(models, "window_lstm", lambda x, lstm, fused: seen.append(fused) or torch.zeros(x.shape[0], x.shape[2]))
+    monkeypatch.setattr(
+        models, "window_lstm", lambda x, lstm, fused: seen.append(fused) or torch.zeros(x.shape[0], x.shape[2])
+    )
     FeatureLSTM(4)(torch.rand(2, 3, 8, 2, 2))
     FeatureLSTM(4, kernel="window")(torch.rand(2, 3, 8, 2, 2))
     assert seen == [True, False]
@@ -157,14 +174,26 @@ def test_lstm_recurrence_without_keeping_steps_gives_the_same_state():
     projections = list(a.clone().unbind(1))
     running, _ = lstm_recurrence(projections, w, keep=False)
     assert torch.allclose(kept, running, atol=1e-6)  # the same arithmetic up to the products' strides
-    assert all(torch.equal(p, q) for p, q in zip(projections, a.unbind(1)))  # a stream's projections are left as they were
+    assert all(
+        torch.equal(p, q) for p, q in zip(projections, a.unbind(1))
+    )  # a stream's projections are left as they were
     # independent LSTMs stacked on a leading dimension run as if alone
     b, v = torch.randn(4 * 3, 4, 7), torch.randn(4 * 3, 3)
     both, _ = lstm_recurrence(torch.stack([a, b]), torch.stack([w, v]))
-    assert torch.allclose(both[0], running, atol=1e-6) and torch.allclose(both[1], lstm_recurrence(b.clone(), v)[0], atol=1e-6)
+    assert torch.allclose(both[0], running, atol=1e-6) and torch.allclose(
+        both[1], lstm_recurrence(b.clone(), v)[0], atol=1e-6
+    )
 
 
-@pytest.mark.parametrize("backbone,side", [("alexnet", 96), ("alexnet", 256), ("resnet18", 96), ("vgg16", 64)])
+@pytest.mark.parametrize(
+    "backbone,side",
+    [
+        ("alexnet", 96),
+        pytest.param("alexnet", 256, marks=pytest.mark.slow),
+        ("resnet18", 96),
+        pytest.param("vgg16", 64, marks=pytest.mark.slow),
+    ],
+)
 def test_the_frozen_classifier_folds_pooling_and_head_into_one_linear(backbone, side):
     net = build_model(backbone, "depth", TASKS, head="64,32").eval()
     with torch.no_grad():
@@ -181,11 +210,18 @@ def test_the_frozen_classifier_folds_pooling_and_head_into_one_linear(backbone, 
         assert torch.equal(frozen_classifier(relu, "shape", (256, 5, 5))(maps), relu.classify(maps, "shape"))
 
 
-@pytest.mark.parametrize("backbone", ["vgg16", "resnet18"])
+@pytest.mark.parametrize("backbone", [pytest.param("vgg16", marks=pytest.mark.slow), "resnet18"])
 def test_the_same_depth_adaptation_for_every_backbone(backbone):
     net = build_model(backbone, "depth", {"shape": 5}, head="64")
     conv = net.first_conv()
-    assert (conv.in_channels, conv.out_channels, conv.kernel_size, conv.stride, conv.padding, conv.bias) == (1, 64, (7, 7), (2, 2), (3, 3), None)
+    assert (conv.in_channels, conv.out_channels, conv.kernel_size, conv.stride, conv.padding, conv.bias) == (
+        1,
+        64,
+        (7, 7),
+        (2, 2),
+        (3, 3),
+        None,
+    )
     with torch.no_grad():
         assert net(torch.rand(2, 1, 64, 64))["shape"].shape == (2, 5)
     rgb = build_model(backbone, "rgb", {"shape": 5}, head="64")
@@ -206,14 +242,18 @@ def test_window_loss_is_the_papers_formula():
     logits, label = torch.randn(1, 5), torch.tensor([3])
     loss, sum_mse, ce = window_loss(pred, target, logits, label)
     # the original: mse(reduction='sum')(pred.view(1, -1), target.view(1, -1)) + 1000 * criterion(logits, label)
-    original = nn.MSELoss(reduction="sum")(pred.view(1, -1), target.view(1, -1)) + 1000 * nn.CrossEntropyLoss()(logits, label)
+    original = nn.MSELoss(reduction="sum")(pred.view(1, -1), target.view(1, -1)) + 1000 * nn.CrossEntropyLoss()(
+        logits, label
+    )
     assert loss.item() == pytest.approx(original.item(), rel=1e-6)
     assert sum_mse.item() == pytest.approx(((pred - target) ** 2).sum().item(), rel=1e-6)
     assert ce.item() == pytest.approx(-torch.log_softmax(logits, 1)[0, 3].item(), rel=1e-6)
     # a batch averages the per-window losses
     p2, t2, l2, y2 = torch.rand(2, 4, 3, 3), torch.rand(2, 4, 3, 3), torch.randn(2, 5), torch.tensor([0, 4])
     batch, _, _ = window_loss(p2, t2, l2, y2, ce_weight=10)
-    single = [window_loss(p2[i:i + 1], t2[i:i + 1], l2[i:i + 1], y2[i:i + 1], ce_weight=10)[0] for i in range(2)]
+    single = [
+        window_loss(p2[i : i + 1], t2[i : i + 1], l2[i : i + 1], y2[i : i + 1], ce_weight=10)[0] for i in range(2)
+    ]
     assert batch.item() == pytest.approx(sum(s.item() for s in single) / 2, rel=1e-6)
 
 

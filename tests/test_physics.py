@@ -1,4 +1,5 @@
 """The capture generator's physics: air drag makes weight change the fall; cloth drapes; user catalogues."""
+
 import dataclasses
 
 import numpy as np
@@ -22,7 +23,10 @@ def test_air_force_of_a_plate_broadside_edge_on_and_either_side():
     f = aerodynamic_forces(SQUARE, falling, SQUARE_FACES, air).sum(0)
     assert f[2] == pytest.approx(0.5 * 1.2 * 1.0 * 4.0 * 1.17)  # 1/2 rho A v^2 C_d, against the motion
     assert np.allclose(f[:2], 0)
-    assert np.allclose(aerodynamic_forces(SQUARE, falling, SQUARE_FACES[:, ::-1], air), aerodynamic_forces(SQUARE, falling, SQUARE_FACES, air))
+    assert np.allclose(
+        aerodynamic_forces(SQUARE, falling, SQUARE_FACES[:, ::-1], air),
+        aerodynamic_forces(SQUARE, falling, SQUARE_FACES, air),
+    )
     edge_on = np.tile([2.0, 0.0, 0.0], (4, 1))
     assert np.allclose(aerodynamic_forces(SQUARE, edge_on, SQUARE_FACES, air), 0)  # no friction: nothing
     f_rough = aerodynamic_forces(SQUARE, edge_on, SQUARE_FACES, AirModel(friction_coefficient=0.02)).sum(0)
@@ -49,7 +53,9 @@ def _free_fall(gsm: float, air: AirModel, seconds: float = 0.4) -> float:
 def test_without_air_the_fall_does_not_depend_on_mass_and_with_air_light_falls_slower():
     still = AirModel(density_kg_m3=0.0)
     assert _free_fall(120, still) == pytest.approx(_free_fall(480, still), rel=1e-6)
-    assert _free_fall(120, still) == pytest.approx(0.5 * 9.81 * 0.4**2, rel=0.05)  # free fall (implicit Euler lags a little)
+    assert _free_fall(120, still) == pytest.approx(
+        0.5 * 9.81 * 0.4**2, rel=0.05
+    )  # free fall (implicit Euler lags a little)
     assert _free_fall(120, AirModel()) < 0.8 * _free_fall(480, AirModel())
 
 
@@ -59,16 +65,44 @@ def _catalogue(tmp_path, name, rows):
     return path
 
 
+@pytest.mark.slow
 def test_paired_towels_weight_changes_the_motion(tmp_path):
     """The same towel, same seed, 120 against 480 g/m^2, each through ``cpdyn synth --catalogue``: the same
     rest pose and grasp, and a different motion. (The time to half the drop height, and the target that the
     light one take 10 % longer, are measured by benchmarks/bench_fall.py; docs/physics.md has the figures.)"""
     times, heights = {}, {}
     for gsm in (120, 480):
-        cat = _catalogue(tmp_path, f"towel_{gsm}.csv", f"garment,shape,number,areal_density_gsm\ntowel_1,towel,1,{gsm}\n")
+        cat = _catalogue(
+            tmp_path, f"towel_{gsm}.csv", f"garment,shape,number,areal_density_gsm\ntowel_1,towel,1,{gsm}\n"
+        )
         out = tmp_path / f"s{gsm}"
-        assert main(["synth", "--out", str(out), "--catalogue", str(cat), "--seed", "5", "--drops", "4", "--frames", "100",
-                     "--fps", "25", "--width", "48", "--height", "36", "--mesh-spacing", "0.03", "--quiet"]) == 0
+        assert (
+            main(
+                [
+                    "synth",
+                    "--out",
+                    str(out),
+                    "--catalogue",
+                    str(cat),
+                    "--seed",
+                    "5",
+                    "--drops",
+                    "4",
+                    "--frames",
+                    "100",
+                    "--fps",
+                    "25",
+                    "--width",
+                    "48",
+                    "--height",
+                    "36",
+                    "--mesh-spacing",
+                    "0.03",
+                    "--quiet",
+                ]
+            )
+            == 0
+        )
         table = fall_table(out)
         assert len(table) == 4 and table["half_drop_s"].notna().all()
         times[gsm] = table["half_drop_s"].to_numpy()
@@ -81,12 +115,23 @@ def test_paired_towels_weight_changes_the_motion(tmp_path):
     assert not np.allclose(times[120], times[480])
 
 
+@pytest.mark.slow
 def test_lifted_garment_hangs_in_folds_and_a_stiff_card_does_not():
     """Grasped at its top edge and lifted clear of the floor, cloth with a fabric's bending rigidity folds;
     the same towel 1000x stiffer in bending stays a flat card."""
+
     def folds(spec):
-        cfg = DropConfig(frames=40, fps=20, grasp="top", lift_height_m=(1.0, 1.0), lift_speed_m_s=(1.0, 1.0),
-                         hold_s=(2.0, 2.0), approach_s=(0.1, 0.1), fold_probability=0.0, settle_s=0.0)
+        cfg = DropConfig(
+            frames=40,
+            fps=20,
+            grasp="top",
+            lift_height_m=(1.0, 1.0),
+            lift_speed_m_s=(1.0, 1.0),
+            hold_s=(2.0, 2.0),
+            approach_s=(0.1, 0.1),
+            fold_probability=0.0,
+            settle_s=0.0,
+        )
         camera = SynthConfig(width=32, height=24).camera()
         rec = simulate_drop(spec, camera, cfg, np.random.SeedSequence(0))
         assert rec.phase[-1] == "hold" and rec.grasped[-1]
@@ -102,7 +147,7 @@ def test_lifted_garment_hangs_in_folds_and_a_stiff_card_does_not():
         captured = {}
         original = sim.SceneRenderer.render
 
-        def spy(self, garment_xyz, faces, *args, **kw):
+        def spy(self, garment_xyz, faces, *args, captured=captured, original=original, **kw):
             captured["x"], captured["faces"] = garment_xyz.copy(), faces
             return original(self, garment_xyz, faces, *args, **kw)
 
@@ -140,7 +185,9 @@ def test_default_catalogue_weight_classes_are_the_datasets():
 
 
 def test_catalogue_columns_left_out_take_the_default_garments_values(tmp_path):
-    cat = _catalogue(tmp_path, "c.csv", "\ufeffShape,Number,areal_density_gsm,colour_rgb\r\ntowel,1,200,0.1 0.2 0.9\r\npant,7,,\r\n")
+    cat = _catalogue(
+        tmp_path, "c.csv", "\ufeffShape,Number,areal_density_gsm,colour_rgb\r\ntowel,1,200,0.1 0.2 0.9\r\npant,7,,\r\n"
+    )
     specs = read_catalogue(cat)
     towel = DEFAULT_CATALOGUE[12]
     assert specs[0] == dataclasses.replace(towel, areal_density_gsm=200.0, colour_rgb=(0.1, 0.2, 0.9))
@@ -151,19 +198,25 @@ def test_catalogue_columns_left_out_take_the_default_garments_values(tmp_path):
     assert tuple(read_catalogue(written)) == DEFAULT_CATALOGUE
 
 
-@pytest.mark.parametrize("rows, where", [
-    ("shape,number\nsock,1\n", "line 2, column shape: unknown shape 'sock'"),
-    ("shape,number,areal_density_gsm\ntowel,1,0\n", "line 2, column areal_density_gsm: areal_density_gsm must be > 0"),
-    ("shape,number,areal_density_gsm\ntowel,1,-40\n", "line 2, column areal_density_gsm"),
-    ("shape,number\ntowel,1\ntowel,2\ntowel,1\n", "line 4, column number: garment towel_1 is already on line 2"),
-    ("shape,areal_density_gsm\ntowel,100\n", "line 1: missing required column(s) number"),
-    ("shape,number,densty\ntowel,1,100\n", "line 1: unknown column(s) 'densty'"),
-    ("shape,number\ntowel,1,5\n", "line 2: 3 fields where the header has 2"),
-    ("shape,number,colour_rgb\ntowel,1,red\n", "line 2, column colour_rgb"),
-    ("shape,number,layers\ntowel,1,1.5\n", "line 2, column layers"),
-    ("garment,shape,number\ntowel_2,towel,1\n", "line 2, column garment"),
-    ("", "the catalogue is empty"),
-])
+@pytest.mark.parametrize(
+    "rows, where",
+    [
+        ("shape,number\nsock,1\n", "line 2, column shape: unknown shape 'sock'"),
+        (
+            "shape,number,areal_density_gsm\ntowel,1,0\n",
+            "line 2, column areal_density_gsm: areal_density_gsm must be > 0",
+        ),
+        ("shape,number,areal_density_gsm\ntowel,1,-40\n", "line 2, column areal_density_gsm"),
+        ("shape,number\ntowel,1\ntowel,2\ntowel,1\n", "line 4, column number: garment towel_1 is already on line 2"),
+        ("shape,areal_density_gsm\ntowel,100\n", "line 1: missing required column(s) number"),
+        ("shape,number,densty\ntowel,1,100\n", "line 1: unknown column(s) 'densty'"),
+        ("shape,number\ntowel,1,5\n", "line 2: 3 fields where the header has 2"),
+        ("shape,number,colour_rgb\ntowel,1,red\n", "line 2, column colour_rgb"),
+        ("shape,number,layers\ntowel,1,1.5\n", "line 2, column layers"),
+        ("garment,shape,number\ntowel_2,towel,1\n", "line 2, column garment"),
+        ("", "the catalogue is empty"),
+    ],
+)
 def test_bad_catalogue_rows_name_file_line_and_column(tmp_path, capsys, rows, where):
     cat = _catalogue(tmp_path, "bad.csv", rows)
     assert main(["synth", "--out", str(tmp_path / "o"), "--catalogue", str(cat), "--quiet"]) == 2
@@ -172,7 +225,9 @@ def test_bad_catalogue_rows_name_file_line_and_column(tmp_path, capsys, rows, wh
     assert not (tmp_path / "o").exists()
 
 
-@pytest.mark.parametrize("flag, value", [("--fps", "0"), ("--drops", "-1"), ("--frames", "0"), ("--mesh-spacing", "0"), ("--width", "8")])
+@pytest.mark.parametrize(
+    "flag, value", [("--fps", "0"), ("--drops", "-1"), ("--frames", "0"), ("--mesh-spacing", "0"), ("--width", "8")]
+)
 def test_synth_refuses_non_positive_numbers(tmp_path, capsys, flag, value):
     with pytest.raises(SystemExit) as exc:
         main(["synth", "--out", str(tmp_path / "o"), flag, value])
@@ -181,7 +236,12 @@ def test_synth_refuses_non_positive_numbers(tmp_path, capsys, flag, value):
 
 
 def test_half_drop_time_interpolates_between_frames():
-    frames = pd.DataFrame({"timestamp_s": [0.0, 0.1, 0.2, 0.3, 0.4], "phase": ["hold", "hold", "fall", "fall", "fall"],
-                           "centroid_height_m": [0.5, 0.5, 0.4, 0.1, 0.1]})
+    frames = pd.DataFrame(
+        {
+            "timestamp_s": [0.0, 0.1, 0.2, 0.3, 0.4],
+            "phase": ["hold", "hold", "fall", "fall", "fall"],
+            "centroid_height_m": [0.5, 0.5, 0.4, 0.1, 0.1],
+        }
+    )
     assert half_drop_time(frames) == pytest.approx(0.1 + 0.1 * (0.4 - 0.3) / 0.3)  # half of 0.4 m at 0.3 m
     assert np.isnan(half_drop_time(frames.assign(phase="hold")))

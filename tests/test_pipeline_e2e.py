@@ -1,4 +1,5 @@
 """The whole DVC pipeline on a tiny profile, so that the notebooks never rot."""
+
 import json
 import os
 import re
@@ -10,6 +11,8 @@ import pytest
 
 from tests.tiny_project import VIDEOS, make_tiny_project
 from tests.tiny_project import run as _run
+
+pytestmark = pytest.mark.slow  # every test here runs or reads the tiny pipeline
 
 
 @pytest.fixture(scope="module")
@@ -53,7 +56,7 @@ def test_dvc_repro_tiny_profile(tiny_run, tmp_path):
         visible = re.sub(r"<(style|script)[^>]*>.*?</\1>", "", html, flags=re.S)
         assert 'src="data:image/png;base64' in html, page
         for bad in ("Traceback", "Error", "Warning", "warn("):
-            assert bad not in visible, (page, bad, visible[max(0, visible.find(bad) - 300):visible.find(bad) + 300])
+            assert bad not in visible, (page, bad, visible[max(0, visible.find(bad) - 300) : visible.find(bad) + 300])
     assert "Table 1" in (work / "reports/03_ablation.html").read_text()
     assert "Moving-average confusion matrices" in (work / "reports/05_continuous.html").read_text()
     index = (work / "reports/index.html").read_text()
@@ -77,21 +80,42 @@ def test_dvc_repro_tiny_profile(tiny_run, tmp_path):
     assert abs(streamed["pant"] - last["p_pant"]) < 2e-3
 
     # the explore notebook builds its widgets headless on this run
-    explore = _run(["papermill", "-k", "python3", "notebooks/explore.ipynb", str(tmp_path / "explore.ipynb"), "-p", "build_dir", str(work / "build")], work)
+    explore = _run(
+        [
+            "papermill",
+            "-k",
+            "python3",
+            "notebooks/explore.ipynb",
+            str(tmp_path / "explore.ipynb"),
+            "-p",
+            "build_dir",
+            str(work / "build"),
+        ],
+        work,
+    )
     assert explore.returncode == 0, explore.stderr[-3000:]
     executed = (tmp_path / "explore.ipynb").read_text()
     assert "application/vnd.jupyter.widget-view+json" in executed and '"ename"' not in executed
     html = (work / "reports/02_segment.html").read_text()
     assert "Mean IoU against the ground-truth masks" in html and 'src="data:image/png;base64' in html
-    assert "Traceback" not in html and "import_captures(" not in (work / "reports/01_import.html").read_text()  # no code cells
+    assert (
+        "Traceback" not in html and "import_captures(" not in (work / "reports/01_import.html").read_text()
+    )  # no code cells
 
     status = _run(["dvc", "status"], work)
     assert status.returncode == 0 and "up to date" in status.stdout, status.stdout
     again = _run(["dvc", "repro"], work)
-    assert again.returncode == 0 and "didn't change" in again.stdout and "Running stage" not in again.stdout, again.stdout
+    assert again.returncode == 0 and "didn't change" in again.stdout and "Running stage" not in again.stdout, (
+        again.stdout
+    )
 
     shown = _run(["dvc", "metrics", "show", "--json"], work)
-    assert shown.returncode == 0 and '"iou_mean"' in shown.stdout and '"continuous_acc"' in shown.stdout and '"single_frame_acc"' in shown.stdout
+    assert (
+        shown.returncode == 0
+        and '"iou_mean"' in shown.stdout
+        and '"continuous_acc"' in shown.stdout
+        and '"single_frame_acc"' in shown.stdout
+    )
     plots = _run(["dvc", "plots", "show", "--json"], work)
     assert plots.returncode == 0, plots.stderr[-2000:]
     shown_plots = json.loads(plots.stdout)["data"]
@@ -106,20 +130,29 @@ def test_dvc_repro_tiny_profile(tiny_run, tmp_path):
 
 def test_report_pages_in_a_browser(tiny_run, tmp_path):
     """Headless Chromium opens every report page from disk: images load, links resolve, no error text."""
-    from cpdyn.report import check_pages_in_browser, find_chromium
+    from tests.browser import check_pages_in_browser, find_chromium
 
     if find_chromium() is None:
         if os.environ.get("CPDYN_REQUIRE_BROWSER"):
             pytest.fail("Chromium is required (CPDYN_REQUIRE_BROWSER is set) but not installed: run 'make browser'")
         pytest.skip("no Chromium here: 'make browser' installs Debian's package")
     pages = sorted((tiny_run / "reports").glob("*.html"))
-    assert [p.name for p in pages] == ["01_import.html", "02_segment.html", "03_ablation.html", "04_lstm.html", "05_continuous.html", "index.html"]
+    assert [p.name for p in pages] == [
+        "01_import.html",
+        "02_segment.html",
+        "03_ablation.html",
+        "04_lstm.html",
+        "05_continuous.html",
+        "index.html",
+    ]
     shots = tmp_path / "shots"
     plots_page = tiny_run / "dvc_plots" / "index.html"
     assert not re.search(r'<script[^>]+src="(https?:)?//', plots_page.read_text())  # Vega inline, no CDN
     results = check_pages_in_browser([*pages, plots_page], shots)
     dvc_plots = results.pop(str(plots_page.resolve()))
-    assert dvc_plots["charts"] >= 4 and dvc_plots["error_text"] is None, dvc_plots  # confusion and curve plots drew offline
+    assert dvc_plots["charts"] >= 4 and dvc_plots["error_text"] is None, (
+        dvc_plots
+    )  # confusion and curve plots drew offline
     assert len(results) == len(pages)
     for path, r in results.items():
         name = Path(path).name
@@ -132,7 +165,7 @@ def test_report_pages_in_a_browser(tiny_run, tmp_path):
         assert (shots / f"reports_{Path(name).stem}.png").stat().st_size > 10_000, name
 
 
-def test_explore_functions_on_the_tiny_run(tiny_run):
+def test_explore_functions_on_the_tiny_run(tiny_run, monkeypatch):
     """The explorer's plain functions and its widget wiring, called directly."""
     import numpy as np
 
@@ -149,13 +182,34 @@ def test_explore_functions_on_the_tiny_run(tiny_run):
     assert all(p.dtype == np.uint8 and p.ndim == 3 and p.shape[2] == 3 for p in panels.values())
     traces = explore.window_traces(tables["windows"], "pant_1_move1", "shape")
     probs = traces[[f"p_{c}" for c in ("pant", "shirt", "sweater", "towel", "tshirt")]].to_numpy()
-    assert np.allclose(traces[[f"ma_{c}" for c in ("pant", "shirt", "sweater", "towel", "tshirt")]].to_numpy(), moving_average(probs))
+    assert np.allclose(
+        traces[[f"ma_{c}" for c in ("pant", "shirt", "sweater", "towel", "tshirt")]].to_numpy(), moving_average(probs)
+    )
     n_frames = int(tables["manifest"].groupby("video_id").size()["pant_1_move1"])
     assert traces["last_frame"].tolist() == list(range(3, n_frames + 1))
     seq = tables["sequences"]
     row = seq[(seq.task == "weight") & (seq.video_id == "towel_1_move1")].iloc[0]
     assert explore.sequences_in_cell(seq, "weight", row.actual, row.predicted) == ["towel_1_move1"]
     assert explore.confusion_table(seq, "shape").to_numpy().sum() == 2
+
+    # the explorer draws without pyplot: while a figure is saved, none is registered with pyplot (the inline
+    # backend would show such a figure again as a stray copy)
+    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
+
+    registered = []
+    real_savefig = Figure.savefig
+
+    def savefig(fig, *args, **kwargs):
+        registered.append(list(plt.get_fignums()))
+        return real_savefig(fig, *args, **kwargs)
+
+    plt.close("all")
+    monkeypatch.setattr(Figure, "savefig", savefig)
+    assert (
+        explore.panels_png(panels, "t")[:4] == b"\x89PNG" and explore.traces_png({"shape": traces}, 4)[:4] == b"\x89PNG"
+    )
+    assert registered == [[], []]
 
     ui = explore.Explorer(tiny_run / "build")
     ui.garment.value = "towel_2"
@@ -172,11 +226,55 @@ def test_explore_functions_on_the_tiny_run(tiny_run):
 def test_the_ablation_notebook_trains_under_torchrun(tiny_run, tmp_path):
     """nproc 2: the notebook launches torchrun (2 CPU processes, Gloo), then picks the finished run up."""
     out = tmp_path / "abl"
-    run = _run(["papermill", "-k", "python3", "notebooks/03_ablation.ipynb", str(tmp_path / "03.ipynb"), "-p", "backbones", "alexnet",
-                "-p", "modalities", "depth", "-p", "head", "16", "-p", "epochs", "1", "-p", "batch_size", "16", "-p", "out_dir", str(out),
-                "-p", "checkpoint_dir", str(tmp_path / "ck"), "-p", "metrics_path", str(tmp_path / "m.json"), "-p", "plots_dir", str(tmp_path / "plots"),
-                "-p", "progress", "False", "-p", "nproc", "2", "-p", "learning_curve", ""], tiny_run)
+    run = _run(
+        [
+            "papermill",
+            "-k",
+            "python3",
+            "notebooks/03_ablation.ipynb",
+            str(tmp_path / "03.ipynb"),
+            "-p",
+            "backbones",
+            "alexnet",
+            "-p",
+            "modalities",
+            "depth",
+            "-p",
+            "head",
+            "16",
+            "-p",
+            "epochs",
+            "1",
+            "-p",
+            "batch_size",
+            "16",
+            "-p",
+            "out_dir",
+            str(out),
+            "-p",
+            "checkpoint_dir",
+            str(tmp_path / "ck"),
+            "-p",
+            "metrics_path",
+            str(tmp_path / "m.json"),
+            "-p",
+            "plots_dir",
+            str(tmp_path / "plots"),
+            "-p",
+            "progress",
+            "False",
+            "-p",
+            "nproc",
+            "2",
+            "-p",
+            "learning_curve",
+            "",
+        ],
+        tiny_run,
+    )
     assert run.returncode == 0, run.stderr[-3000:]
-    assert (tmp_path / "ck" / "torchrun.json").is_file() and (tmp_path / "ck" / "alexnet-depth-shape+weight-fold1-stride2.done.pt").is_file()
+    assert (tmp_path / "ck" / "torchrun.json").is_file() and (
+        tmp_path / "ck" / "alexnet-depth-shape+weight-fold1-stride2.done.pt"
+    ).is_file()
     metrics = json.loads((tmp_path / "m.json").read_text())
     assert set(metrics["grid"]["alexnet-depth"]) == {"shape", "weight"} and (out / "selected.json").is_file()

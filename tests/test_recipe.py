@@ -1,4 +1,5 @@
 """The training recipe of step 3: augmentation, garment-relative depth, best-epoch selection, the learning curve."""
+
 import dataclasses
 
 import numpy as np
@@ -71,7 +72,9 @@ def test_best_epoch_selection_keeps_the_weights_of_the_best_validation_epoch():
     again = ab._evaluate(net, vx, vlabels, cfg.precision)
     assert again["shape_acc"] == pytest.approx(chosen["val_shape_acc"].iloc[0])
     assert again["weight_acc"] == pytest.approx(chosen["val_weight_acc"].iloc[0])
-    last = ab.train_classifier(_net(), data.subset("train"), data.subset("val"), dataclasses.replace(cfg, select_epoch="last"), progress=False)
+    last = ab.train_classifier(
+        _net(), data.subset("train"), data.subset("val"), dataclasses.replace(cfg, select_epoch="last"), progress=False
+    )
     assert last["selected"].iloc[-1] and last["selected"].sum() == 1
     with pytest.raises(ValueError):
         dataclasses.replace(cfg, select_epoch="first")
@@ -114,7 +117,9 @@ def test_paired_difference_of_continuous_and_single_frame():
     from cpdyn.continuous import paired_difference
 
     seq = pd.DataFrame({"video_id": ["a", "b", "c", "d"], "actual": ["x"] * 4, "predicted": ["x", "x", "y", "x"]})
-    frames = pd.DataFrame({"video_id": list("aabbccdd"), "actual": ["x"] * 8, "predicted": ["x", "y", "y", "y", "y", "y", "x", "x"]})
+    frames = pd.DataFrame(
+        {"video_id": list("aabbccdd"), "actual": ["x"] * 8, "predicted": ["x", "y", "y", "y", "y", "y", "x", "x"]}
+    )
     out = paired_difference(seq, frames, n_boot=500, seed=1)
     assert out["continuous_minus_single"] == pytest.approx(np.mean([1 - 0.5, 1 - 0, 0 - 0, 1 - 1]))
     lo, hi = out["continuous_minus_single_ci95"]

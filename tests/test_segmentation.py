@@ -45,7 +45,9 @@ def test_square_crop_keeps_the_whole_garment_and_pads_outside():
 
 def test_segment_manifest_writes_per_video_arrays(raw_capture, tmp_path):
     res = import_captures(raw_capture, tmp_path / "imp", progress=False)
-    frames = segment_manifest(res.manifest, tmp_path / "seg", SegmentParams(size=32, min_component_frac=0.01), workers=1, progress=False)
+    frames = segment_manifest(
+        res.manifest, tmp_path / "seg", SegmentParams(size=32, min_component_frac=0.01), workers=1, progress=False
+    )
     with np.load(tmp_path / "seg" / "towel_1_move1.npz") as z:
         assert z["depth"].shape == (5, 32, 32) and z["depth"].dtype == np.uint16
         assert z["rgb"].shape == (5, 32, 32, 3)
@@ -71,6 +73,7 @@ def test_empty_masks_are_an_error(raw_capture, tmp_path):
         segment_manifest(res.manifest, tmp_path / "seg", everything_is_green, workers=1, progress=False)
 
 
+@pytest.mark.slow
 def test_bundled_sample_meets_the_iou_target(tmp_path):
     """On the bundled synthetic sample, HSV masks reach mean IoU >= 0.95 against the simulator's masks."""
     assert SAMPLE.exists(), f"{SAMPLE} is missing: run 'make setup' (it runs 'dvc pull')"

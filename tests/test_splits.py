@@ -6,7 +6,14 @@ from cpdyn.splits import leave_one_garment_out
 
 
 def _videos(drops=5):
-    return pd.DataFrame([{"video_id": f"{s}_{n}_move{k}", "garment": f"{s}_{n}"} for s in SHAPES for n in (1, 2, 3, 4) for k in range(1, drops + 1)])
+    return pd.DataFrame(
+        [
+            {"video_id": f"{s}_{n}_move{k}", "garment": f"{s}_{n}"}
+            for s in SHAPES
+            for n in (1, 2, 3, 4)
+            for k in range(1, drops + 1)
+        ]
+    )
 
 
 def test_fold_1_holds_out_garment_1_of_every_shape():

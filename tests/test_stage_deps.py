@@ -1,5 +1,6 @@
 """dvc.yaml lists, for every stage, every cpdyn module its notebook imports, directly or through other
 cpdyn modules, so that ``dvc status`` never calls a stage up to date after an edit to code it runs."""
+
 import ast
 import json
 from pathlib import Path
@@ -24,7 +25,12 @@ def _imports(source: str) -> set[str]:
     for node in ast.walk(ast.parse(source)):
         if isinstance(node, ast.Import):
             found |= {a.name for a in node.names if a.name.split(".")[0] == "cpdyn"}
-        elif isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "cpdyn" and node.level == 0:
+        elif (
+            isinstance(node, ast.ImportFrom)
+            and node.module
+            and node.module.split(".")[0] == "cpdyn"
+            and node.level == 0
+        ):
             found.add(node.module)
             found |= {f"{node.module}.{a.name}" for a in node.names if _module_path(f"{node.module}.{a.name}")}
     return {m for m in found if _module_path(m) and m != "cpdyn"}

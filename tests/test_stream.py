@@ -1,4 +1,5 @@
 """The streaming predictor gives step 5's numbers, one frame at a time."""
+
 import numpy as np
 import pytest
 import torch
@@ -15,13 +16,18 @@ from tests.test_training import _frozen
 def trained():
     data, net = _frozen()
     cfg = dy.LSTMConfig(epochs=1, batch_size=4, lr=1e-3, precision="fp32", seed=3)
-    lstms = {t: dy.train_lstm(net, t, data.subset("train"), data.subset("val"), cfg, progress=False)[0] for t in ("shape", "weight")}
+    lstms = {
+        t: dy.train_lstm(net, t, data.subset("train"), data.subset("val"), cfg, progress=False)[0]
+        for t in ("shape", "weight")
+    }
     return data, net, lstms
 
 
 def test_streaming_equals_the_continuous_stage_on_whole_sequences(trained):
     data, net, lstms = trained
-    predictor = StreamingPredictor({"shape": net, "weight": net}, lstms, window=3, margin=0.05, patience=2, precision="fp32")
+    predictor = StreamingPredictor(
+        {"shape": net, "weight": net}, lstms, window=3, margin=0.05, patience=2, precision="fp32"
+    )
     calls = []
     assert len(predictor.trunks) == 1  # one network serves both tasks
     next(iter(predictor.trunks.values())).register_forward_hook(lambda m, i, o: calls.append(i[0].shape[0]))
@@ -29,7 +35,7 @@ def test_streaming_equals_the_continuous_stage_on_whole_sequences(trained):
         frames = data.inputs[video]
         predictor.reset()
         calls.clear()
-        updates = [predictor.push({"depth": frames[i:i + 1]}) for i in range(len(frames))]
+        updates = [predictor.push({"depth": frames[i : i + 1]}) for i in range(len(frames))]
         assert calls == [1] * len(frames)  # one backbone pass per frame, shared by both tasks
         maps = dy.feature_maps(net, frames, "fp32")
         for task in ("shape", "weight"):
@@ -40,17 +46,23 @@ def test_streaming_equals_the_continuous_stage_on_whole_sequences(trained):
             assert last.decision == TASK_CLASSES[task][cp.sequence_decision(expected)]
             assert np.allclose(last.moving_average, cp.moving_average(expected)[-1], atol=1e-6)
             n_early = cp.early_stop(expected, 0.05, 2)
-            fired = next((i + 1 for i, u in enumerate(u for u in updates if u.beliefs[task].windows) if u.beliefs[task].early_stopped), len(expected))
+            fired = next(
+                (
+                    i + 1
+                    for i, u in enumerate(u for u in updates if u.beliefs[task].windows)
+                    if u.beliefs[task].early_stopped
+                ),
+                len(expected),
+            )
             assert fired == n_early
         assert updates[0].beliefs["shape"].decision is None and updates[2].beliefs["shape"].windows == 1
 
 
 def test_raw_frames_are_segmented_like_the_pipeline(trained, tmp_path):
-    from tests.conftest import make_raw_capture
-
     import pandas as pd
 
     from cpdyn.capture_import import import_captures
+    from tests.conftest import make_raw_capture
 
     _, net, lstms = trained
     src = make_raw_capture(tmp_path / "cap", garments=(("towel", 1),), drops=1, frames=5)
@@ -63,22 +75,27 @@ def test_raw_frames_are_segmented_like_the_pipeline(trained, tmp_path):
 
     for i, r in enumerate(rows.itertuples()):
         x = predictor.raw_input(cv2.imread(r.rgb_path), cv2.imread(r.depth_path, cv2.IMREAD_UNCHANGED), "raw")
-        assert torch.equal(x["depth"][0, 0], torch.from_numpy(np.clip(seg["depth"][i].astype(np.float32) / 4000.0, 0, 1)))
+        assert torch.equal(
+            x["depth"][0, 0], torch.from_numpy(np.clip(seg["depth"][i].astype(np.float32) / 4000.0, 0, 1))
+        )
 
 
 def _stream_probabilities(predictor, frames, task):
     predictor.reset()
-    updates = [predictor.push({"depth": frames[i:i + 1]}) for i in range(len(frames))]
+    updates = [predictor.push({"depth": frames[i : i + 1]}) for i in range(len(frames))]
     return np.stack([u.beliefs[task].window_probs for u in updates if u.beliefs[task].window_probs is not None])
 
 
+@pytest.mark.slow
 def test_the_compiled_trunk_gives_the_eager_numbers(trained):
     data, net, lstms = trained
     frames = data.inputs[data.videos.video_id[0]]
     eager = StreamingPredictor({"shape": net, "weight": net}, lstms, precision="bf16")
     compiled = StreamingPredictor({"shape": net, "weight": net}, lstms, precision="bf16", compile=True)
     for task in ("shape", "weight"):
-        assert np.allclose(_stream_probabilities(compiled, frames, task), _stream_probabilities(eager, frames, task), atol=1e-3)
+        assert np.allclose(
+            _stream_probabilities(compiled, frames, task), _stream_probabilities(eager, frames, task), atol=1e-3
+        )
     # a second input size in the same process compiles its own graph (torch 2.14's dynamic-shape
     # graph failed on channels_last convolutions here)
     from cpdyn.models import FeatureLSTM
@@ -95,8 +112,10 @@ def test_tasks_with_different_extractors_stream_separately():
     from cpdyn.models import FeatureLSTM, build_model
 
     torch.manual_seed(0)
-    nets = {"shape": dy.freeze(build_model("alexnet", "depth", {"shape": 5}, head="32")),
-            "weight": dy.freeze(build_model("resnet18", "depth", {"weight": 3}, head="32"))}
+    nets = {
+        "shape": dy.freeze(build_model("alexnet", "depth", {"shape": 5}, head="32")),
+        "weight": dy.freeze(build_model("resnet18", "depth", {"weight": 3}, head="32")),
+    }
     frames = torch.rand(5, 1, 64, 64)
     maps = {t: dy.feature_maps(n, frames, "fp32") for t, n in nets.items()}
     lstms = {t: FeatureLSTM(m.shape[-1] * m.shape[-2]).eval() for t, m in maps.items()}

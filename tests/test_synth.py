@@ -9,8 +9,16 @@ from cpdyn.synth.generate import SynthConfig, generate
 from cpdyn.synth.simulate import DropConfig
 from tests.conftest import tree_digest
 
-TINY = dict(shapes=("towel", "tshirt"), garments_per_shape=1, drops=1, frames=6, fps=10.0, width=80, height=60,
-            drop=DropConfig(mesh_spacing_m=0.08, settle_s=0.1))
+TINY = dict(
+    shapes=("towel", "tshirt"),
+    garments_per_shape=1,
+    drops=1,
+    frames=6,
+    fps=10.0,
+    width=80,
+    height=60,
+    drop=DropConfig(mesh_spacing_m=0.08, settle_s=0.1),
+)
 
 
 def test_generator_is_deterministic_and_seed_dependent(tmp_path):

@@ -1,4 +1,5 @@
 """Steps 3-4 training: resume after interruption, determinism, the two LSTM schemes, tables."""
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -23,10 +24,17 @@ def toy_videos(frames=6, side=32, drops=2, seed=0) -> VideoSet:
             for d in range(1, drops + 1):
                 vid = f"{shape}_{g}_move{d}"
                 x = rng.random((frames, 1, side, side), dtype=np.float32) * 0.1
-                x[:, :, 4 * si:4 * si + 10, 4:14] += 0.8
+                x[:, :, 4 * si : 4 * si + 10, 4:14] += 0.8
                 inputs[vid] = torch.from_numpy(x)
-                rows.append({"video_id": vid, "garment": f"{shape}_{g}", "shape": shape, "weight_class": WEIGHT_OF[shape],
-                             "split": "test" if g == 1 else ("val" if d == drops else "train")})
+                rows.append(
+                    {
+                        "video_id": vid,
+                        "garment": f"{shape}_{g}",
+                        "shape": shape,
+                        "weight_class": WEIGHT_OF[shape],
+                        "split": "test" if g == 1 else ("val" if d == drops else "train"),
+                    }
+                )
     return VideoSet(pd.DataFrame(rows), inputs)
 
 
@@ -59,14 +67,37 @@ def test_an_interrupted_classifier_training_resumes_from_its_last_epoch(tmp_path
     ckpt = tmp_path / "run.pt"
     full_net = _net()
     full = ab.train_classifier(full_net, data.subset("train"), data.subset("val"), CFG, progress=False)
-    part = ab.train_classifier(_net(), data.subset("train"), data.subset("val"), CFG, ckpt, run_params={"name": "x"}, progress=False, stop_after_epoch=1)
+    part = ab.train_classifier(
+        _net(),
+        data.subset("train"),
+        data.subset("val"),
+        CFG,
+        ckpt,
+        run_params={"name": "x"},
+        progress=False,
+        stop_after_epoch=1,
+    )
     assert list(part.epoch) == [1] and ckpt.exists()
     resumed_net = _net(seed=99)  # a fresh process: the weights come from the checkpoint
-    resumed = ab.train_classifier(resumed_net, data.subset("train"), data.subset("val"), CFG, ckpt, run_params={"name": "x"}, progress=False)
+    resumed = ab.train_classifier(
+        resumed_net, data.subset("train"), data.subset("val"), CFG, ckpt, run_params={"name": "x"}, progress=False
+    )
     pd.testing.assert_frame_equal(resumed, full)
-    assert all(torch.equal(a, b) for a, b in zip(full_net.state_dict().values(), resumed_net.state_dict().values(), strict=True))
+    assert all(
+        torch.equal(a, b)
+        for a, b in zip(full_net.state_dict().values(), resumed_net.state_dict().values(), strict=True)
+    )
     # other params never continue a stale checkpoint
-    other = ab.train_classifier(_net(), data.subset("train"), data.subset("val"), CFG, ckpt, run_params={"name": "y"}, progress=False, stop_after_epoch=1)
+    other = ab.train_classifier(
+        _net(),
+        data.subset("train"),
+        data.subset("val"),
+        CFG,
+        ckpt,
+        run_params={"name": "y"},
+        progress=False,
+        stop_after_epoch=1,
+    )
     assert list(other.epoch) == [1]
 
 
@@ -76,7 +107,9 @@ LCFG = dy.LSTMConfig(epochs=3, batch_size=4, lr=1e-3, precision="fp32", seed=3)
 def _frozen():
     data = toy_videos()
     net = _net()
-    ab.train_classifier(net, data.subset("train"), data.subset("val"), ab.TrainConfig(**{**CFG.__dict__, "epochs": 1}), progress=False)
+    ab.train_classifier(
+        net, data.subset("train"), data.subset("val"), ab.TrainConfig(**{**CFG.__dict__, "epochs": 1}), progress=False
+    )
     return data, dy.freeze(net)
 
 
@@ -86,10 +119,14 @@ def test_an_interrupted_lstm_training_resumes_and_is_deterministic(tmp_path):
     _, again = dy.train_lstm(net, "shape", data.subset("train"), data.subset("val"), LCFG, progress=False)
     pd.testing.assert_frame_equal(full, again)
     ckpt = tmp_path / "lstm.pt"
-    dy.train_lstm(net, "shape", data.subset("train"), data.subset("val"), LCFG, ckpt, progress=False, stop_after_epoch=2)
+    dy.train_lstm(
+        net, "shape", data.subset("train"), data.subset("val"), LCFG, ckpt, progress=False, stop_after_epoch=2
+    )
     lstm_b, resumed = dy.train_lstm(net, "shape", data.subset("train"), data.subset("val"), LCFG, ckpt, progress=False)
     pd.testing.assert_frame_equal(resumed, full)
-    assert all(torch.equal(a, b) for a, b in zip(lstm_a.state_dict().values(), lstm_b.state_dict().values(), strict=True))
+    assert all(
+        torch.equal(a, b) for a, b in zip(lstm_a.state_dict().values(), lstm_b.state_dict().values(), strict=True)
+    )
     assert set(full.columns) >= {"train_mse_per_element", "val_mse_per_element", "train_acc", "val_acc", "lr"}
 
 
@@ -97,14 +134,28 @@ def test_cached_features_train_exactly_like_the_original_per_window_scheme():
     data, net = _frozen()
     cfg = dy.LSTMConfig(**{**LCFG.__dict__, "batch_size": 1, "epochs": 2})
     _, cached = dy.train_lstm(net, "weight", data.subset("train"), data.subset("val"), cfg, progress=False)
-    _, original = dy.train_lstm(net, "weight", data.subset("train"), data.subset("val"), dy.LSTMConfig(**{**cfg.__dict__, "scheme": "per_window"}), progress=False)
+    _, original = dy.train_lstm(
+        net,
+        "weight",
+        data.subset("train"),
+        data.subset("val"),
+        dy.LSTMConfig(**{**cfg.__dict__, "scheme": "per_window"}),
+        progress=False,
+    )
     pd.testing.assert_frame_equal(cached, original, rtol=1e-4)
 
 
 def test_windows_and_window_probabilities():
     assert dy.window_index({"a": 6, "b": 4}, 3) == [("a", 0), ("a", 1), ("a", 2), ("b", 0)]
     data, net = _frozen()
-    lstm, _ = dy.train_lstm(net, "shape", data.subset("train"), data.subset("val"), dy.LSTMConfig(**{**LCFG.__dict__, "epochs": 1}), progress=False)
+    lstm, _ = dy.train_lstm(
+        net,
+        "shape",
+        data.subset("train"),
+        data.subset("val"),
+        dy.LSTMConfig(**{**LCFG.__dict__, "epochs": 1}),
+        progress=False,
+    )
     maps = dy.feature_maps(net, data.inputs["pant_1_move1"], "fp32")
     p = dy.window_probabilities(lstm, net, "shape", maps, 3, "fp32")
     assert p.shape == (6 - 3 + 1, 5) and np.allclose(p.sum(1), 1, atol=1e-5)
@@ -115,7 +166,9 @@ def test_windows_and_window_probabilities():
 def test_paper_tables_put_ours_next_to_the_papers():
     cm = ConfusionCounts(SHAPES).add(["pant", "pant", "shirt", "towel"], ["pant", "shirt", "shirt", "pant"])
     wm = ConfusionCounts(WEIGHT_CLASSES).add(["light", "heavy"], ["light", "light"])
-    r = ab.RunResult(ab.RunSpec("alexnet", "depth", ("shape", "weight")), pd.DataFrame(), pd.DataFrame(), {"shape": cm, "weight": wm})
+    r = ab.RunResult(
+        ab.RunSpec("alexnet", "depth", ("shape", "weight")), pd.DataFrame(), pd.DataFrame(), {"shape": cm, "weight": wm}
+    )
     t1 = ab.paper_table([r], "shape")
     assert list(t1.columns) == ["P", "SH", "SW", "TW", "TS", "Average"]
     ours = t1.loc[("AlexNet (depth)", "cpdyn")]

@@ -1,22 +1,34 @@
 """A tiny copy of the project (6 sample videos, a tiny profile) for end-to-end tests and benchmarks."""
+
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import subprocess
 import sys
 from pathlib import Path
 
+import pandas as pd
 import yaml
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE = REPO / "data" / "captures"
 # two shapes; garment 1 of each is the unseen test garment, garment 2 gives a training and a validation video
 VIDEOS = ["pant_1/move1", "pant_2/move1", "pant_2/move2", "towel_1/move1", "towel_2/move1", "towel_2/move2"]
-TINY = {"segment": {"size": 32},
-        "ablation": {"backbones": "alexnet", "modalities": "depth", "head": "16", "epochs": 2, "batch_size": 16, "learning_curve": "1"},
-        "lstm": {"epochs": 2, "batch_size": 8},
-        "continuous": {"n_boot": 100}}
+TINY = {
+    "segment": {"size": 32},
+    "ablation": {
+        "backbones": "alexnet",
+        "modalities": "depth",
+        "head": "16",
+        "epochs": 2,
+        "batch_size": 16,
+        "learning_curve": "1",
+    },
+    "lstm": {"epochs": 2, "batch_size": 8},
+    "continuous": {"n_boot": 100},
+}
 
 
 def run(cmd, cwd, timeout: int = 900) -> subprocess.CompletedProcess:
@@ -33,11 +45,20 @@ def make_tiny_project(work: Path, overrides: dict | None = None) -> Path:
     work.mkdir(parents=True)
     for item in ("dvc.yaml", "notebooks", "cpdyn"):
         src = REPO / item
-        (shutil.copytree(src, work / item, ignore=shutil.ignore_patterns("__pycache__", ".ipynb_checkpoints")) if src.is_dir() else shutil.copy(src, work / item))
+        (
+            shutil.copytree(src, work / item, ignore=shutil.ignore_patterns("__pycache__", ".ipynb_checkpoints"))
+            if src.is_dir()
+            else shutil.copy(src, work / item)
+        )
     captures = work / "captures"
     captures.mkdir()
-    for name in ("session.json", "catalogue.csv"):
-        shutil.copy(SAMPLE / name, captures / name)
+    # a subset of the sample's session: its catalogue rows, and at least one drop of each garment declared
+    garments = sorted({v.split("/")[0] for v in VIDEOS})
+    catalogue = pd.read_csv(SAMPLE / "catalogue.csv")
+    catalogue[catalogue["garment"].isin(garments)].to_csv(captures / "catalogue.csv", index=False)
+    session = json.loads((SAMPLE / "session.json").read_text())
+    session["config"]["drops"] = 1
+    (captures / "session.json").write_text(json.dumps(session, indent=2))
     for video in VIDEOS:
         shutil.copytree(SAMPLE / video, captures / video)
     params = yaml.safe_load((REPO / "params.yaml").read_text())

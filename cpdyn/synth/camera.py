@@ -6,6 +6,7 @@ depth step grows with ``z^2`` (about 3 mm at 1 m, 11 mm at 2 m); disparity carri
 Gaussian noise; pixels at depth discontinuities (the projector's shadow) and out of
 range come back as 0, as the real sensor reports them.
 """
+
 from __future__ import annotations
 
 import math
@@ -36,11 +37,13 @@ class XtionCamera:
     def vertical_fov_deg(self) -> float:
         return math.degrees(2.0 * math.atan(self.height / 2.0 / self.fy))
 
-    def scaled(self, width: int, height: int) -> "XtionCamera":
+    def scaled(self, width: int, height: int) -> XtionCamera:
         """The same camera at another resolution (the Xtion also streams QVGA)."""
         from dataclasses import replace
 
-        return replace(self, width=width, height=height, fx=self.fx * width / self.width, fy=self.fy * height / self.height)
+        return replace(
+            self, width=width, height=height, fx=self.fx * width / self.width, fy=self.fy * height / self.height
+        )
 
     def depth_buffer_to_metres(self, zbuffer: np.ndarray) -> np.ndarray:
         """OpenGL z-buffer values in [0, 1] to metric z along the optical axis."""
@@ -64,7 +67,9 @@ class XtionCamera:
         valid &= ~(jump & (rng.random(z_m.shape, dtype=np.float32) < self.edge_dropout))
         return np.where(valid, np.round(z * 1000.0), 0).astype(np.uint16)
 
-    def shade_rgb(self, rgb: np.ndarray, z_m: np.ndarray, shade_mask: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    def shade_rgb(
+        self, rgb: np.ndarray, z_m: np.ndarray, shade_mask: np.ndarray, rng: np.random.Generator
+    ) -> np.ndarray:
         """Lambertian shading from the depth map's normals on ``shade_mask`` pixels, plus sensor noise.
 
         The renderer draws soft bodies unlit; shading from the surface normals makes the

@@ -29,6 +29,7 @@ soft-body world applies them but ignores the stiffness parameters), and Newton 1
 Warp's CPU backend took 32 ms per VBD step and 88 ms per semi-implicit step for a
 1075-node cloth on this CPU, 10x more than this solver (``docs/physics.md``).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -121,8 +122,17 @@ class ClothModel:
     friction: float
 
     @classmethod
-    def from_pattern(cls, xy: np.ndarray, faces: np.ndarray, spacing: float, total_mass_kg: float, tensile_stiffness_n_m: float,
-                     bending_rigidity_n_m: float, damping_per_s: float, friction: float) -> "ClothModel":
+    def from_pattern(
+        cls,
+        xy: np.ndarray,
+        faces: np.ndarray,
+        spacing: float,
+        total_mass_kg: float,
+        tensile_stiffness_n_m: float,
+        bending_rigidity_n_m: float,
+        damping_per_s: float,
+        friction: float,
+    ) -> ClothModel:
         """Masses from the triangle areas (scaled to ``total_mass_kg``); stiffness from the fabric's measurements.
 
         ``tensile_stiffness_n_m`` is the fabric's tensile stiffness per unit width (force per width per unit
@@ -131,8 +141,13 @@ class ClothModel:
         bent at curvature kappa stores B spacing^2 kappa^2 / 2 per node, and kappa = |x[i-1] - 2x[i] + x[i+1]| /
         spacing^2, so the second-difference stiffness is B / spacing^2.
         """
-        tri_area = 0.5 * np.linalg.norm(np.cross(np.c_[xy[faces[:, 1]] - xy[faces[:, 0]], np.zeros(len(faces))],
-                                                 np.c_[xy[faces[:, 2]] - xy[faces[:, 0]], np.zeros(len(faces))]), axis=1)
+        tri_area = 0.5 * np.linalg.norm(
+            np.cross(
+                np.c_[xy[faces[:, 1]] - xy[faces[:, 0]], np.zeros(len(faces))],
+                np.c_[xy[faces[:, 2]] - xy[faces[:, 0]], np.zeros(len(faces))],
+            ),
+            axis=1,
+        )
         node_area = np.zeros(len(xy))
         for k in range(3):
             node_area += np.bincount(faces[:, k], weights=tri_area / 3.0, minlength=len(xy))
@@ -140,8 +155,18 @@ class ClothModel:
         edges = _edges(faces)
         rest = np.linalg.norm(xy[edges[:, 0]] - xy[edges[:, 1]], axis=1)
         grid_ij = np.round((xy - xy.min(0)) / spacing).astype(np.int64)
-        return cls(xy, faces, mass, edges, rest, np.full(len(edges), float(tensile_stiffness_n_m)), _bending_triples(grid_ij),
-                   float(bending_rigidity_n_m) / spacing**2, float(damping_per_s), float(friction))
+        return cls(
+            xy,
+            faces,
+            mass,
+            edges,
+            rest,
+            np.full(len(edges), float(tensile_stiffness_n_m)),
+            _bending_triples(grid_ij),
+            float(bending_rigidity_n_m) / spacing**2,
+            float(damping_per_s),
+            float(friction),
+        )
 
     @property
     def n(self) -> int:
@@ -155,8 +180,17 @@ class ClothSolver:
     factorised again only when the pinned set changes.
     """
 
-    def __init__(self, model: ClothModel, x: np.ndarray, dt: float, air: AirModel, iterations: int = 10,
-                 floor_height: np.ndarray | float = 0.003, wall_y: float | None = None, compression: float = 0.0):
+    def __init__(
+        self,
+        model: ClothModel,
+        x: np.ndarray,
+        dt: float,
+        air: AirModel,
+        iterations: int = 10,
+        floor_height: np.ndarray | float = 0.003,
+        wall_y: float | None = None,
+        compression: float = 0.0,
+    ):
         """``compression``: the share of a compressed edge's shortening that its spring resists (0: none)."""
         if dt <= 0 or iterations < 1:
             raise ValueError(f"cloth solver: dt must be > 0 and iterations >= 1, got dt={dt}, iterations={iterations}")
@@ -168,7 +202,9 @@ class ClothSolver:
         self.wall_y = wall_y
         n, e = model.n, len(model.edges)
         rows = np.r_[np.arange(e), np.arange(e)]
-        self._J = sp.csr_matrix((np.r_[np.ones(e), -np.ones(e)], (rows, np.r_[model.edges[:, 0], model.edges[:, 1]])), shape=(e, n))
+        self._J = sp.csr_matrix(
+            (np.r_[np.ones(e), -np.ones(e)], (rows, np.r_[model.edges[:, 0], model.edges[:, 1]])), shape=(e, n)
+        )
         b = len(model.bending)
         br = np.repeat(np.arange(b), 3)
         D = sp.csr_matrix((np.tile([1.0, -2.0, 1.0], b), (br, model.bending.ravel())), shape=(b, n))
@@ -211,7 +247,9 @@ class ClothSolver:
             d = self._J @ x  # x_i - x_j per edge
             length = np.maximum(np.linalg.norm(d, axis=1), 1e-12)
             # cloth buckles instead of carrying compression: a compressed edge's target is (nearly) its own length
-            target = np.where(length >= m.rest_length, m.rest_length, length + self.compression * (m.rest_length - length))
+            target = np.where(
+                length >= m.rest_length, m.rest_length, length + self.compression * (m.rest_length - length)
+            )
             d *= (target / length)[:, None]
             rhs = inertia + self._Jt_k @ d
             rhs_f = rhs[free]
@@ -247,7 +285,9 @@ class ClothSolver:
                 v[beyond, 1] = np.minimum(v[beyond, 1], 0.0)
                 vt = v[beyond][:, [0, 2]]
                 speed = np.linalg.norm(vt, axis=1)
-                v[np.flatnonzero(beyond)[:, None], [0, 2]] = vt * np.clip(1.0 - mu * dvn / np.maximum(speed, 1e-9), 0.0, 1.0)[:, None]
+                v[np.flatnonzero(beyond)[:, None], [0, 2]] = (
+                    vt * np.clip(1.0 - mu * dvn / np.maximum(speed, 1e-9), 0.0, 1.0)[:, None]
+                )
 
     def centroid(self) -> np.ndarray:
         return (self.model.mass[:, None] * self.x).sum(0) / self.model.mass.sum()

@@ -5,6 +5,7 @@ from the release on). The time from release to half the drop height is the figur
 whether weight changes the motion: in air a light garment falls slower than a heavy one of the
 same shape.
 """
+
 from __future__ import annotations
 
 import os
@@ -64,8 +65,16 @@ def fall_table(captures: str | os.PathLike) -> pd.DataFrame:
     for d in drops(captures):
         garment = d.parent.name
         w, grams = weight.get(garment, ("unknown", float("nan")))
-        rows.append({"garment": garment, "drop": d.name, "video_id": f"{garment}_{d.name}", "weight_class": w, "grams": grams,
-                     "half_drop_s": half_drop_time(pd.read_csv(d / "frames.csv"))})
+        rows.append(
+            {
+                "garment": garment,
+                "drop": d.name,
+                "video_id": f"{garment}_{d.name}",
+                "weight_class": w,
+                "grams": grams,
+                "half_drop_s": half_drop_time(pd.read_csv(d / "frames.csv")),
+            }
+        )
     return pd.DataFrame(rows, columns=["garment", "drop", "video_id", "weight_class", "grams", "half_drop_s"])
 
 
@@ -80,7 +89,18 @@ def fall_curves(captures: str | os.PathLike) -> pd.DataFrame:
         if r is None:
             continue
         after = frames.iloc[r:]
-        parts.append(pd.DataFrame({"video_id": f"{d.parent.name}_{d.name}", "weight_class": weight.get(d.parent.name, ("unknown",))[0],
-                                   "t_after_release_s": after["timestamp_s"].to_numpy() - frames["timestamp_s"].iloc[r],
-                                   "centroid_height_m": after["centroid_height_m"].to_numpy()}))
-    return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(columns=["video_id", "weight_class", "t_after_release_s", "centroid_height_m"])
+        parts.append(
+            pd.DataFrame(
+                {
+                    "video_id": f"{d.parent.name}_{d.name}",
+                    "weight_class": weight.get(d.parent.name, ("unknown",))[0],
+                    "t_after_release_s": after["timestamp_s"].to_numpy() - frames["timestamp_s"].iloc[r],
+                    "centroid_height_m": after["centroid_height_m"].to_numpy(),
+                }
+            )
+        )
+    return (
+        pd.concat(parts, ignore_index=True)
+        if parts
+        else pd.DataFrame(columns=["video_id", "weight_class", "t_after_release_s", "centroid_height_m"])
+    )

@@ -6,6 +6,7 @@ regular grid. The weight in grams is ``areal density x meshed area x layers``:
 a shirt is sewn from a front and a back panel (2 layers) that the simulator
 models as one sheet carrying the mass of both.
 """
+
 from __future__ import annotations
 
 import csv
@@ -54,8 +55,13 @@ FABRICS: dict[str, Fabric] = {
     "cotton terry": Fabric("cotton terry", 6000.0, 29.0, 1.0, 0.7),  # B 0.3, EMT 8 %
     "cotton jersey": Fabric("cotton jersey", 2500.0, 3.9, 0.8, 0.5),  # B 0.04, EMT 20 %
 }
-SHAPE_FABRIC = {"pant": "cotton denim", "shirt": "cotton shirting", "sweater": "acrylic-nylon knit", "towel": "cotton terry",
-                "tshirt": "cotton jersey"}
+SHAPE_FABRIC = {
+    "pant": "cotton denim",
+    "shirt": "cotton shirting",
+    "sweater": "acrylic-nylon knit",
+    "towel": "cotton terry",
+    "tshirt": "cotton jersey",
+}
 
 
 @dataclass(frozen=True)
@@ -128,7 +134,11 @@ def pattern_polygons(shape: str, scale: float = 1.0, sleeve_ratio: float = 1.0) 
         w, h, sl, sh = body_w * s, body_h * s, sleeve_len * s * sleeve_ratio, sleeve_h * s
         # the shoulders slope down from the neck, the sleeves hang from the shoulder
         body = np.array([[-w, -h], [w, -h], [w, -0.05 * s], [0.08 * s, 0.0], [-0.08 * s, 0.0], [-w, -0.05 * s]])
-        polys = [body, _rect(w - 0.01 * s, -0.05 * s - sh, w + sl, -0.05 * s), _rect(-w - sl, -0.05 * s - sh, -w + 0.01 * s, -0.05 * s)]
+        polys = [
+            body,
+            _rect(w - 0.01 * s, -0.05 * s - sh, w + sl, -0.05 * s),
+            _rect(-w - sl, -0.05 * s - sh, -w + 0.01 * s, -0.05 * s),
+        ]
         if shape == "shirt":
             # a collar band standing above the neckline, and a button placket
             polys.append(_rect(-0.09 * s, 0.0, 0.09 * s, 0.05 * s))
@@ -140,7 +150,13 @@ def pattern_polygons(shape: str, scale: float = 1.0, sleeve_ratio: float = 1.0) 
 
 
 def _inside(polygons: list[np.ndarray], pts: np.ndarray, eps: float) -> np.ndarray:
-    return reduce(np.logical_or, [PolygonPath(p).contains_points(pts, radius=eps) | PolygonPath(p[::-1]).contains_points(pts, radius=eps) for p in polygons])
+    return reduce(
+        np.logical_or,
+        [
+            PolygonPath(p).contains_points(pts, radius=eps) | PolygonPath(p[::-1]).contains_points(pts, radius=eps)
+            for p in polygons
+        ],
+    )
 
 
 def pattern_area_m2(polygons: list[np.ndarray], resolution: float = 0.002) -> float:
@@ -204,8 +220,19 @@ def write_obj(path: str, vertices_xyz: np.ndarray, faces: np.ndarray, uv: np.nda
 def _spec(shape, n, scale, gsm, layers, stiffer, colour):
     """A garment of the shape's fabric; ``stiffer`` scales its stretch and bending stiffness (garments differ)."""
     f = FABRICS[SHAPE_FABRIC[shape]]
-    return GarmentSpec(shape, n, scale, gsm, layers, f.name, round(f.tensile_stiffness_n_m * stiffer, 1),
-                       round(f.bending_rigidity_un_m * stiffer, 2), f.damping_per_s, colour, f.friction)
+    return GarmentSpec(
+        shape,
+        n,
+        scale,
+        gsm,
+        layers,
+        f.name,
+        round(f.tensile_stiffness_n_m * stiffer, 1),
+        round(f.bending_rigidity_un_m * stiffer, 2),
+        f.damping_per_s,
+        colour,
+        f.friction,
+    )
 
 
 # The default catalogue mirrors the class mix of the real dataset (garment 1 of each
@@ -284,8 +311,10 @@ def read_catalogue(path: str | os.PathLike) -> list[GarmentSpec]:
     """
     path = Path(path)
     if not path.is_file():
-        raise CpdynError(f"{path}: garment catalogue not found; pass a CSV with at least the columns shape,number "
-                         f"(see the catalogue.csv that 'cpdyn synth' writes)")
+        raise CpdynError(
+            f"{path}: garment catalogue not found; pass a CSV with at least the columns shape,number "
+            f"(see the catalogue.csv that 'cpdyn synth' writes)"
+        )
     try:
         text = path.read_text(encoding="utf-8-sig")
     except UnicodeDecodeError as exc:
@@ -296,11 +325,15 @@ def read_catalogue(path: str | os.PathLike) -> list[GarmentSpec]:
     header = [c.strip().lower() for c in rows[0]]
     unknown = [c for c in header if c not in _SPEC_FIELDS and c not in DERIVED_COLUMNS]
     if unknown:
-        raise CpdynError(f"{path}: line 1: unknown column(s) {', '.join(map(repr, unknown))}; the columns are "
-                         f"{', '.join(list(_SPEC_FIELDS) + list(DERIVED_COLUMNS))}")
+        raise CpdynError(
+            f"{path}: line 1: unknown column(s) {', '.join(map(repr, unknown))}; the columns are "
+            f"{', '.join(list(_SPEC_FIELDS) + list(DERIVED_COLUMNS))}"
+        )
     missing = [c for c in ("shape", "number") if c not in header]
     if missing:
-        raise CpdynError(f"{path}: line 1: missing required column(s) {', '.join(missing)}; every row needs its shape and number")
+        raise CpdynError(
+            f"{path}: line 1: missing required column(s) {', '.join(missing)}; every row needs its shape and number"
+        )
     if len(set(header)) != len(header):
         raise CpdynError(f"{path}: line 1: a column appears twice: {header}")
     specs: list[GarmentSpec] = []
@@ -324,9 +357,14 @@ def read_catalogue(path: str | os.PathLike) -> list[GarmentSpec]:
                 raise CpdynError(f"{path}: line {line}, column {name}: {exc}") from None
         gid = f"{values['shape']}_{values['number']}"
         if cells.get("garment") and cells["garment"] != gid:
-            raise CpdynError(f"{path}: line {line}, column garment: {cells['garment']!r} does not match shape and number ({gid})")
+            raise CpdynError(
+                f"{path}: line {line}, column garment: {cells['garment']!r} does not match shape and number ({gid})"
+            )
         if gid in seen:
-            raise CpdynError(f"{path}: line {line}, column number: garment {gid} is already on line {seen[gid]}; give each garment its own number")
+            raise CpdynError(
+                f"{path}: line {line}, column number: garment {gid} is already on line {seen[gid]}; give each garment "
+                "its own number"
+            )
         seen[gid] = line
         base = next((g for g in DEFAULT_CATALOGUE if g.shape == values["shape"] and g.number == values["number"]), None)
         base = base or next(g for g in DEFAULT_CATALOGUE if g.shape == values["shape"] and g.number == 1)

@@ -14,13 +14,14 @@ Raw capture layout (what ``cpdyn import`` reads as layout "raw")::
 Frames are numbered from 001. Each drop is written into a temporary folder and
 renamed into place when complete, so a killed run never leaves a partial drop.
 """
+
 from __future__ import annotations
 
 import json
 import os
 import shlex
 import sys
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -30,10 +31,12 @@ import pandas as pd
 from tqdm.auto import tqdm
 
 from cpdyn.atomic import atomic_dir, write_csv, write_json
+from cpdyn.errors import CpdynError
 from cpdyn.labels import SHAPES
 from cpdyn.synth.camera import XtionCamera
 from cpdyn.synth.garments import DEFAULT_CATALOGUE, GarmentSpec, catalogue_table
 from cpdyn.synth.simulate import DropConfig, simulate_drop
+from cpdyn.workers import process_pool
 
 GENERATOR_VERSION = "2"  # 2: own cloth solver with air drag, own renderer
 
@@ -69,7 +72,9 @@ class SynthConfig:
             raise ValueError(f"--garments-per-shape must be >= 1, got {per_shape}")
         if self.catalogue is None and per_shape is not None and per_shape > 4:
             raise ValueError("the default catalogue has 4 garments per shape; --garments-per-shape must be 1..4")
-        chosen = [g for g in self.all_garments() if g.shape in self.shapes and (per_shape is None or g.number <= per_shape)]
+        chosen = [
+            g for g in self.all_garments() if g.shape in self.shapes and (per_shape is None or g.number <= per_shape)
+        ]
         if not chosen:
             raise ValueError(f"no garment of the catalogue has a shape among {', '.join(self.shapes)}")
         return chosen
@@ -96,12 +101,26 @@ def _write_drop(job) -> tuple[str, int, int]:
             if cfg.rgb_format == "jpg":
                 # full-resolution chroma (4:4:4): 4:2:0 bleeds the green background into the garment's edge,
                 # which cost 0.05 mask IoU at 160x120 (0.94 against 0.985 with 4:4:4 or PNG)
-                cv2.imwrite(str(tmp / "rgb" / f"{name}.jpg"), bgr, [cv2.IMWRITE_JPEG_QUALITY, 90,
-                                                                    cv2.IMWRITE_JPEG_SAMPLING_FACTOR, cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444])
+                cv2.imwrite(
+                    str(tmp / "rgb" / f"{name}.jpg"),
+                    bgr,
+                    [
+                        cv2.IMWRITE_JPEG_QUALITY,
+                        90,
+                        cv2.IMWRITE_JPEG_SAMPLING_FACTOR,
+                        cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444,
+                    ],
+                )
             else:
                 cv2.imwrite(str(tmp / "rgb" / f"{name}.png"), bgr, [cv2.IMWRITE_PNG_COMPRESSION, cfg.png_compression])
-            cv2.imwrite(str(tmp / "depth" / f"{name}.png"), rec.depth_mm[f], [cv2.IMWRITE_PNG_COMPRESSION, cfg.png_compression])
-            cv2.imwrite(str(tmp / "mask" / f"{name}.png"), rec.mask[f].astype(np.uint8) * 255, [cv2.IMWRITE_PNG_COMPRESSION, cfg.png_compression])
+            cv2.imwrite(
+                str(tmp / "depth" / f"{name}.png"), rec.depth_mm[f], [cv2.IMWRITE_PNG_COMPRESSION, cfg.png_compression]
+            )
+            cv2.imwrite(
+                str(tmp / "mask" / f"{name}.png"),
+                rec.mask[f].astype(np.uint8) * 255,
+                [cv2.IMWRITE_PNG_COMPRESSION, cfg.png_compression],
+            )
         pd.DataFrame(
             {
                 "frame": np.arange(1, cfg.frames + 1),
@@ -114,21 +133,37 @@ def _write_drop(job) -> tuple[str, int, int]:
     return spec.garment_id, drop, cfg.frames
 
 
-def generate(cfg: SynthConfig, out_dir: str | os.PathLike, workers: int | None = None, progress: bool = True, command: str | None = None) -> Path:
+def generate(
+    cfg: SynthConfig,
+    out_dir: str | os.PathLike,
+    workers: int | None = None,
+    progress: bool = True,
+    command: str | None = None,
+) -> Path:
     """Simulate and write every drop; returns the output folder. Deterministic for a given config."""
     if cfg.rgb_format not in ("jpg", "png"):
         raise ValueError(f"rgb_format must be 'jpg' or 'png', got {cfg.rgb_format!r}")
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists() and not out.is_dir():
+        raise CpdynError(f"--out {out} is a file; give a folder for the capture session")
     session = out / "session.json"
     cfg_dict = json.loads(json.dumps(asdict(cfg)))
     if session.exists():
-        previous = json.loads(session.read_text())
-        if previous.get("config") != cfg_dict:
-            raise SystemExit(
+        try:
+            previous = json.loads(session.read_text())
+        except (UnicodeDecodeError, json.JSONDecodeError):
+            previous = {}
+        if not isinstance(previous, dict) or previous.get("config") != cfg_dict:
+            raise CpdynError(
                 f"{session} was written by a different synth configuration; "
                 f"write to an empty folder, or delete {out} to regenerate."
             )
+    elif out.is_dir() and any(out.iterdir()):
+        raise CpdynError(
+            f"--out {out} is not empty and holds no cpdyn synth session (no session.json): synth writes only into "
+            "a new or empty folder, or into one of its own sessions to finish it"
+        )
+    out.mkdir(parents=True, exist_ok=True)
     cam = cfg.camera()
     write_json(
         session,
@@ -154,7 +189,7 @@ def generate(cfg: SynthConfig, out_dir: str | os.PathLike, workers: int | None =
         for job in jobs:
             bar.update(_write_drop(job)[2])
     else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        with process_pool(workers) as pool:
             for future in as_completed([pool.submit(_write_drop, job) for job in jobs]):
                 bar.update(future.result()[2])
     bar.close()

@@ -4,6 +4,7 @@ Each shape's first garment of a catalogue is grasped at the middle of its top ed
 collar), lifted by 62 cm and rendered at 640x480 during the hold,
 so that its outline shows (the captures grasp at random points, which hides it more often).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -12,18 +13,29 @@ from cpdyn.synth.camera import XtionCamera
 from cpdyn.synth.garments import GarmentSpec
 from cpdyn.synth.simulate import DropConfig, simulate_drop
 
-PREVIEW_DROP = DropConfig(frames=14, fps=6.0, grasp="top", lift_height_m=(0.62, 0.62), lift_speed_m_s=(0.6, 0.6),
-                          hold_s=(1.0, 1.0), approach_s=(0.2, 0.2), fold_probability=0.0, settle_s=0.0)
+PREVIEW_DROP = DropConfig(
+    frames=14,
+    fps=6.0,
+    grasp="top",
+    lift_height_m=(0.62, 0.62),
+    lift_speed_m_s=(0.6, 0.6),
+    hold_s=(1.0, 1.0),
+    approach_s=(0.2, 0.2),
+    fold_probability=0.0,
+    settle_s=0.0,
+)
 
 
-def lifted_frames(garments: list[GarmentSpec], seed: int = 0, width: int = 640, height: int = 480) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+def lifted_frames(
+    garments: list[GarmentSpec], seed: int = 0, width: int = 640, height: int = 480
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """``{garment_id: (RGB frame, garment mask)}`` of each shape's lowest-numbered garment, mid-hold."""
     first: dict[str, GarmentSpec] = {}
     for g in sorted(garments, key=lambda g: g.number):
         first.setdefault(g.shape, g)
     camera = XtionCamera().scaled(width, height)
     frames = {}
-    for shape, spec in first.items():
+    for spec in first.values():
         rec = simulate_drop(spec, camera, PREVIEW_DROP, np.random.SeedSequence([seed, 999]))
         hold = [i for i, p in enumerate(rec.phase) if p == "hold"]
         k = hold[len(hold) // 2] if hold else -1

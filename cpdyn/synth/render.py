@@ -9,6 +9,7 @@ across a triangle and exact at its vertices. The garment's mesh is fine (2 cm tr
 pixels at 640x480), so drawing order by triangle centroid is right wherever the cloth does not cross
 itself. A 640x480 frame takes about 27 ms, against 148 ms for PyBullet's TinyRenderer on this CPU.
 """
+
 from __future__ import annotations
 
 import math
@@ -33,7 +34,9 @@ def look_at(eye, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
     return np.stack([right, down, forward])
 
 
-def cylinder_mesh(base: np.ndarray, axis: np.ndarray, radius: float, length: float, segments: int = 16) -> tuple[np.ndarray, np.ndarray]:
+def cylinder_mesh(
+    base: np.ndarray, axis: np.ndarray, radius: float, length: float, segments: int = 16
+) -> tuple[np.ndarray, np.ndarray]:
     """A closed cylinder from ``base`` along ``axis`` as vertices (2 s + 2, 3) and triangles."""
     axis = np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis)
     helper = np.array([1.0, 0.0, 0.0]) if abs(axis[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
@@ -69,20 +72,31 @@ class SceneRenderer:
         H, W = camera.height, camera.width
         cx, cy = W / 2.0, H / 2.0
         u, v = np.meshgrid(np.arange(W) + 0.5, np.arange(H) + 0.5)
-        self.rays = np.stack([(u - cx) / camera.fx, (v - cy) / camera.fy, np.ones_like(u)], axis=-1)  # camera frame, z = 1
+        self.rays = np.stack(
+            [(u - cx) / camera.fx, (v - cy) / camera.fy, np.ones_like(u)], axis=-1
+        )  # camera frame, z = 1
         world = self.rays @ self.R  # ray directions in the world frame (z_cam = 1 along each)
         t_floor = np.where(world[..., 2] < 0, -self.eye[2] / np.minimum(world[..., 2], -1e-12), np.inf)
         t_wall = np.where(world[..., 1] > 0, (wall_y - self.eye[1]) / np.maximum(world[..., 1], 1e-12), np.inf)
         on_wall = t_wall < t_floor
         self.background_z = np.minimum(np.minimum(t_floor, t_wall), far_m).astype(np.float32)
-        self.background_rgb = np.where(on_wall[..., None], np.asarray(wall_rgb) * 255.0, np.asarray(floor_rgb) * 255.0).astype(np.float32)
+        self.background_rgb = np.where(
+            on_wall[..., None], np.asarray(wall_rgb) * 255.0, np.asarray(floor_rgb) * 255.0
+        ).astype(np.float32)
 
     def project(self, xyz: np.ndarray) -> np.ndarray:
         """World points (N, 3) to camera coordinates (N, 3), z along the optical axis."""
         return (xyz - self.eye) @ self.R.T
 
-    def render(self, garment_xyz: np.ndarray, garment_faces: np.ndarray, garment_rgb, arm_xyz: np.ndarray, arm_faces: np.ndarray,
-               arm_rgb) -> Frame:
+    def render(
+        self,
+        garment_xyz: np.ndarray,
+        garment_faces: np.ndarray,
+        garment_rgb,
+        arm_xyz: np.ndarray,
+        arm_faces: np.ndarray,
+        arm_rgb,
+    ) -> Frame:
         cam = self.camera
         H, W = cam.height, cam.width
         verts = np.concatenate([garment_xyz, arm_xyz])

@@ -6,6 +6,7 @@ gripper), lifts it by about 50 cm at arm speed, holds, lets go and pulls away; t
 garment falls through the air and settles. Every frame is rendered to RGB, Xtion-like
 depth and the garment's ground-truth mask.
 """
+
 from __future__ import annotations
 
 import math
@@ -39,16 +40,26 @@ class DropConfig:
     approach_s: tuple[float, float] = (0.25, 0.5)
     fold_probability: float = 0.6
     settle_s: float = 0.3
-    compression: float = 0.5  # share of in-plane compression the cloth resists (1: like tension; 0: none, collapses to rope)
+    compression: float = (
+        0.5  # share of in-plane compression the cloth resists (1: like tension; 0: none, collapses to rope)
+    )
     grasp: str = "random"  # random: any node; top: the middle of the pattern's top edge (waist, collar), for previews
     air: AirModel = AirModel()
     camera_eye: tuple[float, float, float] = (0.0, -0.75, 1.35)
     camera_target: tuple[float, float, float] = (0.0, 0.5, 0.15)
 
     def __post_init__(self):
-        if not (self.frames >= 1 and self.fps > 0 and self.physics_hz > 0 and self.solver_iterations >= 1 and self.mesh_spacing_m > 0):
-            raise ValueError(f"drop config: frames >= 1, fps > 0, physics_hz > 0, solver_iterations >= 1 and mesh_spacing_m > 0 "
-                             f"are required, got {self}")
+        if not (
+            self.frames >= 1
+            and self.fps > 0
+            and self.physics_hz > 0
+            and self.solver_iterations >= 1
+            and self.mesh_spacing_m > 0
+        ):
+            raise ValueError(
+                f"drop config: frames >= 1, fps > 0, physics_hz > 0, solver_iterations >= 1 and mesh_spacing_m > 0 "
+                f"are required, got {self}"
+            )
         if self.grasp not in ("random", "top"):
             raise ValueError(f"drop config: grasp must be 'random' or 'top', got {self.grasp!r}")
         if isinstance(self.air, dict):  # rebuilt from session.json
@@ -67,7 +78,9 @@ class DropRecording:
     lift_height_m: float
 
 
-def _rest_configuration(xy: np.ndarray, rng: np.random.Generator, fold_probability: float) -> tuple[np.ndarray, np.ndarray]:
+def _rest_configuration(
+    xy: np.ndarray, rng: np.random.Generator, fold_probability: float
+) -> tuple[np.ndarray, np.ndarray]:
     """A random rest pose: the flat pattern rotated, shifted and maybe folded over a line.
 
     Returns the nodes' positions and their floor heights (a folded flap rests on the layer below it).
@@ -100,19 +113,36 @@ def _arm_timeline(cfg: DropConfig, rng: np.random.Generator) -> tuple[float, flo
     return t_grasp, t_release, lift, speed
 
 
-def simulate_drop(spec: GarmentSpec, camera: XtionCamera, cfg: DropConfig, seed_seq: np.random.SeedSequence) -> DropRecording:
+def simulate_drop(
+    spec: GarmentSpec, camera: XtionCamera, cfg: DropConfig, seed_seq: np.random.SeedSequence
+) -> DropRecording:
     rng = np.random.default_rng(seed_seq)
     xy, faces = mesh_pattern(spec.polygons(), cfg.mesh_spacing_m)
     rest, floor = _rest_configuration(xy, rng, cfg.fold_probability)
     model = ClothModel.from_pattern(
-        xy, faces, cfg.mesh_spacing_m, spec.grams() / 1000.0,
+        xy,
+        faces,
+        cfg.mesh_spacing_m,
+        spec.grams() / 1000.0,
         tensile_stiffness_n_m=spec.tensile_stiffness_n_m * spec.layers,
         bending_rigidity_n_m=spec.bending_rigidity_un_m * 1e-6 * spec.layers,
-        damping_per_s=spec.damping_per_s, friction=spec.friction)
+        damping_per_s=spec.damping_per_s,
+        friction=spec.friction,
+    )
     substeps = max(1, round(cfg.physics_hz / cfg.fps))
-    solver = ClothSolver(model, rest, 1.0 / (cfg.fps * substeps), cfg.air, cfg.solver_iterations, floor_height=floor, wall_y=WALL_Y_M,
-                         compression=cfg.compression)
-    renderer = SceneRenderer(camera, cfg.camera_eye, cfg.camera_target, FLOOR_RGB, WALL_RGB, WALL_Y_M, far_m=camera.far_plane_m)
+    solver = ClothSolver(
+        model,
+        rest,
+        1.0 / (cfg.fps * substeps),
+        cfg.air,
+        cfg.solver_iterations,
+        floor_height=floor,
+        wall_y=WALL_Y_M,
+        compression=cfg.compression,
+    )
+    renderer = SceneRenderer(
+        camera, cfg.camera_eye, cfg.camera_target, FLOOR_RGB, WALL_RGB, WALL_Y_M, far_m=camera.far_plane_m
+    )
 
     for _ in range(int(round(cfg.settle_s * cfg.fps * substeps))):
         solver.step()
@@ -121,7 +151,9 @@ def simulate_drop(spec: GarmentSpec, camera: XtionCamera, cfg: DropConfig, seed_
     if cfg.grasp == "top":  # the pattern's top edge (y = 0 at the neck or waist), nearest the middle
         grasp_node = int(np.argmin(np.abs(xy[:, 0]) + 10.0 * (xy[:, 1].max() - xy[:, 1])))
     grasp_xyz = pos[grasp_node].copy()
-    pinch = np.flatnonzero(np.linalg.norm(pos - grasp_xyz, axis=1) <= max(cfg.pinch_radius_m, cfg.mesh_spacing_m * 1.01))
+    pinch = np.flatnonzero(
+        np.linalg.norm(pos - grasp_xyz, axis=1) <= max(cfg.pinch_radius_m, cfg.mesh_spacing_m * 1.01)
+    )
     pinch_offsets = pos[pinch] - grasp_xyz
 
     # the sleeve: a green cylinder from the gripper tip up and to the side
@@ -166,7 +198,9 @@ def simulate_drop(spec: GarmentSpec, camera: XtionCamera, cfg: DropConfig, seed_
                     solver.pin(None)
                     holding = False
                 solver.step()
-        frame = renderer.render(solver.x, model.faces, spec.colour_rgb, gripper + sleeve_verts, sleeve_faces, SLEEVE_RGB)
+        frame = renderer.render(
+            solver.x, model.faces, spec.colour_rgb, gripper + sleeve_verts, sleeve_faces, SLEEVE_RGB
+        )
         rgb_out[f] = camera.shade_rgb(frame.rgb, frame.z_m, frame.garment | frame.arm, rng)
         depth_out[f] = camera.sense_depth(frame.z_m, rng)
         mask_out[f] = frame.garment

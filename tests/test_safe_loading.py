@@ -1,0 +1,111 @@
+"""Model files hold tensors and plain data only: a pickle that carries code is refused before any of it runs."""
+
+import json
+import pathlib
+
+import numpy as np
+import pytest
+import torch
+
+from cpdyn import ablation as ab
+from cpdyn import dynamics as dy
+from cpdyn.cli import main
+from cpdyn.errors import CpdynError
+from cpdyn.training import load_checkpoint, plain_state, resume, save_checkpoint
+
+
+class _Payload:
+    """Unpickling this calls ``Path.touch(marker)``: the marker's existence shows that code ran."""
+
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (pathlib.Path.touch, (pathlib.Path(self.marker),))
+
+
+def _malicious(path, marker, **extra):
+    torch.save({"model": {"w": torch.zeros(2)}, "params": {}, "payload": _Payload(marker), **extra}, path)
+    return path
+
+
+def test_a_checkpoint_round_trips_as_plain_data(tmp_path):
+    state = {
+        "epoch": np.int64(3),
+        "loss": np.float32(0.25),
+        "history": [{"acc": np.float64(0.5)}],
+        "shape": (2, 3),
+        "array": np.arange(4.0),
+        "model": {"w": torch.ones(2)},
+        "name": "x",
+        "best": None,
+        "flag": np.bool_(True),
+    }
+    save_checkpoint(tmp_path / "c.pt", **state)
+    back = load_checkpoint(tmp_path / "c.pt")
+    assert back["epoch"] == 3 and type(back["epoch"]) is int
+    assert back["loss"] == 0.25 and type(back["loss"]) is float
+    assert back["history"] == [{"acc": 0.5}] and back["shape"] == [2, 3] and back["flag"] is True
+    assert torch.equal(back["array"], torch.arange(4.0, dtype=torch.float64)) and torch.equal(
+        back["model"]["w"], torch.ones(2)
+    )
+    with pytest.raises(TypeError, match="tensors and plain data only, not set"):
+        plain_state({"tasks": {"shape"}})
+
+
+def test_a_malicious_pickle_is_refused_and_nothing_of_it_runs(tmp_path):
+    marker = tmp_path / "ran"
+    path = _malicious(tmp_path / "evil.pt", marker)
+    with pytest.raises(CpdynError, match=r"evil\.pt holds more than tensors and plain data.*nothing in it ran"):
+        load_checkpoint(path)
+    with pytest.raises(CpdynError, match="evil.pt"):
+        ab.load_model(path)
+    with pytest.raises(CpdynError, match="evil.pt"):
+        dy.load_lstm(path)
+    with pytest.warns(UserWarning, match="Training afresh"):
+        assert resume(path, {}) is None  # a stale or foreign training checkpoint is retrained, not run
+    assert not marker.exists()
+
+
+def test_cpdyn_stream_refuses_a_malicious_model_folder(tmp_path, capsys):
+    marker = tmp_path / "ran"
+    model = tmp_path / "build"
+    (model / "ablation").mkdir(parents=True)
+    (model / "ablation" / "selected.json").write_text(
+        json.dumps({"shape": "alexnet-depth.pt", "weight": "alexnet-depth.pt"})
+    )
+    _malicious(model / "ablation" / "alexnet-depth.pt", marker)
+    params = tmp_path / "params.yaml"
+    params.write_text("continuous: {window: 3}\n")
+    (tmp_path / "captures").mkdir()
+    assert main(["stream", str(tmp_path / "captures"), "--model", str(model), "--params", str(params)]) == 2
+    err = capsys.readouterr().err
+    assert "alexnet-depth.pt holds more than tensors and plain data" in err and "Traceback" not in err
+    assert not marker.exists()
+
+
+@pytest.mark.parametrize(
+    "content, problem",
+    [
+        (b"not a zip and not a pickle", "cannot be read"),
+        (None, "holds a list"),
+    ],
+)
+def test_unreadable_or_foreign_checkpoints_are_clear_errors(tmp_path, content, problem):
+    path = tmp_path / "c.pt"
+    if content is None:
+        torch.save([1, 2], path)
+    else:
+        path.write_bytes(content)
+    with pytest.raises(CpdynError, match=problem):
+        load_checkpoint(path)
+    with pytest.raises(CpdynError, match="does not exist"):
+        load_checkpoint(tmp_path / "missing.pt")
+
+
+def test_selected_json_cannot_point_outside_its_folder(tmp_path):
+    abl = tmp_path / "ablation"
+    abl.mkdir()
+    (abl / "selected.json").write_text(json.dumps({"shape": "../elsewhere.pt"}))
+    with pytest.raises(CpdynError, match="selected.json.*names '../elsewhere.pt'"):
+        dy.load_extractors(abl)
