@@ -78,6 +78,7 @@ stages:
       -p checkpoint_dir build/checkpoints/ablation
       -p backbones ${ablation.backbones} -p modalities ${ablation.modalities} -p tasks ${ablation.tasks}
       -p networks ${ablation.networks} -p folds ${ablation.folds} -p weights ${ablation.weights} -p head ${ablation.head}
+      -p pool ${ablation.pool}
       -p epochs ${ablation.epochs} -p batch_size ${ablation.batch_size} -p optimiser ${ablation.optimiser}
       -p lr ${ablation.lr} -p momentum ${ablation.momentum} -p precision ${ablation.precision}
       -p val_frac ${ablation.val_frac} -p seed ${ablation.seed}

@@ -31,6 +31,7 @@ ablation:
   folds: "1"                   # 1: the paper's split (garment 1 of every shape is unseen); all: folds 1-4, mean and std
   weights: none                # none (random init, every layer trains), imagenet (paper: frozen trunk), or a state-dict path
   head: "1024,256"             # CPU profile: Linear in-1024-256-n. paper: Linear in-9216-512-n (the paper profile; 12x the time here)
+  pool: "3"                    # AlexNet/VGG16 pooling side: at 64 px AlexNet's depth map is 3x3, which torchvision's 6x6 only copies 4x; paper: backbone
   epochs: 10                   # paper: 35 (the best validation epoch is kept: select_epoch)
   batch_size: 64               # paper: 100
   optimiser: adam              # paper: sgd (lr 0.001, momentum 0.9) on pretrained features; adam trains random init

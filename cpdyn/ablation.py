@@ -107,6 +107,7 @@ class RunSpec:
     depth_input: str = "paper"  # paper (depth / full scale) | garment (relative to the garment's median depth)
     train_drops: int = 0  # training drops per garment: 0 = all (a learning curve uses fewer)
     frame_stride: int = 1  # every k-th training frame (cheaper cells); evaluation always uses every frame
+    pool: str = "backbone"  # backbone (torchvision's 6 x 6 / 7 x 7) or a side for AlexNet's and VGG16's pooling
 
     @property
     def name(self) -> str:
@@ -128,6 +129,7 @@ def ablation_grid(
     selected: tuple[str, str] | None = None,
     stride_unselected: int = 1,
     stride_selected: int = 1,
+    pool: str = "backbone",
 ) -> list[RunSpec]:
     """Every run of the study: ``networks`` is ``separate`` (one network per task, the paper) or ``joint``
     (one network, one head per task). The ``selected`` (backbone, modality) cell trains on every
@@ -151,6 +153,7 @@ def ablation_grid(
             depth_input,
             0,
             stride_selected if selected in (None, (b, m)) else stride_unselected,
+            pool,
         )
         for f in folds
         for b in backbones
@@ -428,7 +431,7 @@ def run_config(
     if state is not None and (state.get("model") is not None or not keep_model):
         net = None
         if state.get("model") is not None:
-            net = GarmentNet(spec.backbone, spec.modality, tasks, spec.head, spec.depth_input)
+            net = GarmentNet(spec.backbone, spec.modality, tasks, spec.head, spec.depth_input, spec.pool)
             net.load_state_dict(state["model"])
         pred = pd.DataFrame(state["predictions"])
         return RunResult(
@@ -443,7 +446,14 @@ def run_config(
     )
     data = training_subset(data, spec.train_drops, spec.frame_stride)
     net = build_model(
-        spec.backbone, spec.modality, tasks, spec.weights, spec.head, seed=cfg.seed, depth_input=spec.depth_input
+        spec.backbone,
+        spec.modality,
+        tasks,
+        spec.weights,
+        spec.head,
+        seed=cfg.seed,
+        depth_input=spec.depth_input,
+        pool=spec.pool,
     )
     net = net.to(pick_device(device), memory_format=torch.channels_last)
     history = train_classifier(
@@ -541,7 +551,14 @@ def load_model(path: str | os.PathLike) -> tuple[GarmentNet, dict]:
 
     state = load_checkpoint(path)
     spec = state["spec"]
-    net = GarmentNet(spec["backbone"], spec["modality"], state["tasks"], spec["head"], spec.get("depth_input", "paper"))
+    net = GarmentNet(
+        spec["backbone"],
+        spec["modality"],
+        state["tasks"],
+        spec["head"],
+        spec.get("depth_input", "paper"),
+        spec.get("pool", "backbone"),
+    )
     net.load_state_dict(state["model"])
     net.eval()
     return net, state
@@ -610,6 +627,7 @@ LAUNCH_PARAMS = (
     "folds",
     "weights",
     "head",
+    "pool",
     "epochs",
     "batch_size",
     "optimiser",
@@ -663,7 +681,7 @@ def plan(p: dict) -> tuple[TrainConfig, list[int], list[RunSpec]]:
     """The training config, the folds and the grid from the stage's parameters (``LAUNCH_PARAMS``),
     each checked with an error that names its params.yaml key."""
     from cpdyn.frames import DEPTH_INPUTS, parse_list, parse_tasks
-    from cpdyn.models import BACKBONES, MODALITIES
+    from cpdyn.models import BACKBONES, MODALITIES, parse_pool
     from cpdyn.training import PRECISIONS
 
     augment = Augment(
@@ -697,6 +715,7 @@ def plan(p: dict) -> tuple[TrainConfig, list[int], list[RunSpec]]:
         (str(p["select_backbone"]), str(p["select_modality"])),
         int(p["frame_stride_unselected"]),
         int(p["frame_stride"]),
+        parse_pool(p["pool"]),
     )
     parse_learning_curve(p["learning_curve"])
     return cfg, folds, specs

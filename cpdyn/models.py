@@ -72,7 +72,17 @@ def _torchvision_model(backbone: str) -> nn.Module:
     return torchvision.models.get_model(backbone, weights=None)
 
 
-def _trunk(backbone: str, tv: nn.Module, modality: str) -> tuple[nn.Sequential, nn.Module, int]:
+def parse_pool(pool) -> str:
+    """``backbone`` (torchvision's pooling: AlexNet 6 x 6, VGG16 7 x 7) or a side such as ``3``."""
+    text = str(pool).strip()
+    if text == "backbone" or (text.isdigit() and 1 <= int(text) <= 15):
+        return text
+    raise CpdynError(
+        f"pool {pool!r}: use backbone (torchvision's 6x6 / 7x7) or a side from 1 to 15 (params.yaml ablation.pool)"
+    )
+
+
+def _trunk(backbone: str, tv: nn.Module, modality: str, pool: str = "backbone") -> tuple[nn.Sequential, nn.Module, int]:
     """(features, pool, pooled feature count) of a torchvision model, first conv adapted to ``modality``."""
     if modality not in MODALITIES:
         raise CpdynError(f"modality {modality!r} is not one of {', '.join(MODALITIES)} (params.yaml)")
@@ -81,9 +91,11 @@ def _trunk(backbone: str, tv: nn.Module, modality: str) -> tuple[nn.Sequential, 
         if modality == "depth":
             features[0] = depth_first_conv()
         channels = 256 if backbone == "alexnet" else 512
-        pool = tv.avgpool
-        side = pool.output_size if isinstance(pool.output_size, int) else pool.output_size[0]
-        return features, pool, channels * side * side
+        # a small input's trunk output is a few cells (AlexNet on depth at 64 px: 3 x 3); pooling it up to
+        # torchvision's 6 x 6 only copies each cell, so a side of its own keeps the head small
+        pooling = tv.avgpool if parse_pool(pool) == "backbone" else nn.AdaptiveAvgPool2d(int(pool))
+        side = pooling.output_size if isinstance(pooling.output_size, int) else pooling.output_size[0]
+        return features, pooling, channels * side * side
     if modality == "depth":
         tv.conv1 = depth_first_conv()
     features = nn.Sequential(tv.conv1, tv.bn1, tv.relu, tv.maxpool, tv.layer1, tv.layer2, tv.layer3, tv.layer4)
@@ -94,13 +106,19 @@ class GarmentNet(nn.Module):
     """A backbone's trunk, its pooling and one classifier head per task."""
 
     def __init__(
-        self, backbone: str, modality: str, tasks: dict[str, int], head: str = "paper", depth_input: str = "paper"
+        self,
+        backbone: str,
+        modality: str,
+        tasks: dict[str, int],
+        head: str = "paper",
+        depth_input: str = "paper",
+        pool: str = "backbone",
     ):
         super().__init__()
-        self.backbone, self.modality, self.head_spec = backbone, modality, head
+        self.backbone, self.modality, self.head_spec, self.pool_spec = backbone, modality, head, parse_pool(pool)
         self.depth_input = depth_input  # how its depth frames are scaled (frames.video_input)
         self.tasks = dict(tasks)
-        self.features, self.pool, n_features = _trunk(backbone, _torchvision_model(backbone), modality)
+        self.features, self.pool, n_features = _trunk(backbone, _torchvision_model(backbone), modality, self.pool_spec)
         self.heads = nn.ModuleDict({t: make_head(n_features, n, head) for t, n in self.tasks.items()})
 
     @property
@@ -292,10 +310,11 @@ def build_model(
     seed: int = 0,
     progress: bool = True,
     depth_input: str = "paper",
+    pool: str = "backbone",
 ) -> GarmentNet:
     """A seeded ``GarmentNet``; pretrained ``weights`` freeze the trunk as in the paper."""
     torch.manual_seed(seed)
-    net = GarmentNet(backbone, modality, tasks, head, depth_input)
+    net = GarmentNet(backbone, modality, tasks, head, depth_input, pool)
     if load_backbone_weights(net, weights, progress):
         freeze_pretrained_trunk(net)
     return net

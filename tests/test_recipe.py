@@ -126,3 +126,32 @@ def test_paired_difference_of_continuous_and_single_frame():
     assert lo <= out["continuous_minus_single"] <= hi and lo >= -1 and hi <= 1
     with pytest.raises(ValueError):
         paired_difference(seq, frames[frames.video_id != "d"])
+
+
+def test_the_pool_param_sizes_the_head_and_survives_saving(tmp_path):
+    from cpdyn.errors import CpdynError
+    from cpdyn.models import build_model, frozen_classifier, parse_pool
+
+    x = torch.rand(2, 1, 64, 64)
+    paper = build_model("alexnet", "depth", {"shape": 5}, head="8", pool="backbone")
+    small = build_model("alexnet", "depth", {"shape": 5}, head="8", pool="3")
+    fmap = small.features(x)
+    assert fmap.shape[1:] == (256, 3, 3)  # at 64 px the depth trunk's map is 3 x 3 ...
+    assert paper.heads["shape"][0].in_features == 9216 and small.heads["shape"][0].in_features == 2304
+    assert torch.equal(small.pool(fmap), fmap)  # ... so pool 3 passes it through, where 6 x 6 copies each cell 4 times
+    assert torch.equal(torch.flatten(paper.pool(fmap), 1).view(2, 256, 36)[:, :, 0], fmap[:, :, 0, 0])
+    vgg = build_model("vgg16", "rgb", {"weight": 3}, head="8", pool="3")
+    assert vgg.heads["weight"][0].in_features == 512 * 9
+    resnet = build_model("resnet18", "depth", {"weight": 3}, head="8", pool="3")
+    assert resnet.heads["weight"][0].in_features == 512  # ResNet keeps its global pooling
+    with torch.no_grad():  # the frozen classifier folds this pooling too
+        folded = frozen_classifier(small.eval(), "shape", tuple(fmap.shape[1:]))
+        assert torch.allclose(folded(fmap), small.classify(fmap, "shape"), atol=1e-5)
+    spec = ab.RunSpec("alexnet", "depth", ("shape",), head="8", pool="3")
+    ab.save_model(tmp_path / "m.pt", small, spec, ab.TrainConfig(), {}, pd.DataFrame({"epoch": [1]}))
+    back, _ = ab.load_model(tmp_path / "m.pt")
+    assert back.pool_spec == "3" and torch.equal(back(x)["shape"], small.eval()(x)["shape"])
+    assert parse_pool(6) == "6"
+    for bad in ("0", "16", "max", ""):
+        with pytest.raises(CpdynError, match="ablation.pool"):
+            parse_pool(bad)
