@@ -113,3 +113,87 @@ def dataset_table(videos: pd.DataFrame, split: pd.DataFrame | None = None) -> pd
         roles = split.groupby("garment")["split"].agg(lambda s: "test (unseen)" if (s == "test").all() else "train/val")
         table["role (fold 1)"] = roles
     return table
+
+
+# the study's targets on the default run (fold 1): (what, metric reader, threshold, lower-bound rule)
+def study_targets(ablation: dict, continuous: dict) -> pd.DataFrame:
+    """One row per target of the default study: what is required, what this run measured, whether it is
+    met and by how many points it falls short. Read from the stages' metrics files."""
+    selected = ablation.get("selected", "")
+    val_shape = ablation.get("grid", {}).get(selected, {}).get("shape", {}).get("val_acc", float("nan"))
+    shape, weight = continuous.get("shape", {}), continuous.get("weight", {})
+    wb = weight.get("baselines", {})
+    rows = []
+
+    def add(target, required, value, threshold, lower=None, lower_min=None):
+        met = value >= threshold and (lower is None or lower > lower_min)
+        short = max(threshold - value, 0.0) * 100
+        measured = f"{100 * value:.1f}" + (f", lower bound {100 * lower:.0f}" if lower is not None else "")
+        rows.append(
+            {
+                "target": target,
+                "required": required,
+                "measured (%)": measured,
+                "met": "yes" if met else "no",
+                "short by (points)": "" if met else f"{short:.1f}" if short else "lower bound",
+            }
+        )
+
+    add("shape, seen garments (validation, per frame)", "≥ 70 %", val_shape, 0.70)
+    if shape:
+        add(
+            "shape, unseen garments (continuous)",
+            "≥ 70 %, 95% CI lower bound > 40 %",
+            shape["continuous_acc"],
+            0.70,
+            shape["continuous_ci95"][0],
+            0.40,
+        )
+    if weight:
+        floor = max(wb.get("chance", 0.0), wb.get("majority_acc", 0.0))
+        add(
+            "weight, unseen garments (continuous)",
+            "≥ 65 %, lower bound > chance and majority",
+            weight["continuous_acc"],
+            0.65,
+            weight["continuous_ci95"][0],
+            floor,
+        )
+    return pd.DataFrame(rows).set_index("target")
+
+
+def dynamics_verdict(continuous: dict) -> str:
+    """In words: does continuous perception (the LSTM's dynamics and the moving average) add anything to
+    the single frame, and does its weight decision beat "weight follows the predicted shape"?"""
+    parts = []
+    for task in ("shape", "weight"):
+        s = continuous.get(task)
+        if not s or "continuous_minus_single" not in s:
+            continue
+        d, (lo, hi) = s["continuous_minus_single"], s["continuous_minus_single_ci95"]
+        if lo > 0:
+            how = "adds to the single frame"
+        elif hi < 0:
+            how = "is worse than the single frame"
+        else:
+            how = "is not distinguishable from the single frame"
+        parts.append(
+            f"For {task}, continuous perception {how} "
+            f"({100 * d:+.1f} points, 95% CI [{100 * lo:+.0f}, {100 * hi:+.0f}])."
+        )
+    w = continuous.get("weight", {})
+    prior = w.get("baselines", {}).get("shape_prior_predicted_shape_acc")
+    if prior is not None:
+        lo = w["continuous_ci95"][0]
+        beats = lo > prior
+        parts.append(
+            f"The continuous weight decision ({100 * w['continuous_acc']:.0f} %, 95% CI from {100 * lo:.0f} %) "
+            + ("beats" if beats else "does not beat")
+            + f" the baseline that reads the weight off the predicted shape ({100 * prior:.0f} %): "
+            + (
+                "the dynamics add something beyond 'weight follows shape'."
+                if beats
+                else "in this run the dynamics add nothing beyond 'weight follows shape'."
+            )
+        )
+    return " ".join(parts)

@@ -278,3 +278,43 @@ def test_the_ablation_notebook_trains_under_torchrun(tiny_run, tmp_path):
     ).is_file()
     metrics = json.loads((tmp_path / "m.json").read_text())
     assert set(metrics["grid"]["alexnet-depth"]) == {"shape", "weight"} and (out / "selected.json").is_file()
+
+
+def _repro_killed_when(work, pattern: str, timeout: float = 600) -> bool:
+    """Start ``dvc repro`` in its own process group and SIGKILL the whole group as soon as a file matching
+    ``pattern`` appears under ``work`` (a stage mid-way); False if the run finished first."""
+    import signal
+    import subprocess
+    import time
+
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"}
+    proc = subprocess.Popen(
+        ["dvc", "repro"],
+        cwd=work,
+        env=env,
+        start_new_session=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.monotonic() + timeout
+    while proc.poll() is None and time.monotonic() < deadline:
+        if any(work.glob(pattern)):
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def test_a_killed_dvc_repro_reruns_to_the_same_metrics(tiny_run, tmp_path):
+    """SIGKILL the whole dvc repro mid-ablation (a per-epoch checkpoint written) and again mid-LSTM, then
+    run it to the end: the metrics equal those of the uninterrupted run."""
+    work = make_tiny_project(tmp_path / "repo", {"continuous": {"precision": "fp32"}})
+    assert _repro_killed_when(work, "build/checkpoints/ablation/*-fold1*.pt")
+    assert not (work / "reports/metrics/ablation.json").exists()
+    assert _repro_killed_when(work, "build/checkpoints/lstm/*.pt")
+    final = _run(["dvc", "repro"], work)
+    assert final.returncode == 0, final.stdout[-3000:] + final.stderr[-3000:]
+    for name in ("import", "segment", "ablation", "lstm", "continuous"):
+        got = json.loads((work / f"reports/metrics/{name}.json").read_text())
+        assert got == json.loads((tiny_run / f"reports/metrics/{name}.json").read_text()), name
