@@ -318,3 +318,39 @@ def test_a_killed_dvc_repro_reruns_to_the_same_metrics(tiny_run, tmp_path):
     for name in ("import", "segment", "ablation", "lstm", "continuous"):
         got = json.loads((work / f"reports/metrics/{name}.json").read_text())
         assert got == json.loads((tiny_run / f"reports/metrics/{name}.json").read_text()), name
+
+
+def test_a_stage_that_meets_bad_input_ends_with_the_message_alone(tmp_path):
+    """A CpdynError in a stage notebook is shown as its message, the last thing papermill prints, without
+    a traceback through cpdyn's code; the stage still fails."""
+    from tests.tiny_project import REPO
+
+    run = _run(
+        [
+            "papermill",
+            "-k",
+            "python3",
+            "notebooks/01_import.ipynb",
+            str(tmp_path / "out.ipynb"),
+            "-p",
+            "source",
+            str(tmp_path / "nope"),
+            "-p",
+            "out_dir",
+            str(tmp_path / "import"),
+            "-p",
+            "metrics_path",
+            str(tmp_path / "m.json"),
+        ],
+        REPO,
+    )
+    assert run.returncode != 0
+    lines = [line for line in (run.stdout + run.stderr).splitlines() if line.strip()]
+    assert (
+        lines[-1] == f"CaptureImportError: {tmp_path / 'nope'}: the capture folder does not exist; "
+        "check import.source in params.yaml or the SOURCE argument"
+    )
+    assert "capture_import.py" not in run.stderr and "raise CaptureImportError" not in run.stderr
+    executed = json.loads((tmp_path / "out.ipynb").read_text())
+    errors = [o for c in executed["cells"] for o in c.get("outputs", []) if o["output_type"] == "error"]
+    assert len(errors) == 1 and errors[0]["traceback"] == [lines[-1]]
