@@ -21,6 +21,7 @@ from torch import nn
 from cpdyn.atomic import write_csv, write_json
 from cpdyn.augment import Augment, augment_batch, batch_generator
 from cpdyn.continuous import ConfusionCounts
+from cpdyn.errors import ParamError
 from cpdyn.frames import TASK_CLASSES, VideoSet, load_videos
 from cpdyn.labels import SHAPE_ABBREV
 from cpdyn.models import GarmentNet, build_model
@@ -80,7 +81,7 @@ class TrainConfig:
         if isinstance(self.augment, dict):  # rebuilt from a checkpoint's params
             object.__setattr__(self, "augment", Augment(**self.augment))
         if self.select_epoch not in ("last", "best"):
-            raise ValueError(
+            raise ParamError(
                 f"select_epoch must be last or best, got {self.select_epoch!r} (params.yaml ablation.select_epoch)"
             )
 
@@ -91,7 +92,7 @@ def make_optimiser(params, cfg: TrainConfig) -> torch.optim.Optimizer:
     if cfg.optimiser == "adam":
         # the fused kernel: one pass over all parameters, 26 % less time per AlexNet batch on the CPU
         return torch.optim.Adam(params, lr=cfg.lr, fused=True)
-    raise ValueError(f"optimiser {cfg.optimiser!r}: use sgd or adam (params.yaml ablation.optimiser)")
+    raise ParamError(f"optimiser {cfg.optimiser!r}: use sgd or adam (params.yaml ablation.optimiser)")
 
 
 @dataclass(frozen=True)
@@ -135,9 +136,9 @@ def ablation_grid(
     (one network, one head per task). The ``selected`` (backbone, modality) cell trains on every
     ``stride_selected``-th frame, the others on every ``stride_unselected``-th."""
     if networks not in ("separate", "joint"):
-        raise ValueError(f"networks must be separate or joint, got {networks!r} (params.yaml ablation.networks)")
+        raise ParamError(f"networks must be separate or joint, got {networks!r} (params.yaml ablation.networks)")
     if stride_unselected < 1 or stride_selected < 1:
-        raise ValueError(
+        raise ParamError(
             f"frame_stride and frame_stride_unselected must be >= 1, got {stride_selected}, {stride_unselected} "
             "(params.yaml ablation)"
         )
@@ -170,7 +171,7 @@ def parse_folds(value) -> list[int]:
     except ValueError:
         folds = []
     if not folds or any(f not in (1, 2, 3, 4) for f in folds):
-        raise ValueError(
+        raise ParamError(
             f"folds {value!r}: use 1 (the paper's split), all, or a comma-separated list of 1..4 (params.yaml "
             "ablation.folds)"
         )
@@ -369,7 +370,7 @@ def training_subset(data: VideoSet, train_drops: int = 0, frame_stride: int = 1)
 
     videos = data.videos
     if train_drops < 0 or frame_stride < 1:
-        raise ValueError(f"train_drops must be >= 0 and frame_stride >= 1, got {train_drops}, {frame_stride}")
+        raise ParamError(f"train_drops must be >= 0 and frame_stride >= 1, got {train_drops}, {frame_stride}")
     if train_drops:
         train = videos[videos["split"] == "train"].assign(_drop=lambda v: v["video_id"].map(drop_number))
         keep = set(train.sort_values(["garment", "_drop"]).groupby("garment").head(train_drops)["video_id"])
@@ -584,7 +585,7 @@ def save_selected(
     mapping each task to its network file."""
     chosen = [r for r in results if is_selected(r.spec, backbone, modality, fold)]
     if not chosen:
-        raise ValueError(
+        raise ParamError(
             f"the selected extractor {backbone}/{modality} (fold {fold}) is not in the grid: add it to "
             f"ablation.backbones/modalities or change ablation.select_backbone/select_modality (params.yaml)"
         )
@@ -657,7 +658,7 @@ def _flag(value) -> bool:
         return True
     if str(value).strip().lower() in ("false", "0", "no", ""):
         return False
-    raise ValueError(f"{value!r} is not true or false (params.yaml ablation.augment_flip)")
+    raise ParamError(f"{value!r} is not true or false (params.yaml ablation.augment_flip)")
 
 
 def parse_learning_curve(value) -> list[int]:
@@ -670,7 +671,7 @@ def parse_learning_curve(value) -> list[int]:
     except ValueError:
         drops = [0]
     if any(d < 1 for d in drops):
-        raise ValueError(
+        raise ParamError(
             f"learning_curve {value!r}: comma-separated numbers of training drops per garment, each >= 1, or '' "
             f"(params.yaml ablation.learning_curve)"
         )

@@ -17,6 +17,8 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
+from cpdyn.errors import ParamError
+
 
 @dataclass(frozen=True)
 class Augment:
@@ -27,7 +29,7 @@ class Augment:
 
     def __post_init__(self):
         if self.rotate_deg < 0 or not 0 <= self.scale < 1 or self.depth_noise < 0:
-            raise ValueError(
+            raise ParamError(
                 f"augmentation needs rotate_deg >= 0, 0 <= scale < 1 and depth_noise >= 0, got {self} "
                 f"(params.yaml ablation.augment_*)"
             )

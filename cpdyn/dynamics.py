@@ -21,6 +21,7 @@ import numpy as np
 import pandas as pd
 import torch
 
+from cpdyn.errors import ParamError
 from cpdyn.frames import TASK_CLASSES, VideoSet
 from cpdyn.models import FeatureLSTM, GarmentNet, fold_linear_head, frozen_classifier, window_loss
 from cpdyn.progress import bar
@@ -192,7 +193,7 @@ def train_lstm(
     of the predicted feature map's class, for train and val. Checkpoints/resume as in step 3.
     """
     if cfg.scheme not in SCHEMES:
-        raise ValueError(f"LSTM scheme {cfg.scheme!r}: use cached or per_window (params.yaml lstm.scheme)")
+        raise ParamError(f"LSTM scheme {cfg.scheme!r}: use cached or per_window (params.yaml lstm.scheme)")
     freeze(net, fold_head=cfg.scheme == "cached")  # per_window is the original code, unfolded head included
     if cfg.scheme == "cached":
         train_cache = train_cache if train_cache is not None else cache_features(net, train, cfg.precision, progress)

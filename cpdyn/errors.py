@@ -5,6 +5,11 @@ class CpdynError(Exception):
     pass
 
 
+class ParamError(CpdynError, ValueError):
+    """A parameter (params.yaml, a notebook's parameters cell, a CLI option) out of its range: a
+    ``CpdynError`` for the user, a ``ValueError`` for code that checks values."""
+
+
 def show_errors_plainly() -> None:
     """In a notebook (a stage run by papermill, or JupyterLab): a ``CpdynError`` shows as its message
     alone, the last thing the cell prints, instead of a traceback through cpdyn's code. The cell still

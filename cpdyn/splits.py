@@ -11,6 +11,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from cpdyn.errors import ParamError
+
 
 def garment_number(garment: str) -> int:
     return int(str(garment).rsplit("_", 1)[1])
@@ -20,7 +22,7 @@ def leave_one_garment_out(videos: pd.DataFrame, fold: int = 1, val_frac: float =
     """``split`` per row of ``videos`` (columns ``video_id``, ``garment``): train, val or test."""
     numbers = videos["garment"].map(garment_number)
     if fold not in set(numbers):
-        raise ValueError(
+        raise ParamError(
             f"fold {fold}: no garment number {fold} in the videos (garments are numbered {sorted(set(numbers))})"
         )
     split = pd.Series("train", index=videos.index, name="split")

@@ -307,17 +307,26 @@ def _repro_killed_when(work, pattern: str, timeout: float = 600) -> bool:
 
 
 def test_a_killed_dvc_repro_reruns_to_the_same_metrics(tiny_run, tmp_path):
-    """SIGKILL the whole dvc repro mid-ablation (a per-epoch checkpoint written) and again mid-LSTM, then
-    run it to the end: the metrics equal those of the uninterrupted run."""
+    """SIGKILL the whole dvc repro once in every stage (import, segmentation, mid-ablation with a per-epoch
+    checkpoint written, mid-LSTM, continuous, report), rerunning after each kill, then run it to the end:
+    the metrics equal those of the uninterrupted run."""
     work = make_tiny_project(tmp_path / "repo", {"continuous": {"precision": "fp32"}})
-    assert _repro_killed_when(work, "build/checkpoints/ablation/*-fold1*.pt")
-    assert not (work / "reports/metrics/ablation.json").exists()
-    assert _repro_killed_when(work, "build/checkpoints/lstm/*.pt")
+    for stage, pattern in (
+        ("import", "reports/01_import.ipynb"),
+        ("segment", "reports/02_segment.ipynb"),
+        ("ablation", "build/checkpoints/ablation/*-fold1*.pt"),
+        ("lstm", "build/checkpoints/lstm/*.pt"),
+        ("continuous", "reports/05_continuous.ipynb"),
+        ("report", "reports/06_report.ipynb"),
+    ):
+        assert _repro_killed_when(work, pattern), f"dvc repro finished before it could be killed in {stage}"
+    assert not (work / "reports/index.html").exists()
     final = _run(["dvc", "repro"], work)
     assert final.returncode == 0, final.stdout[-3000:] + final.stderr[-3000:]
     for name in ("import", "segment", "ablation", "lstm", "continuous"):
         got = json.loads((work / f"reports/metrics/{name}.json").read_text())
         assert got == json.loads((tiny_run / f"reports/metrics/{name}.json").read_text()), name
+    assert (work / "reports/index.html").is_file()
 
 
 def test_a_stage_that_meets_bad_input_ends_with_the_message_alone(tmp_path):

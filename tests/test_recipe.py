@@ -155,3 +155,17 @@ def test_the_pool_param_sizes_the_head_and_survives_saving(tmp_path):
     for bad in ("0", "16", "max", ""):
         with pytest.raises(CpdynError, match="ablation.pool"):
             parse_pool(bad)
+
+
+def test_params_out_of_range_are_cpdyn_errors_that_name_the_key():
+    from cpdyn.errors import CpdynError
+
+    for call, key in (
+        (lambda: ab.ablation_grid(["alexnet"], ["depth"], ["shape"], "bogus", [1]), "ablation.networks"),
+        (lambda: ab.parse_folds("7"), "ablation.folds"),
+        (lambda: ab.TrainConfig(select_epoch="first"), "ablation.select_epoch"),
+        (lambda: ab.Augment(rotate_deg=-1), "ablation.augment_"),
+    ):
+        with pytest.raises(CpdynError, match=key) as err:
+            call()
+        assert isinstance(err.value, ValueError)  # code that checks values still catches a ValueError

@@ -31,7 +31,7 @@ import pandas as pd
 from tqdm.auto import tqdm
 
 from cpdyn.atomic import atomic_dir, write_csv, write_json
-from cpdyn.errors import CpdynError
+from cpdyn.errors import CpdynError, ParamError
 from cpdyn.labels import SHAPES
 from cpdyn.synth.camera import XtionCamera
 from cpdyn.synth.garments import DEFAULT_CATALOGUE, GarmentSpec, catalogue_table
@@ -66,17 +66,17 @@ class SynthConfig:
     def garments(self) -> list[GarmentSpec]:
         unknown = set(self.shapes) - set(SHAPES)
         if unknown:
-            raise ValueError(f"unknown shape(s) {sorted(unknown)}; expected some of {', '.join(SHAPES)}")
+            raise ParamError(f"unknown shape(s) {sorted(unknown)}; expected some of {', '.join(SHAPES)}")
         per_shape = self.garments_per_shape
         if per_shape is not None and per_shape < 1:
-            raise ValueError(f"--garments-per-shape must be >= 1, got {per_shape}")
+            raise ParamError(f"--garments-per-shape must be >= 1, got {per_shape}")
         if self.catalogue is None and per_shape is not None and per_shape > 4:
-            raise ValueError("the default catalogue has 4 garments per shape; --garments-per-shape must be 1..4")
+            raise ParamError("the default catalogue has 4 garments per shape; --garments-per-shape must be 1..4")
         chosen = [
             g for g in self.all_garments() if g.shape in self.shapes and (per_shape is None or g.number <= per_shape)
         ]
         if not chosen:
-            raise ValueError(f"no garment of the catalogue has a shape among {', '.join(self.shapes)}")
+            raise ParamError(f"no garment of the catalogue has a shape among {', '.join(self.shapes)}")
         return chosen
 
 
@@ -142,7 +142,7 @@ def generate(
 ) -> Path:
     """Simulate and write every drop; returns the output folder. Deterministic for a given config."""
     if cfg.rgb_format not in ("jpg", "png"):
-        raise ValueError(f"rgb_format must be 'jpg' or 'png', got {cfg.rgb_format!r}")
+        raise ParamError(f"rgb_format must be 'jpg' or 'png', got {cfg.rgb_format!r}")
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise CpdynError(f"--out {out} is a file; give a folder for the capture session")

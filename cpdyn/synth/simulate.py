@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cpdyn.errors import ParamError
 from cpdyn.synth.camera import XtionCamera
 from cpdyn.synth.cloth import AirModel, ClothModel, ClothSolver
 from cpdyn.synth.garments import GarmentSpec, mesh_pattern
@@ -56,12 +57,12 @@ class DropConfig:
             and self.solver_iterations >= 1
             and self.mesh_spacing_m > 0
         ):
-            raise ValueError(
+            raise ParamError(
                 f"drop config: frames >= 1, fps > 0, physics_hz > 0, solver_iterations >= 1 and mesh_spacing_m > 0 "
                 f"are required, got {self}"
             )
         if self.grasp not in ("random", "top"):
-            raise ValueError(f"drop config: grasp must be 'random' or 'top', got {self.grasp!r}")
+            raise ParamError(f"drop config: grasp must be 'random' or 'top', got {self.grasp!r}")
         if isinstance(self.air, dict):  # rebuilt from session.json
             object.__setattr__(self, "air", AirModel(**self.air))
 
