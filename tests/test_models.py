@@ -26,6 +26,7 @@ def _linear_sizes(head):
     return [(m.in_features, m.out_features) for m in head]
 
 
+@pytest.mark.slow
 def test_alexnet_depth_at_256_matches_the_original_code():
     net = build_model("alexnet", "depth", TASKS, head="paper")
     conv = net.first_conv()
@@ -152,6 +153,7 @@ def test_without_a_compiler_the_lstm_warns_and_runs_the_eager_kernels(monkeypatc
         assert torch.equal(lstm(windows, kernel="fused"), lstm(windows, kernel="window"))
 
 
+@pytest.mark.slow
 def test_the_fused_cell_is_built_into_the_cache_once(monkeypatch, tmp_path):
     monkeypatch.setenv("CPDYN_CACHE", str(tmp_path))
     lib = lstm_kernel.fused_cell.__wrapped__()
@@ -188,7 +190,7 @@ def test_lstm_recurrence_without_keeping_steps_gives_the_same_state():
 @pytest.mark.parametrize(
     "backbone,side",
     [
-        ("alexnet", 96),
+        pytest.param("alexnet", 96, marks=pytest.mark.slow),
         pytest.param("alexnet", 256, marks=pytest.mark.slow),
         ("resnet18", 96),
         pytest.param("vgg16", 64, marks=pytest.mark.slow),

@@ -140,8 +140,8 @@ def test_the_pool_param_sizes_the_head_and_survives_saving(tmp_path):
     assert paper.heads["shape"][0].in_features == 9216 and small.heads["shape"][0].in_features == 2304
     assert torch.equal(small.pool(fmap), fmap)  # ... so pool 3 passes it through, where 6 x 6 copies each cell 4 times
     assert torch.equal(torch.flatten(paper.pool(fmap), 1).view(2, 256, 36)[:, :, 0], fmap[:, :, 0, 0])
-    vgg = build_model("vgg16", "rgb", {"weight": 3}, head="8", pool="3")
-    assert vgg.heads["weight"][0].in_features == 512 * 9
+    rgb = build_model("alexnet", "rgb", {"weight": 3}, head="8", pool="3")
+    assert rgb.heads["weight"][0].in_features == 256 * 9
     resnet = build_model("resnet18", "depth", {"weight": 3}, head="8", pool="3")
     assert resnet.heads["weight"][0].in_features == 512  # ResNet keeps its global pooling
     with torch.no_grad():  # the frozen classifier folds this pooling too
