@@ -266,8 +266,9 @@ def _missing_drops(source: Path, session: dict, rows: list[dict]) -> list[Proble
     if not drops or not catalogue.is_file():
         return []
     try:
-        garments = pd.read_csv(catalogue, encoding="utf-8-sig")["garment"].astype(str).tolist()
-    except (KeyError, ValueError, pd.errors.ParserError, UnicodeDecodeError):
+        table = read_csv_strict(catalogue)
+        garments = table[[c for c in table.columns if c.lower() == "garment"][0]].str.strip().tolist()
+    except (CaptureImportError, IndexError):
         return []  # read_catalogue reports a broken catalogue
     present: dict[str, set[int]] = {}
     for r in rows:
@@ -414,6 +415,11 @@ def read_csv_strict(path: Path) -> pd.DataFrame:
     if not rows:
         raise CaptureImportError(f"{path}: the file is empty; give a header line and one row per entry")
     header = [h.strip() for h in rows[0]]
+    repeated = sorted({h for h in header if [x.lower() for x in header].count(h.lower()) > 1})
+    if repeated:
+        raise CaptureImportError(
+            f"{path}: line 1 names column(s) {', '.join(repeated)} more than once; keep one of each"
+        )
     for line, r in enumerate(rows[1:], start=2):
         if len(r) != len(header):
             raise CaptureImportError(

@@ -376,3 +376,10 @@ def test_import_api_refuses_the_source_as_out(tmp_path):
     root = make_raw_capture(tmp_path / "c")
     with pytest.raises(CaptureImportError, match="inside the source"):
         import_captures(root, root / "build", progress=False)
+
+
+def test_a_catalogue_that_names_a_column_twice_is_refused(tmp_path, capsys):
+    root = make_raw_capture(tmp_path / "c")
+    (root / "catalogue.csv").write_text("garment,grams,Garment\ntowel_1,150,pant_1\n")
+    code, err = _import(capsys, root, tmp_path / "out")
+    assert code == 2 and "catalogue.csv: line 1 names column(s) Garment, garment more than once" in err
