@@ -1,13 +1,11 @@
-# Each stage runs its notebook with papermill, passing the params it lists, then renders
-# the executed notebook to HTML without code (reports/NN_*.html).
+# Each stage runs its notebook with papermill, then renders the executed notebook to HTML without
+# code (reports/NN_*.html). A notebook reads its own section of params.yaml (cpdyn.config); the
+# command passes only the params file and the stage's folders, and params: lists what it reads.
 stages:
   import:
     cmd: >-
       mkdir -p reports && papermill -k python3 --log-level WARNING notebooks/01_import.ipynb reports/01_import.ipynb
-      -p source ${import.source} -p on_error ${import.on_error} -p min_frames ${import.min_frames}
-      -p release_depth_bits ${import.release_depth_bits} -p catalogue '${import.catalogue}'
-      -p light_max_g ${import.light_max_g} -p heavy_min_g ${import.heavy_min_g} -p max_image_pixels ${import.max_image_pixels}
-      -p out_dir build/import -p metrics_path reports/metrics/import.json
+      -p params_path params.yaml -p out_dir build/import -p metrics_path reports/metrics/import.json
       && jupyter nbconvert --log-level ERROR --to html --no-input --template-file notebooks/templates/offline.html.j2
       --TagRemovePreprocessor.remove_all_outputs_tags=remove_output reports/01_import.ipynb
     deps:
@@ -15,23 +13,18 @@ stages:
       - notebooks/templates/offline.html.j2
       - cpdyn/atomic.py
       - cpdyn/capture_import.py
+      - cpdyn/config.py
       - cpdyn/continuous.py
       - cpdyn/errors.py
       - cpdyn/figures.py
       - cpdyn/labels.py
+      - cpdyn/metrics.py
       - cpdyn/segmentation.py
       - cpdyn/workers.py
       - cpdyn/synth
       - ${import.source}
     params:
-      - import.source
-      - import.on_error
-      - import.min_frames
-      - import.release_depth_bits
-      - import.catalogue
-      - import.light_max_g
-      - import.heavy_min_g
-      - import.max_image_pixels
+      - import
     outs:
       - build/import
       - reports/01_import.ipynb
@@ -43,10 +36,7 @@ stages:
   segment:
     cmd: >-
       mkdir -p reports && papermill -k python3 --log-level WARNING notebooks/02_segment.ipynb reports/02_segment.ipynb
-      -p manifest_path build/import/manifest.csv -p out_dir build/segment
-      -p hue_min ${segment.hue_min} -p hue_max ${segment.hue_max} -p sat_min ${segment.sat_min}
-      -p val_min ${segment.val_min} -p open_px ${segment.open_px} -p close_px ${segment.close_px}
-      -p min_component_frac ${segment.min_component_frac} -p crop ${segment.crop} -p size ${segment.size}
+      -p params_path params.yaml -p manifest_path build/import/manifest.csv -p out_dir build/segment
       -p metrics_path reports/metrics/segment.json
       && jupyter nbconvert --log-level ERROR --to html --no-input --template-file notebooks/templates/offline.html.j2
       --TagRemovePreprocessor.remove_all_outputs_tags=remove_output reports/02_segment.ipynb
@@ -54,10 +44,12 @@ stages:
       - notebooks/02_segment.ipynb
       - notebooks/templates/offline.html.j2
       - cpdyn/atomic.py
+      - cpdyn/config.py
       - cpdyn/continuous.py
       - cpdyn/errors.py
       - cpdyn/figures.py
       - cpdyn/labels.py
+      - cpdyn/metrics.py
       - cpdyn/segmentation.py
       - cpdyn/workers.py
       - build/import
@@ -74,17 +66,9 @@ stages:
   ablation:
     cmd: >-
       mkdir -p reports && papermill -k python3 --log-level WARNING notebooks/03_ablation.ipynb reports/03_ablation.ipynb
-      -p videos_csv build/import/videos.csv -p segment_dir build/segment -p out_dir build/ablation
-      -p checkpoint_dir build/checkpoints/ablation
-      -p backbones ${ablation.backbones} -p modalities ${ablation.modalities} -p tasks ${ablation.tasks}
-      -p networks ${ablation.networks} -p folds ${ablation.folds} -p weights ${ablation.weights} -p head ${ablation.head}
-      -p pool ${ablation.pool}
-      -p epochs ${ablation.epochs} -p batch_size ${ablation.batch_size} -p optimiser ${ablation.optimiser}
-      -p lr ${ablation.lr} -p momentum ${ablation.momentum} -p precision ${ablation.precision}
-      -p val_frac ${ablation.val_frac} -p seed ${ablation.seed}
-      -p select_backbone ${ablation.select_backbone} -p select_modality ${ablation.select_modality}
-      -p depth_input ${ablation.depth_input} -p augment_rotate_deg ${ablation.augment_rotate_deg} -p augment_flip ${ablation.augment_flip} -p augment_scale ${ablation.augment_scale} -p augment_depth_noise ${ablation.augment_depth_noise} -p select_epoch ${ablation.select_epoch} -p frame_stride ${ablation.frame_stride} -p frame_stride_unselected ${ablation.frame_stride_unselected} -p learning_curve '${ablation.learning_curve}'
-      -p metrics_path reports/metrics/ablation.json -p plots_dir reports/plots/ablation -p progress console
+      -p params_path params.yaml -p videos_csv build/import/videos.csv -p segment_dir build/segment
+      -p out_dir build/ablation -p checkpoint_dir build/checkpoints/ablation -p metrics_path reports/metrics/ablation.json
+      -p grid_path reports/ablation_grid.json -p plots_dir reports/plots/ablation -p progress console
       && jupyter nbconvert --log-level ERROR --to html --no-input --template-file notebooks/templates/offline.html.j2
       --TagRemovePreprocessor.remove_all_outputs_tags=remove_output reports/03_ablation.ipynb
     deps:
@@ -93,6 +77,7 @@ stages:
       - cpdyn/ablation.py
       - cpdyn/atomic.py
       - cpdyn/augment.py
+      - cpdyn/config.py
       - cpdyn/continuous.py
       - cpdyn/dynamics.py
       - cpdyn/errors.py
@@ -100,6 +85,7 @@ stages:
       - cpdyn/frames.py
       - cpdyn/labels.py
       - cpdyn/lstm_kernel.py
+      - cpdyn/metrics.py
       - cpdyn/models.py
       - cpdyn/progress.py
       - cpdyn/segmentation.py
@@ -111,8 +97,11 @@ stages:
       - build/segment
     params:
       - ablation
+      - run
     outs:
       - build/ablation
+      - reports/ablation_grid.json:
+          cache: false
       - reports/03_ablation.ipynb
       - reports/03_ablation.html
     metrics:
@@ -127,11 +116,8 @@ stages:
   lstm:
     cmd: >-
       mkdir -p reports && papermill -k python3 --log-level WARNING notebooks/04_lstm.ipynb reports/04_lstm.ipynb
-      -p videos_csv build/import/videos.csv -p segment_dir build/segment -p ablation_dir build/ablation
-      -p out_dir build/lstm -p checkpoint_dir build/checkpoints/lstm
-      -p epochs ${lstm.epochs} -p batch_size ${lstm.batch_size} -p lr ${lstm.lr} -p step_size ${lstm.step_size}
-      -p gamma ${lstm.gamma} -p window ${lstm.window} -p ce_weight ${lstm.ce_weight} -p scheme ${lstm.scheme}
-      -p precision ${lstm.precision} -p seed ${lstm.seed}
+      -p params_path params.yaml -p videos_csv build/import/videos.csv -p segment_dir build/segment
+      -p ablation_dir build/ablation -p out_dir build/lstm -p checkpoint_dir build/checkpoints/lstm
       -p metrics_path reports/metrics/lstm.json -p plots_dir reports/plots/lstm -p progress console
       && jupyter nbconvert --log-level ERROR --to html --no-input --template-file notebooks/templates/offline.html.j2
       --TagRemovePreprocessor.remove_all_outputs_tags=remove_output reports/04_lstm.ipynb
@@ -141,6 +127,7 @@ stages:
       - cpdyn/ablation.py
       - cpdyn/atomic.py
       - cpdyn/augment.py
+      - cpdyn/config.py
       - cpdyn/continuous.py
       - cpdyn/dynamics.py
       - cpdyn/errors.py
@@ -148,6 +135,7 @@ stages:
       - cpdyn/frames.py
       - cpdyn/labels.py
       - cpdyn/lstm_kernel.py
+      - cpdyn/metrics.py
       - cpdyn/models.py
       - cpdyn/progress.py
       - cpdyn/segmentation.py
@@ -161,6 +149,7 @@ stages:
       - build/ablation
     params:
       - lstm
+      - run
     outs:
       - build/lstm
       - reports/04_lstm.ipynb
@@ -177,10 +166,8 @@ stages:
   continuous:
     cmd: >-
       mkdir -p reports && papermill -k python3 --log-level WARNING notebooks/05_continuous.ipynb reports/05_continuous.ipynb
-      -p videos_csv build/import/videos.csv -p segment_dir build/segment -p ablation_dir build/ablation
-      -p lstm_dir build/lstm -p out_dir build/continuous
-      -p window ${continuous.window} -p margin ${continuous.margin} -p patience ${continuous.patience}
-      -p n_boot ${continuous.n_boot} -p precision ${continuous.precision} -p seed ${continuous.seed}
+      -p params_path params.yaml -p videos_csv build/import/videos.csv -p segment_dir build/segment
+      -p ablation_dir build/ablation -p lstm_dir build/lstm -p out_dir build/continuous
       -p metrics_path reports/metrics/continuous.json -p plots_dir reports/plots/continuous
       && jupyter nbconvert --log-level ERROR --to html --no-input --template-file notebooks/templates/offline.html.j2
       --TagRemovePreprocessor.remove_all_outputs_tags=remove_output reports/05_continuous.ipynb
@@ -190,15 +177,19 @@ stages:
       - cpdyn/ablation.py
       - cpdyn/atomic.py
       - cpdyn/augment.py
+      - cpdyn/config.py
       - cpdyn/continuous.py
       - cpdyn/dynamics.py
       - cpdyn/errors.py
+      - cpdyn/evaluation.py
       - cpdyn/figures.py
       - cpdyn/frames.py
       - cpdyn/labels.py
       - cpdyn/lstm_kernel.py
+      - cpdyn/metrics.py
       - cpdyn/models.py
       - cpdyn/progress.py
+      - cpdyn/report.py
       - cpdyn/segmentation.py
       - cpdyn/splits.py
       - cpdyn/training.py
@@ -210,6 +201,7 @@ stages:
       - build/lstm
     params:
       - continuous
+      - run
     outs:
       - build/continuous
       - reports/05_continuous.ipynb
@@ -230,14 +222,14 @@ stages:
       - notebooks/06_report.ipynb
       - notebooks/templates/offline.html.j2
       - cpdyn/atomic.py
+      - cpdyn/config.py
       - cpdyn/continuous.py
       - cpdyn/errors.py
       - cpdyn/figures.py
-      - cpdyn/frames.py
       - cpdyn/labels.py
+      - cpdyn/metrics.py
       - cpdyn/report.py
       - cpdyn/segmentation.py
-      - cpdyn/splits.py
       - cpdyn/workers.py
       - build/import
       - build/segment

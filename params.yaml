@@ -1,4 +1,5 @@
-# cpdyn parameters, one section per DVC stage (each stage lists exactly the keys it uses).
+# cpdyn parameters, one section per DVC stage (each stage lists the sections it reads). Every value is
+# set here and only here: each section is a dataclass in cpdyn/config.py, which checks it.
 # Default profile: the bundled synthetic sample (data/captures, QVGA, 16 frames per drop),
 # sized for a 2-core CPU. The real dataset: see README "Importing the real dataset".
 
@@ -22,6 +23,8 @@ segment:
   min_component_frac: 0.002
   crop: video                  # video | frame | none
   size: 64                     # model input side (AlexNet depth maps 256x3x3); 256 at paper scale (256x15x15)
+  pad_frac: 0.08               # margin around the garment's crop box, as a share of its side
+  iou_target: 0.95             # the mean mask IoU (against the simulator's masks) the reports ask for
 
 ablation:
   backbones: alexnet,vgg16,resnet18   # comma-separated: alexnet, vgg16, resnet18
@@ -71,3 +74,7 @@ continuous:
   n_boot: 2000
   precision: bf16
   seed: 42
+
+run:                           # how the training stages run; results do not depend on it (checkpoints are reused)
+  device: auto                 # auto (a GPU if there is one), cpu, cuda, cuda:1 ...
+  nproc: 1                     # above 1: train under torchrun with this many processes (DDP)

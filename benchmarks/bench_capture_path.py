@@ -23,7 +23,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from cpdyn.capture_import import import_captures  # noqa: E402
-from cpdyn.segmentation import SegmentParams, segment_frame  # noqa: E402
+from cpdyn.segmentation import SegmentConfig, segment_frame  # noqa: E402
 from cpdyn.synth.generate import SynthConfig, generate  # noqa: E402
 
 
@@ -48,7 +48,7 @@ def main() -> None:
             cv2.imread(f) for f in sorted(glob.glob(str(Path(tmp) / "par" / "shirt_1" / "move*" / "rgb" / "*.jpg")))
         ]
         cv2.setNumThreads(1)
-        p = SegmentParams()
+        p = SegmentConfig()
         segment_frame(frames[0], p)
         n, t = 0, time.perf_counter()
         while time.perf_counter() - t < 3.0:

@@ -99,7 +99,7 @@ def lstm_windows_per_s(
     n_few = len(dy.window_index({v: len(few.inputs[v]) for v in few.videos.video_id}, lp["window"]))
     baseline = {}
     for precision in ("fp32", "bf16"):
-        cfg = dy.LSTMConfig(
+        cfg = dy.LstmConfig(
             epochs=1, batch_size=1, window=lp["window"], scheme="per_window", precision=precision, seed=0
         )
         dy.train_lstm(original, "shape", warm, empty, cfg, progress=False)
@@ -118,9 +118,9 @@ def lstm_windows_per_s(
         cache_s = time.perf_counter() - t0
         print(f"  {precision}: feature cache of {sum(len(x) for x in train.inputs.values())} frames {cache_s:.2f} s")
         for batch in batch_sizes:
-            cfg = dy.LSTMConfig(epochs=1, batch_size=batch, window=lp["window"], precision=precision, seed=0)
+            cfg = dy.LstmConfig(epochs=1, batch_size=batch, window=lp["window"], precision=precision, seed=0)
             dy.train_lstm(net, "shape", train, empty, cfg, progress=False, train_cache=cache, val_cache={})
-            cfg = dy.LSTMConfig(epochs=epochs, batch_size=batch, window=lp["window"], precision=precision, seed=0)
+            cfg = dy.LstmConfig(epochs=epochs, batch_size=batch, window=lp["window"], precision=precision, seed=0)
             t0 = time.perf_counter()
             dy.train_lstm(net, "shape", train, empty, cfg, progress=False, train_cache=cache, val_cache={})
             epoch_s = (time.perf_counter() - t0) / epochs
@@ -230,14 +230,14 @@ def main() -> None:
     if size != 256:  # the paper's input size: segment the sample at 256 x 256 into a temporary folder
         import pandas as pd
 
-        from cpdyn.segmentation import SegmentParams, segment_manifest
+        from cpdyn.segmentation import SegmentConfig, segment_manifest
 
         with tempfile.TemporaryDirectory() as tmp:
-            seg = {k: v for k, v in params["segment"].items() if k in SegmentParams.__dataclass_fields__}
+            seg = {k: v for k, v in params["segment"].items() if k in SegmentConfig.__dataclass_fields__}
             segment_manifest(
                 pd.read_csv(REPO / "build/import/manifest.csv"),
                 tmp,
-                SegmentParams(**{**seg, "size": 256}),
+                SegmentConfig(**{**seg, "size": 256}),
                 progress=False,
             )
             lstm_windows_per_s(params, tmp, 1, batches)

@@ -20,16 +20,18 @@ from torch import nn
 
 from cpdyn.atomic import write_csv, write_json
 from cpdyn.augment import Augment, augment_batch, batch_generator
-from cpdyn.continuous import ConfusionCounts
+from cpdyn.config import AblationConfig, pick
 from cpdyn.errors import ParamError
 from cpdyn.frames import TASK_CLASSES, VideoSet, load_videos
 from cpdyn.labels import SHAPE_ABBREV
+from cpdyn.metrics import ConfusionCounts, accuracy_row
 from cpdyn.models import GarmentNet, build_model
 from cpdyn.progress import bar
 from cpdyn.training import (
     all_reduce_sum,
     autocast,
     code_fingerprint,
+    cpdyn_sources,
     device_of,
     distributed,
     epoch_batches,
@@ -383,11 +385,8 @@ def training_subset(data: VideoSet, train_drops: int = 0, frame_stride: int = 1)
 
 
 def _code_fingerprint() -> str:
-    import sys
-
-    from cpdyn import augment, frames, models, training
-
-    return code_fingerprint(sys.modules[__name__], models, training, frames, augment)
+    """Of this module and every cpdyn module it imports: a cell's checkpoint is not resumed by other code."""
+    return code_fingerprint(*cpdyn_sources(__name__))
 
 
 def data_fingerprint(videos_csv, segment_dir) -> str:
@@ -475,12 +474,6 @@ def run_config(
     return RunResult(
         spec, history, pred, {t: confusion_from_predictions(pred, t) for t in spec.tasks}, net if keep_model else None
     )
-
-
-def accuracy_row(cm: ConfusionCounts) -> list[float]:
-    """Per-class accuracy in % and their average (the paper's Average column)."""
-    per = [100 * v for v in cm.per_class_accuracy().values()]
-    return per + [float(np.nanmean(per))]
 
 
 def paper_table(results: list[RunResult], task: str) -> pd.DataFrame:
@@ -616,49 +609,10 @@ def write_curves(plots_dir, results: list[RunResult]) -> None:
             write_csv(plots_dir / f"{r.spec.backbone}-{r.spec.modality}-{t}-fold{r.spec.fold}.csv", curve)
 
 
-# the notebook parameters ``plan`` and ``run_grid`` read (and a torchrun launch is given)
-LAUNCH_PARAMS = (
-    "videos_csv",
-    "segment_dir",
-    "checkpoint_dir",
-    "backbones",
-    "modalities",
-    "tasks",
-    "networks",
-    "folds",
-    "weights",
-    "head",
-    "pool",
-    "epochs",
-    "batch_size",
-    "optimiser",
-    "lr",
-    "momentum",
-    "precision",
-    "val_frac",
-    "seed",
-    "select_backbone",
-    "select_modality",
-    "depth_input",
-    "augment_rotate_deg",
-    "augment_flip",
-    "augment_scale",
-    "augment_depth_noise",
-    "select_epoch",
-    "frame_stride",
-    "frame_stride_unselected",
-    "learning_curve",
-)
-
-
-def _flag(value) -> bool:
-    if isinstance(value, bool):
-        return value
-    if str(value).strip().lower() in ("true", "1", "yes"):
-        return True
-    if str(value).strip().lower() in ("false", "0", "no", ""):
-        return False
-    raise ParamError(f"{value!r} is not true or false (params.yaml ablation.augment_flip)")
+def train_config(cfg: AblationConfig) -> TrainConfig:
+    """The per-cell training hyper-parameters of the stage's config (taken by field name)."""
+    augment = Augment(cfg.augment_rotate_deg, cfg.augment_flip, cfg.augment_scale, cfg.augment_depth_noise)
+    return pick(TrainConfig, cfg, augment=augment)
 
 
 def parse_learning_curve(value) -> list[int]:
@@ -678,94 +632,67 @@ def parse_learning_curve(value) -> list[int]:
     return drops
 
 
-def plan(p: dict) -> tuple[TrainConfig, list[int], list[RunSpec]]:
-    """The training config, the folds and the grid from the stage's parameters (``LAUNCH_PARAMS``),
-    each checked with an error that names its params.yaml key."""
-    from cpdyn.frames import DEPTH_INPUTS, parse_list, parse_tasks
+def plan(cfg: AblationConfig) -> tuple[TrainConfig, list[int], list[RunSpec]]:
+    """The training config, the folds and the grid of the stage's config, each list checked with an
+    error that names its params.yaml key."""
+    from cpdyn.frames import parse_list, parse_tasks
     from cpdyn.models import BACKBONES, MODALITIES, parse_pool
-    from cpdyn.training import PRECISIONS
 
-    augment = Augment(
-        float(p["augment_rotate_deg"]),
-        _flag(p["augment_flip"]),
-        float(p["augment_scale"]),
-        float(p["augment_depth_noise"]),
-    )
-    cfg = TrainConfig(
-        epochs=int(p["epochs"]),
-        batch_size=int(p["batch_size"]),
-        lr=float(p["lr"]),
-        momentum=float(p["momentum"]),
-        precision=parse_list(p["precision"], PRECISIONS, "ablation.precision")[0],
-        seed=int(p["seed"]),
-        optimiser=str(p["optimiser"]),
-        augment=augment,
-        select_epoch=str(p["select_epoch"]),
-    )
-    folds = parse_folds(p["folds"])
-    depth_input = parse_list(p["depth_input"], DEPTH_INPUTS, "ablation.depth_input")[0]
+    folds = parse_folds(cfg.folds)
     specs = ablation_grid(
-        parse_list(p["backbones"], BACKBONES, "ablation.backbones"),
-        parse_list(p["modalities"], MODALITIES, "ablation.modalities"),
-        parse_tasks(p["tasks"]),
-        str(p["networks"]),
+        parse_list(cfg.backbones, BACKBONES, "ablation.backbones"),
+        parse_list(cfg.modalities, MODALITIES, "ablation.modalities"),
+        parse_tasks(cfg.tasks),
+        cfg.networks,
         folds,
-        str(p["weights"]),
-        str(p["head"]),
-        depth_input,
-        (str(p["select_backbone"]), str(p["select_modality"])),
-        int(p["frame_stride_unselected"]),
-        int(p["frame_stride"]),
-        parse_pool(p["pool"]),
+        cfg.weights,
+        cfg.head,
+        cfg.depth_input,
+        (cfg.select_backbone, cfg.select_modality),
+        cfg.frame_stride_unselected,
+        cfg.frame_stride,
+        parse_pool(cfg.pool),
     )
-    parse_learning_curve(p["learning_curve"])
-    return cfg, folds, specs
+    parse_learning_curve(cfg.learning_curve)
+    return train_config(cfg), folds, specs
 
 
-def run_grid(p: dict, progress=True, device: str = "auto") -> list[RunResult]:
+def run_grid(
+    cfg: AblationConfig, videos_csv, segment_dir, checkpoint_dir, progress=True, device: str = "auto"
+) -> list[RunResult]:
     """Every cell of the grid (``run_config``), keeping the weights of the selected extractor only.
     Under torchrun every process trains every cell together (DDP), one cell after another."""
     from cpdyn.training import dist_info
 
-    cfg, folds, specs = plan(p)
-    fingerprint = data_fingerprint(p["videos_csv"], p["segment_dir"])
+    train, folds, specs = plan(cfg)
+    fingerprint = data_fingerprint(videos_csv, segment_dir)
     results = []
     for spec in bar(specs, progress if is_main_process() else False, desc="ablation grid", unit="run"):
-        keep = is_selected(spec, p["select_backbone"], p["select_modality"], folds[0])
-        results.append(_run_cell(p, spec, cfg, keep, fingerprint, progress, device))
+        keep = is_selected(spec, cfg.select_backbone, cfg.select_modality, folds[0])
+        results.append(
+            run_config(
+                spec, videos_csv, segment_dir, train, cfg.val_frac, checkpoint_dir, progress, keep, fingerprint, device
+            )
+        )
         if dist_info()[1] > 1:
             torch.distributed.barrier()
     return results
 
 
-def _run_cell(
-    p: dict, spec: RunSpec, cfg: TrainConfig, keep: bool, fingerprint: str, progress, device: str
-) -> RunResult:
-    """``run_config`` of one cell with the stage's paths and validation share from ``p``."""
-    return run_config(
-        spec,
-        p["videos_csv"],
-        p["segment_dir"],
-        cfg,
-        float(p["val_frac"]),
-        p["checkpoint_dir"],
-        progress=progress,
-        keep_model=keep,
-        fingerprint=fingerprint,
-        device=device,
-    )
-
-
-def run_learning_curve(p: dict, progress=True, device: str = "auto") -> list[RunResult]:
+def run_learning_curve(
+    cfg: AblationConfig, videos_csv, segment_dir, checkpoint_dir, progress=True, device: str = "auto"
+) -> list[RunResult]:
     """The selected cell of the first fold again with fewer training drops per garment (``learning_curve``)."""
     import dataclasses
 
-    cfg, folds, specs = plan(p)
-    chosen = [s for s in specs if is_selected(s, p["select_backbone"], p["select_modality"], folds[0])]
-    fingerprint = data_fingerprint(p["videos_csv"], p["segment_dir"])
-    runs = [dataclasses.replace(s, train_drops=n) for n in parse_learning_curve(p["learning_curve"]) for s in chosen]
+    train, folds, specs = plan(cfg)
+    chosen = [s for s in specs if is_selected(s, cfg.select_backbone, cfg.select_modality, folds[0])]
+    fingerprint = data_fingerprint(videos_csv, segment_dir)
+    runs = [dataclasses.replace(s, train_drops=n) for n in parse_learning_curve(cfg.learning_curve) for s in chosen]
     return [
-        _run_cell(p, s, cfg, False, fingerprint, progress, device)
+        run_config(
+            s, videos_csv, segment_dir, train, cfg.val_frac, checkpoint_dir, progress, False, fingerprint, device
+        )
         for s in bar(runs, progress, desc="learning curve", unit="run")
     ]
 
@@ -798,3 +725,61 @@ def learning_curve_table(
         .sort_values(["task", "train_drops"])
         .reset_index(drop=True)
     )
+
+
+def headline_metrics(grid: dict, selected: str, folds: list[int]) -> dict:
+    """The few numbers ``dvc metrics show`` prints for this stage: the selected extractor's test
+    (unseen garments) and validation accuracy per task. The whole grid goes to its own file."""
+    out: dict = {"selected": selected, "folds": folds}
+    for task, m in grid.get(selected, {}).items():
+        out[f"{task}_test_acc"] = m["frame_acc"]
+        out[f"{task}_test_class_avg_acc"] = m["class_avg_acc"]
+        out[f"{task}_val_acc"] = m["val_acc"]
+    return out
+
+
+@dataclass
+class StageOutputs:
+    """What ``write_outputs`` wrote, for the notebook to display."""
+
+    train: TrainConfig
+    folds: list[int]
+    grid: dict
+    split: pd.DataFrame
+    learning: pd.DataFrame
+
+
+def write_outputs(
+    cfg: AblationConfig,
+    results: list[RunResult],
+    curve: list[RunResult],
+    videos_csv,
+    out_dir,
+    plots_dir,
+    metrics_path,
+    grid_path,
+) -> StageOutputs:
+    """Every file of the stage: the selected extractor (``selected.json`` and its weights), the split,
+    the frame predictions, Tables 1 and 2, the learning curve, the training curves (``plots_dir``), the
+    headline metrics (``metrics_path``) and the whole grid's (``grid_path``)."""
+    from cpdyn.frames import video_split
+
+    train, folds, _ = plan(cfg)
+    selected = f"{cfg.select_backbone}-{cfg.select_modality}"
+    grid = summary_metrics(results)
+    out_dir = Path(out_dir)
+    save_selected(out_dir, results, cfg.select_backbone, cfg.select_modality, folds[0], train, grid)
+    write_curves(plots_dir, results)
+    write_predictions(out_dir / "test_predictions.csv", results)
+    split = video_split(videos_csv, folds[0], cfg.val_frac, cfg.seed)
+    write_csv(out_dir / "split.csv", split[["video_id", "garment", "shape", "weight_class", "split"]])
+    for t in ("shape", "weight"):
+        table = paper_table(results, t)
+        if not table.empty:
+            write_csv(out_dir / f"table_{t}.csv", table.reset_index())
+    learning = learning_curve_table(results, curve, split, cfg.select_backbone, cfg.select_modality)
+    write_csv(out_dir / "learning_curve.csv", learning)
+    curve_acc = {f"{t}_test_acc": dict(zip(g.train_drops.astype(str), g.test_acc)) for t, g in learning.groupby("task")}
+    write_json(grid_path, {"selected": selected, "folds": folds, "grid": grid, "learning_curve": curve_acc})
+    write_json(metrics_path, headline_metrics(grid, selected, folds))
+    return StageOutputs(train, folds, grid, split, learning)

@@ -230,10 +230,16 @@ def read_session(source: Path) -> dict:
         if not ok:
             need = "a number > 0" if kind is float else f"a whole number >= {low}"
             raise CaptureImportError(f"{path}: {key!r} must be {need}, got {value!r}; {fix}")
-    drops = (session.get("config") or {}).get("drops") if isinstance(session.get("config"), dict) else None
+    drops = declared_drops(session)
     if drops is not None and not (isinstance(drops, int) and not isinstance(drops, bool) and drops >= 1):
         raise CaptureImportError(f"{path}: config.drops must be a whole number >= 1, got {drops!r}; {fix}")
     return session
+
+
+def declared_drops(session: dict):
+    """The drops per garment a synth session's ``session.json`` declares (``config.drops``), or None."""
+    config = session.get("config")
+    return config.get("drops") if isinstance(config, dict) else None
 
 
 def _refused(f: Path, root: Path) -> str | None:
@@ -260,7 +266,7 @@ def _frame_bound_problem(path: Path, vid: str, frame: int, bound: int, where: st
 
 def _missing_drops(source: Path, session: dict, rows: list[dict]) -> list[Problem]:
     """Drops that ``session.json`` and ``catalogue.csv`` declare but the folder lacks (an interrupted synth run)."""
-    drops = (session.get("config") or {}).get("drops") if isinstance(session.get("config"), dict) else None
+    drops = declared_drops(session)
     frames_per_drop = session.get("frames_per_drop")
     catalogue = source / "catalogue.csv"
     if not drops or not catalogue.is_file():

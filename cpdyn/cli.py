@@ -61,19 +61,23 @@ def _synth_config(args: argparse.Namespace):
 
 
 def _import(args: argparse.Namespace) -> int:
+    from cpdyn import config
     from cpdyn.capture_import import import_captures
 
+    options = ("on_error", "min_frames", "catalogue", "release_depth_bits", "light_max_g", "heavy_min_g")
+    given = {k: getattr(args, k) for k in (*options, "max_image_pixels") if getattr(args, k) is not None}
+    cfg = config.load("import", args.params, {"source": args.source, **given})  # the rest from params.yaml import:
     result = import_captures(
-        args.source,
+        cfg.source,
         args.out,
-        on_error=args.on_error,
-        min_frames=args.min_frames,
-        catalogue=args.catalogue,
-        weight_thresholds_g=(args.light_max_g, args.heavy_min_g),
-        release_depth_bits=args.release_depth_bits,
+        on_error=cfg.on_error,
+        min_frames=cfg.min_frames,
+        catalogue=cfg.catalogue or None,
+        weight_thresholds_g=(cfg.light_max_g, cfg.heavy_min_g),
+        release_depth_bits=cfg.release_depth_bits,
         workers=args.workers,
         progress=not args.quiet,
-        **({"max_image_pixels": args.max_image_pixels} if args.max_image_pixels else {}),
+        max_image_pixels=cfg.max_image_pixels,
     )
     print(result.describe())
     return 0
@@ -164,8 +168,16 @@ def build_parser() -> argparse.ArgumentParser:
     i = sub.add_parser("import", help="validate captures (raw or release layout) and write manifest.csv")
     i.add_argument("source", help="capture folder: cpdyn raw sessions, or the published dataset's release layout")
     i.add_argument("--out", required=True, help="folder for manifest.csv, videos.csv and import_summary.json")
-    i.add_argument("--on-error", choices=("fail", "skip"), default="fail")
-    i.add_argument("--min-frames", type=_positive(int), default=4, help="shortest usable video (LSTM window + 1)")
+    i.add_argument(
+        "--params",
+        default=None,
+        help="params.yaml whose import: section gives every option not passed here (default: ./params.yaml, "
+        "else the cpdyn checkout's)",
+    )
+    i.add_argument("--on-error", choices=("fail", "skip"), default=None, help="default: import.on_error")
+    i.add_argument(
+        "--min-frames", type=_positive(int), default=None, help="shortest usable video (default: import.min_frames)"
+    )
     i.add_argument(
         "--catalogue",
         default=None,
@@ -174,16 +186,16 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument(
         "--release-depth-bits",
         choices=("auto", "8", "16"),
-        default="auto",
-        help="release layout: expected depth bit depth",
+        default=None,
+        help="release layout: expected depth bit depth (default: import.release_depth_bits)",
     )
-    i.add_argument("--light-max-g", type=_positive(float), default=180.0, help="lighter than this is light")
-    i.add_argument("--heavy-min-g", type=_positive(float), default=300.0, help="heavier than this is heavy")
+    i.add_argument("--light-max-g", type=_positive(float), default=None, help="lighter is light (import.light_max_g)")
+    i.add_argument("--heavy-min-g", type=_positive(float), default=None, help="heavier is heavy (import.heavy_min_g)")
     i.add_argument(
         "--max-image-pixels",
         type=_positive(int),
         default=None,
-        help="refuse images whose header declares more pixels, before decoding them (default 4096x4096)",
+        help="refuse images whose header declares more pixels, before decoding them (import.max_image_pixels)",
     )
     i.add_argument(
         "--workers",
@@ -199,7 +211,11 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument(
         "--model", default="build", help="pipeline output folder holding ablation/ and lstm/ (default: build)"
     )
-    st.add_argument("--params", default="params.yaml", help="params.yaml giving segment and continuous settings")
+    st.add_argument(
+        "--params",
+        default=None,
+        help="params.yaml giving segment and continuous settings (default: ./params.yaml, else the checkout's)",
+    )
     st.add_argument("--video", default=None, help="only this video_id (e.g. pant_1_move1)")
     st.add_argument(
         "--precision", choices=("bf16", "fp32"), default=None, help="default: continuous.precision of the params"

@@ -8,10 +8,11 @@ probabilities (softmax) for every window. At step i the moving average is
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 import pandas as pd
+
+from cpdyn.labels import TASK_CLASSES, TASK_COLUMN
+from cpdyn.metrics import ConfusionCounts, bootstrap_ci
 
 
 def moving_average(probs: np.ndarray) -> np.ndarray:
@@ -29,42 +30,6 @@ def sequence_scores(probs: np.ndarray) -> np.ndarray:
 
 def sequence_decision(probs: np.ndarray) -> int:
     return int(np.argmax(sequence_scores(probs)))
-
-
-@dataclass
-class ConfusionCounts:
-    """A confusion matrix of counts: rows are actual classes, columns predicted ones."""
-
-    classes: tuple[str, ...]
-    counts: np.ndarray = field(default=None)
-
-    def __post_init__(self):
-        if self.counts is None:
-            self.counts = np.zeros((len(self.classes), len(self.classes)), dtype=np.int64)
-
-    def add(self, actual, predicted) -> ConfusionCounts:
-        """Count pairs given as class indices or class names (scalars or sequences)."""
-        a, p = np.atleast_1d(actual), np.atleast_1d(predicted)
-        if a.shape != p.shape:
-            raise ValueError(f"actual and predicted differ in length: {a.shape} vs {p.shape}")
-        index = lambda v: np.array([self.classes.index(x) if isinstance(x, str) else int(x) for x in v], dtype=np.int64)
-        np.add.at(self.counts, (index(a), index(p)), 1)
-        return self
-
-    def row_normalised(self) -> np.ndarray:
-        totals = self.counts.sum(axis=1, keepdims=True)
-        return np.divide(self.counts, totals, out=np.zeros(self.counts.shape, float), where=totals > 0)
-
-    def per_class_accuracy(self) -> dict[str, float]:
-        """Recall of each class (the paper's per-class accuracy); NaN for a class never seen."""
-        totals = self.counts.sum(axis=1)
-        return {
-            c: (float(self.counts[i, i] / totals[i]) if totals[i] else float("nan")) for i, c in enumerate(self.classes)
-        }
-
-    def accuracy(self) -> float:
-        total = self.counts.sum()
-        return float(np.trace(self.counts) / total) if total else float("nan")
 
 
 class EarlyStopRule:
@@ -122,19 +87,6 @@ def accuracy_by_windows(sequences: list[tuple[np.ndarray, int]]) -> pd.DataFrame
     return pd.DataFrame(rows)
 
 
-def bootstrap_ci(correct: np.ndarray, n_boot: int = 2000, level: float = 0.95, seed: int = 0) -> tuple[float, float]:
-    """Percentile bootstrap interval of the mean over sequences.
-
-    ``correct``: 0/1 per sequence, or any per-sequence value."""
-    correct = np.asarray(correct, dtype=float)
-    if len(correct) == 0:
-        return float("nan"), float("nan")
-    rng = np.random.default_rng(seed)
-    means = correct[rng.integers(0, len(correct), size=(n_boot, len(correct)))].mean(1)
-    lo, hi = np.quantile(means, [(1 - level) / 2, 1 - (1 - level) / 2])
-    return float(lo), float(hi)
-
-
 def majority_class(labels) -> str:
     """The most frequent label (ties broken by the first in sorted order, for determinism)."""
     counts = pd.Series(list(labels)).value_counts()
@@ -157,7 +109,7 @@ def sequence_table(
 ) -> pd.DataFrame:
     """One row per sequence: actual, MA decision, per-window accuracy, and the early-stop decision
     with the frames it used (window i's prediction needs frames 1..i+window-1)."""
-    column = {"shape": "shape", "weight": "weight_class"}[task]
+    column = TASK_COLUMN[task]
     rows = []
     for v in videos.itertuples():
         probs = window_probs[v.video_id]
@@ -208,8 +160,7 @@ def baselines(train_videos: pd.DataFrame, test_seq: dict[str, pd.DataFrame], n_b
     the training-majority weight class of the predicted shape (and of the true shape)."""
     out: dict[str, dict] = {}
     for task, seq in test_seq.items():
-        col = {"shape": "shape", "weight": "weight_class"}[task]
-        n_classes = {"shape": 5, "weight": 3}[task]
+        col, n_classes = TASK_COLUMN[task], len(TASK_CLASSES[task])
         majority = majority_class(train_videos[col])
         ok = (seq["actual"] == majority).to_numpy()
         out[task] = {

@@ -15,12 +15,13 @@ Two training schemes, same model and loss:
 from __future__ import annotations
 
 import os
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 
 import numpy as np
 import pandas as pd
 import torch
 
+from cpdyn.config import LstmConfig
 from cpdyn.errors import ParamError
 from cpdyn.frames import TASK_CLASSES, VideoSet
 from cpdyn.models import FeatureLSTM, GarmentNet, fold_linear_head, frozen_classifier, window_loss
@@ -37,22 +38,6 @@ from cpdyn.training import (
 )
 
 SCHEMES = ("cached", "per_window")
-
-
-@dataclass(frozen=True)
-class LSTMConfig:
-    """The paper's LSTM training: Adam lr 1e-4, StepLR(15, 0.1), 35 epochs, window 3, CE weight 1000."""
-
-    epochs: int = 35
-    batch_size: int = 32
-    lr: float = 1e-4
-    step_size: int = 15
-    gamma: float = 0.1
-    window: int = 3
-    ce_weight: float = 1000.0
-    scheme: str = "cached"
-    precision: str = "bf16"
-    seed: int = 42
 
 
 def freeze(net: GarmentNet, fold_head: bool = True) -> GarmentNet:
@@ -179,7 +164,7 @@ def train_lstm(
     task: str,
     train: VideoSet,
     val: VideoSet,
-    cfg: LSTMConfig,
+    cfg: LstmConfig,
     checkpoint: str | os.PathLike | None = None,
     run_params: dict | None = None,
     progress: bool = True,
@@ -307,7 +292,7 @@ def window_probabilities(
 
 
 def save_lstm(
-    path, lstm: FeatureLSTM, task: str, cfg: LSTMConfig, metrics: dict, history: pd.DataFrame, extractor: str
+    path, lstm: FeatureLSTM, task: str, cfg: LstmConfig, metrics: dict, history: pd.DataFrame, extractor: str
 ) -> None:
     save_checkpoint(
         path,
@@ -389,7 +374,7 @@ def load_extractors(ablation_dir, tasks=None) -> dict[str, tuple[GarmentNet, dic
 
 
 def train_stage(
-    videos_csv, segment_dir, ablation_dir, checkpoint_dir, cfg: LSTMConfig, progress=True, device: str = "auto"
+    videos_csv, segment_dir, ablation_dir, checkpoint_dir, cfg: LstmConfig, progress=True, device: str = "auto"
 ) -> dict:
     """Step 4 for every task step 3 selected: one LSTM per task on its frozen extractor.
 
@@ -413,17 +398,14 @@ def train_stage(
                 for s in ("train", "val", "test")
             }
         cache = caches[id(net)]
-        import sys
 
-        from cpdyn import lstm_kernel, models, training
+        from cpdyn import lstm_kernel, training
 
         run_params = {
             "extractor": state["spec"],
             "extractor_history": state["history"][-1],
             "split": data.videos[["video_id", "split"]].values.tolist(),
-            "code": training.code_fingerprint(
-                sys.modules[__name__], models, lstm_kernel, lstm_kernel.CELL_SOURCE, training
-            ),
+            "code": training.code_fingerprint(*training.cpdyn_sources(__name__), lstm_kernel.CELL_SOURCE),
         }
         lstm, history = train_lstm(
             net,
@@ -441,36 +423,35 @@ def train_stage(
     return out
 
 
-# the notebook parameters ``config_from`` and ``train_stage`` read (and a torchrun launch is given)
-LAUNCH_PARAMS = (
-    "videos_csv",
-    "segment_dir",
-    "ablation_dir",
-    "checkpoint_dir",
-    "epochs",
-    "batch_size",
-    "lr",
-    "step_size",
-    "gamma",
-    "window",
-    "ce_weight",
-    "scheme",
-    "precision",
-    "seed",
-)
+def mean_window_accuracy(probs: dict[str, np.ndarray], labels: dict[str, int]) -> float:
+    """Per video the share of its windows whose most probable class is the video's, averaged over videos."""
+    return float(np.mean([(p.argmax(1) == labels[v]).mean() for v, p in probs.items()]))
 
 
-def config_from(p: dict) -> LSTMConfig:
-    """The ``LSTMConfig`` of the stage's parameters (``LAUNCH_PARAMS``)."""
-    return LSTMConfig(
-        epochs=int(p["epochs"]),
-        batch_size=int(p["batch_size"]),
-        lr=float(p["lr"]),
-        step_size=int(p["step_size"]),
-        gamma=float(p["gamma"]),
-        window=int(p["window"]),
-        ce_weight=float(p["ce_weight"]),
-        scheme=str(p["scheme"]),
-        precision=str(p["precision"]),
-        seed=int(p["seed"]),
-    )
+def write_outputs(trained: dict, cfg: LstmConfig, out_dir, plots_dir, metrics_path) -> dict:
+    """Per task: the LSTM's window accuracy on the unseen garments, the saved LSTM (``lstm_{task}.pt``)
+    and its training curve (``plots_dir``); the metrics of every task to ``metrics_path``."""
+    from pathlib import Path
+
+    from cpdyn.atomic import write_csv, write_json
+
+    metrics = {}
+    for task, r in trained.items():
+        test, history = r["data"].subset("test"), r["history"]
+        probs = videos_window_probabilities(
+            r["lstm"], r["net"], task, test, cfg.window, cfg.precision, r["cache"]["test"]
+        )
+        last = history.iloc[-1]
+        metrics[task] = {
+            "val_window_acc": round(float(last["val_acc"]), 4),
+            "test_window_acc": round(
+                mean_window_accuracy(probs, dict(zip(test.videos.video_id, test.labels(task)))), 4
+            ),
+            "val_mse_per_element": round(float(last["val_mse_per_element"]), 6),
+            "train_mse_per_element": round(float(last["train_mse_per_element"]), 6),
+            "epochs": int(last["epoch"]),
+        }
+        save_lstm(Path(out_dir) / f"lstm_{task}.pt", r["lstm"], task, cfg, metrics[task], history, r["state"]["spec"])
+        write_csv(Path(plots_dir) / f"{task}.csv", history.round(6))
+    write_json(metrics_path, metrics)
+    return metrics

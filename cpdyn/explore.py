@@ -20,7 +20,7 @@ from matplotlib.figure import Figure
 from cpdyn.continuous import moving_average
 from cpdyn.errors import CpdynError
 from cpdyn.figures import depth_to_colour
-from cpdyn.frames import TASK_CLASSES
+from cpdyn.labels import TASK_CLASSES
 from cpdyn.segmentation import load_segmented
 
 

@@ -69,9 +69,9 @@ def capture_strip(video_rows: pd.DataFrame, segmented_path: str | None, n_frames
 
 
 def iou_distribution(frames: pd.DataFrame, target: float = 0.95):
-    """Histogram of per-frame IoU against the ground-truth masks, one colour per shape."""
-    data = frames.dropna(subset=["iou"]).copy()
-    data["shape"] = data["video_id"].str.rsplit("_", n=2).str[0]
+    """Histogram of per-frame IoU against the ground-truth masks, one colour per shape (``frames``: the
+    segmentation's rows with a ``shape`` column)."""
+    data = frames.dropna(subset=["iou"])
     fig, ax = plt.subplots(figsize=(7, 3))
     sns.histplot(
         data=data,
@@ -182,6 +182,24 @@ def ma_trace(probs: np.ndarray, classes, actual: str, title: str = "", ax=None, 
     return ax
 
 
+def ma_traces(task: str, sequences: pd.DataFrame, window_probs: dict[str, np.ndarray], first_frame: int, title: str):
+    """One panel per actual class: the moving average over the first test sequence of that class
+    (``sequences``: video_id, actual, predicted; ``window_probs``: window probabilities per video)."""
+    from cpdyn.labels import TASK_CLASSES
+
+    classes = TASK_CLASSES[task]
+    firsts = sequences.drop_duplicates("actual").set_index("actual")["video_id"]
+    decided = sequences.set_index("video_id")["predicted"]
+    shown = [c for c in classes if c in firsts.index]
+    fig, axes = plt.subplots(1, len(shown), figsize=(3.6 * len(shown), 2.9), squeeze=False)
+    for ax, c in zip(axes[0], shown):
+        v = firsts[c]
+        ma_trace(window_probs[v], classes, c, f"{v}\n→ {decided[v]}", ax=ax, first_frame=first_frame)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
 def early_decision_curve(
     curves: dict[str, pd.DataFrame], early: dict[str, tuple[float, float]], chance: dict[str, float]
 ):
@@ -270,15 +288,15 @@ def fall_curves_figure(curves: pd.DataFrame, table: pd.DataFrame, fps: float):
     return fig
 
 
-def lifted_frames_figure(frames: dict[str, tuple[np.ndarray, np.ndarray]], margin: int = 24):
+def lifted_frames_figure(frames: dict[str, tuple[np.ndarray, np.ndarray]], margin_px: int = 24):
     """One lifted frame per shape, each cropped (at full resolution) to the garment and the gripper above it."""
     n = len(frames)
     fig, axes = plt.subplots(1, n, figsize=(2.6 * n, 3.6), squeeze=False)
     for ax, (gid, (img, mask)) in zip(axes[0], frames.items()):
         h, w = mask.shape
         rows, cols = np.flatnonzero(mask.any(1)), np.flatnonzero(mask.any(0))
-        r0, r1 = max(rows[0] - 3 * margin, 0), min(rows[-1] + margin, h)
-        c0, c1 = max(cols[0] - margin, 0), min(cols[-1] + margin, w)
+        r0, r1 = max(rows[0] - 3 * margin_px, 0), min(rows[-1] + margin_px, h)
+        c0, c1 = max(cols[0] - margin_px, 0), min(cols[-1] + margin_px, w)
         ax.imshow(img[r0:r1, c0:c1])
         ax.set_title(f"{gid}: {c1 - c0}x{r1 - r0} px of {w}x{h}", fontsize=8)
         ax.set_xticks([]), ax.set_yticks([])

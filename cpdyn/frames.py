@@ -16,12 +16,10 @@ import pandas as pd
 import torch
 
 from cpdyn.errors import CpdynError
-from cpdyn.labels import SHAPES, WEIGHT_CLASSES
+from cpdyn.labels import TASK_CLASSES, TASK_COLUMN
 from cpdyn.segmentation import load_segmented
 from cpdyn.splits import leave_one_garment_out
 
-TASK_CLASSES: dict[str, tuple[str, ...]] = {"shape": SHAPES, "weight": WEIGHT_CLASSES}
-TASK_COLUMN = {"shape": "shape", "weight": "weight_class"}
 DEPTH_FULL_SCALE_MM = 4000.0  # Xtion range; 16-bit depth is in mm
 DEPTH_INPUTS = ("garment", "paper")
 GARMENT_DEPTH_RANGE = 0.15  # garment-relative depth: +-7.5 % of full scale (+-300 mm at 16 bits) around the median
@@ -109,21 +107,16 @@ class VideoSet:
         return VideoSet(v, {k: self.inputs[k] for k in v["video_id"]})
 
 
-def load_videos(
+def video_split(
     videos_csv: str | os.PathLike,
-    segment_dir: str | os.PathLike,
-    modality: str,
     fold: int = 1,
     val_frac: float = 0.2,
     seed: int = 42,
     split_csv: str | os.PathLike | None = None,
-    depth_input: str = "paper",
-) -> VideoSet:
-    """Every imported video with its split and its model input for ``modality``.
-
-    The split is the leave-one-garment-out ``fold``, or the one saved by step 3 in ``split_csv``
-    (video_id, split), so that steps 4 and 5 use exactly the videos step 3 held out."""
-    videos_csv, segment_dir = Path(videos_csv), Path(segment_dir)
+) -> pd.DataFrame:
+    """The imported videos (sorted by video_id) with their ``split``: train, val or test of the
+    leave-one-garment-out ``fold``, or the one step 3 saved in ``split_csv`` (video_id, split)."""
+    videos_csv = Path(videos_csv)
     if not videos_csv.is_file():
         raise CpdynError(f"{videos_csv} is missing: run the import stage first (dvc repro import)")
     videos = pd.read_csv(videos_csv).sort_values("video_id", kind="stable").reset_index(drop=True)
@@ -138,6 +131,25 @@ def load_videos(
         videos["split"] = videos["video_id"].map(saved).to_numpy()
     else:
         videos["split"] = leave_one_garment_out(videos, fold=fold, val_frac=val_frac, seed=seed).to_numpy()
+    return videos
+
+
+def load_videos(
+    videos_csv: str | os.PathLike,
+    segment_dir: str | os.PathLike,
+    modality: str,
+    fold: int = 1,
+    val_frac: float = 0.2,
+    seed: int = 42,
+    split_csv: str | os.PathLike | None = None,
+    depth_input: str = "paper",
+) -> VideoSet:
+    """Every imported video with its split and its model input for ``modality``.
+
+    The split is the leave-one-garment-out ``fold``, or the one saved by step 3 in ``split_csv``
+    (video_id, split), so that steps 4 and 5 use exactly the videos step 3 held out."""
+    videos = video_split(videos_csv, fold, val_frac, seed, split_csv)
+    segment_dir = Path(segment_dir)
     inputs = {}
     for row in videos.itertuples():
         path = segment_dir / f"{row.video_id}.npz"
@@ -149,8 +161,3 @@ def load_videos(
             load_segmented(path), modality, int(getattr(row, "depth_bits", 16)), depth_input
         )
     return VideoSet(videos, inputs)
-
-
-def class_counts(videos: pd.DataFrame, task: str) -> dict[str, int]:
-    counts = videos[TASK_COLUMN[task]].value_counts()
-    return {c: int(counts.get(c, 0)) for c in TASK_CLASSES[task]}

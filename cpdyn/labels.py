@@ -9,6 +9,8 @@ from __future__ import annotations
 SHAPES: tuple[str, ...] = ("pant", "shirt", "sweater", "towel", "tshirt")
 SHAPE_ABBREV = {"pant": "P", "shirt": "SH", "sweater": "SW", "towel": "TW", "tshirt": "TS"}
 WEIGHT_CLASSES: tuple[str, ...] = ("light", "medium", "heavy")
+TASK_CLASSES: dict[str, tuple[str, ...]] = {"shape": SHAPES, "weight": WEIGHT_CLASSES}
+TASK_COLUMN = {"shape": "shape", "weight": "weight_class"}  # the manifest column of each task's label
 # The release CSVs spell the garment number as a word: pant_one ... pant_four.
 NUMBER_WORDS = ("one", "two", "three", "four", "five", "six", "seven", "eight", "nine", "ten")
 
@@ -31,14 +33,6 @@ def weight_class_from_grams(grams: float, thresholds: tuple[float, float] = DEFA
     if grams <= heavy_min:
         return "medium"
     return "heavy"
-
-
-def shape_index(shape: str) -> int:
-    return SHAPES.index(shape)
-
-
-def weight_index(weight_class: str) -> int:
-    return WEIGHT_CLASSES.index(weight_class)
 
 
 def garment_id(shape: str, number: int) -> str:

@@ -10,8 +10,11 @@ import subprocess
 from pathlib import Path
 
 import nbformat
+import numpy as np
 import pandas as pd
 import yaml
+
+from cpdyn.metrics import ci, pct
 
 STAGE_REPORTS = {
     "import": "01_import",
@@ -119,8 +122,7 @@ def dataset_table(videos: pd.DataFrame, split: pd.DataFrame | None = None) -> pd
 def study_targets(ablation: dict, continuous: dict) -> pd.DataFrame:
     """One row per target of the default study: what is required, what this run measured, whether it is
     met and by how many points it falls short. Read from the stages' metrics files."""
-    selected = ablation.get("selected", "")
-    val_shape = ablation.get("grid", {}).get(selected, {}).get("shape", {}).get("val_acc", float("nan"))
+    val_shape = ablation.get("shape_val_acc", float("nan"))
     shape, weight = continuous.get("shape", {}), continuous.get("weight", {})
     wb = weight.get("baselines", {})
     rows = []
@@ -197,3 +199,108 @@ def dynamics_verdict(continuous: dict) -> str:
             )
         )
     return " ".join(parts)
+
+
+PAPER_CONTINUOUS = {"shape": ("47.6", "48"), "weight": ("48.3", "60")}  # single -> continuous, the paper's
+
+
+def continuous_table(continuous: dict) -> pd.DataFrame:
+    """Step 5's accuracies per task (%): single frame, per window, continuous with its interval, and the
+    paper's single -> continuous. ``continuous``: the stage's metrics (``reports/metrics/continuous.json``)."""
+    rows = []
+    for t, s in continuous.items():
+        rows.append(
+            {
+                "task": t,
+                "single frame (frames)": pct(s["single_frame_acc"]),
+                "single frame (class avg)": pct(s["single_frame_class_avg_acc"]),
+                "per window": pct(s["window_acc"]),
+                "continuous (MA)": pct(s["continuous_acc"]),
+                "continuous 95% CI": ci(s["continuous_ci95"]),
+                "continuous (class avg)": pct(s["continuous_class_avg_acc"]),
+                "paper single → continuous": " → ".join(PAPER_CONTINUOUS[t]),
+            }
+        )
+    return pd.DataFrame(rows).set_index("task")
+
+
+def baselines_table(continuous: dict) -> pd.DataFrame:
+    """Per task the baselines a classifier has to beat (chance, majority class and, for weight, the shape
+    prior with the true and the predicted shape) next to this run's continuous accuracy (%)."""
+    rows = []
+    for t, s in continuous.items():
+        b = s["baselines"]
+        entries = [
+            ("chance", b["chance"], None),
+            (f"majority class ({b['majority_class']})", b["majority_acc"], b["majority_ci95"]),
+        ]
+        if t == "weight":
+            entries.append(
+                ("shape prior, true shape", b["shape_prior_true_shape_acc"], b["shape_prior_true_shape_ci95"])
+            )
+            if "shape_prior_predicted_shape_acc" in b:
+                entries.append(
+                    (
+                        "shape prior, predicted shape",
+                        b["shape_prior_predicted_shape_acc"],
+                        b["shape_prior_predicted_shape_ci95"],
+                    )
+                )
+        entries.append(("this run: continuous (MA)", s["continuous_acc"], s["continuous_ci95"]))
+        rows += [
+            {"task": t, "baseline": name, "accuracy": pct(v), "95% CI": ci(c) if c is not None else ""}
+            for name, v, c in entries
+        ]
+    return pd.DataFrame(rows).set_index(["task", "baseline"])
+
+
+def early_stop_table(continuous: dict) -> pd.DataFrame:
+    """Per task the early-stop rule's accuracy, its interval and the frames it used, against the whole sequence."""
+    return pd.DataFrame(
+        {
+            t: {
+                "early-stop accuracy": pct(s["early_acc"]),
+                "95% CI": ci(s["early_ci95"]),
+                "frames used (mean)": s["early_frames_mean"],
+                "frames available (mean)": s["frames_mean"],
+                "full-sequence accuracy": pct(s["continuous_acc"]),
+            }
+            for t, s in continuous.items()
+        }
+    )
+
+
+def study_table(continuous: dict) -> pd.DataFrame:
+    """The study report's one table of step 5: single frame, continuous with its interval, the paired
+    difference, the early stop and the baselines, per task (%)."""
+    rows = []
+    for t, s in continuous.items():
+        b = s["baselines"]
+        row = {
+            "task": t,
+            "single frame": pct(s["single_frame_acc"]),
+            "continuous (MA)": pct(s["continuous_acc"]),
+            "95% CI": ci(s["continuous_ci95"]),
+            "continuous − single [95% CI]": (
+                f"{100 * s['continuous_minus_single']:+.1f} {ci(s['continuous_minus_single_ci95'])}"
+                if "continuous_minus_single" in s
+                else "n/a"
+            ),
+            "early stop": f"{pct(s['early_acc'])} after {s['early_frames_mean']:.1f} of {s['frames_mean']:.0f} frames",
+            "chance": pct(b["chance"]),
+            "majority class": f"{pct(b['majority_acc'])} ({b['majority_class']})",
+        }
+        if t == "weight":
+            row["shape prior (true shape)"] = pct(b["shape_prior_true_shape_acc"])
+            row["shape prior (predicted shape)"] = pct(b.get("shape_prior_predicted_shape_acc", float("nan")))
+        rows.append(row)
+    return pd.DataFrame(rows).set_index("task").fillna("")
+
+
+def window_probabilities(windows: pd.DataFrame, task: str) -> dict[str, np.ndarray]:
+    """Step 5's ``windows.csv`` back as window probabilities per test video of ``task`` (windows in order)."""
+    from cpdyn.labels import TASK_CLASSES
+
+    columns = [f"p_{c}" for c in TASK_CLASSES[task]]
+    rows = windows[windows.task == task].sort_values(["video_id", "window"])
+    return {v: g[columns].to_numpy() for v, g in rows.groupby("video_id", sort=True)}

@@ -13,7 +13,6 @@ being non-empty, and the frames pass through the same crop and resize.
 from __future__ import annotations
 
 import os
-from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import cv2
@@ -22,25 +21,12 @@ import pandas as pd
 from tqdm.auto import tqdm
 
 from cpdyn.atomic import atomic_dir, atomic_path, write_csv
+from cpdyn.config import SegmentConfig
 from cpdyn.errors import CpdynError
 from cpdyn.workers import process_pool
 
 
-@dataclass(frozen=True)
-class SegmentParams:
-    hue_min: int = 35  # OpenCV hue, 0..179: green is about 35..90
-    hue_max: int = 90
-    sat_min: int = 120
-    val_min: int = 40  # darker pixels are garment even if greenish (JPEG chroma bleeds into dark fabric)
-    open_px: int = 3
-    close_px: int = 5
-    min_component_frac: float = 0.002  # components smaller than this share of the frame are noise
-    crop: str = "video"  # video: one box per video (keeps motion); frame: per frame; none: whole frame
-    size: int = 64  # output side in pixels (256 at paper scale)
-    pad_frac: float = 0.08
-
-
-def green_mask(bgr: np.ndarray, p: SegmentParams) -> np.ndarray:
+def green_mask(bgr: np.ndarray, p: SegmentConfig) -> np.ndarray:
     """uint8 0/255: pixels whose HSV colour is the green of the background and the sleeve."""
     hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)
     return cv2.inRange(hsv, (p.hue_min, p.sat_min, p.val_min), (p.hue_max, 255, 255))
@@ -70,7 +56,7 @@ def drop_small_components(fg: np.ndarray, min_area_px: float) -> np.ndarray:
     return fg
 
 
-def segment_frame(bgr: np.ndarray, p: SegmentParams) -> np.ndarray:
+def segment_frame(bgr: np.ndarray, p: SegmentConfig) -> np.ndarray:
     """Garment mask (bool) of one BGR frame: not green, cleaned, small components dropped."""
     fg = cv2.bitwise_not(green_mask(bgr, p))
     if p.open_px > 1:
@@ -117,7 +103,7 @@ def _read(path: str, flags: int) -> np.ndarray:
     return img
 
 
-def frame_mask(bgr: np.ndarray, depth: np.ndarray, p: SegmentParams, layout: str) -> np.ndarray:
+def frame_mask(bgr: np.ndarray, depth: np.ndarray, p: SegmentConfig, layout: str) -> np.ndarray:
     """The garment mask of one frame: HSV segmentation for raw captures; release frames are
     already masked, so their mask is wherever depth or RGB is non-zero."""
     if layout == "release":
@@ -142,7 +128,7 @@ def mask_crop_resize(bgr: np.ndarray, depth: np.ndarray, mask: np.ndarray, box: 
     return d, rgb, m
 
 
-def crop_boxes(masks: np.ndarray, p: SegmentParams) -> list[tuple[int, int, int]]:
+def crop_boxes(masks: np.ndarray, p: SegmentConfig) -> list[tuple[int, int, int]]:
     """One square box per frame: ``video`` (the union of the video's masks), ``frame`` or ``none``."""
     if p.crop == "video":
         return [square_box(masks.any(0), p.pad_frac)] * len(masks)
@@ -153,7 +139,7 @@ def crop_boxes(masks: np.ndarray, p: SegmentParams) -> list[tuple[int, int, int]
     raise CpdynError(f"segment.crop must be video, frame or none, got {p.crop!r} (params.yaml)")
 
 
-def segment_video(rows: pd.DataFrame, p: SegmentParams, layout: str) -> dict:
+def segment_video(rows: pd.DataFrame, p: SegmentConfig, layout: str) -> dict:
     """Segment, mask, crop and resize one video (rows of the manifest, in frame order)."""
     bgr = [_read(r, cv2.IMREAD_COLOR) for r in rows["rgb_path"]]
     depth = [_read(r, cv2.IMREAD_UNCHANGED) for r in rows["depth_path"]]
@@ -206,7 +192,7 @@ def _segment_one(job) -> tuple[str, pd.DataFrame]:
 def segment_manifest(
     manifest: pd.DataFrame,
     out_dir: str | os.PathLike,
-    p: SegmentParams,
+    p: SegmentConfig,
     workers: int | None = None,
     progress: bool = True,
 ) -> pd.DataFrame:
@@ -217,7 +203,7 @@ def segment_manifest(
         return _segment_into(manifest, tmp, p, workers, progress)
 
 
-def _segment_into(manifest: pd.DataFrame, out: Path, p: SegmentParams, workers: int | None, progress: bool):
+def _segment_into(manifest: pd.DataFrame, out: Path, p: SegmentConfig, workers: int | None, progress: bool):
     layout = str(manifest["layout"].iloc[0])
     jobs = [
         (vid, rows.sort_values("frame"), p, layout, str(out)) for vid, rows in manifest.groupby("video_id", sort=False)
@@ -251,7 +237,3 @@ def _segment_into(manifest: pd.DataFrame, out: Path, p: SegmentParams, workers: 
 def load_segmented(path: str | os.PathLike) -> dict[str, np.ndarray]:
     with np.load(path) as z:
         return {k: z[k] for k in z.files}
-
-
-def params_dict(p: SegmentParams) -> dict:
-    return asdict(p)

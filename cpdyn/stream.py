@@ -26,12 +26,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from cpdyn.config import SegmentConfig
 from cpdyn.continuous import EarlyStopRule
 from cpdyn.errors import CpdynError
 from cpdyn.frames import TASK_CLASSES, video_input
 from cpdyn.lstm_kernel import lstm_recurrence
 from cpdyn.models import FeatureLSTM, GarmentNet, frozen_classifier
-from cpdyn.segmentation import SegmentParams, crop_boxes, frame_mask, mask_crop_resize
+from cpdyn.segmentation import crop_boxes, frame_mask, mask_crop_resize
 
 
 def retain_freed_memory() -> bool:
@@ -191,14 +192,14 @@ class StreamingPredictor:
         margin: float = 0.2,
         patience: int = 3,
         precision: str = "bf16",
-        segment: SegmentParams | None = None,
+        segment: SegmentConfig | None = None,
         depth_bits: int = 16,
         compile: bool = False,
         steady_memory: bool = False,
     ):
         self.extractors, self.lstms = extractors, lstms
         self.window, self.margin, self.patience, self.precision = window, margin, patience, precision
-        self.segment = segment or SegmentParams()
+        self.segment = segment or SegmentConfig()
         self.depth_bits = depth_bits
         self.nets: list[GarmentNet] = list({id(n): n for n in extractors.values()}.values())
         for net in self.nets:
@@ -282,23 +283,19 @@ class StreamingPredictor:
 
 def load_predictor(
     model_dir: str | Path = "build",
-    params_path: str | Path = "params.yaml",
+    params_path: str | Path | None = None,
     precision: str | None = None,
     compile: bool = False,
     steady_memory: bool = False,
 ) -> StreamingPredictor:
     """A predictor from a pipeline run: ``{model_dir}/ablation`` (step 3), ``{model_dir}/lstm``
     (step 4), and the window/early-stop/segmentation params of ``params_path``."""
-    import yaml
-
+    from cpdyn import config
     from cpdyn.dynamics import load_extractors, load_lstm
 
     model_dir = Path(model_dir)
-    if not Path(params_path).is_file():
-        raise CpdynError(f"{params_path}: no such params file; pass the params.yaml of the pipeline run (--params)")
-    params = yaml.safe_load(Path(params_path).read_text()) or {}
-    cont = params.get("continuous", {})
-    seg = params.get("segment", {})
+    cont = config.load("continuous", params_path)
+    segment = config.load("segment", params_path)
     extractors = {t: net for t, (net, _) in load_extractors(model_dir / "ablation").items()}
     lstms = {}
     for task in extractors:
@@ -306,15 +303,13 @@ def load_predictor(
         if not path.is_file():
             raise CpdynError(f"{path} is missing: run the pipeline first (dvc repro lstm)")
         lstms[task] = load_lstm(path)[0]
-    fields = SegmentParams.__dataclass_fields__
-    segment = SegmentParams(**{k: v for k, v in seg.items() if k in fields})
     return StreamingPredictor(
         extractors,
         lstms,
-        window=int(cont.get("window", 3)),
-        margin=float(cont.get("margin", 0.2)),
-        patience=int(cont.get("patience", 3)),
-        precision=precision or str(cont.get("precision", "bf16")),
+        window=cont.window,
+        margin=cont.margin,
+        patience=cont.patience,
+        precision=precision or cont.precision,
         segment=segment,
         compile=compile,
         steady_memory=steady_memory,

@@ -3,8 +3,8 @@
     torchrun --nproc_per_node 2 -m cpdyn.train ablation --config run.json
     torchrun --nproc_per_node 4 -m cpdyn.train lstm --config run.json
 
-``run.json`` holds the stage notebook's parameters (the notebooks write it and launch this when
-their ``nproc`` parameter is above 1). Every process loads the data, a ``DistributedSampler``
+``run.json`` holds the stage's config and folders (the notebooks write it and launch this when
+``run.nproc`` in params.yaml is above 1). Every process loads the data, a ``DistributedSampler``
 shards each epoch, gradients are averaged over processes (NCCL on GPUs, Gloo on CPUs), and only
 rank 0 writes checkpoints and finished runs into the checkpoint folder; the notebook then picks
 the finished runs up from there exactly as it resumes an interrupted run, so the pipeline's
@@ -34,39 +34,35 @@ def init_distributed() -> torch.device:
     return torch.device("cpu")
 
 
-def train_ablation(cfg: dict, device: torch.device) -> None:
+def train_ablation(job: dict, device: torch.device) -> None:
     from cpdyn import ablation as ab
+    from cpdyn.config import build
 
-    ab.run_grid(cfg, progress="console", device=str(device))
+    ab.run_grid(build("ablation", job["config"]), **job["paths"], progress="console", device=str(device))
 
 
-def train_lstms(cfg: dict, device: torch.device) -> None:
+def train_lstms(job: dict, device: torch.device) -> None:
     from cpdyn import dynamics as dy
+    from cpdyn.config import build
 
-    dy.train_stage(
-        cfg["videos_csv"],
-        cfg["segment_dir"],
-        cfg["ablation_dir"],
-        cfg["checkpoint_dir"],
-        dy.config_from(cfg),
-        progress="console",
-        device=str(device),
-    )
+    dy.train_stage(**job["paths"], cfg=build("lstm", job["config"]), progress="console", device=str(device))
     torch.distributed.barrier()
 
 
 STAGES = {"ablation": train_ablation, "lstm": train_lstms}
 
 
-def launch(stage: str, params: dict, nproc: int, config_path: str | Path) -> None:
-    """Run ``stage``'s training under ``torchrun --nproc_per_node nproc`` (from a notebook)."""
+def launch(stage: str, cfg, paths: dict, nproc: int, job_path: str | Path) -> None:
+    """Run ``stage``'s training under ``torchrun --nproc_per_node nproc`` (from a notebook): ``cfg`` is
+    the stage's config (``cpdyn.config``), ``paths`` the folders its training function takes."""
+    import dataclasses
     import subprocess
     import sys
 
     from cpdyn.errors import CpdynError
 
-    Path(config_path).parent.mkdir(parents=True, exist_ok=True)
-    Path(config_path).write_text(json.dumps(params, default=str))
+    Path(job_path).parent.mkdir(parents=True, exist_ok=True)
+    Path(job_path).write_text(json.dumps({"config": dataclasses.asdict(cfg), "paths": paths}, default=str))
     cmd = [
         sys.executable,
         "-m",
@@ -78,13 +74,13 @@ def launch(stage: str, params: dict, nproc: int, config_path: str | Path) -> Non
         "cpdyn.train",
         stage,
         "--config",
-        str(config_path),
+        str(job_path),
     ]
     run = subprocess.run(cmd, stdout=sys.__stderr__, stderr=sys.__stderr__)
     if run.returncode != 0:
         raise CpdynError(
-            f"torchrun {stage} training failed (exit {run.returncode}); its output is above. Rerun with nproc 1 to "
-            "train in this process."
+            f"torchrun {stage} training failed (exit {run.returncode}); its output is above. Set run.nproc to 1 "
+            "in params.yaml to train in this process."
         )
 
 
@@ -93,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
         prog="python -m cpdyn.train", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     ap.add_argument("stage", choices=tuple(STAGES))
-    ap.add_argument("--config", required=True, help="JSON file with the stage notebook's parameters")
+    ap.add_argument("--config", required=True, help="JSON file with the stage's config and folders")
     args = ap.parse_args(argv)
     cfg = json.loads(Path(args.config).read_text())
     device = init_distributed()

@@ -20,9 +20,8 @@ import numpy as np
 import torch
 
 from cpdyn.atomic import atomic_path
+from cpdyn.config import PRECISIONS
 from cpdyn.errors import CpdynError
-
-PRECISIONS = ("bf16", "fp32")
 
 
 def autocast(precision: str, device: torch.device | str = "cpu"):
@@ -96,12 +95,44 @@ def all_reduce_sum(values: list[float]) -> list[float]:
     return t.tolist()
 
 
+def cpdyn_sources(module: str) -> list[Path]:
+    """The source files of cpdyn module ``module`` and of every cpdyn module it imports, directly or
+    through others (imports at any depth of the code count), read from the import statements."""
+    import ast
+
+    root = Path(__file__).resolve().parent
+
+    def path_of(name: str) -> Path | None:
+        parts = name.split(".")
+        if parts[0] != "cpdyn" or len(parts) < 2:
+            return None
+        rel = Path(*parts[1:])
+        for candidate in (root / rel.with_suffix(".py"), root / rel / "__init__.py"):
+            if candidate.is_file():
+                return candidate
+        return None
+
+    seen: dict[str, Path] = {}
+    todo = [module]
+    while todo:
+        name = todo.pop()
+        path = path_of(name)
+        if name in seen or path is None:
+            continue
+        seen[name] = path
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                todo += [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                todo += [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+    return sorted(set(seen.values()))
+
+
 def code_fingerprint(*sources) -> str:
-    """sha256 of the source of ``sources`` (modules, or paths of other source files such as the
-    LSTM's C cell): checkpoints written by other code are not resumed."""
+    """sha256 of the source of ``sources`` (modules, or paths of source files such as the LSTM's C
+    cell): checkpoints written by other code are not resumed."""
     import hashlib
     import inspect
-    from pathlib import Path
 
     h = hashlib.sha256()
     for m in sources:

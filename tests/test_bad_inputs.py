@@ -336,7 +336,7 @@ def test_import_numbers_are_validated_by_the_cli(tmp_path, capsys, args):
 def test_weight_thresholds_must_be_ordered(tmp_path, capsys):
     root = make_raw_capture(tmp_path / "c")
     code, err = _import(capsys, root, tmp_path / "out", "--light-max-g", 400, "--heavy-min-g", 300)
-    assert code == 2 and "0 < light_max_g <= heavy_min_g, got 400 and 300" in err
+    assert code == 2 and "import.light_max_g (400) must be below import.heavy_min_g (300)" in err
 
 
 # --------------------------------------------------------------------------- cpdyn synth --out

@@ -3,10 +3,8 @@ import pandas as pd
 import pytest
 
 from cpdyn.continuous import (
-    ConfusionCounts,
     accuracy_by_windows,
     baselines,
-    bootstrap_ci,
     decision_after,
     early_stop,
     moving_average,
@@ -16,6 +14,7 @@ from cpdyn.continuous import (
     shape_prior_weights,
     summarise_task,
 )
+from cpdyn.metrics import ConfusionCounts, bootstrap_ci, ci, pct
 
 
 def test_moving_average_against_a_hand_computed_example():
@@ -115,3 +114,8 @@ def test_sequence_table_and_summary():
     assert seq["frames"].tolist() == [4, 5] and seq["early_frames"].tolist()[0] == 3
     s = summarise_task(seq, ("pant", "towel"), n_boot=100, seed=0)
     assert s["continuous_acc"] == 1.0 and s["sequences"] == 2 and s["continuous_class_avg_acc"] == 1.0
+
+
+def test_pct_and_ci_print_shares_as_percentages():
+    assert pct(0.4033) == "40.3" and pct(1) == "100.0"
+    assert ci((0.284, 0.544)) == "[28, 54]" and ci([0.0, 0.126]) == "[0, 13]"

@@ -41,7 +41,10 @@ def test_dvc_repro_tiny_profile(tiny_run, tmp_path):
     seg = json.loads((work / "reports/metrics/segment.json").read_text())
     assert seg["frames"] == frames and seg["size"] == 32 and seg["iou_mean"] >= 0.93
     abl = json.loads((work / "reports/metrics/ablation.json").read_text())
-    assert set(abl["grid"]) == {"alexnet-depth"} and set(abl["grid"]["alexnet-depth"]) == {"shape", "weight"}
+    assert abl["selected"] == "alexnet-depth" and 0 <= abl["shape_test_acc"] <= 1 and 0 <= abl["weight_val_acc"] <= 1
+    grid = json.loads((work / "reports/ablation_grid.json").read_text())
+    assert set(grid["grid"]) == {"alexnet-depth"} and set(grid["grid"]["alexnet-depth"]) == {"shape", "weight"}
+    assert grid["grid"]["alexnet-depth"]["shape"]["frame_acc"] == abl["shape_test_acc"]
     lstm = json.loads((work / "reports/metrics/lstm.json").read_text())
     assert lstm["shape"]["epochs"] == 2 and lstm["weight"]["val_mse_per_element"] > 0
     cont = json.loads((work / "reports/metrics/continuous.json").read_text())
@@ -115,6 +118,8 @@ def test_dvc_repro_tiny_profile(tiny_run, tmp_path):
         and '"iou_mean"' in shown.stdout
         and '"continuous_acc"' in shown.stdout
         and '"single_frame_acc"' in shown.stdout
+        and '"shape_test_acc"' in shown.stdout
+        and '"grid"' not in shown.stdout  # the per-cell grid is its own file, not a metric
     )
     plots = _run(["dvc", "plots", "show", "--json"], work)
     assert plots.returncode == 0, plots.stderr[-2000:]
@@ -234,20 +239,11 @@ def test_the_ablation_notebook_trains_under_torchrun(tiny_run, tmp_path):
             "notebooks/03_ablation.ipynb",
             str(tmp_path / "03.ipynb"),
             "-p",
-            "backbones",
-            "alexnet",
+            "params_path",
+            "params.yaml",
             "-p",
-            "modalities",
-            "depth",
-            "-p",
-            "head",
-            "16",
-            "-p",
-            "epochs",
-            "1",
-            "-p",
-            "batch_size",
-            "16",
+            "overrides",
+            '{"epochs": 1, "learning_curve": "", "run.nproc": 2}',
             "-p",
             "out_dir",
             str(out),
@@ -258,17 +254,14 @@ def test_the_ablation_notebook_trains_under_torchrun(tiny_run, tmp_path):
             "metrics_path",
             str(tmp_path / "m.json"),
             "-p",
+            "grid_path",
+            str(tmp_path / "grid.json"),
+            "-p",
             "plots_dir",
             str(tmp_path / "plots"),
             "-p",
             "progress",
             "False",
-            "-p",
-            "nproc",
-            "2",
-            "-p",
-            "learning_curve",
-            "",
         ],
         tiny_run,
     )
@@ -276,8 +269,10 @@ def test_the_ablation_notebook_trains_under_torchrun(tiny_run, tmp_path):
     assert (tmp_path / "ck" / "torchrun.json").is_file() and (
         tmp_path / "ck" / "alexnet-depth-shape+weight-fold1-stride2.done.pt"
     ).is_file()
-    metrics = json.loads((tmp_path / "m.json").read_text())
-    assert set(metrics["grid"]["alexnet-depth"]) == {"shape", "weight"} and (out / "selected.json").is_file()
+    grid = json.loads((tmp_path / "grid.json").read_text())
+    assert set(grid["grid"]["alexnet-depth"]) == {"shape", "weight"} and (out / "selected.json").is_file()
+    assert json.loads((tmp_path / "m.json").read_text())["selected"] == "alexnet-depth"
+    assert grid["grid"]["alexnet-depth"]["shape"]["epoch"] == 1  # the override, not params.yaml's 2 epochs
 
 
 def _repro_killed_when(work, pattern: str, timeout: float = 600) -> bool:
@@ -342,8 +337,8 @@ def test_a_stage_that_meets_bad_input_ends_with_the_message_alone(tmp_path):
             "notebooks/01_import.ipynb",
             str(tmp_path / "out.ipynb"),
             "-p",
-            "source",
-            str(tmp_path / "nope"),
+            "overrides",
+            json.dumps({"source": str(tmp_path / "nope")}),
             "-p",
             "out_dir",
             str(tmp_path / "import"),

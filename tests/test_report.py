@@ -24,7 +24,7 @@ def _continuous(shape_acc, shape_lo, weight_acc, weight_lo, diff_ci, prior):
 
 
 def test_targets_say_met_or_by_how_much_they_are_missed():
-    ablation = {"selected": "alexnet-depth", "grid": {"alexnet-depth": {"shape": {"val_acc": 0.65}}}}
+    ablation = {"selected": "alexnet-depth", "shape_val_acc": 0.65}
     table = study_targets(ablation, _continuous(0.72, 0.45, 0.70, 0.38, (0.01, 0.2), 0.5))
     assert table["met"].tolist() == ["no", "yes", "no"]
     assert table["short by (points)"].tolist() == ["5.0", "", "lower bound"]  # weight: 70 % but bound 38 <= majority 40

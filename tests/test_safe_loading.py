@@ -12,6 +12,7 @@ from cpdyn import dynamics as dy
 from cpdyn.cli import main
 from cpdyn.errors import CpdynError
 from cpdyn.training import load_checkpoint, plain_state, resume, save_checkpoint
+from tests.conftest import REPO
 
 
 class _Payload:
@@ -75,8 +76,7 @@ def test_cpdyn_stream_refuses_a_malicious_model_folder(tmp_path, capsys):
         json.dumps({"shape": "alexnet-depth.pt", "weight": "alexnet-depth.pt"})
     )
     _malicious(model / "ablation" / "alexnet-depth.pt", marker)
-    params = tmp_path / "params.yaml"
-    params.write_text("continuous: {window: 3}\n")
+    params = REPO / "params.yaml"
     (tmp_path / "captures").mkdir()
     assert main(["stream", str(tmp_path / "captures"), "--model", str(model), "--params", str(params)]) == 2
     err = capsys.readouterr().err

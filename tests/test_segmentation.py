@@ -5,7 +5,7 @@ import pytest
 
 from cpdyn.capture_import import import_captures
 from cpdyn.errors import CpdynError
-from cpdyn.segmentation import SegmentParams, crop_square, mask_iou, segment_frame, segment_manifest, square_box
+from cpdyn.segmentation import SegmentConfig, crop_square, mask_iou, segment_frame, segment_manifest, square_box
 from tests.conftest import REPO, make_release
 
 SAMPLE = REPO / "data" / "captures"
@@ -27,7 +27,7 @@ def test_green_background_and_sleeve_are_removed():
     bgr[20:40, 30:60] = (200, 200, 200)  # a white garment
     bgr[25:35, 40:50] = (20, 22, 20)  # a dark fold inside it
     bgr[2, 2] = (0, 0, 255)  # a speck of noise
-    mask = segment_frame(bgr, SegmentParams())
+    mask = segment_frame(bgr, SegmentConfig())
     truth = np.zeros((60, 80), bool)
     truth[20:40, 30:60] = True
     assert mask_iou(mask, truth) > 0.97
@@ -46,7 +46,7 @@ def test_square_crop_keeps_the_whole_garment_and_pads_outside():
 def test_segment_manifest_writes_per_video_arrays(raw_capture, tmp_path):
     res = import_captures(raw_capture, tmp_path / "imp", progress=False)
     frames = segment_manifest(
-        res.manifest, tmp_path / "seg", SegmentParams(size=32, min_component_frac=0.01), workers=1, progress=False
+        res.manifest, tmp_path / "seg", SegmentConfig(size=32, min_component_frac=0.01), workers=1, progress=False
     )
     with np.load(tmp_path / "seg" / "towel_1_move1.npz") as z:
         assert z["depth"].shape == (5, 32, 32) and z["depth"].dtype == np.uint16
@@ -60,7 +60,7 @@ def test_segment_manifest_writes_per_video_arrays(raw_capture, tmp_path):
 def test_release_frames_pass_through(tmp_path):
     root = make_release(tmp_path / "r", depth_bits=16)
     res = import_captures(root, tmp_path / "imp", progress=False)
-    frames = segment_manifest(res.manifest, tmp_path / "seg", SegmentParams(size=48), workers=1, progress=False)
+    frames = segment_manifest(res.manifest, tmp_path / "seg", SegmentConfig(size=48), workers=1, progress=False)
     assert frames.iou.isna().all() and (frames.garment_pixels > 0).all()
     with np.load(tmp_path / "seg" / "pant_1_move1.npz") as z:
         assert z["depth"].max() > 0 and z["depth"].shape == (4, 48, 48)
@@ -68,7 +68,7 @@ def test_release_frames_pass_through(tmp_path):
 
 def test_empty_masks_are_an_error(raw_capture, tmp_path):
     res = import_captures(raw_capture, tmp_path / "imp", progress=False)
-    everything_is_green = SegmentParams(hue_min=0, hue_max=179, sat_min=0, val_min=0)
+    everything_is_green = SegmentConfig(hue_min=0, hue_max=179, sat_min=0, val_min=0)
     with pytest.raises(CpdynError, match="empty garment mask"):
         segment_manifest(res.manifest, tmp_path / "seg", everything_is_green, workers=1, progress=False)
 
@@ -79,6 +79,6 @@ def test_bundled_sample_meets_the_iou_target(tmp_path):
     assert SAMPLE.exists(), f"{SAMPLE} is missing: run 'make setup' (it runs 'dvc pull')"
     res = import_captures(SAMPLE, tmp_path / "imp", progress=False)
     assert res.summary["videos"] == 200 and res.summary["garments"] == 20  # 10 drops per garment
-    frames = segment_manifest(res.manifest, tmp_path / "seg", SegmentParams(), progress=False)
+    frames = segment_manifest(res.manifest, tmp_path / "seg", SegmentConfig(), progress=False)
     assert frames.iou.mean() >= 0.95
     assert len(frames) == res.summary["frames"]

@@ -7,7 +7,7 @@ import torch
 from cpdyn import continuous as cp
 from cpdyn import dynamics as dy
 from cpdyn.frames import TASK_CLASSES
-from cpdyn.segmentation import SegmentParams, segment_video
+from cpdyn.segmentation import SegmentConfig, segment_video
 from cpdyn.stream import StreamingPredictor
 from tests.test_training import _frozen
 
@@ -15,7 +15,7 @@ from tests.test_training import _frozen
 @pytest.fixture(scope="module")
 def trained():
     data, net = _frozen()
-    cfg = dy.LSTMConfig(epochs=1, batch_size=4, lr=1e-3, precision="fp32", seed=3)
+    cfg = dy.LstmConfig(epochs=1, batch_size=4, lr=1e-3, precision="fp32", seed=3)
     lstms = {
         t: dy.train_lstm(net, t, data.subset("train"), data.subset("val"), cfg, progress=False)[0]
         for t in ("shape", "weight")
@@ -68,7 +68,7 @@ def test_raw_frames_are_segmented_like_the_pipeline(trained, tmp_path):
     src = make_raw_capture(tmp_path / "cap", garments=(("towel", 1),), drops=1, frames=5)
     import_captures(src, tmp_path / "imp", progress=False)
     rows = pd.read_csv(tmp_path / "imp" / "manifest.csv")
-    p = SegmentParams(size=32, crop="frame")
+    p = SegmentConfig(size=32, crop="frame")
     seg = segment_video(rows, p, "raw")
     predictor = StreamingPredictor({"shape": net}, {"shape": lstms["shape"]}, precision="fp32", segment=p)
     import cv2

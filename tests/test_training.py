@@ -7,9 +7,9 @@ import torch
 
 from cpdyn import ablation as ab
 from cpdyn import dynamics as dy
-from cpdyn.continuous import ConfusionCounts
 from cpdyn.frames import VideoSet
 from cpdyn.labels import SHAPES, WEIGHT_CLASSES
+from cpdyn.metrics import ConfusionCounts
 from cpdyn.models import build_model
 
 WEIGHT_OF = {"pant": "heavy", "shirt": "medium", "sweater": "heavy", "towel": "light", "tshirt": "light"}
@@ -101,7 +101,7 @@ def test_an_interrupted_classifier_training_resumes_from_its_last_epoch(tmp_path
     assert list(other.epoch) == [1]
 
 
-LCFG = dy.LSTMConfig(epochs=3, batch_size=4, lr=1e-3, precision="fp32", seed=3)
+LCFG = dy.LstmConfig(epochs=3, batch_size=4, lr=1e-3, precision="fp32", seed=3)
 
 
 def _frozen():
@@ -132,14 +132,14 @@ def test_an_interrupted_lstm_training_resumes_and_is_deterministic(tmp_path):
 
 def test_cached_features_train_exactly_like_the_original_per_window_scheme():
     data, net = _frozen()
-    cfg = dy.LSTMConfig(**{**LCFG.__dict__, "batch_size": 1, "epochs": 2})
+    cfg = dy.LstmConfig(**{**LCFG.__dict__, "batch_size": 1, "epochs": 2})
     _, cached = dy.train_lstm(net, "weight", data.subset("train"), data.subset("val"), cfg, progress=False)
     _, original = dy.train_lstm(
         net,
         "weight",
         data.subset("train"),
         data.subset("val"),
-        dy.LSTMConfig(**{**cfg.__dict__, "scheme": "per_window"}),
+        dy.LstmConfig(**{**cfg.__dict__, "scheme": "per_window"}),
         progress=False,
     )
     pd.testing.assert_frame_equal(cached, original, rtol=1e-4)
@@ -153,7 +153,7 @@ def test_windows_and_window_probabilities():
         "shape",
         data.subset("train"),
         data.subset("val"),
-        dy.LSTMConfig(**{**LCFG.__dict__, "epochs": 1}),
+        dy.LstmConfig(**{**LCFG.__dict__, "epochs": 1}),
         progress=False,
     )
     maps = dy.feature_maps(net, data.inputs["pant_1_move1"], "fp32")

@@ -27,7 +27,7 @@ PREVIEW_DROP = DropConfig(
 
 
 def lifted_frames(
-    garments: list[GarmentSpec], seed: int = 0, width: int = 640, height: int = 480
+    garments: list[GarmentSpec], sim_seed: int = 0, width: int = 640, height: int = 480
 ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """``{garment_id: (RGB frame, garment mask)}`` of each shape's lowest-numbered garment, mid-hold."""
     first: dict[str, GarmentSpec] = {}
@@ -36,7 +36,7 @@ def lifted_frames(
     camera = XtionCamera().scaled(width, height)
     frames = {}
     for spec in first.values():
-        rec = simulate_drop(spec, camera, PREVIEW_DROP, np.random.SeedSequence([seed, 999]))
+        rec = simulate_drop(spec, camera, PREVIEW_DROP, np.random.SeedSequence([sim_seed, 999]))
         hold = [i for i, p in enumerate(rec.phase) if p == "hold"]
         k = hold[len(hold) // 2] if hold else -1
         frames[spec.garment_id] = (rec.rgb[k], rec.mask[k])

@@ -1,0 +1,313 @@
+"""Each stage's parameters: one dataclass per section of ``params.yaml``, built and checked here.
+
+``params.yaml`` is the one place a value is set. A stage notebook calls ``load("ablation", params_path,
+overrides)`` and gets an ``AblationConfig``; the command line does the same. Every key of a section
+is a field of its dataclass and every field a key (a missing, unknown or ill-typed key is a
+``ParamError`` naming the file, the key and the fix), so a parameter is added in three places:
+``params.yaml``, its dataclass here, and the code that reads it.
+
+Fields carry their checks in ``param(...)``: a type from the annotation, and ``choices``,
+``minimum``, ``maximum``. Fields marked ``run_option`` say how to run (device, processes), not
+what is computed: checkpoints do not hash them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, get_type_hints
+
+from cpdyn.errors import ParamError
+
+_MISSING = dataclasses.MISSING
+
+
+def param(
+    default=_MISSING, *, choices=None, minimum=None, maximum=None, run_option: bool = False, doc: str = ""
+) -> Any:
+    """A dataclass field with its checks (``choices``, ``minimum``, ``maximum``) in its metadata."""
+    meta = {"choices": choices, "minimum": minimum, "maximum": maximum, "run_option": run_option, "doc": doc}
+    return field(default=default, metadata=meta)
+
+
+PRECISIONS = ("bf16", "fp32")
+
+
+@dataclass(frozen=True)
+class ImportConfig:
+    """Step 1 (``import:``): which captures, how strictly, and the weight classes."""
+
+    source: str
+    on_error: str = param(choices=("fail", "skip"))
+    min_frames: int = param(minimum=2)
+    release_depth_bits: str = param(choices=("auto", "8", "16"))
+    catalogue: str = param(doc="garment catalogue CSV for release data without split CSVs; empty: none")
+    light_max_g: float = param(minimum=0)
+    heavy_min_g: float = param(minimum=0)
+    max_image_pixels: int = param(minimum=256)
+
+    def __post_init__(self):
+        if not self.light_max_g < self.heavy_min_g:
+            raise ParamError(
+                f"import.light_max_g ({self.light_max_g:g}) must be below import.heavy_min_g ({self.heavy_min_g:g}): "
+                "light < light_max_g <= medium <= heavy_min_g < heavy"
+            )
+
+
+@dataclass(frozen=True)
+class SegmentConfig:
+    """Step 2 (``segment:``): HSV thresholds of the green background and sleeve, cleaning, crop, size."""
+
+    hue_min: int = param(35, minimum=0, maximum=179, doc="OpenCV hue, 0..179: green is about 35..90")
+    hue_max: int = param(90, minimum=0, maximum=179)
+    sat_min: int = param(120, minimum=0, maximum=255)
+    val_min: int = param(40, minimum=0, maximum=255, doc="darker pixels stay garment (JPEG chroma bleeds)")
+    open_px: int = param(3, minimum=1)
+    close_px: int = param(5, minimum=1)
+    min_component_frac: float = param(0.002, minimum=0, maximum=1)
+    crop: str = param("video", choices=("video", "frame", "none"))
+    size: int = param(64, minimum=16, maximum=1024)
+    pad_frac: float = param(0.08, minimum=0, maximum=1, doc="margin around the garment's box, share of its side")
+    iou_target: float = param(0.95, minimum=0, maximum=1, doc="mean mask IoU the report asks for")
+
+    def __post_init__(self):
+        if self.hue_min > self.hue_max:
+            raise ParamError(f"segment.hue_min ({self.hue_min}) must not exceed segment.hue_max ({self.hue_max})")
+
+
+@dataclass(frozen=True)
+class AblationConfig:
+    """Step 3 (``ablation:``): the grid of backbones x modalities x tasks x folds, and how each cell trains.
+    Lists are comma-separated strings, parsed and checked by ``cpdyn.ablation.plan``."""
+
+    backbones: str
+    modalities: str
+    tasks: str
+    networks: str = param(choices=("joint", "separate"))
+    folds: str
+    weights: str
+    head: str
+    pool: str
+    epochs: int = param(minimum=1)
+    batch_size: int = param(minimum=1)
+    optimiser: str = param(choices=("sgd", "adam"))
+    lr: float = param(minimum=0)
+    momentum: float = param(minimum=0, maximum=1)
+    precision: str = param(choices=PRECISIONS)
+    val_frac: float = param(minimum=0, maximum=0.9)
+    seed: int
+    select_backbone: str
+    select_modality: str
+    depth_input: str = param(choices=("garment", "paper"))
+    augment_rotate_deg: float = param(minimum=0, maximum=180)
+    augment_flip: bool
+    augment_scale: float = param(minimum=0, maximum=0.9)
+    augment_depth_noise: float = param(minimum=0)
+    select_epoch: str = param(choices=("best", "last"))
+    frame_stride: int = param(minimum=1)
+    frame_stride_unselected: int = param(minimum=1)
+    learning_curve: str
+
+
+@dataclass(frozen=True)
+class LstmConfig:
+    """Step 4 (``lstm:``). The defaults are the paper's: Adam lr 1e-4, StepLR(15, 0.1), 35 epochs,
+    window 3, CE weight 1000 (``params.yaml`` sets every field; the defaults serve library users)."""
+
+    epochs: int = param(35, minimum=1)
+    batch_size: int = param(32, minimum=1)
+    lr: float = param(1e-4, minimum=0)
+    step_size: int = param(15, minimum=1)
+    gamma: float = param(0.1, minimum=0)
+    window: int = param(3, minimum=1)
+    ce_weight: float = param(1000.0, minimum=0)
+    scheme: str = param("cached", choices=("cached", "per_window"))
+    precision: str = param("bf16", choices=PRECISIONS)
+    seed: int = 42
+
+
+@dataclass(frozen=True)
+class ContinuousConfig:
+    """Step 5 (``continuous:``): the moving average, the early-stop rule and the bootstrap."""
+
+    window: int = param(minimum=1)
+    margin: float = param(minimum=0, maximum=1)
+    patience: int = param(minimum=1)
+    n_boot: int = param(minimum=100)
+    precision: str = param(choices=PRECISIONS)
+    seed: int
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """How the training stages run (``run:``): where, and in how many processes. The results do not
+    depend on it beyond floating-point rounding (a GPU), so checkpoints are reused across it."""
+
+    device: str = param(run_option=True, doc="auto (a GPU if there is one), cpu, cuda, cuda:1 ...")
+    nproc: int = param(minimum=1, run_option=True, doc="above 1: train under torchrun with this many processes")
+
+
+SECTIONS: dict[str, type] = {
+    "import": ImportConfig,
+    "segment": SegmentConfig,
+    "ablation": AblationConfig,
+    "lstm": LstmConfig,
+    "continuous": ContinuousConfig,
+    "run": RunConfig,
+}
+
+
+def default_params_path() -> Path:
+    """``params.yaml`` in the working folder, else the one of the cpdyn checkout this package is in."""
+    here = Path("params.yaml")
+    if here.is_file():
+        return here
+    return Path(__file__).resolve().parents[1] / "params.yaml"
+
+
+def read_params(params_path: str | os.PathLike) -> dict:
+    """The whole ``params.yaml`` as a dict, with an error naming the file when it is missing or not YAML."""
+    import yaml
+
+    path = Path(params_path)
+    if not path.is_file():
+        raise ParamError(f"{path}: no such params file; pass the params.yaml of the cpdyn checkout")
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8-sig"))
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        raise ParamError(f"{path}: not valid YAML ({exc}); fix the file (git diff shows what changed)") from None
+    if not isinstance(data, dict):
+        raise ParamError(f"{path}: expected a mapping of sections (import:, segment:, ...), got {type(data).__name__}")
+    return data
+
+
+def parse_overrides(overrides) -> dict:
+    """An overrides mapping, or its JSON/YAML text (``papermill -p overrides '{"epochs": 2}'``)."""
+    import yaml
+
+    if overrides is None or overrides == "":
+        return {}
+    if isinstance(overrides, str):
+        try:
+            overrides = yaml.safe_load(overrides)
+        except yaml.YAMLError as exc:
+            raise ParamError(f"overrides {overrides!r} are not JSON or YAML ({exc})") from None
+    if not isinstance(overrides, dict):
+        raise ParamError(f"overrides must be a mapping such as {{'epochs': 2}}, got {overrides!r}")
+    return dict(overrides)
+
+
+def load(section: str, params_path: str | os.PathLike | None = None, overrides=None):
+    """The dataclass of ``section`` from ``params_path`` (default: ``default_params_path()``), with
+    ``overrides`` (a mapping or its JSON text) applied on top, every value checked."""
+    if section not in SECTIONS:
+        raise ParamError(f"no params section {section!r}; sections: {', '.join(SECTIONS)}")
+    path = Path(params_path) if params_path else default_params_path()
+    params = read_params(path)
+    values = params.get(section)
+    if not isinstance(values, dict):
+        raise ParamError(f"{path}: no section {section}: (a mapping of its keys); restore it from git")
+    given = parse_overrides(overrides)
+    where = str(path) + (f" with overrides {', '.join(map(str, given))}" if given else "")
+    return build(section, {**values, **given}, where)
+
+
+def load_stage(stage: str, params_path: str | os.PathLike | None = None, overrides=None):
+    """``(config, run)`` of a training or evaluation stage: its own section and ``run:``. In ``overrides``
+    a plain key is the stage's (``{"epochs": 2}``), ``run.KEY`` is ``run:``'s (``{"run.nproc": 2}``)."""
+    own, run = {}, {}
+    for key, value in parse_overrides(overrides).items():
+        head, _, rest = str(key).partition(".")
+        if not rest:
+            own[key] = value
+        elif head == "run":
+            run[rest] = value
+        elif head == stage:
+            own[rest] = value
+        else:
+            raise ParamError(f"override {key!r}: the {stage} stage reads {stage}: and run:, not {head}:")
+    return load(stage, params_path, own), load("run", params_path, run)
+
+
+def build(section: str, values: dict, where: str = "params.yaml"):
+    """``SECTIONS[section]`` from ``values``: every field present, no unknown key, each value coerced."""
+    cls = SECTIONS[section]
+    names = [f.name for f in dataclasses.fields(cls)]
+    unknown = [k for k in values if k not in names]
+    if unknown:
+        k = unknown[0]
+        near = difflib.get_close_matches(str(k), names, n=1)
+        hint = f"did you mean {near[0]}?" if near else f"its keys are {', '.join(names)}"
+        raise ParamError(f"{where}: unknown key {section}.{k}: {hint}")
+    missing = [n for n in names if n not in values]
+    if missing:
+        raise ParamError(
+            f"{where}: section {section}: lacks {', '.join(missing)}; add them (see cpdyn/config.py "
+            f"{cls.__name__} for what each means)"
+        )
+    hints = get_type_hints(cls)
+    kwargs = {
+        f.name: _coerce(f"{section}.{f.name}", hints[f.name], values[f.name], f.metadata, where)
+        for f in dataclasses.fields(cls)
+    }
+    try:
+        return cls(**kwargs)
+    except ParamError as exc:
+        raise ParamError(f"{where}: {exc}") from None
+
+
+def _coerce(key: str, kind: type, value, meta, where: str):
+    def bad(expected: str):
+        return ParamError(f"{where}: {key} must be {expected}, got {value!r}; fix it there (or in the overrides)")
+
+    if kind is bool:
+        if isinstance(value, bool):
+            out = value
+        elif str(value).strip().lower() in ("true", "yes", "1"):
+            out = True
+        elif str(value).strip().lower() in ("false", "no", "0"):
+            out = False
+        else:
+            raise bad("true or false")
+    elif kind is int:
+        if isinstance(value, bool):
+            raise bad("a whole number")
+        try:
+            out = int(str(value).strip()) if not isinstance(value, int) else value
+        except ValueError:
+            raise bad("a whole number") from None
+    elif kind is float:
+        if isinstance(value, bool):
+            raise bad("a number")
+        try:
+            out = float(value)
+        except (TypeError, ValueError):
+            raise bad("a number") from None
+        if out != out or out in (float("inf"), float("-inf")):
+            raise bad("a finite number")
+    else:
+        if isinstance(value, (dict, list)) or value is None:
+            raise bad("a single value (comma-separated text for lists)")
+        out = str(value)
+    choices, lo, hi = meta.get("choices"), meta.get("minimum"), meta.get("maximum")
+    if choices is not None and out not in choices:
+        raise bad(f"one of {', '.join(map(str, choices))}")
+    if lo is not None and out < lo:
+        raise bad(f">= {lo}")
+    if hi is not None and out > hi:
+        raise bad(f"<= {hi}")
+    return out
+
+
+def study_values(cfg) -> dict:
+    """``cfg`` as a dict without its run options: what a checkpoint's fingerprint holds."""
+    return {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg) if not f.metadata.get("run_option")}
+
+
+def pick(cls: type, cfg, **extra):
+    """A dataclass ``cls`` whose fields are taken by name from ``cfg`` (a stage config), plus ``extra``."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    return cls(**{n: getattr(cfg, n) for n in names if n not in extra and hasattr(cfg, n)}, **extra)

@@ -1,0 +1,73 @@
+"""Accuracy bookkeeping shared by every stage: confusion counts, per-class accuracy rows, bootstrap
+intervals, and how the reports print them."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class ConfusionCounts:
+    """A confusion matrix of counts: rows are actual classes, columns predicted ones."""
+
+    classes: tuple[str, ...]
+    counts: np.ndarray = field(default=None)
+
+    def __post_init__(self):
+        if self.counts is None:
+            self.counts = np.zeros((len(self.classes), len(self.classes)), dtype=np.int64)
+
+    def add(self, actual, predicted) -> ConfusionCounts:
+        """Count pairs given as class indices or class names (scalars or sequences)."""
+        a, p = np.atleast_1d(actual), np.atleast_1d(predicted)
+        if a.shape != p.shape:
+            raise ValueError(f"actual and predicted differ in length: {a.shape} vs {p.shape}")
+        index = lambda v: np.array([self.classes.index(x) if isinstance(x, str) else int(x) for x in v], dtype=np.int64)
+        np.add.at(self.counts, (index(a), index(p)), 1)
+        return self
+
+    def row_normalised(self) -> np.ndarray:
+        totals = self.counts.sum(axis=1, keepdims=True)
+        return np.divide(self.counts, totals, out=np.zeros(self.counts.shape, float), where=totals > 0)
+
+    def per_class_accuracy(self) -> dict[str, float]:
+        """Recall of each class (the paper's per-class accuracy); NaN for a class never seen."""
+        totals = self.counts.sum(axis=1)
+        return {
+            c: (float(self.counts[i, i] / totals[i]) if totals[i] else float("nan")) for i, c in enumerate(self.classes)
+        }
+
+    def accuracy(self) -> float:
+        total = self.counts.sum()
+        return float(np.trace(self.counts) / total) if total else float("nan")
+
+
+def accuracy_row(cm: ConfusionCounts) -> list[float]:
+    """Per-class accuracy in % and their average (the paper's Average column)."""
+    per = [100 * v for v in cm.per_class_accuracy().values()]
+    return per + [float(np.nanmean(per))]
+
+
+def bootstrap_ci(correct: np.ndarray, n_boot: int = 2000, level: float = 0.95, seed: int = 0) -> tuple[float, float]:
+    """Percentile bootstrap interval of the mean over sequences.
+
+    ``correct``: 0/1 per sequence, or any per-sequence value."""
+    correct = np.asarray(correct, dtype=float)
+    if len(correct) == 0:
+        return float("nan"), float("nan")
+    rng = np.random.default_rng(seed)
+    means = correct[rng.integers(0, len(correct), size=(n_boot, len(correct)))].mean(1)
+    lo, hi = np.quantile(means, [(1 - level) / 2, 1 - (1 - level) / 2])
+    return float(lo), float(hi)
+
+
+def pct(value: float) -> str:
+    """A share as a percentage with one decimal: 0.4033 -> ``40.3``."""
+    return f"{100 * value:.1f}"
+
+
+def ci(bounds) -> str:
+    """A 95 % interval of shares as whole percentages: (0.28, 0.54) -> ``[28, 54]``."""
+    return f"[{100 * bounds[0]:.0f}, {100 * bounds[1]:.0f}]"

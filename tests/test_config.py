@@ -1,0 +1,221 @@
+"""cpdyn.config: every stage's params come from params.yaml, checked, and from nowhere else."""
+
+import ast
+import dataclasses
+import importlib
+import inspect
+import json
+import re
+
+import pytest
+import yaml
+
+from cpdyn import config
+from cpdyn.errors import ParamError
+from tests.conftest import REPO
+
+PARAMS = yaml.safe_load((REPO / "params.yaml").read_text())
+KEYS = {k for section in PARAMS.values() for k in section}
+STAGE_NOTEBOOKS = sorted((REPO / "notebooks").glob("0*.ipynb"))
+
+
+def _write(tmp_path, section, **changes):
+    params = yaml.safe_load((REPO / "params.yaml").read_text())
+    params[section].update(changes)
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump(params))
+    return path
+
+
+def test_every_section_of_params_yaml_is_its_dataclass_field_for_field():
+    assert set(PARAMS) == set(config.SECTIONS)
+    for section, cls in config.SECTIONS.items():
+        cfg = config.load(section, REPO / "params.yaml")
+        assert isinstance(cfg, cls)
+        assert [f.name for f in dataclasses.fields(cls)] == list(PARAMS[section]), section
+        for name, value in PARAMS[section].items():
+            assert getattr(cfg, name) == value or str(getattr(cfg, name)) == str(value), (section, name)
+
+
+@pytest.mark.parametrize(
+    "section, key, value, message",
+    [
+        ("segment", "size", "big", "segment.size must be a whole number, got 'big'"),
+        ("segment", "size", 8, "segment.size must be >= 16, got 8"),
+        ("segment", "crop", "box", "segment.crop must be one of video, frame, none, got 'box'"),
+        ("ablation", "epochs", 2.5, "ablation.epochs must be a whole number, got 2.5"),
+        ("ablation", "epochs", True, "ablation.epochs must be a whole number, got True"),
+        ("ablation", "augment_flip", "maybe", "ablation.augment_flip must be true or false, got 'maybe'"),
+        ("ablation", "lr", "fast", "ablation.lr must be a number, got 'fast'"),
+        ("ablation", "backbones", ["alexnet"], "ablation.backbones must be a single value"),
+        ("lstm", "precision", "fp16", "lstm.precision must be one of bf16, fp32, got 'fp16'"),
+        ("continuous", "margin", float("nan"), "continuous.margin must be a finite number"),
+        ("import", "on_error", "ignore", "import.on_error must be one of fail, skip"),
+        ("import", "heavy_min_g", 100, "import.light_max_g (180) must be below import.heavy_min_g (100)"),
+        ("segment", "hue_min", 100, "segment.hue_min (100) must not exceed segment.hue_max (90)"),
+        ("run", "nproc", 0, "run.nproc must be >= 1, got 0"),
+    ],
+)
+def test_a_bad_value_is_a_param_error_naming_the_file_and_the_key(tmp_path, section, key, value, message):
+    path = _write(tmp_path, section, **{key: value})
+    with pytest.raises(ParamError) as err:
+        config.load(section, path)
+    assert str(err.value).startswith(f"{path}: ") and message in str(err.value)
+
+
+def test_unknown_and_missing_keys_are_named_with_the_fix(tmp_path):
+    with pytest.raises(ParamError, match=r"unknown key segment.sizee: did you mean size\?"):
+        config.load("segment", _write(tmp_path, "segment", sizee=96))
+    params = yaml.safe_load((REPO / "params.yaml").read_text())
+    del params["lstm"]["gamma"]
+    (tmp_path / "p.yaml").write_text(yaml.safe_dump(params))
+    with pytest.raises(ParamError, match=r"section lstm: lacks gamma; add them \(see cpdyn/config.py LstmConfig"):
+        config.load("lstm", tmp_path / "p.yaml")
+    (tmp_path / "broken.yaml").write_text("segment: [1, 2\n")
+    with pytest.raises(ParamError, match="not valid YAML"):
+        config.load("segment", tmp_path / "broken.yaml")
+    with pytest.raises(ParamError, match="no such params file"):
+        config.load("segment", tmp_path / "params.yml")
+
+
+def test_overrides_as_a_mapping_or_its_json_text_replace_params_yaml_values():
+    path = REPO / "params.yaml"
+    assert config.load("lstm", path, {"epochs": 2}).epochs == 2
+    assert config.load("lstm", path, '{"epochs": 3, "lr": 0.01}').lr == 0.01
+    assert config.load("lstm", path, "").epochs == PARAMS["lstm"]["epochs"]
+    cfg, run = config.load_stage("ablation", path, {"epochs": 1, "run.nproc": 2, "ablation.seed": 7})
+    assert (cfg.epochs, cfg.seed, run.nproc, run.device) == (1, 7, 2, PARAMS["run"]["device"])
+    with pytest.raises(ParamError, match=r"with overrides window: continuous.window must be >= 1, got 0"):
+        config.load("continuous", path, {"window": 0})
+    with pytest.raises(ParamError, match="the lstm stage reads lstm: and run:, not segment:"):
+        config.load_stage("lstm", path, {"segment.size": 32})
+    with pytest.raises(ParamError, match="unknown key lstm.epoch: did you mean epochs"):
+        config.load("lstm", path, {"epoch": 2})
+
+
+def test_library_configs_are_built_from_the_stage_config_by_field_name():
+    from cpdyn.ablation import TrainConfig, plan
+
+    cfg = config.load("ablation", REPO / "params.yaml")
+    train, folds, specs = plan(cfg)
+    stage_fields = {f.name for f in dataclasses.fields(config.AblationConfig)}
+    for f in dataclasses.fields(TrainConfig):
+        if f.name != "augment":  # built from the four augment_* keys
+            assert f.name in stage_fields and getattr(train, f.name) == getattr(cfg, f.name), f.name
+    assert train.augment.rotate_deg == cfg.augment_rotate_deg and folds == [1] and specs
+
+
+def _parameters_cell(path):
+    cells = json.loads(path.read_text())["cells"]
+    tagged = [c for c in cells if "parameters" in c.get("metadata", {}).get("tags", [])]
+    assert len(tagged) == 1, path.name
+    return ast.parse("".join(tagged[0]["source"]))
+
+
+def _is_path_name(name: str) -> bool:
+    return name in ("params_path", "overrides", "progress") or name.endswith(("_dir", "_csv", "_path"))
+
+
+@pytest.mark.parametrize("notebook", STAGE_NOTEBOOKS, ids=lambda p: p.stem)
+def test_a_stage_notebook_sets_no_param_value_only_paths(notebook):
+    names = [t.id for node in _parameters_cell(notebook).body if isinstance(node, ast.Assign) for t in node.targets]
+    assert "params_path" in names
+    assert [n for n in names if not _is_path_name(n)] == [], f"{notebook.name}: move these into params.yaml"
+    assert not set(names) & KEYS, f"{notebook.name} sets params.yaml keys"
+
+
+def test_dvc_yaml_passes_the_params_file_and_folders_only():
+    stages = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"]
+    for name, stage in stages.items():
+        assert "${" not in stage["cmd"], name
+        notebook = REPO / re.search(r"(notebooks/\S+\.ipynb)", stage["cmd"]).group(1)
+        cell = {t.id for node in _parameters_cell(notebook).body if isinstance(node, ast.Assign) for t in node.targets}
+        passed = re.findall(r"-p (\w+) ", stage["cmd"].split("papermill", 1)[1].split("&&")[0])
+        assert "params_path" in passed and set(passed) <= cell and all(map(_is_path_name, passed)), (name, passed)
+        if name != "report":
+            assert name in stage["params"], f"stage {name} must list its section under params:"
+
+
+def _cpdyn_calls(source: str):
+    """(function, call) for every call in ``source`` of a function imported from a cpdyn module."""
+    tree = ast.parse("\n".join(ln for ln in source.splitlines() if not ln.lstrip().startswith("%")))
+    names, modules = {}, {}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("cpdyn"):
+            for a in node.names:
+                try:
+                    value = importlib.import_module(f"{node.module}.{a.name}")
+                except ImportError:
+                    value = getattr(importlib.import_module(node.module), a.name, None)
+                if inspect.ismodule(value):
+                    modules[a.asname or a.name] = value
+                elif callable(value):
+                    names[a.asname or a.name] = value
+    for node in ast.walk(tree):
+        if not isinstance(node, ast.Call):
+            continue
+        f = node.func
+        if isinstance(f, ast.Name) and f.id in names:
+            yield names[f.id], node
+        elif isinstance(f, ast.Attribute) and isinstance(f.value, ast.Name) and f.value.id in modules:
+            fn = getattr(modules[f.value.id], f.attr, None)
+            if callable(fn):
+                yield fn, node
+
+
+@pytest.mark.parametrize("notebook", STAGE_NOTEBOOKS, ids=lambda p: p.stem)
+def test_a_stage_never_falls_back_on_a_library_default_for_a_param(notebook):
+    """Each cpdyn function a stage calls gets every argument named like a params.yaml key that has a
+    default (a library default would silently replace the study's value)."""
+    source = "\n".join(
+        "".join(c["source"]) for c in json.loads(notebook.read_text())["cells"] if c["cell_type"] == "code"
+    )
+    tree = ast.parse("\n".join(ln for ln in source.splitlines() if not ln.lstrip().startswith("%")))
+    dict_keys = {}  # name -> keys of a dict built in the notebook (``folders = {...}``, ``folders["k"] = ...``)
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Assign) and isinstance(node.value, ast.Dict):
+            for t in node.targets:
+                if isinstance(t, ast.Name):
+                    dict_keys.setdefault(t.id, set()).update(k.value for k in node.value.keys if k is not None)
+        elif isinstance(node, ast.Assign) and isinstance(node.targets[0], ast.Subscript):
+            t = node.targets[0]
+            if isinstance(t.value, ast.Name) and isinstance(t.slice, ast.Constant):
+                dict_keys.setdefault(t.value.id, set()).add(t.slice.value)
+    checked = 0
+    for fn, call in _cpdyn_calls(source):
+        try:
+            sig = inspect.signature(fn)
+        except (TypeError, ValueError):
+            continue
+        if any(isinstance(a, ast.Starred) for a in call.args):
+            continue
+        bound = list(sig.parameters)[: len(call.args)] + [k.arg for k in call.keywords if k.arg]
+        for k in call.keywords:
+            if k.arg is None:
+                assert isinstance(k.value, ast.Name) and k.value.id in dict_keys, ast.unparse(call)
+                bound += sorted(dict_keys[k.value.id])
+        for name, p in sig.parameters.items():
+            if name in KEYS and p.default is not inspect.Parameter.empty:
+                checked += 1
+                assert name in bound, f"{notebook.name}: {fn.__qualname__}(...) leaves {name} at its default"
+    assert checked or notebook.stem in ("02_segment", "06_report"), notebook.name
+
+
+def test_the_command_line_takes_import_options_from_params_yaml():
+    from cpdyn.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if a.dest == "command").choices["import"]
+    for action in sub._actions:
+        if action.dest in PARAMS["import"]:
+            assert action.default is None, f"cpdyn import --{action.dest}: its default belongs in params.yaml"
+
+
+def test_checkpoint_fingerprints_cover_every_module_a_stage_imports():
+    from cpdyn.training import cpdyn_sources
+
+    ablation = {p.name for p in cpdyn_sources("cpdyn.ablation")}
+    assert {"ablation.py", "models.py", "frames.py", "segmentation.py", "config.py", "metrics.py"} <= ablation
+    assert not {"dynamics.py", "evaluation.py", "continuous.py", "stream.py"} & ablation  # lower layers only
+    lstm = {p.name for p in cpdyn_sources("cpdyn.dynamics")}
+    assert ablation | {"dynamics.py"} == lstm  # step 4 loads step 3's extractor
+    assert "evaluation.py" not in lstm and cpdyn_sources("cpdyn.nope") == []

@@ -1,0 +1,45 @@
+"""How a stage notebook shows an error: a CpdynError as its message alone, an exception raised inside
+cpdyn with its traceback and a line saying it is a bug, an error in the cell's own code as usual."""
+
+import json
+
+import nbformat
+import pytest
+
+from cpdyn.errors import BUG_LINE
+from tests.tiny_project import REPO, run
+
+pytestmark = pytest.mark.slow  # three papermill kernels
+
+SETUP = "from cpdyn.errors import show_errors_plainly\nshow_errors_plainly()"
+
+
+@pytest.mark.parametrize(
+    "cell, first_line, bug",
+    [
+        (
+            "from cpdyn import config\nconfig.load('segment', 'nope.yaml')",
+            "ParamError: nope.yaml: no such params file",
+            False,
+        ),
+        ("from cpdyn.continuous import moving_average\nmoving_average([1.0, 2.0])", None, True),
+        ("undefined_name + 1", None, False),
+    ],
+    ids=["cpdyn-error", "bug-in-cpdyn", "error-in-the-cell"],
+)
+def test_a_notebook_error_is_shown_as_the_user_needs_it(tmp_path, cell, first_line, bug):
+    nb = nbformat.v4.new_notebook()
+    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+    nb.cells = [nbformat.v4.new_code_cell(SETUP), nbformat.v4.new_code_cell(cell)]
+    nbformat.write(nb, tmp_path / "in.ipynb")
+    done = run(["papermill", "-k", "python3", str(tmp_path / "in.ipynb"), str(tmp_path / "out.ipynb")], REPO)
+    assert done.returncode != 0
+    executed = json.loads((tmp_path / "out.ipynb").read_text())
+    errors = [o for c in executed["cells"] for o in c.get("outputs", []) if o["output_type"] == "error"]
+    assert len(errors) == 1
+    shown = errors[0]["traceback"]
+    if first_line:
+        assert shown == [first_line + "; pass the params.yaml of the cpdyn checkout"]
+    else:
+        assert len(shown) > 1  # a real traceback
+    assert (shown[-1] == BUG_LINE) is bug
