@@ -77,6 +77,7 @@ stages:
       - cpdyn/ablation.py
       - cpdyn/atomic.py
       - cpdyn/augment.py
+      - cpdyn/checkpoints.py
       - cpdyn/config.py
       - cpdyn/continuous.py
       - cpdyn/dynamics.py
@@ -90,7 +91,7 @@ stages:
       - cpdyn/progress.py
       - cpdyn/segmentation.py
       - cpdyn/splits.py
-      - cpdyn/train.py
+      - cpdyn/torchrun.py
       - cpdyn/training.py
       - cpdyn/workers.py
       - build/import/videos.csv
@@ -127,6 +128,7 @@ stages:
       - cpdyn/ablation.py
       - cpdyn/atomic.py
       - cpdyn/augment.py
+      - cpdyn/checkpoints.py
       - cpdyn/config.py
       - cpdyn/continuous.py
       - cpdyn/dynamics.py
@@ -140,7 +142,7 @@ stages:
       - cpdyn/progress.py
       - cpdyn/segmentation.py
       - cpdyn/splits.py
-      - cpdyn/train.py
+      - cpdyn/torchrun.py
       - cpdyn/training.py
       - cpdyn/workers.py
       - cpdyn/lstm_cell.c
@@ -177,6 +179,7 @@ stages:
       - cpdyn/ablation.py
       - cpdyn/atomic.py
       - cpdyn/augment.py
+      - cpdyn/checkpoints.py
       - cpdyn/config.py
       - cpdyn/continuous.py
       - cpdyn/dynamics.py

@@ -20,6 +20,7 @@ from torch import nn
 
 from cpdyn.atomic import write_csv, write_json
 from cpdyn.augment import Augment, augment_batch, batch_generator
+from cpdyn.checkpoints import BestEpoch, code_fingerprint, cpdyn_sources, resume, run_epochs, save_checkpoint
 from cpdyn.config import AblationConfig, pick
 from cpdyn.errors import ParamError
 from cpdyn.frames import TASK_CLASSES, VideoSet, load_videos
@@ -30,15 +31,11 @@ from cpdyn.progress import bar
 from cpdyn.training import (
     all_reduce_sum,
     autocast,
-    code_fingerprint,
-    cpdyn_sources,
     device_of,
     distributed,
     epoch_batches,
     is_main_process,
     pick_device,
-    resume,
-    save_checkpoint,
 )
 
 BACKBONE_TITLES = {"alexnet": "AlexNet", "vgg16": "VGG16", "resnet18": "ResNet18"}
@@ -238,27 +235,12 @@ def train_classifier(
     params = [p for p in net.parameters() if p.requires_grad]
     optimiser = make_optimiser(params, cfg)
     run_params = {"train": asdict(cfg), **(run_params or {})}
-    history: list[dict] = []
-    start = 1
-    best = {"score": -1.0, "epoch": 0, "model": None}  # the epoch with the best validation accuracy (mean over tasks)
-    state = resume(checkpoint, run_params)
-    if state is not None:
-        net.load_state_dict(state["model"])
-        optimiser.load_state_dict(state["optimiser"])
-        history, start = state["history"], state["epoch"] + 1
-        best = state.get("best", best)
+    best = BestEpoch()  # the epoch with the best validation accuracy (mean over tasks)
     depth = net.modality == "depth"
     model = distributed(net)
     progress = progress if is_main_process() else False
-    epochs = bar(
-        range(start, cfg.epochs + 1),
-        progress,
-        desc=run_params.get("name", "train"),
-        unit="epoch",
-        initial=start - 1,
-        total=cfg.epochs,
-    )
-    for epoch in epochs:
+
+    def run_epoch(epoch: int) -> dict:
         net.train()
         loss_sum, seen, correct = 0.0, 0, {t: 0 for t in net.tasks}
         batches = epoch_batches(len(x), cfg.batch_size, cfg.seed, epoch)
@@ -285,31 +267,24 @@ def train_classifier(
             **{f"train_{t}_acc": correct[t] / seen for t in net.tasks},
         }
         row.update({f"val_{k}": v for k, v in _evaluate(net, vx, vlabels, cfg.precision).items()})
-        history.append(row)
-        score = float(np.mean([row[f"val_{t}_acc"] for t in net.tasks])) if len(vx) else float(epoch)
-        if score > best["score"]:
-            best = {
-                "score": score,
-                "epoch": epoch,
-                "model": {k: v.detach().cpu().clone() for k, v in net.state_dict().items()},
-            }
-        epochs.set_postfix({k: round(v, 3) for k, v in row.items() if k.startswith("val_") and k.endswith("acc")})
-        if checkpoint is not None:
-            save_checkpoint(
-                checkpoint,
-                model=net.state_dict(),
-                optimiser=optimiser.state_dict(),
-                epoch=epoch,
-                history=history,
-                params=run_params,
-                best=best,
-            )
-        if stop_after_epoch is not None and epoch >= stop_after_epoch:
-            break
+        best.update(float(np.mean([row[f"val_{t}_acc"] for t in net.tasks])) if len(vx) else float(epoch), epoch, net)
+        return row
+
+    history = run_epochs(
+        cfg.epochs,
+        run_epoch,
+        {"model": net, "optimiser": optimiser, "best": best},
+        checkpoint,
+        run_params,
+        progress,
+        desc=run_params.get("name", "train"),
+        postfix=lambda row: {k: round(v, 3) for k, v in row.items() if k.startswith("val_") and k.endswith("acc")},
+        stop_after_epoch=stop_after_epoch,
+    )
     chosen = history[-1]["epoch"] if history else 0
-    if cfg.select_epoch == "best" and best["model"] is not None:
-        net.load_state_dict(best["model"])
-        chosen = best["epoch"]
+    if cfg.select_epoch == "best" and best.model is not None:
+        net.load_state_dict(best.model)
+        chosen = best.epoch
     out = pd.DataFrame(history)
     if len(out):
         out["selected"] = out["epoch"] == chosen
@@ -541,7 +516,7 @@ def save_model(
 
 def load_model(path: str | os.PathLike) -> tuple[GarmentNet, dict]:
     """A ``GarmentNet`` saved by ``save_model`` (weights none: the saved state is complete)."""
-    from cpdyn.training import load_checkpoint
+    from cpdyn.checkpoints import load_checkpoint
 
     state = load_checkpoint(path)
     spec = state["spec"]
@@ -783,3 +758,25 @@ def write_outputs(
     write_json(grid_path, {"selected": selected, "folds": folds, "grid": grid, "learning_curve": curve_acc})
     write_json(metrics_path, headline_metrics(grid, selected, folds))
     return StageOutputs(train, folds, grid, split, learning)
+
+
+def selected_confusions(results: list[RunResult], cfg: AblationConfig, fold: int) -> dict[str, ConfusionCounts]:
+    """The test confusion matrix of each task of the selected extractor on ``fold``, by title."""
+    return {
+        f"{BACKBONE_TITLES[r.spec.backbone]} ({r.spec.modality}) · {t} · fold {r.spec.fold}": r.confusion[t]
+        for r in results
+        if is_selected(r.spec, cfg.select_backbone, cfg.select_modality, fold)
+        for t in r.spec.tasks
+    }
+
+
+def task_histories(results: list[RunResult], fold: int) -> dict[str, pd.DataFrame]:
+    """Each grid cell's history on ``fold`` per task, with columns train_loss, val_loss, train_acc, val_acc."""
+    return {
+        f"{BACKBONE_TITLES[r.spec.backbone]} ({r.spec.modality}) · {t}": r.history.rename(
+            columns={f"train_{t}_acc": "train_acc", f"val_{t}_acc": "val_acc", f"val_{t}_loss": "val_loss"}
+        )
+        for r in results
+        if r.spec.fold == fold
+        for t in r.spec.tasks
+    }

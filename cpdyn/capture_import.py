@@ -32,7 +32,7 @@ from tqdm.auto import tqdm
 
 from cpdyn.atomic import atomic_dir, write_csv, write_json
 from cpdyn.errors import CpdynError
-from cpdyn.labels import NUMBER_WORDS, SHAPES, WEIGHT_CLASSES, weight_class_from_grams
+from cpdyn.labels import NUMBER_WORDS, SHAPES, WEIGHT_CLASSES, garment_id, weight_class_from_grams
 from cpdyn.workers import process_pool
 
 RELEASE_NAME = re.compile(
@@ -71,6 +71,12 @@ class ImportResult:
     videos: pd.DataFrame
     problems: list[Problem]
     summary: dict = field(default_factory=dict)
+
+    def write_metrics(self, path: str | os.PathLike) -> dict:
+        """The stage's metrics (layout, frames, videos, garments, skipped) to ``path``, atomically."""
+        metrics = {k: self.summary[k] for k in ("layout", "frames", "videos", "garments", "skipped_count")}
+        write_json(path, metrics)
+        return metrics
 
     def describe(self) -> str:
         s = self.summary
@@ -483,7 +489,7 @@ def read_release_csvs(csvs: list[Path]) -> tuple[dict[str, dict], list[Problem]]
                 )
                 continue
             shape, n = m["shape"].lower(), int(m["n"])
-            gid = f"{shape}_{n}"
+            gid = garment_id(shape, n)
             weight = str(row.Weight).strip().lower()
             checks = [
                 (
@@ -744,7 +750,7 @@ def _left_out_with(frames: pd.DataFrame, kept: pd.DataFrame, problems: list[Prob
     for row in frames[frames.modality != "mask"].itertuples():
         if row.path in kept_paths or row.path in listed:
             continue
-        garment = f"{row.shape}_{row.number}"
+        garment = garment_id(row.shape, row.number)
         why = (
             first_reason.get((row.video_id, row.frame))
             or first_reason.get((row.video_id, None))

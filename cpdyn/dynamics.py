@@ -21,6 +21,7 @@ import numpy as np
 import pandas as pd
 import torch
 
+from cpdyn.checkpoints import code_fingerprint, cpdyn_sources, run_epochs, save_checkpoint
 from cpdyn.config import LstmConfig
 from cpdyn.errors import ParamError
 from cpdyn.frames import TASK_CLASSES, VideoSet
@@ -33,8 +34,6 @@ from cpdyn.training import (
     distributed,
     epoch_batches,
     is_main_process,
-    resume,
-    save_checkpoint,
 )
 
 SCHEMES = ("cached", "per_window")
@@ -193,23 +192,13 @@ def train_lstm(
     optimiser = torch.optim.Adam(lstm.parameters(), lr=cfg.lr)
     scheduler = torch.optim.lr_scheduler.StepLR(optimiser, step_size=cfg.step_size, gamma=cfg.gamma)
     run_params = {"lstm": asdict(cfg), "task": task, **(run_params or {})}
-    history: list[dict] = []
-    start = 1
-    state = resume(checkpoint, run_params)
-    if state is not None:
-        lstm.load_state_dict(state["model"])
-        optimiser.load_state_dict(state["optimiser"])
-        scheduler.load_state_dict(state["scheduler"])
-        history, start = state["history"], state["epoch"] + 1
     train_labels, val_labels = _labels(train, task), _labels(val, task)
     lengths = lambda d: {v: len(d.inputs[v]) for v in d.videos["video_id"]}
     train_windows, val_windows = window_index(lengths(train), cfg.window), window_index(lengths(val), cfg.window)
     model = distributed(lstm)
     progress = progress if is_main_process() else False
-    epochs = bar(
-        range(start, cfg.epochs + 1), progress, desc=f"LSTM {task}", unit="epoch", initial=start - 1, total=cfg.epochs
-    )
-    for epoch in epochs:
+
+    def run_epoch(epoch: int) -> dict:
         row = {"epoch": epoch, "lr": optimiser.param_groups[0]["lr"]}
         for split, windows, labels, cache, opt in (
             ("train", train_windows, train_labels, train_cache, optimiser),
@@ -221,18 +210,9 @@ def train_lstm(
                     module, classify, cache, labels, windows, cfg, epoch, opt, progress, f"{split} {epoch}"
                 )
             else:
+                data = train if split == "train" else val
                 sums, correct = _run_epoch_per_window(
-                    module,
-                    net,
-                    task,
-                    train if split == "train" else val,
-                    labels,
-                    windows,
-                    cfg,
-                    epoch,
-                    opt,
-                    progress,
-                    f"{split} {epoch}",
+                    module, net, task, data, labels, windows, cfg, epoch, opt, progress, f"{split} {epoch}"
                 )
             if opt is not None:
                 *sums, correct = all_reduce_sum([*sums, correct])
@@ -248,20 +228,19 @@ def train_lstm(
                 }
             )
         scheduler.step()
-        history.append(row)
-        epochs.set_postfix(val_acc=round(row["val_acc"], 3), mse=round(row["val_mse_per_element"], 5))
-        if checkpoint is not None:
-            save_checkpoint(
-                checkpoint,
-                model=lstm.state_dict(),
-                optimiser=optimiser.state_dict(),
-                scheduler=scheduler.state_dict(),
-                epoch=epoch,
-                history=history,
-                params=run_params,
-            )
-        if stop_after_epoch is not None and epoch >= stop_after_epoch:
-            break
+        return row
+
+    history = run_epochs(
+        cfg.epochs,
+        run_epoch,
+        {"model": lstm, "optimiser": optimiser, "scheduler": scheduler},
+        checkpoint,
+        run_params,
+        progress,
+        desc=f"LSTM {task}",
+        postfix=lambda row: {"val_acc": round(row["val_acc"], 3), "mse": round(row["val_mse_per_element"], 5)},
+        stop_after_epoch=stop_after_epoch,
+    )
     return lstm, pd.DataFrame(history)
 
 
@@ -307,7 +286,7 @@ def save_lstm(
 
 
 def load_lstm(path) -> tuple[FeatureLSTM, dict]:
-    from cpdyn.training import load_checkpoint
+    from cpdyn.checkpoints import load_checkpoint
 
     state = load_checkpoint(path)
     lstm = FeatureLSTM(state["map_hw"])
@@ -399,13 +378,13 @@ def train_stage(
             }
         cache = caches[id(net)]
 
-        from cpdyn import lstm_kernel, training
+        from cpdyn import lstm_kernel
 
         run_params = {
             "extractor": state["spec"],
             "extractor_history": state["history"][-1],
             "split": data.videos[["video_id", "split"]].values.tolist(),
-            "code": training.code_fingerprint(*training.cpdyn_sources(__name__), lstm_kernel.CELL_SOURCE),
+            "code": code_fingerprint(*cpdyn_sources(__name__), lstm_kernel.CELL_SOURCE),
         }
         lstm, history = train_lstm(
             net,

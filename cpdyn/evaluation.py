@@ -37,6 +37,15 @@ class Evaluation:
     baselines: dict[str, dict]
     test_videos: pd.DataFrame
 
+    def metrics(self) -> dict:
+        """The stage's metrics: per task the summary and its baselines (``reports/metrics/continuous.json``)."""
+        return {t: {**self.summary[t], "baselines": self.baselines[t]} for t in self.summary}
+
+
+def sequences_table(sequences: dict[str, pd.DataFrame]) -> pd.DataFrame:
+    """The per-task sequence tables as one, with a ``task`` column (``sequences.csv``)."""
+    return pd.concat([s.assign(task=t) for t, s in sequences.items()], ignore_index=True)
+
 
 def evaluate(
     cfg: ContinuousConfig, videos_csv, segment_dir, ablation_dir, lstm_dir, device: str = "auto"
@@ -101,6 +110,5 @@ def write_outputs(ev: Evaluation, window: int, out_dir, plots_dir, metrics_path:
         write_json(Path(plots_dir) / f"confusion_{task}.json", records)
         write_csv(Path(plots_dir) / f"early_decision_{task}.csv", ev.curves[task].round(4))
     write_csv(Path(out_dir) / "windows.csv", window_table(ev.window_probs, window))
-    sequences = pd.concat([s.assign(task=t) for t, s in ev.sequences.items()], ignore_index=True)
-    write_csv(Path(out_dir) / "sequences.csv", sequences)
-    write_json(metrics_path, {t: {**ev.summary[t], "baselines": ev.baselines[t]} for t in ev.summary})
+    write_csv(Path(out_dir) / "sequences.csv", sequences_table(ev.sequences))
+    write_json(metrics_path, ev.metrics())

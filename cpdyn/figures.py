@@ -320,3 +320,33 @@ def learning_curve_figure(table: pd.DataFrame):
     ax.set_title("Learning curve of the selected extractor (dotted: chance)", fontsize=9)
     fig.tight_layout()
     return fig
+
+
+def capture_strips(manifest: pd.DataFrame, segment_dir, n_frames: int = 6) -> list:
+    """``capture_strip`` of the first drop of every shape in ``manifest``, in the shapes' order."""
+    first = manifest.drop_duplicates("shape").set_index("shape")["video_id"]
+    return [
+        capture_strip(
+            manifest[manifest.video_id == first[s]], f"{segment_dir}/{first[s]}.npz", n_frames, f"{s}: {first[s]}"
+        )
+        for s in SHAPES
+        if s in first.index
+    ]
+
+
+def confusion_figures(matrices: dict[str, object]) -> list:
+    """``confusion_heatmaps`` of each titled confusion matrix (``{title: ConfusionCounts}``)."""
+    return [confusion_heatmaps(cm, title) for title, cm in matrices.items()]
+
+
+def training_curve_figures(histories: dict[str, pd.DataFrame], groups: dict[str, list[str]]) -> list:
+    """``training_curves`` of each titled history (``{title: history}``), the same panels for each."""
+    return [training_curves(h, groups, title) for title, h in histories.items()]
+
+
+def ma_traces_by_task(sequences: dict[str, pd.DataFrame], window_probs: dict[str, dict], first_frame: int) -> list:
+    """``ma_traces`` of every task: one row of panels per task."""
+    return [
+        ma_traces(t, seq, window_probs[t], first_frame, f"{t}: moving average per window")
+        for t, seq in sequences.items()
+    ]

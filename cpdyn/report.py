@@ -304,3 +304,39 @@ def window_probabilities(windows: pd.DataFrame, task: str) -> dict[str, np.ndarr
     columns = [f"p_{c}" for c in TASK_CLASSES[task]]
     rows = windows[windows.task == task].sort_values(["video_id", "window"])
     return {v: g[columns].to_numpy() for v, g in rows.groupby("video_id", sort=True)}
+
+
+def continuous_confusions(sequences: pd.DataFrame) -> dict[str, object]:
+    """Step 5's confusion matrix of each task (``sequences.csv``: task, actual, predicted), by title."""
+    from cpdyn.labels import TASK_CLASSES
+    from cpdyn.metrics import ConfusionCounts
+
+    return {
+        f"continuous {t} (moving average), {int((sequences.task == t).sum())} sequences": ConfusionCounts(
+            TASK_CLASSES[t]
+        ).add(s.actual.tolist(), s.predicted.tolist())
+        for t, s in sequences.groupby("task", sort=False)
+    }
+
+
+def traces_by_task(sequences: pd.DataFrame, windows: pd.DataFrame) -> tuple[dict, dict, int]:
+    """From step 5's ``sequences.csv`` and ``windows.csv``: per task its sequences and its window
+    probabilities per video, and the frame the first window ends at (``figures.ma_traces_by_task``)."""
+    tasks = list(dict.fromkeys(sequences["task"]))
+    return (
+        {t: sequences[sequences.task == t] for t in tasks},
+        {t: window_probabilities(windows, t) for t in tasks},
+        int(windows["last_frame"].min()),
+    )
+
+
+def paper_tables(ablation_dir: str | Path) -> list:
+    """Step 3's Tables 1 (shape) and 2 (weight), this run's rows next to the paper's, each with its title."""
+    return [
+        pd.read_csv(Path(ablation_dir) / f"table_{t}.csv")
+        .set_index(["Feature extractor", "Source"])
+        .style.set_caption(title)
+        .format(precision=1, na_rep="")
+        for t, title in (("shape", "Table 1 · shape"), ("weight", "Table 2 · weight"))
+        if (Path(ablation_dir) / f"table_{t}.csv").is_file()
+    ]

@@ -96,7 +96,8 @@ def crop_square(img: np.ndarray, box: tuple[int, int, int]) -> np.ndarray:
     return out
 
 
-def _read(path: str, flags: int) -> np.ndarray:
+def read_image(path: str, flags: int) -> np.ndarray:
+    """An imported frame (``cv2.imread`` flags), with an error naming the file if it can no longer be read."""
     img = cv2.imread(path, flags)
     if img is None:
         raise CpdynError(f"{path}: cannot be read any more (it passed the import check); re-run the import stage")
@@ -141,12 +142,12 @@ def crop_boxes(masks: np.ndarray, p: SegmentConfig) -> list[tuple[int, int, int]
 
 def segment_video(rows: pd.DataFrame, p: SegmentConfig, layout: str) -> dict:
     """Segment, mask, crop and resize one video (rows of the manifest, in frame order)."""
-    bgr = [_read(r, cv2.IMREAD_COLOR) for r in rows["rgb_path"]]
-    depth = [_read(r, cv2.IMREAD_UNCHANGED) for r in rows["depth_path"]]
+    bgr = [read_image(r, cv2.IMREAD_COLOR) for r in rows["rgb_path"]]
+    depth = [read_image(r, cv2.IMREAD_UNCHANGED) for r in rows["depth_path"]]
     masks = np.stack([frame_mask(b, d, p, layout) for b, d in zip(bgr, depth, strict=True)])
     truth = None
     if "mask_path" in rows and rows["mask_path"].fillna("").astype(bool).all():
-        truth = np.stack([_read(m, cv2.IMREAD_GRAYSCALE) > 127 for m in rows["mask_path"]])
+        truth = np.stack([read_image(m, cv2.IMREAD_GRAYSCALE) > 127 for m in rows["mask_path"]])
     ious = (
         np.array([mask_iou(m, t) for m, t in zip(masks, truth, strict=True)])
         if truth is not None
@@ -237,3 +238,20 @@ def _segment_into(manifest: pd.DataFrame, out: Path, p: SegmentConfig, workers: 
 def load_segmented(path: str | os.PathLike) -> dict[str, np.ndarray]:
     with np.load(path) as z:
         return {k: z[k] for k in z.files}
+
+
+def write_metrics(frames: pd.DataFrame, size: int, path: str | os.PathLike) -> dict:
+    """The stage's metrics to ``path``: frames, videos, size and, where there is ground truth, the
+    mask IoU (mean, median, worst frame, mean per shape; ``frames`` needs a ``shape`` column)."""
+    from cpdyn.atomic import write_json
+
+    metrics = {"frames": int(len(frames)), "videos": int(frames["video_id"].nunique()), "size": int(size)}
+    if frames["iou"].notna().any():
+        metrics.update(
+            iou_mean=round(float(frames["iou"].mean()), 4),
+            iou_median=round(float(frames["iou"].median()), 4),
+            iou_min=round(float(frames["iou"].min()), 4),
+            iou_mean_per_shape={s: round(float(g.mean()), 4) for s, g in frames.groupby("shape")["iou"]},
+        )
+    write_json(path, metrics)
+    return metrics

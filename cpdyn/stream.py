@@ -365,7 +365,7 @@ def play_captures(predictor: StreamingPredictor, source, video: str | None = Non
     import pandas as pd
 
     from cpdyn.capture_import import import_captures
-    from cpdyn.segmentation import _read
+    from cpdyn.segmentation import read_image
 
     with tempfile.TemporaryDirectory() as tmp:
         import_captures(source, tmp, progress=progress)
@@ -384,12 +384,12 @@ def play_captures(predictor: StreamingPredictor, source, video: str | None = Non
         if predictor.segment.crop == "video":
             masks = np.stack(
                 [
-                    frame_mask(_read(r.rgb_path, 1), _read(r.depth_path, -1), predictor.segment, layout)
+                    frame_mask(read_image(r.rgb_path, 1), read_image(r.depth_path, -1), predictor.segment, layout)
                     for r in rows.itertuples()
                 ]
             )
             box = crop_boxes(masks, predictor.segment)[0]
         predictor.reset()
         for r in rows.itertuples():
-            bgr, depth = _read(r.rgb_path, 1), _read(r.depth_path, -1)
+            bgr, depth = read_image(r.rgb_path, 1), read_image(r.depth_path, -1)
             yield video_id, r, predictor.push(predictor.raw_input(bgr, depth, layout, box))

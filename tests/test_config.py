@@ -211,7 +211,7 @@ def test_the_command_line_takes_import_options_from_params_yaml():
 
 
 def test_checkpoint_fingerprints_cover_every_module_a_stage_imports():
-    from cpdyn.training import cpdyn_sources
+    from cpdyn.checkpoints import cpdyn_sources
 
     ablation = {p.name for p in cpdyn_sources("cpdyn.ablation")}
     assert {"ablation.py", "models.py", "frames.py", "segmentation.py", "config.py", "metrics.py"} <= ablation

@@ -107,20 +107,20 @@ sg.segment_manifest(pd.read_csv({str(tmp_path / "import" / "manifest.csv")!r}), 
 def test_a_checkpoint_killed_while_saving_keeps_the_previous_one(tmp_path):
     import torch
 
-    from cpdyn.training import load_checkpoint, save_checkpoint
+    from cpdyn.checkpoints import load_checkpoint, save_checkpoint
 
     path = tmp_path / "run.pt"
     save_checkpoint(path, epoch=1, model={"w": torch.ones(3)})
     _run_killed(f"""
 import os, signal, torch
-from cpdyn import training
+from cpdyn import checkpoints
 real = torch.save
 def save_half(obj, f):
     with open(f, "wb") as fh:
         fh.write(b"PK half a checkpoint")
     os.kill(os.getpid(), signal.SIGKILL)
 torch.save = save_half
-training.save_checkpoint({str(path)!r}, epoch=2, model={{"w": torch.zeros(3)}})
+checkpoints.save_checkpoint({str(path)!r}, epoch=2, model={{"w": torch.zeros(3)}})
 """)
     state = load_checkpoint(path)
     assert state["epoch"] == 1 and torch.equal(state["model"]["w"], torch.ones(3))

@@ -43,3 +43,31 @@ def test_a_notebook_error_is_shown_as_the_user_needs_it(tmp_path, cell, first_li
     else:
         assert len(shown) > 1  # a real traceback
     assert (shown[-1] == BUG_LINE) is bug
+
+
+def test_a_stage_with_a_bad_param_ends_with_the_param_error_alone(tmp_path):
+    done = run(
+        [
+            "papermill",
+            "-k",
+            "python3",
+            "notebooks/02_segment.ipynb",
+            str(tmp_path / "out.ipynb"),
+            "-p",
+            "overrides",
+            '{"size": "big"}',
+            "-p",
+            "out_dir",
+            str(tmp_path / "seg"),
+            "-p",
+            "metrics_path",
+            str(tmp_path / "m.json"),
+        ],
+        REPO,
+    )
+    assert done.returncode != 0 and not (tmp_path / "seg").exists()
+    last = [line for line in (done.stdout + done.stderr).splitlines() if line.strip()][-1]
+    assert last == (
+        "ParamError: params.yaml with overrides size: segment.size must be a whole number, got 'big'; "
+        "fix it there (or in the overrides)"
+    )

@@ -9,9 +9,9 @@ import torch
 
 from cpdyn import ablation as ab
 from cpdyn import dynamics as dy
+from cpdyn.checkpoints import load_checkpoint, plain_state, resume, save_checkpoint
 from cpdyn.cli import main
 from cpdyn.errors import CpdynError
-from cpdyn.training import load_checkpoint, plain_state, resume, save_checkpoint
 from tests.conftest import REPO
 
 

@@ -21,7 +21,7 @@ import numpy as np
 from matplotlib.path import Path as PolygonPath
 
 from cpdyn.errors import CpdynError
-from cpdyn.labels import SHAPES, weight_class_from_grams
+from cpdyn.labels import SHAPES, garment_id, weight_class_from_grams
 
 
 @dataclass(frozen=True)
@@ -83,7 +83,7 @@ class GarmentSpec:
 
     @property
     def garment_id(self) -> str:
-        return f"{self.shape}_{self.number}"
+        return garment_id(self.shape, self.number)
 
     def polygons(self) -> list[np.ndarray]:
         return pattern_polygons(self.shape, self.scale, self.sleeve_ratio)

@@ -1,7 +1,7 @@
 """Training under torchrun: the ablation grid or the LSTMs with DistributedDataParallel.
 
-    torchrun --nproc_per_node 2 -m cpdyn.train ablation --config run.json
-    torchrun --nproc_per_node 4 -m cpdyn.train lstm --config run.json
+    torchrun --nproc_per_node 2 -m cpdyn.torchrun ablation --config run.json
+    torchrun --nproc_per_node 4 -m cpdyn.torchrun lstm --config run.json
 
 ``run.json`` holds the stage's config and folders (the notebooks write it and launch this when
 ``run.nproc`` in params.yaml is above 1). Every process loads the data, a ``DistributedSampler``
@@ -71,7 +71,7 @@ def launch(stage: str, cfg, paths: dict, nproc: int, job_path: str | Path) -> No
         "--nproc_per_node",
         str(nproc),
         "-m",
-        "cpdyn.train",
+        "cpdyn.torchrun",
         stage,
         "--config",
         str(job_path),
@@ -86,7 +86,7 @@ def launch(stage: str, cfg, paths: dict, nproc: int, job_path: str | Path) -> No
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
-        prog="python -m cpdyn.train", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+        prog="python -m cpdyn.torchrun", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     ap.add_argument("stage", choices=tuple(STAGES))
     ap.add_argument("--config", required=True, help="JSON file with the stage's config and folders")
