@@ -170,7 +170,8 @@ stages:
       mkdir -p reports && papermill -k python3 --log-level WARNING notebooks/05_continuous.ipynb reports/05_continuous.ipynb
       -p params_path params.yaml -p videos_csv build/import/videos.csv -p segment_dir build/segment
       -p ablation_dir build/ablation -p lstm_dir build/lstm -p out_dir build/continuous
-      -p metrics_path reports/metrics/continuous.json -p plots_dir reports/plots/continuous
+      -p metrics_path reports/metrics/continuous.json -p summary_path reports/continuous_summary.json
+      -p plots_dir reports/plots/continuous
       && jupyter nbconvert --log-level ERROR --to html --no-input --template-file notebooks/templates/offline.html.j2
       --TagRemovePreprocessor.remove_all_outputs_tags=remove_output reports/05_continuous.ipynb
     deps:
@@ -207,6 +208,8 @@ stages:
       - run
     outs:
       - build/continuous
+      - reports/continuous_summary.json:
+          cache: false
       - reports/05_continuous.ipynb
       - reports/05_continuous.html
       - reports/plots/continuous:
@@ -244,6 +247,8 @@ stages:
       - reports/04_lstm.ipynb
       - reports/05_continuous.ipynb
       - reports/metrics
+      - reports/ablation_grid.json
+      - reports/continuous_summary.json
       - reports/plots/continuous
     params:
       - params.yaml:

@@ -514,25 +514,6 @@ def save_model(
     )
 
 
-def load_model(path: str | os.PathLike) -> tuple[GarmentNet, dict]:
-    """A ``GarmentNet`` saved by ``save_model`` (weights none: the saved state is complete)."""
-    from cpdyn.checkpoints import load_checkpoint
-
-    state = load_checkpoint(path)
-    spec = state["spec"]
-    net = GarmentNet(
-        spec["backbone"],
-        spec["modality"],
-        state["tasks"],
-        spec["head"],
-        spec.get("depth_input", "paper"),
-        spec.get("pool", "backbone"),
-    )
-    net.load_state_dict(state["model"])
-    net.eval()
-    return net, state
-
-
 def write_predictions(path, results: list[RunResult]) -> None:
     frames = []
     for r in results:

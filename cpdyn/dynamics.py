@@ -318,8 +318,8 @@ def load_extractors(ablation_dir, tasks=None) -> dict[str, tuple[GarmentNet, dic
     import json
     from pathlib import Path
 
-    from cpdyn.ablation import load_model
     from cpdyn.errors import CpdynError
+    from cpdyn.models import load_model
 
     selected_path = Path(ablation_dir) / "selected.json"
     if not selected_path.is_file():
@@ -427,8 +427,6 @@ def write_outputs(trained: dict, cfg: LstmConfig, out_dir, plots_dir, metrics_pa
                 mean_window_accuracy(probs, dict(zip(test.videos.video_id, test.labels(task)))), 4
             ),
             "val_mse_per_element": round(float(last["val_mse_per_element"]), 6),
-            "train_mse_per_element": round(float(last["train_mse_per_element"]), 6),
-            "epochs": int(last["epoch"]),
         }
         save_lstm(Path(out_dir) / f"lstm_{task}.pt", r["lstm"], task, cfg, metrics[task], history, r["state"]["spec"])
         write_csv(Path(plots_dir) / f"{task}.csv", history.round(6))

@@ -38,8 +38,25 @@ class Evaluation:
     test_videos: pd.DataFrame
 
     def metrics(self) -> dict:
-        """The stage's metrics: per task the summary and its baselines (``reports/metrics/continuous.json``)."""
+        """Per task the whole summary with its baselines (``reports/continuous_summary.json``)."""
         return {t: {**self.summary[t], "baselines": self.baselines[t]} for t in self.summary}
+
+    def headline_metrics(self) -> dict:
+        """The few numbers ``dvc metrics show`` prints per task (``reports/metrics/continuous.json``)."""
+        return {t: headline(m) for t, m in self.metrics().items()}
+
+
+HEADLINE_KEYS = ("single_frame_acc", "continuous_acc", "continuous_minus_single", "early_acc")
+
+
+def headline(task_metrics: dict) -> dict:
+    """A task's headline numbers: single frame, continuous, their difference, the early stop and, for
+    weight, the shape-prior baseline it must beat."""
+    out = {k: task_metrics[k] for k in HEADLINE_KEYS if k in task_metrics}
+    prior = task_metrics["baselines"].get("shape_prior_predicted_shape_acc")
+    if prior is not None:
+        out["shape_prior_acc"] = prior
+    return out
 
 
 def sequences_table(sequences: dict[str, pd.DataFrame]) -> pd.DataFrame:
@@ -102,13 +119,17 @@ def window_table(window_probs: dict[str, dict[str, np.ndarray]], window: int) ->
     return pd.DataFrame(rows)
 
 
-def write_outputs(ev: Evaluation, window: int, out_dir, plots_dir, metrics_path: str | os.PathLike) -> None:
+def write_outputs(
+    ev: Evaluation, window: int, out_dir, plots_dir, metrics_path, summary_path: str | os.PathLike
+) -> None:
     """``windows.csv`` and ``sequences.csv`` (``out_dir``), the confusion and early-decision plots of each
-    task (``plots_dir``) and the metrics with their baselines (``metrics_path``)."""
+    task (``plots_dir``), the headline metrics (``metrics_path``) and the whole summary with the
+    baselines and intervals (``summary_path``)."""
     for task, seq in ev.sequences.items():
         records = seq[["video_id", "actual", "predicted"]].to_dict("records")
         write_json(Path(plots_dir) / f"confusion_{task}.json", records)
         write_csv(Path(plots_dir) / f"early_decision_{task}.csv", ev.curves[task].round(4))
     write_csv(Path(out_dir) / "windows.csv", window_table(ev.window_probs, window))
     write_csv(Path(out_dir) / "sequences.csv", sequences_table(ev.sequences))
-    write_json(metrics_path, ev.metrics())
+    write_json(summary_path, ev.metrics())
+    write_json(metrics_path, ev.headline_metrics())

@@ -398,3 +398,22 @@ def window_loss(
     sum_mse = (pred_maps.float() - target_maps.float()).pow(2).reshape(b, -1).sum(1).mean()
     ce = nn.functional.cross_entropy(logits.float(), labels)
     return sum_mse + ce_weight * ce, sum_mse, ce
+
+
+def load_model(path: str | os.PathLike) -> tuple[GarmentNet, dict]:
+    """A ``GarmentNet`` saved by ``ablation.save_model`` (weights none: the saved state is complete)."""
+    from cpdyn.checkpoints import load_checkpoint
+
+    state = load_checkpoint(path)
+    spec = state["spec"]
+    net = GarmentNet(
+        spec["backbone"],
+        spec["modality"],
+        state["tasks"],
+        spec["head"],
+        spec.get("depth_input", "paper"),
+        spec.get("pool", "backbone"),
+    )
+    net.load_state_dict(state["model"])
+    net.eval()
+    return net, state

@@ -9,7 +9,6 @@ import json
 import subprocess
 from pathlib import Path
 
-import nbformat
 import numpy as np
 import pandas as pd
 import yaml
@@ -39,7 +38,7 @@ def stage_timings(reports_dir: str | Path = "reports") -> pd.DataFrame:
         path = Path(reports_dir) / f"{name}.ipynb"
         if not path.is_file():
             continue
-        meta = nbformat.read(path, as_version=4).metadata.get("papermill", {})
+        meta = json.loads(path.read_text()).get("metadata", {}).get("papermill", {})
         rows.append(
             {
                 "stage": STAGE_TITLES[stage],

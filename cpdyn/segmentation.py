@@ -242,7 +242,7 @@ def load_segmented(path: str | os.PathLike) -> dict[str, np.ndarray]:
 
 def write_metrics(frames: pd.DataFrame, size: int, path: str | os.PathLike) -> dict:
     """The stage's metrics to ``path``: frames, videos, size and, where there is ground truth, the
-    mask IoU (mean, median, worst frame, mean per shape; ``frames`` needs a ``shape`` column)."""
+    mask IoU (mean, median, worst frame)."""
     from cpdyn.atomic import write_json
 
     metrics = {"frames": int(len(frames)), "videos": int(frames["video_id"].nunique()), "size": int(size)}
@@ -251,7 +251,6 @@ def write_metrics(frames: pd.DataFrame, size: int, path: str | os.PathLike) -> d
             iou_mean=round(float(frames["iou"].mean()), 4),
             iou_median=round(float(frames["iou"].median()), 4),
             iou_min=round(float(frames["iou"].min()), 4),
-            iou_mean_per_shape={s: round(float(g.mean()), 4) for s, g in frames.groupby("shape")["iou"]},
         )
     write_json(path, metrics)
     return metrics

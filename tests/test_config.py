@@ -217,5 +217,6 @@ def test_checkpoint_fingerprints_cover_every_module_a_stage_imports():
     assert {"ablation.py", "models.py", "frames.py", "segmentation.py", "config.py", "metrics.py"} <= ablation
     assert not {"dynamics.py", "evaluation.py", "continuous.py", "stream.py"} & ablation  # lower layers only
     lstm = {p.name for p in cpdyn_sources("cpdyn.dynamics")}
-    assert ablation | {"dynamics.py"} == lstm  # step 4 loads step 3's extractor
-    assert "evaluation.py" not in lstm and cpdyn_sources("cpdyn.nope") == []
+    assert {"dynamics.py", "models.py", "frames.py", "checkpoints.py", "lstm_kernel.py"} <= lstm
+    assert not {"ablation.py", "evaluation.py"} & lstm  # step 4 reads step 3's files, not its code
+    assert cpdyn_sources("cpdyn.nope") == []

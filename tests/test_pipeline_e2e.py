@@ -46,8 +46,11 @@ def test_dvc_repro_tiny_profile(tiny_run, tmp_path):
     assert set(grid["grid"]) == {"alexnet-depth"} and set(grid["grid"]["alexnet-depth"]) == {"shape", "weight"}
     assert grid["grid"]["alexnet-depth"]["shape"]["frame_acc"] == abl["shape_test_acc"]
     lstm = json.loads((work / "reports/metrics/lstm.json").read_text())
-    assert lstm["shape"]["epochs"] == 2 and lstm["weight"]["val_mse_per_element"] > 0
-    cont = json.loads((work / "reports/metrics/continuous.json").read_text())
+    assert set(lstm) == {"shape", "weight"} and lstm["weight"]["val_mse_per_element"] > 0
+    assert len(pd.read_csv(work / "reports/plots/lstm/shape.csv")) == 2  # the tiny profile's 2 epochs
+    headline = json.loads((work / "reports/metrics/continuous.json").read_text())
+    cont = json.loads((work / "reports/continuous_summary.json").read_text())
+    assert headline["weight"]["continuous_acc"] == cont["weight"]["continuous_acc"] and len(headline["shape"]) == 4
     for task in ("shape", "weight"):
         assert cont[task]["sequences"] == 2  # pant_1 and towel_1, one drop each
         for key in ("single_frame_acc", "continuous_acc", "continuous_ci95", "early_acc", "baselines"):
@@ -120,6 +123,7 @@ def test_dvc_repro_tiny_profile(tiny_run, tmp_path):
         and '"single_frame_acc"' in shown.stdout
         and '"shape_test_acc"' in shown.stdout
         and '"grid"' not in shown.stdout  # the per-cell grid is its own file, not a metric
+        and '"baselines"' not in shown.stdout  # so are step 5's baselines and intervals
     )
     plots = _run(["dvc", "plots", "show", "--json"], work)
     assert plots.returncode == 0, plots.stderr[-2000:]
@@ -318,7 +322,7 @@ def test_a_killed_dvc_repro_reruns_to_the_same_metrics(tiny_run, tmp_path):
     assert not (work / "reports/index.html").exists()
     final = _run(["dvc", "repro"], work)
     assert final.returncode == 0, final.stdout[-3000:] + final.stderr[-3000:]
-    for name in ("import", "segment", "ablation", "lstm", "continuous"):
+    for name in ("import", "segment", "ablation", "lstm", "continuous", "../ablation_grid", "../continuous_summary"):
         got = json.loads((work / f"reports/metrics/{name}.json").read_text())
         assert got == json.loads((tiny_run / f"reports/metrics/{name}.json").read_text()), name
     assert (work / "reports/index.html").is_file()

@@ -10,6 +10,7 @@ import torch
 from cpdyn import ablation as ab
 from cpdyn.augment import Augment, augment_batch, batch_generator
 from cpdyn.frames import GARMENT_DEPTH_RANGE, drop_number, garment_relative_depth, video_input
+from cpdyn.models import load_model
 from tests.test_training import CFG, _net, toy_videos
 
 
@@ -80,6 +81,7 @@ def test_best_epoch_selection_keeps_the_weights_of_the_best_validation_epoch():
         dataclasses.replace(cfg, select_epoch="first")
 
 
+@pytest.mark.slow  # 2.5 s: test_training's determinism tests cover the loop in make test-fast
 def test_training_with_augmentation_is_deterministic():
     data = toy_videos()
     cfg = dataclasses.replace(CFG, epochs=2, augment=Augment(rotate_deg=20, flip=True, scale=0.1, depth_noise=0.01))
@@ -128,6 +130,7 @@ def test_paired_difference_of_continuous_and_single_frame():
         paired_difference(seq, frames[frames.video_id != "d"])
 
 
+@pytest.mark.slow  # 2.2 s
 def test_the_pool_param_sizes_the_head_and_survives_saving(tmp_path):
     from cpdyn.errors import CpdynError
     from cpdyn.models import build_model, frozen_classifier, parse_pool
@@ -149,7 +152,7 @@ def test_the_pool_param_sizes_the_head_and_survives_saving(tmp_path):
         assert torch.allclose(folded(fmap), small.classify(fmap, "shape"), atol=1e-5)
     spec = ab.RunSpec("alexnet", "depth", ("shape",), head="8", pool="3")
     ab.save_model(tmp_path / "m.pt", small, spec, ab.TrainConfig(), {}, pd.DataFrame({"epoch": [1]}))
-    back, _ = ab.load_model(tmp_path / "m.pt")
+    back, _ = load_model(tmp_path / "m.pt")
     assert back.pool_spec == "3" and torch.equal(back(x)["shape"], small.eval()(x)["shape"])
     assert parse_pool(6) == "6"
     for bad in ("0", "16", "max", ""):

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 import torch
 
-from cpdyn import ablation as ab
 from cpdyn import dynamics as dy
 from cpdyn.checkpoints import load_checkpoint, plain_state, resume, save_checkpoint
 from cpdyn.cli import main
 from cpdyn.errors import CpdynError
+from cpdyn.models import load_model
 from tests.conftest import REPO
 
 
@@ -60,7 +60,7 @@ def test_a_malicious_pickle_is_refused_and_nothing_of_it_runs(tmp_path):
     with pytest.raises(CpdynError, match=r"evil\.pt holds more than tensors and plain data.*nothing in it ran"):
         load_checkpoint(path)
     with pytest.raises(CpdynError, match="evil.pt"):
-        ab.load_model(path)
+        load_model(path)
     with pytest.raises(CpdynError, match="evil.pt"):
         dy.load_lstm(path)
     with pytest.warns(UserWarning, match="Training afresh"):
@@ -109,3 +109,39 @@ def test_selected_json_cannot_point_outside_its_folder(tmp_path):
     (abl / "selected.json").write_text(json.dumps({"shape": "../elsewhere.pt"}))
     with pytest.raises(CpdynError, match="selected.json.*names '../elsewhere.pt'"):
         dy.load_extractors(abl)
+
+
+class _Counter:
+    """A stand-in for a module or optimiser: its state is one number."""
+
+    def __init__(self):
+        self.n = 0
+
+    def state_dict(self):
+        return {"n": self.n}
+
+    def load_state_dict(self, state):
+        self.n = state["n"]
+
+
+def test_run_epochs_saves_every_epoch_and_resumes_after_the_last(tmp_path):
+    from cpdyn.checkpoints import run_epochs
+
+    def epoch_of(counter, ran):
+        def run(epoch):
+            counter.n += 10
+            ran.append(epoch)
+            return {"epoch": epoch, "n": counter.n}
+
+        return run
+
+    path, params = tmp_path / "run.pt", {"lr": 0.1}
+    first, ran = _Counter(), []
+    history = run_epochs(5, epoch_of(first, ran), {"model": first}, path, params, False, stop_after_epoch=2)
+    assert ran == [1, 2] and [r["n"] for r in history] == [10, 20] and load_checkpoint(path)["epoch"] == 2
+    again, ran = _Counter(), []
+    history = run_epochs(5, epoch_of(again, ran), {"model": again}, path, params, False)
+    assert ran == [3, 4, 5] and [r["n"] for r in history] == [10, 20, 30, 40, 50]  # state restored, then 3 more
+    other, ran = _Counter(), []
+    run_epochs(2, epoch_of(other, ran), {"model": other}, path, {"lr": 0.2}, False)
+    assert ran == [1, 2] and other.n == 20  # another run's checkpoint is not resumed

@@ -15,7 +15,7 @@ from cpdyn import report  # noqa: E402
 from cpdyn.metrics import ConfusionCounts  # noqa: E402
 from tests.conftest import REPO  # noqa: E402
 
-CONTINUOUS = json.loads((REPO / "reports/metrics/continuous.json").read_text())
+CONTINUOUS = json.loads((REPO / "reports/continuous_summary.json").read_text())
 
 
 def _sequences():
@@ -148,16 +148,14 @@ def test_ablation_headline_and_figure_inputs():
 def test_segmentation_metrics_report_iou_only_with_ground_truth(tmp_path):
     from cpdyn.segmentation import write_metrics
 
-    frames = pd.DataFrame(
-        {"video_id": ["p_1_m1", "p_1_m1", "t_1_m1"], "shape": ["pant", "pant", "towel"], "iou": [0.9, 1.0, 0.8]}
-    )
+    frames = pd.DataFrame({"video_id": ["p_1_m1", "p_1_m1", "t_1_m1"], "iou": [0.9, 1.0, 0.8]})
     m = write_metrics(frames, 64, tmp_path / "m.json")
     assert m == json.loads((tmp_path / "m.json").read_text())
-    assert (m["frames"], m["videos"], m["iou_min"], m["iou_mean_per_shape"]) == (
+    assert (m["frames"], m["videos"], m["iou_min"], m["iou_median"]) == (
         3,
         2,
         0.8,
-        {"pant": 0.95, "towel": 0.8},
+        0.9,
     )
     m = write_metrics(frames.assign(iou=np.nan), 64, tmp_path / "m.json")
     assert m == {"frames": 3, "videos": 2, "size": 64}
@@ -178,3 +176,12 @@ def test_video_split_matches_the_split_load_videos_uses(tmp_path):
     assert (split.split == "test").sum() == 3 and (split.split == "val").sum() == 1
     split[["video_id", "split"]].assign(split="train").to_csv(tmp_path / "saved.csv", index=False)
     assert set(video_split(tmp_path / "videos.csv", split_csv=tmp_path / "saved.csv").split) == {"train"}
+
+
+def test_continuous_headline_holds_a_few_numbers_per_task():
+    from cpdyn.evaluation import headline
+
+    shape, weight = headline(CONTINUOUS["shape"]), headline(CONTINUOUS["weight"])
+    assert list(shape) == ["single_frame_acc", "continuous_acc", "continuous_minus_single", "early_acc"]
+    assert weight["shape_prior_acc"] == CONTINUOUS["weight"]["baselines"]["shape_prior_predicted_shape_acc"]
+    assert all(isinstance(v, float) for v in [*shape.values(), *weight.values()])

@@ -54,6 +54,7 @@ def test_classifier_training_is_deterministic_and_learns():
     assert h1.train_loss.iloc[-1] < h1.train_loss.iloc[0]
 
 
+@pytest.mark.slow  # make test runs it; make test-fast keeps under a minute
 def test_bf16_training_is_deterministic_too():
     data = toy_videos()
     cfg = ab.TrainConfig(**{**CFG.__dict__, "precision": "bf16", "epochs": 2})
@@ -130,6 +131,7 @@ def test_an_interrupted_lstm_training_resumes_and_is_deterministic(tmp_path):
     assert set(full.columns) >= {"train_mse_per_element", "val_mse_per_element", "train_acc", "val_acc", "lr"}
 
 
+@pytest.mark.slow  # make test runs it; make test-fast keeps under a minute
 def test_cached_features_train_exactly_like_the_original_per_window_scheme():
     data, net = _frozen()
     cfg = dy.LstmConfig(**{**LCFG.__dict__, "batch_size": 1, "epochs": 2})
