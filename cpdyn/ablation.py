@@ -21,7 +21,7 @@ from torch import nn
 from cpdyn.atomic import write_csv, write_json
 from cpdyn.augment import Augment, augment_batch, batch_generator
 from cpdyn.checkpoints import BestEpoch, code_fingerprint, cpdyn_sources, resume, run_epochs, save_checkpoint
-from cpdyn.config import AblationConfig, pick
+from cpdyn.config import AblationConfig, TrainConfig, pick
 from cpdyn.errors import ParamError
 from cpdyn.frames import TASK_CLASSES, VideoSet, load_videos
 from cpdyn.labels import SHAPE_ABBREV
@@ -60,29 +60,6 @@ PAPER_TABLES = {
         ("resnet18", "rgb"): [41.0, 5.0, 10.0, 18.7],
     },
 }
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """Hyper-parameters of one classifier training (the paper's: SGD, lr 1e-3, momentum 0.9, 35 epochs)."""
-
-    epochs: int = 35
-    batch_size: int = 100
-    lr: float = 1e-3
-    momentum: float = 0.9
-    precision: str = "bf16"
-    seed: int = 42
-    optimiser: str = "sgd"  # sgd (the paper) | adam (same lr; for training from random weights)
-    augment: Augment = Augment()  # none: the paper
-    select_epoch: str = "last"  # last (the paper) | best: the epoch with the best validation accuracy
-
-    def __post_init__(self):
-        if isinstance(self.augment, dict):  # rebuilt from a checkpoint's params
-            object.__setattr__(self, "augment", Augment(**self.augment))
-        if self.select_epoch not in ("last", "best"):
-            raise ParamError(
-                f"select_epoch must be last or best, got {self.select_epoch!r} (params.yaml ablation.select_epoch)"
-            )
 
 
 def make_optimiser(params, cfg: TrainConfig) -> torch.optim.Optimizer:
@@ -236,6 +213,7 @@ def train_classifier(
     optimiser = make_optimiser(params, cfg)
     run_params = {"train": asdict(cfg), **(run_params or {})}
     best = BestEpoch()  # the epoch with the best validation accuracy (mean over tasks)
+    augment = Augment(cfg.augment_rotate_deg, cfg.augment_flip, cfg.augment_scale, cfg.augment_depth_noise)
     depth = net.modality == "depth"
     model = distributed(net)
     progress = progress if is_main_process() else False
@@ -246,8 +224,8 @@ def train_classifier(
         batches = epoch_batches(len(x), cfg.batch_size, cfg.seed, epoch)
         for b, idx in enumerate(bar(batches, desc=f"epoch {epoch}", unit="batch", leave=False, progress=progress)):
             xb = x[idx].to(device, non_blocking=True)
-            if cfg.augment.active:
-                xb = augment_batch(xb, cfg.augment, batch_generator(cfg.seed, epoch, b), depth)
+            if augment.active:
+                xb = augment_batch(xb, augment, batch_generator(cfg.seed, epoch, b), depth)
             with autocast(cfg.precision, device):
                 logits = model(xb)
             yb = {t: labels[t][idx].to(device) for t in net.tasks}
@@ -566,9 +544,8 @@ def write_curves(plots_dir, results: list[RunResult]) -> None:
 
 
 def train_config(cfg: AblationConfig) -> TrainConfig:
-    """The per-cell training hyper-parameters of the stage's config (taken by field name)."""
-    augment = Augment(cfg.augment_rotate_deg, cfg.augment_flip, cfg.augment_scale, cfg.augment_depth_noise)
-    return pick(TrainConfig, cfg, augment=augment)
+    """The per-cell training hyper-parameters of the stage's config: its ``TrainConfig`` fields."""
+    return pick(TrainConfig, cfg)
 
 
 def parse_learning_curve(value) -> list[int]:

@@ -79,9 +79,37 @@ class SegmentConfig:
 
 
 @dataclass(frozen=True)
-class AblationConfig:
-    """Step 3 (``ablation:``): the grid of backbones x modalities x tasks x folds, and how each cell trains.
-    Lists are comma-separated strings, parsed and checked by ``cpdyn.ablation.plan``."""
+class TrainConfig:
+    """How one ablation cell trains: the training part of ``ablation:``, and exactly what a cell's
+    checkpoint hashes (so that changing the grid does not retrain the other cells). The defaults are
+    the paper's (SGD lr 1e-3, momentum 0.9, 35 epochs, batch 100, no augmentation, last epoch kept);
+    ``params.yaml`` sets every field."""
+
+    epochs: int = param(35, minimum=1)
+    batch_size: int = param(100, minimum=1)
+    optimiser: str = param("sgd", choices=("sgd", "adam"), doc="adam trains from random weights")
+    lr: float = param(1e-3, minimum=0)
+    momentum: float = param(0.9, minimum=0, maximum=1, doc="SGD only")
+    precision: str = param("bf16", choices=PRECISIONS)
+    seed: int = 42
+    augment_rotate_deg: float = param(0.0, minimum=0, maximum=180)
+    augment_flip: bool = False
+    augment_scale: float = param(0.0, minimum=0, maximum=0.9)
+    augment_depth_noise: float = param(0.0, minimum=0)
+    select_epoch: str = param("last", choices=("best", "last"), doc="best: the best validation epoch's weights")
+
+    def __post_init__(self):
+        if self.select_epoch not in ("last", "best"):
+            raise ParamError(
+                f"select_epoch must be last or best, got {self.select_epoch!r} (params.yaml ablation.select_epoch)"
+            )
+
+
+@dataclass(frozen=True, kw_only=True)
+class AblationConfig(TrainConfig):
+    """Step 3 (``ablation:``): the grid of backbones x modalities x tasks x folds, and how each cell
+    trains (the fields of ``TrainConfig``). Lists are comma-separated strings, parsed and checked by
+    ``cpdyn.ablation.plan``."""
 
     backbones: str
     modalities: str
@@ -91,22 +119,10 @@ class AblationConfig:
     weights: str
     head: str
     pool: str
-    epochs: int = param(minimum=1)
-    batch_size: int = param(minimum=1)
-    optimiser: str = param(choices=("sgd", "adam"))
-    lr: float = param(minimum=0)
-    momentum: float = param(minimum=0, maximum=1)
-    precision: str = param(choices=PRECISIONS)
     val_frac: float = param(minimum=0, maximum=0.9)
-    seed: int
     select_backbone: str
     select_modality: str
     depth_input: str = param(choices=("garment", "paper"))
-    augment_rotate_deg: float = param(minimum=0, maximum=180)
-    augment_flip: bool
-    augment_scale: float = param(minimum=0, maximum=0.9)
-    augment_depth_noise: float = param(minimum=0)
-    select_epoch: str = param(choices=("best", "last"))
     frame_stride: int = param(minimum=1)
     frame_stride_unselected: int = param(minimum=1)
     learning_curve: str

@@ -32,7 +32,8 @@ def test_every_section_of_params_yaml_is_its_dataclass_field_for_field():
     for section, cls in config.SECTIONS.items():
         cfg = config.load(section, REPO / "params.yaml")
         assert isinstance(cfg, cls)
-        assert [f.name for f in dataclasses.fields(cls)] == list(PARAMS[section]), section
+        names = [f.name for f in dataclasses.fields(cls)]
+        assert sorted(names) == sorted(PARAMS[section]) and len(names) == len(PARAMS[section]), section
         for name, value in PARAMS[section].items():
             assert getattr(cfg, name) == value or str(getattr(cfg, name)) == str(value), (section, name)
 
@@ -93,16 +94,14 @@ def test_overrides_as_a_mapping_or_its_json_text_replace_params_yaml_values():
         config.load("lstm", path, {"epoch": 2})
 
 
-def test_library_configs_are_built_from_the_stage_config_by_field_name():
-    from cpdyn.ablation import TrainConfig, plan
+def test_a_cell_trains_with_the_train_config_fields_of_the_ablation_section():
+    from cpdyn.ablation import plan
 
     cfg = config.load("ablation", REPO / "params.yaml")
     train, folds, specs = plan(cfg)
-    stage_fields = {f.name for f in dataclasses.fields(config.AblationConfig)}
-    for f in dataclasses.fields(TrainConfig):
-        if f.name != "augment":  # built from the four augment_* keys
-            assert f.name in stage_fields and getattr(train, f.name) == getattr(cfg, f.name), f.name
-    assert train.augment.rotate_deg == cfg.augment_rotate_deg and folds == [1] and specs
+    assert type(train) is config.TrainConfig and isinstance(cfg, config.TrainConfig)  # the section extends it
+    assert dataclasses.asdict(train) == {f.name: getattr(cfg, f.name) for f in dataclasses.fields(config.TrainConfig)}
+    assert train.augment_rotate_deg == cfg.augment_rotate_deg and folds == [1] and specs
 
 
 def _parameters_cell(path):

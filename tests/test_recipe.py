@@ -84,7 +84,9 @@ def test_best_epoch_selection_keeps_the_weights_of_the_best_validation_epoch():
 @pytest.mark.slow  # 2.5 s: test_training's determinism tests cover the loop in make test-fast
 def test_training_with_augmentation_is_deterministic():
     data = toy_videos()
-    cfg = dataclasses.replace(CFG, epochs=2, augment=Augment(rotate_deg=20, flip=True, scale=0.1, depth_noise=0.01))
+    cfg = dataclasses.replace(
+        CFG, epochs=2, augment_rotate_deg=20, augment_flip=True, augment_scale=0.1, augment_depth_noise=0.01
+    )
     h1 = ab.train_classifier(_net(), data.subset("train"), data.subset("val"), cfg, progress=False)
     h2 = ab.train_classifier(_net(), data.subset("train"), data.subset("val"), cfg, progress=False)
     pd.testing.assert_frame_equal(h1, h2)
