@@ -675,7 +675,6 @@ def headline_metrics(grid: dict, selected: str, folds: list[int]) -> dict:
 class StageOutputs:
     """What ``write_outputs`` wrote, for the notebook to display."""
 
-    train: TrainConfig
     folds: list[int]
     grid: dict
     split: pd.DataFrame
@@ -715,7 +714,7 @@ def write_outputs(
     curve_acc = {f"{t}_test_acc": dict(zip(g.train_drops.astype(str), g.test_acc)) for t, g in learning.groupby("task")}
     write_json(grid_path, {"selected": selected, "folds": folds, "grid": grid, "learning_curve": curve_acc})
     write_json(metrics_path, headline_metrics(grid, selected, folds))
-    return StageOutputs(train, folds, grid, split, learning)
+    return StageOutputs(folds, grid, split, learning)
 
 
 def selected_confusions(results: list[RunResult], cfg: AblationConfig, fold: int) -> dict[str, ConfusionCounts]:

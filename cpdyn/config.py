@@ -7,8 +7,7 @@ is a field of its dataclass and every field a key (a missing, unknown or ill-typ
 ``params.yaml``, its dataclass here, and the code that reads it.
 
 Fields carry their checks in ``param(...)``: a type from the annotation, and ``choices``,
-``minimum``, ``maximum``. Fields marked ``run_option`` say how to run (device, processes), not
-what is computed: checkpoints do not hash them.
+``minimum``, ``maximum``.
 """
 
 from __future__ import annotations
@@ -25,11 +24,9 @@ from cpdyn.errors import ParamError
 _MISSING = dataclasses.MISSING
 
 
-def param(
-    default=_MISSING, *, choices=None, minimum=None, maximum=None, run_option: bool = False, doc: str = ""
-) -> Any:
+def param(default=_MISSING, *, choices=None, minimum=None, maximum=None, doc: str = "") -> Any:
     """A dataclass field with its checks (``choices``, ``minimum``, ``maximum``) in its metadata."""
-    meta = {"choices": choices, "minimum": minimum, "maximum": maximum, "run_option": run_option, "doc": doc}
+    meta = {"choices": choices, "minimum": minimum, "maximum": maximum, "doc": doc}
     return field(default=default, metadata=meta)
 
 
@@ -162,8 +159,8 @@ class RunConfig:
     """How the training stages run (``run:``): where, and in how many processes. The results do not
     depend on it beyond floating-point rounding (a GPU), so checkpoints are reused across it."""
 
-    device: str = param(run_option=True, doc="auto (a GPU if there is one), cpu, cuda, cuda:1 ...")
-    nproc: int = param(minimum=1, run_option=True, doc="above 1: train under torchrun with this many processes")
+    device: str = param(doc="auto (a GPU if there is one), cpu, cuda, cuda:1 ...")
+    nproc: int = param(minimum=1, doc="above 1: train under torchrun with this many processes")
 
 
 SECTIONS: dict[str, type] = {
@@ -318,12 +315,6 @@ def _coerce(key: str, kind: type, value, meta, where: str):
     return out
 
 
-def study_values(cfg) -> dict:
-    """``cfg`` as a dict without its run options: what a checkpoint's fingerprint holds."""
-    return {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg) if not f.metadata.get("run_option")}
-
-
-def pick(cls: type, cfg, **extra):
-    """A dataclass ``cls`` whose fields are taken by name from ``cfg`` (a stage config), plus ``extra``."""
-    names = {f.name for f in dataclasses.fields(cls)}
-    return cls(**{n: getattr(cfg, n) for n in names if n not in extra and hasattr(cfg, n)}, **extra)
+def pick(cls: type, cfg):
+    """A dataclass ``cls`` whose fields are taken by name from ``cfg`` (a stage config that has them all)."""
+    return cls(**{f.name: getattr(cfg, f.name) for f in dataclasses.fields(cls)})

@@ -362,29 +362,31 @@ def train_stage(
     resume (and let a torchrun launch hand its finished LSTMs to the notebook)."""
     from pathlib import Path
 
+    from cpdyn import lstm_kernel
     from cpdyn.frames import load_videos
     from cpdyn.training import pick_device
 
     extractors = load_extractors(ablation_dir)
     split_csv = Path(ablation_dir) / "split.csv"
-    caches, out = {}, {}
+    code = code_fingerprint(*cpdyn_sources(__name__), lstm_kernel.CELL_SOURCE)
+    loaded, out = {}, {}  # per extractor its videos and feature maps (a joint network serves both tasks)
     for task, (net, state) in extractors.items():
         freeze(net.to(pick_device(device)))
-        data = load_videos(videos_csv, segment_dir, net.modality, split_csv=split_csv, depth_input=net.depth_input)
-        if id(net) not in caches:
-            caches[id(net)] = {
-                s: cache_features(net, data.subset(s), cfg.precision, progress if is_main_process() else False)
-                for s in ("train", "val", "test")
-            }
-        cache = caches[id(net)]
-
-        from cpdyn import lstm_kernel
-
+        if id(net) not in loaded:
+            data = load_videos(videos_csv, segment_dir, net.modality, split_csv=split_csv, depth_input=net.depth_input)
+            loaded[id(net)] = (
+                data,
+                {
+                    s: cache_features(net, data.subset(s), cfg.precision, progress if is_main_process() else False)
+                    for s in ("train", "val", "test")
+                },
+            )
+        data, cache = loaded[id(net)]
         run_params = {
             "extractor": state["spec"],
             "extractor_history": state["history"][-1],
             "split": data.videos[["video_id", "split"]].values.tolist(),
-            "code": code_fingerprint(*cpdyn_sources(__name__), lstm_kernel.CELL_SOURCE),
+            "code": code,
         }
         lstm, history = train_lstm(
             net,

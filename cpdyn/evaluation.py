@@ -72,11 +72,18 @@ def evaluate(
     split_csv = Path(ablation_dir) / "split.csv"
     frame_pred = pd.read_csv(Path(ablation_dir) / "test_predictions.csv")
     ev = Evaluation({}, {}, {}, {}, {}, pd.DataFrame())
+    target = pick_device(device)
+    loaded = {}  # videos per extractor input (a joint network serves both tasks)
     for task, (net, state) in extractors.items():
-        dy.freeze(net.to(pick_device(device)))  # the Linear-only head folded, as in step 4 and the streaming predictor
+        dy.freeze(net.to(target))  # the Linear-only head folded, as in step 4 and the streaming predictor
         lstm, _ = dy.load_lstm(Path(lstm_dir) / f"lstm_{task}.pt")
-        lstm.to(pick_device(device))
-        data = load_videos(videos_csv, segment_dir, net.modality, split_csv=split_csv, depth_input=net.depth_input)
+        lstm.to(target)
+        key = (net.modality, net.depth_input)
+        if key not in loaded:
+            loaded[key] = load_videos(
+                videos_csv, segment_dir, net.modality, split_csv=split_csv, depth_input=net.depth_input
+            )
+        data = loaded[key]
         test = data.subset("test")
         classes = TASK_CLASSES[task]
         probs = dy.videos_window_probabilities(lstm, net, task, test, cfg.window, cfg.precision)
