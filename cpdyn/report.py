@@ -13,6 +13,7 @@ import numpy as np
 import pandas as pd
 import yaml
 
+from cpdyn.config import read_params
 from cpdyn.metrics import ci, pct
 
 STAGE_REPORTS = {
@@ -93,7 +94,7 @@ def run_identity(repo: str | Path = ".") -> dict[str, str]:
 
 def params_table(params_path: str | Path = "params.yaml") -> pd.DataFrame:
     """Every parameter of the run, one row per key, grouped by stage."""
-    params = yaml.safe_load(Path(params_path).read_text()) or {}
+    params = read_params(params_path)
     rows = [
         {"stage": section, "param": key, "value": json.dumps(value) if not isinstance(value, str) else value}
         for section, values in params.items()
