@@ -1,6 +1,6 @@
 # cpdyn parameters, one section per DVC stage (each stage lists the sections it reads). Every value is
 # set here and only here: each section is a dataclass in cpdyn/config.py, which checks it.
-# Default profile: the bundled synthetic sample (data/captures, QVGA, 16 frames per drop),
+# Default profile: the bundled synthetic sample (data/captures: 160x120, 40 frames per drop at 10 Hz),
 # sized for a 2-core CPU. The real dataset: see README "Importing the real dataset".
 
 import:
@@ -21,7 +21,7 @@ segment:
   open_px: 3
   close_px: 5
   min_component_frac: 0.002
-  crop: video                  # video | frame | none
+  crop: frame                  # frame: a box per frame (the garment fills the input) | video: one box per drop | none
   size: 64                     # model input side (AlexNet depth maps 256x3x3); 256 at paper scale (256x15x15)
   pad_frac: 0.08               # margin around the garment's crop box, as a share of its side
   iou_target: 0.95             # the mean mask IoU (against the simulator's masks) the reports ask for
