@@ -14,7 +14,8 @@ import pandas as pd
 import yaml
 
 from cpdyn.config import read_params
-from cpdyn.metrics import ci, pct
+from cpdyn.labels import TASK_CLASSES
+from cpdyn.metrics import ConfusionCounts, accuracy_row, ci, pct
 
 STAGE_REPORTS = {
     "import": "01_import",
@@ -328,6 +329,35 @@ def traces_by_task(sequences: pd.DataFrame, windows: pd.DataFrame) -> tuple[dict
         {t: window_probabilities(windows, t) for t in tasks},
         int(windows["last_frame"].min()),
     )
+
+
+FOLDS_COMMAND = (
+    "dvc exp run -S ablation.folds=all -S ablation.backbones=alexnet -S ablation.modalities=depth "
+    "-S \"ablation.learning_curve=''\""
+)
+
+
+def fold_table(predictions: pd.DataFrame, selected: str) -> pd.DataFrame:
+    """Class-average single-frame accuracy (%) of the ``selected`` extractor (``"alexnet-depth"``) on the
+    unseen garments of every fold it was trained on, one row per task, and ``mean ± std`` over the folds
+    (std over folds, as step 3's tables) when there are several. ``predictions``: step 3's
+    ``test_predictions.csv`` (run, task, actual, predicted, ...)."""
+    runs = predictions[predictions["run"].str.startswith(f"{selected}-") & ~predictions["run"].str.contains("-drops")]
+    fold = runs["run"].str.extract(r"-fold(\d+)", expand=False).astype(int)
+    rows = {}
+    for (task, k), sub in runs.groupby([runs["task"], fold]):
+        cm = ConfusionCounts(TASK_CLASSES[task]).add(sub["actual"].tolist(), sub["predicted"].tolist())
+        rows.setdefault(task, {})[f"fold {k}"] = accuracy_row(cm)[-1]
+    table = pd.DataFrame.from_dict(rows, orient="index")
+    table = table[sorted(table.columns, key=lambda c: int(c.split()[1]))] if len(table) else table
+    if table.shape[1] > 1:
+        values = table.to_numpy(dtype=float)
+        spread = [f"{m:.1f} ± {sd:.1f}" for m, sd in zip(values.mean(1), values.std(1), strict=True)]
+        table = table.round(1)
+        table["mean ± std"] = spread
+    table = table.round(1)
+    table.index.name = "task"
+    return table
 
 
 def paper_tables(ablation_dir: str | Path) -> list:

@@ -1,6 +1,9 @@
 """The study report's readers: targets met or missed by how much, and what the dynamics add, in words."""
 
-from cpdyn.report import dynamics_verdict, study_targets
+import pandas as pd
+import pytest
+
+from cpdyn.report import dynamics_verdict, fold_table, study_targets
 
 
 def _continuous(shape_acc, shape_lo, weight_acc, weight_lo, diff_ci, prior):
@@ -40,3 +43,32 @@ def test_the_dynamics_verdict_follows_the_intervals():
     better = dynamics_verdict(_continuous(0.4, 0.3, 0.85, 0.75, (0.05, 0.2), 0.68))
     assert "adds to the single frame" in better and "beats" in better and "add something beyond" in better
     assert "not distinguishable" in better  # shape's interval straddles zero
+
+
+def _predictions(run, task, pairs):
+    return pd.DataFrame([{"run": run, "task": task, "actual": a, "predicted": p} for a, p in pairs])
+
+
+def test_the_fold_table_gives_each_folds_class_average_and_their_spread():
+    light, heavy = ("light", "light"), ("heavy", "heavy")
+    preds = pd.concat(
+        [
+            # fold 1: light 3/3, heavy 0/1 -> class average 50 (frame accuracy 75: the table is not that)
+            _predictions(
+                "alexnet-depth-shape+weight-fold1-stride2", "weight", [light, light, light, ("heavy", "medium")]
+            ),
+            # fold 2: light 1/1, heavy 2/3 -> class average 83.3 (frame accuracy 75)
+            _predictions(
+                "alexnet-depth-shape+weight-fold2-stride2", "weight", [light, heavy, heavy, ("heavy", "light")]
+            ),
+            # neither another extractor nor a learning-curve run counts
+            _predictions("vgg16-depth-shape+weight-fold1-stride16", "weight", [("light", "heavy")] * 4),
+            _predictions("alexnet-depth-shape+weight-fold1-drops2-stride2", "weight", [("light", "heavy")] * 4),
+        ]
+    )
+    table = fold_table(preds, "alexnet-depth")
+    assert table.loc["weight", "fold 1"] == 50.0
+    assert table.loc["weight", "fold 2"] == pytest.approx(83.3)
+    assert table.loc["weight", "mean ± std"] == "66.7 ± 16.7"
+    one = fold_table(preds[preds["run"].str.contains("fold1")], "alexnet-depth")
+    assert one.columns.tolist() == ["fold 1"]  # one fold: no spread to show
