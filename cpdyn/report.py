@@ -350,12 +350,10 @@ def fold_table(predictions: pd.DataFrame, selected: str) -> pd.DataFrame:
         rows.setdefault(task, {})[f"fold {k}"] = accuracy_row(cm)[-1]
     table = pd.DataFrame.from_dict(rows, orient="index")
     table = table[sorted(table.columns, key=lambda c: int(c.split()[1]))] if len(table) else table
-    if table.shape[1] > 1:
-        values = table.to_numpy(dtype=float)
-        spread = [f"{m:.1f} ± {sd:.1f}" for m, sd in zip(values.mean(1), values.std(1), strict=True)]
-        table = table.round(1)
-        table["mean ± std"] = spread
+    values = table.to_numpy(dtype=float)  # the spread of the unrounded accuracies
     table = table.round(1)
+    if table.shape[1] > 1:
+        table["mean ± std"] = [f"{m:.1f} ± {sd:.1f}" for m, sd in zip(values.mean(1), values.std(1), strict=True)]
     table.index.name = "task"
     return table
 
