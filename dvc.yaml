@@ -196,6 +196,7 @@ stages:
       - cpdyn/report.py
       - cpdyn/segmentation.py
       - cpdyn/splits.py
+      - cpdyn/synth/fall.py
       - cpdyn/training.py
       - cpdyn/workers.py
       - cpdyn/lstm_cell.c
@@ -236,6 +237,7 @@ stages:
       - cpdyn/metrics.py
       - cpdyn/report.py
       - cpdyn/segmentation.py
+      - cpdyn/synth/fall.py
       - cpdyn/workers.py
       - build/import
       - build/segment

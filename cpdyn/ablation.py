@@ -497,6 +497,8 @@ def write_predictions(path, results: list[RunResult]) -> None:
     for r in results:
         p = r.predictions.copy()
         p.insert(0, "run", r.spec.name)
+        p.insert(1, "fold", r.spec.fold)
+        p.insert(2, "train_drops", r.spec.train_drops)  # 0: all (the grid); fewer: a learning-curve run
         frames.append(p)
     write_csv(path, pd.concat(frames, ignore_index=True))
 

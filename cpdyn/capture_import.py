@@ -924,6 +924,7 @@ def import_captures(
                 "drop": pairs["drop"].values,
                 "frame": pairs["frame"].values,
                 "timestamp_s": np.round((pairs["frame"].values - 1) / fps, 6),
+                "phase": ground_truth_phases(pairs, layout),
                 "rgb_path": pairs["rgb"].values,
                 "depth_path": pairs["depth"].values,
                 "mask_path": [masks.get((v, f), "") for v, f in zip(pairs["video_id"], pairs["frame"], strict=True)],
@@ -979,6 +980,34 @@ def import_captures(
         write_csv(tmp / "videos.csv", videos)
         write_json(tmp / "import_summary.json", summary)
     return ImportResult(layout, manifest, videos, problems, summary)
+
+
+def ground_truth_phases(pairs: pd.DataFrame, layout: str) -> list[str]:
+    """Each frame's phase of the drop (``cpdyn.synth.fall.drop_phases``: approach, lift, hold, fall,
+    settled) from the simulator's ``frames.csv`` beside a raw drop's ``rgb/`` folder; "" where there
+    is none (the published release, or captures without ground truth)."""
+    from cpdyn.synth.fall import drop_phases
+
+    phases = [""] * len(pairs)
+    if layout != "raw" or pairs.empty:
+        return phases
+    drop_dirs = pairs["rgb"].map(lambda p: str(Path(p).parent.parent))
+    for folder, idx in pairs.groupby(drop_dirs.values).indices.items():
+        path = Path(folder) / "frames.csv"
+        if not path.is_file():
+            continue
+        try:
+            truth = pd.read_csv(path)
+            by_frame = dict(zip(truth["frame"].astype(int), drop_phases(truth), strict=True))
+        except (KeyError, ValueError, pd.errors.ParserError, pd.errors.EmptyDataError) as err:
+            raise CaptureImportError(
+                f"{path}: the simulator's ground truth cannot be read ({type(err).__name__}: {err}); it needs the "
+                "columns frame, timestamp_s, phase and centroid_height_m: regenerate the drop with cpdyn synth, "
+                "or delete the file (it only labels the phases of the drop)"
+            ) from None
+        for i in idx:
+            phases[i] = by_frame.get(int(pairs["frame"].iloc[i]), "")
+    return phases
 
 
 def _check_out(source: Path, out: Path) -> None:

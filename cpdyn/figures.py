@@ -350,3 +350,34 @@ def ma_traces_by_task(sequences: dict[str, pd.DataFrame], window_probs: dict[str
         ma_traces(t, seq, window_probs[t], first_frame, f"{t}: moving average per window")
         for t, seq in sequences.items()
     ]
+
+
+def phase_accuracy_figure(table: pd.DataFrame):
+    """Accuracy on the unseen garments in each phase of the drop (``report.phase_accuracy``): one panel
+    per task, a point and its 95 % interval per predictor and phase, chance dashed."""
+    tasks = list(dict.fromkeys(table["task"]))
+    predictors = list(dict.fromkeys(table["predictor"]))
+    fig, axes = plt.subplots(1, len(tasks), figsize=(5.2 * len(tasks), 3.4), squeeze=False, sharey=True)
+    colours = dict(zip(predictors, sns.color_palette("deep", len(predictors))))
+    for ax, task in zip(axes[0], tasks):
+        sub = table[table["task"] == task]
+        phases = list(dict.fromkeys(sub["phase"]))
+        x = {p: i for i, p in enumerate(phases)}
+        for k, name in enumerate(predictors):
+            rows = sub[sub["predictor"] == name]
+            offset = (k - (len(predictors) - 1) / 2) * 0.18
+            xs = [x[p] + offset for p in rows["phase"]]
+            acc = rows["accuracy"].to_numpy()
+            err = np.vstack([acc - rows["ci_low"].to_numpy(), rows["ci_high"].to_numpy() - acc])
+            ax.errorbar(xs, acc, yerr=err, fmt="o", capsize=3, color=colours[name], label=name)
+        ax.axhline(float(sub["chance"].iloc[0]), ls="--", color="grey", lw=1, label="chance")
+        frames = sub.groupby("phase", sort=False)["frames"].max()
+        ax.set_xticks(range(len(phases)), [f"{p}\n{int(frames[p])} frames" for p in phases], fontsize=8)
+        ax.set_ylim(0, 100)
+        ax.set_title(task, fontsize=10)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0][0].set_ylabel("accuracy on unseen garments (%)")
+    axes[0][-1].legend(fontsize=8, loc="lower right")
+    fig.suptitle("When in the drop the networks tell (mean over test videos, 95 % bootstrap interval)", fontsize=9)
+    fig.tight_layout()
+    return fig

@@ -341,9 +341,15 @@ def fold_table(predictions: pd.DataFrame, selected: str) -> pd.DataFrame:
     """Class-average single-frame accuracy (%) of the ``selected`` extractor (``"alexnet-depth"``) on the
     unseen garments of every fold it was trained on, one row per task, and ``mean ± std`` over the folds
     (std over folds, as step 3's tables) when there are several. ``predictions``: step 3's
-    ``test_predictions.csv`` (run, task, actual, predicted, ...)."""
-    runs = predictions[predictions["run"].str.startswith(f"{selected}-") & ~predictions["run"].str.contains("-drops")]
-    fold = runs["run"].str.extract(r"-fold(\d+)", expand=False).astype(int)
+    ``test_predictions.csv`` (run, fold, train_drops, task, actual, predicted, ...; a file written before
+    the fold and train_drops columns existed is read from its run names)."""
+    if "fold" not in predictions:
+        predictions = predictions.assign(
+            fold=predictions["run"].str.extract(r"-fold(\d+)", expand=False).astype(int),
+            train_drops=predictions["run"].str.extract(r"-drops(\d+)", expand=False).fillna("0").astype(int),
+        )
+    runs = predictions[predictions["run"].str.startswith(f"{selected}-") & (predictions["train_drops"] == 0)]
+    fold = runs["fold"].astype(int)
     rows = {}
     for (task, k), sub in runs.groupby([runs["task"], fold]):
         cm = ConfusionCounts(TASK_CLASSES[task]).add(sub["actual"].tolist(), sub["predicted"].tolist())
@@ -356,6 +362,133 @@ def fold_table(predictions: pd.DataFrame, selected: str) -> pd.DataFrame:
         table["mean ± std"] = [f"{m:.1f} ± {sd:.1f}" for m, sd in zip(values.mean(1), values.std(1), strict=True)]
     table.index.name = "task"
     return table
+
+
+def frame_phases(manifest: pd.DataFrame) -> pd.DataFrame:
+    """video_id, frame_index (the frame's position in its video, as steps 3 and 5 count) and phase, from
+    step 1's manifest; empty when the captures carry no simulator ground truth (the published release)."""
+    columns = ["video_id", "frame_index", "phase"]
+    if "phase" not in manifest or not manifest["phase"].fillna("").astype(str).str.len().any():
+        return pd.DataFrame(columns=columns)
+    m = manifest.sort_values(["video_id", "frame"], kind="stable")
+    return m.assign(frame_index=m.groupby("video_id").cumcount(), phase=m["phase"].fillna("").astype(str))[columns]
+
+
+def window_predictions(windows: pd.DataFrame, sequences: pd.DataFrame) -> pd.DataFrame:
+    """Step 5's LSTM windows as one prediction per window (its own, before the moving average), at the
+    position of the last frame it saw: video_id, frame_index, task, actual, predicted."""
+    parts = []
+    for task, w in windows.groupby("task", sort=False):
+        classes = TASK_CLASSES[task]
+        actual = sequences[sequences.task == task].set_index("video_id")["actual"]
+        probs = w[[f"p_{c}" for c in classes]].to_numpy(dtype=float)
+        parts.append(
+            pd.DataFrame(
+                {
+                    "video_id": w["video_id"].to_numpy(),
+                    "frame_index": w["last_frame"].to_numpy(dtype=int) - 1,
+                    "task": task,
+                    "actual": w["video_id"].map(actual).to_numpy(),
+                    "predicted": np.asarray(classes, dtype=object)[probs.argmax(1)],
+                }
+            )
+        )
+    columns = ["video_id", "frame_index", "task", "actual", "predicted"]
+    return pd.concat(parts, ignore_index=True)[columns] if parts else pd.DataFrame(columns=columns)
+
+
+def selected_frame_predictions(ablation_dir: str | Path) -> pd.DataFrame:
+    """Step 3's single-frame test predictions of the extractor handed to step 4 (``selected.json``: the
+    checkpoint of each task), the first fold's."""
+    ablation_dir = Path(ablation_dir)
+    selected = json.loads((ablation_dir / "selected.json").read_text())
+    pred = pd.read_csv(ablation_dir / "test_predictions.csv")
+    runs = {task: Path(name).stem for task, name in selected.items()}
+    return pred[[runs.get(t) == r for t, r in zip(pred["task"], pred["run"], strict=True)]].reset_index(drop=True)
+
+
+def phase_table(table: pd.DataFrame) -> pd.DataFrame:
+    """``phase_accuracy`` for reading: one row per phase, a column per task and predictor, ``acc [lo, hi]``."""
+    cells = table.assign(
+        cell=[
+            f"{a:.0f} [{lo:.0f}, {hi:.0f}]"
+            for a, lo, hi in zip(table["accuracy"], table["ci_low"], table["ci_high"], strict=True)
+        ]
+    )
+    wide = cells.pivot(index="phase", columns=["task", "predictor"], values="cell")
+    order = list(dict.fromkeys(table["phase"]))
+    pairs = list(dict.fromkeys(zip(table["task"], table["predictor"], strict=True)))
+    wide = wide.reindex(index=order, columns=sorted(pairs, key=lambda tp: [t for t, _ in pairs].index(tp[0])))
+    frames = table.groupby("phase", sort=False)["frames"].max().reindex(order)
+    wide.insert(0, ("", "frames"), frames.to_numpy())
+    return wide
+
+
+def phase_summary(table: pd.DataFrame) -> str:
+    """``phase_accuracy`` in words: per task, the first predictor's best and worst phase, and whether
+    each other predictor's interval lies above the first's anywhere (in the fall, the motion shows)."""
+    lines = []
+    for task, sub in table.groupby("task", sort=False):
+        names = list(dict.fromkeys(sub["predictor"]))
+        first = sub[sub["predictor"] == names[0]].set_index("phase")
+        best, worst = first["accuracy"].idxmax(), first["accuracy"].idxmin()
+        text = (
+            f"**{task}**: {names[0]} reads it best in the **{best}** phase ({first.loc[best, 'accuracy']:.0f} %) "
+            f"and worst in the **{worst}** phase ({first.loc[worst, 'accuracy']:.0f} %; chance "
+            f"{first['chance'].iloc[0]:.0f} %)."
+        )
+        for other in names[1:]:
+            o = sub[sub["predictor"] == other].set_index("phase")
+            above = [p for p in o.index if p in first.index and o.loc[p, "ci_low"] > first.loc[p, "ci_high"]]
+            fall = (
+                f" (fall: {o.loc['fall', 'accuracy']:.0f} % against {first.loc['fall', 'accuracy']:.0f} %)"
+                if "fall" in o.index and "fall" in first.index
+                else ""
+            )
+            text += (
+                f" The {other} is clearly better in: {', '.join(above)}."
+                if above
+                else f" The {other} is not clearly better in any phase{fall}."
+            )
+        lines.append(text)
+    return "\n\n".join(lines)
+
+
+def phase_accuracy(
+    predictions: dict[str, pd.DataFrame], phases: pd.DataFrame, n_boot: int = 2000, seed: int = 0
+) -> pd.DataFrame:
+    """Accuracy (%) on the unseen garments in each phase of the drop, per task and predictor.
+
+    ``predictions``: predictor name -> rows of video_id, frame_index, task, actual, predicted (step 3's
+    single frames, ``window_predictions``); ``phases``: ``frame_phases``. A phase's accuracy is the mean
+    over videos of each video's accuracy in that phase, with a 95 % bootstrap interval over videos
+    (frames of one video are not independent). One row per task, predictor and phase, in the drop's order."""
+    from cpdyn.metrics import bootstrap_ci
+    from cpdyn.synth.fall import PHASES
+
+    columns = ["task", "predictor", "phase", "videos", "frames", "accuracy", "ci_low", "ci_high", "chance"]
+    rows = []
+    for name, pred in predictions.items():
+        joined = pred.merge(phases, on=["video_id", "frame_index"], how="inner")
+        for task, sub in joined.groupby("task", sort=False):
+            for phase in [p for p in PHASES if p in set(sub["phase"])]:
+                one = sub[sub["phase"] == phase]
+                per_video = (one["actual"] == one["predicted"]).groupby(one["video_id"]).mean()
+                lo, hi = bootstrap_ci(per_video.to_numpy(), n_boot, seed=seed)
+                rows.append(
+                    {
+                        "task": task,
+                        "predictor": name,
+                        "phase": phase,
+                        "videos": len(per_video),
+                        "frames": len(one),
+                        "accuracy": 100 * float(per_video.mean()),
+                        "ci_low": 100 * lo,
+                        "ci_high": 100 * hi,
+                        "chance": 100 / len(TASK_CLASSES[task]),
+                    }
+                )
+    return pd.DataFrame(rows, columns=columns)
 
 
 def paper_tables(ablation_dir: str | Path) -> list:

@@ -243,3 +243,30 @@ def test_cli_exits_non_zero_with_the_message(tmp_path, capsys):
     assert "cpdyn import: error:" in err and str(tmp_path / "empty") in err
     root = make_raw_capture(tmp_path / "ok")
     assert cli_main(["import", str(root), "--out", str(tmp_path / "out")]) == 0
+
+
+def test_raw_drops_with_simulator_ground_truth_get_their_phases(raw_capture, tmp_path):
+    truth = pd.DataFrame(
+        {
+            "frame": [1, 2, 3, 4, 5],
+            "timestamp_s": [0.0, 0.1, 0.2, 0.3, 0.4],
+            "phase": ["approach", "lift", "hold", "fall", "fall"],
+            "grasped": [0, 1, 1, 0, 0],
+            "centroid_height_m": [0.0, 0.3, 0.5, 0.2, 0.0],
+        }
+    )
+    truth.to_csv(raw_capture / "towel_1" / "move1" / "frames.csv", index=False)
+    import_captures(raw_capture, tmp_path / "out", progress=False)
+    m = pd.read_csv(tmp_path / "out" / "manifest.csv", keep_default_na=False)
+    towel = m[m.video_id == "towel_1_move1"].sort_values("frame")
+    assert towel.phase.tolist() == ["approach", "lift", "hold", "fall", "settled"]
+    assert (m[m.garment == "pant_1"].phase == "").all()  # no ground truth: no phase, nothing invented
+
+
+def test_unreadable_ground_truth_names_the_file(raw_capture, tmp_path):
+    bad = raw_capture / "towel_1" / "move1" / "frames.csv"
+    bad.write_text("frame,timestamp_s\n1,0.0\n")
+    before = tree_digest(raw_capture)
+    with pytest.raises(CaptureImportError, match=r"towel_1/move1/frames\.csv.*phase.*regenerate"):
+        import_captures(raw_capture, tmp_path / "out", progress=False)
+    assert tree_digest(raw_capture) == before and not (tmp_path / "out").exists()

@@ -8,7 +8,7 @@ import pytest
 
 from cpdyn.cli import main
 from cpdyn.synth.cloth import AirModel, ClothModel, ClothSolver, aerodynamic_forces
-from cpdyn.synth.fall import fall_table, half_drop_time
+from cpdyn.synth.fall import drop_phases, fall_table, half_drop_time
 from cpdyn.synth.garments import DEFAULT_CATALOGUE, mesh_pattern, pattern_polygons, read_catalogue
 from cpdyn.synth.generate import SynthConfig
 from cpdyn.synth.simulate import DropConfig, simulate_drop
@@ -245,3 +245,18 @@ def test_half_drop_time_interpolates_between_frames():
     )
     assert half_drop_time(frames) == pytest.approx(0.1 + 0.1 * (0.4 - 0.3) / 0.3)  # half of 0.4 m at 0.3 m
     assert np.isnan(half_drop_time(frames.assign(phase="hold")))
+
+
+def test_drop_phases_split_the_fall_where_the_garment_has_settled():
+    frames = pd.DataFrame(
+        {
+            "timestamp_s": [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6],
+            "phase": ["approach", "lift", "hold", "fall", "fall", "fall", "fall"],
+            # released at 0.50 m, ends at 0.10 m: settled from the first frame within 0.04 m of 0.10 m
+            "centroid_height_m": [0.0, 0.3, 0.5, 0.3, 0.15, 0.13, 0.10],
+        }
+    )
+    assert drop_phases(frames).tolist() == ["approach", "lift", "hold", "fall", "fall", "settled", "settled"]
+    assert drop_phases(frames, settled_frac=0.2).tolist()[3:] == ["fall", "settled", "settled", "settled"]
+    held = frames.assign(phase="hold")  # never released: the simulator's phases unchanged
+    assert drop_phases(held).tolist() == ["hold"] * 7

@@ -1,9 +1,21 @@
 """The study report's readers: targets met or missed by how much, and what the dynamics add, in words."""
 
+import json
+
 import pandas as pd
 import pytest
 
-from cpdyn.report import dynamics_verdict, fold_table, study_targets
+from cpdyn.report import (
+    dynamics_verdict,
+    fold_table,
+    frame_phases,
+    phase_accuracy,
+    phase_summary,
+    phase_table,
+    selected_frame_predictions,
+    study_targets,
+    window_predictions,
+)
 
 
 def _continuous(shape_acc, shape_lo, weight_acc, weight_lo, diff_ci, prior):
@@ -72,3 +84,89 @@ def test_the_fold_table_gives_each_folds_class_average_and_their_spread():
     assert table.loc["weight", "mean ± std"] == "66.7 ± 16.7"
     one = fold_table(preds[preds["run"].str.contains("fold1")], "alexnet-depth")
     assert one.columns.tolist() == ["fold 1"]  # one fold: no spread to show
+
+
+def test_the_fold_table_reads_the_fold_and_training_drops_columns():
+    preds = pd.concat(
+        [
+            _predictions("alexnet-depth-a", "weight", [("light", "light")] * 2).assign(fold=3, train_drops=0),
+            _predictions("alexnet-depth-b", "weight", [("light", "heavy")] * 2).assign(fold=3, train_drops=2),
+        ]
+    )
+    table = fold_table(preds, "alexnet-depth")
+    assert table.columns.tolist() == ["fold 3"] and table.loc["weight", "fold 3"] == 100.0  # drops-2 run left out
+
+
+def _phase_predictions(task, video, outcomes):
+    """Rows of video_id, frame_index, task, actual, predicted: outcomes are 1 (right) or 0 (wrong) per frame."""
+    right, wrong = {"shape": ("pant", "towel"), "weight": ("light", "heavy")}[task]
+    return pd.DataFrame(
+        {
+            "video_id": video,
+            "frame_index": range(len(outcomes)),
+            "task": task,
+            "actual": right,
+            "predicted": [right if o else wrong for o in outcomes],
+        }
+    )
+
+
+def test_phase_accuracy_averages_each_videos_accuracy_per_phase():
+    manifest = pd.DataFrame(
+        {
+            "video_id": ["v1"] * 4 + ["v2"] * 4,
+            "frame": [4, 3, 2, 1] * 2,  # out of order: positions follow the frame number
+            "phase": ["settled", "fall", "lift", "approach"] * 2,
+        }
+    )
+    phases = frame_phases(manifest)
+    assert phases[phases.video_id == "v1"].phase.tolist() == ["approach", "lift", "fall", "settled"]
+    single = pd.concat(
+        [_phase_predictions("shape", "v1", [1, 1, 0, 0]), _phase_predictions("shape", "v2", [1, 0, 0, 1])]
+    )
+    table = phase_accuracy({"single": single}, phases, n_boot=200).set_index("phase")
+    assert table.index.tolist() == ["approach", "lift", "fall", "settled"]  # the drop's order
+    assert table.loc["approach", "accuracy"] == 100.0 and table.loc["lift", "accuracy"] == 50.0
+    assert table.loc["settled", "accuracy"] == 50.0 and table.loc["settled", "videos"] == 2
+    assert table.loc["lift", "ci_low"] == 0.0 and table.loc["lift", "ci_high"] == 100.0  # one video right, one wrong
+    assert (table["chance"] == 20.0).all()
+    windows = single.assign(predicted="towel")
+    wide = phase_table(phase_accuracy({"single": single, "window": windows}, phases, n_boot=200))
+    assert wide.loc["approach", ("shape", "single")] == "100 [100, 100]"
+    assert wide.loc["approach", ("shape", "window")] == "0 [0, 0]"
+    assert wide.columns.tolist() == [("", "frames"), ("shape", "single"), ("shape", "window")]
+    words = phase_summary(phase_accuracy({"single": single, "window": windows}, phases, n_boot=200))
+    assert "best in the **approach** phase (100 %)" in words and "worst in the **fall** phase (0 %" in words
+    assert "window is not clearly better in any phase (fall: 0 % against 0 %)" in words
+    better = phase_summary(phase_accuracy({"window": windows, "single": single}, phases, n_boot=200))
+    assert "single is clearly better in: approach." in better
+    assert frame_phases(manifest.drop(columns="phase")).empty  # the published release: no phases
+    assert frame_phases(manifest.assign(phase="")).empty
+
+
+def test_lstm_windows_are_placed_at_the_last_frame_they_saw():
+    windows = pd.DataFrame(
+        {
+            "task": "weight",
+            "video_id": "v1",
+            "window": [1, 2],
+            "last_frame": [3, 4],  # a window of 3 frames: frames 1-3, then 2-4
+            "p_light": [0.7, 0.2],
+            "p_medium": [0.2, 0.2],
+            "p_heavy": [0.1, 0.6],
+        }
+    )
+    sequences = pd.DataFrame({"task": ["weight"], "video_id": ["v1"], "actual": ["light"]})
+    pred = window_predictions(windows, sequences)
+    assert pred.frame_index.tolist() == [2, 3] and pred.predicted.tolist() == ["light", "heavy"]
+    assert (pred.actual == "light").all()
+
+
+def test_selected_frame_predictions_keep_the_selected_checkpoint_of_each_task(tmp_path):
+    (tmp_path / "selected.json").write_text(json.dumps({"shape": "a-shape.pt", "weight": "b-weight.pt"}))
+    rows = pd.DataFrame(
+        {"run": ["a-shape", "a-shape", "b-weight", "b-weight"], "task": ["shape", "weight", "weight", "shape"]}
+    )
+    rows.to_csv(tmp_path / "test_predictions.csv", index=False)
+    kept = selected_frame_predictions(tmp_path)
+    assert list(zip(kept.run, kept.task)) == [("a-shape", "shape"), ("b-weight", "weight")]

@@ -21,6 +21,30 @@ def release_index(frames: pd.DataFrame) -> int | None:
     return max(int(fall[0]) - 1, 0) if len(fall) else None
 
 
+PHASES = ("approach", "lift", "hold", "fall", "settled")
+SETTLED_FRAC = 0.1  # a falling garment counts as settled within this share of the drop height above its final height
+
+
+def drop_phases(frames: pd.DataFrame, settled_frac: float = SETTLED_FRAC) -> np.ndarray:
+    """Each frame's phase of the drop: the simulator's ``approach``, ``lift``, ``hold`` and ``fall``,
+    with ``fall`` split in two. From the first frame after the release whose centroid is within
+    ``settled_frac`` of the drop height above its final height, the garment is ``settled``: the
+    pile it ends in."""
+    phase = frames["phase"].astype(str).to_numpy(dtype=object).copy()
+    r = release_index(frames)
+    if r is None:
+        return phase
+    h = frames["centroid_height_m"].to_numpy(dtype=float)
+    drop = h[r] - h[-1]
+    if not drop > 0:
+        return phase
+    near = np.flatnonzero(h[r + 1 :] - h[-1] <= settled_frac * drop)
+    if len(near):
+        start = r + 1 + int(near[0])
+        phase[start:] = np.where(phase[start:] == "fall", "settled", phase[start:])
+    return phase
+
+
 def half_drop_time(frames: pd.DataFrame, fraction: float = 0.5) -> float:
     """Seconds from the release to the first moment the centroid has fallen half (``fraction``) the drop height.
 
