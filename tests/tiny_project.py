@@ -38,12 +38,12 @@ def run(cmd, cwd, timeout: int = 900) -> subprocess.CompletedProcess:
 
 
 def make_tiny_project(work: Path, overrides: dict | None = None) -> Path:
-    """dvc.yaml, notebooks, cpdyn and 6 sample videos in ``work``, params.yaml on the tiny profile
-    (``TINY``, then ``overrides`` per section), as a fresh git + DVC repository."""
+    """dvc.yaml, notebooks, cpdyn, docs (the reports link to it) and 6 sample videos in ``work``, params.yaml
+    on the tiny profile (``TINY``, then ``overrides`` per section), as a fresh git + DVC repository."""
     if not SAMPLE.exists():
         raise FileNotFoundError(f"{SAMPLE} is missing: run 'make setup' (it runs 'dvc pull')")
     work.mkdir(parents=True)
-    for item in ("dvc.yaml", "notebooks", "cpdyn"):
+    for item in ("dvc.yaml", "notebooks", "cpdyn", "docs"):
         src = REPO / item
         (
             shutil.copytree(src, work / item, ignore=shutil.ignore_patterns("__pycache__", ".ipynb_checkpoints"))
