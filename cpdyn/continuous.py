@@ -211,3 +211,33 @@ def paired_difference(
     lo, hi = bootstrap_ci(diff, n_boot, level, seed)  # the percentile interval of the mean difference
     mean = float(diff.mean()) if len(diff) else float("nan")
     return {"continuous_minus_single": round(mean, 4), "continuous_minus_single_ci95": [round(lo, 4), round(hi, 4)]}
+
+
+def frame_moving_average(
+    seq: pd.DataFrame, single_frames: pd.DataFrame, classes, n_boot: int = 2000, seed: int = 0, level: float = 0.95
+) -> dict:
+    """The same moving-average decision on the single-frame network's own per-frame probabilities (no LSTM),
+    on the same sequences, and the continuous (LSTM) decision minus it with a paired bootstrap interval:
+    what the LSTM's dynamics add over averaging single frames.
+
+    ``seq``: ``sequence_table`` (video_id, actual, predicted); ``single_frames``: video_id, frame_index and
+    ``p_<class>`` per frame (step 3's test predictions of the task)."""
+    columns = [f"p_{c}" for c in classes]
+    frames = single_frames.sort_values(["video_id", "frame_index"], kind="stable")
+    decided = {v: classes[sequence_decision(g[columns].to_numpy())] for v, g in frames.groupby("video_id")}
+    missing = sorted(set(seq["video_id"]) - set(decided))
+    if missing:
+        raise ValueError(
+            f"no single-frame predictions for {len(missing)} test sequences (e.g. {missing[0]}): rerun the ablation "
+            "stage"
+        )
+    frame_ok = np.array([decided[v] == a for v, a in zip(seq["video_id"], seq["actual"], strict=True)], float)
+    lstm_ok = (seq["actual"] == seq["predicted"]).to_numpy(dtype=float)
+    lo, hi = bootstrap_ci(frame_ok, n_boot, level, seed)
+    dlo, dhi = bootstrap_ci(lstm_ok - frame_ok, n_boot, level, seed)
+    return {
+        "frame_ma_acc": round(float(frame_ok.mean()), 4) if len(frame_ok) else float("nan"),
+        "frame_ma_ci95": [round(lo, 4), round(hi, 4)],
+        "continuous_minus_frame_ma": round(float((lstm_ok - frame_ok).mean()), 4) if len(frame_ok) else float("nan"),
+        "continuous_minus_frame_ma_ci95": [round(dlo, 4), round(dhi, 4)],
+    }

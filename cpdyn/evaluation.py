@@ -46,7 +46,7 @@ class Evaluation:
         return {t: headline(m) for t, m in self.metrics().items()}
 
 
-HEADLINE_KEYS = ("single_frame_acc", "continuous_acc", "continuous_minus_single", "early_acc")
+HEADLINE_KEYS = ("single_frame_acc", "frame_ma_acc", "continuous_acc", "continuous_minus_single", "early_acc")
 
 
 def headline(task_metrics: dict) -> dict:
@@ -99,6 +99,7 @@ def evaluate(
             "single_frame_class_avg_acc": round(accuracy_row(single_cm)[-1] / 100, 4),
             **cp.summarise_task(seq, classes, cfg.n_boot, cfg.seed),
             **cp.paired_difference(seq, single, cfg.n_boot, cfg.seed),
+            **cp.frame_moving_average(seq, single, classes, cfg.n_boot, cfg.seed),
         }
         ev.test_videos = test.videos
         train_videos = data.videos[data.videos.split == "train"]

@@ -184,6 +184,21 @@ def dynamics_verdict(continuous: dict) -> str:
             f"For {task}, continuous perception {how} "
             f"({100 * d:+.1f} points, 95% CI [{100 * lo:+.0f}, {100 * hi:+.0f}])."
         )
+        if "continuous_minus_frame_ma" in s:
+            d, (lo, hi) = s["continuous_minus_frame_ma"], s["continuous_minus_frame_ma_ci95"]
+            how = "better than" if lo > 0 else "worse than" if hi < 0 else "not distinguishable from"
+            parts.append(
+                f"Against the same moving average of the single-frame network's own probabilities (no LSTM: "
+                f"{100 * s['frame_ma_acc']:.0f} %), the LSTM's decision is {how} it ({100 * d:+.1f} points, 95% CI "
+                f"[{100 * lo:+.0f}, {100 * hi:+.0f}])"
+                + (
+                    ": the gain is the LSTM's."
+                    if lo > 0
+                    else ": the LSTM loses part of what averaging the single frames gets."
+                    if hi < 0
+                    else ": the LSTM's dynamics add nothing measurable here."
+                )
+            )
     w = continuous.get("weight", {})
     prior = w.get("baselines", {}).get("shape_prior_predicted_shape_acc")
     if prior is not None:
@@ -247,6 +262,8 @@ def baselines_table(continuous: dict) -> pd.DataFrame:
                         b["shape_prior_predicted_shape_ci95"],
                     )
                 )
+        if "frame_ma_acc" in s:
+            entries.append(("single frames, moving average (no LSTM)", s["frame_ma_acc"], s["frame_ma_ci95"]))
         entries.append(("this run: continuous (MA)", s["continuous_acc"], s["continuous_ci95"]))
         rows += [
             {"task": t, "baseline": name, "accuracy": pct(v), "95% CI": ci(c) if c is not None else ""}
@@ -280,8 +297,16 @@ def study_table(continuous: dict) -> pd.DataFrame:
         row = {
             "task": t,
             "single frame": pct(s["single_frame_acc"]),
+            "single frames, MA (no LSTM)": (
+                f"{pct(s['frame_ma_acc'])} {ci(s['frame_ma_ci95'])}" if "frame_ma_acc" in s else "n/a"
+            ),
             "continuous (MA)": pct(s["continuous_acc"]),
             "95% CI": ci(s["continuous_ci95"]),
+            "continuous − single-frame MA [95% CI]": (
+                f"{100 * s['continuous_minus_frame_ma']:+.1f} {ci(s['continuous_minus_frame_ma_ci95'])}"
+                if "continuous_minus_frame_ma" in s
+                else "n/a"
+            ),
             "continuous − single [95% CI]": (
                 f"{100 * s['continuous_minus_single']:+.1f} {ci(s['continuous_minus_single_ci95'])}"
                 if "continuous_minus_single" in s

@@ -132,6 +132,29 @@ def test_paired_difference_of_continuous_and_single_frame():
         paired_difference(seq, frames[frames.video_id != "d"])
 
 
+def test_the_moving_average_of_single_frames_is_the_lstms_baseline():
+    from cpdyn.continuous import frame_moving_average
+
+    classes = ("x", "y")
+    seq = pd.DataFrame({"video_id": ["a", "b", "c"], "actual": ["x"] * 3, "predicted": ["x", "y", "x"]})
+    # a: frames say x; b: y early then x (the MA's mean of MA_1..MA_N weights early frames: y wins); c: y
+    p_x = {"a": [0.9, 0.8, 0.7], "b": [0.1, 0.1, 0.9], "c": [0.2, 0.3, 0.4]}
+    frames = pd.DataFrame(
+        [
+            {"video_id": v, "frame_index": i, "p_x": px, "p_y": 1 - px}
+            for v, ps in p_x.items()
+            for i, px in reversed(list(enumerate(ps)))  # out of order: sorted by frame_index
+        ]
+    )
+    out = frame_moving_average(seq, frames, classes, n_boot=500, seed=1)
+    assert out["frame_ma_acc"] == pytest.approx(1 / 3, abs=1e-4)  # a right; b and c read as y (rounded to 4 places)
+    assert out["continuous_minus_frame_ma"] == pytest.approx(np.mean([1 - 1, 0 - 0, 1 - 0]), abs=1e-4)
+    lo, hi = out["continuous_minus_frame_ma_ci95"]
+    assert lo <= out["continuous_minus_frame_ma"] <= hi and lo >= -1 and hi <= 1
+    with pytest.raises(ValueError, match="rerun the ablation stage"):
+        frame_moving_average(seq, frames[frames.video_id != "c"], classes)
+
+
 @pytest.mark.slow  # 2.2 s
 def test_the_pool_param_sizes_the_head_and_survives_saving(tmp_path):
     from cpdyn.errors import CpdynError

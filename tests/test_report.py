@@ -57,6 +57,19 @@ def test_the_dynamics_verdict_follows_the_intervals():
     assert "not distinguishable" in better  # shape's interval straddles zero
 
 
+def test_the_verdict_says_whether_the_lstm_beats_averaging_single_frames():
+    m = _continuous(0.6, 0.45, 0.5, 0.4, (-0.1, 0.1), 0.68)
+    m["shape"].update(frame_ma_acc=0.62, continuous_minus_frame_ma=-0.02, continuous_minus_frame_ma_ci95=[-0.1, 0.06])
+    m["weight"].update(frame_ma_acc=0.3, continuous_minus_frame_ma=0.2, continuous_minus_frame_ma_ci95=[0.08, 0.3])
+    words = dynamics_verdict(m)
+    assert "(no LSTM: 62 %), the LSTM's decision is not distinguishable from it" in words
+    assert "the LSTM's dynamics add nothing measurable here" in words
+    assert "(no LSTM: 30 %), the LSTM's decision is better than it (+20.0 points" in words
+    assert "the gain is the LSTM's" in words
+    m["weight"].update(continuous_minus_frame_ma=-0.1, continuous_minus_frame_ma_ci95=[-0.18, -0.02])
+    assert "is worse than it (-10.0 points" in dynamics_verdict(m) and "the LSTM loses part" in dynamics_verdict(m)
+
+
 def _predictions(run, task, pairs):
     return pd.DataFrame([{"run": run, "task": task, "actual": a, "predicted": p} for a, p in pairs])
 

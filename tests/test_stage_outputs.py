@@ -54,8 +54,13 @@ def test_continuous_tables_print_the_metrics_as_percentages():
         f"majority class ({CONTINUOUS['weight']['baselines']['majority_class']})",
         "shape prior, true shape",
         "shape prior, predicted shape",
+        "single frames, moving average (no LSTM)",
         "this run: continuous (MA)",
     ]
+    fm = CONTINUOUS["weight"]["frame_ma_ci95"]
+    assert base.loc[("weight", "single frames, moving average (no LSTM)"), "95% CI"] == (
+        f"[{100 * fm[0]:.0f}, {100 * fm[1]:.0f}]"
+    )
     assert base.loc[("shape", "chance"), "accuracy"] == "20.0" and base.loc[("shape", "chance"), "95% CI"] == ""
     early = report.early_stop_table(CONTINUOUS)
     assert early.loc["frames used (mean)", "shape"] == s["early_frames_mean"]
@@ -64,6 +69,9 @@ def test_continuous_tables_print_the_metrics_as_percentages():
         f"{100 * CONTINUOUS['weight']['continuous_minus_single']:+.1f} ["
     )
     assert study.loc["shape", "shape prior (true shape)"] == ""  # weight only
+    assert study.loc["shape", "continuous − single-frame MA [95% CI]"].startswith(
+        f"{100 * CONTINUOUS['shape']['continuous_minus_frame_ma']:+.1f} ["
+    )
 
 
 def test_continuous_confusions_count_one_decision_per_sequence():
@@ -182,6 +190,6 @@ def test_continuous_headline_holds_a_few_numbers_per_task():
     from cpdyn.evaluation import headline
 
     shape, weight = headline(CONTINUOUS["shape"]), headline(CONTINUOUS["weight"])
-    assert list(shape) == ["single_frame_acc", "continuous_acc", "continuous_minus_single", "early_acc"]
+    assert list(shape) == ["single_frame_acc", "frame_ma_acc", "continuous_acc", "continuous_minus_single", "early_acc"]
     assert weight["shape_prior_acc"] == CONTINUOUS["weight"]["baselines"]["shape_prior_predicted_shape_acc"]
     assert all(isinstance(v, float) for v in [*shape.values(), *weight.values()])
