@@ -50,7 +50,8 @@ def test_dvc_repro_tiny_profile(tiny_run, tmp_path):
     assert len(pd.read_csv(work / "reports/plots/lstm/shape.csv")) == 2  # the tiny profile's 2 epochs
     headline = json.loads((work / "reports/metrics/continuous.json").read_text())
     cont = json.loads((work / "reports/continuous_summary.json").read_text())
-    assert headline["weight"]["continuous_acc"] == cont["weight"]["continuous_acc"] and len(headline["shape"]) == 4
+    assert headline["weight"]["continuous_acc"] == cont["weight"]["continuous_acc"] and len(headline["shape"]) == 5
+    assert headline["shape"]["frame_ma_acc"] == cont["shape"]["frame_ma_acc"]  # the LSTM's baseline, no LSTM
     for task in ("shape", "weight"):
         assert cont[task]["sequences"] == 2  # pant_1 and towel_1, one drop each
         for key in ("single_frame_acc", "continuous_acc", "continuous_ci95", "early_acc", "baselines"):
