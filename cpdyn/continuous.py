@@ -188,6 +188,16 @@ def baselines(train_videos: pd.DataFrame, test_seq: dict[str, pd.DataFrame], n_b
     return out
 
 
+def _require_single_frames(seq: pd.DataFrame, have) -> None:
+    """Every sequence of ``seq`` needs the single-frame network's predictions (video ids ``have``)."""
+    missing = sorted(set(seq["video_id"]) - set(have))
+    if missing:
+        raise ValueError(
+            f"no single-frame predictions for {len(missing)} test sequences (e.g. {missing[0]}): rerun the ablation "
+            "stage"
+        )
+
+
 def paired_difference(
     seq: pd.DataFrame, single_frames: pd.DataFrame, n_boot: int = 2000, seed: int = 0, level: float = 0.95
 ) -> dict:
@@ -201,12 +211,7 @@ def paired_difference(
         .groupby("video_id")["ok"]
         .mean()
     )
-    missing = sorted(set(seq["video_id"]) - set(single.index))
-    if missing:
-        raise ValueError(
-            f"no single-frame predictions for {len(missing)} test sequences (e.g. {missing[0]}): rerun the ablation "
-            "stage"
-        )
+    _require_single_frames(seq, single.index)
     diff = (seq["actual"] == seq["predicted"]).astype(float).to_numpy() - single.reindex(seq["video_id"]).to_numpy()
     lo, hi = bootstrap_ci(diff, n_boot, level, seed)  # the percentile interval of the mean difference
     mean = float(diff.mean()) if len(diff) else float("nan")
@@ -225,12 +230,7 @@ def frame_moving_average(
     columns = [f"p_{c}" for c in classes]
     frames = single_frames.sort_values(["video_id", "frame_index"], kind="stable")
     decided = {v: classes[sequence_decision(g[columns].to_numpy())] for v, g in frames.groupby("video_id")}
-    missing = sorted(set(seq["video_id"]) - set(decided))
-    if missing:
-        raise ValueError(
-            f"no single-frame predictions for {len(missing)} test sequences (e.g. {missing[0]}): rerun the ablation "
-            "stage"
-        )
+    _require_single_frames(seq, decided)
     frame_ok = np.array([decided[v] == a for v, a in zip(seq["video_id"], seq["actual"], strict=True)], float)
     lstm_ok = (seq["actual"] == seq["predicted"]).to_numpy(dtype=float)
     lo, hi = bootstrap_ci(frame_ok, n_boot, level, seed)

@@ -15,7 +15,7 @@ import yaml
 
 from cpdyn.config import read_params
 from cpdyn.labels import TASK_CLASSES
-from cpdyn.metrics import ConfusionCounts, accuracy_row, ci, pct
+from cpdyn.metrics import ConfusionCounts, accuracy_row, bootstrap_ci, ci, pct
 
 STAGE_REPORTS = {
     "import": "01_import",
@@ -366,17 +366,10 @@ def fold_table(predictions: pd.DataFrame, selected: str) -> pd.DataFrame:
     """Class-average single-frame accuracy (%) of the ``selected`` extractor (``"alexnet-depth"``) on the
     unseen garments of every fold it was trained on, one row per task, and ``mean ± std`` over the folds
     (std over folds, as step 3's tables) when there are several. ``predictions``: step 3's
-    ``test_predictions.csv`` (run, fold, train_drops, task, actual, predicted, ...; a file written before
-    the fold and train_drops columns existed is read from its run names)."""
-    if "fold" not in predictions:
-        predictions = predictions.assign(
-            fold=predictions["run"].str.extract(r"-fold(\d+)", expand=False).astype(int),
-            train_drops=predictions["run"].str.extract(r"-drops(\d+)", expand=False).fillna("0").astype(int),
-        )
+    ``test_predictions.csv`` (run, fold, train_drops, task, actual, predicted, ...)."""
     runs = predictions[predictions["run"].str.startswith(f"{selected}-") & (predictions["train_drops"] == 0)]
-    fold = runs["fold"].astype(int)
     rows = {}
-    for (task, k), sub in runs.groupby([runs["task"], fold]):
+    for (task, k), sub in runs.groupby([runs["task"], runs["fold"].astype(int)]):
         cm = ConfusionCounts(TASK_CLASSES[task]).add(sub["actual"].tolist(), sub["predicted"].tolist())
         rows.setdefault(task, {})[f"fold {k}"] = accuracy_row(cm)[-1]
     table = pd.DataFrame.from_dict(rows, orient="index")
@@ -393,10 +386,11 @@ def frame_phases(manifest: pd.DataFrame) -> pd.DataFrame:
     """video_id, frame_index (the frame's position in its video, as steps 3 and 5 count) and phase, from
     step 1's manifest; empty when the captures carry no simulator ground truth (the published release)."""
     columns = ["video_id", "frame_index", "phase"]
-    if "phase" not in manifest or not manifest["phase"].fillna("").astype(str).str.len().any():
+    phase = manifest["phase"].fillna("").astype(str) if "phase" in manifest else pd.Series("", index=manifest.index)
+    if not phase.str.len().any():
         return pd.DataFrame(columns=columns)
-    m = manifest.sort_values(["video_id", "frame"], kind="stable")
-    return m.assign(frame_index=m.groupby("video_id").cumcount(), phase=m["phase"].fillna("").astype(str))[columns]
+    m = manifest.assign(phase=phase).sort_values(["video_id", "frame"], kind="stable")
+    return m.assign(frame_index=m.groupby("video_id").cumcount())[columns]
 
 
 def window_predictions(windows: pd.DataFrame, sequences: pd.DataFrame) -> pd.DataFrame:
@@ -442,8 +436,9 @@ def phase_table(table: pd.DataFrame) -> pd.DataFrame:
     )
     wide = cells.pivot(index="phase", columns=["task", "predictor"], values="cell")
     order = list(dict.fromkeys(table["phase"]))
+    tasks = list(dict.fromkeys(table["task"]))
     pairs = list(dict.fromkeys(zip(table["task"], table["predictor"], strict=True)))
-    wide = wide.reindex(index=order, columns=sorted(pairs, key=lambda tp: [t for t, _ in pairs].index(tp[0])))
+    wide = wide.reindex(index=order, columns=sorted(pairs, key=lambda tp: tasks.index(tp[0])))  # tasks, then predictors
     frames = table.groupby("phase", sort=False)["frames"].max().reindex(order)
     wide.insert(0, ("", "frames"), frames.to_numpy())
     return wide
@@ -488,7 +483,6 @@ def phase_accuracy(
     single frames, ``window_predictions``); ``phases``: ``frame_phases``. A phase's accuracy is the mean
     over videos of each video's accuracy in that phase, with a 95 % bootstrap interval over videos
     (frames of one video are not independent). One row per task, predictor and phase, in the drop's order."""
-    from cpdyn.metrics import bootstrap_ci
     from cpdyn.synth.fall import PHASES
 
     columns = ["task", "predictor", "phase", "videos", "frames", "accuracy", "ci_low", "ci_high", "chance"]

@@ -70,8 +70,13 @@ def test_the_verdict_says_whether_the_lstm_beats_averaging_single_frames():
     assert "is worse than it (-10.0 points" in dynamics_verdict(m) and "the LSTM loses part" in dynamics_verdict(m)
 
 
-def _predictions(run, task, pairs):
-    return pd.DataFrame([{"run": run, "task": task, "actual": a, "predicted": p} for a, p in pairs])
+def _predictions(run, task, pairs, fold=1, train_drops=0):
+    return pd.DataFrame(
+        [
+            {"run": run, "fold": fold, "train_drops": train_drops, "task": task, "actual": a, "predicted": p}
+            for a, p in pairs
+        ]
+    )
 
 
 def test_the_fold_table_gives_each_folds_class_average_and_their_spread():
@@ -84,11 +89,13 @@ def test_the_fold_table_gives_each_folds_class_average_and_their_spread():
             ),
             # fold 2: light 1/1, heavy 2/3 -> class average 83.3 (frame accuracy 75)
             _predictions(
-                "alexnet-depth-shape+weight-fold2-stride2", "weight", [light, heavy, heavy, ("heavy", "light")]
+                "alexnet-depth-shape+weight-fold2-stride2", "weight", [light, heavy, heavy, ("heavy", "light")], fold=2
             ),
             # neither another extractor nor a learning-curve run counts
             _predictions("vgg16-depth-shape+weight-fold1-stride16", "weight", [("light", "heavy")] * 4),
-            _predictions("alexnet-depth-shape+weight-fold1-drops2-stride2", "weight", [("light", "heavy")] * 4),
+            _predictions(
+                "alexnet-depth-shape+weight-fold1-drops2-stride2", "weight", [("light", "heavy")] * 4, train_drops=2
+            ),
         ]
     )
     table = fold_table(preds, "alexnet-depth")
@@ -102,8 +109,8 @@ def test_the_fold_table_gives_each_folds_class_average_and_their_spread():
 def test_the_fold_table_reads_the_fold_and_training_drops_columns():
     preds = pd.concat(
         [
-            _predictions("alexnet-depth-a", "weight", [("light", "light")] * 2).assign(fold=3, train_drops=0),
-            _predictions("alexnet-depth-b", "weight", [("light", "heavy")] * 2).assign(fold=3, train_drops=2),
+            _predictions("alexnet-depth-a", "weight", [("light", "light")] * 2, fold=3),
+            _predictions("alexnet-depth-b", "weight", [("light", "heavy")] * 2, fold=3, train_drops=2),
         ]
     )
     table = fold_table(preds, "alexnet-depth")
