@@ -20,8 +20,9 @@ stages:
       - cpdyn/labels.py
       - cpdyn/metrics.py
       - cpdyn/segmentation.py
-      - cpdyn/workers.py
       - cpdyn/synth
+      - cpdyn/tables.py
+      - cpdyn/workers.py
       - ${import.source}
     params:
       - import
@@ -51,6 +52,7 @@ stages:
       - cpdyn/labels.py
       - cpdyn/metrics.py
       - cpdyn/segmentation.py
+      - cpdyn/tables.py
       - cpdyn/workers.py
       - build/import
     params:
@@ -91,6 +93,7 @@ stages:
       - cpdyn/progress.py
       - cpdyn/segmentation.py
       - cpdyn/splits.py
+      - cpdyn/tables.py
       - cpdyn/torchrun.py
       - cpdyn/training.py
       - cpdyn/workers.py
@@ -136,16 +139,17 @@ stages:
       - cpdyn/figures.py
       - cpdyn/frames.py
       - cpdyn/labels.py
+      - cpdyn/lstm_cell.c
       - cpdyn/lstm_kernel.py
       - cpdyn/metrics.py
       - cpdyn/models.py
       - cpdyn/progress.py
       - cpdyn/segmentation.py
       - cpdyn/splits.py
+      - cpdyn/tables.py
       - cpdyn/torchrun.py
       - cpdyn/training.py
       - cpdyn/workers.py
-      - cpdyn/lstm_cell.c
       - build/import/videos.csv
       - build/segment
       - build/ablation
@@ -189,6 +193,7 @@ stages:
       - cpdyn/figures.py
       - cpdyn/frames.py
       - cpdyn/labels.py
+      - cpdyn/lstm_cell.c
       - cpdyn/lstm_kernel.py
       - cpdyn/metrics.py
       - cpdyn/models.py
@@ -197,9 +202,9 @@ stages:
       - cpdyn/segmentation.py
       - cpdyn/splits.py
       - cpdyn/synth/fall.py
+      - cpdyn/tables.py
       - cpdyn/training.py
       - cpdyn/workers.py
-      - cpdyn/lstm_cell.c
       - build/import/videos.csv
       - build/segment
       - build/ablation
@@ -238,6 +243,7 @@ stages:
       - cpdyn/report.py
       - cpdyn/segmentation.py
       - cpdyn/synth/fall.py
+      - cpdyn/tables.py
       - cpdyn/workers.py
       - build/import
       - build/segment

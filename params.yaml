@@ -22,7 +22,7 @@ segment:
   close_px: 5
   min_component_frac: 0.002
   crop: frame                  # frame: a box per frame (the garment fills the input) | video: one box per drop | none
-  size: 64                     # model input side (AlexNet depth maps 256x3x3); 256 at paper scale (256x15x15)
+  input_px: 64                 # model input side, pixels (AlexNet depth maps 256x3x3); 256 at paper scale (256x15x15)
   pad_frac: 0.08               # margin around the garment's crop box, as a share of its side
   iou_target: 0.95             # the mean mask IoU (against the simulator's masks) the reports ask for
 

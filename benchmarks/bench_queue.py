@@ -36,7 +36,7 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=2)
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        work = make_tiny_project(Path(tmp) / "repo", {"segment": {"size": 64}})
+        work = make_tiny_project(Path(tmp) / "repo", {"segment": {"input_px": 64}})
         t0 = time.perf_counter()
         run(["dvc", "repro"], work)
         base = time.perf_counter() - t0

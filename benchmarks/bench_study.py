@@ -210,7 +210,7 @@ def main() -> None:
             pipeline(Path(tmp))
         return
     ab = params["ablation"]
-    size = params["segment"]["size"]
+    size = params["segment"]["input_px"]
     if not args.lstm_only:
         print(
             f"Backbone training throughput ({size}x{size}, head {ab['head']}, batch {ab['batch_size']}, shape+weight "
@@ -237,7 +237,7 @@ def main() -> None:
             segment_manifest(
                 pd.read_csv(REPO / "build/import/manifest.csv"),
                 tmp,
-                SegmentConfig(**{**seg, "size": 256}),
+                SegmentConfig(**{**seg, "input_px": 256}),
                 progress=False,
             )
             lstm_windows_per_s(params, tmp, 1, batches)

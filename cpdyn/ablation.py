@@ -203,8 +203,8 @@ def train_classifier(
     ``checkpoint`` path, every epoch is saved and a rerun with the same params resumes after the
     last saved epoch. ``stop_after_epoch`` simulates an interruption (tests).
     """
-    x, labels, _ = train.frames()
-    vx, vlabels, _ = val.frames()
+    x, labels, _ = train.frames(net.tasks)
+    vx, vlabels, _ = val.frames(net.tasks)
     labels = {t: labels[t] for t in net.tasks}
     vlabels = {t: vlabels[t] for t in net.tasks}
     x = x.contiguous(memory_format=torch.channels_last)
@@ -287,7 +287,7 @@ class RunResult:
 
 def frame_predictions(net: GarmentNet, data: VideoSet, precision: str) -> pd.DataFrame:
     """Per-frame predictions of ``net`` on ``data`` (long format: one row per frame and task)."""
-    x, labels, video_ids = data.frames()
+    x, labels, video_ids = data.frames(net.tasks)
     probs = predict_frames(net, x, precision)
     index = (
         np.concatenate([np.arange(len(data.inputs[v])) for v in data.videos["video_id"]])

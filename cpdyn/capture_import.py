@@ -17,6 +17,7 @@ affected frames or videos and lists every skipped file with its reason.
 
 from __future__ import annotations
 
+import errno
 import functools
 import json
 import os
@@ -30,8 +31,9 @@ import numpy as np
 import pandas as pd
 from tqdm.auto import tqdm
 
+from cpdyn import tables
 from cpdyn.atomic import atomic_dir, write_csv, write_json
-from cpdyn.errors import CpdynError
+from cpdyn.errors import CpdynError, check_path_text
 from cpdyn.labels import NUMBER_WORDS, SHAPES, WEIGHT_CLASSES, garment_id, weight_class_from_grams
 from cpdyn.workers import process_pool
 
@@ -121,6 +123,7 @@ def inspect_image(path: str, max_pixels: int = MAX_IMAGE_PIXELS) -> dict:
         "width": 0,
         "bits": 0,
         "channels": 0,
+        "grey": False,
         "all_zero": False,
     }
     try:
@@ -151,9 +154,12 @@ def inspect_image(path: str, max_pixels: int = MAX_IMAGE_PIXELS) -> dict:
             "(import.max_image_pixels)"
         )
         return info
-    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    img, warning = _decode_jpeg(data) if data.startswith(b"\xff\xd8") else (_imdecode(data), "")
     if img is None:
         info["reason"] = "cannot be decoded as an image (corrupt file)"
+        return info
+    if warning:
+        info["reason"] = f"is a corrupt image: the decoder warns {warning!r} (part of the picture is made up)"
         return info
     info.update(
         ok=True,
@@ -161,9 +167,34 @@ def inspect_image(path: str, max_pixels: int = MAX_IMAGE_PIXELS) -> dict:
         width=int(img.shape[1]),
         bits=int(img.dtype.itemsize * 8),
         channels=1 if img.ndim == 2 else int(img.shape[2]),
+        grey=img.ndim == 2 or bool((img[..., :3] == img[..., :1]).all()),  # one value per pixel, maybe stored 3 times
         all_zero=not bool(img.any()),
     )
     return info
+
+
+def _imdecode(data: bytes) -> np.ndarray | None:
+    return cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+
+
+def _decode_jpeg(data: bytes) -> tuple[np.ndarray | None, str]:
+    """``cv2.imdecode`` of JPEG ``data``, and what the decoder printed: libjpeg's warnings ("Corrupt JPEG data:
+    premature end of data segment") go to the process's stderr, and the picture it returns is then partly
+    filled in, so a warning means a corrupt file."""
+    import tempfile
+
+    with tempfile.TemporaryFile() as sink:
+        saved = os.dup(2)
+        try:
+            os.dup2(sink.fileno(), 2)
+            img = _imdecode(data)
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        sink.seek(0)
+        said = sink.read().decode("utf-8", "replace").strip()
+    warning = next((line.strip() for line in said.splitlines() if re.search(r"corrupt|premature", line, re.I)), "")
+    return img, warning
 
 
 def _inspect_all(paths: list[str], workers: int, progress: bool, max_pixels: int = MAX_IMAGE_PIXELS) -> dict[str, dict]:
@@ -248,18 +279,58 @@ def declared_drops(session: dict):
     return config.get("drops") if isinstance(config, dict) else None
 
 
+def _link_refused(p: Path, root: Path) -> str | None:
+    """Why a file or folder under the source is not followed: a symbolic link that leaves the source
+    folder ``root`` (resolved), or one that loops; None for anything else."""
+    try:
+        target = Path(os.path.realpath(p, strict=True))
+    except OSError as exc:  # ELOOP (a loop) or ENOENT (a dangling link)
+        if p.is_symlink():
+            kind = "a symbolic link loop" if exc.errno == errno.ELOOP else "a dangling symbolic link"
+            return f"is {kind} ({os.readlink(p)})"
+        return None
+    if not target.is_relative_to(root):
+        return f"is a symbolic link to {target}, outside the source folder {root}"
+    return None
+
+
 def _refused(f: Path, root: Path) -> str | None:
-    """Why a frame file is not read: a link that leaves the source, or not a regular file (None: it may be read)."""
-    if f.is_symlink():
-        target = f.resolve()
-        if not target.is_relative_to(root):
-            return f"is a symbolic link to {target}, outside the source folder {root}"
+    """Why a frame file is not read: a link that leaves the source or loops, or not a regular file (None: it
+    may be read)."""
+    why = _link_refused(f, root)
+    if why is not None:
+        return why
     if not f.is_file():
         return "is not a regular file (a FIFO, device or folder)"
     return None
 
 
+def _folders(parent: Path, root: Path, problems: list, name: re.Pattern, scope: str) -> list[Path]:
+    """The sub-folders of ``parent`` whose names match ``name``, sorted; one that is a link leaving the
+    source (or a loop) is a problem, not followed."""
+    out = []
+    for p in sorted(parent.iterdir()):
+        if p.name.startswith(".") or not name.fullmatch(p.name):
+            continue
+        why = _link_refused(p, root)
+        if why is not None:
+            problems.append(Problem(str(p), why, "copy the folder into the source instead of linking it", scope))
+            continue
+        if p.is_dir():
+            out.append(p)
+    return out
+
+
 def _frame_bound_problem(path: Path, vid: str, frame: int, bound: int, where: str) -> Problem:
+    if frame < 1:
+        return Problem(
+            str(path),
+            f"frame number {frame}: frames are numbered from 1 (001), and the timestamps count from frame 1",
+            "renumber the video's frames from 001",
+            "frame",
+            vid,
+            frame,
+        )
     return Problem(
         str(path),
         f"frame number {frame} is above the {bound} frames {where}",
@@ -327,12 +398,14 @@ def _scan_raw(source: Path) -> tuple[list[dict], list[Problem], dict]:
     where = "per drop that session.json declares" if "frames_per_drop" in session else "cpdyn accepts per video"
     rows, problems = [], []
     garment_dir = re.compile(r"^(?P<shape>[A-Za-z]+)_(?P<n>\d+)$")
-    for gdir in sorted(p for p in source.iterdir() if p.is_dir() and not p.name.startswith(".")):
+    for name in ("session.json", "catalogue.csv"):
+        why = _link_refused(source / name, root)
+        if why is not None:
+            raise CaptureImportError(f"{source / name}: {why}; copy the file into the source instead of linking it")
+    for gdir in _folders(source, root, problems, garment_dir, "dataset"):
         m = garment_dir.match(gdir.name)
-        if not m:
-            continue
         shape, n = m["shape"].lower(), int(m["n"])
-        for mdir in sorted(p for p in gdir.iterdir() if p.is_dir() and re.fullmatch(r"move\d+", p.name)):
+        for mdir in _folders(gdir, root, problems, re.compile(r"move\d+"), "dataset"):
             k = int(mdir.name[4:])
             vid = _video_id(shape, n, k)
             if shape not in SHAPES:
@@ -345,14 +418,22 @@ def _scan_raw(source: Path) -> tuple[list[dict], list[Problem], dict]:
                         vid,
                     )
                 )
+            for modality in ("rgb", "depth", "mask", "frames.csv"):
+                why = _link_refused(mdir / modality, root)
+                if why is not None:
+                    problems.append(
+                        Problem(
+                            str(mdir / modality), why, "copy it into the source instead of linking it", "video", vid
+                        )
+                    )
             for modality in ("rgb", "depth", "mask"):
                 mod_dir = mdir / modality
-                if not mod_dir.is_dir():
+                if not mod_dir.is_dir() or _link_refused(mod_dir, root):
                     continue
                 for f in sorted(mod_dir.iterdir()):
                     fm = RAW_FRAME.match(f.name)
                     if fm:
-                        if int(fm["frame"]) > bound:
+                        if not 1 <= int(fm["frame"]) <= bound:
                             problems.append(_frame_bound_problem(f, vid, int(fm["frame"]), bound, where))
                             continue
                         why = _refused(f, root)
@@ -371,8 +452,21 @@ def _scan_raw(source: Path) -> tuple[list[dict], list[Problem], dict]:
 def _scan_release(source: Path) -> tuple[list[dict], list[Problem], list[Path]]:
     rows, problems, csvs = [], [], []
     top = source.resolve()
-    for root, dirs, files in os.walk(source):
-        dirs[:] = sorted(d for d in dirs if not d.startswith("."))
+    seen = set()
+    for root, dirs, files in os.walk(source, followlinks=True):  # links inside the source are followed, once
+        seen.add(os.path.realpath(root))
+        kept = []
+        for d in sorted(d for d in dirs if not d.startswith(".")):
+            why = _link_refused(Path(root) / d, top)
+            if why is not None:
+                problems.append(
+                    Problem(
+                        str(Path(root) / d), why, "copy the folder into the source instead of linking it", "dataset"
+                    )
+                )
+            elif os.path.realpath(Path(root) / d) not in seen:
+                kept.append(d)
+        dirs[:] = kept
         for f in sorted(files):
             path = Path(root) / f
             if f.lower().endswith(".csv"):
@@ -384,7 +478,7 @@ def _scan_release(source: Path) -> tuple[list[dict], list[Problem], list[Path]]:
                 continue
             shape, n, k = m["shape"].lower(), int(m["n"]), int(m["k"])
             vid = _video_id(shape, n, k)
-            if int(m["frame"]) > MAX_FRAME_NUMBER:
+            if not 1 <= int(m["frame"]) <= MAX_FRAME_NUMBER:
                 problems.append(
                     _frame_bound_problem(path, vid, int(m["frame"]), MAX_FRAME_NUMBER, "cpdyn accepts per video")
                 )
@@ -410,35 +504,8 @@ def _scan_release(source: Path) -> tuple[list[dict], list[Problem], list[Path]]:
 
 
 def read_csv_strict(path: Path) -> pd.DataFrame:
-    """A CSV as strings: UTF-8 (a BOM is accepted), any newline, header names stripped; a row with more or
-    fewer fields than the header is a ``CaptureImportError`` naming its line."""
-    import csv
-
-    try:
-        with open(path, newline="", encoding="utf-8-sig") as fh:
-            rows = list(csv.reader(fh))
-    except UnicodeDecodeError as exc:
-        raise CaptureImportError(
-            f"{path}: is not UTF-8 text ({exc.reason} at byte {exc.start}); save it as UTF-8"
-        ) from None
-    except csv.Error as exc:
-        raise CaptureImportError(f"{path}: cannot be read as CSV ({exc}); fix the file") from None
-    rows = [r for r in rows if r]  # blank lines
-    if not rows:
-        raise CaptureImportError(f"{path}: the file is empty; give a header line and one row per entry")
-    header = [h.strip() for h in rows[0]]
-    repeated = sorted({h for h in header if [x.lower() for x in header].count(h.lower()) > 1})
-    if repeated:
-        raise CaptureImportError(
-            f"{path}: line 1 names column(s) {', '.join(repeated)} more than once; keep one of each"
-        )
-    for line, r in enumerate(rows[1:], start=2):
-        if len(r) != len(header):
-            raise CaptureImportError(
-                f"{path}: line {line} has {len(r)} fields where the header has {len(header)}; "
-                "give every row as many fields as the header"
-            )
-    return pd.DataFrame(rows[1:], columns=header, dtype=str)
+    """``cpdyn.tables.read_csv_strict``, its errors ``CaptureImportError``s."""
+    return tables.read_csv_strict(path, CaptureImportError)
 
 
 def read_release_csvs(csvs: list[Path]) -> tuple[dict[str, dict], list[Problem]]:
@@ -593,16 +660,21 @@ def read_catalogue(path: Path, thresholds: tuple[float, float]) -> tuple[dict[st
                 )
                 continue
             wc = from_grams
-        if gid in labels and labels[gid]["weight_class"] != wc:
-            problems.append(
-                Problem(
-                    f"{path}:{line_no}",
-                    f"garment {gid} has conflicting weight labels: {labels[gid]['weight_class']!r} and {wc!r}",
-                    "keep one row per garment",
-                    "garment",
-                    gid,
+        if gid in labels:  # the same row twice is harmless; two weights, even of one class, are a conflict
+            first = labels[gid]
+            if first["weight_class"] != wc or not (
+                first["grams"] == grams or grams != grams and first["grams"] != first["grams"]
+            ):
+                problems.append(
+                    Problem(
+                        f"{path}:{line_no}",
+                        f"garment {gid} has conflicting weight labels: {first['weight_class']!r} "
+                        f"({first['grams']:g} g, {first['where']}) and {wc!r} ({grams:g} g) here",
+                        "keep one row per garment",
+                        "garment",
+                        gid,
+                    )
                 )
-            )
             continue
         labels[gid] = {"weight_class": wc, "grams": grams, "where": f"{path}:{line_no}"}
     return labels, problems
@@ -666,6 +738,31 @@ def _check_frames(
                         "re-export the frame at the capture resolution"
                         if layout == "raw"
                         else "the release frames are 640x480; re-export this one",
+                        "frame",
+                        vid,
+                        frame,
+                    )
+                )
+                continue
+            if row.modality == "depth" and not info["grey"]:
+                problems.append(
+                    Problem(
+                        row.path,
+                        f"depth frame has {info['channels']} different channels where depth is one value per pixel "
+                        "(millimetres); the segmentation would read only the first",
+                        "export depth as a single-channel (grayscale) PNG",
+                        "frame",
+                        vid,
+                        frame,
+                    )
+                )
+                continue
+            if row.modality == "rgb" and info["channels"] < 3:
+                problems.append(
+                    Problem(
+                        row.path,
+                        "RGB frame is grayscale (1 channel): the segmentation finds the green background by its hue",
+                        "export the RGB frame in colour (3 channels)",
                         "frame",
                         vid,
                         frame,
@@ -799,6 +896,8 @@ def import_captures(
             "(params.yaml import.light_max_g / import.heavy_min_g)"
         )
     source, out = Path(source), Path(out)
+    check_path_text(source, "source")
+    check_path_text(out, "--out")
     layout = detect_layout(source)
     _check_out(source, out)
     workers = workers or os.cpu_count() or 1
@@ -834,6 +933,17 @@ def import_captures(
             f"{source}: the capture folder holds no frames; add captures or generate them with 'cpdyn synth --out "
             f"{source}'"
         )
+    if labels and label_source in (str(catalogue), str(source / "catalogue.csv")):  # a catalogue lists every garment
+        for g in sorted({garment_id(r["shape"], r["number"]) for r in rows} - set(labels)):
+            problems.append(
+                Problem(
+                    label_source,
+                    f"garment {g} has no weight label: the catalogue does not list it",
+                    "add a row for it to the catalogue, or set import.on_error: skip to leave its videos out",
+                    "garment",
+                    g,
+                )
+            )
 
     frames = pd.DataFrame(rows)
     images = _inspect_all(frames.loc[frames.modality != "mask", "path"].tolist(), workers, progress, max_image_pixels)
@@ -996,15 +1106,26 @@ def ground_truth_phases(pairs: pd.DataFrame, layout: str) -> list[str]:
         path = Path(folder) / "frames.csv"
         if not path.is_file():
             continue
+        fix = "regenerate the drop with cpdyn synth, or delete the file (it only labels the phases of the drop)"
         try:
             truth = pd.read_csv(path)
-            by_frame = dict(zip(truth["frame"].astype(int), drop_phases(truth), strict=True))
-        except (KeyError, ValueError, pd.errors.ParserError, pd.errors.EmptyDataError) as err:
+            frame_numbers = truth["frame"].astype(int).to_numpy()
+            truth["centroid_height_m"].astype(float)
+            truth["timestamp_s"].astype(float)
+            phase_of = drop_phases(truth)
+        except (KeyError, ValueError, TypeError, pd.errors.ParserError, pd.errors.EmptyDataError) as err:
             raise CaptureImportError(
                 f"{path}: the simulator's ground truth cannot be read ({type(err).__name__}: {err}); it needs the "
-                "columns frame, timestamp_s, phase and centroid_height_m: regenerate the drop with cpdyn synth, "
-                "or delete the file (it only labels the phases of the drop)"
+                f"columns frame, timestamp_s, phase and centroid_height_m: {fix}"
             ) from None
+        steps = np.diff(frame_numbers)
+        if len(steps) and not (steps > 0).all():
+            i = int(np.flatnonzero(steps <= 0)[0])
+            raise CaptureImportError(
+                f"{path}: line {i + 3}: frame {frame_numbers[i + 1]} follows frame {frame_numbers[i]}; the rows must "
+                f"be in frame order, one per frame (the phases are read in order): {fix}"
+            )
+        by_frame = dict(zip(frame_numbers, phase_of, strict=True))
         for i in idx:
             phases[i] = by_frame.get(int(pairs["frame"].iloc[i]), "")
     return phases

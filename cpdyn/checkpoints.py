@@ -94,9 +94,10 @@ def save_checkpoint(path: str | os.PathLike, **state) -> None:
         torch.save(state, tmp)
 
 
-def load_checkpoint(path: str | os.PathLike) -> dict:
+def load_checkpoint(path: str | os.PathLike, keys: tuple[str, ...] = (), stage: str = "") -> dict:
     """A checkpoint's tensors and plain data. ``weights_only=True``: a file that holds anything else
-    (a pickled object, code) is refused before any of it runs."""
+    (a pickled object, code) is refused before any of it runs. ``keys``: the entries it must hold (else a
+    ``CpdynError`` naming the file and ``stage``, the DVC stage that writes it)."""
     path = Path(path)
     if not path.is_file():
         raise CpdynError(
@@ -119,12 +120,31 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
         raise CpdynError(
             f"checkpoint {path} cannot be read ({type(err).__name__}: {err}); delete it to start that training afresh"
         ) from None
+    rerun = f"dvc repro -f {stage}" if stage else "dvc repro"
     if not isinstance(state, dict):
         raise CpdynError(
             f"checkpoint {path} holds a {type(state).__name__}, not a cpdyn checkpoint (a dict): write it again with "
-            "dvc repro"
+            f"{rerun}"
+        )
+    missing = [k for k in keys if k not in state]
+    if missing:
+        raise CpdynError(
+            f"checkpoint {path} lacks {', '.join(map(repr, missing))}: it is not a file this stage wrote (or an older "
+            f"cpdyn's); write it again with {rerun}"
         )
     return state
+
+
+def load_weights(module, state: dict, path: str | os.PathLike, stage: str = "") -> None:
+    """``module.load_state_dict(state["model"])``, a mismatch (other layers or shapes) a ``CpdynError``."""
+    try:
+        module.load_state_dict(state["model"])
+    except (RuntimeError, TypeError, KeyError, AttributeError) as err:
+        first = str(err).splitlines()[0] if str(err) else type(err).__name__
+        raise CpdynError(
+            f"checkpoint {path}: its weights do not fit the network it describes ({first}); write it again with "
+            f"{f'dvc repro -f {stage}' if stage else 'dvc repro'}"
+        ) from None
 
 
 def resume(path: str | os.PathLike | None, params: dict) -> dict | None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from cpdyn.errors import CpdynError
+from cpdyn.errors import CpdynError, describe_os_error
 from cpdyn.labels import SHAPES
 
 
@@ -242,16 +242,26 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"cpdyn {args.command}: interrupted", file=sys.stderr)
         return 130
+    except (OSError, UnicodeEncodeError) as exc:
+        fault = describe_os_error(exc)
+        if fault is None:
+            return _bug(args.command)
+        print(f"cpdyn {args.command}: error: {fault}", file=sys.stderr)
+        return 2
     except Exception:
-        import traceback
+        return _bug(args.command)
 
-        traceback.print_exc()
-        print(
-            f"cpdyn {args.command}: internal error: this is a bug in cpdyn, not a problem with your input; "
-            "please report it with the command and the traceback above",
-            file=sys.stderr,
-        )
-        return 70
+
+def _bug(command: str) -> int:
+    import traceback
+
+    traceback.print_exc()
+    print(
+        f"cpdyn {command}: internal error: this is a bug in cpdyn, not a problem with your input; "
+        "please report it with the command and the traceback above",
+        file=sys.stderr,
+    )
+    return 70
 
 
 if __name__ == "__main__":

@@ -31,6 +31,25 @@ def param(default=_MISSING, *, choices=None, minimum=None, maximum=None, doc: st
 
 
 PRECISIONS = ("bf16", "fp32")
+SEED_MAX = 2**32 - 1  # numpy's and torch's seeds alike
+HEAD_NAMES = ("paper", "relu-dropout")
+MAX_HEAD_WIDTH = 65536
+DEVICE_NAME = r"auto|cpu|mps|cuda(:\d+)?"
+
+
+def head_widths(head: str) -> tuple[int, ...] | None:
+    """The hidden widths of a Linear-only classifier head (``"1024,256"``), or None for a named head
+    (``paper``, ``relu-dropout``); anything else is a ``ParamError``."""
+    if str(head) in HEAD_NAMES:
+        return None
+    fix = f"use {' or '.join(HEAD_NAMES)} or hidden widths such as '1024,256' (params.yaml ablation.head)"
+    try:
+        widths = tuple(int(h) for h in str(head).split(",") if h.strip())
+    except ValueError:
+        raise ParamError(f"ablation.head {head!r}: {fix}") from None
+    if not all(1 <= w <= MAX_HEAD_WIDTH for w in widths):
+        raise ParamError(f"ablation.head {head!r}: every width must be in 1..{MAX_HEAD_WIDTH}; {fix}")
+    return widths
 
 
 @dataclass(frozen=True)
@@ -56,7 +75,7 @@ class ImportConfig:
 
 @dataclass(frozen=True)
 class SegmentConfig:
-    """Step 2 (``segment:``): HSV thresholds of the green background and sleeve, cleaning, crop, size."""
+    """Step 2 (``segment:``): HSV thresholds of the green background and sleeve, cleaning, crop, input side."""
 
     hue_min: int = param(35, minimum=0, maximum=179, doc="OpenCV hue, 0..179: green is about 35..90")
     hue_max: int = param(90, minimum=0, maximum=179)
@@ -66,7 +85,7 @@ class SegmentConfig:
     close_px: int = param(5, minimum=1)
     min_component_frac: float = param(0.002, minimum=0, maximum=1)
     crop: str = param("video", choices=("video", "frame", "none"))
-    size: int = param(64, minimum=16, maximum=1024)
+    input_px: int = param(64, minimum=16, maximum=1024, doc="model input side in pixels")
     pad_frac: float = param(0.08, minimum=0, maximum=1, doc="margin around the garment's box, share of its side")
     iou_target: float = param(0.95, minimum=0, maximum=1, doc="mean mask IoU the report asks for")
 
@@ -88,7 +107,7 @@ class TrainConfig:
     lr: float = param(1e-3, minimum=0)
     momentum: float = param(0.9, minimum=0, maximum=1, doc="SGD only")
     precision: str = param("bf16", choices=PRECISIONS)
-    seed: int = 42
+    seed: int = param(42, minimum=0, maximum=SEED_MAX, doc="a whole number >= 0")
     augment_rotate_deg: float = param(0.0, minimum=0, maximum=180)
     augment_flip: bool = False
     augment_scale: float = param(0.0, minimum=0, maximum=0.9)
@@ -124,6 +143,10 @@ class AblationConfig(TrainConfig):
     frame_stride_unselected: int = param(minimum=1)
     learning_curve: str
 
+    def __post_init__(self):
+        super().__post_init__()
+        head_widths(self.head)
+
 
 @dataclass(frozen=True)
 class LstmConfig:
@@ -139,7 +162,7 @@ class LstmConfig:
     ce_weight: float = param(1000.0, minimum=0)
     scheme: str = param("cached", choices=("cached", "per_window"))
     precision: str = param("bf16", choices=PRECISIONS)
-    seed: int = 42
+    seed: int = param(42, minimum=0, maximum=SEED_MAX, doc="a whole number >= 0")
 
 
 @dataclass(frozen=True)
@@ -149,9 +172,9 @@ class ContinuousConfig:
     window: int = param(minimum=1)
     margin: float = param(minimum=0, maximum=1)
     patience: int = param(minimum=1)
-    n_boot: int = param(minimum=100)
+    n_boot: int = param(minimum=100, maximum=100_000, doc="bootstrap resamples (memory grows with it)")
     precision: str = param(choices=PRECISIONS)
-    seed: int
+    seed: int = param(minimum=0, maximum=SEED_MAX, doc="a whole number >= 0")
 
 
 @dataclass(frozen=True)
@@ -160,8 +183,20 @@ class RunConfig:
     depend on it beyond floating-point rounding (a GPU), so checkpoints are reused across it."""
 
     device: str = param(doc="auto (a GPU if there is one), cpu, cuda, cuda:1 ...")
-    nproc: int = param(minimum=1, doc="above 1: train under torchrun with this many processes")
+    nproc: int = param(minimum=1, maximum=256, doc="above 1: train under torchrun with this many processes")
 
+    def __post_init__(self):
+        import re
+
+        if not re.fullmatch(DEVICE_NAME, self.device):
+            raise ParamError(f"run.device {self.device!r} is not a device: use auto, cpu, cuda, cuda:N or mps")
+
+
+# DVC (3.x) leaves every key of these names, at any depth, out of a stage's run-cache key
+# (dvc/stage/cache.py excludes dvc_data's Meta.PARAM_SIZE and PARAM_NFILES, meant for file sizes): a param
+# so named could change and DVC would restore the output of the old value. No param here has one of them.
+RUN_CACHE_IGNORED_KEYS = ("size", "nfiles")
+RENAMED = {"segment.size": "input_px"}  # old key -> its name now, for a clear error on an old params.yaml
 
 SECTIONS: dict[str, type] = {
     "import": ImportConfig,
@@ -189,12 +224,41 @@ def read_params(params_path: str | os.PathLike) -> dict:
     if not path.is_file():
         raise ParamError(f"{path}: no such params file; pass the params.yaml of the cpdyn checkout")
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8-sig"))
+        data = yaml.load(path.read_text(encoding="utf-8-sig"), Loader=_unique_key_loader())
+    except _DuplicateKey as exc:
+        raise ParamError(
+            f"{path}: line {exc.line}: key {exc.key!r} appears twice in one mapping (DVC refuses the file, and "
+            f"YAML readers that take the last value disagree with it); keep one"
+        ) from None
     except (yaml.YAMLError, UnicodeDecodeError) as exc:
         raise ParamError(f"{path}: not valid YAML ({exc}); fix the file (git diff shows what changed)") from None
     if not isinstance(data, dict):
         raise ParamError(f"{path}: expected a mapping of sections (import:, segment:, ...), got {type(data).__name__}")
     return data
+
+
+class _DuplicateKey(Exception):
+    def __init__(self, key, line: int):
+        super().__init__(key)
+        self.key, self.line = key, line
+
+
+def _unique_key_loader():
+    import yaml
+
+    class Loader(yaml.SafeLoader):
+        """PyYAML's safe loader, refusing a key given twice in one mapping (PyYAML keeps the last one)."""
+
+        def construct_mapping(self, node, deep=False):
+            seen = set()
+            for key_node, _ in node.value:
+                key = self.construct_object(key_node, deep=True)
+                if key in seen:
+                    raise _DuplicateKey(key, key_node.start_mark.line + 1)
+                seen.add(key)
+            return super().construct_mapping(node, deep)
+
+    return Loader
 
 
 def parse_overrides(overrides) -> dict:
@@ -254,6 +318,11 @@ def build(section: str, values: dict, where: str = "params.yaml"):
         k = unknown[0]
         near = difflib.get_close_matches(str(k), names, n=1)
         hint = f"did you mean {near[0]}?" if near else f"its keys are {', '.join(names)}"
+        if f"{section}.{k}" in RENAMED:
+            hint = (
+                f"it is now {section}.{RENAMED[f'{section}.{k}']} (DVC's run cache ignores params named "
+                f"{' or '.join(RUN_CACHE_IGNORED_KEYS)}, so a change to one would restore a stale result); rename it"
+            )
         raise ParamError(f"{where}: unknown key {section}.{k}: {hint}")
     missing = [n for n in names if n not in values]
     if missing:

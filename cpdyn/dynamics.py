@@ -78,6 +78,18 @@ def cache_features(net: GarmentNet, data: VideoSet, precision: str, progress: bo
     }
 
 
+def check_window(window: int, sets: dict[str, VideoSet], param: str, needed: int = 1) -> None:
+    """Every set holds at least one video with ``window + needed`` frames (a window and the frame it predicts),
+    else a ``ParamError``: an LSTM with no window would train on nothing and report NaN."""
+    for name, data in sets.items():
+        longest = max((len(x) for x in data.inputs.values()), default=0)
+        if longest < window + needed:
+            raise ParamError(
+                f"{param} {window} needs videos of at least {window + needed} frames, but the longest {name} video "
+                f"has {longest}: lower {param} in params.yaml (and import.min_frames with it), or import longer videos"
+            )
+
+
 def window_index(lengths: dict[str, int], window: int) -> list[tuple[str, int]]:
     """(video_id, t) of every window: input frames t .. t+window-1, target frame t+window."""
     return [(v, t) for v, n in lengths.items() for t in range(n - window)]
@@ -178,6 +190,7 @@ def train_lstm(
     """
     if cfg.scheme not in SCHEMES:
         raise ParamError(f"LSTM scheme {cfg.scheme!r}: use cached or per_window (params.yaml lstm.scheme)")
+    check_window(cfg.window, {"training": train, "validation": val}, "lstm.window")
     freeze(net, fold_head=cfg.scheme == "cached")  # per_window is the original code, unfolded head included
     if cfg.scheme == "cached":
         train_cache = train_cache if train_cache is not None else cache_features(net, train, cfg.precision, progress)
@@ -286,11 +299,17 @@ def save_lstm(
 
 
 def load_lstm(path) -> tuple[FeatureLSTM, dict]:
-    from cpdyn.checkpoints import load_checkpoint
+    from cpdyn.checkpoints import load_checkpoint, load_weights
+    from cpdyn.errors import CpdynError
 
-    state = load_checkpoint(path)
-    lstm = FeatureLSTM(state["map_hw"])
-    lstm.load_state_dict(state["model"])
+    state = load_checkpoint(path, keys=("map_hw", "model"), stage="lstm")
+    hw = state["map_hw"]
+    if not (isinstance(hw, int) and not isinstance(hw, bool) and 0 < hw <= 1 << 20):
+        raise CpdynError(
+            f"checkpoint {path}: map_hw {hw!r} is not a feature-map size; write it again: dvc repro -f lstm"
+        )
+    lstm = FeatureLSTM(hw)
+    load_weights(lstm, state, path, "lstm")
     lstm.eval()
     return lstm, state
 
@@ -334,6 +353,10 @@ def load_extractors(ablation_dir, tasks=None) -> dict[str, tuple[GarmentNet, dic
         raise CpdynError(
             f"{selected_path} must map each task to a model file, got a {type(selected).__name__}: run dvc repro "
             "ablation"
+        )
+    if not selected:
+        raise CpdynError(
+            f"{selected_path} names no task's model (it is empty): run the ablation stage again (dvc repro -f ablation)"
         )
     for task, name in selected.items():
         if not isinstance(name, str) or Path(name).name != name or name in ("", ".", ".."):

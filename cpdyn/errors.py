@@ -10,6 +10,59 @@ class ParamError(CpdynError, ValueError):
     ``CpdynError`` for the user, a ``ValueError`` for code that checks values."""
 
 
+class FilesystemError(CpdynError):
+    """An ordinary fault of the filesystem (no permission, read-only, full, a link loop, a path that is
+    not text), naming the path and what to do."""
+
+
+_FIXES = {
+    "EACCES": "permission denied: choose a folder you can write (or read), or fix its permissions",
+    "EPERM": "operation not permitted: choose a folder you can write, or fix its permissions",
+    "EROFS": "the file system is read-only: choose an output folder on a writable disk",
+    "ENOSPC": "no space left on the device: free some space or write to another disk, then rerun",
+    "EDQUOT": "the disk quota is exceeded: free some space or write to another disk, then rerun",
+    "ELOOP": "too many levels of symbolic links (a link loop): remove or fix the link",
+    "ENOTDIR": "a part of the path is a file, not a folder: choose another path",
+    "ENAMETOOLONG": "the file name is too long: choose a shorter path",
+    "EMFILE": "too many open files: raise the limit (ulimit -n) or use fewer workers",
+    "EIO": "input/output error: the disk or network share failed; check it and rerun",
+}
+
+
+def describe_os_error(exc: BaseException) -> str | None:
+    """The one-line message for an ordinary filesystem fault (``OSError`` with one of the errnos above, or a
+    path that cannot be written as UTF-8 text), naming the path; None for anything else (a bug)."""
+    import errno
+
+    if isinstance(exc, UnicodeEncodeError) and exc.encoding.lower().replace("-", "") == "utf8":
+        bad = exc.object[exc.start : exc.end] if isinstance(exc.object, str) else ""
+        if any("\udc80" <= ch <= "\udcff" for ch in bad):  # os.fsdecode's escapes for bytes that are not UTF-8
+            shown = exc.object.encode("utf-8", "backslashreplace").decode("ascii", "backslashreplace")
+            return f"{shown}: the path is not valid UTF-8 text; rename the file or folder with UTF-8 characters"
+        return None
+    if not isinstance(exc, OSError) or exc.errno is None:
+        return None
+    fix = _FIXES.get(errno.errorcode.get(exc.errno, ""))
+    if fix is None:
+        return None
+    where = exc.filename if exc.filename is not None else "a file"
+    if exc.filename2 is not None:
+        where = f"{exc.filename} -> {exc.filename2}"
+    return f"{where}: {fix}"
+
+
+def check_path_text(path, what: str) -> None:
+    """``path`` (a source or output folder) must be UTF-8 text: it is written into manifests and reports."""
+    text = str(path)
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        shown = text.encode("utf-8", "backslashreplace").decode("ascii", "backslashreplace")
+        raise FilesystemError(
+            f"{shown}: the {what} path is not valid UTF-8 text; rename it with UTF-8 characters"
+        ) from None
+
+
 BUG_LINE = (
     "This is a bug in cpdyn, not a problem with your input or params.yaml: please report it with the "
     "traceback above and the command that ran."
@@ -43,8 +96,11 @@ def show_errors_plainly() -> None:
         return
 
     def show(shell, etype, value, tb, tb_offset=None):
+        fault = describe_os_error(value)
         if issubclass(etype, CpdynError):
             stb = [f"{etype.__name__}: {value}"]
+        elif fault is not None:
+            stb = [f"FilesystemError: {fault}"]
         else:
             stb = shell.InteractiveTB.structured_traceback(etype, value, tb, tb_offset=tb_offset)
             if _raised_in_cpdyn(tb):

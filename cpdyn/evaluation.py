@@ -22,6 +22,7 @@ from cpdyn.config import ContinuousConfig
 from cpdyn.frames import load_videos
 from cpdyn.labels import TASK_CLASSES
 from cpdyn.metrics import accuracy_row
+from cpdyn.tables import read_stage_table
 from cpdyn.training import pick_device
 
 
@@ -70,7 +71,7 @@ def evaluate(
     """Continuous perception of every test video of step 3's split, against the single-frame network."""
     extractors = dy.load_extractors(ablation_dir)
     split_csv = Path(ablation_dir) / "split.csv"
-    frame_pred = pd.read_csv(Path(ablation_dir) / "test_predictions.csv")
+    frame_pred = read_stage_table(Path(ablation_dir) / "test_predictions.csv", "ablation", ("video_id", "task"))
     ev = Evaluation({}, {}, {}, {}, {}, pd.DataFrame())
     target = pick_device(device)
     loaded = {}  # videos per extractor input (a joint network serves both tasks)
@@ -85,6 +86,7 @@ def evaluate(
             )
         data = loaded[key]
         test = data.subset("test")
+        dy.check_window(cfg.window, {"test": test}, "continuous.window", needed=0)
         classes = TASK_CLASSES[task]
         probs = dy.videos_window_probabilities(lstm, net, task, test, cfg.window, cfg.precision)
         seq = cp.sequence_table(probs, test.videos, task, classes, cfg.margin, cfg.patience, cfg.window)

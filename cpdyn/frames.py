@@ -19,6 +19,9 @@ from cpdyn.errors import CpdynError
 from cpdyn.labels import TASK_CLASSES, TASK_COLUMN
 from cpdyn.segmentation import load_segmented
 from cpdyn.splits import leave_one_garment_out
+from cpdyn.tables import SPLIT_COLUMNS, read_stage_table
+
+SPLIT_INPUT_COLUMNS = ("video_id", "garment")  # what the leave-one-garment-out split reads of videos.csv
 
 DEPTH_FULL_SCALE_MM = 4000.0  # Xtion range; 16-bit depth is in mm
 DEPTH_INPUTS = ("garment", "paper")
@@ -91,15 +94,27 @@ class VideoSet:
     inputs: dict[str, torch.Tensor]
 
     def labels(self, task: str) -> np.ndarray:
+        """Each video's class index for ``task``; a video without a label of the task (an ``unknown`` weight)
+        is a ``CpdynError`` naming its garments."""
         classes = TASK_CLASSES[task]
-        return self.videos[TASK_COLUMN[task]].map(classes.index).to_numpy(np.int64)
+        column = self.videos[TASK_COLUMN[task]]
+        unlabelled = sorted(set(self.videos.loc[~column.isin(classes), "garment"]))
+        if unlabelled:
+            raise CpdynError(
+                f"{len(unlabelled)} garment(s) have no {task} label ({TASK_COLUMN[task]} "
+                f"{sorted(set(column[~column.isin(classes)].astype(str)))}), e.g. {', '.join(unlabelled[:5])}: give "
+                "them a weight in the catalogue (import.catalogue, or the source's catalogue.csv) and rerun the "
+                f"import, or leave {task} out of ablation.tasks"
+            )
+        return column.map(classes.index).to_numpy(np.int64)
 
-    def frames(self) -> tuple[torch.Tensor, dict[str, torch.Tensor], np.ndarray]:
-        """All frames stacked: (x [N, C, S, S], labels per task [N], video_id per frame)."""
+    def frames(self, tasks=None) -> tuple[torch.Tensor, dict[str, torch.Tensor], np.ndarray]:
+        """All frames stacked: (x [N, C, S, S], labels per task of ``tasks`` (default: all) [N], video_id per
+        frame)."""
         ids = self.videos["video_id"].tolist()
         counts = [len(self.inputs[v]) for v in ids]
         x = torch.cat([self.inputs[v] for v in ids]) if ids else torch.empty(0)
-        labels = {t: torch.from_numpy(np.repeat(self.labels(t), counts)) for t in TASK_CLASSES}
+        labels = {t: torch.from_numpy(np.repeat(self.labels(t), counts)) for t in tasks or TASK_CLASSES}
         return x, labels, np.repeat(np.array(ids, dtype=object), counts)
 
     def subset(self, split: str) -> VideoSet:
@@ -116,12 +131,10 @@ def video_split(
 ) -> pd.DataFrame:
     """The imported videos (sorted by video_id) with their ``split``: train, val or test of the
     leave-one-garment-out ``fold``, or the one step 3 saved in ``split_csv`` (video_id, split)."""
-    videos_csv = Path(videos_csv)
-    if not videos_csv.is_file():
-        raise CpdynError(f"{videos_csv} is missing: run the import stage first (dvc repro import)")
-    videos = pd.read_csv(videos_csv).sort_values("video_id", kind="stable").reset_index(drop=True)
+    videos = read_stage_table(videos_csv, "import", SPLIT_INPUT_COLUMNS)
+    videos = videos.sort_values("video_id", kind="stable").reset_index(drop=True)
     if split_csv is not None:
-        saved = pd.read_csv(split_csv).set_index("video_id")["split"]
+        saved = read_stage_table(split_csv, "ablation", SPLIT_COLUMNS).set_index("video_id")["split"]
         missing = sorted(set(videos["video_id"]) - set(saved.index))
         if missing:
             raise CpdynError(

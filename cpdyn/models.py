@@ -27,6 +27,7 @@ import torch
 import torchvision
 from torch import nn
 
+from cpdyn.config import head_widths
 from cpdyn.errors import CpdynError
 from cpdyn.lstm_kernel import gemm_dtype, kernel_weights, window_lstm
 
@@ -43,18 +44,11 @@ def make_head(in_features: int, n_classes: int, head: str = "paper") -> nn.Seque
     """The classifier: ``paper`` (Linear in->9216->512->n, nothing between), ``relu-dropout``
     (the same sizes with torchvision's ReLU + Dropout(0.5) between), or comma-separated hidden
     sizes of a Linear-only head, e.g. ``"1024,256"``."""
-    if head == "paper":
-        hidden, act = PAPER_HIDDEN, False
-    elif head == "relu-dropout":
-        hidden, act = PAPER_HIDDEN, True
+    widths = head_widths(head)
+    if widths is None:
+        hidden, act = PAPER_HIDDEN, head == "relu-dropout"
     else:
-        try:
-            hidden, act = tuple(int(h) for h in str(head).split(",") if h.strip()), False
-        except ValueError:
-            raise CpdynError(
-                f"classifier head {head!r}: use paper, relu-dropout or hidden sizes like '1024,256' (params.yaml "
-                "ablation.head)"
-            ) from None
+        hidden, act = widths, False
     layers: list[nn.Module] = []
     width = in_features
     for h in hidden:
@@ -402,18 +396,30 @@ def window_loss(
 
 def load_model(path: str | os.PathLike) -> tuple[GarmentNet, dict]:
     """A ``GarmentNet`` saved by ``ablation.save_model`` (weights none: the saved state is complete)."""
-    from cpdyn.checkpoints import load_checkpoint
+    from cpdyn.checkpoints import load_checkpoint, load_weights
+    from cpdyn.errors import CpdynError
 
-    state = load_checkpoint(path)
+    state = load_checkpoint(path, keys=("spec", "tasks", "model"), stage="ablation")
     spec = state["spec"]
-    net = GarmentNet(
+    if not isinstance(spec, dict) or not {"backbone", "modality", "head"} <= set(spec):
+        raise CpdynError(f"checkpoint {path}: its spec {spec!r} does not describe a network; dvc repro -f ablation")
+    try:
+        net = _net_of(spec, state["tasks"])
+    except (ValueError, TypeError, KeyError) as err:
+        raise CpdynError(
+            f"checkpoint {path}: its spec {spec!r} is not a network cpdyn builds ({err}); dvc repro -f ablation"
+        ) from None
+    load_weights(net, state, path, "ablation")
+    net.eval()
+    return net, state
+
+
+def _net_of(spec: dict, tasks) -> GarmentNet:
+    return GarmentNet(
         spec["backbone"],
         spec["modality"],
-        state["tasks"],
+        tasks,
         spec["head"],
         spec.get("depth_input", "paper"),
         spec.get("pool", "backbone"),
     )
-    net.load_state_dict(state["model"])
-    net.eval()
-    return net, state

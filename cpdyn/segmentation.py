@@ -154,7 +154,7 @@ def segment_video(rows: pd.DataFrame, p: SegmentConfig, layout: str) -> dict:
         else np.full(len(masks), np.nan)
     )
     boxes = crop_boxes(masks, p)
-    S = p.size
+    S = p.input_px
     out_depth = np.empty((len(masks), S, S), np.uint16)
     out_rgb = np.empty((len(masks), S, S, 3), np.uint8)
     out_mask = np.empty((len(masks), S, S), np.uint8)
@@ -235,17 +235,37 @@ def _segment_into(manifest: pd.DataFrame, out: Path, p: SegmentConfig, workers: 
     return frames
 
 
+SEGMENTED_ARRAYS = ("depth", "rgb", "mask", "frame")
+
+
 def load_segmented(path: str | os.PathLike) -> dict[str, np.ndarray]:
-    with np.load(path) as z:
-        return {k: z[k] for k in z.files}
+    """One video's segmented frames (``segment_video``), as the segment stage wrote them: a cut, altered or
+    foreign file (an object array is never unpickled) is a ``CpdynError`` saying to rerun the stage."""
+    import zipfile
+    import zlib
+
+    rerun = "run the segment stage again (dvc repro -f segment)"
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as err:
+        raise CpdynError(f"{path} cannot be read as a segmented video ({type(err).__name__}: {err}): {rerun}") from None
+    missing = [k for k in SEGMENTED_ARRAYS if k not in arrays]
+    if missing:
+        raise CpdynError(f"{path} lacks the array(s) {', '.join(missing)}: {rerun}")
+    n = len(arrays["frame"])
+    bad = [k for k in SEGMENTED_ARRAYS if arrays[k].dtype == object or len(arrays[k]) != n]
+    if bad or arrays["depth"].ndim != 3 or arrays["rgb"].ndim != 4:
+        raise CpdynError(f"{path}: its arrays do not have the shapes the segment stage writes: {rerun}")
+    return arrays
 
 
-def write_metrics(frames: pd.DataFrame, size: int, path: str | os.PathLike) -> dict:
-    """The stage's metrics to ``path``: frames, videos, size and, where there is ground truth, the
+def write_metrics(frames: pd.DataFrame, input_px: int, path: str | os.PathLike) -> dict:
+    """The stage's metrics to ``path``: frames, videos, input side and, where there is ground truth, the
     mask IoU (mean, median, worst frame)."""
     from cpdyn.atomic import write_json
 
-    metrics = {"frames": int(len(frames)), "videos": int(frames["video_id"].nunique()), "size": int(size)}
+    metrics = {"frames": int(len(frames)), "videos": int(frames["video_id"].nunique()), "input_px": int(input_px)}
     if frames["iou"].notna().any():
         metrics.update(
             iou_mean=round(float(frames["iou"].mean()), 4),

@@ -254,7 +254,7 @@ class StreamingPredictor:
             box = crop_boxes(
                 mask[None], self.segment if self.segment.crop != "video" else replace(self.segment, crop="frame")
             )[0]
-        d, rgb, _ = mask_crop_resize(bgr, depth, mask, box, self.segment.size)
+        d, rgb, _ = mask_crop_resize(bgr, depth, mask, box, self.segment.input_px)
         return self.masked_input(d, rgb)
 
     # -- the update -----------------------------------------------------------------------------

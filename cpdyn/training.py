@@ -30,7 +30,22 @@ def pick_device(name: str = "auto") -> torch.device:
     """``auto``: the GPU when there is one, else the CPU; or any torch device name."""
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(name)
+    try:
+        device = torch.device(name)
+    except RuntimeError:
+        raise CpdynError(f"run.device {name!r} is not a torch device: use auto, cpu, cuda or cuda:N") from None
+    if device.type == "cuda":
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if count == 0:
+            raise CpdynError(
+                f"run.device {name!r}: no CUDA GPU is visible here (torch.cuda.is_available() is False); set "
+                "run.device: auto or cpu in params.yaml"
+            )
+        if (device.index or 0) >= count:
+            raise CpdynError(f"run.device {name!r}: this machine has {count} CUDA GPU(s), cuda:0 to cuda:{count - 1}")
+    elif device.type == "mps" and not torch.backends.mps.is_available():
+        raise CpdynError(f"run.device {name!r}: MPS is not available here; set run.device: auto or cpu")
+    return device
 
 
 def device_of(module: torch.nn.Module) -> torch.device:

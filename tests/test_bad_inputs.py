@@ -355,8 +355,16 @@ def test_synth_writes_only_into_new_empty_or_its_own_folders(tmp_path, capsys):
     session = tmp_path / "s"
     session.mkdir()
     (session / "session.json").write_text(json.dumps({"config": {"seed": 1}}))
+    (session / "towel_1" / "move1").mkdir(parents=True)
+    (session / "towel_1" / "move1" / "frames.csv").write_text("frame\n1\n")  # a finished drop of that config
     code, err = _cli(capsys, "synth", "--out", session, *small)
     assert code == 2 and "was written by a different synth configuration" in err and "Traceback" not in err
+    # a session that finished no drop (its run was killed before the first) is taken over by another config
+    (session / "towel_1" / "move1" / "frames.csv").unlink()
+    code, err = _cli(capsys, "synth", "--out", session, "--shapes", "towel", "--garments-per-shape", "1", *small)
+    assert code == 0, err
+    assert json.loads((session / "session.json").read_text())["config"]["frames"] == 2
+    assert (session / "towel_1" / "move1" / "frames.csv").is_file()
 
 
 def test_an_internal_error_shows_its_traceback_and_says_it_is_a_bug(tmp_path, capsys, monkeypatch):

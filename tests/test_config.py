@@ -41,8 +41,8 @@ def test_every_section_of_params_yaml_is_its_dataclass_field_for_field():
 @pytest.mark.parametrize(
     "section, key, value, message",
     [
-        ("segment", "size", "big", "segment.size must be a whole number, got 'big'"),
-        ("segment", "size", 8, "segment.size must be >= 16, got 8"),
+        ("segment", "input_px", "big", "segment.input_px must be a whole number, got 'big'"),
+        ("segment", "input_px", 8, "segment.input_px must be >= 16, got 8"),
         ("segment", "crop", "box", "segment.crop must be one of video, frame, none, got 'box'"),
         ("ablation", "epochs", 2.5, "ablation.epochs must be a whole number, got 2.5"),
         ("ablation", "epochs", True, "ablation.epochs must be a whole number, got True"),
@@ -65,8 +65,8 @@ def test_a_bad_value_is_a_param_error_naming_the_file_and_the_key(tmp_path, sect
 
 
 def test_unknown_and_missing_keys_are_named_with_the_fix(tmp_path):
-    with pytest.raises(ParamError, match=r"unknown key segment.sizee: did you mean size\?"):
-        config.load("segment", _write(tmp_path, "segment", sizee=96))
+    with pytest.raises(ParamError, match=r"unknown key segment.input_pxx: did you mean input_px\?"):
+        config.load("segment", _write(tmp_path, "segment", input_pxx=96))
     params = yaml.safe_load((REPO / "params.yaml").read_text())
     del params["lstm"]["gamma"]
     (tmp_path / "p.yaml").write_text(yaml.safe_dump(params))
@@ -79,6 +79,41 @@ def test_unknown_and_missing_keys_are_named_with_the_fix(tmp_path):
         config.load("segment", tmp_path / "params.yml")
 
 
+def _keys_at_every_depth(tree):
+    if isinstance(tree, dict):
+        for key, value in tree.items():
+            yield key
+            yield from _keys_at_every_depth(value)
+
+
+def test_no_param_key_is_one_dvc_leaves_out_of_its_run_cache_key():
+    """DVC hashes a stage's params into its run-cache key but drops keys named like file metadata (size,
+    nfiles) at any depth: a param so named could change and dvc repro would restore the old value's output."""
+    from dvc.stage.cache import _get_cache_hash
+
+    def key_of(params):
+        return _get_cache_hash({"cmd": "c", "params": {"params.yaml": params}, "outs": []}, key=True)
+
+    for ignored in config.RUN_CACHE_IGNORED_KEYS:  # the list is DVC's: these keys do not move the key
+        assert key_of({"s": {ignored: 1, "other": 1}}) == key_of({"s": {ignored: 2, "other": 1}}), ignored
+    keys = set(_keys_at_every_depth(PARAMS))
+    assert not keys & set(config.RUN_CACHE_IGNORED_KEYS)
+    for section, values in PARAMS.items():  # and every key of params.yaml does move it
+        for key, value in values.items():
+            other = not value if isinstance(value, bool) else f"{value}-changed"
+            assert key_of({section: values}) != key_of({section: {**values, key: other}}), f"{section}.{key}"
+    for cls in config.SECTIONS.values():
+        assert not {f.name for f in dataclasses.fields(cls)} & set(config.RUN_CACHE_IGNORED_KEYS), cls
+
+
+def test_a_params_file_with_a_renamed_key_is_told_its_new_name(tmp_path):
+    params = yaml.safe_load((REPO / "params.yaml").read_text())
+    params["segment"]["size"] = params["segment"].pop("input_px")
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
+    with pytest.raises(ParamError, match=r"unknown key segment.size: it is now segment.input_px \(DVC's run cache"):
+        config.load("segment", tmp_path / "params.yaml")
+
+
 def test_overrides_as_a_mapping_or_its_json_text_replace_params_yaml_values():
     path = REPO / "params.yaml"
     assert config.load("lstm", path, {"epochs": 2}).epochs == 2
@@ -89,7 +124,7 @@ def test_overrides_as_a_mapping_or_its_json_text_replace_params_yaml_values():
     with pytest.raises(ParamError, match=r"with overrides window: continuous.window must be >= 1, got 0"):
         config.load("continuous", path, {"window": 0})
     with pytest.raises(ParamError, match="the lstm stage reads lstm: and run:, not segment:"):
-        config.load_stage("lstm", path, {"segment.size": 32})
+        config.load_stage("lstm", path, {"segment.input_px": 32})
     with pytest.raises(ParamError, match="unknown key lstm.epoch: did you mean epochs"):
         config.load("lstm", path, {"epoch": 2})
 

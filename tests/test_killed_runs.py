@@ -89,7 +89,7 @@ def test_a_segmentation_killed_while_writing_leaves_the_previous_one(tmp_path):
     import_captures(source, tmp_path / "import", progress=False)
     manifest = pd.read_csv(tmp_path / "import" / "manifest.csv")
     seg = tmp_path / "segment"
-    segment_manifest(manifest, seg, SegmentConfig(size=32), workers=1, progress=False)
+    segment_manifest(manifest, seg, SegmentConfig(input_px=32), workers=1, progress=False)
     previous = tree_digest(seg)
     _run_killed(
         KILL_AT
@@ -97,8 +97,8 @@ def test_a_segmentation_killed_while_writing_leaves_the_previous_one(tmp_path):
 import pandas as pd
 import cpdyn.segmentation as sg
 kill_at(sg, "write_csv")
-sg.segment_manifest(pd.read_csv({str(tmp_path / "import" / "manifest.csv")!r}), {str(seg)!r}, sg.SegmentConfig(size=48),
-                    workers=1, progress=False)
+sg.segment_manifest(pd.read_csv({str(tmp_path / "import" / "manifest.csv")!r}), {str(seg)!r},
+                    sg.SegmentConfig(input_px=48), workers=1, progress=False)
 """
     )
     assert tree_digest(seg) == previous

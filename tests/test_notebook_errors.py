@@ -55,7 +55,7 @@ def test_a_stage_with_a_bad_param_ends_with_the_param_error_alone(tmp_path):
             str(tmp_path / "out.ipynb"),
             "-p",
             "overrides",
-            '{"size": "big"}',
+            '{"input_px": "big"}',
             "-p",
             "out_dir",
             str(tmp_path / "seg"),
@@ -68,6 +68,6 @@ def test_a_stage_with_a_bad_param_ends_with_the_param_error_alone(tmp_path):
     assert done.returncode != 0 and not (tmp_path / "seg").exists()
     last = [line for line in (done.stdout + done.stderr).splitlines() if line.strip()][-1]
     assert last == (
-        "ParamError: params.yaml with overrides size: segment.size must be a whole number, got 'big'; "
+        "ParamError: params.yaml with overrides input_px: segment.input_px must be a whole number, got 'big'; "
         "fix it there (or in the overrides)"
     )

@@ -204,7 +204,7 @@ def test_catalogue_columns_left_out_take_the_default_garments_values(tmp_path):
         ("shape,number\nsock,1\n", "line 2, column shape: unknown shape 'sock'"),
         (
             "shape,number,areal_density_gsm\ntowel,1,0\n",
-            "line 2, column areal_density_gsm: areal_density_gsm must be > 0",
+            "line 2, column areal_density_gsm: areal_density_gsm must be in 10..2000",
         ),
         ("shape,number,areal_density_gsm\ntowel,1,-40\n", "line 2, column areal_density_gsm"),
         ("shape,number\ntowel,1\ntowel,2\ntowel,1\n", "line 4, column number: garment towel_1 is already on line 2"),

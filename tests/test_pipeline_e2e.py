@@ -39,7 +39,7 @@ def test_dvc_repro_tiny_profile(tiny_run, tmp_path):
     assert frames >= 6 * 16
     assert imported == {"layout": "raw", "frames": frames, "videos": 6, "garments": 4, "skipped_count": 0}
     seg = json.loads((work / "reports/metrics/segment.json").read_text())
-    assert seg["frames"] == frames and seg["size"] == 32 and seg["iou_mean"] >= 0.93
+    assert seg["frames"] == frames and seg["input_px"] == 32 and seg["iou_mean"] >= 0.93
     abl = json.loads((work / "reports/metrics/ablation.json").read_text())
     assert abl["selected"] == "alexnet-depth" and 0 <= abl["shape_test_acc"] <= 1 and 0 <= abl["weight_val_acc"] <= 1
     grid = json.loads((work / "reports/ablation_grid.json").read_text())
@@ -136,6 +136,73 @@ def test_dvc_repro_tiny_profile(tiny_run, tmp_path):
     assert _run(["git", "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "tiny"], work).returncode == 0
     exp = _run(["dvc", "exp", "show", "--no-pager", "--json"], work)
     assert exp.returncode == 0 and "continuous_acc" in exp.stdout, exp.stderr[-2000:]
+
+
+def _changed(value):
+    """Another value of the same type (only DVC reads it here: it need not be a valid param)."""
+    if isinstance(value, bool):
+        return not value
+    if isinstance(value, (int, float)):
+        return value + 1
+    return f"{value}-changed"
+
+
+def _keeps_runs(stage: dict) -> bool:
+    """Whether DVC keeps run-cache entries of a dvc.yaml stage: not when one of its plain outs (not a metric or
+    plot) is uncached (dvc/stage/__init__.py: run_cache=not no_cache_outs), as step 3's grid and step 5's summary."""
+    for out in stage.get("outs", []):
+        if isinstance(out, dict) and any(opts.get("cache") is False for opts in out.values()):
+            return False
+    return True
+
+
+def test_a_changed_param_of_any_stage_is_not_restored_from_the_run_cache(tiny_run):
+    """Every key of every section a stage reads: changed, the run cache holds no run for it, so dvc repro reruns
+    the stage (DVC 3.67 leaves keys named size or nfiles out of the key and would restore the old value's
+    output); unchanged, the cache does hold the stage's run, where DVC keeps runs (so the check can fail). Then
+    for real, the segment stage: a changed segment.input_px reruns it, at the new size, and changing it back
+    restores the first run's outputs from the cache."""
+    import yaml
+
+    from tests.tiny_project import run_cache_has
+
+    work = tiny_run
+    params_path = work / "params.yaml"
+    original = params_path.read_text()
+    params = yaml.safe_load(original)
+    dvc_yaml = (work / "dvc.yaml").read_text()
+    stages = yaml.safe_load(dvc_yaml)["stages"]
+    assert {name for name, stage in stages.items() if _keeps_runs(stage)} == {"import", "segment", "lstm", "report"}
+    try:
+        for name, stage in stages.items():
+            sections = [s for s in stage["params"] if isinstance(s, str)] or list(params)  # report: params.yaml:
+            assert run_cache_has(work, name) == _keeps_runs(stage), name
+            for section in sections:
+                for key, value in params[section].items():
+                    if "${" + f"{section}.{key}" + "}" in dvc_yaml:
+                        continue  # import.source names a dep: changing it points DVC at another folder
+                    changed = {**params, section: {**params[section], key: _changed(value)}}
+                    params_path.write_text(yaml.safe_dump(changed))
+                    assert not run_cache_has(work, name), f"{name}: a change to {section}.{key} would be restored"
+            params_path.write_text(original)
+    finally:
+        params_path.write_text(original)
+
+    seg = work / "reports/metrics/segment.json"
+    assert json.loads(seg.read_text())["input_px"] == 32
+    params_path.write_text(yaml.safe_dump({**params, "segment": {**params["segment"], "input_px": 24}}))
+    try:
+        changed = _run(["dvc", "repro", "--single-item", "segment"], work)
+        assert changed.returncode == 0, changed.stdout[-3000:] + changed.stderr[-3000:]
+        assert "Running stage 'segment'" in changed.stdout and "is cached" not in changed.stdout, changed.stdout
+        assert json.loads(seg.read_text())["input_px"] == 24
+    finally:
+        params_path.write_text(original)
+    back = _run(["dvc", "repro", "--single-item", "segment"], work)
+    assert back.returncode == 0, back.stdout[-3000:] + back.stderr[-3000:]
+    assert "Stage 'segment' is cached - skipping run" in back.stdout, back.stdout
+    assert json.loads(seg.read_text())["input_px"] == 32
+    assert "up to date" in _run(["dvc", "status"], work).stdout
 
 
 def test_report_pages_in_a_browser(tiny_run, tmp_path):

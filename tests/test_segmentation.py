@@ -46,7 +46,7 @@ def test_square_crop_keeps_the_whole_garment_and_pads_outside():
 def test_segment_manifest_writes_per_video_arrays(raw_capture, tmp_path):
     res = import_captures(raw_capture, tmp_path / "imp", progress=False)
     frames = segment_manifest(
-        res.manifest, tmp_path / "seg", SegmentConfig(size=32, min_component_frac=0.01), workers=1, progress=False
+        res.manifest, tmp_path / "seg", SegmentConfig(input_px=32, min_component_frac=0.01), workers=1, progress=False
     )
     with np.load(tmp_path / "seg" / "towel_1_move1.npz") as z:
         assert z["depth"].shape == (5, 32, 32) and z["depth"].dtype == np.uint16
@@ -60,7 +60,7 @@ def test_segment_manifest_writes_per_video_arrays(raw_capture, tmp_path):
 def test_release_frames_pass_through(tmp_path):
     root = make_release(tmp_path / "r", depth_bits=16)
     res = import_captures(root, tmp_path / "imp", progress=False)
-    frames = segment_manifest(res.manifest, tmp_path / "seg", SegmentConfig(size=48), workers=1, progress=False)
+    frames = segment_manifest(res.manifest, tmp_path / "seg", SegmentConfig(input_px=48), workers=1, progress=False)
     assert frames.iou.isna().all() and (frames.garment_pixels > 0).all()
     with np.load(tmp_path / "seg" / "pant_1_move1.npz") as z:
         assert z["depth"].max() > 0 and z["depth"].shape == (4, 48, 48)

@@ -166,7 +166,7 @@ def test_segmentation_metrics_report_iou_only_with_ground_truth(tmp_path):
         0.9,
     )
     m = write_metrics(frames.assign(iou=np.nan), 64, tmp_path / "m.json")
-    assert m == {"frames": 3, "videos": 2, "size": 64}
+    assert m == {"frames": 3, "videos": 2, "input_px": 64}
 
 
 def test_video_split_matches_the_split_load_videos_uses(tmp_path):

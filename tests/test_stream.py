@@ -68,7 +68,7 @@ def test_raw_frames_are_segmented_like_the_pipeline(trained, tmp_path):
     src = make_raw_capture(tmp_path / "cap", garments=(("towel", 1),), drops=1, frames=5)
     import_captures(src, tmp_path / "imp", progress=False)
     rows = pd.read_csv(tmp_path / "imp" / "manifest.csv")
-    p = SegmentConfig(size=32, crop="frame")
+    p = SegmentConfig(input_px=32, crop="frame")
     seg = segment_video(rows, p, "raw")
     predictor = StreamingPredictor({"shape": net}, {"shape": lstms["shape"]}, precision="fp32", segment=p)
     import cv2

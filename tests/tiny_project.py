@@ -17,7 +17,7 @@ SAMPLE = REPO / "data" / "captures"
 # two shapes; garment 1 of each is the unseen test garment, garment 2 gives a training and a validation video
 VIDEOS = ["pant_1/move1", "pant_2/move1", "pant_2/move2", "towel_1/move1", "towel_2/move1", "towel_2/move2"]
 TINY = {
-    "segment": {"size": 32},
+    "segment": {"input_px": 32},
     "ablation": {
         "backbones": "alexnet",
         "modalities": "depth",
@@ -71,3 +71,18 @@ def make_tiny_project(work: Path, overrides: dict | None = None) -> Path:
         if done.returncode != 0:
             raise RuntimeError(f"{' '.join(cmd)} failed in {work}: {done.stderr[-2000:]}")
     return work
+
+
+def run_cache_has(work: Path, stage_name: str) -> bool:
+    """Whether DVC's run cache holds a run of ``stage_name`` of ``work`` under the key of its deps and params as
+    they are on disk now: what ``dvc repro`` looks up before it runs a changed stage (and, when found, restores:
+    "Stage ... is cached - skipping run"). Asked of DVC itself, the way its restore does; nothing is checked out."""
+    from contextlib import chdir
+
+    from dvc.repo import Repo
+    from dvc.stage.cache import _can_hash
+
+    with chdir(work), Repo(".") as repo:
+        (stage,) = repo.stage.collect(stage_name)
+        stage.save_deps()  # the params and deps as they are now, not as dvc.lock has them
+        return _can_hash(stage) and repo.stage_cache._load(stage) is not None

@@ -73,18 +73,34 @@ def drops(captures: str | os.PathLike) -> list[Path]:
 
 
 def _weight_of(captures: Path) -> dict[str, tuple[str, float]]:
-    """garment -> (weight class, grams) from the session's catalogue.csv (empty without one)."""
+    """garment -> (weight class, grams) from the session's catalogue.csv as synth writes it (empty without one;
+    a column it lacks reads as unknown). The import's labels, where there are any, are passed instead."""
+    from cpdyn.tables import read_csv_strict
+
     path = captures / "catalogue.csv"
-    if not path.exists():
+    if not path.is_file():
         return {}
-    cat = pd.read_csv(path)
-    return {g: (w, float(grams)) for g, w, grams in zip(cat["garment"], cat["weight_class"], cat["grams"], strict=True)}
+    cat = read_csv_strict(path)
+    cat.columns = [c.lower() for c in cat.columns]
+    if "garment" not in cat.columns:
+        return {}
+    classes = cat["weight_class"] if "weight_class" in cat.columns else ["unknown"] * len(cat)
+    grams = pd.to_numeric(cat["grams"], errors="coerce") if "grams" in cat.columns else [float("nan")] * len(cat)
+    return {g.strip(): (w or "unknown", float(m)) for g, w, m in zip(cat["garment"], classes, grams, strict=True)}
 
 
-def fall_table(captures: str | os.PathLike) -> pd.DataFrame:
-    """One row per drop: garment, drop, weight class, grams and the time from release to half the drop height."""
+def weights_of_videos(videos: pd.DataFrame) -> dict[str, tuple[str, float]]:
+    """garment -> (weight class, grams) from the import's ``videos.csv`` table."""
+    first = videos.drop_duplicates("garment")
+    return {g: (w, float(m)) for g, w, m in zip(first["garment"], first["weight_class"], first["grams"], strict=True)}
+
+
+def fall_table(captures: str | os.PathLike, weights: dict[str, tuple[str, float]] | None = None) -> pd.DataFrame:
+    """One row per drop: garment, drop, weight class, grams and the time from release to half the drop height.
+    ``weights``: garment -> (weight class, grams), e.g. ``weights_of_videos(import result.videos)``; default:
+    the session's catalogue.csv."""
     captures = Path(captures)
-    weight = _weight_of(captures)
+    weight = _weight_of(captures) if weights is None else weights
     rows = []
     for d in drops(captures):
         garment = d.parent.name
@@ -102,10 +118,11 @@ def fall_table(captures: str | os.PathLike) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["garment", "drop", "video_id", "weight_class", "grams", "half_drop_s"])
 
 
-def fall_curves(captures: str | os.PathLike) -> pd.DataFrame:
-    """Centroid height against time after the release, every frame of every drop (long format)."""
+def fall_curves(captures: str | os.PathLike, weights: dict[str, tuple[str, float]] | None = None) -> pd.DataFrame:
+    """Centroid height against time after the release, every frame of every drop (long format); ``weights`` as
+    for ``fall_table``."""
     captures = Path(captures)
-    weight = _weight_of(captures)
+    weight = _weight_of(captures) if weights is None else weights
     parts = []
     for d in drops(captures):
         frames = pd.read_csv(d / "frames.csv")

@@ -269,6 +269,17 @@ def catalogue_table(specs=DEFAULT_CATALOGUE, thresholds=(180.0, 300.0)) -> list[
 
 # ``cpdyn synth --catalogue FILE``: a CSV with the columns of the catalogue.csv that synth writes.
 _SPEC_FIELDS = {f.name: f for f in fields(GarmentSpec)}
+# what a garment on a 2 m floor patch under a 1.35 m camera can be; far outside, the mesh alone would not fit in
+# memory (scale 1000: a 700 m towel)
+SPEC_BOUNDS = {
+    "scale": (0.2, 3.0, "times the shape's base pattern; 1 is a typical adult garment"),
+    "areal_density_gsm": (10.0, 2000.0, "grams per square metre of one layer; fabrics are 30..600"),
+    "tensile_stiffness_n_m": (1.0, 1e6, "N/m of one layer; fabrics are 1e2..1e5"),
+    "bending_rigidity_un_m": (0.01, 1e5, "uN m of one layer; fabrics are 1..1e3"),
+    "damping_per_s": (0.0, 100.0, "per second"),
+    "friction": (0.0, 2.0, "a Coulomb coefficient"),
+    "sleeve_ratio": (0.1, 3.0, "times the shape's base sleeve"),
+}
 DERIVED_COLUMNS = ("garment", "area_m2", "grams", "weight_class")  # written by synth, recomputed on reading
 
 
@@ -287,12 +298,16 @@ def _parse_value(name: str, text: str):
         return rgb
     if name in ("number", "layers"):
         value = float(text)
-        if value != int(value) or value < 1:
-            raise ValueError(f"{name} must be a whole number >= 1, got {text!r}")
+        if value != int(value) or not 1 <= value <= (99 if name == "number" else 8):
+            raise ValueError(f"{name} must be a whole number in 1..{99 if name == 'number' else 8}, got {text!r}")
         return int(value)
     value = float(text)
     if not math.isfinite(value):
         raise ValueError(f"{name} must be a finite number, got {text!r}")
+    if name in SPEC_BOUNDS:
+        lo, hi, why = SPEC_BOUNDS[name]
+        if not lo <= value <= hi:
+            raise ValueError(f"{name} must be in {lo:g}..{hi:g} ({why}), got {text!r}")
     if name in ("damping_per_s", "friction"):
         if value < 0:
             raise ValueError(f"{name} must be >= 0, got {text!r}")

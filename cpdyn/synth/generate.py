@@ -31,13 +31,17 @@ import pandas as pd
 from tqdm.auto import tqdm
 
 from cpdyn.atomic import atomic_dir, write_csv, write_json
-from cpdyn.errors import CpdynError, ParamError
+from cpdyn.errors import CpdynError, ParamError, check_path_text
 from cpdyn.labels import SHAPES
 from cpdyn.synth.camera import XtionCamera
 from cpdyn.synth.garments import DEFAULT_CATALOGUE, GarmentSpec, catalogue_table
 from cpdyn.synth.simulate import DropConfig, simulate_drop
 from cpdyn.workers import process_pool
 
+MAX_FRAMES = 10_000
+MIN_FPS, MAX_FPS = 1.0, 120.0
+MAX_DROP_BYTES = 4 * 2**30
+MIN_MESH_SPACING_M, MAX_MESH_SPACING_M = 0.005, 0.2
 GENERATOR_VERSION = "2"  # 2: own cloth solver with air drag, own renderer
 
 
@@ -56,6 +60,42 @@ class SynthConfig:
     png_compression: int = 3  # zlib level for depth/mask PNGs: 9 is ~10x slower to write at 640x480, ~10% smaller
     weight_thresholds_g: tuple[float, float] = (180.0, 300.0)
     drop: DropConfig = field(default_factory=DropConfig)
+
+    def check(self) -> None:
+        """Every value in its domain, and the run within memory, before anything is written (``ParamError``
+        naming the option and the fix)."""
+        bounds = (  # option, value, lowest, highest, why
+            ("--seed", self.seed, 0, 2**63 - 1, "a seed is a whole number >= 0"),
+            ("--drops", self.drops, 1, 1000, "drops per garment"),
+            ("--frames", self.frames, 1, MAX_FRAMES, "frames per drop"),
+            ("--fps", self.fps, MIN_FPS, MAX_FPS, "the Xtion records at up to 60 Hz; the physics steps at 120 Hz"),
+            ("--width", self.width, 16, 1280, "the Xtion's largest mode is 1280x1024"),
+            ("--height", self.height, 16, 1024, "the Xtion's largest mode is 1280x1024"),
+            ("--png-compression", self.png_compression, 0, 9, "zlib levels"),
+        )
+        for option, value, lo, hi, why in bounds:
+            if isinstance(value, bool) or not lo <= value <= hi:
+                raise ParamError(f"{option} must be in {lo:g}..{hi:g} ({why}), got {value!r}")
+        drop_bytes = self.frames * self.width * self.height * 6  # RGB 3 + depth 2 + mask 1 bytes per pixel
+        if drop_bytes > MAX_DROP_BYTES:
+            raise ParamError(
+                f"one drop of {self.frames} frames at {self.width}x{self.height} needs {drop_bytes / 2**30:.1f} GiB "
+                f"in memory, above the {MAX_DROP_BYTES / 2**30:.0f} GiB cpdyn synth allows per worker; lower --frames "
+                "or the resolution"
+            )
+        spacing = self.drop.mesh_spacing_m
+        if not MIN_MESH_SPACING_M <= spacing <= MAX_MESH_SPACING_M:
+            raise ParamError(
+                f"--mesh-spacing must be in {MIN_MESH_SPACING_M:g}..{MAX_MESH_SPACING_M:g} m, got {spacing:g}"
+            )
+        for g in self.garments():
+            side = min(np.ptp(np.concatenate(g.polygons()), axis=0))
+            if side < 4 * spacing:
+                raise ParamError(
+                    f"--mesh-spacing {spacing:g} m is too coarse for {g.garment_id}, whose pattern is {side:.3f} m "
+                    f"across at its narrowest: the mesh needs at least 4 nodes across it; use --mesh-spacing "
+                    f"{side / 4:.3g} or less"
+                )
 
     def camera(self) -> XtionCamera:
         return XtionCamera().scaled(self.width, self.height)
@@ -140,10 +180,16 @@ def generate(
     progress: bool = True,
     command: str | None = None,
 ) -> Path:
-    """Simulate and write every drop; returns the output folder. Deterministic for a given config."""
+    """Simulate and write every drop; returns the output folder. Deterministic for a given config.
+
+    Every value is checked before anything is written. A run that ends before its first drop is written
+    removes the session files it wrote, and a session without any finished drop (left by such a run that was
+    killed) may be taken over by another configuration."""
     if cfg.rgb_format not in ("jpg", "png"):
         raise ParamError(f"rgb_format must be 'jpg' or 'png', got {cfg.rgb_format!r}")
+    cfg.check()
     out = Path(out_dir)
+    check_path_text(out, "--out")
     if out.exists() and not out.is_dir():
         raise CpdynError(f"--out {out} is a file; give a folder for the capture session")
     session = out / "session.json"
@@ -153,7 +199,8 @@ def generate(
             previous = json.loads(session.read_text())
         except (UnicodeDecodeError, json.JSONDecodeError):
             previous = {}
-        if not isinstance(previous, dict) or previous.get("config") != cfg_dict:
+        started = any(out.glob("*_*/move*/frames.csv"))
+        if started and (not isinstance(previous, dict) or previous.get("config") != cfg_dict):
             raise CpdynError(
                 f"{session} was written by a different synth configuration; "
                 f"write to an empty folder, or delete {out} to regenerate."
@@ -164,6 +211,22 @@ def generate(
             "a new or empty folder, or into one of its own sessions to finish it"
         )
     out.mkdir(parents=True, exist_ok=True)
+    try:
+        _write_session(cfg, out, workers, progress, command)
+    except BaseException:
+        if not any(out.glob("*_*/move*/frames.csv")):  # no drop finished: leave nothing that looks like a session
+            for name in ("session.json", "catalogue.csv"):
+                (out / name).unlink(missing_ok=True)
+            for folder in out.glob("*_*"):
+                if folder.is_dir() and not any(folder.iterdir()):
+                    folder.rmdir()
+        raise
+    return out
+
+
+def _write_session(cfg: SynthConfig, out: Path, workers: int | None, progress: bool, command: str | None) -> None:
+    session = out / "session.json"
+    cfg_dict = json.loads(json.dumps(asdict(cfg)))
     cam = cfg.camera()
     write_json(
         session,
@@ -193,7 +256,6 @@ def generate(
             for future in as_completed([pool.submit(_write_drop, job) for job in jobs]):
                 bar.update(future.result()[2])
     bar.close()
-    return out
 
 
 def command_line() -> str:

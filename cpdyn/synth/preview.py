@@ -41,3 +41,21 @@ def lifted_frames(
         k = hold[len(hold) // 2] if hold else -1
         frames[spec.garment_id] = (rec.rgb[k], rec.mask[k])
     return frames
+
+
+def session_garments(source) -> tuple[list[GarmentSpec] | None, str]:
+    """The garments of a ``cpdyn synth`` session in ``source``, for its preview, or None and why there is none
+    (not a synth session, or a catalogue.csv that is not synth's: a ``garment,grams`` catalogue labels weights
+    but does not describe garments)."""
+    from pathlib import Path
+
+    from cpdyn.errors import CpdynError
+    from cpdyn.synth.garments import read_catalogue
+
+    source = Path(source)
+    if not ((source / "session.json").is_file() and (source / "catalogue.csv").is_file()):
+        return None, "Not a `cpdyn synth` session: no simulated preview."
+    try:
+        return read_catalogue(source / "catalogue.csv"), ""
+    except CpdynError as exc:
+        return None, f"No simulated preview: the catalogue does not describe the garments for the simulator ({exc})."
