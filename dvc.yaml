@@ -1,10 +1,11 @@
-# Each stage runs its notebook with papermill, then renders the executed notebook to HTML without
-# code (reports/NN_*.html). A notebook reads its own section of params.yaml (cpdyn.config); the
+# Each stage runs its notebook with papermill (python -m cpdyn.notebook_run: papermill's command line, a failed
+# cell shown as the notebook shows it), then renders the executed notebook to HTML without code
+# (reports/NN_*.html). A notebook reads its own section of params.yaml (cpdyn.config); the
 # command passes only the params file and the stage's folders, and params: lists what it reads.
 stages:
   import:
     cmd: >-
-      mkdir -p reports && papermill -k python3 --log-level WARNING notebooks/01_import.ipynb reports/01_import.ipynb
+      mkdir -p reports && python -m cpdyn.notebook_run -k python3 --log-level WARNING notebooks/01_import.ipynb reports/01_import.ipynb
       -p params_path params.yaml -p out_dir build/import -p metrics_path reports/metrics/import.json
       && jupyter nbconvert --log-level ERROR --to html --no-input --template-file notebooks/templates/offline.html.j2
       --TagRemovePreprocessor.remove_all_outputs_tags=remove_output reports/01_import.ipynb
@@ -36,7 +37,7 @@ stages:
 
   segment:
     cmd: >-
-      mkdir -p reports && papermill -k python3 --log-level WARNING notebooks/02_segment.ipynb reports/02_segment.ipynb
+      mkdir -p reports && python -m cpdyn.notebook_run -k python3 --log-level WARNING notebooks/02_segment.ipynb reports/02_segment.ipynb
       -p params_path params.yaml -p manifest_path build/import/manifest.csv -p out_dir build/segment
       -p metrics_path reports/metrics/segment.json
       && jupyter nbconvert --log-level ERROR --to html --no-input --template-file notebooks/templates/offline.html.j2
@@ -67,7 +68,7 @@ stages:
 
   ablation:
     cmd: >-
-      mkdir -p reports && papermill -k python3 --log-level WARNING notebooks/03_ablation.ipynb reports/03_ablation.ipynb
+      mkdir -p reports && python -m cpdyn.notebook_run -k python3 --log-level WARNING notebooks/03_ablation.ipynb reports/03_ablation.ipynb
       -p params_path params.yaml -p videos_csv build/import/videos.csv -p segment_dir build/segment
       -p out_dir build/ablation -p checkpoint_dir build/checkpoints/ablation -p metrics_path reports/metrics/ablation.json
       -p grid_path reports/ablation_grid.json -p plots_dir reports/plots/ablation -p progress console
@@ -119,7 +120,7 @@ stages:
 
   lstm:
     cmd: >-
-      mkdir -p reports && papermill -k python3 --log-level WARNING notebooks/04_lstm.ipynb reports/04_lstm.ipynb
+      mkdir -p reports && python -m cpdyn.notebook_run -k python3 --log-level WARNING notebooks/04_lstm.ipynb reports/04_lstm.ipynb
       -p params_path params.yaml -p videos_csv build/import/videos.csv -p segment_dir build/segment
       -p ablation_dir build/ablation -p out_dir build/lstm -p checkpoint_dir build/checkpoints/lstm
       -p metrics_path reports/metrics/lstm.json -p plots_dir reports/plots/lstm -p progress console
@@ -171,7 +172,7 @@ stages:
 
   continuous:
     cmd: >-
-      mkdir -p reports && papermill -k python3 --log-level WARNING notebooks/05_continuous.ipynb reports/05_continuous.ipynb
+      mkdir -p reports && python -m cpdyn.notebook_run -k python3 --log-level WARNING notebooks/05_continuous.ipynb reports/05_continuous.ipynb
       -p params_path params.yaml -p videos_csv build/import/videos.csv -p segment_dir build/segment
       -p ablation_dir build/ablation -p lstm_dir build/lstm -p out_dir build/continuous
       -p metrics_path reports/metrics/continuous.json -p summary_path reports/continuous_summary.json
@@ -226,7 +227,7 @@ stages:
 
   report:
     cmd: >-
-      papermill -k python3 --log-level WARNING notebooks/06_report.ipynb reports/06_report.ipynb
+      python -m cpdyn.notebook_run -k python3 --log-level WARNING notebooks/06_report.ipynb reports/06_report.ipynb
       -p build_dir build -p reports_dir reports -p params_path params.yaml
       && jupyter nbconvert --log-level ERROR --to html --no-input --template-file notebooks/templates/offline.html.j2
       --TagRemovePreprocessor.remove_all_outputs_tags=remove_output --output index reports/06_report.ipynb

@@ -164,7 +164,7 @@ def test_dvc_yaml_passes_the_params_file_and_folders_only():
         assert "${" not in stage["cmd"], name
         notebook = REPO / re.search(r"(notebooks/\S+\.ipynb)", stage["cmd"]).group(1)
         cell = {t.id for node in _parameters_cell(notebook).body if isinstance(node, ast.Assign) for t in node.targets}
-        passed = re.findall(r"-p (\w+) ", stage["cmd"].split("papermill", 1)[1].split("&&")[0])
+        passed = re.findall(r"-p (\w+) ", stage["cmd"].split("cpdyn.notebook_run -k python3", 1)[1].split("&&")[0])
         assert "params_path" in passed and set(passed) <= cell and all(map(_is_path_name, passed)), (name, passed)
         if name != "report":
             assert name in stage["params"], f"stage {name} must list its section under params:"

@@ -19,13 +19,19 @@ SETUP = "from cpdyn.errors import show_errors_plainly\nshow_errors_plainly()"
     [
         (
             "from cpdyn import config\nconfig.load('segment', 'nope.yaml')",
-            "ParamError: nope.yaml: no such params file",
+            "ParamError: nope.yaml: no such params file; pass the params.yaml of the cpdyn checkout",
+            False,
+        ),
+        (
+            "raise OSError(28, 'No space left on device', '/data/build/x.csv')  # a full disk, wherever it is met",
+            "FilesystemError: /data/build/x.csv: no space left on the device: free some space or write to another "
+            "disk, then rerun",
             False,
         ),
         ("from cpdyn.continuous import moving_average\nmoving_average([1.0, 2.0])", None, True),
         ("undefined_name + 1", None, False),
     ],
-    ids=["cpdyn-error", "bug-in-cpdyn", "error-in-the-cell"],
+    ids=["cpdyn-error", "filesystem-fault", "bug-in-cpdyn", "error-in-the-cell"],
 )
 def test_a_notebook_error_is_shown_as_the_user_needs_it(tmp_path, cell, first_line, bug):
     nb = nbformat.v4.new_notebook()
@@ -39,7 +45,7 @@ def test_a_notebook_error_is_shown_as_the_user_needs_it(tmp_path, cell, first_li
     assert len(errors) == 1
     shown = errors[0]["traceback"]
     if first_line:
-        assert shown == [first_line + "; pass the params.yaml of the cpdyn checkout"]
+        assert shown == [first_line]
     else:
         assert len(shown) > 1  # a real traceback
     assert (shown[-1] == BUG_LINE) is bug

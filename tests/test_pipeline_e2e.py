@@ -403,7 +403,9 @@ def test_a_stage_that_meets_bad_input_ends_with_the_message_alone(tmp_path):
 
     run = _run(
         [
-            "papermill",
+            sys.executable,
+            "-m",
+            "cpdyn.notebook_run",  # as dvc.yaml runs every stage: papermill's command line
             "-k",
             "python3",
             "notebooks/01_import.ipynb",
@@ -427,6 +429,8 @@ def test_a_stage_that_meets_bad_input_ends_with_the_message_alone(tmp_path):
         "check import.source in params.yaml or the SOURCE argument"
     )
     assert "capture_import.py" not in run.stderr and "raise CaptureImportError" not in run.stderr
+    assert "Traceback" not in run.stderr and "PapermillExecutionError" not in run.stderr  # no wall around it
+    assert run.returncode == 1
     executed = json.loads((tmp_path / "out.ipynb").read_text())
     errors = [o for c in executed["cells"] for o in c.get("outputs", []) if o["output_type"] == "error"]
     assert len(errors) == 1 and errors[0]["traceback"] == [lines[-1]]
