@@ -26,7 +26,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from cpdyn.config import SegmentConfig
+from cpdyn import config
+from cpdyn.config import ImportConfig, SegmentConfig
 from cpdyn.continuous import EarlyStopRule
 from cpdyn.errors import CpdynError
 from cpdyn.frames import TASK_CLASSES, video_input
@@ -196,10 +197,12 @@ class StreamingPredictor:
         depth_bits: int = 16,
         compile: bool = False,
         steady_memory: bool = False,
+        import_config: ImportConfig | None = None,
     ):
         self.extractors, self.lstms = extractors, lstms
+        self.import_config = import_config  # how play_captures validates a folder (params.yaml import:)
         self.window, self.margin, self.patience, self.precision = window, margin, patience, precision
-        self.segment = segment or SegmentConfig()
+        self.segment = segment if segment is not None else config.load("segment")  # default: params.yaml's
         self.depth_bits = depth_bits
         self.nets: list[GarmentNet] = list({id(n): n for n in extractors.values()}.values())
         for net in self.nets:
@@ -239,7 +242,7 @@ class StreamingPredictor:
             depth_input = next((n.depth_input for n in self.nets if n.modality == "depth"), "paper")
             out["depth"] = video_input({"depth": depth[None]}, "depth", self.depth_bits, depth_input)
         if rgb is not None:
-            out["rgb"] = video_input({"rgb": rgb[None]}, "rgb")
+            out["rgb"] = video_input({"rgb": rgb[None]}, "rgb", depth_input="paper")  # depth_input: unused by RGB
         return out
 
     def raw_input(
@@ -290,13 +293,14 @@ def load_predictor(
 ) -> StreamingPredictor:
     """A predictor from a pipeline run: ``{model_dir}/ablation`` (step 3), ``{model_dir}/lstm``
     (step 4), and the window/early-stop/segmentation params of ``params_path``."""
-    from cpdyn import config
     from cpdyn.dynamics import load_extractors, load_lstm
 
     model_dir = Path(model_dir)
     cont = config.load("continuous", params_path)
     segment = config.load("segment", params_path)
-    extractors = {t: net for t, (net, _) in load_extractors(model_dir / "ablation").items()}
+    imported = config.load("import", params_path)
+    selected = load_extractors(model_dir / "ablation", tasks=None)  # every task step 3 selected a model for
+    extractors = {t: net for t, (net, _) in selected.items()}
     lstms = {}
     for task in extractors:
         path = model_dir / "lstm" / f"lstm_{task}.pt"
@@ -313,6 +317,7 @@ def load_predictor(
         segment=segment,
         compile=compile,
         steady_memory=steady_memory,
+        import_config=imported,
     )
 
 
@@ -355,10 +360,10 @@ def dumps(obj) -> str:
 def play_captures(predictor: StreamingPredictor, source, video: str | None = None, progress: bool = False):
     """Play a capture folder (either layout) through ``predictor``, one video after another.
 
-    Yields ``(video_id, row, update)`` per frame. The folder is validated by step 1's importer (into
-    a temporary folder; the captures are only read). With ``crop: video`` the crop box is the
-    whole recording's garment box, as the pipeline computes it; a live robot would fix it from its
-    workspace instead.
+    Yields ``(video_id, row, update)`` per frame. The folder is validated by step 1's importer with the
+    params' ``import:`` section (``predictor.import_config``), into a temporary folder; the captures are
+    only read. With ``crop: video`` the crop box is the whole recording's garment box, as the pipeline
+    computes it; a live robot would fix it from its workspace instead.
     """
     import tempfile
 
@@ -367,8 +372,21 @@ def play_captures(predictor: StreamingPredictor, source, video: str | None = Non
     from cpdyn.capture_import import import_captures
     from cpdyn.segmentation import read_image
 
+    cfg = predictor.import_config
+    if cfg is None:
+        raise CpdynError("the predictor has no import_config (params.yaml import:): build it with load_predictor")
     with tempfile.TemporaryDirectory() as tmp:
-        import_captures(source, tmp, progress=progress)
+        import_captures(
+            source,
+            tmp,
+            on_error=cfg.on_error,
+            min_frames=cfg.min_frames,
+            catalogue=cfg.catalogue or None,
+            weight_thresholds_g=(cfg.light_max_g, cfg.heavy_min_g),
+            release_depth_bits=cfg.release_depth_bits,
+            progress=progress,
+            max_image_pixels=cfg.max_image_pixels,
+        )
         manifest = pd.read_csv(f"{tmp}/manifest.csv")
     if video is not None:
         if video not in set(manifest.video_id):

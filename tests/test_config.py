@@ -197,12 +197,20 @@ def _cpdyn_calls(source: str):
                 yield fn, node
 
 
-@pytest.mark.parametrize("notebook", STAGE_NOTEBOOKS, ids=lambda p: p.stem)
+FRONT_ENDS = [REPO / "cpdyn" / "cli.py", REPO / "cpdyn" / "stream.py"]  # they call the stages' functions too
+
+
+@pytest.mark.parametrize("notebook", STAGE_NOTEBOOKS + FRONT_ENDS, ids=lambda p: p.stem)
 def test_a_stage_never_falls_back_on_a_library_default_for_a_param(notebook):
-    """Each cpdyn function a stage calls gets every argument named like a params.yaml key that has a
-    default (a library default would silently replace the study's value)."""
-    source = "\n".join(
-        "".join(c["source"]) for c in json.loads(notebook.read_text())["cells"] if c["cell_type"] == "code"
+    """Each cpdyn function a stage (or the command line, or the streaming predictor) calls gets every argument
+    named like a params.yaml key that has a default (a library default would silently replace the study's
+    value)."""
+    source = (
+        notebook.read_text()
+        if notebook.suffix == ".py"
+        else "\n".join(
+            "".join(c["source"]) for c in json.loads(notebook.read_text())["cells"] if c["cell_type"] == "code"
+        )
     )
     tree = ast.parse("\n".join(ln for ln in source.splitlines() if not ln.lstrip().startswith("%")))
     dict_keys = {}  # name -> keys of a dict built in the notebook (``folders = {...}``, ``folders["k"] = ...``)
@@ -232,7 +240,7 @@ def test_a_stage_never_falls_back_on_a_library_default_for_a_param(notebook):
             if name in KEYS and p.default is not inspect.Parameter.empty:
                 checked += 1
                 assert name in bound, f"{notebook.name}: {fn.__qualname__}(...) leaves {name} at its default"
-    assert checked or notebook.stem in ("02_segment", "06_report"), notebook.name
+    assert checked or notebook.stem in ("02_segment", "06_report", "cli"), notebook.name
 
 
 def test_the_command_line_takes_import_options_from_params_yaml():

@@ -80,6 +80,31 @@ def test_raw_frames_are_segmented_like_the_pipeline(trained, tmp_path):
         )
 
 
+def test_play_captures_validates_the_folder_with_the_import_section_of_the_params(trained, tmp_path):
+    import dataclasses
+
+    from cpdyn import config
+    from cpdyn.errors import CpdynError
+    from cpdyn.stream import play_captures
+    from tests.conftest import REPO, make_raw_capture
+
+    _, net, lstms = trained
+    src = make_raw_capture(tmp_path / "cap", garments=(("towel", 1),), drops=2, frames=5)
+    (src / "towel_1" / "move2" / "depth" / "003.png").write_bytes(b"not a png")  # one broken frame
+    strict = config.load("import", REPO / "params.yaml")
+    assert strict.on_error == "fail"
+    p = SegmentConfig(input_px=32, crop="frame")
+    predictor = StreamingPredictor(
+        {"shape": net}, {"shape": lstms["shape"]}, precision="fp32", segment=p, import_config=strict
+    )
+    with pytest.raises(CpdynError, match="truncated or corrupt PNG"):
+        list(play_captures(predictor, src))
+    predictor.import_config = dataclasses.replace(strict, on_error="skip")  # as import.on_error: skip sets it
+    played = [(v, row.frame) for v, row, _ in play_captures(predictor, src)]
+    assert [f for v, f in played if v == "towel_1_move2"] == [1, 2, 4, 5]  # the broken frame left out
+    assert len([f for v, f in played if v == "towel_1_move1"]) == 5
+
+
 def _stream_probabilities(predictor, frames, task):
     predictor.reset()
     updates = [predictor.push({"depth": frames[i : i + 1]}) for i in range(len(frames))]
