@@ -91,6 +91,7 @@ stages:
       - cpdyn/lstm_kernel.py
       - cpdyn/metrics.py
       - cpdyn/models.py
+      - cpdyn/motion.py
       - cpdyn/progress.py
       - cpdyn/segmentation.py
       - cpdyn/splits.py
@@ -144,6 +145,7 @@ stages:
       - cpdyn/lstm_kernel.py
       - cpdyn/metrics.py
       - cpdyn/models.py
+      - cpdyn/motion.py
       - cpdyn/progress.py
       - cpdyn/segmentation.py
       - cpdyn/splits.py
@@ -176,6 +178,7 @@ stages:
       -p params_path params.yaml -p videos_csv build/import/videos.csv -p segment_dir build/segment
       -p ablation_dir build/ablation -p lstm_dir build/lstm -p out_dir build/continuous
       -p metrics_path reports/metrics/continuous.json -p summary_path reports/continuous_summary.json
+      -p dynamics_path reports/metrics/dynamics.json
       -p plots_dir reports/plots/continuous
       && jupyter nbconvert --log-level ERROR --to html --no-input --template-file notebooks/templates/offline.html.j2
       --TagRemovePreprocessor.remove_all_outputs_tags=remove_output reports/05_continuous.ipynb
@@ -198,6 +201,7 @@ stages:
       - cpdyn/lstm_kernel.py
       - cpdyn/metrics.py
       - cpdyn/models.py
+      - cpdyn/motion.py
       - cpdyn/progress.py
       - cpdyn/report.py
       - cpdyn/segmentation.py
@@ -223,6 +227,8 @@ stages:
           cache: false
     metrics:
       - reports/metrics/continuous.json:
+          cache: false
+      - reports/metrics/dynamics.json:
           cache: false
 
   report:

@@ -66,6 +66,11 @@ lstm:
   scheme: cached               # cached (backbone once per frame, batched windows) or per_window (the original)
   precision: bf16
   seed: 42
+  models: paper,sequence,motion  # paper: the LSTM above; sequence: a GRU classifying at every frame; motion: a frame and its change
+  sequence_hidden: 128         # the sequence and motion models (chosen on the validation drops: docs/study.md)
+  sequence_epochs: 30          # the best validation epoch is kept
+  sequence_lr: 0.001           # Adam
+  sequence_batch_size: 8       # videos per step
 
 continuous:
   window: 3

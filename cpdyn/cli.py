@@ -105,9 +105,13 @@ def _stream(args: argparse.Namespace) -> int:
                         else " (early stop did not fire)"
                     )
                     for t, v in s.items()
-                    if isinstance(v, dict)
+                    if t != "models" and isinstance(v, dict)
                 ]
-                print(f"== {current}: {s['frames']} frames; decision: " + "; ".join(parts))
+                others = [
+                    f"{kind}: " + ", ".join(f"{t} {v['decision']}" for t, v in by_task.items())
+                    for kind, by_task in s.get("models", {}).items()
+                ]
+                print(f"== {current}: {s['frames']} frames; decision: " + "; ".join(parts + others))
 
     for video_id, _, update in play_captures(predictor, args.source, args.video):
         if video_id != current:

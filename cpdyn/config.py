@@ -31,6 +31,7 @@ def param(default=_MISSING, *, choices=None, minimum=None, maximum=None, doc: st
 
 
 PRECISIONS = ("bf16", "fp32")
+DYNAMICS_MODELS = ("paper", "sequence", "motion")
 SEED_MAX = 2**32 - 1  # numpy's and torch's seeds alike
 HEAD_NAMES = ("paper", "relu-dropout")
 MAX_HEAD_WIDTH = 65536
@@ -163,6 +164,30 @@ class LstmConfig:
     scheme: str = param("cached", choices=("cached", "per_window"))
     precision: str = param("bf16", choices=PRECISIONS)
     seed: int = param(42, minimum=0, maximum=SEED_MAX, doc="a whole number >= 0")
+    models: str = param("paper", doc="comma-separated dynamics models: paper (the LSTM, always), sequence, motion")
+    sequence_hidden: int = param(64, minimum=1, maximum=4096, doc="hidden width of the sequence and motion models")
+    sequence_epochs: int = param(30, minimum=1)
+    sequence_lr: float = param(1e-3, minimum=0)
+    sequence_batch_size: int = param(8, minimum=1, doc="videos per step")
+
+    def __post_init__(self):
+        unknown = [m for m in self.model_list() if m not in DYNAMICS_MODELS]
+        if unknown or "paper" not in self.model_list():
+            raise ParamError(
+                f"lstm.models {self.models!r}: give paper (the paper's LSTM, the reference) and any of "
+                f"{', '.join(DYNAMICS_MODELS[1:])}, comma-separated"
+            )
+
+    def model_list(self) -> tuple[str, ...]:
+        return tuple(m.strip() for m in self.models.split(",") if m.strip())
+
+    def paper_fields(self) -> dict:
+        """The fields the paper's LSTM trains with (what its checkpoint hashes): not the other models'."""
+        return {k: v for k, v in dataclasses.asdict(self).items() if k != "models" and not k.startswith("sequence_")}
+
+    def sequence_fields(self) -> dict:
+        """The fields the sequence and motion models train with."""
+        return {k: v for k, v in dataclasses.asdict(self).items() if k.startswith("sequence_") or k == "seed"}
 
 
 @dataclass(frozen=True)

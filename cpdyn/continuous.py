@@ -218,6 +218,51 @@ def paired_difference(
     return {"continuous_minus_single": round(mean, 4), "continuous_minus_single_ci95": [round(lo, 4), round(hi, 4)]}
 
 
+def frame_ma_correct(seq: pd.DataFrame, single_frames: pd.DataFrame, classes) -> np.ndarray:
+    """1/0 per sequence of ``seq`` (in its order): is the moving-average decision over the single-frame network's
+    own per-frame probabilities (``single_frames``: video_id, frame_index, ``p_<class>``) right?"""
+    columns = [f"p_{c}" for c in classes]
+    frames = single_frames.sort_values(["video_id", "frame_index"], kind="stable")
+    decided = {v: classes[sequence_decision(g[columns].to_numpy())] for v, g in frames.groupby("video_id")}
+    _require_single_frames(seq, decided)
+    return np.array([decided[v] == a for v, a in zip(seq["video_id"], seq["actual"], strict=True)], float)
+
+
+def paired_gain(a_ok: np.ndarray, b_ok: np.ndarray, n_boot: int, seed: int, level: float = 0.95) -> dict:
+    """``mean(a - b)`` over the same sequences with its paired percentile bootstrap interval (resampling
+    sequences keeps each one's two outcomes together)."""
+    diff = np.asarray(a_ok, float) - np.asarray(b_ok, float)
+    lo, hi = bootstrap_ci(diff, n_boot, level, seed)
+    return {"mean": round(float(diff.mean()), 4) if len(diff) else float("nan"), "ci95": [round(lo, 4), round(hi, 4)]}
+
+
+def motion_test(
+    ok: dict[str, np.ndarray], frame_ma_ok: np.ndarray, early_ok: np.ndarray, n_boot: int, seed: int
+) -> dict:
+    """A dynamics model's test of the motion hypothesis on one task. ``ok``: 1/0 per sequence of its continuous
+    decision with the frames fed as recorded, shuffled and reversed (``recorded``, ``shuffled``, ``reversed``);
+    ``frame_ma_ok``: the single frames' moving average on the same sequences. The model beats averaging when
+    its paired interval against ``frame_ma_ok`` lies above zero, and reads the order of the frames when the
+    accuracy it loses under shuffled time has an interval above zero."""
+    rec = np.asarray(ok["recorded"], float)
+    lo, hi = bootstrap_ci(rec, n_boot, seed=seed)
+    out = {
+        "sequences": int(len(rec)),
+        "continuous_acc": round(float(rec.mean()), 4) if len(rec) else float("nan"),
+        "continuous_ci95": [round(lo, 4), round(hi, 4)],
+        "early_acc": round(float(np.mean(early_ok)), 4) if len(early_ok) else float("nan"),
+    }
+    gain = paired_gain(rec, frame_ma_ok, n_boot, seed)
+    out["minus_frame_ma"], out["minus_frame_ma_ci95"] = gain["mean"], gain["ci95"]
+    for order in ("shuffled", "reversed"):
+        lost = paired_gain(rec, ok[order], n_boot, seed)
+        out[f"{order}_acc"] = round(float(np.mean(ok[order])), 4) if len(rec) else float("nan")
+        out[f"minus_{order}"], out[f"minus_{order}_ci95"] = lost["mean"], lost["ci95"]
+    out["beats_frame_ma"] = bool(out["minus_frame_ma_ci95"][0] > 0)
+    out["reads_order"] = bool(out["minus_shuffled_ci95"][0] > 0)
+    return out
+
+
 def frame_moving_average(
     seq: pd.DataFrame, single_frames: pd.DataFrame, classes, n_boot: int = 2000, seed: int = 0, level: float = 0.95
 ) -> dict:
@@ -227,11 +272,7 @@ def frame_moving_average(
 
     ``seq``: ``sequence_table`` (video_id, actual, predicted); ``single_frames``: video_id, frame_index and
     ``p_<class>`` per frame (step 3's test predictions of the task)."""
-    columns = [f"p_{c}" for c in classes]
-    frames = single_frames.sort_values(["video_id", "frame_index"], kind="stable")
-    decided = {v: classes[sequence_decision(g[columns].to_numpy())] for v, g in frames.groupby("video_id")}
-    _require_single_frames(seq, decided)
-    frame_ok = np.array([decided[v] == a for v, a in zip(seq["video_id"], seq["actual"], strict=True)], float)
+    frame_ok = frame_ma_correct(seq, single_frames, classes)
     lstm_ok = (seq["actual"] == seq["predicted"]).to_numpy(dtype=float)
     lo, hi = bootstrap_ci(frame_ok, n_boot, level, seed)
     dlo, dhi = bootstrap_ci(lstm_ok - frame_ok, n_boot, level, seed)

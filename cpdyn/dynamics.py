@@ -204,7 +204,7 @@ def train_lstm(
     lstm = FeatureLSTM(h * w).to(device_of(net))
     optimiser = torch.optim.Adam(lstm.parameters(), lr=cfg.lr)
     scheduler = torch.optim.lr_scheduler.StepLR(optimiser, step_size=cfg.step_size, gamma=cfg.gamma)
-    run_params = {"lstm": asdict(cfg), "task": task, **(run_params or {})}
+    run_params = {"lstm": cfg.paper_fields(), "task": task, **(run_params or {})}
     train_labels, val_labels = _labels(train, task), _labels(val, task)
     lengths = lambda d: {v: len(d.inputs[v]) for v in d.videos["video_id"]}
     train_windows, val_windows = window_index(lengths(train), cfg.window), window_index(lengths(val), cfg.window)
@@ -424,7 +424,40 @@ def train_stage(
             val_cache=cache["val"],
         )
         out[task] = {"lstm": lstm, "history": history, "net": net, "state": state, "data": data, "cache": cache}
+        out[task]["motion"] = train_motion_models(task, data, cache, cfg, checkpoint_dir, run_params, progress)
     return out
+
+
+def train_motion_models(task, data: VideoSet, cache: dict, cfg: LstmConfig, checkpoint_dir, run_params, progress):
+    """The models of ``lstm.models`` beside the paper's LSTM (``cpdyn.motion``), trained for ``task`` on the
+    pooled feature cache: kind -> dict(model, history, epoch)."""
+    from pathlib import Path
+
+    from cpdyn.motion import frame_features, train_motion_model
+
+    trained = {}
+    kinds = [k for k in cfg.model_list() if k != "paper"]
+    if not kinds:
+        return trained
+    features = {s: {v: frame_features(m) for v, m in cache[s].items()} for s in ("train", "val")}
+    labels = {s: _labels(data.subset(s), task) for s in ("train", "val")}
+    for kind in kinds:
+        model, history, epoch = train_motion_model(
+            kind,
+            task,
+            (features["train"], labels["train"]),
+            (features["val"], labels["val"]),
+            hidden=cfg.sequence_hidden,
+            epochs=cfg.sequence_epochs,
+            lr=cfg.sequence_lr,
+            batch_size=cfg.sequence_batch_size,
+            seed=cfg.seed,
+            checkpoint=Path(checkpoint_dir) / f"{kind}_{task}.pt",
+            run_params={**run_params, "recipe": cfg.sequence_fields(), "precision": cfg.precision},
+            progress=progress if is_main_process() else False,
+        )
+        trained[kind] = {"model": model, "history": history, "epoch": epoch}
+    return trained
 
 
 def mean_window_accuracy(probs: dict[str, np.ndarray], labels: dict[str, int]) -> float:
@@ -438,6 +471,7 @@ def write_outputs(trained: dict, cfg: LstmConfig, out_dir, plots_dir, metrics_pa
     from pathlib import Path
 
     from cpdyn.atomic import write_csv, write_json
+    from cpdyn.motion import save_motion_model
 
     metrics = {}
     for task, r in trained.items():
@@ -455,5 +489,13 @@ def write_outputs(trained: dict, cfg: LstmConfig, out_dir, plots_dir, metrics_pa
         }
         save_lstm(Path(out_dir) / f"lstm_{task}.pt", r["lstm"], task, cfg, metrics[task], history, r["state"]["spec"])
         write_csv(Path(plots_dir) / f"{task}.csv", history.round(6))
+        for kind, m in r["motion"].items():
+            kept = m["history"].set_index("epoch").loc[m["epoch"]]
+            metrics[task][f"{kind}_val_frame_acc"] = round(float(kept["val_acc"]), 4)
+            save_motion_model(
+                Path(out_dir) / f"{kind}_{task}.pt", m["model"], task, m["history"], m["epoch"], cfg.sequence_fields()
+            )
+            write_csv(Path(plots_dir) / f"{kind}_{task}.csv", m["history"].round(6))
+    write_json(Path(out_dir) / "models.json", {"models": list(cfg.model_list()), "tasks": list(trained)})
     write_json(metrics_path, metrics)
     return metrics

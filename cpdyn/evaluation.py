@@ -8,7 +8,7 @@ decisions, the early-stop rule, the bootstrap intervals and the baselines are ``
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +37,8 @@ class Evaluation:
     summary: dict[str, dict]
     baselines: dict[str, dict]
     test_videos: pd.DataFrame
+    dynamics: dict[str, dict[str, dict]] = field(default_factory=dict)  # task -> model -> motion_test
+    dynamics_frames: pd.DataFrame = field(default_factory=pd.DataFrame)  # the models' beliefs frame by frame
 
     def metrics(self) -> dict:
         """Per task the whole summary with its baselines (``reports/continuous_summary.json``)."""
@@ -88,7 +90,8 @@ def evaluate(
         test = data.subset("test")
         dy.check_window(cfg.window, {"test": test}, "continuous.window", needed=0)
         classes = TASK_CLASSES[task]
-        probs = dy.videos_window_probabilities(lstm, net, task, test, cfg.window, cfg.precision)
+        cache = dy.cache_features(net, test, cfg.precision, progress=False)
+        probs = dy.videos_window_probabilities(lstm, net, task, test, cfg.window, cfg.precision, cache)
         seq = cp.sequence_table(probs, test.videos, task, classes, cfg.margin, cfg.patience, cfg.window)
         labels = dict(zip(test.videos.video_id, test.labels(task)))
         curve = cp.accuracy_by_windows([(probs[v], labels[v]) for v in seq.video_id])
@@ -103,11 +106,99 @@ def evaluate(
             **cp.paired_difference(seq, single, cfg.n_boot, cfg.seed),
             **cp.frame_moving_average(seq, single, classes, cfg.n_boot, cfg.seed),
         }
+        models = {"paper": lstm, **load_dynamics_models(lstm_dir, task)}
+        ev.dynamics[task], frames = dynamics_tests(task, models, net, test, cache, probs, single, cfg)
+        ev.dynamics_frames = pd.concat([ev.dynamics_frames, frames], ignore_index=True)
         ev.test_videos = test.videos
         train_videos = data.videos[data.videos.split == "train"]
     if extractors:
         ev.baselines = cp.baselines(train_videos, ev.sequences, cfg.n_boot, cfg.seed)
     return ev
+
+
+ORDERS = ("recorded", "shuffled", "reversed")
+
+
+def load_dynamics_models(lstm_dir, task: str) -> dict:
+    """The models step 4 trained beside the paper's LSTM for ``task`` (``models.json``): kind -> model."""
+    import json
+
+    from cpdyn.motion import load_motion_model
+
+    listed = Path(lstm_dir) / "models.json"
+    if not listed.is_file():
+        return {}
+    kinds = [k for k in json.loads(listed.read_text()).get("models", []) if k != "paper"]
+    return {k: load_motion_model(Path(lstm_dir) / f"{k}_{task}.pt")[0] for k in kinds}
+
+
+def _fed_probabilities(kind, model, net, task, maps, cfg: ContinuousConfig, classify, order) -> np.ndarray:
+    """A model's probabilities with a video's frames fed in ``order``, each row put back at the recorded time
+    of the last frame it saw: a model that reads each frame (or window) alone then gives exactly its
+    recorded-order rows, and only the use of the frames' order moves its decision."""
+    import torch
+
+    from cpdyn.motion import frame_features, frame_probabilities
+
+    if kind == "paper":
+        fed = maps[torch.as_tensor(order)].contiguous(memory_format=torch.channels_last)
+        rows = dy.window_probabilities(model, net, task, fed, cfg.window, cfg.precision, classify)
+        return rows[np.argsort(order[cfg.window - 1 :], kind="stable")]
+    rows = frame_probabilities(model, frame_features(maps), order)
+    return rows[np.argsort(order, kind="stable")]
+
+
+def dynamics_tests(task, models: dict, net, test, cache, paper_probs, single, cfg: ContinuousConfig):
+    """Step 5's tests of the motion hypothesis for ``task``: every model (the paper's LSTM and step 4's
+    sequence and motion models) through the same moving-average decision with the frames as recorded,
+    shuffled and reversed, against the single frames' moving average (``cp.motion_test``). Returns (model ->
+    test, one row per model, test video and frame of the models' recorded-order beliefs)."""
+    from cpdyn.models import frozen_classifier
+    from cpdyn.motion import time_orders
+
+    classes = TASK_CLASSES[task]
+    frame_ok = None
+    tests, rows = {}, []
+    ids = list(test.videos["video_id"])
+    classify = frozen_classifier(net, task, tuple(next(iter(cache.values())).shape[1:])) if cache else None
+    for kind, model in models.items():
+        window = cfg.window if kind == "paper" else 1
+        ok, early = {}, None
+        for order_name in ORDERS:
+            probs = {}
+            for i, v in enumerate(ids):
+                if kind == "paper" and order_name == "recorded":
+                    probs[v] = paper_probs[v]  # step 5's own numbers, as computed above
+                    continue
+                order = time_orders(len(cache[v]), cfg.seed, i)[order_name]
+                probs[v] = _fed_probabilities(kind, model, net, task, cache[v], cfg, classify, order)
+            seq = cp.sequence_table(probs, test.videos, task, classes, cfg.margin, cfg.patience, window)
+            ok[order_name] = (seq["actual"] == seq["predicted"]).to_numpy(float)
+            if order_name == "recorded":
+                frame_ok = cp.frame_ma_correct(seq, single, classes) if frame_ok is None else frame_ok
+                early = (seq["actual"] == seq["early_predicted"]).to_numpy(float)
+                if kind != "paper":
+                    rows += _belief_rows(kind, task, probs, seq, classes)
+        tests[kind] = cp.motion_test(ok, frame_ok, early, cfg.n_boot, cfg.seed)
+    return tests, pd.DataFrame(rows)
+
+
+def _belief_rows(kind, task, probs, seq, classes) -> list[dict]:
+    actual = dict(zip(seq["video_id"], seq["actual"], strict=True))
+    return [
+        {
+            "model": kind,
+            "task": task,
+            "video_id": v,
+            "frame_index": t,
+            "actual": actual[v],
+            "predicted": classes[int(np.argmax(row))],
+            **{f"p_{c}": round(float(x), 6) for c, x in zip(classes, row)},
+        }
+        for v, p in probs.items()
+        if v in actual
+        for t, row in enumerate(p)
+    ]
 
 
 def window_table(window_probs: dict[str, dict[str, np.ndarray]], window: int) -> pd.DataFrame:
@@ -130,16 +221,25 @@ def window_table(window_probs: dict[str, dict[str, np.ndarray]], window: int) ->
 
 
 def write_outputs(
-    ev: Evaluation, window: int, out_dir, plots_dir, metrics_path, summary_path: str | os.PathLike
+    ev: Evaluation,
+    window: int,
+    out_dir,
+    plots_dir,
+    metrics_path,
+    summary_path: str | os.PathLike,
+    dynamics_path: str | os.PathLike,
 ) -> None:
-    """``windows.csv`` and ``sequences.csv`` (``out_dir``), the confusion and early-decision plots of each
-    task (``plots_dir``), the headline metrics (``metrics_path``) and the whole summary with the
-    baselines and intervals (``summary_path``)."""
+    """``windows.csv``, ``sequences.csv`` and the dynamics models' beliefs ``dynamics_frames.csv`` (``out_dir``),
+    the confusion and early-decision plots of each task (``plots_dir``), the headline metrics
+    (``metrics_path``), the whole summary with the baselines and intervals (``summary_path``) and the tests of
+    the motion hypothesis per task and model (``dynamics_path``)."""
     for task, seq in ev.sequences.items():
         records = seq[["video_id", "actual", "predicted"]].to_dict("records")
         write_json(Path(plots_dir) / f"confusion_{task}.json", records)
         write_csv(Path(plots_dir) / f"early_decision_{task}.csv", ev.curves[task].round(4))
     write_csv(Path(out_dir) / "windows.csv", window_table(ev.window_probs, window))
     write_csv(Path(out_dir) / "sequences.csv", sequences_table(ev.sequences))
+    write_csv(Path(out_dir) / "dynamics_frames.csv", ev.dynamics_frames)
     write_json(summary_path, ev.metrics())
     write_json(metrics_path, ev.headline_metrics())
+    write_json(dynamics_path, ev.dynamics)

@@ -23,6 +23,8 @@ from cpdyn.figures import depth_to_colour
 from cpdyn.labels import TASK_CLASSES
 from cpdyn.segmentation import load_segmented
 
+MODEL_LABELS = {"sequence": "sequence classifier (GRU)", "motion": "motion input"}
+
 
 def load_tables(build_dir: str | Path = "build") -> dict[str, pd.DataFrame]:
     """The pipeline tables the explorer reads: manifest, videos, and (when steps 3-5 ran)
@@ -44,6 +46,7 @@ def load_tables(build_dir: str | Path = "build") -> dict[str, pd.DataFrame]:
         ("split", "ablation/split.csv"),
         ("windows", "continuous/windows.csv"),
         ("sequences", "continuous/sequences.csv"),
+        ("dynamics_frames", "continuous/dynamics_frames.csv"),
     ):
         if (build_dir / path).is_file():
             tables[name] = pd.read_csv(build_dir / path)
@@ -100,6 +103,24 @@ def window_traces(windows: pd.DataFrame, video_id: str, task: str) -> pd.DataFra
     probs = rows[[f"p_{c}" for c in classes]].to_numpy()
     ma = moving_average(probs)
     out = rows[["window", "last_frame"] + [f"p_{c}" for c in classes]].reset_index(drop=True)
+    for j, c in enumerate(classes):
+        out[f"ma_{c}"] = ma[:, j]
+    return out
+
+
+def model_traces(frames: pd.DataFrame, video_id: str, task: str, kind: str) -> pd.DataFrame:
+    """A step-4 dynamics model's belief at every frame (``dynamics_frames.csv``: the sequence classifier's
+    output at frame t has seen frames 1..t) with its moving average, in ``window_traces``' columns."""
+    classes = TASK_CLASSES[task]
+    rows = frames[(frames["model"] == kind) & (frames["video_id"] == video_id) & (frames["task"] == task)]
+    if rows.empty:
+        return pd.DataFrame()
+    rows = rows.sort_values("frame_index")
+    probs = rows[[f"p_{c}" for c in classes]].to_numpy()
+    ma = moving_average(probs)
+    out = pd.DataFrame({"window": rows["frame_index"].to_numpy() + 1, "last_frame": rows["frame_index"].to_numpy() + 1})
+    for j, c in enumerate(classes):
+        out[f"p_{c}"] = probs[:, j]
     for j, c in enumerate(classes):
         out[f"ma_{c}"] = ma[:, j]
     return out
@@ -175,6 +196,12 @@ class Explorer:
         self.images = w.Image(format="png")
         self.traces = w.Image(format="png")
         self.info = w.HTML()
+        kinds = list(dict.fromkeys(self.tables["dynamics_frames"]["model"])) if "dynamics_frames" in self.tables else []
+        self.model = w.Dropdown(
+            options=[("paper's LSTM (windows)", "paper")] + [(MODEL_LABELS.get(k, k), k) for k in kinds],
+            description="model",
+        )
+        self.model.observe(lambda _: self._render(), "value")
         self.task = w.ToggleButtons(
             options=[t for t in TASK_CLASSES if "sequences" in self.tables], description="cell of"
         )
@@ -204,7 +231,7 @@ class Explorer:
         self.widget = w.VBox(
             [
                 w.HBox([self.garment, self.drop]),
-                w.HBox([self.play, self.frame]),
+                w.HBox([self.play, self.frame, self.model]),
                 self.info,
                 self.images,
                 self.traces,
@@ -230,6 +257,12 @@ class Explorer:
         self._render()
 
     def trace_tables(self) -> dict[str, pd.DataFrame]:
+        """The chosen model's beliefs about this video: the paper's LSTM windows, or a step-4 model's frames."""
+        if self.model.value != "paper":
+            return {
+                t: model_traces(self.tables["dynamics_frames"], self.video_id, t, self.model.value)
+                for t in TASK_CLASSES
+            }
         windows = self.tables.get("windows")
         if windows is None:
             return {}

@@ -369,7 +369,7 @@ def phase_accuracy_figure(table: pd.DataFrame):
             xs = [x[p] + offset for p in rows["phase"]]
             acc = rows["accuracy"].to_numpy()
             err = np.vstack([acc - rows["ci_low"].to_numpy(), rows["ci_high"].to_numpy() - acc])
-            ax.errorbar(xs, acc, yerr=err, fmt="o", capsize=3, color=colours[name], label=name)
+            ax.errorbar(xs, acc, yerr=err, fmt="o-", lw=1, capsize=3, color=colours[name], label=name)
         ax.axhline(float(sub["chance"].iloc[0]), ls="--", color="grey", lw=1, label="chance")
         frames = sub.groupby("phase", sort=False)["frames"].max()
         ax.set_xticks(range(len(phases)), [f"{p}\n{int(frames[p])} frames" for p in phases], fontsize=8)

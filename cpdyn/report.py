@@ -217,6 +217,91 @@ def dynamics_verdict(continuous: dict) -> str:
     return " ".join(parts)
 
 
+MODEL_NAMES = {
+    "paper": "paper's LSTM (next feature map)",
+    "sequence": "sequence classifier (GRU)",
+    "motion": "motion input (features and their change)",
+}
+
+
+def _signed(d: float, bounds) -> str:
+    return f"{100 * d:+.1f} [{100 * bounds[0]:+.0f}, {100 * bounds[1]:+.0f}]"
+
+
+def motion_table(dynamics: dict) -> pd.DataFrame:
+    """The tests of the motion hypothesis (``reports/metrics/dynamics.json``) for reading, points of accuracy
+    with paired 95 % intervals: one row per task and model."""
+    rows = []
+    for task, models in dynamics.items():
+        for kind, m in models.items():
+            rows.append(
+                {
+                    "task": task,
+                    "model": MODEL_NAMES.get(kind, kind),
+                    "continuous (MA)": f"{pct(m['continuous_acc'])} {ci(m['continuous_ci95'])}",
+                    "− single frames' MA": _signed(m["minus_frame_ma"], m["minus_frame_ma_ci95"]),
+                    "shuffled": pct(m["shuffled_acc"]),
+                    "lost when shuffled": _signed(m["minus_shuffled"], m["minus_shuffled_ci95"]),
+                    "reversed": pct(m["reversed_acc"]),
+                    "lost when reversed": _signed(m["minus_reversed"], m["minus_reversed_ci95"]),
+                }
+            )
+    return pd.DataFrame(rows).set_index(["task", "model"])
+
+
+def motion_verdict(dynamics: dict) -> str:
+    """In words, from the intervals: does any model beat the single frames' moving average, does any read the
+    order of the frames, and does one do both (the motion tells) for shape or weight?"""
+    parts, told = [], []
+    for task, models in dynamics.items():
+        beat = [k for k, m in models.items() if m["beats_frame_ma"]]
+        order = [k for k, m in models.items() if m["reads_order"]]
+        both = [k for k in beat if k in order]
+        best = max(models, key=lambda k: models[k]["minus_frame_ma"])
+        b = models[best]
+        text = (
+            f"**{task}**: "
+            + (
+                f"the {', '.join(MODEL_NAMES.get(k, k) for k in beat)} beat{'s' if len(beat) == 1 else ''} the "
+                "single frames' moving average"
+                if beat
+                else "no model beats the single frames' moving average"
+            )
+            + f" (the best, the {MODEL_NAMES.get(best, best)}: {_signed(b['minus_frame_ma'], b['minus_frame_ma_ci95'])}"
+            " points); "
+            + (
+                f"the {', '.join(MODEL_NAMES.get(k, k) for k in order)} lose{'s' if len(order) == 1 else ''} "
+                "accuracy when the frames are shuffled in time, so "
+                + ("they read" if len(order) > 1 else "it reads")
+                + " their order"
+                if order
+                else "no model loses accuracy measurably when the frames are shuffled in time"
+            )
+            + "."
+        )
+        if both:
+            told.append(task)
+        parts.append(text)
+    parts.append(
+        f"**Verdict: the motion tells for {' and '.join(told)}**: a model that reads the order of the frames "
+        "beats averaging single frames, both with 95 % intervals above zero."
+        if told
+        else "**Verdict: not shown here.** No model both beats the single frames' moving average and loses "
+        "accuracy under shuffled time with intervals above zero: in this run the networks read what one frame "
+        "shows, not how the garment moves."
+    )
+    return "\n\n".join(parts)
+
+
+def motion_frame_predictions(frames: pd.DataFrame, kind: str) -> pd.DataFrame:
+    """One model's beliefs frame by frame (``dynamics_frames.csv``) as predictions: video_id, frame_index,
+    task, actual, predicted (``phase_accuracy``'s input)."""
+    columns = ["video_id", "frame_index", "task", "actual", "predicted"]
+    if frames.empty:
+        return pd.DataFrame(columns=columns)
+    return frames[frames["model"] == kind][columns].reset_index(drop=True)
+
+
 PAPER_CONTINUOUS = {"shape": ("47.6", "48"), "weight": ("48.3", "60")}  # single -> continuous, the paper's
 
 

@@ -33,6 +33,7 @@ from cpdyn.errors import CpdynError
 from cpdyn.frames import TASK_CLASSES, video_input
 from cpdyn.lstm_kernel import lstm_recurrence
 from cpdyn.models import FeatureLSTM, GarmentNet, frozen_classifier
+from cpdyn.motion import frame_features, load_motion_model
 from cpdyn.segmentation import crop_boxes, frame_mask, mask_crop_resize
 
 
@@ -71,26 +72,29 @@ class TaskBelief:
     windows: int
 
 
+def _belief_json(b: TaskBelief) -> dict:
+    return {
+        "decision": b.decision,
+        "early_stopped": b.early_stopped,
+        "early_decision": b.early_decision,
+        "windows": b.windows,
+        "window_probs": None if b.window_probs is None else dict(zip(b.classes, np.round(b.window_probs, 5).tolist())),
+        "moving_average": None
+        if b.moving_average is None
+        else dict(zip(b.classes, np.round(b.moving_average, 5).tolist())),
+    }
+
+
 @dataclass
 class StreamUpdate:
     frame: int  # 1-based count of frames pushed
-    beliefs: dict[str, TaskBelief] = field(default_factory=dict)
+    beliefs: dict[str, TaskBelief] = field(default_factory=dict)  # the paper's LSTM, per task
+    models: dict[str, dict[str, TaskBelief]] = field(default_factory=dict)  # step 4's other models: kind -> task
 
     def as_json(self) -> dict:
-        out = {"frame": self.frame}
-        for t, b in self.beliefs.items():
-            out[t] = {
-                "decision": b.decision,
-                "early_stopped": b.early_stopped,
-                "early_decision": b.early_decision,
-                "windows": b.windows,
-                "window_probs": None
-                if b.window_probs is None
-                else dict(zip(b.classes, np.round(b.window_probs, 5).tolist())),
-                "moving_average": None
-                if b.moving_average is None
-                else dict(zip(b.classes, np.round(b.moving_average, 5).tolist())),
-            }
+        out = {"frame": self.frame, **{t: _belief_json(b) for t, b in self.beliefs.items()}}
+        if self.models:
+            out["models"] = {k: {t: _belief_json(b) for t, b in by_task.items()} for k, by_task in self.models.items()}
         return out
 
 
@@ -198,9 +202,14 @@ class StreamingPredictor:
         compile: bool = False,
         steady_memory: bool = False,
         import_config: ImportConfig | None = None,
+        motion_models: dict[str, dict[str, torch.nn.Module]] | None = None,
     ):
         self.extractors, self.lstms = extractors, lstms
         self.import_config = import_config  # how play_captures validates a folder (params.yaml import:)
+        self.motion_models = motion_models or {}  # kind -> task -> step 4's sequence or motion model
+        for by_task in self.motion_models.values():
+            for model in by_task.values():
+                model.eval()
         self.window, self.margin, self.patience, self.precision = window, margin, patience, precision
         self.segment = segment if segment is not None else config.load("segment")  # default: params.yaml's
         self.depth_bits = depth_bits
@@ -232,6 +241,11 @@ class StreamingPredictor:
         for group in self.groups or []:
             group.ring.clear()
         self.states = {t: _TaskState(TASK_CLASSES[t], self.margin, self.patience) for t in self.extractors}
+        self.motion_states = {
+            k: {t: _TaskState(TASK_CLASSES[t], self.margin, self.patience) for t in by_task}
+            for k, by_task in self.motion_models.items()
+        }
+        self.motion_carry = {k: dict.fromkeys(by_task) for k, by_task in self.motion_models.items()}
 
     # -- inputs ---------------------------------------------------------------------------------
     def masked_input(self, depth: np.ndarray | None = None, rgb: np.ndarray | None = None) -> dict[str, torch.Tensor]:
@@ -281,6 +295,13 @@ class StreamingPredictor:
             probs = group.push([maps[id(self.extractors[t])] for t in group.tasks])
             for task, p in zip(group.tasks, probs, strict=True):
                 update.beliefs[task] = self.states[task].empty() if p is None else self.states[task].update(p)
+        for kind, by_task in self.motion_models.items():
+            update.models[kind] = {}
+            for task, model in by_task.items():
+                x = frame_features(maps[id(self.extractors[task])][None].float())[None]  # [1, 1, D]
+                logits, self.motion_carry[kind][task] = model(x, self.motion_carry[kind][task])
+                p = torch.softmax(logits[0, -1].float(), 0).numpy().astype(np.float64)
+                update.models[kind][task] = self.motion_states[kind][task].update(p)
         return update
 
 
@@ -307,6 +328,11 @@ def load_predictor(
         if not path.is_file():
             raise CpdynError(f"{path} is missing: run the pipeline first (dvc repro lstm)")
         lstms[task] = load_lstm(path)[0]
+    motion = {}
+    listed = model_dir / "lstm" / "models.json"
+    if listed.is_file():
+        for kind in [k for k in json.loads(listed.read_text()).get("models", []) if k != "paper"]:
+            motion[kind] = {t: load_motion_model(model_dir / "lstm" / f"{kind}_{t}.pt")[0] for t in extractors}
     return StreamingPredictor(
         extractors,
         lstms,
@@ -318,6 +344,7 @@ def load_predictor(
         compile=compile,
         steady_memory=steady_memory,
         import_config=imported,
+        motion_models=motion,
     )
 
 
@@ -337,20 +364,26 @@ def describe(update: StreamUpdate) -> str:
 
 
 def summary_json(updates: list[StreamUpdate]) -> dict:
+    """A video's decisions after its last frame: the paper's LSTM per task, and step 4's other models under
+    ``models`` (kind -> task), each with step 5's early stop."""
     last = updates[-1] if updates else StreamUpdate(0)
-    return {
-        "frames": last.frame,
-        **{
-            t: {
-                "decision": b.decision,
-                "windows": b.windows,
-                "early_stopped": b.early_stopped,
-                "early_decision": b.early_decision,
-                "early_frames": next((u.frame for u in updates if u.beliefs[t].early_stopped), None),
-            }
-            for t, b in last.beliefs.items()
-        },
-    }
+
+    def summary(b: TaskBelief, belief_at) -> dict:
+        return {
+            "decision": b.decision,
+            "windows": b.windows,
+            "early_stopped": b.early_stopped,
+            "early_decision": b.early_decision,
+            "early_frames": next((u.frame for u in updates if belief_at(u).early_stopped), None),
+        }
+
+    out = {"frames": last.frame, **{t: summary(b, lambda u, t=t: u.beliefs[t]) for t, b in last.beliefs.items()}}
+    if last.models:
+        out["models"] = {
+            k: {t: summary(b, lambda u, k=k, t=t: u.models[k][t]) for t, b in by_task.items()}
+            for k, by_task in last.models.items()
+        }
+    return out
 
 
 def dumps(obj) -> str:

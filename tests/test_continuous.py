@@ -119,3 +119,19 @@ def test_sequence_table_and_summary():
 def test_pct_and_ci_print_shares_as_percentages():
     assert pct(0.4033) == "40.3" and pct(1) == "100.0"
     assert ci((0.284, 0.544)) == "[28, 54]" and ci([0.0, 0.126]) == "[0, 13]"
+
+
+def test_the_motion_test_says_beats_averaging_and_reads_order_only_with_intervals_above_zero():
+    from cpdyn.continuous import motion_test
+
+    n = 60
+    frame_ma = np.r_[np.ones(30), np.zeros(30)]  # the single frames' moving average: 50 %
+    reads = {"recorded": np.ones(n), "shuffled": frame_ma, "reversed": np.zeros(n)}
+    t = motion_test(reads, frame_ma, np.ones(n), n_boot=500, seed=0)
+    assert t["continuous_acc"] == 1.0 and t["minus_frame_ma"] == 0.5 and t["minus_frame_ma_ci95"][0] > 0
+    assert t["minus_shuffled"] == 0.5 and t["minus_reversed"] == 1.0 and t["shuffled_acc"] == 0.5
+    assert t["beats_frame_ma"] and t["reads_order"]
+    outlines = {order: frame_ma for order in ("recorded", "shuffled", "reversed")}  # order changes nothing
+    t = motion_test(outlines, frame_ma, frame_ma, n_boot=500, seed=0)
+    assert t["minus_frame_ma"] == 0 and t["minus_shuffled_ci95"] == [0, 0]
+    assert not t["beats_frame_ma"] and not t["reads_order"]

@@ -68,6 +68,7 @@ def test_dvc_repro_tiny_profile(tiny_run, tmp_path):
     assert "Moving-average confusion matrices" in (work / "reports/05_continuous.html").read_text()
     index = (work / "reports/index.html").read_text()
     assert "Tables 1 and 2" in index and "03_ablation.html" in index and "git commit" in index
+    assert "Does the motion tell?" in index and "Verdict:" in index and "lost when shuffled" in index
     assert not re.search(r'<(script|link|img|iframe)[^>]+(src|href)="(https?:)?//', index)  # nothing fetched from a CDN
 
     # the streaming predictor agrees with the continuous-evaluation stage on every test sequence
@@ -85,6 +86,26 @@ def test_dvc_repro_tiny_profile(tiny_run, tmp_path):
     last = windows[(windows.video_id == "pant_1_move1") & (windows.task == "shape")].sort_values("window").iloc[-1]
     streamed = frames["pant_1_move1"]["shape"]["window_probs"]  # the last frame's line of that video
     assert abs(streamed["pant"] - last["p_pant"]) < 2e-3
+
+    # the dynamics models: step 5's tests per task and model, and the stream runs them frame by frame too
+    dynamics = json.loads((work / "reports/metrics/dynamics.json").read_text())
+    assert set(dynamics) == {"shape", "weight"} and set(dynamics["shape"]) == {"paper", "sequence", "motion"}
+    for key in ("continuous_acc", "minus_frame_ma", "minus_frame_ma_ci95", "minus_shuffled", "minus_shuffled_ci95"):
+        assert key in dynamics["weight"]["sequence"], key
+    assert dynamics["shape"]["paper"]["continuous_acc"] == cont["shape"]["continuous_acc"]  # the same decision
+    beliefs = pd.read_csv(work / "build/continuous/dynamics_frames.csv")
+    from cpdyn.continuous import sequence_decision
+    from cpdyn.labels import TASK_CLASSES
+
+    for (kind, task, video), rows in beliefs.groupby(["model", "task", "video_id"]):
+        probs = rows.sort_values("frame_index")[[f"p_{c}" for c in TASK_CLASSES[task]]].to_numpy()
+        step5 = TASK_CLASSES[task][sequence_decision(probs)]
+        assert summaries[video]["models"][kind][task]["decision"] == step5, (kind, task, video)
+    seq_frame = frames["pant_1_move1"]["models"]["sequence"]["shape"]["window_probs"]
+    last_belief = beliefs[
+        (beliefs.model == "sequence") & (beliefs.task == "shape") & (beliefs.video_id == "pant_1_move1")
+    ]
+    assert abs(seq_frame["pant"] - last_belief.sort_values("frame_index").iloc[-1]["p_pant"]) < 2e-3
 
     # the explore notebook builds its widgets headless on this run
     explore = _run(
@@ -298,6 +319,12 @@ def test_explore_functions_on_the_tiny_run(tiny_run, monkeypatch):
     ui.show_sequence("towel_1_move1")
     assert ui.video_id == "towel_1_move1" and ui.frame.value == 1 and ui.traces.value[:4] == b"\x89PNG"
     assert "continuous decision" in ui.info.value
+    # step 4's sequence classifier, its belief at every frame (frames 1..t seen)
+    assert [v for _, v in ui.model.options] == ["paper", "sequence", "motion"]
+    seq_traces = explore.model_traces(tables["dynamics_frames"], "pant_1_move1", "shape", "sequence")
+    assert seq_traces["last_frame"].tolist() == list(range(1, n_frames + 1))
+    ui.model.value = "sequence"
+    assert ui.traces.value[:4] == b"\x89PNG" and ui.trace_tables()["shape"]["last_frame"].iloc[0] == 1
 
 
 def test_the_ablation_notebook_trains_under_torchrun(tiny_run, tmp_path):

@@ -190,3 +190,37 @@ def test_selected_frame_predictions_keep_the_selected_checkpoint_of_each_task(tm
     rows.to_csv(tmp_path / "test_predictions.csv", index=False)
     kept = selected_frame_predictions(tmp_path)
     assert list(zip(kept.run, kept.task)) == [("a-shape", "shape"), ("b-weight", "weight")]
+
+
+def _motion(acc, gain, gain_ci, lost, lost_ci):
+    return {
+        "continuous_acc": acc,
+        "continuous_ci95": [acc - 0.1, acc + 0.1],
+        "minus_frame_ma": gain,
+        "minus_frame_ma_ci95": gain_ci,
+        "shuffled_acc": acc - lost,
+        "minus_shuffled": lost,
+        "minus_shuffled_ci95": lost_ci,
+        "reversed_acc": acc,
+        "minus_reversed": 0.0,
+        "minus_reversed_ci95": [-0.05, 0.05],
+        "beats_frame_ma": gain_ci[0] > 0,
+        "reads_order": lost_ci[0] > 0,
+    }
+
+
+def test_the_motion_verdict_needs_one_model_to_beat_averaging_and_read_order():
+    from cpdyn.report import motion_table, motion_verdict
+
+    none = {
+        "shape": {"paper": _motion(0.5, -0.1, [-0.2, 0.0], 0.0, [-0.02, 0.02])},
+        "weight": {"sequence": _motion(0.6, 0.05, [-0.05, 0.15], 0.1, [0.02, 0.2])},
+    }
+    text = motion_verdict(none)
+    assert "Verdict: not shown here." in text and "sequence classifier (GRU) loses accuracy" in text
+    assert "no model beats the single frames' moving average" in text
+    told = {"weight": {"sequence": _motion(0.8, 0.2, [0.05, 0.35], 0.3, [0.1, 0.5])}}
+    assert "Verdict: the motion tells for weight" in motion_verdict(told)
+    table = motion_table(none)
+    assert table.loc[("weight", "sequence classifier (GRU)"), "lost when shuffled"] == "+10.0 [+2, +20]"
+    assert table.loc[("shape", "paper's LSTM (next feature map)"), "continuous (MA)"] == "50.0 [40, 60]"

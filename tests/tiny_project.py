@@ -26,7 +26,7 @@ TINY = {
         "batch_size": 16,
         "learning_curve": "1",
     },
-    "lstm": {"epochs": 2, "batch_size": 8},
+    "lstm": {"epochs": 2, "batch_size": 8, "sequence_epochs": 3},
     "continuous": {"n_boot": 100},
 }
 

@@ -1,0 +1,238 @@
+"""Step 4, dynamics models that can read motion, trained beside the paper's LSTM (``cpdyn.dynamics``).
+
+The paper's LSTM predicts the next feature map, which the frozen single-frame classifier then reads, so it
+can add only what that classifier already sees in one frame. The models here classify from the frozen
+extractor's per-frame features directly, at every frame, so that their output at frame t is the robot's
+belief at t:
+
+* ``sequence``: a GRU over the frames' pooled features, classifying at every frame from all frames seen so
+  far (cross-entropy at every step);
+* ``motion``: a classifier of one frame whose input also shows its motion directly: the frame's features and
+  their change since the previous frame and the one before (the features' velocity), without memory.
+
+Both train in seconds on step 4's feature cache. ``frame_probabilities`` runs a model over a video's frames in
+any order: step 5's time-order control feeds it the same frames shuffled in time and reversed. A model that
+reads motion loses accuracy then; one that reads the garment's outline frame by frame does not.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pandas as pd
+import torch
+from torch import nn
+
+from cpdyn.checkpoints import BestEpoch, load_checkpoint, load_weights, run_epochs, save_checkpoint
+from cpdyn.errors import CpdynError
+from cpdyn.labels import TASK_CLASSES
+from cpdyn.training import epoch_batches
+
+MOTION_MODELS = ("sequence", "motion")  # the models of this module; "paper" is dynamics' LSTM
+POOLED_SIDE = 3  # the feature maps are average-pooled to at most 3 x 3 cells per channel
+
+
+def frame_features(maps: torch.Tensor) -> torch.Tensor:
+    """One video's feature maps ``[T, C, h, w]`` (step 4's cache) as feature vectors ``[T, C * s * s]``,
+    average-pooled to at most ``POOLED_SIDE`` cells a side."""
+    side = min(POOLED_SIDE, maps.shape[-2], maps.shape[-1])
+    return nn.functional.adaptive_avg_pool2d(maps.float(), side).flatten(1).contiguous()
+
+
+class Standardise(nn.Module):
+    """``(x - mean) / std`` per feature, with the training frames' mean and std (``fit``), saved with the model."""
+
+    def __init__(self, in_features: int):
+        super().__init__()
+        self.register_buffer("mean", torch.zeros(in_features))
+        self.register_buffer("std", torch.ones(in_features))
+
+    def fit(self, frames: torch.Tensor) -> None:
+        self.mean.copy_(frames.mean(0))
+        self.std.copy_(frames.std(0).clamp_min(1e-6))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return (x - self.mean) / self.std
+
+
+class SequenceClassifier(nn.Module):
+    """A GRU over per-frame feature vectors; logits at every frame from the frames seen so far."""
+
+    kind = "sequence"
+
+    def __init__(self, in_features: int, n_classes: int, hidden: int):
+        super().__init__()
+        self.in_features, self.hidden = in_features, hidden
+        self.norm = Standardise(in_features)
+        self.gru = nn.GRU(in_features, hidden, batch_first=True)
+        self.out = nn.Linear(hidden, n_classes)
+
+    def forward(self, x: torch.Tensor, state: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """``x`` ``[B, T, D]`` -> (logits ``[B, T, n]``, the state after frame T, to carry on frame by frame)."""
+        y, state = self.gru(self.norm(x), state)
+        return self.out(y), state
+
+
+class MotionClassifier(nn.Module):
+    """One frame's class from its features and their change over the last one and two frames."""
+
+    kind = "motion"
+
+    def __init__(self, in_features: int, n_classes: int, hidden: int):
+        super().__init__()
+        self.in_features, self.hidden = in_features, hidden
+        self.norm = Standardise(in_features)  # of the features; their changes are scaled alike
+        self.mlp = nn.Sequential(nn.Linear(3 * in_features, hidden), nn.ReLU(), nn.Linear(hidden, n_classes))
+
+    def forward(self, x: torch.Tensor, state: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """``x`` ``[B, T, D]``; ``state``: the two frames before (``[B, 2, D]``; the first frame is repeated at
+        the start of a video, so its change is zero). Returns (logits ``[B, T, n]``, the last two frames)."""
+        x = self.norm(x)
+        before = x[:, :1].expand(-1, 2, -1) if state is None else state
+        seen = torch.cat([before, x], 1)
+        change1 = seen[:, 2:] - seen[:, 1:-1]
+        change2 = seen[:, 2:] - seen[:, :-2]
+        return self.mlp(torch.cat([x, change1, change2], 2)), seen[:, -2:]
+
+
+MODEL_CLASSES = {c.kind: c for c in (SequenceClassifier, MotionClassifier)}
+
+
+def build_model(kind: str, in_features: int, n_classes: int, hidden: int) -> nn.Module:
+    if kind not in MODEL_CLASSES:
+        raise CpdynError(f"dynamics model {kind!r}: use one of paper, {', '.join(MODEL_CLASSES)} (lstm.models)")
+    return MODEL_CLASSES[kind](in_features, n_classes, hidden)
+
+
+def _padded(sequences: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+    """(``[B, T_max, D]`` zero-padded, ``[B, T_max]`` mask of the real frames)."""
+    x = nn.utils.rnn.pad_sequence(sequences, batch_first=True)
+    lengths = torch.tensor([len(s) for s in sequences])
+    return x, torch.arange(x.shape[1])[None] < lengths[:, None]
+
+
+def _epoch(model, features, labels, ids, batch_size, seed, epoch, optimiser=None) -> tuple[float, float]:
+    """One pass over the videos ``ids`` (training when an optimiser is given): (mean CE per frame, frame
+    accuracy). Padding is masked out of the loss and the accuracy."""
+    model.train(optimiser is not None)
+    loss_sum, correct, frames = 0.0, 0, 0
+    for idx in epoch_batches(len(ids), batch_size, seed, epoch, shuffle=optimiser is not None):
+        batch = [ids[i] for i in idx.tolist()]
+        x, mask = _padded([features[v] for v in batch])
+        y = torch.tensor([labels[v] for v in batch])[:, None].expand(-1, x.shape[1])
+        with torch.set_grad_enabled(optimiser is not None):
+            logits, _ = model(x)
+            loss = nn.functional.cross_entropy(logits[mask], y[mask])
+        if optimiser is not None:
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+        n = int(mask.sum())
+        loss_sum += loss.item() * n
+        correct += int((logits.argmax(2)[mask] == y[mask]).sum())
+        frames += n
+    return loss_sum / max(frames, 1), correct / max(frames, 1)
+
+
+def train_motion_model(
+    kind: str,
+    task: str,
+    train: tuple[dict[str, torch.Tensor], dict[str, int]],
+    val: tuple[dict[str, torch.Tensor], dict[str, int]],
+    *,
+    hidden: int,
+    epochs: int,
+    lr: float,
+    batch_size: int,
+    seed: int,
+    checkpoint: str | os.PathLike | None = None,
+    run_params: dict | None = None,
+    progress=True,
+) -> tuple[nn.Module, pd.DataFrame, int]:
+    """Train a ``kind`` model for ``task`` on per-frame feature vectors (``train`` and ``val``: video ->
+    ``[T, D]`` features, video -> class index). Adam, cross-entropy at every frame; the epoch with the best
+    validation frame accuracy is kept. Returns (model, history, the epoch kept)."""
+    features, labels = train
+    val_features, val_labels = val
+    if not features or not val_features:
+        raise CpdynError(f"the {kind} model for {task} needs training and validation videos; check the split")
+    torch.manual_seed(seed)
+    in_features = next(iter(features.values())).shape[1]
+    model = build_model(kind, in_features, len(TASK_CLASSES[task]), hidden)
+    model.norm.fit(torch.cat([features[v] for v in sorted(features)]))
+    optimiser = torch.optim.Adam(model.parameters(), lr=lr)
+    ids, val_ids = sorted(features), sorted(val_features)
+    best = BestEpoch()
+
+    def run_epoch(epoch: int) -> dict:
+        train_loss, train_acc = _epoch(model, features, labels, ids, batch_size, seed, epoch, optimiser)
+        val_loss, val_acc = _epoch(model, val_features, val_labels, val_ids, batch_size, seed, epoch)
+        best.update(val_acc, epoch, model)
+        return {
+            "epoch": epoch,
+            "train_loss": train_loss,
+            "train_acc": train_acc,
+            "val_loss": val_loss,
+            "val_acc": val_acc,
+        }
+
+    history = run_epochs(
+        epochs,
+        run_epoch,
+        {"model": model, "optimiser": optimiser, "best": best},
+        checkpoint,
+        {"kind": kind, "task": task, **(run_params or {})},
+        progress,
+        desc=f"{kind} {task}",
+        postfix=lambda row: {"val_acc": round(row["val_acc"], 3)},
+    )
+    if best.model is not None:
+        model.load_state_dict(best.model)
+    model.eval()
+    return model, pd.DataFrame(history), best.epoch
+
+
+@torch.no_grad()
+def frame_probabilities(model: nn.Module, features: torch.Tensor, order: np.ndarray | None = None) -> np.ndarray:
+    """Softmax probabilities ``[T, n]`` of one video's frames ``[T, D]`` fed in ``order`` (default: as
+    recorded), row i being the model's belief after the i-th frame it was fed."""
+    model.eval()
+    x = features if order is None else features[torch.as_tensor(order)]
+    logits, _ = model(x[None])
+    return torch.softmax(logits[0].float(), 1).numpy()
+
+
+def time_orders(n: int, seed: int, video_index: int) -> dict[str, np.ndarray]:
+    """The frame orders of one video for the time-order control: as recorded, shuffled and reversed. Each
+    video is shuffled its own way (``seed``, ``video_index``): one permutation for all would keep two videos
+    that differ only in the direction of their motion mirror images of each other."""
+    return {
+        "recorded": np.arange(n),
+        "shuffled": np.random.default_rng([seed, video_index]).permutation(n),
+        "reversed": np.arange(n)[::-1].copy(),
+    }
+
+
+def save_motion_model(path, model: nn.Module, task: str, history: pd.DataFrame, epoch: int, params: dict) -> None:
+    save_checkpoint(
+        path,
+        model={k: v.cpu() for k, v in model.state_dict().items()},
+        kind=model.kind,
+        task=task,
+        in_features=int(model.in_features),
+        hidden=int(model.hidden),
+        epoch=int(epoch),
+        history=history.to_dict("records"),
+        params=params,
+    )
+
+
+def load_motion_model(path) -> tuple[nn.Module, dict]:
+    state = load_checkpoint(path, keys=("model", "kind", "task", "in_features", "hidden"), stage="lstm")
+    if state["kind"] not in MODEL_CLASSES or state["task"] not in TASK_CLASSES:
+        raise CpdynError(f"checkpoint {path}: not a dynamics model cpdyn builds; write it again: dvc repro -f lstm")
+    model = build_model(state["kind"], state["in_features"], len(TASK_CLASSES[state["task"]]), state["hidden"])
+    load_weights(model, state, path, "lstm")
+    model.eval()
+    return model, state
