@@ -233,7 +233,8 @@ def motion_table(dynamics: dict) -> pd.DataFrame:
     with paired 95 % intervals: one row per task and model."""
     rows = []
     for task, models in dynamics.items():
-        for kind, m in models.items():
+        for kind in sorted(models, key=lambda k: list(MODEL_NAMES).index(k) if k in MODEL_NAMES else len(MODEL_NAMES)):
+            m = models[kind]
             rows.append(
                 {
                     "task": task,
@@ -282,13 +283,27 @@ def motion_verdict(dynamics: dict) -> str:
         if both:
             told.append(task)
         parts.append(text)
+    if told:
+        parts.append(
+            f"**Verdict: the motion tells for {' and '.join(told)}**: a model that reads the order of the frames "
+            "beats averaging single frames, both with 95 % intervals above zero."
+        )
+        return "\n\n".join(parts)
+    short = []
+    for task, models in dynamics.items():
+        gain = max(models, key=lambda k: models[k]["minus_frame_ma_ci95"][0])
+        order = max(models, key=lambda k: models[k]["minus_shuffled_ci95"][0])
+        g, o = models[gain]["minus_frame_ma_ci95"][0], models[order]["minus_shuffled_ci95"][0]
+        short.append(
+            f"{task}: the highest lower bound against averaging is {100 * g:+.0f} points "
+            f"({MODEL_NAMES.get(gain, gain)}), under shuffled time {100 * o:+.0f} ({MODEL_NAMES.get(order, order)})"
+        )
     parts.append(
-        f"**Verdict: the motion tells for {' and '.join(told)}**: a model that reads the order of the frames "
-        "beats averaging single frames, both with 95 % intervals above zero."
-        if told
-        else "**Verdict: not shown here.** No model both beats the single frames' moving average and loses "
-        "accuracy under shuffled time with intervals above zero: in this run the networks read what one frame "
-        "shows, not how the garment moves."
+        "**Verdict: not shown here; the target is missed.** No model both beats the single frames' moving average "
+        "and loses accuracy under shuffled time with 95 % intervals above zero ("
+        + "; ".join(short)
+        + "; both must be above zero). Where in the drop each model reads the garment is the figure below; what "
+        "was tried is in [docs/study.md](../docs/study.md#models-that-can-read-motion)."
     )
     return "\n\n".join(parts)
 

@@ -217,7 +217,10 @@ def test_the_motion_verdict_needs_one_model_to_beat_averaging_and_read_order():
         "weight": {"sequence": _motion(0.6, 0.05, [-0.05, 0.15], 0.1, [0.02, 0.2])},
     }
     text = motion_verdict(none)
-    assert "Verdict: not shown here." in text and "sequence classifier (GRU) loses accuracy" in text
+    assert (
+        "Verdict: not shown here; the target is missed." in text and "sequence classifier (GRU) loses accuracy" in text
+    )
+    assert "weight: the highest lower bound against averaging is -5 points" in text
     assert "no model beats the single frames' moving average" in text
     told = {"weight": {"sequence": _motion(0.8, 0.2, [0.05, 0.35], 0.3, [0.1, 0.5])}}
     assert "Verdict: the motion tells for weight" in motion_verdict(told)
