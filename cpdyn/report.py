@@ -302,8 +302,8 @@ def motion_verdict(dynamics: dict) -> str:
         "**Verdict: not shown here; the target is missed.** No model both beats the single frames' moving average "
         "and loses accuracy under shuffled time with 95 % intervals above zero ("
         + "; ".join(short)
-        + "; both must be above zero). Where in the drop each model reads the garment is the figure below; what "
-        "was tried is in [docs/study.md](../docs/study.md#models-that-can-read-motion)."
+        + "; both must be above zero). Where in the drop each model reads the garment: the study report's phase "
+        "figure of this section; what was tried: [docs/study.md](../docs/study.md#models-that-can-read-motion)."
     )
     return "\n\n".join(parts)
 
