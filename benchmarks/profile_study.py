@@ -1,0 +1,241 @@
+"""Where stages 3 and 4 spend their time, per cell, against what the machine could do.
+
+    python benchmarks/profile_study.py [--build build] [--batches 6]
+
+Reads a finished default run (``build/``: the imported videos, the segmented frames, step 3's split) and,
+for every cell of the ablation grid of ``params.yaml`` (the selected extractor at its frame stride, the
+others at theirs), times with the cell's own network, batch size, precision and augmentation:
+
+* data loading (``load_videos`` and the frame stride), once per cell;
+* per training batch: augmentation, forward, backward and the optimiser step (median of ``--batches``
+  batches after one warm-up batch), scaled by the cell's batches per epoch and epochs;
+* validation per epoch and the test evaluation (every test frame), each timed once;
+* the forward FLOPs per frame (``torch.utils.flop_counter``) and, from them, the training rate in GFLOP/s
+  (forward + backward counted as 3x forward), beside the machine's measured bf16 / fp32 matmul rate.
+
+For stage 4: the feature cache (every frame of every video once), the paper's LSTM per batch of windows
+(forward + backward + step) and its validation, and the sequence and motion models' training. The figures
+are estimates of one run's stage from a few batches: their sum sits within a few percent of the stage's
+wall time when the machine is steady; compare shares and rates, not absolute seconds, across days.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from cpdyn import ablation as ab
+from cpdyn import config
+from cpdyn import dynamics as dy
+from cpdyn.augment import Augment, augment_batch, batch_generator
+from cpdyn.frames import load_videos
+from cpdyn.labels import TASK_CLASSES
+from cpdyn.models import build_model
+from cpdyn.training import autocast
+
+
+def _timed(fn, repeat: int = 1) -> float:
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def matmul_rate(dtype: torch.dtype, n: int = 1024, repeat: int = 5) -> float:
+    """GFLOP/s of an ``n`` x ``n`` matrix product in ``dtype`` on this machine (all threads)."""
+    a, b = torch.randn(n, n).to(dtype), torch.randn(n, n).to(dtype)
+    a @ b
+    return 2 * n**3 / _timed(lambda: a @ b, repeat) / 1e9
+
+
+def forward_flops(net, x: torch.Tensor) -> int:
+    from torch.utils.flop_counter import FlopCounterMode
+
+    counter = FlopCounterMode(display=False)
+    with counter, torch.no_grad():
+        net(x)
+    return counter.get_total_flops()
+
+
+def profile_cell(spec: ab.RunSpec, cfg, val_frac: float, build: Path, batches: int) -> dict:
+    t0 = time.perf_counter()
+    data = load_videos(
+        build / "import" / "videos.csv",
+        build / "segment",
+        spec.modality,
+        spec.fold,
+        val_frac,
+        cfg.seed,
+        depth_input=spec.depth_input,
+    )
+    test = data.subset("test")
+    data = ab.training_subset(data, spec.train_drops, spec.frame_stride)
+    train, val = data.subset("train"), data.subset("val")
+    x, labels, _ = train.frames(spec.tasks)
+    vx, vlabels, _ = val.frames(spec.tasks)
+    tx, _, _ = test.frames(spec.tasks)
+    x = x.contiguous(memory_format=torch.channels_last)
+    load_s = time.perf_counter() - t0
+    tasks = {t: len(TASK_CLASSES[t]) for t in spec.tasks}
+    net = build_model(
+        spec.backbone,
+        spec.modality,
+        tasks,
+        spec.weights,
+        spec.head,
+        seed=cfg.seed,
+        depth_input=spec.depth_input,
+        pool=spec.pool,
+    )
+    net.to(memory_format=torch.channels_last)
+    optimiser = ab.make_optimiser([p for p in net.parameters() if p.requires_grad], cfg)
+    augment = Augment(cfg.augment_rotate_deg, cfg.augment_flip, cfg.augment_scale, cfg.augment_depth_noise)
+    parts = {"augmentation": [], "forward": [], "backward": [], "optimiser": []}
+    net.train()
+    for b in range(batches + 1):
+        idx = torch.randint(0, len(x), (min(cfg.batch_size, len(x)),), generator=torch.Generator().manual_seed(b))
+        xb = x[idx]
+        t = time.perf_counter()
+        if augment.active:
+            xb = augment_batch(xb, augment, batch_generator(cfg.seed, 1, b), spec.modality == "depth")
+        t_aug = time.perf_counter()
+        with autocast(cfg.precision, torch.device("cpu")):
+            logits = net(xb)
+        loss = ab._loss(logits, {k: labels[k][idx] for k in spec.tasks})
+        t_fwd = time.perf_counter()
+        optimiser.zero_grad(set_to_none=True)
+        loss.backward()
+        t_bwd = time.perf_counter()
+        optimiser.step()
+        t_opt = time.perf_counter()
+        if b:  # the first batch warms the kernels up
+            for name, dt in zip(parts, (t_aug - t, t_fwd - t_aug, t_bwd - t_fwd, t_opt - t_bwd), strict=True):
+                parts[name].append(dt)
+    per_batch = {k: statistics.median(v) for k, v in parts.items()}
+    steps = cfg.epochs * int(np.ceil(len(x) / cfg.batch_size))
+    val_s = _timed(lambda: ab.predict_frames(net, vx, cfg.precision))
+    test_s = _timed(lambda: ab.predict_frames(net, tx, cfg.precision))
+    flops = forward_flops(net.eval(), x[:1])
+    train_s = steps * sum(per_batch.values())
+    return {
+        "cell": spec.name,
+        "frames": len(x),
+        "steps": steps,
+        "load": load_s,
+        **{k: steps * v for k, v in per_batch.items()},
+        "validation": cfg.epochs * val_s,
+        "test": test_s,
+        "total": load_s + train_s + cfg.epochs * val_s + test_s,
+        "gflop_per_frame": flops / 1e9,
+        "train_gflops": 3
+        * flops
+        * min(cfg.batch_size, len(x))
+        / sum(v for k, v in per_batch.items() if k in ("forward", "backward"))
+        / 1e9,
+    }
+
+
+def profile_stage4(build: Path, lstm_cfg, batches: int) -> list[tuple[str, float]]:
+    from cpdyn.motion import frame_features, train_motion_model
+
+    rows = []
+    for task, (net, _) in dy.load_extractors(build / "ablation").items():
+        dy.freeze(net)
+        data = load_videos(
+            build / "import" / "videos.csv",
+            build / "segment",
+            net.modality,
+            split_csv=build / "ablation" / "split.csv",
+            depth_input=net.depth_input,
+        )
+        t0 = time.perf_counter()
+        cache = {
+            s: dy.cache_features(net, data.subset(s), lstm_cfg.precision, progress=False) for s in ("train", "val")
+        }
+        rows.append((f"{task}: feature cache (train + val videos, every frame)", time.perf_counter() - t0))
+        t0 = time.perf_counter()
+        cfg1 = config.LstmConfig(**{**lstm_cfg.__dict__, "epochs": 1})
+        dy.train_lstm(
+            net,
+            task,
+            data.subset("train"),
+            data.subset("val"),
+            cfg1,
+            None,
+            {},
+            False,
+            train_cache=cache["train"],
+            val_cache=cache["val"],
+        )
+        rows.append(
+            (
+                f"{task}: paper's LSTM, {lstm_cfg.epochs} epochs (1 epoch timed, x{lstm_cfg.epochs})",
+                (time.perf_counter() - t0) * lstm_cfg.epochs,
+            )
+        )
+        feats = {s: {v: frame_features(m) for v, m in cache[s].items()} for s in cache}
+        labels = {s: dict(zip(data.subset(s).videos.video_id, data.subset(s).labels(task).tolist())) for s in cache}
+        for kind in [k for k in lstm_cfg.model_list() if k != "paper"]:
+            t0 = time.perf_counter()
+            train_motion_model(
+                kind,
+                task,
+                (feats["train"], labels["train"]),
+                (feats["val"], labels["val"]),
+                hidden=lstm_cfg.sequence_hidden,
+                epochs=lstm_cfg.sequence_epochs,
+                lr=lstm_cfg.sequence_lr,
+                batch_size=lstm_cfg.sequence_batch_size,
+                seed=lstm_cfg.seed,
+                progress=False,
+            )
+            rows.append((f"{task}: {kind} model, {lstm_cfg.sequence_epochs} epochs", time.perf_counter() - t0))
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--build", default="build")
+    parser.add_argument("--params", default="params.yaml")
+    parser.add_argument("--batches", type=int, default=6)
+    args = parser.parse_args()
+    build = Path(args.build)
+    abl = config.load("ablation", args.params)
+    train_cfg, _, specs = ab.plan(abl)
+    print(
+        f"torch {torch.__version__}, {torch.get_num_threads()} threads; matmul 1024^3: "
+        f"fp32 {matmul_rate(torch.float32):.0f} GFLOP/s, bf16 {matmul_rate(torch.bfloat16):.0f} GFLOP/s\n"
+    )
+    cols = ["load", "augmentation", "forward", "backward", "optimiser", "validation", "test"]
+    print(
+        f"Stage 3, per cell: seconds of one run ({train_cfg.epochs} epochs, batch {train_cfg.batch_size}, "
+        f"{train_cfg.precision}), estimated from {args.batches} batches"
+    )
+    print("| cell | train frames | steps | " + " | ".join(cols) + " | total | GFLOP/frame (fwd) | training GFLOP/s |")
+    print("|" + " --- |" * (len(cols) + 6))
+    grand = 0.0
+    for spec in specs:
+        r = profile_cell(spec, train_cfg, abl.val_frac, build, args.batches)
+        grand += r["total"]
+        cells = " | ".join(f"{r[c]:.1f}" for c in cols)
+        print(
+            f"| {r['cell']} | {r['frames']} | {r['steps']} | {cells} | {r['total']:.1f} | "
+            f"{r['gflop_per_frame']:.3f} | {r['train_gflops']:.0f} |",
+            flush=True,
+        )
+    print(f"\nStage 3 grid (without the learning curve), estimated: {grand:.0f} s\n")
+    print("Stage 4: seconds")
+    print("| part | seconds |\n| --- | --- |")
+    for name, s in profile_stage4(build, config.load("lstm", args.params), args.batches):
+        print(f"| {name} | {s:.1f} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
