@@ -20,7 +20,7 @@ from torch import nn
 
 from cpdyn.atomic import write_csv, write_json
 from cpdyn.augment import Augment, augment_batch, batch_generator
-from cpdyn.checkpoints import BestEpoch, code_fingerprint, cpdyn_sources, resume, run_epochs, save_checkpoint
+from cpdyn.checkpoints import BestEpoch, code_fingerprint, result_sources, resume, run_epochs, save_checkpoint
 from cpdyn.config import AblationConfig, TrainConfig, pick
 from cpdyn.errors import ParamError
 from cpdyn.frames import TASK_CLASSES, VideoSet, load_videos
@@ -338,8 +338,9 @@ def training_subset(data: VideoSet, train_drops: int = 0, frame_stride: int = 1)
 
 
 def _code_fingerprint() -> str:
-    """Of this module and every cpdyn module it imports: a cell's checkpoint is not resumed by other code."""
-    return code_fingerprint(*cpdyn_sources(__name__))
+    """Of the code that can change what this module trains (``result_sources``): a cell's checkpoint is not
+    resumed by other code, and a new param of another stage retrains nothing."""
+    return code_fingerprint(*result_sources(__name__))
 
 
 def data_fingerprint(videos_csv, segment_dir) -> str:

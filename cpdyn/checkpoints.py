@@ -57,6 +57,21 @@ def cpdyn_sources(module: str) -> list[Path]:
     return sorted(set(seen.values()))
 
 
+# modules whose code cannot change a trained number: messages, the checks and defaults of params (their values
+# are hashed with the run's params), atomic writing, progress bars, process pools
+RESULT_NEUTRAL = ("config.py", "errors.py", "atomic.py", "progress.py", "workers.py")
+
+
+def result_sources(module: str) -> list:
+    """The code that can change what ``module`` trains: ``cpdyn_sources`` without the ``RESULT_NEUTRAL``
+    modules, plus the one derivation of a param value in ``config`` (``head_widths``: the classifier's
+    widths from ``ablation.head``). A checkpoint's code fingerprint is taken over these, so that adding a
+    param of another stage (a field in config.py) retrains nothing."""
+    from cpdyn import config
+
+    return [p for p in cpdyn_sources(module) if p.name not in RESULT_NEUTRAL] + [config.head_widths]
+
+
 def code_fingerprint(*sources) -> str:
     """sha256 of the source of ``sources`` (modules, or paths of source files such as the LSTM's C
     cell): checkpoints written by other code are not resumed."""

@@ -21,7 +21,7 @@ import numpy as np
 import pandas as pd
 import torch
 
-from cpdyn.checkpoints import code_fingerprint, cpdyn_sources, run_epochs, save_checkpoint
+from cpdyn.checkpoints import code_fingerprint, result_sources, run_epochs, save_checkpoint
 from cpdyn.config import LstmConfig
 from cpdyn.errors import ParamError
 from cpdyn.frames import TASK_CLASSES, VideoSet
@@ -391,7 +391,7 @@ def train_stage(
 
     extractors = load_extractors(ablation_dir)
     split_csv = Path(ablation_dir) / "split.csv"
-    code = code_fingerprint(*cpdyn_sources(__name__), lstm_kernel.CELL_SOURCE)
+    code = code_fingerprint(*result_sources(__name__), lstm_kernel.CELL_SOURCE)
     loaded, out = {}, {}  # per extractor its videos and feature maps (a joint network serves both tasks)
     for task, (net, state) in extractors.items():
         freeze(net.to(pick_device(device)))

@@ -262,3 +262,51 @@ def test_checkpoint_fingerprints_cover_every_module_a_stage_imports():
     assert {"dynamics.py", "models.py", "frames.py", "checkpoints.py", "lstm_kernel.py"} <= lstm
     assert not {"ablation.py", "evaluation.py"} & lstm  # step 4 reads step 3's files, not its code
     assert cpdyn_sources("cpdyn.nope") == []
+
+
+def test_a_new_param_of_the_lstm_stage_retrains_nothing_in_stage_3(tmp_path):
+    """docs/architecture.md's example: a clip_norm field in LstmConfig (config.py changes) leaves stage 3's
+    checkpoint fingerprint as it was; a change to code stage 3 runs (models.py) does not."""
+    import shutil
+    import subprocess
+    import sys
+
+    from cpdyn.checkpoints import RESULT_NEUTRAL, result_sources
+
+    names = {getattr(p, "name", None) for p in result_sources("cpdyn.ablation")}
+    assert "config.py" not in names and "errors.py" not in names and "models.py" in names
+    assert set(RESULT_NEUTRAL) <= {p.name for p in (REPO / "cpdyn").glob("*.py")}
+
+    def fingerprints(package) -> tuple[str, str]:
+        code = (
+            "from cpdyn import ablation, checkpoints as c, lstm_kernel; print(ablation._code_fingerprint());"
+            "print(c.code_fingerprint(*c.result_sources('cpdyn.dynamics'), lstm_kernel.CELL_SOURCE))"
+        )
+        done = subprocess.run(
+            [sys.executable, "-c", code],
+            cwd=package.parent,
+            capture_output=True,
+            text=True,
+            timeout=120,
+            env={"PYTHONPATH": str(package.parent), "PATH": "/usr/bin:/bin"},
+        )
+        assert done.returncode == 0, done.stderr[-2000:]
+        return tuple(done.stdout.split())
+
+    copy = tmp_path / "src" / "cpdyn"
+    shutil.copytree(REPO / "cpdyn", copy, ignore=shutil.ignore_patterns("__pycache__"))
+    before = fingerprints(copy)
+    config_py = copy / "config.py"
+    config_py.write_text(
+        config_py.read_text().replace(
+            '    sequence_batch_size: int = param(8, minimum=1, doc="videos per step")\n',
+            '    sequence_batch_size: int = param(8, minimum=1, doc="videos per step")\n'
+            "    clip_norm: float = param(0.0, minimum=0)\n",
+        )
+    )
+    assert "clip_norm" in config_py.read_text()
+    assert fingerprints(copy)[0] == before[0]  # stage 3's cells resume
+    models_py = copy / "models.py"
+    models_py.write_text(models_py.read_text() + "\n# a change to code stage 3 runs\n")
+    after = fingerprints(copy)
+    assert after[0] != before[0] and after[1] != before[1]
