@@ -206,7 +206,6 @@ stages:
       - cpdyn/report.py
       - cpdyn/segmentation.py
       - cpdyn/splits.py
-      - cpdyn/synth/fall.py
       - cpdyn/tables.py
       - cpdyn/training.py
       - cpdyn/workers.py
@@ -249,7 +248,6 @@ stages:
       - cpdyn/metrics.py
       - cpdyn/report.py
       - cpdyn/segmentation.py
-      - cpdyn/synth/fall.py
       - cpdyn/tables.py
       - cpdyn/workers.py
       - build/import

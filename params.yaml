@@ -80,6 +80,12 @@ continuous:
   precision: bf16
   seed: 42
 
+report:                        # the study report: the targets of the default study (shares)
+  target_val_shape: 0.70       # shape, seen garments (validation drops, per frame)
+  target_shape: 0.70           # shape, unseen garments (continuous) ...
+  target_shape_lower: 0.40     # ... with the 95 % interval's lower bound above this
+  target_weight: 0.65          # weight, unseen garments (continuous), lower bound above chance and majority
+
 run:                           # how the training stages run; results do not depend on it (checkpoints are reused)
   device: auto                 # auto (a GPU if there is one), cpu, cuda, cuda:1 ...
   nproc: 1                     # above 1: train under torchrun with this many processes (DDP)

@@ -203,6 +203,16 @@ class ContinuousConfig:
 
 
 @dataclass(frozen=True)
+class ReportConfig:
+    """The study report (``report:``): the targets the default study is held to, as shares."""
+
+    target_val_shape: float = param(minimum=0, maximum=1, doc="shape on the seen garments' validation drops")
+    target_shape: float = param(minimum=0, maximum=1, doc="continuous shape on the unseen garments")
+    target_shape_lower: float = param(minimum=0, maximum=1, doc="... whose 95 % interval's lower bound exceeds")
+    target_weight: float = param(minimum=0, maximum=1, doc="continuous weight on the unseen garments")
+
+
+@dataclass(frozen=True)
 class RunConfig:
     """How the training stages run (``run:``): where, and in how many processes. The results do not
     depend on it beyond floating-point rounding (a GPU), so checkpoints are reused across it."""
@@ -229,6 +239,7 @@ SECTIONS: dict[str, type] = {
     "ablation": AblationConfig,
     "lstm": LstmConfig,
     "continuous": ContinuousConfig,
+    "report": ReportConfig,
     "run": RunConfig,
 }
 

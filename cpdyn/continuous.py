@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from cpdyn.labels import TASK_CLASSES, TASK_COLUMN
+from cpdyn.labels import DROP_PHASES, TASK_CLASSES, TASK_COLUMN
 from cpdyn.metrics import ConfusionCounts, bootstrap_ci
 
 
@@ -282,3 +282,37 @@ def frame_moving_average(
         "continuous_minus_frame_ma": round(float((lstm_ok - frame_ok).mean()), 4) if len(frame_ok) else float("nan"),
         "continuous_minus_frame_ma_ci95": [round(dlo, 4), round(dhi, 4)],
     }
+
+
+def phase_accuracy(
+    predictions: dict[str, pd.DataFrame], phases: pd.DataFrame, n_boot: int = 2000, seed: int = 0
+) -> pd.DataFrame:
+    """Accuracy (%) on the unseen garments in each phase of the drop, per task and predictor.
+
+    ``predictions``: predictor name -> rows of video_id, frame_index, task, actual, predicted (step 3's
+    single frames, ``window_predictions``); ``phases``: ``frame_phases``. A phase's accuracy is the mean
+    over videos of each video's accuracy in that phase, with a 95 % bootstrap interval over videos
+    (frames of one video are not independent). One row per task, predictor and phase, in the drop's order."""
+    columns = ["task", "predictor", "phase", "videos", "frames", "accuracy", "ci_low", "ci_high", "chance"]
+    rows = []
+    for name, pred in predictions.items():
+        joined = pred.merge(phases, on=["video_id", "frame_index"], how="inner")
+        for task, sub in joined.groupby("task", sort=False):
+            for phase in [p for p in DROP_PHASES if p in set(sub["phase"])]:
+                one = sub[sub["phase"] == phase]
+                per_video = (one["actual"] == one["predicted"]).groupby(one["video_id"]).mean()
+                lo, hi = bootstrap_ci(per_video.to_numpy(), n_boot, seed=seed)
+                rows.append(
+                    {
+                        "task": task,
+                        "predictor": name,
+                        "phase": phase,
+                        "videos": len(per_video),
+                        "frames": len(one),
+                        "accuracy": 100 * float(per_video.mean()),
+                        "ci_low": 100 * lo,
+                        "ci_high": 100 * hi,
+                        "chance": 100 / len(TASK_CLASSES[task]),
+                    }
+                )
+    return pd.DataFrame(rows, columns=columns)

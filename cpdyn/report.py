@@ -15,7 +15,7 @@ import yaml
 
 from cpdyn.config import read_params
 from cpdyn.labels import TASK_CLASSES
-from cpdyn.metrics import ConfusionCounts, accuracy_row, bootstrap_ci, ci, pct
+from cpdyn.metrics import ConfusionCounts, accuracy_row, ci, pct
 
 STAGE_REPORTS = {
     "import": "01_import",
@@ -120,9 +120,15 @@ def dataset_table(videos: pd.DataFrame, split: pd.DataFrame | None = None) -> pd
 
 
 # the study's targets on the default run (fold 1): (what, metric reader, threshold, lower-bound rule)
-def study_targets(ablation: dict, continuous: dict) -> pd.DataFrame:
-    """One row per target of the default study: what is required, what this run measured, whether it is
-    met and by how many points it falls short. Read from the stages' metrics files."""
+def pct0(share: float) -> str:
+    """A share as a whole percentage: 0.7 -> ``70``."""
+    return f"{100 * share:.0f}"
+
+
+def study_targets(ablation: dict, continuous: dict, targets) -> pd.DataFrame:
+    """One row per target of the default study (``targets``: params.yaml ``report:``): what is required,
+    what this run measured, whether it is met and by how many points it falls short. Read from the stages'
+    metrics files."""
     val_shape = ablation.get("shape_val_acc", float("nan"))
     shape, weight = continuous.get("shape", {}), continuous.get("weight", {})
     wb = weight.get("baselines", {})
@@ -142,23 +148,28 @@ def study_targets(ablation: dict, continuous: dict) -> pd.DataFrame:
             }
         )
 
-    add("shape, seen garments (validation, per frame)", "≥ 70 %", val_shape, 0.70)
+    add(
+        "shape, seen garments (validation, per frame)",
+        f"≥ {pct0(targets.target_val_shape)} %",
+        val_shape,
+        targets.target_val_shape,
+    )
     if shape:
         add(
             "shape, unseen garments (continuous)",
-            "≥ 70 %, 95% CI lower bound > 40 %",
+            f"≥ {pct0(targets.target_shape)} %, 95% CI lower bound > {pct0(targets.target_shape_lower)} %",
             shape["continuous_acc"],
-            0.70,
+            targets.target_shape,
             shape["continuous_ci95"][0],
-            0.40,
+            targets.target_shape_lower,
         )
     if weight:
         floor = max(wb.get("chance", 0.0), wb.get("majority_acc", 0.0))
         add(
             "weight, unseen garments (continuous)",
-            "≥ 65 %, lower bound > chance and majority",
+            f"≥ {pct0(targets.target_weight)} %, lower bound > chance and majority",
             weight["continuous_acc"],
-            0.65,
+            targets.target_weight,
             weight["continuous_ci95"][0],
             floor,
         )
@@ -572,42 +583,6 @@ def phase_summary(table: pd.DataFrame) -> str:
             )
         lines.append(text)
     return "\n\n".join(lines)
-
-
-def phase_accuracy(
-    predictions: dict[str, pd.DataFrame], phases: pd.DataFrame, n_boot: int = 2000, seed: int = 0
-) -> pd.DataFrame:
-    """Accuracy (%) on the unseen garments in each phase of the drop, per task and predictor.
-
-    ``predictions``: predictor name -> rows of video_id, frame_index, task, actual, predicted (step 3's
-    single frames, ``window_predictions``); ``phases``: ``frame_phases``. A phase's accuracy is the mean
-    over videos of each video's accuracy in that phase, with a 95 % bootstrap interval over videos
-    (frames of one video are not independent). One row per task, predictor and phase, in the drop's order."""
-    from cpdyn.synth.fall import PHASES
-
-    columns = ["task", "predictor", "phase", "videos", "frames", "accuracy", "ci_low", "ci_high", "chance"]
-    rows = []
-    for name, pred in predictions.items():
-        joined = pred.merge(phases, on=["video_id", "frame_index"], how="inner")
-        for task, sub in joined.groupby("task", sort=False):
-            for phase in [p for p in PHASES if p in set(sub["phase"])]:
-                one = sub[sub["phase"] == phase]
-                per_video = (one["actual"] == one["predicted"]).groupby(one["video_id"]).mean()
-                lo, hi = bootstrap_ci(per_video.to_numpy(), n_boot, seed=seed)
-                rows.append(
-                    {
-                        "task": task,
-                        "predictor": name,
-                        "phase": phase,
-                        "videos": len(per_video),
-                        "frames": len(one),
-                        "accuracy": 100 * float(per_video.mean()),
-                        "ci_low": 100 * lo,
-                        "ci_high": 100 * hi,
-                        "chance": 100 / len(TASK_CLASSES[task]),
-                    }
-                )
-    return pd.DataFrame(rows, columns=columns)
 
 
 def paper_tables(ablation_dir: str | Path) -> list:

@@ -264,6 +264,7 @@ def test_checkpoint_fingerprints_cover_every_module_a_stage_imports():
     assert cpdyn_sources("cpdyn.nope") == []
 
 
+@pytest.mark.slow  # three interpreters importing torch
 def test_a_new_param_of_the_lstm_stage_retrains_nothing_in_stage_3(tmp_path):
     """docs/architecture.md's example: a clip_norm field in LstmConfig (config.py changes) leaves stage 3's
     checkpoint fingerprint as it was; a change to code stage 3 runs (models.py) does not."""

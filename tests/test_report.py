@@ -5,17 +5,21 @@ import json
 import pandas as pd
 import pytest
 
+from cpdyn import config
+from cpdyn.continuous import phase_accuracy
 from cpdyn.report import (
     dynamics_verdict,
     fold_table,
     frame_phases,
-    phase_accuracy,
     phase_summary,
     phase_table,
     selected_frame_predictions,
     study_targets,
     window_predictions,
 )
+from tests.conftest import REPO
+
+TARGETS = config.load("report", REPO / "params.yaml")  # the study's targets
 
 
 def _continuous(shape_acc, shape_lo, weight_acc, weight_lo, diff_ci, prior):
@@ -40,10 +44,10 @@ def _continuous(shape_acc, shape_lo, weight_acc, weight_lo, diff_ci, prior):
 
 def test_targets_say_met_or_by_how_much_they_are_missed():
     ablation = {"selected": "alexnet-depth", "shape_val_acc": 0.65}
-    table = study_targets(ablation, _continuous(0.72, 0.45, 0.70, 0.38, (0.01, 0.2), 0.5))
+    table = study_targets(ablation, _continuous(0.72, 0.45, 0.70, 0.38, (0.01, 0.2), 0.5), TARGETS)
     assert table["met"].tolist() == ["no", "yes", "no"]
     assert table["short by (points)"].tolist() == ["5.0", "", "lower bound"]  # weight: 70 % but bound 38 <= majority 40
-    table = study_targets(ablation, _continuous(0.60, 0.30, 0.66, 0.45, (0.01, 0.2), 0.5))
+    table = study_targets(ablation, _continuous(0.60, 0.30, 0.66, 0.45, (0.01, 0.2), 0.5), TARGETS)
     assert table.loc["shape, unseen garments (continuous)", "short by (points)"] == "10.0"
     assert table.loc["weight, unseen garments (continuous)", "met"] == "yes"
 

@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from cpdyn.labels import DROP_PHASES
+
 
 def release_index(frames: pd.DataFrame) -> int | None:
     """Row of the last frame still held (the height at the release), or None when the drop holds no release."""
@@ -21,7 +23,7 @@ def release_index(frames: pd.DataFrame) -> int | None:
     return max(int(fall[0]) - 1, 0) if len(fall) else None
 
 
-PHASES = ("approach", "lift", "hold", "fall", "settled")
+PHASES = DROP_PHASES  # the phases of a drop, in their order
 SETTLED_FRAC = 0.1  # a falling garment counts as settled within this share of the drop height above its final height
 
 
