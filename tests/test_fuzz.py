@@ -116,3 +116,63 @@ def test_fuzzed_release_split_csv(templates, data, which):
         (src / which).write_bytes(head + b"\n" + data if data[:1] != b"\xff" else data)
 
     _import_copy(templates["release"], mutate)
+
+
+# --------------------------------------------------------------------------- valid inputs are accepted
+
+
+def _accepted(template: Path, mutate):
+    """Copy ``template``, let ``mutate`` write a valid variant, import it: it must succeed (no CpdynError)."""
+    import pandas as pd
+
+    work = Path(tempfile.mkdtemp(prefix="cpdyn-fuzz-"))
+    try:
+        source = work / "src"
+        shutil.copytree(template, source)
+        mutate(source)
+        import_captures(source, work / "out", progress=False, workers=1)
+        return pd.read_csv(work / "out" / "videos.csv")
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+@SETTINGS
+@given(
+    grams=st.tuples(st.floats(1, 2000), st.floats(1, 2000)),
+    case=st.sampled_from([str.lower, str.upper, str.title]),
+    with_class=st.booleans(),
+    bom=st.booleans(),
+    newline=st.sampled_from(["\n", "\r\n"]),
+    reverse=st.booleans(),
+    pad=st.sampled_from(["", " "]),
+)
+def test_valid_catalogues_are_accepted_with_their_weights(
+    templates, grams, case, with_class, bom, newline, reverse, pad
+):
+    from cpdyn.labels import weight_class_from_grams
+
+    garments = dict(zip(("towel_1", "pant_1"), grams, strict=True))
+    expected = {g: weight_class_from_grams(w, (180.0, 300.0)) for g, w in garments.items()}
+    header = ["garment", "grams"] + (["weight_class"] if with_class else [])
+    rows = [[g, repr(w)] + ([expected[g]] if with_class else []) for g, w in garments.items()]
+    rows = rows[::-1] if reverse else rows
+    text = newline.join(",".join(pad + c + pad for c in r) for r in [[case(h) for h in header], *rows]) + newline
+    data = ("\ufeff" if bom else "") + text
+    videos = _accepted(templates["raw"], lambda src: (src / "catalogue.csv").write_text(data, newline=""))
+    assert dict(zip(videos["garment"], videos["weight_class"], strict=True)) == expected
+
+
+@SETTINGS
+@given(
+    fps=st.floats(0.5, 120),
+    frames_per_drop=st.integers(5, 1000),
+    keys=st.sets(st.sampled_from(["fps", "frames_per_drop", "config", "layout"])),
+)
+def test_valid_session_json_is_accepted(templates, fps, frames_per_drop, keys):
+    """The template's drops are 5 frames of 80x60, which the session must say (without it 640x480 is expected,
+    and with its synth config a drop of fewer frames than declared is an interrupted run)."""
+    frames_per_drop = 5 if "config" in keys else frames_per_drop  # else only a bound on frame numbers
+    optional = {"fps": fps, "frames_per_drop": frames_per_drop, "config": {"drops": 1}, "layout": "cpdyn-raw"}
+    session = {"width": 80, "height": 60, **{k: v for k, v in optional.items() if k in keys}}
+    videos = _accepted(templates["raw"], lambda src: (src / "session.json").write_text(json.dumps(session)))
+    assert len(videos) == 2 and (videos["frames"] == 5).all()
