@@ -182,11 +182,17 @@ def _png(fig) -> bytes:
 class Explorer:
     """The ipywidgets front end; ``.widget`` is the box to display."""
 
-    def __init__(self, build_dir: str | Path = "build", fps: float = 6.0):
+    def __init__(self, build_dir: str | Path = "build", fps: float | None = None):
+        """``fps``: the playback rate; by default the captures' own (``import_summary.json``)."""
+        import json
+
         import ipywidgets as w
 
         self.build_dir = Path(build_dir)
         self.tables = load_tables(build_dir)
+        if fps is None:
+            summary = self.build_dir / "import" / "import_summary.json"
+            fps = float(json.loads(summary.read_text()).get("fps", 10.0)) if summary.is_file() else 10.0
         videos = self.tables["videos"]
         self.garment = w.Dropdown(options=garment_options(videos, self.tables.get("split")), description="garment")
         self.drop = w.Dropdown(description="drop")

@@ -310,6 +310,8 @@ def test_explore_functions_on_the_tiny_run(tiny_run, monkeypatch):
     assert registered == [[], []]
 
     ui = explore.Explorer(tiny_run / "build")
+    captured_fps = json.loads((tiny_run / "build/import/import_summary.json").read_text())["fps"]
+    assert ui.play.interval == int(1000 / captured_fps)  # plays at the captures' own rate by default
     ui.garment.value = "towel_2"
     assert [v for _, v in ui.drop.options] == ["towel_2_move1", "towel_2_move2"] and ui.frame.max == n_frames
     ui.frame.value = 5
