@@ -143,17 +143,11 @@ def profile_cell(spec: ab.RunSpec, cfg, val_frac: float, build: Path, batches: i
 
 
 def profile_stage4(build: Path, lstm_cfg, batches: int) -> list[tuple[str, float]]:
-    from cpdyn.motion import frame_features, train_motion_model
-
     rows = []
     for task, (net, _) in dy.load_extractors(build / "ablation").items():
         dy.freeze(net)
-        data = load_videos(
-            build / "import" / "videos.csv",
-            build / "segment",
-            net.modality,
-            split_csv=build / "ablation" / "split.csv",
-            depth_input=net.depth_input,
+        data = dy.extractor_videos(
+            net, build / "import" / "videos.csv", build / "segment", build / "ablation" / "split.csv"
         )
         t0 = time.perf_counter()
         cache = {
@@ -180,22 +174,10 @@ def profile_stage4(build: Path, lstm_cfg, batches: int) -> list[tuple[str, float
                 (time.perf_counter() - t0) * lstm_cfg.epochs,
             )
         )
-        feats = {s: {v: frame_features(m) for v, m in cache[s].items()} for s in cache}
-        labels = {s: dict(zip(data.subset(s).videos.video_id, data.subset(s).labels(task).tolist())) for s in cache}
         for kind in [k for k in lstm_cfg.model_list() if k != "paper"]:
             t0 = time.perf_counter()
-            train_motion_model(
-                kind,
-                task,
-                (feats["train"], labels["train"]),
-                (feats["val"], labels["val"]),
-                hidden=lstm_cfg.sequence_hidden,
-                epochs=lstm_cfg.sequence_epochs,
-                lr=lstm_cfg.sequence_lr,
-                batch_size=lstm_cfg.sequence_batch_size,
-                seed=lstm_cfg.seed,
-                progress=False,
-            )
+            one_kind = config.LstmConfig(**{**lstm_cfg.__dict__, "models": f"paper,{kind}"})
+            dy.train_motion_models(task, data, cache, one_kind, None, {}, progress=False)
             rows.append((f"{task}: {kind} model, {lstm_cfg.sequence_epochs} epochs", time.perf_counter() - t0))
     return rows
 

@@ -17,8 +17,7 @@ from pathlib import Path
 
 from cpdyn import config
 from cpdyn import dynamics as dy
-from cpdyn.frames import load_videos
-from cpdyn.motion import frame_features, train_motion_model
+from cpdyn.motion import train_motion_model
 
 
 def main() -> None:
@@ -34,18 +33,12 @@ def main() -> None:
     features, labels = {}, {}
     for task, (net, _) in dy.load_extractors(build / "ablation").items():
         dy.freeze(net)
-        data = load_videos(
-            build / "import" / "videos.csv",
-            build / "segment",
-            net.modality,
-            split_csv=build / "ablation" / "split.csv",
-            depth_input=net.depth_input,
+        data = dy.extractor_videos(
+            net, build / "import" / "videos.csv", build / "segment", build / "ablation" / "split.csv"
         )
-        for split in ("train", "val"):
-            part = data.subset(split)
-            cache = dy.cache_features(net, part, cfg.precision, progress=False)
-            features[task, split] = {v: frame_features(m) for v, m in cache.items()}
-            labels[task, split] = dict(zip(part.videos["video_id"], part.labels(task).tolist(), strict=True))
+        cache = {s: dy.cache_features(net, data.subset(s), cfg.precision, progress=False) for s in ("train", "val")}
+        for split, (feats, labs) in dy.motion_inputs(data, cache, task).items():
+            features[task, split], labels[task, split] = feats, labs
     tasks = sorted({t for t, _ in features})
     n_train, n_val = len(features[tasks[0], "train"]), len(features[tasks[0], "val"])
     print(f"Recipe sweep on the validation drops ({n_train} training, {n_val} validation videos; {args.epochs} epochs)")

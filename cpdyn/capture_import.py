@@ -744,30 +744,9 @@ def _check_frames(
                     )
                 )
                 continue
-            if row.modality == "depth" and not info["grey"]:
-                problems.append(
-                    Problem(
-                        row.path,
-                        f"depth frame has {info['channels']} different channels where depth is one value per pixel "
-                        "(millimetres); the segmentation would read only the first",
-                        "export depth as a single-channel (grayscale) PNG",
-                        "frame",
-                        vid,
-                        frame,
-                    )
-                )
-                continue
-            if row.modality == "rgb" and info["channels"] < 3:
-                problems.append(
-                    Problem(
-                        row.path,
-                        "RGB frame is grayscale (1 channel): the segmentation finds the green background by its hue",
-                        "export the RGB frame in colour (3 channels)",
-                        "frame",
-                        vid,
-                        frame,
-                    )
-                )
+            channels = _channel_problem(row.path, row.modality, info, vid, frame)
+            if channels is not None:
+                problems.append(channels)
                 continue
             if row.modality == "depth":
                 want16 = layout == "raw" or depth_bits == "16"
@@ -809,6 +788,45 @@ def _check_frames(
                     )
                     continue
     return problems
+
+
+def _channel_problem(path: str, modality: str, info: dict, vid: str, frame: int) -> Problem | None:
+    """A depth frame must hold one value per pixel (the same value in every channel will do: grey stored as
+    colour), an RGB frame colour: else the problem."""
+    if modality == "depth" and not info["grey"]:
+        return Problem(
+            path,
+            f"depth frame has {info['channels']} different channels where depth is one value per pixel "
+            "(millimetres); the segmentation would read only the first",
+            "export depth as a single-channel (grayscale) PNG",
+            "frame",
+            vid,
+            frame,
+        )
+    if modality == "rgb" and info["channels"] < 3:
+        return Problem(
+            path,
+            "RGB frame is grayscale (1 channel): the segmentation finds the green background by its hue",
+            "export the RGB frame in colour (3 channels)",
+            "frame",
+            vid,
+            frame,
+        )
+    return None
+
+
+def _unlisted_garments(rows: list[dict], labels: dict, catalogue: str) -> list[Problem]:
+    """A problem for every garment of the scan that the catalogue giving the weights does not list."""
+    return [
+        Problem(
+            catalogue,
+            f"garment {g} has no weight label: the catalogue does not list it",
+            "add a row for it to the catalogue, or set import.on_error: skip to leave its videos out",
+            "garment",
+            g,
+        )
+        for g in sorted({garment_id(r["shape"], r["number"]) for r in rows} - set(labels))
+    ]
 
 
 def _check_numbering(frames: pd.DataFrame, listed: set[tuple[str, int]] = frozenset()) -> list[Problem]:
@@ -934,16 +952,7 @@ def import_captures(
             f"{source}'"
         )
     if labels and label_source in (str(catalogue), str(source / "catalogue.csv")):  # a catalogue lists every garment
-        for g in sorted({garment_id(r["shape"], r["number"]) for r in rows} - set(labels)):
-            problems.append(
-                Problem(
-                    label_source,
-                    f"garment {g} has no weight label: the catalogue does not list it",
-                    "add a row for it to the catalogue, or set import.on_error: skip to leave its videos out",
-                    "garment",
-                    g,
-                )
-            )
+        problems += _unlisted_garments(rows, labels, label_source)
 
     frames = pd.DataFrame(rows)
     images = _inspect_all(frames.loc[frames.modality != "mask", "path"].tolist(), workers, progress, max_image_pixels)

@@ -24,7 +24,7 @@ import torch
 from cpdyn.checkpoints import code_fingerprint, result_sources, run_epochs, save_checkpoint
 from cpdyn.config import LstmConfig
 from cpdyn.errors import ParamError
-from cpdyn.frames import TASK_CLASSES, VideoSet
+from cpdyn.frames import TASK_CLASSES, VideoSet, load_videos
 from cpdyn.models import FeatureLSTM, GarmentNet, fold_linear_head, frozen_classifier, window_loss
 from cpdyn.progress import bar
 from cpdyn.training import (
@@ -386,7 +386,6 @@ def train_stage(
     from pathlib import Path
 
     from cpdyn import lstm_kernel
-    from cpdyn.frames import load_videos
     from cpdyn.training import pick_device
 
     extractors = load_extractors(ablation_dir)
@@ -396,7 +395,7 @@ def train_stage(
     for task, (net, state) in extractors.items():
         freeze(net.to(pick_device(device)))
         if id(net) not in loaded:
-            data = load_videos(videos_csv, segment_dir, net.modality, split_csv=split_csv, depth_input=net.depth_input)
+            data = extractor_videos(net, videos_csv, segment_dir, split_csv)
             loaded[id(net)] = (
                 data,
                 {
@@ -428,31 +427,43 @@ def train_stage(
     return out
 
 
+def extractor_videos(net: GarmentNet, videos_csv, segment_dir, split_csv) -> VideoSet:
+    """Every imported video as ``net``'s input, with the split step 3 saved (``split.csv``)."""
+    return load_videos(videos_csv, segment_dir, net.modality, split_csv=split_csv, depth_input=net.depth_input)
+
+
+def motion_inputs(data: VideoSet, cache: dict, task: str, splits=("train", "val")) -> dict[str, tuple[dict, dict]]:
+    """Per split of ``cache`` (split -> video -> feature maps): the motion models' per-frame feature vectors
+    and each video's class index for ``task``."""
+    from cpdyn.motion import frame_features
+
+    return {s: ({v: frame_features(m) for v, m in cache[s].items()}, _labels(data.subset(s), task)) for s in splits}
+
+
 def train_motion_models(task, data: VideoSet, cache: dict, cfg: LstmConfig, checkpoint_dir, run_params, progress):
     """The models of ``lstm.models`` beside the paper's LSTM (``cpdyn.motion``), trained for ``task`` on the
-    pooled feature cache: kind -> dict(model, history, epoch)."""
+    pooled feature cache (checkpoints in ``checkpoint_dir``; None: none): kind -> dict(model, history, epoch)."""
     from pathlib import Path
 
-    from cpdyn.motion import frame_features, train_motion_model
+    from cpdyn.motion import train_motion_model
 
     trained = {}
     kinds = [k for k in cfg.model_list() if k != "paper"]
     if not kinds:
         return trained
-    features = {s: {v: frame_features(m) for v, m in cache[s].items()} for s in ("train", "val")}
-    labels = {s: _labels(data.subset(s), task) for s in ("train", "val")}
+    inputs = motion_inputs(data, cache, task)
     for kind in kinds:
         model, history, epoch = train_motion_model(
             kind,
             task,
-            (features["train"], labels["train"]),
-            (features["val"], labels["val"]),
+            inputs["train"],
+            inputs["val"],
             hidden=cfg.sequence_hidden,
             epochs=cfg.sequence_epochs,
             lr=cfg.sequence_lr,
             batch_size=cfg.sequence_batch_size,
             seed=cfg.seed,
-            checkpoint=Path(checkpoint_dir) / f"{kind}_{task}.pt",
+            checkpoint=Path(checkpoint_dir) / f"{kind}_{task}.pt" if checkpoint_dir is not None else None,
             run_params={**run_params, "recipe": cfg.sequence_fields(), "precision": cfg.precision},
             progress=progress if is_main_process() else False,
         )

@@ -29,6 +29,11 @@ _FIXES = {
 }
 
 
+def _printable(text: str) -> str:
+    """``text`` with the bytes ``os.fsdecode`` could not decode shown as escapes (it can then be printed)."""
+    return text.encode("utf-8", "backslashreplace").decode("ascii", "backslashreplace")
+
+
 def describe_os_error(exc: BaseException) -> str | None:
     """The one-line message for an ordinary filesystem fault (``OSError`` with one of the errnos above, or a
     path that cannot be written as UTF-8 text), naming the path; None for anything else (a bug)."""
@@ -37,8 +42,8 @@ def describe_os_error(exc: BaseException) -> str | None:
     if isinstance(exc, UnicodeEncodeError) and exc.encoding.lower().replace("-", "") == "utf8":
         bad = exc.object[exc.start : exc.end] if isinstance(exc.object, str) else ""
         if any("\udc80" <= ch <= "\udcff" for ch in bad):  # os.fsdecode's escapes for bytes that are not UTF-8
-            shown = exc.object.encode("utf-8", "backslashreplace").decode("ascii", "backslashreplace")
-            return f"{shown}: the path is not valid UTF-8 text; rename the file or folder with UTF-8 characters"
+            fix = "rename the file or folder with UTF-8 characters"
+            return f"{_printable(exc.object)}: the path is not valid UTF-8 text; {fix}"
         return None
     if not isinstance(exc, OSError) or exc.errno is None:
         return None
@@ -57,9 +62,8 @@ def check_path_text(path, what: str) -> None:
     try:
         text.encode("utf-8")
     except UnicodeEncodeError:
-        shown = text.encode("utf-8", "backslashreplace").decode("ascii", "backslashreplace")
         raise FilesystemError(
-            f"{shown}: the {what} path is not valid UTF-8 text; rename it with UTF-8 characters"
+            f"{_printable(text)}: the {what} path is not valid UTF-8 text; rename it with UTF-8 characters"
         ) from None
 
 

@@ -19,9 +19,9 @@ from cpdyn import dynamics as dy
 from cpdyn.ablation import RunSpec, confusion_from_predictions
 from cpdyn.atomic import write_csv, write_json
 from cpdyn.config import ContinuousConfig
-from cpdyn.frames import load_videos
 from cpdyn.labels import TASK_CLASSES
 from cpdyn.metrics import accuracy_row
+from cpdyn.motion import load_trained_models
 from cpdyn.tables import read_stage_table
 from cpdyn.training import pick_device
 
@@ -83,9 +83,7 @@ def evaluate(
         lstm.to(target)
         key = (net.modality, net.depth_input)
         if key not in loaded:
-            loaded[key] = load_videos(
-                videos_csv, segment_dir, net.modality, split_csv=split_csv, depth_input=net.depth_input
-            )
+            loaded[key] = dy.extractor_videos(net, videos_csv, segment_dir, split_csv)
         data = loaded[key]
         test = data.subset("test")
         dy.check_window(cfg.window, {"test": test}, "continuous.window", needed=0)
@@ -106,7 +104,7 @@ def evaluate(
             **cp.paired_difference(seq, single, cfg.n_boot, cfg.seed),
             **cp.frame_moving_average(seq, single, classes, cfg.n_boot, cfg.seed),
         }
-        models = {"paper": lstm, **load_dynamics_models(lstm_dir, task)}
+        models = {"paper": lstm, **load_trained_models(lstm_dir, task)}
         ev.dynamics[task], frames = dynamics_tests(task, models, net, test, cache, probs, single, cfg)
         ev.dynamics_frames = pd.concat([ev.dynamics_frames, frames], ignore_index=True)
         ev.test_videos = test.videos
@@ -117,19 +115,6 @@ def evaluate(
 
 
 ORDERS = ("recorded", "shuffled", "reversed")
-
-
-def load_dynamics_models(lstm_dir, task: str) -> dict:
-    """The models step 4 trained beside the paper's LSTM for ``task`` (``models.json``): kind -> model."""
-    import json
-
-    from cpdyn.motion import load_motion_model
-
-    listed = Path(lstm_dir) / "models.json"
-    if not listed.is_file():
-        return {}
-    kinds = [k for k in json.loads(listed.read_text()).get("models", []) if k != "paper"]
-    return {k: load_motion_model(Path(lstm_dir) / f"{k}_{task}.pt")[0] for k in kinds}
 
 
 def _fed_probabilities(kind, model, net, task, maps, cfg: ContinuousConfig, classify, order) -> np.ndarray:

@@ -228,6 +228,19 @@ def save_motion_model(path, model: nn.Module, task: str, history: pd.DataFrame, 
     )
 
 
+def load_trained_models(lstm_dir, task: str) -> dict[str, nn.Module]:
+    """The models step 4 trained beside the paper's LSTM for ``task`` (listed in ``models.json``): kind ->
+    model; none for a step 4 that wrote no list."""
+    import json
+    from pathlib import Path
+
+    listed = Path(lstm_dir) / "models.json"
+    if not listed.is_file():
+        return {}
+    kinds = [k for k in json.loads(listed.read_text()).get("models", []) if k != "paper"]
+    return {k: load_motion_model(Path(lstm_dir) / f"{k}_{task}.pt")[0] for k in kinds}
+
+
 def load_motion_model(path) -> tuple[nn.Module, dict]:
     state = load_checkpoint(path, keys=("model", "kind", "task", "in_features", "hidden"), stage="lstm")
     if state["kind"] not in MODEL_CLASSES or state["task"] not in TASK_CLASSES:

@@ -33,7 +33,7 @@ from cpdyn.errors import CpdynError
 from cpdyn.frames import TASK_CLASSES, video_input
 from cpdyn.lstm_kernel import lstm_recurrence
 from cpdyn.models import FeatureLSTM, GarmentNet, frozen_classifier
-from cpdyn.motion import frame_features, load_motion_model
+from cpdyn.motion import frame_features, load_trained_models
 from cpdyn.segmentation import crop_boxes, frame_mask, mask_crop_resize
 
 
@@ -328,11 +328,10 @@ def load_predictor(
         if not path.is_file():
             raise CpdynError(f"{path} is missing: run the pipeline first (dvc repro lstm)")
         lstms[task] = load_lstm(path)[0]
-    motion = {}
-    listed = model_dir / "lstm" / "models.json"
-    if listed.is_file():
-        for kind in [k for k in json.loads(listed.read_text()).get("models", []) if k != "paper"]:
-            motion[kind] = {t: load_motion_model(model_dir / "lstm" / f"{kind}_{t}.pt")[0] for t in extractors}
+    motion: dict[str, dict] = {}  # kind -> task -> model
+    for task in extractors:
+        for kind, model in load_trained_models(model_dir / "lstm", task).items():
+            motion.setdefault(kind, {})[task] = model
     return StreamingPredictor(
         extractors,
         lstms,
