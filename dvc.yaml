@@ -13,7 +13,7 @@ stages:
       - notebooks/01_import.ipynb
       - notebooks/templates/offline.html.j2
       - cpdyn/atomic.py
-      - cpdyn/capture_import.py
+      - cpdyn/capture_import
       - cpdyn/config.py
       - cpdyn/continuous.py
       - cpdyn/errors.py
@@ -21,6 +21,7 @@ stages:
       - cpdyn/labels.py
       - cpdyn/metrics.py
       - cpdyn/segmentation.py
+      - cpdyn/stage_files.py
       - cpdyn/synth
       - cpdyn/tables.py
       - cpdyn/workers.py
@@ -53,6 +54,7 @@ stages:
       - cpdyn/labels.py
       - cpdyn/metrics.py
       - cpdyn/segmentation.py
+      - cpdyn/stage_files.py
       - cpdyn/tables.py
       - cpdyn/workers.py
       - build/import
@@ -77,7 +79,7 @@ stages:
     deps:
       - notebooks/03_ablation.ipynb
       - notebooks/templates/offline.html.j2
-      - cpdyn/ablation.py
+      - cpdyn/ablation
       - cpdyn/atomic.py
       - cpdyn/augment.py
       - cpdyn/checkpoints.py
@@ -95,6 +97,7 @@ stages:
       - cpdyn/progress.py
       - cpdyn/segmentation.py
       - cpdyn/splits.py
+      - cpdyn/stage_files.py
       - cpdyn/tables.py
       - cpdyn/torchrun.py
       - cpdyn/training.py
@@ -130,7 +133,7 @@ stages:
     deps:
       - notebooks/04_lstm.ipynb
       - notebooks/templates/offline.html.j2
-      - cpdyn/ablation.py
+      - cpdyn/ablation
       - cpdyn/atomic.py
       - cpdyn/augment.py
       - cpdyn/checkpoints.py
@@ -149,6 +152,7 @@ stages:
       - cpdyn/progress.py
       - cpdyn/segmentation.py
       - cpdyn/splits.py
+      - cpdyn/stage_files.py
       - cpdyn/tables.py
       - cpdyn/torchrun.py
       - cpdyn/training.py
@@ -185,7 +189,7 @@ stages:
     deps:
       - notebooks/05_continuous.ipynb
       - notebooks/templates/offline.html.j2
-      - cpdyn/ablation.py
+      - cpdyn/ablation
       - cpdyn/atomic.py
       - cpdyn/augment.py
       - cpdyn/checkpoints.py
@@ -206,6 +210,7 @@ stages:
       - cpdyn/report.py
       - cpdyn/segmentation.py
       - cpdyn/splits.py
+      - cpdyn/stage_files.py
       - cpdyn/tables.py
       - cpdyn/training.py
       - cpdyn/workers.py
@@ -248,6 +253,7 @@ stages:
       - cpdyn/metrics.py
       - cpdyn/report.py
       - cpdyn/segmentation.py
+      - cpdyn/stage_files.py
       - cpdyn/tables.py
       - cpdyn/workers.py
       - build/import

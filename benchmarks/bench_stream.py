@@ -84,6 +84,7 @@ def agreement() -> None:
         REPO / "build/import/videos.csv",
         REPO / "build/segment",
         net.modality,
+        depth_input=net.depth_input,
         split_csv=REPO / "build/ablation/split.csv",
     ).subset("test")
     same = {t: 0 for t in nets}

@@ -72,9 +72,10 @@ def lstm_windows_per_s(
         REPO / "build/import/videos.csv",
         segment_dir,
         "depth",
-        1,
-        params["ablation"]["val_frac"],
-        params["ablation"]["seed"],
+        depth_input="paper",
+        fold=1,
+        val_frac=params["ablation"]["val_frac"],
+        seed=params["ablation"]["seed"],
     )
     train = data.subset("train")
     original = dy.freeze(

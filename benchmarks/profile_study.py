@@ -32,6 +32,7 @@ import torch
 from cpdyn import ablation as ab
 from cpdyn import config
 from cpdyn import dynamics as dy
+from cpdyn import stage_files as files
 from cpdyn.augment import Augment, augment_batch, batch_generator
 from cpdyn.frames import load_videos
 from cpdyn.labels import TASK_CLASSES
@@ -67,13 +68,13 @@ def forward_flops(net, x: torch.Tensor) -> int:
 def profile_cell(spec: ab.RunSpec, cfg, val_frac: float, build: Path, batches: int) -> dict:
     t0 = time.perf_counter()
     data = load_videos(
-        build / "import" / "videos.csv",
+        build / "import" / files.VIDEOS,
         build / "segment",
         spec.modality,
-        spec.fold,
-        val_frac,
-        cfg.seed,
         depth_input=spec.depth_input,
+        fold=spec.fold,
+        val_frac=val_frac,
+        seed=cfg.seed,
     )
     test = data.subset("test")
     data = ab.training_subset(data, spec.train_drops, spec.frame_stride)
@@ -108,7 +109,7 @@ def profile_cell(spec: ab.RunSpec, cfg, val_frac: float, build: Path, batches: i
         t_aug = time.perf_counter()
         with autocast(cfg.precision, torch.device("cpu")):
             logits = net(xb)
-        loss = ab._loss(logits, {k: labels[k][idx] for k in spec.tasks})
+        loss = ab.frame_loss(logits, {k: labels[k][idx] for k in spec.tasks})
         t_fwd = time.perf_counter()
         optimiser.zero_grad(set_to_none=True)
         loss.backward()
@@ -147,7 +148,7 @@ def profile_stage4(build: Path, lstm_cfg, batches: int) -> list[tuple[str, float
     for task, (net, _) in dy.load_extractors(build / "ablation").items():
         dy.freeze(net)
         data = dy.extractor_videos(
-            net, build / "import" / "videos.csv", build / "segment", build / "ablation" / "split.csv"
+            net, build / "import" / files.VIDEOS, build / "segment", build / "ablation" / files.SPLIT
         )
         t0 = time.perf_counter()
         cache = {

@@ -17,6 +17,7 @@ from pathlib import Path
 
 from cpdyn import config
 from cpdyn import dynamics as dy
+from cpdyn import stage_files as files
 from cpdyn.motion import train_motion_model
 
 
@@ -34,7 +35,7 @@ def main() -> None:
     for task, (net, _) in dy.load_extractors(build / "ablation").items():
         dy.freeze(net)
         data = dy.extractor_videos(
-            net, build / "import" / "videos.csv", build / "segment", build / "ablation" / "split.csv"
+            net, build / "import" / files.VIDEOS, build / "segment", build / "ablation" / files.SPLIT
         )
         cache = {s: dy.cache_features(net, data.subset(s), cfg.precision, progress=False) for s in ("train", "val")}
         for split, (feats, labs) in dy.motion_inputs(data, cache, task).items():

@@ -1,9 +1,7 @@
 """Checkpoints: saved atomically, loaded safely (tensors and plain data only), resumed only by the run
-that wrote them (same params, data and code), and the epoch loop both training stages share.
-
-``run_epochs`` is the loop of ``ablation.train_classifier`` and ``dynamics.train_lstm``: it resumes
-after the last saved epoch, shows progress, saves every epoch and stops early for tests; the caller
-supplies one epoch's work and the objects whose state is saved.
+that wrote them (same params, data and code), and ``TrainingRun``: what every training loop of steps 3
+and 4 shares (resume after the last saved epoch, progress, a checkpoint every epoch), the loop itself
+staying in the caller.
 """
 
 from __future__ import annotations
@@ -196,45 +194,56 @@ class BestEpoch:
         self.score, self.epoch, self.model = state["score"], state["epoch"], state["model"]
 
 
-def run_epochs(
-    epochs: int,
-    run_epoch: Callable[[int], dict],
-    saved: dict,
-    checkpoint: str | os.PathLike | None,
-    run_params: dict,
-    progress=True,
-    desc: str = "train",
-    postfix: Callable[[dict], dict] | None = None,
-    stop_after_epoch: int | None = None,
-) -> list[dict]:
-    """Epochs 1..``epochs`` of ``run_epoch(epoch) -> history row``, resumed after the last epoch a
-    ``checkpoint`` written with the same ``run_params`` holds. ``saved`` names the objects whose state
-    the checkpoint keeps (``{"model": net, "optimiser": opt, ...}``, each with ``state_dict`` and
-    ``load_state_dict``); they are restored on resume. Returns the history, one row per epoch.
-    ``stop_after_epoch`` simulates an interruption (tests)."""
-    history: list[dict] = []
-    start = 1
-    state = resume(checkpoint, run_params)
-    if state is not None:
-        for name, obj in saved.items():
-            if name in state:
-                obj.load_state_dict(state[name])
-        history, start = state["history"], state["epoch"] + 1
-    progress = progress if is_main_process() else False
-    bars = bar(range(start, epochs + 1), progress, desc=desc, unit="epoch", initial=start - 1, total=epochs)
-    for epoch in bars:
-        row = run_epoch(epoch)
-        history.append(row)
-        if postfix is not None:
-            bars.set_postfix(postfix(row))
-        if checkpoint is not None:
+class TrainingRun:
+    """Where one training run stands: the epochs left, the history so far, a checkpoint after every epoch.
+
+    The training loop stays in the caller, as in torchvision's references::
+
+        run = TrainingRun(checkpoint, run_params, {"model": net, "optimiser": opt}, epochs, progress, desc)
+        for epoch in run.epochs():
+            row = train_one_epoch(...)
+            row.update(evaluate(...))
+            run.end_epoch(epoch, row)
+
+    A ``checkpoint`` written with the same ``run_params`` is resumed: the objects of ``saved`` (each with
+    ``state_dict`` and ``load_state_dict``) are restored and the epochs start after its last one."""
+
+    def __init__(
+        self,
+        checkpoint: str | os.PathLike | None,
+        run_params: dict,
+        saved: dict,
+        epochs: int,
+        progress=True,
+        desc: str = "train",
+        postfix: Callable[[dict], dict] | None = None,
+    ):
+        self.checkpoint, self.run_params, self.saved, self.postfix = checkpoint, run_params, saved, postfix
+        self.history: list[dict] = []
+        start = 1
+        state = resume(checkpoint, run_params)
+        if state is not None:
+            for name, obj in saved.items():
+                if name in state:
+                    obj.load_state_dict(state[name])
+            self.history, start = state["history"], state["epoch"] + 1
+        progress = progress if is_main_process() else False
+        self.bar = bar(range(start, epochs + 1), progress, desc=desc, unit="epoch", initial=start - 1, total=epochs)
+
+    def epochs(self):
+        """The epoch numbers left to train, with a progress bar."""
+        return iter(self.bar)
+
+    def end_epoch(self, epoch: int, row: dict) -> None:
+        """Record ``row`` (the epoch's history row) and save the checkpoint of the run so far."""
+        self.history.append(row)
+        if self.postfix is not None:
+            self.bar.set_postfix(self.postfix(row))
+        if self.checkpoint is not None:
             save_checkpoint(
-                checkpoint,
-                **{name: obj.state_dict() for name, obj in saved.items()},
+                self.checkpoint,
+                **{name: obj.state_dict() for name, obj in self.saved.items()},
                 epoch=epoch,
-                history=history,
-                params=run_params,
+                history=self.history,
+                params=self.run_params,
             )
-        if stop_after_epoch is not None and epoch >= stop_after_epoch:
-            break
-    return history

@@ -67,18 +67,7 @@ def _import(args: argparse.Namespace) -> int:
     options = ("on_error", "min_frames", "catalogue", "release_depth_bits", "light_max_g", "heavy_min_g")
     given = {k: getattr(args, k) for k in (*options, "max_image_pixels") if getattr(args, k) is not None}
     cfg = config.load("import", args.params, {"source": args.source, **given})  # the rest from params.yaml import:
-    result = import_captures(
-        cfg.source,
-        args.out,
-        on_error=cfg.on_error,
-        min_frames=cfg.min_frames,
-        catalogue=cfg.catalogue or None,
-        weight_thresholds_g=(cfg.light_max_g, cfg.heavy_min_g),
-        release_depth_bits=cfg.release_depth_bits,
-        workers=args.workers,
-        progress=not args.quiet,
-        max_image_pixels=cfg.max_image_pixels,
-    )
+    result = import_captures(cfg, args.out, workers=args.workers, progress=not args.quiet)
     print(result.describe())
     return 0
 

@@ -53,6 +53,18 @@ def head_widths(head: str) -> tuple[int, ...] | None:
     return widths
 
 
+def check_fields(obj, section: str) -> None:
+    """Each field of the config ``obj`` within its ``param(...)`` checks (choices, minimum, maximum): a config
+    built in code is held to the same rules as one read from ``params.yaml`` (``build``)."""
+    for f in dataclasses.fields(obj):
+        value, meta = getattr(obj, f.name), f.metadata
+        choices, lo, hi = meta.get("choices"), meta.get("minimum"), meta.get("maximum")
+        if choices is not None and value not in choices:
+            raise ParamError(f"{section}.{f.name} must be one of {', '.join(map(str, choices))}, got {value!r}")
+        if lo is not None and value < lo or hi is not None and value > hi:
+            raise ParamError(f"{section}.{f.name} must be in {lo}..{hi}, got {value!r}")
+
+
 @dataclass(frozen=True)
 class ImportConfig:
     """Step 1 (``import:``): which captures, how strictly, and the weight classes."""
@@ -67,6 +79,7 @@ class ImportConfig:
     max_image_pixels: int = param(minimum=256)
 
     def __post_init__(self):
+        check_fields(self, "import")
         if not self.light_max_g < self.heavy_min_g:
             raise ParamError(
                 f"import.light_max_g ({self.light_max_g:g}) must be below import.heavy_min_g ({self.heavy_min_g:g}): "
@@ -85,12 +98,13 @@ class SegmentConfig:
     open_px: int = param(3, minimum=1)
     close_px: int = param(5, minimum=1)
     min_component_frac: float = param(0.002, minimum=0, maximum=1)
-    crop: str = param("video", choices=("video", "frame", "none"))
+    crop: str = param("frame", choices=("video", "frame", "none"))
     input_px: int = param(64, minimum=16, maximum=1024, doc="model input side in pixels")
     pad_frac: float = param(0.08, minimum=0, maximum=1, doc="margin around the garment's box, share of its side")
     iou_target: float = param(0.95, minimum=0, maximum=1, doc="mean mask IoU the report asks for")
 
     def __post_init__(self):
+        check_fields(self, "segment")
         if self.hue_min > self.hue_max:
             raise ParamError(f"segment.hue_min ({self.hue_min}) must not exceed segment.hue_max ({self.hue_max})")
 
@@ -116,10 +130,7 @@ class TrainConfig:
     select_epoch: str = param("last", choices=("best", "last"), doc="best: the best validation epoch's weights")
 
     def __post_init__(self):
-        if self.select_epoch not in ("last", "best"):
-            raise ParamError(
-                f"select_epoch must be last or best, got {self.select_epoch!r} (params.yaml ablation.select_epoch)"
-            )
+        check_fields(self, "ablation")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -171,6 +182,7 @@ class LstmConfig:
     sequence_batch_size: int = param(8, minimum=1, doc="videos per step")
 
     def __post_init__(self):
+        check_fields(self, "lstm")
         unknown = [m for m in self.model_list() if m not in DYNAMICS_MODELS]
         if unknown or "paper" not in self.model_list():
             raise ParamError(
@@ -201,6 +213,9 @@ class ContinuousConfig:
     precision: str = param(choices=PRECISIONS)
     seed: int = param(minimum=0, maximum=SEED_MAX, doc="a whole number >= 0")
 
+    def __post_init__(self):
+        check_fields(self, "continuous")
+
 
 @dataclass(frozen=True)
 class ReportConfig:
@@ -223,6 +238,7 @@ class RunConfig:
     def __post_init__(self):
         import re
 
+        check_fields(self, "run")
         if not re.fullmatch(DEVICE_NAME, self.device):
             raise ParamError(f"run.device {self.device!r} is not a device: use auto, cpu, cuda, cuda:N or mps")
 

@@ -21,7 +21,8 @@ import numpy as np
 import pandas as pd
 import torch
 
-from cpdyn.checkpoints import code_fingerprint, result_sources, run_epochs, save_checkpoint
+from cpdyn import stage_files as files
+from cpdyn.checkpoints import TrainingRun, code_fingerprint, result_sources, save_checkpoint
 from cpdyn.config import LstmConfig
 from cpdyn.errors import ParamError
 from cpdyn.frames import TASK_CLASSES, VideoSet, load_videos
@@ -35,8 +36,6 @@ from cpdyn.training import (
     epoch_batches,
     is_main_process,
 )
-
-SCHEMES = ("cached", "per_window")
 
 
 def freeze(net: GarmentNet, fold_head: bool = True) -> GarmentNet:
@@ -188,8 +187,6 @@ def train_lstm(
     History columns per epoch: loss, sum-MSE per window, MSE per feature element, CE and accuracy
     of the predicted feature map's class, for train and val. Checkpoints/resume as in step 3.
     """
-    if cfg.scheme not in SCHEMES:
-        raise ParamError(f"LSTM scheme {cfg.scheme!r}: use cached or per_window (params.yaml lstm.scheme)")
     check_window(cfg.window, {"training": train, "validation": val}, "lstm.window")
     freeze(net, fold_head=cfg.scheme == "cached")  # per_window is the original code, unfolded head included
     if cfg.scheme == "cached":
@@ -199,6 +196,7 @@ def train_lstm(
         classify = frozen_classifier(net, task, (c, h, w))
     else:
         c, h, w = feature_maps(net, next(iter(train.inputs.values()))[:1], cfg.precision).shape[1:]
+        classify = None
     elements = c * h * w
     torch.manual_seed(cfg.seed)
     lstm = FeatureLSTM(h * w).to(device_of(net))
@@ -211,50 +209,58 @@ def train_lstm(
     model = distributed(lstm)
     progress = progress if is_main_process() else False
 
-    def run_epoch(epoch: int) -> dict:
-        row = {"epoch": epoch, "lr": optimiser.param_groups[0]["lr"]}
-        for split, windows, labels, cache, opt in (
-            ("train", train_windows, train_labels, train_cache, optimiser),
-            ("val", val_windows, val_labels, val_cache, None),
-        ):
-            module = model if opt is not None else lstm  # validation: every process sees every window
-            if cfg.scheme == "cached":
-                sums, correct = _run_epoch_cached(
-                    module, classify, cache, labels, windows, cfg, epoch, opt, progress, f"{split} {epoch}"
-                )
-            else:
-                data = train if split == "train" else val
-                sums, correct = _run_epoch_per_window(
-                    module, net, task, data, labels, windows, cfg, epoch, opt, progress, f"{split} {epoch}"
-                )
-            if opt is not None:
-                *sums, correct = all_reduce_sum([*sums, correct])
-                sums = np.array(sums)
-            n = max(len(windows), 1)
-            row.update(
-                {
-                    f"{split}_loss": sums[0] / n,
-                    f"{split}_sum_mse": sums[1] / n,
-                    f"{split}_mse_per_element": sums[1] / n / elements,
-                    f"{split}_ce": sums[2] / n,
-                    f"{split}_acc": correct / n,
-                }
-            )
-        scheduler.step()
-        return row
-
-    history = run_epochs(
-        cfg.epochs,
-        run_epoch,
-        {"model": lstm, "optimiser": optimiser, "scheduler": scheduler},
+    run = TrainingRun(
         checkpoint,
         run_params,
+        {"model": lstm, "optimiser": optimiser, "scheduler": scheduler},
+        cfg.epochs,
         progress,
         desc=f"LSTM {task}",
         postfix=lambda row: {"val_acc": round(row["val_acc"], 3), "mse": round(row["val_mse_per_element"], 5)},
-        stop_after_epoch=stop_after_epoch,
     )
-    return lstm, pd.DataFrame(history)
+    epoch_data = {
+        "train": (train, train_windows, train_labels, train_cache),
+        "val": (val, val_windows, val_labels, val_cache),
+    }
+    for epoch in run.epochs():
+        row = {"epoch": epoch, "lr": optimiser.param_groups[0]["lr"]}
+        shared = {"net": net, "task": task, "classify": classify, "elements": elements, "cfg": cfg, "epoch": epoch}
+        row.update(lstm_epoch(model, epoch_data["train"], optimiser=optimiser, progress=progress, **shared))
+        row.update(lstm_epoch(lstm, epoch_data["val"], optimiser=None, progress=progress, **shared))
+        scheduler.step()
+        run.end_epoch(epoch, row)
+        if stop_after_epoch is not None and epoch >= stop_after_epoch:
+            break
+    return lstm, pd.DataFrame(run.history)
+
+
+def lstm_epoch(
+    module, data: tuple, *, net, task: str, classify, elements: int, cfg: LstmConfig, epoch: int, optimiser, progress
+) -> dict:
+    """One epoch of the LSTM over one split's windows: training with an ``optimiser`` (its per-process sums
+    added over processes), evaluation without (``module`` then the bare LSTM: every process sees every
+    window). ``data``: (videos, windows, labels, feature cache). Returns the split's history columns."""
+    videos, windows, labels, cache = data
+    split = "train" if optimiser is not None else "val"
+    if cfg.scheme == "cached":
+        sums, correct = _run_epoch_cached(
+            module, classify, cache, labels, windows, cfg, epoch, optimiser, progress, f"{split} {epoch}"
+        )
+    else:
+        sums, correct = _run_epoch_per_window(
+            module, net, task, videos, labels, windows, cfg, epoch, optimiser, progress, f"{split} {epoch}"
+        )
+    if optimiser is not None:
+        *sums, correct = all_reduce_sum([*sums, correct])
+        sums = np.array(sums)
+    n = max(len(windows), 1)
+    return {
+        f"{split}_loss": sums[0] / n,
+        f"{split}_sum_mse": sums[1] / n,
+        f"{split}_mse_per_element": sums[1] / n / elements,
+        f"{split}_ce": sums[2] / n,
+        f"{split}_acc": correct / n,
+    }
 
 
 @torch.no_grad()
@@ -340,7 +346,7 @@ def load_extractors(ablation_dir, tasks=None) -> dict[str, tuple[GarmentNet, dic
     from cpdyn.errors import CpdynError
     from cpdyn.models import load_model
 
-    selected_path = Path(ablation_dir) / "selected.json"
+    selected_path = Path(ablation_dir) / files.SELECTED
     if not selected_path.is_file():
         raise CpdynError(f"{selected_path} is missing: run the ablation stage first (dvc repro ablation)")
     try:
@@ -389,7 +395,7 @@ def train_stage(
     from cpdyn.training import pick_device
 
     extractors = load_extractors(ablation_dir)
-    split_csv = Path(ablation_dir) / "split.csv"
+    split_csv = Path(ablation_dir) / files.SPLIT
     code = code_fingerprint(*result_sources(__name__), lstm_kernel.CELL_SOURCE)
     loaded, out = {}, {}  # per extractor its videos and feature maps (a joint network serves both tasks)
     for task, (net, state) in extractors.items():
@@ -416,7 +422,7 @@ def train_stage(
             data.subset("train"),
             data.subset("val"),
             cfg,
-            Path(checkpoint_dir) / f"lstm_{task}.pt",
+            files.lstm_model(checkpoint_dir, task),
             run_params,
             progress,
             train_cache=cache["train"],
@@ -498,7 +504,7 @@ def write_outputs(trained: dict, cfg: LstmConfig, out_dir, plots_dir, metrics_pa
             ),
             "val_mse_per_element": round(float(last["val_mse_per_element"]), 6),
         }
-        save_lstm(Path(out_dir) / f"lstm_{task}.pt", r["lstm"], task, cfg, metrics[task], history, r["state"]["spec"])
+        save_lstm(files.lstm_model(out_dir, task), r["lstm"], task, cfg, metrics[task], history, r["state"]["spec"])
         write_csv(Path(plots_dir) / f"{task}.csv", history.round(6))
         for kind, m in r["motion"].items():
             kept = m["history"].set_index("epoch").loc[m["epoch"]]
@@ -507,6 +513,6 @@ def write_outputs(trained: dict, cfg: LstmConfig, out_dir, plots_dir, metrics_pa
                 Path(out_dir) / f"{kind}_{task}.pt", m["model"], task, m["history"], m["epoch"], cfg.sequence_fields()
             )
             write_csv(Path(plots_dir) / f"{kind}_{task}.csv", m["history"].round(6))
-    write_json(Path(out_dir) / "models.json", {"models": list(cfg.model_list()), "tasks": list(trained)})
+    write_json(Path(out_dir) / files.DYNAMICS_MODELS, {"models": list(cfg.model_list()), "tasks": list(trained)})
     write_json(metrics_path, metrics)
     return metrics

@@ -16,6 +16,7 @@ import pandas as pd
 
 from cpdyn import continuous as cp
 from cpdyn import dynamics as dy
+from cpdyn import stage_files as files
 from cpdyn.ablation import RunSpec, confusion_from_predictions
 from cpdyn.atomic import write_csv, write_json
 from cpdyn.config import ContinuousConfig
@@ -72,14 +73,14 @@ def evaluate(
 ) -> Evaluation:
     """Continuous perception of every test video of step 3's split, against the single-frame network."""
     extractors = dy.load_extractors(ablation_dir)
-    split_csv = Path(ablation_dir) / "split.csv"
-    frame_pred = read_stage_table(Path(ablation_dir) / "test_predictions.csv", "ablation", ("video_id", "task"))
+    split_csv = Path(ablation_dir) / files.SPLIT
+    frame_pred = read_stage_table(Path(ablation_dir) / files.TEST_PREDICTIONS, "ablation", ("video_id", "task"))
     ev = Evaluation({}, {}, {}, {}, {}, pd.DataFrame())
     target = pick_device(device)
     loaded = {}  # videos per extractor input (a joint network serves both tasks)
     for task, (net, state) in extractors.items():
         dy.freeze(net.to(target))  # the Linear-only head folded, as in step 4 and the streaming predictor
-        lstm, _ = dy.load_lstm(Path(lstm_dir) / f"lstm_{task}.pt")
+        lstm, _ = dy.load_lstm(files.lstm_model(lstm_dir, task))
         lstm.to(target)
         key = (net.modality, net.depth_input)
         if key not in loaded:
@@ -220,11 +221,11 @@ def write_outputs(
     the motion hypothesis per task and model (``dynamics_path``)."""
     for task, seq in ev.sequences.items():
         records = seq[["video_id", "actual", "predicted"]].to_dict("records")
-        write_json(Path(plots_dir) / f"confusion_{task}.json", records)
-        write_csv(Path(plots_dir) / f"early_decision_{task}.csv", ev.curves[task].round(4))
+        write_json(files.confusion_plot(plots_dir, task), records)
+        write_csv(files.early_decision_plot(plots_dir, task), ev.curves[task].round(4))
     write_csv(Path(out_dir) / "windows.csv", window_table(ev.window_probs, window))
-    write_csv(Path(out_dir) / "sequences.csv", sequences_table(ev.sequences))
-    write_csv(Path(out_dir) / "dynamics_frames.csv", ev.dynamics_frames)
+    write_csv(Path(out_dir) / files.SEQUENCES, sequences_table(ev.sequences))
+    write_csv(Path(out_dir) / files.DYNAMICS_FRAMES, ev.dynamics_frames)
     write_json(summary_path, ev.metrics())
     write_json(metrics_path, ev.headline_metrics())
     write_json(dynamics_path, ev.dynamics)

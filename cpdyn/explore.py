@@ -17,6 +17,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
+from cpdyn import stage_files as files
 from cpdyn.continuous import moving_average
 from cpdyn.errors import CpdynError
 from cpdyn.figures import depth_to_colour
@@ -30,7 +31,7 @@ def load_tables(build_dir: str | Path = "build") -> dict[str, pd.DataFrame]:
     """The pipeline tables the explorer reads: manifest, videos, and (when steps 3-5 ran)
     split, per-window probabilities and per-sequence decisions."""
     build_dir = Path(build_dir)
-    manifest = build_dir / "import" / "manifest.csv"
+    manifest = build_dir / "import" / files.MANIFEST
     if not manifest.is_file():
         raise CpdynError(
             f"{manifest} is missing: run the pipeline first (dvc repro), or point build_dir at a pipeline's build "
@@ -41,7 +42,7 @@ def load_tables(build_dir: str | Path = "build") -> dict[str, pd.DataFrame]:
     for col in ("rgb_path", "depth_path", "mask_path"):
         if col in frames:
             frames[col] = [p if not isinstance(p, str) or Path(p).is_absolute() else str(root / p) for p in frames[col]]
-    tables = {"manifest": frames, "videos": pd.read_csv(build_dir / "import" / "videos.csv")}
+    tables = {"manifest": frames, "videos": pd.read_csv(build_dir / "import" / files.VIDEOS)}
     for name, path in (
         ("split", "ablation/split.csv"),
         ("windows", "continuous/windows.csv"),
@@ -83,7 +84,7 @@ def frame_panels(manifest: pd.DataFrame, segment_dir: str | Path, video_id: str,
         raise CpdynError(f"cannot read frame {index + 1} of {video_id} ({row['rgb_path']}, {row['depth_path']})")
     if depth.ndim == 3:
         depth = depth[..., 0]
-    seg = load_segmented(Path(segment_dir) / f"{video_id}.npz")
+    seg = load_segmented(files.segmented_video(segment_dir, video_id))
     mask = seg["mask"][index]
     return {
         "RGB": cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB),
@@ -191,7 +192,7 @@ class Explorer:
         self.build_dir = Path(build_dir)
         self.tables = load_tables(build_dir)
         if fps is None:
-            summary = self.build_dir / "import" / "import_summary.json"
+            summary = self.build_dir / "import" / files.IMPORT_SUMMARY
             fps = float(json.loads(summary.read_text()).get("fps", 10.0)) if summary.is_file() else 10.0
         videos = self.tables["videos"]
         self.garment = w.Dropdown(options=garment_options(videos, self.tables.get("split")), description="garment")

@@ -8,6 +8,7 @@ import numpy as np
 import pandas as pd
 import seaborn as sns
 
+from cpdyn import stage_files as files
 from cpdyn.labels import SHAPES
 from cpdyn.segmentation import load_segmented
 
@@ -228,7 +229,7 @@ def shape_strips(videos: pd.DataFrame, segment_dir: str, n_frames: int = 8):
     shapes = [s for s in SHAPES if s in firsts.index]
     fig, axes = plt.subplots(2 * len(shapes), n_frames, figsize=(1.0 * n_frames, 1.05 * 2 * len(shapes)), squeeze=False)
     for r, shape in enumerate(shapes):
-        seg = load_segmented(f"{segment_dir}/{firsts[shape]}.npz")
+        seg = load_segmented(files.segmented_video(segment_dir, firsts[shape]))
         picks = pick_frames(len(seg["depth"]), n_frames)
         for c in range(n_frames):
             for k, img in enumerate(
@@ -327,7 +328,10 @@ def capture_strips(manifest: pd.DataFrame, segment_dir, n_frames: int = 6) -> li
     first = manifest.drop_duplicates("shape").set_index("shape")["video_id"]
     return [
         capture_strip(
-            manifest[manifest.video_id == first[s]], f"{segment_dir}/{first[s]}.npz", n_frames, f"{s}: {first[s]}"
+            manifest[manifest.video_id == first[s]],
+            files.segmented_video(segment_dir, first[s]),
+            n_frames,
+            f"{s}: {first[s]}",
         )
         for s in SHAPES
         if s in first.index

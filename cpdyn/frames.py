@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 import torch
 
+from cpdyn import stage_files as files
 from cpdyn.errors import CpdynError
 from cpdyn.labels import TASK_CLASSES, TASK_COLUMN
 from cpdyn.segmentation import load_segmented
@@ -151,21 +152,25 @@ def load_videos(
     videos_csv: str | os.PathLike,
     segment_dir: str | os.PathLike,
     modality: str,
-    fold: int = 1,
-    val_frac: float = 0.2,
-    seed: int = 42,
+    *,
+    depth_input: str,
     split_csv: str | os.PathLike | None = None,
-    depth_input: str = "paper",
+    fold: int | None = None,
+    val_frac: float | None = None,
+    seed: int | None = None,
 ) -> VideoSet:
     """Every imported video with its split and its model input for ``modality``.
 
-    The split is the leave-one-garment-out ``fold``, or the one saved by step 3 in ``split_csv``
-    (video_id, split), so that steps 4 and 5 use exactly the videos step 3 held out."""
+    The split is the one saved by step 3 in ``split_csv`` (video_id, split), so that steps 4 and 5 use
+    exactly the videos step 3 held out, or else the leave-one-garment-out ``fold`` with ``val_frac`` of
+    the training drops for validation, drawn with ``seed`` (``ablation:``'s values: there are no defaults)."""
+    if split_csv is None and None in (fold, val_frac, seed):
+        raise TypeError("load_videos needs split_csv, or fold, val_frac and seed")
     videos = video_split(videos_csv, fold, val_frac, seed, split_csv)
     segment_dir = Path(segment_dir)
     inputs = {}
     for row in videos.itertuples():
-        path = segment_dir / f"{row.video_id}.npz"
+        path = files.segmented_video(segment_dir, row.video_id)
         if not path.is_file():
             raise CpdynError(
                 f"{path} is missing for video {row.video_id}: run the segment stage first (dvc repro segment)"

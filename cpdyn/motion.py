@@ -24,7 +24,8 @@ import pandas as pd
 import torch
 from torch import nn
 
-from cpdyn.checkpoints import BestEpoch, load_checkpoint, load_weights, run_epochs, save_checkpoint
+from cpdyn import stage_files as files
+from cpdyn.checkpoints import BestEpoch, TrainingRun, load_checkpoint, load_weights, save_checkpoint
 from cpdyn.errors import CpdynError
 from cpdyn.labels import TASK_CLASSES
 from cpdyn.training import epoch_batches
@@ -165,28 +166,22 @@ def train_motion_model(
     ids, val_ids = sorted(features), sorted(val_features)
     best = BestEpoch()
 
-    def run_epoch(epoch: int) -> dict:
-        train_loss, train_acc = _epoch(model, features, labels, ids, batch_size, seed, epoch, optimiser)
-        val_loss, val_acc = _epoch(model, val_features, val_labels, val_ids, batch_size, seed, epoch)
-        best.update(val_acc, epoch, model)
-        return {
-            "epoch": epoch,
-            "train_loss": train_loss,
-            "train_acc": train_acc,
-            "val_loss": val_loss,
-            "val_acc": val_acc,
-        }
-
-    history = run_epochs(
-        epochs,
-        run_epoch,
-        {"model": model, "optimiser": optimiser, "best": best},
+    run = TrainingRun(
         checkpoint,
         {"kind": kind, "task": task, **(run_params or {})},
+        {"model": model, "optimiser": optimiser, "best": best},
+        epochs,
         progress,
         desc=f"{kind} {task}",
         postfix=lambda row: {"val_acc": round(row["val_acc"], 3)},
     )
+    for epoch in run.epochs():
+        train_loss, train_acc = _epoch(model, features, labels, ids, batch_size, seed, epoch, optimiser)
+        val_loss, val_acc = _epoch(model, val_features, val_labels, val_ids, batch_size, seed, epoch)
+        best.update(val_acc, epoch, model)
+        row = {"train_loss": train_loss, "train_acc": train_acc, "val_loss": val_loss, "val_acc": val_acc}
+        run.end_epoch(epoch, {"epoch": epoch, **row})
+    history = run.history
     if best.model is not None:
         model.load_state_dict(best.model)
     model.eval()
@@ -234,7 +229,7 @@ def load_trained_models(lstm_dir, task: str) -> dict[str, nn.Module]:
     import json
     from pathlib import Path
 
-    listed = Path(lstm_dir) / "models.json"
+    listed = Path(lstm_dir) / files.DYNAMICS_MODELS
     if not listed.is_file():
         return {}
     kinds = [k for k in json.loads(listed.read_text()).get("models", []) if k != "paper"]

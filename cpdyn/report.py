@@ -13,6 +13,7 @@ import numpy as np
 import pandas as pd
 import yaml
 
+from cpdyn import stage_files as files
 from cpdyn.config import read_params
 from cpdyn.labels import TASK_CLASSES
 from cpdyn.metrics import ConfusionCounts, accuracy_row, ci, pct
@@ -531,8 +532,8 @@ def selected_frame_predictions(ablation_dir: str | Path) -> pd.DataFrame:
     """Step 3's single-frame test predictions of the extractor handed to step 4 (``selected.json``: the
     checkpoint of each task), the first fold's."""
     ablation_dir = Path(ablation_dir)
-    selected = json.loads((ablation_dir / "selected.json").read_text())
-    pred = pd.read_csv(ablation_dir / "test_predictions.csv")
+    selected = json.loads((ablation_dir / files.SELECTED).read_text())
+    pred = pd.read_csv(ablation_dir / files.TEST_PREDICTIONS)
     runs = {task: Path(name).stem for task, name in selected.items()}
     return pred[[runs.get(t) == r for t, r in zip(pred["task"], pred["run"], strict=True)]].reset_index(drop=True)
 
@@ -588,10 +589,10 @@ def phase_summary(table: pd.DataFrame) -> str:
 def paper_tables(ablation_dir: str | Path) -> list:
     """Step 3's Tables 1 (shape) and 2 (weight), this run's rows next to the paper's, each with its title."""
     return [
-        pd.read_csv(Path(ablation_dir) / f"table_{t}.csv")
+        pd.read_csv(files.paper_table(ablation_dir, t))
         .set_index(["Feature extractor", "Source"])
         .style.set_caption(title)
         .format(precision=1, na_rep="")
         for t, title in (("shape", "Table 1 · shape"), ("weight", "Table 2 · weight"))
-        if (Path(ablation_dir) / f"table_{t}.csv").is_file()
+        if (files.paper_table(ablation_dir, t)).is_file()
     ]

@@ -20,6 +20,7 @@ import numpy as np
 import pandas as pd
 from tqdm.auto import tqdm
 
+from cpdyn import stage_files as files
 from cpdyn.atomic import atomic_dir, atomic_path, write_csv
 from cpdyn.config import SegmentConfig
 from cpdyn.errors import CpdynError
@@ -174,7 +175,7 @@ def segment_video(rows: pd.DataFrame, p: SegmentConfig, layout: str) -> dict:
 def _segment_one(job) -> tuple[str, pd.DataFrame]:
     video_id, rows, p, layout, out_dir = job
     seg = segment_video(rows, p, layout)
-    with atomic_path(Path(out_dir) / f"{video_id}.npz", ".npz") as tmp:
+    with atomic_path(files.segmented_video(out_dir, video_id), ".npz") as tmp:
         np.savez(tmp, **seg)
     table = pd.DataFrame(
         {
@@ -231,7 +232,7 @@ def _segment_into(manifest: pd.DataFrame, out: Path, p: SegmentConfig, workers: 
             "check the segment.hue_*/sat_min/val_min thresholds in params.yaml (a green garment cannot be segmented "
             "from a green background)"
         )
-    write_csv(out / "segments.csv", frames)
+    write_csv(out / files.SEGMENTS, frames)
     return frames
 
 

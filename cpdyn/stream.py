@@ -27,7 +27,8 @@ import numpy as np
 import torch
 
 from cpdyn import config
-from cpdyn.config import ImportConfig, SegmentConfig
+from cpdyn import stage_files as files
+from cpdyn.config import ContinuousConfig, ImportConfig, SegmentConfig
 from cpdyn.continuous import EarlyStopRule
 from cpdyn.errors import CpdynError
 from cpdyn.frames import TASK_CLASSES, video_input
@@ -193,9 +194,7 @@ class StreamingPredictor:
         self,
         extractors: dict[str, GarmentNet],
         lstms: dict[str, FeatureLSTM],
-        window: int = 3,
-        margin: float = 0.2,
-        patience: int = 3,
+        decision: ContinuousConfig | None = None,
         precision: str = "bf16",
         segment: SegmentConfig | None = None,
         depth_bits: int = 16,
@@ -210,7 +209,9 @@ class StreamingPredictor:
         for by_task in self.motion_models.values():
             for model in by_task.values():
                 model.eval()
-        self.window, self.margin, self.patience, self.precision = window, margin, patience, precision
+        decision = decision if decision is not None else config.load("continuous")  # default: params.yaml's
+        self.window, self.margin, self.patience = decision.window, decision.margin, decision.patience
+        self.precision = precision
         self.segment = segment if segment is not None else config.load("segment")  # default: params.yaml's
         self.depth_bits = depth_bits
         self.nets: list[GarmentNet] = list({id(n): n for n in extractors.values()}.values())
@@ -324,7 +325,7 @@ def load_predictor(
     extractors = {t: net for t, (net, _) in selected.items()}
     lstms = {}
     for task in extractors:
-        path = model_dir / "lstm" / f"lstm_{task}.pt"
+        path = files.lstm_model(model_dir / "lstm", task)
         if not path.is_file():
             raise CpdynError(f"{path} is missing: run the pipeline first (dvc repro lstm)")
         lstms[task] = load_lstm(path)[0]
@@ -335,9 +336,7 @@ def load_predictor(
     return StreamingPredictor(
         extractors,
         lstms,
-        window=cont.window,
-        margin=cont.margin,
-        patience=cont.patience,
+        decision=cont,
         precision=precision or cont.precision,
         segment=segment,
         compile=compile,
@@ -397,6 +396,7 @@ def play_captures(predictor: StreamingPredictor, source, video: str | None = Non
     only read. With ``crop: video`` the crop box is the whole recording's garment box, as the pipeline
     computes it; a live robot would fix it from its workspace instead.
     """
+    import dataclasses
     import tempfile
 
     import pandas as pd
@@ -408,18 +408,8 @@ def play_captures(predictor: StreamingPredictor, source, video: str | None = Non
     if cfg is None:
         raise CpdynError("the predictor has no import_config (params.yaml import:): build it with load_predictor")
     with tempfile.TemporaryDirectory() as tmp:
-        import_captures(
-            source,
-            tmp,
-            on_error=cfg.on_error,
-            min_frames=cfg.min_frames,
-            catalogue=cfg.catalogue or None,
-            weight_thresholds_g=(cfg.light_max_g, cfg.heavy_min_g),
-            release_depth_bits=cfg.release_depth_bits,
-            progress=progress,
-            max_image_pixels=cfg.max_image_pixels,
-        )
-        manifest = pd.read_csv(f"{tmp}/manifest.csv")
+        import_captures(dataclasses.replace(cfg, source=str(source)), tmp, progress=progress)
+        manifest = pd.read_csv(Path(tmp) / files.MANIFEST)
     if video is not None:
         if video not in set(manifest.video_id):
             raise CpdynError(

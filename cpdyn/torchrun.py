@@ -38,7 +38,8 @@ def train_ablation(job: dict, device: torch.device) -> None:
     from cpdyn import ablation as ab
     from cpdyn.config import build
 
-    ab.run_grid(build("ablation", job["config"]), **job["paths"], progress="console", device=str(device))
+    cfg = build("ablation", job["config"])
+    ab.run_grid(cfg, ab.plan(cfg), **job["paths"], progress="console", device=str(device))
 
 
 def train_lstms(job: dict, device: torch.device) -> None:

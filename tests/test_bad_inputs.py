@@ -13,9 +13,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from cpdyn.capture_import import declared_size, import_captures
+from cpdyn.capture_import import declared_size
 from cpdyn.cli import main
 from tests.conftest import make_raw_capture, make_release, tree_digest
+from tests.importing import run_import
 
 
 def _cli(capsys, *args):
@@ -383,7 +384,7 @@ def test_import_api_refuses_the_source_as_out(tmp_path):
 
     root = make_raw_capture(tmp_path / "c")
     with pytest.raises(CaptureImportError, match="inside the source"):
-        import_captures(root, root / "build", progress=False)
+        run_import(root, root / "build", progress=False)
 
 
 def test_a_catalogue_that_names_a_column_twice_is_refused(tmp_path, capsys):

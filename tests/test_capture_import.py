@@ -7,14 +7,15 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from cpdyn.capture_import import CaptureImportError, import_captures
+from cpdyn.capture_import import CaptureImportError
 from cpdyn.cli import main as cli_main
 from tests.conftest import make_raw_capture, make_release, tree_digest
+from tests.importing import run_import
 
 
 def test_raw_layout_manifest(raw_capture, tmp_path):
     before = tree_digest(raw_capture)
-    res = import_captures(raw_capture, tmp_path / "out", progress=False)
+    res = run_import(raw_capture, tmp_path / "out", progress=False)
     m = pd.read_csv(tmp_path / "out" / "manifest.csv")
     assert res.layout == "raw" and len(m) == 10
     assert set(m.columns) >= {
@@ -39,7 +40,7 @@ def test_raw_layout_manifest(raw_capture, tmp_path):
 
 
 def test_release_layout_with_csvs(release, tmp_path):
-    res = import_captures(release, tmp_path / "out", progress=False)
+    res = run_import(release, tmp_path / "out", progress=False)
     m = res.manifest
     assert res.layout == "release"
     assert set(m.video_id) == {"pant_1_move1", "towel_2_move1"}
@@ -51,12 +52,12 @@ def test_release_layout_with_csvs(release, tmp_path):
 
 def test_release_16_bit_depth_is_recorded(tmp_path):
     root = make_release(tmp_path / "r16", depth_bits=16)
-    assert (import_captures(root, tmp_path / "out", progress=False).manifest.depth_bits == 16).all()
+    assert (run_import(root, tmp_path / "out", progress=False).manifest.depth_bits == 16).all()
 
 
 def test_original_repository_layout_just_works(tmp_path):
     root = make_release(tmp_path / "cp-dynamics", original_repo=True)
-    res = import_captures(root, tmp_path / "out", progress=False)
+    res = run_import(root, tmp_path / "out", progress=False)
     assert res.layout == "release" and len(res.manifest) == 8
     assert "csv_clothes" in res.summary["label_source"]
     assert (res.manifest.weight_class != "unknown").all()
@@ -64,12 +65,12 @@ def test_original_repository_layout_just_works(tmp_path):
 
 def test_release_without_csvs_parses_names_and_says_weight_unknown(tmp_path):
     root = make_release(tmp_path / "r", with_csv=False)
-    res = import_captures(root, tmp_path / "out", progress=False)
+    res = run_import(root, tmp_path / "out", progress=False)
     assert (res.manifest.weight_class == "unknown").all()
     assert res.summary["garments_without_weight"] == ["pant_1", "towel_2"]
     cat = tmp_path / "catalogue.csv"
     pd.DataFrame({"garment": ["pant_1", "towel_2"], "grams": [250, 120]}).to_csv(cat, index=False)
-    res = import_captures(root, tmp_path / "out2", catalogue=cat, progress=False)
+    res = run_import(root, tmp_path / "out2", catalogue=cat, progress=False)
     assert res.manifest.groupby("garment").weight_class.first().to_dict() == {"pant_1": "medium", "towel_2": "light"}
 
 
@@ -180,7 +181,7 @@ def test_bad_input_fails_naming_the_file_and_leaves_raw_data_alone(case, tmp_pat
     bad_path = damage(root)
     before = tree_digest(root)
     with pytest.raises(CaptureImportError) as err:
-        import_captures(root, tmp_path / "out", progress=False)
+        run_import(root, tmp_path / "out", progress=False)
     text = str(err.value)
     assert message in text
     assert str(bad_path) in text
@@ -195,7 +196,7 @@ def test_skip_mode_lists_every_skipped_file(case, tmp_path):
     damage, message = BAD[case]
     bad_path = damage(root)
     before = tree_digest(root)
-    res = import_captures(root, tmp_path / "out", on_error="skip", progress=False)
+    res = run_import(root, tmp_path / "out", on_error="skip", progress=False)
     reasons = [p["reason"] for p in res.summary["skipped"] if p["path"] == str(bad_path)]
     assert reasons and message in reasons[0]
     assert str(bad_path) not in set(res.manifest.depth_path) | set(res.manifest.rgb_path)
@@ -205,7 +206,7 @@ def test_skip_mode_lists_every_skipped_file(case, tmp_path):
 def test_skip_mode_drops_a_garment_with_conflicting_weights(tmp_path):
     root = make_raw_capture(tmp_path / "cap")
     _conflicting_weights(root)
-    res = import_captures(root, tmp_path / "out", on_error="skip", progress=False)
+    res = run_import(root, tmp_path / "out", on_error="skip", progress=False)
     assert "towel_1" not in set(res.manifest.garment) and "pant_1" in set(res.manifest.garment)
 
 
@@ -218,22 +219,22 @@ def test_release_conflicting_weight_labels_name_the_csv_row(tmp_path):
     with pytest.raises(
         CaptureImportError, match=r"LOOD_75_full.csv:\d+: garment towel_2 has conflicting weight labels"
     ):
-        import_captures(root, tmp_path / "out", progress=False)
+        run_import(root, tmp_path / "out", progress=False)
 
 
 def test_release_unknown_shape_and_16bit_expectation(tmp_path):
     root = make_release(tmp_path / "r", garments=(("scarf", 1, "light"),), with_csv=False)
     with pytest.raises(CaptureImportError, match="unknown shape name 'scarf'"):
-        import_captures(root, tmp_path / "out", progress=False)
+        run_import(root, tmp_path / "out", progress=False)
     root = make_release(tmp_path / "r8", depth_bits=8)
     with pytest.raises(CaptureImportError, match="8-bit depth where 16-bit"):
-        import_captures(root, tmp_path / "out", release_depth_bits="16", progress=False)
+        run_import(root, tmp_path / "out", release_depth_bits="16", progress=False)
 
 
 def test_empty_folder(tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(CaptureImportError, match="no captures found"):
-        import_captures(tmp_path / "empty", tmp_path / "out", progress=False)
+        run_import(tmp_path / "empty", tmp_path / "out", progress=False)
 
 
 def test_cli_exits_non_zero_with_the_message(tmp_path, capsys):
@@ -256,7 +257,7 @@ def test_raw_drops_with_simulator_ground_truth_get_their_phases(raw_capture, tmp
         }
     )
     truth.to_csv(raw_capture / "towel_1" / "move1" / "frames.csv", index=False)
-    import_captures(raw_capture, tmp_path / "out", progress=False)
+    run_import(raw_capture, tmp_path / "out", progress=False)
     m = pd.read_csv(tmp_path / "out" / "manifest.csv", keep_default_na=False)
     towel = m[m.video_id == "towel_1_move1"].sort_values("frame")
     assert towel.phase.tolist() == ["approach", "lift", "hold", "fall", "settled"]
@@ -268,5 +269,5 @@ def test_unreadable_ground_truth_names_the_file(raw_capture, tmp_path):
     bad.write_text("frame,timestamp_s\n1,0.0\n")
     before = tree_digest(raw_capture)
     with pytest.raises(CaptureImportError, match=r"towel_1/move1/frames\.csv.*phase.*regenerate"):
-        import_captures(raw_capture, tmp_path / "out", progress=False)
+        run_import(raw_capture, tmp_path / "out", progress=False)
     assert tree_digest(raw_capture) == before and not (tmp_path / "out").exists()

@@ -6,6 +6,7 @@ import importlib
 import inspect
 import json
 import re
+from pathlib import Path
 
 import pytest
 import yaml
@@ -255,12 +256,17 @@ def test_the_command_line_takes_import_options_from_params_yaml():
 def test_checkpoint_fingerprints_cover_every_module_a_stage_imports():
     from cpdyn.checkpoints import cpdyn_sources
 
-    ablation = {p.name for p in cpdyn_sources("cpdyn.ablation")}
-    assert {"ablation.py", "models.py", "frames.py", "segmentation.py", "config.py", "metrics.py"} <= ablation
+    root = Path(__file__).resolve().parent.parent / "cpdyn"
+    names = lambda module: {str(p.relative_to(root)) for p in cpdyn_sources(module)}  # noqa: E731
+    ablation = names("cpdyn.ablation.train")
+    assert {"ablation/grid.py", "models.py", "frames.py", "segmentation.py", "config.py", "metrics.py"} <= ablation
+    assert "ablation/outputs.py" not in ablation  # writing the tables cannot change a trained number
     assert not {"dynamics.py", "evaluation.py", "continuous.py", "stream.py"} & ablation  # lower layers only
-    lstm = {p.name for p in cpdyn_sources("cpdyn.dynamics")}
+    lstm = names("cpdyn.dynamics")
     assert {"dynamics.py", "models.py", "frames.py", "checkpoints.py", "lstm_kernel.py"} <= lstm
-    assert not {"ablation.py", "evaluation.py"} & lstm  # step 4 reads step 3's files, not its code
+    assert not {p for p in lstm if p.startswith("ablation/")} | (
+        {"evaluation.py"} & lstm
+    )  # step 4 reads step 3's files
     assert cpdyn_sources("cpdyn.nope") == []
 
 

@@ -16,6 +16,7 @@ import torch
 
 from cpdyn.errors import CpdynError, ParamError
 from tests.conftest import make_raw_capture, tree_digest
+from tests.importing import run_import
 from tests.test_bad_inputs import _cli, _import
 
 
@@ -336,13 +337,12 @@ def test_a_video_without_a_weight_label_is_a_named_error_for_the_weight_task():
 
 
 def test_the_import_figures_read_a_garment_grams_catalogue_with_a_capitalised_header(tmp_path):
-    from cpdyn.capture_import import import_captures
     from cpdyn.synth.fall import fall_table, weights_of_videos
     from cpdyn.synth.preview import session_garments
 
     root = make_raw_capture(tmp_path / "c")
     (root / "catalogue.csv").write_text("Garment,Grams\ntowel_1,150\npant_1,320\n")
-    result = import_captures(root, tmp_path / "out", workers=1, progress=False)
+    result = run_import(root, tmp_path / "out", workers=1, progress=False)
     weights = weights_of_videos(result.videos)
     assert weights == {"pant_1": ("heavy", 320.0), "towel_1": ("light", 150.0)}
     for drop in root.glob("*_*/move1"):  # the simulator's ground truth, so that each drop has a row
@@ -387,9 +387,8 @@ def test_a_manifest_cut_mid_row_names_the_stage_to_rerun(tmp_path):
     from cpdyn.tables import MANIFEST_COLUMNS, read_stage_table
 
     root = make_raw_capture(tmp_path / "c")
-    from cpdyn.capture_import import import_captures
 
-    import_captures(root, tmp_path / "imp", workers=1, progress=False)
+    run_import(root, tmp_path / "imp", workers=1, progress=False)
     manifest = tmp_path / "imp" / "manifest.csv"
     assert len(read_stage_table(manifest, "import", MANIFEST_COLUMNS)) == 10
     text = manifest.read_text()

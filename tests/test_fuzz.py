@@ -11,9 +11,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from cpdyn.capture_import import import_captures
 from cpdyn.errors import CpdynError
 from tests.conftest import make_raw_capture, make_release, tree_digest
+from tests.importing import run_import
 
 SETTINGS = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -33,7 +33,7 @@ def _import_copy(template: Path, mutate) -> None:
         mutate(source)
         before = tree_digest(source)
         try:
-            import_captures(source, work / "out", progress=False, workers=1)
+            run_import(source, work / "out", progress=False, workers=1)
         except CpdynError:
             pass
         assert tree_digest(source) == before
@@ -130,7 +130,7 @@ def _accepted(template: Path, mutate):
         source = work / "src"
         shutil.copytree(template, source)
         mutate(source)
-        import_captures(source, work / "out", progress=False, workers=1)
+        run_import(source, work / "out", progress=False, workers=1)
         return pd.read_csv(work / "out" / "videos.csv")
     finally:
         shutil.rmtree(work, ignore_errors=True)

@@ -12,6 +12,7 @@ import pandas as pd
 import pytest
 
 from tests.conftest import REPO, make_raw_capture, tree_digest
+from tests.importing import run_import
 
 pytestmark = pytest.mark.slow  # each test starts and kills a fresh interpreter
 
@@ -44,26 +45,26 @@ def _visible(folder):
 
 @pytest.mark.parametrize("after", [0, 1, 2])
 def test_an_import_killed_while_writing_leaves_the_previous_import(tmp_path, after):
-    from cpdyn.capture_import import import_captures
 
     source = make_raw_capture(tmp_path / "c")
     out = tmp_path / "out"
-    import_captures(source, out, progress=False)
+    run_import(source, out, progress=False)
     previous = tree_digest(out)
     # a second, different import (one garment more) is killed at its 1st, 2nd or 3rd output file
     make_raw_capture(tmp_path / "c", garments=(("towel", 1), ("pant", 1), ("shirt", 1)))
     _run_killed(
         KILL_AT
         + f"""
-import cpdyn.capture_import as ci
+import cpdyn.capture_import.run as ci
+from tests.importing import run_import
 kill_at(ci, "write_csv" if {after} < 2 else "write_json", after={after} if {after} < 2 else 0)
-ci.import_captures({str(source)!r}, {str(out)!r}, progress=False)
+run_import({str(source)!r}, {str(out)!r}, progress=False)
 """
     )
     assert tree_digest(out) == previous  # the old manifest, videos and summary, together
     assert _visible(out) == ["import_summary.json", "manifest.csv", "videos.csv"]
     # the next run completes and replaces it
-    import_captures(source, out, progress=False)
+    run_import(source, out, progress=False)
     assert set(pd.read_csv(out / "videos.csv")["garment"]) == {"towel_1", "pant_1", "shirt_1"}
 
 
@@ -73,20 +74,20 @@ def test_a_first_import_killed_while_writing_leaves_nothing(tmp_path):
     _run_killed(
         KILL_AT
         + f"""
-import cpdyn.capture_import as ci
+import cpdyn.capture_import.run as ci
+from tests.importing import run_import
 kill_at(ci, "write_json")
-ci.import_captures({str(source)!r}, {str(out)!r}, progress=False)
+run_import({str(source)!r}, {str(out)!r}, progress=False)
 """
     )
     assert not out.exists() or _visible(out) == []
 
 
 def test_a_segmentation_killed_while_writing_leaves_the_previous_one(tmp_path):
-    from cpdyn.capture_import import import_captures
     from cpdyn.segmentation import SegmentConfig, segment_manifest
 
     source = make_raw_capture(tmp_path / "c")
-    import_captures(source, tmp_path / "import", progress=False)
+    run_import(source, tmp_path / "import", progress=False)
     manifest = pd.read_csv(tmp_path / "import" / "manifest.csv")
     seg = tmp_path / "segment"
     segment_manifest(manifest, seg, SegmentConfig(input_px=32), workers=1, progress=False)

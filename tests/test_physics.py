@@ -210,11 +210,11 @@ def test_catalogue_columns_left_out_take_the_default_garments_values(tmp_path):
         ("shape,number\ntowel,1\ntowel,2\ntowel,1\n", "line 4, column number: garment towel_1 is already on line 2"),
         ("shape,areal_density_gsm\ntowel,100\n", "line 1: missing required column(s) number"),
         ("shape,number,densty\ntowel,1,100\n", "line 1: unknown column(s) 'densty'"),
-        ("shape,number\ntowel,1,5\n", "line 2: 3 fields where the header has 2"),
+        ("shape,number\ntowel,1,5\n", "line 2 has 3 fields where the header has 2"),
         ("shape,number,colour_rgb\ntowel,1,red\n", "line 2, column colour_rgb"),
         ("shape,number,layers\ntowel,1,1.5\n", "line 2, column layers"),
         ("garment,shape,number\ntowel_2,towel,1\n", "line 2, column garment"),
-        ("", "the catalogue is empty"),
+        ("", "the file is empty"),
     ],
 )
 def test_bad_catalogue_rows_name_file_line_and_column(tmp_path, capsys, rows, where):

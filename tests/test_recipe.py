@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from cpdyn import ablation as ab
+from cpdyn import config
 from cpdyn.augment import Augment, augment_batch, batch_generator
 from cpdyn.frames import GARMENT_DEPTH_RANGE, drop_number, garment_relative_depth, video_input
 from cpdyn.models import load_model
@@ -70,7 +71,7 @@ def test_best_epoch_selection_keeps_the_weights_of_the_best_validation_epoch():
     chosen = history[history["selected"]]
     assert len(chosen) == 1 and chosen["epoch"].iloc[0] == history["epoch"].iloc[int(np.argmax(score.to_numpy()))]
     vx, vlabels, _ = data.subset("val").frames()
-    again = ab._evaluate(net, vx, vlabels, cfg.precision)
+    again = ab.evaluate(net, vx, vlabels, cfg.precision)
     assert again["shape_acc"] == pytest.approx(chosen["val_shape_acc"].iloc[0])
     assert again["weight_acc"] == pytest.approx(chosen["val_weight_acc"].iloc[0])
     last = ab.train_classifier(
@@ -189,10 +190,11 @@ def test_params_out_of_range_are_cpdyn_errors_that_name_the_key():
     from cpdyn.errors import CpdynError
 
     for call, key in (
-        (lambda: ab.ablation_grid(["alexnet"], ["depth"], ["shape"], "bogus", [1]), "ablation.networks"),
+        (lambda: config.load("ablation", overrides={"networks": "bogus"}), "ablation.networks"),
+        (lambda: config.LstmConfig(scheme="bogus"), "lstm.scheme"),
         (lambda: ab.parse_folds("7"), "ablation.folds"),
         (lambda: ab.TrainConfig(select_epoch="first"), "ablation.select_epoch"),
-        (lambda: ab.Augment(rotate_deg=-1), "ablation.augment_"),
+        (lambda: Augment(rotate_deg=-1), "ablation.augment_"),
     ):
         with pytest.raises(CpdynError, match=key) as err:
             call()

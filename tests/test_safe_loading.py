@@ -124,24 +124,25 @@ class _Counter:
         self.n = state["n"]
 
 
-def test_run_epochs_saves_every_epoch_and_resumes_after_the_last(tmp_path):
-    from cpdyn.checkpoints import run_epochs
+def test_a_training_run_saves_every_epoch_and_resumes_after_the_last(tmp_path):
+    from cpdyn.checkpoints import TrainingRun
 
-    def epoch_of(counter, ran):
-        def run(epoch):
+    def train(epochs, counter, params, stop_after=None):
+        ran = []
+        run = TrainingRun(path, params, {"model": counter}, epochs, progress=False)
+        for epoch in run.epochs():
             counter.n += 10
             ran.append(epoch)
-            return {"epoch": epoch, "n": counter.n}
-
-        return run
+            run.end_epoch(epoch, {"epoch": epoch, "n": counter.n})
+            if stop_after is not None and epoch >= stop_after:
+                break
+        return ran, run.history
 
     path, params = tmp_path / "run.pt", {"lr": 0.1}
-    first, ran = _Counter(), []
-    history = run_epochs(5, epoch_of(first, ran), {"model": first}, path, params, False, stop_after_epoch=2)
+    ran, history = train(5, _Counter(), params, stop_after=2)
     assert ran == [1, 2] and [r["n"] for r in history] == [10, 20] and load_checkpoint(path)["epoch"] == 2
-    again, ran = _Counter(), []
-    history = run_epochs(5, epoch_of(again, ran), {"model": again}, path, params, False)
+    ran, history = train(5, _Counter(), params)
     assert ran == [3, 4, 5] and [r["n"] for r in history] == [10, 20, 30, 40, 50]  # state restored, then 3 more
-    other, ran = _Counter(), []
-    run_epochs(2, epoch_of(other, ran), {"model": other}, path, {"lr": 0.2}, False)
+    other = _Counter()
+    ran, _ = train(2, other, {"lr": 0.2})
     assert ran == [1, 2] and other.n == 20  # another run's checkpoint is not resumed

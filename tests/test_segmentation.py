@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from cpdyn.capture_import import import_captures
 from cpdyn.errors import CpdynError
 from cpdyn.segmentation import SegmentConfig, crop_square, mask_iou, segment_frame, segment_manifest, square_box
 from tests.conftest import REPO, make_release
+from tests.importing import run_import
 
 SAMPLE = REPO / "data" / "captures"
 
@@ -44,7 +44,7 @@ def test_square_crop_keeps_the_whole_garment_and_pads_outside():
 
 
 def test_segment_manifest_writes_per_video_arrays(raw_capture, tmp_path):
-    res = import_captures(raw_capture, tmp_path / "imp", progress=False)
+    res = run_import(raw_capture, tmp_path / "imp", progress=False)
     frames = segment_manifest(
         res.manifest, tmp_path / "seg", SegmentConfig(input_px=32, min_component_frac=0.01), workers=1, progress=False
     )
@@ -59,7 +59,7 @@ def test_segment_manifest_writes_per_video_arrays(raw_capture, tmp_path):
 
 def test_release_frames_pass_through(tmp_path):
     root = make_release(tmp_path / "r", depth_bits=16)
-    res = import_captures(root, tmp_path / "imp", progress=False)
+    res = run_import(root, tmp_path / "imp", progress=False)
     frames = segment_manifest(res.manifest, tmp_path / "seg", SegmentConfig(input_px=48), workers=1, progress=False)
     assert frames.iou.isna().all() and (frames.garment_pixels > 0).all()
     with np.load(tmp_path / "seg" / "pant_1_move1.npz") as z:
@@ -67,7 +67,7 @@ def test_release_frames_pass_through(tmp_path):
 
 
 def test_empty_masks_are_an_error(raw_capture, tmp_path):
-    res = import_captures(raw_capture, tmp_path / "imp", progress=False)
+    res = run_import(raw_capture, tmp_path / "imp", progress=False)
     everything_is_green = SegmentConfig(hue_min=0, hue_max=179, sat_min=0, val_min=0)
     with pytest.raises(CpdynError, match="empty garment mask"):
         segment_manifest(res.manifest, tmp_path / "seg", everything_is_green, workers=1, progress=False)
@@ -77,7 +77,7 @@ def test_empty_masks_are_an_error(raw_capture, tmp_path):
 def test_bundled_sample_meets_the_iou_target(tmp_path):
     """On the bundled synthetic sample, HSV masks reach mean IoU >= 0.95 against the simulator's masks."""
     assert SAMPLE.exists(), f"{SAMPLE} is missing: run 'make setup' (it runs 'dvc pull')"
-    res = import_captures(SAMPLE, tmp_path / "imp", progress=False)
+    res = run_import(SAMPLE, tmp_path / "imp", progress=False)
     assert res.summary["videos"] == 200 and res.summary["garments"] == 20  # 10 drops per garment
     frames = segment_manifest(res.manifest, tmp_path / "seg", SegmentConfig(), progress=False)
     assert frames.iou.mean() >= 0.95

@@ -4,11 +4,13 @@ import numpy as np
 import pytest
 import torch
 
+from cpdyn import config
 from cpdyn import continuous as cp
 from cpdyn import dynamics as dy
 from cpdyn.frames import TASK_CLASSES
 from cpdyn.segmentation import SegmentConfig, segment_video
 from cpdyn.stream import StreamingPredictor
+from tests.importing import run_import
 from tests.test_training import _frozen
 
 
@@ -23,11 +25,13 @@ def trained():
     return data, net, lstms
 
 
+# the decision rule of the test below: a small margin and patience, so that early decisions happen
+DECISION = config.ContinuousConfig(window=3, margin=0.05, patience=2, n_boot=100, precision="fp32", seed=0)
+
+
 def test_streaming_equals_the_continuous_stage_on_whole_sequences(trained):
     data, net, lstms = trained
-    predictor = StreamingPredictor(
-        {"shape": net, "weight": net}, lstms, window=3, margin=0.05, patience=2, precision="fp32"
-    )
+    predictor = StreamingPredictor({"shape": net, "weight": net}, lstms, decision=DECISION, precision="fp32")
     calls = []
     assert len(predictor.trunks) == 1  # one network serves both tasks
     next(iter(predictor.trunks.values())).register_forward_hook(lambda m, i, o: calls.append(i[0].shape[0]))
@@ -61,12 +65,11 @@ def test_streaming_equals_the_continuous_stage_on_whole_sequences(trained):
 def test_raw_frames_are_segmented_like_the_pipeline(trained, tmp_path):
     import pandas as pd
 
-    from cpdyn.capture_import import import_captures
     from tests.conftest import make_raw_capture
 
     _, net, lstms = trained
     src = make_raw_capture(tmp_path / "cap", garments=(("towel", 1),), drops=1, frames=5)
-    import_captures(src, tmp_path / "imp", progress=False)
+    run_import(src, tmp_path / "imp", progress=False)
     rows = pd.read_csv(tmp_path / "imp" / "manifest.csv")
     p = SegmentConfig(input_px=32, crop="frame")
     seg = segment_video(rows, p, "raw")

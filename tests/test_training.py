@@ -73,7 +73,7 @@ def test_an_interrupted_classifier_training_resumes_from_its_last_epoch(tmp_path
         data.subset("train"),
         data.subset("val"),
         CFG,
-        ckpt,
+        checkpoint=ckpt,
         run_params={"name": "x"},
         progress=False,
         stop_after_epoch=1,
@@ -81,7 +81,13 @@ def test_an_interrupted_classifier_training_resumes_from_its_last_epoch(tmp_path
     assert list(part.epoch) == [1] and ckpt.exists()
     resumed_net = _net(seed=99)  # a fresh process: the weights come from the checkpoint
     resumed = ab.train_classifier(
-        resumed_net, data.subset("train"), data.subset("val"), CFG, ckpt, run_params={"name": "x"}, progress=False
+        resumed_net,
+        data.subset("train"),
+        data.subset("val"),
+        CFG,
+        checkpoint=ckpt,
+        run_params={"name": "x"},
+        progress=False,
     )
     pd.testing.assert_frame_equal(resumed, full)
     assert all(
@@ -94,7 +100,7 @@ def test_an_interrupted_classifier_training_resumes_from_its_last_epoch(tmp_path
         data.subset("train"),
         data.subset("val"),
         CFG,
-        ckpt,
+        checkpoint=ckpt,
         run_params={"name": "y"},
         progress=False,
         stop_after_epoch=1,
@@ -183,9 +189,29 @@ def test_paper_tables_put_ours_next_to_the_papers():
 
 
 def test_the_grid_from_params():
-    grid = ab.ablation_grid(["alexnet", "vgg16"], ["depth", "rgb"], ["shape", "weight"], "separate", [1])
+    common = {"weights": "none", "head": "paper", "depth_input": "paper", "pool": "backbone"}
+    strides = {"selected": ("alexnet", "depth"), "stride_selected": 2, "stride_unselected": 16}
+    grid = ab.ablation_grid(
+        backbones=["alexnet", "vgg16"],
+        modalities=["depth", "rgb"],
+        tasks=["shape", "weight"],
+        networks="separate",
+        folds=[1],
+        **common,
+        **strides,
+    )
     assert len(grid) == 8 and {g.tasks for g in grid} == {("shape",), ("weight",)}
-    joint = ab.ablation_grid(["alexnet"], ["depth"], ["shape", "weight"], "joint", ab.parse_folds("all"))
+    assert {g.frame_stride for g in grid if (g.backbone, g.modality) == ("alexnet", "depth")} == {2}
+    assert {g.frame_stride for g in grid if (g.backbone, g.modality) != ("alexnet", "depth")} == {16}
+    joint = ab.ablation_grid(
+        backbones=["alexnet"],
+        modalities=["depth"],
+        tasks=["shape", "weight"],
+        networks="joint",
+        folds=ab.parse_folds("all"),
+        **common,
+        **strides,
+    )
     assert [g.fold for g in joint] == [1, 2, 3, 4] and joint[0].tasks == ("shape", "weight")
     with pytest.raises(ValueError, match="ablation.folds"):
         ab.parse_folds("5")

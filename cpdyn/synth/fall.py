@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from cpdyn import stage_files as files
+from cpdyn.capture_import.label_files import catalogue_weights
 from cpdyn.labels import DROP_PHASES
 
 
@@ -74,23 +76,6 @@ def drops(captures: str | os.PathLike) -> list[Path]:
     return sorted(p.parent for p in Path(captures).glob("*/move*/frames.csv"))
 
 
-def _weight_of(captures: Path) -> dict[str, tuple[str, float]]:
-    """garment -> (weight class, grams) from the session's catalogue.csv as synth writes it (empty without one;
-    a column it lacks reads as unknown). The import's labels, where there are any, are passed instead."""
-    from cpdyn.tables import read_csv_strict
-
-    path = captures / "catalogue.csv"
-    if not path.is_file():
-        return {}
-    cat = read_csv_strict(path)
-    cat.columns = [c.lower() for c in cat.columns]
-    if "garment" not in cat.columns:
-        return {}
-    classes = cat["weight_class"] if "weight_class" in cat.columns else ["unknown"] * len(cat)
-    grams = pd.to_numeric(cat["grams"], errors="coerce") if "grams" in cat.columns else [float("nan")] * len(cat)
-    return {g.strip(): (w or "unknown", float(m)) for g, w, m in zip(cat["garment"], classes, grams, strict=True)}
-
-
 def weights_of_videos(videos: pd.DataFrame) -> dict[str, tuple[str, float]]:
     """garment -> (weight class, grams) from the import's ``videos.csv`` table."""
     first = videos.drop_duplicates("garment")
@@ -102,7 +87,7 @@ def fall_table(captures: str | os.PathLike, weights: dict[str, tuple[str, float]
     ``weights``: garment -> (weight class, grams), e.g. ``weights_of_videos(import result.videos)``; default:
     the session's catalogue.csv."""
     captures = Path(captures)
-    weight = _weight_of(captures) if weights is None else weights
+    weight = catalogue_weights(captures / files.CATALOGUE) if weights is None else weights
     rows = []
     for d in drops(captures):
         garment = d.parent.name
@@ -114,7 +99,7 @@ def fall_table(captures: str | os.PathLike, weights: dict[str, tuple[str, float]
                 "video_id": f"{garment}_{d.name}",
                 "weight_class": w,
                 "grams": grams,
-                "half_drop_s": half_drop_time(pd.read_csv(d / "frames.csv")),
+                "half_drop_s": half_drop_time(pd.read_csv(d / files.DROP_TRUTH)),
             }
         )
     return pd.DataFrame(rows, columns=["garment", "drop", "video_id", "weight_class", "grams", "half_drop_s"])
@@ -124,10 +109,10 @@ def fall_curves(captures: str | os.PathLike, weights: dict[str, tuple[str, float
     """Centroid height against time after the release, every frame of every drop (long format); ``weights`` as
     for ``fall_table``."""
     captures = Path(captures)
-    weight = _weight_of(captures) if weights is None else weights
+    weight = catalogue_weights(captures / files.CATALOGUE) if weights is None else weights
     parts = []
     for d in drops(captures):
-        frames = pd.read_csv(d / "frames.csv")
+        frames = pd.read_csv(d / files.DROP_TRUTH)
         r = release_index(frames)
         if r is None:
             continue

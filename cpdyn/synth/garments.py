@@ -9,8 +9,6 @@ models as one sheet carrying the mass of both.
 
 from __future__ import annotations
 
-import csv
-import io
 import math
 import os
 from dataclasses import asdict, dataclass, fields, replace
@@ -324,20 +322,11 @@ def read_catalogue(path: str | os.PathLike) -> list[GarmentSpec]:
     are what synth writes; they are recomputed (``garment``, when given, must be ``{shape}_{number}``).
     Every problem raises ``CpdynError`` naming the file, the line and the column.
     """
+    from cpdyn.capture_import.label_files import read_catalogue_table
+
     path = Path(path)
-    if not path.is_file():
-        raise CpdynError(
-            f"{path}: garment catalogue not found; pass a CSV with at least the columns shape,number "
-            f"(see the catalogue.csv that 'cpdyn synth' writes)"
-        )
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise CpdynError(f"{path}: not UTF-8 text (byte {exc.start}); save the catalogue as UTF-8 CSV") from None
-    rows = list(csv.reader(io.StringIO(text)))
-    if not rows or not any(c.strip() for c in rows[0]):
-        raise CpdynError(f"{path}: the catalogue is empty; it needs a header line with at least shape,number")
-    header = [c.strip().lower() for c in rows[0]]
+    table = read_catalogue_table(path, CpdynError)
+    header = list(table.columns)
     unknown = [c for c in header if c not in _SPEC_FIELDS and c not in DERIVED_COLUMNS]
     if unknown:
         raise CpdynError(
@@ -349,16 +338,10 @@ def read_catalogue(path: str | os.PathLike) -> list[GarmentSpec]:
         raise CpdynError(
             f"{path}: line 1: missing required column(s) {', '.join(missing)}; every row needs its shape and number"
         )
-    if len(set(header)) != len(header):
-        raise CpdynError(f"{path}: line 1: a column appears twice: {header}")
     specs: list[GarmentSpec] = []
     seen: dict[str, int] = {}
-    for line, row in enumerate(rows[1:], start=2):
-        if not any(c.strip() for c in row):
-            continue
-        if len(row) != len(header):
-            raise CpdynError(f"{path}: line {line}: {len(row)} fields where the header has {len(header)}; fix the row")
-        cells = {h: c.strip() for h, c in zip(header, row)}
+    for line, row in zip(table.index + 2, table.to_dict("records"), strict=True):
+        cells = {h: str(c).strip() for h, c in row.items()}
         values = {}
         for name in ("shape", "number"):
             if not cells[name]:

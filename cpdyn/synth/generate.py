@@ -30,6 +30,7 @@ import numpy as np
 import pandas as pd
 from tqdm.auto import tqdm
 
+from cpdyn import stage_files as files
 from cpdyn.atomic import atomic_dir, write_csv, write_json
 from cpdyn.errors import CpdynError, ParamError, check_path_text
 from cpdyn.labels import SHAPES
@@ -128,7 +129,7 @@ def _drop_seed(seed: int, garment_index: int, drop: int) -> np.random.SeedSequen
 def _write_drop(job) -> tuple[str, int, int]:
     cfg, spec, garment_index, drop, out_dir = job
     final = Path(out_dir) / spec.garment_id / f"move{drop}"
-    if (final / "frames.csv").exists():  # finished by an earlier, interrupted run with the same config
+    if (final / files.DROP_TRUTH).exists():  # finished by an earlier, interrupted run with the same config
         return spec.garment_id, drop, 0
     drop_cfg = DropConfig(**{**asdict(cfg.drop), "frames": cfg.frames, "fps": cfg.fps})
     rec = simulate_drop(spec, cfg.camera(), drop_cfg, _drop_seed(cfg.seed, garment_index, drop))
@@ -169,7 +170,7 @@ def _write_drop(job) -> tuple[str, int, int]:
                 "grasped": rec.grasped.astype(int),
                 "centroid_height_m": np.round(rec.centroid_height_m, 5),
             }
-        ).to_csv(tmp / "frames.csv", index=False)
+        ).to_csv(tmp / files.DROP_TRUTH, index=False)
     return spec.garment_id, drop, cfg.frames
 
 
@@ -192,7 +193,7 @@ def generate(
     check_path_text(out, "--out")
     if out.exists() and not out.is_dir():
         raise CpdynError(f"--out {out} is a file; give a folder for the capture session")
-    session = out / "session.json"
+    session = out / files.SESSION
     cfg_dict = json.loads(json.dumps(asdict(cfg)))
     if session.exists():
         try:
@@ -225,7 +226,7 @@ def generate(
 
 
 def _write_session(cfg: SynthConfig, out: Path, workers: int | None, progress: bool, command: str | None) -> None:
-    session = out / "session.json"
+    session = out / files.SESSION
     cfg_dict = json.loads(json.dumps(asdict(cfg)))
     cam = cfg.camera()
     write_json(
@@ -243,7 +244,7 @@ def _write_session(cfg: SynthConfig, out: Path, workers: int | None, progress: b
         },
     )
     garments = cfg.garments()
-    write_csv(out / "catalogue.csv", pd.DataFrame(catalogue_table(garments, cfg.weight_thresholds_g)))
+    write_csv(out / files.CATALOGUE, pd.DataFrame(catalogue_table(garments, cfg.weight_thresholds_g)))
     everything = cfg.all_garments()  # a garment's random streams follow its place in the whole catalogue
     jobs = [(cfg, g, everything.index(g), k, str(out)) for g in garments for k in range(1, cfg.drops + 1)]
     workers = workers or os.cpu_count() or 1

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from cpdyn import stage_files as files
 from cpdyn.synth.camera import XtionCamera
 from cpdyn.synth.garments import GarmentSpec
 from cpdyn.synth.simulate import DropConfig, simulate_drop
@@ -53,9 +54,9 @@ def session_garments(source) -> tuple[list[GarmentSpec] | None, str]:
     from cpdyn.synth.garments import read_catalogue
 
     source = Path(source)
-    if not ((source / "session.json").is_file() and (source / "catalogue.csv").is_file()):
+    if not ((source / files.SESSION).is_file() and (source / files.CATALOGUE).is_file()):
         return None, "Not a `cpdyn synth` session: no simulated preview."
     try:
-        return read_catalogue(source / "catalogue.csv"), ""
+        return read_catalogue(source / files.CATALOGUE), ""
     except CpdynError as exc:
         return None, f"No simulated preview: the catalogue does not describe the garments for the simulator ({exc})."

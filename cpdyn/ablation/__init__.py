@@ -1,0 +1,82 @@
+"""Step 3, backbone/modality ablation: single-frame shape and weight classification.
+
+``run_stage(cfg, paths)`` (``run``) is the stage's entry point. Its parts, by job:
+
+* ``grid``: the cells of ``ablation:`` (backbone x modality x task set x fold) and the learning curve's runs;
+* ``train``: one cell trained on its fold (``train_classifier``: ``train_one_epoch`` and ``evaluate`` in a
+  plain epoch loop), resumable, and its predictions on the unseen garments;
+* ``outputs``: Tables 1 and 2 beside the paper's (per-class accuracy, recall %, and its average), the
+  grid's metrics, the selected extractor handed to step 4, the curves.
+"""
+
+from cpdyn.ablation.grid import RunSpec, ablation_grid, is_selected, parse_folds, parse_learning_curve, plan
+from cpdyn.ablation.outputs import (
+    BACKBONE_TITLES,
+    PAPER_TABLES,
+    StageOutputs,
+    headline_metrics,
+    learning_curve_table,
+    paper_table,
+    save_model,
+    save_selected,
+    selected_confusions,
+    summary_metrics,
+    task_histories,
+    write_outputs,
+)
+from cpdyn.ablation.run import AblationPaths, run_stage
+from cpdyn.ablation.train import (
+    RunResult,
+    confusion_from_predictions,
+    evaluate,
+    frame_loss,
+    frame_predictions,
+    make_optimiser,
+    predict_frames,
+    run_config,
+    run_grid,
+    run_learning_curve,
+    selected_row,
+    train_classifier,
+    train_one_epoch,
+    training_subset,
+)
+from cpdyn.config import TrainConfig
+
+__all__ = [
+    "BACKBONE_TITLES",
+    "PAPER_TABLES",
+    "AblationPaths",
+    "RunResult",
+    "RunSpec",
+    "confusion_from_predictions",
+    "frame_loss",
+    "headline_metrics",
+    "save_model",
+    "StageOutputs",
+    "TrainConfig",
+    "ablation_grid",
+    "evaluate",
+    "frame_predictions",
+    "is_selected",
+    "learning_curve_table",
+    "make_optimiser",
+    "paper_table",
+    "parse_folds",
+    "parse_learning_curve",
+    "plan",
+    "predict_frames",
+    "run_config",
+    "run_grid",
+    "run_learning_curve",
+    "run_stage",
+    "save_selected",
+    "selected_confusions",
+    "selected_row",
+    "summary_metrics",
+    "task_histories",
+    "train_classifier",
+    "train_one_epoch",
+    "training_subset",
+    "write_outputs",
+]

@@ -1,0 +1,271 @@
+"""Step 3's outputs: Tables 1 and 2 beside the paper's, the grid's metrics, the selected extractor handed
+to step 4, the learning curve and the training curves, written by ``write_outputs``."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from cpdyn import stage_files as files
+from cpdyn.ablation.grid import RunSpec, is_selected
+from cpdyn.ablation.train import RunResult, selected_row
+from cpdyn.atomic import write_csv, write_json
+from cpdyn.checkpoints import save_checkpoint
+from cpdyn.config import AblationConfig, TrainConfig
+from cpdyn.errors import ParamError
+from cpdyn.frames import TASK_CLASSES, video_split
+from cpdyn.labels import SHAPE_ABBREV
+from cpdyn.metrics import ConfusionCounts, accuracy_row
+from cpdyn.models import GarmentNet
+
+BACKBONE_TITLES = {"alexnet": "AlexNet", "vgg16": "VGG16", "resnet18": "ResNet18"}
+
+
+TABLE_COLUMNS = {"shape": [SHAPE_ABBREV[s] for s in TASK_CLASSES["shape"]], "weight": ["Light", "Medium", "Heavy"]}
+
+
+PAPER_TABLES = {
+    "shape": {
+        ("alexnet", "depth"): [57.0, 13.0, 71.0, 47.0, 50.0, 47.6],
+        ("alexnet", "rgb"): [18.0, 13.0, 0.0, 0.0, 0.0, 6.2],
+        ("vgg16", "depth"): [25.0, 18.0, 35.0, 20.0, 25.0, 24.6],
+        ("vgg16", "rgb"): [9.0, 14.0, 20.0, 7.0, 11.0, 12.2],
+        ("resnet18", "depth"): [6.0, 10.0, 51.0, 69.0, 5.0, 28.2],
+        ("resnet18", "rgb"): [16.0, 1.0, 2.0, 81.0, 14.0, 22.8],
+    },
+    "weight": {
+        ("alexnet", "depth"): [72.0, 18.0, 55.0, 48.3],
+        ("alexnet", "rgb"): [82.0, 14.0, 7.0, 34.3],
+        ("vgg16", "depth"): [40.0, 48.0, 31.0, 39.7],
+        ("vgg16", "rgb"): [38.0, 3.0, 100.0, 47.0],
+        ("resnet18", "depth"): [51.0, 6.0, 47.0, 34.7],
+        ("resnet18", "rgb"): [41.0, 5.0, 10.0, 18.7],
+    },
+}
+
+
+def paper_table(results: list[RunResult], task: str) -> pd.DataFrame:
+    """Table 1 (shape) or 2 (weight): this run's per-class accuracy next to the paper's.
+
+    With several folds a cell is ``mean ± std`` over folds; rows follow the paper's order."""
+    rows = []
+    cols = TABLE_COLUMNS[task] + ["Average"]
+    for (backbone, modality), paper in PAPER_TABLES[task].items():
+        runs = [
+            r for r in results if r.spec.backbone == backbone and r.spec.modality == modality and task in r.spec.tasks
+        ]
+        if not runs:
+            continue
+        values = np.array([accuracy_row(r.confusion[task]) for r in runs])
+        label = f"{BACKBONE_TITLES[backbone]} ({modality})"
+        if len(runs) == 1:
+            ours = [f"{v:.1f}" for v in values[0]]
+        else:
+            ours = [f"{m:.1f} ± {s:.1f}" for m, s in zip(np.nanmean(values, 0), np.nanstd(values, 0), strict=True)]
+        rows.append({"Feature extractor": label, "Source": "cpdyn", **dict(zip(cols, ours, strict=True))})
+        rows.append(
+            {"Feature extractor": label, "Source": "paper", **dict(zip(cols, [f"{v:.1f}" for v in paper], strict=True))}
+        )
+    return pd.DataFrame(rows).set_index(["Feature extractor", "Source"]) if rows else pd.DataFrame()
+
+
+def summary_metrics(results: list[RunResult]) -> dict:
+    """Small, deterministic metrics: per grid cell and task, test accuracy and class-average accuracy
+    (mean and std over folds)."""
+    out: dict[str, dict] = {}
+    cells: dict[tuple, list] = {}
+    for r in results:
+        for t in r.spec.tasks:
+            cells.setdefault((r.spec.backbone, r.spec.modality, t), []).append(r)
+    for (b, m, t), runs in cells.items():
+        avg = [accuracy_row(r.confusion[t])[-1] / 100 for r in runs]
+        acc = [r.confusion[t].accuracy() for r in runs]
+        entry = {
+            "class_avg_acc": round(float(np.mean(avg)), 4),
+            "frame_acc": round(float(np.mean(acc)), 4),
+            "val_acc": round(float(np.mean([selected_row(r.history)[f"val_{t}_acc"] for r in runs])), 4),
+            "epoch": int(np.mean([selected_row(r.history)["epoch"] for r in runs])),
+        }
+        if len(runs) > 1:
+            entry.update(class_avg_acc_std=round(float(np.std(avg)), 4), folds=len(runs))
+        out.setdefault(f"{b}-{m}", {})[t] = entry
+    return out
+
+
+def save_model(
+    path: str | os.PathLike, net: GarmentNet, spec: RunSpec, cfg: TrainConfig, metrics: dict, history: pd.DataFrame
+) -> None:
+    """The trained network with everything needed to rebuild it, its params and metrics."""
+    save_checkpoint(
+        path,
+        model=net.state_dict(),
+        spec=asdict(spec),
+        train=asdict(cfg),
+        tasks=net.tasks,
+        metrics=metrics,
+        history=history.to_dict("records"),
+    )
+
+
+def write_predictions(path, results: list[RunResult]) -> None:
+    frames = []
+    for r in results:
+        p = r.predictions.copy()
+        p.insert(0, "run", r.spec.name)
+        p.insert(1, "fold", r.spec.fold)
+        p.insert(2, "train_drops", r.spec.train_drops)  # 0: all (the grid); fewer: a learning-curve run
+        frames.append(p)
+    write_csv(path, pd.concat(frames, ignore_index=True))
+
+
+def save_selected(
+    out_dir, results: list[RunResult], backbone: str, modality: str, fold: int, cfg: TrainConfig, metrics: dict
+) -> dict[str, str]:
+    """Save the chosen extractor(s) for step 4: ``{out_dir}/{run}.pt`` and ``selected.json``
+    mapping each task to its network file."""
+    chosen = [r for r in results if is_selected(r.spec, backbone, modality, fold)]
+    if not chosen:
+        raise ParamError(
+            f"the selected extractor {backbone}/{modality} (fold {fold}) is not in the grid: add it to "
+            f"ablation.backbones/modalities or change ablation.select_backbone/select_modality (params.yaml)"
+        )
+    mapping = {}
+    for r in chosen:
+        path = Path(out_dir) / f"{r.spec.name}.pt"
+        save_model(path, r.net, r.spec, cfg, metrics.get(f"{backbone}-{modality}", {}), r.history)
+        mapping.update({t: path.name for t in r.spec.tasks})
+    write_json(Path(out_dir) / files.SELECTED, mapping)
+    return mapping
+
+
+def write_curves(plots_dir, results: list[RunResult]) -> None:
+    """One CSV per run and task (epoch, train/val loss and accuracy) for ``dvc plots``."""
+    plots_dir = Path(plots_dir)
+    for r in results:
+        for t in r.spec.tasks:
+            h = r.history
+            curve = pd.DataFrame(
+                {
+                    "epoch": h["epoch"],
+                    "train_loss": h["train_loss"],
+                    "train_acc": h[f"train_{t}_acc"],
+                    "val_loss": h[f"val_{t}_loss"],
+                    "val_acc": h[f"val_{t}_acc"],
+                }
+            ).round(5)
+            write_csv(plots_dir / f"{r.spec.backbone}-{r.spec.modality}-{t}-fold{r.spec.fold}.csv", curve)
+
+
+def learning_curve_table(
+    full: list[RunResult], curve: list[RunResult], train_videos: pd.DataFrame, backbone: str, modality: str
+) -> pd.DataFrame:
+    """Test (unseen garments) and validation accuracy per task against training drops per garment:
+    the ``curve`` runs and the selected cell trained on every training drop (``full``)."""
+    all_drops = int(train_videos[train_videos["split"] == "train"].groupby("garment")["video_id"].count().min())
+    rows = []
+    for r in [
+        x
+        for x in full
+        if x.spec.backbone == backbone and x.spec.modality == modality and x.spec.fold == full[0].spec.fold
+    ] + curve:
+        drops = r.spec.train_drops or all_drops
+        for t in r.spec.tasks:
+            rows.append(
+                {
+                    "train_drops": min(drops, all_drops),
+                    "task": t,
+                    "test_acc": round(r.confusion[t].accuracy(), 4),
+                    "val_acc": round(float(selected_row(r.history)[f"val_{t}_acc"]), 4),
+                }
+            )
+    return (
+        pd.DataFrame(rows)
+        .drop_duplicates(["train_drops", "task"], keep="last")
+        .sort_values(["task", "train_drops"])
+        .reset_index(drop=True)
+    )
+
+
+def headline_metrics(grid: dict, selected: str, folds: list[int]) -> dict:
+    """The few numbers ``dvc metrics show`` prints for this stage: the selected extractor's test
+    (unseen garments) and validation accuracy per task. The whole grid goes to its own file."""
+    out: dict = {"selected": selected, "folds": folds}
+    for task, m in grid.get(selected, {}).items():
+        out[f"{task}_test_acc"] = m["frame_acc"]
+        out[f"{task}_test_class_avg_acc"] = m["class_avg_acc"]
+        out[f"{task}_val_acc"] = m["val_acc"]
+    return out
+
+
+@dataclass
+class StageOutputs:
+    """What ``write_outputs`` wrote, for the notebook to display."""
+
+    folds: list[int]
+    grid: dict
+    split: pd.DataFrame
+    learning: pd.DataFrame
+    results: list[RunResult]  # every cell of the grid
+    curve: list[RunResult]  # the learning curve's runs
+
+
+def write_outputs(
+    cfg: AblationConfig,
+    grid_plan: tuple,
+    results: list[RunResult],
+    curve: list[RunResult],
+    *,
+    videos_csv,
+    out_dir,
+    plots_dir,
+    metrics_path,
+    grid_path,
+) -> StageOutputs:
+    """Every file of the stage: the selected extractor (``selected.json`` and its weights), the split,
+    the frame predictions, Tables 1 and 2, the learning curve, the training curves (``plots_dir``), the
+    headline metrics (``metrics_path``) and the whole grid's (``grid_path``)."""
+    train, folds, _ = grid_plan
+    selected = f"{cfg.select_backbone}-{cfg.select_modality}"
+    grid = summary_metrics(results)
+    out_dir = Path(out_dir)
+    save_selected(out_dir, results, cfg.select_backbone, cfg.select_modality, folds[0], train, grid)
+    write_curves(plots_dir, results)
+    write_predictions(out_dir / files.TEST_PREDICTIONS, results)
+    split = video_split(videos_csv, folds[0], cfg.val_frac, cfg.seed)
+    write_csv(out_dir / files.SPLIT, split[["video_id", "garment", "shape", "weight_class", "split"]])
+    for t in ("shape", "weight"):
+        table = paper_table(results, t)
+        if not table.empty:
+            write_csv(files.paper_table(out_dir, t), table.reset_index())
+    learning = learning_curve_table(results, curve, split, cfg.select_backbone, cfg.select_modality)
+    write_csv(out_dir / files.LEARNING_CURVE, learning)
+    curve_acc = {f"{t}_test_acc": dict(zip(g.train_drops.astype(str), g.test_acc)) for t, g in learning.groupby("task")}
+    write_json(grid_path, {"selected": selected, "folds": folds, "grid": grid, "learning_curve": curve_acc})
+    write_json(metrics_path, headline_metrics(grid, selected, folds))
+    return StageOutputs(folds, grid, split, learning, results, curve)
+
+
+def selected_confusions(results: list[RunResult], cfg: AblationConfig, fold: int) -> dict[str, ConfusionCounts]:
+    """The test confusion matrix of each task of the selected extractor on ``fold``, by title."""
+    return {
+        f"{BACKBONE_TITLES[r.spec.backbone]} ({r.spec.modality}) · {t} · fold {r.spec.fold}": r.confusion[t]
+        for r in results
+        if is_selected(r.spec, cfg.select_backbone, cfg.select_modality, fold)
+        for t in r.spec.tasks
+    }
+
+
+def task_histories(results: list[RunResult], fold: int) -> dict[str, pd.DataFrame]:
+    """Each grid cell's history on ``fold`` per task, with columns train_loss, val_loss, train_acc, val_acc."""
+    return {
+        f"{BACKBONE_TITLES[r.spec.backbone]} ({r.spec.modality}) · {t}": r.history.rename(
+            columns={f"train_{t}_acc": "train_acc", f"val_{t}_acc": "val_acc", f"val_{t}_loss": "val_loss"}
+        )
+        for r in results
+        if r.spec.fold == fold
+        for t in r.spec.tasks
+    }

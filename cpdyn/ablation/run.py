@@ -1,0 +1,48 @@
+"""Step 3's run: the grid planned once from ``ablation:``, every cell trained (or resumed), the learning
+curve, and the stage's files. ``run_stage(cfg, paths)`` is the stage's one entry point."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from cpdyn.ablation.grid import plan
+from cpdyn.ablation.outputs import StageOutputs, write_outputs
+from cpdyn.ablation.train import run_grid, run_learning_curve
+from cpdyn.config import AblationConfig
+
+
+@dataclass(frozen=True)
+class AblationPaths:
+    """The stage's folders and files (``dvc.yaml`` names them; the notebook's parameters carry them)."""
+
+    videos_csv: str | Path  # step 1's video table
+    segment_dir: str | Path  # step 2's segmented videos
+    checkpoint_dir: str | Path  # per-epoch checkpoints and finished cells: an interrupted run resumes here
+    out_dir: str | Path  # the selected extractor for step 4, the split, the tables
+    plots_dir: str | Path  # the training curves for dvc plots
+    metrics_path: str | Path  # the headline numbers (dvc metrics show)
+    grid_path: str | Path  # every cell of the grid
+
+    def training(self) -> dict:
+        """The folders the training reads and writes (what a torchrun job gets)."""
+        return {"videos_csv": self.videos_csv, "segment_dir": self.segment_dir, "checkpoint_dir": self.checkpoint_dir}
+
+
+def run_stage(cfg: AblationConfig, paths: AblationPaths, *, device: str = "auto", progress=True) -> StageOutputs:
+    """Train (or resume) every cell of the grid and the learning curve's runs, and write every file of the
+    stage. A torchrun launch (``run.nproc`` > 1) trains the cells first; they are then found finished."""
+    grid_plan = plan(cfg)
+    results = run_grid(cfg, grid_plan, **paths.training(), progress=progress, device=device)
+    curve = run_learning_curve(cfg, grid_plan, **paths.training(), progress=progress, device=device)
+    return write_outputs(
+        cfg,
+        grid_plan,
+        results,
+        curve,
+        videos_csv=paths.videos_csv,
+        out_dir=paths.out_dir,
+        plots_dir=paths.plots_dir,
+        metrics_path=paths.metrics_path,
+        grid_path=paths.grid_path,
+    )

@@ -1,0 +1,400 @@
+"""Step 3's training: one grid cell trained on its fold (``train_classifier``: a plain epoch loop over
+``train_one_epoch`` and ``evaluate``), its test predictions, and the resumable runs of the grid and of
+the learning curve (``run_config``, ``run_grid``, ``run_learning_curve``)."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import torch
+from torch import nn
+
+from cpdyn.ablation.grid import RunSpec, is_selected, parse_learning_curve
+from cpdyn.augment import Augment, augment_batch, batch_generator
+from cpdyn.checkpoints import BestEpoch, TrainingRun, code_fingerprint, result_sources, resume, save_checkpoint
+from cpdyn.config import AblationConfig, TrainConfig
+from cpdyn.frames import TASK_CLASSES, VideoSet, drop_number, load_videos
+from cpdyn.metrics import ConfusionCounts
+from cpdyn.models import GarmentNet, build_model
+from cpdyn.progress import bar
+from cpdyn.training import (
+    all_reduce_sum,
+    autocast,
+    device_of,
+    dist_info,
+    distributed,
+    epoch_batches,
+    is_main_process,
+    pick_device,
+)
+
+
+def make_optimiser(params, cfg: TrainConfig) -> torch.optim.Optimizer:
+    """``cfg.optimiser`` (sgd or adam: ``TrainConfig`` checks it) over ``params``."""
+    if cfg.optimiser == "sgd":
+        return torch.optim.SGD(params, lr=cfg.lr, momentum=cfg.momentum)
+    # the fused kernel: one pass over all parameters, 26 % less time per AlexNet batch on the CPU
+    return torch.optim.Adam(params, lr=cfg.lr, fused=True)
+
+
+def frame_loss(logits: dict[str, torch.Tensor], labels: dict[str, torch.Tensor]) -> torch.Tensor:
+    return sum(nn.functional.cross_entropy(logits[t].float(), labels[t]) for t in logits)
+
+
+@torch.no_grad()
+def predict_frames(net: GarmentNet, x: torch.Tensor, precision: str, batch_size: int = 128) -> dict[str, np.ndarray]:
+    """Softmax probabilities per task for frames ``x`` ``[N, C, S, S]``."""
+    net.eval()
+    device = device_of(net)
+    out: dict[str, list[np.ndarray]] = {t: [] for t in net.tasks}
+    for i in range(0, len(x), batch_size):
+        with autocast(precision, device):
+            logits = net(x[i : i + batch_size].to(device).contiguous(memory_format=torch.channels_last))
+        for t, v in logits.items():
+            out[t].append(torch.softmax(v.float(), 1).cpu().numpy())
+    return {
+        t: np.concatenate(v) if v else np.zeros((0, n))
+        for (t, v), n in zip(out.items(), net.tasks.values(), strict=True)
+    }
+
+
+def evaluate(net: GarmentNet, x: torch.Tensor, labels: dict[str, torch.Tensor], precision: str) -> dict[str, float]:
+    """Loss and accuracy per task of ``net`` on frames ``x`` (``{task}_loss``, ``{task}_acc``)."""
+    probs = predict_frames(net, x, precision)
+    row = {}
+    for t, p in probs.items():
+        y = labels[t].numpy()
+        row[f"{t}_loss"] = (
+            float(-np.log(np.clip(p[np.arange(len(y)), y], 1e-12, None)).mean()) if len(y) else float("nan")
+        )
+        row[f"{t}_acc"] = float((p.argmax(1) == y).mean()) if len(y) else float("nan")
+    return row
+
+
+def train_one_epoch(
+    net: GarmentNet,
+    model: nn.Module,
+    optimiser: torch.optim.Optimizer,
+    x: torch.Tensor,
+    labels: dict[str, torch.Tensor],
+    *,
+    cfg: TrainConfig,
+    augment: Augment,
+    epoch: int,
+    progress=True,
+) -> dict:
+    """One pass over the training frames ``x`` in the seeded batches of ``(cfg.seed, epoch)``, each augmented
+    on the fly; ``model`` is ``net`` or its DDP wrapper. Returns the epoch's training loss and accuracies
+    (summed over processes under torchrun)."""
+    net.train()
+    device = device_of(net)
+    depth = net.modality == "depth"
+    loss_sum, seen, correct = 0.0, 0, {t: 0 for t in net.tasks}
+    batches = epoch_batches(len(x), cfg.batch_size, cfg.seed, epoch)
+    for b, idx in enumerate(bar(batches, desc=f"epoch {epoch}", unit="batch", leave=False, progress=progress)):
+        xb = x[idx].to(device, non_blocking=True)
+        if augment.active:
+            xb = augment_batch(xb, augment, batch_generator(cfg.seed, epoch, b), depth)
+        with autocast(cfg.precision, device):
+            logits = model(xb)
+        yb = {t: labels[t][idx].to(device) for t in net.tasks}
+        loss = frame_loss(logits, yb)
+        optimiser.zero_grad(set_to_none=True)
+        loss.backward()
+        optimiser.step()
+        loss_sum += loss.item() * len(idx)
+        seen += len(idx)
+        for t in net.tasks:
+            correct[t] += int((logits[t].argmax(1) == yb[t]).sum())
+    tally = all_reduce_sum([loss_sum, seen, *correct.values()])
+    loss_sum, seen, correct = tally[0], tally[1], dict(zip(correct, tally[2:], strict=True))
+    return {"train_loss": loss_sum / seen, **{f"train_{t}_acc": correct[t] / seen for t in net.tasks}}
+
+
+def train_classifier(
+    net: GarmentNet,
+    train: VideoSet,
+    val: VideoSet,
+    cfg: TrainConfig,
+    *,
+    checkpoint: str | os.PathLike | None = None,
+    run_params: dict | None = None,
+    progress: bool = True,
+    stop_after_epoch: int | None = None,
+) -> pd.DataFrame:
+    """Train ``net`` on the frames of ``train`` (cross-entropy summed over its tasks, ``cfg.optimiser``).
+
+    Returns the history (one row per epoch, train and validation loss/accuracy per task). With a
+    ``checkpoint`` path, every epoch is saved and a rerun with the same params resumes after the
+    last saved epoch. ``stop_after_epoch`` simulates an interruption (tests).
+    """
+    x, labels, _ = train.frames(net.tasks)
+    vx, vlabels, _ = val.frames(net.tasks)
+    labels = {t: labels[t] for t in net.tasks}
+    vlabels = {t: vlabels[t] for t in net.tasks}
+    x = x.contiguous(memory_format=torch.channels_last)
+    optimiser = make_optimiser([p for p in net.parameters() if p.requires_grad], cfg)
+    best = BestEpoch()  # the epoch with the best validation accuracy (mean over tasks)
+    augment = Augment(cfg.augment_rotate_deg, cfg.augment_flip, cfg.augment_scale, cfg.augment_depth_noise)
+    model = distributed(net)
+    progress = progress if is_main_process() else False
+    run_params = {"train": asdict(cfg), **(run_params or {})}
+    run = TrainingRun(
+        checkpoint,
+        run_params,
+        {"model": net, "optimiser": optimiser, "best": best},
+        cfg.epochs,
+        progress,
+        desc=run_params.get("name", "train"),
+        postfix=lambda row: {k: round(v, 3) for k, v in row.items() if k.startswith("val_") and k.endswith("acc")},
+    )
+    for epoch in run.epochs():
+        row = {"epoch": epoch}
+        row.update(
+            train_one_epoch(net, model, optimiser, x, labels, cfg=cfg, augment=augment, epoch=epoch, progress=progress)
+        )
+        row.update({f"val_{k}": v for k, v in evaluate(net, vx, vlabels, cfg.precision).items()})
+        best.update(float(np.mean([row[f"val_{t}_acc"] for t in net.tasks])) if len(vx) else float(epoch), epoch, net)
+        run.end_epoch(epoch, row)
+        if stop_after_epoch is not None and epoch >= stop_after_epoch:
+            break
+    chosen = run.history[-1]["epoch"] if run.history else 0
+    if cfg.select_epoch == "best" and best.model is not None:
+        net.load_state_dict(best.model)
+        chosen = best.epoch
+    out = pd.DataFrame(run.history)
+    if len(out):
+        out["selected"] = out["epoch"] == chosen
+    return out
+
+
+def selected_row(history: pd.DataFrame) -> pd.Series:
+    """The history row of the epoch whose weights the run kept (the last one for older histories)."""
+    if "selected" in history and history["selected"].any():
+        return history[history["selected"].astype(bool)].iloc[-1]
+    return history.iloc[-1]
+
+
+@dataclass
+class RunResult:
+    spec: RunSpec
+    history: pd.DataFrame
+    predictions: pd.DataFrame  # one row per test frame: video_id, frame index, task, actual, predicted, p_<class>
+    confusion: dict[str, ConfusionCounts] = field(default_factory=dict)
+    net: GarmentNet | None = None
+
+
+def frame_predictions(net: GarmentNet, data: VideoSet, precision: str) -> pd.DataFrame:
+    """Per-frame predictions of ``net`` on ``data`` (long format: one row per frame and task)."""
+    x, labels, video_ids = data.frames(net.tasks)
+    probs = predict_frames(net, x, precision)
+    index = (
+        np.concatenate([np.arange(len(data.inputs[v])) for v in data.videos["video_id"]])
+        if len(x)
+        else np.zeros(0, int)
+    )
+    rows = []
+    for t, p in probs.items():
+        classes = TASK_CLASSES[t]
+        df = pd.DataFrame(
+            {
+                "video_id": video_ids,
+                "frame_index": index,
+                "task": t,
+                "actual": [classes[i] for i in labels[t].numpy()],
+                "predicted": [classes[i] for i in p.argmax(1)],
+            }
+        )
+        for j, c in enumerate(classes):
+            df[f"p_{c}"] = p[:, j]
+        rows.append(df)
+    return pd.concat(rows, ignore_index=True)
+
+
+def confusion_from_predictions(pred: pd.DataFrame, task: str) -> ConfusionCounts:
+    sub = pred[pred["task"] == task]
+    return ConfusionCounts(TASK_CLASSES[task]).add(sub["actual"].tolist(), sub["predicted"].tolist())
+
+
+def training_subset(data: VideoSet, train_drops: int = 0, frame_stride: int = 1) -> VideoSet:
+    """``data`` with its training split cut down: the first ``train_drops`` training videos of each garment
+    (in drop order; 0 keeps all) and every ``frame_stride``-th frame of each training and validation video
+    (validation picks the best epoch; at 10 Hz neighbouring frames are alike). The test videos stay whole."""
+    videos = data.videos
+    if train_drops:
+        train = videos[videos["split"] == "train"].assign(_drop=lambda v: v["video_id"].map(drop_number))
+        keep = set(train.sort_values(["garment", "_drop"]).groupby("garment").head(train_drops)["video_id"])
+        videos = videos[(videos["split"] != "train") | videos["video_id"].isin(keep)].reset_index(drop=True)
+    inputs = {v: data.inputs[v] for v in videos["video_id"]}
+    if frame_stride > 1:
+        for v in videos.loc[videos["split"].isin(("train", "val")), "video_id"]:
+            inputs[v] = inputs[v][::frame_stride]
+    return VideoSet(videos, inputs)
+
+
+def _code_fingerprint() -> str:
+    """Of the code that can change what this module trains (``result_sources``): a cell's checkpoint is not
+    resumed by other code, and a new param of another stage retrains nothing."""
+    return code_fingerprint(*result_sources(__name__))
+
+
+def data_fingerprint(videos_csv, segment_dir) -> str:
+    """sha256 over the video table and every segmented video: checkpoints of other data are not reused."""
+    h = hashlib.sha256(Path(videos_csv).read_bytes())
+    for path in sorted(Path(segment_dir).glob("*.npz")):
+        h.update(path.name.encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def run_config(
+    spec: RunSpec,
+    cfg: TrainConfig,
+    *,
+    videos_csv,
+    segment_dir,
+    val_frac: float,
+    checkpoint_dir: str | os.PathLike | None,
+    keep_model: bool = True,
+    fingerprint: str | None = None,
+    device: str = "auto",
+    progress: bool = True,
+) -> RunResult:
+    """Train one grid cell on its fold and predict every frame of the unseen (test) garments.
+
+    With a ``checkpoint_dir``, training is saved every epoch (``{name}.pt``) and a finished run
+    leaves ``{name}.done.pt`` (history, predictions and, with ``keep_model``, the weights), so a
+    rerun with the same params and data resumes where it stopped and skips finished cells.
+    """
+    run_params = {
+        "name": spec.name,
+        "spec": asdict(spec),
+        "val_frac": val_frac,
+        "train": asdict(cfg),
+        "data": fingerprint or data_fingerprint(videos_csv, segment_dir),
+        "code": _code_fingerprint(),
+    }
+    ckpt = Path(checkpoint_dir) / f"{spec.name}.pt" if checkpoint_dir else None
+    done = Path(checkpoint_dir) / f"{spec.name}.done.pt" if checkpoint_dir else None
+    finished = _finished_run(spec, resume(done, run_params), keep_model)
+    if finished is not None:
+        return finished
+    data = load_videos(
+        videos_csv,
+        segment_dir,
+        spec.modality,
+        depth_input=spec.depth_input,
+        fold=spec.fold,
+        val_frac=val_frac,
+        seed=cfg.seed,
+    )
+    data = training_subset(data, spec.train_drops, spec.frame_stride)
+    net = build_model(
+        spec.backbone,
+        spec.modality,
+        {t: len(TASK_CLASSES[t]) for t in spec.tasks},
+        spec.weights,
+        spec.head,
+        seed=cfg.seed,
+        depth_input=spec.depth_input,
+        pool=spec.pool,
+    )
+    net = net.to(pick_device(device), memory_format=torch.channels_last)
+    history = train_classifier(
+        net, data.subset("train"), data.subset("val"), cfg, checkpoint=ckpt, run_params=run_params, progress=progress
+    )
+    pred = frame_predictions(net, data.subset("test"), cfg.precision)
+    if done is not None:
+        net = net.cpu()
+        save_checkpoint(
+            done,
+            params=run_params,
+            history=history.to_dict("records"),
+            predictions=pred.to_dict("list"),
+            model=net.state_dict() if keep_model else None,
+        )
+        if is_main_process():
+            ckpt.unlink(missing_ok=True)
+    return RunResult(
+        spec, history, pred, {t: confusion_from_predictions(pred, t) for t in spec.tasks}, net if keep_model else None
+    )
+
+
+def _finished_run(spec: RunSpec, state: dict | None, keep_model: bool) -> RunResult | None:
+    """The result a finished run's checkpoint holds (None when there is none, or it lacks the weights needed)."""
+    if state is None or (state.get("model") is None and keep_model):
+        return None
+    net = None
+    if state.get("model") is not None:
+        tasks = {t: len(TASK_CLASSES[t]) for t in spec.tasks}
+        net = GarmentNet(spec.backbone, spec.modality, tasks, spec.head, spec.depth_input, spec.pool)
+        net.load_state_dict(state["model"])
+    pred = pd.DataFrame(state["predictions"])
+    history = pd.DataFrame(state["history"])
+    return RunResult(spec, history, pred, {t: confusion_from_predictions(pred, t) for t in spec.tasks}, net)
+
+
+def run_grid(
+    cfg: AblationConfig,
+    grid_plan: tuple,
+    *,
+    videos_csv,
+    segment_dir,
+    checkpoint_dir,
+    progress=True,
+    device: str = "auto",
+) -> list[RunResult]:
+    """Every cell of the grid (``run_config``), keeping the weights of the selected extractor only.
+    Under torchrun every process trains every cell together (DDP), one cell after another."""
+    train, folds, specs = grid_plan
+    keep = {s for s in specs if is_selected(s, cfg.select_backbone, cfg.select_modality, folds[0])}
+    folders = {"videos_csv": videos_csv, "segment_dir": segment_dir, "checkpoint_dir": checkpoint_dir}
+    return _run_cells(cfg, train, specs, keep, folders, progress=progress, device=device, desc="ablation grid")
+
+
+def run_learning_curve(
+    cfg: AblationConfig,
+    grid_plan: tuple,
+    *,
+    videos_csv,
+    segment_dir,
+    checkpoint_dir,
+    progress=True,
+    device: str = "auto",
+) -> list[RunResult]:
+    """The selected cell of the first fold again with fewer training drops per garment (``learning_curve``)."""
+    train, folds, specs = grid_plan
+    chosen = [s for s in specs if is_selected(s, cfg.select_backbone, cfg.select_modality, folds[0])]
+    runs = [dataclasses.replace(s, train_drops=n) for n in parse_learning_curve(cfg.learning_curve) for s in chosen]
+    folders = {"videos_csv": videos_csv, "segment_dir": segment_dir, "checkpoint_dir": checkpoint_dir}
+    return _run_cells(cfg, train, runs, set(), folders, progress=progress, device=device, desc="learning curve")
+
+
+def _run_cells(
+    cfg: AblationConfig, train: TrainConfig, specs: list, keep: set, folders: dict, *, progress, device, desc
+) -> list[RunResult]:
+    """``run_config`` of every spec in turn (the weights kept for those in ``keep``), one progress bar."""
+    fingerprint = data_fingerprint(folders["videos_csv"], folders["segment_dir"])
+    results = []
+    for spec in bar(specs, progress if is_main_process() else False, desc=desc, unit="run"):
+        results.append(
+            run_config(
+                spec,
+                train,
+                **folders,
+                val_frac=cfg.val_frac,
+                keep_model=spec in keep,
+                fingerprint=fingerprint,
+                device=device,
+                progress=progress,
+            )
+        )
+        if dist_info()[1] > 1:
+            torch.distributed.barrier()
+    return results

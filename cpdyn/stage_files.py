@@ -1,0 +1,62 @@
+"""The name of every file a stage reads or writes, in one place.
+
+``dvc.yaml`` gives each stage its folders (``build/import``, ``build/ablation`` ...); the names of the
+files inside them are set here, and every stage, notebook, the report, the stream and the tests use
+these names. The capture files are what ``cpdyn synth`` writes and ``cpdyn import`` reads.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+# a capture session (cpdyn synth writes it; step 1 reads it)
+SESSION = "session.json"  # the synth config, resolution, rate and frames per drop
+CATALOGUE = "catalogue.csv"  # one row per garment: its shape, fabric, grams and weight class
+DROP_TRUTH = "frames.csv"  # per frame of a simulated drop: timestamp, phase, centroid height (beside rgb/)
+
+# step 1, capture import (build/import)
+MANIFEST = "manifest.csv"  # one row per frame
+VIDEOS = "videos.csv"  # one row per drop
+IMPORT_SUMMARY = "import_summary.json"  # the counts, the rate and every skipped file with its reason
+IMPORT_OUTPUTS = (MANIFEST, VIDEOS, IMPORT_SUMMARY)
+
+# step 2, segmentation (build/segment): one {video_id}.npz per drop, and
+SEGMENTS = "segments.csv"  # one row per frame: mask IoU, garment pixels, crop box
+
+# step 3, ablation (build/ablation)
+SELECTED = "selected.json"  # task -> the file of the extractor handed to step 4
+SPLIT = "split.csv"  # fold 1's train / val / test drops
+TEST_PREDICTIONS = "test_predictions.csv"  # every cell's probabilities for every test frame
+LEARNING_CURVE = "learning_curve.csv"
+
+# step 4, dynamics (build/lstm)
+DYNAMICS_MODELS = "models.json"  # the models of lstm.models and the tasks trained
+
+# step 5, continuous evaluation (build/continuous)
+SEQUENCES = "sequences.csv"  # one row per test drop and task
+DYNAMICS_FRAMES = "dynamics_frames.csv"  # per test frame: each model's probabilities, recorded and shuffled
+
+
+def segmented_video(segment_dir: str | Path, video_id: str) -> Path:
+    """Step 2's masked, cropped inputs of one drop."""
+    return Path(segment_dir) / f"{video_id}.npz"
+
+
+def paper_table(ablation_dir: str | Path, task: str) -> Path:
+    """Step 3's Table 1 (shape) or Table 2 (weight) beside the paper's."""
+    return Path(ablation_dir) / f"table_{task}.csv"
+
+
+def lstm_model(lstm_dir: str | Path, task: str) -> Path:
+    """Step 4's LSTM of ``task`` (its checkpoint has the same name in the checkpoint folder)."""
+    return Path(lstm_dir) / f"lstm_{task}.pt"
+
+
+def confusion_plot(plots_dir: str | Path, task: str) -> Path:
+    """Step 5's continuous confusion matrix of ``task`` for ``dvc plots``."""
+    return Path(plots_dir) / f"confusion_{task}.json"
+
+
+def early_decision_plot(plots_dir: str | Path, task: str) -> Path:
+    """Step 5's accuracy against frames seen of ``task`` for ``dvc plots``."""
+    return Path(plots_dir) / f"early_decision_{task}.csv"
