@@ -122,8 +122,15 @@ def build_parser() -> argparse.ArgumentParser:
         prog="cpdyn", description="Continuous perception of garments: captures, segmentation, study."
     )
     sub = parser.add_subparsers(dest="command", required=True)
+    _add_synth(sub.add_parser("synth", help="simulate RGB-D captures of garment drops (cloth in air)"))
+    _add_import(sub.add_parser("import", help="validate captures (raw or release layout) and write manifest.csv"))
+    _add_stream(
+        sub.add_parser("stream", help="play captures frame by frame through the trained model (continuous perception)")
+    )
+    return parser
 
-    s = sub.add_parser("synth", help="simulate RGB-D captures of garment drops (cloth in air)")
+
+def _add_synth(s: argparse.ArgumentParser) -> None:
     s.add_argument("--out", required=True, help="output folder (raw capture layout)")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--shapes", nargs="+", default=list(SHAPES), choices=SHAPES)
@@ -158,7 +165,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=_synth)
 
-    i = sub.add_parser("import", help="validate captures (raw or release layout) and write manifest.csv")
+
+def _add_import(i: argparse.ArgumentParser) -> None:
     i.add_argument("source", help="capture folder: cpdyn raw sessions, or the published dataset's release layout")
     i.add_argument("--out", required=True, help="folder for manifest.csv, videos.csv and import_summary.json")
     i.add_argument(
@@ -199,7 +207,8 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("--quiet", action="store_true", help="no progress bar")
     i.set_defaults(func=_import)
 
-    st = sub.add_parser("stream", help="play captures frame by frame through the trained model (continuous perception)")
+
+def _add_stream(st: argparse.ArgumentParser) -> None:
     st.add_argument("source", help="capture folder, raw or release layout")
     st.add_argument(
         "--model", default="build", help="pipeline output folder holding ablation/ and lstm/ (default: build)"
@@ -222,7 +231,6 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--json", action="store_true", help="JSON lines: one per frame, then one summary per video")
     st.add_argument("--summary-only", action="store_true", help="print only the per-video summary lines")
     st.set_defaults(func=_stream)
-    return parser
 
 
 def main(argv: list[str] | None = None) -> int:

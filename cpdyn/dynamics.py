@@ -121,7 +121,7 @@ def _lstm_step(lstm, classify, inputs, targets, y, cfg, optimiser, kernel="auto"
     return np.array([loss.item(), sum_mse.item(), ce.item()]) * len(y), int((logits.argmax(1) == y).sum())
 
 
-def _run_epoch_cached(lstm, classify, cache, labels, windows, cfg, epoch, optimiser, progress, desc):
+def _run_epoch_cached(lstm, classify, cache, labels, windows, *, cfg, epoch, optimiser, progress, desc):
     train = optimiser is not None
     lstm.train(train)
     sums, correct = np.zeros(3), 0
@@ -137,7 +137,7 @@ def _run_epoch_cached(lstm, classify, cache, labels, windows, cfg, epoch, optimi
     return sums, correct
 
 
-def _run_epoch_per_window(lstm, net, task, data, labels, windows, cfg, epoch, optimiser, progress, desc):
+def _run_epoch_per_window(lstm, net, task, data, labels, windows, *, cfg, epoch, optimiser, progress, desc):
     """The original scheme: 4 backbone passes per window (one frame each), batch 1, one step per
     window, torch's own LSTM and the unfolded pooling and head."""
     train = optimiser is not None
@@ -242,13 +242,12 @@ def lstm_epoch(
     window). ``data``: (videos, windows, labels, feature cache). Returns the split's history columns."""
     videos, windows, labels, cache = data
     split = "train" if optimiser is not None else "val"
+    run = {"cfg": cfg, "epoch": epoch, "optimiser": optimiser, "progress": progress}
     if cfg.scheme == "cached":
-        sums, correct = _run_epoch_cached(
-            module, classify, cache, labels, windows, cfg, epoch, optimiser, progress, f"{split} {epoch}"
-        )
+        sums, correct = _run_epoch_cached(module, classify, cache, labels, windows, **run, desc=f"{split} {epoch}")
     else:
         sums, correct = _run_epoch_per_window(
-            module, net, task, videos, labels, windows, cfg, epoch, optimiser, progress, f"{split} {epoch}"
+            module, net, task, videos, labels, windows, **run, desc=f"{split} {epoch}"
         )
     if optimiser is not None:
         *sums, correct = all_reduce_sum([*sums, correct])
@@ -516,3 +515,22 @@ def write_outputs(trained: dict, cfg: LstmConfig, out_dir, plots_dir, metrics_pa
     write_json(Path(out_dir) / files.DYNAMICS_MODELS, {"models": list(cfg.model_list()), "tasks": list(trained)})
     write_json(metrics_path, metrics)
     return metrics
+
+
+def run_stage(
+    cfg: LstmConfig,
+    *,
+    videos_csv,
+    segment_dir,
+    ablation_dir,
+    checkpoint_dir,
+    out_dir,
+    plots_dir,
+    metrics_path,
+    device: str = "auto",
+    progress=True,
+) -> tuple[dict, dict]:
+    """Step 4: ``train_stage`` (a torchrun launch, ``run.nproc`` > 1, trains first; its LSTMs are then found
+    finished in ``checkpoint_dir``) and ``write_outputs``. Returns (what ``train_stage`` trained, the metrics)."""
+    trained = train_stage(videos_csv, segment_dir, ablation_dir, checkpoint_dir, cfg, progress=progress, device=device)
+    return trained, write_outputs(trained, cfg, out_dir, plots_dir, metrics_path)

@@ -229,3 +229,23 @@ def write_outputs(
     write_json(summary_path, ev.metrics())
     write_json(metrics_path, ev.headline_metrics())
     write_json(dynamics_path, ev.dynamics)
+
+
+def run_stage(
+    cfg: ContinuousConfig,
+    *,
+    videos_csv,
+    segment_dir,
+    ablation_dir,
+    lstm_dir,
+    out_dir,
+    plots_dir,
+    metrics_path,
+    summary_path,
+    dynamics_path,
+    device: str = "auto",
+) -> Evaluation:
+    """Step 5: ``evaluate`` every test video of step 3's split, and ``write_outputs``."""
+    ev = evaluate(cfg, videos_csv, segment_dir, ablation_dir, lstm_dir, device)
+    write_outputs(ev, cfg.window, out_dir, plots_dir, metrics_path, summary_path, dynamics_path)
+    return ev

@@ -13,6 +13,7 @@ being non-empty, and the frames pass through the same crop and resize.
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -275,3 +276,24 @@ def write_metrics(frames: pd.DataFrame, input_px: int, path: str | os.PathLike) 
         )
     write_json(path, metrics)
     return metrics
+
+
+@dataclass
+class SegmentOutputs:
+    """What the stage read and wrote, for the notebook to display."""
+
+    manifest: pd.DataFrame  # step 1's frames
+    frames: pd.DataFrame  # one row per segmented frame (segments.csv)
+    metrics: dict  # the stage's metrics file
+
+
+def run_stage(
+    cfg: SegmentConfig, *, manifest_path, out_dir, metrics_path, workers: int | None = None, progress=True
+) -> SegmentOutputs:
+    """Step 2: every frame of step 1's manifest (checked: a cut file names its stage) masked, cropped and
+    resized into ``out_dir``, and the stage's metrics written."""
+    from cpdyn.tables import MANIFEST_COLUMNS, read_stage_table
+
+    manifest = read_stage_table(manifest_path, "import", MANIFEST_COLUMNS)
+    frames = segment_manifest(manifest, out_dir, cfg, workers=workers, progress=progress)
+    return SegmentOutputs(manifest, frames, write_metrics(frames, cfg.input_px, metrics_path))

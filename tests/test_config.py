@@ -280,13 +280,14 @@ def test_a_new_param_of_the_lstm_stage_retrains_nothing_in_stage_3(tmp_path):
 
     from cpdyn.checkpoints import RESULT_NEUTRAL, result_sources
 
-    names = {getattr(p, "name", None) for p in result_sources("cpdyn.ablation")}
+    names = {getattr(p, "name", None) for p in result_sources("cpdyn.ablation.train")}
     assert "config.py" not in names and "errors.py" not in names and "models.py" in names
     assert set(RESULT_NEUTRAL) <= {p.name for p in (REPO / "cpdyn").glob("*.py")}
 
     def fingerprints(package) -> tuple[str, str]:
         code = (
-            "from cpdyn import ablation, checkpoints as c, lstm_kernel; print(ablation._code_fingerprint());"
+            "from cpdyn.ablation import train; from cpdyn import checkpoints as c, lstm_kernel; "
+            "print(train._code_fingerprint());"
             "print(c.code_fingerprint(*c.result_sources('cpdyn.dynamics'), lstm_kernel.CELL_SOURCE))"
         )
         done = subprocess.run(

@@ -457,7 +457,7 @@ def test_a_stage_that_meets_bad_input_ends_with_the_message_alone(tmp_path):
         lines[-1] == f"CaptureImportError: {tmp_path / 'nope'}: the capture folder does not exist; "
         "check import.source in params.yaml or the SOURCE argument"
     )
-    assert "capture_import.py" not in run.stderr and "raise CaptureImportError" not in run.stderr
+    assert "cpdyn/capture_import/" not in run.stderr and "raise CaptureImportError" not in run.stderr
     assert "Traceback" not in run.stderr and "PapermillExecutionError" not in run.stderr  # no wall around it
     assert run.returncode == 1
     executed = json.loads((tmp_path / "out.ipynb").read_text())

@@ -114,10 +114,8 @@ def _arm_timeline(cfg: DropConfig, rng: np.random.Generator) -> tuple[float, flo
     return t_grasp, t_release, lift, speed
 
 
-def simulate_drop(
-    spec: GarmentSpec, camera: XtionCamera, cfg: DropConfig, seed_seq: np.random.SeedSequence
-) -> DropRecording:
-    rng = np.random.default_rng(seed_seq)
+def _cloth_on_the_floor(spec: GarmentSpec, cfg: DropConfig, rng: np.random.Generator):
+    """The garment's mesh laid on the floor (flat or folded) and settled: (pattern xy, model, solver, substeps)."""
     xy, faces = mesh_pattern(spec.polygons(), cfg.mesh_spacing_m)
     rest, floor = _rest_configuration(xy, rng, cfg.fold_probability)
     model = ClothModel.from_pattern(
@@ -141,13 +139,14 @@ def simulate_drop(
         wall_y=WALL_Y_M,
         compression=cfg.compression,
     )
-    renderer = SceneRenderer(
-        camera, cfg.camera_eye, cfg.camera_target, FLOOR_RGB, WALL_RGB, WALL_Y_M, far_m=camera.far_plane_m
-    )
-
     for _ in range(int(round(cfg.settle_s * cfg.fps * substeps))):
         solver.step()
-    pos = solver.x
+    return xy, model, solver, substeps
+
+
+def _grasp(xy: np.ndarray, pos: np.ndarray, cfg: DropConfig, rng: np.random.Generator):
+    """The grasped node (a random one, or the pattern's top edge nearest the middle), its position, the nodes
+    the gripper pinches around it and their offsets from it."""
     grasp_node = int(rng.integers(len(pos)))
     if cfg.grasp == "top":  # the pattern's top edge (y = 0 at the neck or waist), nearest the middle
         grasp_node = int(np.argmin(np.abs(xy[:, 0]) + 10.0 * (xy[:, 1].max() - xy[:, 1])))
@@ -155,7 +154,29 @@ def simulate_drop(
     pinch = np.flatnonzero(
         np.linalg.norm(pos - grasp_xyz, axis=1) <= max(cfg.pinch_radius_m, cfg.mesh_spacing_m * 1.01)
     )
-    pinch_offsets = pos[pinch] - grasp_xyz
+    return grasp_node, grasp_xyz, pinch, pos[pinch] - grasp_xyz
+
+
+def _arm_height(t: float, grasp_z: float, timeline: tuple[float, float, float, float]) -> tuple[float, str]:
+    """The gripper's height at time ``t`` and the phase of the drop: approach from above, lift, hold, and
+    after the release the arm pulling away (``timeline``: grasp time, release time, lift, lift speed)."""
+    t_grasp, t_release, lift, speed = timeline
+    if t < t_grasp:
+        return grasp_z + 0.3 * (1 - t / t_grasp), "approach"
+    if t < t_release:
+        return grasp_z + speed * min(t - t_grasp, lift / speed), "lift" if t < t_grasp + lift / speed else "hold"
+    return grasp_z + lift + 1.2 * (t - t_release), "fall"
+
+
+def simulate_drop(
+    spec: GarmentSpec, camera: XtionCamera, cfg: DropConfig, seed_seq: np.random.SeedSequence
+) -> DropRecording:
+    rng = np.random.default_rng(seed_seq)
+    xy, model, solver, substeps = _cloth_on_the_floor(spec, cfg, rng)
+    renderer = SceneRenderer(
+        camera, cfg.camera_eye, cfg.camera_target, FLOOR_RGB, WALL_RGB, WALL_Y_M, far_m=camera.far_plane_m
+    )
+    grasp_node, grasp_xyz, pinch, pinch_offsets = _grasp(xy, solver.x, cfg, rng)
 
     # the sleeve: a green cylinder from the gripper tip up and to the side
     tilt = rng.uniform(0.2, 0.5) * (1 if rng.random() < 0.5 else -1)
@@ -166,7 +187,6 @@ def simulate_drop(
     t_grasp, t_release, lift, speed = _arm_timeline(cfg, rng)
     dt = 1.0 / cfg.fps
     sub_dt = dt / substeps
-    t_lift_end = t_grasp + lift / speed
 
     T, H, W = cfg.frames, camera.height, camera.width
     rgb_out = np.empty((T, H, W, 3), np.uint8)
@@ -178,16 +198,7 @@ def simulate_drop(
     holding = False
     for f in range(T):
         for s in range(substeps):
-            t = f * dt + (s + 1) * sub_dt
-            if t < t_grasp:  # approach from above
-                z = grasp_xyz[2] + 0.3 * (1 - t / t_grasp)
-                phase = "approach"
-            elif t < t_release:
-                z = grasp_xyz[2] + speed * min(t - t_grasp, lift / speed)
-                phase = "lift" if t < t_lift_end else "hold"
-            else:
-                z = grasp_xyz[2] + lift + 1.2 * (t - t_release)  # the arm pulls away
-                phase = "fall"
+            z, phase = _arm_height(f * dt + (s + 1) * sub_dt, grasp_xyz[2], (t_grasp, t_release, lift, speed))
             gripper = np.array([grasp_xyz[0], grasp_xyz[1], z])
             if phase in ("lift", "hold"):
                 if not holding:
