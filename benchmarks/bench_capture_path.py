@@ -25,6 +25,7 @@ sys.path.insert(0, str(REPO))
 from cpdyn.capture_import import import_captures  # noqa: E402
 from cpdyn.segmentation import SegmentConfig, segment_frame  # noqa: E402
 from cpdyn.synth.generate import SynthConfig, generate  # noqa: E402
+from cpdyn.synth.simulate import DropConfig  # noqa: E402
 
 
 def main() -> None:
@@ -33,16 +34,26 @@ def main() -> None:
     args = ap.parse_args()
     cores = os.cpu_count() or 1
     with tempfile.TemporaryDirectory() as tmp:
-        one = SynthConfig(seed=0, shapes=("shirt",), garments_per_shape=1, drops=1, frames=args.frames)
-        t = time.perf_counter()
-        generate(one, Path(tmp) / "one", workers=1, progress=False)
-        gen1 = args.frames / (time.perf_counter() - t)
-        par = SynthConfig(seed=0, shapes=("shirt",), garments_per_shape=1, drops=cores, frames=args.frames)
-        t = time.perf_counter()
-        generate(par, Path(tmp) / "par", workers=cores, progress=False)
-        genp = cores * args.frames / (time.perf_counter() - t)
-        print(f"generator 640x480 @30 Hz, shirt, 1 worker:      {gen1:7.1f} frames/s")
-        print(f"generator 640x480 @30 Hz, shirt, {cores} workers:     {genp:7.1f} frames/s  ({genp / gen1:.2f}x)")
+        rates = {}
+        for contact in (False, True):  # the cloth through itself (before), and with layer contact (the default)
+            drop = DropConfig(layer_contact=contact)
+            one = SynthConfig(seed=0, shapes=("shirt",), garments_per_shape=1, drops=1, frames=args.frames, drop=drop)
+            t = time.perf_counter()
+            generate(one, Path(tmp) / f"one{contact}", workers=1, progress=False)
+            gen1 = args.frames / (time.perf_counter() - t)
+            par = SynthConfig(
+                seed=0, shapes=("shirt",), garments_per_shape=1, drops=cores, frames=args.frames, drop=drop
+            )
+            t = time.perf_counter()
+            generate(par, Path(tmp) / ("par" if contact else "par_through"), workers=cores, progress=False)
+            rates[contact] = (gen1, cores * args.frames / (time.perf_counter() - t))
+        for contact, (gen1, genp) in rates.items():
+            label = "layer contact" if contact else "no layer contact"
+            print(f"generator 640x480 @30 Hz, shirt, {label:16s}, 1 worker:  {gen1:7.1f} frames/s")
+            print(
+                f"generator 640x480 @30 Hz, shirt, {label:16s}, {cores} workers: {genp:7.1f} frames/s  "
+                f"({genp / gen1:.2f}x; target >= 10)"
+            )
 
         frames = [
             cv2.imread(f) for f in sorted(glob.glob(str(Path(tmp) / "par" / "shirt_1" / "move*" / "rgb" / "*.jpg")))

@@ -7,7 +7,7 @@ import pandas as pd
 import pytest
 
 from cpdyn.cli import main
-from cpdyn.synth.cloth import AirModel, ClothModel, ClothSolver, aerodynamic_forces
+from cpdyn.synth.cloth import AirModel, ClothModel, ClothSolver, LayerCollisions, LayerContact, aerodynamic_forces
 from cpdyn.synth.fall import drop_phases, fall_table, half_drop_time
 from cpdyn.synth.garments import DEFAULT_CATALOGUE, mesh_pattern, pattern_polygons, read_catalogue
 from cpdyn.synth.generate import SynthConfig
@@ -57,6 +57,88 @@ def test_without_air_the_fall_does_not_depend_on_mass_and_with_air_light_falls_s
         0.5 * 9.81 * 0.4**2, rel=0.05
     )  # free fall (implicit Euler lags a little)
     assert _free_fall(120, AirModel()) < 0.8 * _free_fall(480, AirModel())
+
+
+@pytest.mark.parametrize("gsm", [60, 400])
+def test_a_flat_patch_reaches_the_flat_plates_terminal_velocity(gsm):
+    """Broadside in still air, light and heavy: v_t = sqrt(2 (m/A) g / (rho C_d)), 1 s after the release
+    (about 4 time constants v_t / g for the heavy patch; later a free sheet tips edge-on, as a card does)."""
+    air = AirModel()
+    xy, faces = mesh_pattern(pattern_polygons("towel", 0.5), 0.04)
+    area = 0.24 * 0.42
+    model = ClothModel.from_pattern(xy, faces, 0.04, gsm * area / 1000, 5000, 3e-5, 0.0, 0.5)
+    solver = ClothSolver(model, np.c_[xy, np.full(len(xy), 50.0)], 1 / 120, air, 5)
+    heights = []
+    for _ in range(120):
+        solver.step()
+        heights.append(solver.centroid()[2])
+    speed = (heights[-13] - heights[-1]) / (12 / 120)  # the last 0.1 s
+    terminal = np.sqrt(2 * (gsm / 1000) * 9.81 / (air.density_kg_m3 * air.drag_coefficient))
+    assert speed == pytest.approx(terminal, rel=0.05)
+
+
+def _rect(x0, y0, x1, y1):
+    return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], float)
+
+
+THICK = 0.003  # m
+
+
+def _settle(model, x0, contact: bool, seconds: float = 1.5) -> np.ndarray:
+    layers = LayerContact(THICK, 0.6, 0.05) if contact else None
+    solver = ClothSolver(model, x0, 1 / 120, AirModel(), 10, floor_height=THICK / 2, compression=0.5, layers=layers)
+    for _ in range(int(seconds * 120)):
+        solver.step()
+    return solver.x
+
+
+def _heights_over(x, faces, nodes) -> np.ndarray:
+    """Signed distances (along +z-facing normals) of ``nodes`` above the triangles ``faces`` they lie over."""
+    n, dist, bary = LayerCollisions._geometry(x, np.repeat(faces, len(nodes), 0), np.tile(nodes, len(faces)))
+    over = (bary >= 0).all(1)
+    return (dist * np.sign(n[:, 2]))[over]
+
+
+@pytest.mark.parametrize("contact", [True, False])
+def test_a_sheet_folded_onto_itself_keeps_its_layers_apart(contact):
+    """A 60 x 30 cm sheet folded in half, 3 cm between the halves, dropped from 8 cm onto the floor."""
+    xy, faces = mesh_pattern([_rect(-0.3, -0.15, 0.3, 0.15)], 0.02)
+    model = ClothModel.from_pattern(xy, faces, 0.02, 0.1, 6000.0, 29e-6, 1.0, 0.6)
+    x0 = np.c_[xy, np.full(len(xy), 0.08)]
+    flap = xy[:, 0] > 1e-9
+    x0[flap, 0] = -xy[flap, 0]
+    x0[flap, 2] += 0.03
+    x = _settle(model, x0, contact)
+    upper = np.flatnonzero(xy[:, 0] > 0.04)  # the flap, away from the fold
+    lower_faces = faces[(xy[faces][:, :, 0] < -0.04).all(1)]
+    gaps = _heights_over(x, lower_faces, upper)
+    assert len(gaps) > 0.5 * len(upper)
+    if contact:
+        assert gaps.min() >= THICK / 2
+    else:
+        assert gaps.min() < THICK / 10  # without layer contact the halves end up in one plane
+
+
+@pytest.mark.parametrize("contact", [True, False])
+def test_two_sheets_dropped_on_each_other_do_not_interpenetrate(contact):
+    """Two 30 cm squares, one sheet apart on the pattern: the upper, turned 30 degrees, lands on the lower."""
+    a = _rect(-0.15, -0.15, 0.15, 0.15)
+    xy, faces = mesh_pattern([a, a + [1.0, 0.0]], 0.02)
+    model = ClothModel.from_pattern(xy, faces, 0.02, 0.06, 6000.0, 29e-6, 1.0, 0.6)
+    top = xy[:, 0] > 0.5
+    x0 = np.c_[xy, np.full(len(xy), 0.02)]
+    c, s_ = np.cos(np.pi / 6), np.sin(np.pi / 6)
+    local = xy[top] - [1.0, 0.0]
+    x0[top, :2] = local @ np.array([[c, -s_], [s_, c]]).T + [0.05, 0.0]
+    x0[top, 2] = 0.12
+    x = _settle(model, x0, contact)
+    bottom_faces = faces[~top[faces].any(1)]
+    gaps = _heights_over(x, bottom_faces, np.flatnonzero(top))
+    assert len(gaps) > 0.3 * top.sum()
+    if contact:
+        assert gaps.min() >= THICK / 2
+    else:
+        assert gaps.min() < THICK / 10
 
 
 def _catalogue(tmp_path, name, rows):

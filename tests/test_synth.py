@@ -1,8 +1,10 @@
 import json
+from dataclasses import replace
 
 import cv2
 import numpy as np
 import pandas as pd
+import pytest
 
 from cpdyn.synth.camera import XtionCamera
 from cpdyn.synth.generate import SynthConfig, generate
@@ -54,6 +56,27 @@ def test_xtion_depth_quantisation_grows_with_distance():
     step = lambda lo, hi: np.diff(np.unique(mm[(z[0] > lo) & (z[0] < hi)])).mean()
     assert step(0.9, 1.1) < 5 < 9 < step(1.9, 2.1)  # ~3 mm at 1 m, ~11 mm at 2 m
     assert (cam.sense_depth(np.full((2, 2), 5.0, np.float32), rng) == 0).all()  # out of range: no reading
+
+
+# the camera docstring's figures: (distance m, depth step mm, depth noise mm)
+XTION_PRECISION = [(1.0, 2.9, 1.2), (1.5, 6.6, 2.6), (2.0, 11.7, 4.7)]
+
+
+@pytest.mark.parametrize("size", [(640, 480), (320, 240), (160, 120)])
+def test_xtion_depth_step_and_noise_are_the_native_sensors_at_every_output_size(size):
+    base = XtionCamera(edge_dropout=0.0)
+    cam = base.scaled(*size)
+    assert cam.fx == pytest.approx(570.0 * size[0] / 640) and cam.sensor_fx == 570.0
+    quantised = replace(cam, disparity_noise_px=0.0)
+    noisy = replace(cam, disparity_step_px=1e-6)
+    rng = np.random.default_rng(0)
+    for z_m, step_mm, noise_mm in XTION_PRECISION:
+        band = np.linspace(z_m - 0.05, z_m + 0.05, 20000, dtype=np.float32)[None, :]
+        levels = np.unique(quantised.sense_depth(band, rng)[0].astype(float))
+        assert np.diff(levels).mean() == pytest.approx(step_mm, rel=0.06)
+        readings = noisy.sense_depth(np.full((200, 200), z_m, np.float32), rng).astype(float)
+        # the readings are whole millimetres: rounding adds a variance of 1/12 mm^2
+        assert np.sqrt(readings.var() - 1 / 12) == pytest.approx(noise_mm, rel=0.06)
 
 
 def test_xtion_drops_pixels_at_depth_edges():

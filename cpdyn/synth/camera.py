@@ -1,10 +1,15 @@
 """An ASUS Xtion Pro-like RGB-D camera: pinhole intrinsics, structured-light depth noise.
 
 Depth follows the disparity model of structured-light sensors (Khoshelham & Elberink
-2012): the sensor measures disparity ``d = f * b / z`` in 1/8-pixel steps, so the
-depth step grows with ``z^2`` (about 3 mm at 1 m, 11 mm at 2 m); disparity carries
-Gaussian noise; pixels at depth discontinuities (the projector's shadow) and out of
-range come back as 0, as the real sensor reports them.
+2012): the sensor measures disparity ``d = f * b / z`` at its native 640x480, with
+f = 570 px and b = 7.5 cm, in 1/8-pixel steps, so the depth step ``z^2 / (8 f b)`` grows
+with ``z^2``: 2.9 mm at 1 m, 6.6 mm at 1.5 m, 11.7 mm at 2 m. Disparity carries Gaussian
+noise of 0.05 native pixels, a depth noise ``0.05 z^2 / (f b)`` of 1.2 mm at 1 m, 2.6 mm at
+1.5 m and 4.7 mm at 2 m. The smaller modes (320x240, 160x120) are decimated from the native
+disparity map, one native pixel kept per block, so they keep the native step and noise:
+``sensor_fx`` stays at the native focal length when ``scaled`` changes the output's.
+Pixels at depth discontinuities (the projector's shadow) and out of range come back as 0,
+as the real sensor reports them.
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ class XtionCamera:
     height: int = 480
     fx: float = 570.0
     fy: float = 570.0
+    sensor_fx: float = 570.0  # the focal length at which disparity is measured: the native 640x480's
     baseline_m: float = 0.075
     disparity_step_px: float = 1.0 / 8.0
     disparity_noise_px: float = 0.05
@@ -38,7 +44,10 @@ class XtionCamera:
         return math.degrees(2.0 * math.atan(self.height / 2.0 / self.fy))
 
     def scaled(self, width: int, height: int) -> XtionCamera:
-        """The same camera at another resolution (the Xtion also streams QVGA)."""
+        """The same camera at another resolution (the Xtion also streams QVGA and QQVGA, decimated from VGA).
+
+        The output's focal lengths scale with its size; the disparity's (``sensor_fx``) does not.
+        """
         from dataclasses import replace
 
         return replace(
@@ -51,8 +60,12 @@ class XtionCamera:
         return (f * n / (f - (f - n) * zbuffer.astype(np.float64))).astype(np.float32)
 
     def sense_depth(self, z_m: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """What the sensor reports for the true depth ``z_m``: uint16 millimetres, 0 = missing."""
-        fb = self.fx * self.baseline_m
+        """What the sensor reports for the true depth ``z_m``: uint16 millimetres, 0 = missing.
+
+        Each output pixel is one native pixel of the decimated disparity map: disparity, its noise and
+        its 1/8-pixel steps are in native pixels (``sensor_fx``), whatever the output size.
+        """
+        fb = self.sensor_fx * self.baseline_m
         disparity = fb / np.maximum(z_m, 1e-3)
         disparity = disparity + self.disparity_noise_px * rng.standard_normal(size=z_m.shape, dtype=np.float32)
         disparity = np.round(disparity / self.disparity_step_px) * self.disparity_step_px

@@ -20,8 +20,13 @@ rather than carrying compression, so a hanging garment folds and a released one 
 of standing on the floor like a column.
 
 Contacts: the floor (z = 0) and the wall (y = ``wall_y``) with Coulomb friction;
-grasped nodes move with the gripper. There is no self-collision: a garment that falls
-on itself passes through itself (the renderer shows the upper layer).
+grasped nodes move with the gripper. Layers of cloth collide with each other
+(``LayerContact``): every node is kept a fabric's thickness away from the triangles of
+the sheet that are not its own neighbourhood, on the side it came from, and the
+relative sliding of the layers meets Coulomb friction. A node that went through a
+triangle during a step is put back on the side it started from, so a fast fall does
+not tunnel through a layer thinner than a step's motion. Edges crossing edges are not
+detected (a node-against-triangle model, as in Bridson et al. 2002's proximity pass).
 
 Why a solver of our own: PyBullet's deformable world ignores per-node external forces
 (``applyExternalForce`` on a soft-body node leaves its motion unchanged; its legacy
@@ -37,6 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import splu
+from scipy.spatial import cKDTree
 
 AIR_DENSITY_KG_M3 = 1.2
 GRAVITY_M_S2 = 9.81
@@ -87,6 +93,177 @@ def aerodynamic_forces(x: np.ndarray, v: np.ndarray, faces: np.ndarray, air: Air
         for d in range(3):
             out[:, d] += np.bincount(faces[:, k], weights=per_face[:, d], minlength=len(x))
     return out
+
+
+@dataclass(frozen=True)
+class LayerContact:
+    """Cloth-cloth contact: a node stays ``thickness_m`` from any triangle outside its neighbourhood.
+
+    ``thickness_m`` is the sheet's thickness (all its layers); ``friction`` the Coulomb coefficient
+    between layers; ``neighbourhood_m`` the distance on the flat pattern within which a node and a
+    triangle are the same piece of cloth and never collide (a sheet cannot fold that sharply).
+    """
+
+    thickness_m: float
+    friction: float
+    neighbourhood_m: float
+
+    def __post_init__(self):
+        if not (self.thickness_m > 0 and self.friction >= 0 and self.neighbourhood_m > 0):
+            raise ValueError(
+                f"layer contact: thickness_m > 0, friction >= 0 and neighbourhood_m > 0 are required, got {self}"
+            )
+
+
+def _scatter(index: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
+    """Sum (K, 3) ``values`` into (n, 3) rows at ``index``."""
+    return np.stack([np.bincount(index, weights=values[:, d], minlength=n) for d in range(3)], axis=1)
+
+
+class LayerCollisions:
+    """Node-against-triangle contact between layers of one sheet (``LayerContact``), resolved after each solve.
+
+    Candidate pairs come from ``scipy.spatial.cKDTree`` on the triangles' centroids and the nodes; pairs
+    closer than ``neighbourhood_m`` on the flat pattern are never candidates.
+    """
+
+    def __init__(self, model: ClothModel, contact: LayerContact, passes: int = 4, skin_m: float = 0.005):
+        self.contact, self.passes, self.skin = contact, int(passes), float(skin_m)
+        self.faces = model.faces
+        self.inv_mass = 1.0 / model.mass
+        self._rest_centroid = model.rest_xy[model.faces].mean(axis=1)
+        self._rest_xy = model.rest_xy
+        self._x_ref: np.ndarray | None = None  # where the nodes were when the candidate pairs were listed
+        self._pairs = (np.zeros(0, np.int64), np.zeros(0, np.int64))  # (triangle, node)
+        self._radius = 0.0
+        self.last_contacts = 0  # pairs in contact after the last step, for tests and diagnostics
+
+    def _candidates(self, x_old: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(triangle, node) pairs that can touch in this step: a Verlet list, listed again only when a node
+        has moved more than a quarter of the skin since the last listing (then no pair can have come from
+        beyond the listing's reach: the centroid and the node moved a quarter skin each, in either step end)."""
+        if self._x_ref is not None:
+            moved = max(((x - self._x_ref) ** 2).sum(1).max(), ((x_old - self._x_ref) ** 2).sum(1).max())
+            if moved <= (self.skin / 4) ** 2:
+                return self._pairs
+        tri = x[self.faces]
+        centroid = tri.mean(axis=1)
+        radius = 1.1 * float(np.sqrt(((tri - centroid[:, None]) ** 2).sum(2).max()))  # 10 %: stretch until the next
+        motion = float(np.sqrt(((x - x_old) ** 2).sum(1).max(initial=0.0)))
+        reach = radius + self.contact.thickness_m + self.skin + motion
+        pairs = cKDTree(centroid).sparse_distance_matrix(cKDTree(x), reach, output_type="ndarray")
+        t, p = pairs["i"].astype(np.int64), pairs["j"].astype(np.int64)
+        far = ((self._rest_xy[p] - self._rest_centroid[t]) ** 2).sum(1) > self.contact.neighbourhood_m**2
+        t, p = t[far], p[far]
+        mine = ~(self.faces[t] == p[:, None]).any(axis=1)
+        self._x_ref, self._radius, self._pairs = x.copy(), radius, (t[mine], p[mine])
+        return self._pairs
+
+    @staticmethod
+    def _frames(x: np.ndarray, faces: np.ndarray):
+        """Per triangle: its first vertex, unit normal, two edges and their Gram matrix's entries and inverse
+        determinant, from which any node's plane distance and barycentric coordinates follow by dot products."""
+        a = x[faces[:, 0]]
+        e0, e1 = x[faces[:, 1]] - a, x[faces[:, 2]] - a
+        n = np.cross(e0, e1)
+        n /= np.maximum(np.sqrt((n * n).sum(1)), 1e-12)[:, None]
+        d00, d01, d11 = (e0 * e0).sum(1), (e0 * e1).sum(1), (e1 * e1).sum(1)
+        return a, n, e0, e1, d00, d01, d11, 1.0 / np.maximum(d00 * d11 - d01 * d01, 1e-18)
+
+    @staticmethod
+    def _pair_geometry(frames, t: np.ndarray, xp: np.ndarray, dist: np.ndarray | None = None):
+        """Normals, signed distances and barycentric coordinates of the points ``xp`` (K, 3) against the
+        triangles ``t`` of ``frames``; ``dist``, when already known, is not computed again."""
+        a, n, e0, e1, d00, d01, d11, inv = frames
+        q = xp - a[t]
+        nt = n[t]
+        if dist is None:
+            dist = (q * nt).sum(1)
+        d20, d21 = (q * e0[t]).sum(1), (q * e1[t]).sum(1)  # the in-plane part of q: n is normal to both edges
+        w1 = (d11[t] * d20 - d01[t] * d21) * inv[t]
+        w2 = (d00[t] * d21 - d01[t] * d20) * inv[t]
+        return nt, dist, np.stack([1.0 - w1 - w2, w1, w2], axis=1)
+
+    @classmethod
+    def _geometry(cls, x: np.ndarray, faces: np.ndarray, p: np.ndarray):
+        """Unit normals, signed distances and barycentric coordinates of nodes ``p`` against ``faces`` (K, 3)."""
+        return cls._pair_geometry(cls._frames(x, faces), np.arange(len(faces)), x[p])
+
+    def resolve(self, x_old: np.ndarray, x: np.ndarray, v: np.ndarray, inv_mass: np.ndarray, constrain) -> None:
+        """Push nodes out of the layers they touch or went through, then stop their approach; in place.
+
+        ``x_old``: positions at the start of the step; ``inv_mass``: 0 for pinned nodes; ``constrain()``:
+        the floor's and wall's contacts, applied after every pass so that a layer pushed into the floor
+        comes back and the layer above it gets pushed up instead.
+        """
+        t, p = self._candidates(x_old, x)
+        self.last_contacts = 0
+        h, n_nodes = self.contact.thickness_m, len(x)
+        # this step's pairs, cheapest test first: the node near the triangle's plane now, then over the triangle,
+        # then on the side it came from closer than two thicknesses (or through it)
+        step = np.sqrt(((x - x_old) ** 2).sum(1))
+        reach = 2.0 * h + 1.5 * (step[p] + step[self.faces].max(axis=1)[t])
+        frames = self._frames(x, self.faces)
+        a, n = frames[0], frames[1]
+        xp = x[p]
+        dist = ((xp - a[t]) * n[t]).sum(1)
+        slab = np.abs(dist) < reach
+        t, p, xp, dist = t[slab], p[slab], xp[slab], dist[slab]
+        _, _, bary = self._pair_geometry(frames, t, xp, dist)
+        over = (bary >= -0.02).all(axis=1)
+        t, p, dist = t[over], p[over], dist[over]
+        _, d_old, _ = self._pair_geometry(self._frames(x_old, self.faces), t, x_old[p])
+        side = np.where(d_old >= 0, 1.0, -1.0)
+        near = side * dist < 2.0 * h
+        faces, p, side = self.faces[t[near]], p[near], side[near]
+        if not len(p):
+            return
+        for _ in range(self.passes):
+            n, dist, bary = self._geometry(x, faces, p)
+            inside = (bary >= -0.02).all(axis=1)
+            touching = inside & (side * dist < h)
+            if not touching.any():
+                break
+            k, nk, bk = np.flatnonzero(touching), n[touching], np.clip(bary[touching], 0.0, 1.0)
+            bk /= bk.sum(1, keepdims=True)
+            w_p, w_t = inv_mass[p[k]], inv_mass[faces[k]]
+            denom = w_p + (bk**2 * w_t).sum(1)
+            ok = denom > 0
+            lam = np.where(ok, (side[k] * h - dist[k]) / np.where(ok, denom, 1.0), 0.0)
+            moves_p = (w_p * lam)[:, None] * nk
+            moves_t = -(w_t * bk * lam[:, None])[:, :, None] * nk[:, None, :]
+            index = np.r_[p[k], faces[k].ravel()]
+            moves = np.r_[moves_p, moves_t.reshape(-1, 3)]
+            count = np.bincount(index, minlength=n_nodes)
+            x += _scatter(index, moves, n_nodes) / np.maximum(count, 1)[:, None]
+            constrain()
+        n, dist, bary = self._geometry(x, faces, p)
+        touching = (bary >= -0.02).all(axis=1) & (side * dist < h * 1.01)
+        self.last_contacts = int(touching.sum())
+        if touching.any():
+            self._stop_and_rub(
+                v, faces[touching], p[touching], n[touching] * side[touching, None], bary[touching], inv_mass
+            )
+
+    def _stop_and_rub(self, v, faces, p, n, bary, inv_mass) -> None:
+        """Remove the approaching relative velocity of each contact and apply Coulomb friction to its sliding."""
+        b = np.clip(bary, 0.0, 1.0)
+        b /= b.sum(1, keepdims=True)
+        w_p, w_t = inv_mass[p], inv_mass[faces]
+        denom = w_p + (b**2 * w_t).sum(1)
+        ok = denom > 0
+        v_rel = v[p] - np.einsum("kj,kjd->kd", b, v[faces])
+        vn = np.einsum("kd,kd->k", v_rel, n)  # > 0: moving apart
+        approach = np.maximum(-vn, 0.0)
+        vt = v_rel - vn[:, None] * n
+        speed = np.linalg.norm(vt, axis=1)
+        slow = np.minimum(speed, self.contact.friction * approach)  # Coulomb: sliding slowed by mu |dv_n|
+        impulse = approach[:, None] * n - (slow / np.maximum(speed, 1e-12))[:, None] * vt
+        impulse *= np.where(ok, 1.0 / np.where(ok, denom, 1.0), 0.0)[:, None]
+        index = np.r_[p, faces.ravel()]
+        dv = np.r_[w_p[:, None] * impulse, (-(w_t * b)[:, :, None] * impulse[:, None, :]).reshape(-1, 3)]
+        count = np.bincount(index, minlength=len(v))
+        v += _scatter(index, dv, len(v)) / np.maximum(count, 1)[:, None]
 
 
 def _edges(faces: np.ndarray) -> np.ndarray:
@@ -190,8 +367,10 @@ class ClothSolver:
         floor_height: np.ndarray | float = 0.003,
         wall_y: float | None = None,
         compression: float = 0.0,
+        layers: LayerContact | None = None,
     ):
-        """``compression``: the share of a compressed edge's shortening that its spring resists (0: none)."""
+        """``compression``: the share of a compressed edge's shortening that its spring resists (0: none);
+        ``layers``: contact between layers of the sheet (``None``: the sheet passes through itself)."""
         if dt <= 0 or iterations < 1:
             raise ValueError(f"cloth solver: dt must be > 0 and iterations >= 1, got dt={dt}, iterations={iterations}")
         self.model, self.dt, self.air, self.iterations = model, float(dt), air, int(iterations)
@@ -200,6 +379,7 @@ class ClothSolver:
         self.v = np.zeros_like(self.x)
         self.floor = np.broadcast_to(np.asarray(floor_height, dtype=np.float64), (model.n,)).copy()
         self.wall_y = wall_y
+        self.layers = LayerCollisions(model, layers) if layers is not None else None
         n, e = model.n, len(model.edges)
         rows = np.r_[np.arange(e), np.arange(e)]
         self._J = sp.csr_matrix(
@@ -262,6 +442,9 @@ class ClothSolver:
         v_mean = (m.mass[:, None] * v).sum(0) / m.mass.sum()
         v = v_mean + (v - v_mean) * np.exp(-m.damping_per_s * h)
         self._contacts(x, v)
+        if self.layers is not None:
+            inv_mass = np.where(self.pinned, 0.0, self.layers.inv_mass)
+            self.layers.resolve(self.x, x, v, inv_mass, lambda: self._contacts(x, v))
         if self._pin_idx.size:
             v[self._pin_idx] = (x[self._pin_idx] - self.x[self._pin_idx]) / h
         self.x, self.v = x, v

@@ -30,7 +30,8 @@ class Fabric:
     tensile_stiffness_n_m: float  # force per unit width per unit strain, N/m
     bending_rigidity_un_m: float  # bending rigidity B, micro-newton metres (uN m^2 per m of width)
     damping_per_s: float  # mass-proportional damping rate of the cloth's motion, 1/s
-    friction: float  # Coulomb friction against the floor
+    friction: float  # Coulomb friction against the floor and between layers
+    thickness_mm: float  # one layer, at low pressure (KES-FB3 T0 at 0.5 gf/cm^2)
 
 
 # One layer of each fabric of the study (the paper: cotton everywhere, acrylic/nylon sweaters).
@@ -46,12 +47,15 @@ class Fabric:
 # the default garments, the range measured for cotton fabrics (Peirce, F. T. (1930), J. Textile
 # Inst. 21, T377). Damping has no standard measurement: it is a chosen rate (1/s), larger for the
 # knits, whose bending hysteresis (KES 2HB) is larger.
+# Thickness: KES-FB3's T0 at 0.5 gf/cm^2 (Kawabata 1980; Hu 2004), representative values for the
+# fabric types: shirting poplin 0.3 mm, single jersey 0.6 mm, 12-14 oz denim 0.9 mm, knitwear 2 mm,
+# terry towelling 3 mm (its loops; ASTM D1777 gauges read the same range).
 FABRICS: dict[str, Fabric] = {
-    "cotton denim": Fabric("cotton denim", 16000.0, 59.0, 0.8, 0.6),  # B 0.6 gf cm^2/cm, EMT 3 %
-    "cotton shirting": Fabric("cotton shirting", 12000.0, 9.8, 0.6, 0.5),  # B 0.1, EMT 4 %
-    "acrylic-nylon knit": Fabric("acrylic-nylon knit", 1600.0, 14.7, 1.5, 0.6),  # B 0.15, EMT 30 %
-    "cotton terry": Fabric("cotton terry", 6000.0, 29.0, 1.0, 0.7),  # B 0.3, EMT 8 %
-    "cotton jersey": Fabric("cotton jersey", 2500.0, 3.9, 0.8, 0.5),  # B 0.04, EMT 20 %
+    "cotton denim": Fabric("cotton denim", 16000.0, 59.0, 0.8, 0.6, 0.9),  # B 0.6 gf cm^2/cm, EMT 3 %
+    "cotton shirting": Fabric("cotton shirting", 12000.0, 9.8, 0.6, 0.5, 0.3),  # B 0.1, EMT 4 %
+    "acrylic-nylon knit": Fabric("acrylic-nylon knit", 1600.0, 14.7, 1.5, 0.6, 2.0),  # B 0.15, EMT 30 %
+    "cotton terry": Fabric("cotton terry", 6000.0, 29.0, 1.0, 0.7, 3.0),  # B 0.3, EMT 8 %
+    "cotton jersey": Fabric("cotton jersey", 2500.0, 3.9, 0.8, 0.5, 0.6),  # B 0.04, EMT 20 %
 }
 SHAPE_FABRIC = {
     "pant": "cotton denim",
@@ -78,6 +82,7 @@ class GarmentSpec:
     colour_rgb: tuple[float, float, float]  # base colour, 0..1 (never green)
     friction: float = 0.5
     sleeve_ratio: float = 1.0  # sleeve length relative to the shape's base pattern
+    thickness_mm: float = 0.5  # one layer; the sheet is ``layers`` thick where it meets itself
 
     @property
     def garment_id(self) -> str:
@@ -230,6 +235,7 @@ def _spec(shape, n, scale, gsm, layers, stiffer, colour):
         f.damping_per_s,
         colour,
         f.friction,
+        thickness_mm=f.thickness_mm,
     )
 
 
@@ -277,6 +283,7 @@ SPEC_BOUNDS = {
     "damping_per_s": (0.0, 100.0, "per second"),
     "friction": (0.0, 2.0, "a Coulomb coefficient"),
     "sleeve_ratio": (0.1, 3.0, "times the shape's base sleeve"),
+    "thickness_mm": (0.05, 20.0, "mm of one layer; fabrics are 0.1..5"),
 }
 DERIVED_COLUMNS = ("garment", "area_m2", "grams", "weight_class")  # written by synth, recomputed on reading
 

@@ -16,7 +16,7 @@ import numpy as np
 
 from cpdyn.errors import ParamError
 from cpdyn.synth.camera import XtionCamera
-from cpdyn.synth.cloth import AirModel, ClothModel, ClothSolver
+from cpdyn.synth.cloth import AirModel, ClothModel, ClothSolver, LayerContact
 from cpdyn.synth.garments import GarmentSpec, mesh_pattern
 from cpdyn.synth.render import SceneRenderer, cylinder_mesh
 
@@ -24,7 +24,6 @@ FLOOR_RGB = (0.16, 0.55, 0.22)
 WALL_RGB = (0.20, 0.60, 0.26)
 SLEEVE_RGB = (0.12, 0.62, 0.24)
 WALL_Y_M = 1.55  # the wall's front face
-THICKNESS_M = 0.003  # a cloth layer on the floor
 
 
 @dataclass(frozen=True)
@@ -45,6 +44,7 @@ class DropConfig:
         0.5  # share of in-plane compression the cloth resists (1: like tension; 0: none, collapses to rope)
     )
     grasp: str = "random"  # random: any node; top: the middle of the pattern's top edge (waist, collar), for previews
+    layer_contact: bool = True  # layers of cloth collide (False: the sheet passes through itself, as before)
     air: AirModel = AirModel()
     camera_eye: tuple[float, float, float] = (0.0, -0.75, 1.35)
     camera_target: tuple[float, float, float] = (0.0, 0.5, 0.15)
@@ -75,16 +75,19 @@ class DropRecording:
     grasped: np.ndarray  # [T] bool
     phase: list[str]  # approach | lift | hold | fall
     centroid_height_m: np.ndarray  # [T]
+    top_height_m: np.ndarray  # [T] the 95th percentile of the nodes' heights: how high the cloth stands
     grasp_node: int
     lift_height_m: float
 
 
 def _rest_configuration(
-    xy: np.ndarray, rng: np.random.Generator, fold_probability: float
+    xy: np.ndarray, rng: np.random.Generator, fold_probability: float, thickness_m: float, layer_contact: bool
 ) -> tuple[np.ndarray, np.ndarray]:
     """A random rest pose: the flat pattern rotated, shifted and maybe folded over a line.
 
-    Returns the nodes' positions and their floor heights (a folded flap rests on the layer below it).
+    Returns the nodes' positions and their floor heights: a layer's middle lies half its thickness above
+    the floor, and a folded flap starts a thickness and a half above the floor, on the layer below it.
+    Without layer contact the flap's own floor holds it there.
     """
     xy = xy - xy.mean(0)
     layer = np.zeros(len(xy))
@@ -101,8 +104,9 @@ def _rest_configuration(
     yaw = rng.uniform(-math.pi, math.pi)
     rot = np.array([[math.cos(yaw), -math.sin(yaw)], [math.sin(yaw), math.cos(yaw)]])
     xy = xy @ rot.T + np.array([rng.uniform(-0.1, 0.1), rng.uniform(0.35, 0.55)])
-    floor = THICKNESS_M * (1.0 + 1.5 * layer)
-    return np.c_[xy, floor], floor
+    height = thickness_m * (0.5 + 1.0 * layer)
+    floor = np.full(len(xy), 0.5 * thickness_m) if layer_contact else height
+    return np.c_[xy, height], floor
 
 
 def _arm_timeline(cfg: DropConfig, rng: np.random.Generator) -> tuple[float, float, float, float]:
@@ -117,7 +121,8 @@ def _arm_timeline(cfg: DropConfig, rng: np.random.Generator) -> tuple[float, flo
 def _cloth_on_the_floor(spec: GarmentSpec, cfg: DropConfig, rng: np.random.Generator):
     """The garment's mesh laid on the floor (flat or folded) and settled: (pattern xy, model, solver, substeps)."""
     xy, faces = mesh_pattern(spec.polygons(), cfg.mesh_spacing_m)
-    rest, floor = _rest_configuration(xy, rng, cfg.fold_probability)
+    thickness = spec.thickness_mm * spec.layers / 1000.0
+    rest, floor = _rest_configuration(xy, rng, cfg.fold_probability, thickness, cfg.layer_contact)
     model = ClothModel.from_pattern(
         xy,
         faces,
@@ -138,6 +143,7 @@ def _cloth_on_the_floor(spec: GarmentSpec, cfg: DropConfig, rng: np.random.Gener
         floor_height=floor,
         wall_y=WALL_Y_M,
         compression=cfg.compression,
+        layers=LayerContact(thickness, spec.friction, 2.5 * cfg.mesh_spacing_m) if cfg.layer_contact else None,
     )
     for _ in range(int(round(cfg.settle_s * cfg.fps * substeps))):
         solver.step()
@@ -195,6 +201,7 @@ def simulate_drop(
     grasped = np.zeros(T, bool)
     phases: list[str] = []
     heights = np.empty(T)
+    tops = np.empty(T)
     holding = False
     for f in range(T):
         for s in range(substeps):
@@ -219,4 +226,5 @@ def simulate_drop(
         grasped[f] = holding
         phases.append(phase)
         heights[f] = solver.centroid()[2]
-    return DropRecording(rgb_out, depth_out, mask_out, grasped, phases, heights, grasp_node, lift)
+        tops[f] = np.percentile(solver.x[:, 2], 95)
+    return DropRecording(rgb_out, depth_out, mask_out, grasped, phases, heights, tops, grasp_node, lift)
