@@ -31,7 +31,8 @@ ablation:
   modalities: depth,rgb               # comma-separated: depth, rgb
   tasks: shape,weight
   networks: joint              # joint: one network with a shape and a weight head; separate: one network per task (the paper)
-  folds: "1"                   # 1: the paper's split (garment 1 of every shape is unseen); all: folds 1-4, mean and std
+  folds: "1"                   # leave-one-garment-out folds (fold k holds garment k of every shape out): 1 is the paper's
+                               # split; all (or 1,2,...): the selected extractor and steps 4-5 on each, figures pooled (4x the training)
   weights: none                # none (random init, every layer trains), imagenet (paper: frozen trunk), or a state-dict path
   head: "1024,256"             # CPU profile: Linear in-1024-256-n. paper: Linear in-9216-512-n (the paper profile; 12x the time here)
   pool: "3"                    # AlexNet/VGG16 pooling side: at 64 px AlexNet's depth map is 3x3, which torchvision's 6x6 only copies 4x; paper: backbone
@@ -40,7 +41,7 @@ ablation:
   optimiser: adam              # paper: sgd (lr 0.001, momentum 0.9) on pretrained features; adam trains random init
   lr: 0.0003
   momentum: 0.9
-  precision: bf16              # bf16 autocast (AMX CPUs, GPUs) or fp32
+  precision: auto              # auto: bf16 autocast where native (GPUs, AMX / AVX-512 BF16 CPUs), else fp32
   val_frac: 0.2
   seed: 42
   select_backbone: alexnet     # the extractor handed to the LSTM stage
@@ -64,7 +65,7 @@ lstm:
   window: 3
   ce_weight: 1000.0
   scheme: cached               # cached (backbone once per frame, batched windows) or per_window (the original)
-  precision: bf16
+  precision: auto
   seed: 42
   models: paper,sequence,motion  # paper: the LSTM above; sequence: a GRU classifying at every frame; motion: a frame and its change
   sequence_hidden: 128         # the sequence and motion models (chosen on the validation drops: docs/study.md)
@@ -77,7 +78,7 @@ continuous:
   margin: 0.2                  # early stop: leading MA beats the runner-up by margin ...
   patience: 3                  # ... for patience consecutive windows
   n_boot: 2000
-  precision: bf16
+  precision: auto
   seed: 42
 
 report:                        # the study report: the targets of the default study (shares)

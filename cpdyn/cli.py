@@ -75,7 +75,9 @@ def _import(args: argparse.Namespace) -> int:
 def _stream(args: argparse.Namespace) -> int:
     from cpdyn.stream import describe, dumps, load_predictor, play_captures, summary_json
 
-    predictor = load_predictor(args.model, args.params, args.precision, compile=args.compile, steady_memory=True)
+    predictor = load_predictor(
+        args.model, args.params, args.precision, compile=args.compile, steady_memory=True, fold=args.fold
+    )
     current, updates, summaries = None, [], []
 
     def finish():
@@ -220,7 +222,17 @@ def _add_stream(st: argparse.ArgumentParser) -> None:
     )
     st.add_argument("--video", default=None, help="only this video_id (e.g. pant_1_move1)")
     st.add_argument(
-        "--precision", choices=("bf16", "fp32"), default=None, help="default: continuous.precision of the params"
+        "--fold",
+        type=_positive(int),
+        default=None,
+        help="the models of this leave-one-garment-out fold (it holds garment k of every shape out; default: the "
+        "run's first)",
+    )
+    st.add_argument(
+        "--precision",
+        choices=("auto", "bf16", "fp32"),
+        default=None,
+        help="default: continuous.precision of the params",
     )
     st.add_argument(
         "--compile",

@@ -31,6 +31,29 @@ def param(default=_MISSING, *, choices=None, minimum=None, maximum=None, doc: st
 
 
 PRECISIONS = ("bf16", "fp32")
+PRECISION_CHOICES = ("auto", *PRECISIONS)  # auto: native_precision()
+
+
+def native_precision() -> str:
+    """What ``precision: auto`` runs in: bf16 where the hardware multiplies in bf16 natively (a CUDA GPU, or
+    a CPU with AMX or AVX-512 BF16, such as Sapphire Rapids), else fp32. On a CPU without them, bf16
+    autocast is emulated: an AlexNet training step ran 12x slower than in fp32 on an AVX2-only EPYC."""
+    import torch
+
+    if torch.cuda.is_available():
+        return "bf16"
+    cpu = torch.cpu
+    native = [getattr(cpu, name, None) for name in ("_is_amx_tile_supported", "_is_avx512_bf16_supported")]
+    return "bf16" if any(check is not None and check() for check in native) else "fp32"
+
+
+def resolve_precision(obj) -> None:
+    """Replace a frozen config's ``precision: auto`` by ``native_precision()``: what runs, and what the
+    checkpoints hash, is always bf16 or fp32."""
+    if obj.precision == "auto":
+        object.__setattr__(obj, "precision", native_precision())
+
+
 DYNAMICS_MODELS = ("paper", "sequence", "motion")
 SEED_MAX = 2**32 - 1  # numpy's and torch's seeds alike
 HEAD_NAMES = ("paper", "relu-dropout")
@@ -121,7 +144,7 @@ class TrainConfig:
     optimiser: str = param("sgd", choices=("sgd", "adam"), doc="adam trains from random weights")
     lr: float = param(1e-3, minimum=0)
     momentum: float = param(0.9, minimum=0, maximum=1, doc="SGD only")
-    precision: str = param("bf16", choices=PRECISIONS)
+    precision: str = param("bf16", choices=PRECISION_CHOICES)
     seed: int = param(42, minimum=0, maximum=SEED_MAX, doc="a whole number >= 0")
     augment_rotate_deg: float = param(0.0, minimum=0, maximum=180)
     augment_flip: bool = False
@@ -131,6 +154,7 @@ class TrainConfig:
 
     def __post_init__(self):
         check_fields(self, "ablation")
+        resolve_precision(self)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -173,7 +197,7 @@ class LstmConfig:
     window: int = param(3, minimum=1)
     ce_weight: float = param(1000.0, minimum=0)
     scheme: str = param("cached", choices=("cached", "per_window"))
-    precision: str = param("bf16", choices=PRECISIONS)
+    precision: str = param("bf16", choices=PRECISION_CHOICES)
     seed: int = param(42, minimum=0, maximum=SEED_MAX, doc="a whole number >= 0")
     models: str = param("paper", doc="comma-separated dynamics models: paper (the LSTM, always), sequence, motion")
     sequence_hidden: int = param(64, minimum=1, maximum=4096, doc="hidden width of the sequence and motion models")
@@ -183,6 +207,7 @@ class LstmConfig:
 
     def __post_init__(self):
         check_fields(self, "lstm")
+        resolve_precision(self)
         unknown = [m for m in self.model_list() if m not in DYNAMICS_MODELS]
         if unknown or "paper" not in self.model_list():
             raise ParamError(
@@ -210,11 +235,12 @@ class ContinuousConfig:
     margin: float = param(minimum=0, maximum=1)
     patience: int = param(minimum=1)
     n_boot: int = param(minimum=100, maximum=100_000, doc="bootstrap resamples (memory grows with it)")
-    precision: str = param(choices=PRECISIONS)
+    precision: str = param(choices=PRECISION_CHOICES)
     seed: int = param(minimum=0, maximum=SEED_MAX, doc="a whole number >= 0")
 
     def __post_init__(self):
         check_fields(self, "continuous")
+        resolve_precision(self)
 
 
 @dataclass(frozen=True)

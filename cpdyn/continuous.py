@@ -135,15 +135,26 @@ def sequence_table(
     return pd.DataFrame(rows)
 
 
+def garments_of(seq: pd.DataFrame) -> np.ndarray:
+    """The garment of each sequence of ``seq`` (its ``garment`` column, else read from the video id
+    ``{shape}_{n}_move{k}``): the clusters every interval of step 5 resamples."""
+    if "garment" in seq.columns:
+        return seq["garment"].to_numpy()
+    return np.array([str(v).rsplit("_move", 1)[0] for v in seq["video_id"]])
+
+
 def summarise_task(seq: pd.DataFrame, classes, n_boot: int, seed: int) -> dict:
-    """Continuous accuracy with its bootstrap CI, per-window accuracy and the early-stop rule's figures."""
+    """Continuous accuracy with its bootstrap CI, per-window accuracy and the early-stop rule's figures; the
+    intervals resample garments (``garments_of``)."""
     correct = (seq["actual"] == seq["predicted"]).to_numpy()
     early_ok = (seq["actual"] == seq["early_predicted"]).to_numpy()
     cm = ConfusionCounts(tuple(classes)).add(seq["actual"].tolist(), seq["predicted"].tolist())
-    lo, hi = bootstrap_ci(correct, n_boot, seed=seed)
-    elo, ehi = bootstrap_ci(early_ok, n_boot, seed=seed)
+    garments = garments_of(seq)
+    lo, hi = bootstrap_ci(correct, n_boot, seed=seed, clusters=garments)
+    elo, ehi = bootstrap_ci(early_ok, n_boot, seed=seed, clusters=garments)
     return {
         "sequences": int(len(seq)),
+        "garments": int(len(set(garments))),
         "continuous_acc": round(float(correct.mean()), 4),
         "continuous_ci95": [round(lo, 4), round(hi, 4)],
         "continuous_class_avg_acc": round(float(np.nanmean(list(cm.per_class_accuracy().values()))), 4),
@@ -155,37 +166,53 @@ def summarise_task(seq: pd.DataFrame, classes, n_boot: int, seed: int) -> dict:
     }
 
 
-def baselines(train_videos: pd.DataFrame, test_seq: dict[str, pd.DataFrame], n_boot: int, seed: int) -> dict:
-    """Chance, majority class (of the training videos) and, for weight, the shape-prior baseline:
-    the training-majority weight class of the predicted shape (and of the true shape)."""
+def baselines(train_by_fold, test_seq: dict[str, pd.DataFrame], n_boot: int, seed: int) -> dict:
+    """Chance, majority class (of the training videos) and, for weight, the shape-prior baseline: the
+    training-majority weight class of the predicted shape (and of the true shape). ``train_by_fold``: fold ->
+    that fold's training videos (or one table for a single fold); each test sequence (``fold`` column, else
+    the only fold) is judged against its own fold's training videos. The intervals resample garments."""
+    if isinstance(train_by_fold, pd.DataFrame):
+        train_by_fold = {1: train_by_fold}
+
+    def fold_of(seq: pd.DataFrame) -> pd.Series:
+        if "fold" in seq.columns and set(seq["fold"]) <= set(train_by_fold):
+            return seq["fold"]
+        return pd.Series(next(iter(train_by_fold)), index=seq.index)
+
+    ci = lambda ok, seq: [round(v, 4) for v in bootstrap_ci(ok, n_boot, seed=seed, clusters=garments_of(seq))]  # noqa: E731
     out: dict[str, dict] = {}
     for task, seq in test_seq.items():
         col, n_classes = TASK_COLUMN[task], len(TASK_CLASSES[task])
-        majority = majority_class(train_videos[col])
-        ok = (seq["actual"] == majority).to_numpy()
+        majority = {f: majority_class(v[col]) for f, v in train_by_fold.items()}
+        ok = (seq["actual"] == fold_of(seq).map(majority)).to_numpy()
         out[task] = {
             "chance": round(1 / n_classes, 4),
-            "majority_class": majority,
+            "majority_class": _one_or_per_fold(majority),
             "majority_acc": round(float(ok.mean()), 4),
-            "majority_ci95": [round(v, 4) for v in bootstrap_ci(ok, n_boot, seed=seed)],
+            "majority_ci95": ci(ok, seq),
         }
     if "weight" in test_seq:
-        prior = shape_prior_weights(train_videos)
+        prior = {f: shape_prior_weights(v) for f, v in train_by_fold.items()}
         seq = test_seq["weight"]
-        true_shape_ok = (seq["shape"].map(prior) == seq["actual"]).to_numpy()
+        fold = fold_of(seq)
+        true_shape_ok = np.array([prior[f].get(s) == a for f, s, a in zip(fold, seq["shape"], seq["actual"])])
         out["weight"]["shape_prior_true_shape_acc"] = round(float(true_shape_ok.mean()), 4)
-        out["weight"]["shape_prior_true_shape_ci95"] = [
-            round(v, 4) for v in bootstrap_ci(true_shape_ok, n_boot, seed=seed)
-        ]
+        out["weight"]["shape_prior_true_shape_ci95"] = ci(true_shape_ok, seq)
         if "shape" in test_seq:
             pred_shape = test_seq["shape"].set_index("video_id")["predicted"]
-            ok = (seq["video_id"].map(pred_shape).map(prior) == seq["actual"]).to_numpy()
+            shapes = seq["video_id"].map(pred_shape)
+            ok = np.array([prior[f].get(s) == a for f, s, a in zip(fold, shapes, seq["actual"])])
             out["weight"]["shape_prior_predicted_shape_acc"] = round(float(ok.mean()), 4)
-            out["weight"]["shape_prior_predicted_shape_ci95"] = [
-                round(v, 4) for v in bootstrap_ci(ok, n_boot, seed=seed)
-            ]
-        out["weight"]["shape_prior"] = prior
+            out["weight"]["shape_prior_predicted_shape_ci95"] = ci(ok, seq)
+        out["weight"]["shape_prior"] = _one_or_per_fold(prior)
     return out
+
+
+def _one_or_per_fold(values: dict):
+    """A baseline's choice (a class, or a shape -> class mapping): the value itself when every fold made the
+    same choice, else fold -> value."""
+    unique = list({repr(v): v for v in values.values()}.values())
+    return unique[0] if len(unique) == 1 else {str(f): v for f, v in values.items()}
 
 
 def _require_single_frames(seq: pd.DataFrame, have) -> None:
@@ -204,7 +231,7 @@ def paired_difference(
     """Continuous minus single-frame accuracy on the same sequences, with a paired percentile bootstrap interval.
 
     Per sequence: 1/0 for the continuous decision, and the share of its frames the single-frame network
-    gets right (``single_frames``: video_id, actual, predicted per frame). Resampling sequences keeps each
+    gets right (``single_frames``: video_id, actual, predicted per frame). Resampling garments keeps each
     sequence's two numbers together."""
     single = (
         single_frames.assign(ok=(single_frames["actual"] == single_frames["predicted"]).astype(float))
@@ -213,7 +240,7 @@ def paired_difference(
     )
     _require_single_frames(seq, single.index)
     diff = (seq["actual"] == seq["predicted"]).astype(float).to_numpy() - single.reindex(seq["video_id"]).to_numpy()
-    lo, hi = bootstrap_ci(diff, n_boot, level, seed)  # the percentile interval of the mean difference
+    lo, hi = bootstrap_ci(diff, n_boot, level, seed, garments_of(seq))  # resampling garments, pairs kept
     mean = float(diff.mean()) if len(diff) else float("nan")
     return {"continuous_minus_single": round(mean, 4), "continuous_minus_single_ci95": [round(lo, 4), round(hi, 4)]}
 
@@ -228,34 +255,35 @@ def frame_ma_correct(seq: pd.DataFrame, single_frames: pd.DataFrame, classes) ->
     return np.array([decided[v] == a for v, a in zip(seq["video_id"], seq["actual"], strict=True)], float)
 
 
-def paired_gain(a_ok: np.ndarray, b_ok: np.ndarray, n_boot: int, seed: int, level: float = 0.95) -> dict:
+def paired_gain(a_ok: np.ndarray, b_ok: np.ndarray, n_boot: int, seed: int, level: float = 0.95, clusters=None) -> dict:
     """``mean(a - b)`` over the same sequences with its paired percentile bootstrap interval (resampling
-    sequences keeps each one's two outcomes together)."""
+    the sequences' ``clusters``, their garments, keeps each sequence's two outcomes together)."""
     diff = np.asarray(a_ok, float) - np.asarray(b_ok, float)
-    lo, hi = bootstrap_ci(diff, n_boot, level, seed)
+    lo, hi = bootstrap_ci(diff, n_boot, level, seed, clusters)
     return {"mean": round(float(diff.mean()), 4) if len(diff) else float("nan"), "ci95": [round(lo, 4), round(hi, 4)]}
 
 
 def motion_test(
-    ok: dict[str, np.ndarray], frame_ma_ok: np.ndarray, early_ok: np.ndarray, n_boot: int, seed: int
+    ok: dict[str, np.ndarray], frame_ma_ok: np.ndarray, early_ok: np.ndarray, n_boot: int, seed: int, clusters=None
 ) -> dict:
     """A dynamics model's test of the motion hypothesis on one task. ``ok``: 1/0 per sequence of its continuous
     decision with the frames fed as recorded, shuffled and reversed (``recorded``, ``shuffled``, ``reversed``);
     ``frame_ma_ok``: the single frames' moving average on the same sequences. The model beats averaging when
     its paired interval against ``frame_ma_ok`` lies above zero, and reads the order of the frames when the
-    accuracy it loses under shuffled time has an interval above zero."""
+    accuracy it loses under shuffled time has an interval above zero. ``clusters``: each sequence's garment,
+    which the intervals resample."""
     rec = np.asarray(ok["recorded"], float)
-    lo, hi = bootstrap_ci(rec, n_boot, seed=seed)
+    lo, hi = bootstrap_ci(rec, n_boot, seed=seed, clusters=clusters)
     out = {
         "sequences": int(len(rec)),
         "continuous_acc": round(float(rec.mean()), 4) if len(rec) else float("nan"),
         "continuous_ci95": [round(lo, 4), round(hi, 4)],
         "early_acc": round(float(np.mean(early_ok)), 4) if len(early_ok) else float("nan"),
     }
-    gain = paired_gain(rec, frame_ma_ok, n_boot, seed)
+    gain = paired_gain(rec, frame_ma_ok, n_boot, seed, clusters=clusters)
     out["minus_frame_ma"], out["minus_frame_ma_ci95"] = gain["mean"], gain["ci95"]
     for order in ("shuffled", "reversed"):
-        lost = paired_gain(rec, ok[order], n_boot, seed)
+        lost = paired_gain(rec, ok[order], n_boot, seed, clusters=clusters)
         out[f"{order}_acc"] = round(float(np.mean(ok[order])), 4) if len(rec) else float("nan")
         out[f"minus_{order}"], out[f"minus_{order}_ci95"] = lost["mean"], lost["ci95"]
     out["beats_frame_ma"] = bool(out["minus_frame_ma_ci95"][0] > 0)
@@ -274,8 +302,9 @@ def frame_moving_average(
     ``p_<class>`` per frame (step 3's test predictions of the task)."""
     frame_ok = frame_ma_correct(seq, single_frames, classes)
     lstm_ok = (seq["actual"] == seq["predicted"]).to_numpy(dtype=float)
-    lo, hi = bootstrap_ci(frame_ok, n_boot, level, seed)
-    dlo, dhi = bootstrap_ci(lstm_ok - frame_ok, n_boot, level, seed)
+    garments = garments_of(seq)
+    lo, hi = bootstrap_ci(frame_ok, n_boot, level, seed, garments)
+    dlo, dhi = bootstrap_ci(lstm_ok - frame_ok, n_boot, level, seed, garments)
     return {
         "frame_ma_acc": round(float(frame_ok.mean()), 4) if len(frame_ok) else float("nan"),
         "frame_ma_ci95": [round(lo, 4), round(hi, 4)],
@@ -291,8 +320,9 @@ def phase_accuracy(
 
     ``predictions``: predictor name -> rows of video_id, frame_index, task, actual, predicted (step 3's
     single frames, ``window_predictions``); ``phases``: ``frame_phases``. A phase's accuracy is the mean
-    over videos of each video's accuracy in that phase, with a 95 % bootstrap interval over videos
-    (frames of one video are not independent). One row per task, predictor and phase, in the drop's order."""
+    over videos of each video's accuracy in that phase, with a 95 % bootstrap interval that resamples
+    garments (frames of one video, and the drops of one garment, are not independent). One row per task,
+    predictor and phase, in the drop's order."""
     columns = ["task", "predictor", "phase", "videos", "frames", "accuracy", "ci_low", "ci_high", "chance"]
     rows = []
     for name, pred in predictions.items():
@@ -301,7 +331,8 @@ def phase_accuracy(
             for phase in [p for p in DROP_PHASES if p in set(sub["phase"])]:
                 one = sub[sub["phase"] == phase]
                 per_video = (one["actual"] == one["predicted"]).groupby(one["video_id"]).mean()
-                lo, hi = bootstrap_ci(per_video.to_numpy(), n_boot, seed=seed)
+                garments = garments_of(pd.DataFrame({"video_id": per_video.index}))
+                lo, hi = bootstrap_ci(per_video.to_numpy(), n_boot, seed=seed, clusters=garments)
                 rows.append(
                     {
                         "task": task,

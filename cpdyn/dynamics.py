@@ -481,9 +481,10 @@ def mean_window_accuracy(probs: dict[str, np.ndarray], labels: dict[str, int]) -
     return float(np.mean([(p.argmax(1) == labels[v]).mean() for v, p in probs.items()]))
 
 
-def write_outputs(trained: dict, cfg: LstmConfig, out_dir, plots_dir, metrics_path) -> dict:
-    """Per task: the LSTM's window accuracy on the unseen garments, the saved LSTM (``lstm_{task}.pt``)
-    and its training curve (``plots_dir``); the metrics of every task to ``metrics_path``."""
+def write_outputs(trained: dict, cfg: LstmConfig, out_dir, plots_dir) -> dict:
+    """One fold's files: per task the saved LSTM (``lstm_{task}.pt``) and the other models of ``lstm.models``
+    in ``out_dir``, their training curves in ``plots_dir``; returns per task the LSTM's window accuracy on
+    the unseen garments and the models' validation figures."""
     from pathlib import Path
 
     from cpdyn.atomic import write_csv, write_json
@@ -513,8 +514,27 @@ def write_outputs(trained: dict, cfg: LstmConfig, out_dir, plots_dir, metrics_pa
             )
             write_csv(Path(plots_dir) / f"{kind}_{task}.csv", m["history"].round(6))
     write_json(Path(out_dir) / files.DYNAMICS_MODELS, {"models": list(cfg.model_list()), "tasks": list(trained)})
-    write_json(metrics_path, metrics)
     return metrics
+
+
+def train_folds(
+    cfg: LstmConfig, *, videos_csv, segment_dir, ablation_dir, checkpoint_dir, progress=True, device: str = "auto"
+) -> dict[int, dict]:
+    """``train_stage`` on every fold step 3 trained the selected extractor on (``folds.json``): fold -> what it
+    trained, each fold's extractor and split read from its folder and its checkpoints kept in its own."""
+    folds = files.read_folds(ablation_dir)
+    return {
+        fold: train_stage(
+            videos_csv,
+            segment_dir,
+            files.fold_dir(ablation_dir, fold),
+            files.fold_dir(checkpoint_dir, fold),
+            cfg,
+            progress=progress,
+            device=device,
+        )
+        for fold in bar(folds, progress if is_main_process() else False, desc="folds", unit="fold")
+    }
 
 
 def run_stage(
@@ -530,7 +550,17 @@ def run_stage(
     device: str = "auto",
     progress=True,
 ) -> tuple[dict, dict]:
-    """Step 4: ``train_stage`` (a torchrun launch, ``run.nproc`` > 1, trains first; its LSTMs are then found
-    finished in ``checkpoint_dir``) and ``write_outputs``. Returns (what ``train_stage`` trained, the metrics)."""
-    trained = train_stage(videos_csv, segment_dir, ablation_dir, checkpoint_dir, cfg, progress=progress, device=device)
-    return trained, write_outputs(trained, cfg, out_dir, plots_dir, metrics_path)
+    """Step 4 on every fold: ``train_folds`` (a torchrun launch, ``run.nproc`` > 1, trains first; its models
+    are then found finished in ``checkpoint_dir``) and each fold's ``write_outputs`` (in ``fold{k}/`` of
+    ``out_dir`` and ``plots_dir``); the metrics of every fold to ``metrics_path``. Returns (fold -> what
+    ``train_stage`` trained, the metrics)."""
+    from cpdyn.atomic import write_json
+
+    folders = {"videos_csv": videos_csv, "segment_dir": segment_dir, "ablation_dir": ablation_dir}
+    trained = train_folds(cfg, **folders, checkpoint_dir=checkpoint_dir, progress=progress, device=device)
+    metrics = {
+        f"fold{fold}": write_outputs(t, cfg, files.fold_dir(out_dir, fold), files.fold_dir(plots_dir, fold))
+        for fold, t in trained.items()
+    }
+    write_json(metrics_path, metrics)
+    return trained, metrics

@@ -40,10 +40,15 @@ class Evaluation:
     test_videos: pd.DataFrame
     dynamics: dict[str, dict[str, dict]] = field(default_factory=dict)  # task -> model -> motion_test
     dynamics_frames: pd.DataFrame = field(default_factory=pd.DataFrame)  # the models' beliefs frame by frame
+    fold_summaries: dict[str, dict[str, dict]] = field(default_factory=dict)  # task -> fold -> its own summary
 
     def metrics(self) -> dict:
-        """Per task the whole summary with its baselines (``reports/continuous_summary.json``)."""
-        return {t: {**self.summary[t], "baselines": self.baselines[t]} for t in self.summary}
+        """Per task the whole summary over the pooled folds with its baselines, and each fold's own summary
+        (``reports/continuous_summary.json``)."""
+        return {
+            t: {**self.summary[t], "baselines": self.baselines[t], "folds": self.fold_summaries.get(t, {})}
+            for t in self.summary
+        }
 
     def headline_metrics(self) -> dict:
         """The few numbers ``dvc metrics show`` prints per task (``reports/metrics/continuous.json``)."""
@@ -54,9 +59,10 @@ HEADLINE_KEYS = ("single_frame_acc", "frame_ma_acc", "continuous_acc", "continuo
 
 
 def headline(task_metrics: dict) -> dict:
-    """A task's headline numbers: single frame, continuous, their difference, the early stop and, for
-    weight, the shape-prior baseline it must beat."""
-    out = {k: task_metrics[k] for k in HEADLINE_KEYS if k in task_metrics}
+    """A task's headline numbers: how many unseen garments and sequences they pool, single frame, continuous,
+    their difference, the early stop and, for weight, the shape-prior baseline it must beat."""
+    out = {"test_garments": task_metrics.get("garments"), "test_sequences": task_metrics.get("sequences")}
+    out.update({k: task_metrics[k] for k in HEADLINE_KEYS if k in task_metrics})
     prior = task_metrics["baselines"].get("shape_prior_predicted_shape_acc")
     if prior is not None:
         out["shape_prior_acc"] = prior
@@ -71,11 +77,52 @@ def sequences_table(sequences: dict[str, pd.DataFrame]) -> pd.DataFrame:
 def evaluate(
     cfg: ContinuousConfig, videos_csv, segment_dir, ablation_dir, lstm_dir, device: str = "auto"
 ) -> Evaluation:
-    """Continuous perception of every test video of step 3's split, against the single-frame network."""
+    """Continuous perception of every test video of every fold step 3 trained the selected extractor on
+    (each fold's own extractor and step 4's models of that fold), against the single-frame network; every
+    figure pools the folds' unseen garments, its intervals resampling garments, and ``fold_summaries``
+    gives each fold's own."""
+    folds = files.read_folds(ablation_dir)
+    frame_pred = read_stage_table(Path(ablation_dir) / files.TEST_PREDICTIONS, "ablation", ("video_id", "task"))
+    parts = [
+        evaluate_fold(
+            cfg,
+            fold,
+            videos_csv=videos_csv,
+            segment_dir=segment_dir,
+            ablation_dir=files.fold_dir(ablation_dir, fold),
+            lstm_dir=files.fold_dir(lstm_dir, fold),
+            frame_pred=frame_pred,
+            device=device,
+        )
+        for fold in folds
+    ]
+    return pool_folds(parts, cfg)
+
+
+@dataclass
+class FoldOutcome:
+    """One fold's outcomes per task, before any statistic: window probabilities per test video, the sequence
+    table (with its ``fold``), the single-frame network's test frames, and per dynamics model the 1/0 outcome
+    of every sequence with the frames as recorded, shuffled and reversed."""
+
+    fold: int
+    probs: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
+    sequences: dict[str, pd.DataFrame] = field(default_factory=dict)
+    single: dict[str, pd.DataFrame] = field(default_factory=dict)
+    motion: dict[str, dict[str, dict]] = field(default_factory=dict)  # task -> model -> {order: ok, "early": ok}
+    frame_ma_ok: dict[str, np.ndarray] = field(default_factory=dict)
+    beliefs: pd.DataFrame = field(default_factory=pd.DataFrame)
+    test_videos: pd.DataFrame = field(default_factory=pd.DataFrame)
+    train_videos: pd.DataFrame = field(default_factory=pd.DataFrame)
+
+
+def evaluate_fold(
+    cfg: ContinuousConfig, fold: int, *, videos_csv, segment_dir, ablation_dir, lstm_dir, frame_pred, device
+) -> FoldOutcome:
+    """``FoldOutcome`` of one fold: ``ablation_dir`` and ``lstm_dir`` are that fold's folders."""
     extractors = dy.load_extractors(ablation_dir)
     split_csv = Path(ablation_dir) / files.SPLIT
-    frame_pred = read_stage_table(Path(ablation_dir) / files.TEST_PREDICTIONS, "ablation", ("video_id", "task"))
-    ev = Evaluation({}, {}, {}, {}, {}, pd.DataFrame())
+    out = FoldOutcome(fold)
     target = pick_device(device)
     loaded = {}  # videos per extractor input (a joint network serves both tasks)
     for task, (net, state) in extractors.items():
@@ -92,30 +139,68 @@ def evaluate(
         cache = dy.cache_features(net, test, cfg.precision, progress=False)
         probs = dy.videos_window_probabilities(lstm, net, task, test, cfg.window, cfg.precision, cache)
         seq = cp.sequence_table(probs, test.videos, task, classes, cfg.margin, cfg.patience, cfg.window)
-        labels = dict(zip(test.videos.video_id, test.labels(task)))
-        curve = cp.accuracy_by_windows([(probs[v], labels[v]) for v in seq.video_id])
-        curve.insert(1, "frames", curve["windows"] + cfg.window - 1)
         single = frame_pred[(frame_pred.run == RunSpec(**state["spec"]).name) & (frame_pred.task == task)]
-        single_cm = confusion_from_predictions(single, task)
-        ev.window_probs[task], ev.sequences[task], ev.curves[task] = probs, seq, curve
-        ev.summary[task] = {
-            "single_frame_acc": round(single_cm.accuracy(), 4),
-            "single_frame_class_avg_acc": round(accuracy_row(single_cm)[-1] / 100, 4),
-            **cp.summarise_task(seq, classes, cfg.n_boot, cfg.seed),
-            **cp.paired_difference(seq, single, cfg.n_boot, cfg.seed),
-            **cp.frame_moving_average(seq, single, classes, cfg.n_boot, cfg.seed),
-        }
+        out.probs[task], out.sequences[task], out.single[task] = probs, seq.assign(fold=fold), single
         models = {"paper": lstm, **load_trained_models(lstm_dir, task)}
-        ev.dynamics[task], frames = dynamics_tests(task, models, net, test, cache, probs, single, cfg)
-        ev.dynamics_frames = pd.concat([ev.dynamics_frames, frames], ignore_index=True)
-        ev.test_videos = test.videos
-        train_videos = data.videos[data.videos.split == "train"]
-    if extractors:
-        ev.baselines = cp.baselines(train_videos, ev.sequences, cfg.n_boot, cfg.seed)
+        out.motion[task], out.frame_ma_ok[task], beliefs = dynamics_outcomes(
+            task, models, net, test, cache, probs, single, cfg
+        )
+        out.beliefs = pd.concat([out.beliefs, beliefs.assign(fold=fold)], ignore_index=True)
+        out.test_videos = test.videos.assign(fold=fold)
+        out.train_videos = data.videos[data.videos.split == "train"]
+    return out
+
+
+def pool_folds(parts: list[FoldOutcome], cfg: ContinuousConfig) -> Evaluation:
+    """Every statistic of step 5 over the pooled test sequences of ``parts`` (each fold's unseen garments),
+    its intervals resampling garments, and each fold's own summary (``Evaluation.fold_summaries``)."""
+    ev = Evaluation({}, {}, {}, {}, {}, pd.concat([p.test_videos for p in parts], ignore_index=True))
+    for task in parts[0].sequences:
+        classes = TASK_CLASSES[task]
+        seq = pd.concat([p.sequences[task] for p in parts], ignore_index=True)
+        single = pd.concat([p.single[task] for p in parts], ignore_index=True)
+        probs = {v: x for p in parts for v, x in p.probs[task].items()}
+        labels = dict(zip(seq.video_id, seq.actual))
+        curve = cp.accuracy_by_windows([(probs[v], classes.index(labels[v])) for v in seq.video_id])
+        curve.insert(1, "frames", curve["windows"] + cfg.window - 1)
+        ev.window_probs[task], ev.sequences[task], ev.curves[task] = probs, seq, curve
+        ev.summary[task] = task_summary(seq, single, classes, cfg)
+        ev.fold_summaries[task] = {
+            str(p.fold): task_summary(p.sequences[task], p.single[task], classes, cfg) for p in parts
+        }
+        garments = cp.garments_of(seq)
+        frame_ok = np.concatenate([p.frame_ma_ok[task] for p in parts])
+        ev.dynamics[task] = {
+            kind: cp.motion_test(
+                {o: np.concatenate([p.motion[task][kind][o] for p in parts]) for o in ORDERS},
+                frame_ok,
+                np.concatenate([p.motion[task][kind]["early"] for p in parts]),
+                cfg.n_boot,
+                cfg.seed,
+                clusters=garments,
+            )
+            for kind in parts[0].motion[task]
+        }
+    ev.dynamics_frames = pd.concat([p.beliefs for p in parts], ignore_index=True)
+    ev.baselines = cp.baselines({p.fold: p.train_videos for p in parts}, ev.sequences, cfg.n_boot, cfg.seed)
     return ev
 
 
+def task_summary(seq: pd.DataFrame, single: pd.DataFrame, classes, cfg: ContinuousConfig) -> dict:
+    """One task's figures on the sequences ``seq``: the single frames (``single``, step 3's test frames of the
+    same videos), the continuous decision, their paired difference and the single frames' moving average."""
+    single_cm = confusion_from_predictions(single, TASK_OF_CLASSES[tuple(classes)])
+    return {
+        "single_frame_acc": round(single_cm.accuracy(), 4),
+        "single_frame_class_avg_acc": round(accuracy_row(single_cm)[-1] / 100, 4),
+        **cp.summarise_task(seq, classes, cfg.n_boot, cfg.seed),
+        **cp.paired_difference(seq, single, cfg.n_boot, cfg.seed),
+        **cp.frame_moving_average(seq, single, classes, cfg.n_boot, cfg.seed),
+    }
+
+
 ORDERS = ("recorded", "shuffled", "reversed")
+TASK_OF_CLASSES = {tuple(c): t for t, c in TASK_CLASSES.items()}
 
 
 def _fed_probabilities(kind, model, net, task, maps, cfg: ContinuousConfig, classify, order) -> np.ndarray:
@@ -134,22 +219,23 @@ def _fed_probabilities(kind, model, net, task, maps, cfg: ContinuousConfig, clas
     return rows[np.argsort(order, kind="stable")]
 
 
-def dynamics_tests(task, models: dict, net, test, cache, paper_probs, single, cfg: ContinuousConfig):
-    """Step 5's tests of the motion hypothesis for ``task``: every model (the paper's LSTM and step 4's
-    sequence and motion models) through the same moving-average decision with the frames as recorded,
-    shuffled and reversed, against the single frames' moving average (``cp.motion_test``). Returns (model ->
-    test, one row per model, test video and frame of the models' recorded-order beliefs)."""
+def dynamics_outcomes(task, models: dict, net, test, cache, paper_probs, single, cfg: ContinuousConfig):
+    """Step 5's tests of the motion hypothesis for ``task``, before any statistic: every model (the paper's
+    LSTM and step 4's sequence and motion models) through the same moving-average decision with the frames as
+    recorded, shuffled and reversed. Returns (model -> {order: 1/0 per sequence, "early": 1/0 per sequence},
+    the single frames' moving average 1/0 per sequence, one row per model, test video and frame of the models'
+    recorded-order beliefs)."""
     from cpdyn.models import frozen_classifier
     from cpdyn.motion import time_orders
 
     classes = TASK_CLASSES[task]
     frame_ok = None
-    tests, rows = {}, []
+    outcomes, rows = {}, []
     ids = list(test.videos["video_id"])
     classify = frozen_classifier(net, task, tuple(next(iter(cache.values())).shape[1:])) if cache else None
     for kind, model in models.items():
         window = cfg.window if kind == "paper" else 1
-        ok, early = {}, None
+        ok = {}
         for order_name in ORDERS:
             probs = {}
             for i, v in enumerate(ids):
@@ -162,11 +248,11 @@ def dynamics_tests(task, models: dict, net, test, cache, paper_probs, single, cf
             ok[order_name] = (seq["actual"] == seq["predicted"]).to_numpy(float)
             if order_name == "recorded":
                 frame_ok = cp.frame_ma_correct(seq, single, classes) if frame_ok is None else frame_ok
-                early = (seq["actual"] == seq["early_predicted"]).to_numpy(float)
+                ok["early"] = (seq["actual"] == seq["early_predicted"]).to_numpy(float)
                 if kind != "paper":
                     rows += _belief_rows(kind, task, probs, seq, classes)
-        tests[kind] = cp.motion_test(ok, frame_ok, early, cfg.n_boot, cfg.seed)
-    return tests, pd.DataFrame(rows)
+        outcomes[kind] = ok
+    return outcomes, frame_ok, pd.DataFrame(rows)
 
 
 def _belief_rows(kind, task, probs, seq, classes) -> list[dict]:

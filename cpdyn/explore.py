@@ -43,8 +43,13 @@ def load_tables(build_dir: str | Path = "build") -> dict[str, pd.DataFrame]:
         if col in frames:
             frames[col] = [p if not isinstance(p, str) or Path(p).is_absolute() else str(root / p) for p in frames[col]]
     tables = {"manifest": frames, "videos": pd.read_csv(build_dir / "import" / files.VIDEOS)}
+    ablation = build_dir / "ablation"
+    if (ablation / files.FOLDS).is_file():  # each fold's split: a garment is unseen in the fold that holds it out
+        splits = [
+            pd.read_csv(files.fold_dir(ablation, k) / files.SPLIT).assign(fold=k) for k in files.read_folds(ablation)
+        ]
+        tables["split"] = pd.concat(splits, ignore_index=True)
     for name, path in (
-        ("split", "ablation/split.csv"),
         ("windows", "continuous/windows.csv"),
         ("sequences", "continuous/sequences.csv"),
         ("dynamics_frames", "continuous/dynamics_frames.csv"),
@@ -61,12 +66,17 @@ def drops_of(videos: pd.DataFrame, garment: str) -> list[tuple[str, str]]:
 
 
 def garment_options(videos: pd.DataFrame, split: pd.DataFrame | None = None) -> list[tuple[str, str]]:
-    """(label, garment) for the dropdown; test garments are marked as unseen."""
-    unseen = set(split.loc[split["split"] == "test", "garment"]) if split is not None else set()
+    """(label, garment) for the dropdown; test garments are marked as unseen, with the fold that holds them out."""
+    test = split[split["split"] == "test"] if split is not None else pd.DataFrame(columns=["garment"])
+    folds = test.groupby("garment")["fold"].apply(sorted).to_dict() if "fold" in test else {}
+    unseen = set(test["garment"])
     out = []
     for g, rows in videos.groupby("garment", sort=True):
         r = rows.iloc[0]
-        out.append((f"{g} ({r.weight_class}, {r.grams:.0f} g){' · unseen' if g in unseen else ''}", g))
+        mark = ""
+        if g in unseen:
+            mark = f" · unseen in fold {', '.join(map(str, folds[g]))}" if g in folds else " · unseen"
+        out.append((f"{g} ({r.weight_class}, {r.grams:.0f} g){mark}", g))
     return out
 
 

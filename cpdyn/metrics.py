@@ -50,15 +50,26 @@ def accuracy_row(cm: ConfusionCounts) -> list[float]:
     return per + [float(np.nanmean(per))]
 
 
-def bootstrap_ci(correct: np.ndarray, n_boot: int = 2000, level: float = 0.95, seed: int = 0) -> tuple[float, float]:
+def bootstrap_ci(
+    correct: np.ndarray, n_boot: int = 2000, level: float = 0.95, seed: int = 0, clusters=None
+) -> tuple[float, float]:
     """Percentile bootstrap interval of the mean over sequences.
 
-    ``correct``: 0/1 per sequence, or any per-sequence value."""
+    ``correct``: 0/1 per sequence, or any per-sequence value. ``clusters``: a label per sequence (its
+    garment): the bootstrap then resamples whole clusters, with replacement, and takes the mean over the
+    sequences of the clusters drawn (a cluster bootstrap: the drops of one garment are not independent, so
+    resampling them one by one would make the interval look tighter than the evidence is)."""
     correct = np.asarray(correct, dtype=float)
     if len(correct) == 0:
         return float("nan"), float("nan")
     rng = np.random.default_rng(seed)
-    means = correct[rng.integers(0, len(correct), size=(n_boot, len(correct)))].mean(1)
+    if clusters is None:
+        means = correct[rng.integers(0, len(correct), size=(n_boot, len(correct)))].mean(1)
+    else:
+        _, which = np.unique(np.asarray(clusters), return_inverse=True)
+        sums, counts = np.bincount(which, weights=correct), np.bincount(which).astype(float)
+        drawn = rng.integers(0, len(sums), size=(n_boot, len(sums)))
+        means = sums[drawn].sum(1) / counts[drawn].sum(1)
     lo, hi = np.quantile(means, [(1 - level) / 2, 1 - (1 - level) / 2])
     return float(lo), float(hi)
 

@@ -6,6 +6,7 @@ Small readers over the pipeline's outputs; the summary notebook lays them out.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 from pathlib import Path
 
@@ -13,6 +14,7 @@ import numpy as np
 import pandas as pd
 import yaml
 
+from cpdyn import config
 from cpdyn import stage_files as files
 from cpdyn.config import read_params
 from cpdyn.labels import TASK_CLASSES
@@ -94,6 +96,31 @@ def run_identity(repo: str | Path = ".") -> dict[str, str]:
     }
 
 
+def run_machine(params_path: str | Path = "params.yaml") -> dict[str, str]:
+    """What the networks ran on and in which precision (``precision: auto`` resolved on this machine, which
+    ran every stage of the run): the figures of one precision differ from the other's."""
+    import platform
+
+    import torch
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        names = [
+            ln.split(":", 1)[1].strip()
+            for ln in Path("/proc/cpuinfo").read_text().splitlines()
+            if ln.startswith("model name")
+        ]
+        cpu = names[0] if names else cpu
+    except OSError:  # not Linux
+        pass
+    out = {"CPU": f"{cpu}, {os.cpu_count()} cores", "torch": torch.__version__}
+    if torch.cuda.is_available():
+        out["GPU"] = torch.cuda.get_device_name(0)
+    for section in ("ablation", "lstm", "continuous"):
+        out[f"precision, {section}"] = config.load(section, params_path).precision
+    return out
+
+
 def params_table(params_path: str | Path = "params.yaml") -> pd.DataFrame:
     """Every parameter of the run, one row per key, grouped by stage."""
     params = read_params(params_path)
@@ -120,7 +147,6 @@ def dataset_table(videos: pd.DataFrame, split: pd.DataFrame | None = None) -> pd
     return table
 
 
-# the study's targets on the default run (fold 1): (what, metric reader, threshold, lower-bound rule)
 def pct0(share: float) -> str:
     """A share as a whole percentage: 0.7 -> ``70``."""
     return f"{100 * share:.0f}"
@@ -332,6 +358,41 @@ def motion_frame_predictions(frames: pd.DataFrame, kind: str) -> pd.DataFrame:
 PAPER_CONTINUOUS = {"shape": ("47.6", "48"), "weight": ("48.3", "60")}  # single -> continuous, the paper's
 
 
+def per_fold_table(continuous: dict) -> pd.DataFrame:
+    """Step 5 on each fold's own unseen garments (%): garments and sequences, single frame, the single
+    frames' moving average, continuous with its interval (resampling the fold's garments) and continuous
+    minus the frames' moving average; one row per task and fold, and the pooled row the headline figures
+    report. ``continuous``: ``reports/continuous_summary.json``."""
+    rows = []
+    for t, s in continuous.items():
+        for fold, f in [*s.get("folds", {}).items(), ("pooled", s)]:
+            rows.append(
+                {
+                    "task": t,
+                    "fold": fold,
+                    "garments": f.get("garments", ""),
+                    "sequences": f["sequences"],
+                    "single frame": pct(f["single_frame_acc"]),
+                    "single frames, MA": pct(f["frame_ma_acc"]) if "frame_ma_acc" in f else "",
+                    "continuous (MA)": pct(f["continuous_acc"]),
+                    "95% CI": ci(f["continuous_ci95"]),
+                    "continuous − frames' MA": (
+                        f"{100 * f['continuous_minus_frame_ma']:+.1f}" if "continuous_minus_frame_ma" in f else ""
+                    ),
+                }
+            )
+    return pd.DataFrame(rows).set_index(["task", "fold"])
+
+
+def choice_text(value) -> str:
+    """A baseline's choice as text: a class, or per fold when the folds' training garments chose differently."""
+    if isinstance(value, dict) and all(str(k).isdigit() for k in value):
+        return "; ".join(f"fold {k}: {choice_text(v)}" for k, v in value.items())
+    if isinstance(value, dict):
+        return ", ".join(f"{k} → {v}" for k, v in value.items())
+    return str(value)
+
+
 def continuous_table(continuous: dict) -> pd.DataFrame:
     """Step 5's accuracies per task (%): single frame, per window, continuous with its interval, and the
     paper's single -> continuous. ``continuous``: the stage's metrics (``reports/metrics/continuous.json``)."""
@@ -360,7 +421,7 @@ def baselines_table(continuous: dict) -> pd.DataFrame:
         b = s["baselines"]
         entries = [
             ("chance", b["chance"], None),
-            (f"majority class ({b['majority_class']})", b["majority_acc"], b["majority_ci95"]),
+            (f"majority class ({choice_text(b['majority_class'])})", b["majority_acc"], b["majority_ci95"]),
         ]
         if t == "weight":
             entries.append(
@@ -426,7 +487,7 @@ def study_table(continuous: dict) -> pd.DataFrame:
             ),
             "early stop": f"{pct(s['early_acc'])} after {s['early_frames_mean']:.1f} of {s['frames_mean']:.0f} frames",
             "chance": pct(b["chance"]),
-            "majority class": f"{pct(b['majority_acc'])} ({b['majority_class']})",
+            "majority class": f"{pct(b['majority_acc'])} ({choice_text(b['majority_class'])})",
         }
         if t == "weight":
             row["shape prior (true shape)"] = pct(b["shape_prior_true_shape_acc"])
@@ -468,10 +529,27 @@ def traces_by_task(sequences: pd.DataFrame, windows: pd.DataFrame) -> tuple[dict
     )
 
 
-FOLDS_COMMAND = (
-    "dvc exp run -S ablation.folds=all -S ablation.backbones=alexnet -S ablation.modalities=depth "
-    "-S \"ablation.learning_curve=''\""
-)
+FOLDS_COMMAND = "dvc exp run -S ablation.folds=all"
+
+
+def fold_caveat(folds: list[int]) -> str:
+    """What the run's folds mean for its test figures. The default recipe was chosen on runs that saw
+    folds 2-4's test garments (docs/study.md): fold 1 alone is an untouched test, a pooled figure with
+    folds 2-4 holds that one choice's optimism."""
+    if folds == [1]:
+        return (
+            "This run trained fold 1, the untouched test: the recipe was chosen without its garments. "
+            f"All four folds, pooled: `{FOLDS_COMMAND}` (4x the training of steps 3 to 5)."
+        )
+    others = [k for k in folds if k != 1]
+    text = f"This run pools folds {', '.join(map(str, folds))}."
+    if others:
+        text += (
+            f" The default recipe was chosen on runs that saw fold{'s' if len(others) > 1 else ''} "
+            f"{', '.join(map(str, others))}'s test garments, so the pooled figures hold that one choice's "
+            "optimism" + ("; fold 1's row is the untouched test." if 1 in folds else ".")
+        )
+    return text
 
 
 def fold_table(predictions: pd.DataFrame, selected: str) -> pd.DataFrame:
@@ -529,13 +607,16 @@ def window_predictions(windows: pd.DataFrame, sequences: pd.DataFrame) -> pd.Dat
 
 
 def selected_frame_predictions(ablation_dir: str | Path) -> pd.DataFrame:
-    """Step 3's single-frame test predictions of the extractor handed to step 4 (``selected.json``: the
-    checkpoint of each task), the first fold's."""
+    """Step 3's single-frame test predictions of the extractors handed to step 4 (each fold's
+    ``selected.json``: the checkpoint of each task), every fold's unseen garments."""
     ablation_dir = Path(ablation_dir)
-    selected = json.loads((ablation_dir / files.SELECTED).read_text())
+    runs = set()
+    for fold in files.read_folds(ablation_dir):
+        selected = json.loads((files.fold_dir(ablation_dir, fold) / files.SELECTED).read_text())
+        runs |= {(task, Path(name).stem) for task, name in selected.items()}
     pred = pd.read_csv(ablation_dir / files.TEST_PREDICTIONS)
-    runs = {task: Path(name).stem for task, name in selected.items()}
-    return pred[[runs.get(t) == r for t, r in zip(pred["task"], pred["run"], strict=True)]].reset_index(drop=True)
+    keep = [(t, r) in runs for t, r in zip(pred["task"], pred["run"], strict=True)]
+    return pred[keep].reset_index(drop=True)
 
 
 def phase_table(table: pd.DataFrame) -> pd.DataFrame:

@@ -23,18 +23,46 @@ IMPORT_OUTPUTS = (MANIFEST, VIDEOS, IMPORT_SUMMARY)
 # step 2, segmentation (build/segment): one {video_id}.npz per drop, and
 SEGMENTS = "segments.csv"  # one row per frame: mask IoU, garment pixels, crop box
 
-# step 3, ablation (build/ablation)
-SELECTED = "selected.json"  # task -> the file of the extractor handed to step 4
-SPLIT = "split.csv"  # fold 1's train / val / test drops
+# step 3, ablation (build/ablation): per fold of the selected extractor a folder fold{k}/ (fold_dir) with
+SELECTED = "selected.json"  # task -> the file of the extractor handed to step 4, in the same folder
+SPLIT = "split.csv"  # the fold's train / val / test drops
+# and, beside the fold folders,
+FOLDS = "folds.json"  # {"folds": [1, 2, ...]}: the folds steps 4 and 5 run on
 TEST_PREDICTIONS = "test_predictions.csv"  # every cell's probabilities for every test frame
 LEARNING_CURVE = "learning_curve.csv"
 
-# step 4, dynamics (build/lstm)
+# step 4, dynamics (build/lstm): per fold a folder fold{k}/ with lstm_{task}.pt (lstm_model), the other
+# models' {kind}_{task}.pt and
 DYNAMICS_MODELS = "models.json"  # the models of lstm.models and the tasks trained
 
 # step 5, continuous evaluation (build/continuous)
 SEQUENCES = "sequences.csv"  # one row per test drop and task
 DYNAMICS_FRAMES = "dynamics_frames.csv"  # per test frame: each model's probabilities, recorded and shuffled
+
+
+def fold_dir(stage_dir: str | Path, fold: int) -> Path:
+    """The folder of one leave-one-garment-out fold's files in a stage's folder (steps 3 and 4)."""
+    return Path(stage_dir) / f"fold{int(fold)}"
+
+
+def read_folds(ablation_dir: str | Path) -> list[int]:
+    """The folds step 3 trained the selected extractor on (``folds.json``), as a ``CpdynError`` naming the
+    file and the stage to rerun when it is missing or not such a list."""
+    import json
+
+    from cpdyn.errors import CpdynError
+
+    path = Path(ablation_dir) / FOLDS
+    rerun = "run the ablation stage (dvc repro ablation)"
+    if not path.is_file():
+        raise CpdynError(f"{path} is missing: {rerun}")
+    try:
+        folds = json.loads(path.read_text()).get("folds")
+    except (UnicodeDecodeError, json.JSONDecodeError, AttributeError) as err:
+        raise CpdynError(f"{path} is not the folds list step 3 writes ({err}): {rerun}") from None
+    if not (isinstance(folds, list) and folds and all(isinstance(f, int) and f >= 1 for f in folds)):
+        raise CpdynError(f"{path}: 'folds' must be a list of fold numbers, got {folds!r}: {rerun}")
+    return folds
 
 
 def segmented_video(segment_dir: str | Path, video_id: str) -> Path:

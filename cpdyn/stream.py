@@ -195,7 +195,7 @@ class StreamingPredictor:
         extractors: dict[str, GarmentNet],
         lstms: dict[str, FeatureLSTM],
         decision: ContinuousConfig | None = None,
-        precision: str = "bf16",
+        precision: str = "auto",
         segment: SegmentConfig | None = None,
         depth_bits: int = 16,
         compile: bool = False,
@@ -211,7 +211,7 @@ class StreamingPredictor:
                 model.eval()
         decision = decision if decision is not None else config.load("continuous")  # default: params.yaml's
         self.window, self.margin, self.patience = decision.window, decision.margin, decision.patience
-        self.precision = precision
+        self.precision = config.native_precision() if precision == "auto" else precision
         self.segment = segment if segment is not None else config.load("segment")  # default: params.yaml's
         self.depth_bits = depth_bits
         self.nets: list[GarmentNet] = list({id(n): n for n in extractors.values()}.values())
@@ -221,7 +221,7 @@ class StreamingPredictor:
             lstm.eval()
         # inference copies: the trunk in channels_last (and with bf16 weights for bf16: AMX without
         # casting fp32 weights at every frame); the LSTM weights in the products' dtype
-        self.dtype = torch.bfloat16 if precision == "bf16" else torch.float32
+        self.dtype = torch.bfloat16 if self.precision == "bf16" else torch.float32
         self.compiled = compile
         if compile:
             importlib.import_module("torch._inductor.config")  # push() patches its freezing flag
@@ -312,26 +312,36 @@ def load_predictor(
     precision: str | None = None,
     compile: bool = False,
     steady_memory: bool = False,
+    fold: int | None = None,
 ) -> StreamingPredictor:
-    """A predictor from a pipeline run: ``{model_dir}/ablation`` (step 3), ``{model_dir}/lstm``
-    (step 4), and the window/early-stop/segmentation params of ``params_path``."""
+    """A predictor from a pipeline run: the models of one leave-one-garment-out ``fold`` (default: the first
+    the run trained) of ``{model_dir}/ablation`` (step 3) and ``{model_dir}/lstm`` (step 4), and the
+    window/early-stop/segmentation params of ``params_path``."""
     from cpdyn.dynamics import load_extractors, load_lstm
 
     model_dir = Path(model_dir)
     cont = config.load("continuous", params_path)
     segment = config.load("segment", params_path)
     imported = config.load("import", params_path)
-    selected = load_extractors(model_dir / "ablation", tasks=None)  # every task step 3 selected a model for
+    folds = files.read_folds(model_dir / "ablation")
+    fold = folds[0] if fold is None else fold
+    if fold not in folds:
+        raise CpdynError(
+            f"fold {fold}: the run in {model_dir} trained folds {', '.join(map(str, folds))}; pick one of them "
+            "(or train it: ablation.folds in params.yaml)"
+        )
+    ablation_dir, lstm_dir = files.fold_dir(model_dir / "ablation", fold), files.fold_dir(model_dir / "lstm", fold)
+    selected = load_extractors(ablation_dir, tasks=None)  # every task step 3 selected a model for
     extractors = {t: net for t, (net, _) in selected.items()}
     lstms = {}
     for task in extractors:
-        path = files.lstm_model(model_dir / "lstm", task)
+        path = files.lstm_model(lstm_dir, task)
         if not path.is_file():
             raise CpdynError(f"{path} is missing: run the pipeline first (dvc repro lstm)")
         lstms[task] = load_lstm(path)[0]
     motion: dict[str, dict] = {}  # kind -> task -> model
     for task in extractors:
-        for kind, model in load_trained_models(model_dir / "lstm", task).items():
+        for kind, model in load_trained_models(lstm_dir, task).items():
             motion.setdefault(kind, {})[task] = model
     return StreamingPredictor(
         extractors,

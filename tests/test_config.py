@@ -36,6 +36,8 @@ def test_every_section_of_params_yaml_is_its_dataclass_field_for_field():
         names = [f.name for f in dataclasses.fields(cls)]
         assert sorted(names) == sorted(PARAMS[section]) and len(names) == len(PARAMS[section]), section
         for name, value in PARAMS[section].items():
+            if name == "precision" and value == "auto":
+                value = config.native_precision()  # resolved when the config is built
             assert getattr(cfg, name) == value or str(getattr(cfg, name)) == str(value), (section, name)
 
 
@@ -50,7 +52,7 @@ def test_every_section_of_params_yaml_is_its_dataclass_field_for_field():
         ("ablation", "augment_flip", "maybe", "ablation.augment_flip must be true or false, got 'maybe'"),
         ("ablation", "lr", "fast", "ablation.lr must be a number, got 'fast'"),
         ("ablation", "backbones", ["alexnet"], "ablation.backbones must be a single value"),
-        ("lstm", "precision", "fp16", "lstm.precision must be one of bf16, fp32, got 'fp16'"),
+        ("lstm", "precision", "fp16", "lstm.precision must be one of auto, bf16, fp32, got 'fp16'"),
         ("continuous", "margin", float("nan"), "continuous.margin must be a finite number"),
         ("import", "on_error", "ignore", "import.on_error must be one of fail, skip"),
         ("import", "heavy_min_g", 100, "import.light_max_g (180) must be below import.heavy_min_g (100)"),
@@ -138,6 +140,11 @@ def test_a_cell_trains_with_the_train_config_fields_of_the_ablation_section():
     assert type(train) is config.TrainConfig and isinstance(cfg, config.TrainConfig)  # the section extends it
     assert dataclasses.asdict(train) == {f.name: getattr(cfg, f.name) for f in dataclasses.fields(config.TrainConfig)}
     assert train.augment_rotate_deg == cfg.augment_rotate_deg and folds == [1] and specs
+    _, all_folds, all_specs = plan(config.load("ablation", REPO / "params.yaml", {"folds": "all"}))
+    assert all_folds == [1, 2, 3, 4]
+    selected = [s for s in all_specs if (s.backbone, s.modality) == (cfg.select_backbone, cfg.select_modality)]
+    assert sorted(s.fold for s in selected) == [1, 2, 3, 4]  # the selected extractor on every fold ...
+    assert {s.fold for s in all_specs if s not in selected} == {1}  # ... the grid's other cells on the first
 
 
 def _parameters_cell(path):
@@ -318,3 +325,24 @@ def test_a_new_param_of_the_lstm_stage_retrains_nothing_in_stage_3(tmp_path):
     models_py.write_text(models_py.read_text() + "\n# a change to code stage 3 runs\n")
     after = fingerprints(copy)
     assert after[0] != before[0] and after[1] != before[1]
+
+
+@pytest.mark.parametrize(
+    "cuda, amx, avx512_bf16, expected",
+    [
+        (False, False, False, "fp32"),
+        (False, True, False, "bf16"),
+        (False, False, True, "bf16"),
+        (True, False, False, "bf16"),
+    ],
+)
+def test_auto_precision_is_bf16_only_where_the_hardware_has_it(monkeypatch, cuda, amx, avx512_bf16, expected):
+    import torch
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: cuda)
+    monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: amx)
+    monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: avx512_bf16)
+    assert config.native_precision() == expected
+    cont = config.ContinuousConfig(window=3, margin=0.2, patience=3, n_boot=100, precision="auto", seed=0)
+    assert cont.precision == expected  # what runs and what checkpoints hash is never "auto"
+    assert config.LstmConfig(precision="auto").precision == expected

@@ -135,3 +135,46 @@ def test_the_motion_test_says_beats_averaging_and_reads_order_only_with_interval
     t = motion_test(outlines, frame_ma, frame_ma, n_boot=500, seed=0)
     assert t["minus_frame_ma"] == 0 and t["minus_shuffled_ci95"] == [0, 0]
     assert not t["beats_frame_ma"] and not t["reads_order"]
+
+
+def test_the_cluster_bootstrap_resamples_garments_not_sequences():
+    # 4 garments of 10 drops each, every drop of a garment decided alike (as drops of one garment tend to be)
+    correct = np.repeat([1, 1, 0, 1], 10).astype(float)
+    garments = np.repeat(["a_1", "b_1", "c_1", "d_1"], 10)
+    naive = bootstrap_ci(correct, n_boot=4000, seed=0)
+    cluster = bootstrap_ci(correct, n_boot=4000, seed=0, clusters=garments)
+    assert cluster[1] - cluster[0] > 2 * (naive[1] - naive[0])  # 4 independent garments, not 40 drops
+    assert cluster == bootstrap_ci(correct, n_boot=4000, seed=0, clusters=garments)  # seeded
+    assert cluster[0] >= 0.0 and cluster[1] <= 1.0
+    # one sequence per cluster: the same kind of interval as over sequences
+    one_each = bootstrap_ci(correct, n_boot=4000, seed=0, clusters=np.arange(40))
+    assert abs((one_each[1] - one_each[0]) - (naive[1] - naive[0])) < 0.06
+    # unequal clusters: the mean over the drawn clusters' sequences (a ratio), never outside the values
+    lo, hi = bootstrap_ci(np.array([1.0, 1, 1, 0]), n_boot=500, seed=1, clusters=["x", "x", "x", "y"])
+    assert 0.0 <= lo <= 0.75 <= hi <= 1.0
+
+
+def test_pooled_baselines_judge_each_sequence_against_its_own_folds_training_garments():
+    train = {
+        1: pd.DataFrame(
+            {"shape": ["pant", "pant"], "weight_class": ["heavy", "heavy"], "garment": ["pant_2", "pant_3"]}
+        ),
+        2: pd.DataFrame(
+            {"shape": ["pant", "pant"], "weight_class": ["light", "light"], "garment": ["pant_1", "pant_3"]}
+        ),
+    }
+    seq = pd.DataFrame(
+        {
+            "video_id": ["pant_1_move1", "pant_1_move2", "pant_2_move1", "pant_2_move2"],
+            "garment": ["pant_1", "pant_1", "pant_2", "pant_2"],
+            "shape": ["pant"] * 4,
+            "fold": [1, 1, 2, 2],
+            "actual": ["heavy", "heavy", "light", "light"],
+            "predicted": ["heavy"] * 4,
+        }
+    )
+    base = baselines(train, {"weight": seq}, n_boot=200, seed=0)["weight"]
+    assert base["majority_acc"] == 1.0  # fold 1's majority is heavy, fold 2's light: each right on its own fold
+    assert base["majority_class"] == {"1": "heavy", "2": "light"}
+    assert base["shape_prior_true_shape_acc"] == 1.0
+    assert base["shape_prior"] == {"1": {"pant": "heavy"}, "2": {"pant": "light"}}

@@ -150,10 +150,22 @@ def test_symlink_loops_are_refused_without_a_traceback(tmp_path, capsys):
 
 def test_cpdyn_stream_with_an_empty_selected_json_is_an_error(tmp_path, capsys):
     root = make_raw_capture(tmp_path / "c")
-    (tmp_path / "build" / "ablation").mkdir(parents=True)
-    (tmp_path / "build" / "ablation" / "selected.json").write_text("{}")
+    (tmp_path / "build" / "ablation" / "fold1").mkdir(parents=True)
+    (tmp_path / "build" / "ablation" / "folds.json").write_text('{"folds": [1]}')
+    (tmp_path / "build" / "ablation" / "fold1" / "selected.json").write_text("{}")
     code, err = _cli(capsys, "stream", root, "--model", tmp_path / "build")
     assert code == 2 and "names no task's model" in err and "dvc repro -f ablation" in err, err
+
+
+def test_cpdyn_stream_of_a_fold_the_run_did_not_train_names_the_folds_it_has(tmp_path, capsys):
+    root = make_raw_capture(tmp_path / "c")
+    (tmp_path / "build" / "ablation").mkdir(parents=True)
+    (tmp_path / "build" / "ablation" / "folds.json").write_text('{"folds": [1, 2]}')
+    code, err = _cli(capsys, "stream", root, "--model", tmp_path / "build", "--fold", "3")
+    assert code == 2 and "fold 3: the run in" in err and "trained folds 1, 2" in err, err
+    (tmp_path / "build" / "ablation" / "folds.json").write_text('{"folds": "all"}')
+    code, err = _cli(capsys, "stream", root, "--model", tmp_path / "build")
+    assert code == 2 and "folds.json: 'folds' must be a list of fold numbers" in err, err
 
 
 def test_an_lstm_window_longer_than_the_videos_is_an_error_before_training():

@@ -36,8 +36,8 @@ def test_dvc_repro_tiny_profile(tiny_run, tmp_path):
 
     imported = json.loads((work / "reports/metrics/import.json").read_text())
     frames = sum(len(list((work / "captures" / v / "depth").glob("*.png"))) for v in VIDEOS)
-    assert frames >= 6 * 16
-    assert imported == {"layout": "raw", "frames": frames, "videos": 6, "garments": 4, "skipped_count": 0}
+    assert frames >= 8 * 16
+    assert imported == {"layout": "raw", "frames": frames, "videos": 8, "garments": 4, "skipped_count": 0}
     seg = json.loads((work / "reports/metrics/segment.json").read_text())
     assert seg["frames"] == frames and seg["input_px"] == 32 and seg["iou_mean"] >= 0.93
     abl = json.loads((work / "reports/metrics/ablation.json").read_text())
@@ -45,19 +45,24 @@ def test_dvc_repro_tiny_profile(tiny_run, tmp_path):
     grid = json.loads((work / "reports/ablation_grid.json").read_text())
     assert set(grid["grid"]) == {"alexnet-depth"} and set(grid["grid"]["alexnet-depth"]) == {"shape", "weight"}
     assert grid["grid"]["alexnet-depth"]["shape"]["frame_acc"] == abl["shape_test_acc"]
+    assert json.loads((work / "build/ablation/folds.json").read_text())["folds"] == [1, 2]
+    assert abl["shape_test_acc_by_fold"].keys() == {"1", "2"}
     lstm = json.loads((work / "reports/metrics/lstm.json").read_text())
-    assert set(lstm) == {"shape", "weight"} and lstm["weight"]["val_mse_per_element"] > 0
-    assert len(pd.read_csv(work / "reports/plots/lstm/shape.csv")) == 2  # the tiny profile's 2 epochs
+    assert set(lstm) == {"fold1", "fold2"}  # steps 4 and 5 run on every fold
+    assert all(set(lstm[f]) == {"shape", "weight"} and lstm[f]["weight"]["val_mse_per_element"] > 0 for f in lstm)
+    assert len(pd.read_csv(work / "reports/plots/lstm/fold2/shape.csv")) == 2  # the tiny profile's 2 epochs
     headline = json.loads((work / "reports/metrics/continuous.json").read_text())
     cont = json.loads((work / "reports/continuous_summary.json").read_text())
-    assert headline["weight"]["continuous_acc"] == cont["weight"]["continuous_acc"] and len(headline["shape"]) == 5
+    assert headline["weight"]["continuous_acc"] == cont["weight"]["continuous_acc"] and len(headline["shape"]) == 7
+    assert headline["shape"]["test_garments"] == 4 and headline["shape"]["test_sequences"] == 8  # both folds pooled
     assert headline["shape"]["frame_ma_acc"] == cont["shape"]["frame_ma_acc"]  # the LSTM's baseline, no LSTM
     for task in ("shape", "weight"):
-        assert cont[task]["sequences"] == 2  # pant_1 and towel_1, one drop each
+        assert cont[task]["sequences"] == 8  # fold 1: pant_1 and towel_1, fold 2: pant_2 and towel_2, two drops each
         for key in ("single_frame_acc", "continuous_acc", "continuous_ci95", "early_acc", "baselines"):
             assert key in cont[task]
     confusion = json.loads((work / "reports/plots/continuous/confusion_shape.json").read_text())
-    assert sorted(r["actual"] for r in confusion) == ["pant", "towel"]
+    assert sorted({r["actual"] for r in confusion}) == ["pant", "towel"]
+    assert len(confusion) == 8  # one row per test sequence, both folds
     for page in ("03_ablation", "04_lstm", "05_continuous", "index"):
         html = (work / f"reports/{page}.html").read_text()
         visible = re.sub(r"<(style|script)[^>]*>.*?</\1>", "", html, flags=re.S)
@@ -71,17 +76,19 @@ def test_dvc_repro_tiny_profile(tiny_run, tmp_path):
     assert "Does the motion tell?" in index and "Verdict:" in index and "lost when shuffled" in index
     assert not re.search(r'<(script|link|img|iframe)[^>]+(src|href)="(https?:)?//', index)  # nothing fetched from a CDN
 
-    # the streaming predictor agrees with the continuous-evaluation stage on every test sequence
-    stream = _run(["cpdyn", "stream", "captures", "--model", "build", "--json"], work)
-    assert stream.returncode == 0, stream.stderr[-3000:]
-    lines = [json.loads(line) for line in stream.stdout.splitlines()]
-    summaries = {d["video_id"]: d["summary"] for d in lines if "summary" in d}
-    frames = {d["video_id"]: d for d in lines if "frame" in d}
+    # the streaming predictor, on either fold's models, agrees with the continuous-evaluation stage on every
+    # test sequence of that fold
     sequences = pd.read_csv(work / "build/continuous/sequences.csv")
-    assert len(sequences) == 4  # 2 test videos x 2 tasks
-    for r in sequences.itertuples():
-        assert summaries[r.video_id][r.task]["decision"] == r.predicted, (r.video_id, r.task)
-        assert summaries[r.video_id]["frames"] == r.frames
+    assert len(sequences) == 16 and set(sequences["fold"]) == {1, 2}  # 4 test videos x 2 tasks per fold
+    for fold in (2, 1):
+        stream = _run(["cpdyn", "stream", "captures", "--model", "build", "--json", "--fold", str(fold)], work)
+        assert stream.returncode == 0, stream.stderr[-3000:]
+        lines = [json.loads(line) for line in stream.stdout.splitlines()]
+        summaries = {d["video_id"]: d["summary"] for d in lines if "summary" in d}
+        frames = {d["video_id"]: d for d in lines if "frame" in d}
+        for r in sequences[sequences["fold"] == fold].itertuples():
+            assert summaries[r.video_id][r.task]["decision"] == r.predicted, (fold, r.video_id, r.task)
+            assert summaries[r.video_id]["frames"] == r.frames
     windows = pd.read_csv(work / "build/continuous/windows.csv")
     last = windows[(windows.video_id == "pant_1_move1") & (windows.task == "shape")].sort_values("window").iloc[-1]
     streamed = frames["pant_1_move1"]["shape"]["window_probs"]  # the last frame's line of that video
@@ -97,7 +104,8 @@ def test_dvc_repro_tiny_profile(tiny_run, tmp_path):
     from cpdyn.continuous import sequence_decision
     from cpdyn.labels import TASK_CLASSES
 
-    for (kind, task, video), rows in beliefs.groupby(["model", "task", "video_id"]):
+    fold1 = set(sequences.loc[sequences["fold"] == 1, "video_id"])  # summaries: the last stream, fold 1's models
+    for (kind, task, video), rows in beliefs[beliefs["video_id"].isin(fold1)].groupby(["model", "task", "video_id"]):
         probs = rows.sort_values("frame_index")[[f"p_{c}" for c in TASK_CLASSES[task]]].to_numpy()
         step5 = TASK_CLASSES[task][sequence_decision(probs)]
         assert summaries[video]["models"][kind][task]["decision"] == step5, (kind, task, video)
@@ -274,7 +282,7 @@ def test_explore_functions_on_the_tiny_run(tiny_run, monkeypatch):
     assert {"manifest", "videos", "split", "windows", "sequences"} <= set(tables)
     assert [v for _, v in explore.drops_of(tables["videos"], "pant_2")] == ["pant_2_move1", "pant_2_move2"]
     labels = dict((g, label) for label, g in explore.garment_options(tables["videos"], tables["split"]))
-    assert "unseen" in labels["pant_1"] and "unseen" not in labels["pant_2"]
+    assert "unseen in fold 1" in labels["pant_1"] and "unseen in fold 2" in labels["pant_2"]
     panels = explore.frame_panels(tables["manifest"], tiny_run / "build/segment", "pant_1_move1", 3)
     assert list(panels) == ["RGB", "depth", "mask", "masked depth (model input)"]
     assert all(p.dtype == np.uint8 and p.ndim == 3 and p.shape[2] == 3 for p in panels.values())
@@ -287,8 +295,9 @@ def test_explore_functions_on_the_tiny_run(tiny_run, monkeypatch):
     assert traces["last_frame"].tolist() == list(range(3, n_frames + 1))
     seq = tables["sequences"]
     row = seq[(seq.task == "weight") & (seq.video_id == "towel_1_move1")].iloc[0]
-    assert explore.sequences_in_cell(seq, "weight", row.actual, row.predicted) == ["towel_1_move1"]
-    assert explore.confusion_table(seq, "shape").to_numpy().sum() == 2
+    in_cell = explore.sequences_in_cell(seq, "weight", row.actual, row.predicted)
+    assert "towel_1_move1" in in_cell and in_cell == sorted(in_cell)
+    assert explore.confusion_table(seq, "shape").to_numpy().sum() == 8  # both folds' test sequences
 
     # the explorer draws without pyplot: while a figure is saved, none is registered with pyplot (the inline
     # backend would show such a figure again as a stray copy)
@@ -315,9 +324,9 @@ def test_explore_functions_on_the_tiny_run(tiny_run, monkeypatch):
     ui.garment.value = "towel_2"
     assert [v for _, v in ui.drop.options] == ["towel_2_move1", "towel_2_move2"] and ui.frame.max == n_frames
     ui.frame.value = 5
-    assert ui.images.value[:4] == b"\x89PNG" and "not a test sequence" in ui.info.value
+    assert ui.images.value[:4] == b"\x89PNG" and "continuous decision" in ui.info.value  # unseen in fold 2
     ui.task.value, ui.actual.value, ui.predicted.value = "weight", row.actual, row.predicted
-    assert list(ui.cell.options) == ["towel_1_move1"]
+    assert list(ui.cell.options) == in_cell
     ui.show_sequence("towel_1_move1")
     assert ui.video_id == "towel_1_move1" and ui.frame.value == 1 and ui.traces.value[:4] == b"\x89PNG"
     assert "continuous decision" in ui.info.value
@@ -371,7 +380,7 @@ def test_the_ablation_notebook_trains_under_torchrun(tiny_run, tmp_path):
         tmp_path / "ck" / "alexnet-depth-shape+weight-fold1-stride2.done.pt"
     ).is_file()
     grid = json.loads((tmp_path / "grid.json").read_text())
-    assert set(grid["grid"]["alexnet-depth"]) == {"shape", "weight"} and (out / "selected.json").is_file()
+    assert set(grid["grid"]["alexnet-depth"]) == {"shape", "weight"} and (out / "fold1" / "selected.json").is_file()
     assert json.loads((tmp_path / "m.json").read_text())["selected"] == "alexnet-depth"
     assert grid["grid"]["alexnet-depth"]["shape"]["epoch"] == 1  # the override, not params.yaml's 2 epochs
 

@@ -186,14 +186,17 @@ def test_lstm_windows_are_placed_at_the_last_frame_they_saw():
     assert (pred.actual == "light").all()
 
 
-def test_selected_frame_predictions_keep_the_selected_checkpoint_of_each_task(tmp_path):
-    (tmp_path / "selected.json").write_text(json.dumps({"shape": "a-shape.pt", "weight": "b-weight.pt"}))
-    rows = pd.DataFrame(
-        {"run": ["a-shape", "a-shape", "b-weight", "b-weight"], "task": ["shape", "weight", "weight", "shape"]}
-    )
+def test_selected_frame_predictions_keep_the_selected_checkpoint_of_each_task_and_fold(tmp_path):
+    (tmp_path / "folds.json").write_text(json.dumps({"folds": [1, 2]}))
+    for fold in (1, 2):
+        (tmp_path / f"fold{fold}").mkdir()
+        selected = {"shape": f"a-shape-{fold}.pt", "weight": f"b-weight-{fold}.pt"}
+        (tmp_path / f"fold{fold}" / "selected.json").write_text(json.dumps(selected))
+    runs = ["a-shape-1", "a-shape-1", "b-weight-1", "b-weight-1", "a-shape-2", "b-weight-3"]
+    rows = pd.DataFrame({"run": runs, "task": ["shape", "weight", "weight", "shape", "shape", "weight"]})
     rows.to_csv(tmp_path / "test_predictions.csv", index=False)
     kept = selected_frame_predictions(tmp_path)
-    assert list(zip(kept.run, kept.task)) == [("a-shape", "shape"), ("b-weight", "weight")]
+    assert list(zip(kept.run, kept.task)) == [("a-shape-1", "shape"), ("b-weight-1", "weight"), ("a-shape-2", "shape")]
 
 
 def _motion(acc, gain, gain_ci, lost, lost_ci):
@@ -231,3 +234,50 @@ def test_the_motion_verdict_needs_one_model_to_beat_averaging_and_read_order():
     table = motion_table(none)
     assert table.loc[("weight", "sequence classifier (GRU)"), "lost when shuffled"] == "+10.0 [+2, +20]"
     assert table.loc[("shape", "paper's LSTM (next feature map)"), "continuous (MA)"] == "50.0 [40, 60]"
+
+
+def test_the_per_fold_table_gives_each_fold_and_the_pooled_row():
+    from cpdyn.report import per_fold_table
+
+    def summary(garments, sequences, acc):
+        return {
+            "garments": garments,
+            "sequences": sequences,
+            "single_frame_acc": 0.4,
+            "frame_ma_acc": 0.5,
+            "continuous_acc": acc,
+            "continuous_ci95": [acc - 0.1, acc + 0.1],
+            "continuous_minus_frame_ma": acc - 0.5,
+        }
+
+    continuous = {"shape": {**summary(10, 100, 0.55), "folds": {"1": summary(5, 50, 0.6), "2": summary(5, 50, 0.5)}}}
+    table = per_fold_table(continuous)
+    assert list(table.index) == [("shape", "1"), ("shape", "2"), ("shape", "pooled")]
+    assert table.loc[("shape", "pooled"), "garments"] == 10 and table.loc[("shape", "1"), "continuous (MA)"] == "60.0"
+    assert table.loc[("shape", "2"), "continuous − frames' MA"] == "+0.0"
+    assert table.loc[("shape", "1"), "95% CI"] == "[50, 70]"
+
+
+def test_the_fold_caveat_says_which_figures_are_an_untouched_test():
+    from cpdyn.report import fold_caveat
+
+    assert "untouched test" in fold_caveat([1]) and "optimism" not in fold_caveat([1])
+    pooled = fold_caveat([1, 2, 3, 4])
+    assert "folds 2, 3, 4's test garments" in pooled and "fold 1's row is the untouched test" in pooled
+    assert "optimism" in fold_caveat([3]) and "untouched" not in fold_caveat([3])
+
+
+def test_the_run_names_its_machine_and_the_precision_each_stage_ran_in(tmp_path):
+    import yaml
+
+    from cpdyn import config
+    from cpdyn.report import run_machine
+
+    params = yaml.safe_load((REPO / "params.yaml").read_text())
+    params["ablation"]["precision"], params["lstm"]["precision"] = "bf16", "fp32"
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump(params))
+    machine = run_machine(path)
+    assert machine["precision, ablation"] == "bf16" and machine["precision, lstm"] == "fp32"
+    assert machine["precision, continuous"] == config.native_precision()  # auto, resolved on this machine
+    assert machine["CPU"] and machine["torch"]

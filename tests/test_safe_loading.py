@@ -71,11 +71,12 @@ def test_a_malicious_pickle_is_refused_and_nothing_of_it_runs(tmp_path):
 def test_cpdyn_stream_refuses_a_malicious_model_folder(tmp_path, capsys):
     marker = tmp_path / "ran"
     model = tmp_path / "build"
-    (model / "ablation").mkdir(parents=True)
-    (model / "ablation" / "selected.json").write_text(
+    (model / "ablation" / "fold1").mkdir(parents=True)
+    (model / "ablation" / "folds.json").write_text(json.dumps({"folds": [1]}))
+    (model / "ablation" / "fold1" / "selected.json").write_text(
         json.dumps({"shape": "alexnet-depth.pt", "weight": "alexnet-depth.pt"})
     )
-    _malicious(model / "ablation" / "alexnet-depth.pt", marker)
+    _malicious(model / "ablation" / "fold1" / "alexnet-depth.pt", marker)
     params = REPO / "params.yaml"
     (tmp_path / "captures").mkdir()
     assert main(["stream", str(tmp_path / "captures"), "--model", str(model), "--params", str(params)]) == 2

@@ -190,6 +190,8 @@ def test_continuous_headline_holds_a_few_numbers_per_task():
     from cpdyn.evaluation import headline
 
     shape, weight = headline(CONTINUOUS["shape"]), headline(CONTINUOUS["weight"])
-    assert list(shape) == ["single_frame_acc", "frame_ma_acc", "continuous_acc", "continuous_minus_single", "early_acc"]
+    figures = ["single_frame_acc", "frame_ma_acc", "continuous_acc", "continuous_minus_single", "early_acc"]
+    assert list(shape) == ["test_garments", "test_sequences", *figures]
+    assert shape["test_sequences"] == CONTINUOUS["shape"]["sequences"] and isinstance(shape["test_garments"], int)
     assert weight["shape_prior_acc"] == CONTINUOUS["weight"]["baselines"]["shape_prior_predicted_shape_acc"]
-    assert all(isinstance(v, float) for v in [*shape.values(), *weight.values()])
+    assert all(isinstance(weight[k], float) for k in weight if not k.startswith("test_"))

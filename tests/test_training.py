@@ -180,7 +180,9 @@ def test_paper_tables_put_ours_next_to_the_papers():
     t1 = ab.paper_table([r], "shape")
     assert list(t1.columns) == ["P", "SH", "SW", "TW", "TS", "Average"]
     ours = t1.loc[("AlexNet (depth)", "cpdyn")]
-    assert ours["P"] == "50.0" and ours["SH"] == "100.0" and ours["TW"] == "0.0" and ours["SW"] == "nan"
+    assert (
+        ours["P"] == "50.0" and ours["SH"] == "100.0" and ours["TW"] == "0.0" and ours["SW"] == ""
+    )  # no sweater unseen
     assert ours["Average"] == "50.0"  # mean over the classes present: (50 + 100 + 0) / 3
     assert t1.loc[("AlexNet (depth)", "paper")]["Average"] == "47.6"
     t2 = ab.paper_table([r], "weight")

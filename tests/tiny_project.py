@@ -1,4 +1,4 @@
-"""A tiny copy of the project (6 sample videos, a tiny profile) for end-to-end tests and benchmarks."""
+"""A tiny copy of the project (8 sample videos, two folds, a tiny profile) for end-to-end tests and benchmarks."""
 
 from __future__ import annotations
 
@@ -14,8 +14,9 @@ import yaml
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE = REPO / "data" / "captures"
-# two shapes; garment 1 of each is the unseen test garment, garment 2 gives a training and a validation video
-VIDEOS = ["pant_1/move1", "pant_2/move1", "pant_2/move2", "towel_1/move1", "towel_2/move1", "towel_2/move2"]
+# two shapes and two folds: fold k holds garment k of each shape out, the other garment gives a training and a
+# validation video
+VIDEOS = [f"{g}/move{k}" for g in ("pant_1", "pant_2", "towel_1", "towel_2") for k in (1, 2)]
 TINY = {
     "segment": {"input_px": 32},
     "ablation": {
@@ -25,6 +26,7 @@ TINY = {
         "epochs": 2,
         "batch_size": 16,
         "learning_curve": "1",
+        "folds": "1,2",
     },
     "lstm": {"epochs": 2, "batch_size": 8, "sequence_epochs": 3},
     "continuous": {"n_boot": 100},

@@ -48,8 +48,10 @@ def ablation_grid(
     pool: str,
 ) -> list[RunSpec]:
     """Every run of the study: ``networks`` is ``separate`` (one network per task, the paper) or ``joint``
-    (one network, one head per task). The ``selected`` (backbone, modality) cell trains on every
-    ``stride_selected``-th frame, the others on every ``stride_unselected``-th."""
+    (one network, one head per task). The ``selected`` (backbone, modality) cell trains on every fold of
+    ``folds`` and on every ``stride_selected``-th frame; the grid's other cells on the first fold only (as
+    the paper's Tables 1 and 2) and every ``stride_unselected``-th frame. Without a ``selected`` cell every
+    cell trains on every fold. The first fold's cells come first."""
     task_sets = [(t,) for t in tasks] if networks == "separate" else [tuple(tasks)]
     return [
         RunSpec(
@@ -67,6 +69,7 @@ def ablation_grid(
         for b in backbones
         for m in modalities
         for ts in task_sets
+        if f == folds[0] or selected in (None, (b, m))
     ]
 
 
@@ -132,5 +135,6 @@ def plan(cfg: AblationConfig) -> tuple[TrainConfig, list[int], list[RunSpec]]:
     return train_config(cfg), folds, specs
 
 
-def is_selected(spec: RunSpec, backbone: str, modality: str, fold: int) -> bool:
-    return (spec.backbone, spec.modality, spec.fold) == (backbone, modality, fold)
+def is_selected(spec: RunSpec, backbone: str, modality: str, fold: int | None = None) -> bool:
+    """Whether ``spec`` is the selected extractor's cell (on ``fold``, or on any fold)."""
+    return (spec.backbone, spec.modality) == (backbone, modality) and fold in (None, spec.fold)

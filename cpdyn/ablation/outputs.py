@@ -48,6 +48,15 @@ PAPER_TABLES = {
 }
 
 
+def _over_folds(values: np.ndarray) -> str:
+    """One cell of Table 1 or 2 from a class's accuracy per fold: the value, ``mean ± std`` over the folds
+    that have the class among their unseen garments, or empty where none has."""
+    present = values[np.isfinite(values)]
+    if len(present) == 0:
+        return ""
+    return f"{present[0]:.1f}" if len(present) == 1 else f"{present.mean():.1f} ± {present.std():.1f}"
+
+
 def paper_table(results: list[RunResult], task: str) -> pd.DataFrame:
     """Table 1 (shape) or 2 (weight): this run's per-class accuracy next to the paper's.
 
@@ -62,10 +71,7 @@ def paper_table(results: list[RunResult], task: str) -> pd.DataFrame:
             continue
         values = np.array([accuracy_row(r.confusion[task]) for r in runs])
         label = f"{BACKBONE_TITLES[backbone]} ({modality})"
-        if len(runs) == 1:
-            ours = [f"{v:.1f}" for v in values[0]]
-        else:
-            ours = [f"{m:.1f} ± {s:.1f}" for m, s in zip(np.nanmean(values, 0), np.nanstd(values, 0), strict=True)]
+        ours = [_over_folds(values[:, k]) for k in range(values.shape[1])]
         rows.append({"Feature extractor": label, "Source": "cpdyn", **dict(zip(cols, ours, strict=True))})
         rows.append(
             {"Feature extractor": label, "Source": "paper", **dict(zip(cols, [f"{v:.1f}" for v in paper], strict=True))}
@@ -190,14 +196,27 @@ def learning_curve_table(
     )
 
 
-def headline_metrics(grid: dict, selected: str, folds: list[int]) -> dict:
-    """The few numbers ``dvc metrics show`` prints for this stage: the selected extractor's test
-    (unseen garments) and validation accuracy per task. The whole grid goes to its own file."""
+def headline_metrics(grid: dict, selected: str, folds: list[int], by_fold: dict | None = None) -> dict:
+    """The few numbers ``dvc metrics show`` prints for this stage: the selected extractor's test (unseen
+    garments) and validation accuracy per task on the first fold (as every cell of the grid), and its test
+    accuracy on each fold it trained on (``by_fold``). The whole grid goes to its own file."""
     out: dict = {"selected": selected, "folds": folds}
     for task, m in grid.get(selected, {}).items():
         out[f"{task}_test_acc"] = m["frame_acc"]
         out[f"{task}_test_class_avg_acc"] = m["class_avg_acc"]
         out[f"{task}_val_acc"] = m["val_acc"]
+        if by_fold and len(folds) > 1:
+            out[f"{task}_test_acc_by_fold"] = {str(f): by_fold[f][task] for f in folds if task in by_fold.get(f, {})}
+    return out
+
+
+def selected_by_fold(results: list[RunResult], backbone: str, modality: str) -> dict[int, dict[str, float]]:
+    """fold -> task -> the selected extractor's single-frame test accuracy (all test frames of the fold)."""
+    out: dict[int, dict[str, float]] = {}
+    for r in results:
+        if is_selected(r.spec, backbone, modality) and not r.spec.train_drops:
+            for t in r.spec.tasks:
+                out.setdefault(r.spec.fold, {})[t] = round(r.confusion[t].accuracy(), 4)
     return out
 
 
@@ -230,22 +249,28 @@ def write_outputs(
     headline metrics (``metrics_path``) and the whole grid's (``grid_path``)."""
     train, folds, _ = grid_plan
     selected = f"{cfg.select_backbone}-{cfg.select_modality}"
-    grid = summary_metrics(results)
+    first = [r for r in results if r.spec.fold == folds[0]]  # the grid: every cell on the first fold
+    grid = summary_metrics(first)
     out_dir = Path(out_dir)
-    save_selected(out_dir, results, cfg.select_backbone, cfg.select_modality, folds[0], train, grid)
-    write_curves(plots_dir, results)
+    for fold in folds:
+        fold_dir = files.fold_dir(out_dir, fold)
+        save_selected(fold_dir, results, cfg.select_backbone, cfg.select_modality, fold, train, grid)
+        split = video_split(videos_csv, fold, cfg.val_frac, cfg.seed)
+        write_csv(fold_dir / files.SPLIT, split[["video_id", "garment", "shape", "weight_class", "split"]])
+    write_json(out_dir / files.FOLDS, {"folds": folds})
+    write_curves(plots_dir, first)
     write_predictions(out_dir / files.TEST_PREDICTIONS, results)
     split = video_split(videos_csv, folds[0], cfg.val_frac, cfg.seed)
-    write_csv(out_dir / files.SPLIT, split[["video_id", "garment", "shape", "weight_class", "split"]])
     for t in ("shape", "weight"):
-        table = paper_table(results, t)
+        table = paper_table(first, t)
         if not table.empty:
             write_csv(files.paper_table(out_dir, t), table.reset_index())
     learning = learning_curve_table(results, curve, split, cfg.select_backbone, cfg.select_modality)
     write_csv(out_dir / files.LEARNING_CURVE, learning)
     curve_acc = {f"{t}_test_acc": dict(zip(g.train_drops.astype(str), g.test_acc)) for t, g in learning.groupby("task")}
+    by_fold = selected_by_fold(results, cfg.select_backbone, cfg.select_modality)
     write_json(grid_path, {"selected": selected, "folds": folds, "grid": grid, "learning_curve": curve_acc})
-    write_json(metrics_path, headline_metrics(grid, selected, folds))
+    write_json(metrics_path, headline_metrics(grid, selected, folds, by_fold))
     return StageOutputs(folds, grid, split, learning, results, curve)
 
 

@@ -353,7 +353,7 @@ def run_grid(
     """Every cell of the grid (``run_config``), keeping the weights of the selected extractor only.
     Under torchrun every process trains every cell together (DDP), one cell after another."""
     train, folds, specs = grid_plan
-    keep = {s for s in specs if is_selected(s, cfg.select_backbone, cfg.select_modality, folds[0])}
+    keep = {s for s in specs if is_selected(s, cfg.select_backbone, cfg.select_modality)}
     folders = {"videos_csv": videos_csv, "segment_dir": segment_dir, "checkpoint_dir": checkpoint_dir}
     return _run_cells(cfg, train, specs, keep, folders, progress=progress, device=device, desc="ablation grid")
 
