@@ -22,10 +22,16 @@ import cv2
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from cpdyn import config  # noqa: E402
 from cpdyn.capture_import import import_captures  # noqa: E402
 from cpdyn.segmentation import SegmentConfig, segment_frame  # noqa: E402
 from cpdyn.synth.generate import SynthConfig, generate  # noqa: E402
 from cpdyn.synth.simulate import DropConfig  # noqa: E402
+
+
+def _import_config(source: Path):
+    """params.yaml's import: section, reading ``source``."""
+    return config.load("import", REPO / "params.yaml", {"source": str(source)})
 
 
 def main() -> None:
@@ -73,7 +79,7 @@ def main() -> None:
         sample = REPO / "data" / "captures"
         if sample.exists():
             t = time.perf_counter()
-            res = import_captures(sample, Path(tmp) / "imp", progress=False)
+            res = import_captures(_import_config(sample), Path(tmp) / "imp", progress=False)
             dt = time.perf_counter() - t
             print(
                 f"import (bundled sample, {res.summary['frames']} RGB-D pairs at {res.summary['resolution']}, {cores} "
@@ -81,7 +87,7 @@ def main() -> None:
             )
             big = Path(tmp) / "par"
             t = time.perf_counter()
-            res = import_captures(big, Path(tmp) / "imp2", progress=False)
+            res = import_captures(_import_config(big), Path(tmp) / "imp2", progress=False)
             dt = time.perf_counter() - t
             print(
                 f"import (640x480 captures, {res.summary['frames']} RGB-D pairs, {cores} workers): "
