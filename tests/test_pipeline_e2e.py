@@ -420,7 +420,7 @@ def test_a_killed_dvc_repro_reruns_to_the_same_metrics(tiny_run, tmp_path):
         ("import", "reports/01_import.ipynb"),
         ("segment", "reports/02_segment.ipynb"),
         ("ablation", "build/checkpoints/ablation/*-fold1*.pt"),
-        ("lstm", "build/checkpoints/lstm/*.pt"),
+        ("lstm", "build/checkpoints/lstm/fold*/*.pt"),
         ("continuous", "reports/05_continuous.ipynb"),
         ("report", "reports/06_report.ipynb"),
     ):
