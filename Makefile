@@ -21,11 +21,11 @@ setup:
 browser:
 	command -v chromium >/dev/null || (apt-get update -qq && apt-get install -y -qq chromium) || (sudo apt-get update -qq && sudo apt-get install -y -qq chromium)
 
-## test: the whole test suite (unit tests and the end-to-end dvc repro on a tiny profile), about 6 min
+## test: the whole test suite (unit tests and the end-to-end dvc repro on a tiny profile), 7-12 min
 test:
 	$(BIN)/python -m pytest -q
 
-## test-fast: the unit tests only (no test marked slow), under a minute
+## test-fast: the unit tests only (no test marked slow), 40-75 s
 test-fast:
 	$(BIN)/python -m pytest -q -m "not slow"
 
