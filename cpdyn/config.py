@@ -47,11 +47,15 @@ def native_precision() -> str:
     return "bf16" if any(check is not None and check() for check in native) else "fp32"
 
 
+def concrete_precision(precision: str) -> str:
+    """``precision`` with ``auto`` replaced by ``native_precision()``: bf16 or fp32."""
+    return native_precision() if precision == "auto" else precision
+
+
 def resolve_precision(obj) -> None:
     """Replace a frozen config's ``precision: auto`` by ``native_precision()``: what runs, and what the
     checkpoints hash, is always bf16 or fp32."""
-    if obj.precision == "auto":
-        object.__setattr__(obj, "precision", native_precision())
+    object.__setattr__(obj, "precision", concrete_precision(obj.precision))
 
 
 DYNAMICS_MODELS = ("paper", "sequence", "motion")

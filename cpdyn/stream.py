@@ -211,7 +211,7 @@ class StreamingPredictor:
                 model.eval()
         decision = decision if decision is not None else config.load("continuous")  # default: params.yaml's
         self.window, self.margin, self.patience = decision.window, decision.margin, decision.patience
-        self.precision = config.native_precision() if precision == "auto" else precision
+        self.precision = config.concrete_precision(precision)
         self.segment = segment if segment is not None else config.load("segment")  # default: params.yaml's
         self.depth_bits = depth_bits
         self.nets: list[GarmentNet] = list({id(n): n for n in extractors.values()}.values())

@@ -13,7 +13,7 @@ import contextlib
 
 import torch
 
-from cpdyn.config import PRECISION_CHOICES, native_precision
+from cpdyn.config import PRECISION_CHOICES, concrete_precision
 from cpdyn.errors import CpdynError
 
 
@@ -21,8 +21,7 @@ def autocast(precision: str, device: torch.device | str = "cpu"):
     """bf16 autocast (AMX on Sapphire Rapids CPUs, tensor cores on GPUs) or plain fp32; auto: ``native_precision``."""
     if precision not in PRECISION_CHOICES:
         raise CpdynError(f"precision {precision!r}: use auto, bf16 or fp32 (params.yaml)")
-    if precision == "auto":
-        precision = native_precision()
+    precision = concrete_precision(precision)
     if precision == "fp32":
         return contextlib.nullcontext()
     return torch.autocast(device_type=torch.device(device).type, dtype=torch.bfloat16)

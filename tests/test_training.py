@@ -66,45 +66,25 @@ def test_bf16_training_is_deterministic_too():
 def test_an_interrupted_classifier_training_resumes_from_its_last_epoch(tmp_path):
     data = toy_videos()
     ckpt = tmp_path / "run.pt"
+
+    def train(net, name="x", **kwargs):
+        return ab.train_classifier(
+            net, data.subset("train"), data.subset("val"), CFG, run_params={"name": name}, progress=False, **kwargs
+        )
+
     full_net = _net()
     full = ab.train_classifier(full_net, data.subset("train"), data.subset("val"), CFG, progress=False)
-    part = ab.train_classifier(
-        _net(),
-        data.subset("train"),
-        data.subset("val"),
-        CFG,
-        checkpoint=ckpt,
-        run_params={"name": "x"},
-        progress=False,
-        stop_after_epoch=1,
-    )
+    part = train(_net(), checkpoint=ckpt, stop_after_epoch=1)
     assert list(part.epoch) == [1] and ckpt.exists()
     resumed_net = _net(seed=99)  # a fresh process: the weights come from the checkpoint
-    resumed = ab.train_classifier(
-        resumed_net,
-        data.subset("train"),
-        data.subset("val"),
-        CFG,
-        checkpoint=ckpt,
-        run_params={"name": "x"},
-        progress=False,
-    )
+    resumed = train(resumed_net, checkpoint=ckpt)
     pd.testing.assert_frame_equal(resumed, full)
     assert all(
         torch.equal(a, b)
         for a, b in zip(full_net.state_dict().values(), resumed_net.state_dict().values(), strict=True)
     )
     # other params never continue a stale checkpoint
-    other = ab.train_classifier(
-        _net(),
-        data.subset("train"),
-        data.subset("val"),
-        CFG,
-        checkpoint=ckpt,
-        run_params={"name": "y"},
-        progress=False,
-        stop_after_epoch=1,
-    )
+    other = train(_net(), "y", checkpoint=ckpt, stop_after_epoch=1)
     assert list(other.epoch) == [1]
 
 

@@ -125,6 +125,23 @@ def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.einsum("ij,ij->i", a, b)
 
 
+def _shares(p: np.ndarray, faces: np.ndarray, bary: np.ndarray, inv_mass: np.ndarray):
+    """How node ``p`` and the nodes of the triangle ``faces`` it touches share a contact's correction: the
+    barycentric weights clipped to the triangle, the inverse masses and the contact's effective inverse mass."""
+    b = np.clip(bary, 0.0, 1.0)
+    b /= b.sum(1, keepdims=True)
+    w_p, w_t = inv_mass[p], inv_mass[faces]
+    return b, w_p, w_t, w_p + (b**2 * w_t).sum(1)
+
+
+def _spread(target: np.ndarray, p: np.ndarray, faces: np.ndarray, delta_p: np.ndarray, delta_t: np.ndarray):
+    """Add each contact's change of its node (K, 3) and of its triangle's nodes (K, 3, 3) to ``target`` in
+    place, a node in several contacts getting the mean of its changes."""
+    index = np.r_[p, faces.ravel()]
+    count = np.bincount(index, minlength=len(target))
+    target += _scatter(index, np.r_[delta_p, delta_t.reshape(-1, 3)], len(target)) / np.maximum(count, 1)[:, None]
+
+
 def _scatter(index: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
     """Sum (K, 3) ``values`` into (n, 3) rows at ``index``."""
     return np.stack([np.bincount(index, weights=values[:, d], minlength=n) for d in range(3)], axis=1)
@@ -203,7 +220,7 @@ class LayerCollisions:
         """
         t, p = self._candidates(x_old, x)
         self.last_contacts = 0
-        h, n_nodes = self.contact.thickness_m, len(x)
+        h = self.contact.thickness_m
         # this step's pairs, cheapest test first: the node near the triangle's plane now, then over the triangle,
         # then on the side it came from closer than two thicknesses (or through it)
         moved = x - x_old
@@ -231,18 +248,13 @@ class LayerCollisions:
             touching = inside & (side * dist < h)
             if not touching.any():
                 break
-            k, nk, bk = np.flatnonzero(touching), n[touching], np.clip(bary[touching], 0.0, 1.0)
-            bk /= bk.sum(1, keepdims=True)
-            w_p, w_t = inv_mass[p[k]], inv_mass[faces[k]]
-            denom = w_p + (bk**2 * w_t).sum(1)
+            k, nk = np.flatnonzero(touching), n[touching]
+            bk, w_p, w_t, denom = _shares(p[k], faces[k], bary[touching], inv_mass)
             ok = denom > 0
             lam = np.where(ok, (side[k] * h - dist[k]) / np.where(ok, denom, 1.0), 0.0)
             moves_p = (w_p * lam)[:, None] * nk
             moves_t = -(w_t * bk * lam[:, None])[:, :, None] * nk[:, None, :]
-            index = np.r_[p[k], faces[k].ravel()]
-            moves = np.r_[moves_p, moves_t.reshape(-1, 3)]
-            count = np.bincount(index, minlength=n_nodes)
-            x += _scatter(index, moves, n_nodes) / np.maximum(count, 1)[:, None]
+            _spread(x, p[k], faces[k], moves_p, moves_t)
             constrain()
         n, dist, bary = self._geometry(x, faces, p)
         touching = (bary >= -0.02).all(axis=1) & (side * dist < h * 1.01)
@@ -254,10 +266,7 @@ class LayerCollisions:
 
     def _stop_and_rub(self, v, faces, p, n, bary, inv_mass) -> None:
         """Remove the approaching relative velocity of each contact and apply Coulomb friction to its sliding."""
-        b = np.clip(bary, 0.0, 1.0)
-        b /= b.sum(1, keepdims=True)
-        w_p, w_t = inv_mass[p], inv_mass[faces]
-        denom = w_p + (b**2 * w_t).sum(1)
+        b, w_p, w_t, denom = _shares(p, faces, bary, inv_mass)
         ok = denom > 0
         v_rel = v[p] - np.einsum("kj,kjd->kd", b, v[faces])
         vn = np.einsum("kd,kd->k", v_rel, n)  # > 0: moving apart
@@ -267,10 +276,7 @@ class LayerCollisions:
         slow = np.minimum(speed, self.contact.friction * approach)  # Coulomb: sliding slowed by mu |dv_n|
         impulse = approach[:, None] * n - (slow / np.maximum(speed, 1e-12))[:, None] * vt
         impulse *= np.where(ok, 1.0 / np.where(ok, denom, 1.0), 0.0)[:, None]
-        index = np.r_[p, faces.ravel()]
-        dv = np.r_[w_p[:, None] * impulse, (-(w_t * b)[:, :, None] * impulse[:, None, :]).reshape(-1, 3)]
-        count = np.bincount(index, minlength=len(v))
-        v += _scatter(index, dv, len(v)) / np.maximum(count, 1)[:, None]
+        _spread(v, p, faces, w_p[:, None] * impulse, -(w_t * b)[:, :, None] * impulse[:, None, :])
 
 
 def _edges(faces: np.ndarray) -> np.ndarray:
