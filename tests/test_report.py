@@ -2,12 +2,14 @@
 
 import json
 
+import numpy as np
 import pandas as pd
 import pytest
 
 from cpdyn import config
-from cpdyn.continuous import phase_accuracy
+from cpdyn.continuous import decision_after, phase_accuracy, sequence_decision
 from cpdyn.report import (
+    continuous_predictions,
     dynamics_verdict,
     fold_table,
     frame_phases,
@@ -184,6 +186,30 @@ def test_lstm_windows_are_placed_at_the_last_frame_they_saw():
     pred = window_predictions(windows, sequences)
     assert pred.frame_index.tolist() == [2, 3] and pred.predicted.tolist() == ["light", "heavy"]
     assert (pred.actual == "light").all()
+
+
+def test_continuous_predictions_are_the_decision_so_far_and_end_at_the_sequence_decision():
+    probs = np.array([[0.9, 0.05, 0.05]] + [[0.0, 0.1, 0.9]] * 4)
+    windows = pd.DataFrame(
+        {
+            "task": "weight",
+            "video_id": "v1",
+            "window": [5, 4, 3, 2, 1],  # out of order: placed by the last frame they saw
+            "last_frame": [7, 6, 5, 4, 3],
+            **{f"p_{c}": probs[::-1, i] for i, c in enumerate(["light", "medium", "heavy"])},
+        }
+    )
+    sequences = pd.DataFrame({"task": ["weight"], "video_id": ["v1"], "actual": ["heavy"]})
+    pred = continuous_predictions(windows, sequences)
+    assert pred.frame_index.tolist() == [2, 3, 4, 5, 6]
+    # the mean of MA_1..MA_n: light .90, .68, .55, .47, .41 against heavy .05, .26, .38, .46, .51
+    assert pred.predicted.tolist() == ["light"] * 4 + ["heavy"]
+    classes = np.array(["light", "medium", "heavy"])
+    assert pred.predicted.tolist() == [classes[decision_after(probs, n)] for n in range(1, 6)]
+    assert pred.predicted.iloc[-1] == classes[sequence_decision(probs)]
+    assert (pred.actual == "heavy").all()
+    # a window on its own says heavy from the second window on
+    assert window_predictions(windows, sequences).sort_values("frame_index").predicted.tolist()[1] == "heavy"
 
 
 def test_selected_frame_predictions_keep_the_selected_checkpoint_of_each_task_and_fold(tmp_path):
