@@ -7,7 +7,15 @@ import pandas as pd
 import pytest
 
 from cpdyn.cli import main
-from cpdyn.synth.cloth import AirModel, ClothModel, ClothSolver, LayerCollisions, LayerContact, aerodynamic_forces
+from cpdyn.synth.cloth import (
+    AirModel,
+    ClothModel,
+    ClothSolver,
+    LayerCollisions,
+    LayerContact,
+    _shares,
+    aerodynamic_forces,
+)
 from cpdyn.synth.fall import drop_phases, fall_table, half_drop_time
 from cpdyn.synth.garments import DEFAULT_CATALOGUE, mesh_pattern, pattern_polygons, read_catalogue
 from cpdyn.synth.generate import SynthConfig
@@ -139,6 +147,75 @@ def test_two_sheets_dropped_on_each_other_do_not_interpenetrate(contact):
         assert gaps.min() >= THICK / 2
     else:
         assert gaps.min() < THICK / 10
+
+
+def test_no_contact_moves_a_node_further_than_its_violation():
+    """The effective inverse mass of a contact is at least each node's share, pinned nodes included."""
+    rng = np.random.default_rng(3)
+    inv_mass = np.r_[0.0, rng.uniform(1.0, 50.0, 9)]  # node 0 pinned
+    p = rng.integers(0, 10, 500)
+    faces = rng.integers(0, 10, (500, 3))
+    faces[:50] = [0, 0, 1]  # two corners pinned, the node free or pinned
+    p[:25] = 0
+    bary = rng.dirichlet([0.3, 0.3, 0.3], 500)
+    bary[:50] = [0.495, 0.495, 0.01]  # the free corner nearly outside the touched point
+    b, w_p, w_t, denom = _shares(p, faces, bary, inv_mass)
+    move = np.maximum(w_p, (b * w_t).max(1)) / np.where(denom > 0, denom, 1.0)  # per unit of violation
+    assert move.max() <= 1.0 + 1e-12
+    free = (w_p > 0) & (w_t > 0).all(1)
+    plain = w_p + (b**2 * w_t).sum(1)
+    assert np.mean(denom[free] == plain[free]) > 0.9  # the bound rarely binds between free nodes
+
+
+@pytest.mark.parametrize("crushed", [False, True])
+def test_a_node_on_a_crushed_triangle_is_no_contact(crushed):
+    """A triangle crushed to a sliver (at a fold) has no reliable normal: a node on it is left alone."""
+    from types import SimpleNamespace
+
+    rest = np.array([[0.0, 0.0], [0.02, 0.0], [0.0, 0.02], [1.0, 0.0], [1.02, 0.0], [1.0, 0.02]])
+    model = SimpleNamespace(faces=np.array([[0, 1, 2], [3, 4, 5]]), mass=np.full(6, 0.001), rest_xy=rest)
+    layers = LayerCollisions(model, LayerContact(THICK, 0.6, 0.05))
+    x = np.c_[rest, np.zeros(6)]
+    x[3:, 0] -= 1.0  # the second triangle over the first on the pattern's far side
+    x[3:, :2] = [0.01, 0.0002]  # over both the whole and the crushed triangle 0
+    x[3:, 2] = [THICK / 2, THICK / 2 + 0.01, THICK / 2 + 0.02]  # node 3 half a thickness above triangle 0
+    x[4:, 0] += 0.05  # its own triangle away, so only node 3 can touch
+    if crushed:
+        x[2] = [0.01, 0.0005, 0.0]  # triangle 0 at 2.5 % of its area
+    x_old = x.copy()
+    x_old[3, 2] += 0.001
+    before = x.copy()
+    v = np.zeros_like(x)
+    layers.resolve(x_old, x, v, layers.inv_mass, lambda: None)
+    if crushed:
+        assert layers.last_contacts == 0 and np.array_equal(x, before)
+    else:
+        _, dist, _ = LayerCollisions._geometry(x, model.faces[:1], np.array([3]))
+        assert layers.last_contacts == 1 and dist[0] >= THICK * 0.99  # pushed out to a thickness
+
+
+def test_a_folded_sheet_grasped_through_both_layers_and_lifted_fast_stays_bounded():
+    """The grasp pins the node and corners of touching layers: the free corners must not be flung."""
+    xy, faces = mesh_pattern([_rect(-0.3, -0.15, 0.3, 0.15)], 0.02)
+    model = ClothModel.from_pattern(xy, faces, 0.02, 0.1, 6000.0, 29e-6, 1.0, 0.6)
+    x0 = np.c_[xy, np.full(len(xy), 1.5 * THICK)]
+    flap = xy[:, 0] > 1e-9
+    x0[flap, 0] = -xy[flap, 0]
+    x0[~flap, 2] = THICK / 2
+    layers = LayerContact(THICK, 0.6, 0.05)
+    solver = ClothSolver(model, x0, 1 / 120, AirModel(), 10, floor_height=THICK / 2, compression=0.5, layers=layers)
+    for _ in range(30):
+        solver.step()
+    grip = solver.x[np.argmin(np.linalg.norm(xy - [0.15, 0.0], axis=1))].copy()  # over the lower layer
+    pinch = np.flatnonzero(np.linalg.norm(solver.x - grip, axis=1) <= 0.03)
+    assert (~flap[pinch]).any() and flap[pinch].any()  # both layers in the gripper
+    offsets = solver.x[pinch] - grip
+    solver.pin(pinch)
+    speeds = []
+    for k in range(60):  # 0.5 s up at 2 m/s
+        solver.step(grip + [0.0, 0.0, 2.0 * (k + 1) / 120] + offsets)
+        speeds.append(np.linalg.norm(solver.v, axis=1).max())
+    assert np.isfinite(solver.x).all() and max(speeds) < 10.0
 
 
 def _catalogue(tmp_path, name, rows):

@@ -127,11 +127,16 @@ def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def _shares(p: np.ndarray, faces: np.ndarray, bary: np.ndarray, inv_mass: np.ndarray):
     """How node ``p`` and the nodes of the triangle ``faces`` it touches share a contact's correction: the
-    barycentric weights clipped to the triangle, the inverse masses and the contact's effective inverse mass."""
+    barycentric weights clipped to the triangle, the inverse masses and the contact's effective inverse mass.
+
+    The effective inverse mass is at least each node's own share (``w_p``, ``b_i w_i``), so that no node moves
+    further than the contact's violation: with the node and all but one corner pinned (a grasp), the plain
+    ``w_p + sum b_i^2 w_i`` would move that corner by the violation / ``b_i``, metres for a small ``b_i``."""
     b = np.clip(bary, 0.0, 1.0)
     b /= b.sum(1, keepdims=True)
     w_p, w_t = inv_mass[p], inv_mass[faces]
-    return b, w_p, w_t, w_p + (b**2 * w_t).sum(1)
+    denom = np.maximum(w_p + (b**2 * w_t).sum(1), np.maximum(w_p, (b * w_t).max(1)))
+    return b, w_p, w_t, denom
 
 
 def _spread(target: np.ndarray, p: np.ndarray, faces: np.ndarray, delta_p: np.ndarray, delta_t: np.ndarray):
@@ -154,12 +159,18 @@ class LayerCollisions:
     pairs closer than ``neighbourhood_m`` on the flat pattern are never candidates.
     """
 
+    SLIVER_AREA = 0.2  # a triangle below this fraction of its pattern area is skipped as a contact surface
+
     def __init__(self, model: ClothModel, contact: LayerContact, passes: int = 4):
         self.contact, self.passes = contact, int(passes)
         self.faces = model.faces
         self.inv_mass = 1.0 / model.mass
         self._rest_centroid = model.rest_xy[model.faces].mean(axis=1)
         self._rest_xy = model.rest_xy
+        e0, e1 = (model.rest_xy[model.faces[:, k]] - model.rest_xy[model.faces[:, 0]] for k in (1, 2))
+        # the squared doubled area of each triangle on the flat pattern: a triangle crushed to under a fifth of it
+        # (a sliver at a fold) has no reliable normal and is no contact surface
+        self._min_gram = (self.SLIVER_AREA * (e0[:, 0] * e1[:, 1] - e0[:, 1] * e1[:, 0])) ** 2
         self.last_contacts = 0  # pairs in contact after the last step, for tests and diagnostics
 
     def _candidates(self, x_old: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -229,23 +240,25 @@ class LayerCollisions:
         reach = 2.0 * h + 1.5 * (np.take(step, p) + np.take(tri_step, t))
         frames = self._frames(x, self.faces)
         a, n = frames[0], frames[1]
+        sound = frames[4] * frames[6] - frames[5] ** 2 >= self._min_gram  # not a sliver
         xp = _rows(x, p)
         dist = _dot(xp - _rows(a, t), _rows(n, t))
-        slab = np.abs(dist) < reach
-        t, p, xp, dist = t[slab], p[slab], xp[slab], dist[slab]
+        slab = (np.abs(dist) < reach) & np.take(sound, t)
+        t, p, xp, dist, reach = t[slab], p[slab], xp[slab], dist[slab], reach[slab]
         _, _, bary = self._pair_geometry(frames, t, xp, dist)
         over = (bary >= -0.02).all(axis=1)
-        t, p, dist = t[over], p[over], dist[over]
+        t, p, dist, reach = t[over], p[over], dist[over], reach[over]
         _, d_old, _ = self._pair_geometry(self._frames(x_old, self.faces), t, _rows(x_old, p))
         side = np.where(d_old >= 0, 1.0, -1.0)
         near = side * dist < 2.0 * h
-        faces, p, side = _rows(self.faces, t[near]), p[near], side[near]
+        faces, p, side, reach = _rows(self.faces, t[near]), p[near], side[near], reach[near]
         if not len(p):
             return
         for _ in range(self.passes):
             n, dist, bary = self._geometry(x, faces, p)
             inside = (bary >= -0.02).all(axis=1)
-            touching = inside & (side * dist < h)
+            # within the slab it was found in: a triangle turned by the last pass does not fling a node across it
+            touching = inside & (side * dist < h) & (side * dist > -reach)
             if not touching.any():
                 break
             k, nk = np.flatnonzero(touching), n[touching]
@@ -257,7 +270,7 @@ class LayerCollisions:
             _spread(x, p[k], faces[k], moves_p, moves_t)
             constrain()
         n, dist, bary = self._geometry(x, faces, p)
-        touching = (bary >= -0.02).all(axis=1) & (side * dist < h * 1.01)
+        touching = (bary >= -0.02).all(axis=1) & (side * dist < h * 1.01) & (side * dist > -reach)
         self.last_contacts = int(touching.sum())
         if touching.any():
             self._stop_and_rub(
