@@ -610,26 +610,14 @@ def window_predictions(windows: pd.DataFrame, sequences: pd.DataFrame) -> pd.Dat
 def continuous_predictions(windows: pd.DataFrame, sequences: pd.DataFrame) -> pd.DataFrame:
     """Step 5's continuous decision as it stands after each window (``continuous.decision_after``: the
     mean of the moving averages so far), at the last frame that window saw; the last row of a video is its
-    sequence decision. Same columns as ``window_predictions``."""
+    sequence decision. ``window_predictions`` of the windows with their probabilities replaced by that score."""
     parts = []
     for (task, _), w in windows.groupby(["task", "video_id"], sort=False):
         w = w.sort_values("last_frame")
-        classes = TASK_CLASSES[task]
-        ma = moving_average(w[[f"p_{c}" for c in classes]].to_numpy(dtype=float))
-        scores = np.cumsum(ma, axis=0) / np.arange(1, len(ma) + 1)[:, None]
-        parts.append(
-            w[["video_id", "last_frame"]].assign(
-                task=task, predicted=np.asarray(classes, dtype=object)[scores.argmax(1)]
-            )
-        )
-    columns = ["video_id", "frame_index", "task", "actual", "predicted"]
-    if not parts:
-        return pd.DataFrame(columns=columns)
-    out = pd.concat(parts, ignore_index=True)
-    actual = sequences.set_index(["task", "video_id"])["actual"]
-    out["actual"] = actual.reindex(pd.MultiIndex.from_arrays([out["task"], out["video_id"]])).to_numpy()
-    out["frame_index"] = out["last_frame"].to_numpy(dtype=int) - 1
-    return out[columns]
+        p = [f"p_{c}" for c in TASK_CLASSES[task]]
+        scores = moving_average(moving_average(w[p].to_numpy(dtype=float)))  # mean of MA_1..MA_n
+        parts.append(w.assign(**dict(zip(p, scores.T))))
+    return window_predictions(pd.concat(parts, ignore_index=True) if parts else windows, sequences)
 
 
 def selected_frame_predictions(ablation_dir: str | Path) -> pd.DataFrame:
