@@ -22,7 +22,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from cpdyn.synth.camera import XtionCamera  # noqa: E402
+from cpdyn.synth.camera import XtionCamera, height_above_floor  # noqa: E402
 from cpdyn.synth.garments import DEFAULT_CATALOGUE  # noqa: E402
 from cpdyn.synth.simulate import DropConfig, simulate_drop  # noqa: E402
 
@@ -63,13 +63,7 @@ def figure(path: Path) -> None:
         )
         depth = rec.depth_mm[-1][box].astype(float)
         garment = rec.mask[-1][box]
-        # the floor's plane, fitted to the floor pixels around the pile (a plane's inverse depth is linear in the
-        # pixel coordinates): the relief is how much nearer than the floor the sensor saw the pile
-        r, c = np.indices(depth.shape)
-        floor = ~garment & (depth > 0)
-        design = np.c_[r[floor], c[floor], np.ones(floor.sum())]
-        a, b, d = np.linalg.lstsq(design, 1.0 / depth[floor], rcond=None)[0]
-        relief = np.where(depth > 0, 1.0 / (a * r + b * c + d) - depth, np.nan)
+        relief = height_above_floor(depth, garment)  # against the floor's plane fitted around the pile
         axes[0, k].imshow(rec.rgb[-1][box])
         axes[0, k].set_title(f"{_garment(shape).garment_id}: top {1000 * rec.top_height_m[-1]:.0f} mm")
         im = axes[1, k].imshow(relief, cmap="viridis", vmin=-5, vmax=30)

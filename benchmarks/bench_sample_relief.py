@@ -13,10 +13,16 @@ how many distinct depth values the garment's pixels take. Reads the captures onl
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 import cv2
 import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from cpdyn.synth.camera import height_above_floor  # noqa: E402
 
 SHAPES = ("pant", "shirt", "sweater", "towel", "tshirt")
 
@@ -33,12 +39,8 @@ def last_frame_relief(drop_dir: Path) -> dict:
         slice(max(cols.min() - pad_c, 0), cols.max() + pad_c + 1),
     )
     depth, garment = depth[box], garment[box]
-    r, c = np.indices(depth.shape)
-    floor = ~garment & (depth > 0)
-    design = np.c_[r[floor], c[floor], np.ones(floor.sum())]
-    plane = np.linalg.lstsq(design, 1.0 / depth[floor], rcond=None)[0]
-    height = 1.0 / (plane[0] * r + plane[1] * c + plane[2]) - depth  # mm nearer than the floor
-    on = garment & (depth > 0)
+    height = height_above_floor(depth, garment)
+    floor, on = ~garment & (depth > 0), garment & (depth > 0)
     return {
         "floor_p5": np.percentile(height[floor], 5),
         "floor_p95": np.percentile(height[floor], 95),

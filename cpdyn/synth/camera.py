@@ -107,3 +107,16 @@ class XtionCamera:
         if self.rgb_noise > 0:
             out += self.rgb_noise * rng.standard_normal(size=out.shape, dtype=np.float32)
         return np.clip(out + 0.5, 0, 255).astype(np.uint8)  # round half up (out >= 0 after the clip)
+
+
+def height_above_floor(depth_mm: np.ndarray, garment: np.ndarray) -> np.ndarray:
+    """How much nearer than the floor the sensor saw each pixel (mm; NaN where it saw nothing).
+
+    The floor's plane is fitted to the pixels of ``depth_mm`` that are not ``garment`` and have a depth: a
+    plane's inverse depth is linear in the pixel coordinates, so a least-squares fit of 1/depth suffices."""
+    depth = np.asarray(depth_mm, dtype=float)
+    r, c = np.indices(depth.shape)
+    floor = ~garment & (depth > 0)
+    design = np.c_[r[floor], c[floor], np.ones(floor.sum())]
+    a, b, d = np.linalg.lstsq(design, 1.0 / depth[floor], rcond=None)[0]
+    return np.where(depth > 0, 1.0 / (a * r + b * c + d) - depth, np.nan)
