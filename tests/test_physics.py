@@ -1,6 +1,7 @@
 """The capture generator's physics: air drag makes weight change the fall; cloth drapes; user catalogues."""
 
 import dataclasses
+from types import SimpleNamespace
 
 import numpy as np
 import pandas as pd
@@ -170,8 +171,6 @@ def test_no_contact_moves_a_node_further_than_its_violation():
 @pytest.mark.parametrize("crushed", [False, True])
 def test_a_node_on_a_crushed_triangle_is_no_contact(crushed):
     """A triangle crushed to a sliver (at a fold) has no reliable normal: a node on it is left alone."""
-    from types import SimpleNamespace
-
     rest = np.array([[0.0, 0.0], [0.02, 0.0], [0.0, 0.02], [1.0, 0.0], [1.02, 0.0], [1.0, 0.02]])
     model = SimpleNamespace(faces=np.array([[0, 1, 2], [3, 4, 5]]), mass=np.full(6, 0.001), rest_xy=rest)
     layers = LayerCollisions(model, LayerContact(THICK, 0.6, 0.05))
