@@ -145,11 +145,10 @@ def profile_cell(spec: ab.RunSpec, cfg, val_frac: float, build: Path, batches: i
 
 def profile_stage4(build: Path, lstm_cfg, batches: int) -> list[tuple[str, float]]:
     rows = []
-    for task, (net, _) in dy.load_extractors(build / "ablation").items():
+    fold_dir = files.fold_dir(build / "ablation", files.read_folds(build / "ablation")[0])
+    for task, (net, _) in dy.load_extractors(fold_dir).items():
         dy.freeze(net)
-        data = dy.extractor_videos(
-            net, build / "import" / files.VIDEOS, build / "segment", build / "ablation" / files.SPLIT
-        )
+        data = dy.extractor_videos(net, build / "import" / files.VIDEOS, build / "segment", fold_dir / files.SPLIT)
         t0 = time.perf_counter()
         cache = {
             s: dy.cache_features(net, data.subset(s), lstm_cfg.precision, progress=False) for s in ("train", "val")
@@ -188,7 +187,9 @@ def main() -> None:
     parser.add_argument("--build", default="build")
     parser.add_argument("--params", default="params.yaml")
     parser.add_argument("--batches", type=int, default=6)
+    parser.add_argument("--stages", default="3,4", help="which stages to profile: 3, 4 or 3,4")
     args = parser.parse_args()
+    stages = set(args.stages.split(","))
     build = Path(args.build)
     abl = config.load("ablation", args.params)
     train_cfg, _, specs = ab.plan(abl)
@@ -196,16 +197,26 @@ def main() -> None:
         f"torch {torch.__version__}, {torch.get_num_threads()} threads; matmul 1024^3: "
         f"fp32 {matmul_rate(torch.float32):.0f} GFLOP/s, bf16 {matmul_rate(torch.bfloat16):.0f} GFLOP/s\n"
     )
+    if "3" in stages:
+        profile_stage3(build, abl, train_cfg, specs, args.batches)
+    if "4" in stages:
+        print("Stage 4: seconds")
+        print("| part | seconds |\n| --- | --- |")
+        for name, s in profile_stage4(build, config.load("lstm", args.params), args.batches):
+            print(f"| {name} | {s:.1f} |", flush=True)
+
+
+def profile_stage3(build: Path, abl, train_cfg, specs, batches: int) -> None:
     cols = ["load", "augmentation", "forward", "backward", "optimiser", "validation", "test"]
     print(
         f"Stage 3, per cell: seconds of one run ({train_cfg.epochs} epochs, batch {train_cfg.batch_size}, "
-        f"{train_cfg.precision}), estimated from {args.batches} batches"
+        f"{train_cfg.precision}), estimated from {batches} batches"
     )
     print("| cell | train frames | steps | " + " | ".join(cols) + " | total | GFLOP/frame (fwd) | training GFLOP/s |")
     print("|" + " --- |" * (len(cols) + 6))
     grand = 0.0
     for spec in specs:
-        r = profile_cell(spec, train_cfg, abl.val_frac, build, args.batches)
+        r = profile_cell(spec, train_cfg, abl.val_frac, build, batches)
         grand += r["total"]
         cells = " | ".join(f"{r[c]:.1f}" for c in cols)
         print(
@@ -214,10 +225,6 @@ def main() -> None:
             flush=True,
         )
     print(f"\nStage 3 grid (without the learning curve), estimated: {grand:.0f} s\n")
-    print("Stage 4: seconds")
-    print("| part | seconds |\n| --- | --- |")
-    for name, s in profile_stage4(build, config.load("lstm", args.params), args.batches):
-        print(f"| {name} | {s:.1f} |", flush=True)
 
 
 if __name__ == "__main__":
