@@ -31,8 +31,8 @@ ablation:
   modalities: depth,rgb               # comma-separated: depth, rgb
   tasks: shape,weight
   networks: joint              # joint: one network with a shape and a weight head; separate: one network per task (the paper)
-  folds: "1"                   # leave-one-garment-out folds (fold k holds garment k of every shape out): 1 is the paper's
-                               # split; all (or 1,2,...): the selected extractor and steps 4-5 on each, figures pooled (4x the training)
+  folds: all                   # leave-one-garment-out folds (fold k holds garment k of every shape out): all (1,2,3,4):
+                               # the selected extractor and steps 4-5 on each, figures pooled over 20 garments; 1: the paper's split
   weights: none                # none (random init, every layer trains), imagenet (paper: frozen trunk), or a state-dict path
   head: "1024,256"             # CPU profile: Linear in-1024-256-n. paper: Linear in-9216-512-n (the paper profile; 12x the time here)
   pool: "3"                    # AlexNet/VGG16 pooling side: at 64 px AlexNet's depth map is 3x3, which torchvision's 6x6 only copies 4x; paper: backbone

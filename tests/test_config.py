@@ -139,7 +139,9 @@ def test_a_cell_trains_with_the_train_config_fields_of_the_ablation_section():
     train, folds, specs = plan(cfg)
     assert type(train) is config.TrainConfig and isinstance(cfg, config.TrainConfig)  # the section extends it
     assert dataclasses.asdict(train) == {f.name: getattr(cfg, f.name) for f in dataclasses.fields(config.TrainConfig)}
-    assert train.augment_rotate_deg == cfg.augment_rotate_deg and folds == [1] and specs
+    assert train.augment_rotate_deg == cfg.augment_rotate_deg and folds == [1, 2, 3, 4] and specs  # the default
+    _, one_fold, one_specs = plan(config.load("ablation", REPO / "params.yaml", {"folds": "1"}))
+    assert one_fold == [1] and {s.fold for s in one_specs} == {1}  # the paper's split
     _, all_folds, all_specs = plan(config.load("ablation", REPO / "params.yaml", {"folds": "all"}))
     assert all_folds == [1, 2, 3, 4]
     selected = [s for s in all_specs if (s.backbone, s.modality) == (cfg.select_backbone, cfg.select_modality)]
