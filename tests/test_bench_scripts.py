@@ -35,3 +35,19 @@ def test_sample_relief_reads_a_raised_patch_against_a_tilted_floor(tmp_path, cap
     relief.main()
     row = [line for line in capsys.readouterr().out.splitlines() if "| towel |" in line]
     assert len(row) == 1 and "| towel | 1 |" in row[0] and "| 30.0 / 30." in row[0]
+
+
+def test_cell_threads_trains_the_recipe_deterministically_at_a_fixed_thread_count():
+    import torch
+
+    threads = _load("bench_cell_threads")
+    before = torch.get_num_threads()
+    try:
+        first = threads.train_cell("alexnet", "depth", 1, 1, str(REPO / "params.yaml"))
+        again = threads.train_cell("alexnet", "depth", 1, 1, str(REPO / "params.yaml"))
+    finally:
+        torch.set_num_threads(before)
+    assert first["weights"] == again["weights"] and first["end"] >= first["start"]
+    other = threads.train_cell("alexnet", "rgb", 1, 1, str(REPO / "params.yaml"))
+    torch.set_num_threads(before)
+    assert other["weights"] != first["weights"]  # the hash reads the weights
