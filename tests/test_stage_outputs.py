@@ -49,9 +49,12 @@ def test_continuous_tables_print_the_metrics_as_percentages():
     assert table.loc["shape", "continuous 95% CI"] == f"[{100 * lo:.0f}, {100 * hi:.0f}]"
     assert table.loc["weight", "paper single → continuous"] == "48.3 → 60"
     base = report.baselines_table(CONTINUOUS)
+    majority = CONTINUOUS["weight"]["baselines"]["majority_class"]  # a class, or one per fold when folds differ
+    if isinstance(majority, dict):
+        majority = "; ".join(f"fold {k}: {v}" for k, v in majority.items())
     assert list(base.loc["weight"].index) == [
         "chance",
-        f"majority class ({CONTINUOUS['weight']['baselines']['majority_class']})",
+        f"majority class ({majority})",
         "shape prior, true shape",
         "shape prior, predicted shape",
         "single frames, moving average (no LSTM)",
