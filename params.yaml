@@ -67,7 +67,8 @@ lstm:
   scheme: cached               # cached (backbone once per frame, batched windows) or per_window (the original)
   precision: auto
   seed: 42
-  models: paper,sequence,motion  # paper: the LSTM above; sequence: a GRU classifying at every frame; motion: a frame and its change
+  models: paper,sequence,motion,frame  # paper: the LSTM above; sequence: a GRU classifying at every frame; motion: a frame
+                               # and its change; frame: the motion model with its change inputs at zero (its control)
   sequence_hidden: 128         # the sequence and motion models (chosen on the validation drops: docs/study.md)
   sequence_epochs: 30          # the best validation epoch is kept
   sequence_lr: 0.001           # Adam

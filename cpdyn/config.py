@@ -58,7 +58,7 @@ def resolve_precision(obj) -> None:
     object.__setattr__(obj, "precision", concrete_precision(obj.precision))
 
 
-DYNAMICS_MODELS = ("paper", "sequence", "motion")
+DYNAMICS_MODELS = ("paper", "sequence", "motion", "frame")
 SEED_MAX = 2**32 - 1  # numpy's and torch's seeds alike
 HEAD_NAMES = ("paper", "relu-dropout")
 MAX_HEAD_WIDTH = 65536
@@ -203,7 +203,9 @@ class LstmConfig:
     scheme: str = param("cached", choices=("cached", "per_window"))
     precision: str = param("bf16", choices=PRECISION_CHOICES)
     seed: int = param(42, minimum=0, maximum=SEED_MAX, doc="a whole number >= 0")
-    models: str = param("paper", doc="comma-separated dynamics models: paper (the LSTM, always), sequence, motion")
+    models: str = param(
+        "paper", doc="comma-separated dynamics models: paper (the LSTM, always), sequence, motion, frame"
+    )
     sequence_hidden: int = param(64, minimum=1, maximum=4096, doc="hidden width of the sequence and motion models")
     sequence_epochs: int = param(30, minimum=1)
     sequence_lr: float = param(1e-3, minimum=0)

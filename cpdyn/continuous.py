@@ -264,14 +264,22 @@ def paired_gain(a_ok: np.ndarray, b_ok: np.ndarray, n_boot: int, seed: int, leve
 
 
 def motion_test(
-    ok: dict[str, np.ndarray], frame_ma_ok: np.ndarray, early_ok: np.ndarray, n_boot: int, seed: int, clusters=None
+    ok: dict[str, np.ndarray],
+    frame_ma_ok: np.ndarray,
+    early_ok: np.ndarray,
+    n_boot: int,
+    seed: int,
+    clusters=None,
+    readout_ok: np.ndarray | None = None,
 ) -> dict:
     """A dynamics model's test of the motion hypothesis on one task. ``ok``: 1/0 per sequence of its continuous
     decision with the frames fed as recorded, shuffled and reversed (``recorded``, ``shuffled``, ``reversed``);
     ``frame_ma_ok``: the single frames' moving average on the same sequences. The model beats averaging when
     its paired interval against ``frame_ma_ok`` lies above zero, and reads the order of the frames when the
     accuracy it loses under shuffled time has an interval above zero. ``clusters``: each sequence's garment,
-    which the intervals resample."""
+    which the intervals resample. ``readout_ok``: the frame readout's decisions (the motion model without its
+    change inputs) on the same sequences; the model beats that control when its paired interval lies above
+    zero."""
     rec = np.asarray(ok["recorded"], float)
     lo, hi = bootstrap_ci(rec, n_boot, seed=seed, clusters=clusters)
     out = {
@@ -288,6 +296,10 @@ def motion_test(
         out[f"minus_{order}"], out[f"minus_{order}_ci95"] = lost["mean"], lost["ci95"]
     out["beats_frame_ma"] = bool(out["minus_frame_ma_ci95"][0] > 0)
     out["reads_order"] = bool(out["minus_shuffled_ci95"][0] > 0)
+    if readout_ok is not None:
+        gain = paired_gain(rec, np.asarray(readout_ok, float), n_boot, seed, clusters=clusters)
+        out["minus_readout"], out["minus_readout_ci95"] = gain["mean"], gain["ci95"]
+        out["beats_readout"] = bool(out["minus_readout_ci95"][0] > 0)
     return out
 
 

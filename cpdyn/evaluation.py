@@ -170,6 +170,9 @@ def pool_folds(parts: list[FoldOutcome], cfg: ContinuousConfig) -> Evaluation:
         }
         garments = cp.garments_of(seq)
         frame_ok = np.concatenate([p.frame_ma_ok[task] for p in parts])
+        kinds = parts[0].motion[task]
+        # the frame readout (the motion model without its change inputs) is every other model's control
+        readout = np.concatenate([p.motion[task]["frame"]["recorded"] for p in parts]) if "frame" in kinds else None
         ev.dynamics[task] = {
             kind: cp.motion_test(
                 {o: np.concatenate([p.motion[task][kind][o] for p in parts]) for o in ORDERS},
@@ -178,8 +181,9 @@ def pool_folds(parts: list[FoldOutcome], cfg: ContinuousConfig) -> Evaluation:
                 cfg.n_boot,
                 cfg.seed,
                 clusters=garments,
+                readout_ok=readout if kind != "frame" else None,
             )
-            for kind in parts[0].motion[task]
+            for kind in kinds
         }
     ev.dynamics_frames = pd.concat([p.beliefs for p in parts], ignore_index=True)
     ev.baselines = cp.baselines({p.fold: p.train_videos for p in parts}, ev.sequences, cfg.n_boot, cfg.seed)

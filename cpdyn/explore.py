@@ -24,7 +24,7 @@ from cpdyn.figures import depth_to_colour
 from cpdyn.labels import TASK_CLASSES
 from cpdyn.segmentation import load_segmented
 
-MODEL_LABELS = {"sequence": "sequence classifier (GRU)", "motion": "motion input"}
+MODEL_LABELS = {"sequence": "sequence classifier (GRU)", "motion": "motion input", "frame": "frame readout (control)"}
 
 
 def load_tables(build_dir: str | Path = "build") -> dict[str, pd.DataFrame]:

@@ -8,7 +8,10 @@ belief at t:
 * ``sequence``: a GRU over the frames' pooled features, classifying at every frame from all frames seen so
   far (cross-entropy at every step);
 * ``motion``: a classifier of one frame whose input also shows its motion directly: the frame's features and
-  their change since the previous frame and the one before (the features' velocity), without memory.
+  their change since the previous frame and the one before (the features' velocity), without memory;
+* ``frame``: the control of ``motion``: the same network, initialisation and training with its change inputs
+  held at zero, so that it reads one frame's features only. What ``motion`` gains over it is what the
+  change inputs add; what both gain over averaging the single-frame network is a better-trained readout.
 
 Both train in seconds on step 4's feature cache. ``frame_probabilities`` runs a model over a video's frames in
 any order: step 5's time-order control feeds it the same frames shuffled in time and reversed. A model that
@@ -30,7 +33,7 @@ from cpdyn.errors import CpdynError
 from cpdyn.labels import TASK_CLASSES
 from cpdyn.training import epoch_batches
 
-MOTION_MODELS = ("sequence", "motion")  # the models of this module; "paper" is dynamics' LSTM
+MOTION_MODELS = ("sequence", "motion", "frame")  # the models of this module; "paper" is dynamics' LSTM
 POOLED_SIDE = 3  # the feature maps are average-pooled to at most 3 x 3 cells per channel
 
 
@@ -97,7 +100,20 @@ class MotionClassifier(nn.Module):
         return self.mlp(torch.cat([x, change1, change2], 2)), seen[:, -2:]
 
 
-MODEL_CLASSES = {c.kind: c for c in (SequenceClassifier, MotionClassifier)}
+class FrameReadout(MotionClassifier):
+    """``MotionClassifier`` with its change inputs held at zero: the same layers (so the same initial weights
+    under the same seed) reading one frame's features only."""
+
+    kind = "frame"
+
+    def forward(self, x: torch.Tensor, state: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        x = self.norm(x)
+        before = x[:, :1].expand(-1, 2, -1) if state is None else state
+        zero = torch.zeros_like(x)
+        return self.mlp(torch.cat([x, zero, zero], 2)), torch.cat([before, x], 1)[:, -2:]
+
+
+MODEL_CLASSES = {c.kind: c for c in (SequenceClassifier, MotionClassifier, FrameReadout)}
 
 
 def build_model(kind: str, in_features: int, n_classes: int, hidden: int) -> nn.Module:

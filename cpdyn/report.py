@@ -260,6 +260,7 @@ MODEL_NAMES = {
     "paper": "paper's LSTM (next feature map)",
     "sequence": "sequence classifier (GRU)",
     "motion": "motion input (features and their change)",
+    "frame": "frame readout (the motion model, change inputs at zero)",
 }
 
 
@@ -280,6 +281,13 @@ def motion_table(dynamics: dict) -> pd.DataFrame:
                     "model": MODEL_NAMES.get(kind, kind),
                     "continuous (MA)": f"{pct(m['continuous_acc'])} {ci(m['continuous_ci95'])}",
                     "− single frames' MA": _signed(m["minus_frame_ma"], m["minus_frame_ma_ci95"]),
+                    **(
+                        {"− frame readout": _signed(m["minus_readout"], m["minus_readout_ci95"])}
+                        if "minus_readout" in m
+                        else {"− frame readout": ""}
+                        if kind == "frame"
+                        else {}
+                    ),
                     "shuffled": pct(m["shuffled_acc"]),
                     "lost when shuffled": _signed(m["minus_shuffled"], m["minus_shuffled_ci95"]),
                     "reversed": pct(m["reversed_acc"]),
@@ -291,12 +299,17 @@ def motion_table(dynamics: dict) -> pd.DataFrame:
 
 def motion_verdict(dynamics: dict) -> str:
     """In words, from the intervals: does any model beat the single frames' moving average, does any read the
-    order of the frames, and does one do both (the motion tells) for shape or weight?"""
-    parts, told = [], []
+    order of the frames, and does one do both (the motion tells) for shape or weight? With the frame readout
+    (the motion model without its change inputs) in the run, the motion tells only where such a model also
+    beats that readout: otherwise its gain is a better-trained readout of single frames."""
+    parts, told, readout_explains = [], [], []
     for task, models in dynamics.items():
         beat = [k for k, m in models.items() if m["beats_frame_ma"]]
         order = [k for k, m in models.items() if m["reads_order"]]
         both = [k for k in beat if k in order]
+        if "frame" in models:
+            unexplained = [k for k in both if not models[k].get("beats_readout", False)]
+            both = [k for k in both if k not in unexplained]
         best = max(models, key=lambda k: models[k]["minus_frame_ma"])
         b = models[best]
         text = (
@@ -319,13 +332,29 @@ def motion_verdict(dynamics: dict) -> str:
             )
             + "."
         )
+        if "frame" in models and unexplained:
+            readout_explains.append(task)
+            r = models[unexplained[0]]
+            text += (
+                f" The frame readout (the same model with its change inputs at zero) explains that gain: the "
+                f"{MODEL_NAMES.get(unexplained[0], unexplained[0])} against it "
+                f"{_signed(r['minus_readout'], r['minus_readout_ci95'])} points."
+            )
+        elif "frame" in models and both:
+            r = models[both[0]]
+            text += (
+                f" It also beats the frame readout (the same model with its change inputs at zero): "
+                f"{_signed(r['minus_readout'], r['minus_readout_ci95'])} points."
+            )
         if both:
             told.append(task)
         parts.append(text)
     if told:
         parts.append(
             f"**Verdict: the motion tells for {' and '.join(told)}**: a model that reads the order of the frames "
-            "beats averaging single frames, both with 95 % intervals above zero."
+            "beats averaging single frames"
+            + (" and the same model without its change inputs" if all("frame" in dynamics[t] for t in told) else "")
+            + ", with 95 % intervals above zero."
         )
         return "\n\n".join(parts)
     short = []
@@ -337,11 +366,21 @@ def motion_verdict(dynamics: dict) -> str:
             f"{task}: the highest lower bound against averaging is {100 * g:+.0f} points "
             f"({MODEL_NAMES.get(gain, gain)}), under shuffled time {100 * o:+.0f} ({MODEL_NAMES.get(order, order)})"
         )
+    explained = (
+        f" For {' and '.join(readout_explains)} a model does both, but no better than the same model without its "
+        "change inputs: the gain is the readout's, not the motion's."
+        if readout_explains
+        else ""
+    )
     parts.append(
         "**Verdict: not shown here; the target is missed.** No model both beats the single frames' moving average "
-        "and loses accuracy under shuffled time with 95 % intervals above zero ("
+        "and loses accuracy under shuffled time with 95 % intervals above zero"
+        + (" and beats the frame readout" if readout_explains else "")
+        + " ("
         + "; ".join(short)
-        + "; both must be above zero). Where in the drop each model reads the garment: the study report's phase "
+        + "; both must be above zero)."
+        + explained
+        + " Where in the drop each model reads the garment: the study report's phase "
         "figure of this section; what was tried: [docs/study.md](../docs/study.md#models-that-can-read-motion)."
     )
     return "\n\n".join(parts)

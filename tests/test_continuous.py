@@ -134,7 +134,11 @@ def test_the_motion_test_says_beats_averaging_and_reads_order_only_with_interval
     outlines = {order: frame_ma for order in ("recorded", "shuffled", "reversed")}  # order changes nothing
     t = motion_test(outlines, frame_ma, frame_ma, n_boot=500, seed=0)
     assert t["minus_frame_ma"] == 0 and t["minus_shuffled_ci95"] == [0, 0]
-    assert not t["beats_frame_ma"] and not t["reads_order"]
+    assert not t["beats_frame_ma"] and not t["reads_order"] and "beats_readout" not in t
+    t = motion_test(reads, frame_ma, np.ones(n), n_boot=500, seed=0, readout_ok=np.ones(n))  # readout as good
+    assert t["beats_frame_ma"] and t["minus_readout"] == 0 and not t["beats_readout"]
+    t = motion_test(reads, frame_ma, np.ones(n), n_boot=500, seed=0, readout_ok=frame_ma)
+    assert t["minus_readout"] == 0.5 and t["minus_readout_ci95"][0] > 0 and t["beats_readout"]
 
 
 def test_the_cluster_bootstrap_resamples_garments_not_sequences():

@@ -5,6 +5,7 @@ import pytest
 import torch
 
 from cpdyn.motion import (
+    FrameReadout,
     MotionClassifier,
     SequenceClassifier,
     frame_features,
@@ -82,7 +83,35 @@ def test_training_is_deterministic_and_the_model_round_trips(tmp_path):
     assert np.allclose(frame_probabilities(loaded, x), frame_probabilities(a, x))
 
 
-@pytest.mark.parametrize("cls", [SequenceClassifier, MotionClassifier])
+def test_the_frame_readout_is_the_motion_model_blind_to_change():
+    torch.manual_seed(0)
+    motion = MotionClassifier(6, 5, 8)
+    torch.manual_seed(0)
+    readout = FrameReadout(6, 5, 8)
+    for a, b in zip(motion.state_dict().values(), readout.state_dict().values(), strict=True):
+        assert torch.equal(a, b)  # the same layers and initial weights under the same seed
+    x = torch.randn(1, 9, 6)
+    still = x[:, :1].expand(-1, 9, -1)  # the same frame nine times: no change at all
+    assert torch.allclose(readout(x)[0][0, 0], motion(x)[0][0, 0])  # the first frame has no change in either
+    assert torch.allclose(readout(still)[0], motion(still)[0])
+    assert not torch.allclose(readout(x)[0], motion(x)[0])  # the motion model reads the change, the readout not
+    shuffled = x[:, torch.randperm(9)]
+    by_frame = {tuple(f.tolist()): y for f, y in zip(x[0], readout(x)[0][0], strict=True)}
+    for f, y in zip(shuffled[0], readout(shuffled)[0][0], strict=True):
+        assert torch.allclose(by_frame[tuple(f.tolist())], y)  # each frame's output, in any order
+
+
+def test_the_frame_readout_cannot_learn_a_class_that_is_only_in_the_direction_of_motion():
+    train, val, test = _videos(40, True, 0), _videos(10, True, 1), _videos(40, True, 2)
+    model, _, _ = train_motion_model(
+        "frame", "weight", train, val, hidden=16, epochs=30, lr=3e-3, batch_size=8, seed=0, progress=False
+    )
+    recorded = _continuous_accuracy(model, test, "recorded")
+    assert recorded <= 0.75  # rising and falling pass through the same frames (the motion model: >= 0.95)
+    assert recorded == _continuous_accuracy(model, test, "shuffled")  # and the order changes nothing
+
+
+@pytest.mark.parametrize("cls", [SequenceClassifier, MotionClassifier, FrameReadout])
 def test_frame_by_frame_with_the_carried_state_equals_the_whole_video(cls):
     torch.manual_seed(0)
     model = cls(6, 5, 8).eval()

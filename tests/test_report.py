@@ -257,6 +257,39 @@ def test_the_motion_verdict_needs_one_model_to_beat_averaging_and_read_order():
     assert "no model beats the single frames' moving average" in text
     told = {"weight": {"sequence": _motion(0.8, 0.2, [0.05, 0.35], 0.3, [0.1, 0.5])}}
     assert "Verdict: the motion tells for weight" in motion_verdict(told)
+    # with the frame readout in the run, beating averaging and reading order is not enough: the motion model
+    # must also beat the same model without its change inputs
+    readout = _motion(0.78, 0.18, [0.03, 0.33], 0.0, [-0.02, 0.02])
+    explained = {
+        "shape": {
+            "motion": {
+                **_motion(0.8, 0.2, [0.05, 0.35], 0.3, [0.1, 0.5]),
+                "minus_readout": 0.02,
+                "minus_readout_ci95": [-0.05, 0.09],
+                "beats_readout": False,
+            },
+            "frame": readout,
+        }
+    }
+    text = motion_verdict(explained)
+    assert "Verdict: not shown here" in text and "the gain is the readout's, not the motion's" in text
+    assert "against it +2.0 [-5, +9] points" in text
+    beyond = {
+        "shape": {
+            "motion": {
+                **explained["shape"]["motion"],
+                "minus_readout": 0.15,
+                "minus_readout_ci95": [0.04, 0.26],
+                "beats_readout": True,
+            },
+            "frame": readout,
+        }
+    }
+    text = motion_verdict(beyond)
+    assert "Verdict: the motion tells for shape" in text and "and the same model without its change inputs" in text
+    assert motion_table(beyond).loc[("shape", "motion input (features and their change)"), "− frame readout"] == (
+        "+15.0 [+4, +26]"
+    )
     table = motion_table(none)
     assert table.loc[("weight", "sequence classifier (GRU)"), "lost when shuffled"] == "+10.0 [+2, +20]"
     assert table.loc[("shape", "paper's LSTM (next feature map)"), "continuous (MA)"] == "50.0 [40, 60]"
