@@ -96,9 +96,11 @@ def test_dvc_repro_tiny_profile(tiny_run, tmp_path):
 
     # the dynamics models: step 5's tests per task and model, and the stream runs them frame by frame too
     dynamics = json.loads((work / "reports/metrics/dynamics.json").read_text())
-    assert set(dynamics) == {"shape", "weight"} and set(dynamics["shape"]) == {"paper", "sequence", "motion"}
+    assert set(dynamics) == {"shape", "weight"} and set(dynamics["shape"]) == {"paper", "sequence", "motion", "frame"}
     for key in ("continuous_acc", "minus_frame_ma", "minus_frame_ma_ci95", "minus_shuffled", "minus_shuffled_ci95"):
         assert key in dynamics["weight"]["sequence"], key
+    # every model is tested against the frame readout, the motion model without its change inputs
+    assert "minus_readout_ci95" in dynamics["shape"]["motion"] and "minus_readout" not in dynamics["shape"]["frame"]
     assert dynamics["shape"]["paper"]["continuous_acc"] == cont["shape"]["continuous_acc"]  # the same decision
     beliefs = pd.read_csv(work / "build/continuous/dynamics_frames.csv")
     from cpdyn.continuous import sequence_decision
@@ -331,7 +333,7 @@ def test_explore_functions_on_the_tiny_run(tiny_run, monkeypatch):
     assert ui.video_id == "towel_1_move1" and ui.frame.value == 1 and ui.traces.value[:4] == b"\x89PNG"
     assert "continuous decision" in ui.info.value
     # step 4's sequence classifier, its belief at every frame (frames 1..t seen)
-    assert [v for _, v in ui.model.options] == ["paper", "sequence", "motion"]
+    assert [v for _, v in ui.model.options] == ["paper", "sequence", "motion", "frame"]
     seq_traces = explore.model_traces(tables["dynamics_frames"], "pant_1_move1", "shape", "sequence")
     assert seq_traces["last_frame"].tolist() == list(range(1, n_frames + 1))
     ui.model.value = "sequence"
