@@ -308,6 +308,8 @@ def motion_verdict(dynamics: dict) -> str:
         order = [k for k, m in models.items() if m["reads_order"]]
         both = [k for k in beat if k in order]
         if "frame" in models:
+            # the readout sees no change between frames: it is the control, never the model that reads motion
+            both = [k for k in both if k != "frame"]
             unexplained = [k for k in both if not models[k].get("beats_readout", False)]
             both = [k for k in both if k not in unexplained]
         best = max(models, key=lambda k: models[k]["minus_frame_ma"])

@@ -290,6 +290,10 @@ def test_the_motion_verdict_needs_one_model_to_beat_averaging_and_read_order():
     assert motion_table(beyond).loc[("shape", "motion input (features and their change)"), "− frame readout"] == (
         "+15.0 [+4, +26]"
     )
+    # the readout itself sees no change between frames: even when it beats averaging and loses under shuffled
+    # time (a moving window over a shuffled video), it is the control, not a model that reads the motion
+    lucky = {"shape": {"frame": _motion(0.8, 0.2, [0.05, 0.35], 0.1, [0.02, 0.2])}}
+    assert "Verdict: not shown here" in motion_verdict(lucky)
     table = motion_table(none)
     assert table.loc[("weight", "sequence classifier (GRU)"), "lost when shuffled"] == "+10.0 [+2, +20]"
     assert table.loc[("shape", "paper's LSTM (next feature map)"), "continuous (MA)"] == "50.0 [40, 60]"
