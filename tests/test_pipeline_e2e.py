@@ -75,6 +75,7 @@ def test_dvc_repro_tiny_profile(tiny_run, tmp_path):
     assert "Tables 1 and 2" in index and "03_ablation.html" in index and "git commit" in index
     assert "Does the motion tell?" in index and "Verdict:" in index and "lost when shuffled" in index
     assert not re.search(r'<(script|link|img|iframe)[^>]+(src|href)="(https?:)?//', index)  # nothing fetched from a CDN
+    assert not re.search(r"\.\.\.\s*</td>", index)  # no table cell cut short (pandas' max_colwidth)
 
     # the streaming predictor, on either fold's models, agrees with the continuous-evaluation stage on every
     # test sequence of that fold
