@@ -260,7 +260,7 @@ MODEL_NAMES = {
     "paper": "paper's LSTM (next feature map)",
     "sequence": "sequence classifier (GRU)",
     "motion": "motion input (features and their change)",
-    "frame": "frame readout (the motion model, change inputs at zero)",
+    "frame": "frame readout (no change inputs)",
 }
 
 
