@@ -304,53 +304,10 @@ def motion_verdict(dynamics: dict) -> str:
     beats that readout: otherwise its gain is a better-trained readout of single frames."""
     parts, told, readout_explains = [], [], []
     for task, models in dynamics.items():
-        beat = [k for k, m in models.items() if m["beats_frame_ma"]]
-        order = [k for k, m in models.items() if m["reads_order"]]
-        both = [k for k in beat if k in order]
-        if "frame" in models:
-            # the readout sees no change between frames: it is the control, never the model that reads motion
-            both = [k for k in both if k != "frame"]
-            unexplained = [k for k in both if not models[k].get("beats_readout", False)]
-            both = [k for k in both if k not in unexplained]
-        best = max(models, key=lambda k: models[k]["minus_frame_ma"])
-        b = models[best]
-        text = (
-            f"**{task}**: "
-            + (
-                f"the {', '.join(MODEL_NAMES.get(k, k) for k in beat)} beat{'s' if len(beat) == 1 else ''} the "
-                "single frames' moving average"
-                if beat
-                else "no model beats the single frames' moving average"
-            )
-            + f" (the best, the {MODEL_NAMES.get(best, best)}: {_signed(b['minus_frame_ma'], b['minus_frame_ma_ci95'])}"
-            " points); "
-            + (
-                f"the {', '.join(MODEL_NAMES.get(k, k) for k in order)} lose{'s' if len(order) == 1 else ''} "
-                "accuracy when the frames are shuffled in time, so "
-                + ("they read" if len(order) > 1 else "it reads")
-                + " their order"
-                if order
-                else "no model loses accuracy measurably when the frames are shuffled in time"
-            )
-            + "."
-        )
-        if "frame" in models and unexplained:
-            readout_explains.append(task)
-            r = models[unexplained[0]]
-            text += (
-                f" The frame readout (the same model with its change inputs at zero) explains that gain: the "
-                f"{MODEL_NAMES.get(unexplained[0], unexplained[0])} against it "
-                f"{_signed(r['minus_readout'], r['minus_readout_ci95'])} points."
-            )
-        elif "frame" in models and both:
-            r = models[both[0]]
-            text += (
-                f" It also beats the frame readout (the same model with its change inputs at zero): "
-                f"{_signed(r['minus_readout'], r['minus_readout_ci95'])} points."
-            )
-        if both:
-            told.append(task)
+        text, tells, explained = _task_motion_text(task, models)
         parts.append(text)
+        told += [task] if tells else []
+        readout_explains += [task] if explained else []
     if told:
         parts.append(
             f"**Verdict: the motion tells for {' and '.join(told)}**: a model that reads the order of the frames "
@@ -358,7 +315,64 @@ def motion_verdict(dynamics: dict) -> str:
             + (" and the same model without its change inputs" if all("frame" in dynamics[t] for t in told) else "")
             + ", with 95 % intervals above zero."
         )
-        return "\n\n".join(parts)
+    else:
+        parts.append(_motion_missed(dynamics, readout_explains))
+    return "\n\n".join(parts)
+
+
+def _task_motion_text(task: str, models: dict) -> tuple[str, bool, bool]:
+    """One task's sentence of the motion verdict, whether a model there shows the motion (beats averaging and
+    reads order, and beats the frame readout when it ran), and whether the readout explains such a gain."""
+    beat = [k for k, m in models.items() if m["beats_frame_ma"]]
+    order = [k for k, m in models.items() if m["reads_order"]]
+    both = [k for k in beat if k in order]
+    unexplained = []
+    if "frame" in models:
+        # the readout sees no change between frames: it is the control, never the model that reads motion
+        both = [k for k in both if k != "frame"]
+        unexplained = [k for k in both if not models[k].get("beats_readout", False)]
+        both = [k for k in both if k not in unexplained]
+    best = max(models, key=lambda k: models[k]["minus_frame_ma"])
+    b = models[best]
+    text = (
+        f"**{task}**: "
+        + (
+            f"the {', '.join(MODEL_NAMES.get(k, k) for k in beat)} beat{'s' if len(beat) == 1 else ''} the "
+            "single frames' moving average"
+            if beat
+            else "no model beats the single frames' moving average"
+        )
+        + f" (the best, the {MODEL_NAMES.get(best, best)}: {_signed(b['minus_frame_ma'], b['minus_frame_ma_ci95'])}"
+        " points); "
+        + (
+            f"the {', '.join(MODEL_NAMES.get(k, k) for k in order)} lose{'s' if len(order) == 1 else ''} "
+            "accuracy when the frames are shuffled in time, so "
+            + ("they read" if len(order) > 1 else "it reads")
+            + " their order"
+            if order
+            else "no model loses accuracy measurably when the frames are shuffled in time"
+        )
+        + "."
+    )
+    if unexplained:
+        r = models[unexplained[0]]
+        text += (
+            f" The frame readout (the same model with its change inputs at zero) explains that gain: the "
+            f"{MODEL_NAMES.get(unexplained[0], unexplained[0])} against it "
+            f"{_signed(r['minus_readout'], r['minus_readout_ci95'])} points."
+        )
+    elif "frame" in models and both:
+        r = models[both[0]]
+        text += (
+            f" It also beats the frame readout (the same model with its change inputs at zero): "
+            f"{_signed(r['minus_readout'], r['minus_readout_ci95'])} points."
+        )
+    return text, bool(both), bool(unexplained)
+
+
+def _motion_missed(dynamics: dict, readout_explains: list[str]) -> str:
+    """The verdict where no task shows the motion: each task's highest lower bounds, and where the frame
+    readout explains a model's gain."""
     short = []
     for task, models in dynamics.items():
         gain = max(models, key=lambda k: models[k]["minus_frame_ma_ci95"][0])
@@ -374,7 +388,7 @@ def motion_verdict(dynamics: dict) -> str:
         if readout_explains
         else ""
     )
-    parts.append(
+    return (
         "**Verdict: not shown here; the target is missed.** No model both beats the single frames' moving average "
         "and loses accuracy under shuffled time with 95 % intervals above zero"
         + (" and beats the frame readout" if readout_explains else "")
@@ -385,7 +399,6 @@ def motion_verdict(dynamics: dict) -> str:
         + " Where in the drop each model reads the garment: the study report's phase "
         "figure of this section; what was tried: [docs/study.md](../docs/study.md#models-that-can-read-motion)."
     )
-    return "\n\n".join(parts)
 
 
 def motion_frame_predictions(frames: pd.DataFrame, kind: str) -> pd.DataFrame:
