@@ -41,7 +41,7 @@ ablation:
   optimiser: adam              # paper: sgd (lr 0.001, momentum 0.9) on pretrained features; adam trains random init
   lr: 0.0003
   momentum: 0.9
-  precision: auto              # auto: bf16 autocast where native (GPUs, AMX / AVX-512 BF16 CPUs), else fp32
+  precision: fp32              # fp32 on every machine (the reference); bf16: autocast, an explicit choice (AMX CPUs, GPUs)
   val_frac: 0.2
   seed: 42
   select_backbone: alexnet     # the extractor handed to the LSTM stage
@@ -65,7 +65,7 @@ lstm:
   window: 3
   ce_weight: 1000.0
   scheme: cached               # cached (backbone once per frame, batched windows) or per_window (the original)
-  precision: auto
+  precision: fp32
   seed: 42
   models: paper,sequence,motion,frame  # paper: the LSTM above; sequence: a GRU classifying at every frame; motion: a frame
                                # and its change; frame: the motion model with its change inputs at zero (its control)
@@ -79,7 +79,7 @@ continuous:
   margin: 0.2                  # early stop: leading MA beats the runner-up by margin ...
   patience: 3                  # ... for patience consecutive windows
   n_boot: 2000
-  precision: auto
+  precision: fp32
   seed: 42
 
 report:                        # the study report: the targets of the default study (shares)

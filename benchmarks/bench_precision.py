@@ -1,4 +1,4 @@
-"""What ``precision: auto`` picks on this machine, and why: a training step in fp32 against bf16 autocast.
+"""Why fp32 is the reference on an AVX2 CPU: a training step in fp32 against bf16 autocast.
 
     python benchmarks/bench_precision.py [--backbones alexnet,resnet18] [--steps 3]
 
@@ -20,7 +20,6 @@ import torch
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from cpdyn.config import native_precision  # noqa: E402
 from cpdyn.models import build_model  # noqa: E402
 from cpdyn.training import autocast  # noqa: E402
 
@@ -51,7 +50,7 @@ def main() -> None:
     print(
         f"torch {torch.__version__}, {torch.get_num_threads()} threads, capability "
         f"{torch.backends.cpu.get_cpu_capability()}, AMX {cpu._is_amx_tile_supported()}, "
-        f"AVX-512 BF16 {cpu._is_avx512_bf16_supported()}: precision auto -> {native_precision()}"
+        f"AVX-512 BF16 {cpu._is_avx512_bf16_supported()} (params.yaml runs fp32 on every machine)"
     )
     print("| cell (depth, batch 64, 64 px) | fp32 step | bf16 step | bf16 / fp32 |")
     print("| --- | --- | --- | --- |")

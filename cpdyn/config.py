@@ -30,32 +30,14 @@ def param(default=_MISSING, *, choices=None, minimum=None, maximum=None, doc: st
     return field(default=default, metadata=meta)
 
 
-PRECISIONS = ("bf16", "fp32")
-PRECISION_CHOICES = ("auto", *PRECISIONS)  # auto: native_precision()
-
-
-def native_precision() -> str:
-    """What ``precision: auto`` runs in: bf16 where the hardware multiplies in bf16 natively (a CUDA GPU, or
-    a CPU with AMX or AVX-512 BF16, such as Sapphire Rapids), else fp32. On a CPU without them, bf16
-    autocast is emulated: an AlexNet training step ran 12x slower than in fp32 on an AVX2-only EPYC."""
-    import torch
-
-    if torch.cuda.is_available():
-        return "bf16"
-    cpu = torch.cpu
-    native = [getattr(cpu, name, None) for name in ("_is_amx_tile_supported", "_is_avx512_bf16_supported")]
-    return "bf16" if any(check is not None and check() for check in native) else "fp32"
-
-
-def concrete_precision(precision: str) -> str:
-    """``precision`` with ``auto`` replaced by ``native_precision()``: bf16 or fp32."""
-    return native_precision() if precision == "auto" else precision
-
-
-def resolve_precision(obj) -> None:
-    """Replace a frozen config's ``precision: auto`` by ``native_precision()``: what runs, and what the
-    checkpoints hash, is always bf16 or fp32."""
-    object.__setattr__(obj, "precision", concrete_precision(obj.precision))
+PRECISIONS = ("fp32", "bf16")  # fp32: the reference, the same recipe on every machine; bf16: an explicit choice
+PRECISION_CHOICES = PRECISIONS
+# "auto" once probed the CPU (bf16 where AMX or AVX-512 BF16 was found): the same params then gave other
+# numbers, and another verdict, on another CPU. It is refused with this hint.
+REMOVED_VALUES = {
+    "auto": "precision auto was removed (it picked bf16 or fp32 from the CPU's flags, so the numbers changed with "
+    "the machine); set fp32 (the reference) or bf16"
+}
 
 
 DYNAMICS_MODELS = ("paper", "sequence", "motion", "frame")
@@ -87,7 +69,8 @@ def check_fields(obj, section: str) -> None:
         value, meta = getattr(obj, f.name), f.metadata
         choices, lo, hi = meta.get("choices"), meta.get("minimum"), meta.get("maximum")
         if choices is not None and value not in choices:
-            raise ParamError(f"{section}.{f.name} must be one of {', '.join(map(str, choices))}, got {value!r}")
+            hint = f" ({REMOVED_VALUES[value]})" if f.name == "precision" and value in REMOVED_VALUES else ""
+            raise ParamError(f"{section}.{f.name} must be one of {', '.join(map(str, choices))}, got {value!r}{hint}")
         if lo is not None and value < lo or hi is not None and value > hi:
             raise ParamError(f"{section}.{f.name} must be in {lo}..{hi}, got {value!r}")
 
@@ -148,7 +131,7 @@ class TrainConfig:
     optimiser: str = param("sgd", choices=("sgd", "adam"), doc="adam trains from random weights")
     lr: float = param(1e-3, minimum=0)
     momentum: float = param(0.9, minimum=0, maximum=1, doc="SGD only")
-    precision: str = param("bf16", choices=PRECISION_CHOICES)
+    precision: str = param("fp32", choices=PRECISION_CHOICES)
     seed: int = param(42, minimum=0, maximum=SEED_MAX, doc="a whole number >= 0")
     augment_rotate_deg: float = param(0.0, minimum=0, maximum=180)
     augment_flip: bool = False
@@ -158,7 +141,6 @@ class TrainConfig:
 
     def __post_init__(self):
         check_fields(self, "ablation")
-        resolve_precision(self)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -201,7 +183,7 @@ class LstmConfig:
     window: int = param(3, minimum=1)
     ce_weight: float = param(1000.0, minimum=0)
     scheme: str = param("cached", choices=("cached", "per_window"))
-    precision: str = param("bf16", choices=PRECISION_CHOICES)
+    precision: str = param("fp32", choices=PRECISION_CHOICES)
     seed: int = param(42, minimum=0, maximum=SEED_MAX, doc="a whole number >= 0")
     models: str = param(
         "paper", doc="comma-separated dynamics models: paper (the LSTM, always), sequence, motion, frame"
@@ -213,7 +195,6 @@ class LstmConfig:
 
     def __post_init__(self):
         check_fields(self, "lstm")
-        resolve_precision(self)
         unknown = [m for m in self.model_list() if m not in DYNAMICS_MODELS]
         if unknown or "paper" not in self.model_list():
             raise ParamError(
@@ -246,7 +227,6 @@ class ContinuousConfig:
 
     def __post_init__(self):
         check_fields(self, "continuous")
-        resolve_precision(self)
 
 
 @dataclass(frozen=True)
@@ -460,7 +440,8 @@ def _coerce(key: str, kind: type, value, meta, where: str):
         out = str(value)
     choices, lo, hi = meta.get("choices"), meta.get("minimum"), meta.get("maximum")
     if choices is not None and out not in choices:
-        raise bad(f"one of {', '.join(map(str, choices))}")
+        hint = REMOVED_VALUES.get(out) if key.endswith(".precision") else None
+        raise bad(f"one of {', '.join(map(str, choices))}" + (f" ({hint})" if hint else ""))
     if lo is not None and out < lo:
         raise bad(f">= {lo}")
     if hi is not None and out > hi:

@@ -98,8 +98,8 @@ def run_identity(repo: str | Path = ".") -> dict[str, str]:
 
 
 def run_machine(params_path: str | Path = "params.yaml") -> dict[str, str]:
-    """What the networks ran on and in which precision (``precision: auto`` resolved on this machine, which
-    ran every stage of the run): the figures of one precision differ from the other's."""
+    """What the networks ran on and in which precision (params.yaml's, the same on every machine): the figures
+    of one precision differ from the other's."""
     import platform
 
     import torch

@@ -195,7 +195,7 @@ class StreamingPredictor:
         extractors: dict[str, GarmentNet],
         lstms: dict[str, FeatureLSTM],
         decision: ContinuousConfig | None = None,
-        precision: str = "auto",
+        precision: str = "fp32",
         segment: SegmentConfig | None = None,
         depth_bits: int = 16,
         compile: bool = False,
@@ -211,7 +211,9 @@ class StreamingPredictor:
                 model.eval()
         decision = decision if decision is not None else config.load("continuous")  # default: params.yaml's
         self.window, self.margin, self.patience = decision.window, decision.margin, decision.patience
-        self.precision = config.concrete_precision(precision)
+        if precision not in config.PRECISIONS:
+            raise CpdynError(f"precision {precision!r}: {config.REMOVED_VALUES.get(precision, 'use fp32 or bf16')}")
+        self.precision = precision
         self.segment = segment if segment is not None else config.load("segment")  # default: params.yaml's
         self.depth_bits = depth_bits
         self.nets: list[GarmentNet] = list({id(n): n for n in extractors.values()}.values())

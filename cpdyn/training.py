@@ -13,15 +13,16 @@ import contextlib
 
 import torch
 
-from cpdyn.config import PRECISION_CHOICES, concrete_precision
+from cpdyn.config import PRECISION_CHOICES, REMOVED_VALUES
 from cpdyn.errors import CpdynError
 
 
 def autocast(precision: str, device: torch.device | str = "cpu"):
-    """bf16 autocast (AMX on Sapphire Rapids CPUs, tensor cores on GPUs) or plain fp32; auto: ``native_precision``."""
+    """Plain fp32 (the reference, on every machine) or bf16 autocast (an explicit choice: fast on AMX CPUs and
+    GPUs, emulated and about 12x slower on an AVX2-only CPU); never chosen by probing the hardware."""
     if precision not in PRECISION_CHOICES:
-        raise CpdynError(f"precision {precision!r}: use auto, bf16 or fp32 (params.yaml)")
-    precision = concrete_precision(precision)
+        hint = REMOVED_VALUES.get(precision, "use fp32 or bf16 (params.yaml)")
+        raise CpdynError(f"precision {precision!r}: {hint}")
     if precision == "fp32":
         return contextlib.nullcontext()
     return torch.autocast(device_type=torch.device(device).type, dtype=torch.bfloat16)

@@ -36,8 +36,6 @@ def test_every_section_of_params_yaml_is_its_dataclass_field_for_field():
         names = [f.name for f in dataclasses.fields(cls)]
         assert sorted(names) == sorted(PARAMS[section]) and len(names) == len(PARAMS[section]), section
         for name, value in PARAMS[section].items():
-            if name == "precision" and value == "auto":
-                value = config.native_precision()  # resolved when the config is built
             assert getattr(cfg, name) == value or str(getattr(cfg, name)) == str(value), (section, name)
 
 
@@ -52,7 +50,8 @@ def test_every_section_of_params_yaml_is_its_dataclass_field_for_field():
         ("ablation", "augment_flip", "maybe", "ablation.augment_flip must be true or false, got 'maybe'"),
         ("ablation", "lr", "fast", "ablation.lr must be a number, got 'fast'"),
         ("ablation", "backbones", ["alexnet"], "ablation.backbones must be a single value"),
-        ("lstm", "precision", "fp16", "lstm.precision must be one of auto, bf16, fp32, got 'fp16'"),
+        ("lstm", "precision", "fp16", "lstm.precision must be one of fp32, bf16, got 'fp16'"),
+        ("ablation", "precision", "auto", "precision auto was removed (it picked bf16 or fp32 from the CPU's flags"),
         ("continuous", "margin", float("nan"), "continuous.margin must be a finite number"),
         ("import", "on_error", "ignore", "import.on_error must be one of fail, skip"),
         ("import", "heavy_min_g", 100, "import.light_max_g (180) must be below import.heavy_min_g (100)"),
@@ -329,22 +328,17 @@ def test_a_new_param_of_the_lstm_stage_retrains_nothing_in_stage_3(tmp_path):
     assert after[0] != before[0] and after[1] != before[1]
 
 
-@pytest.mark.parametrize(
-    "cuda, amx, avx512_bf16, expected",
-    [
-        (False, False, False, "fp32"),
-        (False, True, False, "bf16"),
-        (False, False, True, "bf16"),
-        (True, False, False, "bf16"),
-    ],
-)
-def test_auto_precision_is_bf16_only_where_the_hardware_has_it(monkeypatch, cuda, amx, avx512_bf16, expected):
+@pytest.mark.parametrize("cuda, amx, avx512_bf16", [(False, False, False), (False, True, True), (True, True, True)])
+def test_the_resolved_config_is_the_same_whatever_the_cpu_reports(monkeypatch, cuda, amx, avx512_bf16):
     import torch
 
     monkeypatch.setattr(torch.cuda, "is_available", lambda: cuda)
-    monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: amx)
-    monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: avx512_bf16)
-    assert config.native_precision() == expected
-    cont = config.ContinuousConfig(window=3, margin=0.2, patience=3, n_boot=100, precision="auto", seed=0)
-    assert cont.precision == expected  # what runs and what checkpoints hash is never "auto"
-    assert config.LstmConfig(precision="auto").precision == expected
+    monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: amx, raising=False)
+    monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: avx512_bf16, raising=False)
+    for section in ("ablation", "lstm", "continuous"):
+        cfg = config.load(section, REPO / "params.yaml")
+        assert cfg.precision == "fp32", section  # what runs and what the checkpoints hash
+        assert dataclasses.asdict(cfg) == dataclasses.asdict(config.load(section, REPO / "params.yaml"))
+    assert config.LstmConfig(precision="fp32").precision == "fp32"
+    with pytest.raises(ParamError, match="precision auto was removed"):
+        config.ContinuousConfig(window=3, margin=0.2, patience=3, n_boot=100, precision="auto", seed=0)

@@ -342,5 +342,5 @@ def test_the_run_names_its_machine_and_the_precision_each_stage_ran_in(tmp_path)
     path.write_text(yaml.safe_dump(params))
     machine = run_machine(path)
     assert machine["precision, ablation"] == "bf16" and machine["precision, lstm"] == "fp32"
-    assert machine["precision, continuous"] == config.native_precision()  # auto, resolved on this machine
+    assert machine["precision, continuous"] == config.load("continuous", path).precision == "fp32"
     assert machine["CPU"] and machine["torch"]
