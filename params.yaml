@@ -27,7 +27,7 @@ segment:
   iou_target: 0.95             # the mean mask IoU (against the simulator's masks) the reports ask for
 
 ablation:
-  backbones: alexnet,vgg16,resnet18   # comma-separated: alexnet, vgg16, resnet18
+  backbones: compact,alexnet,vgg16,resnet18  # comma-separated: compact, compact-wide (cpdyn's), alexnet, vgg16, resnet18
   modalities: depth,rgb               # comma-separated: depth, rgb
   tasks: shape,weight
   networks: joint              # joint: one network with a shape and a weight head; separate: one network per task (the paper)
@@ -38,22 +38,23 @@ ablation:
   pool: "3"                    # AlexNet/VGG16 pooling side: at 64 px AlexNet's depth map is 3x3, which torchvision's 6x6 only copies 4x; paper: backbone
   epochs: 10                   # paper: 35 (the best validation epoch is kept: select_epoch)
   batch_size: 64               # paper: 100
-  optimiser: adam              # paper: sgd (lr 0.001, momentum 0.9) on pretrained features; adam trains random init
-  lr: 0.0003
+  optimiser: adamw             # paper: sgd (lr 0.001, momentum 0.9) on pretrained features; adam(w) trains random init
+  lr: 0.003                    # the peak of the one-cycle schedule
   momentum: 0.9
+  weight_decay: 0.05
+  schedule: onecycle           # onecycle (warm-up, cosine decay, stepped per batch) | constant (the paper's)
   precision: fp32              # fp32 on every machine (the reference); bf16: autocast, an explicit choice (AMX CPUs, GPUs)
-  val_frac: 0.2
+  val_garments: 1              # whole training garments of each shape that validate (best epoch, every recipe choice)
   seed: 42
-  select_backbone: alexnet     # the extractor handed to the LSTM stage
-  select_modality: depth
+  select: best                 # the extractor handed to step 4: the grid's best on the validation garments, or e.g. compact-depth
   depth_input: garment         # garment: depth relative to the garment's median (0.5), +-300 mm; paper: depth / 4 m (the original)
   augment_rotate_deg: 20       # on-the-fly augmentation of the training frames; 0 / false / 0 / 0 is the paper's (none)
   augment_flip: true
   augment_scale: 0.1
   augment_depth_noise: 0.01
   select_epoch: best           # best: keep the epoch with the best validation accuracy; last: the paper's
-  frame_stride: 2              # the selected cell trains and validates on every k-th frame of each drop (10 Hz frames are alike); paper: 1
-  frame_stride_unselected: 16  # the grid's other cells on every k-th (cheaper: 2-3 frames per drop); the test uses every frame
+  frame_stride: 2              # the extractor trains and validates on every k-th frame of each drop (10 Hz frames are alike); paper: 1
+  grid_frame_stride: 16        # every cell of the grid sees the same sample: every k-th frame in training, validation and test
   learning_curve: "2,4"        # the selected cell again with this many training drops per garment ("" for none)
 
 lstm:
@@ -67,6 +68,7 @@ lstm:
   scheme: cached               # cached (backbone once per frame, batched windows) or per_window (the original)
   precision: fp32
   seed: 42
+  seeds: 3                     # every model trains with seeds 42, 43, 44; a verdict must hold over them (step 5)
   models: paper,sequence,motion,frame  # paper: the LSTM above; sequence: a GRU classifying at every frame; motion: a frame
                                # and its change; frame: the motion model with its change inputs at zero (its control)
   sequence_hidden: 128         # the sequence and motion models (chosen on the validation drops: docs/study.md)

@@ -56,7 +56,7 @@ def main() -> None:
                     "-S",
                     f"ablation.backbones={backbone}",
                     "-S",
-                    f"ablation.select_backbone={backbone}",
+                    f"ablation.select={backbone}-depth",
                 ],
                 work,
             )

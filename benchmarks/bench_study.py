@@ -74,8 +74,7 @@ def lstm_windows_per_s(
         "depth",
         depth_input="paper",
         fold=1,
-        val_frac=params["ablation"]["val_frac"],
-        seed=params["ablation"]["seed"],
+        val_garments=params["ablation"]["val_garments"],
     )
     train = data.subset("train")
     original = dy.freeze(

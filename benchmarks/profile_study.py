@@ -22,6 +22,7 @@ wall time when the machine is steady; compare shares and rates, not absolute sec
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
 import time
 from pathlib import Path
@@ -65,7 +66,7 @@ def forward_flops(net, x: torch.Tensor) -> int:
     return counter.get_total_flops()
 
 
-def profile_cell(spec: ab.RunSpec, cfg, val_frac: float, build: Path, batches: int) -> dict:
+def profile_cell(spec: ab.RunSpec, cfg, val_garments: int, build: Path, batches: int) -> dict:
     t0 = time.perf_counter()
     data = load_videos(
         build / "import" / files.VIDEOS,
@@ -73,11 +74,10 @@ def profile_cell(spec: ab.RunSpec, cfg, val_frac: float, build: Path, batches: i
         spec.modality,
         depth_input=spec.depth_input,
         fold=spec.fold,
-        val_frac=val_frac,
-        seed=cfg.seed,
+        val_garments=val_garments,
     )
+    data = ab.training_subset(data, spec.train_drops, spec.frame_stride, spec.test_stride)
     test = data.subset("test")
-    data = ab.training_subset(data, spec.train_drops, spec.frame_stride)
     train, val = data.subset("train"), data.subset("val")
     x, labels, _ = train.frames(spec.tasks)
     vx, vlabels, _ = val.frames(spec.tasks)
@@ -187,12 +187,17 @@ def main() -> None:
     parser.add_argument("--build", default="build")
     parser.add_argument("--params", default="params.yaml")
     parser.add_argument("--batches", type=int, default=6)
+    parser.add_argument("--grid", default="reports/ablation_grid.json", help="step 3's grid file: its extractor")
     parser.add_argument("--stages", default="3,4", help="which stages to profile: 3, 4 or 3,4")
     args = parser.parse_args()
     stages = set(args.stages.split(","))
     build = Path(args.build)
     abl = config.load("ablation", args.params)
-    train_cfg, _, specs = ab.plan(abl)
+    train_cfg, folds, specs = ab.plan(abl)
+    grid_file = Path(args.grid)
+    if grid_file.is_file():  # the extractor step 3 chose, on the first fold, beside the grid's cells
+        selected = tuple(json.loads(grid_file.read_text())["selected"].rsplit("-", 1))
+        specs = specs + ab.fold_runs(specs, selected, folds[:1], abl.frame_stride)
     print(
         f"torch {torch.__version__}, {torch.get_num_threads()} threads; matmul 1024^3: "
         f"fp32 {matmul_rate(torch.float32):.0f} GFLOP/s, bf16 {matmul_rate(torch.bfloat16):.0f} GFLOP/s\n"
@@ -216,7 +221,7 @@ def profile_stage3(build: Path, abl, train_cfg, specs, batches: int) -> None:
     print("|" + " --- |" * (len(cols) + 6))
     grand = 0.0
     for spec in specs:
-        r = profile_cell(spec, train_cfg, abl.val_frac, build, batches)
+        r = profile_cell(spec, train_cfg, abl.val_garments, build, batches)
         grand += r["total"]
         cells = " | ".join(f"{r[c]:.1f}" for c in cols)
         print(

@@ -128,9 +128,11 @@ class TrainConfig:
 
     epochs: int = param(35, minimum=1)
     batch_size: int = param(100, minimum=1)
-    optimiser: str = param("sgd", choices=("sgd", "adam"), doc="adam trains from random weights")
-    lr: float = param(1e-3, minimum=0)
+    optimiser: str = param("sgd", choices=("sgd", "adam", "adamw"), doc="adam(w) trains from random weights")
+    lr: float = param(1e-3, minimum=0, doc="the peak rate under the onecycle schedule")
     momentum: float = param(0.9, minimum=0, maximum=1, doc="SGD only")
+    weight_decay: float = param(0.0, minimum=0, doc="decoupled (adamw) or L2 (sgd, adam)")
+    schedule: str = param("constant", choices=("constant", "onecycle"), doc="onecycle: warm-up, then cosine decay")
     precision: str = param("fp32", choices=PRECISION_CHOICES)
     seed: int = param(42, minimum=0, maximum=SEED_MAX, doc="a whole number >= 0")
     augment_rotate_deg: float = param(0.0, minimum=0, maximum=180)
@@ -145,9 +147,9 @@ class TrainConfig:
 
 @dataclass(frozen=True, kw_only=True)
 class AblationConfig(TrainConfig):
-    """Step 3 (``ablation:``): the grid of backbones x modalities x tasks x folds, and how each cell
-    trains (the fields of ``TrainConfig``). Lists are comma-separated strings, parsed and checked by
-    ``cpdyn.ablation.plan``."""
+    """Step 3 (``ablation:``): the grid of backbones x modalities x tasks on the first fold, the extractor
+    it selects (trained on every fold), and how each cell trains (the fields of ``TrainConfig``). Lists are
+    comma-separated strings, parsed and checked by ``cpdyn.ablation.plan``."""
 
     backbones: str
     modalities: str
@@ -157,12 +159,11 @@ class AblationConfig(TrainConfig):
     weights: str
     head: str
     pool: str
-    val_frac: float = param(minimum=0, maximum=0.9)
-    select_backbone: str
-    select_modality: str
+    val_garments: int = param(minimum=0, doc="whole training garments of each shape held out for validation")
+    select: str = param(doc="best: the grid's best cell on the validation garments; or backbone-modality")
     depth_input: str = param(choices=("garment", "paper"))
-    frame_stride: int = param(minimum=1)
-    frame_stride_unselected: int = param(minimum=1)
+    frame_stride: int = param(minimum=1, doc="the extractor trains and validates on every k-th frame of each fold")
+    grid_frame_stride: int = param(minimum=1, doc="every cell of the grid sees every k-th frame (train, val, test)")
     learning_curve: str
 
     def __post_init__(self):
@@ -185,6 +186,7 @@ class LstmConfig:
     scheme: str = param("cached", choices=("cached", "per_window"))
     precision: str = param("fp32", choices=PRECISION_CHOICES)
     seed: int = param(42, minimum=0, maximum=SEED_MAX, doc="a whole number >= 0")
+    seeds: int = param(1, minimum=1, maximum=100, doc="training seeds of every model: seed, seed + 1, ...")
     models: str = param(
         "paper", doc="comma-separated dynamics models: paper (the LSTM, always), sequence, motion, frame"
     )
@@ -205,9 +207,17 @@ class LstmConfig:
     def model_list(self) -> tuple[str, ...]:
         return tuple(m.strip() for m in self.models.split(",") if m.strip())
 
+    def seed_list(self) -> tuple[int, ...]:
+        """The training seeds: ``seed``, ``seed + 1``, ... (``seeds`` of them), the first one's models the reference."""
+        return tuple(self.seed + i for i in range(self.seeds))
+
     def paper_fields(self) -> dict:
         """The fields the paper's LSTM trains with (what its checkpoint hashes): not the other models'."""
-        return {k: v for k, v in dataclasses.asdict(self).items() if k != "models" and not k.startswith("sequence_")}
+        return {
+            k: v
+            for k, v in dataclasses.asdict(self).items()
+            if k not in ("models", "seeds") and not k.startswith("sequence_")
+        }
 
     def sequence_fields(self) -> dict:
         """The fields the sequence and motion models train with."""
@@ -259,7 +269,18 @@ class RunConfig:
 # (dvc/stage/cache.py excludes dvc_data's Meta.PARAM_SIZE and PARAM_NFILES, meant for file sizes): a param
 # so named could change and DVC would restore the output of the old value. No param here has one of them.
 RUN_CACHE_IGNORED_KEYS = ("size", "nfiles")
-RENAMED = {"segment.size": "input_px"}  # old key -> its name now, for a clear error on an old params.yaml
+# old key -> (its replacement, why), for a clear error on an old params.yaml
+RENAMED = {
+    "segment.size": (
+        "input_px",
+        f"DVC's run cache ignores params named {' or '.join(RUN_CACHE_IGNORED_KEYS)}, so a change to one would "
+        "restore a stale result",
+    ),
+    "ablation.val_frac": ("val_garments", "validation holds out whole garments, never drops of training garments"),
+    "ablation.select_backbone": ("select", "best (the grid's best on the validation garments) or backbone-modality"),
+    "ablation.select_modality": ("select", "best (the grid's best on the validation garments) or backbone-modality"),
+    "ablation.frame_stride_unselected": ("grid_frame_stride", "every cell of the grid sees the same frames"),
+}
 
 SECTIONS: dict[str, type] = {
     "import": ImportConfig,
@@ -383,10 +404,8 @@ def build(section: str, values: dict, where: str = "params.yaml"):
         near = difflib.get_close_matches(str(k), names, n=1)
         hint = f"did you mean {near[0]}?" if near else f"its keys are {', '.join(names)}"
         if f"{section}.{k}" in RENAMED:
-            hint = (
-                f"it is now {section}.{RENAMED[f'{section}.{k}']} (DVC's run cache ignores params named "
-                f"{' or '.join(RUN_CACHE_IGNORED_KEYS)}, so a change to one would restore a stale result); rename it"
-            )
+            new, why = RENAMED[f"{section}.{k}"]
+            hint = f"it is now {section}.{new} ({why}); rename it"
         raise ParamError(f"{where}: unknown key {section}.{k}: {hint}")
     missing = [n for n in names if n not in values]
     if missing:

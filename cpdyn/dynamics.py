@@ -14,6 +14,7 @@ Two training schemes, same model and loss:
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from dataclasses import asdict
 
@@ -383,11 +384,14 @@ def load_extractors(ablation_dir, tasks=None) -> dict[str, tuple[GarmentNet, dic
 def train_stage(
     videos_csv, segment_dir, ablation_dir, checkpoint_dir, cfg: LstmConfig, progress=True, device: str = "auto"
 ) -> dict:
-    """Step 4 for every task step 3 selected: one LSTM per task on its frozen extractor.
+    """Step 4 for every task step 3 selected, on one fold: per training seed (``cfg.seed_list()``) one LSTM per
+    task on its frozen extractor and the other models of ``lstm.models``.
 
-    Returns task -> dict(lstm, history, net, state, data, cache). Feature maps are cached once per
-    extractor (a joint network serves both tasks). Checkpoints in ``checkpoint_dir`` make a rerun
-    resume (and let a torchrun launch hand its finished LSTMs to the notebook)."""
+    Returns task -> dict(lstm, history, net, state, data, cache, motion) of the first seed, with ``seeds``:
+    every further seed -> dict(lstm, history, motion). Feature maps are cached once per extractor (a joint
+    network serves both tasks and every seed). Checkpoints in ``checkpoint_dir`` (a further seed's in its
+    ``seed_dir``) make a rerun resume (and let a torchrun launch hand its finished models to the notebook)."""
+    import dataclasses
     from pathlib import Path
 
     from cpdyn import lstm_kernel
@@ -397,6 +401,7 @@ def train_stage(
     split_csv = Path(ablation_dir) / files.SPLIT
     code = code_fingerprint(*result_sources(__name__), lstm_kernel.CELL_SOURCE)
     loaded, out = {}, {}  # per extractor its videos and feature maps (a joint network serves both tasks)
+    seeds = cfg.seed_list()
     for task, (net, state) in extractors.items():
         freeze(net.to(pick_device(device)))
         if id(net) not in loaded:
@@ -415,20 +420,26 @@ def train_stage(
             "split": data.videos[["video_id", "split"]].values.tolist(),
             "code": code,
         }
-        lstm, history = train_lstm(
-            net,
-            task,
-            data.subset("train"),
-            data.subset("val"),
-            cfg,
-            files.lstm_model(checkpoint_dir, task),
-            run_params,
-            progress,
-            train_cache=cache["train"],
-            val_cache=cache["val"],
-        )
-        out[task] = {"lstm": lstm, "history": history, "net": net, "state": state, "data": data, "cache": cache}
-        out[task]["motion"] = train_motion_models(task, data, cache, cfg, checkpoint_dir, run_params, progress)
+        by_seed = {}
+        for seed in seeds:
+            seed_cfg = dataclasses.replace(cfg, seed=seed)
+            ckpt_dir = files.seed_dir(checkpoint_dir, seed, seeds[0]) if checkpoint_dir is not None else None
+            lstm, history = train_lstm(
+                net,
+                task,
+                data.subset("train"),
+                data.subset("val"),
+                seed_cfg,
+                files.lstm_model(ckpt_dir, task) if ckpt_dir is not None else None,
+                run_params,
+                progress,
+                train_cache=cache["train"],
+                val_cache=cache["val"],
+            )
+            motion = train_motion_models(task, data, cache, seed_cfg, ckpt_dir, run_params, progress)
+            by_seed[seed] = {"lstm": lstm, "history": history, "motion": motion}
+        first = by_seed.pop(seeds[0])
+        out[task] = {**first, "net": net, "state": state, "data": data, "cache": cache, "seeds": by_seed}
     return out
 
 
@@ -448,7 +459,6 @@ def motion_inputs(data: VideoSet, cache: dict, task: str, splits=("train", "val"
 def train_motion_models(task, data: VideoSet, cache: dict, cfg: LstmConfig, checkpoint_dir, run_params, progress):
     """The models of ``lstm.models`` beside the paper's LSTM (``cpdyn.motion``), trained for ``task`` on the
     pooled feature cache (checkpoints in ``checkpoint_dir``; None: none): kind -> dict(model, history, epoch)."""
-    from pathlib import Path
 
     from cpdyn.motion import train_motion_model
 
@@ -468,7 +478,7 @@ def train_motion_models(task, data: VideoSet, cache: dict, cfg: LstmConfig, chec
             lr=cfg.sequence_lr,
             batch_size=cfg.sequence_batch_size,
             seed=cfg.seed,
-            checkpoint=Path(checkpoint_dir) / f"{kind}_{task}.pt" if checkpoint_dir is not None else None,
+            checkpoint=files.motion_model(checkpoint_dir, kind, task) if checkpoint_dir is not None else None,
             run_params={**run_params, "recipe": cfg.sequence_fields(), "precision": cfg.precision},
             progress=progress if is_main_process() else False,
         )
@@ -482,38 +492,58 @@ def mean_window_accuracy(probs: dict[str, np.ndarray], labels: dict[str, int]) -
 
 
 def write_outputs(trained: dict, cfg: LstmConfig, out_dir, plots_dir) -> dict:
-    """One fold's files: per task the saved LSTM (``lstm_{task}.pt``) and the other models of ``lstm.models``
-    in ``out_dir``, their training curves in ``plots_dir``; returns per task the LSTM's window accuracy on
-    the unseen garments and the models' validation figures."""
+    """One fold's files: per task and training seed the saved LSTM (``lstm_{task}.pt``) and the other models of
+    ``lstm.models`` (the first seed's in ``out_dir``, every other's in its ``seed_dir``), the first seed's
+    training curves in ``plots_dir``; returns per task the first seed's LSTM window accuracy on the unseen
+    garments and the models' validation figures, and per further seed its models' validation figures."""
     from pathlib import Path
 
     from cpdyn.atomic import write_csv, write_json
     from cpdyn.motion import save_motion_model
 
     metrics = {}
+    seeds = cfg.seed_list()
     for task, r in trained.items():
-        test, history = r["data"].subset("test"), r["history"]
-        probs = videos_window_probabilities(
-            r["lstm"], r["net"], task, test, cfg.window, cfg.precision, r["cache"]["test"]
-        )
-        last = history.iloc[-1]
-        metrics[task] = {
-            "val_window_acc": round(float(last["val_acc"]), 4),
-            "test_window_acc": round(
-                mean_window_accuracy(probs, dict(zip(test.videos.video_id, test.labels(task)))), 4
-            ),
-            "val_mse_per_element": round(float(last["val_mse_per_element"]), 6),
-        }
-        save_lstm(files.lstm_model(out_dir, task), r["lstm"], task, cfg, metrics[task], history, r["state"]["spec"])
-        write_csv(Path(plots_dir) / f"{task}.csv", history.round(6))
-        for kind, m in r["motion"].items():
-            kept = m["history"].set_index("epoch").loc[m["epoch"]]
-            metrics[task][f"{kind}_val_frame_acc"] = round(float(kept["val_acc"]), 4)
-            save_motion_model(
-                Path(out_dir) / f"{kind}_{task}.pt", m["model"], task, m["history"], m["epoch"], cfg.sequence_fields()
+        test = r["data"].subset("test")
+        labels = dict(zip(test.videos.video_id, test.labels(task)))
+        runs = {seeds[0]: r, **r["seeds"]}
+        for seed, run in runs.items():
+            seed_cfg = dataclasses.replace(cfg, seed=seed)
+            probs = videos_window_probabilities(
+                run["lstm"], r["net"], task, test, cfg.window, cfg.precision, r["cache"]["test"]
             )
-            write_csv(Path(plots_dir) / f"{kind}_{task}.csv", m["history"].round(6))
-    write_json(Path(out_dir) / files.DYNAMICS_MODELS, {"models": list(cfg.model_list()), "tasks": list(trained)})
+            last = run["history"].iloc[-1]
+            entry = {
+                "val_window_acc": round(float(last["val_acc"]), 4),
+                "test_window_acc": round(mean_window_accuracy(probs, labels), 4),
+                "val_mse_per_element": round(float(last["val_mse_per_element"]), 6),
+            }
+            folder = files.seed_dir(out_dir, seed, seeds[0])
+            save_lstm(
+                files.lstm_model(folder, task), run["lstm"], task, seed_cfg, entry, run["history"], r["state"]["spec"]
+            )
+            for kind, m in run["motion"].items():
+                kept = m["history"].set_index("epoch").loc[m["epoch"]]
+                entry[f"{kind}_val_frame_acc"] = round(float(kept["val_acc"]), 4)
+                save_motion_model(
+                    files.motion_model(folder, kind, task),
+                    m["model"],
+                    task,
+                    m["history"],
+                    m["epoch"],
+                    seed_cfg.sequence_fields(),
+                )
+                if seed == seeds[0]:
+                    write_csv(Path(plots_dir) / f"{kind}_{task}.csv", m["history"].round(6))
+            if seed == seeds[0]:
+                metrics[task] = entry
+                write_csv(Path(plots_dir) / f"{task}.csv", run["history"].round(6))
+            else:
+                metrics[task].setdefault("seeds", {})[str(seed)] = entry
+    write_json(
+        Path(out_dir) / files.DYNAMICS_MODELS,
+        {"models": list(cfg.model_list()), "tasks": list(trained), "seeds": list(seeds)},
+    )
     return metrics
 
 

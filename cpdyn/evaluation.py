@@ -78,12 +78,13 @@ def evaluate(
     cfg: ContinuousConfig, videos_csv, segment_dir, ablation_dir, lstm_dir, device: str = "auto"
 ) -> Evaluation:
     """Continuous perception of every test video of every fold step 3 trained the selected extractor on
-    (each fold's own extractor and step 4's models of that fold), against the single-frame network; every
-    figure pools the folds' unseen garments, its intervals resampling garments, and ``fold_summaries``
-    gives each fold's own."""
+    (each fold's own extractor and step 4's models of that fold, for every training seed step 4 ran), against
+    the single-frame network. Every figure pools the folds' unseen garments, its intervals resampling
+    garments; ``fold_summaries`` gives each fold's own. The sequence tables and summaries are the first
+    seed's; the tests of the motion hypothesis (``dynamics``) pool every seed (``pool_seeds``)."""
     folds = files.read_folds(ablation_dir)
     frame_pred = read_stage_table(Path(ablation_dir) / files.TEST_PREDICTIONS, "ablation", ("video_id", "task"))
-    parts = [
+    by_fold = [
         evaluate_fold(
             cfg,
             fold,
@@ -96,7 +97,19 @@ def evaluate(
         )
         for fold in folds
     ]
-    return pool_folds(parts, cfg)
+    seeds = list(by_fold[0])
+    ev = pool_folds([parts[seeds[0]] for parts in by_fold], cfg)
+    ev.dynamics = pool_seeds({seed: [parts[seed] for parts in by_fold] for seed in seeds}, cfg)
+    return ev
+
+
+def trained_seeds(lstm_dir) -> list[int]:
+    """The training seeds step 4 ran in a fold's folder (``models.json``; one, unnamed, for an older step 4)."""
+    import json
+
+    listed = Path(lstm_dir) / files.DYNAMICS_MODELS
+    seeds = json.loads(listed.read_text()).get("seeds") if listed.is_file() else None
+    return [int(s) for s in seeds] if seeds else [0]
 
 
 @dataclass
@@ -118,17 +131,17 @@ class FoldOutcome:
 
 def evaluate_fold(
     cfg: ContinuousConfig, fold: int, *, videos_csv, segment_dir, ablation_dir, lstm_dir, frame_pred, device
-) -> FoldOutcome:
-    """``FoldOutcome`` of one fold: ``ablation_dir`` and ``lstm_dir`` are that fold's folders."""
+) -> dict[int, FoldOutcome]:
+    """Training seed -> ``FoldOutcome`` of one fold: ``ablation_dir`` and ``lstm_dir`` are that fold's folders.
+    The extractor's features are computed once and serve every seed's models."""
     extractors = dy.load_extractors(ablation_dir)
     split_csv = Path(ablation_dir) / files.SPLIT
-    out = FoldOutcome(fold)
+    seeds = trained_seeds(lstm_dir)
+    outs = {seed: FoldOutcome(fold) for seed in seeds}
     target = pick_device(device)
     loaded = {}  # videos per extractor input (a joint network serves both tasks)
     for task, (net, state) in extractors.items():
         dy.freeze(net.to(target))  # the Linear-only head folded, as in step 4 and the streaming predictor
-        lstm, _ = dy.load_lstm(files.lstm_model(lstm_dir, task))
-        lstm.to(target)
         key = (net.modality, net.depth_input)
         if key not in loaded:
             loaded[key] = dy.extractor_videos(net, videos_csv, segment_dir, split_csv)
@@ -137,18 +150,22 @@ def evaluate_fold(
         dy.check_window(cfg.window, {"test": test}, "continuous.window", needed=0)
         classes = TASK_CLASSES[task]
         cache = dy.cache_features(net, test, cfg.precision, progress=False)
-        probs = dy.videos_window_probabilities(lstm, net, task, test, cfg.window, cfg.precision, cache)
-        seq = cp.sequence_table(probs, test.videos, task, classes, cfg.margin, cfg.patience, cfg.window)
         single = frame_pred[(frame_pred.run == RunSpec(**state["spec"]).name) & (frame_pred.task == task)]
-        out.probs[task], out.sequences[task], out.single[task] = probs, seq.assign(fold=fold), single
-        models = {"paper": lstm, **load_trained_models(lstm_dir, task)}
-        out.motion[task], out.frame_ma_ok[task], beliefs = dynamics_outcomes(
-            task, models, net, test, cache, probs, single, cfg
-        )
-        out.beliefs = pd.concat([out.beliefs, beliefs.assign(fold=fold)], ignore_index=True)
-        out.test_videos = test.videos.assign(fold=fold)
-        out.train_videos = data.videos[data.videos.split == "train"]
-    return out
+        for seed, out in outs.items():
+            folder = files.seed_dir(lstm_dir, seed, seeds[0])
+            lstm, _ = dy.load_lstm(files.lstm_model(folder, task))
+            lstm.to(target)
+            probs = dy.videos_window_probabilities(lstm, net, task, test, cfg.window, cfg.precision, cache)
+            seq = cp.sequence_table(probs, test.videos, task, classes, cfg.margin, cfg.patience, cfg.window)
+            out.probs[task], out.sequences[task], out.single[task] = probs, seq.assign(fold=fold), single
+            models = {"paper": lstm, **load_trained_models(folder, task)}
+            out.motion[task], out.frame_ma_ok[task], beliefs = dynamics_outcomes(
+                task, models, net, test, cache, probs, single, cfg
+            )
+            out.beliefs = pd.concat([out.beliefs, beliefs.assign(fold=fold)], ignore_index=True)
+            out.test_videos = test.videos.assign(fold=fold)
+            out.train_videos = data.videos[data.videos.split == "train"]
+    return outs
 
 
 def pool_folds(parts: list[FoldOutcome], cfg: ContinuousConfig) -> Evaluation:
@@ -168,26 +185,66 @@ def pool_folds(parts: list[FoldOutcome], cfg: ContinuousConfig) -> Evaluation:
         ev.fold_summaries[task] = {
             str(p.fold): task_summary(p.sequences[task], p.single[task], classes, cfg) for p in parts
         }
-        garments = cp.garments_of(seq)
-        frame_ok = np.concatenate([p.frame_ma_ok[task] for p in parts])
-        kinds = parts[0].motion[task]
-        # the frame readout (the motion model without its change inputs) is every other model's control
-        readout = np.concatenate([p.motion[task]["frame"]["recorded"] for p in parts]) if "frame" in kinds else None
-        ev.dynamics[task] = {
-            kind: cp.motion_test(
-                {o: np.concatenate([p.motion[task][kind][o] for p in parts]) for o in ORDERS},
-                frame_ok,
-                np.concatenate([p.motion[task][kind]["early"] for p in parts]),
-                cfg.n_boot,
-                cfg.seed,
-                clusters=garments,
-                readout_ok=readout if kind != "frame" else None,
-            )
-            for kind in kinds
-        }
+        ev.dynamics[task] = motion_tests(parts, task, cfg)
     ev.dynamics_frames = pd.concat([p.beliefs for p in parts], ignore_index=True)
     ev.baselines = cp.baselines({p.fold: p.train_videos for p in parts}, ev.sequences, cfg.n_boot, cfg.seed)
     return ev
+
+
+def motion_tests(parts: list[FoldOutcome], task: str, cfg: ContinuousConfig) -> dict[str, dict]:
+    """``cp.motion_test`` of every dynamics model of ``task`` on the pooled sequences of ``parts`` (one seed's
+    folds, or every seed's), the frame readout the control of the others where it ran."""
+    garments = np.concatenate([cp.garments_of(p.sequences[task]) for p in parts])
+    frame_ok = np.concatenate([p.frame_ma_ok[task] for p in parts])
+    kinds = parts[0].motion[task]
+    # the frame readout (the motion model without its change inputs) is every other model's control
+    readout = np.concatenate([p.motion[task]["frame"]["recorded"] for p in parts]) if "frame" in kinds else None
+    return {
+        kind: cp.motion_test(
+            {o: np.concatenate([p.motion[task][kind][o] for p in parts]) for o in ORDERS},
+            frame_ok,
+            np.concatenate([p.motion[task][kind]["early"] for p in parts]),
+            cfg.n_boot,
+            cfg.seed,
+            clusters=garments,
+            readout_ok=readout if kind != "frame" else None,
+        )
+        for kind in kinds
+    }
+
+
+SEED_FIGURES = ("continuous_acc", "minus_frame_ma", "minus_shuffled", "minus_readout")
+SEED_VERDICTS = ("beats_frame_ma", "reads_order", "beats_readout")
+
+
+def pool_seeds(parts_by_seed: dict[int, list[FoldOutcome]], cfg: ContinuousConfig) -> dict[str, dict[str, dict]]:
+    """The tests of the motion hypothesis over every training seed: per task and model ``cp.motion_test`` on the
+    sequences of every seed's folds together (a garment's sequences of every seed resampled together, so the
+    intervals are the seed-pooled paired intervals and the accuracy is the seed mean), with ``seeds``: each
+    seed's own figures and verdicts, their mean and spread (sample std over seeds), and for each verdict
+    whether it holds for every seed. A verdict the report states needs the seed-pooled interval above zero."""
+    seeds = list(parts_by_seed)
+    out: dict[str, dict[str, dict]] = {}
+    for task in parts_by_seed[seeds[0]][0].sequences:
+        pooled = motion_tests([p for s in seeds for p in parts_by_seed[s]], task, cfg)
+        own = {s: motion_tests(parts_by_seed[s], task, cfg) for s in seeds}
+        for kind, m in pooled.items():
+            per_seed = {
+                str(s): {k: own[s][kind][k] for k in (*SEED_FIGURES, *SEED_VERDICTS) if k in own[s][kind]}
+                for s in seeds
+            }
+            spread = {}
+            for k in SEED_FIGURES:
+                values = [per_seed[str(s)][k] for s in seeds if k in per_seed[str(s)]]
+                if values:
+                    spread[f"{k}_mean"] = round(float(np.mean(values)), 4)
+                    spread[f"{k}_std"] = round(float(np.std(values, ddof=1)), 4) if len(values) > 1 else 0.0
+            every = {
+                f"{k}_every_seed": all(per_seed[str(s)].get(k, False) for s in seeds) for k in SEED_VERDICTS if k in m
+            }
+            m["seeds"] = {"seeds": seeds, "per_seed": per_seed, **spread, **every}
+        out[task] = pooled
+    return out
 
 
 def task_summary(seq: pd.DataFrame, single: pd.DataFrame, classes, cfg: ContinuousConfig) -> dict:

@@ -125,13 +125,13 @@ class VideoSet:
 
 def video_split(
     videos_csv: str | os.PathLike,
-    fold: int = 1,
-    val_frac: float = 0.2,
-    seed: int = 42,
+    fold: int | None = None,
+    val_garments: int | None = None,
     split_csv: str | os.PathLike | None = None,
 ) -> pd.DataFrame:
     """The imported videos (sorted by video_id) with their ``split``: train, val or test of the
-    leave-one-garment-out ``fold``, or the one step 3 saved in ``split_csv`` (video_id, split)."""
+    leave-one-garment-out ``fold`` with ``val_garments`` held-out garments of each shape for validation, or
+    the one step 3 saved in ``split_csv`` (video_id, split)."""
     videos = read_stage_table(videos_csv, "import", SPLIT_INPUT_COLUMNS)
     videos = videos.sort_values("video_id", kind="stable").reset_index(drop=True)
     if split_csv is not None:
@@ -144,7 +144,9 @@ def video_split(
             )
         videos["split"] = videos["video_id"].map(saved).to_numpy()
     else:
-        videos["split"] = leave_one_garment_out(videos, fold=fold, val_frac=val_frac, seed=seed).to_numpy()
+        if None in (fold, val_garments):
+            raise TypeError("video_split needs split_csv, or fold and val_garments")
+        videos["split"] = leave_one_garment_out(videos, fold=fold, val_garments=val_garments).to_numpy()
     return videos
 
 
@@ -156,17 +158,16 @@ def load_videos(
     depth_input: str,
     split_csv: str | os.PathLike | None = None,
     fold: int | None = None,
-    val_frac: float | None = None,
-    seed: int | None = None,
+    val_garments: int | None = None,
 ) -> VideoSet:
     """Every imported video with its split and its model input for ``modality``.
 
     The split is the one saved by step 3 in ``split_csv`` (video_id, split), so that steps 4 and 5 use
-    exactly the videos step 3 held out, or else the leave-one-garment-out ``fold`` with ``val_frac`` of
-    the training drops for validation, drawn with ``seed`` (``ablation:``'s values: there are no defaults)."""
-    if split_csv is None and None in (fold, val_frac, seed):
-        raise TypeError("load_videos needs split_csv, or fold, val_frac and seed")
-    videos = video_split(videos_csv, fold, val_frac, seed, split_csv)
+    exactly the videos step 3 held out, or else the leave-one-garment-out ``fold`` with ``val_garments``
+    whole garments of each shape for validation (``ablation:``'s values: there are no defaults)."""
+    if split_csv is None and None in (fold, val_garments):
+        raise TypeError("load_videos needs split_csv, or fold and val_garments")
+    videos = video_split(videos_csv, fold, val_garments, split_csv)
     segment_dir = Path(segment_dir)
     inputs = {}
     for row in videos.itertuples():

@@ -31,7 +31,10 @@ from cpdyn.config import head_widths
 from cpdyn.errors import CpdynError
 from cpdyn.lstm_kernel import gemm_dtype, kernel_weights, window_lstm
 
-BACKBONES = ("alexnet", "vgg16", "resnet18")
+TORCHVISION_BACKBONES = ("alexnet", "vgg16", "resnet18")  # the paper's three, through torchvision's registry
+# compact networks of cpdyn's own, by name: the widths of the stride-2 stem and of its three 3x3 conv blocks
+COMPACT_WIDTHS = {"compact": (24, 32, 48, 48), "compact-wide": (32, 48, 64, 96)}
+BACKBONES = (*TORCHVISION_BACKBONES, *COMPACT_WIDTHS)
 MODALITIES = ("depth", "rgb")
 PAPER_HIDDEN = (9216, 512)
 
@@ -61,9 +64,27 @@ def make_head(in_features: int, n_classes: int, head: str = "paper") -> nn.Seque
 
 
 def _torchvision_model(backbone: str) -> nn.Module:
-    if backbone not in BACKBONES:
-        raise CpdynError(f"backbone {backbone!r} is not one of {', '.join(BACKBONES)} (params.yaml)")
+    if backbone not in TORCHVISION_BACKBONES:
+        raise CpdynError(f"backbone {backbone!r} is not one of {', '.join(TORCHVISION_BACKBONES)} (params.yaml)")
     return torchvision.models.get_model(backbone, weights=None)
+
+
+def compact_trunk(in_channels: int, widths: tuple[int, int, int, int]) -> nn.Sequential:
+    """A batch-norm CNN for small inputs: a 3x3 stride-2 stem, then three blocks of a 3x3 convolution,
+    batch norm, ReLU and 2x2 max pooling; at 64 px its map is ``widths[-1]`` x 4 x 4 (about 12 M
+    multiply-adds a depth frame with the default widths, a thirtieth of AlexNet's on depth here)."""
+    stem, *blocks = widths
+    layers: list[nn.Module] = [
+        nn.Conv2d(in_channels, stem, 3, stride=2, padding=1, bias=False),
+        nn.BatchNorm2d(stem),
+        nn.ReLU(inplace=True),
+    ]
+    width = stem
+    for w in blocks:
+        layers += [nn.Conv2d(width, w, 3, padding=1, bias=False), nn.BatchNorm2d(w), nn.ReLU(inplace=True)]
+        layers.append(nn.MaxPool2d(2))
+        width = w
+    return nn.Sequential(*layers)
 
 
 def parse_pool(pool) -> str:
@@ -80,6 +101,11 @@ def _trunk(backbone: str, tv: nn.Module, modality: str, pool: str = "backbone") 
     """(features, pool, pooled feature count) of a torchvision model, first conv adapted to ``modality``."""
     if modality not in MODALITIES:
         raise CpdynError(f"modality {modality!r} is not one of {', '.join(MODALITIES)} (params.yaml)")
+    if backbone in COMPACT_WIDTHS:
+        widths = COMPACT_WIDTHS[backbone]
+        pooling = nn.AdaptiveAvgPool2d(int(pool)) if parse_pool(pool) != "backbone" else nn.AdaptiveAvgPool2d(1)
+        side = pooling.output_size if isinstance(pooling.output_size, int) else pooling.output_size[0]
+        return compact_trunk(1 if modality == "depth" else 3, widths), pooling, widths[-1] * side * side
     if backbone in ("alexnet", "vgg16"):
         features = tv.features
         if modality == "depth":
@@ -112,7 +138,8 @@ class GarmentNet(nn.Module):
         self.backbone, self.modality, self.head_spec, self.pool_spec = backbone, modality, head, parse_pool(pool)
         self.depth_input = depth_input  # how its depth frames are scaled (frames.video_input)
         self.tasks = dict(tasks)
-        self.features, self.pool, n_features = _trunk(backbone, _torchvision_model(backbone), modality, self.pool_spec)
+        tv = None if backbone in COMPACT_WIDTHS else _torchvision_model(backbone)
+        self.features, self.pool, n_features = _trunk(backbone, tv, modality, self.pool_spec)
         self.heads = nn.ModuleDict({t: make_head(n_features, n, head) for t, n in self.tasks.items()})
 
     @property
@@ -242,6 +269,11 @@ def load_backbone_weights(net: GarmentNet, weights: str, progress: bool = True) 
     """
     if weights in (None, "", "none"):
         return False
+    if weights == "imagenet" and net.backbone in COMPACT_WIDTHS:
+        raise CpdynError(
+            f"there are no ImageNet weights of {net.backbone} (a network of cpdyn's own): set ablation.weights to "
+            "none, or to the path of a saved cpdyn state dict"
+        )
     if weights == "imagenet":
         state, source = imagenet_state_dict(net.backbone, progress), f"torchvision ImageNet weights of {net.backbone}"
     else:
@@ -257,6 +289,11 @@ def load_backbone_weights(net: GarmentNet, weights: str, progress: bool = True) 
             )
         net.load_state_dict(picked, strict=False)
         return True
+    if net.backbone in COMPACT_WIDTHS:
+        raise CpdynError(
+            f"{source} is not a cpdyn {net.backbone}/{net.modality} state dict (keys features.* and heads.*): save "
+            "one with torch.save(net.state_dict(), path)"
+        )
     tv = _torchvision_model(net.backbone)
     tv_state = tv.state_dict()
     unknown = sorted(set(state) - set(tv_state))

@@ -249,7 +249,7 @@ def load_trained_models(lstm_dir, task: str) -> dict[str, nn.Module]:
     if not listed.is_file():
         return {}
     kinds = [k for k in json.loads(listed.read_text()).get("models", []) if k != "paper"]
-    return {k: load_motion_model(Path(lstm_dir) / f"{k}_{task}.pt")[0] for k in kinds}
+    return {k: load_motion_model(files.motion_model(lstm_dir, k, task))[0] for k in kinds}
 
 
 def load_motion_model(path) -> tuple[nn.Module, dict]:

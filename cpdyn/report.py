@@ -297,6 +297,48 @@ def motion_table(dynamics: dict) -> pd.DataFrame:
     return pd.DataFrame(rows).set_index(["task", "model"])
 
 
+def seed_table(dynamics: dict) -> pd.DataFrame:
+    """Each dynamics model's figures per training seed (points): continuous accuracy, minus the single frames'
+    moving average, lost when shuffled, minus the frame readout; their mean ± spread (std over seeds); and
+    whether each verdict holds for every seed's own interval. Empty for a run of one seed."""
+    rows = []
+    for task, models in dynamics.items():
+        for kind, m in models.items():
+            seeds = m.get("seeds")
+            if not seeds or len(seeds["seeds"]) < 2:
+                continue
+            row = {"task": task, "model": MODEL_NAMES.get(kind, kind)}
+            for key, label in (
+                ("continuous_acc", "continuous"),
+                ("minus_frame_ma", "− frames' MA"),
+                ("minus_shuffled", "lost shuffled"),
+                ("minus_readout", "− readout"),
+            ):
+                if f"{key}_mean" not in seeds:
+                    continue
+                values = " / ".join(f"{100 * seeds['per_seed'][str(x)][key]:.1f}" for x in seeds["seeds"])
+                row[f"{label}: per seed"] = values
+                row[f"{label}: mean ± sd"] = f"{100 * seeds[f'{key}_mean']:.1f} ± {100 * seeds[f'{key}_std']:.1f}"
+            row["every seed: beats MA / reads order"] = (
+                f"{'yes' if seeds.get('beats_frame_ma_every_seed') else 'no'} / "
+                f"{'yes' if seeds.get('reads_order_every_seed') else 'no'}"
+            )
+            rows.append(row)
+    return pd.DataFrame(rows).set_index(["task", "model"]) if rows else pd.DataFrame()
+
+
+def seed_sentence(dynamics: dict) -> str:
+    """How the figures and verdicts of the motion tests pool the training seeds, in one sentence."""
+    seeds = next((m["seeds"]["seeds"] for models in dynamics.values() for m in models.values() if "seeds" in m), None)
+    if not seeds or len(seeds) < 2:
+        return "Every model trained with one seed: the intervals resample garments, not the training's randomness."
+    return (
+        f"Every model trained with {len(seeds)} seeds ({', '.join(map(str, seeds))}): each accuracy is the seed mean, "
+        "each interval the seed-pooled paired interval (a garment's sequences of every seed resampled together), "
+        "and a verdict is stated only where that interval lies above zero; the spread across seeds is below."
+    )
+
+
 def motion_verdict(dynamics: dict) -> str:
     """In words, from the intervals: does any model beat the single frames' moving average, does any read the
     order of the frames, and does one do both (the motion tells) for shape or weight? With the frame readout

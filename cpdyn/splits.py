@@ -1,14 +1,13 @@
 """Leave-one-garment-out splits (the paper's protocol, used by the model stages).
 
-Fold ``k`` holds out garment ``k`` of every shape as the unseen test set; the videos of
-the other garments are split into train and validation (``val_frac`` of each garment's
-videos, at least one where a garment has two or more). The paper's split is fold 1.
-Splitting by video keeps near-identical consecutive frames out of both train and val.
+Fold ``k`` holds out garment ``k`` of every shape as the unseen test set. Validation holds out whole
+training garments too: ``val_garments`` garments of every shape, the ones numbered after ``k`` (wrapping
+round: fold 4 of garments 1-4 validates on garment 1), so that the best epoch and every recipe choice are
+made on garments the network never trained on, and never on a fold's test garments. The rest train.
 """
 
 from __future__ import annotations
 
-import numpy as np
 import pandas as pd
 
 from cpdyn.errors import ParamError
@@ -18,7 +17,19 @@ def garment_number(garment: str) -> int:
     return int(str(garment).rsplit("_", 1)[1])
 
 
-def leave_one_garment_out(videos: pd.DataFrame, fold: int = 1, val_frac: float = 0.2, seed: int = 0) -> pd.Series:
+def garment_kind(garment: str) -> str:
+    """``pant_2`` -> ``pant``: the shape a garment's name numbers it within."""
+    return str(garment).rsplit("_", 1)[0]
+
+
+def validation_numbers(numbers: list[int], fold: int, val_garments: int) -> list[int]:
+    """Of one shape's garment numbers, the ``val_garments`` that validate on ``fold``: those after ``fold``,
+    wrapping round."""
+    rest = sorted(n for n in set(numbers) if n != fold)
+    return ([n for n in rest if n > fold] + [n for n in rest if n < fold])[:val_garments]
+
+
+def leave_one_garment_out(videos: pd.DataFrame, *, fold: int, val_garments: int) -> pd.Series:
     """``split`` per row of ``videos`` (columns ``video_id``, ``garment``): train, val or test."""
     numbers = videos["garment"].map(garment_number)
     if fold not in set(numbers):
@@ -27,10 +38,16 @@ def leave_one_garment_out(videos: pd.DataFrame, fold: int = 1, val_frac: float =
         )
     split = pd.Series("train", index=videos.index, name="split")
     split[numbers == fold] = "test"
-    rng = np.random.default_rng(seed)
-    for _, group in videos[numbers != fold].groupby("garment", sort=True):
-        ids = sorted(group["video_id"].unique())
-        n_val = max(1, round(val_frac * len(ids))) if len(ids) > 1 and val_frac > 0 else 0
-        val_ids = set(rng.permutation(ids)[:n_val])
-        split[group.index[group["video_id"].isin(val_ids)]] = "val"
+    kinds = videos["garment"].map(garment_kind)
+    for kind, group in videos.groupby(kinds, sort=True):
+        own = group["garment"].map(garment_number)
+        train_left = len(set(own) - {fold}) - val_garments
+        if train_left < 1:
+            raise ParamError(
+                f"fold {fold}: {kind} has {len(set(own) - {fold})} garment(s) besides its test garment, so "
+                f"ablation.val_garments {val_garments} leaves none to train on: lower ablation.val_garments in "
+                "params.yaml (0 validates on nothing and keeps the last epoch)"
+            )
+        val = validation_numbers(list(own), fold, val_garments)
+        split[group.index[own.isin(val)]] = "val"
     return split

@@ -32,10 +32,11 @@ TEST_PREDICTIONS = "test_predictions.csv"  # every cell's probabilities for ever
 LEARNING_CURVE = "learning_curve.csv"
 
 # step 4, dynamics (build/lstm): per fold a folder fold{k}/ with lstm_{task}.pt (lstm_model), the other
-# models' {kind}_{task}.pt and
-DYNAMICS_MODELS = "models.json"  # the models of lstm.models and the tasks trained
+# models' {kind}_{task}.pt (motion_model), those of every further training seed in seed{s}/ (seed_dir) and
+DYNAMICS_MODELS = "models.json"  # the models of lstm.models, the tasks trained and the training seeds
 
 # step 5, continuous evaluation (build/continuous)
+WINDOWS = "windows.csv"  # one row per test drop, task and window: the paper's LSTM's probabilities
 SEQUENCES = "sequences.csv"  # one row per test drop and task
 DYNAMICS_FRAMES = "dynamics_frames.csv"  # per test frame: each model's probabilities, recorded and shuffled
 
@@ -73,6 +74,17 @@ def segmented_video(segment_dir: str | Path, video_id: str) -> Path:
 def paper_table(ablation_dir: str | Path, task: str) -> Path:
     """Step 3's Table 1 (shape) or Table 2 (weight) beside the paper's."""
     return Path(ablation_dir) / f"table_{task}.csv"
+
+
+def seed_dir(fold_dir: str | Path, seed: int, first_seed: int) -> Path:
+    """Step 4's models of one training seed in a fold's folder: the first seed's in the folder itself (what
+    the stream and the explorer load), every other's in ``seed{seed}/``."""
+    return Path(fold_dir) if int(seed) == int(first_seed) else Path(fold_dir) / f"seed{int(seed)}"
+
+
+def motion_model(lstm_dir: str | Path, kind: str, task: str) -> Path:
+    """Step 4's ``kind`` model (sequence, motion, frame) of ``task``."""
+    return Path(lstm_dir) / f"{kind}_{task}.pt"
 
 
 def lstm_model(lstm_dir: str | Path, task: str) -> Path:

@@ -39,7 +39,7 @@ def train_ablation(job: dict, device: torch.device) -> None:
     from cpdyn.config import build
 
     cfg = build("ablation", job["config"])
-    ab.run_grid(cfg, ab.plan(cfg), **job["paths"], progress="console", device=str(device))
+    ab.train_cells(cfg, ab.plan(cfg), **job["paths"], progress="console", device=str(device))
 
 
 def train_lstms(job: dict, device: torch.device) -> None:

@@ -132,6 +132,7 @@ def test_overrides_as_a_mapping_or_its_json_text_replace_params_yaml_values():
 
 
 def test_a_cell_trains_with_the_train_config_fields_of_the_ablation_section():
+    from cpdyn.ablation import fold_runs as ab_fold_runs
     from cpdyn.ablation import plan
 
     cfg = config.load("ablation", REPO / "params.yaml")
@@ -142,10 +143,14 @@ def test_a_cell_trains_with_the_train_config_fields_of_the_ablation_section():
     _, one_fold, one_specs = plan(config.load("ablation", REPO / "params.yaml", {"folds": "1"}))
     assert one_fold == [1] and {s.fold for s in one_specs} == {1}  # the paper's split
     _, all_folds, all_specs = plan(config.load("ablation", REPO / "params.yaml", {"folds": "all"}))
-    assert all_folds == [1, 2, 3, 4]
-    selected = [s for s in all_specs if (s.backbone, s.modality) == (cfg.select_backbone, cfg.select_modality)]
-    assert sorted(s.fold for s in selected) == [1, 2, 3, 4]  # the selected extractor on every fold ...
-    assert {s.fold for s in all_specs if s not in selected} == {1}  # ... the grid's other cells on the first
+    assert all_folds == [1, 2, 3, 4] and {s.fold for s in all_specs} == {1}  # the grid runs on the first fold ...
+    # ... every cell on the same frames and recipe: the grid's sample in training, validation and test alike
+    assert {(s.frame_stride, s.test_stride, s.weights, s.head, s.pool) for s in all_specs} == {
+        (cfg.grid_frame_stride, cfg.grid_frame_stride, cfg.weights, cfg.head, cfg.pool)
+    }
+    extractor = ab_fold_runs(all_specs, ("compact", "depth"), all_folds, cfg.frame_stride)
+    assert [s.fold for s in extractor] == [1, 2, 3, 4]  # the chosen cell on every fold, on its own frames
+    assert {(s.frame_stride, s.test_stride) for s in extractor} == {(cfg.frame_stride, 1)}
 
 
 def _parameters_cell(path):

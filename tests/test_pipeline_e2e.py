@@ -6,6 +6,7 @@ import re
 import sys
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -37,14 +38,21 @@ def test_dvc_repro_tiny_profile(tiny_run, tmp_path):
     imported = json.loads((work / "reports/metrics/import.json").read_text())
     frames = sum(len(list((work / "captures" / v / "depth").glob("*.png"))) for v in VIDEOS)
     assert frames >= 8 * 16
-    assert imported == {"layout": "raw", "frames": frames, "videos": 8, "garments": 4, "skipped_count": 0}
+    assert imported == {"layout": "raw", "frames": frames, "videos": 12, "garments": 6, "skipped_count": 0}
     seg = json.loads((work / "reports/metrics/segment.json").read_text())
     assert seg["frames"] == frames and seg["input_px"] == 32 and seg["iou_mean"] >= 0.93
     abl = json.loads((work / "reports/metrics/ablation.json").read_text())
-    assert abl["selected"] == "alexnet-depth" and 0 <= abl["shape_test_acc"] <= 1 and 0 <= abl["weight_val_acc"] <= 1
+    assert 0 <= abl["shape_test_acc"] <= 1 and 0 <= abl["weight_val_acc"] <= 1
     grid = json.loads((work / "reports/ablation_grid.json").read_text())
-    assert set(grid["grid"]) == {"alexnet-depth"} and set(grid["grid"]["alexnet-depth"]) == {"shape", "weight"}
-    assert grid["grid"]["alexnet-depth"]["shape"]["frame_acc"] == abl["shape_test_acc"]
+    assert set(grid["grid"]) == {"compact-depth", "alexnet-depth"}
+    assert all(set(cell) == {"shape", "weight"} for cell in grid["grid"].values())
+    # the extractor is the grid's best cell on the validation garments (mean over tasks), never on the test
+    val = {k: np.mean([c[t]["val_acc"] for t in c]) for k, c in grid["grid"].items()}
+    assert abl["selected"] == grid["selected"] and val[abl["selected"]] == max(val.values())
+    assert grid["extractor"]["shape"]["frame_acc"] == abl["shape_test_acc"]  # the extractor's mean over folds
+    split = pd.read_csv(work / "build/ablation/fold1/split.csv").groupby("split").garment.unique()
+    assert sorted(split["val"]) == ["pant_2", "towel_2"] and sorted(split["test"]) == ["pant_1", "towel_1"]
+    assert sorted(split["train"]) == ["pant_3", "towel_3"]  # validation holds out whole garments
     assert json.loads((work / "build/ablation/folds.json").read_text())["folds"] == [1, 2]
     assert abl["shape_test_acc_by_fold"].keys() == {"1", "2"}
     lstm = json.loads((work / "reports/metrics/lstm.json").read_text())
@@ -102,7 +110,14 @@ def test_dvc_repro_tiny_profile(tiny_run, tmp_path):
         assert key in dynamics["weight"]["sequence"], key
     # every model is tested against the frame readout, the motion model without its change inputs
     assert "minus_readout_ci95" in dynamics["shape"]["motion"] and "minus_readout" not in dynamics["shape"]["frame"]
-    assert dynamics["shape"]["paper"]["continuous_acc"] == cont["shape"]["continuous_acc"]  # the same decision
+    # every model trains with each training seed (the tiny profile's 2); the first seed's in the fold folder
+    paper = dynamics["shape"]["paper"]
+    assert paper["seeds"]["seeds"] == [42, 43] and (work / "build/lstm/fold2/seed43/motion_weight.pt").is_file()
+    assert paper["seeds"]["per_seed"]["42"]["continuous_acc"] == cont["shape"]["continuous_acc"]  # the same decision
+    # the figures pool the seeds: the accuracy is their mean, the intervals resample garments of every seed
+    per_seed = [paper["seeds"]["per_seed"][s]["continuous_acc"] for s in ("42", "43")]
+    assert paper["continuous_acc"] == pytest.approx(np.mean(per_seed), abs=1e-4) and paper["sequences"] == 16
+    assert paper["seeds"]["continuous_acc_mean"] == pytest.approx(np.mean(per_seed), abs=1e-4)
     beliefs = pd.read_csv(work / "build/continuous/dynamics_frames.csv")
     from cpdyn.continuous import sequence_decision
     from cpdyn.labels import TASK_CLASSES

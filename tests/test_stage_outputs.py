@@ -130,7 +130,6 @@ def test_mean_window_accuracy_averages_over_videos_not_windows():
 
 def test_ablation_headline_and_figure_inputs():
     from cpdyn import ablation as ab
-    from cpdyn.config import load
 
     grid = {"alexnet-depth": {"shape": {"frame_acc": 0.4, "class_avg_acc": 0.41, "val_acc": 0.5, "epoch": 3}}}
     head = ab.headline_metrics(grid, "alexnet-depth", [1])
@@ -141,7 +140,6 @@ def test_ablation_headline_and_figure_inputs():
         "shape_test_class_avg_acc": 0.41,
         "shape_val_acc": 0.5,
     }
-    cfg = load("ablation", REPO / "params.yaml")
     cm = ConfusionCounts(("light", "medium", "heavy")).add([0, 1], [0, 2])
     history = pd.DataFrame({"epoch": [1], "train_loss": [1.0], "train_weight_acc": [0.5], "val_weight_acc": [0.4]})
     spec = lambda b, fold: ab.RunSpec(b, "depth", ("weight",), fold)  # noqa: E731
@@ -150,7 +148,7 @@ def test_ablation_headline_and_figure_inputs():
         ab.RunResult(spec("vgg16", 1), history, pd.DataFrame(), {"weight": cm}, None),
         ab.RunResult(spec("alexnet", 2), history, pd.DataFrame(), {"weight": cm}, None),
     ]
-    assert list(ab.selected_confusions(results, cfg, 1)) == ["AlexNet (depth) · weight · fold 1"]
+    assert list(ab.selected_confusions(results, ("alexnet", "depth"), 1)) == ["AlexNet (depth) · weight · fold 1"]
     curves = ab.task_histories(results, 1)
     assert list(curves) == ["AlexNet (depth) · weight", "VGG16 (depth) · weight"]
     assert list(curves["AlexNet (depth) · weight"].columns) == ["epoch", "train_loss", "train_acc", "val_acc"]
@@ -177,14 +175,14 @@ def test_video_split_matches_the_split_load_videos_uses(tmp_path):
 
     videos = pd.DataFrame(
         {
-            "video_id": [f"pant_{g}_move{d}" for g in (1, 2) for d in (1, 2, 3)],
-            "garment": [f"pant_{g}" for g in (1, 2) for _ in range(3)],
+            "video_id": [f"pant_{g}_move{d}" for g in (1, 2, 3) for d in (1, 2, 3)],
+            "garment": [f"pant_{g}" for g in (1, 2, 3) for _ in range(3)],
         }
     ).sample(frac=1, random_state=1)
     videos.to_csv(tmp_path / "videos.csv", index=False)
-    split = video_split(tmp_path / "videos.csv", fold=1, val_frac=0.34, seed=0)
+    split = video_split(tmp_path / "videos.csv", fold=1, val_garments=1)
     assert split.video_id.tolist() == sorted(videos.video_id)
-    assert (split.split == "test").sum() == 3 and (split.split == "val").sum() == 1
+    assert (split.split == "test").sum() == 3 and set(split[split.split == "val"].garment) == {"pant_2"}
     split[["video_id", "split"]].assign(split="train").to_csv(tmp_path / "saved.csv", index=False)
     assert set(video_split(tmp_path / "videos.csv", split_csv=tmp_path / "saved.csv").split) == {"train"}
 

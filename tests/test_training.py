@@ -7,8 +7,9 @@ import torch
 
 from cpdyn import ablation as ab
 from cpdyn import dynamics as dy
+from cpdyn.errors import ParamError
 from cpdyn.frames import VideoSet
-from cpdyn.labels import SHAPES, WEIGHT_CLASSES
+from cpdyn.labels import SHAPES, TASK_CLASSES, WEIGHT_CLASSES
 from cpdyn.metrics import ConfusionCounts
 from cpdyn.models import build_model
 
@@ -170,30 +171,51 @@ def test_paper_tables_put_ours_next_to_the_papers():
     assert t2.loc[("AlexNet (depth)", "paper")].tolist() == ["72.0", "18.0", "55.0", "48.3"]
 
 
-def test_the_grid_from_params():
+def test_the_grid_from_params_trains_every_cell_on_the_same_frames():
     common = {"weights": "none", "head": "paper", "depth_input": "paper", "pool": "backbone"}
-    strides = {"selected": ("alexnet", "depth"), "stride_selected": 2, "stride_unselected": 16}
     grid = ab.ablation_grid(
         backbones=["alexnet", "vgg16"],
         modalities=["depth", "rgb"],
         tasks=["shape", "weight"],
         networks="separate",
-        folds=[1],
+        fold=1,
+        frame_stride=16,
         **common,
-        **strides,
     )
-    assert len(grid) == 8 and {g.tasks for g in grid} == {("shape",), ("weight",)}
-    assert {g.frame_stride for g in grid if (g.backbone, g.modality) == ("alexnet", "depth")} == {2}
-    assert {g.frame_stride for g in grid if (g.backbone, g.modality) != ("alexnet", "depth")} == {16}
+    assert len(grid) == 8 and {g.tasks for g in grid} == {("shape",), ("weight",)} and {g.fold for g in grid} == {1}
+    assert {(g.frame_stride, g.test_stride) for g in grid} == {(16, 16)}  # one sample for all, test included
     joint = ab.ablation_grid(
         backbones=["alexnet"],
         modalities=["depth"],
         tasks=["shape", "weight"],
         networks="joint",
-        folds=ab.parse_folds("all"),
+        fold=1,
+        frame_stride=16,
         **common,
-        **strides,
     )
-    assert [g.fold for g in joint] == [1, 2, 3, 4] and joint[0].tasks == ("shape", "weight")
+    extractor = ab.fold_runs(joint, ("alexnet", "depth"), ab.parse_folds("all"), 2)
+    assert [g.fold for g in extractor] == [1, 2, 3, 4] and extractor[0].tasks == ("shape", "weight")
+    assert {(g.frame_stride, g.test_stride) for g in extractor} == {(2, 1)} and extractor[0].name != joint[0].name
     with pytest.raises(ValueError, match="ablation.folds"):
         ab.parse_folds("5")
+
+
+def test_the_extractor_is_the_grid_cell_best_on_the_validation_garments_never_the_test():
+    def run(backbone, modality, val, test):
+        history = pd.DataFrame(
+            {"epoch": [1, 2], "val_shape_acc": [0.0, val], "val_weight_acc": [0.0, val], "selected": [False, True]}
+        )
+        confusion = {"shape": ConfusionCounts(TASK_CLASSES["shape"]).add([0], [0 if test else 1])}
+        return ab.RunResult(ab.RunSpec(backbone, modality, ("shape", "weight")), history, pd.DataFrame(), confusion)
+
+    # the test garments favour alexnet-rgb; the validation garments favour compact-depth, which is chosen
+    results = [
+        run("alexnet", "rgb", 0.4, True),
+        run("compact", "depth", 0.6, False),
+        run("alexnet", "depth", 0.5, True),
+    ]
+    backbones, modalities = ["compact", "alexnet"], ["depth", "rgb"]
+    assert ab.choose_extractor("best", results, backbones, modalities) == ("compact", "depth")
+    assert ab.choose_extractor("alexnet-rgb", results, backbones, modalities) == ("alexnet", "rgb")  # a fixed cell
+    with pytest.raises(ParamError, match="ablation.select 'vgg16-depth'.*compact-depth, compact-rgb"):
+        ab.choose_extractor("vgg16-depth", results, backbones, modalities)

@@ -1,4 +1,4 @@
-"""A tiny copy of the project (8 sample videos, two folds, a tiny profile) for end-to-end tests and benchmarks."""
+"""A tiny copy of the project (12 sample videos, two folds, a tiny profile) for end-to-end tests and benchmarks."""
 
 from __future__ import annotations
 
@@ -14,21 +14,21 @@ import yaml
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE = REPO / "data" / "captures"
-# two shapes and two folds: fold k holds garment k of each shape out, the other garment gives a training and a
-# validation video
-VIDEOS = [f"{g}/move{k}" for g in ("pant_1", "pant_2", "towel_1", "towel_2") for k in (1, 2)]
+# two shapes and two folds: fold k holds garment k of each shape out, garment k+1 validates, the third trains
+VIDEOS = [f"{s}_{n}/move{k}" for s in ("pant", "towel") for n in (1, 2, 3) for k in (1, 2)]
 TINY = {
     "segment": {"input_px": 32},
     "ablation": {
-        "backbones": "alexnet",
+        "backbones": "compact,alexnet",
         "modalities": "depth",
+        "grid_frame_stride": 4,
         "head": "16",
         "epochs": 2,
         "batch_size": 16,
         "learning_curve": "1",
         "folds": "1,2",
     },
-    "lstm": {"epochs": 2, "batch_size": 8, "sequence_epochs": 3},
+    "lstm": {"epochs": 2, "batch_size": 8, "sequence_epochs": 3, "seeds": 2},
     "continuous": {"n_boot": 100},
 }
 

@@ -2,14 +2,25 @@
 
 ``run_stage(cfg, paths)`` (``run``) is the stage's entry point. Its parts, by job:
 
-* ``grid``: the cells of ``ablation:`` (backbone x modality x task set x fold) and the learning curve's runs;
+* ``grid``: the cells of ``ablation:`` (backbone x modality x task set, on the first fold), the extractor
+  chosen from them on the validation garments, its runs on the other folds and the learning curve's;
 * ``train``: one cell trained on its fold (``train_classifier``: ``train_one_epoch`` and ``evaluate`` in a
   plain epoch loop), resumable, and its predictions on the unseen garments;
 * ``outputs``: Tables 1 and 2 beside the paper's (per-class accuracy, recall %, and its average), the
   grid's metrics, the selected extractor handed to step 4, the curves.
 """
 
-from cpdyn.ablation.grid import RunSpec, ablation_grid, is_selected, parse_folds, parse_learning_curve, plan
+from cpdyn.ablation.grid import (
+    RunSpec,
+    ablation_grid,
+    choose_extractor,
+    fold_runs,
+    is_selected,
+    parse_folds,
+    parse_learning_curve,
+    parse_select,
+    plan,
+)
 from cpdyn.ablation.outputs import (
     BACKBONE_TITLES,
     PAPER_TABLES,
@@ -34,9 +45,8 @@ from cpdyn.ablation.train import (
     make_optimiser,
     predict_frames,
     run_config,
-    run_grid,
-    run_learning_curve,
     selected_row,
+    train_cells,
     train_classifier,
     train_one_epoch,
     training_subset,
@@ -56,6 +66,9 @@ __all__ = [
     "StageOutputs",
     "TrainConfig",
     "ablation_grid",
+    "choose_extractor",
+    "fold_runs",
+    "parse_select",
     "evaluate",
     "frame_predictions",
     "is_selected",
@@ -67,14 +80,13 @@ __all__ = [
     "plan",
     "predict_frames",
     "run_config",
-    "run_grid",
-    "run_learning_curve",
     "run_stage",
     "save_selected",
     "selected_confusions",
     "selected_row",
     "summary_metrics",
     "task_histories",
+    "train_cells",
     "train_classifier",
     "train_one_epoch",
     "training_subset",

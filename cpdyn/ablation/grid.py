@@ -1,9 +1,13 @@
-"""Step 3's grid: every cell (backbone x modality x task set x fold) of the stage's config, and the
-learning curve's extra runs, each list read from ``ablation:`` with an error that names its key."""
+"""Step 3's grid: every cell (backbone x modality x task set) of the stage's config on the first fold, the
+extractor chosen from it on the validation garments and its runs on the other folds, and the learning
+curve's extra runs, each list read from ``ablation:`` with an error that names its key."""
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
+
+import numpy as np
 
 from cpdyn.config import AblationConfig, TrainConfig, pick
 from cpdyn.errors import ParamError
@@ -21,13 +25,16 @@ class RunSpec:
     head: str = "paper"
     depth_input: str = "paper"  # paper (depth / full scale) | garment (relative to the garment's median depth)
     train_drops: int = 0  # training drops per garment: 0 = all (a learning curve uses fewer)
-    frame_stride: int = 1  # every k-th training frame (cheaper cells); evaluation always uses every frame
+    frame_stride: int = 1  # every k-th training and validation frame of each drop
     pool: str = "backbone"  # backbone (torchvision's 6 x 6 / 7 x 7) or a side for AlexNet's and VGG16's pooling
+    test_stride: int = 1  # every k-th test frame (the grid's sample); the extractor's test uses every frame
 
     @property
     def name(self) -> str:
-        extra = (f"-drops{self.train_drops}" if self.train_drops else "") + (
-            f"-stride{self.frame_stride}" if self.frame_stride > 1 else ""
+        extra = (
+            (f"-drops{self.train_drops}" if self.train_drops else "")
+            + (f"-stride{self.frame_stride}" if self.frame_stride > 1 else "")
+            + (f"-test{self.test_stride}" if self.test_stride > 1 else "")
         )
         return f"{self.backbone}-{self.modality}-{'+'.join(self.tasks)}-fold{self.fold}{extra}"
 
@@ -38,39 +45,87 @@ def ablation_grid(
     modalities: list[str],
     tasks: list[str],
     networks: str,
-    folds: list[int],
+    fold: int,
     weights: str,
     head: str,
     depth_input: str,
-    selected: tuple[str, str] | None,
-    stride_unselected: int,
-    stride_selected: int,
+    frame_stride: int,
     pool: str,
 ) -> list[RunSpec]:
-    """Every run of the study: ``networks`` is ``separate`` (one network per task, the paper) or ``joint``
-    (one network, one head per task). The ``selected`` (backbone, modality) cell trains on every fold of
-    ``folds`` and on every ``stride_selected``-th frame; the grid's other cells on the first fold only (as
-    the paper's Tables 1 and 2) and every ``stride_unselected``-th frame. Without a ``selected`` cell every
-    cell trains on every fold. The first fold's cells come first."""
+    """Every cell of the grid on ``fold`` (the first fold, as the paper's Tables 1 and 2), all on the same
+    sample of frames (every ``frame_stride``-th of each drop, in training, validation and test alike) and the
+    same recipe: ``networks`` is ``separate`` (one network per task, the paper) or ``joint`` (one network, one
+    head per task)."""
     task_sets = [(t,) for t in tasks] if networks == "separate" else [tuple(tasks)]
     return [
         RunSpec(
             backbone=b,
             modality=m,
             tasks=ts,
-            fold=f,
+            fold=fold,
             weights=weights,
             head=head,
             depth_input=depth_input,
-            frame_stride=stride_selected if selected in (None, (b, m)) else stride_unselected,
+            frame_stride=frame_stride,
             pool=pool,
+            test_stride=frame_stride,
         )
-        for f in folds
         for b in backbones
         for m in modalities
         for ts in task_sets
-        if f == folds[0] or selected in (None, (b, m))
     ]
+
+
+def fold_runs(grid: list[RunSpec], selected: tuple[str, str], folds: list[int], frame_stride: int) -> list[RunSpec]:
+    """The extractor: the ``selected`` (backbone, modality) cell of the grid trained on every ``frame_stride``-th
+    frame of each fold of ``folds``, tested on every frame of its unseen garments."""
+    return [
+        dataclasses.replace(s, fold=f, frame_stride=frame_stride, test_stride=1)
+        for f in folds
+        for s in grid
+        if _cell(s) == selected
+    ]
+
+
+def _cell(spec: RunSpec) -> tuple[str, str]:
+    return spec.backbone, spec.modality
+
+
+def parse_select(value, backbones: list[str], modalities: list[str]) -> tuple[str, str] | None:
+    """``best`` -> None (chosen on the validation garments), or ``backbone-modality`` -> that cell, which must
+    be in the grid."""
+    text = str(value).strip()
+    if text == "best":
+        return None
+    backbone, _, modality = text.rpartition("-")
+    if backbone not in backbones or modality not in modalities:
+        cells = ", ".join(f"{b}-{m}" for b in backbones for m in modalities)
+        raise ParamError(
+            f"ablation.select {value!r}: use best (the grid's best cell on the validation garments) or one of the "
+            f"grid's cells: {cells} (params.yaml)"
+        )
+    return backbone, modality
+
+
+def validation_score(history, tasks) -> float:
+    """The validation accuracy, averaged over ``tasks``, of the epoch a run kept: what selects the extractor."""
+    from cpdyn.ablation.train import selected_row
+
+    row = selected_row(history)
+    return float(np.mean([row[f"val_{t}_acc"] for t in tasks]))
+
+
+def choose_extractor(select: str, results: list, backbones: list[str], modalities: list[str]) -> tuple[str, str]:
+    """The extractor handed to step 4: ``select``'s cell, or with ``best`` the grid's cell whose kept epoch
+    scores best on the validation garments (mean over tasks and over a cell's networks; the grid's first
+    such cell on a tie). Never the test garments."""
+    fixed = parse_select(select, backbones, modalities)
+    if fixed is not None:
+        return fixed
+    scores: dict[tuple[str, str], list[float]] = {}
+    for r in results:
+        scores.setdefault(_cell(r.spec), []).append(validation_score(r.history, r.spec.tasks))
+    return max(scores, key=lambda cell: float(np.mean(scores[cell])))
 
 
 def parse_folds(value) -> list[int]:
@@ -111,26 +166,27 @@ def parse_learning_curve(value) -> list[int]:
 
 
 def plan(cfg: AblationConfig) -> tuple[TrainConfig, list[int], list[RunSpec]]:
-    """The training config, the folds and the grid of the stage's config, each list checked with an
-    error that names its params.yaml key."""
+    """The training config, the folds and the grid (every cell on the first fold) of the stage's config, each
+    list checked with an error that names its params.yaml key."""
     from cpdyn.frames import parse_list, parse_tasks
     from cpdyn.models import BACKBONES, MODALITIES, parse_pool
 
     folds = parse_folds(cfg.folds)
+    backbones = parse_list(cfg.backbones, BACKBONES, "ablation.backbones")
+    modalities = parse_list(cfg.modalities, MODALITIES, "ablation.modalities")
     specs = ablation_grid(
-        backbones=parse_list(cfg.backbones, BACKBONES, "ablation.backbones"),
-        modalities=parse_list(cfg.modalities, MODALITIES, "ablation.modalities"),
+        backbones=backbones,
+        modalities=modalities,
         tasks=parse_tasks(cfg.tasks),
         networks=cfg.networks,
-        folds=folds,
+        fold=folds[0],
         weights=cfg.weights,
         head=cfg.head,
         depth_input=cfg.depth_input,
-        selected=(cfg.select_backbone, cfg.select_modality),
-        stride_unselected=cfg.frame_stride_unselected,
-        stride_selected=cfg.frame_stride,
+        frame_stride=cfg.grid_frame_stride,
         pool=parse_pool(cfg.pool),
     )
+    parse_select(cfg.select, backbones, modalities)
     parse_learning_curve(cfg.learning_curve)
     return train_config(cfg), folds, specs
 

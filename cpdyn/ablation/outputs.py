@@ -22,7 +22,13 @@ from cpdyn.labels import SHAPE_ABBREV
 from cpdyn.metrics import ConfusionCounts, accuracy_row
 from cpdyn.models import GarmentNet
 
-BACKBONE_TITLES = {"alexnet": "AlexNet", "vgg16": "VGG16", "resnet18": "ResNet18"}
+BACKBONE_TITLES = {
+    "alexnet": "AlexNet",
+    "vgg16": "VGG16",
+    "resnet18": "ResNet18",
+    "compact": "compact CNN",
+    "compact-wide": "compact CNN, wide",
+}
 
 
 TABLE_COLUMNS = {"shape": [SHAPE_ABBREV[s] for s in TASK_CLASSES["shape"]], "weight": ["Light", "Medium", "Heavy"]}
@@ -137,7 +143,7 @@ def save_selected(
     if not chosen:
         raise ParamError(
             f"the selected extractor {backbone}/{modality} (fold {fold}) is not in the grid: add it to "
-            f"ablation.backbones/modalities or change ablation.select_backbone/select_modality (params.yaml)"
+            f"ablation.backbones/modalities or change ablation.select (params.yaml)"
         )
     mapping = {}
     for r in chosen:
@@ -148,7 +154,7 @@ def save_selected(
     return mapping
 
 
-def write_curves(plots_dir, results: list[RunResult]) -> None:
+def write_curves(plots_dir, results: list[RunResult], prefix: str = "") -> None:
     """One CSV per run and task (epoch, train/val loss and accuracy) for ``dvc plots``."""
     plots_dir = Path(plots_dir)
     for r in results:
@@ -163,7 +169,7 @@ def write_curves(plots_dir, results: list[RunResult]) -> None:
                     "val_acc": h[f"val_{t}_acc"],
                 }
             ).round(5)
-            write_csv(plots_dir / f"{r.spec.backbone}-{r.spec.modality}-{t}-fold{r.spec.fold}.csv", curve)
+            write_csv(plots_dir / f"{prefix}{r.spec.backbone}-{r.spec.modality}-{t}-fold{r.spec.fold}.csv", curve)
 
 
 def learning_curve_table(
@@ -196,12 +202,13 @@ def learning_curve_table(
     )
 
 
-def headline_metrics(grid: dict, selected: str, folds: list[int], by_fold: dict | None = None) -> dict:
-    """The few numbers ``dvc metrics show`` prints for this stage: the selected extractor's test (unseen
-    garments) and validation accuracy per task on the first fold (as every cell of the grid), and its test
-    accuracy on each fold it trained on (``by_fold``). The whole grid goes to its own file."""
+def headline_metrics(extractor: dict, selected: str, folds: list[int], by_fold: dict | None = None) -> dict:
+    """The few numbers ``dvc metrics show`` prints for this stage: the extractor's test (unseen garments) and
+    validation (held-out training garments) accuracy per task, as means over its folds (``extractor``:
+    ``summary_metrics`` of its runs), and its test accuracy on each fold (``by_fold``). The whole grid goes to
+    its own file."""
     out: dict = {"selected": selected, "folds": folds}
-    for task, m in grid.get(selected, {}).items():
+    for task, m in extractor.get(selected, {}).items():
         out[f"{task}_test_acc"] = m["frame_acc"]
         out[f"{task}_test_class_avg_acc"] = m["class_avg_acc"]
         out[f"{task}_val_acc"] = m["val_acc"]
@@ -225,61 +232,83 @@ class StageOutputs:
     """What ``write_outputs`` wrote, for the notebook to display."""
 
     folds: list[int]
+    selected: tuple[str, str]  # the (backbone, modality) handed to step 4
     grid: dict
     split: pd.DataFrame
     learning: pd.DataFrame
-    results: list[RunResult]  # every cell of the grid
+    results: list[RunResult]  # every cell of the grid (the first fold, the grid's sample of frames)
     curve: list[RunResult]  # the learning curve's runs
+    extractor: list[RunResult]  # the extractor handed to step 4, one run per fold
 
 
 def write_outputs(
     cfg: AblationConfig,
     grid_plan: tuple,
-    results: list[RunResult],
+    grid_runs: list[RunResult],
+    extractor: list[RunResult],
     curve: list[RunResult],
     *,
+    selected: tuple[str, str],
     videos_csv,
     out_dir,
     plots_dir,
     metrics_path,
     grid_path,
 ) -> StageOutputs:
-    """Every file of the stage: the selected extractor (``selected.json`` and its weights), the split,
-    the frame predictions, Tables 1 and 2, the learning curve, the training curves (``plots_dir``), the
-    headline metrics (``metrics_path``) and the whole grid's (``grid_path``)."""
+    """Every file of the stage: the extractor of each fold (``selected.json`` and its weights) with the fold's
+    split, the frame predictions, Tables 1 and 2 (the grid), the learning curve, the training curves
+    (``plots_dir``), the headline metrics (``metrics_path``: the extractor's) and the whole grid's
+    (``grid_path``)."""
     train, folds, _ = grid_plan
-    selected = f"{cfg.select_backbone}-{cfg.select_modality}"
-    first = [r for r in results if r.spec.fold == folds[0]]  # the grid: every cell on the first fold
-    grid = summary_metrics(first)
+    name = "-".join(selected)
+    grid = summary_metrics(grid_runs)
+    extractor_metrics = summary_metrics(extractor)
     out_dir = Path(out_dir)
     for fold in folds:
         fold_dir = files.fold_dir(out_dir, fold)
-        save_selected(fold_dir, results, cfg.select_backbone, cfg.select_modality, fold, train, grid)
-        split = video_split(videos_csv, fold, cfg.val_frac, cfg.seed)
+        save_selected(fold_dir, extractor, *selected, fold, train, extractor_metrics)
+        split = video_split(videos_csv, fold, cfg.val_garments)
         write_csv(fold_dir / files.SPLIT, split[["video_id", "garment", "shape", "weight_class", "split"]])
     write_json(out_dir / files.FOLDS, {"folds": folds})
-    write_curves(plots_dir, first)
-    write_predictions(out_dir / files.TEST_PREDICTIONS, results)
-    split = video_split(videos_csv, folds[0], cfg.val_frac, cfg.seed)
+    write_curves(plots_dir, grid_runs)
+    write_curves(plots_dir, extractor, prefix="extractor-")
+    write_predictions(out_dir / files.TEST_PREDICTIONS, grid_runs + extractor)
+    split = video_split(videos_csv, folds[0], cfg.val_garments)
     for t in ("shape", "weight"):
-        table = paper_table(first, t)
+        table = paper_table(grid_runs, t)
         if not table.empty:
             write_csv(files.paper_table(out_dir, t), table.reset_index())
-    learning = learning_curve_table(results, curve, split, cfg.select_backbone, cfg.select_modality)
+    learning = learning_curve_table(extractor, curve, split, *selected)
     write_csv(out_dir / files.LEARNING_CURVE, learning)
     curve_acc = {f"{t}_test_acc": dict(zip(g.train_drops.astype(str), g.test_acc)) for t, g in learning.groupby("task")}
-    by_fold = selected_by_fold(results, cfg.select_backbone, cfg.select_modality)
-    write_json(grid_path, {"selected": selected, "folds": folds, "grid": grid, "learning_curve": curve_acc})
-    write_json(metrics_path, headline_metrics(grid, selected, folds, by_fold))
-    return StageOutputs(folds, grid, split, learning, results, curve)
+    by_fold = selected_by_fold(extractor, *selected)
+    choice = {
+        "select": cfg.select,
+        "on": f"the validation garments of fold {folds[0]} (accuracy of the kept epoch, mean over tasks)",
+        "grid_frame_stride": cfg.grid_frame_stride,
+        "frame_stride": cfg.frame_stride,
+    }
+    write_json(
+        grid_path,
+        {
+            "selected": name,
+            "choice": choice,
+            "folds": folds,
+            "grid": grid,
+            "extractor": extractor_metrics.get(name, {}),
+            "learning_curve": curve_acc,
+        },
+    )
+    write_json(metrics_path, headline_metrics(extractor_metrics, name, folds, by_fold))
+    return StageOutputs(folds, selected, grid, split, learning, grid_runs, curve, extractor)
 
 
-def selected_confusions(results: list[RunResult], cfg: AblationConfig, fold: int) -> dict[str, ConfusionCounts]:
+def selected_confusions(results: list[RunResult], selected: tuple[str, str], fold: int) -> dict[str, ConfusionCounts]:
     """The test confusion matrix of each task of the selected extractor on ``fold``, by title."""
     return {
         f"{BACKBONE_TITLES[r.spec.backbone]} ({r.spec.modality}) · {t} · fold {r.spec.fold}": r.confusion[t]
         for r in results
-        if is_selected(r.spec, cfg.select_backbone, cfg.select_modality, fold)
+        if is_selected(r.spec, *selected, fold)
         for t in r.spec.tasks
     }
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from cpdyn.ablation.grid import plan
 from cpdyn.ablation.outputs import StageOutputs, write_outputs
-from cpdyn.ablation.train import run_grid, run_learning_curve
+from cpdyn.ablation.train import train_cells
 from cpdyn.config import AblationConfig
 
 
@@ -30,16 +30,18 @@ class AblationPaths:
 
 
 def run_stage(cfg: AblationConfig, paths: AblationPaths, *, device: str = "auto", progress=True) -> StageOutputs:
-    """Train (or resume) every cell of the grid and the learning curve's runs, and write every file of the
-    stage. A torchrun launch (``run.nproc`` > 1) trains the cells first; they are then found finished."""
+    """Train (or resume) every cell of the grid, the chosen extractor on every fold and the learning curve's
+    runs (``train_cells``), and write every file of the stage. A torchrun launch (``run.nproc`` > 1) trains
+    them first; they are then found finished."""
     grid_plan = plan(cfg)
-    results = run_grid(cfg, grid_plan, **paths.training(), progress=progress, device=device)
-    curve = run_learning_curve(cfg, grid_plan, **paths.training(), progress=progress, device=device)
+    grid, extractor, selected, curve = train_cells(cfg, grid_plan, **paths.training(), progress=progress, device=device)
     return write_outputs(
         cfg,
         grid_plan,
-        results,
+        grid,
+        extractor,
         curve,
+        selected=selected,
         videos_csv=paths.videos_csv,
         out_dir=paths.out_dir,
         plots_dir=paths.plots_dir,

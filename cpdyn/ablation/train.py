@@ -1,6 +1,6 @@
 """Step 3's training: one grid cell trained on its fold (``train_classifier``: a plain epoch loop over
 ``train_one_epoch`` and ``evaluate``), its test predictions, and the resumable runs of the grid and of
-the learning curve (``run_config``, ``run_grid``, ``run_learning_curve``)."""
+the learning curve (``run_config``, ``train_cells``)."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ import pandas as pd
 import torch
 from torch import nn
 
-from cpdyn.ablation.grid import RunSpec, is_selected, parse_learning_curve
+from cpdyn.ablation.grid import RunSpec, parse_learning_curve
 from cpdyn.augment import Augment, augment_batch, batch_generator
 from cpdyn.checkpoints import BestEpoch, TrainingRun, code_fingerprint, result_sources, resume, save_checkpoint
 from cpdyn.config import AblationConfig, TrainConfig
@@ -36,11 +36,22 @@ from cpdyn.training import (
 
 
 def make_optimiser(params, cfg: TrainConfig) -> torch.optim.Optimizer:
-    """``cfg.optimiser`` (sgd or adam: ``TrainConfig`` checks it) over ``params``."""
+    """``cfg.optimiser`` (sgd, adam or adamw: ``TrainConfig`` checks it) over ``params``."""
     if cfg.optimiser == "sgd":
-        return torch.optim.SGD(params, lr=cfg.lr, momentum=cfg.momentum)
+        return torch.optim.SGD(params, lr=cfg.lr, momentum=cfg.momentum, weight_decay=cfg.weight_decay)
     # the fused kernel: one pass over all parameters, 26 % less time per AlexNet batch on the CPU
-    return torch.optim.Adam(params, lr=cfg.lr, fused=True)
+    kind = torch.optim.AdamW if cfg.optimiser == "adamw" else torch.optim.Adam
+    return kind(params, lr=cfg.lr, weight_decay=cfg.weight_decay, fused=True)
+
+
+def make_schedule(optimiser: torch.optim.Optimizer, cfg: TrainConfig, steps_per_epoch: int):
+    """The learning-rate schedule, stepped after every batch: ``constant`` (None) or ``onecycle`` (torch's
+    OneCycleLR up to ``cfg.lr`` over the run's ``epochs * steps_per_epoch`` steps)."""
+    if cfg.schedule == "constant":
+        return None
+    return torch.optim.lr_scheduler.OneCycleLR(
+        optimiser, max_lr=cfg.lr, total_steps=max(1, cfg.epochs * steps_per_epoch)
+    )
 
 
 def frame_loss(logits: dict[str, torch.Tensor], labels: dict[str, torch.Tensor]) -> torch.Tensor:
@@ -87,6 +98,7 @@ def train_one_epoch(
     cfg: TrainConfig,
     augment: Augment,
     epoch: int,
+    schedule=None,
     progress=True,
 ) -> dict:
     """One pass over the training frames ``x`` in the seeded batches of ``(cfg.seed, epoch)``, each augmented
@@ -108,6 +120,8 @@ def train_one_epoch(
         optimiser.zero_grad(set_to_none=True)
         loss.backward()
         optimiser.step()
+        if schedule is not None:
+            schedule.step()
         loss_sum += loss.item() * len(idx)
         seen += len(idx)
         for t in net.tasks:
@@ -140,6 +154,7 @@ def train_classifier(
     vlabels = {t: vlabels[t] for t in net.tasks}
     x = x.contiguous(memory_format=torch.channels_last)
     optimiser = make_optimiser([p for p in net.parameters() if p.requires_grad], cfg)
+    schedule = make_schedule(optimiser, cfg, len(epoch_batches(len(x), cfg.batch_size, cfg.seed, 1)))
     best = BestEpoch()  # the epoch with the best validation accuracy (mean over tasks)
     augment = Augment(cfg.augment_rotate_deg, cfg.augment_flip, cfg.augment_scale, cfg.augment_depth_noise)
     model = distributed(net)
@@ -148,7 +163,7 @@ def train_classifier(
     run = TrainingRun(
         checkpoint,
         run_params,
-        {"model": net, "optimiser": optimiser, "best": best},
+        {"model": net, "optimiser": optimiser, "best": best, **({"scheduler": schedule} if schedule else {})},
         cfg.epochs,
         progress,
         desc=run_params.get("name", "train"),
@@ -157,7 +172,18 @@ def train_classifier(
     for epoch in run.epochs():
         row = {"epoch": epoch}
         row.update(
-            train_one_epoch(net, model, optimiser, x, labels, cfg=cfg, augment=augment, epoch=epoch, progress=progress)
+            train_one_epoch(
+                net,
+                model,
+                optimiser,
+                x,
+                labels,
+                cfg=cfg,
+                augment=augment,
+                epoch=epoch,
+                schedule=schedule,
+                progress=progress,
+            )
         )
         row.update({f"val_{k}": v for k, v in evaluate(net, vx, vlabels, cfg.precision).items()})
         best.update(float(np.mean([row[f"val_{t}_acc"] for t in net.tasks])) if len(vx) else float(epoch), epoch, net)
@@ -222,19 +248,21 @@ def confusion_from_predictions(pred: pd.DataFrame, task: str) -> ConfusionCounts
     return ConfusionCounts(TASK_CLASSES[task]).add(sub["actual"].tolist(), sub["predicted"].tolist())
 
 
-def training_subset(data: VideoSet, train_drops: int = 0, frame_stride: int = 1) -> VideoSet:
+def training_subset(data: VideoSet, train_drops: int = 0, frame_stride: int = 1, test_stride: int = 1) -> VideoSet:
     """``data`` with its training split cut down: the first ``train_drops`` training videos of each garment
-    (in drop order; 0 keeps all) and every ``frame_stride``-th frame of each training and validation video
-    (validation picks the best epoch; at 10 Hz neighbouring frames are alike). The test videos stay whole."""
+    (in drop order; 0 keeps all), every ``frame_stride``-th frame of each training and validation video
+    (validation picks the best epoch; at 10 Hz neighbouring frames are alike) and every ``test_stride``-th
+    frame of each test video (1: whole)."""
     videos = data.videos
     if train_drops:
         train = videos[videos["split"] == "train"].assign(_drop=lambda v: v["video_id"].map(drop_number))
         keep = set(train.sort_values(["garment", "_drop"]).groupby("garment").head(train_drops)["video_id"])
         videos = videos[(videos["split"] != "train") | videos["video_id"].isin(keep)].reset_index(drop=True)
     inputs = {v: data.inputs[v] for v in videos["video_id"]}
-    if frame_stride > 1:
-        for v in videos.loc[videos["split"].isin(("train", "val")), "video_id"]:
-            inputs[v] = inputs[v][::frame_stride]
+    for v, split in zip(videos["video_id"], videos["split"], strict=True):
+        stride = test_stride if split == "test" else frame_stride
+        if stride > 1:
+            inputs[v] = inputs[v][::stride]
     return VideoSet(videos, inputs)
 
 
@@ -259,7 +287,7 @@ def run_config(
     *,
     videos_csv,
     segment_dir,
-    val_frac: float,
+    val_garments: int,
     checkpoint_dir: str | os.PathLike | None,
     keep_model: bool = True,
     fingerprint: str | None = None,
@@ -275,7 +303,7 @@ def run_config(
     run_params = {
         "name": spec.name,
         "spec": asdict(spec),
-        "val_frac": val_frac,
+        "val_garments": val_garments,
         "train": asdict(cfg),
         "data": fingerprint or data_fingerprint(videos_csv, segment_dir),
         "code": _code_fingerprint(),
@@ -291,10 +319,9 @@ def run_config(
         spec.modality,
         depth_input=spec.depth_input,
         fold=spec.fold,
-        val_frac=val_frac,
-        seed=cfg.seed,
+        val_garments=val_garments,
     )
-    data = training_subset(data, spec.train_drops, spec.frame_stride)
+    data = training_subset(data, spec.train_drops, spec.frame_stride, spec.test_stride)
     net = build_model(
         spec.backbone,
         spec.modality,
@@ -340,40 +367,30 @@ def _finished_run(spec: RunSpec, state: dict | None, keep_model: bool) -> RunRes
     return RunResult(spec, history, pred, {t: confusion_from_predictions(pred, t) for t in spec.tasks}, net)
 
 
-def run_grid(
-    cfg: AblationConfig,
-    grid_plan: tuple,
-    *,
-    videos_csv,
-    segment_dir,
-    checkpoint_dir,
-    progress=True,
-    device: str = "auto",
-) -> list[RunResult]:
-    """Every cell of the grid (``run_config``), keeping the weights of the selected extractor only.
-    Under torchrun every process trains every cell together (DDP), one cell after another."""
-    train, folds, specs = grid_plan
-    keep = {s for s in specs if is_selected(s, cfg.select_backbone, cfg.select_modality)}
+def train_cells(
+    cfg: AblationConfig, grid_plan: tuple, *, videos_csv, segment_dir, checkpoint_dir, progress=True, device="auto"
+) -> tuple[list[RunResult], list[RunResult], tuple[str, str], list[RunResult]]:
+    """Every training run of the stage: the grid on the first fold, the extractor chosen from it on the
+    validation garments (``ablation.select``) trained on every fold on its own frames (``frame_stride``), and
+    the learning curve's runs of it. Returns (the grid's runs, the extractor's runs (one per fold), the chosen
+    (backbone, modality), the learning curve's runs). Under torchrun every process trains every run together
+    (DDP), one after another."""
+    from cpdyn.ablation.grid import choose_extractor, fold_runs
+    from cpdyn.frames import parse_list
+    from cpdyn.models import BACKBONES, MODALITIES
+
+    train, folds, grid = grid_plan
     folders = {"videos_csv": videos_csv, "segment_dir": segment_dir, "checkpoint_dir": checkpoint_dir}
-    return _run_cells(cfg, train, specs, keep, folders, progress=progress, device=device, desc="ablation grid")
-
-
-def run_learning_curve(
-    cfg: AblationConfig,
-    grid_plan: tuple,
-    *,
-    videos_csv,
-    segment_dir,
-    checkpoint_dir,
-    progress=True,
-    device: str = "auto",
-) -> list[RunResult]:
-    """The selected cell of the first fold again with fewer training drops per garment (``learning_curve``)."""
-    train, folds, specs = grid_plan
-    chosen = [s for s in specs if is_selected(s, cfg.select_backbone, cfg.select_modality, folds[0])]
+    shared = {"progress": progress, "device": device}
+    results = _run_cells(cfg, train, grid, set(), folders, **shared, desc="ablation grid")
+    backbones = parse_list(cfg.backbones, BACKBONES, "ablation.backbones")
+    selected = choose_extractor(cfg.select, results, backbones, parse_list(cfg.modalities, MODALITIES, "modalities"))
+    extractor = fold_runs(grid, selected, folds, cfg.frame_stride)
+    extracted = _run_cells(cfg, train, extractor, set(extractor), folders, **shared, desc=f"{'-'.join(selected)}")
+    chosen = [s for s in extractor if s.fold == folds[0]]
     runs = [dataclasses.replace(s, train_drops=n) for n in parse_learning_curve(cfg.learning_curve) for s in chosen]
-    folders = {"videos_csv": videos_csv, "segment_dir": segment_dir, "checkpoint_dir": checkpoint_dir}
-    return _run_cells(cfg, train, runs, set(), folders, progress=progress, device=device, desc="learning curve")
+    curve = _run_cells(cfg, train, runs, set(), folders, **shared, desc="learning curve")
+    return results, extracted, selected, curve
 
 
 def _run_cells(
@@ -388,7 +405,7 @@ def _run_cells(
                 spec,
                 train,
                 **folders,
-                val_frac=cfg.val_frac,
+                val_garments=cfg.val_garments,
                 keep_model=spec in keep,
                 fingerprint=fingerprint,
                 device=device,
