@@ -3,6 +3,16 @@
 # (reports/NN_*.html). A notebook reads its own section of params.yaml (cpdyn.config); the
 # command passes only the params file and the stage's folders, and params: lists what it reads.
 stages:
+  # First: every section and key of params.yaml, checked on every dvc repro (always_changed), so that a key DVC
+  # never compares (size, nfiles) or an unknown one fails before any stage can be skipped. It writes the same
+  # bytes each time, so the stages after it rerun only for their own params.
+  check_params:
+    cmd: python -m cpdyn.cli check-params params.yaml --out build/params_checked.txt
+    always_changed: true
+    outs:
+      - build/params_checked.txt:
+          cache: false
+
   import:
     cmd: >-
       mkdir -p reports && python -m cpdyn.notebook_run -k python3 --log-level WARNING notebooks/01_import.ipynb reports/01_import.ipynb
@@ -25,6 +35,7 @@ stages:
       - cpdyn/synth
       - cpdyn/tables.py
       - cpdyn/workers.py
+      - build/params_checked.txt
       - ${import.source}
     params:
       - import

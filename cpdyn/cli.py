@@ -119,6 +119,21 @@ def _stream(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_params(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from cpdyn import config
+
+    config.check_params(args.params)
+    if args.out:
+        from cpdyn.atomic import write_text
+
+        # the same bytes every time, so that the stages that depend on it rerun only for their own params
+        write_text(Path(args.out), "params.yaml checked: every section and key is one cpdyn reads\n")
+    print(f"{args.params}: every section and key is valid")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="cpdyn", description="Continuous perception of garments: captures, segmentation, study."
@@ -129,6 +144,10 @@ def build_parser() -> argparse.ArgumentParser:
     _add_stream(
         sub.add_parser("stream", help="play captures frame by frame through the trained model (continuous perception)")
     )
+    check = sub.add_parser("check-params", help="check every section and key of params.yaml (dvc repro's first stage)")
+    check.add_argument("params", nargs="?", default="params.yaml")
+    check.add_argument("--out", help="write a constant marker file here when the params are valid")
+    check.set_defaults(func=_check_params)
     return parser
 
 

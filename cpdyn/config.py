@@ -377,6 +377,38 @@ def load(section: str, params_path: str | os.PathLike | None = None, overrides=N
     return build(section, {**values, **given}, where)
 
 
+def check_params(params_path: str | os.PathLike) -> dict:
+    """Every section of ``params_path`` built and checked (unknown keys with "did you mean", missing keys,
+    types and ranges), every section known, and no key at any depth named as one DVC leaves out of its
+    comparison (``RUN_CACHE_IGNORED_KEYS``: a change to it would never rerun a stage, so cpdyn's own checks
+    would never see it). Returns section -> its config; the first fault is a ``ParamError``."""
+    path = Path(params_path)
+    params = read_params(path)
+    unknown = [s for s in params if s not in SECTIONS]
+    if unknown:
+        near = difflib.get_close_matches(str(unknown[0]), list(SECTIONS), n=1)
+        hint = f"did you mean {near[0]}?" if near else f"the sections are {', '.join(SECTIONS)}"
+        raise ParamError(f"{path}: unknown section {unknown[0]}: {hint}")
+    for where, key in _keys(params):
+        if key in RUN_CACHE_IGNORED_KEYS:
+            renamed = RENAMED.get(where)
+            fix = f"rename it {where.rsplit('.', 1)[0]}.{renamed[0]}" if renamed else "rename or remove it"
+            raise ParamError(
+                f"{path}: key {where}: DVC leaves params named {' or '.join(RUN_CACHE_IGNORED_KEYS)} out of its "
+                f"comparison, so a change to it would never rerun a stage; {fix}"
+            )
+    return {section: load(section, path) for section in SECTIONS}
+
+
+def _keys(values: dict, prefix: str = ""):
+    """(dotted path, key) of every mapping key of ``values``, at any depth."""
+    for key, value in values.items():
+        where = f"{prefix}{key}"
+        yield where, str(key)
+        if isinstance(value, dict):
+            yield from _keys(value, where + ".")
+
+
 def load_stage(stage: str, params_path: str | os.PathLike | None = None, overrides=None):
     """``(config, run)`` of a training or evaluation stage: its own section and ``run:``. In ``overrides``
     a plain key is the stage's (``{"epochs": 2}``), ``run.KEY`` is ``run:``'s (``{"run.nproc": 2}``)."""

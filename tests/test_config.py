@@ -347,3 +347,17 @@ def test_the_resolved_config_is_the_same_whatever_the_cpu_reports(monkeypatch, c
     assert config.LstmConfig(precision="fp32").precision == "fp32"
     with pytest.raises(ParamError, match="precision auto was removed"):
         config.ContinuousConfig(window=3, margin=0.2, patience=3, n_boot=100, precision="auto", seed=0)
+
+
+def test_the_params_check_refuses_keys_dvc_never_compares_and_unknown_sections(tmp_path):
+    assert set(config.check_params(REPO / "params.yaml")) == set(config.SECTIONS)
+    for section, key in (("segment", "size"), ("lstm", "nfiles"), ("report", "size")):
+        path = _write(tmp_path, section, **{key: 3})
+        with pytest.raises(ParamError, match=rf"key {section}\.{key}: DVC leaves params named size or nfiles"):
+            config.check_params(path)
+    with pytest.raises(ParamError, match="rename it segment.input_px"):
+        config.check_params(_write(tmp_path, "segment", size=48))
+    params = yaml.safe_load((REPO / "params.yaml").read_text())
+    (tmp_path / "extra.yaml").write_text(yaml.safe_dump({**params, "segmnt": {"hue_min": 1}}))
+    with pytest.raises(ParamError, match="unknown section segmnt: did you mean segment?"):
+        config.check_params(tmp_path / "extra.yaml")

@@ -137,6 +137,29 @@ def test_a_symlink_leaving_the_source_is_refused_at_every_level(tmp_path, capsys
     _refused(capsys, root, tmp_path / "out", str(target), "outside the source folder")
 
 
+def test_frame_folders_that_all_link_outside_the_source_are_the_same_named_error(tmp_path, capsys):
+    root = make_raw_capture(tmp_path / "c")
+    outside = tmp_path / "outside"
+    links = []
+    for rgb in sorted(root.glob("*/move*/rgb")):  # every drop's RGB: no RGB frame is left to pair
+        moved = outside / rgb.parent.parent.name / rgb.parent.name / "rgb"
+        moved.parent.mkdir(parents=True)
+        shutil.move(rgb, moved)
+        rgb.symlink_to(moved, target_is_directory=True)
+        links.append(rgb)
+    err = _refused(capsys, root, tmp_path / "out", "outside the source folder")
+    assert all(str(link) in err for link in links) and "Traceback" not in err and "internal error" not in err
+
+
+def test_an_output_folder_that_is_a_symlink_loop_is_a_named_error(tmp_path, capsys):
+    root = make_raw_capture(tmp_path / "c")
+    out = tmp_path / "out"
+    out.symlink_to(tmp_path / "other")
+    (tmp_path / "other").symlink_to(out)
+    err = _refused(capsys, root, out, "is a symbolic link loop", "give another output folder")
+    assert "Traceback" not in err and not (tmp_path / "other").is_dir()
+
+
 def test_symlink_loops_are_refused_without_a_traceback(tmp_path, capsys):
     root = make_raw_capture(tmp_path / "c")
     frame = _frame_path(root, frame=4)

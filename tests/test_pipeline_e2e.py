@@ -157,11 +157,10 @@ def test_dvc_repro_tiny_profile(tiny_run, tmp_path):
     )  # no code cells
 
     status = _run(["dvc", "status"], work)
-    assert status.returncode == 0 and "up to date" in status.stdout, status.stdout
+    assert status.returncode == 0 and _only_the_check_changed(status.stdout), status.stdout
     again = _run(["dvc", "repro"], work)
-    assert again.returncode == 0 and "didn't change" in again.stdout and "Running stage" not in again.stdout, (
-        again.stdout
-    )
+    ran = re.findall(r"Running stage '([^']+)'", again.stdout)
+    assert again.returncode == 0 and "didn't change" in again.stdout and ran == ["check_params"], again.stdout
 
     shown = _run(["dvc", "metrics", "show", "--json"], work)
     assert (
@@ -219,6 +218,7 @@ def test_a_changed_param_of_any_stage_is_not_restored_from_the_run_cache(tiny_ru
     params = yaml.safe_load(original)
     dvc_yaml = (work / "dvc.yaml").read_text()
     stages = yaml.safe_load(dvc_yaml)["stages"]
+    stages.pop("check_params")  # always changed: it runs on every repro and keeps no run
     assert {name for name, stage in stages.items() if _keeps_runs(stage)} == {"import", "segment", "lstm", "report"}
     try:
         for name, stage in stages.items():
@@ -249,7 +249,38 @@ def test_a_changed_param_of_any_stage_is_not_restored_from_the_run_cache(tiny_ru
     assert back.returncode == 0, back.stdout[-3000:] + back.stderr[-3000:]
     assert "Stage 'segment' is cached - skipping run" in back.stdout, back.stdout
     assert json.loads(seg.read_text())["input_px"] == 32
-    assert "up to date" in _run(["dvc", "status"], work).stdout
+    assert _only_the_check_changed(_run(["dvc", "status"], work).stdout)
+
+
+def _only_the_check_changed(status: str) -> bool:
+    """``dvc status`` names no stage but the params check, which is always changed (it runs on every repro)."""
+    return [line.rstrip(":") for line in status.splitlines() if line and not line[0].isspace()] == ["check_params"]
+
+
+@pytest.mark.parametrize("key", ["size", "nfiles"])
+def test_a_params_key_dvc_never_compares_fails_dvc_repro_with_the_named_error(tiny_run, key):
+    import yaml
+
+    work = tiny_run
+    params_path = work / "params.yaml"
+    original = params_path.read_text()
+    params = yaml.safe_load(original)
+    try:
+        params_path.write_text(yaml.safe_dump({**params, "segment": {**params["segment"], key: 48}}))
+        for target in (["segment"], []):  # the stage alone, or the whole pipeline: the check runs first
+            done = _run(["dvc", "repro", *target], work)
+            assert done.returncode != 0, done.stdout[-2000:]
+            assert f"key segment.{key}: DVC leaves params named size or nfiles out of its comparison" in (
+                done.stdout + done.stderr
+            ), done.stdout[-2000:] + done.stderr[-2000:]
+            assert "Running stage 'segment'" not in done.stdout and "Traceback" not in done.stdout + done.stderr
+        params_path.write_text(yaml.safe_dump({**params, "segment": {**params["segment"], "input_pxx": 48}}))
+        done = _run(["dvc", "repro"], work)
+        assert done.returncode != 0 and "unknown key segment.input_pxx: did you mean input_px?" in done.stderr
+    finally:
+        params_path.write_text(original)
+    done = _run(["dvc", "repro"], work)
+    assert done.returncode == 0 and re.findall(r"Running stage '([^']+)'", done.stdout) == ["check_params"]
 
 
 def test_report_pages_in_a_browser(tiny_run, tmp_path):

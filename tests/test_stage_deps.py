@@ -62,7 +62,7 @@ def _notebook_source(path: Path) -> str:
 STAGES = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"]
 
 
-@pytest.mark.parametrize("stage", sorted(STAGES))
+@pytest.mark.parametrize("stage", sorted(s for s in STAGES if s != "check_params"))
 def test_stage_deps_list_every_cpdyn_module_it_runs(stage):
     deps = [str(d) for d in STAGES[stage]["deps"]]
     notebooks = [REPO / d for d in deps if d.startswith("notebooks/") and d.endswith(".ipynb")]
@@ -75,3 +75,10 @@ def test_stage_deps_list_every_cpdyn_module_it_runs(stage):
     assert not missing, f"dvc.yaml stage {stage}: add {missing} to its deps"
     unused = sorted(str(d) for d in declared if d.suffix == ".py" and d not in needed)
     assert not unused, f"dvc.yaml stage {stage}: {unused} are deps but the stage does not import them"
+
+
+def test_the_params_check_runs_first_on_every_repro_and_every_stage_comes_after_it():
+    check = STAGES["check_params"]
+    assert check["always_changed"] is True and "cpdyn.cli check-params params.yaml" in check["cmd"]
+    (marker,) = [next(iter(o)) if isinstance(o, dict) else o for o in check["outs"]]
+    assert marker in STAGES["import"]["deps"]  # import, and so every stage after it, waits for the check

@@ -151,14 +151,15 @@ def kept_frames(frames: pd.DataFrame, problems: list[Problem]) -> pd.DataFrame:
     gap_start = {p.video_id: p.frame for p in problems if p.scope == "gap"}
     bad_videos = {p.video_id for p in problems if p.scope == "video"}
     bad_garments = {p.video_id for p in problems if p.scope == "garment"}
+    index = ["video_id", "shape", "number", "drop", "frame"]
+    images = frames[frames.modality.isin(["depth", "rgb"])]
     pairs = (
-        frames[frames.modality.isin(["depth", "rgb"])]
-        .pivot_table(
-            index=["video_id", "shape", "number", "drop", "frame"], columns="modality", values="path", aggfunc="first"
-        )
-        .reset_index()
+        images.pivot_table(index=index, columns="modality", values="path", aggfunc="first").reset_index()
+        if len(images)
+        else pd.DataFrame(columns=index)
     )
-    pairs = pairs.dropna(subset=["depth", "rgb"])
+    # a modality no drop has (its folder refused, say a link leaving the source) is a column of gaps, not a bug
+    pairs = pairs.reindex(columns=[*index, "depth", "rgb"]).dropna(subset=["depth", "rgb"])
     pairs["garment"] = pairs["shape"] + "_" + pairs["number"].astype(str)
     keep = ~pairs.apply(
         lambda r: (r.video_id, r.frame) in bad_frames or r.video_id in bad_videos or r.garment in bad_garments, axis=1
@@ -315,7 +316,15 @@ def ground_truth_phases(pairs: pd.DataFrame, layout: str) -> list[str]:
 
 def check_out(source: Path, out: Path) -> None:
     """``out`` may not be the source or inside it, nor a file, nor a folder of other files (it is replaced whole)."""
-    src, dst = source.resolve(), out.resolve()
+    src = source.resolve()
+    try:
+        dst = out.resolve()
+    except (RuntimeError, OSError) as err:  # a symbolic link loop (RuntimeError on Python 3.11, OSError later)
+        target = os.readlink(out) if out.is_symlink() else str(err)
+        raise CaptureImportError(
+            f"--out {out} is a symbolic link loop ({out} -> {target}); remove the link or give another output "
+            "folder (e.g. build/import)"
+        ) from None
     if dst == src or dst.is_relative_to(src):
         raise CaptureImportError(
             f"--out {out} is inside the source {source}: the source is never written to; "
