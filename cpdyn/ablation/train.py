@@ -240,7 +240,7 @@ def frame_predictions(net: GarmentNet, data: VideoSet, precision: str) -> pd.Dat
         for j, c in enumerate(classes):
             df[f"p_{c}"] = p[:, j]
         rows.append(df)
-    return pd.concat(rows, ignore_index=True)
+    return as_prediction_dtypes(pd.concat(rows, ignore_index=True))
 
 
 def confusion_from_predictions(pred: pd.DataFrame, task: str) -> ConfusionCounts:
@@ -362,9 +362,16 @@ def _finished_run(spec: RunSpec, state: dict | None, keep_model: bool) -> RunRes
         tasks = {t: len(TASK_CLASSES[t]) for t in spec.tasks}
         net = GarmentNet(spec.backbone, spec.modality, tasks, spec.head, spec.depth_input, spec.pool)
         net.load_state_dict(state["model"])
-    pred = pd.DataFrame(state["predictions"])
+    pred = as_prediction_dtypes(pd.DataFrame(state["predictions"]))
     history = pd.DataFrame(state["history"])
     return RunResult(spec, history, pred, {t: confusion_from_predictions(pred, t) for t in spec.tasks}, net)
+
+
+def as_prediction_dtypes(pred: pd.DataFrame) -> pd.DataFrame:
+    """``pred`` with its probabilities in float32, as the network computed them: a finished run read back from
+    its checkpoint (float64 after the round trip through plain data) then writes the same bytes as the run that
+    trained in this process, and a stage rerun after some of its cells are retrained gives the same files."""
+    return pred.astype({c: np.float32 for c in pred.columns if c.startswith("p_")})
 
 
 def train_cells(
