@@ -55,6 +55,7 @@ ablation:
   select_epoch: best           # best: keep the epoch with the best validation accuracy; last: the paper's
   frame_stride: 2              # the extractor trains and validates on every k-th frame of each drop (10 Hz frames are alike); paper: 1
   grid_frame_stride: 16        # every cell of the grid sees the same sample: every k-th frame in training, validation and test
+  grid_epochs: 4               # ... and trains this many epochs (the grid screens the cells; the extractor then trains `epochs`)
   learning_curve: "2,4"        # the selected cell again with this many training drops per garment ("" for none)
 
 lstm:

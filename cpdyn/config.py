@@ -164,6 +164,7 @@ class AblationConfig(TrainConfig):
     depth_input: str = param(choices=("garment", "paper"))
     frame_stride: int = param(minimum=1, doc="the extractor trains and validates on every k-th frame of each fold")
     grid_frame_stride: int = param(minimum=1, doc="every cell of the grid sees every k-th frame (train, val, test)")
+    grid_epochs: int = param(minimum=1, doc="every cell of the grid trains this many epochs (the extractor: epochs)")
     learning_curve: str
 
     def __post_init__(self):

@@ -655,6 +655,8 @@ def fold_table(predictions: pd.DataFrame, selected: str) -> pd.DataFrame:
     (std over folds, as step 3's tables) when there are several. ``predictions``: step 3's
     ``test_predictions.csv`` (run, fold, train_drops, task, actual, predicted, ...)."""
     runs = predictions[predictions["run"].str.startswith(f"{selected}-") & (predictions["train_drops"] == 0)]
+    if "role" in runs:  # the extractor's runs, not the grid's cell of the same backbone on its sample of frames
+        runs = runs[runs["role"] == "extractor"]
     rows = {}
     for (task, k), sub in runs.groupby([runs["task"], runs["fold"].astype(int)]):
         cm = ConfusionCounts(TASK_CLASSES[task]).add(sub["actual"].tolist(), sub["predicted"].tolist())

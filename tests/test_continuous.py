@@ -182,3 +182,46 @@ def test_pooled_baselines_judge_each_sequence_against_its_own_folds_training_gar
     assert base["majority_class"] == {"1": "heavy", "2": "light"}
     assert base["shape_prior_true_shape_acc"] == 1.0
     assert base["shape_prior"] == {"1": {"pant": "heavy"}, "2": {"pant": "light"}}
+
+
+def _seed_outcome(fold, garments, motion_ok, frame_ok, readout_ok):
+    import pandas as pd
+
+    from cpdyn.evaluation import FoldOutcome
+
+    n = len(garments)
+    seq = pd.DataFrame({"video_id": [f"{g}_move{i}" for i, g in enumerate(garments)], "garment": garments})
+    ones = np.ones(n)
+    out = FoldOutcome(fold, sequences={"shape": seq}, frame_ma_ok={"shape": np.asarray(frame_ok, float)})
+    orders = lambda ok, shuffled: {"recorded": np.asarray(ok, float), "shuffled": shuffled, "reversed": shuffled}  # noqa: E731
+    out.motion = {
+        "shape": {
+            "motion": {**orders(motion_ok, np.zeros(n)), "early": ones},
+            "frame": {**orders(readout_ok, np.asarray(readout_ok, float)), "early": ones},
+        }
+    }
+    return out
+
+
+def test_the_motion_tests_pool_the_training_seeds_and_report_each_seeds_own():
+    from cpdyn.config import ContinuousConfig
+    from cpdyn.evaluation import pool_seeds
+
+    cfg = ContinuousConfig(window=3, margin=0.2, patience=3, n_boot=200, precision="fp32", seed=0)
+    garments = [f"pant_{g}" for g in range(1, 9) for _ in range(2)]  # 8 garments, 2 sequences each
+    frame_ok = [0, 1] * 8  # the single frames' moving average: half right
+    strong = [1] * 16  # a seed whose motion model is right everywhere ...
+    weak = [0, 1] * 8  # ... and one no better than averaging
+    by_seed = {
+        42: [_seed_outcome(1, garments, strong, frame_ok, frame_ok)],
+        43: [_seed_outcome(1, garments, weak, frame_ok, frame_ok)],
+    }
+    motion = pool_seeds(by_seed, cfg)["shape"]["motion"]
+    seeds = motion["seeds"]
+    assert seeds["seeds"] == [42, 43] and motion["sequences"] == 32  # every seed's sequences pooled
+    assert motion["continuous_acc"] == pytest.approx(0.75) == seeds["continuous_acc_mean"]  # the seed mean
+    assert seeds["per_seed"]["42"]["continuous_acc"] == 1.0 and seeds["per_seed"]["43"]["continuous_acc"] == 0.5
+    assert seeds["per_seed"]["42"]["beats_frame_ma"] and not seeds["per_seed"]["43"]["beats_frame_ma"]
+    assert seeds["beats_frame_ma_every_seed"] is False  # the weak seed's own interval includes zero
+    assert seeds["continuous_acc_std"] == pytest.approx(np.std([1.0, 0.5], ddof=1), abs=1e-4)
+    assert motion["minus_frame_ma"] == pytest.approx(0.25)  # the seed-pooled paired gain, seeds together

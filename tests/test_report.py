@@ -344,3 +344,22 @@ def test_the_run_names_its_machine_and_the_precision_each_stage_ran_in(tmp_path)
     assert machine["precision, ablation"] == "bf16" and machine["precision, lstm"] == "fp32"
     assert machine["precision, continuous"] == config.load("continuous", path).precision == "fp32"
     assert machine["CPU"] and machine["torch"]
+
+
+def test_the_seed_table_gives_each_seeds_figures_their_spread_and_the_every_seed_verdicts():
+    from cpdyn.report import seed_sentence, seed_table
+
+    per_seed = {
+        "42": {"continuous_acc": 0.6, "minus_frame_ma": 0.1, "minus_shuffled": 0.05, "beats_frame_ma": True},
+        "43": {"continuous_acc": 0.5, "minus_frame_ma": 0.0, "minus_shuffled": 0.02, "beats_frame_ma": False},
+    }
+    seeds = {"seeds": [42, 43], "per_seed": per_seed, "continuous_acc_mean": 0.55, "continuous_acc_std": 0.0707}
+    seeds |= {"minus_frame_ma_mean": 0.05, "minus_frame_ma_std": 0.0707, "minus_shuffled_mean": 0.035}
+    seeds |= {"minus_shuffled_std": 0.0212, "beats_frame_ma_every_seed": False, "reads_order_every_seed": True}
+    dynamics = {"shape": {"motion": {"continuous_acc": 0.55, "seeds": seeds}}}
+    row = seed_table(dynamics).loc[("shape", "motion input (features and their change)")]
+    assert row["continuous: per seed"] == "60.0 / 50.0" and row["continuous: mean ± sd"] == "55.0 ± 7.1"
+    assert row["− frames' MA: per seed"] == "10.0 / 0.0" and row["every seed: beats MA / reads order"] == "no / yes"
+    assert "2 seeds (42, 43)" in seed_sentence(dynamics) and "seed-pooled paired interval" in seed_sentence(dynamics)
+    one = {"shape": {"motion": {"seeds": {**seeds, "seeds": [42]}}}}
+    assert seed_table(one).empty and "one seed" in seed_sentence(one)

@@ -22,6 +22,7 @@ TINY = {
         "backbones": "compact,alexnet",
         "modalities": "depth",
         "grid_frame_stride": 4,
+        "grid_epochs": 1,
         "head": "16",
         "epochs": 2,
         "batch_size": 16,

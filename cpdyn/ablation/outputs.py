@@ -123,14 +123,18 @@ def save_model(
     )
 
 
-def write_predictions(path, results: list[RunResult]) -> None:
+def write_predictions(path, grid: list[RunResult], extractor: list[RunResult]) -> None:
+    """Every test frame's probabilities of the grid's cells (on the grid's sample of frames) and of the
+    extractor's runs (every frame of each fold), one row per frame and task, ``role`` telling which."""
     frames = []
-    for r in results:
-        p = r.predictions.copy()
-        p.insert(0, "run", r.spec.name)
-        p.insert(1, "fold", r.spec.fold)
-        p.insert(2, "train_drops", r.spec.train_drops)  # 0: all (the grid); fewer: a learning-curve run
-        frames.append(p)
+    for role, results in (("grid", grid), ("extractor", extractor)):
+        for r in results:
+            p = r.predictions.copy()
+            p.insert(0, "run", r.spec.name)
+            p.insert(1, "fold", r.spec.fold)
+            p.insert(2, "train_drops", r.spec.train_drops)  # 0: all (the grid); fewer: a learning-curve run
+            p.insert(3, "role", role)
+            frames.append(p)
     write_csv(path, pd.concat(frames, ignore_index=True))
 
 
@@ -272,7 +276,7 @@ def write_outputs(
     write_json(out_dir / files.FOLDS, {"folds": folds})
     write_curves(plots_dir, grid_runs)
     write_curves(plots_dir, extractor, prefix="extractor-")
-    write_predictions(out_dir / files.TEST_PREDICTIONS, grid_runs + extractor)
+    write_predictions(out_dir / files.TEST_PREDICTIONS, grid_runs, extractor)
     split = video_split(videos_csv, folds[0], cfg.val_garments)
     for t in ("shape", "weight"):
         table = paper_table(grid_runs, t)

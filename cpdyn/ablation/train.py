@@ -377,8 +377,9 @@ def as_prediction_dtypes(pred: pd.DataFrame) -> pd.DataFrame:
 def train_cells(
     cfg: AblationConfig, grid_plan: tuple, *, videos_csv, segment_dir, checkpoint_dir, progress=True, device="auto"
 ) -> tuple[list[RunResult], list[RunResult], tuple[str, str], list[RunResult]]:
-    """Every training run of the stage: the grid on the first fold, the extractor chosen from it on the
-    validation garments (``ablation.select``) trained on every fold on its own frames (``frame_stride``), and
+    """Every training run of the stage: the grid on the first fold (every cell on the grid's sample and epochs,
+    ``grid_frame_stride`` and ``grid_epochs``), the extractor chosen from it on the validation garments
+    (``ablation.select``) trained on every fold on its own frames and epochs (``frame_stride``, ``epochs``), and
     the learning curve's runs of it. Returns (the grid's runs, the extractor's runs (one per fold), the chosen
     (backbone, modality), the learning curve's runs). Under torchrun every process trains every run together
     (DDP), one after another."""
@@ -389,7 +390,8 @@ def train_cells(
     train, folds, grid = grid_plan
     folders = {"videos_csv": videos_csv, "segment_dir": segment_dir, "checkpoint_dir": checkpoint_dir}
     shared = {"progress": progress, "device": device}
-    results = _run_cells(cfg, train, grid, set(), folders, **shared, desc="ablation grid")
+    screen = dataclasses.replace(train, epochs=cfg.grid_epochs)  # the grid's terms, alike for every cell
+    results = _run_cells(cfg, screen, grid, set(), folders, **shared, desc="ablation grid")
     backbones = parse_list(cfg.backbones, BACKBONES, "ablation.backbones")
     selected = choose_extractor(cfg.select, results, backbones, parse_list(cfg.modalities, MODALITIES, "modalities"))
     extractor = fold_runs(grid, selected, folds, cfg.frame_stride)
