@@ -197,7 +197,7 @@ def main() -> None:
     grid_file = Path(args.grid)
     if grid_file.is_file():  # the extractor step 3 chose, on the first fold, beside the grid's cells
         selected = tuple(json.loads(grid_file.read_text())["selected"].rsplit("-", 1))
-        specs = specs + ab.fold_runs(specs, selected, folds[:1], abl.frame_stride)
+        specs = specs + ab.fold_runs(specs, [selected], folds[:1], abl.frame_stride)
     print(
         f"torch {torch.__version__}, {torch.get_num_threads()} threads; matmul 1024^3: "
         f"fp32 {matmul_rate(torch.float32):.0f} GFLOP/s, bf16 {matmul_rate(torch.bfloat16):.0f} GFLOP/s\n"

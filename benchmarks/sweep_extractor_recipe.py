@@ -76,7 +76,7 @@ def run_row(name: str, changes: dict, params: str, build: Path, folds: list[int]
     train, _, grid = plan(cfg)
     out = []
     # the row's cell as the extractor trains (every frame_stride-th frame of each drop): the grid's first cell
-    for spec in fold_runs(grid, (grid[0].backbone, grid[0].modality), folds, cfg.frame_stride):
+    for spec in fold_runs(grid, [(grid[0].backbone, grid[0].modality)], folds, cfg.frame_stride):
         fold = spec.fold
         data = load_videos(
             build / "import" / files.VIDEOS,

@@ -160,7 +160,8 @@ class AblationConfig(TrainConfig):
     head: str
     pool: str
     val_garments: int = param(minimum=0, doc="whole training garments of each shape held out for validation")
-    select: str = param(doc="best: the grid's best cell on the validation garments; or backbone-modality")
+    select: str = param(doc="best: the best candidate on the validation garments; or backbone-modality")
+    extractors: str = param(doc="the backbones whose cells are candidates for the extractor (comma-separated)")
     depth_input: str = param(choices=("garment", "paper"))
     frame_stride: int = param(minimum=1, doc="the extractor trains and validates on every k-th frame of each fold")
     grid_frame_stride: int = param(minimum=1, doc="every cell of the grid sees every k-th frame (train, val, test)")

@@ -148,7 +148,7 @@ def test_a_cell_trains_with_the_train_config_fields_of_the_ablation_section():
     assert {(s.frame_stride, s.test_stride, s.weights, s.head, s.pool) for s in all_specs} == {
         (cfg.grid_frame_stride, cfg.grid_frame_stride, cfg.weights, cfg.head, cfg.pool)
     }
-    extractor = ab_fold_runs(all_specs, ("compact", "depth"), all_folds, cfg.frame_stride)
+    extractor = ab_fold_runs(all_specs, [("compact", "depth")], all_folds, cfg.frame_stride)
     assert [s.fold for s in extractor] == [1, 2, 3, 4]  # the chosen cell on every fold, on its own frames
     assert {(s.frame_stride, s.test_stride) for s in extractor} == {(cfg.frame_stride, 1)}
 
@@ -174,6 +174,10 @@ def test_a_stage_notebook_sets_no_param_value_only_paths(notebook):
 
 def test_dvc_yaml_passes_the_params_file_and_folders_only():
     stages = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"]
+    assert (
+        stages.pop("check_params")["cmd"]
+        == "python -m cpdyn.cli check-params params.yaml --out build/params_checked.txt"
+    )
     for name, stage in stages.items():
         assert "${" not in stage["cmd"], name
         notebook = REPO / re.search(r"(notebooks/\S+\.ipynb)", stage["cmd"]).group(1)

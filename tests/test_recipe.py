@@ -32,7 +32,9 @@ def test_augmentation_keeps_shapes_is_seeded_and_is_the_identity_at_zero_strengt
     assert torch.equal(a, b) and not torch.equal(a, c)
     assert augment_batch(x, Augment(), batch_generator(1, 2, 3), depth=True) is x
     assert (a >= 0).all() and (a <= 1).all()
-    assert ((a > 0) == (a > 0)).all() and (a == 0).any()  # the background stays background
+    assert (a == 0).any() and (a[:, :, 0, 0] == 0).all()  # the corners, far from the garment, stay background
+    noisy = augment_batch(x, Augment(depth_noise=0.02), batch_generator(1, 2, 3), depth=True)
+    assert torch.equal(noisy == 0, x == 0) and not torch.equal(noisy, x)  # noise on the garment, never the background
 
 
 def test_augmentation_samples_nearest_and_flip_alone_mirrors():

@@ -193,14 +193,14 @@ def test_the_grid_from_params_trains_every_cell_on_the_same_frames():
         frame_stride=16,
         **common,
     )
-    extractor = ab.fold_runs(joint, ("alexnet", "depth"), ab.parse_folds("all"), 2)
+    extractor = ab.fold_runs(joint, [("alexnet", "depth")], ab.parse_folds("all"), 2)
     assert [g.fold for g in extractor] == [1, 2, 3, 4] and extractor[0].tasks == ("shape", "weight")
     assert {(g.frame_stride, g.test_stride) for g in extractor} == {(2, 1)} and extractor[0].name != joint[0].name
     with pytest.raises(ValueError, match="ablation.folds"):
         ab.parse_folds("5")
 
 
-def test_the_extractor_is_the_grid_cell_best_on_the_validation_garments_never_the_test():
+def test_the_extractor_is_the_candidate_best_on_the_validation_garments_never_the_test():
     def run(backbone, modality, val, test):
         history = pd.DataFrame(
             {"epoch": [1, 2], "val_shape_acc": [0.0, val], "val_weight_acc": [0.0, val], "selected": [False, True]}
@@ -214,8 +214,11 @@ def test_the_extractor_is_the_grid_cell_best_on_the_validation_garments_never_th
         run("compact", "depth", 0.6, False),
         run("alexnet", "depth", 0.5, True),
     ]
+    assert ab.choose_extractor(results) == ("compact", "depth")
     backbones, modalities = ["compact", "alexnet"], ["depth", "rgb"]
-    assert ab.choose_extractor("best", results, backbones, modalities) == ("compact", "depth")
-    assert ab.choose_extractor("alexnet-rgb", results, backbones, modalities) == ("alexnet", "rgb")  # a fixed cell
+    assert ab.candidate_cells("best", ["compact"], backbones, modalities) == [("compact", "depth"), ("compact", "rgb")]
+    assert ab.candidate_cells("alexnet-rgb", ["compact"], backbones, modalities) == [("alexnet", "rgb")]  # fixed
     with pytest.raises(ParamError, match="ablation.select 'vgg16-depth'.*compact-depth, compact-rgb"):
-        ab.choose_extractor("vgg16-depth", results, backbones, modalities)
+        ab.candidate_cells("vgg16-depth", ["compact"], backbones, modalities)
+    with pytest.raises(ParamError, match="ablation.extractors 'vgg16'"):
+        ab.candidate_cells("best", ["vgg16"], backbones, modalities)

@@ -20,6 +20,7 @@ TINY = {
     "segment": {"input_px": 32},
     "ablation": {
         "backbones": "compact,alexnet",
+        "extractors": "compact,alexnet",
         "modalities": "depth",
         "grid_frame_stride": 4,
         "grid_epochs": 1,

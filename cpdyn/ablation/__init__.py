@@ -13,6 +13,7 @@
 from cpdyn.ablation.grid import (
     RunSpec,
     ablation_grid,
+    candidate_cells,
     choose_extractor,
     fold_runs,
     is_selected,
@@ -66,6 +67,7 @@ __all__ = [
     "StageOutputs",
     "TrainConfig",
     "ablation_grid",
+    "candidate_cells",
     "choose_extractor",
     "fold_runs",
     "parse_select",

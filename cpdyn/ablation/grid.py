@@ -76,14 +76,14 @@ def ablation_grid(
     ]
 
 
-def fold_runs(grid: list[RunSpec], selected: tuple[str, str], folds: list[int], frame_stride: int) -> list[RunSpec]:
-    """The extractor: the ``selected`` (backbone, modality) cell of the grid trained on every ``frame_stride``-th
-    frame of each fold of ``folds``, tested on every frame of its unseen garments."""
+def fold_runs(grid: list[RunSpec], cells: list[tuple[str, str]], folds: list[int], frame_stride: int) -> list[RunSpec]:
+    """The extractor's terms: each of ``cells`` (backbone, modality) of the grid trained on every
+    ``frame_stride``-th frame of each fold of ``folds``, tested on every frame of its unseen garments."""
     return [
         dataclasses.replace(s, fold=f, frame_stride=frame_stride, test_stride=1)
         for f in folds
         for s in grid
-        if _cell(s) == selected
+        if _cell(s) in cells
     ]
 
 
@@ -115,13 +115,27 @@ def validation_score(history, tasks) -> float:
     return float(np.mean([row[f"val_{t}_acc"] for t in tasks]))
 
 
-def choose_extractor(select: str, results: list, backbones: list[str], modalities: list[str]) -> tuple[str, str]:
-    """The extractor handed to step 4: ``select``'s cell, or with ``best`` the grid's cell whose kept epoch
-    scores best on the validation garments (mean over tasks and over a cell's networks; the grid's first
-    such cell on a tie). Never the test garments."""
+def candidate_cells(
+    select: str, extractors: list[str], backbones: list[str], modalities: list[str]
+) -> list[tuple[str, str]]:
+    """The (backbone, modality) cells that may become the extractor: ``select``'s cell, or with ``best`` every
+    modality of each backbone of ``extractors`` (which must be in the grid)."""
     fixed = parse_select(select, backbones, modalities)
     if fixed is not None:
-        return fixed
+        return [fixed]
+    outside = [b for b in extractors if b not in backbones]
+    if outside or not extractors:
+        raise ParamError(
+            f"ablation.extractors {','.join(extractors)!r}: name backbones of ablation.backbones "
+            f"({', '.join(backbones)}), comma-separated (params.yaml)"
+        )
+    return [(b, m) for b in extractors for m in modalities]
+
+
+def choose_extractor(results: list) -> tuple[str, str]:
+    """The extractor handed to step 4: of the candidates' runs on the first fold (trained on the extractor's
+    terms), the cell whose kept epoch scores best on the validation garments (mean over tasks and over a
+    cell's networks; the first such cell on a tie). Never the test garments."""
     scores: dict[tuple[str, str], list[float]] = {}
     for r in results:
         scores.setdefault(_cell(r.spec), []).append(validation_score(r.history, r.spec.tasks))
@@ -186,7 +200,7 @@ def plan(cfg: AblationConfig) -> tuple[TrainConfig, list[int], list[RunSpec]]:
         frame_stride=cfg.grid_frame_stride,
         pool=parse_pool(cfg.pool),
     )
-    parse_select(cfg.select, backbones, modalities)
+    candidate_cells(cfg.select, parse_list(cfg.extractors, BACKBONES, "ablation.extractors"), backbones, modalities)
     parse_learning_curve(cfg.learning_curve)
     return train_config(cfg), folds, specs
 

@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 
 from cpdyn import stage_files as files
-from cpdyn.ablation.grid import RunSpec, is_selected
+from cpdyn.ablation.grid import RunSpec, is_selected, validation_score
 from cpdyn.ablation.train import RunResult, selected_row
 from cpdyn.atomic import write_csv, write_json
 from cpdyn.checkpoints import save_checkpoint
@@ -243,6 +243,7 @@ class StageOutputs:
     results: list[RunResult]  # every cell of the grid (the first fold, the grid's sample of frames)
     curve: list[RunResult]  # the learning curve's runs
     extractor: list[RunResult]  # the extractor handed to step 4, one run per fold
+    choice: dict  # how it was chosen: the candidates' validation scores, the grid's and the extractor's terms
 
 
 def write_outputs(
@@ -253,6 +254,7 @@ def write_outputs(
     curve: list[RunResult],
     *,
     selected: tuple[str, str],
+    candidates: list[RunResult],
     videos_csv,
     out_dir,
     plots_dir,
@@ -276,6 +278,7 @@ def write_outputs(
     write_json(out_dir / files.FOLDS, {"folds": folds})
     write_curves(plots_dir, grid_runs)
     write_curves(plots_dir, extractor, prefix="extractor-")
+    write_curves(plots_dir, [r for r in candidates if r not in extractor], prefix="candidate-")
     write_predictions(out_dir / files.TEST_PREDICTIONS, grid_runs, extractor)
     split = video_split(videos_csv, folds[0], cfg.val_garments)
     for t in ("shape", "weight"):
@@ -289,8 +292,12 @@ def write_outputs(
     choice = {
         "select": cfg.select,
         "on": f"the validation garments of fold {folds[0]} (accuracy of the kept epoch, mean over tasks)",
-        "grid_frame_stride": cfg.grid_frame_stride,
-        "frame_stride": cfg.frame_stride,
+        "candidates": {
+            f"{r.spec.backbone}-{r.spec.modality}": round(validation_score(r.history, r.spec.tasks), 4)
+            for r in candidates
+        },
+        "grid": {"frame_stride": cfg.grid_frame_stride, "epochs": cfg.grid_epochs},
+        "extractor": {"frame_stride": cfg.frame_stride, "epochs": cfg.epochs},
     }
     write_json(
         grid_path,
@@ -304,7 +311,7 @@ def write_outputs(
         },
     )
     write_json(metrics_path, headline_metrics(extractor_metrics, name, folds, by_fold))
-    return StageOutputs(folds, selected, grid, split, learning, grid_runs, curve, extractor)
+    return StageOutputs(folds, selected, grid, split, learning, grid_runs, curve, extractor, choice)
 
 
 def selected_confusions(results: list[RunResult], selected: tuple[str, str], fold: int) -> dict[str, ConfusionCounts]:

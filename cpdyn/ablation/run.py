@@ -34,7 +34,9 @@ def run_stage(cfg: AblationConfig, paths: AblationPaths, *, device: str = "auto"
     runs (``train_cells``), and write every file of the stage. A torchrun launch (``run.nproc`` > 1) trains
     them first; they are then found finished."""
     grid_plan = plan(cfg)
-    grid, extractor, selected, curve = train_cells(cfg, grid_plan, **paths.training(), progress=progress, device=device)
+    grid, extractor, selected, curve, candidates = train_cells(
+        cfg, grid_plan, **paths.training(), progress=progress, device=device
+    )
     return write_outputs(
         cfg,
         grid_plan,
@@ -42,6 +44,7 @@ def run_stage(cfg: AblationConfig, paths: AblationPaths, *, device: str = "auto"
         extractor,
         curve,
         selected=selected,
+        candidates=candidates,
         videos_csv=paths.videos_csv,
         out_dir=paths.out_dir,
         plots_dir=paths.plots_dir,

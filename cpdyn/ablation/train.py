@@ -376,14 +376,16 @@ def as_prediction_dtypes(pred: pd.DataFrame) -> pd.DataFrame:
 
 def train_cells(
     cfg: AblationConfig, grid_plan: tuple, *, videos_csv, segment_dir, checkpoint_dir, progress=True, device="auto"
-) -> tuple[list[RunResult], list[RunResult], tuple[str, str], list[RunResult]]:
+) -> tuple[list[RunResult], list[RunResult], tuple[str, str], list[RunResult], list[RunResult]]:
     """Every training run of the stage: the grid on the first fold (every cell on the grid's sample and epochs,
-    ``grid_frame_stride`` and ``grid_epochs``), the extractor chosen from it on the validation garments
-    (``ablation.select``) trained on every fold on its own frames and epochs (``frame_stride``, ``epochs``), and
-    the learning curve's runs of it. Returns (the grid's runs, the extractor's runs (one per fold), the chosen
-    (backbone, modality), the learning curve's runs). Under torchrun every process trains every run together
-    (DDP), one after another."""
-    from cpdyn.ablation.grid import choose_extractor, fold_runs
+    ``grid_frame_stride`` and ``grid_epochs``: Tables 1 and 2); the extractor's candidates (``select``, or with
+    ``best`` the cells of ``extractors``) on the first fold on the extractor's own terms (``frame_stride``,
+    ``epochs``), the best of them on the validation garments chosen and trained on every other fold; and the
+    learning curve's runs of it. Returns (the grid's runs, the extractor's runs (one per fold, the first
+    fold's among the candidates), the chosen (backbone, modality), the learning curve's runs, the candidates'
+    runs). Under torchrun
+    every process trains every run together (DDP), one after another."""
+    from cpdyn.ablation.grid import candidate_cells, choose_extractor, fold_runs
     from cpdyn.frames import parse_list
     from cpdyn.models import BACKBONES, MODALITIES
 
@@ -393,13 +395,19 @@ def train_cells(
     screen = dataclasses.replace(train, epochs=cfg.grid_epochs)  # the grid's terms, alike for every cell
     results = _run_cells(cfg, screen, grid, set(), folders, **shared, desc="ablation grid")
     backbones = parse_list(cfg.backbones, BACKBONES, "ablation.backbones")
-    selected = choose_extractor(cfg.select, results, backbones, parse_list(cfg.modalities, MODALITIES, "modalities"))
-    extractor = fold_runs(grid, selected, folds, cfg.frame_stride)
-    extracted = _run_cells(cfg, train, extractor, set(extractor), folders, **shared, desc=f"{'-'.join(selected)}")
-    chosen = [s for s in extractor if s.fold == folds[0]]
+    modalities = parse_list(cfg.modalities, MODALITIES, "ablation.modalities")
+    extractors = parse_list(cfg.extractors, BACKBONES, "ablation.extractors")
+    cells = candidate_cells(cfg.select, extractors, backbones, modalities)
+    candidates = fold_runs(grid, cells, folds[:1], cfg.frame_stride)
+    tried = _run_cells(cfg, train, candidates, set(candidates), folders, **shared, desc="extractor candidates")
+    selected = choose_extractor(tried)
+    others = fold_runs(grid, [selected], folds[1:], cfg.frame_stride)
+    extracted = [r for r in tried if (r.spec.backbone, r.spec.modality) == selected]
+    extracted += _run_cells(cfg, train, others, set(others), folders, **shared, desc=f"{'-'.join(selected)}")
+    chosen = [r.spec for r in extracted if r.spec.fold == folds[0]]
     runs = [dataclasses.replace(s, train_drops=n) for n in parse_learning_curve(cfg.learning_curve) for s in chosen]
     curve = _run_cells(cfg, train, runs, set(), folders, **shared, desc="learning curve")
-    return results, extracted, selected, curve
+    return results, extracted, selected, curve, tried
 
 
 def _run_cells(
