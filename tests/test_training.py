@@ -201,18 +201,24 @@ def test_the_grid_from_params_trains_every_cell_on_the_same_frames():
 
 
 def test_the_extractor_is_the_candidate_best_on_the_validation_garments_never_the_test():
-    def run(backbone, modality, val, test):
+    def run(backbone, modality, val_acc, val_loss, test):
         history = pd.DataFrame(
-            {"epoch": [1, 2], "val_shape_acc": [0.0, val], "val_weight_acc": [0.0, val], "selected": [False, True]}
+            {
+                "epoch": [1, 2],
+                **{f"val_{t}_acc": [0.0, val_acc] for t in ("shape", "weight")},
+                **{f"val_{t}_loss": [9.0, val_loss] for t in ("shape", "weight")},
+                "selected": [False, True],
+            }
         )
         confusion = {"shape": ConfusionCounts(TASK_CLASSES["shape"]).add([0], [0 if test else 1])}
         return ab.RunResult(ab.RunSpec(backbone, modality, ("shape", "weight")), history, pd.DataFrame(), confusion)
 
-    # the test garments favour alexnet-rgb; the validation garments favour compact-depth, which is chosen
+    # the test garments favour alexnet-rgb; the validation garments' cross-entropy favours compact-depth, which
+    # is chosen over compact-rgb too, whose accuracy is higher but which is confidently wrong (a colour memorised)
     results = [
-        run("alexnet", "rgb", 0.4, True),
-        run("compact", "depth", 0.6, False),
-        run("alexnet", "depth", 0.5, True),
+        run("alexnet", "rgb", 0.4, 1.5, True),
+        run("compact", "depth", 0.5, 1.2, False),
+        run("compact", "rgb", 0.55, 13.0, False),
     ]
     assert ab.choose_extractor(results) == ("compact", "depth")
     backbones, modalities = ["compact", "alexnet"], ["depth", "rgb"]

@@ -108,7 +108,18 @@ def parse_select(value, backbones: list[str], modalities: list[str]) -> tuple[st
 
 
 def validation_score(history, tasks) -> float:
-    """The validation accuracy, averaged over ``tasks``, of the epoch a run kept: what selects the extractor."""
+    """The score that selects the extractor: minus the validation cross-entropy of the epoch a run kept,
+    averaged over ``tasks`` (higher is better). A proper score of every validation frame's probabilities: on
+    a few held-out garments an accuracy moves in coarse steps and rewards a network that is confidently
+    wrong on a garment it has not seen (an RGB network that learned each training garment's colour)."""
+    from cpdyn.ablation.train import selected_row
+
+    row = selected_row(history)
+    return -float(np.mean([row[f"val_{t}_loss"] for t in tasks]))
+
+
+def validation_accuracy(history, tasks) -> float:
+    """The validation accuracy, averaged over ``tasks``, of the epoch a run kept (reported beside the score)."""
     from cpdyn.ablation.train import selected_row
 
     row = selected_row(history)
@@ -134,8 +145,8 @@ def candidate_cells(
 
 def choose_extractor(results: list) -> tuple[str, str]:
     """The extractor handed to step 4: of the candidates' runs on the first fold (trained on the extractor's
-    terms), the cell whose kept epoch scores best on the validation garments (mean over tasks and over a
-    cell's networks; the first such cell on a tie). Never the test garments."""
+    terms), the cell whose kept epoch scores best on the validation garments (``validation_score``, mean over
+    a cell's networks; the first such cell on a tie). Never the test garments."""
     scores: dict[tuple[str, str], list[float]] = {}
     for r in results:
         scores.setdefault(_cell(r.spec), []).append(validation_score(r.history, r.spec.tasks))

@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 
 from cpdyn import stage_files as files
-from cpdyn.ablation.grid import RunSpec, is_selected, validation_score
+from cpdyn.ablation.grid import RunSpec, is_selected, validation_accuracy, validation_score
 from cpdyn.ablation.train import RunResult, selected_row
 from cpdyn.atomic import write_csv, write_json
 from cpdyn.checkpoints import save_checkpoint
@@ -291,9 +291,12 @@ def write_outputs(
     by_fold = selected_by_fold(extractor, *selected)
     choice = {
         "select": cfg.select,
-        "on": f"the validation garments of fold {folds[0]} (accuracy of the kept epoch, mean over tasks)",
+        "on": f"the validation garments of fold {folds[0]}: cross-entropy of the kept epoch, mean over tasks",
         "candidates": {
-            f"{r.spec.backbone}-{r.spec.modality}": round(validation_score(r.history, r.spec.tasks), 4)
+            f"{r.spec.backbone}-{r.spec.modality}": {
+                "val_cross_entropy": round(-validation_score(r.history, r.spec.tasks), 4),
+                "val_acc": round(validation_accuracy(r.history, r.spec.tasks), 4),
+            }
             for r in candidates
         },
         "grid": {"frame_stride": cfg.grid_frame_stride, "epochs": cfg.grid_epochs},
