@@ -55,12 +55,12 @@ ablation:
   augment_depth_noise: 0.01
   select_epoch: best           # best: keep the epoch with the best validation accuracy; last: the paper's
   frame_stride: 4              # the extractor trains and validates on every k-th frame of each drop (10 Hz frames are alike); paper: 1
-  grid_frame_stride: 20        # every cell of the grid (Tables 1 and 2) sees the same sample: every k-th frame in training, validation, test
-  grid_epochs: 5               # ... and trains this many epochs; the extractor's candidates train on frame_stride and epochs
+  grid_frame_stride: 40        # every cell of the grid (Tables 1 and 2) sees the same sample: every k-th frame in training, validation, test
+  grid_epochs: 4               # ... and trains this many epochs; the extractor's candidates train on frame_stride and epochs
   learning_curve: "2,4"        # the selected cell again with this many training drops per garment ("" for none)
 
 lstm:
-  epochs: 20                   # paper: 35
+  epochs: 10                   # paper: 35
   batch_size: 32               # windows per step (cached scheme)
   lr: 0.0001                   # Adam, as the paper
   step_size: 15                # StepLR, as the paper
@@ -76,7 +76,7 @@ lstm:
   sequence_hidden: 128         # the sequence and motion models (chosen on the validation drops: docs/study.md)
   sequence_epochs: 30          # the best validation epoch is kept
   sequence_lr: 0.001           # Adam
-  sequence_batch_size: 8       # videos per step
+  sequence_batch_size: 32      # videos per step
 
 continuous:
   window: 3

@@ -28,22 +28,29 @@ from cpdyn.ablation.train import predict_frames
 from cpdyn.frames import TASK_CLASSES, load_videos
 from cpdyn.models import build_model
 
-# name -> the ablation: values the row changes from params.yaml (a row of the sweep's table)
+# name -> the ablation: values of the row (the rest from params.yaml); every row names its frames, epochs and
+# optimiser, so that the table does not move when params.yaml does. BASE: the compact CNN on depth, AdamW
+# with a one-cycle schedule to lr 3e-3, every 2nd frame, 10 epochs, augmented.
+BASE = {
+    "backbones": "compact",
+    "modalities": "depth",
+    "optimiser": "adamw",
+    "lr": 0.003,
+    "weight_decay": 0.05,
+    "schedule": "onecycle",
+    "frame_stride": 2,
+    "epochs": 10,
+}
 ROWS = {
-    "default": {},
+    "base": {},
     "adam-constant": {"optimiser": "adam", "lr": 0.0003, "weight_decay": 0.0, "schedule": "constant"},
-    "epochs8": {"epochs": 8},
-    "epochs20": {"epochs": 20},
     "stride4": {"frame_stride": 4},
-    "stride1": {"frame_stride": 1},
-    "stride4-epochs20": {"frame_stride": 4, "epochs": 20},
-    "stride4-epochs30": {"frame_stride": 4, "epochs": 30},
-    "stride4-epochs20-wide": {"frame_stride": 4, "epochs": 20, "backbones": "compact-wide"},
-    "lr001": {"lr": 0.001},
+    "epochs20": {"epochs": 20},
     "no-augment": {"augment_rotate_deg": 0, "augment_flip": False, "augment_scale": 0, "augment_depth_noise": 0},
     "wide": {"backbones": "compact-wide"},
     "rgb": {"modalities": "rgb"},
-    "alexnet": {"backbones": "alexnet"},
+    "stride4-epochs20": {"frame_stride": 4, "epochs": 20},
+    "stride4-epochs30": {"frame_stride": 4, "epochs": 30},
     "alexnet-adam-constant": {
         "backbones": "alexnet",
         "optimiser": "adam",
@@ -72,6 +79,8 @@ def video_accuracy(probs: dict[str, np.ndarray], ids: np.ndarray, labels: np.nda
 
 
 def run_row(name: str, changes: dict, params: str, build: Path, folds: list[int]) -> list[dict]:
+    changes = {**BASE, **changes}
+    changes["extractors"] = changes["backbones"]
     cfg = config.load("ablation", params, {**changes, "folds": ",".join(map(str, folds))})
     train, _, grid = plan(cfg)
     out = []
@@ -130,7 +139,7 @@ def main() -> None:
     parser.add_argument("--build", default="build")
     parser.add_argument("--params", default="params.yaml")
     parser.add_argument("--folds", default="1,2")
-    parser.add_argument("--rows", default=",".join(ROWS))
+    parser.add_argument("--rows", default=",".join(r for r in ROWS if not r.startswith("alexnet")))
     args = parser.parse_args()
     folds = [int(f) for f in args.folds.split(",")]
     rows = []

@@ -1,11 +1,13 @@
-"""The recipe of step 4's sequence and motion models, chosen on the validation drops of the training garments.
+"""The recipe of step 4's models, chosen on the validation garments (whole training garments held out).
 
-    python benchmarks/sweep_motion_recipe.py [--build build] [--epochs 30]
+    python benchmarks/sweep_motion_recipe.py [--build build] [--epochs 30] [--batch 8,32] [--lstm-batch 32,128]
 
-Reads a finished pipeline's step 3 (the selected extractor and its split) from ``--build``, caches the frozen
-extractor's features of the training and validation videos (never the test garments'), trains each model
-with each hidden width and learning rate, and prints the best validation frame accuracy per task and its
-mean, with the seconds each took. ``params.yaml`` ``lstm.sequence_*`` holds the chosen row.
+Reads a finished pipeline's step 3 (fold 1's extractor and split) from ``--build``, caches the frozen
+extractor's features of the training and validation videos (never the test garments'), trains the sequence
+and motion models with each hidden width, learning rate and batch (videos per step), and the paper's LSTM
+with each ``--lstm-batch`` (windows per step, its learning rate scaled with the batch from ``lstm.lr``), and
+prints the best validation frame (window) accuracy per task and its mean, with the seconds each took.
+``params.yaml`` ``lstm:`` holds the chosen rows.
 """
 
 from __future__ import annotations
@@ -28,25 +30,33 @@ def main() -> None:
     parser.add_argument("--epochs", type=int, default=30)
     parser.add_argument("--hidden", default="32,64,128")
     parser.add_argument("--lr", default="0.001,0.003")
+    parser.add_argument("--batch", default="8,32", help="videos per step of the sequence and motion models")
+    parser.add_argument("--lstm-batch", default="32,128", help="windows per step of the paper's LSTM")
     args = parser.parse_args()
     cfg = config.load("lstm", args.params)
     build = Path(args.build)
     features, labels = {}, {}
-    for task, (net, _) in dy.load_extractors(build / "ablation").items():
+    fold1 = build / "ablation" / "fold1"
+    extractors = dy.load_extractors(fold1)
+    for task, (net, _) in extractors.items():
         dy.freeze(net)
-        data = dy.extractor_videos(
-            net, build / "import" / files.VIDEOS, build / "segment", build / "ablation" / files.SPLIT
-        )
+        data = dy.extractor_videos(net, build / "import" / files.VIDEOS, build / "segment", fold1 / files.SPLIT)
         cache = {s: dy.cache_features(net, data.subset(s), cfg.precision, progress=False) for s in ("train", "val")}
         for split, (feats, labs) in dy.motion_inputs(data, cache, task).items():
             features[task, split], labels[task, split] = feats, labs
     tasks = sorted({t for t, _ in features})
     n_train, n_val = len(features[tasks[0], "train"]), len(features[tasks[0], "val"])
     print(f"Recipe sweep on the validation drops ({n_train} training, {n_val} validation videos; {args.epochs} epochs)")
-    print("| model | hidden | lr | " + " | ".join(f"val {t} (frame acc)" for t in tasks) + " | mean | seconds |")
-    print("| --- | --- | --- | " + " | ".join("---" for _ in tasks) + " | --- | --- |")
-    for kind, hidden, lr in itertools.product(
-        ("sequence", "motion"), [int(h) for h in args.hidden.split(",")], [float(x) for x in args.lr.split(",")]
+    lstm_rows(cfg, extractors, build, fold1, [int(b) for b in args.lstm_batch.split(",")])
+    print(
+        "| model | hidden | lr | batch | " + " | ".join(f"val {t} (frame acc)" for t in tasks) + " | mean | seconds |"
+    )
+    print("| --- | --- | --- | --- | " + " | ".join("---" for _ in tasks) + " | --- | --- |")
+    for kind, hidden, lr, batch in itertools.product(
+        ("sequence", "motion"),
+        [int(h) for h in args.hidden.split(",")],
+        [float(x) for x in args.lr.split(",")],
+        [int(b) for b in args.batch.split(",")],
     ):
         t0, accs = time.perf_counter(), []
         for task in tasks:
@@ -58,14 +68,35 @@ def main() -> None:
                 hidden=hidden,
                 epochs=args.epochs,
                 lr=lr,
-                batch_size=cfg.sequence_batch_size,
+                batch_size=batch,
                 seed=cfg.seed,
                 progress=False,
             )
             accs.append(float(history.set_index("epoch").loc[epoch, "val_acc"]))
         cells = " | ".join(f"{100 * a:.1f}" for a in accs)
         mean = 100 * sum(accs) / len(accs)
-        print(f"| {kind} | {hidden} | {lr:g} | {cells} | {mean:.1f} | {time.perf_counter() - t0:.1f} |", flush=True)
+        print(
+            f"| {kind} | {hidden} | {lr:g} | {batch} | {cells} | {mean:.1f} | {time.perf_counter() - t0:.1f} |",
+            flush=True,
+        )
+
+
+def lstm_rows(cfg, extractors, build: Path, fold1: Path, batches: list[int]) -> None:
+    """The paper's LSTM at each batch (windows per step), its learning rate scaled with the batch: the last
+    epoch's validation window accuracy per task, as step 4 reports it."""
+    import dataclasses
+
+    print("| paper's LSTM: batch | lr | " + " | ".join(f"val {t} (window acc)" for t in extractors) + " | seconds |")
+    print("| --- | --- | " + " | ".join("---" for _ in extractors) + " | --- |")
+    for batch in batches:
+        run = dataclasses.replace(cfg, batch_size=batch, lr=cfg.lr * batch / cfg.batch_size)
+        t0, accs = time.perf_counter(), []
+        for task, (net, _) in extractors.items():
+            data = dy.extractor_videos(net, build / "import" / files.VIDEOS, build / "segment", fold1 / files.SPLIT)
+            _, history = dy.train_lstm(net, task, data.subset("train"), data.subset("val"), run, progress=False)
+            accs.append(float(history.iloc[-1]["val_acc"]))
+        cells = " | ".join(f"{100 * a:.1f}" for a in accs)
+        print(f"| {batch} | {run.lr:g} | {cells} | {time.perf_counter() - t0:.1f} |", flush=True)
 
 
 if __name__ == "__main__":

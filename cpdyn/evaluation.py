@@ -22,7 +22,6 @@ from cpdyn.atomic import write_csv, write_json
 from cpdyn.config import ContinuousConfig
 from cpdyn.labels import TASK_CLASSES
 from cpdyn.metrics import accuracy_row
-from cpdyn.motion import load_trained_models
 from cpdyn.tables import read_stage_table
 from cpdyn.training import pick_device
 
@@ -103,6 +102,21 @@ def evaluate(
     return ev
 
 
+def seed_models(lstm_dir, folder, task: str) -> dict:
+    """The models step 4 trained beside the paper's LSTM for ``task`` (the fold's ``models.json`` lists them),
+    of one training seed: read from that seed's ``folder`` (``files.seed_dir``); none for a step 4 that wrote
+    no list."""
+    import json
+
+    from cpdyn.motion import load_motion_model
+
+    listed = Path(lstm_dir) / files.DYNAMICS_MODELS
+    if not listed.is_file():
+        return {}
+    kinds = [k for k in json.loads(listed.read_text()).get("models", []) if k != "paper"]
+    return {k: load_motion_model(files.motion_model(folder, k, task))[0] for k in kinds}
+
+
 def trained_seeds(lstm_dir) -> list[int]:
     """The training seeds step 4 ran in a fold's folder (``models.json``; one, unnamed, for an older step 4)."""
     import json
@@ -158,7 +172,7 @@ def evaluate_fold(
             probs = dy.videos_window_probabilities(lstm, net, task, test, cfg.window, cfg.precision, cache)
             seq = cp.sequence_table(probs, test.videos, task, classes, cfg.margin, cfg.patience, cfg.window)
             out.probs[task], out.sequences[task], out.single[task] = probs, seq.assign(fold=fold), single
-            models = {"paper": lstm, **load_trained_models(folder, task)}
+            models = {"paper": lstm, **seed_models(lstm_dir, folder, task)}
             out.motion[task], out.frame_ma_ok[task], beliefs = dynamics_outcomes(
                 task, models, net, test, cache, probs, single, cfg
             )
