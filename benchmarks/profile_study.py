@@ -1,6 +1,7 @@
 """Where stages 3 and 4 spend their time, per cell, against what the machine could do.
 
     python benchmarks/profile_study.py [--build build] [--batches 6]
+    python benchmarks/profile_study.py --flops     # stage 3's FLOPs on every fold, no timing
 
 Reads a finished default run (``build/``: the imported videos, the segmented frames, step 3's split) and,
 for every cell of the ablation grid of ``params.yaml`` (the selected extractor at its frame stride, the
@@ -182,6 +183,60 @@ def profile_stage4(build: Path, lstm_cfg, batches: int) -> list[tuple[str, float
     return rows
 
 
+def flop_budget(abl, build: Path) -> None:
+    """Stage 3's FLOPs on every fold as the default run spends them: per run (the grid's cells, the extractor's
+    candidates and its runs on the other folds, the learning curve's) the forward FLOPs per frame times the
+    frames it trains on (x 3: forward and backward) and evaluates on (validation every epoch, the test once)."""
+    import dataclasses
+
+    train_cfg, folds, grid = ab.plan(abl)
+    grid_file = build.parent / "reports" / "ablation_grid.json"
+    selected = tuple(json.loads(grid_file.read_text())["selected"].rsplit("-", 1)) if grid_file.is_file() else None
+    from cpdyn.frames import parse_list
+    from cpdyn.models import BACKBONES, MODALITIES
+
+    cells = ab.candidate_cells(
+        abl.select,
+        parse_list(abl.extractors, BACKBONES, "extractors"),
+        parse_list(abl.backbones, BACKBONES, "backbones"),
+        parse_list(abl.modalities, MODALITIES, "modalities"),
+    )
+    runs = [(s, abl.grid_epochs, "grid") for s in grid]
+    runs += [(s, abl.epochs, "candidate") for s in ab.fold_runs(grid, cells, folds[:1], abl.frame_stride)]
+    if selected:
+        runs += [(s, abl.epochs, "extractor") for s in ab.fold_runs(grid, [selected], folds[1:], abl.frame_stride)]
+        first = ab.fold_runs(grid, [selected], folds[:1], abl.frame_stride)
+        for n in ab.parse_learning_curve(abl.learning_curve):
+            runs += [(dataclasses.replace(s, train_drops=n), abl.epochs, "learning curve") for s in first]
+    print("| run | role | train frames | epochs | GFLOP/frame (fwd) | TFLOP |\n| --- | --- | --- | --- | --- | --- |")
+    total = 0.0
+    for spec, epochs, role in runs:
+        data = load_videos(
+            build / "import" / files.VIDEOS,
+            build / "segment",
+            spec.modality,
+            depth_input=spec.depth_input,
+            fold=spec.fold,
+            val_garments=abl.val_garments,
+        )
+        data = ab.training_subset(data, spec.train_drops, spec.frame_stride, spec.test_stride)
+        n = {s: sum(len(data.inputs[v]) for v in data.subset(s).videos.video_id) for s in ("train", "val", "test")}
+        net = build_model(
+            spec.backbone,
+            spec.modality,
+            {t: len(TASK_CLASSES[t]) for t in spec.tasks},
+            "none",
+            spec.head,
+            pool=spec.pool,
+            depth_input=spec.depth_input,
+        )
+        per = forward_flops(net, next(iter(data.inputs.values()))[:1]) / 1e9
+        tflop = per * (3 * n["train"] * epochs + n["val"] * epochs + n["test"]) / 1e3
+        total += tflop
+        print(f"| {spec.name} | {role} | {n['train']} | {epochs} | {per:.3f} | {tflop:.2f} |", flush=True)
+    print(f"| all of stage 3 | | | | | {total:.1f} |")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--build", default="build")
@@ -189,10 +244,14 @@ def main() -> None:
     parser.add_argument("--batches", type=int, default=6)
     parser.add_argument("--grid", default="reports/ablation_grid.json", help="step 3's grid file: its extractor")
     parser.add_argument("--stages", default="3,4", help="which stages to profile: 3, 4 or 3,4")
+    parser.add_argument("--flops", action="store_true", help="print stage 3's FLOP budget on every fold, no timing")
     args = parser.parse_args()
     stages = set(args.stages.split(","))
     build = Path(args.build)
     abl = config.load("ablation", args.params)
+    if args.flops:
+        flop_budget(abl, build)
+        return
     train_cfg, folds, specs = ab.plan(abl)
     grid_file = Path(args.grid)
     if grid_file.is_file():  # the extractor step 3 chose, on the first fold, beside the grid's cells
