@@ -384,7 +384,7 @@ def write_outputs(
         records = seq[["video_id", "actual", "predicted"]].to_dict("records")
         write_json(files.confusion_plot(plots_dir, task), records)
         write_csv(files.early_decision_plot(plots_dir, task), ev.curves[task].round(4))
-    write_csv(Path(out_dir) / "windows.csv", window_table(ev.window_probs, window))
+    write_csv(Path(out_dir) / files.WINDOWS, window_table(ev.window_probs, window))
     write_csv(Path(out_dir) / files.SEQUENCES, sequences_table(ev.sequences))
     write_csv(Path(out_dir) / files.DYNAMICS_FRAMES, ev.dynamics_frames)
     write_json(summary_path, ev.metrics())

@@ -49,13 +49,14 @@ def load_tables(build_dir: str | Path = "build") -> dict[str, pd.DataFrame]:
             pd.read_csv(files.fold_dir(ablation, k) / files.SPLIT).assign(fold=k) for k in files.read_folds(ablation)
         ]
         tables["split"] = pd.concat(splits, ignore_index=True)
-    for name, path in (
-        ("windows", "continuous/windows.csv"),
-        ("sequences", "continuous/sequences.csv"),
-        ("dynamics_frames", "continuous/dynamics_frames.csv"),
+    for name, file in (
+        ("windows", files.WINDOWS),
+        ("sequences", files.SEQUENCES),
+        ("dynamics_frames", files.DYNAMICS_FRAMES),
     ):
-        if (build_dir / path).is_file():
-            tables[name] = pd.read_csv(build_dir / path)
+        path = build_dir / "continuous" / file
+        if path.is_file():
+            tables[name] = pd.read_csv(path)
     return tables
 
 

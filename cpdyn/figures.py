@@ -311,7 +311,9 @@ def learning_curve_figure(table: pd.DataFrame):
     chance = {"shape": 0.2, "weight": 1 / 3}
     for (task, g), colour in zip(table.groupby("task"), sns.color_palette("deep", 2)):
         ax.plot(g["train_drops"], 100 * g["test_acc"], "o-", color=colour, label=f"{task}: unseen garments")
-        ax.plot(g["train_drops"], 100 * g["val_acc"], "s--", color=colour, alpha=0.6, label=f"{task}: validation drops")
+        ax.plot(
+            g["train_drops"], 100 * g["val_acc"], "s--", color=colour, alpha=0.6, label=f"{task}: validation garments"
+        )
         ax.axhline(100 * chance.get(task, 0), color=colour, lw=0.8, ls=":")
     ax.set_xlabel("training drops per garment")
     ax.set_ylabel("single-frame accuracy (%)")

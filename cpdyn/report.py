@@ -143,7 +143,8 @@ def dataset_table(videos: pd.DataFrame, split: pd.DataFrame | None = None) -> pd
         frames=("frames", "sum"),
     )
     if split is not None:
-        roles = split.groupby("garment")["split"].agg(lambda s: "test (unseen)" if (s == "test").all() else "train/val")
+        names = {"test": "test (unseen)", "val": "validation (held out)", "train": "train"}
+        roles = split.groupby("garment")["split"].agg(lambda s: " / ".join(names.get(x, x) for x in sorted(set(s))))
         table["role (fold 1)"] = roles
     return table
 
@@ -177,7 +178,7 @@ def study_targets(ablation: dict, continuous: dict, targets) -> pd.DataFrame:
         )
 
     add(
-        "shape, seen garments (validation, per frame)",
+        "shape, validation garments (held out of training, per frame)",
         f"≥ {pct0(targets.target_val_shape)} %",
         val_shape,
         targets.target_val_shape,

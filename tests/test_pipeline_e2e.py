@@ -425,13 +425,15 @@ def test_the_ablation_notebook_trains_under_torchrun(tiny_run, tmp_path):
         tiny_run,
     )
     assert run.returncode == 0, run.stderr[-3000:]
-    assert (tmp_path / "ck" / "torchrun.json").is_file() and (
-        tmp_path / "ck" / "alexnet-depth-shape+weight-fold1-stride2.done.pt"
-    ).is_file()
+    assert (tmp_path / "ck" / "torchrun.json").is_file()
     grid = json.loads((tmp_path / "grid.json").read_text())
-    assert set(grid["grid"]["alexnet-depth"]) == {"shape", "weight"} and (out / "fold1" / "selected.json").is_file()
-    assert json.loads((tmp_path / "m.json").read_text())["selected"] == "alexnet-depth"
-    assert grid["grid"]["alexnet-depth"]["shape"]["epoch"] == 1  # the override, not params.yaml's 2 epochs
+    for cell in ("compact-depth", "alexnet-depth"):  # the grid's cells and the extractor's candidates, all trained
+        assert (tmp_path / "ck" / f"{cell}-shape+weight-fold1-stride4-test4.done.pt").is_file()
+        assert (tmp_path / "ck" / f"{cell}-shape+weight-fold1-stride4.done.pt").is_file()
+        assert set(grid["grid"][cell]) == {"shape", "weight"}
+    assert (out / "fold1" / "selected.json").is_file()
+    assert json.loads((tmp_path / "m.json").read_text())["selected"] == grid["selected"]
+    assert grid["extractor"]["shape"]["epoch"] == 1  # the override, not params.yaml's epochs
 
 
 def _repro_killed_when(work, pattern: str, timeout: float = 600) -> bool:

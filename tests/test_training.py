@@ -169,6 +169,9 @@ def test_paper_tables_put_ours_next_to_the_papers():
     t2 = ab.paper_table([r], "weight")
     assert list(t2.columns) == ["Light", "Medium", "Heavy", "Average"]
     assert t2.loc[("AlexNet (depth)", "paper")].tolist() == ["72.0", "18.0", "55.0", "48.3"]
+    compact = ab.RunResult(ab.RunSpec("compact", "depth", ("shape",)), pd.DataFrame(), pd.DataFrame(), {"shape": cm})
+    t3 = ab.paper_table([r, compact], "shape")  # cpdyn's own backbone after the paper's, with no paper row
+    assert list(t3.index)[-1] == ("compact CNN (depth)", "cpdyn") and ("compact CNN (depth)", "paper") not in t3.index
 
 
 def test_the_grid_from_params_trains_every_cell_on_the_same_frames():

@@ -66,22 +66,32 @@ def _over_folds(values: np.ndarray) -> str:
 def paper_table(results: list[RunResult], task: str) -> pd.DataFrame:
     """Table 1 (shape) or 2 (weight): this run's per-class accuracy next to the paper's.
 
-    With several folds a cell is ``mean ± std`` over folds; rows follow the paper's order."""
+    With several folds a cell is ``mean ± std`` over folds; rows follow the paper's order, cpdyn's own
+    backbones (no paper row) after them."""
     rows = []
     cols = TABLE_COLUMNS[task] + ["Average"]
-    for (backbone, modality), paper in PAPER_TABLES[task].items():
+    cells = list(PAPER_TABLES[task]) + [
+        c for c in dict.fromkeys((r.spec.backbone, r.spec.modality) for r in results) if c not in PAPER_TABLES[task]
+    ]  # the paper's cells in its order, then cpdyn's own (the compact CNN), which the paper has no row for
+    for backbone, modality in cells:
         runs = [
             r for r in results if r.spec.backbone == backbone and r.spec.modality == modality and task in r.spec.tasks
         ]
         if not runs:
             continue
         values = np.array([accuracy_row(r.confusion[task]) for r in runs])
-        label = f"{BACKBONE_TITLES[backbone]} ({modality})"
+        label = f"{BACKBONE_TITLES.get(backbone, backbone)} ({modality})"
         ours = [_over_folds(values[:, k]) for k in range(values.shape[1])]
         rows.append({"Feature extractor": label, "Source": "cpdyn", **dict(zip(cols, ours, strict=True))})
-        rows.append(
-            {"Feature extractor": label, "Source": "paper", **dict(zip(cols, [f"{v:.1f}" for v in paper], strict=True))}
-        )
+        paper = PAPER_TABLES[task].get((backbone, modality))
+        if paper is not None:
+            rows.append(
+                {
+                    "Feature extractor": label,
+                    "Source": "paper",
+                    **dict(zip(cols, [f"{v:.1f}" for v in paper], strict=True)),
+                }
+            )
     return pd.DataFrame(rows).set_index(["Feature extractor", "Source"]) if rows else pd.DataFrame()
 
 
