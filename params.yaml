@@ -56,8 +56,8 @@ ablation:
   select_epoch: best           # best: keep the epoch with the best validation accuracy; last: the paper's
   frame_stride: 4              # the extractor trains and validates on every k-th frame of each drop (10 Hz frames are alike); paper: 1
   grid_frame_stride: 40        # every cell of the grid (Tables 1 and 2) sees the same sample: every k-th frame in training, validation, test
-  grid_epochs: 4               # ... and trains this many epochs; the extractor's candidates train on frame_stride and epochs
-  learning_curve: "2,4"        # the selected cell again with this many training drops per garment ("" for none)
+  grid_epochs: 2               # ... and trains this many epochs; the extractor's candidates train on frame_stride and epochs
+  learning_curve: "2"          # the selected cell again with this many training drops per garment ("" for none)
 
 lstm:
   epochs: 10                   # paper: 35
