@@ -25,7 +25,7 @@ browser:
 test:
 	$(BIN)/python -m pytest -q
 
-## test-fast: the unit tests only (no test marked slow), 40-80 s
+## test-fast: the unit tests only (no test marked slow), a few minutes
 test-fast:
 	$(BIN)/python -m pytest -q -m "not slow"
 

@@ -627,27 +627,22 @@ def traces_by_task(sequences: pd.DataFrame, windows: pd.DataFrame) -> tuple[dict
     )
 
 
-FOLDS_COMMAND = "dvc exp run -S ablation.folds=all"
+FOLDS_COMMAND = "dvc exp run -S ablation.folds=all"  # the default; folds=1 is the paper's single split
 
 
 def fold_caveat(folds: list[int]) -> str:
-    """What the run's folds mean for its test figures. The default recipe was chosen on runs that saw
-    folds 2-4's test garments (docs/study.md): fold 1 alone is an untouched test, a pooled figure with
-    folds 2-4 holds that one choice's optimism."""
-    if folds == [1]:
-        return (
-            "This run trained fold 1, the untouched test: the recipe was chosen without its garments. "
-            f"All four folds, pooled: `{FOLDS_COMMAND}` (4x the training of steps 3 to 5)."
-        )
-    others = [k for k in folds if k != 1]
-    text = f"This run pools folds {', '.join(map(str, folds))}."
-    if others:
-        text += (
-            f" The default recipe was chosen on runs that saw fold{'s' if len(others) > 1 else ''} "
-            f"{', '.join(map(str, others))}'s test garments, so the pooled figures hold that one choice's "
-            "optimism" + ("; fold 1's row is the untouched test." if 1 in folds else ".")
-        )
-    return text
+    """What the run's folds mean for its test figures. The recipe was chosen on each fold's validation
+    garments (whole training garments held out, docs/study.md), never on a fold's test garments: every fold
+    is an untouched test, and a pooled figure holds no choice's optimism."""
+    text = (
+        f"This run pools folds {', '.join(map(str, folds))}."
+        if len(folds) > 1
+        else f"This run trained fold {folds[0]} only; all four, pooled: `{FOLDS_COMMAND}`."
+    )
+    return text + (
+        " The recipe was chosen on validation garments (one training garment of each shape held out in every "
+        "fold), never on a fold's test garments: every fold's row is an untouched test."
+    )
 
 
 def fold_table(predictions: pd.DataFrame, selected: str) -> pd.DataFrame:

@@ -324,10 +324,10 @@ def test_the_per_fold_table_gives_each_fold_and_the_pooled_row():
 def test_the_fold_caveat_says_which_figures_are_an_untouched_test():
     from cpdyn.report import fold_caveat
 
-    assert "untouched test" in fold_caveat([1]) and "optimism" not in fold_caveat([1])
     pooled = fold_caveat([1, 2, 3, 4])
-    assert "folds 2, 3, 4's test garments" in pooled and "fold 1's row is the untouched test" in pooled
-    assert "optimism" in fold_caveat([3]) and "untouched" not in fold_caveat([3])
+    assert "pools folds 1, 2, 3, 4" in pooled and "every fold's row is an untouched test" in pooled
+    assert "chosen on validation garments" in fold_caveat([3]) and "fold 3 only" in fold_caveat([3])
+    assert "optimism" not in pooled + fold_caveat([1])
 
 
 def test_the_run_names_its_machine_and_the_precision_each_stage_ran_in(tmp_path):
