@@ -325,7 +325,7 @@ def seed_table(dynamics: dict) -> pd.DataFrame:
                 f"{'yes' if seeds.get('reads_order_every_seed') else 'no'}"
             )
             rows.append(row)
-    return pd.DataFrame(rows).set_index(["task", "model"]) if rows else pd.DataFrame()
+    return pd.DataFrame(rows).fillna("").set_index(["task", "model"]) if rows else pd.DataFrame()
 
 
 def seed_sentence(dynamics: dict) -> str:
@@ -419,11 +419,13 @@ def _motion_missed(dynamics: dict, readout_explains: list[str]) -> str:
     short = []
     for task, models in dynamics.items():
         gain = max(models, key=lambda k: models[k]["minus_frame_ma_ci95"][0])
-        order = max(models, key=lambda k: models[k]["minus_shuffled_ci95"][0])
+        # the frame readout loses nothing under shuffled time by construction: it never reads the order
+        readers = [k for k in models if k != "frame"] or list(models)
+        order = max(readers, key=lambda k: models[k]["minus_shuffled_ci95"][0])
         g, o = models[gain]["minus_frame_ma_ci95"][0], models[order]["minus_shuffled_ci95"][0]
         short.append(
-            f"{task}: the highest lower bound against averaging is {100 * g:+.0f} points "
-            f"({MODEL_NAMES.get(gain, gain)}), under shuffled time {100 * o:+.0f} ({MODEL_NAMES.get(order, order)})"
+            f"{task}: the highest lower bound against averaging is {100 * g:+.1f} points "
+            f"({MODEL_NAMES.get(gain, gain)}), under shuffled time {100 * o:+.1f} ({MODEL_NAMES.get(order, order)})"
         )
     explained = (
         f" For {' and '.join(readout_explains)} a model does both, but no better than the same model without its "

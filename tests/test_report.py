@@ -253,7 +253,7 @@ def test_the_motion_verdict_needs_one_model_to_beat_averaging_and_read_order():
     assert (
         "Verdict: not shown here; the target is missed." in text and "sequence classifier (GRU) loses accuracy" in text
     )
-    assert "weight: the highest lower bound against averaging is -5 points" in text
+    assert "weight: the highest lower bound against averaging is -5.0 points" in text
     assert "no model beats the single frames' moving average" in text
     told = {"weight": {"sequence": _motion(0.8, 0.2, [0.05, 0.35], 0.3, [0.1, 0.5])}}
     assert "Verdict: the motion tells for weight" in motion_verdict(told)
@@ -363,3 +363,20 @@ def test_the_seed_table_gives_each_seeds_figures_their_spread_and_the_every_seed
     assert "2 seeds (42, 43)" in seed_sentence(dynamics) and "seed-pooled paired interval" in seed_sentence(dynamics)
     one = {"shape": {"motion": {"seeds": {**seeds, "seeds": [42]}}}}
     assert seed_table(one).empty and "one seed" in seed_sentence(one)
+
+
+def test_the_missed_verdict_never_names_the_frame_readout_as_reading_the_order():
+    from cpdyn.report import motion_verdict
+
+    def m(lo_ma, lo_shuffled):
+        return {
+            "minus_frame_ma": lo_ma + 0.05,
+            "minus_frame_ma_ci95": [lo_ma, lo_ma + 0.1],
+            "minus_shuffled": lo_shuffled + 0.05,
+            "minus_shuffled_ci95": [lo_shuffled, lo_shuffled + 0.1],
+            "beats_frame_ma": False,
+            "reads_order": False,
+        }
+
+    text = motion_verdict({"shape": {"motion": m(-0.04, -0.003), "frame": m(-0.05, 0.0)}})
+    assert "under shuffled time -0.3 (motion input" in text and "+0.0 (frame readout" not in text
