@@ -67,8 +67,8 @@ def forward_flops(net, x: torch.Tensor) -> int:
     return counter.get_total_flops()
 
 
-def profile_cell(spec: ab.RunSpec, cfg, val_garments: int, build: Path, batches: int) -> dict:
-    t0 = time.perf_counter()
+def cell_videos(spec: ab.RunSpec, val_garments: int, build: Path):
+    """The videos of ``spec``'s fold as its run trains on them: its split, training drops and frame strides."""
     data = load_videos(
         build / "import" / files.VIDEOS,
         build / "segment",
@@ -77,7 +77,12 @@ def profile_cell(spec: ab.RunSpec, cfg, val_garments: int, build: Path, batches:
         fold=spec.fold,
         val_garments=val_garments,
     )
-    data = ab.training_subset(data, spec.train_drops, spec.frame_stride, spec.test_stride)
+    return ab.training_subset(data, spec.train_drops, spec.frame_stride, spec.test_stride)
+
+
+def profile_cell(spec: ab.RunSpec, cfg, val_garments: int, build: Path, batches: int) -> dict:
+    t0 = time.perf_counter()
+    data = cell_videos(spec, val_garments, build)
     test = data.subset("test")
     train, val = data.subset("train"), data.subset("val")
     x, labels, _ = train.frames(spec.tasks)
@@ -211,15 +216,7 @@ def flop_budget(abl, build: Path) -> None:
     print("| run | role | train frames | epochs | GFLOP/frame (fwd) | TFLOP |\n| --- | --- | --- | --- | --- | --- |")
     total = 0.0
     for spec, epochs, role in runs:
-        data = load_videos(
-            build / "import" / files.VIDEOS,
-            build / "segment",
-            spec.modality,
-            depth_input=spec.depth_input,
-            fold=spec.fold,
-            val_garments=abl.val_garments,
-        )
-        data = ab.training_subset(data, spec.train_drops, spec.frame_stride, spec.test_stride)
+        data = cell_videos(spec, abl.val_garments, build)
         n = {s: sum(len(data.inputs[v]) for v in data.subset(s).videos.video_id) for s in ("train", "val", "test")}
         net = build_model(
             spec.backbone,

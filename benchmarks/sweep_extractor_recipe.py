@@ -95,17 +95,11 @@ def run_row(name: str, changes: dict, params: str, build: Path, folds: list[int]
             fold=fold,
             val_garments=cfg.val_garments,
         )
+        # validation on every frame for the per-drop figure (the held-out garments' whole drops), training on
+        # the row's frames
+        whole = data.subset("val")
         data = training_subset(data, spec.train_drops, spec.frame_stride)
         trainset, val = data.subset("train"), data.subset("val")
-        # validation every frame for the per-drop figure: the held-out garments' whole drops
-        whole = load_videos(
-            build / "import" / files.VIDEOS,
-            build / "segment",
-            spec.modality,
-            depth_input=spec.depth_input,
-            fold=fold,
-            val_garments=cfg.val_garments,
-        ).subset("val")
         tasks = {t: len(TASK_CLASSES[t]) for t in spec.tasks}
         net = build_model(
             spec.backbone, spec.modality, tasks, spec.weights, spec.head, train.seed, False, spec.depth_input, spec.pool

@@ -102,27 +102,27 @@ def evaluate(
     return ev
 
 
+def _listed(lstm_dir) -> dict:
+    """A fold's ``models.json`` (the models, tasks and training seeds step 4 wrote there), or {} without one."""
+    import json
+
+    listed = Path(lstm_dir) / files.DYNAMICS_MODELS
+    return json.loads(listed.read_text()) if listed.is_file() else {}
+
+
 def seed_models(lstm_dir, folder, task: str) -> dict:
     """The models step 4 trained beside the paper's LSTM for ``task`` (the fold's ``models.json`` lists them),
     of one training seed: read from that seed's ``folder`` (``files.seed_dir``); none for a step 4 that wrote
     no list."""
-    import json
-
     from cpdyn.motion import load_motion_model
 
-    listed = Path(lstm_dir) / files.DYNAMICS_MODELS
-    if not listed.is_file():
-        return {}
-    kinds = [k for k in json.loads(listed.read_text()).get("models", []) if k != "paper"]
+    kinds = [k for k in _listed(lstm_dir).get("models", []) if k != "paper"]
     return {k: load_motion_model(files.motion_model(folder, k, task))[0] for k in kinds}
 
 
 def trained_seeds(lstm_dir) -> list[int]:
     """The training seeds step 4 ran in a fold's folder (``models.json``; one, unnamed, for an older step 4)."""
-    import json
-
-    listed = Path(lstm_dir) / files.DYNAMICS_MODELS
-    seeds = json.loads(listed.read_text()).get("seeds") if listed.is_file() else None
+    seeds = _listed(lstm_dir).get("seeds")
     return [int(s) for s in seeds] if seeds else [0]
 
 
@@ -184,7 +184,8 @@ def evaluate_fold(
 
 def pool_folds(parts: list[FoldOutcome], cfg: ContinuousConfig) -> Evaluation:
     """Every statistic of step 5 over the pooled test sequences of ``parts`` (each fold's unseen garments),
-    its intervals resampling garments, and each fold's own summary (``Evaluation.fold_summaries``)."""
+    its intervals resampling garments, and each fold's own summary (``Evaluation.fold_summaries``); the tests
+    of the motion hypothesis are ``pool_seeds``' (every seed's parts), which ``evaluate`` adds."""
     ev = Evaluation({}, {}, {}, {}, {}, pd.concat([p.test_videos for p in parts], ignore_index=True))
     for task in parts[0].sequences:
         classes = TASK_CLASSES[task]
@@ -199,7 +200,6 @@ def pool_folds(parts: list[FoldOutcome], cfg: ContinuousConfig) -> Evaluation:
         ev.fold_summaries[task] = {
             str(p.fold): task_summary(p.sequences[task], p.single[task], classes, cfg) for p in parts
         }
-        ev.dynamics[task] = motion_tests(parts, task, cfg)
     ev.dynamics_frames = pd.concat([p.beliefs for p in parts], ignore_index=True)
     ev.baselines = cp.baselines({p.fold: p.train_videos for p in parts}, ev.sequences, cfg.n_boot, cfg.seed)
     return ev
