@@ -258,6 +258,7 @@ class RunConfig:
 
     device: str = param(doc="auto (a GPU if there is one), cpu, cuda, cuda:1 ...")
     nproc: int = param(minimum=1, maximum=256, doc="above 1: train under torchrun with this many processes")
+    workers: int = param(minimum=1, maximum=256, doc="processes that train step 4's folds at once on the CPU")
 
     def __post_init__(self):
         import re

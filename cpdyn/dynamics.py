@@ -14,6 +14,7 @@ Two training schemes, same model and loss:
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 from dataclasses import asdict
@@ -33,6 +34,7 @@ from cpdyn.training import (
     all_reduce_sum,
     autocast,
     device_of,
+    dist_info,
     distributed,
     epoch_batches,
     is_main_process,
@@ -547,24 +549,83 @@ def write_outputs(trained: dict, cfg: LstmConfig, out_dir, plots_dir) -> dict:
     return metrics
 
 
+# Every step-4 model trains on one thread: a matrix product's rounding depends on how many threads share it,
+# so with this the numbers depend neither on run.workers nor on the machine's core count.
+THREADS = 1
+
+
+@contextlib.contextmanager
+def torch_threads(n: int):
+    """torch's intra-op threads set to ``n`` inside the block, restored after it."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
 def train_folds(
-    cfg: LstmConfig, *, videos_csv, segment_dir, ablation_dir, checkpoint_dir, progress=True, device: str = "auto"
+    cfg: LstmConfig,
+    *,
+    videos_csv,
+    segment_dir,
+    ablation_dir,
+    checkpoint_dir,
+    progress=True,
+    device: str = "auto",
+    workers: int,
 ) -> dict[int, dict]:
     """``train_stage`` on every fold step 3 trained the selected extractor on (``folds.json``): fold -> what it
-    trained, each fold's extractor and split read from its folder and its checkpoints kept in its own."""
+    trained, each fold's extractor and split read from its folder and its checkpoints kept in its own.
+
+    ``workers`` > 1 on the CPU: that many processes train the folds at once (``train_in_workers``), and each
+    fold is then read back here from its finished checkpoints, as a resumed run. Under torchrun every rank
+    trains every fold with the threads torchrun gave it."""
     folds = files.read_folds(ablation_dir)
-    return {
-        fold: train_stage(
-            videos_csv,
-            segment_dir,
-            files.fold_dir(ablation_dir, fold),
-            files.fold_dir(checkpoint_dir, fold),
-            cfg,
-            progress=progress,
-            device=device,
-        )
-        for fold in bar(folds, progress if is_main_process() else False, desc="folds", unit="fold")
+    jobs = {
+        fold: {
+            "videos_csv": videos_csv,
+            "segment_dir": segment_dir,
+            "ablation_dir": files.fold_dir(ablation_dir, fold),
+            "checkpoint_dir": files.fold_dir(checkpoint_dir, fold),
+        }
+        for fold in folds
     }
+    if dist_info()[1] > 1:
+        return {fold: train_stage(**job, cfg=cfg, progress=False, device=device) for fold, job in jobs.items()}
+    from cpdyn.training import pick_device
+
+    with torch_threads(THREADS):
+        if workers > 1 and len(jobs) > 1 and pick_device(device).type == "cpu":
+            train_in_workers(cfg, list(jobs.values()), min(workers, len(jobs)), progress)
+        return {
+            fold: train_stage(**job, cfg=cfg, progress=progress, device=device)
+            for fold, job in bar(jobs.items(), progress, desc="folds", unit="fold")
+        }
+
+
+def train_checkpoints(cfg: LstmConfig, job: dict) -> None:
+    """A pool worker's part: ``train_stage`` for one fold's folders (``job``), on the CPU; what it trained stays
+    in the fold's checkpoints (nothing is sent back)."""
+    train_stage(**job, cfg=cfg, progress=False, device="cpu")
+
+
+def train_in_workers(cfg: LstmConfig, jobs: list[dict], workers: int, progress) -> None:
+    """Every job (``train_stage``'s folders for one fold) trained in a pool of ``workers`` processes on
+    ``THREADS`` thread(s) each, into its checkpoint folder; the first failure is raised here."""
+    from concurrent.futures import as_completed
+
+    from cpdyn.workers import process_pool
+
+    pool = process_pool(workers, start="spawn", torch_threads=THREADS)
+    try:
+        futures = [pool.submit(train_checkpoints, cfg, job) for job in jobs]
+        desc = f"folds ({workers} processes)"
+        for done in bar(as_completed(futures), progress, total=len(futures), desc=desc, unit="fold"):
+            done.result()
+    finally:
+        pool.shutdown(cancel_futures=True)
 
 
 def run_stage(
@@ -578,19 +639,24 @@ def run_stage(
     plots_dir,
     metrics_path,
     device: str = "auto",
+    workers: int,
     progress=True,
 ) -> tuple[dict, dict]:
     """Step 4 on every fold: ``train_folds`` (a torchrun launch, ``run.nproc`` > 1, trains first; its models
     are then found finished in ``checkpoint_dir``) and each fold's ``write_outputs`` (in ``fold{k}/`` of
     ``out_dir`` and ``plots_dir``); the metrics of every fold to ``metrics_path``. Returns (fold -> what
-    ``train_stage`` trained, the metrics)."""
+    ``train_stage`` trained, the metrics). ``workers``: processes that train folds at once (``train_folds``);
+    every model trains and predicts on ``THREADS`` thread(s), so the metrics are the same for any number."""
     from cpdyn.atomic import write_json
 
     folders = {"videos_csv": videos_csv, "segment_dir": segment_dir, "ablation_dir": ablation_dir}
-    trained = train_folds(cfg, **folders, checkpoint_dir=checkpoint_dir, progress=progress, device=device)
-    metrics = {
-        f"fold{fold}": write_outputs(t, cfg, files.fold_dir(out_dir, fold), files.fold_dir(plots_dir, fold))
-        for fold, t in trained.items()
-    }
+    with torch_threads(THREADS):
+        trained = train_folds(
+            cfg, **folders, checkpoint_dir=checkpoint_dir, progress=progress, device=device, workers=workers
+        )
+        metrics = {
+            f"fold{fold}": write_outputs(t, cfg, files.fold_dir(out_dir, fold), files.fold_dir(plots_dir, fold))
+            for fold, t in trained.items()
+        }
     write_json(metrics_path, metrics)
     return trained, metrics

@@ -436,6 +436,30 @@ def test_the_ablation_notebook_trains_under_torchrun(tiny_run, tmp_path):
     assert grid["extractor"]["shape"]["epoch"] == 1  # the override, not params.yaml's epochs
 
 
+def test_step_4_in_one_process_trains_what_two_worker_processes_trained(tiny_run, tmp_path):
+    """The pipeline trained step 4's two folds in two worker processes (params.yaml: run.workers 2); one
+    process retrains them to the same metrics and bit-identical models (every model trains on one thread)."""
+    out = tmp_path / "lstm"
+    folders = {"out_dir": out, "checkpoint_dir": tmp_path / "ck", "metrics_path": tmp_path / "m.json"}
+    args = [a for k, v in {**folders, "plots_dir": tmp_path / "plots"}.items() for a in ("-p", k, str(v))]
+    overrides = ["-p", "overrides", '{"run.workers": 1}', "-p", "progress", "False"]
+    cmd = ["papermill", "-k", "python3", "notebooks/04_lstm.ipynb", str(tmp_path / "04.ipynb"), *args, *overrides]
+    run = _run(cmd, tiny_run)
+    assert run.returncode == 0, run.stderr[-3000:]
+    assert "processes)" not in run.stderr  # no worker pool with one worker
+    assert json.loads((tmp_path / "m.json").read_text()) == json.loads(
+        (tiny_run / "reports/metrics/lstm.json").read_text()
+    )
+    import torch
+
+    models = sorted(p.relative_to(out) for p in out.rglob("*.pt"))
+    assert len(models) >= 2 * 2 * 4  # 2 folds x 2 tasks x 4 models, and the further seed's
+    for rel in models:
+        ours = torch.load(out / rel, weights_only=True)["model"]
+        theirs = torch.load(tiny_run / "build/lstm" / rel, weights_only=True)["model"]
+        assert ours.keys() == theirs.keys() and all(torch.equal(ours[k], theirs[k]) for k in ours), rel
+
+
 def _repro_killed_when(work, pattern: str, timeout: float = 600) -> bool:
     """Start ``dvc repro`` in its own process group and SIGKILL the whole group as soon as a file matching
     ``pattern`` appears under ``work`` (a stage mid-way); False if the run finished first."""
