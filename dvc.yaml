@@ -30,6 +30,7 @@ stages:
       - cpdyn/figures.py
       - cpdyn/labels.py
       - cpdyn/metrics.py
+      - cpdyn/model_registry.py
       - cpdyn/segmentation.py
       - cpdyn/stage_files.py
       - cpdyn/synth
@@ -64,6 +65,7 @@ stages:
       - cpdyn/figures.py
       - cpdyn/labels.py
       - cpdyn/metrics.py
+      - cpdyn/model_registry.py
       - cpdyn/segmentation.py
       - cpdyn/stage_files.py
       - cpdyn/tables.py
@@ -103,9 +105,11 @@ stages:
       - cpdyn/labels.py
       - cpdyn/lstm_kernel.py
       - cpdyn/metrics.py
+      - cpdyn/model_registry.py
       - cpdyn/models.py
       - cpdyn/motion.py
       - cpdyn/progress.py
+      - cpdyn/run_spec.py
       - cpdyn/segmentation.py
       - cpdyn/splits.py
       - cpdyn/stage_files.py
@@ -158,9 +162,11 @@ stages:
       - cpdyn/lstm_cell.c
       - cpdyn/lstm_kernel.py
       - cpdyn/metrics.py
+      - cpdyn/model_registry.py
       - cpdyn/models.py
       - cpdyn/motion.py
       - cpdyn/progress.py
+      - cpdyn/run_spec.py
       - cpdyn/segmentation.py
       - cpdyn/splits.py
       - cpdyn/stage_files.py
@@ -200,9 +206,7 @@ stages:
     deps:
       - notebooks/05_continuous.ipynb
       - notebooks/templates/offline.html.j2
-      - cpdyn/ablation
       - cpdyn/atomic.py
-      - cpdyn/augment.py
       - cpdyn/checkpoints.py
       - cpdyn/config.py
       - cpdyn/continuous.py
@@ -215,10 +219,12 @@ stages:
       - cpdyn/lstm_cell.c
       - cpdyn/lstm_kernel.py
       - cpdyn/metrics.py
+      - cpdyn/model_registry.py
       - cpdyn/models.py
       - cpdyn/motion.py
       - cpdyn/progress.py
       - cpdyn/report.py
+      - cpdyn/run_spec.py
       - cpdyn/segmentation.py
       - cpdyn/splits.py
       - cpdyn/stage_files.py
@@ -262,6 +268,7 @@ stages:
       - cpdyn/figures.py
       - cpdyn/labels.py
       - cpdyn/metrics.py
+      - cpdyn/model_registry.py
       - cpdyn/report.py
       - cpdyn/segmentation.py
       - cpdyn/stage_files.py

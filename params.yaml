@@ -95,5 +95,5 @@ report:                        # the study report: the targets of the default st
 run:                           # how the training stages run; results do not depend on it (checkpoints are reused)
   device: auto                 # auto (a GPU if there is one), cpu, cuda, cuda:1 ...
   nproc: 1                     # above 1: train under torchrun with this many processes (DDP)
-  workers: 2                   # step 4: processes that train folds at once on the CPU (up to its cores); every
+  fold_processes: 2            # step 4: processes that train folds at once on the CPU (up to its cores); every
                                # step-4 model trains on one thread, so its numbers are the same for any value

@@ -26,8 +26,8 @@ import pandas as pd
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from cpdyn.capture_import.drop_truth import half_drop_time  # noqa: E402
 from cpdyn.synth.cloth import AirModel  # noqa: E402
-from cpdyn.synth.fall import half_drop_time  # noqa: E402
 from cpdyn.synth.garments import DEFAULT_CATALOGUE  # noqa: E402
 from cpdyn.synth.generate import SynthConfig, generate  # noqa: E402
 from cpdyn.synth.simulate import DropConfig  # noqa: E402

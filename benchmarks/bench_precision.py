@@ -25,7 +25,7 @@ from cpdyn.training import autocast  # noqa: E402
 
 
 def step_seconds(backbone: str, precision: str, steps: int) -> float:
-    net = build_model(backbone, "depth", {"shape": 5, "weight": 3}, head="1024,256", pool="3", seed=0)
+    net = build_model(backbone, "depth", {"shape": 5, "weight": 3}, "none", "1024,256", 0, "garment", "3")
     opt = torch.optim.Adam(net.parameters(), 3e-4)
     x = torch.randn(64, 1, 64, 64)
     times = []

@@ -147,7 +147,9 @@ def main() -> None:
     ap.add_argument("--size", type=int, default=256)
     args = ap.parse_args()
     torch.manual_seed(0)
-    net = build_model("alexnet", "depth", TASKS, head="paper").eval()
+    net = build_model(
+        "alexnet", "depth", TASKS, head="paper", weights="none", seed=0, depth_input="paper", pool="backbone"
+    ).eval()
     side = net.features(torch.zeros(1, 1, args.size, args.size)).shape[-1]
     lstms = {t: FeatureLSTM(side * side).eval() for t in TASKS}
     frames = [torch.rand(1, 1, args.size, args.size) for _ in range(args.frames)]

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import dataclasses
 import os
 import shutil
 import subprocess
@@ -34,6 +35,7 @@ import yaml
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from cpdyn import config  # noqa: E402
 from cpdyn import dynamics as dy  # noqa: E402
 from cpdyn.frames import VideoSet, load_videos  # noqa: E402
 from cpdyn.models import build_model  # noqa: E402
@@ -43,7 +45,9 @@ TASKS = {"shape": 5, "weight": 3}
 
 
 def train_fps(backbone: str, modality: str, size: int, head: str, batch: int, precision: str, steps: int = 3) -> float:
-    net = build_model(backbone, modality, TASKS, head=head).to(memory_format=torch.channels_last)
+    net = build_model(
+        backbone, modality, TASKS, head=head, weights="none", seed=0, depth_input="paper", pool="backbone"
+    ).to(memory_format=torch.channels_last)
     opt = torch.optim.Adam([p for p in net.parameters() if p.requires_grad], lr=1e-4)
     x = torch.rand(batch, 1 if modality == "depth" else 3, size, size).contiguous(memory_format=torch.channels_last)
     y = {t: torch.randint(0, n, (batch,)) for t, n in TASKS.items()}
@@ -68,6 +72,7 @@ def lstm_windows_per_s(
     Both schemes are warmed up first (oneDNN builds its kernels on first use); the cached scheme
     is then timed over ``epochs`` epochs, the per-window one over ``n_videos`` videos' windows."""
     lp = params["lstm"]
+    base = config.build("lstm", lp)  # params.yaml's recipe; the timings below change epochs, batch and precision
     data = load_videos(
         REPO / "build/import/videos.csv",
         segment_dir,
@@ -78,7 +83,17 @@ def lstm_windows_per_s(
     )
     train = data.subset("train")
     original = dy.freeze(
-        build_model("alexnet", "depth", TASKS, head=params["ablation"]["head"]), fold_head=False
+        build_model(
+            "alexnet",
+            "depth",
+            TASKS,
+            head=params["ablation"]["head"],
+            weights="none",
+            seed=0,
+            depth_input="paper",
+            pool="backbone",
+        ),
+        fold_head=False,
     )  # as the original code
     net = dy.freeze(copy.deepcopy(original))  # cpdyn's: the frozen Linear-only head folded
     windows = dy.window_index({v: len(train.inputs[v]) for v in train.videos.video_id}, lp["window"])
@@ -99,9 +114,7 @@ def lstm_windows_per_s(
     n_few = len(dy.window_index({v: len(few.inputs[v]) for v in few.videos.video_id}, lp["window"]))
     baseline = {}
     for precision in ("fp32", "bf16"):
-        cfg = dy.LstmConfig(
-            epochs=1, batch_size=1, window=lp["window"], scheme="per_window", precision=precision, seed=0
-        )
+        cfg = dataclasses.replace(base, epochs=1, batch_size=1, scheme="per_window", precision=precision, seed=0)
         dy.train_lstm(original, "shape", warm, empty, cfg, progress=False)
         t0 = time.perf_counter()
         dy.train_lstm(original, "shape", few, empty, cfg, progress=False)
@@ -118,9 +131,9 @@ def lstm_windows_per_s(
         cache_s = time.perf_counter() - t0
         print(f"  {precision}: feature cache of {sum(len(x) for x in train.inputs.values())} frames {cache_s:.2f} s")
         for batch in batch_sizes:
-            cfg = dy.LstmConfig(epochs=1, batch_size=batch, window=lp["window"], precision=precision, seed=0)
+            cfg = dataclasses.replace(base, epochs=1, batch_size=batch, precision=precision, seed=0)
             dy.train_lstm(net, "shape", train, empty, cfg, progress=False, train_cache=cache, val_cache={})
-            cfg = dy.LstmConfig(epochs=epochs, batch_size=batch, window=lp["window"], precision=precision, seed=0)
+            cfg = dataclasses.replace(base, epochs=epochs, batch_size=batch, precision=precision, seed=0)
             t0 = time.perf_counter()
             dy.train_lstm(net, "shape", train, empty, cfg, progress=False, train_cache=cache, val_cache={})
             epoch_s = (time.perf_counter() - t0) / epochs

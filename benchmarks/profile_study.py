@@ -224,6 +224,7 @@ def flop_budget(abl, build: Path) -> None:
             {t: len(TASK_CLASSES[t]) for t in spec.tasks},
             "none",
             spec.head,
+            seed=0,
             pool=spec.pool,
             depth_input=spec.depth_input,
         )

@@ -98,11 +98,11 @@ def run_row(name: str, changes: dict, params: str, build: Path, folds: list[int]
         # validation on every frame for the per-drop figure (the held-out garments' whole drops), training on
         # the row's frames
         whole = data.subset("val")
-        data = training_subset(data, spec.train_drops, spec.frame_stride)
+        data = training_subset(data, spec.train_drops, spec.frame_stride, 1)
         trainset, val = data.subset("train"), data.subset("val")
         tasks = {t: len(TASK_CLASSES[t]) for t in spec.tasks}
         net = build_model(
-            spec.backbone, spec.modality, tasks, spec.weights, spec.head, train.seed, False, spec.depth_input, spec.pool
+            spec.backbone, spec.modality, tasks, spec.weights, spec.head, train.seed, spec.depth_input, spec.pool, False
         )
         x, _, _ = trainset.frames(spec.tasks)
         flops = train_flops(net, x, train.batch_size) * len(x) * train.epochs

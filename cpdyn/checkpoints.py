@@ -22,9 +22,10 @@ from cpdyn.progress import bar
 from cpdyn.training import is_main_process
 
 
-def cpdyn_sources(module: str) -> list[Path]:
+def cpdyn_sources(module: str, opaque: tuple[str, ...] = ()) -> list[Path]:
     """The source files of cpdyn module ``module`` and of every cpdyn module it imports, directly or
-    through others (imports at any depth of the code count), read from the import statements."""
+    through others (imports at any depth of the code count), read from the import statements; the imports
+    of the files named in ``opaque`` are not followed."""
     import ast
 
     root = Path(__file__).resolve().parent
@@ -47,6 +48,8 @@ def cpdyn_sources(module: str) -> list[Path]:
         if name in seen or path is None:
             continue
         seen[name] = path
+        if path.name in opaque:
+            continue
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.Import):
                 todo += [a.name for a in node.names]
@@ -64,10 +67,14 @@ def result_sources(module: str) -> list:
     """The code that can change what ``module`` trains: ``cpdyn_sources`` without the ``RESULT_NEUTRAL``
     modules, plus the one derivation of a param value in ``config`` (``head_widths``: the classifier's
     widths from ``ablation.head``). A checkpoint's code fingerprint is taken over these, so that adding a
-    param of another stage (a field in config.py) retrains nothing."""
+    param of another stage (a field in config.py) retrains nothing. What those modules import counts only
+    where the module's own code imports it too (config checks lstm.models against the model registry, which
+    is step 4's code, not step 3's)."""
     from cpdyn import config
 
-    return [p for p in cpdyn_sources(module) if p.name not in RESULT_NEUTRAL] + [config.head_widths]
+    return [p for p in cpdyn_sources(module, opaque=RESULT_NEUTRAL) if p.name not in RESULT_NEUTRAL] + [
+        config.head_widths
+    ]
 
 
 def code_fingerprint(*sources) -> str:

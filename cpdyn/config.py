@@ -40,7 +40,6 @@ REMOVED_VALUES = {
 }
 
 
-DYNAMICS_MODELS = ("paper", "sequence", "motion", "frame")
 SEED_MAX = 2**32 - 1  # numpy's and torch's seeds alike
 HEAD_NAMES = ("paper", "relu-dropout")
 MAX_HEAD_WIDTH = 65536
@@ -122,24 +121,23 @@ class SegmentConfig:
 @dataclass(frozen=True)
 class TrainConfig:
     """How one ablation cell trains: the training part of ``ablation:``, and exactly what a cell's
-    checkpoint hashes (so that changing the grid does not retrain the other cells). The defaults are
-    the paper's (SGD lr 1e-3, momentum 0.9, 35 epochs, batch 100, no augmentation, last epoch kept);
-    ``params.yaml`` sets every field."""
+    checkpoint hashes (so that changing the grid does not retrain the other cells). No field has a
+    default: ``params.yaml`` sets every one (its comments give the paper's values)."""
 
-    epochs: int = param(35, minimum=1)
-    batch_size: int = param(100, minimum=1)
-    optimiser: str = param("sgd", choices=("sgd", "adam", "adamw"), doc="adam(w) trains from random weights")
-    lr: float = param(1e-3, minimum=0, doc="the peak rate under the onecycle schedule")
-    momentum: float = param(0.9, minimum=0, maximum=1, doc="SGD only")
-    weight_decay: float = param(0.0, minimum=0, doc="decoupled (adamw) or L2 (sgd, adam)")
-    schedule: str = param("constant", choices=("constant", "onecycle"), doc="onecycle: warm-up, then cosine decay")
-    precision: str = param("fp32", choices=PRECISION_CHOICES)
-    seed: int = param(42, minimum=0, maximum=SEED_MAX, doc="a whole number >= 0")
-    augment_rotate_deg: float = param(0.0, minimum=0, maximum=180)
-    augment_flip: bool = False
-    augment_scale: float = param(0.0, minimum=0, maximum=0.9)
-    augment_depth_noise: float = param(0.0, minimum=0)
-    select_epoch: str = param("last", choices=("best", "last"), doc="best: the best validation epoch's weights")
+    epochs: int = param(minimum=1)
+    batch_size: int = param(minimum=1)
+    optimiser: str = param(choices=("sgd", "adam", "adamw"), doc="adam(w) trains from random weights")
+    lr: float = param(minimum=0, doc="the peak rate under the onecycle schedule")
+    momentum: float = param(minimum=0, maximum=1, doc="SGD only")
+    weight_decay: float = param(minimum=0, doc="decoupled (adamw) or L2 (sgd, adam)")
+    schedule: str = param(choices=("constant", "onecycle"), doc="onecycle: warm-up, then cosine decay")
+    precision: str = param(choices=PRECISION_CHOICES)
+    seed: int = param(minimum=0, maximum=SEED_MAX, doc="a whole number >= 0")
+    augment_rotate_deg: float = param(minimum=0, maximum=180)
+    augment_flip: bool = param()
+    augment_scale: float = param(minimum=0, maximum=0.9)
+    augment_depth_noise: float = param(minimum=0)
+    select_epoch: str = param(choices=("best", "last"), doc="best: the best validation epoch's weights")
 
     def __post_init__(self):
         check_fields(self, "ablation")
@@ -175,35 +173,36 @@ class AblationConfig(TrainConfig):
 
 @dataclass(frozen=True)
 class LstmConfig:
-    """Step 4 (``lstm:``). The defaults are the paper's: Adam lr 1e-4, StepLR(15, 0.1), 35 epochs,
-    window 3, CE weight 1000 (``params.yaml`` sets every field; the defaults serve library users)."""
+    """Step 4 (``lstm:``): the paper's LSTM (Adam, StepLR, the window, the CE weight) and the recipe of the other
+    dynamics models (``sequence_*``). No field has a default: ``params.yaml`` sets every one."""
 
-    epochs: int = param(35, minimum=1)
-    batch_size: int = param(32, minimum=1)
-    lr: float = param(1e-4, minimum=0)
-    step_size: int = param(15, minimum=1)
-    gamma: float = param(0.1, minimum=0)
-    window: int = param(3, minimum=1)
-    ce_weight: float = param(1000.0, minimum=0)
-    scheme: str = param("cached", choices=("cached", "per_window"))
-    precision: str = param("fp32", choices=PRECISION_CHOICES)
-    seed: int = param(42, minimum=0, maximum=SEED_MAX, doc="a whole number >= 0")
-    seeds: int = param(1, minimum=1, maximum=100, doc="training seeds of every model: seed, seed + 1, ...")
-    models: str = param(
-        "paper", doc="comma-separated dynamics models: paper (the LSTM, always), sequence, motion, frame"
-    )
-    sequence_hidden: int = param(64, minimum=1, maximum=4096, doc="hidden width of the sequence and motion models")
-    sequence_epochs: int = param(30, minimum=1)
-    sequence_lr: float = param(1e-3, minimum=0)
-    sequence_batch_size: int = param(8, minimum=1, doc="videos per step")
+    epochs: int = param(minimum=1)
+    batch_size: int = param(minimum=1)
+    lr: float = param(minimum=0)
+    step_size: int = param(minimum=1)
+    gamma: float = param(minimum=0)
+    window: int = param(minimum=1)
+    ce_weight: float = param(minimum=0)
+    scheme: str = param(choices=("cached", "per_window"))
+    precision: str = param(choices=PRECISION_CHOICES)
+    seed: int = param(minimum=0, maximum=SEED_MAX, doc="a whole number >= 0")
+    seeds: int = param(minimum=1, maximum=100, doc="training seeds of every model: seed, seed + 1, ...")
+    models: str = param(doc="comma-separated dynamics models: paper (the LSTM, always), sequence, motion, frame")
+    sequence_hidden: int = param(minimum=1, maximum=4096, doc="hidden width of the sequence and motion models")
+    sequence_epochs: int = param(minimum=1)
+    sequence_lr: float = param(minimum=0)
+    sequence_batch_size: int = param(minimum=1, doc="videos per step")
 
     def __post_init__(self):
+        from cpdyn.model_registry import DYNAMICS_MODELS, reference
+
         check_fields(self, "lstm")
         unknown = [m for m in self.model_list() if m not in DYNAMICS_MODELS]
-        if unknown or "paper" not in self.model_list():
+        if unknown or reference().name not in self.model_list():
+            others = [m for m in DYNAMICS_MODELS if m != reference().name]
             raise ParamError(
-                f"lstm.models {self.models!r}: give paper (the paper's LSTM, the reference) and any of "
-                f"{', '.join(DYNAMICS_MODELS[1:])}, comma-separated"
+                f"lstm.models {self.models!r}: give {reference().name} (the paper's LSTM, the reference) and any "
+                f"of {', '.join(others)}, comma-separated (cpdyn/model_registry.py lists them)"
             )
 
     def model_list(self) -> tuple[str, ...]:
@@ -213,17 +212,12 @@ class LstmConfig:
         """The training seeds: ``seed``, ``seed + 1``, ... (``seeds`` of them), the first one's models the reference."""
         return tuple(self.seed + i for i in range(self.seeds))
 
-    def paper_fields(self) -> dict:
-        """The fields the paper's LSTM trains with (what its checkpoint hashes): not the other models'."""
-        return {
-            k: v
-            for k, v in dataclasses.asdict(self).items()
-            if k not in ("models", "seeds") and not k.startswith("sequence_")
-        }
+    def recipe(self, model: str) -> dict:
+        """The fields dynamics model ``model`` trains with (what its checkpoint hashes): its registry entry's
+        ``params``, not the other models'."""
+        from cpdyn.model_registry import get_model
 
-    def sequence_fields(self) -> dict:
-        """The fields the sequence and motion models train with."""
-        return {k: v for k, v in dataclasses.asdict(self).items() if k.startswith("sequence_") or k == "seed"}
+        return get_model(model).recipe(dataclasses.asdict(self))
 
 
 @dataclass(frozen=True)
@@ -258,7 +252,7 @@ class RunConfig:
 
     device: str = param(doc="auto (a GPU if there is one), cpu, cuda, cuda:1 ...")
     nproc: int = param(minimum=1, maximum=256, doc="above 1: train under torchrun with this many processes")
-    workers: int = param(minimum=1, maximum=256, doc="processes that train step 4's folds at once on the CPU")
+    fold_processes: int = param(minimum=1, maximum=256, doc="processes that train step 4's folds at once on the CPU")
 
     def __post_init__(self):
         import re
@@ -400,7 +394,14 @@ def check_params(params_path: str | os.PathLike) -> dict:
                 f"{path}: key {where}: DVC leaves params named {' or '.join(RUN_CACHE_IGNORED_KEYS)} out of its "
                 f"comparison, so a change to it would never rerun a stage; {fix}"
             )
-    return {section: load(section, path) for section in SECTIONS}
+    configs = {section: load(section, path) for section in SECTIONS}
+    step4, step5 = configs["lstm"].window, configs["continuous"].window
+    if step4 != step5:
+        raise ParamError(
+            f"{path}: continuous.window ({step5}) differs from lstm.window ({step4}): step 5 reads the paper's LSTM "
+            "over the windows it was trained on; set both to the same number of frames"
+        )
+    return configs
 
 
 def _keys(values: dict, prefix: str = ""):

@@ -226,7 +226,7 @@ def _require_single_frames(seq: pd.DataFrame, have) -> None:
 
 
 def paired_difference(
-    seq: pd.DataFrame, single_frames: pd.DataFrame, n_boot: int = 2000, seed: int = 0, level: float = 0.95
+    seq: pd.DataFrame, single_frames: pd.DataFrame, n_boot: int, seed: int, level: float = 0.95
 ) -> dict:
     """Continuous minus single-frame accuracy on the same sequences, with a paired percentile bootstrap interval.
 
@@ -240,7 +240,7 @@ def paired_difference(
     )
     _require_single_frames(seq, single.index)
     diff = (seq["actual"] == seq["predicted"]).astype(float).to_numpy() - single.reindex(seq["video_id"]).to_numpy()
-    lo, hi = bootstrap_ci(diff, n_boot, level, seed, garments_of(seq))  # resampling garments, pairs kept
+    lo, hi = bootstrap_ci(diff, n_boot, level, seed=seed, clusters=garments_of(seq))  # resampling garments, pairs kept
     mean = float(diff.mean()) if len(diff) else float("nan")
     return {"continuous_minus_single": round(mean, 4), "continuous_minus_single_ci95": [round(lo, 4), round(hi, 4)]}
 
@@ -259,7 +259,7 @@ def paired_gain(a_ok: np.ndarray, b_ok: np.ndarray, n_boot: int, seed: int, leve
     """``mean(a - b)`` over the same sequences with its paired percentile bootstrap interval (resampling
     the sequences' ``clusters``, their garments, keeps each sequence's two outcomes together)."""
     diff = np.asarray(a_ok, float) - np.asarray(b_ok, float)
-    lo, hi = bootstrap_ci(diff, n_boot, level, seed, clusters)
+    lo, hi = bootstrap_ci(diff, n_boot, level, seed=seed, clusters=clusters)
     return {"mean": round(float(diff.mean()), 4) if len(diff) else float("nan"), "ci95": [round(lo, 4), round(hi, 4)]}
 
 
@@ -304,7 +304,7 @@ def motion_test(
 
 
 def frame_moving_average(
-    seq: pd.DataFrame, single_frames: pd.DataFrame, classes, n_boot: int = 2000, seed: int = 0, level: float = 0.95
+    seq: pd.DataFrame, single_frames: pd.DataFrame, classes, n_boot: int, seed: int, level: float = 0.95
 ) -> dict:
     """The same moving-average decision on the single-frame network's own per-frame probabilities (no LSTM),
     on the same sequences, and the continuous (LSTM) decision minus it with a paired bootstrap interval:
@@ -315,8 +315,8 @@ def frame_moving_average(
     frame_ok = frame_ma_correct(seq, single_frames, classes)
     lstm_ok = (seq["actual"] == seq["predicted"]).to_numpy(dtype=float)
     garments = garments_of(seq)
-    lo, hi = bootstrap_ci(frame_ok, n_boot, level, seed, garments)
-    dlo, dhi = bootstrap_ci(lstm_ok - frame_ok, n_boot, level, seed, garments)
+    lo, hi = bootstrap_ci(frame_ok, n_boot, level, seed=seed, clusters=garments)
+    dlo, dhi = bootstrap_ci(lstm_ok - frame_ok, n_boot, level, seed=seed, clusters=garments)
     return {
         "frame_ma_acc": round(float(frame_ok.mean()), 4) if len(frame_ok) else float("nan"),
         "frame_ma_ci95": [round(lo, 4), round(hi, 4)],
@@ -325,9 +325,7 @@ def frame_moving_average(
     }
 
 
-def phase_accuracy(
-    predictions: dict[str, pd.DataFrame], phases: pd.DataFrame, n_boot: int = 2000, seed: int = 0
-) -> pd.DataFrame:
+def phase_accuracy(predictions: dict[str, pd.DataFrame], phases: pd.DataFrame, n_boot: int, seed: int) -> pd.DataFrame:
     """Accuracy (%) on the unseen garments in each phase of the drop, per task and predictor.
 
     ``predictions``: predictor name -> rows of video_id, frame_index, task, actual, predicted (step 3's

@@ -28,6 +28,7 @@ from cpdyn.checkpoints import TrainingRun, code_fingerprint, result_sources, sav
 from cpdyn.config import LstmConfig
 from cpdyn.errors import ParamError
 from cpdyn.frames import TASK_CLASSES, VideoSet, load_videos
+from cpdyn.model_registry import get_model, reference
 from cpdyn.models import FeatureLSTM, GarmentNet, fold_linear_head, frozen_classifier, window_loss
 from cpdyn.progress import bar
 from cpdyn.training import (
@@ -205,7 +206,7 @@ def train_lstm(
     lstm = FeatureLSTM(h * w).to(device_of(net))
     optimiser = torch.optim.Adam(lstm.parameters(), lr=cfg.lr)
     scheduler = torch.optim.lr_scheduler.StepLR(optimiser, step_size=cfg.step_size, gamma=cfg.gamma)
-    run_params = {"lstm": cfg.paper_fields(), "task": task, **(run_params or {})}
+    run_params = {"lstm": cfg.recipe(reference().name), "task": task, **(run_params or {})}
     train_labels, val_labels = _labels(train, task), _labels(val, task)
     lengths = lambda d: {v: len(d.inputs[v]) for v in d.videos["video_id"]}
     train_windows, val_windows = window_index(lengths(train), cfg.window), window_index(lengths(val), cfg.window)
@@ -384,7 +385,7 @@ def load_extractors(ablation_dir, tasks=None) -> dict[str, tuple[GarmentNet, dic
 
 
 def train_stage(
-    videos_csv, segment_dir, ablation_dir, checkpoint_dir, cfg: LstmConfig, progress=True, device: str = "auto"
+    videos_csv, segment_dir, ablation_dir, checkpoint_dir, cfg: LstmConfig, progress=True, *, device: str
 ) -> dict:
     """Step 4 for every task step 3 selected, on one fold: per training seed (``cfg.seed_list()``) one LSTM per
     task on its frozen extractor and the other models of ``lstm.models``.
@@ -459,32 +460,30 @@ def motion_inputs(data: VideoSet, cache: dict, task: str, splits=("train", "val"
 
 
 def train_motion_models(task, data: VideoSet, cache: dict, cfg: LstmConfig, checkpoint_dir, run_params, progress):
-    """The models of ``lstm.models`` beside the paper's LSTM (``cpdyn.motion``), trained for ``task`` on the
-    pooled feature cache (checkpoints in ``checkpoint_dir``; None: none): kind -> dict(model, history, epoch)."""
+    """The models of ``lstm.models`` beside the paper's LSTM (their registry entries, ``cpdyn.model_registry``),
+    trained for ``task`` on the pooled feature cache with their recipe (``cfg.recipe``; checkpoints in
+    ``checkpoint_dir``; None: none): name -> dict(model, history, epoch)."""
 
     from cpdyn.motion import train_motion_model
 
     trained = {}
-    kinds = [k for k in cfg.model_list() if k != "paper"]
-    if not kinds:
+    entries = [get_model(k) for k in cfg.model_list() if not get_model(k).reference]
+    if not entries:
         return trained
     inputs = motion_inputs(data, cache, task)
-    for kind in kinds:
+    for entry in entries:
+        recipe = cfg.recipe(entry.name)
         model, history, epoch = train_motion_model(
-            kind,
+            entry.name,
             task,
             inputs["train"],
             inputs["val"],
-            hidden=cfg.sequence_hidden,
-            epochs=cfg.sequence_epochs,
-            lr=cfg.sequence_lr,
-            batch_size=cfg.sequence_batch_size,
-            seed=cfg.seed,
-            checkpoint=files.motion_model(checkpoint_dir, kind, task) if checkpoint_dir is not None else None,
-            run_params={**run_params, "recipe": cfg.sequence_fields(), "precision": cfg.precision},
+            **{k.removeprefix("sequence_"): v for k, v in recipe.items()},
+            checkpoint=entry.file(checkpoint_dir, task) if checkpoint_dir is not None else None,
+            run_params={**run_params, "recipe": recipe, "precision": cfg.precision},
             progress=progress if is_main_process() else False,
         )
-        trained[kind] = {"model": model, "history": history, "epoch": epoch}
+        trained[entry.name] = {"model": model, "history": history, "epoch": epoch}
     return trained
 
 
@@ -528,12 +527,12 @@ def write_outputs(trained: dict, cfg: LstmConfig, out_dir, plots_dir) -> dict:
                 kept = m["history"].set_index("epoch").loc[m["epoch"]]
                 entry[f"{kind}_val_frame_acc"] = round(float(kept["val_acc"]), 4)
                 save_motion_model(
-                    files.motion_model(folder, kind, task),
+                    get_model(kind).file(folder, task),
                     m["model"],
                     task,
                     m["history"],
                     m["epoch"],
-                    seed_cfg.sequence_fields(),
+                    seed_cfg.recipe(kind),
                 )
                 if seed == seeds[0]:
                     write_csv(Path(plots_dir) / f"{kind}_{task}.csv", m["history"].round(6))
@@ -550,7 +549,7 @@ def write_outputs(trained: dict, cfg: LstmConfig, out_dir, plots_dir) -> dict:
 
 
 # Every step-4 model trains on one thread: a matrix product's rounding depends on how many threads share it,
-# so with this the numbers depend neither on run.workers nor on the machine's core count.
+# so with this the numbers depend neither on run.fold_processes nor on the machine's core count.
 THREADS = 1
 
 
@@ -573,13 +572,13 @@ def train_folds(
     ablation_dir,
     checkpoint_dir,
     progress=True,
-    device: str = "auto",
-    workers: int,
+    device: str,
+    fold_processes: int,
 ) -> dict[int, dict]:
     """``train_stage`` on every fold step 3 trained the selected extractor on (``folds.json``): fold -> what it
     trained, each fold's extractor and split read from its folder and its checkpoints kept in its own.
 
-    ``workers`` > 1 on the CPU: that many processes train the folds at once (``train_in_workers``), and each
+    ``fold_processes`` > 1 on the CPU: that many processes train the folds at once (``train_in_workers``), and each
     fold is then read back here from its finished checkpoints, as a resumed run. Under torchrun every rank
     trains every fold with the threads torchrun gave it."""
     folds = files.read_folds(ablation_dir)
@@ -597,8 +596,8 @@ def train_folds(
     from cpdyn.training import pick_device
 
     with torch_threads(THREADS):
-        if workers > 1 and len(jobs) > 1 and pick_device(device).type == "cpu":
-            train_in_workers(cfg, list(jobs.values()), min(workers, len(jobs)), progress)
+        if fold_processes > 1 and len(jobs) > 1 and pick_device(device).type == "cpu":
+            train_in_workers(cfg, list(jobs.values()), min(fold_processes, len(jobs)), progress)
         return {
             fold: train_stage(**job, cfg=cfg, progress=progress, device=device)
             for fold, job in bar(jobs.items(), progress, desc="folds", unit="fold")
@@ -611,17 +610,17 @@ def train_checkpoints(cfg: LstmConfig, job: dict) -> None:
     train_stage(**job, cfg=cfg, progress=False, device="cpu")
 
 
-def train_in_workers(cfg: LstmConfig, jobs: list[dict], workers: int, progress) -> None:
-    """Every job (``train_stage``'s folders for one fold) trained in a pool of ``workers`` processes on
+def train_in_workers(cfg: LstmConfig, jobs: list[dict], processes: int, progress) -> None:
+    """Every job (``train_stage``'s folders for one fold) trained in a pool of ``processes`` processes on
     ``THREADS`` thread(s) each, into its checkpoint folder; the first failure is raised here."""
     from concurrent.futures import as_completed
 
     from cpdyn.workers import process_pool
 
-    pool = process_pool(workers, start="spawn", torch_threads=THREADS)
+    pool = process_pool(processes, start="spawn", torch_threads=THREADS)
     try:
         futures = [pool.submit(train_checkpoints, cfg, job) for job in jobs]
-        desc = f"folds ({workers} processes)"
+        desc = f"folds ({processes} processes)"
         for done in bar(as_completed(futures), progress, total=len(futures), desc=desc, unit="fold"):
             done.result()
     finally:
@@ -638,21 +637,26 @@ def run_stage(
     out_dir,
     plots_dir,
     metrics_path,
-    device: str = "auto",
-    workers: int,
+    device: str,
+    fold_processes: int,
     progress=True,
 ) -> tuple[dict, dict]:
     """Step 4 on every fold: ``train_folds`` (a torchrun launch, ``run.nproc`` > 1, trains first; its models
     are then found finished in ``checkpoint_dir``) and each fold's ``write_outputs`` (in ``fold{k}/`` of
     ``out_dir`` and ``plots_dir``); the metrics of every fold to ``metrics_path``. Returns (fold -> what
-    ``train_stage`` trained, the metrics). ``workers``: processes that train folds at once (``train_folds``);
+    ``train_stage`` trained, the metrics). ``fold_processes``: processes that train folds at once (``train_folds``);
     every model trains and predicts on ``THREADS`` thread(s), so the metrics are the same for any number."""
     from cpdyn.atomic import write_json
 
     folders = {"videos_csv": videos_csv, "segment_dir": segment_dir, "ablation_dir": ablation_dir}
     with torch_threads(THREADS):
         trained = train_folds(
-            cfg, **folders, checkpoint_dir=checkpoint_dir, progress=progress, device=device, workers=workers
+            cfg,
+            **folders,
+            checkpoint_dir=checkpoint_dir,
+            progress=progress,
+            device=device,
+            fold_processes=fold_processes,
         )
         metrics = {
             f"fold{fold}": write_outputs(t, cfg, files.fold_dir(out_dir, fold), files.fold_dir(plots_dir, fold))

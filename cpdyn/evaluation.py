@@ -17,11 +17,14 @@ import pandas as pd
 from cpdyn import continuous as cp
 from cpdyn import dynamics as dy
 from cpdyn import stage_files as files
-from cpdyn.ablation import RunSpec, confusion_from_predictions
 from cpdyn.atomic import write_csv, write_json
 from cpdyn.config import ContinuousConfig
+from cpdyn.errors import ParamError
 from cpdyn.labels import TASK_CLASSES
-from cpdyn.metrics import accuracy_row
+from cpdyn.metrics import accuracy_row, confusion_from_predictions
+from cpdyn.model_registry import get_model, is_control, reference
+from cpdyn.motion import load_trained_models
+from cpdyn.run_spec import RunSpec
 from cpdyn.tables import read_stage_table
 from cpdyn.training import pick_device
 
@@ -73,9 +76,7 @@ def sequences_table(sequences: dict[str, pd.DataFrame]) -> pd.DataFrame:
     return pd.concat([s.assign(task=t) for t, s in sequences.items()], ignore_index=True)
 
 
-def evaluate(
-    cfg: ContinuousConfig, videos_csv, segment_dir, ablation_dir, lstm_dir, device: str = "auto"
-) -> Evaluation:
+def evaluate(cfg: ContinuousConfig, videos_csv, segment_dir, ablation_dir, lstm_dir, *, device: str) -> Evaluation:
     """Continuous perception of every test video of every fold step 3 trained the selected extractor on
     (each fold's own extractor and step 4's models of that fold, for every training seed step 4 ran), against
     the single-frame network. Every figure pools the folds' unseen garments, its intervals resampling
@@ -102,27 +103,22 @@ def evaluate(
     return ev
 
 
-def _listed(lstm_dir) -> dict:
-    """A fold's ``models.json`` (the models, tasks and training seeds step 4 wrote there), or {} without one."""
-    import json
-
-    listed = Path(lstm_dir) / files.DYNAMICS_MODELS
-    return json.loads(listed.read_text()) if listed.is_file() else {}
-
-
-def seed_models(lstm_dir, folder, task: str) -> dict:
-    """The models step 4 trained beside the paper's LSTM for ``task`` (the fold's ``models.json`` lists them),
-    of one training seed: read from that seed's ``folder`` (``files.seed_dir``); none for a step 4 that wrote
-    no list."""
-    from cpdyn.motion import load_motion_model
-
-    kinds = [k for k in _listed(lstm_dir).get("models", []) if k != "paper"]
-    return {k: load_motion_model(files.motion_model(folder, k, task))[0] for k in kinds}
+def check_lstm_window(lstm_state: dict, cfg: ContinuousConfig, path) -> None:
+    """Step 5 reads the paper's LSTM over windows of ``continuous.window`` frames: those it was trained on
+    (``lstm.window``, saved with it in ``path``), or a ``ParamError`` naming both."""
+    trained = int(lstm_state["lstm"]["window"])
+    if trained != cfg.window:
+        raise ParamError(
+            f"{path} was trained on windows of {trained} frames (lstm.window) but continuous.window is {cfg.window}: "
+            "set both to the same number in params.yaml, then dvc repro"
+        )
 
 
 def trained_seeds(lstm_dir) -> list[int]:
     """The training seeds step 4 ran in a fold's folder (``models.json``; one, unnamed, for an older step 4)."""
-    seeds = _listed(lstm_dir).get("seeds")
+    from cpdyn.motion import listed_models
+
+    seeds = listed_models(lstm_dir).get("seeds")
     return [int(s) for s in seeds] if seeds else [0]
 
 
@@ -167,12 +163,14 @@ def evaluate_fold(
         single = frame_pred[(frame_pred.run == RunSpec(**state["spec"]).name) & (frame_pred.task == task)]
         for seed, out in outs.items():
             folder = files.seed_dir(lstm_dir, seed, seeds[0])
-            lstm, _ = dy.load_lstm(files.lstm_model(folder, task))
+            lstm_path = files.lstm_model(folder, task)
+            lstm, lstm_state = dy.load_lstm(lstm_path)
+            check_lstm_window(lstm_state, cfg, lstm_path)
             lstm.to(target)
             probs = dy.videos_window_probabilities(lstm, net, task, test, cfg.window, cfg.precision, cache)
             seq = cp.sequence_table(probs, test.videos, task, classes, cfg.margin, cfg.patience, cfg.window)
             out.probs[task], out.sequences[task], out.single[task] = probs, seq.assign(fold=fold), single
-            models = {"paper": lstm, **seed_models(lstm_dir, folder, task)}
+            models = {reference().name: lstm, **load_trained_models(lstm_dir, task, folder)}
             out.motion[task], out.frame_ma_ok[task], beliefs = dynamics_outcomes(
                 task, models, net, test, cache, probs, single, cfg
             )
@@ -211,8 +209,9 @@ def motion_tests(parts: list[FoldOutcome], task: str, cfg: ContinuousConfig) -> 
     garments = np.concatenate([cp.garments_of(p.sequences[task]) for p in parts])
     frame_ok = np.concatenate([p.frame_ma_ok[task] for p in parts])
     kinds = parts[0].motion[task]
-    # the frame readout (the motion model without its change inputs) is every other model's control
-    readout = np.concatenate([p.motion[task]["frame"]["recorded"] for p in parts]) if "frame" in kinds else None
+    # the control (the frame readout: the motion model without its change inputs) is every other model's
+    control = next((k for k in kinds if is_control(k)), None)
+    readout = np.concatenate([p.motion[task][control]["recorded"] for p in parts]) if control else None
     return {
         kind: cp.motion_test(
             {o: np.concatenate([p.motion[task][kind][o] for p in parts]) for o in ORDERS},
@@ -221,7 +220,7 @@ def motion_tests(parts: list[FoldOutcome], task: str, cfg: ContinuousConfig) -> 
             cfg.n_boot,
             cfg.seed,
             clusters=garments,
-            readout_ok=readout if kind != "frame" else None,
+            readout_ok=readout if kind != control else None,
         )
         for kind in kinds
     }
@@ -286,7 +285,7 @@ def _fed_probabilities(kind, model, net, task, maps, cfg: ContinuousConfig, clas
 
     from cpdyn.motion import frame_features, frame_probabilities
 
-    if kind == "paper":
+    if get_model(kind).reference:
         fed = maps[torch.as_tensor(order)].contiguous(memory_format=torch.channels_last)
         rows = dy.window_probabilities(model, net, task, fed, cfg.window, cfg.precision, classify)
         return rows[np.argsort(order[cfg.window - 1 :], kind="stable")]
@@ -309,12 +308,13 @@ def dynamics_outcomes(task, models: dict, net, test, cache, paper_probs, single,
     ids = list(test.videos["video_id"])
     classify = frozen_classifier(net, task, tuple(next(iter(cache.values())).shape[1:])) if cache else None
     for kind, model in models.items():
-        window = cfg.window if kind == "paper" else 1
+        paper = get_model(kind).reference
+        window = cfg.window if paper else 1
         ok = {}
         for order_name in ORDERS:
             probs = {}
             for i, v in enumerate(ids):
-                if kind == "paper" and order_name == "recorded":
+                if paper and order_name == "recorded":
                     probs[v] = paper_probs[v]  # step 5's own numbers, as computed above
                     continue
                 order = time_orders(len(cache[v]), cfg.seed, i)[order_name]
@@ -324,7 +324,7 @@ def dynamics_outcomes(task, models: dict, net, test, cache, paper_probs, single,
             if order_name == "recorded":
                 frame_ok = cp.frame_ma_correct(seq, single, classes) if frame_ok is None else frame_ok
                 ok["early"] = (seq["actual"] == seq["early_predicted"]).to_numpy(float)
-                if kind != "paper":
+                if not paper:
                     rows += _belief_rows(kind, task, probs, seq, classes)
         outcomes[kind] = ok
     return outcomes, frame_ok, pd.DataFrame(rows)
@@ -404,9 +404,9 @@ def run_stage(
     metrics_path,
     summary_path,
     dynamics_path,
-    device: str = "auto",
+    device: str,
 ) -> Evaluation:
     """Step 5: ``evaluate`` every test video of step 3's split, and ``write_outputs``."""
-    ev = evaluate(cfg, videos_csv, segment_dir, ablation_dir, lstm_dir, device)
+    ev = evaluate(cfg, videos_csv, segment_dir, ablation_dir, lstm_dir, device=device)
     write_outputs(ev, cfg.window, out_dir, plots_dir, metrics_path, summary_path, dynamics_path)
     return ev

@@ -17,14 +17,13 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
+from cpdyn import model_registry as registry
 from cpdyn import stage_files as files
 from cpdyn.continuous import moving_average
 from cpdyn.errors import CpdynError
 from cpdyn.figures import depth_to_colour
 from cpdyn.labels import TASK_CLASSES
 from cpdyn.segmentation import load_segmented
-
-MODEL_LABELS = {"sequence": "sequence classifier (GRU)", "motion": "motion input", "frame": "frame readout (control)"}
 
 
 def load_tables(build_dir: str | Path = "build") -> dict[str, pd.DataFrame]:
@@ -216,7 +215,7 @@ class Explorer:
         self.info = w.HTML()
         kinds = list(dict.fromkeys(self.tables["dynamics_frames"]["model"])) if "dynamics_frames" in self.tables else []
         self.model = w.Dropdown(
-            options=[("paper's LSTM (windows)", "paper")] + [(MODEL_LABELS.get(k, k), k) for k in kinds],
+            options=[(registry.title(k), k) for k in (registry.reference().name, *kinds)],
             description="model",
         )
         self.model.observe(lambda _: self._render(), "value")
@@ -276,7 +275,7 @@ class Explorer:
 
     def trace_tables(self) -> dict[str, pd.DataFrame]:
         """The chosen model's beliefs about this video: the paper's LSTM windows, or a step-4 model's frames."""
-        if self.model.value != "paper":
+        if not registry.get_model(self.model.value).reference:
             return {
                 t: model_traces(self.tables["dynamics_frames"], self.video_id, t, self.model.value)
                 for t in TASK_CLASSES

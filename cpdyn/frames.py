@@ -67,9 +67,7 @@ def parse_tasks(value) -> list[str]:
     return parse_list(value, tuple(TASK_CLASSES), "tasks")
 
 
-def video_input(
-    seg: dict[str, np.ndarray], modality: str, depth_bits: int = 16, depth_input: str = "paper"
-) -> torch.Tensor:
+def video_input(seg: dict[str, np.ndarray], modality: str, depth_bits: int, depth_input: str) -> torch.Tensor:
     """``[T, C, S, S]`` float32 in [0, 1] for one segmented video. Depth is scaled by its full scale
     (``paper``, as the original code) or made relative to the garment (``garment``)."""
     if modality == "depth":

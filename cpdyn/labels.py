@@ -10,7 +10,7 @@ SHAPES: tuple[str, ...] = ("pant", "shirt", "sweater", "towel", "tshirt")
 SHAPE_ABBREV = {"pant": "P", "shirt": "SH", "sweater": "SW", "towel": "TW", "tshirt": "TS"}
 WEIGHT_CLASSES: tuple[str, ...] = ("light", "medium", "heavy")
 TASK_CLASSES: dict[str, tuple[str, ...]] = {"shape": SHAPES, "weight": WEIGHT_CLASSES}
-# the phases of a drop, in their order (cpdyn.synth.fall.drop_phases labels each frame with one)
+# the phases of a drop, in their order (cpdyn.capture_import.drop_truth.drop_phases labels each frame with one)
 DROP_PHASES: tuple[str, ...] = ("approach", "lift", "hold", "fall", "settled")
 TASK_COLUMN = {"shape": "shape", "weight": "weight_class"}  # the manifest column of each task's label
 # The release CSVs spell the garment number as a word: pant_one ... pant_four.

@@ -51,7 +51,7 @@ def accuracy_row(cm: ConfusionCounts) -> list[float]:
 
 
 def bootstrap_ci(
-    correct: np.ndarray, n_boot: int = 2000, level: float = 0.95, seed: int = 0, clusters=None
+    correct: np.ndarray, n_boot: int, level: float = 0.95, *, seed: int, clusters=None
 ) -> tuple[float, float]:
     """Percentile bootstrap interval of the mean over sequences.
 
@@ -82,3 +82,11 @@ def pct(value: float) -> str:
 def ci(bounds) -> str:
     """A 95 % interval of shares as whole percentages: (0.28, 0.54) -> ``[28, 54]``."""
     return f"[{100 * bounds[0]:.0f}, {100 * bounds[1]:.0f}]"
+
+
+def confusion_from_predictions(pred, task: str) -> ConfusionCounts:
+    """The confusion counts of ``task`` over prediction rows (``task``, ``actual``, ``predicted``)."""
+    from cpdyn.labels import TASK_CLASSES
+
+    sub = pred[pred["task"] == task]
+    return ConfusionCounts(TASK_CLASSES[task]).add(sub["actual"].tolist(), sub["predicted"].tolist())

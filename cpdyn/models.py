@@ -43,7 +43,7 @@ def depth_first_conv() -> nn.Conv2d:
     return nn.Conv2d(1, 64, kernel_size=7, stride=2, padding=3, bias=False)
 
 
-def make_head(in_features: int, n_classes: int, head: str = "paper") -> nn.Sequential:
+def make_head(in_features: int, n_classes: int, head: str) -> nn.Sequential:
     """The classifier: ``paper`` (Linear in->9216->512->n, nothing between), ``relu-dropout``
     (the same sizes with torchvision's ReLU + Dropout(0.5) between), or comma-separated hidden
     sizes of a Linear-only head, e.g. ``"1024,256"``."""
@@ -97,7 +97,7 @@ def parse_pool(pool) -> str:
     )
 
 
-def _trunk(backbone: str, tv: nn.Module, modality: str, pool: str = "backbone") -> tuple[nn.Sequential, nn.Module, int]:
+def _trunk(backbone: str, tv: nn.Module, modality: str, pool: str) -> tuple[nn.Sequential, nn.Module, int]:
     """(features, pool, pooled feature count) of a torchvision model, first conv adapted to ``modality``."""
     if modality not in MODALITIES:
         raise CpdynError(f"modality {modality!r} is not one of {', '.join(MODALITIES)} (params.yaml)")
@@ -315,7 +315,7 @@ def load_backbone_weights(net: GarmentNet, weights: str, progress: bool = True) 
     if net.modality == "depth":
         state = {k: v for k, v in state.items() if not k.startswith(first)}
     tv.load_state_dict(state, strict=False)
-    features, _, _ = _trunk(net.backbone, tv, "rgb")
+    features, _, _ = _trunk(net.backbone, tv, "rgb", "backbone")
     trunk_state = features.state_dict()
     if net.modality == "depth":
         trunk_state = {k: v for k, v in trunk_state.items() if not k.startswith("0.")}
@@ -336,12 +336,12 @@ def build_model(
     backbone: str,
     modality: str,
     tasks: dict[str, int],
-    weights: str = "none",
-    head: str = "paper",
-    seed: int = 0,
+    weights: str,
+    head: str,
+    seed: int,
+    depth_input: str,
+    pool: str,
     progress: bool = True,
-    depth_input: str = "paper",
-    pool: str = "backbone",
 ) -> GarmentNet:
     """A seeded ``GarmentNet``; pretrained ``weights`` freeze the trunk as in the paper."""
     torch.manual_seed(seed)
@@ -417,7 +417,7 @@ def window_loss(
     target_maps: torch.Tensor,
     logits: torch.Tensor,
     labels: torch.Tensor,
-    ce_weight: float = 1000.0,
+    ce_weight: float,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """The paper's loss per window, averaged over the windows of a batch:
     ``sum-MSE(predicted, features of frame t+3) + 1000 * CE(classifier(predicted), label)``.

@@ -31,9 +31,9 @@ from cpdyn import stage_files as files
 from cpdyn.checkpoints import BestEpoch, TrainingRun, load_checkpoint, load_weights, save_checkpoint
 from cpdyn.errors import CpdynError
 from cpdyn.labels import TASK_CLASSES
+from cpdyn.model_registry import DYNAMICS_MODELS, get_model
 from cpdyn.training import epoch_batches
 
-MOTION_MODELS = ("sequence", "motion", "frame")  # the models of this module; "paper" is dynamics' LSTM
 POOLED_SIDE = 3  # the feature maps are average-pooled to at most 3 x 3 cells per channel
 
 
@@ -113,13 +113,12 @@ class FrameReadout(MotionClassifier):
         return self.mlp(torch.cat([x, zero, zero], 2)), torch.cat([before, x], 1)[:, -2:]
 
 
-MODEL_CLASSES = {c.kind: c for c in (SequenceClassifier, MotionClassifier, FrameReadout)}
-
-
 def build_model(kind: str, in_features: int, n_classes: int, hidden: int) -> nn.Module:
-    if kind not in MODEL_CLASSES:
-        raise CpdynError(f"dynamics model {kind!r}: use one of paper, {', '.join(MODEL_CLASSES)} (lstm.models)")
-    return MODEL_CLASSES[kind](in_features, n_classes, hidden)
+    """A new per-frame dynamics model ``kind`` (its class from the registry, ``cpdyn.model_registry``)."""
+    entry = get_model(kind)
+    if entry.reference:
+        raise CpdynError(f"dynamics model {kind!r} reads windows of feature maps: cpdyn.dynamics trains it")
+    return entry.network_class()(in_features, n_classes, hidden)
 
 
 def _padded(sequences: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
@@ -239,22 +238,26 @@ def save_motion_model(path, model: nn.Module, task: str, history: pd.DataFrame, 
     )
 
 
-def load_trained_models(lstm_dir, task: str) -> dict[str, nn.Module]:
-    """The models step 4 trained beside the paper's LSTM for ``task`` (listed in ``models.json``): kind ->
-    model; none for a step 4 that wrote no list."""
+def listed_models(lstm_dir) -> dict:
+    """A fold's ``models.json`` (the models, tasks and training seeds step 4 wrote there), or {} without one."""
     import json
     from pathlib import Path
 
     listed = Path(lstm_dir) / files.DYNAMICS_MODELS
-    if not listed.is_file():
-        return {}
-    kinds = [k for k in json.loads(listed.read_text()).get("models", []) if k != "paper"]
-    return {k: load_motion_model(files.motion_model(lstm_dir, k, task))[0] for k in kinds}
+    return json.loads(listed.read_text()) if listed.is_file() else {}
+
+
+def load_trained_models(lstm_dir, task: str, folder=None) -> dict[str, nn.Module]:
+    """The models step 4 trained beside the paper's LSTM for ``task`` (``models.json`` of the fold's
+    ``lstm_dir`` lists them), of one training seed: read from that seed's ``folder`` (``files.seed_dir``;
+    default: the fold's, the first seed's): name -> model; none for a step 4 that wrote no list."""
+    names = [k for k in listed_models(lstm_dir).get("models", []) if not get_model(k).reference]
+    return {k: load_motion_model(get_model(k).file(folder or lstm_dir, task))[0] for k in names}
 
 
 def load_motion_model(path) -> tuple[nn.Module, dict]:
     state = load_checkpoint(path, keys=("model", "kind", "task", "in_features", "hidden"), stage="lstm")
-    if state["kind"] not in MODEL_CLASSES or state["task"] not in TASK_CLASSES:
+    if state["kind"] not in DYNAMICS_MODELS or get_model(state["kind"]).reference or state["task"] not in TASK_CLASSES:
         raise CpdynError(f"checkpoint {path}: not a dynamics model cpdyn builds; write it again: dvc repro -f lstm")
     model = build_model(state["kind"], state["in_features"], len(TASK_CLASSES[state["task"]]), state["hidden"])
     load_weights(model, state, path, "lstm")

@@ -15,6 +15,7 @@ import pandas as pd
 import yaml
 
 from cpdyn import config
+from cpdyn import model_registry as registry
 from cpdyn import stage_files as files
 from cpdyn.config import read_params
 from cpdyn.continuous import moving_average
@@ -257,12 +258,9 @@ def dynamics_verdict(continuous: dict) -> str:
     return " ".join(parts)
 
 
-MODEL_NAMES = {
-    "paper": "paper's LSTM (next feature map)",
-    "sequence": "sequence classifier (GRU)",
-    "motion": "motion input (features and their change)",
-    "frame": "frame readout (no change inputs)",
-}
+def _control(models: dict) -> str | None:
+    """The control among ``models`` (the frame readout), if it ran."""
+    return next((k for k in models if registry.is_control(k)), None)
 
 
 def _signed(d: float, bounds) -> str:
@@ -274,19 +272,19 @@ def motion_table(dynamics: dict) -> pd.DataFrame:
     with paired 95 % intervals: one row per task and model."""
     rows = []
     for task, models in dynamics.items():
-        for kind in sorted(models, key=lambda k: list(MODEL_NAMES).index(k) if k in MODEL_NAMES else len(MODEL_NAMES)):
+        for kind in sorted(models, key=registry.order_key):
             m = models[kind]
             rows.append(
                 {
                     "task": task,
-                    "model": MODEL_NAMES.get(kind, kind),
+                    "model": registry.title(kind),
                     "continuous (MA)": f"{pct(m['continuous_acc'])} {ci(m['continuous_ci95'])}",
                     "− single frames' MA": _signed(m["minus_frame_ma"], m["minus_frame_ma_ci95"]),
                     **(
                         {"− frame readout": _signed(m["minus_readout"], m["minus_readout_ci95"])}
                         if "minus_readout" in m
                         else {"− frame readout": ""}
-                        if kind == "frame"
+                        if registry.is_control(kind)
                         else {}
                     ),
                     "shuffled": pct(m["shuffled_acc"]),
@@ -308,7 +306,7 @@ def seed_table(dynamics: dict) -> pd.DataFrame:
             seeds = m.get("seeds")
             if not seeds or len(seeds["seeds"]) < 2:
                 continue
-            row = {"task": task, "model": MODEL_NAMES.get(kind, kind)}
+            row = {"task": task, "model": registry.title(kind)}
             for key, label in (
                 ("continuous_acc", "continuous"),
                 ("minus_frame_ma", "− frames' MA"),
@@ -355,7 +353,7 @@ def motion_verdict(dynamics: dict) -> str:
         parts.append(
             f"**Verdict: the motion tells for {' and '.join(told)}**: a model that reads the order of the frames "
             "beats averaging single frames"
-            + (" and the same model without its change inputs" if all("frame" in dynamics[t] for t in told) else "")
+            + (" and the same model without its change inputs" if all(_control(dynamics[t]) for t in told) else "")
             + ", with 95 % intervals above zero."
         )
     else:
@@ -370,9 +368,10 @@ def _task_motion_text(task: str, models: dict) -> tuple[str, bool, bool]:
     order = [k for k, m in models.items() if m["reads_order"]]
     both = [k for k in beat if k in order]
     unexplained = []
-    if "frame" in models:
+    control = _control(models)
+    if control:
         # the readout sees no change between frames: it is the control, never the model that reads motion
-        both = [k for k in both if k != "frame"]
+        both = [k for k in both if k != control]
         unexplained = [k for k in both if not models[k].get("beats_readout", False)]
         both = [k for k in both if k not in unexplained]
     best = max(models, key=lambda k: models[k]["minus_frame_ma"])
@@ -380,15 +379,15 @@ def _task_motion_text(task: str, models: dict) -> tuple[str, bool, bool]:
     text = (
         f"**{task}**: "
         + (
-            f"the {', '.join(MODEL_NAMES.get(k, k) for k in beat)} beat{'s' if len(beat) == 1 else ''} the "
+            f"the {', '.join(registry.title(k) for k in beat)} beat{'s' if len(beat) == 1 else ''} the "
             "single frames' moving average"
             if beat
             else "no model beats the single frames' moving average"
         )
-        + f" (the best, the {MODEL_NAMES.get(best, best)}: {_signed(b['minus_frame_ma'], b['minus_frame_ma_ci95'])}"
+        + f" (the best, the {registry.title(best)}: {_signed(b['minus_frame_ma'], b['minus_frame_ma_ci95'])}"
         " points); "
         + (
-            f"the {', '.join(MODEL_NAMES.get(k, k) for k in order)} lose{'s' if len(order) == 1 else ''} "
+            f"the {', '.join(registry.title(k) for k in order)} lose{'s' if len(order) == 1 else ''} "
             "accuracy when the frames are shuffled in time, so "
             + ("they read" if len(order) > 1 else "it reads")
             + " their order"
@@ -401,10 +400,10 @@ def _task_motion_text(task: str, models: dict) -> tuple[str, bool, bool]:
         r = models[unexplained[0]]
         text += (
             f" The frame readout (the same model with its change inputs at zero) explains that gain: the "
-            f"{MODEL_NAMES.get(unexplained[0], unexplained[0])} against it "
+            f"{registry.title(unexplained[0])} against it "
             f"{_signed(r['minus_readout'], r['minus_readout_ci95'])} points."
         )
-    elif "frame" in models and both:
+    elif control and both:
         r = models[both[0]]
         text += (
             f" It also beats the frame readout (the same model with its change inputs at zero): "
@@ -420,12 +419,12 @@ def _motion_missed(dynamics: dict, readout_explains: list[str]) -> str:
     for task, models in dynamics.items():
         gain = max(models, key=lambda k: models[k]["minus_frame_ma_ci95"][0])
         # the frame readout loses nothing under shuffled time by construction: it never reads the order
-        readers = [k for k in models if k != "frame"] or list(models)
+        readers = [k for k in models if not registry.is_control(k)] or list(models)
         order = max(readers, key=lambda k: models[k]["minus_shuffled_ci95"][0])
         g, o = models[gain]["minus_frame_ma_ci95"][0], models[order]["minus_shuffled_ci95"][0]
         short.append(
             f"{task}: the highest lower bound against averaging is {100 * g:+.1f} points "
-            f"({MODEL_NAMES.get(gain, gain)}), under shuffled time {100 * o:+.1f} ({MODEL_NAMES.get(order, order)})"
+            f"({registry.title(gain)}), under shuffled time {100 * o:+.1f} ({registry.title(order)})"
         )
     explained = (
         f" For {' and '.join(readout_explains)} a model does both, but no better than the same model without its "

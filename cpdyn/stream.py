@@ -259,7 +259,7 @@ class StreamingPredictor:
             depth_input = next((n.depth_input for n in self.nets if n.modality == "depth"), "paper")
             out["depth"] = video_input({"depth": depth[None]}, "depth", self.depth_bits, depth_input)
         if rgb is not None:
-            out["rgb"] = video_input({"rgb": rgb[None]}, "rgb", depth_input="paper")  # depth_input: unused by RGB
+            out["rgb"] = video_input({"rgb": rgb[None]}, "rgb", self.depth_bits, "paper")  # depth_input: unused by RGB
         return out
 
     def raw_input(

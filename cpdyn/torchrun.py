@@ -46,7 +46,9 @@ def train_lstms(job: dict, device: torch.device) -> None:
     from cpdyn import dynamics as dy
     from cpdyn.config import build
 
-    dy.train_folds(build("lstm", job["config"]), **job["paths"], progress="console", device=str(device), workers=1)
+    dy.train_folds(
+        build("lstm", job["config"]), **job["paths"], progress="console", device=str(device), fold_processes=1
+    )
     torch.distributed.barrier()
 
 

@@ -14,6 +14,7 @@ import yaml
 from cpdyn import config
 from cpdyn.errors import ParamError
 from tests.conftest import REPO
+from tests.recipes import lstm_config
 
 PARAMS = yaml.safe_load((REPO / "params.yaml").read_text())
 KEYS = {k for section in PARAMS.values() for k in section}
@@ -258,7 +259,8 @@ def test_a_stage_never_falls_back_on_a_library_default_for_a_param(notebook):
             if name in KEYS and p.default is not inspect.Parameter.empty:
                 checked += 1
                 assert name in bound, f"{notebook.name}: {fn.__qualname__}(...) leaves {name} at its default"
-    assert checked or notebook.stem in ("02_segment", "06_report", "cli"), notebook.name
+    # most stage functions now take every param without a default (the test below), so a notebook may have
+    # nothing left to check here
 
 
 def test_the_command_line_takes_import_options_from_params_yaml():
@@ -348,7 +350,7 @@ def test_the_resolved_config_is_the_same_whatever_the_cpu_reports(monkeypatch, c
         cfg = config.load(section, REPO / "params.yaml")
         assert cfg.precision == "fp32", section  # what runs and what the checkpoints hash
         assert dataclasses.asdict(cfg) == dataclasses.asdict(config.load(section, REPO / "params.yaml"))
-    assert config.LstmConfig(precision="fp32").precision == "fp32"
+    assert lstm_config(precision="fp32").precision == "fp32"
     with pytest.raises(ParamError, match="precision auto was removed"):
         config.ContinuousConfig(window=3, margin=0.2, patience=3, n_boot=100, precision="auto", seed=0)
 
@@ -365,3 +367,79 @@ def test_the_params_check_refuses_keys_dvc_never_compares_and_unknown_sections(t
     (tmp_path / "extra.yaml").write_text(yaml.safe_dump({**params, "segmnt": {"hue_min": 1}}))
     with pytest.raises(ParamError, match="unknown section segmnt: did you mean segment?"):
         config.check_params(tmp_path / "extra.yaml")
+
+
+def test_one_window_serves_steps_4_and_5_or_the_params_check_says_which_differs(tmp_path):
+    """Step 5 reads the paper's LSTM over the windows it was trained on: lstm.window and continuous.window
+    must agree, before any stage runs (the params check) and when step 5 reads a step-4 model."""
+    from cpdyn.evaluation import check_lstm_window
+
+    params = yaml.safe_load((REPO / "params.yaml").read_text())
+    params["continuous"]["window"] = params["lstm"]["window"] + 2
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
+    with pytest.raises(ParamError, match=r"continuous.window \(5\) differs from lstm.window \(3\)"):
+        config.check_params(tmp_path / "params.yaml")
+    cont = config.build("continuous", params["continuous"])
+    with pytest.raises(ParamError, match=r"build/lstm/fold1/lstm_shape.pt was trained on windows of 3 frames"):
+        check_lstm_window({"lstm": {"window": 3}}, cont, "build/lstm/fold1/lstm_shape.pt")
+    check_lstm_window({"lstm": {"window": 5}}, cont, "build/lstm/fold1/lstm_shape.pt")  # agrees: no error
+
+
+def test_no_default_of_a_params_dataclass_contradicts_params_yaml():
+    """A dataclass field either has no default or params.yaml's value: a config built in code never trains
+    another recipe than the study's without saying so."""
+    params = yaml.safe_load((REPO / "params.yaml").read_text())
+    with_default = 0
+    for section, cls in config.SECTIONS.items():
+        for f in dataclasses.fields(cls):
+            if f.default is dataclasses.MISSING:
+                continue
+            with_default += 1
+            value = params[section][f.name]
+            assert f.default == value, (
+                f"{cls.__name__}.{f.name} defaults to {f.default!r}; params.yaml {section}: {value!r}"
+            )
+    assert with_default >= 10  # SegmentConfig's thresholds are the study's, so they may stay as defaults
+
+
+def _param_defaults_below_config():
+    """(function, argument, default) of every cpdyn function whose argument is named like a key of params.yaml
+    and has a default: a library default that could silently stand in for the study's value."""
+    params = yaml.safe_load((REPO / "params.yaml").read_text())
+    keys = {k for section in params.values() for k in section}
+    found = []
+    for path in sorted((REPO / "cpdyn").rglob("*.py")):
+        module = importlib.import_module(
+            ".".join(path.relative_to(REPO).with_suffix("").parts).replace(".__init__", "")
+        )
+        for _, fn in inspect.getmembers(module, inspect.isfunction):
+            if fn.__module__ != module.__name__:
+                continue
+            for name, p in inspect.signature(fn).parameters.items():
+                if name in keys and p.default is not inspect.Parameter.empty:
+                    found.append((f"{module.__name__}.{fn.__qualname__}", name, p.default))
+    return found
+
+
+# arguments named like a params key that are not that param: what their default means instead
+NOT_THE_PARAM = {
+    ("cpdyn.ablation.train.predict_frames", "batch_size"): "frames per inference pass, not the training batch",
+    ("cpdyn.dynamics.feature_maps", "batch_size"): "frames per inference pass, not the training batch",
+    ("cpdyn.ablation.train.train_one_epoch", "schedule"): "a learning-rate scheduler object; None: none",
+    ("cpdyn.motion._epoch", "optimiser"): "an optimiser object; None: evaluate only",
+    ("cpdyn.dynamics.load_extractors", "tasks"): "which tasks to load; None: every task step 3 selected",
+    ("cpdyn.frames.load_videos", "val_garments"): "None: the split saved in split_csv",
+    ("cpdyn.frames.video_split", "val_garments"): "None: the split saved in split_csv",
+    ("cpdyn.stream.load_predictor", "precision"): "None: the continuous section's precision",
+    ("cpdyn.capture_import.drop_truth.fall_curves", "weights"): "garment masses, not ablation.weights",
+    ("cpdyn.capture_import.drop_truth.fall_table", "weights"): "garment masses, not ablation.weights",
+    ("cpdyn.training.autocast", "device"): "the tensors' device type, not run.device",
+}
+
+
+def test_no_function_below_config_carries_a_default_for_a_param():
+    """Below config, an argument that carries a param's value has no default: the caller passes params.yaml's."""
+    found = [
+        (fn, arg, default) for fn, arg, default in _param_defaults_below_config() if (fn, arg) not in NOT_THE_PARAM
+    ]
+    assert found == []

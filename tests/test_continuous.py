@@ -66,7 +66,7 @@ def test_accuracy_by_windows_and_bootstrap():
     assert curve["accuracy"].tolist()[0] == 0.5
     lo, hi = bootstrap_ci(np.array([1, 1, 0, 1, 0, 1, 1, 0, 1, 1]), n_boot=4000, seed=1)
     assert lo < 0.7 < hi and 0.3 < lo and hi <= 1.0
-    assert bootstrap_ci(np.ones(5)) == (1.0, 1.0)
+    assert bootstrap_ci(np.ones(5), n_boot=100, seed=0) == (1.0, 1.0)
     assert (lo, hi) == bootstrap_ci(np.array([1, 1, 0, 1, 0, 1, 1, 0, 1, 1]), n_boot=4000, seed=1)
 
 

@@ -372,7 +372,7 @@ def test_a_video_without_a_weight_label_is_a_named_error_for_the_weight_task():
 
 
 def test_the_import_figures_read_a_garment_grams_catalogue_with_a_capitalised_header(tmp_path):
-    from cpdyn.synth.fall import fall_table, weights_of_videos
+    from cpdyn.capture_import.drop_truth import fall_table, weights_of_videos
     from cpdyn.synth.preview import session_garments
 
     root = make_raw_capture(tmp_path / "c")

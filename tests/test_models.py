@@ -12,12 +12,12 @@ from cpdyn.errors import CpdynError
 from cpdyn.lstm_kernel import lstm_recurrence
 from cpdyn.models import (
     FeatureLSTM,
-    build_model,
     fold_linear_head,
     frozen_classifier,
     make_head,
     window_loss,
 )
+from tests.recipes import paper_net
 
 TASKS = {"shape": 5, "weight": 3}
 
@@ -28,7 +28,7 @@ def _linear_sizes(head):
 
 @pytest.mark.slow
 def test_alexnet_depth_at_256_matches_the_original_code():
-    net = build_model("alexnet", "depth", TASKS, head="paper")
+    net = paper_net("alexnet", "depth", TASKS, head="paper")
     conv = net.first_conv()
     assert (conv.in_channels, conv.out_channels, conv.kernel_size, conv.stride, conv.padding, conv.bias) == (
         1,
@@ -58,7 +58,7 @@ def test_lstm_on_the_paper_feature_maps_and_at_the_default_size():
     out = lstm(torch.rand(1, 3, 256, 15, 15))
     assert out.shape == (1, 256, 15, 15) and (out >= 0).all()  # ReLU on the last output
     # default profile: 128 x 128 input gives 256 x 7 x 7 maps
-    net = build_model("alexnet", "depth", TASKS, head="1024,256")
+    net = paper_net("alexnet", "depth", TASKS, head="1024,256")
     with torch.no_grad():
         fmap = net.features(torch.rand(4, 1, 128, 128))
     assert fmap.shape == (4, 256, 7, 7)
@@ -197,7 +197,7 @@ def test_lstm_recurrence_without_keeping_steps_gives_the_same_state():
     ],
 )
 def test_the_frozen_classifier_folds_pooling_and_head_into_one_linear(backbone, side):
-    net = build_model(backbone, "depth", TASKS, head="64,32").eval()
+    net = paper_net(backbone, "depth", TASKS, head="64,32").eval()
     with torch.no_grad():
         maps = torch.relu(torch.randn((3, *net.features(torch.rand(1, 1, side, side)).shape[1:])))
         for task in TASKS:
@@ -205,7 +205,7 @@ def test_the_frozen_classifier_folds_pooling_and_head_into_one_linear(backbone, 
             assert isinstance(folded.linear, nn.Linear) and folded.linear.in_features == maps[0].numel()
             assert torch.allclose(folded(maps), net.classify(maps, task), rtol=1e-4, atol=1e-5)
     # a head with ReLU between its layers does not fold: the network's own classify is used
-    relu = build_model("alexnet", "depth", TASKS, head="relu-dropout").eval()
+    relu = paper_net("alexnet", "depth", TASKS, head="relu-dropout").eval()
     assert not isinstance(fold_linear_head(relu.heads["shape"]), nn.Linear)
     maps = torch.rand(2, 256, 5, 5)
     with torch.no_grad():
@@ -214,7 +214,7 @@ def test_the_frozen_classifier_folds_pooling_and_head_into_one_linear(backbone, 
 
 @pytest.mark.parametrize("backbone", [pytest.param("vgg16", marks=pytest.mark.slow), "resnet18"])
 def test_the_same_depth_adaptation_for_every_backbone(backbone):
-    net = build_model(backbone, "depth", {"shape": 5}, head="64")
+    net = paper_net(backbone, "depth", {"shape": 5}, head="64")
     conv = net.first_conv()
     assert (conv.in_channels, conv.out_channels, conv.kernel_size, conv.stride, conv.padding, conv.bias) == (
         1,
@@ -226,7 +226,7 @@ def test_the_same_depth_adaptation_for_every_backbone(backbone):
     )
     with torch.no_grad():
         assert net(torch.rand(2, 1, 64, 64))["shape"].shape == (2, 5)
-    rgb = build_model(backbone, "rgb", {"shape": 5}, head="64")
+    rgb = paper_net(backbone, "rgb", {"shape": 5}, head="64")
     assert rgb.first_conv().in_channels == 3
 
 
@@ -242,7 +242,7 @@ def test_window_loss_is_the_papers_formula():
     torch.manual_seed(0)
     pred, target = torch.rand(1, 256, 15, 15), torch.rand(1, 256, 15, 15)
     logits, label = torch.randn(1, 5), torch.tensor([3])
-    loss, sum_mse, ce = window_loss(pred, target, logits, label)
+    loss, sum_mse, ce = window_loss(pred, target, logits, label, ce_weight=1000.0)
     # the original: mse(reduction='sum')(pred.view(1, -1), target.view(1, -1)) + 1000 * criterion(logits, label)
     original = nn.MSELoss(reduction="sum")(pred.view(1, -1), target.view(1, -1)) + 1000 * nn.CrossEntropyLoss()(
         logits, label
@@ -270,7 +270,7 @@ def resnet_state(tmp_path_factory):
 
 def test_loading_a_local_torchvision_state_dict(resnet_state):
     path, state = resnet_state
-    net = build_model("resnet18", "depth", TASKS, weights=str(path), head="64", seed=5)
+    net = paper_net("resnet18", "depth", TASKS, weights=str(path), head="64", seed=5)
     trunk = net.features.state_dict()
     # features = conv1, bn1, relu, maxpool, layer1..4: layer1 is index 4
     assert torch.equal(trunk["4.0.conv1.weight"], state["layer1.0.conv1.weight"])
@@ -281,32 +281,32 @@ def test_loading_a_local_torchvision_state_dict(resnet_state):
     assert "features.0.weight" in trainable
     assert not any(n.startswith("features.") and n != "features.0.weight" for n in trainable)
     assert {n.split(".")[0] for n in trainable} == {"features", "heads"}
-    rgb = build_model("resnet18", "rgb", TASKS, weights=str(path), head="64")
+    rgb = paper_net("resnet18", "rgb", TASKS, weights=str(path), head="64")
     assert torch.equal(rgb.first_conv().weight, state["conv1.weight"])
     assert not any(p.requires_grad for p in rgb.features.parameters())
-    scratch = build_model("resnet18", "depth", TASKS, weights="none", head="64")
+    scratch = paper_net("resnet18", "depth", TASKS, weights="none", head="64")
     assert all(p.requires_grad for p in scratch.parameters())  # random init: the whole network trains
 
 
 def test_a_saved_cpdyn_network_loads_back(tmp_path):
-    net = build_model("alexnet", "depth", {"shape": 5}, head="16", seed=3)
+    net = paper_net("alexnet", "depth", {"shape": 5}, head="16", seed=3)
     path = tmp_path / "net.pth"
     torch.save(net.state_dict(), path)
-    again = build_model("alexnet", "depth", {"shape": 5}, weights=str(path), head="16", seed=99)
+    again = paper_net("alexnet", "depth", {"shape": 5}, weights=str(path), head="16", seed=99)
     assert all(torch.equal(a, b) for a, b in zip(net.state_dict().values(), again.state_dict().values(), strict=True))
 
 
 def test_bad_weight_files_get_clear_errors(tmp_path):
     with pytest.raises(CpdynError, match="does not exist"):
-        build_model("resnet18", "depth", TASKS, weights=str(tmp_path / "missing.pth"))
+        paper_net("resnet18", "depth", TASKS, weights=str(tmp_path / "missing.pth"))
     wrong = tmp_path / "wrong.pth"
     torch.save({"conv.weight": torch.zeros(3)}, wrong)
     with pytest.raises(CpdynError, match=r"wrong\.pth is not a torchvision resnet18 state dict"):
-        build_model("resnet18", "depth", TASKS, weights=str(wrong))
+        paper_net("resnet18", "depth", TASKS, weights=str(wrong))
     junk = tmp_path / "junk.pth"
     junk.write_text("not a tensor file")
     with pytest.raises(CpdynError, match="not a readable PyTorch state dict"):
-        build_model("resnet18", "depth", TASKS, weights=str(junk))
+        paper_net("resnet18", "depth", TASKS, weights=str(junk))
 
 
 def test_imagenet_weights_come_from_torch_home_and_say_where_to_put_them(tmp_path, monkeypatch, resnet_state):
@@ -320,12 +320,12 @@ def test_imagenet_weights_come_from_torch_home_and_say_where_to_put_them(tmp_pat
     url = torchvision.models.ResNet18_Weights.DEFAULT.url
     target = tmp_path / "hub" / "checkpoints" / os.path.basename(url)
     with pytest.raises(CpdynError) as err:
-        build_model("resnet18", "rgb", TASKS, weights="imagenet")
+        paper_net("resnet18", "rgb", TASKS, weights="imagenet")
     assert str(target) in str(err.value) and url in str(err.value)
     # with the file in place, torchvision's weights API reads it (no download)
     target.parent.mkdir(parents=True, exist_ok=True)
     torch.save(state, target)
-    net = build_model("resnet18", "rgb", TASKS, weights="imagenet", head="64")
+    net = paper_net("resnet18", "rgb", TASKS, weights="imagenet", head="64")
     assert torch.equal(net.first_conv().weight, state["conv1.weight"])
 
 

@@ -7,6 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from cpdyn.capture_import.drop_truth import drop_phases, fall_table, half_drop_time
 from cpdyn.cli import main
 from cpdyn.synth.cloth import (
     AirModel,
@@ -17,7 +18,6 @@ from cpdyn.synth.cloth import (
     _shares,
     aerodynamic_forces,
 )
-from cpdyn.synth.fall import drop_phases, fall_table, half_drop_time
 from cpdyn.synth.garments import DEFAULT_CATALOGUE, mesh_pattern, pattern_polygons, read_catalogue
 from cpdyn.synth.generate import SynthConfig
 from cpdyn.synth.simulate import DropConfig, simulate_drop

@@ -437,12 +437,12 @@ def test_the_ablation_notebook_trains_under_torchrun(tiny_run, tmp_path):
 
 
 def test_step_4_in_one_process_trains_what_two_worker_processes_trained(tiny_run, tmp_path):
-    """The pipeline trained step 4's two folds in two worker processes (params.yaml: run.workers 2); one
+    """The pipeline trained step 4's two folds in two worker processes (params.yaml: run.fold_processes 2); one
     process retrains them to the same metrics and bit-identical models (every model trains on one thread)."""
     out = tmp_path / "lstm"
     folders = {"out_dir": out, "checkpoint_dir": tmp_path / "ck", "metrics_path": tmp_path / "m.json"}
     args = [a for k, v in {**folders, "plots_dir": tmp_path / "plots"}.items() for a in ("-p", k, str(v))]
-    overrides = ["-p", "overrides", '{"run.workers": 1}', "-p", "progress", "False"]
+    overrides = ["-p", "overrides", '{"run.fold_processes": 1}', "-p", "progress", "False"]
     cmd = ["papermill", "-k", "python3", "notebooks/04_lstm.ipynb", str(tmp_path / "04.ipynb"), *args, *overrides]
     run = _run(cmd, tiny_run)
     assert run.returncode == 0, run.stderr[-3000:]

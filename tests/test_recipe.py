@@ -12,6 +12,7 @@ from cpdyn import config
 from cpdyn.augment import Augment, augment_batch, batch_generator
 from cpdyn.frames import GARMENT_DEPTH_RANGE, drop_number, garment_relative_depth, video_input
 from cpdyn.models import load_model
+from tests.recipes import lstm_config, paper_net, train_config
 from tests.test_training import CFG, _net, toy_videos
 
 
@@ -100,12 +101,12 @@ def test_training_with_augmentation_is_deterministic():
 def test_learning_curve_keeps_the_first_training_drops_of_each_garment():
     data = toy_videos(drops=12)
     assert drop_number("pant_2_move10") == 10
-    sub = ab.training_subset(data, train_drops=2)
+    sub = ab.training_subset(data, train_drops=2, frame_stride=1, test_stride=1)
     train = sub.videos[sub.videos["split"] == "train"]
     assert train.groupby("garment").size().eq(2).all()
     assert set(train["video_id"].map(drop_number)) == {1, 2}  # move1, move2: not move1, move10
     assert (sub.videos["split"] != "train").sum() == (data.videos["split"] != "train").sum()  # every val and test video
-    strided = ab.training_subset(data, frame_stride=3)
+    strided = ab.training_subset(data, train_drops=0, frame_stride=3, test_stride=1)
     vid = train["video_id"].iloc[0]
     assert torch.equal(strided.inputs[vid], data.inputs[vid][::3])
     val_vid = data.videos.loc[data.videos["split"] == "val", "video_id"].iloc[0]
@@ -132,7 +133,7 @@ def test_paired_difference_of_continuous_and_single_frame():
     lo, hi = out["continuous_minus_single_ci95"]
     assert lo <= out["continuous_minus_single"] <= hi and lo >= -1 and hi <= 1
     with pytest.raises(ValueError):
-        paired_difference(seq, frames[frames.video_id != "d"])
+        paired_difference(seq, frames[frames.video_id != "d"], n_boot=100, seed=0)
 
 
 def test_the_moving_average_of_single_frames_is_the_lstms_baseline():
@@ -155,31 +156,31 @@ def test_the_moving_average_of_single_frames_is_the_lstms_baseline():
     lo, hi = out["continuous_minus_frame_ma_ci95"]
     assert lo <= out["continuous_minus_frame_ma"] <= hi and lo >= -1 and hi <= 1
     with pytest.raises(ValueError, match="rerun the ablation stage"):
-        frame_moving_average(seq, frames[frames.video_id != "c"], classes)
+        frame_moving_average(seq, frames[frames.video_id != "c"], classes, n_boot=100, seed=0)
 
 
 @pytest.mark.slow  # 2.2 s
 def test_the_pool_param_sizes_the_head_and_survives_saving(tmp_path):
     from cpdyn.errors import CpdynError
-    from cpdyn.models import build_model, frozen_classifier, parse_pool
+    from cpdyn.models import frozen_classifier, parse_pool
 
     x = torch.rand(2, 1, 64, 64)
-    paper = build_model("alexnet", "depth", {"shape": 5}, head="8", pool="backbone")
-    small = build_model("alexnet", "depth", {"shape": 5}, head="8", pool="3")
+    paper = paper_net("alexnet", "depth", {"shape": 5}, head="8", pool="backbone")
+    small = paper_net("alexnet", "depth", {"shape": 5}, head="8", pool="3")
     fmap = small.features(x)
     assert fmap.shape[1:] == (256, 3, 3)  # at 64 px the depth trunk's map is 3 x 3 ...
     assert paper.heads["shape"][0].in_features == 9216 and small.heads["shape"][0].in_features == 2304
     assert torch.equal(small.pool(fmap), fmap)  # ... so pool 3 passes it through, where 6 x 6 copies each cell 4 times
     assert torch.equal(torch.flatten(paper.pool(fmap), 1).view(2, 256, 36)[:, :, 0], fmap[:, :, 0, 0])
-    rgb = build_model("alexnet", "rgb", {"weight": 3}, head="8", pool="3")
+    rgb = paper_net("alexnet", "rgb", {"weight": 3}, head="8", pool="3")
     assert rgb.heads["weight"][0].in_features == 256 * 9
-    resnet = build_model("resnet18", "depth", {"weight": 3}, head="8", pool="3")
+    resnet = paper_net("resnet18", "depth", {"weight": 3}, head="8", pool="3")
     assert resnet.heads["weight"][0].in_features == 512  # ResNet keeps its global pooling
     with torch.no_grad():  # the frozen classifier folds this pooling too
         folded = frozen_classifier(small.eval(), "shape", tuple(fmap.shape[1:]))
         assert torch.allclose(folded(fmap), small.classify(fmap, "shape"), atol=1e-5)
     spec = ab.RunSpec("alexnet", "depth", ("shape",), head="8", pool="3")
-    ab.save_model(tmp_path / "m.pt", small, spec, ab.TrainConfig(), {}, pd.DataFrame({"epoch": [1]}))
+    ab.save_model(tmp_path / "m.pt", small, spec, train_config(), {}, pd.DataFrame({"epoch": [1]}))
     back, _ = load_model(tmp_path / "m.pt")
     assert back.pool_spec == "3" and torch.equal(back(x)["shape"], small.eval()(x)["shape"])
     assert parse_pool(6) == "6"
@@ -193,9 +194,9 @@ def test_params_out_of_range_are_cpdyn_errors_that_name_the_key():
 
     for call, key in (
         (lambda: config.load("ablation", overrides={"networks": "bogus"}), "ablation.networks"),
-        (lambda: config.LstmConfig(scheme="bogus"), "lstm.scheme"),
+        (lambda: lstm_config(scheme="bogus"), "lstm.scheme"),
         (lambda: ab.parse_folds("7"), "ablation.folds"),
-        (lambda: ab.TrainConfig(select_epoch="first"), "ablation.select_epoch"),
+        (lambda: train_config(select_epoch="first"), "ablation.select_epoch"),
         (lambda: Augment(rotate_deg=-1), "ablation.augment_"),
     ):
         with pytest.raises(CpdynError, match=key) as err:

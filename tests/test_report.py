@@ -150,21 +150,21 @@ def test_phase_accuracy_averages_each_videos_accuracy_per_phase():
     single = pd.concat(
         [_phase_predictions("shape", "v1", [1, 1, 0, 0]), _phase_predictions("shape", "v2", [1, 0, 0, 1])]
     )
-    table = phase_accuracy({"single": single}, phases, n_boot=200).set_index("phase")
+    table = phase_accuracy({"single": single}, phases, n_boot=200, seed=0).set_index("phase")
     assert table.index.tolist() == ["approach", "lift", "fall", "settled"]  # the drop's order
     assert table.loc["approach", "accuracy"] == 100.0 and table.loc["lift", "accuracy"] == 50.0
     assert table.loc["settled", "accuracy"] == 50.0 and table.loc["settled", "videos"] == 2
     assert table.loc["lift", "ci_low"] == 0.0 and table.loc["lift", "ci_high"] == 100.0  # one video right, one wrong
     assert (table["chance"] == 20.0).all()
     windows = single.assign(predicted="towel")
-    wide = phase_table(phase_accuracy({"single": single, "window": windows}, phases, n_boot=200))
+    wide = phase_table(phase_accuracy({"single": single, "window": windows}, phases, n_boot=200, seed=0))
     assert wide.loc["approach", ("shape", "single")] == "100 [100, 100]"
     assert wide.loc["approach", ("shape", "window")] == "0 [0, 0]"
     assert wide.columns.tolist() == [("", "frames"), ("shape", "single"), ("shape", "window")]
-    words = phase_summary(phase_accuracy({"single": single, "window": windows}, phases, n_boot=200))
+    words = phase_summary(phase_accuracy({"single": single, "window": windows}, phases, n_boot=200, seed=0))
     assert "best in the **approach** phase (100 %)" in words and "worst in the **fall** phase (0 %" in words
     assert "window is not clearly better in any phase (fall: 0 % against 0 %)" in words
-    better = phase_summary(phase_accuracy({"window": windows, "single": single}, phases, n_boot=200))
+    better = phase_summary(phase_accuracy({"window": windows, "single": single}, phases, n_boot=200, seed=0))
     assert "single is clearly better in: approach." in better
     assert frame_phases(manifest.drop(columns="phase")).empty  # the published release: no phases
     assert frame_phases(manifest.assign(phase="")).empty

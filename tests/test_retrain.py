@@ -61,6 +61,7 @@ def test_a_refused_checkpoint_retrains_to_the_first_runs_predictions_byte_for_by
             segment_dir=segment_dir,
             checkpoint_dir=checkpoints,
             progress=False,
+            device="cpu",
         )
         write_predictions(tmp_path / name, grid, extractor)
         return (tmp_path / name).read_bytes()

@@ -11,13 +11,14 @@ from cpdyn.frames import TASK_CLASSES
 from cpdyn.segmentation import SegmentConfig, segment_video
 from cpdyn.stream import StreamingPredictor
 from tests.importing import run_import
+from tests.recipes import lstm_config, paper_net
 from tests.test_training import _frozen
 
 
 @pytest.fixture(scope="module")
 def trained():
     data, net = _frozen()
-    cfg = dy.LstmConfig(epochs=1, batch_size=4, lr=1e-3, precision="fp32", seed=3)
+    cfg = lstm_config(epochs=1, batch_size=4, lr=1e-3, precision="fp32", seed=3)
     lstms = {
         t: dy.train_lstm(net, t, data.subset("train"), data.subset("val"), cfg, progress=False)[0]
         for t in ("shape", "weight")
@@ -137,12 +138,12 @@ def test_the_compiled_trunk_gives_the_eager_numbers(trained):
 
 def test_tasks_with_different_extractors_stream_separately():
     # shape from an AlexNet, weight from a ResNet18: different map sizes, so two LSTM groups
-    from cpdyn.models import FeatureLSTM, build_model
+    from cpdyn.models import FeatureLSTM
 
     torch.manual_seed(0)
     nets = {
-        "shape": dy.freeze(build_model("alexnet", "depth", {"shape": 5}, head="32")),
-        "weight": dy.freeze(build_model("resnet18", "depth", {"weight": 3}, head="32")),
+        "shape": dy.freeze(paper_net("alexnet", "depth", {"shape": 5}, head="32")),
+        "weight": dy.freeze(paper_net("resnet18", "depth", {"weight": 3}, head="32")),
     }
     frames = torch.rand(5, 1, 64, 64)
     maps = {t: dy.feature_maps(n, frames, "fp32") for t, n in nets.items()}

@@ -11,7 +11,7 @@ from cpdyn.errors import ParamError
 from cpdyn.frames import VideoSet
 from cpdyn.labels import SHAPES, TASK_CLASSES, WEIGHT_CLASSES
 from cpdyn.metrics import ConfusionCounts
-from cpdyn.models import build_model
+from tests.recipes import lstm_config, paper_net, train_config
 
 WEIGHT_OF = {"pant": "heavy", "shirt": "medium", "sweater": "heavy", "towel": "light", "tshirt": "light"}
 
@@ -39,11 +39,11 @@ def toy_videos(frames=6, side=32, drops=2, seed=0) -> VideoSet:
     return VideoSet(pd.DataFrame(rows), inputs)
 
 
-CFG = ab.TrainConfig(epochs=3, batch_size=8, lr=1e-3, optimiser="adam", precision="fp32", seed=7)
+CFG = train_config(epochs=3, batch_size=8, lr=1e-3, optimiser="adam", precision="fp32", seed=7)
 
 
 def _net(seed=7):
-    return build_model("alexnet", "depth", {"shape": 5, "weight": 3}, head="16", seed=seed)
+    return paper_net("alexnet", "depth", {"shape": 5, "weight": 3}, head="16", seed=seed)
 
 
 def test_classifier_training_is_deterministic_and_learns():
@@ -89,7 +89,7 @@ def test_an_interrupted_classifier_training_resumes_from_its_last_epoch(tmp_path
     assert list(other.epoch) == [1]
 
 
-LCFG = dy.LstmConfig(epochs=3, batch_size=4, lr=1e-3, precision="fp32", seed=3)
+LCFG = lstm_config(epochs=3, batch_size=4, lr=1e-3, precision="fp32", seed=3)
 
 
 def _frozen():

@@ -5,38 +5,12 @@ curve's extra runs, each list read from ``ablation:`` with an error that names i
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
 
 import numpy as np
 
 from cpdyn.config import AblationConfig, TrainConfig, pick
 from cpdyn.errors import ParamError
-
-
-@dataclass(frozen=True)
-class RunSpec:
-    """One cell of the ablation grid: a backbone, a modality, the tasks one network learns, a fold."""
-
-    backbone: str
-    modality: str
-    tasks: tuple[str, ...]
-    fold: int = 1
-    weights: str = "none"
-    head: str = "paper"
-    depth_input: str = "paper"  # paper (depth / full scale) | garment (relative to the garment's median depth)
-    train_drops: int = 0  # training drops per garment: 0 = all (a learning curve uses fewer)
-    frame_stride: int = 1  # every k-th training and validation frame of each drop
-    pool: str = "backbone"  # backbone (torchvision's 6 x 6 / 7 x 7) or a side for AlexNet's and VGG16's pooling
-    test_stride: int = 1  # every k-th test frame (the grid's sample); the extractor's test uses every frame
-
-    @property
-    def name(self) -> str:
-        extra = (
-            (f"-drops{self.train_drops}" if self.train_drops else "")
-            + (f"-stride{self.frame_stride}" if self.frame_stride > 1 else "")
-            + (f"-test{self.test_stride}" if self.test_stride > 1 else "")
-        )
-        return f"{self.backbone}-{self.modality}-{'+'.join(self.tasks)}-fold{self.fold}{extra}"
+from cpdyn.run_spec import RunSpec
 
 
 def ablation_grid(

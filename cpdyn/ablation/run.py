@@ -29,7 +29,7 @@ class AblationPaths:
         return {"videos_csv": self.videos_csv, "segment_dir": self.segment_dir, "checkpoint_dir": self.checkpoint_dir}
 
 
-def run_stage(cfg: AblationConfig, paths: AblationPaths, *, device: str = "auto", progress=True) -> StageOutputs:
+def run_stage(cfg: AblationConfig, paths: AblationPaths, *, device: str, progress=True) -> StageOutputs:
     """Train (or resume) every cell of the grid, the chosen extractor on every fold and the learning curve's
     runs (``train_cells``), and write every file of the stage. A torchrun launch (``run.nproc`` > 1) trains
     them first; they are then found finished."""

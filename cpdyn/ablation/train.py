@@ -20,7 +20,7 @@ from cpdyn.augment import Augment, augment_batch, batch_generator
 from cpdyn.checkpoints import BestEpoch, TrainingRun, code_fingerprint, result_sources, resume, save_checkpoint
 from cpdyn.config import AblationConfig, TrainConfig
 from cpdyn.frames import TASK_CLASSES, VideoSet, drop_number, load_videos
-from cpdyn.metrics import ConfusionCounts
+from cpdyn.metrics import ConfusionCounts, confusion_from_predictions
 from cpdyn.models import GarmentNet, build_model
 from cpdyn.progress import bar
 from cpdyn.training import (
@@ -243,12 +243,7 @@ def frame_predictions(net: GarmentNet, data: VideoSet, precision: str) -> pd.Dat
     return as_prediction_dtypes(pd.concat(rows, ignore_index=True))
 
 
-def confusion_from_predictions(pred: pd.DataFrame, task: str) -> ConfusionCounts:
-    sub = pred[pred["task"] == task]
-    return ConfusionCounts(TASK_CLASSES[task]).add(sub["actual"].tolist(), sub["predicted"].tolist())
-
-
-def training_subset(data: VideoSet, train_drops: int = 0, frame_stride: int = 1, test_stride: int = 1) -> VideoSet:
+def training_subset(data: VideoSet, train_drops: int, frame_stride: int, test_stride: int) -> VideoSet:
     """``data`` with its training split cut down: the first ``train_drops`` training videos of each garment
     (in drop order; 0 keeps all), every ``frame_stride``-th frame of each training and validation video
     (validation picks the best epoch; at 10 Hz neighbouring frames are alike) and every ``test_stride``-th
@@ -291,7 +286,7 @@ def run_config(
     checkpoint_dir: str | os.PathLike | None,
     keep_model: bool = True,
     fingerprint: str | None = None,
-    device: str = "auto",
+    device: str,
     progress: bool = True,
 ) -> RunResult:
     """Train one grid cell on its fold and predict every frame of the unseen (test) garments.
@@ -375,7 +370,7 @@ def as_prediction_dtypes(pred: pd.DataFrame) -> pd.DataFrame:
 
 
 def train_cells(
-    cfg: AblationConfig, grid_plan: tuple, *, videos_csv, segment_dir, checkpoint_dir, progress=True, device="auto"
+    cfg: AblationConfig, grid_plan: tuple, *, videos_csv, segment_dir, checkpoint_dir, progress=True, device: str
 ) -> tuple[list[RunResult], list[RunResult], tuple[str, str], list[RunResult], list[RunResult]]:
     """Every training run of the stage: the grid on the first fold (every cell on the grid's sample and epochs,
     ``grid_frame_stride`` and ``grid_epochs``: Tables 1 and 2); the extractor's candidates (``select``, or with

@@ -276,10 +276,10 @@ def import_summary(
 
 
 def ground_truth_phases(pairs: pd.DataFrame, layout: str) -> list[str]:
-    """Each frame's phase of the drop (``cpdyn.synth.fall.drop_phases``: approach, lift, hold, fall,
+    """Each frame's phase of the drop (``cpdyn.capture_import.drop_truth.drop_phases``: approach, lift, hold, fall,
     settled) from the simulator's ``frames.csv`` beside a raw drop's ``rgb/`` folder; "" where there
     is none (the published release, or captures without ground truth)."""
-    from cpdyn.synth.fall import drop_phases
+    from cpdyn.capture_import.drop_truth import drop_phases
 
     phases = [""] * len(pairs)
     if layout != "raw" or pairs.empty:

@@ -1,0 +1,122 @@
+"""Step 4's dynamics models, in one place: a model is one class and one entry here.
+
+``lstm.models`` in params.yaml names entries of ``DYNAMICS_MODELS``. Step 4 trains each named model (the
+reference, the paper's LSTM, in ``cpdyn.dynamics``; every other on the frozen extractor's per-frame features,
+``cpdyn.motion.train_motion_model``) and saves it as ``file(folder, task)``; step 5 tests it with the frames
+as recorded, shuffled and reversed, against the single frames' moving average and against the control; the
+report names it by its ``title``; the streaming predictor and the explorer load it from its file.
+
+Adding a model: write its class (``cls(in_features, n_classes, hidden)``, ``forward(x [B, T, D], state) ->
+(logits [B, T, n], state)``, a ``kind`` attribute equal to its name, a ``norm`` that ``fit``s the training
+frames; ``cpdyn.motion`` has three), then one ``register(DynamicsModel(...))`` below and its name in
+``lstm.models``. This module imports neither torch nor the models: ``config`` checks ``lstm.models`` here
+before any stage runs, and a model class is imported only when it is built (``network_class``).
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from pathlib import Path
+
+from cpdyn import stage_files as files
+from cpdyn.errors import ParamError
+
+# the lstm: fields a model trains with (its checkpoint hashes them, so that another model's change retrains nothing)
+PAPER_PARAMS = (
+    *("epochs", "batch_size", "lr", "step_size", "gamma", "window", "ce_weight", "scheme", "precision", "seed"),
+)
+FRAME_MODEL_PARAMS = ("seed", "sequence_hidden", "sequence_epochs", "sequence_lr", "sequence_batch_size")
+
+
+@dataclass(frozen=True)
+class DynamicsModel:
+    """One dynamics model of step 4.
+
+    ``name``: its name in ``lstm.models`` and its files; ``title``: what the report and the explorer call it;
+    ``network``: its class, or ``"module:Class"`` (imported when built), None for the reference (the paper's
+    LSTM, trained and read over windows by ``cpdyn.dynamics``); ``params``: the ``lstm:`` fields it trains
+    with (for a per-frame model ``seed`` and the ``sequence_*`` recipe); ``control``: it reads one frame at a
+    time by construction, so it is the other models' control and never counts as reading motion."""
+
+    name: str
+    title: str
+    network: type | str | None
+    params: tuple[str, ...]
+    control: bool = False
+
+    @property
+    def reference(self) -> bool:
+        """The paper's LSTM: always trained, its windows step 5's own decision."""
+        return self.network is None
+
+    def network_class(self) -> type:
+        if self.network is None or not isinstance(self.network, str):
+            return self.network
+        module, _, name = self.network.partition(":")
+        return getattr(importlib.import_module(module), name)
+
+    def file(self, folder: str | Path, task: str) -> Path:
+        """Its saved model for ``task`` in a fold's (or a further seed's) folder of step 4."""
+        return files.lstm_model(folder, task) if self.reference else files.motion_model(folder, self.name, task)
+
+    def recipe(self, lstm_fields: dict) -> dict:
+        """The fields of ``lstm_fields`` (``dataclasses.asdict`` of the ``lstm:`` config) it trains with, in
+        their order there."""
+        return {k: v for k, v in lstm_fields.items() if k in self.params}
+
+
+DYNAMICS_MODELS: dict[str, DynamicsModel] = {}
+
+
+def register(model: DynamicsModel) -> DynamicsModel:
+    """Add ``model`` (its name new) to ``DYNAMICS_MODELS``; returns it."""
+    if model.name in DYNAMICS_MODELS:
+        raise ValueError(f"dynamics model {model.name!r} is registered already")
+    if not model.name.isidentifier():
+        raise ValueError(f"dynamics model {model.name!r}: a name is one word (letters, digits, _)")
+    DYNAMICS_MODELS[model.name] = model
+    return model
+
+
+def get_model(name: str) -> DynamicsModel:
+    """The registered model ``name``; a ``ParamError`` naming ``lstm.models`` and the known names otherwise."""
+    if name not in DYNAMICS_MODELS:
+        raise ParamError(f"lstm.models: no dynamics model {name!r}; the models are {', '.join(DYNAMICS_MODELS)}")
+    return DYNAMICS_MODELS[name]
+
+
+def reference() -> DynamicsModel:
+    return next(m for m in DYNAMICS_MODELS.values() if m.reference)
+
+
+def title(name: str) -> str:
+    """The report's name of model ``name`` (the name itself for one no longer registered)."""
+    return DYNAMICS_MODELS[name].title if name in DYNAMICS_MODELS else name
+
+
+def is_control(name: str) -> bool:
+    return name in DYNAMICS_MODELS and DYNAMICS_MODELS[name].control
+
+
+def order_key(name: str) -> int:
+    """The report's order of models: the registry's."""
+    return list(DYNAMICS_MODELS).index(name) if name in DYNAMICS_MODELS else len(DYNAMICS_MODELS)
+
+
+register(DynamicsModel("paper", "paper's LSTM (next feature map)", None, PAPER_PARAMS))
+register(DynamicsModel("sequence", "sequence classifier (GRU)", "cpdyn.motion:SequenceClassifier", FRAME_MODEL_PARAMS))
+register(
+    DynamicsModel(
+        "motion", "motion input (features and their change)", "cpdyn.motion:MotionClassifier", FRAME_MODEL_PARAMS
+    )
+)
+register(
+    DynamicsModel(
+        "frame",
+        "frame readout (no change inputs)",
+        "cpdyn.motion:FrameReadout",
+        FRAME_MODEL_PARAMS,
+        control=True,
+    )
+)

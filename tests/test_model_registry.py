@@ -1,0 +1,110 @@
+"""A dynamics model is one class and one registry entry: a toy model added through the registry alone is
+trained by step 4, saved and read back, tested by step 5, named by the report and streamed."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from cpdyn import config, evaluation, report
+from cpdyn import continuous as cp
+from cpdyn import dynamics as dy
+from cpdyn import model_registry as registry
+from cpdyn.ablation import frame_predictions
+from cpdyn.errors import ParamError
+from cpdyn.labels import TASK_CLASSES
+from cpdyn.motion import Standardise, frame_features, frame_probabilities, load_trained_models
+from cpdyn.stream import StreamingPredictor
+from tests.recipes import lstm_config
+from tests.test_training import _frozen
+
+
+class ToyClassifier(nn.Module):
+    """Each frame's class from its standardised features through one Linear layer (no memory)."""
+
+    kind = "toy"
+
+    def __init__(self, in_features: int, n_classes: int, hidden: int):
+        super().__init__()
+        self.in_features, self.hidden = in_features, hidden
+        self.norm = Standardise(in_features)
+        self.out = nn.Linear(in_features, n_classes)
+
+    def forward(self, x, state=None):
+        return self.out(self.norm(x)), state
+
+
+TOY = registry.DynamicsModel("toy", "toy linear readout", ToyClassifier, registry.FRAME_MODEL_PARAMS)
+
+
+@pytest.fixture
+def toy_registered():
+    registry.register(TOY)
+    yield TOY
+    del registry.DYNAMICS_MODELS[TOY.name]
+
+
+def test_a_model_unknown_to_the_registry_is_a_param_error_naming_the_known_ones():
+    with pytest.raises(ParamError, match=r"lstm.models.*toy.*sequence, motion, frame"):
+        lstm_config(models="paper,toy")
+    with pytest.raises(ParamError, match="no dynamics model 'toy'"):
+        registry.get_model("toy")
+    with pytest.raises(ValueError, match="registered already"):
+        registry.register(registry.get_model("motion"))
+
+
+def test_a_toy_model_added_through_the_registry_is_trained_evaluated_reported_and_streamed(toy_registered, tmp_path):
+    task, classes = "shape", TASK_CLASSES["shape"]
+    data, net = _frozen()
+    cfg = lstm_config(models="paper,toy", epochs=1, batch_size=4, lr=1e-3, sequence_epochs=3, seed=3)
+    cache = {s: dy.cache_features(net, data.subset(s), "fp32", progress=False) for s in ("train", "val", "test")}
+
+    # step 4: trained with its registry entry's recipe, saved under its file name, listed and read back
+    lstm, history = dy.train_lstm(net, task, data.subset("train"), data.subset("val"), cfg, progress=False)
+    motion = dy.train_motion_models(task, data, cache, cfg, tmp_path / "ck", {"code": "test"}, False)
+    assert set(motion) == {"toy"} and isinstance(motion["toy"]["model"], ToyClassifier)
+    assert TOY.file(tmp_path / "ck", task).is_file()
+    assert registry.get_model("toy").recipe(dataclasses.asdict(cfg)) == {
+        "seed": 3,
+        **{k: getattr(cfg, k) for k in registry.FRAME_MODEL_PARAMS if k != "seed"},
+    }
+    trained = {"lstm": lstm, "history": history, "net": net, "state": {"spec": {}}, "data": data, "cache": cache}
+    metrics = dy.write_outputs({task: {**trained, "motion": motion, "seeds": {}}}, cfg, tmp_path / "out", tmp_path)
+    assert "toy_val_frame_acc" in metrics[task]
+    toy = load_trained_models(tmp_path / "out", task)["toy"]
+    assert isinstance(toy, ToyClassifier)
+    assert all(
+        torch.equal(a, b) for a, b in zip(toy.state_dict().values(), motion["toy"]["model"].state_dict().values())
+    )
+
+    # step 5: the toy goes through the time-order control beside the paper's LSTM
+    test = data.subset("test")
+    ccfg = config.ContinuousConfig(window=3, margin=0.05, patience=2, n_boot=100, precision="fp32", seed=0)
+    paper_probs = dy.videos_window_probabilities(lstm, net, task, test, 3, "fp32", cache["test"])
+    single = frame_predictions(net, test, "fp32")
+    single = single[single.task == task]
+    outcomes, frame_ok, beliefs = evaluation.dynamics_outcomes(
+        task, {"paper": lstm, "toy": toy}, net, test, cache["test"], paper_probs, single, ccfg
+    )
+    assert set(outcomes["toy"]) == {"recorded", "shuffled", "reversed", "early"}
+    assert set(beliefs["model"]) == {"toy"} and len(beliefs) == sum(len(m) for m in cache["test"].values())
+    seq = cp.sequence_table(paper_probs, test.videos, task, classes, ccfg.margin, ccfg.patience, ccfg.window)
+    part = evaluation.FoldOutcome(1, sequences={task: seq}, motion={task: outcomes}, frame_ma_ok={task: frame_ok})
+    dynamics = evaluation.pool_seeds({3: [part]}, ccfg)
+    assert set(dynamics[task]) == {"paper", "toy"}
+
+    # the report names it by its title, after the registry's earlier models
+    table = report.motion_table(dynamics)
+    assert list(table.index.get_level_values("model")) == [registry.title("paper"), "toy linear readout"]
+
+    # streamed frame by frame: its belief after the last frame is step 5's, from the same features
+    predictor = StreamingPredictor(
+        {task: net}, {task: lstm}, decision=ccfg, precision="fp32", motion_models={"toy": {task: toy}}
+    )
+    video = test.videos.video_id.iloc[0]
+    frames = test.inputs[video]
+    updates = [predictor.push({"depth": frames[i : i + 1]}) for i in range(len(frames))]
+    expected = frame_probabilities(toy, frame_features(cache["test"][video]))
+    assert np.allclose(updates[-1].models["toy"][task].moving_average, expected.mean(0), atol=1e-5)
