@@ -197,6 +197,7 @@ stages:
     cmd: >-
       mkdir -p reports && python -m cpdyn.notebook_run -k python3 --log-level WARNING notebooks/05_continuous.ipynb reports/05_continuous.ipynb
       -p params_path params.yaml -p videos_csv build/import/videos.csv -p segment_dir build/segment
+      -p manifest_csv build/import/manifest.csv
       -p ablation_dir build/ablation -p lstm_dir build/lstm -p out_dir build/continuous
       -p metrics_path reports/metrics/continuous.json -p summary_path reports/continuous_summary.json
       -p dynamics_path reports/metrics/dynamics.json
@@ -222,6 +223,7 @@ stages:
       - cpdyn/model_registry.py
       - cpdyn/models.py
       - cpdyn/motion.py
+      - cpdyn/phases.py
       - cpdyn/progress.py
       - cpdyn/report.py
       - cpdyn/run_spec.py
@@ -232,6 +234,7 @@ stages:
       - cpdyn/training.py
       - cpdyn/workers.py
       - build/import/videos.csv
+      - build/import/manifest.csv
       - build/segment
       - build/ablation
       - build/lstm

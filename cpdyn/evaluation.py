@@ -396,6 +396,7 @@ def run_stage(
     cfg: ContinuousConfig,
     *,
     videos_csv,
+    manifest_csv,
     segment_dir,
     ablation_dir,
     lstm_dir,
@@ -406,7 +407,30 @@ def run_stage(
     dynamics_path,
     device: str,
 ) -> Evaluation:
-    """Step 5: ``evaluate`` every test video of step 3's split, and ``write_outputs``."""
+    """Step 5: ``evaluate`` every test video of step 3's split, ``write_outputs``, and the accuracy in each
+    phase of the drop (``write_phase_tables``)."""
     ev = evaluate(cfg, videos_csv, segment_dir, ablation_dir, lstm_dir, device=device)
     write_outputs(ev, cfg.window, out_dir, plots_dir, metrics_path, summary_path, dynamics_path)
+    write_phase_tables(cfg, manifest_csv, ablation_dir, out_dir)
     return ev
+
+
+def write_phase_tables(cfg: ContinuousConfig, manifest_csv, ablation_dir, out_dir) -> None:
+    """``phases.phase_tables`` from step 1's manifest, step 3's test predictions and the tables step 5 wrote in
+    ``out_dir``, written there (``files.PHASE_ACCURACY``, ``files.DYNAMICS_PHASE_ACCURACY``; header only without
+    ground truth)."""
+    from cpdyn.phases import phase_tables
+    from cpdyn.tables import MANIFEST_COLUMNS
+
+    out = Path(out_dir)
+    decisions, models = phase_tables(
+        read_stage_table(manifest_csv, "import", MANIFEST_COLUMNS),
+        ablation_dir,
+        read_stage_table(out / files.WINDOWS, "continuous", ("video_id", "task")),
+        read_stage_table(out / files.SEQUENCES, "continuous", ("video_id", "task")),
+        read_stage_table(out / files.DYNAMICS_FRAMES, "continuous", ("model", "video_id")),
+        n_boot=cfg.n_boot,
+        seed=cfg.seed,
+    )
+    write_csv(out / files.PHASE_ACCURACY, decisions)
+    write_csv(out / files.DYNAMICS_PHASE_ACCURACY, models)

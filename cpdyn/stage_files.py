@@ -39,6 +39,8 @@ DYNAMICS_MODELS = "models.json"  # the models of lstm.models, the tasks trained 
 WINDOWS = "windows.csv"  # one row per test drop, task and window: the paper's LSTM's probabilities
 SEQUENCES = "sequences.csv"  # one row per test drop and task
 DYNAMICS_FRAMES = "dynamics_frames.csv"  # per test frame: each model's probabilities, recorded and shuffled
+PHASE_ACCURACY = "phase_accuracy.csv"  # per phase of the drop: single frames, LSTM windows, the decision so far
+DYNAMICS_PHASE_ACCURACY = "dynamics_phase_accuracy.csv"  # per phase of the drop: each of step 4's models
 
 
 def fold_dir(stage_dir: str | Path, fold: int) -> Path:

@@ -84,6 +84,17 @@ def test_dvc_repro_tiny_profile(tiny_run, tmp_path):
     assert "Does the motion tell?" in index and "Verdict:" in index and "lost when shuffled" in index
     assert not re.search(r'<(script|link|img|iframe)[^>]+(src|href)="(https?:)?//', index)  # nothing fetched from a CDN
     assert not re.search(r"\.\.\.\s*</td>", index)  # no table cell cut short (pandas' max_colwidth)
+    # step 5 computes the accuracy in each phase of the drop; the report lays it out (and computes nothing)
+    phases = pd.read_csv(work / "build/continuous/phase_accuracy.csv")
+    assert set(phases.predictor) == {
+        "single frame (step 3)",
+        "LSTM window (step 5)",
+        "continuous decision so far (step 5)",
+    }
+    assert {"approach", "fall"} <= set(phases.phase) and phases.accuracy.between(0, 100).all()
+    by_model = pd.read_csv(work / "build/continuous/dynamics_phase_accuracy.csv")
+    assert "frame readout (no change inputs)" in set(by_model.predictor)  # step 4's models by their registry titles
+    assert "frame readout (no change inputs)" in index and "continuous decision so far (step 5)" in index
 
     # the streaming predictor, on either fold's models, agrees with the continuous-evaluation stage on every
     # test sequence of that fold

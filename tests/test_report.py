@@ -8,17 +8,8 @@ import pytest
 
 from cpdyn import config
 from cpdyn.continuous import decision_after, phase_accuracy, sequence_decision
-from cpdyn.report import (
-    continuous_predictions,
-    dynamics_verdict,
-    fold_table,
-    frame_phases,
-    phase_summary,
-    phase_table,
-    selected_frame_predictions,
-    study_targets,
-    window_predictions,
-)
+from cpdyn.phases import continuous_predictions, frame_phases, selected_frame_predictions, window_predictions
+from cpdyn.report import dynamics_verdict, fold_table, phase_summary, phase_table, study_targets
 from tests.conftest import REPO
 
 TARGETS = config.load("report", REPO / "params.yaml")  # the study's targets
