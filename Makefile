@@ -21,9 +21,10 @@ setup:
 browser:
 	command -v chromium >/dev/null || (apt-get update -qq && apt-get install -y -qq chromium) || (sudo apt-get update -qq && sudo apt-get install -y -qq chromium)
 
-## test: the whole test suite (unit tests and the end-to-end dvc repro on a tiny profile), 7-12 min
+## test: the whole test suite (unit tests and the end-to-end dvc repro on a tiny profile) in two pytest-xdist
+## workers, one test file each at a time (the end-to-end file on one, the rest on the other), about 11 min
 test:
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 ## test-fast: the unit tests only (no test marked slow), a few minutes
 test-fast:

@@ -326,9 +326,9 @@ def test_a_new_param_of_the_lstm_stage_retrains_nothing_in_stage_3(tmp_path):
     config_py = copy / "config.py"
     config_py.write_text(
         config_py.read_text().replace(
-            '    sequence_batch_size: int = param(8, minimum=1, doc="videos per step")\n',
-            '    sequence_batch_size: int = param(8, minimum=1, doc="videos per step")\n'
-            "    clip_norm: float = param(0.0, minimum=0)\n",
+            '    sequence_batch_size: int = param(minimum=1, doc="videos per step")\n',
+            '    sequence_batch_size: int = param(minimum=1, doc="videos per step")\n'
+            "    clip_norm: float = param(minimum=0)\n",
         )
     )
     assert "clip_norm" in config_py.read_text()
