@@ -103,7 +103,9 @@ stages:
       - cpdyn/figures.py
       - cpdyn/frames.py
       - cpdyn/labels.py
+      - cpdyn/launch.py
       - cpdyn/lstm_kernel.py
+      - cpdyn/lstm_stage.py
       - cpdyn/metrics.py
       - cpdyn/model_registry.py
       - cpdyn/models.py
@@ -159,8 +161,10 @@ stages:
       - cpdyn/figures.py
       - cpdyn/frames.py
       - cpdyn/labels.py
+      - cpdyn/launch.py
       - cpdyn/lstm_cell.c
       - cpdyn/lstm_kernel.py
+      - cpdyn/lstm_stage.py
       - cpdyn/metrics.py
       - cpdyn/model_registry.py
       - cpdyn/models.py
@@ -201,7 +205,7 @@ stages:
       -p ablation_dir build/ablation -p lstm_dir build/lstm -p out_dir build/continuous
       -p metrics_path reports/metrics/continuous.json -p summary_path reports/continuous_summary.json
       -p dynamics_path reports/metrics/dynamics.json
-      -p plots_dir reports/plots/continuous
+      -p plots_dir reports/plots/continuous -p progress console
       && jupyter nbconvert --log-level ERROR --to html --no-input --template-file notebooks/templates/offline.html.j2
       --TagRemovePreprocessor.remove_all_outputs_tags=remove_output reports/05_continuous.ipynb
     deps:

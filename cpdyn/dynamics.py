@@ -14,7 +14,6 @@ Two training schemes, same model and loss:
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import os
 from dataclasses import asdict
@@ -35,7 +34,6 @@ from cpdyn.training import (
     all_reduce_sum,
     autocast,
     device_of,
-    dist_info,
     distributed,
     epoch_batches,
     is_main_process,
@@ -394,7 +392,6 @@ def train_stage(
     every further seed -> dict(lstm, history, motion). Feature maps are cached once per extractor (a joint
     network serves both tasks and every seed). Checkpoints in ``checkpoint_dir`` (a further seed's in its
     ``seed_dir``) make a rerun resume (and let a torchrun launch hand its finished models to the notebook)."""
-    import dataclasses
     from pathlib import Path
 
     from cpdyn import lstm_kernel
@@ -490,177 +487,3 @@ def train_motion_models(task, data: VideoSet, cache: dict, cfg: LstmConfig, chec
 def mean_window_accuracy(probs: dict[str, np.ndarray], labels: dict[str, int]) -> float:
     """Per video the share of its windows whose most probable class is the video's, averaged over videos."""
     return float(np.mean([(p.argmax(1) == labels[v]).mean() for v, p in probs.items()]))
-
-
-def write_outputs(trained: dict, cfg: LstmConfig, out_dir, plots_dir) -> dict:
-    """One fold's files: per task and training seed the saved LSTM (``lstm_{task}.pt``) and the other models of
-    ``lstm.models`` (the first seed's in ``out_dir``, every other's in its ``seed_dir``), the first seed's
-    training curves in ``plots_dir``; returns per task the first seed's LSTM window accuracy on the unseen
-    garments and the models' validation figures, and per further seed its models' validation figures."""
-    from pathlib import Path
-
-    from cpdyn.atomic import write_csv, write_json
-    from cpdyn.motion import save_motion_model
-
-    metrics = {}
-    seeds = cfg.seed_list()
-    for task, r in trained.items():
-        test = r["data"].subset("test")
-        labels = dict(zip(test.videos.video_id, test.labels(task)))
-        runs = {seeds[0]: r, **r["seeds"]}
-        for seed, run in runs.items():
-            seed_cfg = dataclasses.replace(cfg, seed=seed)
-            probs = videos_window_probabilities(
-                run["lstm"], r["net"], task, test, cfg.window, cfg.precision, r["cache"]["test"]
-            )
-            last = run["history"].iloc[-1]
-            entry = {
-                "val_window_acc": round(float(last["val_acc"]), 4),
-                "test_window_acc": round(mean_window_accuracy(probs, labels), 4),
-                "val_mse_per_element": round(float(last["val_mse_per_element"]), 6),
-            }
-            folder = files.seed_dir(out_dir, seed, seeds[0])
-            save_lstm(
-                files.lstm_model(folder, task), run["lstm"], task, seed_cfg, entry, run["history"], r["state"]["spec"]
-            )
-            for kind, m in run["motion"].items():
-                kept = m["history"].set_index("epoch").loc[m["epoch"]]
-                entry[f"{kind}_val_frame_acc"] = round(float(kept["val_acc"]), 4)
-                save_motion_model(
-                    get_model(kind).file(folder, task),
-                    m["model"],
-                    task,
-                    m["history"],
-                    m["epoch"],
-                    seed_cfg.recipe(kind),
-                )
-                if seed == seeds[0]:
-                    write_csv(Path(plots_dir) / f"{kind}_{task}.csv", m["history"].round(6))
-            if seed == seeds[0]:
-                metrics[task] = entry
-                write_csv(Path(plots_dir) / f"{task}.csv", run["history"].round(6))
-            else:
-                metrics[task].setdefault("seeds", {})[str(seed)] = entry
-    write_json(
-        Path(out_dir) / files.DYNAMICS_MODELS,
-        {"models": list(cfg.model_list()), "tasks": list(trained), "seeds": list(seeds)},
-    )
-    return metrics
-
-
-# Every step-4 model trains on one thread: a matrix product's rounding depends on how many threads share it,
-# so with this the numbers depend neither on run.fold_processes nor on the machine's core count.
-THREADS = 1
-
-
-@contextlib.contextmanager
-def torch_threads(n: int):
-    """torch's intra-op threads set to ``n`` inside the block, restored after it."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
-
-
-def train_folds(
-    cfg: LstmConfig,
-    *,
-    videos_csv,
-    segment_dir,
-    ablation_dir,
-    checkpoint_dir,
-    progress=True,
-    device: str,
-    fold_processes: int,
-) -> dict[int, dict]:
-    """``train_stage`` on every fold step 3 trained the selected extractor on (``folds.json``): fold -> what it
-    trained, each fold's extractor and split read from its folder and its checkpoints kept in its own.
-
-    ``fold_processes`` > 1 on the CPU: that many processes train the folds at once (``train_in_workers``), and each
-    fold is then read back here from its finished checkpoints, as a resumed run. Under torchrun every rank
-    trains every fold with the threads torchrun gave it."""
-    folds = files.read_folds(ablation_dir)
-    jobs = {
-        fold: {
-            "videos_csv": videos_csv,
-            "segment_dir": segment_dir,
-            "ablation_dir": files.fold_dir(ablation_dir, fold),
-            "checkpoint_dir": files.fold_dir(checkpoint_dir, fold),
-        }
-        for fold in folds
-    }
-    if dist_info()[1] > 1:
-        return {fold: train_stage(**job, cfg=cfg, progress=False, device=device) for fold, job in jobs.items()}
-    from cpdyn.training import pick_device
-
-    with torch_threads(THREADS):
-        if fold_processes > 1 and len(jobs) > 1 and pick_device(device).type == "cpu":
-            train_in_workers(cfg, list(jobs.values()), min(fold_processes, len(jobs)), progress)
-        return {
-            fold: train_stage(**job, cfg=cfg, progress=progress, device=device)
-            for fold, job in bar(jobs.items(), progress, desc="folds", unit="fold")
-        }
-
-
-def train_checkpoints(cfg: LstmConfig, job: dict) -> None:
-    """A pool worker's part: ``train_stage`` for one fold's folders (``job``), on the CPU; what it trained stays
-    in the fold's checkpoints (nothing is sent back)."""
-    train_stage(**job, cfg=cfg, progress=False, device="cpu")
-
-
-def train_in_workers(cfg: LstmConfig, jobs: list[dict], processes: int, progress) -> None:
-    """Every job (``train_stage``'s folders for one fold) trained in a pool of ``processes`` processes on
-    ``THREADS`` thread(s) each, into its checkpoint folder; the first failure is raised here."""
-    from concurrent.futures import as_completed
-
-    from cpdyn.workers import process_pool
-
-    pool = process_pool(processes, start="spawn", torch_threads=THREADS)
-    try:
-        futures = [pool.submit(train_checkpoints, cfg, job) for job in jobs]
-        desc = f"folds ({processes} processes)"
-        for done in bar(as_completed(futures), progress, total=len(futures), desc=desc, unit="fold"):
-            done.result()
-    finally:
-        pool.shutdown(cancel_futures=True)
-
-
-def run_stage(
-    cfg: LstmConfig,
-    *,
-    videos_csv,
-    segment_dir,
-    ablation_dir,
-    checkpoint_dir,
-    out_dir,
-    plots_dir,
-    metrics_path,
-    device: str,
-    fold_processes: int,
-    progress=True,
-) -> tuple[dict, dict]:
-    """Step 4 on every fold: ``train_folds`` (a torchrun launch, ``run.nproc`` > 1, trains first; its models
-    are then found finished in ``checkpoint_dir``) and each fold's ``write_outputs`` (in ``fold{k}/`` of
-    ``out_dir`` and ``plots_dir``); the metrics of every fold to ``metrics_path``. Returns (fold -> what
-    ``train_stage`` trained, the metrics). ``fold_processes``: processes that train folds at once (``train_folds``);
-    every model trains and predicts on ``THREADS`` thread(s), so the metrics are the same for any number."""
-    from cpdyn.atomic import write_json
-
-    folders = {"videos_csv": videos_csv, "segment_dir": segment_dir, "ablation_dir": ablation_dir}
-    with torch_threads(THREADS):
-        trained = train_folds(
-            cfg,
-            **folders,
-            checkpoint_dir=checkpoint_dir,
-            progress=progress,
-            device=device,
-            fold_processes=fold_processes,
-        )
-        metrics = {
-            f"fold{fold}": write_outputs(t, cfg, files.fold_dir(out_dir, fold), files.fold_dir(plots_dir, fold))
-            for fold, t in trained.items()
-        }
-    write_json(metrics_path, metrics)
-    return trained, metrics

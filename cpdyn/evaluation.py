@@ -24,6 +24,7 @@ from cpdyn.labels import TASK_CLASSES
 from cpdyn.metrics import accuracy_row, confusion_from_predictions
 from cpdyn.model_registry import get_model, is_control, reference
 from cpdyn.motion import load_trained_models
+from cpdyn.progress import bar
 from cpdyn.run_spec import RunSpec
 from cpdyn.tables import read_stage_table
 from cpdyn.training import pick_device
@@ -76,7 +77,9 @@ def sequences_table(sequences: dict[str, pd.DataFrame]) -> pd.DataFrame:
     return pd.concat([s.assign(task=t) for t, s in sequences.items()], ignore_index=True)
 
 
-def evaluate(cfg: ContinuousConfig, videos_csv, segment_dir, ablation_dir, lstm_dir, *, device: str) -> Evaluation:
+def evaluate(
+    cfg: ContinuousConfig, videos_csv, segment_dir, ablation_dir, lstm_dir, *, device: str, progress=True
+) -> Evaluation:
     """Continuous perception of every test video of every fold step 3 trained the selected extractor on
     (each fold's own extractor and step 4's models of that fold, for every training seed step 4 ran), against
     the single-frame network. Every figure pools the folds' unseen garments, its intervals resampling
@@ -95,7 +98,7 @@ def evaluate(cfg: ContinuousConfig, videos_csv, segment_dir, ablation_dir, lstm_
             frame_pred=frame_pred,
             device=device,
         )
-        for fold in folds
+        for fold in bar(folds, progress, desc="folds", unit="fold")
     ]
     seeds = list(by_fold[0])
     ev = pool_folds([parts[seeds[0]] for parts in by_fold], cfg)
@@ -392,26 +395,29 @@ def write_outputs(
     write_json(dynamics_path, ev.dynamics)
 
 
-def run_stage(
-    cfg: ContinuousConfig,
-    *,
-    videos_csv,
-    manifest_csv,
-    segment_dir,
-    ablation_dir,
-    lstm_dir,
-    out_dir,
-    plots_dir,
-    metrics_path,
-    summary_path,
-    dynamics_path,
-    device: str,
-) -> Evaluation:
+@dataclass(frozen=True)
+class ContinuousPaths:
+    """The stage's folders and files (``dvc.yaml`` names them; the notebook's parameters carry them)."""
+
+    videos_csv: str | os.PathLike  # step 1's video table
+    manifest_csv: str | os.PathLike  # step 1's frame table: the phase of the drop of each simulated frame
+    segment_dir: str | os.PathLike  # step 2's segmented videos
+    ablation_dir: str | os.PathLike  # step 3's folds: extractors, splits, single-frame test predictions
+    lstm_dir: str | os.PathLike  # step 4's models of every fold and seed
+    out_dir: str | os.PathLike  # windows, sequences, the models' beliefs, the per-phase tables
+    plots_dir: str | os.PathLike  # confusion and early-decision plots for dvc plots
+    metrics_path: str | os.PathLike  # the headline numbers (dvc metrics show)
+    summary_path: str | os.PathLike  # every number of the evaluation, baselines and intervals
+    dynamics_path: str | os.PathLike  # the tests of the motion hypothesis, per task and model
+
+
+def run_stage(cfg: ContinuousConfig, paths: ContinuousPaths, *, device: str, progress=True) -> Evaluation:
     """Step 5: ``evaluate`` every test video of step 3's split, ``write_outputs``, and the accuracy in each
     phase of the drop (``write_phase_tables``)."""
-    ev = evaluate(cfg, videos_csv, segment_dir, ablation_dir, lstm_dir, device=device)
-    write_outputs(ev, cfg.window, out_dir, plots_dir, metrics_path, summary_path, dynamics_path)
-    write_phase_tables(cfg, manifest_csv, ablation_dir, out_dir)
+    p = paths
+    ev = evaluate(cfg, p.videos_csv, p.segment_dir, p.ablation_dir, p.lstm_dir, device=device, progress=progress)
+    write_outputs(ev, cfg.window, p.out_dir, p.plots_dir, p.metrics_path, p.summary_path, p.dynamics_path)
+    write_phase_tables(cfg, p.manifest_csv, p.ablation_dir, p.out_dir)
     return ev
 
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import os
 import subprocess
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -255,6 +256,70 @@ def dynamics_verdict(continuous: dict) -> str:
             )
         )
     return " ".join(parts)
+
+
+@dataclass(frozen=True)
+class ReportPaths:
+    """The report stage's folders (``dvc.yaml`` names them; the notebook's parameters carry them)."""
+
+    build_dir: str | os.PathLike  # every stage's outputs (build/import, build/segment, ...)
+    reports_dir: str | os.PathLike  # the metrics, the continuous summary, the plots' data, the stage reports
+
+
+@dataclass
+class Study:
+    """What the study report shows, read (and checked) from the stages' files: nothing here is computed."""
+
+    targets: config.ReportConfig
+    videos: pd.DataFrame  # step 1's drops
+    folds: list[int]  # the folds of the selected extractor and of steps 4-5
+    split: pd.DataFrame  # the first fold's train / val / test drops
+    segments: pd.DataFrame  # step 2's frames
+    test_predictions: pd.DataFrame  # step 3's single-frame test predictions of every cell
+    learning_curve: pd.DataFrame | None  # step 3's learning curve, None without one
+    sequences: pd.DataFrame  # step 5's decisions, one row per test drop and task
+    windows: pd.DataFrame  # step 5's LSTM windows
+    phases: pd.DataFrame  # step 5's accuracy per phase of the drop (empty without ground truth)
+    dynamics_phases: pd.DataFrame  # the same for step 4's models
+    early_curves: dict[str, pd.DataFrame]  # step 5's accuracy against the frames seen, per task
+    metrics: dict[str, dict]  # each stage's metrics file: import, segment, ablation, continuous, dynamics
+    continuous: dict  # step 5's whole summary, baselines and intervals
+
+
+def run_stage(cfg: config.ReportConfig, paths: ReportPaths, *, progress=False) -> Study:
+    """The report stage's inputs: every table and metrics file the study report lays out, each read with the
+    checked reader that names the stage to rerun when a file is cut. ``progress``: unused (nothing long runs
+    here), for the stages' one shape."""
+    from cpdyn.tables import SPLIT_COLUMNS, VIDEOS_COLUMNS, read_stage_table
+
+    build, reports = Path(paths.build_dir), Path(paths.reports_dir)
+    folds = files.read_folds(build / "ablation")
+    curve = build / "ablation" / files.LEARNING_CURVE
+    return Study(
+        targets=cfg,
+        videos=read_stage_table(build / "import" / files.VIDEOS, "import", VIDEOS_COLUMNS),
+        folds=folds,
+        split=read_stage_table(files.fold_dir(build / "ablation", folds[0]) / files.SPLIT, "ablation", SPLIT_COLUMNS),
+        segments=read_stage_table(build / "segment" / files.SEGMENTS, "segment", ("video_id",)),
+        test_predictions=read_stage_table(
+            build / "ablation" / files.TEST_PREDICTIONS, "ablation", ("video_id", "task")
+        ),
+        learning_curve=pd.read_csv(curve) if curve.is_file() else None,
+        sequences=read_stage_table(build / "continuous" / files.SEQUENCES, "continuous", ("video_id", "task")),
+        windows=read_stage_table(build / "continuous" / files.WINDOWS, "continuous", ("video_id", "task")),
+        phases=read_stage_table(build / "continuous" / files.PHASE_ACCURACY, "continuous", ("phase", "accuracy")),
+        dynamics_phases=read_stage_table(
+            build / "continuous" / files.DYNAMICS_PHASE_ACCURACY, "continuous", ("phase", "accuracy")
+        ),
+        early_curves={
+            t: pd.read_csv(files.early_decision_plot(reports / "plots" / "continuous", t)) for t in TASK_CLASSES
+        },
+        metrics={
+            name: json.loads((reports / "metrics" / f"{name}.json").read_text())
+            for name in ("import", "segment", "ablation", "continuous", "dynamics")
+        },
+        continuous=json.loads((reports / "continuous_summary.json").read_text()),
+    )
 
 
 def _control(models: dict) -> str | None:

@@ -287,13 +287,20 @@ class SegmentOutputs:
     metrics: dict  # the stage's metrics file
 
 
-def run_stage(
-    cfg: SegmentConfig, *, manifest_path, out_dir, metrics_path, workers: int | None = None, progress=True
-) -> SegmentOutputs:
+@dataclass(frozen=True)
+class SegmentPaths:
+    """The stage's folders and files (``dvc.yaml`` names them; the notebook's parameters carry them)."""
+
+    manifest_path: str | os.PathLike  # step 1's frame table
+    out_dir: str | os.PathLike  # one {video_id}.npz per drop and segments.csv
+    metrics_path: str | os.PathLike  # mask IoU and counts (dvc metrics show)
+
+
+def run_stage(cfg: SegmentConfig, paths: SegmentPaths, *, progress=True, workers: int | None = None) -> SegmentOutputs:
     """Step 2: every frame of step 1's manifest (checked: a cut file names its stage) masked, cropped and
-    resized into ``out_dir``, and the stage's metrics written."""
+    resized into ``paths.out_dir``, and the stage's metrics written."""
     from cpdyn.tables import MANIFEST_COLUMNS, read_stage_table
 
-    manifest = read_stage_table(manifest_path, "import", MANIFEST_COLUMNS)
-    frames = segment_manifest(manifest, out_dir, cfg, workers=workers, progress=progress)
-    return SegmentOutputs(manifest, frames, write_metrics(frames, cfg.input_px, metrics_path))
+    manifest = read_stage_table(paths.manifest_path, "import", MANIFEST_COLUMNS)
+    frames = segment_manifest(manifest, paths.out_dir, cfg, workers=workers, progress=progress)
+    return SegmentOutputs(manifest, frames, write_metrics(frames, cfg.input_px, paths.metrics_path))

@@ -3,12 +3,12 @@
     torchrun --nproc_per_node 2 -m cpdyn.torchrun ablation --config run.json
     torchrun --nproc_per_node 4 -m cpdyn.torchrun lstm --config run.json
 
-``run.json`` holds the stage's config and folders (the notebooks write it and launch this when
-``run.nproc`` in params.yaml is above 1). Every process loads the data, a ``DistributedSampler``
-shards each epoch, gradients are averaged over processes (NCCL on GPUs, Gloo on CPUs), and only
-rank 0 writes checkpoints and finished runs into the checkpoint folder; the notebook then picks
-the finished runs up from there exactly as it resumes an interrupted run, so the pipeline's
-outputs are written once, by the notebook, as without torchrun.
+``run.json`` holds the stage's config and folders (``cpdyn.launch`` writes it and launches this from the
+stage's ``run_stage`` when ``run.nproc`` in params.yaml is above 1). Every process loads the data, a
+``DistributedSampler`` shards each epoch, gradients are averaged over processes (NCCL on GPUs, Gloo on
+CPUs), and only rank 0 writes checkpoints and finished runs into the checkpoint folder; the stage then picks
+the finished runs up from there exactly as it resumes an interrupted run, so the pipeline's outputs are
+written once, by the stage, as without torchrun.
 """
 
 from __future__ import annotations
@@ -43,48 +43,16 @@ def train_ablation(job: dict, device: torch.device) -> None:
 
 
 def train_lstms(job: dict, device: torch.device) -> None:
-    from cpdyn import dynamics as dy
+    from cpdyn import lstm_stage
     from cpdyn.config import build
 
-    dy.train_folds(
+    lstm_stage.train_folds(
         build("lstm", job["config"]), **job["paths"], progress="console", device=str(device), fold_processes=1
     )
     torch.distributed.barrier()
 
 
 STAGES = {"ablation": train_ablation, "lstm": train_lstms}
-
-
-def launch(stage: str, cfg, paths: dict, nproc: int, job_path: str | Path) -> None:
-    """Run ``stage``'s training under ``torchrun --nproc_per_node nproc`` (from a notebook): ``cfg`` is
-    the stage's config (``cpdyn.config``), ``paths`` the folders its training function takes."""
-    import dataclasses
-    import subprocess
-    import sys
-
-    from cpdyn.errors import CpdynError
-
-    Path(job_path).parent.mkdir(parents=True, exist_ok=True)
-    Path(job_path).write_text(json.dumps({"config": dataclasses.asdict(cfg), "paths": paths}, default=str))
-    cmd = [
-        sys.executable,
-        "-m",
-        "torch.distributed.run",
-        "--standalone",
-        "--nproc_per_node",
-        str(nproc),
-        "-m",
-        "cpdyn.torchrun",
-        stage,
-        "--config",
-        str(job_path),
-    ]
-    run = subprocess.run(cmd, stdout=sys.__stderr__, stderr=sys.__stderr__)
-    if run.returncode != 0:
-        raise CpdynError(
-            f"torchrun {stage} training failed (exit {run.returncode}); its output is above. Set run.nproc to 1 "
-            "in params.yaml to train in this process."
-        )
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -8,7 +8,7 @@ import pytest
 import torch
 from torch import nn
 
-from cpdyn import config, evaluation, report
+from cpdyn import config, evaluation, lstm_stage, report
 from cpdyn import continuous as cp
 from cpdyn import dynamics as dy
 from cpdyn import model_registry as registry
@@ -71,7 +71,9 @@ def test_a_toy_model_added_through_the_registry_is_trained_evaluated_reported_an
         **{k: getattr(cfg, k) for k in registry.FRAME_MODEL_PARAMS if k != "seed"},
     }
     trained = {"lstm": lstm, "history": history, "net": net, "state": {"spec": {}}, "data": data, "cache": cache}
-    metrics = dy.write_outputs({task: {**trained, "motion": motion, "seeds": {}}}, cfg, tmp_path / "out", tmp_path)
+    metrics = lstm_stage.write_outputs(
+        {task: {**trained, "motion": motion, "seeds": {}}}, cfg, tmp_path / "out", tmp_path
+    )
     assert "toy_val_frame_acc" in metrics[task]
     toy = load_trained_models(tmp_path / "out", task)["toy"]
     assert isinstance(toy, ToyClassifier)

@@ -29,11 +29,16 @@ class AblationPaths:
         return {"videos_csv": self.videos_csv, "segment_dir": self.segment_dir, "checkpoint_dir": self.checkpoint_dir}
 
 
-def run_stage(cfg: AblationConfig, paths: AblationPaths, *, device: str, progress=True) -> StageOutputs:
+def run_stage(cfg: AblationConfig, paths: AblationPaths, *, device: str, nproc: int, progress=True) -> StageOutputs:
     """Train (or resume) every cell of the grid, the chosen extractor on every fold and the learning curve's
-    runs (``train_cells``), and write every file of the stage. A torchrun launch (``run.nproc`` > 1) trains
-    them first; they are then found finished."""
+    runs (``train_cells``), and write every file of the stage. ``nproc`` > 1 (``run.nproc``): torchrun trains
+    them first in that many processes (``torchrun.launch``), into the checkpoint folder, where they are then
+    found finished."""
     grid_plan = plan(cfg)
+    if nproc > 1:
+        from cpdyn.launch import launch
+
+        launch("ablation", cfg, paths.training(), nproc, Path(paths.checkpoint_dir) / "torchrun.json")
     grid, extractor, selected, curve, candidates = train_cells(
         cfg, grid_plan, **paths.training(), progress=progress, device=device
     )

@@ -1,6 +1,7 @@
 """Step 1, capture import: find every RGB-D frame, validate it, and write a manifest.
 
-``import_captures(cfg, out)`` (``run``) is the stage's entry point. Its parts, by job:
+``run_stage(cfg, paths)`` (``run``) is the stage's entry point (``import_captures(cfg, out)`` is it without
+the metrics file, as ``cpdyn import`` runs it). Its parts, by job:
 
 * ``layouts``: the two layouts (cpdyn's raw capture sessions and the published release), found and
   scanned into one row per frame file;
@@ -18,10 +19,11 @@ from cpdyn.capture_import.images import declared_size, inspect_image
 from cpdyn.capture_import.label_files import read_catalogue, read_catalogue_table, read_release_csvs
 from cpdyn.capture_import.layouts import detect_layout, read_session
 from cpdyn.capture_import.problems import CaptureImportError, Problem
-from cpdyn.capture_import.run import ImportResult, import_captures
+from cpdyn.capture_import.run import ImportPaths, ImportResult, import_captures, run_stage
 
 __all__ = [
     "CaptureImportError",
+    "ImportPaths",
     "ImportResult",
     "Problem",
     "declared_size",
@@ -32,4 +34,5 @@ __all__ = [
     "read_catalogue_table",
     "read_release_csvs",
     "read_session",
+    "run_stage",
 ]

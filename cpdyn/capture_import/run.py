@@ -1,7 +1,8 @@
 """Step 1's run: scan, label, check, decide what is left out, and write the manifest.
 
-``import_captures(cfg, out)`` is the stage's one entry point: ``cfg`` is the ``import:`` section of
-``params.yaml`` (``cpdyn.config.ImportConfig``, checked there), ``out`` the folder it writes.
+``run_stage(cfg, paths)`` is the stage's entry point: ``cfg`` is the ``import:`` section of ``params.yaml``
+(``cpdyn.config.ImportConfig``, checked there), ``paths`` the folder it writes and its metrics file;
+``import_captures(cfg, out)`` is the import itself (what ``cpdyn import`` runs).
 """
 
 from __future__ import annotations
@@ -58,6 +59,21 @@ class Scan:
     label_source: str
     expected_hw: tuple[int, int]
     fps: float
+
+
+@dataclass(frozen=True)
+class ImportPaths:
+    """The stage's folders and files (``dvc.yaml`` names them; the notebook's parameters carry them)."""
+
+    out_dir: str | os.PathLike  # manifest.csv, videos.csv, import_summary.json
+    metrics_path: str | os.PathLike  # the counts (dvc metrics show)
+
+
+def run_stage(cfg: ImportConfig, paths: ImportPaths, *, progress=True) -> ImportResult:
+    """Step 1: ``import_captures`` into ``paths.out_dir`` and the stage's metrics (its counts)."""
+    result = import_captures(cfg, paths.out_dir, progress=progress)
+    result.write_metrics(paths.metrics_path)
+    return result
 
 
 def import_captures(
