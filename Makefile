@@ -28,7 +28,7 @@ test:
 
 ## test-fast: the unit tests only (no test marked slow), a few minutes
 test-fast:
-	$(BIN)/python -m pytest -q -m "not slow"
+	$(BIN)/python -m pytest -q -m "not slow" -n 2 --dist loadfile
 
 ## lint: ruff's lint and format checks (line length 120, pyproject.toml); 'ruff format .' fixes the format
 lint:
