@@ -22,7 +22,7 @@ from cpdyn.config import ContinuousConfig
 from cpdyn.errors import ParamError
 from cpdyn.labels import TASK_CLASSES
 from cpdyn.metrics import accuracy_row, confusion_from_predictions
-from cpdyn.model_registry import get_model, is_control, reference
+from cpdyn.model_registry import control_among, get_model, reference
 from cpdyn.motion import load_trained_models
 from cpdyn.progress import bar
 from cpdyn.run_spec import RunSpec
@@ -213,7 +213,7 @@ def motion_tests(parts: list[FoldOutcome], task: str, cfg: ContinuousConfig) -> 
     frame_ok = np.concatenate([p.frame_ma_ok[task] for p in parts])
     kinds = parts[0].motion[task]
     # the control (the frame readout: the motion model without its change inputs) is every other model's
-    control = next((k for k in kinds if is_control(k)), None)
+    control = control_among(kinds)
     readout = np.concatenate([p.motion[task][control]["recorded"] for p in parts]) if control else None
     return {
         kind: cp.motion_test(

@@ -99,6 +99,11 @@ def is_control(name: str) -> bool:
     return name in DYNAMICS_MODELS and DYNAMICS_MODELS[name].control
 
 
+def control_among(names) -> str | None:
+    """The control among the model names ``names`` (the frame readout), None where it did not run."""
+    return next((k for k in names if is_control(k)), None)
+
+
 def order_key(name: str) -> int:
     """The report's order of models: the registry's."""
     return list(DYNAMICS_MODELS).index(name) if name in DYNAMICS_MODELS else len(DYNAMICS_MODELS)

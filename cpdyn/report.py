@@ -322,11 +322,6 @@ def run_stage(cfg: config.ReportConfig, paths: ReportPaths, *, progress=False) -
     )
 
 
-def _control(models: dict) -> str | None:
-    """The control among ``models`` (the frame readout), if it ran."""
-    return next((k for k in models if registry.is_control(k)), None)
-
-
 def _signed(d: float, bounds) -> str:
     return f"{100 * d:+.1f} [{100 * bounds[0]:+.0f}, {100 * bounds[1]:+.0f}]"
 
@@ -417,7 +412,11 @@ def motion_verdict(dynamics: dict) -> str:
         parts.append(
             f"**Verdict: the motion tells for {' and '.join(told)}**: a model that reads the order of the frames "
             "beats averaging single frames"
-            + (" and the same model without its change inputs" if all(_control(dynamics[t]) for t in told) else "")
+            + (
+                " and the same model without its change inputs"
+                if all(registry.control_among(dynamics[t]) for t in told)
+                else ""
+            )
             + ", with 95 % intervals above zero."
         )
     else:
@@ -432,7 +431,7 @@ def _task_motion_text(task: str, models: dict) -> tuple[str, bool, bool]:
     order = [k for k, m in models.items() if m["reads_order"]]
     both = [k for k in beat if k in order]
     unexplained = []
-    control = _control(models)
+    control = registry.control_among(models)
     if control:
         # the readout sees no change between frames: it is the control, never the model that reads motion
         both = [k for k in both if k != control]
