@@ -14,6 +14,7 @@ Two training schemes, same model and loss:
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 from dataclasses import asdict
@@ -456,6 +457,23 @@ def motion_inputs(data: VideoSet, cache: dict, task: str, splits=("train", "val"
     return {s: ({v: frame_features(m) for v, m in cache[s].items()}, _labels(data.subset(s), task)) for s in splits}
 
 
+# Every step-4 model trains on one thread (cpdyn.lstm_stage keeps to it): a matrix product's rounding depends on how
+# many threads share it, so with this the numbers depend neither on run.fold_processes nor on the machine's core
+# count. It is here, in the code the checkpoints' fingerprint covers, so that changing it retrains.
+THREADS = 1
+
+
+@contextlib.contextmanager
+def torch_threads(n: int):
+    """torch's intra-op threads set to ``n`` inside the block, restored after it."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
 def train_motion_models(task, data: VideoSet, cache: dict, cfg: LstmConfig, checkpoint_dir, run_params, progress):
     """The models of ``lstm.models`` beside the paper's LSTM (their registry entries, ``cpdyn.model_registry``),
     trained for ``task`` on the pooled feature cache with their recipe (``cfg.recipe``; checkpoints in
@@ -464,7 +482,7 @@ def train_motion_models(task, data: VideoSet, cache: dict, cfg: LstmConfig, chec
     from cpdyn.motion import train_motion_model
 
     trained = {}
-    entries = [get_model(k) for k in cfg.model_list() if not get_model(k).reference]
+    entries = [m for m in map(get_model, cfg.model_list()) if not m.reference]
     if not entries:
         return trained
     inputs = motion_inputs(data, cache, task)

@@ -4,15 +4,19 @@ worker processes on one thread each, and the stage's files. ``run_stage(cfg, pat
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import os
 
-import torch
-
 from cpdyn import stage_files as files
 from cpdyn.config import LstmConfig
-from cpdyn.dynamics import mean_window_accuracy, save_lstm, train_stage, videos_window_probabilities
+from cpdyn.dynamics import (
+    THREADS,
+    mean_window_accuracy,
+    save_lstm,
+    torch_threads,
+    train_stage,
+    videos_window_probabilities,
+)
 from cpdyn.model_registry import get_model
 from cpdyn.progress import bar
 from cpdyn.training import dist_info
@@ -72,22 +76,6 @@ def write_outputs(trained: dict, cfg: LstmConfig, out_dir, plots_dir) -> dict:
         {"models": list(cfg.model_list()), "tasks": list(trained), "seeds": list(seeds)},
     )
     return metrics
-
-
-# Every step-4 model trains on one thread: a matrix product's rounding depends on how many threads share it,
-# so with this the numbers depend neither on run.fold_processes nor on the machine's core count.
-THREADS = 1
-
-
-@contextlib.contextmanager
-def torch_threads(n: int):
-    """torch's intra-op threads set to ``n`` inside the block, restored after it."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
 
 
 def train_folds(
@@ -175,7 +163,7 @@ def run_stage(
 ) -> tuple[dict, dict]:
     """Step 4 on every fold: ``train_folds`` and each fold's ``write_outputs`` (in ``fold{k}/`` of the out and
     plots folders); the metrics of every fold to ``paths.metrics_path``. Returns (fold -> what ``train_stage``
-    trained, the metrics). ``nproc`` > 1 (``run.nproc``): torchrun trains first (``torchrun.launch``), and the
+    trained, the metrics). ``nproc`` > 1 (``run.nproc``): torchrun trains first (``launch.launch``), and the
     models are then found finished in the checkpoint folder. ``fold_processes``: processes that train folds at
     once (``train_folds``); every model trains and predicts on ``THREADS`` thread(s), so the metrics are the
     same for any number."""
