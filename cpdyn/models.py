@@ -21,6 +21,9 @@ state dict (torchvision layout of that backbone, or a saved ``GarmentNet``).
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import torch
@@ -31,12 +34,9 @@ from cpdyn.config import head_widths
 from cpdyn.errors import CpdynError
 from cpdyn.lstm_kernel import gemm_dtype, kernel_weights, window_lstm
 
-TORCHVISION_BACKBONES = ("alexnet", "vgg16", "resnet18")  # the paper's three, through torchvision's registry
-# compact networks of cpdyn's own, by name: the widths of the stride-2 stem and of its three 3x3 conv blocks
-COMPACT_WIDTHS = {"compact": (24, 32, 48, 48), "compact-wide": (32, 48, 64, 96)}
-BACKBONES = (*TORCHVISION_BACKBONES, *COMPACT_WIDTHS)
 MODALITIES = ("depth", "rgb")
 PAPER_HIDDEN = (9216, 512)
+Trunk = tuple[nn.Sequential, nn.Module, int]  # a backbone's features, their pooling, the pooled feature count
 
 
 def depth_first_conv() -> nn.Conv2d:
@@ -64,27 +64,7 @@ def make_head(in_features: int, n_classes: int, head: str) -> nn.Sequential:
 
 
 def _torchvision_model(backbone: str) -> nn.Module:
-    if backbone not in TORCHVISION_BACKBONES:
-        raise CpdynError(f"backbone {backbone!r} is not one of {', '.join(TORCHVISION_BACKBONES)} (params.yaml)")
     return torchvision.models.get_model(backbone, weights=None)
-
-
-def compact_trunk(in_channels: int, widths: tuple[int, int, int, int]) -> nn.Sequential:
-    """A batch-norm CNN for small inputs: a 3x3 stride-2 stem, then three blocks of a 3x3 convolution,
-    batch norm, ReLU and 2x2 max pooling; at 64 px its map is ``widths[-1]`` x 4 x 4 (about 12 M
-    multiply-adds a depth frame with the default widths, a thirtieth of AlexNet's on depth here)."""
-    stem, *blocks = widths
-    layers: list[nn.Module] = [
-        nn.Conv2d(in_channels, stem, 3, stride=2, padding=1, bias=False),
-        nn.BatchNorm2d(stem),
-        nn.ReLU(inplace=True),
-    ]
-    width = stem
-    for w in blocks:
-        layers += [nn.Conv2d(width, w, 3, padding=1, bias=False), nn.BatchNorm2d(w), nn.ReLU(inplace=True)]
-        layers.append(nn.MaxPool2d(2))
-        width = w
-    return nn.Sequential(*layers)
 
 
 def parse_pool(pool) -> str:
@@ -97,29 +77,109 @@ def parse_pool(pool) -> str:
     )
 
 
-def _trunk(backbone: str, tv: nn.Module, modality: str, pool: str) -> tuple[nn.Sequential, nn.Module, int]:
-    """(features, pool, pooled feature count) of a torchvision model, first conv adapted to ``modality``."""
-    if modality not in MODALITIES:
-        raise CpdynError(f"modality {modality!r} is not one of {', '.join(MODALITIES)} (params.yaml)")
-    if backbone in COMPACT_WIDTHS:
-        widths = COMPACT_WIDTHS[backbone]
-        pooling = nn.AdaptiveAvgPool2d(int(pool)) if parse_pool(pool) != "backbone" else nn.AdaptiveAvgPool2d(1)
-        side = pooling.output_size if isinstance(pooling.output_size, int) else pooling.output_size[0]
-        return compact_trunk(1 if modality == "depth" else 3, widths), pooling, widths[-1] * side * side
-    if backbone in ("alexnet", "vgg16"):
-        features = tv.features
-        if modality == "depth":
-            features[0] = depth_first_conv()
-        channels = 256 if backbone == "alexnet" else 512
-        # a small input's trunk output is a few cells (AlexNet on depth at 64 px: 3 x 3); pooling it up to
-        # torchvision's 6 x 6 only copies each cell, so a side of its own keeps the head small
-        pooling = tv.avgpool if parse_pool(pool) == "backbone" else nn.AdaptiveAvgPool2d(int(pool))
-        side = pooling.output_size if isinstance(pooling.output_size, int) else pooling.output_size[0]
-        return features, pooling, channels * side * side
+def _pooling(pool: str, default: nn.Module) -> tuple[nn.Module, int]:
+    """``pool``'s adaptive average pooling (``default``, the backbone's own, for ``backbone``) and its side."""
+    pooling = default if pool == "backbone" else nn.AdaptiveAvgPool2d(int(pool))
+    return pooling, pooling.output_size if isinstance(pooling.output_size, int) else pooling.output_size[0]
+
+
+def features_trunk(tv: nn.Module, modality: str, pool: str, *, channels: int) -> Trunk:
+    """AlexNet's and VGG16's trunk: torchvision's ``features`` (first conv new for depth) and its pooling.
+
+    A small input's trunk output is a few cells (AlexNet on depth at 64 px: 3 x 3); pooling it up to
+    torchvision's 6 x 6 only copies each cell, so a side of its own (``pool``) keeps the head small."""
+    features = tv.features
+    if modality == "depth":
+        features[0] = depth_first_conv()
+    pooling, side = _pooling(pool, tv.avgpool)
+    return features, pooling, channels * side * side
+
+
+def resnet_trunk(tv: nn.Module, modality: str, pool: str) -> Trunk:
+    """ResNet18's trunk: every layer before its fully connected one (first conv new for depth), its own
+    global pooling (``pool`` is not used: the map is 512 x 1 x 1 after it)."""
     if modality == "depth":
         tv.conv1 = depth_first_conv()
     features = nn.Sequential(tv.conv1, tv.bn1, tv.relu, tv.maxpool, tv.layer1, tv.layer2, tv.layer3, tv.layer4)
     return features, tv.avgpool, tv.fc.in_features
+
+
+def compact_trunk(tv: None, modality: str, pool: str, *, widths: tuple[int, int, int, int]) -> Trunk:
+    """A batch-norm CNN of cpdyn's own for small inputs: a 3x3 stride-2 stem, then three blocks of a 3x3
+    convolution, batch norm, ReLU and 2x2 max pooling; at 64 px its map is ``widths[-1]`` x 4 x 4 (about 12 M
+    multiply-adds a depth frame with the default widths, a thirtieth of AlexNet's on depth here); pooled to
+    1 x 1 for ``backbone``."""
+    stem, *blocks = widths
+    layers: list[nn.Module] = [
+        nn.Conv2d(1 if modality == "depth" else 3, stem, 3, stride=2, padding=1, bias=False),
+        nn.BatchNorm2d(stem),
+        nn.ReLU(inplace=True),
+    ]
+    width = stem
+    for w in blocks:
+        layers += [nn.Conv2d(width, w, 3, padding=1, bias=False), nn.BatchNorm2d(w), nn.ReLU(inplace=True)]
+        layers.append(nn.MaxPool2d(2))
+        width = w
+    pooling, side = _pooling(pool, nn.AdaptiveAvgPool2d(1))
+    return nn.Sequential(*layers), pooling, widths[-1] * side * side
+
+
+@dataclass(frozen=True)
+class Backbone:
+    """One backbone step 3 can train, and all that is particular to it.
+
+    ``trunk(tv, modality, pool) -> (features, pooling, pooled feature count)`` builds the convolutional trunk
+    for ``modality``, from ``tv`` (the torchvision model, with its weights where loaded) when
+    ``torchvision`` is set, else from nothing (``tv`` is None). ``torchvision``: built by
+    ``torchvision.models.get_model(name)``, so its ImageNet weights come through torchvision's weights API
+    and a torchvision state dict of it loads; ``first_conv``: the prefix of that state dict's first
+    convolution, left out for depth (its 1-channel conv is new, as in the paper)."""
+
+    name: str  # as params.yaml's ablation.backbones and ablation.extractors name it
+    title: str  # as Tables 1 and 2 and the reports name it
+    trunk: Callable[[nn.Module | None, str, str], Trunk]
+    torchvision: bool = False
+    first_conv: str = ""
+
+
+BACKBONES: dict[str, Backbone] = {}
+
+
+def register_backbone(entry: Backbone) -> Backbone:
+    """Add ``entry`` to the backbones step 3 knows (a new backbone is its trunk function and this one call)."""
+    if entry.name in BACKBONES:
+        raise ValueError(f"a backbone {entry.name!r} is registered already")
+    if entry.torchvision and not entry.first_conv:
+        raise ValueError(f"backbone {entry.name!r}: a torchvision backbone names its first conv's state-dict prefix")
+    BACKBONES[entry.name] = entry
+    return entry
+
+
+def get_backbone(name: str) -> Backbone:
+    """The registry's entry of ``name``; a ``CpdynError`` names the known ones."""
+    if name not in BACKBONES:
+        raise CpdynError(f"backbone {name!r} is not one of {', '.join(BACKBONES)} (params.yaml ablation.backbones)")
+    return BACKBONES[name]
+
+
+def backbone_names() -> tuple[str, ...]:
+    return tuple(BACKBONES)
+
+
+# the paper's three through torchvision's registry, then cpdyn's compact CNNs: the widths of the stride-2 stem
+# and of its three 3x3 conv blocks
+register_backbone(Backbone("alexnet", "AlexNet", partial(features_trunk, channels=256), True, "features.0."))
+register_backbone(Backbone("vgg16", "VGG16", partial(features_trunk, channels=512), True, "features.0."))
+register_backbone(Backbone("resnet18", "ResNet18", resnet_trunk, True, "conv1."))
+register_backbone(Backbone("compact", "compact CNN", partial(compact_trunk, widths=(24, 32, 48, 48))))
+register_backbone(Backbone("compact-wide", "compact CNN, wide", partial(compact_trunk, widths=(32, 48, 64, 96))))
+
+
+def _trunk(backbone: str, tv: nn.Module | None, modality: str, pool: str) -> Trunk:
+    """(features, pool, pooled feature count) of ``backbone``, first conv adapted to ``modality``."""
+    if modality not in MODALITIES:
+        raise CpdynError(f"modality {modality!r} is not one of {', '.join(MODALITIES)} (params.yaml)")
+    return get_backbone(backbone).trunk(tv, modality, parse_pool(pool))
 
 
 class GarmentNet(nn.Module):
@@ -138,7 +198,7 @@ class GarmentNet(nn.Module):
         self.backbone, self.modality, self.head_spec, self.pool_spec = backbone, modality, head, parse_pool(pool)
         self.depth_input = depth_input  # how its depth frames are scaled (frames.video_input)
         self.tasks = dict(tasks)
-        tv = None if backbone in COMPACT_WIDTHS else _torchvision_model(backbone)
+        tv = _torchvision_model(backbone) if get_backbone(backbone).torchvision else None
         self.features, self.pool, n_features = _trunk(backbone, tv, modality, self.pool_spec)
         self.heads = nn.ModuleDict({t: make_head(n_features, n, head) for t, n in self.tasks.items()})
 
@@ -269,7 +329,8 @@ def load_backbone_weights(net: GarmentNet, weights: str, progress: bool = True) 
     """
     if weights in (None, "", "none"):
         return False
-    if weights == "imagenet" and net.backbone in COMPACT_WIDTHS:
+    entry = get_backbone(net.backbone)
+    if weights == "imagenet" and not entry.torchvision:
         raise CpdynError(
             f"there are no ImageNet weights of {net.backbone} (a network of cpdyn's own): set ablation.weights to "
             "none, or to the path of a saved cpdyn state dict"
@@ -289,7 +350,7 @@ def load_backbone_weights(net: GarmentNet, weights: str, progress: bool = True) 
             )
         net.load_state_dict(picked, strict=False)
         return True
-    if net.backbone in COMPACT_WIDTHS:
+    if not entry.torchvision:
         raise CpdynError(
             f"{source} is not a cpdyn {net.backbone}/{net.modality} state dict (keys features.* and heads.*): save "
             "one with torch.save(net.state_dict(), path)"
@@ -311,9 +372,8 @@ def load_backbone_weights(net: GarmentNet, weights: str, progress: bool = True) 
                 f"{source}: tensor {k} has shape {tuple(v.shape)}, torchvision {net.backbone} expects "
                 f"{tuple(tv_state[k].shape)}"
             )
-    first = "conv1." if net.backbone == "resnet18" else "features.0."
     if net.modality == "depth":
-        state = {k: v for k, v in state.items() if not k.startswith(first)}
+        state = {k: v for k, v in state.items() if not k.startswith(entry.first_conv)}
     tv.load_state_dict(state, strict=False)
     features, _, _ = _trunk(net.backbone, tv, "rgb", "backbone")
     trunk_state = features.state_dict()

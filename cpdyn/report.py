@@ -20,7 +20,7 @@ from cpdyn import model_registry as registry
 from cpdyn import stage_files as files
 from cpdyn.config import read_params
 from cpdyn.labels import TASK_CLASSES
-from cpdyn.metrics import ConfusionCounts, accuracy_row, ci, pct
+from cpdyn.metrics import ConfusionCounts, ci, pct
 
 STAGE_REPORTS = {
     "import": "01_import",
@@ -275,7 +275,7 @@ class Study:
     folds: list[int]  # the folds of the selected extractor and of steps 4-5
     split: pd.DataFrame  # the first fold's train / val / test drops
     segments: pd.DataFrame  # step 2's frames
-    test_predictions: pd.DataFrame  # step 3's single-frame test predictions of every cell
+    extractor_by_fold: pd.DataFrame  # step 3's class-average accuracy of the selected extractor per fold and task
     learning_curve: pd.DataFrame | None  # step 3's learning curve, None without one
     sequences: pd.DataFrame  # step 5's decisions, one row per test drop and task
     windows: pd.DataFrame  # step 5's LSTM windows
@@ -301,8 +301,8 @@ def run_stage(cfg: config.ReportConfig, paths: ReportPaths, *, progress=False) -
         folds=folds,
         split=read_stage_table(files.fold_dir(build / "ablation", folds[0]) / files.SPLIT, "ablation", SPLIT_COLUMNS),
         segments=read_stage_table(build / "segment" / files.SEGMENTS, "segment", ("video_id",)),
-        test_predictions=read_stage_table(
-            build / "ablation" / files.TEST_PREDICTIONS, "ablation", ("video_id", "task")
+        extractor_by_fold=read_stage_table(
+            build / "ablation" / files.EXTRACTOR_BY_FOLD, "ablation", ("task", "fold", "class_avg_acc")
         ),
         learning_curve=pd.read_csv(curve) if curve.is_file() else None,
         sequences=read_stage_table(build / "continuous" / files.SEQUENCES, "continuous", ("video_id", "task")),
@@ -661,7 +661,6 @@ def window_probabilities(windows: pd.DataFrame, task: str) -> dict[str, np.ndarr
 def continuous_confusions(sequences: pd.DataFrame) -> dict[str, object]:
     """Step 5's confusion matrix of each task (``sequences.csv``: task, actual, predicted), by title."""
     from cpdyn.labels import TASK_CLASSES
-    from cpdyn.metrics import ConfusionCounts
 
     return {
         f"continuous {t} (moving average), {int((sequences.task == t).sum())} sequences": ConfusionCounts(
@@ -700,25 +699,16 @@ def fold_caveat(folds: list[int]) -> str:
     )
 
 
-def fold_table(predictions: pd.DataFrame, selected: str) -> pd.DataFrame:
-    """Class-average single-frame accuracy (%) of the ``selected`` extractor (``"alexnet-depth"``) on the
-    unseen garments of every fold it was trained on, one row per task, and ``mean ± std`` over the folds
-    (std over folds, as step 3's tables) when there are several. ``predictions``: step 3's
-    ``test_predictions.csv`` (run, fold, train_drops, task, actual, predicted, ...)."""
-    runs = predictions[predictions["run"].str.startswith(f"{selected}-") & (predictions["train_drops"] == 0)]
-    if "role" in runs:  # the extractor's runs, not the grid's cell of the same backbone on its sample of frames
-        runs = runs[runs["role"] == "extractor"]
-    rows = {}
-    for (task, k), sub in runs.groupby([runs["task"], runs["fold"].astype(int)]):
-        cm = ConfusionCounts(TASK_CLASSES[task]).add(sub["actual"].tolist(), sub["predicted"].tolist())
-        rows.setdefault(task, {})[f"fold {k}"] = accuracy_row(cm)[-1]
-    table = pd.DataFrame.from_dict(rows, orient="index")
-    table = table[sorted(table.columns, key=lambda c: int(c.split()[1]))] if len(table) else table
+def fold_table(by_fold: pd.DataFrame) -> pd.DataFrame:
+    """Step 3's class-average single-frame accuracy (%) of the selected extractor on the unseen garments of
+    every fold (``extractor_by_fold.csv``: task, fold, class_avg_acc) for reading: one row per task, a column
+    per fold, and ``mean ± std`` over the folds (std over folds, as step 3's tables) when there are several."""
+    table = by_fold.pivot(index="task", columns="fold", values="class_avg_acc")
     values = table.to_numpy(dtype=float)  # the spread of the unrounded accuracies
-    table = table.round(1)
+    table = table.rename(columns=lambda k: f"fold {k}").round(1)
+    table.columns.name = None
     if table.shape[1] > 1:
         table["mean ± std"] = [f"{m:.1f} ± {sd:.1f}" for m, sd in zip(values.mean(1), values.std(1), strict=True)]
-    table.index.name = "task"
     return table
 
 

@@ -29,6 +29,7 @@ SPLIT = "split.csv"  # the fold's train / val / test drops
 # and, beside the fold folders,
 FOLDS = "folds.json"  # {"folds": [1, 2, ...]}: the folds steps 4 and 5 run on
 TEST_PREDICTIONS = "test_predictions.csv"  # every cell's probabilities for every test frame
+EXTRACTOR_BY_FOLD = "extractor_by_fold.csv"  # the extractor's class-average test accuracy (%) per fold and task
 LEARNING_CURVE = "learning_curve.csv"
 
 # step 4, dynamics (build/lstm): per fold a folder fold{k}/ with lstm_{task}.pt (lstm_model), the other

@@ -6,8 +6,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from cpdyn import ablation as ab
 from cpdyn import config
+from cpdyn.ablation.outputs import extractor_by_fold
 from cpdyn.continuous import decision_after, phase_accuracy, sequence_decision
+from cpdyn.labels import TASK_CLASSES
+from cpdyn.metrics import ConfusionCounts
 from cpdyn.phases import continuous_predictions, frame_phases, selected_frame_predictions, window_predictions
 from cpdyn.report import dynamics_verdict, fold_table, phase_summary, phase_table, study_targets
 from tests.conftest import REPO
@@ -67,51 +71,29 @@ def test_the_verdict_says_whether_the_lstm_beats_averaging_single_frames():
     assert "is worse than it (-10.0 points" in dynamics_verdict(m) and "the LSTM loses part" in dynamics_verdict(m)
 
 
-def _predictions(run, task, pairs, fold=1, train_drops=0):
-    return pd.DataFrame(
-        [
-            {"run": run, "fold": fold, "train_drops": train_drops, "task": task, "actual": a, "predicted": p}
-            for a, p in pairs
-        ]
-    )
+def _run(backbone, task, pairs, fold=1, train_drops=0):
+    spec = ab.RunSpec(backbone, "depth", (task,), fold=fold, train_drops=train_drops)
+    cm = ConfusionCounts(TASK_CLASSES[task]).add([a for a, _ in pairs], [p for _, p in pairs])
+    return ab.RunResult(spec, pd.DataFrame(), pd.DataFrame(), {task: cm})
 
 
 def test_the_fold_table_gives_each_folds_class_average_and_their_spread():
     light, heavy = ("light", "light"), ("heavy", "heavy")
-    preds = pd.concat(
-        [
-            # fold 1: light 3/3, heavy 0/1 -> class average 50 (frame accuracy 75: the table is not that)
-            _predictions(
-                "alexnet-depth-shape+weight-fold1-stride2", "weight", [light, light, light, ("heavy", "medium")]
-            ),
-            # fold 2: light 1/1, heavy 2/3 -> class average 83.3 (frame accuracy 75)
-            _predictions(
-                "alexnet-depth-shape+weight-fold2-stride2", "weight", [light, heavy, heavy, ("heavy", "light")], fold=2
-            ),
-            # neither another extractor nor a learning-curve run counts
-            _predictions("vgg16-depth-shape+weight-fold1-stride16", "weight", [("light", "heavy")] * 4),
-            _predictions(
-                "alexnet-depth-shape+weight-fold1-drops2-stride2", "weight", [("light", "heavy")] * 4, train_drops=2
-            ),
-        ]
-    )
-    table = fold_table(preds, "alexnet-depth")
+    results = [
+        _run("alexnet", "weight", [light, light, light, ("heavy", "medium")]),  # class average 50 (frames: 75)
+        _run("alexnet", "weight", [light, heavy, heavy, ("heavy", "light")], fold=2),  # 83.3 (frames: 75)
+        _run("vgg16", "weight", [("light", "heavy")] * 4),  # another cell
+        _run("alexnet", "weight", [("light", "heavy")] * 4, train_drops=2),  # a learning-curve run
+    ]
+    by_fold = extractor_by_fold(results[::-1], "alexnet", "depth")  # step 3's table, in the order of the folds
+    assert by_fold[["task", "fold"]].values.tolist() == [["weight", 1], ["weight", 2]]
+    assert by_fold["class_avg_acc"].tolist() == pytest.approx([50.0, 250 / 3])
+    table = fold_table(by_fold)
     assert table.loc["weight", "fold 1"] == 50.0
     assert table.loc["weight", "fold 2"] == pytest.approx(83.3)
-    assert table.loc["weight", "mean ± std"] == "66.7 ± 16.7"
-    one = fold_table(preds[preds["run"].str.contains("fold1")], "alexnet-depth")
+    assert table.loc["weight", "mean ± std"] == "66.7 ± 16.7"  # from the unrounded accuracies
+    one = fold_table(by_fold[by_fold["fold"] == 1])
     assert one.columns.tolist() == ["fold 1"]  # one fold: no spread to show
-
-
-def test_the_fold_table_reads_the_fold_and_training_drops_columns():
-    preds = pd.concat(
-        [
-            _predictions("alexnet-depth-a", "weight", [("light", "light")] * 2, fold=3),
-            _predictions("alexnet-depth-b", "weight", [("light", "heavy")] * 2, fold=3, train_drops=2),
-        ]
-    )
-    table = fold_table(preds, "alexnet-depth")
-    assert table.columns.tolist() == ["fold 3"] and table.loc["weight", "fold 3"] == 100.0  # drops-2 run left out
 
 
 def _phase_predictions(task, video, outcomes):

@@ -16,7 +16,7 @@ from tests.conftest import REPO
 GARMENTS = [f"{s}_{n}" for s in ("pant", "towel") for n in (1, 2, 3)]
 
 
-def _segmented(tmp_path, frames=6, side=32):
+def segmented_videos(tmp_path, frames=6, side=32):
     rng = np.random.default_rng(0)
     seg = tmp_path / "segment"
     seg.mkdir()
@@ -46,7 +46,7 @@ class _Payload:
 
 
 def test_a_refused_checkpoint_retrains_to_the_first_runs_predictions_byte_for_byte(tmp_path):
-    videos_csv, segment_dir = _segmented(tmp_path)
+    videos_csv, segment_dir = segmented_videos(tmp_path)
     overrides = {"backbones": "alexnet", "extractors": "alexnet", "modalities": "depth", "epochs": 1}
     overrides |= {"grid_frame_stride": 2, "grid_epochs": 1}
     overrides |= {"frame_stride": 2, "folds": "1", "learning_curve": "", "head": "16", "batch_size": 4}

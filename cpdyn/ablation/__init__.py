@@ -23,9 +23,9 @@ from cpdyn.ablation.grid import (
     plan,
 )
 from cpdyn.ablation.outputs import (
-    BACKBONE_TITLES,
     PAPER_TABLES,
     StageOutputs,
+    backbone_title,
     headline_metrics,
     learning_curve_table,
     paper_table,
@@ -55,7 +55,7 @@ from cpdyn.ablation.train import (
 from cpdyn.config import TrainConfig
 
 __all__ = [
-    "BACKBONE_TITLES",
+    "backbone_title",
     "PAPER_TABLES",
     "AblationPaths",
     "RunResult",

@@ -168,10 +168,10 @@ def plan(cfg: AblationConfig) -> tuple[TrainConfig, list[int], list[RunSpec]]:
     """The training config, the folds and the grid (every cell on the first fold) of the stage's config, each
     list checked with an error that names its params.yaml key."""
     from cpdyn.frames import parse_list, parse_tasks
-    from cpdyn.models import BACKBONES, MODALITIES, parse_pool
+    from cpdyn.models import MODALITIES, backbone_names, parse_pool
 
     folds = parse_folds(cfg.folds)
-    backbones = parse_list(cfg.backbones, BACKBONES, "ablation.backbones")
+    backbones = parse_list(cfg.backbones, backbone_names(), "ablation.backbones")
     modalities = parse_list(cfg.modalities, MODALITIES, "ablation.modalities")
     specs = ablation_grid(
         backbones=backbones,
@@ -185,7 +185,9 @@ def plan(cfg: AblationConfig) -> tuple[TrainConfig, list[int], list[RunSpec]]:
         frame_stride=cfg.grid_frame_stride,
         pool=parse_pool(cfg.pool),
     )
-    candidate_cells(cfg.select, parse_list(cfg.extractors, BACKBONES, "ablation.extractors"), backbones, modalities)
+    candidate_cells(
+        cfg.select, parse_list(cfg.extractors, backbone_names(), "ablation.extractors"), backbones, modalities
+    )
     parse_learning_curve(cfg.learning_curve)
     return train_config(cfg), folds, specs
 

@@ -20,15 +20,12 @@ from cpdyn.errors import ParamError
 from cpdyn.frames import TASK_CLASSES, video_split
 from cpdyn.labels import SHAPE_ABBREV
 from cpdyn.metrics import ConfusionCounts, accuracy_row
-from cpdyn.models import GarmentNet
+from cpdyn.models import GarmentNet, get_backbone
 
-BACKBONE_TITLES = {
-    "alexnet": "AlexNet",
-    "vgg16": "VGG16",
-    "resnet18": "ResNet18",
-    "compact": "compact CNN",
-    "compact-wide": "compact CNN, wide",
-}
+
+def backbone_title(backbone: str) -> str:
+    """How the tables and the reports name ``backbone``: its registry entry's title."""
+    return get_backbone(backbone).title
 
 
 TABLE_COLUMNS = {"shape": [SHAPE_ABBREV[s] for s in TASK_CLASSES["shape"]], "weight": ["Light", "Medium", "Heavy"]}
@@ -80,7 +77,7 @@ def paper_table(results: list[RunResult], task: str) -> pd.DataFrame:
         if not runs:
             continue
         values = np.array([accuracy_row(r.confusion[task]) for r in runs])
-        label = f"{BACKBONE_TITLES.get(backbone, backbone)} ({modality})"
+        label = f"{backbone_title(backbone)} ({modality})"
         ours = [_over_folds(values[:, k]) for k in range(values.shape[1])]
         rows.append({"Feature extractor": label, "Source": "cpdyn", **dict(zip(cols, ours, strict=True))})
         paper = PAPER_TABLES[task].get((backbone, modality))
@@ -241,6 +238,18 @@ def selected_by_fold(results: list[RunResult], backbone: str, modality: str) -> 
     return out
 
 
+def extractor_by_fold(results: list[RunResult], backbone: str, modality: str) -> pd.DataFrame:
+    """The selected extractor's class-average single-frame test accuracy (%, unrounded) on the unseen garments
+    of every fold it was trained on: one row per task and fold, in the order of the folds."""
+    rows = [
+        {"task": t, "fold": r.spec.fold, "class_avg_acc": accuracy_row(r.confusion[t])[-1]}
+        for r in sorted(results, key=lambda r: r.spec.fold)
+        if is_selected(r.spec, backbone, modality) and not r.spec.train_drops
+        for t in r.spec.tasks
+    ]
+    return pd.DataFrame(rows, columns=["task", "fold", "class_avg_acc"])
+
+
 @dataclass
 class StageOutputs:
     """What ``write_outputs`` wrote, for the notebook to display."""
@@ -290,6 +299,7 @@ def write_outputs(
     write_curves(plots_dir, extractor, prefix="extractor-")
     write_curves(plots_dir, [r for r in candidates if r not in extractor], prefix="candidate-")
     write_predictions(out_dir / files.TEST_PREDICTIONS, grid_runs, extractor)
+    write_csv(out_dir / files.EXTRACTOR_BY_FOLD, extractor_by_fold(extractor, *selected))
     split = video_split(videos_csv, folds[0], cfg.val_garments)
     for t in ("shape", "weight"):
         table = paper_table(grid_runs, t)
@@ -330,7 +340,7 @@ def write_outputs(
 def selected_confusions(results: list[RunResult], selected: tuple[str, str], fold: int) -> dict[str, ConfusionCounts]:
     """The test confusion matrix of each task of the selected extractor on ``fold``, by title."""
     return {
-        f"{BACKBONE_TITLES[r.spec.backbone]} ({r.spec.modality}) · {t} · fold {r.spec.fold}": r.confusion[t]
+        f"{backbone_title(r.spec.backbone)} ({r.spec.modality}) · {t} · fold {r.spec.fold}": r.confusion[t]
         for r in results
         if is_selected(r.spec, *selected, fold)
         for t in r.spec.tasks
@@ -340,7 +350,7 @@ def selected_confusions(results: list[RunResult], selected: tuple[str, str], fol
 def task_histories(results: list[RunResult], fold: int) -> dict[str, pd.DataFrame]:
     """Each grid cell's history on ``fold`` per task, with columns train_loss, val_loss, train_acc, val_acc."""
     return {
-        f"{BACKBONE_TITLES[r.spec.backbone]} ({r.spec.modality}) · {t}": r.history.rename(
+        f"{backbone_title(r.spec.backbone)} ({r.spec.modality}) · {t}": r.history.rename(
             columns={f"train_{t}_acc": "train_acc", f"val_{t}_acc": "val_acc", f"val_{t}_loss": "val_loss"}
         )
         for r in results

@@ -32,7 +32,7 @@ class AblationPaths:
 def run_stage(cfg: AblationConfig, paths: AblationPaths, *, device: str, nproc: int, progress=True) -> StageOutputs:
     """Train (or resume) every cell of the grid, the chosen extractor on every fold and the learning curve's
     runs (``train_cells``), and write every file of the stage. ``nproc`` > 1 (``run.nproc``): torchrun trains
-    them first in that many processes (``torchrun.launch``), into the checkpoint folder, where they are then
+    them first in that many processes (``launch.launch``), into the checkpoint folder, where they are then
     found finished."""
     grid_plan = plan(cfg)
     if nproc > 1:

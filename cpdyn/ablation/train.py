@@ -382,16 +382,16 @@ def train_cells(
     every process trains every run together (DDP), one after another."""
     from cpdyn.ablation.grid import candidate_cells, choose_extractor, fold_runs
     from cpdyn.frames import parse_list
-    from cpdyn.models import BACKBONES, MODALITIES
+    from cpdyn.models import MODALITIES, backbone_names
 
     train, folds, grid = grid_plan
     folders = {"videos_csv": videos_csv, "segment_dir": segment_dir, "checkpoint_dir": checkpoint_dir}
     shared = {"progress": progress, "device": device}
     screen = dataclasses.replace(train, epochs=cfg.grid_epochs)  # the grid's terms, alike for every cell
     results = _run_cells(cfg, screen, grid, set(), folders, **shared, desc="ablation grid")
-    backbones = parse_list(cfg.backbones, BACKBONES, "ablation.backbones")
+    backbones = parse_list(cfg.backbones, backbone_names(), "ablation.backbones")
     modalities = parse_list(cfg.modalities, MODALITIES, "ablation.modalities")
-    extractors = parse_list(cfg.extractors, BACKBONES, "ablation.extractors")
+    extractors = parse_list(cfg.extractors, backbone_names(), "ablation.extractors")
     cells = candidate_cells(cfg.select, extractors, backbones, modalities)
     candidates = fold_runs(grid, cells, folds[:1], cfg.frame_stride)
     tried = _run_cells(cfg, train, candidates, set(candidates), folders, **shared, desc="extractor candidates")

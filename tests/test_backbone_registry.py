@@ -1,0 +1,81 @@
+"""A backbone is one trunk function and one registry entry: a toy backbone added through the registry alone is
+trained by step 3 (grid cell and extractor), named in its tables, saved, and loaded back by step 4 as the
+network it trained."""
+
+from functools import partial
+
+import pytest
+import torch
+from torch import nn
+
+from cpdyn import ablation as ab
+from cpdyn import config, models
+from cpdyn.ablation.outputs import paper_table
+from cpdyn.errors import CpdynError
+from cpdyn.feature_cache import load_extractors
+from cpdyn.frames import parse_list
+from tests.conftest import REPO
+from tests.test_retrain import segmented_videos
+
+
+def toy_trunk(tv, modality: str, pool: str, *, width: int):
+    """One strided 3x3 convolution and a ReLU, pooled to 2 x 2 (``pool`` is not used)."""
+    features = nn.Sequential(nn.Conv2d(1 if modality == "depth" else 3, width, 3, stride=2), nn.ReLU())
+    return features, nn.AdaptiveAvgPool2d(2), width * 4
+
+
+TOY = models.Backbone("toy", "toy CNN", partial(toy_trunk, width=6))
+
+
+@pytest.fixture
+def toy_registered():
+    models.register_backbone(TOY)
+    yield TOY
+    del models.BACKBONES[TOY.name]
+
+
+def test_a_backbone_unknown_to_the_registry_is_an_error_naming_the_known_ones():
+    with pytest.raises(CpdynError, match=r"ablation.backbones: toy not allowed.*alexnet, vgg16, resnet18, compact"):
+        parse_list("compact,toy", models.backbone_names(), "ablation.backbones")
+    with pytest.raises(CpdynError, match="backbone 'toy' is not one of alexnet"):
+        models.GarmentNet("toy", "depth", {"shape": 5}, "16", "garment", "backbone")
+    with pytest.raises(ValueError, match="registered already"):
+        models.register_backbone(models.get_backbone("compact"))
+    with pytest.raises(ValueError, match="first conv"):
+        models.register_backbone(models.Backbone("other", "other", TOY.trunk, torchvision=True))
+
+
+def test_a_toy_backbone_added_through_the_registry_is_trained_tabled_saved_and_loaded(toy_registered, tmp_path):
+    videos_csv, segment_dir = segmented_videos(tmp_path)
+    overrides = {"backbones": "toy", "extractors": "toy", "modalities": "depth", "epochs": 1, "folds": "1"}
+    overrides |= {"grid_frame_stride": 2, "grid_epochs": 1, "frame_stride": 2, "learning_curve": ""}
+    overrides |= {"head": "16", "batch_size": 4}
+    cfg = config.load("ablation", REPO / "params.yaml", overrides)
+    grid_plan = ab.plan(cfg)
+    grid, extractor, selected, _, _ = ab.train_cells(
+        cfg,
+        grid_plan,
+        videos_csv=videos_csv,
+        segment_dir=segment_dir,
+        checkpoint_dir=tmp_path / "checkpoints",
+        progress=False,
+        device="cpu",
+    )
+    assert [r.spec.backbone for r in grid] == ["toy"] and selected == ("toy", "depth")
+    assert isinstance(extractor[0].net.features[0], nn.Conv2d) and extractor[0].net.features[0].out_channels == 6
+    table = paper_table(grid, "shape")
+    assert ("toy CNN (depth)", "cpdyn") in table.index  # its title, after the paper's rows it has none of
+    out = tmp_path / "ablation"
+    out.mkdir()
+    ab.save_selected(out, extractor, *selected, 1, grid_plan[0], {})
+    loaded = load_extractors(out)
+    net, state = loaded["shape"]
+    assert net.backbone == "toy" and state["spec"]["backbone"] == "toy"
+    for name, value in extractor[0].net.state_dict().items():
+        assert torch.equal(net.state_dict()[name], value), name
+
+
+def test_a_backbone_of_cpdyn_s_own_refuses_imagenet_weights_with_the_fix(toy_registered):
+    net = models.GarmentNet("toy", "depth", {"shape": 5}, "16", "garment", "backbone")
+    with pytest.raises(CpdynError, match="no ImageNet weights of toy.*set ablation.weights to none"):
+        models.load_backbone_weights(net, "imagenet", progress=False)
