@@ -100,6 +100,7 @@ stages:
       - cpdyn/continuous.py
       - cpdyn/dynamics.py
       - cpdyn/errors.py
+      - cpdyn/feature_cache.py
       - cpdyn/figures.py
       - cpdyn/frames.py
       - cpdyn/labels.py
@@ -158,6 +159,7 @@ stages:
       - cpdyn/continuous.py
       - cpdyn/dynamics.py
       - cpdyn/errors.py
+      - cpdyn/feature_cache.py
       - cpdyn/figures.py
       - cpdyn/frames.py
       - cpdyn/labels.py
@@ -218,6 +220,7 @@ stages:
       - cpdyn/dynamics.py
       - cpdyn/errors.py
       - cpdyn/evaluation.py
+      - cpdyn/feature_cache.py
       - cpdyn/figures.py
       - cpdyn/frames.py
       - cpdyn/labels.py

@@ -37,6 +37,7 @@ sys.path.insert(0, str(REPO))
 
 from cpdyn import config  # noqa: E402
 from cpdyn import dynamics as dy  # noqa: E402
+from cpdyn import feature_cache as fc  # noqa: E402
 from cpdyn.frames import VideoSet, load_videos  # noqa: E402
 from cpdyn.models import build_model  # noqa: E402
 from cpdyn.training import autocast  # noqa: E402
@@ -82,7 +83,7 @@ def lstm_windows_per_s(
         val_garments=params["ablation"]["val_garments"],
     )
     train = data.subset("train")
-    original = dy.freeze(
+    original = fc.freeze(
         build_model(
             "alexnet",
             "depth",
@@ -95,10 +96,10 @@ def lstm_windows_per_s(
         ),
         fold_head=False,
     )  # as the original code
-    net = dy.freeze(copy.deepcopy(original))  # cpdyn's: the frozen Linear-only head folded
+    net = fc.freeze(copy.deepcopy(original))  # cpdyn's: the frozen Linear-only head folded
     windows = dy.window_index({v: len(train.inputs[v]) for v in train.videos.video_id}, lp["window"])
     side = next(iter(train.inputs.values())).shape[-1]
-    fmap = dy.feature_maps(net, next(iter(train.inputs.values()))[:1], "fp32").shape[1:]
+    fmap = fc.feature_maps(net, next(iter(train.inputs.values()))[:1], "fp32").shape[1:]
     print(
         f"\nLSTM training, {side}x{side} input (feature maps {'x'.join(map(str, fmap))}), {len(windows)} windows of "
         f"{lp['window']} frames "
@@ -125,9 +126,9 @@ def lstm_windows_per_s(
         f"fp32 {baseline['fp32']:.1f} windows/s, bf16 {baseline['bf16']:.1f} windows/s"
     )
     for precision in ("fp32", "bf16"):
-        dy.cache_features(net, warm, precision, progress=False)
+        fc.cache_features(net, warm, precision, progress=False)
         t0 = time.perf_counter()
-        cache = dy.cache_features(net, train, precision, progress=False)
+        cache = fc.cache_features(net, train, precision, progress=False)
         cache_s = time.perf_counter() - t0
         print(f"  {precision}: feature cache of {sum(len(x) for x in train.inputs.values())} frames {cache_s:.2f} s")
         for batch in batch_sizes:

@@ -34,6 +34,7 @@ import torch
 from cpdyn import ablation as ab
 from cpdyn import config
 from cpdyn import dynamics as dy
+from cpdyn import feature_cache as fc
 from cpdyn import stage_files as files
 from cpdyn.augment import Augment, augment_batch, batch_generator
 from cpdyn.frames import load_videos
@@ -152,12 +153,12 @@ def profile_cell(spec: ab.RunSpec, cfg, val_garments: int, build: Path, batches:
 def profile_stage4(build: Path, lstm_cfg, batches: int) -> list[tuple[str, float]]:
     rows = []
     fold_dir = files.fold_dir(build / "ablation", files.read_folds(build / "ablation")[0])
-    for task, (net, _) in dy.load_extractors(fold_dir).items():
-        dy.freeze(net)
-        data = dy.extractor_videos(net, build / "import" / files.VIDEOS, build / "segment", fold_dir / files.SPLIT)
+    for task, (net, _) in fc.load_extractors(fold_dir).items():
+        fc.freeze(net)
+        data = fc.extractor_videos(net, build / "import" / files.VIDEOS, build / "segment", fold_dir / files.SPLIT)
         t0 = time.perf_counter()
         cache = {
-            s: dy.cache_features(net, data.subset(s), lstm_cfg.precision, progress=False) for s in ("train", "val")
+            s: fc.cache_features(net, data.subset(s), lstm_cfg.precision, progress=False) for s in ("train", "val")
         }
         rows.append((f"{task}: feature cache (train + val videos, every frame)", time.perf_counter() - t0))
         t0 = time.perf_counter()
@@ -198,12 +199,12 @@ def flop_budget(abl, build: Path) -> None:
     grid_file = build.parent / "reports" / "ablation_grid.json"
     selected = tuple(json.loads(grid_file.read_text())["selected"].rsplit("-", 1)) if grid_file.is_file() else None
     from cpdyn.frames import parse_list
-    from cpdyn.models import BACKBONES, MODALITIES
+    from cpdyn.models import MODALITIES, backbone_names
 
     cells = ab.candidate_cells(
         abl.select,
-        parse_list(abl.extractors, BACKBONES, "extractors"),
-        parse_list(abl.backbones, BACKBONES, "backbones"),
+        parse_list(abl.extractors, backbone_names(), "extractors"),
+        parse_list(abl.backbones, backbone_names(), "backbones"),
         parse_list(abl.modalities, MODALITIES, "modalities"),
     )
     runs = [(s, abl.grid_epochs, "grid") for s in grid]

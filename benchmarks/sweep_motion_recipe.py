@@ -19,6 +19,7 @@ from pathlib import Path
 
 from cpdyn import config
 from cpdyn import dynamics as dy
+from cpdyn import feature_cache as fc
 from cpdyn import stage_files as files
 from cpdyn.motion import train_motion_model
 
@@ -37,11 +38,11 @@ def main() -> None:
     build = Path(args.build)
     features, labels = {}, {}
     fold1 = build / "ablation" / "fold1"
-    extractors = dy.load_extractors(fold1)
+    extractors = fc.load_extractors(fold1)
     for task, (net, _) in extractors.items():
-        dy.freeze(net)
-        data = dy.extractor_videos(net, build / "import" / files.VIDEOS, build / "segment", fold1 / files.SPLIT)
-        cache = {s: dy.cache_features(net, data.subset(s), cfg.precision, progress=False) for s in ("train", "val")}
+        fc.freeze(net)
+        data = fc.extractor_videos(net, build / "import" / files.VIDEOS, build / "segment", fold1 / files.SPLIT)
+        cache = {s: fc.cache_features(net, data.subset(s), cfg.precision, progress=False) for s in ("train", "val")}
         for split, (feats, labs) in dy.motion_inputs(data, cache, task).items():
             features[task, split], labels[task, split] = feats, labs
     tasks = sorted({t for t, _ in features})
@@ -92,7 +93,7 @@ def lstm_rows(cfg, extractors, build: Path, fold1: Path, batches: list[int]) -> 
         run = dataclasses.replace(cfg, batch_size=batch, lr=cfg.lr * batch / cfg.batch_size)
         t0, accs = time.perf_counter(), []
         for task, (net, _) in extractors.items():
-            data = dy.extractor_videos(net, build / "import" / files.VIDEOS, build / "segment", fold1 / files.SPLIT)
+            data = fc.extractor_videos(net, build / "import" / files.VIDEOS, build / "segment", fold1 / files.SPLIT)
             _, history = dy.train_lstm(net, task, data.subset("train"), data.subset("val"), run, progress=False)
             accs.append(float(history.iloc[-1]["val_acc"]))
         cells = " | ".join(f"{100 * a:.1f}" for a in accs)

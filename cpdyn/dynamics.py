@@ -27,9 +27,10 @@ from cpdyn import stage_files as files
 from cpdyn.checkpoints import TrainingRun, code_fingerprint, result_sources, save_checkpoint
 from cpdyn.config import LstmConfig
 from cpdyn.errors import ParamError
-from cpdyn.frames import TASK_CLASSES, VideoSet, load_videos
+from cpdyn.feature_cache import cache_features, extractor_videos, feature_maps, freeze, load_extractors
+from cpdyn.frames import TASK_CLASSES, VideoSet
 from cpdyn.model_registry import get_model, reference
-from cpdyn.models import FeatureLSTM, GarmentNet, fold_linear_head, frozen_classifier, window_loss
+from cpdyn.models import FeatureLSTM, GarmentNet, frozen_classifier, window_loss
 from cpdyn.progress import bar
 from cpdyn.training import (
     all_reduce_sum,
@@ -39,45 +40,6 @@ from cpdyn.training import (
     epoch_batches,
     is_main_process,
 )
-
-
-def freeze(net: GarmentNet, fold_head: bool = True) -> GarmentNet:
-    """Freeze the step-3 network for steps 4-5 (in place; weights in channels_last). With
-    ``fold_head``, Linear-only heads (the paper's) become the single Linear they compute
-    (``fold_linear_head``): the same function, a fraction of the work per window."""
-    net.eval()
-    for p in net.parameters():
-        p.requires_grad_(False)
-    net.to(
-        memory_format=torch.channels_last
-    )  # the trunk's weights as its inputs: 1.3x (fp32) to 3x (bf16) faster on a CPU
-    if fold_head:
-        net.heads = torch.nn.ModuleDict({t: fold_linear_head(h) for t, h in net.heads.items()})
-    return net
-
-
-@torch.no_grad()
-def feature_maps(net: GarmentNet, frames: torch.Tensor, precision: str, batch_size: int = 64) -> torch.Tensor:
-    """The frozen trunk's feature maps ``[T, C, h, w]`` (float32, channels_last: a window stacked
-    from them reaches the LSTM's feature-major layout by contiguous copies) for one video's frames."""
-    out = []
-    device = device_of(net)
-    for i in range(0, len(frames), batch_size):
-        with autocast(precision, device):
-            out.append(
-                net.features(
-                    frames[i : i + batch_size].to(device).contiguous(memory_format=torch.channels_last)
-                ).float()
-            )
-    return torch.cat(out).contiguous(memory_format=torch.channels_last)
-
-
-def cache_features(net: GarmentNet, data: VideoSet, precision: str, progress: bool = True) -> dict[str, torch.Tensor]:
-    """Feature maps of every video of ``data``, computed once per frame."""
-    return {
-        v: feature_maps(net, data.inputs[v], precision)
-        for v in bar(data.videos["video_id"], desc="feature cache", unit="video", progress=progress)
-    }
 
 
 def check_window(window: int, sets: dict[str, VideoSet], param: str, needed: int = 1) -> None:
@@ -339,50 +301,6 @@ def videos_window_probabilities(
     }
 
 
-def load_extractors(ablation_dir, tasks=None) -> dict[str, tuple[GarmentNet, dict]]:
-    """The frozen extractor (and its classifier) per task, as step 3 selected them; a network
-    shared by both tasks (joint heads) is loaded once."""
-    import json
-    from pathlib import Path
-
-    from cpdyn.errors import CpdynError
-    from cpdyn.models import load_model
-
-    selected_path = Path(ablation_dir) / files.SELECTED
-    if not selected_path.is_file():
-        raise CpdynError(f"{selected_path} is missing: run the ablation stage first (dvc repro ablation)")
-    try:
-        selected = json.loads(selected_path.read_text())
-    except (UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise CpdynError(
-            f"{selected_path} is not valid JSON ({err}): run the ablation stage again (dvc repro ablation)"
-        ) from None
-    if not isinstance(selected, dict):
-        raise CpdynError(
-            f"{selected_path} must map each task to a model file, got a {type(selected).__name__}: run dvc repro "
-            "ablation"
-        )
-    if not selected:
-        raise CpdynError(
-            f"{selected_path} names no task's model (it is empty): run the ablation stage again (dvc repro -f ablation)"
-        )
-    for task, name in selected.items():
-        if not isinstance(name, str) or Path(name).name != name or name in ("", ".", ".."):
-            raise CpdynError(
-                f"{selected_path}: task {task!r} names {name!r}; it must be a file name in {Path(ablation_dir)} (run "
-                "dvc repro ablation)"
-            )
-    loaded: dict[str, tuple[GarmentNet, dict]] = {}
-    out = {}
-    for task, name in selected.items():
-        if tasks is not None and task not in tasks:
-            continue
-        if name not in loaded:
-            loaded[name] = load_model(Path(ablation_dir) / name)
-        out[task] = loaded[name]
-    return out
-
-
 def train_stage(
     videos_csv, segment_dir, ablation_dir, checkpoint_dir, cfg: LstmConfig, progress=True, *, device: str
 ) -> dict:
@@ -442,11 +360,6 @@ def train_stage(
         first = by_seed.pop(seeds[0])
         out[task] = {**first, "net": net, "state": state, "data": data, "cache": cache, "seeds": by_seed}
     return out
-
-
-def extractor_videos(net: GarmentNet, videos_csv, segment_dir, split_csv) -> VideoSet:
-    """Every imported video as ``net``'s input, with the split step 3 saved (``split.csv``)."""
-    return load_videos(videos_csv, segment_dir, net.modality, split_csv=split_csv, depth_input=net.depth_input)
 
 
 def motion_inputs(data: VideoSet, cache: dict, task: str, splits=("train", "val")) -> dict[str, tuple[dict, dict]]:

@@ -16,6 +16,7 @@ import pandas as pd
 
 from cpdyn import continuous as cp
 from cpdyn import dynamics as dy
+from cpdyn import feature_cache
 from cpdyn import stage_files as files
 from cpdyn.atomic import write_csv, write_json
 from cpdyn.config import ContinuousConfig
@@ -147,22 +148,22 @@ def evaluate_fold(
 ) -> dict[int, FoldOutcome]:
     """Training seed -> ``FoldOutcome`` of one fold: ``ablation_dir`` and ``lstm_dir`` are that fold's folders.
     The extractor's features are computed once and serve every seed's models."""
-    extractors = dy.load_extractors(ablation_dir)
+    extractors = feature_cache.load_extractors(ablation_dir)
     split_csv = Path(ablation_dir) / files.SPLIT
     seeds = trained_seeds(lstm_dir)
     outs = {seed: FoldOutcome(fold) for seed in seeds}
     target = pick_device(device)
     loaded = {}  # videos per extractor input (a joint network serves both tasks)
     for task, (net, state) in extractors.items():
-        dy.freeze(net.to(target))  # the Linear-only head folded, as in step 4 and the streaming predictor
+        feature_cache.freeze(net.to(target))  # the Linear-only head folded, as in step 4 and the streaming predictor
         key = (net.modality, net.depth_input)
         if key not in loaded:
-            loaded[key] = dy.extractor_videos(net, videos_csv, segment_dir, split_csv)
+            loaded[key] = feature_cache.extractor_videos(net, videos_csv, segment_dir, split_csv)
         data = loaded[key]
         test = data.subset("test")
         dy.check_window(cfg.window, {"test": test}, "continuous.window", needed=0)
         classes = TASK_CLASSES[task]
-        cache = dy.cache_features(net, test, cfg.precision, progress=False)
+        cache = feature_cache.cache_features(net, test, cfg.precision, progress=False)
         single = frame_pred[(frame_pred.run == RunSpec(**state["spec"]).name) & (frame_pred.task == task)]
         for seed, out in outs.items():
             folder = files.seed_dir(lstm_dir, seed, seeds[0])

@@ -319,7 +319,8 @@ def load_predictor(
     """A predictor from a pipeline run: the models of one leave-one-garment-out ``fold`` (default: the first
     the run trained) of ``{model_dir}/ablation`` (step 3) and ``{model_dir}/lstm`` (step 4), and the
     window/early-stop/segmentation params of ``params_path``."""
-    from cpdyn.dynamics import load_extractors, load_lstm
+    from cpdyn.dynamics import load_lstm
+    from cpdyn.feature_cache import load_extractors
 
     model_dir = Path(model_dir)
     cont = config.load("continuous", params_path)

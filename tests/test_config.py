@@ -424,10 +424,10 @@ def _param_defaults_below_config():
 # arguments named like a params key that are not that param: what their default means instead
 NOT_THE_PARAM = {
     ("cpdyn.ablation.train.predict_frames", "batch_size"): "frames per inference pass, not the training batch",
-    ("cpdyn.dynamics.feature_maps", "batch_size"): "frames per inference pass, not the training batch",
+    ("cpdyn.feature_cache.feature_maps", "batch_size"): "frames per inference pass, not the training batch",
     ("cpdyn.ablation.train.train_one_epoch", "schedule"): "a learning-rate scheduler object; None: none",
     ("cpdyn.motion._epoch", "optimiser"): "an optimiser object; None: evaluate only",
-    ("cpdyn.dynamics.load_extractors", "tasks"): "which tasks to load; None: every task step 3 selected",
+    ("cpdyn.feature_cache.load_extractors", "tasks"): "which tasks to load; None: every task step 3 selected",
     ("cpdyn.frames.load_videos", "val_garments"): "None: the split saved in split_csv",
     ("cpdyn.frames.video_split", "val_garments"): "None: the split saved in split_csv",
     ("cpdyn.stream.load_predictor", "precision"): "None: the continuous section's precision",

@@ -11,6 +11,7 @@ from torch import nn
 from cpdyn import config, evaluation, lstm_stage, report
 from cpdyn import continuous as cp
 from cpdyn import dynamics as dy
+from cpdyn import feature_cache as fc
 from cpdyn import model_registry as registry
 from cpdyn.ablation import frame_predictions
 from cpdyn.errors import ParamError
@@ -59,7 +60,7 @@ def test_a_toy_model_added_through_the_registry_is_trained_evaluated_reported_an
     task, classes = "shape", TASK_CLASSES["shape"]
     data, net = _frozen()
     cfg = lstm_config(models="paper,toy", epochs=1, batch_size=4, lr=1e-3, sequence_epochs=3, seed=3)
-    cache = {s: dy.cache_features(net, data.subset(s), "fp32", progress=False) for s in ("train", "val", "test")}
+    cache = {s: fc.cache_features(net, data.subset(s), "fp32", progress=False) for s in ("train", "val", "test")}
 
     # step 4: trained with its registry entry's recipe, saved under its file name, listed and read back
     lstm, history = dy.train_lstm(net, task, data.subset("train"), data.subset("val"), cfg, progress=False)

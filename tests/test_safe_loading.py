@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from cpdyn import dynamics as dy
+from cpdyn import feature_cache as fc
 from cpdyn.checkpoints import load_checkpoint, plain_state, resume, save_checkpoint
 from cpdyn.cli import main
 from cpdyn.errors import CpdynError
@@ -109,7 +110,7 @@ def test_selected_json_cannot_point_outside_its_folder(tmp_path):
     abl.mkdir()
     (abl / "selected.json").write_text(json.dumps({"shape": "../elsewhere.pt"}))
     with pytest.raises(CpdynError, match="selected.json.*names '../elsewhere.pt'"):
-        dy.load_extractors(abl)
+        fc.load_extractors(abl)
 
 
 class _Counter:

@@ -7,6 +7,7 @@ import torch
 from cpdyn import config
 from cpdyn import continuous as cp
 from cpdyn import dynamics as dy
+from cpdyn import feature_cache as fc
 from cpdyn.frames import TASK_CLASSES
 from cpdyn.segmentation import SegmentConfig, segment_video
 from cpdyn.stream import StreamingPredictor
@@ -42,7 +43,7 @@ def test_streaming_equals_the_continuous_stage_on_whole_sequences(trained):
         calls.clear()
         updates = [predictor.push({"depth": frames[i : i + 1]}) for i in range(len(frames))]
         assert calls == [1] * len(frames)  # one backbone pass per frame, shared by both tasks
-        maps = dy.feature_maps(net, frames, "fp32")
+        maps = fc.feature_maps(net, frames, "fp32")
         for task in ("shape", "weight"):
             expected = dy.window_probabilities(lstms[task], net, task, maps, 3, "fp32")
             got = np.stack([u.beliefs[task].window_probs for u in updates if u.beliefs[task].window_probs is not None])
@@ -130,7 +131,7 @@ def test_the_compiled_trunk_gives_the_eager_numbers(trained):
     from cpdyn.models import FeatureLSTM
 
     bigger = torch.nn.functional.interpolate(frames, scale_factor=2)
-    side = dy.feature_maps(net, bigger[:1], "fp32").shape[-1]
+    side = fc.feature_maps(net, bigger[:1], "fp32").shape[-1]
     lstm = FeatureLSTM(side * side).eval()
     both = [StreamingPredictor({"shape": net}, {"shape": lstm}, precision="bf16", compile=c) for c in (True, False)]
     assert np.allclose(*(_stream_probabilities(p, bigger, "shape") for p in both), atol=1e-3)
@@ -142,11 +143,11 @@ def test_tasks_with_different_extractors_stream_separately():
 
     torch.manual_seed(0)
     nets = {
-        "shape": dy.freeze(paper_net("alexnet", "depth", {"shape": 5}, head="32")),
-        "weight": dy.freeze(paper_net("resnet18", "depth", {"weight": 3}, head="32")),
+        "shape": fc.freeze(paper_net("alexnet", "depth", {"shape": 5}, head="32")),
+        "weight": fc.freeze(paper_net("resnet18", "depth", {"weight": 3}, head="32")),
     }
     frames = torch.rand(5, 1, 64, 64)
-    maps = {t: dy.feature_maps(n, frames, "fp32") for t, n in nets.items()}
+    maps = {t: fc.feature_maps(n, frames, "fp32") for t, n in nets.items()}
     lstms = {t: FeatureLSTM(m.shape[-1] * m.shape[-2]).eval() for t, m in maps.items()}
     predictor = StreamingPredictor(nets, lstms, precision="fp32")
     for task in nets:

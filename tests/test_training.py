@@ -7,6 +7,7 @@ import torch
 
 from cpdyn import ablation as ab
 from cpdyn import dynamics as dy
+from cpdyn import feature_cache as fc
 from cpdyn.errors import ParamError
 from cpdyn.frames import VideoSet
 from cpdyn.labels import SHAPES, TASK_CLASSES, WEIGHT_CLASSES
@@ -98,7 +99,7 @@ def _frozen():
     ab.train_classifier(
         net, data.subset("train"), data.subset("val"), ab.TrainConfig(**{**CFG.__dict__, "epochs": 1}), progress=False
     )
-    return data, dy.freeze(net)
+    return data, fc.freeze(net)
 
 
 def test_an_interrupted_lstm_training_resumes_and_is_deterministic(tmp_path):
@@ -145,7 +146,7 @@ def test_windows_and_window_probabilities():
         dy.LstmConfig(**{**LCFG.__dict__, "epochs": 1}),
         progress=False,
     )
-    maps = dy.feature_maps(net, data.inputs["pant_1_move1"], "fp32")
+    maps = fc.feature_maps(net, data.inputs["pant_1_move1"], "fp32")
     p = dy.window_probabilities(lstm, net, "shape", maps, 3, "fp32")
     assert p.shape == (6 - 3 + 1, 5) and np.allclose(p.sum(1), 1, atol=1e-5)
     first = torch.softmax(net.classify(lstm(maps[None, 0:3]), "shape"), 1)[0].detach().numpy()
