@@ -19,7 +19,7 @@ import numpy as np
 from matplotlib.path import Path as PolygonPath
 
 from cpdyn.errors import CpdynError
-from cpdyn.labels import SHAPES, garment_id, weight_class_from_grams
+from cpdyn.labels import DEFAULT_WEIGHT_THRESHOLDS_G, SHAPES, garment_id, weight_class_from_grams
 
 
 @dataclass(frozen=True)
@@ -267,7 +267,7 @@ DEFAULT_CATALOGUE: tuple[GarmentSpec, ...] = (
 )
 
 
-def catalogue_table(specs=DEFAULT_CATALOGUE, thresholds=(180.0, 300.0)) -> list[dict]:
+def catalogue_table(specs=DEFAULT_CATALOGUE, thresholds=DEFAULT_WEIGHT_THRESHOLDS_G) -> list[dict]:
     return [s.as_row(thresholds) for s in specs]
 
 

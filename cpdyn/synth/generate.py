@@ -33,7 +33,7 @@ from tqdm.auto import tqdm
 from cpdyn import stage_files as files
 from cpdyn.atomic import atomic_dir, write_csv, write_json
 from cpdyn.errors import CpdynError, ParamError, check_path_text
-from cpdyn.labels import SHAPES
+from cpdyn.labels import DEFAULT_WEIGHT_THRESHOLDS_G, SHAPES
 from cpdyn.synth.camera import XtionCamera
 from cpdyn.synth.garments import DEFAULT_CATALOGUE, GarmentSpec, catalogue_table
 from cpdyn.synth.simulate import DropConfig, simulate_drop
@@ -59,7 +59,7 @@ class SynthConfig:
     height: int = 480
     rgb_format: str = "jpg"
     png_compression: int = 3  # zlib level for depth/mask PNGs: 9 is ~10x slower to write at 640x480, ~10% smaller
-    weight_thresholds_g: tuple[float, float] = (180.0, 300.0)
+    weight_thresholds_g: tuple[float, float] = DEFAULT_WEIGHT_THRESHOLDS_G
     drop: DropConfig = field(default_factory=DropConfig)
 
     def check(self) -> None:
