@@ -4,11 +4,15 @@ feature cache every step-4 model trains on and every step-5 model is tested on).
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import torch
 
 from cpdyn import stage_files as files
+from cpdyn.errors import CpdynError
 from cpdyn.frames import VideoSet, load_videos
-from cpdyn.models import GarmentNet, fold_linear_head
+from cpdyn.models import GarmentNet, fold_linear_head, load_model
 from cpdyn.progress import bar
 from cpdyn.training import autocast, device_of
 
@@ -16,12 +20,6 @@ from cpdyn.training import autocast, device_of
 def load_extractors(ablation_dir, tasks=None) -> dict[str, tuple[GarmentNet, dict]]:
     """The frozen extractor (and its classifier) per task, as step 3 selected them; a network
     shared by both tasks (joint heads) is loaded once."""
-    import json
-    from pathlib import Path
-
-    from cpdyn.errors import CpdynError
-    from cpdyn.models import load_model
-
     selected_path = Path(ablation_dir) / files.SELECTED
     if not selected_path.is_file():
         raise CpdynError(f"{selected_path} is missing: run the ablation stage first (dvc repro ablation)")
