@@ -705,7 +705,9 @@ def fold_table(by_fold: pd.DataFrame) -> pd.DataFrame:
     per fold, and ``mean ± std`` over the folds (std over folds, as step 3's tables) when there are several."""
     table = by_fold.pivot(index="task", columns="fold", values="class_avg_acc")
     values = table.to_numpy(dtype=float)  # the spread of the unrounded accuracies
-    table = table.rename(columns=lambda k: f"fold {k}").round(1)
+    # formatted as every other accuracy of the report (correctly rounded: 38.15, stored as 38.1499..., is 38.1;
+    # numpy's round gives 38.2, so that a fold would read 38.2 here and 38.1 in step 5's table beside it)
+    table = table.rename(columns=lambda k: f"fold {k}").map(lambda v: f"{v:.1f}" if np.isfinite(v) else "")
     table.columns.name = None
     if table.shape[1] > 1:
         table["mean ± std"] = [f"{m:.1f} ± {sd:.1f}" for m, sd in zip(values.mean(1), values.std(1), strict=True)]

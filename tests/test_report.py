@@ -89,9 +89,12 @@ def test_the_fold_table_gives_each_folds_class_average_and_their_spread():
     assert by_fold[["task", "fold"]].values.tolist() == [["weight", 1], ["weight", 2]]
     assert by_fold["class_avg_acc"].tolist() == pytest.approx([50.0, 250 / 3])
     table = fold_table(by_fold)
-    assert table.loc["weight", "fold 1"] == 50.0
-    assert table.loc["weight", "fold 2"] == pytest.approx(83.3)
+    assert table.loc["weight", "fold 1"] == "50.0"
+    assert table.loc["weight", "fold 2"] == "83.3"
     assert table.loc["weight", "mean ± std"] == "66.7 ± 16.7"  # from the unrounded accuracies
+    # rounded as the report's other tables round (38.15 is stored as 38.1499...; numpy's round says 38.2)
+    tie = pd.DataFrame({"task": ["shape"], "fold": [3], "class_avg_acc": [38.15]})
+    assert fold_table(tie).loc["shape", "fold 3"] == "38.1" == f"{38.15:.1f}"
     one = fold_table(by_fold[by_fold["fold"] == 1])
     assert one.columns.tolist() == ["fold 1"]  # one fold: no spread to show
 
