@@ -4,13 +4,11 @@ feature cache every step-4 model trains on and every step-5 model is tested on).
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import torch
 
 from cpdyn import stage_files as files
-from cpdyn.errors import CpdynError
 from cpdyn.frames import VideoSet, load_videos
 from cpdyn.models import GarmentNet, fold_linear_head, load_model
 from cpdyn.progress import bar
@@ -20,30 +18,7 @@ from cpdyn.training import autocast, device_of
 def load_extractors(ablation_dir, tasks=None) -> dict[str, tuple[GarmentNet, dict]]:
     """The frozen extractor (and its classifier) per task, as step 3 selected them; a network
     shared by both tasks (joint heads) is loaded once."""
-    selected_path = Path(ablation_dir) / files.SELECTED
-    if not selected_path.is_file():
-        raise CpdynError(f"{selected_path} is missing: run the ablation stage first (dvc repro ablation)")
-    try:
-        selected = json.loads(selected_path.read_text())
-    except (UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise CpdynError(
-            f"{selected_path} is not valid JSON ({err}): run the ablation stage again (dvc repro ablation)"
-        ) from None
-    if not isinstance(selected, dict):
-        raise CpdynError(
-            f"{selected_path} must map each task to a model file, got a {type(selected).__name__}: run dvc repro "
-            "ablation"
-        )
-    if not selected:
-        raise CpdynError(
-            f"{selected_path} names no task's model (it is empty): run the ablation stage again (dvc repro -f ablation)"
-        )
-    for task, name in selected.items():
-        if not isinstance(name, str) or Path(name).name != name or name in ("", ".", ".."):
-            raise CpdynError(
-                f"{selected_path}: task {task!r} names {name!r}; it must be a file name in {Path(ablation_dir)} (run "
-                "dvc repro ablation)"
-            )
+    selected = files.read_selected(ablation_dir)
     loaded: dict[str, tuple[GarmentNet, dict]] = {}
     out = {}
     for task, name in selected.items():

@@ -6,7 +6,6 @@ step 5 writes; the report only lays the tables out."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -120,7 +119,7 @@ def selected_frame_predictions(ablation_dir: str | Path) -> pd.DataFrame:
     ablation_dir = Path(ablation_dir)
     runs = set()
     for fold in files.read_folds(ablation_dir):
-        selected = json.loads((files.fold_dir(ablation_dir, fold) / files.SELECTED).read_text())
+        selected = files.read_selected(files.fold_dir(ablation_dir, fold))
         runs |= {(task, Path(name).stem) for task, name in selected.items()}
     pred = pd.read_csv(ablation_dir / files.TEST_PREDICTIONS)
     keep = [(t, r) in runs for t, r in zip(pred["task"], pred["run"], strict=True)]

@@ -29,7 +29,7 @@ SPLIT = "split.csv"  # the fold's train / val / test drops
 # and, beside the fold folders,
 FOLDS = "folds.json"  # {"folds": [1, 2, ...]}: the folds steps 4 and 5 run on
 TEST_PREDICTIONS = "test_predictions.csv"  # every cell's probabilities for every test frame
-EXTRACTOR_BY_FOLD = "extractor_by_fold.csv"  # the extractor's class-average test accuracy (%) per fold and task
+EXTRACTOR_BY_FOLD = "extractor_by_fold.csv"  # the extractor's test accuracy and class average per fold and task
 LEARNING_CURVE = "learning_curve.csv"
 
 # step 4, dynamics (build/lstm): per fold a folder fold{k}/ with lstm_{task}.pt (lstm_model), the other
@@ -67,6 +67,41 @@ def read_folds(ablation_dir: str | Path) -> list[int]:
     if not (isinstance(folds, list) and folds and all(isinstance(f, int) and f >= 1 for f in folds)):
         raise CpdynError(f"{path}: 'folds' must be a list of fold numbers, got {folds!r}: {rerun}")
     return folds
+
+
+def read_selected(fold_dir: str | Path) -> dict[str, str]:
+    """Step 3's ``selected.json`` of one fold: task -> the file name, in ``fold_dir``, of the extractor handed to
+    step 4, as a ``CpdynError`` naming the file and the stage to rerun when it is missing, not such a map, empty,
+    or names a file outside its folder."""
+    import json
+
+    from cpdyn.errors import CpdynError
+
+    selected_path = Path(fold_dir) / SELECTED
+    if not selected_path.is_file():
+        raise CpdynError(f"{selected_path} is missing: run the ablation stage first (dvc repro ablation)")
+    try:
+        selected = json.loads(selected_path.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise CpdynError(
+            f"{selected_path} is not valid JSON ({err}): run the ablation stage again (dvc repro ablation)"
+        ) from None
+    if not isinstance(selected, dict):
+        raise CpdynError(
+            f"{selected_path} must map each task to a model file, got a {type(selected).__name__}: run dvc repro "
+            "ablation"
+        )
+    if not selected:
+        raise CpdynError(
+            f"{selected_path} names no task's model (it is empty): run the ablation stage again (dvc repro -f ablation)"
+        )
+    for task, name in selected.items():
+        if not isinstance(name, str) or Path(name).name != name or name in ("", ".", ".."):
+            raise CpdynError(
+                f"{selected_path}: task {task!r} names {name!r}; it must be a file name in {Path(fold_dir)} (run "
+                "dvc repro ablation)"
+            )
+    return selected
 
 
 def segmented_video(segment_dir: str | Path, video_id: str) -> Path:
