@@ -88,6 +88,15 @@ def test_the_fold_table_gives_each_folds_class_average_and_their_spread():
     by_fold = extractor_by_fold(results[::-1], "alexnet", "depth")  # step 3's table, in the order of the folds
     assert by_fold[["task", "fold"]].values.tolist() == [["weight", 1], ["weight", 2]]
     assert by_fold["class_avg_acc"].tolist() == pytest.approx([50.0, 250 / 3])
+    assert by_fold["frame_acc"].tolist() == [0.75, 0.75]  # what dvc metrics show prints per fold
+    head = ab.headline_metrics({"alexnet-depth": {}}, "alexnet-depth", [2, 1], by_fold)
+    assert head == {"selected": "alexnet-depth", "folds": [2, 1]}  # no task's summary, no per-fold figure
+    summary = {"weight": {"frame_acc": 0.75, "class_avg_acc": 0.667, "val_acc": 0.5}}
+    head = ab.headline_metrics({"alexnet-depth": summary}, "alexnet-depth", [2, 1], by_fold)
+    assert head["weight_test_acc_by_fold"] == {"2": 0.75, "1": 0.75} and list(head["weight_test_acc_by_fold"]) == [
+        "2",
+        "1",
+    ]
     table = fold_table(by_fold)
     assert table.loc["weight", "fold 1"] == "50.0"
     assert table.loc["weight", "fold 2"] == "83.3"

@@ -213,41 +213,41 @@ def learning_curve_table(
     )
 
 
-def headline_metrics(extractor: dict, selected: str, folds: list[int], by_fold: dict | None = None) -> dict:
+def headline_metrics(extractor: dict, selected: str, folds: list[int], by_fold: pd.DataFrame | None = None) -> dict:
     """The few numbers ``dvc metrics show`` prints for this stage: the extractor's test (unseen garments) and
     validation (held-out training garments) accuracy per task, as means over its folds (``extractor``:
-    ``summary_metrics`` of its runs), and its test accuracy on each fold (``by_fold``). The whole grid goes to
-    its own file."""
+    ``summary_metrics`` of its runs), and its test accuracy on each fold (``by_fold``: ``extractor_by_fold``).
+    The whole grid goes to its own file."""
     out: dict = {"selected": selected, "folds": folds}
+    rows = [] if by_fold is None else by_fold[["task", "fold", "frame_acc"]].itertuples(index=False)
+    frame_acc = {(t, int(f)): float(a) for t, f, a in rows}
     for task, m in extractor.get(selected, {}).items():
         out[f"{task}_test_acc"] = m["frame_acc"]
         out[f"{task}_test_class_avg_acc"] = m["class_avg_acc"]
         out[f"{task}_val_acc"] = m["val_acc"]
-        if by_fold and len(folds) > 1:
-            out[f"{task}_test_acc_by_fold"] = {str(f): by_fold[f][task] for f in folds if task in by_fold.get(f, {})}
-    return out
-
-
-def selected_by_fold(results: list[RunResult], backbone: str, modality: str) -> dict[int, dict[str, float]]:
-    """fold -> task -> the selected extractor's single-frame test accuracy (all test frames of the fold)."""
-    out: dict[int, dict[str, float]] = {}
-    for r in results:
-        if is_selected(r.spec, backbone, modality) and not r.spec.train_drops:
-            for t in r.spec.tasks:
-                out.setdefault(r.spec.fold, {})[t] = round(r.confusion[t].accuracy(), 4)
+        if frame_acc and len(folds) > 1:
+            out[f"{task}_test_acc_by_fold"] = {
+                str(f): round(frame_acc[task, f], 4) for f in folds if (task, f) in frame_acc
+            }
     return out
 
 
 def extractor_by_fold(results: list[RunResult], backbone: str, modality: str) -> pd.DataFrame:
-    """The selected extractor's class-average single-frame test accuracy (%, unrounded) on the unseen garments
-    of every fold it was trained on: one row per task and fold, in the order of the folds."""
+    """The selected extractor's single-frame test accuracy on the unseen garments of every fold it was trained on
+    (all test frames of the fold; a share) and its class average (%), both unrounded: one row per task and fold,
+    in the order of the folds."""
     rows = [
-        {"task": t, "fold": r.spec.fold, "class_avg_acc": accuracy_row(r.confusion[t])[-1]}
+        {
+            "task": t,
+            "fold": r.spec.fold,
+            "frame_acc": r.confusion[t].accuracy(),
+            "class_avg_acc": accuracy_row(r.confusion[t])[-1],
+        }
         for r in sorted(results, key=lambda r: r.spec.fold)
         if is_selected(r.spec, backbone, modality) and not r.spec.train_drops
         for t in r.spec.tasks
     ]
-    return pd.DataFrame(rows, columns=["task", "fold", "class_avg_acc"])
+    return pd.DataFrame(rows, columns=["task", "fold", "frame_acc", "class_avg_acc"])
 
 
 @dataclass
@@ -299,7 +299,8 @@ def write_outputs(
     write_curves(plots_dir, extractor, prefix="extractor-")
     write_curves(plots_dir, [r for r in candidates if r not in extractor], prefix="candidate-")
     write_predictions(out_dir / files.TEST_PREDICTIONS, grid_runs, extractor)
-    write_csv(out_dir / files.EXTRACTOR_BY_FOLD, extractor_by_fold(extractor, *selected))
+    by_fold = extractor_by_fold(extractor, *selected)
+    write_csv(out_dir / files.EXTRACTOR_BY_FOLD, by_fold)
     split = video_split(videos_csv, folds[0], cfg.val_garments)
     for t in ("shape", "weight"):
         table = paper_table(grid_runs, t)
@@ -308,7 +309,6 @@ def write_outputs(
     learning = learning_curve_table(extractor, curve, split, *selected)
     write_csv(out_dir / files.LEARNING_CURVE, learning)
     curve_acc = {f"{t}_test_acc": dict(zip(g.train_drops.astype(str), g.test_acc)) for t, g in learning.groupby("task")}
-    by_fold = selected_by_fold(extractor, *selected)
     choice = {
         "select": cfg.select,
         "on": f"the validation garments of fold {folds[0]}: cross-entropy of the kept epoch, mean over tasks",
