@@ -268,7 +268,7 @@ class ReportPaths:
 
 @dataclass
 class Study:
-    """What the study report shows, read (and checked) from the stages' files: nothing here is computed."""
+    """What the study report shows, read from the stages' files (``run_stage``): nothing here is computed."""
 
     targets: config.ReportConfig
     videos: pd.DataFrame  # step 1's drops
@@ -287,9 +287,10 @@ class Study:
 
 
 def run_stage(cfg: config.ReportConfig, paths: ReportPaths, *, progress=False) -> Study:
-    """The report stage's inputs: every table and metrics file the study report lays out, each read with the
-    checked reader that names the stage to rerun when a file is cut. ``progress``: unused (nothing long runs
-    here), for the stages' one shape."""
+    """The report stage's inputs: every table and metrics file the study report lays out. The stages' tables
+    are read with the checked reader that names the stage to rerun when a file is cut; the learning curve
+    (absent without one), the early-decision curves and the JSON files are read as written. ``progress``:
+    unused (nothing long runs here), for the stages' one shape."""
     from cpdyn.tables import SPLIT_COLUMNS, VIDEOS_COLUMNS, read_stage_table
 
     build, reports = Path(paths.build_dir), Path(paths.reports_dir)
