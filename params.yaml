@@ -36,27 +36,31 @@ ablation:
   weights: none                # none (random init, every layer trains), imagenet (paper: frozen trunk), or a state-dict path
   head: "1024,256"             # CPU profile: Linear in-1024-256-n. paper: Linear in-9216-512-n (the paper profile; 12x the time here)
   pool: "3"                    # AlexNet/VGG16 pooling side: at 64 px AlexNet's depth map is 3x3, which torchvision's 6x6 only copies 4x; paper: backbone
-  epochs: 20                   # the extractor; paper: 35 (the best validation epoch is kept: select_epoch)
+  epochs: 8                    # the extractor on every fold; paper: 35 (the best validation epoch is kept: select_epoch)
   batch_size: 64               # paper: 100
   optimiser: adamw             # paper: sgd (lr 0.001, momentum 0.9) on pretrained features; adam(w) trains random init
-  lr: 0.003                    # the peak of the one-cycle schedule
+  lr: 0.003                    # the peak of the one-cycle schedule (backbones not in backbone_lr)
+  backbone_lr: "alexnet:0.0003,vgg16:0.0003"  # a backbone's own peak rate (no batch norm: a tenth), chosen with the grid's terms
   momentum: 0.9
   weight_decay: 0.05
   schedule: onecycle           # onecycle (warm-up, cosine decay, stepped per batch) | constant (the paper's)
   precision: fp32              # fp32 on every machine (the reference); bf16: autocast, an explicit choice (AMX CPUs, GPUs)
   val_garments: 1              # whole training garments of each shape that validate (best epoch, every recipe choice)
   seed: 42
-  select: best                 # the extractor handed to step 4: the best candidate on the validation garments, or e.g. alexnet-depth
-  extractors: compact          # the candidates: every modality of these backbones, trained on the extractor's terms on fold 1
+  select: best                 # the extractor handed to step 4: the grid's best candidate cell on the validation garments
+                               # (cross-entropy), or a cell, e.g. alexnet-depth
+  extractors: all              # the candidates: the grid's cells of these backbones (all: every backbone of the grid)
   depth_input: garment         # garment: depth relative to the garment's median (0.5), +-300 mm; paper: depth / 4 m (the original)
   augment_rotate_deg: 20       # on-the-fly augmentation of the training frames; 0 / false / 0 / 0 is the paper's (none)
   augment_flip: true
   augment_scale: 0.1
   augment_depth_noise: 0.01
   select_epoch: best           # best: keep the epoch with the best validation accuracy; last: the paper's
-  frame_stride: 4              # the extractor trains and validates on every k-th frame of each drop (10 Hz frames are alike); paper: 1
-  grid_frame_stride: 40        # every cell of the grid (Tables 1 and 2) sees the same sample: every k-th frame in training, validation, test
-  grid_epochs: 2               # ... and trains this many epochs; the extractor's candidates train on frame_stride and epochs
+  frame_stride: 8              # the extractor on every fold trains and validates on every k-th frame of each drop; paper: 1
+  grid_frame_stride: 8         # every cell of the grid (Tables 1 and 2) trains and validates on every k-th frame of each drop
+  grid_epochs: 8               # ... for this many epochs (frame_stride and epochs equal to these: the grid's cell is fold 1's extractor)
+  grid_test_stride: 4          # the grid's cells are tested on every k-th frame of the unseen garments (1..4); the extractor on every one
+  n_boot: 2000                 # resamples of the grid's garment-level 95 % intervals (cluster bootstrap)
   learning_curve: "2"          # the selected cell again with this many training drops per garment ("" for none)
 
 lstm:

@@ -159,11 +159,14 @@ class AblationConfig(TrainConfig):
     pool: str
     val_garments: int = param(minimum=0, doc="whole training garments of each shape held out for validation")
     select: str = param(doc="best: the best candidate on the validation garments; or backbone-modality")
-    extractors: str = param(doc="the backbones whose cells are candidates for the extractor (comma-separated)")
+    extractors: str = param(doc="all, or the backbones whose grid cells may become the extractor (comma-separated)")
+    backbone_lr: str = param(doc="backbone:lr pairs (comma-separated): a backbone's own peak rate; the rest use lr")
     depth_input: str = param(choices=("garment", "paper"))
     frame_stride: int = param(minimum=1, doc="the extractor trains and validates on every k-th frame of each fold")
-    grid_frame_stride: int = param(minimum=1, doc="every cell of the grid sees every k-th frame (train, val, test)")
+    grid_frame_stride: int = param(minimum=1, doc="every cell of the grid trains and validates on every k-th frame")
     grid_epochs: int = param(minimum=1, doc="every cell of the grid trains this many epochs (the extractor: epochs)")
+    grid_test_stride: int = param(minimum=1, maximum=4, doc="the grid's cells are tested on every k-th frame (<= 4)")
+    n_boot: int = param(minimum=100, doc="bootstrap resamples of the grid's garment-level intervals")
     learning_curve: str
 
     def __post_init__(self):

@@ -8,7 +8,7 @@ RGB by 255. Frames stay in their video's order so windows can be cut from them.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -91,6 +91,11 @@ class VideoSet:
 
     videos: pd.DataFrame  # video_id, garment, shape, weight_class, split, ...
     inputs: dict[str, torch.Tensor]
+    stride: dict[str, int] = field(default_factory=dict)  # every k-th frame of the video kept (absent: 1)
+
+    def frame_index(self, video_id: str) -> np.ndarray:
+        """The index in its video of each frame of ``inputs[video_id]``."""
+        return np.arange(len(self.inputs[video_id])) * self.stride.get(video_id, 1)
 
     def labels(self, task: str) -> np.ndarray:
         """Each video's class index for ``task``; a video without a label of the task (an ``unknown`` weight)
@@ -118,7 +123,8 @@ class VideoSet:
 
     def subset(self, split: str) -> VideoSet:
         v = self.videos[self.videos["split"] == split].reset_index(drop=True)
-        return VideoSet(v, {k: self.inputs[k] for k in v["video_id"]})
+        keep = list(v["video_id"])
+        return VideoSet(v, {k: self.inputs[k] for k in keep}, {k: self.stride[k] for k in keep if k in self.stride})
 
 
 def video_split(

@@ -74,6 +74,26 @@ def bootstrap_ci(
     return float(lo), float(hi)
 
 
+def class_average_ci(
+    actual: np.ndarray, predicted: np.ndarray, clusters, n_classes: int, n_boot: int, *, seed: int, level: float = 0.95
+) -> tuple[float, float]:
+    """Percentile bootstrap interval of the class-average accuracy (the mean recall over the classes present)
+    of frames with class indices ``actual`` and ``predicted``, resampling whole ``clusters`` (each frame's
+    garment) with replacement: a garment's frames are not independent, so the interval is the garments'."""
+    actual, predicted = np.asarray(actual, dtype=np.int64), np.asarray(predicted, dtype=np.int64)
+    if len(actual) == 0:
+        return float("nan"), float("nan")
+    _, which = np.unique(np.asarray(clusters), return_inverse=True)
+    counts = np.zeros((which.max() + 1, n_classes, n_classes))
+    np.add.at(counts, (which, actual, predicted), 1)  # one confusion matrix per garment
+    drawn = np.random.default_rng(seed).integers(0, len(counts), size=(n_boot, len(counts)))
+    pooled = counts[drawn].sum(1)  # [n_boot, K, K]
+    totals = pooled.sum(2)
+    recall = np.divide(np.einsum("bkk->bk", pooled), totals, out=np.full(totals.shape, np.nan), where=totals > 0)
+    lo, hi = np.quantile(np.nanmean(recall, 1), [(1 - level) / 2, 1 - (1 - level) / 2])
+    return float(lo), float(hi)
+
+
 def pct(value: float) -> str:
     """A share as a percentage with one decimal: 0.4033 -> ``40.3``."""
     return f"{100 * value:.1f}"

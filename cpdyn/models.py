@@ -7,9 +7,12 @@
 * ``heads``: one classifier per task (``shape``, ``weight``), the paper's by default: three Linear
   layers ``in -> 9216 -> 512 -> n`` with no ReLU and no dropout.
 
-For depth the first convolution is replaced, for all three backbones alike, by
-``Conv2d(1, 64, kernel_size=7, stride=2, padding=3, bias=False)`` as in the original code;
-RGB keeps the backbone's own 3-channel first convolution.
+The stem (``stem_for``): under random initialisation (``weights: none``) a backbone's depth and RGB
+networks are one architecture and differ only in the first convolution's input channels (``shared``): the
+depth stem of the original code, ``Conv2d(1, 64, kernel_size=7, stride=2, padding=3, bias=False)`` for
+all three backbones alike, with 3 input channels for RGB. With pretrained weights (``torchvision``, the
+paper's frozen trunk) RGB keeps the backbone's own first convolution, whose ImageNet weights it loads, and
+depth gets the new 1-channel one.
 
 Weights (``weights=``): ``none`` (random initialisation, the whole network trains: a
 deviation from the paper, which froze ImageNet features; frozen *random* features make no
@@ -35,12 +38,39 @@ from cpdyn.errors import CpdynError
 from cpdyn.lstm_kernel import gemm_dtype, kernel_weights, window_lstm
 
 MODALITIES = ("depth", "rgb")
+STEMS = ("shared", "torchvision")
 PAPER_HIDDEN = (9216, 512)
 Trunk = tuple[nn.Sequential, nn.Module, int]  # a backbone's features, their pooling, the pooled feature count
 
 
 def depth_first_conv() -> nn.Conv2d:
     return nn.Conv2d(1, 64, kernel_size=7, stride=2, padding=3, bias=False)
+
+
+def stem_for(weights: str) -> str:
+    """The stem a network of ``weights`` has: ``shared`` (depth and RGB one architecture, the first conv's
+    input channels apart) under random initialisation, ``torchvision`` (RGB keeps the stem its pretrained
+    weights were trained with) when weights are loaded."""
+    return "shared" if weights in (None, "", "none") else "torchvision"
+
+
+def with_input_channels(features: nn.Module, channels: int) -> nn.Module:
+    """``features`` with its first convolution rebuilt for ``channels`` input channels (the same kernel,
+    stride, padding, width and bias; new weights from torch's generator)."""
+    name, conv = next((n, m) for n, m in features.named_modules() if isinstance(m, nn.Conv2d))
+    wider = nn.Conv2d(
+        channels,
+        conv.out_channels,
+        conv.kernel_size,
+        stride=conv.stride,
+        padding=conv.padding,
+        dilation=conv.dilation,
+        groups=conv.groups,
+        bias=conv.bias is not None,
+    )
+    parent, _, leaf = name.rpartition(".")
+    setattr(features.get_submodule(parent) if parent else features, leaf, wider)
+    return features
 
 
 def make_head(in_features: int, n_classes: int, head: str) -> nn.Sequential:
@@ -175,11 +205,19 @@ register_backbone(Backbone("compact", "compact CNN", partial(compact_trunk, widt
 register_backbone(Backbone("compact-wide", "compact CNN, wide", partial(compact_trunk, widths=(32, 48, 64, 96))))
 
 
-def _trunk(backbone: str, tv: nn.Module | None, modality: str, pool: str) -> Trunk:
-    """(features, pool, pooled feature count) of ``backbone``, first conv adapted to ``modality``."""
+def _trunk(backbone: str, tv: nn.Module | None, modality: str, pool: str, stem: str) -> Trunk:
+    """(features, pool, pooled feature count) of ``backbone``, first conv adapted to ``modality``: with the
+    ``shared`` stem an RGB trunk is the depth trunk with a 3-channel first conv."""
     if modality not in MODALITIES:
         raise CpdynError(f"modality {modality!r} is not one of {', '.join(MODALITIES)} (params.yaml)")
-    return get_backbone(backbone).trunk(tv, modality, parse_pool(pool))
+    if stem not in STEMS:
+        raise CpdynError(f"stem {stem!r} is not one of {', '.join(STEMS)}")
+    if stem == "torchvision":
+        return get_backbone(backbone).trunk(tv, modality, parse_pool(pool))
+    features, pooling, n_features = get_backbone(backbone).trunk(tv, "depth", parse_pool(pool))
+    if modality == "rgb":
+        features = with_input_channels(features, 3)
+    return features, pooling, n_features
 
 
 class GarmentNet(nn.Module):
@@ -190,16 +228,18 @@ class GarmentNet(nn.Module):
         backbone: str,
         modality: str,
         tasks: dict[str, int],
-        head: str = "paper",
-        depth_input: str = "paper",
-        pool: str = "backbone",
+        head: str,
+        depth_input: str,
+        pool: str,
+        stem: str,
     ):
         super().__init__()
         self.backbone, self.modality, self.head_spec, self.pool_spec = backbone, modality, head, parse_pool(pool)
         self.depth_input = depth_input  # how its depth frames are scaled (frames.video_input)
+        self.stem = stem  # shared (random init: depth and RGB alike) or torchvision (pretrained): stem_for
         self.tasks = dict(tasks)
         tv = _torchvision_model(backbone) if get_backbone(backbone).torchvision else None
-        self.features, self.pool, n_features = _trunk(backbone, tv, modality, self.pool_spec)
+        self.features, self.pool, n_features = _trunk(backbone, tv, modality, self.pool_spec, stem)
         self.heads = nn.ModuleDict({t: make_head(n_features, n, head) for t, n in self.tasks.items()})
 
     @property
@@ -375,7 +415,7 @@ def load_backbone_weights(net: GarmentNet, weights: str, progress: bool = True) 
     if net.modality == "depth":
         state = {k: v for k, v in state.items() if not k.startswith(entry.first_conv)}
     tv.load_state_dict(state, strict=False)
-    features, _, _ = _trunk(net.backbone, tv, "rgb", "backbone")
+    features, _, _ = _trunk(net.backbone, tv, "rgb", "backbone", "torchvision")
     trunk_state = features.state_dict()
     if net.modality == "depth":
         trunk_state = {k: v for k, v in trunk_state.items() if not k.startswith("0.")}
@@ -405,7 +445,7 @@ def build_model(
 ) -> GarmentNet:
     """A seeded ``GarmentNet``; pretrained ``weights`` freeze the trunk as in the paper."""
     torch.manual_seed(seed)
-    net = GarmentNet(backbone, modality, tasks, head, depth_input, pool)
+    net = GarmentNet(backbone, modality, tasks, head, depth_input, pool, stem_for(weights))
     if load_backbone_weights(net, weights, progress):
         freeze_pretrained_trunk(net)
     return net
@@ -519,4 +559,5 @@ def _net_of(spec: dict, tasks) -> GarmentNet:
         spec["head"],
         spec.get("depth_input", "paper"),
         spec.get("pool", "backbone"),
+        spec.get("stem", stem_for(spec.get("weights", "none"))),
     )

@@ -38,7 +38,7 @@ def test_a_backbone_unknown_to_the_registry_is_an_error_naming_the_known_ones():
     with pytest.raises(CpdynError, match=r"ablation.backbones: toy not allowed.*alexnet, vgg16, resnet18, compact"):
         parse_list("compact,toy", models.backbone_names(), "ablation.backbones")
     with pytest.raises(CpdynError, match="backbone 'toy' is not one of alexnet"):
-        models.GarmentNet("toy", "depth", {"shape": 5}, "16", "garment", "backbone")
+        models.GarmentNet("toy", "depth", {"shape": 5}, "16", "garment", "backbone", "shared")
     with pytest.raises(ValueError, match="registered already"):
         models.register_backbone(models.get_backbone("compact"))
     with pytest.raises(ValueError, match="first conv"):
@@ -63,7 +63,7 @@ def test_a_toy_backbone_added_through_the_registry_is_trained_tabled_saved_and_l
     )
     assert [r.spec.backbone for r in grid] == ["toy"] and selected == ("toy", "depth")
     assert isinstance(extractor[0].net.features[0], nn.Conv2d) and extractor[0].net.features[0].out_channels == 6
-    table = paper_table(grid, "shape")
+    table = paper_table(grid, "shape", {})
     assert ("toy CNN (depth)", "cpdyn") in table.index  # its title, after the paper's rows it has none of
     out = tmp_path / "ablation"
     out.mkdir()
@@ -76,6 +76,6 @@ def test_a_toy_backbone_added_through_the_registry_is_trained_tabled_saved_and_l
 
 
 def test_a_backbone_of_cpdyn_s_own_refuses_imagenet_weights_with_the_fix(toy_registered):
-    net = models.GarmentNet("toy", "depth", {"shape": 5}, "16", "garment", "backbone")
+    net = models.GarmentNet("toy", "depth", {"shape": 5}, "16", "garment", "backbone", "shared")
     with pytest.raises(CpdynError, match="no ImageNet weights of toy.*set ablation.weights to none"):
         models.load_backbone_weights(net, "imagenet", progress=False)

@@ -147,7 +147,7 @@ def test_a_cell_trains_with_the_train_config_fields_of_the_ablation_section():
     assert all_folds == [1, 2, 3, 4] and {s.fold for s in all_specs} == {1}  # the grid runs on the first fold ...
     # ... every cell on the same frames and recipe: the grid's sample in training, validation and test alike
     assert {(s.frame_stride, s.test_stride, s.weights, s.head, s.pool) for s in all_specs} == {
-        (cfg.grid_frame_stride, cfg.grid_frame_stride, cfg.weights, cfg.head, cfg.pool)
+        (cfg.grid_frame_stride, cfg.grid_test_stride, cfg.weights, cfg.head, cfg.pool)
     }
     extractor = ab_fold_runs(all_specs, [("compact", "depth")], all_folds, cfg.frame_stride)
     assert [s.fold for s in extractor] == [1, 2, 3, 4]  # the chosen cell on every fold, on its own frames

@@ -156,22 +156,33 @@ def test_windows_and_window_probabilities():
 def test_paper_tables_put_ours_next_to_the_papers():
     cm = ConfusionCounts(SHAPES).add(["pant", "pant", "shirt", "towel"], ["pant", "shirt", "shirt", "pant"])
     wm = ConfusionCounts(WEIGHT_CLASSES).add(["light", "heavy"], ["light", "light"])
+    history = pd.DataFrame({"epoch": [1, 2], "val_shape_loss": [2.0, 1.25], "val_weight_loss": [1.0, 0.9]})
+    history["selected"] = [False, True]
     r = ab.RunResult(
-        ab.RunSpec("alexnet", "depth", ("shape", "weight")), pd.DataFrame(), pd.DataFrame(), {"shape": cm, "weight": wm}
+        ab.RunSpec("alexnet", "depth", ("shape", "weight")),
+        history,
+        pd.DataFrame(),
+        {"shape": cm, "weight": wm},
+        train_flops=2.5e12,
+        seconds=31.4,
     )
-    t1 = ab.paper_table([r], "shape")
-    assert list(t1.columns) == ["P", "SH", "SW", "TW", "TS", "Average"]
+    t1 = ab.paper_table([r], "shape", {("alexnet", "depth", "shape"): (0.2, 0.805)})
+    assert list(t1.columns) == ["P", "SH", "SW", "TW", "TS", "Average", "95 % CI", "val CE", "TFLOP", "s"]
     ours = t1.loc[("AlexNet (depth)", "cpdyn")]
+    # the kept epoch's validation cross-entropy, the interval in whole percent, the cost of the run
+    assert (ours["95 % CI"], ours["val CE"], ours["TFLOP"], ours["s"]) == ("[20, 80]", "1.250", "2.50", "31")
+    assert t1.loc[("AlexNet (depth)", "paper")]["95 % CI"] != t1.loc[("AlexNet (depth)", "paper")]["95 % CI"]
     assert (
         ours["P"] == "50.0" and ours["SH"] == "100.0" and ours["TW"] == "0.0" and ours["SW"] == ""
     )  # no sweater unseen
     assert ours["Average"] == "50.0"  # mean over the classes present: (50 + 100 + 0) / 3
     assert t1.loc[("AlexNet (depth)", "paper")]["Average"] == "47.6"
-    t2 = ab.paper_table([r], "weight")
-    assert list(t2.columns) == ["Light", "Medium", "Heavy", "Average"]
-    assert t2.loc[("AlexNet (depth)", "paper")].tolist() == ["72.0", "18.0", "55.0", "48.3"]
-    compact = ab.RunResult(ab.RunSpec("compact", "depth", ("shape",)), pd.DataFrame(), pd.DataFrame(), {"shape": cm})
-    t3 = ab.paper_table([r, compact], "shape")  # cpdyn's own backbone after the paper's, with no paper row
+    t2 = ab.paper_table([r], "weight", {})
+    assert list(t2.columns)[:4] == ["Light", "Medium", "Heavy", "Average"]
+    assert t2.loc[("AlexNet (depth)", "paper")].tolist()[:4] == ["72.0", "18.0", "55.0", "48.3"]
+    assert t2.loc[("AlexNet (depth)", "cpdyn")]["95 % CI"] == ""  # no interval given: none shown
+    compact = ab.RunResult(ab.RunSpec("compact", "depth", ("shape",)), history, pd.DataFrame(), {"shape": cm})
+    t3 = ab.paper_table([r, compact], "shape", {})  # cpdyn's own backbone after the paper's, with no paper row
     assert list(t3.index)[-1] == ("compact CNN (depth)", "cpdyn") and ("compact CNN (depth)", "paper") not in t3.index
 
 
@@ -184,10 +195,11 @@ def test_the_grid_from_params_trains_every_cell_on_the_same_frames():
         networks="separate",
         fold=1,
         frame_stride=16,
+        test_stride=4,
         **common,
     )
     assert len(grid) == 8 and {g.tasks for g in grid} == {("shape",), ("weight",)} and {g.fold for g in grid} == {1}
-    assert {(g.frame_stride, g.test_stride) for g in grid} == {(16, 16)}  # one sample for all, test included
+    assert {(g.frame_stride, g.test_stride) for g in grid} == {(16, 4)}  # the same frames for all
     joint = ab.ablation_grid(
         backbones=["alexnet"],
         modalities=["depth"],
@@ -195,6 +207,7 @@ def test_the_grid_from_params_trains_every_cell_on_the_same_frames():
         networks="joint",
         fold=1,
         frame_stride=16,
+        test_stride=4,
         **common,
     )
     extractor = ab.fold_runs(joint, [("alexnet", "depth")], ab.parse_folds("all"), 2)

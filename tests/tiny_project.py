@@ -24,6 +24,7 @@ TINY = {
         "modalities": "depth",
         "grid_frame_stride": 4,
         "grid_epochs": 1,
+        "frame_stride": 4,
         "head": "16",
         "epochs": 2,
         "batch_size": 16,

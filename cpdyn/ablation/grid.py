@@ -24,12 +24,13 @@ def ablation_grid(
     head: str,
     depth_input: str,
     frame_stride: int,
+    test_stride: int,
     pool: str,
 ) -> list[RunSpec]:
     """Every cell of the grid on ``fold`` (the first fold, as the paper's Tables 1 and 2), all on the same
-    sample of frames (every ``frame_stride``-th of each drop, in training, validation and test alike) and the
-    same recipe: ``networks`` is ``separate`` (one network per task, the paper) or ``joint`` (one network, one
-    head per task)."""
+    frames (every ``frame_stride``-th of each training and validation drop, every ``test_stride``-th of each
+    test drop) and epochs: ``networks`` is ``separate`` (one network per task, the paper) or ``joint`` (one
+    network, one head per task)."""
     task_sets = [(t,) for t in tasks] if networks == "separate" else [tuple(tasks)]
     return [
         RunSpec(
@@ -42,7 +43,7 @@ def ablation_grid(
             depth_input=depth_input,
             frame_stride=frame_stride,
             pool=pool,
-            test_stride=frame_stride,
+            test_stride=test_stride,
         )
         for b in backbones
         for m in modalities
@@ -100,11 +101,49 @@ def validation_accuracy(history, tasks) -> float:
     return float(np.mean([row[f"val_{t}_acc"] for t in tasks]))
 
 
+def parse_extractors(value: str, backbones: list[str]) -> list[str]:
+    """``all`` -> every backbone of the grid; else the comma-separated backbones of ``ablation.extractors``."""
+    from cpdyn.frames import parse_list
+    from cpdyn.models import backbone_names
+
+    if str(value).strip() == "all":
+        return list(backbones)
+    return parse_list(value, backbone_names(), "ablation.extractors")
+
+
+def parse_backbone_lr(value: str) -> dict[str, float]:
+    """``"alexnet:0.0003,vgg16:0.0003"`` -> {backbone: peak lr}: each backbone's own rate (the rest train at
+    ``lr``), every name a registered backbone (one the grid may leave out) and every rate a number > 0."""
+    from cpdyn.models import backbone_names
+
+    backbones = backbone_names()
+    out: dict[str, float] = {}
+    for item in filter(None, (v.strip() for v in str(value).split(","))):
+        name, _, rate = item.partition(":")
+        try:
+            lr = float(rate)
+        except ValueError:
+            lr = -1.0
+        if name not in backbones or lr <= 0 or name in out:
+            raise ParamError(
+                f"ablation.backbone_lr {value!r}: give backbone:lr pairs, comma-separated, each backbone once and "
+                f"one of {', '.join(backbones)}, each lr > 0, e.g. alexnet:0.0003 ('' for "
+                "none: every backbone at ablation.lr) (params.yaml)"
+            )
+        out[name] = lr
+    return out
+
+
+def cell_train_config(train: TrainConfig, backbone: str, backbone_lr: dict[str, float]) -> TrainConfig:
+    """The recipe ``backbone`` trains with: ``train`` at its own peak rate where ``backbone_lr`` has one."""
+    return dataclasses.replace(train, lr=backbone_lr[backbone]) if backbone in backbone_lr else train
+
+
 def candidate_cells(
     select: str, extractors: list[str], backbones: list[str], modalities: list[str]
 ) -> list[tuple[str, str]]:
-    """The (backbone, modality) cells that may become the extractor: ``select``'s cell, or with ``best`` every
-    modality of each backbone of ``extractors`` (which must be in the grid)."""
+    """The (backbone, modality) cells of the grid that may become the extractor: ``select``'s cell, or with
+    ``best`` every modality of each backbone of ``extractors`` (which must be in the grid)."""
     fixed = parse_select(select, backbones, modalities)
     if fixed is not None:
         return [fixed]
@@ -118,9 +157,9 @@ def candidate_cells(
 
 
 def choose_extractor(results: list) -> tuple[str, str]:
-    """The extractor handed to step 4: of the candidates' runs on the first fold (trained on the extractor's
-    terms), the cell whose kept epoch scores best on the validation garments (``validation_score``, mean over
-    a cell's networks; the first such cell on a tie). Never the test garments."""
+    """The extractor handed to step 4: of the candidate cells' runs in the grid (the first fold, every cell on
+    the grid's terms), the cell whose kept epoch scores best on the validation garments (``validation_score``,
+    mean over a cell's networks; the first such cell on a tie). Never the test garments."""
     scores: dict[tuple[str, str], list[float]] = {}
     for r in results:
         scores.setdefault(_cell(r.spec), []).append(validation_score(r.history, r.spec.tasks))
@@ -183,11 +222,11 @@ def plan(cfg: AblationConfig) -> tuple[TrainConfig, list[int], list[RunSpec]]:
         head=cfg.head,
         depth_input=cfg.depth_input,
         frame_stride=cfg.grid_frame_stride,
+        test_stride=cfg.grid_test_stride,
         pool=parse_pool(cfg.pool),
     )
-    candidate_cells(
-        cfg.select, parse_list(cfg.extractors, backbone_names(), "ablation.extractors"), backbones, modalities
-    )
+    candidate_cells(cfg.select, parse_extractors(cfg.extractors, backbones), backbones, modalities)
+    parse_backbone_lr(cfg.backbone_lr)
     parse_learning_curve(cfg.learning_curve)
     return train_config(cfg), folds, specs
 

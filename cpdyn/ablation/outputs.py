@@ -11,7 +11,14 @@ import numpy as np
 import pandas as pd
 
 from cpdyn import stage_files as files
-from cpdyn.ablation.grid import RunSpec, is_selected, validation_accuracy, validation_score
+from cpdyn.ablation.grid import (
+    RunSpec,
+    cell_train_config,
+    is_selected,
+    parse_backbone_lr,
+    validation_accuracy,
+    validation_score,
+)
 from cpdyn.ablation.train import RunResult, selected_row
 from cpdyn.atomic import write_csv, write_json
 from cpdyn.checkpoints import save_checkpoint
@@ -19,7 +26,7 @@ from cpdyn.config import AblationConfig, TrainConfig
 from cpdyn.errors import ParamError
 from cpdyn.frames import TASK_CLASSES, video_split
 from cpdyn.labels import SHAPE_ABBREV
-from cpdyn.metrics import ConfusionCounts, accuracy_row
+from cpdyn.metrics import ConfusionCounts, accuracy_row, class_average_ci
 from cpdyn.models import GarmentNet, get_backbone
 
 
@@ -60,8 +67,34 @@ def _over_folds(values: np.ndarray) -> str:
     return f"{present[0]:.1f}" if len(present) == 1 else f"{present.mean():.1f} ± {present.std():.1f}"
 
 
-def paper_table(results: list[RunResult], task: str) -> pd.DataFrame:
-    """Table 1 (shape) or 2 (weight): this run's per-class accuracy next to the paper's.
+def cell_intervals(
+    results: list[RunResult], garment_of: dict[str, str], n_boot: int, seed: int
+) -> dict[tuple[str, str, str], tuple[float, float]]:
+    """The 95 % interval of each run's class-average test accuracy (a share), resampling the unseen garments
+    (``metrics.class_average_ci``; ``garment_of``: video id -> garment), by (backbone, modality, task)."""
+    out = {}
+    for r in results:
+        for t in r.spec.tasks:
+            p = r.predictions[r.predictions["task"] == t]
+            classes = TASK_CLASSES[t]
+            index = {c: i for i, c in enumerate(classes)}
+            out[r.spec.backbone, r.spec.modality, t] = class_average_ci(
+                p["actual"].map(index).to_numpy(),
+                p["predicted"].map(index).to_numpy(),
+                p["video_id"].map(garment_of).to_numpy(),
+                len(classes),
+                n_boot,
+                seed=seed,
+            )
+    return out
+
+
+def paper_table(
+    results: list[RunResult], task: str, intervals: dict[tuple[str, str, str], tuple[float, float]]
+) -> pd.DataFrame:
+    """Table 1 (shape) or 2 (weight): this run's per-class accuracy next to the paper's, each cpdyn row with
+    its class average's 95 % garment-level interval (``intervals``: ``cell_intervals``), the validation
+    cross-entropy of its kept epoch (the score that picks the extractor), its training TFLOP and seconds.
 
     With several folds a cell is ``mean ± std`` over folds; rows follow the paper's order, cpdyn's own
     backbones (no paper row) after them."""
@@ -79,7 +112,14 @@ def paper_table(results: list[RunResult], task: str) -> pd.DataFrame:
         values = np.array([accuracy_row(r.confusion[task]) for r in runs])
         label = f"{backbone_title(backbone)} ({modality})"
         ours = [_over_folds(values[:, k]) for k in range(values.shape[1])]
-        rows.append({"Feature extractor": label, "Source": "cpdyn", **dict(zip(cols, ours, strict=True))})
+        lo, hi = intervals.get((backbone, modality, task), (float("nan"), float("nan")))
+        costs = {
+            "95 % CI": f"[{100 * lo:.0f}, {100 * hi:.0f}]" if np.isfinite(lo) else "",
+            "val CE": f"{np.mean([selected_row(r.history)[f'val_{task}_loss'] for r in runs]):.3f}",
+            "TFLOP": f"{sum(r.train_flops for r in runs) / 1e12:.2f}",
+            "s": f"{sum(r.seconds for r in runs):.0f}",
+        }
+        rows.append({"Feature extractor": label, "Source": "cpdyn", **dict(zip(cols, ours, strict=True)), **costs})
         paper = PAPER_TABLES[task].get((backbone, modality))
         if paper is not None:
             rows.append(
@@ -92,9 +132,10 @@ def paper_table(results: list[RunResult], task: str) -> pd.DataFrame:
     return pd.DataFrame(rows).set_index(["Feature extractor", "Source"]) if rows else pd.DataFrame()
 
 
-def summary_metrics(results: list[RunResult]) -> dict:
+def summary_metrics(results: list[RunResult], intervals: dict | None = None) -> dict:
     """Small, deterministic metrics: per grid cell and task, test accuracy and class-average accuracy
-    (mean and std over folds)."""
+    (mean and std over folds), the validation cross-entropy of the kept epoch and, for the grid's cells,
+    the class average's 95 % interval (``intervals``: ``cell_intervals``) and the training TFLOP."""
     out: dict[str, dict] = {}
     cells: dict[tuple, list] = {}
     for r in results:
@@ -109,6 +150,13 @@ def summary_metrics(results: list[RunResult]) -> dict:
             "val_acc": round(float(np.mean([selected_row(r.history)[f"val_{t}_acc"] for r in runs])), 4),
             "epoch": int(np.mean([selected_row(r.history)["epoch"] for r in runs])),
         }
+        if intervals is not None:
+            lo, hi = intervals[b, m, t]
+            entry["class_avg_ci95"] = [round(lo, 4), round(hi, 4)]
+            entry["val_cross_entropy"] = round(
+                float(np.mean([selected_row(r.history)[f"val_{t}_loss"] for r in runs])), 4
+            )
+            entry["train_tflop"] = round(sum(r.train_flops for r in runs) / 1e12, 3)
         if len(runs) > 1:
             entry.update(class_avg_acc_std=round(float(np.std(avg)), 4), folds=len(runs))
         out.setdefault(f"{b}-{m}", {})[t] = entry
@@ -263,6 +311,7 @@ class StageOutputs:
     curve: list[RunResult]  # the learning curve's runs
     extractor: list[RunResult]  # the extractor handed to step 4, one run per fold
     choice: dict  # how it was chosen: the candidates' validation scores, the grid's and the extractor's terms
+    tables: dict[str, pd.DataFrame]  # Tables 1 (shape) and 2 (weight): paper_table, as written
 
 
 def write_outputs(
@@ -286,24 +335,26 @@ def write_outputs(
     (``grid_path``)."""
     train, folds, _ = grid_plan
     name = "-".join(selected)
-    grid = summary_metrics(grid_runs)
+    first_split = video_split(videos_csv, folds[0], cfg.val_garments)
+    intervals = cell_intervals(grid_runs, dict(zip(first_split.video_id, first_split.garment)), cfg.n_boot, cfg.seed)
+    grid = summary_metrics(grid_runs, intervals)
     extractor_metrics = summary_metrics(extractor)
     out_dir = Path(out_dir)
+    recipe = cell_train_config(train, selected[0], parse_backbone_lr(cfg.backbone_lr))  # the recipe the extractor trained with
     for fold in folds:
         fold_dir = files.fold_dir(out_dir, fold)
-        save_selected(fold_dir, extractor, *selected, fold, train, extractor_metrics)
+        save_selected(fold_dir, extractor, *selected, fold, recipe, extractor_metrics)
         split = video_split(videos_csv, fold, cfg.val_garments)
         write_csv(fold_dir / files.SPLIT, split[["video_id", "garment", "shape", "weight_class", "split"]])
     write_json(out_dir / files.FOLDS, {"folds": folds})
     write_curves(plots_dir, grid_runs)
     write_curves(plots_dir, extractor, prefix="extractor-")
-    write_curves(plots_dir, [r for r in candidates if r not in extractor], prefix="candidate-")
     write_predictions(out_dir / files.TEST_PREDICTIONS, grid_runs, extractor)
     by_fold = extractor_by_fold(extractor, *selected)
     write_csv(out_dir / files.EXTRACTOR_BY_FOLD, by_fold)
-    split = video_split(videos_csv, folds[0], cfg.val_garments)
-    for t in ("shape", "weight"):
-        table = paper_table(grid_runs, t)
+    split = first_split
+    tables = {t: paper_table(grid_runs, t, intervals) for t in ("shape", "weight")}
+    for t, table in tables.items():
         if not table.empty:
             write_csv(files.paper_table(out_dir, t), table.reset_index())
     learning = learning_curve_table(extractor, curve, split, *selected)
@@ -319,7 +370,13 @@ def write_outputs(
             }
             for r in candidates
         },
-        "grid": {"frame_stride": cfg.grid_frame_stride, "epochs": cfg.grid_epochs},
+        "grid": {
+            "frame_stride": cfg.grid_frame_stride,
+            "epochs": cfg.grid_epochs,
+            "test_stride": cfg.grid_test_stride,
+            "backbone_lr": cfg.backbone_lr,
+            "lr": cfg.lr,
+        },
         "extractor": {"frame_stride": cfg.frame_stride, "epochs": cfg.epochs},
     }
     write_json(
@@ -334,7 +391,7 @@ def write_outputs(
         },
     )
     write_json(metrics_path, headline_metrics(extractor_metrics, name, folds, by_fold))
-    return StageOutputs(folds, selected, grid, split, learning, grid_runs, curve, extractor, choice)
+    return StageOutputs(folds, selected, grid, split, learning, grid_runs, curve, extractor, choice, tables)
 
 
 def selected_confusions(results: list[RunResult], selected: tuple[str, str], fold: int) -> dict[str, ConfusionCounts]:

@@ -7,6 +7,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import os
+import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -21,7 +22,7 @@ from cpdyn.checkpoints import BestEpoch, TrainingRun, code_fingerprint, result_s
 from cpdyn.config import AblationConfig, TrainConfig
 from cpdyn.frames import TASK_CLASSES, VideoSet, drop_number, load_videos
 from cpdyn.metrics import ConfusionCounts, confusion_from_predictions
-from cpdyn.models import GarmentNet, build_model
+from cpdyn.models import GarmentNet, build_model, stem_for
 from cpdyn.progress import bar
 from cpdyn.training import (
     all_reduce_sum,
@@ -214,17 +215,34 @@ class RunResult:
     predictions: pd.DataFrame  # one row per test frame: video_id, frame index, task, actual, predicted, p_<class>
     confusion: dict[str, ConfusionCounts] = field(default_factory=dict)
     net: GarmentNet | None = None
+    train_flops: float = float("nan")  # training and validation, counted (training_flops)
+    seconds: float = float("nan")  # wall time of the training and the test predictions (the run that trained it)
+
+
+def frame_flops(net: GarmentNet, side: int) -> float:
+    """FLOPs of one forward pass of ``net`` over one ``side`` x ``side`` frame (``torch.utils.flop_counter``)."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    was_training = net.training
+    net.eval()
+    x = torch.zeros(1, net.in_channels, side, side, device=device_of(net))
+    with FlopCounterMode(display=False) as counter, torch.no_grad():
+        net(x)
+    net.train(was_training)
+    return float(counter.get_total_flops())
+
+
+def training_flops(forward: float, train_frames: int, val_frames: int, epochs: int) -> float:
+    """A run's training cost: each epoch a forward and a backward pass (twice the forward's FLOPs) over every
+    training frame, and a forward pass over every validation frame."""
+    return forward * epochs * (3 * train_frames + val_frames)
 
 
 def frame_predictions(net: GarmentNet, data: VideoSet, precision: str) -> pd.DataFrame:
     """Per-frame predictions of ``net`` on ``data`` (long format: one row per frame and task)."""
     x, labels, video_ids = data.frames(net.tasks)
     probs = predict_frames(net, x, precision)
-    index = (
-        np.concatenate([np.arange(len(data.inputs[v])) for v in data.videos["video_id"]])
-        if len(x)
-        else np.zeros(0, int)
-    )
+    index = np.concatenate([data.frame_index(v) for v in data.videos["video_id"]]) if len(x) else np.zeros(0, int)
     rows = []
     for t, p in probs.items():
         classes = TASK_CLASSES[t]
@@ -254,11 +272,13 @@ def training_subset(data: VideoSet, train_drops: int, frame_stride: int, test_st
         keep = set(train.sort_values(["garment", "_drop"]).groupby("garment").head(train_drops)["video_id"])
         videos = videos[(videos["split"] != "train") | videos["video_id"].isin(keep)].reset_index(drop=True)
     inputs = {v: data.inputs[v] for v in videos["video_id"]}
+    strides = {}
     for v, split in zip(videos["video_id"], videos["split"], strict=True):
         stride = test_stride if split == "test" else frame_stride
         if stride > 1:
             inputs[v] = inputs[v][::stride]
-    return VideoSet(videos, inputs)
+            strides[v] = stride * data.stride.get(v, 1)
+    return VideoSet(videos, inputs, strides)
 
 
 def _code_fingerprint() -> str:
@@ -328,10 +348,14 @@ def run_config(
         pool=spec.pool,
     )
     net = net.to(pick_device(device), memory_format=torch.channels_last)
+    side = next(iter(data.inputs.values())).shape[-1]
+    flops = training_flops(frame_flops(net, side), *_frame_counts(data), cfg.epochs)
+    start = time.perf_counter()
     history = train_classifier(
         net, data.subset("train"), data.subset("val"), cfg, checkpoint=ckpt, run_params=run_params, progress=progress
     )
     pred = frame_predictions(net, data.subset("test"), cfg.precision)
+    seconds = time.perf_counter() - start
     if done is not None:
         net = net.cpu()
         save_checkpoint(
@@ -340,12 +364,33 @@ def run_config(
             history=history.to_dict("records"),
             predictions=pred.to_dict("list"),
             model=net.state_dict() if keep_model else None,
+            train_flops=flops,
+            seconds=seconds,
         )
         if is_main_process():
             ckpt.unlink(missing_ok=True)
-    return RunResult(
-        spec, history, pred, {t: confusion_from_predictions(pred, t) for t in spec.tasks}, net if keep_model else None
+    confusion = {t: confusion_from_predictions(pred, t) for t in spec.tasks}
+    return RunResult(spec, history, pred, confusion, net if keep_model else None, flops, seconds)
+
+
+def _frame_counts(data: VideoSet) -> tuple[int, int]:
+    """The training and validation frames of ``data``."""
+    split = dict(zip(data.videos["video_id"], data.videos["split"], strict=True))
+    count = lambda name: sum(len(x) for v, x in data.inputs.items() if split[v] == name)
+    return count("train"), count("val")
+
+
+def every_test_frame(result: RunResult, *, videos_csv, segment_dir, val_garments: int, precision: str, device: str):
+    """``result``'s network (kept) tested on every frame of its fold's unseen garments: the grid's cell as the
+    extractor of that fold, trained once, on the grid's terms (which are then the extractor's)."""
+    spec = dataclasses.replace(result.spec, test_stride=1)
+    data = load_videos(
+        videos_csv, segment_dir, spec.modality, depth_input=spec.depth_input, fold=spec.fold, val_garments=val_garments
     )
+    net = result.net.to(pick_device(device), memory_format=torch.channels_last)
+    pred = frame_predictions(net, data.subset("test"), precision)
+    confusion = {t: confusion_from_predictions(pred, t) for t in spec.tasks}
+    return RunResult(spec, result.history, pred, confusion, net.cpu(), result.train_flops, result.seconds)
 
 
 def _finished_run(spec: RunSpec, state: dict | None, keep_model: bool) -> RunResult | None:
@@ -355,11 +400,15 @@ def _finished_run(spec: RunSpec, state: dict | None, keep_model: bool) -> RunRes
     net = None
     if state.get("model") is not None:
         tasks = {t: len(TASK_CLASSES[t]) for t in spec.tasks}
-        net = GarmentNet(spec.backbone, spec.modality, tasks, spec.head, spec.depth_input, spec.pool)
+        net = GarmentNet(
+            spec.backbone, spec.modality, tasks, spec.head, spec.depth_input, spec.pool, stem_for(spec.weights)
+        )
         net.load_state_dict(state["model"])
     pred = as_prediction_dtypes(pd.DataFrame(state["predictions"]))
     history = pd.DataFrame(state["history"])
-    return RunResult(spec, history, pred, {t: confusion_from_predictions(pred, t) for t in spec.tasks}, net)
+    confusion = {t: confusion_from_predictions(pred, t) for t in spec.tasks}
+    flops, seconds = state.get("train_flops", float("nan")), state.get("seconds", float("nan"))
+    return RunResult(spec, history, pred, confusion, net, flops, seconds)
 
 
 def as_prediction_dtypes(pred: pd.DataFrame) -> pd.DataFrame:
@@ -372,32 +421,45 @@ def as_prediction_dtypes(pred: pd.DataFrame) -> pd.DataFrame:
 def train_cells(
     cfg: AblationConfig, grid_plan: tuple, *, videos_csv, segment_dir, checkpoint_dir, progress=True, device: str
 ) -> tuple[list[RunResult], list[RunResult], tuple[str, str], list[RunResult], list[RunResult]]:
-    """Every training run of the stage: the grid on the first fold (every cell on the grid's sample and epochs,
-    ``grid_frame_stride`` and ``grid_epochs``: Tables 1 and 2); the extractor's candidates (``select``, or with
-    ``best`` the cells of ``extractors``) on the first fold on the extractor's own terms (``frame_stride``,
-    ``epochs``), the best of them on the validation garments chosen and trained on every other fold; and the
-    learning curve's runs of it. Returns (the grid's runs, the extractor's runs (one per fold, the first
-    fold's among the candidates), the chosen (backbone, modality), the learning curve's runs, the candidates'
-    runs). Under torchrun
-    every process trains every run together (DDP), one after another."""
-    from cpdyn.ablation.grid import candidate_cells, choose_extractor, fold_runs
+    """Every training run of the stage: the grid on the first fold (every cell on the same terms,
+    ``grid_frame_stride`` and ``grid_epochs``, each backbone at its own rate, ``backbone_lr``: Tables 1 and 2);
+    the extractor, the candidate cell of the grid (``select``, or with ``best`` the cells of ``extractors``)
+    with the best validation score, then trained on every other fold on the extractor's terms
+    (``frame_stride``, ``epochs``: the same whichever cell won; where they equal the grid's, the grid's cell is
+    the first fold's extractor, tested again on every frame); and the learning curve's runs of it. Returns (the
+    grid's runs, the extractor's runs (one per fold), the chosen (backbone, modality), the learning curve's
+    runs, the candidates' runs in the grid). Under torchrun every process trains every run together (DDP), one
+    after another."""
+    from cpdyn.ablation.grid import candidate_cells, choose_extractor, fold_runs, parse_backbone_lr, parse_extractors
     from cpdyn.frames import parse_list
     from cpdyn.models import MODALITIES, backbone_names
 
     train, folds, grid = grid_plan
     folders = {"videos_csv": videos_csv, "segment_dir": segment_dir, "checkpoint_dir": checkpoint_dir}
-    shared = {"progress": progress, "device": device}
-    screen = dataclasses.replace(train, epochs=cfg.grid_epochs)  # the grid's terms, alike for every cell
-    results = _run_cells(cfg, screen, grid, set(), folders, **shared, desc="ablation grid")
     backbones = parse_list(cfg.backbones, backbone_names(), "ablation.backbones")
     modalities = parse_list(cfg.modalities, MODALITIES, "ablation.modalities")
-    extractors = parse_list(cfg.extractors, backbone_names(), "ablation.extractors")
-    cells = candidate_cells(cfg.select, extractors, backbones, modalities)
-    candidates = fold_runs(grid, cells, folds[:1], cfg.frame_stride)
-    tried = _run_cells(cfg, train, candidates, set(candidates), folders, **shared, desc="extractor candidates")
+    cells = candidate_cells(cfg.select, parse_extractors(cfg.extractors, backbones), backbones, modalities)
+    shared = {"progress": progress, "device": device, "backbone_lr": parse_backbone_lr(cfg.backbone_lr)}
+    screen = dataclasses.replace(train, epochs=cfg.grid_epochs)  # the grid's terms, alike for every cell
+    keep = {s for s in grid if (s.backbone, s.modality) in cells}  # a candidate's weights: it may be the extractor
+    results = _run_cells(cfg, screen, grid, keep, folders, **shared, desc="ablation grid")
+    tried = [r for r in results if r.spec in keep]
     selected = choose_extractor(tried)
-    others = fold_runs(grid, [selected], folds[1:], cfg.frame_stride)
-    extracted = [r for r in tried if (r.spec.backbone, r.spec.modality) == selected]
+    same_terms = (cfg.frame_stride, cfg.epochs) == (cfg.grid_frame_stride, cfg.grid_epochs)
+    extracted = []
+    if same_terms:
+        winner = next(r for r in tried if (r.spec.backbone, r.spec.modality) == selected)
+        extracted.append(
+            every_test_frame(
+                winner,
+                videos_csv=videos_csv,
+                segment_dir=segment_dir,
+                val_garments=cfg.val_garments,
+                precision=train.precision,
+                device=device,
+            )
+        )
+    others = fold_runs(grid, [selected], folds[1:] if same_terms else folds, cfg.frame_stride)
     extracted += _run_cells(cfg, train, others, set(others), folders, **shared, desc=f"{'-'.join(selected)}")
     chosen = [r.spec for r in extracted if r.spec.fold == folds[0]]
     runs = [dataclasses.replace(s, train_drops=n) for n in parse_learning_curve(cfg.learning_curve) for s in chosen]
@@ -406,16 +468,28 @@ def train_cells(
 
 
 def _run_cells(
-    cfg: AblationConfig, train: TrainConfig, specs: list, keep: set, folders: dict, *, progress, device, desc
+    cfg: AblationConfig,
+    train: TrainConfig,
+    specs: list,
+    keep: set,
+    folders: dict,
+    *,
+    progress,
+    device,
+    backbone_lr: dict[str, float],
+    desc,
 ) -> list[RunResult]:
-    """``run_config`` of every spec in turn (the weights kept for those in ``keep``), one progress bar."""
+    """``run_config`` of every spec in turn (each backbone at its own rate, ``backbone_lr``; the weights kept
+    for those in ``keep``), one progress bar."""
+    from cpdyn.ablation.grid import cell_train_config
+
     fingerprint = data_fingerprint(folders["videos_csv"], folders["segment_dir"])
     results = []
     for spec in bar(specs, progress if is_main_process() else False, desc=desc, unit="run"):
         results.append(
             run_config(
                 spec,
-                train,
+                cell_train_config(train, spec.backbone, backbone_lr),
                 **folders,
                 val_garments=cfg.val_garments,
                 keep_model=spec in keep,

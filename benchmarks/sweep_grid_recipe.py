@@ -1,0 +1,115 @@
+"""The grid's terms and each backbone's learning rate, chosen on the validation garments of the first fold.
+
+    python benchmarks/sweep_grid_recipe.py [--build build] [--cells alexnet-depth,...] [--lrs 0.003,0.0003]
+        [--stride 8] [--epochs 8]
+
+Reads a finished segmentation (``--build``: ``import/videos.csv`` and ``segment/``) and trains every cell of
+``--cells`` at every rate of ``--lrs`` as step 3's grid trains it (``train_classifier`` on every ``--stride``-th
+frame of each training and validation drop for ``--epochs`` epochs; the rest of the recipe from
+``params.yaml``: AdamW, one-cycle, augmentation, the best validation epoch), then prints its figures on every
+frame of the validation garments of fold 1: cross-entropy (the score that picks the extractor), accuracy per
+frame and per drop (the mean log-probability over a drop's frames), with the training FLOPs
+(``torch.utils.flop_counter``) and seconds. It builds no test prediction. ``params.yaml`` holds the chosen
+terms (``grid_frame_stride``, ``grid_epochs``) and rates (``lr``, ``backbone_lr``); docs/study.md the table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+from pathlib import Path
+
+import numpy as np
+
+from cpdyn import config
+from cpdyn import stage_files as files
+from cpdyn.ablation import plan, train_classifier, training_subset
+from cpdyn.ablation.train import frame_flops, predict_frames, training_flops
+from cpdyn.frames import TASK_CLASSES, load_videos
+from cpdyn.models import build_model
+
+
+def video_accuracy(probs: np.ndarray, ids: np.ndarray, labels: np.ndarray) -> float:
+    """Share of drops whose mean log-probability over their frames picks their class."""
+    correct = []
+    for v in dict.fromkeys(ids):
+        rows = ids == v
+        correct.append(np.log(np.clip(probs[rows], 1e-9, None)).mean(0).argmax() == labels[rows][0])
+    return float(np.mean(correct))
+
+
+def run_cell(cell: str, lr: float, params: str, build: Path, stride: int, epochs: int) -> dict:
+    backbone, _, modality = cell.rpartition("-")
+    changes = {"backbones": backbone, "modalities": modality, "extractors": "all", "backbone_lr": "", "folds": "1"}
+    cfg = config.load("ablation", params, {**changes, "lr": lr, "grid_frame_stride": stride, "grid_epochs": epochs})
+    train, _, grid = plan(cfg)
+    train = dataclasses.replace(train, epochs=epochs)
+    spec = grid[0]
+    data = load_videos(
+        build / "import" / files.VIDEOS,
+        build / "segment",
+        spec.modality,
+        depth_input=spec.depth_input,
+        fold=spec.fold,
+        val_garments=cfg.val_garments,
+    )
+    whole = data.subset("val")  # every frame of the held-out garments' drops, for the figures
+    data = training_subset(data, 0, spec.frame_stride, spec.test_stride)
+    trainset, val = data.subset("train"), data.subset("val")
+    tasks = {t: len(TASK_CLASSES[t]) for t in spec.tasks}
+    net = build_model(
+        spec.backbone, spec.modality, tasks, spec.weights, spec.head, train.seed, spec.depth_input, spec.pool, False
+    )
+    x, _, _ = trainset.frames(spec.tasks)
+    vx_strided, _, _ = val.frames(spec.tasks)
+    flops = training_flops(frame_flops(net, x.shape[-1]), len(x), len(vx_strided), epochs)
+    start = time.perf_counter()
+    history = train_classifier(net, trainset, val, train, progress=False)
+    seconds = time.perf_counter() - start
+    vx, vlabels, vids = whole.frames(spec.tasks)
+    probs = predict_frames(net, vx, train.precision)
+    row = {"cell": cell, "lr": lr, "seconds": seconds, "tflop": flops / 1e12}
+    row["epoch"] = int(history[history.selected].epoch.iloc[0])
+    for t in spec.tasks:
+        y = vlabels[t].numpy()
+        p = probs[t]
+        row[f"{t}_ce"] = float(-np.log(np.clip(p[np.arange(len(y)), y], 1e-12, None)).mean())
+        row[f"{t}_frame"] = float((p.argmax(1) == y).mean())
+        row[f"{t}_drop"] = video_accuracy(p, vids, y)
+        row[f"{t}_classes"] = int(len(np.unique(p.argmax(1))))
+    print("  ", {k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()}, flush=True)
+    return row
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--build", default="build")
+    parser.add_argument("--params", default="params.yaml")
+    parser.add_argument("--cells", default="compact-depth,compact-rgb,alexnet-depth,alexnet-rgb,vgg16-depth,vgg16-rgb")
+    parser.add_argument("--lrs", default="0.003,0.001,0.0003")
+    parser.add_argument("--stride", type=int, default=8)
+    parser.add_argument("--epochs", type=int, default=8)
+    args = parser.parse_args()
+    rows = [
+        run_cell(cell, float(lr), args.params, Path(args.build), args.stride, args.epochs)
+        for cell in args.cells.split(",")
+        for lr in args.lrs.split(",")
+    ]
+    print(f"\nValidation garments of fold 1, every frame (every {args.stride}th in training, {args.epochs} epochs):\n")
+    print(
+        "| cell | lr | cross-entropy | shape, frame | shape, drop | weight, frame | weight, drop | classes predicted "
+        "(shape / weight) | epoch kept | TFLOP | s |"
+    )
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    for r in rows:
+        print(
+            f"| {r['cell']} | {r['lr']:g} | {(r['shape_ce'] + r['weight_ce']) / 2:.3f} | "
+            f"{100 * r['shape_frame']:.1f} | "
+            f"{100 * r['shape_drop']:.0f} | {100 * r['weight_frame']:.1f} | {100 * r['weight_drop']:.0f} | "
+            f"{r['shape_classes']} / {r['weight_classes']} | {r['epoch']} | {r['tflop']:.2f} | {r['seconds']:.0f} |"
+        )
+
+
+if __name__ == "__main__":
+    main()
