@@ -36,11 +36,11 @@ ablation:
   weights: none                # none (random init, every layer trains), imagenet (paper: frozen trunk), or a state-dict path
   head: "1024,256"             # CPU profile: Linear in-1024-256-n. paper: Linear in-9216-512-n (the paper profile; 12x the time here)
   pool: "3"                    # AlexNet/VGG16 pooling side: at 64 px AlexNet's depth map is 3x3, which torchvision's 6x6 only copies 4x; paper: backbone
-  epochs: 8                    # the extractor on every fold; paper: 35 (the best validation epoch is kept: select_epoch)
+  epochs: 20                   # the extractor on every fold, whichever cell won; paper: 35 (the best validation epoch is kept)
   batch_size: 64               # paper: 100
   optimiser: adamw             # paper: sgd (lr 0.001, momentum 0.9) on pretrained features; adam(w) trains random init
-  lr: 0.003                    # the peak of the one-cycle schedule (backbones not in backbone_lr)
-  backbone_lr: "alexnet:0.0003,vgg16:0.0003"  # a backbone's own peak rate (no batch norm: a tenth), chosen with the grid's terms
+  lr: 0.003                    # the peak of the one-cycle schedule (compact, resnet18: every backbone not in backbone_lr)
+  backbone_lr: "alexnet:0.0001,vgg16:0.0001"  # a backbone's own peak rate: the two without batch norm (docs/study.md's sweep)
   momentum: 0.9
   weight_decay: 0.05
   schedule: onecycle           # onecycle (warm-up, cosine decay, stepped per batch) | constant (the paper's)
@@ -56,7 +56,7 @@ ablation:
   augment_scale: 0.1
   augment_depth_noise: 0.01
   select_epoch: best           # best: keep the epoch with the best validation accuracy; last: the paper's
-  frame_stride: 8              # the extractor on every fold trains and validates on every k-th frame of each drop; paper: 1
+  frame_stride: 4              # the extractor on every fold trains and validates on every k-th frame of each drop; paper: 1
   grid_frame_stride: 8         # every cell of the grid (Tables 1 and 2) trains and validates on every k-th frame of each drop
   grid_epochs: 8               # ... for this many epochs (frame_stride and epochs equal to these: the grid's cell is fold 1's extractor)
   grid_test_stride: 4          # the grid's cells are tested on every k-th frame of the unseen garments (1..4); the extractor on every one

@@ -191,26 +191,20 @@ def profile_stage4(build: Path, lstm_cfg, batches: int) -> list[tuple[str, float
 
 def flop_budget(abl, build: Path) -> None:
     """Stage 3's FLOPs on every fold as the default run spends them: per run (the grid's cells, the extractor's
-    candidates and its runs on the other folds, the learning curve's) the forward FLOPs per frame times the
+    runs on the other folds, the learning curve's) the forward FLOPs per frame times the
     frames it trains on (x 3: forward and backward) and evaluates on (validation every epoch, the test once)."""
     import dataclasses
 
     train_cfg, folds, grid = ab.plan(abl)
     grid_file = build.parent / "reports" / "ablation_grid.json"
     selected = tuple(json.loads(grid_file.read_text())["selected"].rsplit("-", 1)) if grid_file.is_file() else None
-    from cpdyn.frames import parse_list
-    from cpdyn.models import MODALITIES, backbone_names
-
-    cells = ab.candidate_cells(
-        abl.select,
-        parse_list(abl.extractors, backbone_names(), "extractors"),
-        parse_list(abl.backbones, backbone_names(), "backbones"),
-        parse_list(abl.modalities, MODALITIES, "modalities"),
-    )
     runs = [(s, abl.grid_epochs, "grid") for s in grid]
-    runs += [(s, abl.epochs, "candidate") for s in ab.fold_runs(grid, cells, folds[:1], abl.frame_stride)]
-    if selected:
-        runs += [(s, abl.epochs, "extractor") for s in ab.fold_runs(grid, [selected], folds[1:], abl.frame_stride)]
+    if selected:  # the grid's cell is the first fold's extractor where the terms are the same
+        same = (abl.frame_stride, abl.epochs) == (abl.grid_frame_stride, abl.grid_epochs)
+        extractor_folds = folds[1:] if same else folds
+        runs += [
+            (s, abl.epochs, "extractor") for s in ab.fold_runs(grid, [selected], extractor_folds, abl.frame_stride)
+        ]
         first = ab.fold_runs(grid, [selected], folds[:1], abl.frame_stride)
         for n in ab.parse_learning_curve(abl.learning_curve):
             runs += [(dataclasses.replace(s, train_drops=n), abl.epochs, "learning curve") for s in first]
@@ -230,7 +224,7 @@ def flop_budget(abl, build: Path) -> None:
             depth_input=spec.depth_input,
         )
         per = forward_flops(net, next(iter(data.inputs.values()))[:1]) / 1e9
-        tflop = per * (3 * n["train"] * epochs + n["val"] * epochs + n["test"]) / 1e3
+        tflop = per * (3 * n["train"] * epochs + n["val"] * epochs + n["test"]) / 1e3  # test: its sample's frames
         total += tflop
         print(f"| {spec.name} | {role} | {n['train']} | {epochs} | {per:.3f} | {tflop:.2f} |", flush=True)
     print(f"| all of stage 3 | | | | | {total:.1f} |")

@@ -10,7 +10,8 @@ frame of each training and validation drop for ``--epochs`` epochs; the rest of 
 frame of the validation garments of fold 1: cross-entropy (the score that picks the extractor), accuracy per
 frame and per drop (the mean log-probability over a drop's frames), with the training FLOPs
 (``torch.utils.flop_counter``) and seconds. It builds no test prediction. ``params.yaml`` holds the chosen
-terms (``grid_frame_stride``, ``grid_epochs``) and rates (``lr``, ``backbone_lr``); docs/study.md the table.
+terms (``grid_frame_stride``, ``grid_epochs``) and rates (``lr``, ``backbone_lr``): for each backbone the rate
+with the best validation accuracy, mean over its cells and both tasks (the last table); docs/study.md the tables.
 """
 
 from __future__ import annotations
@@ -109,6 +110,23 @@ def main() -> None:
             f"{100 * r['shape_drop']:.0f} | {100 * r['weight_frame']:.1f} | {100 * r['weight_drop']:.0f} | "
             f"{r['shape_classes']} / {r['weight_classes']} | {r['epoch']} | {r['tflop']:.2f} | {r['seconds']:.0f} |"
         )
+    rate_table(rows)
+
+
+def rate_table(rows: list[dict]) -> None:
+    """Each backbone's rate by the rule params.yaml follows: the best validation frame accuracy, mean over the
+    backbone's cells (depth and RGB) and both tasks, as a cell's best epoch is chosen."""
+    print("\n| backbone | lr | validation accuracy, mean of cells and tasks | cross-entropy, mean | chosen |")
+    print("| --- | --- | --- | --- | --- |")
+    backbones = dict.fromkeys(r["cell"].rpartition("-")[0] for r in rows)
+    for b in backbones:
+        mine = [r for r in rows if r["cell"].rpartition("-")[0] == b]
+        by_lr = {lr: [r for r in mine if r["lr"] == lr] for lr in sorted({r["lr"] for r in mine}, reverse=True)}
+        acc = {lr: np.mean([(r["shape_frame"] + r["weight_frame"]) / 2 for r in rs]) for lr, rs in by_lr.items()}
+        ce = {lr: np.mean([(r["shape_ce"] + r["weight_ce"]) / 2 for r in rs]) for lr, rs in by_lr.items()}
+        best = max(acc, key=acc.get)
+        for lr in by_lr:
+            print(f"| {b} | {lr:g} | {100 * acc[lr]:.1f} | {ce[lr]:.3f} | {'**yes**' if lr == best else ''} |")
 
 
 if __name__ == "__main__":

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 
 from cpdyn.errors import CpdynError, describe_os_error
 from cpdyn.labels import SHAPES
@@ -73,16 +74,20 @@ def _import(args: argparse.Namespace) -> int:
 
 
 def _stream(args: argparse.Namespace) -> int:
+    started = time.perf_counter()  # the start-up the last line states: imports, models, the capture check
     from cpdyn.stream import describe, dumps, load_predictor, play_captures, summary_json
 
     predictor = load_predictor(
         args.model, args.params, args.precision, compile=args.compile, steady_memory=True, fold=args.fold
     )
     current, updates, summaries = None, [], []
+    clock = {"first": None, "video": None, "frames": 0}  # when the first belief came, when this video's did
 
     def finish():
         if updates:
-            summary = {"video_id": current, "summary": summary_json(updates)}
+            seconds = time.perf_counter() - clock["video"]
+            fps = (len(updates) - 1) / seconds if len(updates) > 1 and seconds > 0 else float("nan")
+            summary = {"video_id": current, "summary": summary_json(updates), "fps": round(fps, 1)}
             summaries.append(summary)
             if args.json:
                 print(dumps(summary))
@@ -102,12 +107,15 @@ def _stream(args: argparse.Namespace) -> int:
                     f"{kind}: " + ", ".join(f"{t} {v['decision']}" for t, v in by_task.items())
                     for kind, by_task in s.get("models", {}).items()
                 ]
-                print(f"== {current}: {s['frames']} frames; decision: " + "; ".join(parts + others))
+                print(f"== {current}: {s['frames']} frames at {fps:.0f} fps; decision: " + "; ".join(parts + others))
 
     for video_id, _, update in play_captures(predictor, args.source, args.video):
+        now = time.perf_counter()
         if video_id != current:
             finish()
-            current, updates = video_id, []
+            current, updates, clock["video"] = video_id, [], now
+        clock["first"] = clock["first"] or now
+        clock["frames"] += 1
         updates.append(update)
         if args.summary_only:
             continue
@@ -116,6 +124,13 @@ def _stream(args: argparse.Namespace) -> int:
         else:
             print(f"{video_id}  {describe(update)}")
     finish()
+    if clock["first"] is not None and not args.json:
+        seconds = time.perf_counter() - clock["first"]
+        print(
+            f"streamed {clock['frames']} frames of {len(summaries)} video(s) in {seconds:.1f} s: "
+            f"{clock['frames'] / max(seconds, 1e-9):.0f} fps after a start-up of {clock['first'] - started:.1f} s "
+            "(models loaded, captures checked, the first frame's belief)"
+        )
     return 0
 
 
@@ -249,7 +264,7 @@ def _add_stream(st: argparse.ArgumentParser) -> None:
     )
     st.add_argument(
         "--precision",
-        choices=("auto", "bf16", "fp32"),
+        choices=("bf16", "fp32"),
         default=None,
         help="default: continuous.precision of the params",
     )

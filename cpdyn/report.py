@@ -284,6 +284,7 @@ class Study:
     early_curves: dict[str, pd.DataFrame]  # step 5's accuracy against the frames seen, per task
     metrics: dict[str, dict]  # each stage's metrics file: import, segment, ablation, continuous, dynamics
     continuous: dict  # step 5's whole summary, baselines and intervals
+    grid: dict  # step 3's whole grid (reports/ablation_grid.json): every cell, the choice and its terms
 
 
 def run_stage(cfg: config.ReportConfig, paths: ReportPaths, *, progress=False) -> Study:
@@ -320,6 +321,7 @@ def run_stage(cfg: config.ReportConfig, paths: ReportPaths, *, progress=False) -
             for name in ("import", "segment", "ablation", "continuous", "dynamics")
         },
         continuous=json.loads((reports / "continuous_summary.json").read_text()),
+        grid=json.loads((reports / "ablation_grid.json").read_text()),
     )
 
 
@@ -763,13 +765,50 @@ def phase_summary(table: pd.DataFrame) -> str:
     return "\n\n".join(lines)
 
 
-def paper_tables(ablation_dir: str | Path) -> list:
-    """Step 3's Tables 1 (shape) and 2 (weight), this run's rows next to the paper's, each with its title."""
-    return [
-        pd.read_csv(files.paper_table(ablation_dir, t))
-        .set_index(["Feature extractor", "Source"])
-        .style.set_caption(title)
-        .format(precision=1, na_rep="")
-        for t, title in (("shape", "Table 1 · shape"), ("weight", "Table 2 · weight"))
-        if (files.paper_table(ablation_dir, t)).is_file()
+def grid_text(grid: dict) -> str:
+    """What step 3's grid (``reports/ablation_grid.json``) shows, in words: the terms every cell trained on,
+    each cell's class-average accuracy on the unseen garments with its garment-level interval against chance,
+    and the extractor the validation garments chose."""
+    terms, choice = grid["choice"]["grid"], grid["choice"]
+    rates = terms.get("backbone_lr") or "none"
+    lines = [
+        f"Every cell trained on every {terms['frame_stride']}th frame of each training drop for {terms['epochs']} "
+        f"epochs (lr {terms['lr']:g}; a backbone's own rate: `{rates}`, chosen with these terms on the validation "
+        f"garments) and was tested on every {terms['test_stride']}th frame of the unseen garments."
     ]
+    for task, classes in TASK_CLASSES.items():
+        chance = 1 / len(classes)
+        cells = {c: v[task] for c, v in grid["grid"].items() if task in v}
+        above = [c for c, m in cells.items() if m["class_avg_ci95"][0] > chance]
+        point = [c for c, m in cells.items() if m["class_avg_acc"] > chance and c not in above]
+        best = max(cells, key=lambda c: cells[c]["class_avg_acc"])
+        m = cells[best]
+        lines.append(
+            f"**{task.capitalize()}** (chance {100 * chance:.0f} %): best {best} {pct(m['class_avg_acc'])} % "
+            f"{ci(m['class_avg_ci95'])}; interval above chance: {', '.join(above) or 'none'}"
+            + (f"; above chance, interval reaching it: {', '.join(point)}" if point else "")
+            + f"; at or below chance: {len(cells) - len(above) - len(point)} of {len(cells)} cells."
+        )
+    scores = ", ".join(f"{c} {v['val_cross_entropy']:.2f}" for c, v in choice["candidates"].items())
+    lines.append(
+        f"The extractor, chosen by the validation cross-entropy of the kept epoch (mean over tasks; {scores}): "
+        f"**{grid['selected']}**, then trained on every fold for {choice['extractor']['epochs']} epochs on every "
+        f"{choice['extractor']['frame_stride']}th frame."
+    )
+    return "\n\n".join(lines)
+
+
+def paper_tables(ablation_dir: str | Path) -> list:
+    """Step 3's Tables 1 (shape) and 2 (weight), this run's rows next to the paper's, each with its title:
+    accuracies to a tenth, the validation cross-entropy to a hundredth, seconds whole."""
+    tables = []
+    for t, title in (("shape", "Table 1 · shape"), ("weight", "Table 2 · weight")):
+        if not files.paper_table(ablation_dir, t).is_file():
+            continue
+        table = pd.read_csv(files.paper_table(ablation_dir, t)).set_index(["Feature extractor", "Source"])
+        styled = table.style.set_caption(title).format(precision=1, na_rep="")
+        for column, digits in (("val CE", "{:.2f}"), ("s", "{:.0f}")):
+            if column in table.columns:
+                styled = styled.format(digits, subset=[column], na_rep="")
+        tables.append(styled)
+    return tables

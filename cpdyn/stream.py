@@ -420,15 +420,10 @@ def play_captures(predictor: StreamingPredictor, source, video: str | None = Non
     cfg = predictor.import_config
     if cfg is None:
         raise CpdynError("the predictor has no import_config (params.yaml import:): build it with load_predictor")
-    with tempfile.TemporaryDirectory() as tmp:
-        import_captures(dataclasses.replace(cfg, source=str(source)), tmp, progress=progress)
+    with tempfile.TemporaryDirectory() as tmp:  # one video: only its images are read and checked
+        videos = None if video is None else {video}
+        import_captures(dataclasses.replace(cfg, source=str(source)), tmp, progress=progress, videos=videos)
         manifest = pd.read_csv(Path(tmp) / files.MANIFEST)
-    if video is not None:
-        if video not in set(manifest.video_id):
-            raise CpdynError(
-                f"video {video!r} is not in {source}; it has {', '.join(sorted(manifest.video_id.unique())[:8])} ..."
-            )
-        manifest = manifest[manifest.video_id == video]
     for video_id, rows in manifest.groupby("video_id", sort=True):
         rows = rows.sort_values("frame")
         layout = rows["layout"].iloc[0]

@@ -46,9 +46,13 @@ def test_dvc_repro_tiny_profile(tiny_run, tmp_path):
     grid = json.loads((work / "reports/ablation_grid.json").read_text())
     assert set(grid["grid"]) == {"compact-depth", "alexnet-depth"}
     assert all(set(cell) == {"shape", "weight"} for cell in grid["grid"].values())
-    # the extractor is the grid's best cell on the validation garments (mean over tasks), never on the test
-    val = {k: np.mean([c[t]["val_acc"] for t in c]) for k, c in grid["grid"].items()}
-    assert abl["selected"] == grid["selected"] and val[abl["selected"]] == max(val.values())
+    # the extractor is the grid's best cell on the validation garments (cross-entropy, mean over tasks), never on
+    # the test garments; each cell with its garment-level interval and its training cost
+    val = {k: np.mean([c[t]["val_cross_entropy"] for t in c]) for k, c in grid["grid"].items()}
+    assert abl["selected"] == grid["selected"] and val[abl["selected"]] == min(val.values())
+    for cell in grid["grid"].values():
+        for m in cell.values():
+            assert m["class_avg_ci95"][0] <= m["class_avg_acc"] <= m["class_avg_ci95"][1] and m["train_tflop"] > 0
     assert grid["extractor"]["shape"]["frame_acc"] == abl["shape_test_acc"]  # the extractor's mean over folds
     split = pd.read_csv(work / "build/ablation/fold1/split.csv").groupby("split").garment.unique()
     assert sorted(split["val"]) == ["pant_2", "towel_2"] and sorted(split["test"]) == ["pant_1", "towel_1"]
@@ -109,6 +113,13 @@ def test_dvc_repro_tiny_profile(tiny_run, tmp_path):
         for r in sequences[sequences["fold"] == fold].itertuples():
             assert summaries[r.video_id][r.task]["decision"] == r.predicted, (fold, r.video_id, r.task)
             assert summaries[r.video_id]["frames"] == r.frames
+    # one video: only its frames are read; the summary states the frames per second and the start-up
+    one = _run(["cpdyn", "stream", "captures", "--model", "build", "--video", "pant_1_move1", "--summary-only"], work)
+    assert one.returncode == 0, one.stderr[-3000:]
+    assert re.search(r"^== pant_1_move1: \d+ frames at \d+ fps; decision: shape ", one.stdout, re.M), one.stdout
+    assert re.search(
+        r"streamed \d+ frames of 1 video\(s\) in [\d.]+ s: \d+ fps after a start-up of [\d.]+ s", one.stdout
+    )
     windows = pd.read_csv(work / "build/continuous/windows.csv")
     last = windows[(windows.video_id == "pant_1_move1") & (windows.task == "shape")].sort_values("window").iloc[-1]
     streamed = frames["pant_1_move1"]["shape"]["window_probs"]  # the last frame's line of that video

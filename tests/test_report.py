@@ -13,7 +13,7 @@ from cpdyn.continuous import decision_after, phase_accuracy, sequence_decision
 from cpdyn.labels import TASK_CLASSES
 from cpdyn.metrics import ConfusionCounts
 from cpdyn.phases import continuous_predictions, frame_phases, selected_frame_predictions, window_predictions
-from cpdyn.report import dynamics_verdict, fold_table, phase_summary, phase_table, study_targets
+from cpdyn.report import dynamics_verdict, fold_table, grid_text, phase_summary, phase_table, study_targets
 from tests.conftest import REPO
 
 TARGETS = config.load("report", REPO / "params.yaml")  # the study's targets
@@ -365,3 +365,32 @@ def test_the_missed_verdict_never_names_the_frame_readout_as_reading_the_order()
 
     text = motion_verdict({"shape": {"motion": m(-0.04, -0.003), "frame": m(-0.05, 0.0)}})
     assert "under shuffled time -0.3 (motion input" in text and "+0.0 (frame readout" not in text
+
+
+def test_the_grid_text_tells_cells_whose_interval_clears_chance_from_those_that_only_reach_it():
+    cell = lambda shape, weight, ce: {
+        "shape": {"class_avg_acc": shape[0], "class_avg_ci95": shape[1], "val_cross_entropy": ce},
+        "weight": {"class_avg_acc": weight[0], "class_avg_ci95": weight[1], "val_cross_entropy": ce},
+    }
+    grid = {
+        "selected": "compact-depth",
+        "grid": {
+            "compact-depth": cell((0.42, [0.25, 0.6]), (0.5, [0.3, 0.7]), 1.2),
+            "vgg16-rgb": cell((0.2, [0.2, 0.2]), (0.3333, [0.3333, 0.3333]), 1.5),
+            "alexnet-depth": cell((0.3, [0.1, 0.5]), (0.55, [0.4, 0.7]), 1.3),
+        },
+        "choice": {
+            "grid": {"frame_stride": 8, "epochs": 8, "test_stride": 4, "lr": 0.003, "backbone_lr": "alexnet:0.0003"},
+            "extractor": {"frame_stride": 8, "epochs": 8},
+            "candidates": {"compact-depth": {"val_cross_entropy": 1.2}, "alexnet-depth": {"val_cross_entropy": 1.3}},
+        },
+    }
+    text = grid_text(grid)
+    assert "every 8th frame of each training drop for 8 epochs" in text and "`alexnet:0.0003`" in text
+    shape, weight = (line for line in text.split("\n\n") if line.startswith(("**Shape", "**Weight")))
+    # shape: compact's interval lies above 20 %, alexnet's reaches below it, vgg16 sits at chance
+    assert "best compact-depth 42.0 % [25, 60]; interval above chance: compact-depth" in shape
+    assert "interval reaching it: alexnet-depth" in shape and "at or below chance: 1 of 3" in shape
+    # weight: alexnet's 40 % lower bound clears 33 %, compact's 30 % does not
+    assert "interval above chance: alexnet-depth;" in weight and "interval reaching it: compact-depth" in weight
+    assert "**compact-depth**" in text and "compact-depth 1.20, alexnet-depth 1.30" in text

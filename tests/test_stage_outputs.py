@@ -107,6 +107,11 @@ def test_paper_tables_have_their_titles(tmp_path):
     ).to_csv(tmp_path / "table_shape.csv", index=False)
     (styled,) = report.paper_tables(tmp_path)
     assert styled.caption == "Table 1 · shape" and "40.0" in styled.to_html()
+    pd.DataFrame(
+        {"Feature extractor": ["AlexNet"], "Source": ["cpdyn"], "Average": [40.0], "val CE": [1.503], "s": [36.4]}
+    ).to_csv(tmp_path / "table_shape.csv", index=False)
+    html = report.paper_tables(tmp_path)[0].to_html()
+    assert ">1.50<" in html and ">36<" in html and ">40.0<" in html  # the score to a hundredth, whole seconds
 
 
 def test_the_evaluation_tables_hold_every_window_and_sequence():

@@ -108,6 +108,11 @@ def test_play_captures_validates_the_folder_with_the_import_section_of_the_param
     played = [(v, row.frame) for v, row, _ in play_captures(predictor, src)]
     assert [f for v, f in played if v == "towel_1_move2"] == [1, 2, 4, 5]  # the broken frame left out
     assert len([f for v, f in played if v == "towel_1_move1"]) == 5
+    # one video alone: only its images are read, so the broken frame of the other drop stops nothing
+    predictor.import_config = strict
+    assert [row.frame for _, row, _ in play_captures(predictor, src, "towel_1_move1")] == [1, 2, 3, 4, 5]
+    with pytest.raises(CpdynError, match="video 'towel_1_move9' is not in .*towel_1_move1, towel_1_move2"):
+        list(play_captures(predictor, src, "towel_1_move9"))
 
 
 def _stream_probabilities(predictor, frames, task):

@@ -340,7 +340,9 @@ def write_outputs(
     grid = summary_metrics(grid_runs, intervals)
     extractor_metrics = summary_metrics(extractor)
     out_dir = Path(out_dir)
-    recipe = cell_train_config(train, selected[0], parse_backbone_lr(cfg.backbone_lr))  # the recipe the extractor trained with
+    recipe = cell_train_config(
+        train, selected[0], parse_backbone_lr(cfg.backbone_lr)
+    )  # the recipe the extractor trained with
     for fold in folds:
         fold_dir = files.fold_dir(out_dir, fold)
         save_selected(fold_dir, extractor, *selected, fold, recipe, extractor_metrics)

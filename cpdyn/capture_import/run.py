@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -77,11 +78,18 @@ def run_stage(cfg: ImportConfig, paths: ImportPaths, *, progress=True) -> Import
 
 
 def import_captures(
-    cfg: ImportConfig, out: str | os.PathLike, *, workers: int | None = None, progress: bool = True
+    cfg: ImportConfig,
+    out: str | os.PathLike,
+    *,
+    workers: int | None = None,
+    progress: bool = True,
+    videos: set[str] | None = None,
 ) -> ImportResult:
     """Validate the captures in ``cfg.source`` and write manifest.csv, videos.csv and import_summary.json to
     ``out``. The source is only read. ``out`` is written as a whole: into a temporary sibling folder renamed
-    into place at the end, so a killed import leaves the previous complete output (or none), never a mix."""
+    into place at the end, so a killed import leaves the previous complete output (or none), never a mix.
+    ``videos``: only these drops are checked and imported (a stream of one drop), each one the source must
+    hold; the rest of the source is scanned for its file names and labels, and no image of it is read."""
     source, out = Path(cfg.source), Path(out)
     check_path_text(source, "source")
     check_path_text(out, "--out")
@@ -89,6 +97,8 @@ def import_captures(
     check_out(source, out)
     scan = scan_source(source, layout, cfg)
     frames = pd.DataFrame(scan.rows)
+    if videos is not None:
+        frames, scan = only_videos(frames, scan, videos, source)
     images = inspect_all(
         frames.loc[frames.modality != "mask", "path"].tolist(),
         workers or os.cpu_count() or 1,
@@ -116,6 +126,22 @@ def import_captures(
         write_csv(tmp / files.VIDEOS, videos)
         write_json(tmp / files.IMPORT_SUMMARY, summary)
     return ImportResult(scan.layout, manifest, videos, problems, summary)
+
+
+def only_videos(frames: pd.DataFrame, scan: Scan, videos: set[str], source: Path) -> tuple[pd.DataFrame, Scan]:
+    """The scan's frame files and problems of ``videos`` alone; a video the source lacks is an error that names
+    some it has."""
+    have = set(frames["video_id"]) if len(frames) else set()
+    missing = sorted(set(videos) - have)
+    if missing:
+        raise CaptureImportError(
+            f"video {missing[0]!r} is not in {source}; it has {', '.join(sorted(have)[:8])} ... (give one of them)"
+        )
+    problems = [p for p in scan.problems if not p.video_id or p.video_id in videos]
+    rows = [r for r in scan.rows if r["video_id"] in videos]
+    return frames[frames["video_id"].isin(videos)].reset_index(drop=True), dataclasses.replace(
+        scan, rows=rows, problems=problems
+    )
 
 
 def scan_source(source: Path, layout: str, cfg: ImportConfig) -> Scan:
