@@ -75,7 +75,13 @@ def _import(args: argparse.Namespace) -> int:
 
 def _stream(args: argparse.Namespace) -> int:
     started = time.perf_counter()  # the start-up the last line states: imports, models, the capture check
+    import torch
+
     from cpdyn.stream import describe, dumps, load_predictor, play_captures, summary_json
+
+    # the networks on one core, the next frame's decoding and segmentation on the other (play_captures): a
+    # frame's networks are bound by per-operation overhead and take as long on one thread as on two
+    torch.set_num_threads(1)
 
     predictor = load_predictor(
         args.model, args.params, args.precision, compile=args.compile, steady_memory=True, fold=args.fold

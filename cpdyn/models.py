@@ -30,7 +30,6 @@ from functools import partial
 from pathlib import Path
 
 import torch
-import torchvision
 from torch import nn
 
 from cpdyn.config import head_widths
@@ -94,6 +93,8 @@ def make_head(in_features: int, n_classes: int, head: str) -> nn.Sequential:
 
 
 def _torchvision_model(backbone: str) -> nn.Module:
+    import torchvision  # here, not at the top: 1.5 s of a stream's start-up, needed by torchvision's backbones only
+
     return torchvision.models.get_model(backbone, weights=None)
 
 
@@ -328,6 +329,8 @@ def imagenet_state_dict(backbone: str, progress: bool = True) -> dict:
 
     torchvision reads ``$TORCH_HOME/hub/checkpoints/<file>`` and downloads only when the file is
     missing; offline, a missing file raises a ``CpdynError`` that says where to put it."""
+    import torchvision
+
     weights = torchvision.models.get_model_weights(backbone).DEFAULT
     target = Path(torch.hub.get_dir()) / "checkpoints" / os.path.basename(weights.url)
     try:

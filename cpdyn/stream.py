@@ -278,7 +278,7 @@ class StreamingPredictor:
         return self.masked_input(d, rgb)
 
     # -- the update -----------------------------------------------------------------------------
-    @torch.no_grad()
+    @torch.inference_mode()
     def push(self, inputs: dict[str, torch.Tensor]) -> StreamUpdate:
         """Add one frame (``masked_input`` or ``raw_input`` output); one backbone pass per network."""
         self.frames += 1
@@ -438,6 +438,23 @@ def play_captures(predictor: StreamingPredictor, source, video: str | None = Non
             )
             box = crop_boxes(masks, predictor.segment)[0]
         predictor.reset()
-        for r in rows.itertuples():
-            bgr, depth = read_image(r.rgb_path, 1), read_image(r.depth_path, -1)
-            yield video_id, r, predictor.push(predictor.raw_input(bgr, depth, layout, box))
+        yield from _played(predictor, video_id, list(rows.itertuples()), layout, box)
+
+
+def _played(predictor: StreamingPredictor, video_id: str, rows: list, layout: str, box):
+    """``(video_id, row, update)`` of each frame of one video, in order: the next frame is read and segmented in
+    a second thread while the networks take this one (OpenCV and torch release the GIL), the same inputs as one
+    after another."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from cpdyn.segmentation import read_image
+
+    def prepare(r):
+        return predictor.raw_input(read_image(r.rgb_path, 1), read_image(r.depth_path, -1), layout, box)
+
+    with ThreadPoolExecutor(max_workers=1) as reader:
+        pending = reader.submit(prepare, rows[0]) if rows else None
+        for i, r in enumerate(rows):
+            x = pending.result()
+            pending = reader.submit(prepare, rows[i + 1]) if i + 1 < len(rows) else None
+            yield video_id, r, predictor.push(x)

@@ -169,13 +169,14 @@ def _row(vid: str, shape: str, number: int, drop: int, frame: int, modality: str
     return dict(video_id=vid, shape=shape, number=number, drop=drop, frame=frame, modality=modality, path=str(path))
 
 
-def scan_raw(source: Path) -> tuple[list[dict], list[Problem], dict]:
-    """Rows of (video, frame, modality, path) for the raw layout, plus problems and ``session.json``."""
+def scan_raw(source: Path, videos: set[str] | None = None) -> tuple[list[dict], list[Problem], dict]:
+    """Rows of (video, frame, modality, path) for the raw layout, plus problems and ``session.json``; with
+    ``videos``, of those drops alone (the other drops' folders are not listed)."""
     session = read_session(source)
     root = source.resolve()
     bound = int(session.get("frames_per_drop", MAX_FRAME_NUMBER))
     where = "per drop that session.json declares" if "frames_per_drop" in session else "cpdyn accepts per video"
-    rows, problems = [], []
+    rows, problems, seen = [], [], []
     garment_dir = re.compile(r"^(?P<shape>[A-Za-z]+)_(?P<n>\d+)$")
     for name in (files.SESSION, files.CATALOGUE):
         why = link_refused(source / name, root)
@@ -187,6 +188,9 @@ def scan_raw(source: Path) -> tuple[list[dict], list[Problem], dict]:
         for mdir in _folders(gdir, root, problems, re.compile(r"move\d+"), "dataset"):
             drop = (shape, n, int(mdir.name[4:]))
             vid = video_id(*drop)
+            seen.append(vid)
+            if videos is not None and vid not in videos:
+                continue
             if shape not in SHAPES:
                 reason, fix = f"unknown shape name {shape!r}", f"rename the folder to one of {', '.join(SHAPES)}"
                 problems.append(Problem(str(mdir), reason, fix, "video", vid))
@@ -198,6 +202,11 @@ def scan_raw(source: Path) -> tuple[list[dict], list[Problem], dict]:
             for modality in ("rgb", "depth", "mask"):
                 if (mdir / modality).is_dir() and not link_refused(mdir / modality, root):
                     _scan_raw_frames(mdir / modality, root, drop, modality, (bound, where), rows, problems)
+    missing = sorted(set(videos or ()) - set(seen))
+    if missing:
+        raise CaptureImportError(
+            f"video {missing[0]!r} is not in {source}; it has {', '.join(sorted(seen)[:8])} ... (give one of them)"
+        )
     return rows, problems, session
 
 

@@ -95,7 +95,7 @@ def import_captures(
     check_path_text(out, "--out")
     layout = detect_layout(source)
     check_out(source, out)
-    scan = scan_source(source, layout, cfg)
+    scan = scan_source(source, layout, cfg, videos)
     frames = pd.DataFrame(scan.rows)
     if videos is not None:
         frames, scan = only_videos(frames, scan, videos, source)
@@ -144,14 +144,15 @@ def only_videos(frames: pd.DataFrame, scan: Scan, videos: set[str], source: Path
     )
 
 
-def scan_source(source: Path, layout: str, cfg: ImportConfig) -> Scan:
+def scan_source(source: Path, layout: str, cfg: ImportConfig, videos: set[str] | None) -> Scan:
     """Scan the frame files of ``layout`` and read the labels: the raw layout's catalogue (``cfg.catalogue``
-    or the source's own ``catalogue.csv``), the release's split CSVs (or ``cfg.catalogue`` without them)."""
+    or the source's own ``catalogue.csv``), the release's split CSVs (or ``cfg.catalogue`` without them). With
+    ``videos``, a raw source's other drops are not listed (a release is listed whole, then cut)."""
     thresholds = (cfg.light_max_g, cfg.heavy_min_g)
     catalogue = Path(cfg.catalogue) if cfg.catalogue else None
     labels: dict[str, dict] = {}
     if layout == "raw":
-        rows, problems, session = scan_raw(source)
+        rows, problems, session = scan_raw(source, videos)
         problems += checks.missing_drops(source, session, rows)
         expected_hw = (int(session.get("height", 480)), int(session.get("width", 640)))
         fps = float(session.get("fps", 30.0))
