@@ -171,7 +171,7 @@ def test_paper_tables_put_ours_next_to_the_papers():
     ours = t1.loc[("AlexNet (depth)", "cpdyn")]
     # the kept epoch's validation cross-entropy, the interval in whole percent, the cost of the run
     assert (ours["95 % CI"], ours["val CE"], ours["TFLOP"], ours["s"]) == ("[20, 80]", "1.250", "2.50", "31")
-    assert t1.loc[("AlexNet (depth)", "paper")]["95 % CI"] != t1.loc[("AlexNet (depth)", "paper")]["95 % CI"]
+    assert t1.loc[("AlexNet (depth)", "paper")][["95 % CI", "val CE", "TFLOP", "s"]].tolist() == [""] * 4
     assert (
         ours["P"] == "50.0" and ours["SH"] == "100.0" and ours["TW"] == "0.0" and ours["SW"] == ""
     )  # no sweater unseen

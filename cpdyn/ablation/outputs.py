@@ -127,6 +127,7 @@ def paper_table(
                     "Feature extractor": label,
                     "Source": "paper",
                     **dict(zip(cols, [f"{v:.1f}" for v in paper], strict=True)),
+                    **dict.fromkeys(costs, ""),
                 }
             )
     return pd.DataFrame(rows).set_index(["Feature extractor", "Source"]) if rows else pd.DataFrame()
