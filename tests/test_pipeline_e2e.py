@@ -452,10 +452,12 @@ def test_the_ablation_notebook_trains_under_torchrun(tiny_run, tmp_path):
     for cell in ("compact-depth", "alexnet-depth"):  # the grid's cells, all trained: the extractor's candidates
         assert (tmp_path / "ck" / f"{cell}-shape+weight-fold1-stride4-test4.done.pt").is_file()
         assert set(grid["grid"][cell]) == {"shape", "weight"}
-    # the chosen cell alone on the extractor's terms (2 epochs against the grid's 1), on each fold
-    for fold in (1, 2):
-        assert (tmp_path / "ck" / f"{grid['selected']}-shape+weight-fold{fold}-stride4.done.pt").is_file()
-    assert len(list((tmp_path / "ck").glob("*-fold1-stride4.done.pt"))) == 1
+    # epochs 1 makes the extractor's terms the grid's: fold 1's extractor is the grid's cell itself (no run of its
+    # own), and only the chosen cell trains on fold 2
+    assert not list((tmp_path / "ck").glob("*-fold1-stride4.done.pt"))
+    assert [p.name for p in (tmp_path / "ck").glob("*-fold2-stride4.done.pt")] == [
+        f"{grid['selected']}-shape+weight-fold2-stride4.done.pt"
+    ]
     assert (out / "fold1" / "selected.json").is_file()
     assert json.loads((tmp_path / "m.json").read_text())["selected"] == grid["selected"]
     assert grid["extractor"]["shape"]["epoch"] == 1  # the override, not params.yaml's epochs
