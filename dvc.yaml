@@ -3,12 +3,21 @@
 # (reports/NN_*.html). A notebook reads its own section of params.yaml (cpdyn.config); the
 # command passes only the params file and the stage's folders, and params: lists what it reads.
 stages:
-  # First: every section and key of params.yaml, checked on every dvc repro (always_changed), so that a key DVC
-  # never compares (size, nfiles) or an unknown one fails before any stage can be skipped. It writes the same
-  # bytes each time, so the stages after it rerun only for their own params.
+  # First: every section and key of params.yaml, checked whenever the file's bytes (or the checker) change, so
+  # that a key DVC never compares (size, nfiles) or an unknown one fails before any stage can be skipped. It
+  # writes the same bytes each time, so the stages after it rerun only for their own params, and dvc status
+  # says "up to date" after a complete dvc repro.
   check_params:
     cmd: python -m cpdyn.cli check-params params.yaml --out build/params_checked.txt
-    always_changed: true
+    deps:
+      - params.yaml
+      - cpdyn/atomic.py
+      - cpdyn/cli.py
+      - cpdyn/config.py
+      - cpdyn/errors.py
+      - cpdyn/labels.py
+      - cpdyn/model_registry.py
+      - cpdyn/stage_files.py
     outs:
       - build/params_checked.txt:
           cache: false

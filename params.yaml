@@ -1,7 +1,7 @@
 # cpdyn parameters, one section per DVC stage (each stage lists the sections it reads). Every value is
 # set here and only here: each section is a dataclass in cpdyn/config.py, which checks it.
 # Default profile: the bundled synthetic sample (data/captures: 160x120, 40 frames per drop at 10 Hz),
-# sized for a 2-core CPU. The real dataset: see README "Importing the real dataset".
+# sized for a 2-core CPU. The real dataset: see docs/real-data.md.
 
 import:
   source: data/captures        # raw capture sessions or the published release layout

@@ -179,10 +179,22 @@ def test_dvc_repro_tiny_profile(tiny_run, tmp_path):
     )  # no code cells
 
     status = _run(["dvc", "status"], work)
-    assert status.returncode == 0 and _only_the_check_changed(status.stdout), status.stdout
+    assert status.returncode == 0 and _up_to_date(status.stdout), status.stdout
     again = _run(["dvc", "repro"], work)
     ran = re.findall(r"Running stage '([^']+)'", again.stdout)
-    assert again.returncode == 0 and "didn't change" in again.stdout and ran == ["check_params"], again.stdout
+    assert again.returncode == 0 and "didn't change" in again.stdout and ran == [], again.stdout
+    # a comment in params.yaml changes its bytes: the check runs again, and nothing after it
+    original = (work / "params.yaml").read_text()
+    try:
+        (work / "params.yaml").write_text(original + "# a note\n")
+        noted = _run(["dvc", "repro"], work)
+        assert noted.returncode == 0, noted.stdout[-2000:] + noted.stderr[-2000:]
+        assert re.findall(r"Running stage '([^']+)'", noted.stdout) == ["check_params"], noted.stdout
+        assert _up_to_date(_run(["dvc", "status"], work).stdout)
+    finally:
+        (work / "params.yaml").write_text(original)
+    back = _run(["dvc", "repro"], work)
+    assert re.findall(r"Running stage '([^']+)'", back.stdout) == ["check_params"], back.stdout
 
     shown = _run(["dvc", "metrics", "show", "--json"], work)
     assert (
@@ -240,7 +252,7 @@ def test_a_changed_param_of_any_stage_is_not_restored_from_the_run_cache(tiny_ru
     params = yaml.safe_load(original)
     dvc_yaml = (work / "dvc.yaml").read_text()
     stages = yaml.safe_load(dvc_yaml)["stages"]
-    stages.pop("check_params")  # always changed: it runs on every repro and keeps no run
+    stages.pop("check_params")  # no params: it depends on params.yaml's bytes, and keeps no run (an uncached out)
     assert {name for name, stage in stages.items() if _keeps_runs(stage)} == {"import", "segment", "lstm", "report"}
     try:
         for name, stage in stages.items():
@@ -271,12 +283,12 @@ def test_a_changed_param_of_any_stage_is_not_restored_from_the_run_cache(tiny_ru
     assert back.returncode == 0, back.stdout[-3000:] + back.stderr[-3000:]
     assert "Stage 'segment' is cached - skipping run" in back.stdout, back.stdout
     assert json.loads(seg.read_text())["input_px"] == 32
-    assert _only_the_check_changed(_run(["dvc", "status"], work).stdout)
+    assert _up_to_date(_run(["dvc", "status"], work).stdout)
 
 
-def _only_the_check_changed(status: str) -> bool:
-    """``dvc status`` names no stage but the params check, which is always changed (it runs on every repro)."""
-    return [line.rstrip(":") for line in status.splitlines() if line and not line[0].isspace()] == ["check_params"]
+def _up_to_date(status: str) -> bool:
+    """``dvc status`` names no stage: every output is what the current code, data and params give."""
+    return "Data and pipelines are up to date." in status
 
 
 @pytest.mark.parametrize("key", ["size", "nfiles"])
@@ -301,8 +313,8 @@ def test_a_params_key_dvc_never_compares_fails_dvc_repro_with_the_named_error(ti
         assert done.returncode != 0 and "unknown key segment.input_pxx: did you mean input_px?" in done.stderr
     finally:
         params_path.write_text(original)
-    done = _run(["dvc", "repro"], work)
-    assert done.returncode == 0 and re.findall(r"Running stage '([^']+)'", done.stdout) == ["check_params"]
+    done = _run(["dvc", "repro"], work)  # the file as it was when the check last passed: nothing to run
+    assert done.returncode == 0 and re.findall(r"Running stage '([^']+)'", done.stdout) == []
 
 
 def test_report_pages_in_a_browser(tiny_run, tmp_path):

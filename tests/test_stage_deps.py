@@ -79,6 +79,14 @@ def test_stage_deps_list_every_cpdyn_module_it_runs(stage):
 
 def test_the_params_check_runs_first_on_every_repro_and_every_stage_comes_after_it():
     check = STAGES["check_params"]
-    assert check["always_changed"] is True and "cpdyn.cli check-params params.yaml" in check["cmd"]
+    # it reruns when params.yaml's bytes change (not always: dvc status is clean after a complete repro)
+    assert "always_changed" not in check and "params.yaml" in check["deps"]
+    assert "cpdyn.cli check-params params.yaml" in check["cmd"]
+    from cpdyn.checkpoints import cpdyn_sources
+
+    # the checker: the command line's entry (cli, atomic for the marker) and config with what it imports
+    checker = {p.relative_to(REPO).as_posix() for p in cpdyn_sources("cpdyn.config")} | {"cpdyn/cli.py"}
+    checker |= {"cpdyn/atomic.py"}
+    assert checker <= set(check["deps"]), f"check_params: add {sorted(checker - set(check['deps']))} to its deps"
     (marker,) = [next(iter(o)) if isinstance(o, dict) else o for o in check["outs"]]
     assert marker in STAGES["import"]["deps"]  # import, and so every stage after it, waits for the check
