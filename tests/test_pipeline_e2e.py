@@ -313,8 +313,10 @@ def test_a_params_key_dvc_never_compares_fails_dvc_repro_with_the_named_error(ti
         assert done.returncode != 0 and "unknown key segment.input_pxx: did you mean input_px?" in done.stderr
     finally:
         params_path.write_text(original)
-    done = _run(["dvc", "repro"], work)  # the file as it was when the check last passed: nothing to run
-    assert done.returncode == 0 and re.findall(r"Running stage '([^']+)'", done.stdout) == []
+    # the file as it was when the check last passed; the refused runs removed the check's marker, so the check
+    # runs again, and nothing after it
+    done = _run(["dvc", "repro"], work)
+    assert done.returncode == 0 and re.findall(r"Running stage '([^']+)'", done.stdout) == ["check_params"]
 
 
 def test_report_pages_in_a_browser(tiny_run, tmp_path):
