@@ -289,8 +289,8 @@ class Study:
 
 def run_stage(cfg: config.ReportConfig, paths: ReportPaths, *, progress=False) -> Study:
     """The report stage's inputs: every table and metrics file the study report lays out. The stages' tables
-    are read with the checked reader that names the stage to rerun when a file is cut; the learning curve
-    (absent without one), the early-decision curves and the JSON files are read as written. ``progress``:
+    and JSON files are read with the checked readers that name the stage to rerun when a file is cut; the
+    learning curve (absent without one) and the early-decision curves are read as written. ``progress``:
     unused (nothing long runs here), for the stages' one shape."""
     from cpdyn.tables import SPLIT_COLUMNS, VIDEOS_COLUMNS, read_stage_table
 
@@ -317,12 +317,35 @@ def run_stage(cfg: config.ReportConfig, paths: ReportPaths, *, progress=False) -
             t: pd.read_csv(files.early_decision_plot(reports / "plots" / "continuous", t)) for t in TASK_CLASSES
         },
         metrics={
-            name: json.loads((reports / "metrics" / f"{name}.json").read_text())
+            name: read_stage_json(reports / "metrics" / f"{name}.json", METRICS_STAGE[name])
             for name in ("import", "segment", "ablation", "continuous", "dynamics")
         },
-        continuous=json.loads((reports / "continuous_summary.json").read_text()),
-        grid=json.loads((reports / "ablation_grid.json").read_text()),
+        continuous=read_stage_json(reports / "continuous_summary.json", "continuous"),
+        grid=read_stage_json(reports / "ablation_grid.json", "ablation"),
     )
+
+
+# the stage that writes each metrics file (dynamics.json: step 5's tests of step 4's models)
+METRICS_STAGE = {"import": "import", "segment": "segment", "ablation": "ablation", "continuous": "continuous"}
+METRICS_STAGE["dynamics"] = "continuous"
+
+
+def read_stage_json(path: str | Path, stage: str) -> dict:
+    """A JSON object a stage wrote (metrics, the grid, step 5's summary), as a ``CpdynError`` naming the file and
+    the stage to rerun when it is missing, cut or not an object."""
+    from cpdyn.errors import CpdynError
+
+    path = Path(path)
+    rerun = f"run the {stage} stage again (dvc repro {stage})"
+    if not path.is_file():
+        raise CpdynError(f"{path} is missing: {rerun}")
+    try:
+        value = json.loads(path.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise CpdynError(f"{path} is not the JSON the {stage} stage writes ({err}): {rerun}") from None
+    if not isinstance(value, dict):
+        raise CpdynError(f"{path} holds a {type(value).__name__}, not the object the {stage} stage writes: {rerun}")
+    return value
 
 
 def _signed(d: float, bounds) -> str:

@@ -201,3 +201,21 @@ def test_continuous_headline_holds_a_few_numbers_per_task():
     assert shape["test_sequences"] == CONTINUOUS["shape"]["sequences"] and isinstance(shape["test_garments"], int)
     assert weight["shape_prior_acc"] == CONTINUOUS["weight"]["baselines"]["shape_prior_predicted_shape_acc"]
     assert all(isinstance(weight[k], float) for k in weight if not k.startswith("test_"))
+
+
+def test_a_cut_or_missing_stage_json_is_a_named_error_with_the_stage_to_rerun(tmp_path):
+    from cpdyn.errors import CpdynError
+
+    path = tmp_path / "continuous.json"
+    with pytest.raises(CpdynError, match=r"continuous.json is missing: run the continuous stage again \(dvc repro"):
+        report.read_stage_json(path, "continuous")
+    path.write_text('{"shape": {"continuous_acc": 0.5')  # cut mid-write
+    with pytest.raises(CpdynError, match="is not the JSON the continuous stage writes .*dvc repro continuous"):
+        report.read_stage_json(path, "continuous")
+    path.write_text("[1, 2]")
+    with pytest.raises(CpdynError, match="holds a list, not the object"):
+        report.read_stage_json(path, "continuous")
+    path.write_text('{"shape": {"continuous_acc": 0.5}}')
+    assert report.read_stage_json(path, "continuous") == {"shape": {"continuous_acc": 0.5}}
+    # the report names the stage that writes each metrics file: dynamics.json is step 5's
+    assert report.METRICS_STAGE["dynamics"] == "continuous" and report.METRICS_STAGE["ablation"] == "ablation"
