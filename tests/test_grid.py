@@ -94,15 +94,19 @@ def test_the_grid_tests_every_kth_frame_and_step_4_receives_its_best_cell_on_the
     overrides |= {"grid_frame_stride": 2, "grid_epochs": 2, "frame_stride": 2, "epochs": 2, "grid_test_stride": 3}
     overrides |= {"learning_curve": "", "head": "16", "batch_size": 4, "backbone_lr": "compact:0.01"}
     cfg = config.load("ablation", REPO / "params.yaml", overrides)
-    grid, extractor, selected, _, candidates = ab.train_cells(
-        cfg,
-        ab.plan(cfg),
-        videos_csv=videos_csv,
-        segment_dir=segment_dir,
-        checkpoint_dir=tmp_path / "checkpoints",
-        progress=False,
-        device="cpu",
-    )
+
+    def train():
+        return ab.train_cells(
+            cfg,
+            ab.plan(cfg),
+            videos_csv=videos_csv,
+            segment_dir=segment_dir,
+            checkpoint_dir=tmp_path / "checkpoints",
+            progress=False,
+            device="cpu",
+        )
+
+    grid, extractor, selected, _, candidates = train()
     assert {(r.spec.backbone, r.spec.modality) for r in grid} == {("compact", "depth"), ("compact", "rgb")}
     tests = set(video_split(videos_csv, 1, cfg.val_garments).query("split == 'test'").video_id)
     for r in grid:
@@ -119,18 +123,7 @@ def test_the_grid_tests_every_kth_frame_and_step_4_receives_its_best_cell_on_the
         assert torch.equal(first.net.state_dict()[name], value), name
     for _, frames in first.predictions[first.predictions.task == "shape"].groupby("video_id"):
         assert frames.frame_index.tolist() == list(range(9))
-    assert (
-        ab.train_cells(
-            cfg,
-            ab.plan(cfg),
-            videos_csv=videos_csv,
-            segment_dir=segment_dir,
-            checkpoint_dir=tmp_path / "checkpoints",
-            progress=False,
-            device="cpu",
-        )[2]
-        == selected
-    )  # read back from the finished checkpoints: the same choice
+    assert train()[2] == selected  # read back from the finished checkpoints: the same choice
     out = tmp_path / "ablation"
     out.mkdir()
     ab.save_selected(out, extractor, *selected, 1, ab.plan(cfg)[0], {})

@@ -202,12 +202,18 @@ def scan_raw(source: Path, videos: set[str] | None = None) -> tuple[list[dict], 
             for modality in ("rgb", "depth", "mask"):
                 if (mdir / modality).is_dir() and not link_refused(mdir / modality, root):
                     _scan_raw_frames(mdir / modality, root, drop, modality, (bound, where), rows, problems)
-    missing = sorted(set(videos or ()) - set(seen))
+    if videos is not None:
+        check_videos_present(videos, set(seen), source)
+    return rows, problems, session
+
+
+def check_videos_present(videos: set[str], have: set[str], source: Path) -> None:
+    """A ``CaptureImportError`` naming the first of ``videos`` the source lacks and some it ``have``s."""
+    missing = sorted(set(videos) - have)
     if missing:
         raise CaptureImportError(
-            f"video {missing[0]!r} is not in {source}; it has {', '.join(sorted(seen)[:8])} ... (give one of them)"
+            f"video {missing[0]!r} is not in {source}; it has {', '.join(sorted(have)[:8])} ... (give one of them)"
         )
-    return rows, problems, session
 
 
 def _scan_raw_frames(

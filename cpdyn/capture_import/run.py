@@ -20,7 +20,14 @@ from cpdyn.atomic import atomic_dir, write_csv, write_json
 from cpdyn.capture_import import checks
 from cpdyn.capture_import.images import inspect_all
 from cpdyn.capture_import.label_files import read_catalogue, read_release_csvs
-from cpdyn.capture_import.layouts import RELEASE_FPS, RELEASE_RESOLUTION, detect_layout, scan_raw, scan_release
+from cpdyn.capture_import.layouts import (
+    RELEASE_FPS,
+    RELEASE_RESOLUTION,
+    check_videos_present,
+    detect_layout,
+    scan_raw,
+    scan_release,
+)
 from cpdyn.capture_import.problems import CaptureImportError, Problem
 from cpdyn.config import ImportConfig
 from cpdyn.errors import check_path_text
@@ -131,12 +138,7 @@ def import_captures(
 def only_videos(frames: pd.DataFrame, scan: Scan, videos: set[str], source: Path) -> tuple[pd.DataFrame, Scan]:
     """The scan's frame files and problems of ``videos`` alone; a video the source lacks is an error that names
     some it has."""
-    have = set(frames["video_id"]) if len(frames) else set()
-    missing = sorted(set(videos) - have)
-    if missing:
-        raise CaptureImportError(
-            f"video {missing[0]!r} is not in {source}; it has {', '.join(sorted(have)[:8])} ... (give one of them)"
-        )
+    check_videos_present(videos, set(frames["video_id"]) if len(frames) else set(), source)
     problems = [p for p in scan.problems if not p.video_id or p.video_id in videos]
     rows = [r for r in scan.rows if r["video_id"] in videos]
     return frames[frames["video_id"].isin(videos)].reset_index(drop=True), dataclasses.replace(
