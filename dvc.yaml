@@ -34,15 +34,16 @@ stages:
       - cpdyn/atomic.py
       - cpdyn/capture_import
       - cpdyn/config.py
-      - cpdyn/continuous.py
       - cpdyn/errors.py
-      - cpdyn/figures.py
       - cpdyn/labels.py
-      - cpdyn/metrics.py
       - cpdyn/model_registry.py
-      - cpdyn/segmentation.py
       - cpdyn/stage_files.py
-      - cpdyn/synth
+      - cpdyn/synth/camera.py
+      - cpdyn/synth/cloth.py
+      - cpdyn/synth/garments.py
+      - cpdyn/synth/preview.py
+      - cpdyn/synth/render.py
+      - cpdyn/synth/simulate.py
       - cpdyn/tables.py
       - cpdyn/workers.py
       - build/params_checked.txt
@@ -69,13 +70,12 @@ stages:
       - notebooks/templates/offline.html.j2
       - cpdyn/atomic.py
       - cpdyn/config.py
-      - cpdyn/continuous.py
       - cpdyn/errors.py
       - cpdyn/figures.py
       - cpdyn/labels.py
-      - cpdyn/metrics.py
       - cpdyn/model_registry.py
       - cpdyn/segmentation.py
+      - cpdyn/segmentation_figures.py
       - cpdyn/stage_files.py
       - cpdyn/tables.py
       - cpdyn/workers.py
@@ -106,20 +106,16 @@ stages:
       - cpdyn/augment.py
       - cpdyn/checkpoints.py
       - cpdyn/config.py
-      - cpdyn/continuous.py
-      - cpdyn/dynamics.py
       - cpdyn/errors.py
-      - cpdyn/feature_cache.py
       - cpdyn/figures.py
       - cpdyn/frames.py
       - cpdyn/labels.py
       - cpdyn/launch.py
+      - cpdyn/lstm_cell.c
       - cpdyn/lstm_kernel.py
-      - cpdyn/lstm_stage.py
       - cpdyn/metrics.py
       - cpdyn/model_registry.py
       - cpdyn/models.py
-      - cpdyn/motion.py
       - cpdyn/progress.py
       - cpdyn/run_spec.py
       - cpdyn/segmentation.py
@@ -160,12 +156,9 @@ stages:
     deps:
       - notebooks/04_lstm.ipynb
       - notebooks/templates/offline.html.j2
-      - cpdyn/ablation
       - cpdyn/atomic.py
-      - cpdyn/augment.py
       - cpdyn/checkpoints.py
       - cpdyn/config.py
-      - cpdyn/continuous.py
       - cpdyn/dynamics.py
       - cpdyn/errors.py
       - cpdyn/feature_cache.py
@@ -176,12 +169,10 @@ stages:
       - cpdyn/lstm_cell.c
       - cpdyn/lstm_kernel.py
       - cpdyn/lstm_stage.py
-      - cpdyn/metrics.py
       - cpdyn/model_registry.py
       - cpdyn/models.py
       - cpdyn/motion.py
       - cpdyn/progress.py
-      - cpdyn/run_spec.py
       - cpdyn/segmentation.py
       - cpdyn/splits.py
       - cpdyn/stage_files.py
@@ -215,7 +206,8 @@ stages:
       -p manifest_csv build/import/manifest.csv
       -p ablation_dir build/ablation -p lstm_dir build/lstm -p out_dir build/continuous
       -p metrics_path reports/metrics/continuous.json -p summary_path reports/continuous_summary.json
-      -p dynamics_path reports/metrics/dynamics.json
+      -p dynamics_path reports/metrics/dynamics.json -p ablation_metrics_path reports/metrics/ablation.json
+      -p verdicts_path reports/metrics/verdicts.json
       -p plots_dir reports/plots/continuous -p progress console
       && jupyter nbconvert --log-level ERROR --to html --no-input --template-file notebooks/templates/offline.html.j2
       --TagRemovePreprocessor.remove_all_outputs_tags=remove_output reports/05_continuous.ipynb
@@ -228,7 +220,7 @@ stages:
       - cpdyn/continuous.py
       - cpdyn/dynamics.py
       - cpdyn/errors.py
-      - cpdyn/evaluation.py
+      - cpdyn/evaluation
       - cpdyn/feature_cache.py
       - cpdyn/figures.py
       - cpdyn/frames.py
@@ -241,7 +233,6 @@ stages:
       - cpdyn/motion.py
       - cpdyn/phases.py
       - cpdyn/progress.py
-      - cpdyn/report.py
       - cpdyn/run_spec.py
       - cpdyn/segmentation.py
       - cpdyn/splits.py
@@ -254,8 +245,10 @@ stages:
       - build/segment
       - build/ablation
       - build/lstm
+      - reports/metrics/ablation.json
     params:
       - continuous
+      - report
       - run
     outs:
       - build/continuous
@@ -270,6 +263,8 @@ stages:
           cache: false
       - reports/metrics/dynamics.json:
           cache: false
+      - reports/metrics/verdicts.json:
+          cache: false
 
   report:
     cmd: >-
@@ -280,18 +275,38 @@ stages:
     deps:
       - notebooks/06_report.ipynb
       - notebooks/templates/offline.html.j2
+      - cpdyn/ablation
       - cpdyn/atomic.py
+      - cpdyn/augment.py
+      - cpdyn/checkpoints.py
       - cpdyn/config.py
       - cpdyn/continuous.py
+      - cpdyn/dynamics.py
       - cpdyn/errors.py
+      - cpdyn/evaluation
+      - cpdyn/feature_cache.py
       - cpdyn/figures.py
+      - cpdyn/frames.py
       - cpdyn/labels.py
+      - cpdyn/launch.py
+      - cpdyn/lstm_cell.c
+      - cpdyn/lstm_kernel.py
       - cpdyn/metrics.py
       - cpdyn/model_registry.py
+      - cpdyn/models.py
+      - cpdyn/motion.py
+      - cpdyn/phases.py
+      - cpdyn/progress.py
+      - cpdyn/provenance.py
       - cpdyn/report.py
+      - cpdyn/run_spec.py
       - cpdyn/segmentation.py
+      - cpdyn/segmentation_figures.py
+      - cpdyn/splits.py
       - cpdyn/stage_files.py
       - cpdyn/tables.py
+      - cpdyn/torchrun.py
+      - cpdyn/training.py
       - cpdyn/workers.py
       - build/import
       - build/segment

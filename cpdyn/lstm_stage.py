@@ -141,7 +141,7 @@ def train_in_workers(cfg: LstmConfig, jobs: list[dict], processes: int, progress
         pool.shutdown(cancel_futures=True)
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, kw_only=True)
 class LstmPaths:
     """The stage's folders and files (``dvc.yaml`` names them; the notebook's parameters carry them)."""
 
@@ -174,7 +174,7 @@ def run_stage(
     if nproc > 1:
         from cpdyn.launch import launch
 
-        launch("lstm", cfg, paths.training(), nproc, Path(paths.checkpoint_dir) / "torchrun.json")
+        launch(torchrun_entry, cfg, paths.training(), nproc, Path(paths.checkpoint_dir) / "torchrun.json")
     with torch_threads(THREADS):
         trained = train_folds(cfg, **paths.training(), progress=progress, device=device, fold_processes=fold_processes)
         metrics = {
@@ -185,3 +185,14 @@ def run_stage(
         }
     write_json(paths.metrics_path, metrics)
     return trained, metrics
+
+
+def torchrun_entry(job: dict, device) -> None:
+    """What each torchrun process runs (``cpdyn.torchrun``): every fold's models of ``job``'s config, into its
+    checkpoint folder, on the threads torchrun gave the process."""
+    import torch
+
+    from cpdyn.config import build
+
+    train_folds(build("lstm", job["config"]), **job["paths"], progress="console", device=str(device), fold_processes=1)
+    torch.distributed.barrier()

@@ -287,7 +287,7 @@ class SegmentOutputs:
     metrics: dict  # the stage's metrics file
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class SegmentPaths:
     """The stage's folders and files (``dvc.yaml`` names them; the notebook's parameters carry them)."""
 

@@ -39,6 +39,7 @@ DYNAMICS_MODELS = "models.json"  # the models of lstm.models, the tasks trained 
 # step 5, continuous evaluation (build/continuous)
 WINDOWS = "windows.csv"  # one row per test drop, task and window: the paper's LSTM's probabilities
 SEQUENCES = "sequences.csv"  # one row per test drop and task
+CONFUSIONS = "confusions.json"  # per task: the counts of the continuous decisions (actual x predicted)
 DYNAMICS_FRAMES = "dynamics_frames.csv"  # per test frame: each model's probabilities, recorded and shuffled
 PHASE_ACCURACY = "phase_accuracy.csv"  # per phase of the drop: single frames, LSTM windows, the decision so far
 DYNAMICS_PHASE_ACCURACY = "dynamics_phase_accuracy.csv"  # per phase of the drop: each of step 4's models
@@ -138,3 +139,23 @@ def confusion_plot(plots_dir: str | Path, task: str) -> Path:
 def early_decision_plot(plots_dir: str | Path, task: str) -> Path:
     """Step 5's accuracy against frames seen of ``task`` for ``dvc plots``."""
     return Path(plots_dir) / f"early_decision_{task}.csv"
+
+
+def read_stage_json(path: str | Path, stage: str) -> dict:
+    """A JSON object a stage wrote (metrics, the grid, step 5's summary), as a ``CpdynError`` naming the file and
+    the stage to rerun when it is missing, cut or not an object."""
+    import json
+
+    from cpdyn.errors import CpdynError
+
+    path = Path(path)
+    rerun = f"run the {stage} stage again (dvc repro {stage})"
+    if not path.is_file():
+        raise CpdynError(f"{path} is missing: {rerun}")
+    try:
+        value = json.loads(path.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise CpdynError(f"{path} is not the JSON the {stage} stage writes ({err}): {rerun}") from None
+    if not isinstance(value, dict):
+        raise CpdynError(f"{path} holds a {type(value).__name__}, not the object the {stage} stage writes: {rerun}")
+    return value

@@ -1,19 +1,20 @@
-"""Training under torchrun: the ablation grid or the LSTMs with DistributedDataParallel.
+"""Training under torchrun: a stage's training with DistributedDataParallel.
 
-    torchrun --nproc_per_node 2 -m cpdyn.torchrun ablation --config run.json
-    torchrun --nproc_per_node 4 -m cpdyn.torchrun lstm --config run.json
+    torchrun --nproc_per_node 2 -m cpdyn.torchrun --job build/checkpoints/ablation/torchrun.json
 
-``run.json`` holds the stage's config and folders (``cpdyn.launch`` writes it and launches this from the
-stage's ``run_stage`` when ``run.nproc`` in params.yaml is above 1). Every process loads the data, a
-``DistributedSampler`` shards each epoch, gradients are averaged over processes (NCCL on GPUs, Gloo on
-CPUs), and only rank 0 writes checkpoints and finished runs into the checkpoint folder; the stage then picks
-the finished runs up from there exactly as it resumes an interrupted run, so the pipeline's outputs are
-written once, by the stage, as without torchrun.
+The job file holds the stage's entry function (``"module:function"``), its config and its folders;
+``cpdyn.launch`` writes it and launches this from the stage's ``run_stage`` when ``run.nproc`` in params.yaml is
+above 1. Every process joins the group (NCCL on GPUs, Gloo on CPUs) and calls ``entry(job, device)``: it loads
+the data, a ``DistributedSampler`` shards each epoch, gradients are averaged over processes, and only rank 0
+writes checkpoints and finished runs into the checkpoint folder; the stage then picks the finished runs up from
+there exactly as it resumes an interrupted run, so the pipeline's outputs are written once, by the stage, as
+without torchrun. This module imports no step: the entry names its own.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import os
 from pathlib import Path
@@ -34,38 +35,23 @@ def init_distributed() -> torch.device:
     return torch.device("cpu")
 
 
-def train_ablation(job: dict, device: torch.device) -> None:
-    from cpdyn import ablation as ab
-    from cpdyn.config import build
-
-    cfg = build("ablation", job["config"])
-    ab.train_cells(cfg, ab.plan(cfg), **job["paths"], progress="console", device=str(device))
-
-
-def train_lstms(job: dict, device: torch.device) -> None:
-    from cpdyn import lstm_stage
-    from cpdyn.config import build
-
-    lstm_stage.train_folds(
-        build("lstm", job["config"]), **job["paths"], progress="console", device=str(device), fold_processes=1
-    )
-    torch.distributed.barrier()
-
-
-STAGES = {"ablation": train_ablation, "lstm": train_lstms}
+def entry_function(name: str):
+    """The function ``"module:function"`` names (a job's entry)."""
+    module, _, function = name.partition(":")
+    return getattr(importlib.import_module(module), function)
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         prog="python -m cpdyn.torchrun", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    ap.add_argument("stage", choices=tuple(STAGES))
-    ap.add_argument("--config", required=True, help="JSON file with the stage's config and folders")
+    ap.add_argument("--job", required=True, help="JSON file with the entry, the stage's config and its folders")
     args = ap.parse_args(argv)
-    cfg = json.loads(Path(args.config).read_text())
+    job = json.loads(Path(args.job).read_text())
+    entry = entry_function(job["entry"])
     device = init_distributed()
     try:
-        STAGES[args.stage](cfg, device)
+        entry(job, device)
     finally:
         torch.distributed.destroy_process_group()
     return 0

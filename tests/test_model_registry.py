@@ -8,13 +8,14 @@ import pytest
 import torch
 from torch import nn
 
-from cpdyn import config, evaluation, lstm_stage, report
+from cpdyn import config, evaluation, lstm_stage
 from cpdyn import continuous as cp
 from cpdyn import dynamics as dy
 from cpdyn import feature_cache as fc
 from cpdyn import model_registry as registry
 from cpdyn.ablation import frame_predictions
 from cpdyn.errors import ParamError
+from cpdyn.evaluation import tables
 from cpdyn.labels import TASK_CLASSES
 from cpdyn.motion import Standardise, frame_features, frame_probabilities, load_trained_models
 from cpdyn.stream import StreamingPredictor
@@ -99,7 +100,7 @@ def test_a_toy_model_added_through_the_registry_is_trained_evaluated_reported_an
     assert set(dynamics[task]) == {"paper", "toy"}
 
     # the report names it by its title, after the registry's earlier models
-    table = report.motion_table(dynamics)
+    table = tables.motion_table(dynamics)
     assert list(table.index.get_level_values("model")) == [registry.title("paper"), "toy linear readout"]
 
     # streamed frame by frame: its belief after the last frame is step 5's, from the same features

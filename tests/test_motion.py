@@ -141,7 +141,7 @@ def test_the_control_puts_each_belief_back_at_the_recorded_time_of_its_last_fram
     """A model that reads each frame alone gives its recorded-order rows under any order, the paper's windows
     included (each window's row at the recorded time of its last frame)."""
     from cpdyn.config import ContinuousConfig
-    from cpdyn.evaluation import _fed_probabilities
+    from cpdyn.evaluation.predict import _fed_probabilities
 
     class PerFrame(torch.nn.Module):
         kind = "sequence"

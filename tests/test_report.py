@@ -8,15 +8,31 @@ import pytest
 
 from cpdyn import ablation as ab
 from cpdyn import config
-from cpdyn.ablation.outputs import extractor_by_fold
+from cpdyn.ablation.outputs import extractor_by_fold, fold_table
 from cpdyn.continuous import decision_after, phase_accuracy, sequence_decision
+from cpdyn.evaluation import tables
+from cpdyn.evaluation import verdicts as decide
+from cpdyn.evaluation.tables import motion_table, phase_summary, phase_table, seed_sentence, seed_table
 from cpdyn.labels import TASK_CLASSES
 from cpdyn.metrics import ConfusionCounts
 from cpdyn.phases import continuous_predictions, frame_phases, selected_frame_predictions, window_predictions
-from cpdyn.report import dynamics_verdict, fold_table, grid_text, phase_summary, phase_table, study_targets
+from cpdyn.report import grid_text
 from tests.conftest import REPO
 
 TARGETS = config.load("report", REPO / "params.yaml")  # the study's targets
+
+
+def study_targets(ablation: dict, continuous: dict, targets) -> pd.DataFrame:
+    """The targets as step 5 decides them and the report words them."""
+    return tables.study_targets(decide.target_verdicts(ablation["shape_val_acc"], continuous, targets))
+
+
+def dynamics_verdict(continuous: dict) -> str:
+    return tables.dynamics_verdict(continuous, {t: decide.continuous_verdict(s) for t, s in continuous.items()})
+
+
+def motion_verdict(dynamics: dict) -> str:
+    return tables.motion_verdict(dynamics, decide.motion_verdicts(dynamics))
 
 
 def _continuous(shape_acc, shape_lo, weight_acc, weight_lo, diff_ci, prior):
@@ -228,8 +244,6 @@ def _motion(acc, gain, gain_ci, lost, lost_ci):
 
 
 def test_the_motion_verdict_needs_one_model_to_beat_averaging_and_read_order():
-    from cpdyn.report import motion_table, motion_verdict
-
     none = {
         "shape": {"paper": _motion(0.5, -0.1, [-0.2, 0.0], 0.0, [-0.02, 0.02])},
         "weight": {"sequence": _motion(0.6, 0.05, [-0.05, 0.15], 0.1, [0.02, 0.2])},
@@ -285,7 +299,7 @@ def test_the_motion_verdict_needs_one_model_to_beat_averaging_and_read_order():
 
 
 def test_the_per_fold_table_gives_each_fold_and_the_pooled_row():
-    from cpdyn.report import per_fold_table
+    from cpdyn.evaluation.tables import per_fold_table
 
     def summary(garments, sequences, acc):
         return {
@@ -319,7 +333,7 @@ def test_the_run_names_its_machine_and_the_precision_each_stage_ran_in(tmp_path)
     import yaml
 
     from cpdyn import config
-    from cpdyn.report import run_machine
+    from cpdyn.provenance import run_machine
 
     params = yaml.safe_load((REPO / "params.yaml").read_text())
     params["ablation"]["precision"], params["lstm"]["precision"] = "bf16", "fp32"
@@ -328,12 +342,14 @@ def test_the_run_names_its_machine_and_the_precision_each_stage_ran_in(tmp_path)
     machine = run_machine(path)
     assert machine["precision, ablation"] == "bf16" and machine["precision, lstm"] == "fp32"
     assert machine["precision, continuous"] == config.load("continuous", path).precision == "fp32"
-    assert machine["CPU"] and machine["torch"]
+    import os
+
+    import torch
+
+    assert machine["torch"] == torch.__version__ and machine["CPU"].endswith(f", {os.cpu_count()} cores")
 
 
 def test_the_seed_table_gives_each_seeds_figures_their_spread_and_the_every_seed_verdicts():
-    from cpdyn.report import seed_sentence, seed_table
-
     per_seed = {
         "42": {"continuous_acc": 0.6, "minus_frame_ma": 0.1, "minus_shuffled": 0.05, "beats_frame_ma": True},
         "43": {"continuous_acc": 0.5, "minus_frame_ma": 0.0, "minus_shuffled": 0.02, "beats_frame_ma": False},
@@ -351,8 +367,6 @@ def test_the_seed_table_gives_each_seeds_figures_their_spread_and_the_every_seed
 
 
 def test_the_missed_verdict_never_names_the_frame_readout_as_reading_the_order():
-    from cpdyn.report import motion_verdict
-
     def m(lo_ma, lo_shuffled):
         return {
             "minus_frame_ma": lo_ma + 0.05,

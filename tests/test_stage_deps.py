@@ -90,3 +90,59 @@ def test_the_params_check_runs_first_on_every_repro_and_every_stage_comes_after_
     assert checker <= set(check["deps"]), f"check_params: add {sorted(checker - set(check['deps']))} to its deps"
     (marker,) = [next(iter(o)) if isinstance(o, dict) else o for o in check["outs"]]
     assert marker in STAGES["import"]["deps"]  # import, and so every stage after it, waits for the check
+
+
+def _stages_reached(path: str) -> set[str]:
+    """The stages whose deps in dvc.yaml hold ``path`` (a file, or a folder above it)."""
+    return {
+        name
+        for name, stage in STAGES.items()
+        if any(path == str(d) or path.startswith(str(d).rstrip("/") + "/") for d in stage["deps"])
+    }
+
+
+def test_an_edit_to_one_step_reaches_its_own_stage_and_the_stages_that_import_it_only():
+    # step 5's algorithms: step 5 and the report, not the steps before them
+    assert _stages_reached("cpdyn/continuous.py") == {"continuous", "report"}
+    assert _stages_reached("cpdyn/evaluation/pooling.py") == {"continuous", "report"}
+    # step 2 leaves step 1 alone
+    assert "import" not in _stages_reached("cpdyn/segmentation.py")
+    assert "import" not in _stages_reached("cpdyn/segmentation_figures.py")
+    # step 4 leaves step 3 alone
+    for module in ("dynamics", "motion", "lstm_stage", "feature_cache"):
+        reached = _stages_reached(f"cpdyn/{module}.py")
+        assert "ablation" not in reached and "lstm" in reached, (module, reached)
+    # step 3 leaves step 4 alone, except for the code step 4 runs itself (the extractor's network)
+    assert "lstm" not in _stages_reached("cpdyn/ablation/train.py")
+    # the figures every step draws with import no step
+    assert _imports((REPO / "cpdyn/figures.py").read_text()) == set()
+
+
+def _import_graph() -> dict[str, set[str]]:
+    graph = {}
+    for path in sorted((REPO / "cpdyn").rglob("*.py")):
+        name = ".".join(path.relative_to(REPO).with_suffix("").parts).removesuffix(".__init__")
+        graph[name] = _imports(path.read_text()) - {name}
+    return graph
+
+
+def test_cpdyn_imports_form_no_cycle_a_package_aside():
+    """Layers point one way: no chain of imports (function-level ones too) leads from a module back to itself,
+    except a package's ``__init__`` re-exporting the modules below it."""
+    graph = _import_graph()
+    for module in graph:
+        graph[module] = {m for m in graph[module] if not module.startswith(m + ".")}  # a module's own package
+    state: dict[str, int] = {}
+
+    def visit(m, chain):
+        state[m] = 1
+        for n in sorted(graph.get(m, ())):
+            if state.get(n) == 1:
+                raise AssertionError("import cycle: " + " -> ".join(chain[chain.index(n) :] + [n]))
+            if n not in state:
+                visit(n, chain + [n])
+        state[m] = 2
+
+    for module in sorted(graph):
+        if module not in state:
+            visit(module, [module])

@@ -12,6 +12,7 @@ import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
 
 from cpdyn import report  # noqa: E402
+from cpdyn.evaluation import tables  # noqa: E402
 from cpdyn.metrics import ConfusionCounts  # noqa: E402
 from tests.conftest import REPO  # noqa: E402
 
@@ -42,13 +43,13 @@ def report_classes(task):
 
 
 def test_continuous_tables_print_the_metrics_as_percentages():
-    table = report.continuous_table(CONTINUOUS)
+    table = tables.continuous_table(CONTINUOUS)
     s = CONTINUOUS["shape"]
     assert table.loc["shape", "continuous (MA)"] == f"{100 * s['continuous_acc']:.1f}"
     lo, hi = s["continuous_ci95"]
     assert table.loc["shape", "continuous 95% CI"] == f"[{100 * lo:.0f}, {100 * hi:.0f}]"
     assert table.loc["weight", "paper single → continuous"] == "48.3 → 60"
-    base = report.baselines_table(CONTINUOUS)
+    base = tables.baselines_table(CONTINUOUS)
     majority = CONTINUOUS["weight"]["baselines"]["majority_class"]  # a class, or one per fold when folds differ
     if isinstance(majority, dict):
         majority = "; ".join(f"fold {k}: {v}" for k, v in majority.items())
@@ -65,9 +66,9 @@ def test_continuous_tables_print_the_metrics_as_percentages():
         f"[{100 * fm[0]:.0f}, {100 * fm[1]:.0f}]"
     )
     assert base.loc[("shape", "chance"), "accuracy"] == "20.0" and base.loc[("shape", "chance"), "95% CI"] == ""
-    early = report.early_stop_table(CONTINUOUS)
+    early = tables.early_stop_table(CONTINUOUS)
     assert early.loc["frames used (mean)", "shape"] == s["early_frames_mean"]
-    study = report.study_table(CONTINUOUS)
+    study = tables.study_table(CONTINUOUS)
     assert study.loc["weight", "continuous − single [95% CI]"].startswith(
         f"{100 * CONTINUOUS['weight']['continuous_minus_single']:+.1f} ["
     )
@@ -78,7 +79,11 @@ def test_continuous_tables_print_the_metrics_as_percentages():
 
 
 def test_continuous_confusions_count_one_decision_per_sequence():
-    cms = report.continuous_confusions(_sequences())
+    from cpdyn.evaluation import Evaluation
+
+    by_task = {t: g for t, g in _sequences().groupby("task", sort=False)}
+    counted = Evaluation({}, by_task, {}, {}, {}, pd.DataFrame()).confusions()  # what step 5 writes
+    cms = tables.continuous_confusions(json.loads(json.dumps(counted)))  # what the notebooks and the report draw
     assert list(cms) == [
         "continuous shape (moving average), 2 sequences",
         "continuous weight (moving average), 2 sequences",
@@ -89,11 +94,11 @@ def test_continuous_confusions_count_one_decision_per_sequence():
 
 def test_window_probabilities_come_back_in_window_order():
     windows = _windows().sample(frac=1, random_state=0)  # shuffled rows
-    probs = report.window_probabilities(windows, "weight")
+    probs = tables.window_probabilities(windows, "weight")
     assert sorted(probs) == ["pant_1_move1", "towel_1_move1"] and probs["pant_1_move1"].shape == (4, 3)
-    seqs, all_probs, first = report.traces_by_task(_sequences(), windows)
+    seqs, all_probs, first = tables.traces_by_task(_sequences(), windows)
     assert list(seqs) == ["shape", "weight"] and first == 3 and all_probs["shape"]["towel_1_move1"].shape == (4, 5)
-    from cpdyn.figures import ma_traces_by_task
+    from cpdyn.evaluation.figures import ma_traces_by_task
 
     figs = ma_traces_by_task(seqs, all_probs, first)
     assert [len(f.axes) for f in figs] == [2, 2]  # one panel per actual class shown

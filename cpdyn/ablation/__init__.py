@@ -21,6 +21,7 @@ from cpdyn.ablation.grid import (
     parse_learning_curve,
     parse_select,
     plan,
+    selected_row,
 )
 from cpdyn.ablation.outputs import (
     PAPER_TABLES,
@@ -46,7 +47,6 @@ from cpdyn.ablation.train import (
     make_optimiser,
     predict_frames,
     run_config,
-    selected_row,
     train_cells,
     train_classifier,
     train_one_epoch,

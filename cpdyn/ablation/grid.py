@@ -5,8 +5,12 @@ curve's extra runs, each list read from ``ablation:`` with an error that names i
 from __future__ import annotations
 
 import dataclasses
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 from cpdyn.config import AblationConfig, TrainConfig, pick
 from cpdyn.errors import ParamError
@@ -82,21 +86,24 @@ def parse_select(value, backbones: list[str], modalities: list[str]) -> tuple[st
     return backbone, modality
 
 
+def selected_row(history: pd.DataFrame) -> pd.Series:
+    """The history row of the epoch whose weights the run kept (the last one for older histories)."""
+    if "selected" in history and history["selected"].any():
+        return history[history["selected"].astype(bool)].iloc[-1]
+    return history.iloc[-1]
+
+
 def validation_score(history, tasks) -> float:
     """The score that selects the extractor: minus the validation cross-entropy of the epoch a run kept,
     averaged over ``tasks`` (higher is better). A proper score of every validation frame's probabilities: on
     a few held-out garments an accuracy moves in coarse steps and rewards a network that is confidently
     wrong on a garment it has not seen (an RGB network that learned each training garment's colour)."""
-    from cpdyn.ablation.train import selected_row
-
     row = selected_row(history)
     return -float(np.mean([row[f"val_{t}_loss"] for t in tasks]))
 
 
 def validation_accuracy(history, tasks) -> float:
     """The validation accuracy, averaged over ``tasks``, of the epoch a run kept (reported beside the score)."""
-    from cpdyn.ablation.train import selected_row
-
     row = selected_row(history)
     return float(np.mean([row[f"val_{t}_acc"] for t in tasks]))
 

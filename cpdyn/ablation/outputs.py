@@ -16,10 +16,11 @@ from cpdyn.ablation.grid import (
     cell_train_config,
     is_selected,
     parse_backbone_lr,
+    selected_row,
     validation_accuracy,
     validation_score,
 )
-from cpdyn.ablation.train import RunResult, selected_row
+from cpdyn.ablation.train import RunResult
 from cpdyn.atomic import write_csv, write_json
 from cpdyn.checkpoints import save_checkpoint
 from cpdyn.config import AblationConfig, TrainConfig
@@ -417,3 +418,17 @@ def task_histories(results: list[RunResult], fold: int) -> dict[str, pd.DataFram
         if r.spec.fold == fold
         for t in r.spec.tasks
     }
+
+
+def fold_table(by_fold: pd.DataFrame) -> pd.DataFrame:
+    """The selected extractor's class-average single-frame accuracy (%) on the unseen garments of every fold
+    (``extractor_by_fold.csv``: task, fold, class_avg_acc) for reading: one row per task, a column per fold, and
+    with several folds ``mean ± std`` over them, as Tables 1 and 2 give it (``_over_folds``)."""
+    table = by_fold.pivot(index="task", columns="fold", values="class_avg_acc")
+    values = table.to_numpy(dtype=float)  # the spread of the unrounded accuracies
+    # correctly rounded, as every accuracy of the reports: 38.15, stored as 38.1499..., is 38.1 (numpy's round: 38.2)
+    formatted = table.rename(columns=lambda k: f"fold {k}").map(lambda v: f"{v:.1f}" if np.isfinite(v) else "")
+    formatted.columns.name = None
+    if formatted.shape[1] > 1:
+        formatted["mean ± std"] = [_over_folds(row) for row in values]
+    return formatted

@@ -12,7 +12,7 @@ from cpdyn.ablation.train import train_cells
 from cpdyn.config import AblationConfig
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class AblationPaths:
     """The stage's folders and files (``dvc.yaml`` names them; the notebook's parameters carry them)."""
 
@@ -38,7 +38,7 @@ def run_stage(cfg: AblationConfig, paths: AblationPaths, *, device: str, nproc: 
     if nproc > 1:
         from cpdyn.launch import launch
 
-        launch("ablation", cfg, paths.training(), nproc, Path(paths.checkpoint_dir) / "torchrun.json")
+        launch(torchrun_entry, cfg, paths.training(), nproc, Path(paths.checkpoint_dir) / "torchrun.json")
     grid, extractor, selected, curve, candidates = train_cells(
         cfg, grid_plan, **paths.training(), progress=progress, device=device
     )
@@ -56,3 +56,12 @@ def run_stage(cfg: AblationConfig, paths: AblationPaths, *, device: str, nproc: 
         metrics_path=paths.metrics_path,
         grid_path=paths.grid_path,
     )
+
+
+def torchrun_entry(job: dict, device) -> None:
+    """What each torchrun process runs (``cpdyn.torchrun``): the grid's training of ``job``'s config, into its
+    checkpoint folder."""
+    from cpdyn.config import build
+
+    cfg = build("ablation", job["config"])
+    train_cells(cfg, plan(cfg), **job["paths"], progress="console", device=str(device))

@@ -201,13 +201,6 @@ def train_classifier(
     return out
 
 
-def selected_row(history: pd.DataFrame) -> pd.Series:
-    """The history row of the epoch whose weights the run kept (the last one for older histories)."""
-    if "selected" in history and history["selected"].any():
-        return history[history["selected"].astype(bool)].iloc[-1]
-    return history.iloc[-1]
-
-
 @dataclass
 class RunResult:
     spec: RunSpec

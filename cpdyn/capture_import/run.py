@@ -69,7 +69,7 @@ class Scan:
     fps: float
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class ImportPaths:
     """The stage's folders and files (``dvc.yaml`` names them; the notebook's parameters carry them)."""
 

@@ -1,0 +1,168 @@
+"""Step 5's statistics: the folds' (and the seeds') outcomes pooled into every figure of the evaluation,
+its garment-level intervals and baselines (``cpdyn.continuous``), and the tests of the motion hypothesis."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from cpdyn import continuous as cp
+from cpdyn.config import ContinuousConfig
+from cpdyn.evaluation.predict import ORDERS, TASK_OF_CLASSES, FoldOutcome
+from cpdyn.labels import TASK_CLASSES
+from cpdyn.metrics import ConfusionCounts, accuracy_row, confusion_from_predictions
+from cpdyn.model_registry import control_among
+
+
+@dataclass
+class Evaluation:
+    """Step 5's results per task: window probabilities per test video, one row per sequence, accuracy
+    against windows seen, the summary and the baselines; and the test videos."""
+
+    window_probs: dict[str, dict[str, np.ndarray]]
+    sequences: dict[str, pd.DataFrame]
+    curves: dict[str, pd.DataFrame]
+    summary: dict[str, dict]
+    baselines: dict[str, dict]
+    test_videos: pd.DataFrame
+    dynamics: dict[str, dict[str, dict]] = field(default_factory=dict)  # task -> model -> motion_test
+    dynamics_frames: pd.DataFrame = field(default_factory=pd.DataFrame)  # the models' beliefs frame by frame
+    fold_summaries: dict[str, dict[str, dict]] = field(default_factory=dict)  # task -> fold -> its own summary
+    verdicts: dict = field(default_factory=dict)  # what step 5 decided (``verdicts.verdicts``), once written
+
+    def metrics(self) -> dict:
+        """Per task the whole summary over the pooled folds with its baselines, and each fold's own summary
+        (``reports/continuous_summary.json``)."""
+        return {
+            t: {**self.summary[t], "baselines": self.baselines[t], "folds": self.fold_summaries.get(t, {})}
+            for t in self.summary
+        }
+
+    def confusions(self) -> dict[str, dict]:
+        """Per task the confusion counts of the continuous decisions, one per test sequence (rows actual,
+        columns predicted; ``confusions.json``)."""
+        out = {}
+        for task, seq in self.sequences.items():
+            cm = ConfusionCounts(TASK_CLASSES[task]).add(seq.actual.tolist(), seq.predicted.tolist())
+            out[task] = {"classes": list(cm.classes), "counts": cm.counts.tolist()}
+        return out
+
+    def headline_metrics(self) -> dict:
+        """The few numbers ``dvc metrics show`` prints per task (``reports/metrics/continuous.json``)."""
+        return {t: headline(m) for t, m in self.metrics().items()}
+
+
+HEADLINE_KEYS = ("single_frame_acc", "frame_ma_acc", "continuous_acc", "continuous_minus_single", "early_acc")
+
+
+def headline(task_metrics: dict) -> dict:
+    """A task's headline numbers: how many unseen garments and sequences they pool, single frame, continuous,
+    their difference, the early stop and, for weight, the shape-prior baseline it must beat."""
+    out = {"test_garments": task_metrics.get("garments"), "test_sequences": task_metrics.get("sequences")}
+    out.update({k: task_metrics[k] for k in HEADLINE_KEYS if k in task_metrics})
+    prior = task_metrics["baselines"].get("shape_prior_predicted_shape_acc")
+    if prior is not None:
+        out["shape_prior_acc"] = prior
+    return out
+
+
+def sequences_table(sequences: dict[str, pd.DataFrame]) -> pd.DataFrame:
+    """The per-task sequence tables as one, with a ``task`` column (``sequences.csv``)."""
+    return pd.concat([s.assign(task=t) for t, s in sequences.items()], ignore_index=True)
+
+
+def pool_folds(parts: list[FoldOutcome], cfg: ContinuousConfig) -> Evaluation:
+    """Every statistic of step 5 over the pooled test sequences of ``parts`` (each fold's unseen garments),
+    its intervals resampling garments, and each fold's own summary (``Evaluation.fold_summaries``); the tests
+    of the motion hypothesis are ``pool_seeds``' (every seed's parts), which ``evaluate`` adds."""
+    ev = Evaluation({}, {}, {}, {}, {}, pd.concat([p.test_videos for p in parts], ignore_index=True))
+    for task in parts[0].sequences:
+        classes = TASK_CLASSES[task]
+        seq = pd.concat([p.sequences[task] for p in parts], ignore_index=True)
+        single = pd.concat([p.single[task] for p in parts], ignore_index=True)
+        probs = {v: x for p in parts for v, x in p.probs[task].items()}
+        labels = dict(zip(seq.video_id, seq.actual))
+        curve = cp.accuracy_by_windows([(probs[v], classes.index(labels[v])) for v in seq.video_id])
+        curve.insert(1, "frames", curve["windows"] + cfg.window - 1)
+        ev.window_probs[task], ev.sequences[task], ev.curves[task] = probs, seq, curve
+        ev.summary[task] = task_summary(seq, single, classes, cfg)
+        ev.fold_summaries[task] = {
+            str(p.fold): task_summary(p.sequences[task], p.single[task], classes, cfg) for p in parts
+        }
+    ev.dynamics_frames = pd.concat([p.beliefs for p in parts], ignore_index=True)
+    ev.baselines = cp.baselines({p.fold: p.train_videos for p in parts}, ev.sequences, cfg.n_boot, cfg.seed)
+    return ev
+
+
+def motion_tests(parts: list[FoldOutcome], task: str, cfg: ContinuousConfig) -> dict[str, dict]:
+    """``cp.motion_test`` of every dynamics model of ``task`` on the pooled sequences of ``parts`` (one seed's
+    folds, or every seed's), the frame readout the control of the others where it ran."""
+    garments = np.concatenate([cp.garments_of(p.sequences[task]) for p in parts])
+    frame_ok = np.concatenate([p.frame_ma_ok[task] for p in parts])
+    kinds = parts[0].motion[task]
+    # the control (the frame readout: the motion model without its change inputs) is every other model's
+    control = control_among(kinds)
+    readout = np.concatenate([p.motion[task][control]["recorded"] for p in parts]) if control else None
+    return {
+        kind: cp.motion_test(
+            {o: np.concatenate([p.motion[task][kind][o] for p in parts]) for o in ORDERS},
+            frame_ok,
+            np.concatenate([p.motion[task][kind]["early"] for p in parts]),
+            cfg.n_boot,
+            cfg.seed,
+            clusters=garments,
+            readout_ok=readout if kind != control else None,
+        )
+        for kind in kinds
+    }
+
+
+SEED_FIGURES = ("continuous_acc", "minus_frame_ma", "minus_shuffled", "minus_readout")
+
+
+SEED_VERDICTS = ("beats_frame_ma", "reads_order", "beats_readout")
+
+
+def pool_seeds(parts_by_seed: dict[int, list[FoldOutcome]], cfg: ContinuousConfig) -> dict[str, dict[str, dict]]:
+    """The tests of the motion hypothesis over every training seed: per task and model ``cp.motion_test`` on the
+    sequences of every seed's folds together (a garment's sequences of every seed resampled together, so the
+    intervals are the seed-pooled paired intervals and the accuracy is the seed mean), with ``seeds``: each
+    seed's own figures and verdicts, their mean and spread (sample std over seeds), and for each verdict
+    whether it holds for every seed. A verdict the report states needs the seed-pooled interval above zero."""
+    seeds = list(parts_by_seed)
+    out: dict[str, dict[str, dict]] = {}
+    for task in parts_by_seed[seeds[0]][0].sequences:
+        pooled = motion_tests([p for s in seeds for p in parts_by_seed[s]], task, cfg)
+        own = {s: motion_tests(parts_by_seed[s], task, cfg) for s in seeds}
+        for kind, m in pooled.items():
+            per_seed = {
+                str(s): {k: own[s][kind][k] for k in (*SEED_FIGURES, *SEED_VERDICTS) if k in own[s][kind]}
+                for s in seeds
+            }
+            spread = {}
+            for k in SEED_FIGURES:
+                values = [per_seed[str(s)][k] for s in seeds if k in per_seed[str(s)]]
+                if values:
+                    spread[f"{k}_mean"] = round(float(np.mean(values)), 4)
+                    spread[f"{k}_std"] = round(float(np.std(values, ddof=1)), 4) if len(values) > 1 else 0.0
+            every = {
+                f"{k}_every_seed": all(per_seed[str(s)].get(k, False) for s in seeds) for k in SEED_VERDICTS if k in m
+            }
+            m["seeds"] = {"seeds": seeds, "per_seed": per_seed, **spread, **every}
+        out[task] = pooled
+    return out
+
+
+def task_summary(seq: pd.DataFrame, single: pd.DataFrame, classes, cfg: ContinuousConfig) -> dict:
+    """One task's figures on the sequences ``seq``: the single frames (``single``, step 3's test frames of the
+    same videos), the continuous decision, their paired difference and the single frames' moving average."""
+    single_cm = confusion_from_predictions(single, TASK_OF_CLASSES[tuple(classes)])
+    return {
+        "single_frame_acc": round(single_cm.accuracy(), 4),
+        "single_frame_class_avg_acc": round(accuracy_row(single_cm)[-1] / 100, 4),
+        **cp.summarise_task(seq, classes, cfg.n_boot, cfg.seed),
+        **cp.paired_difference(seq, single, cfg.n_boot, cfg.seed),
+        **cp.frame_moving_average(seq, single, classes, cfg.n_boot, cfg.seed),
+    }
