@@ -25,8 +25,13 @@ from cpdyn.training import is_main_process
 def cpdyn_sources(module: str, opaque: tuple[str, ...] = ()) -> list[Path]:
     """The source files of cpdyn module ``module`` and of every cpdyn module it imports, directly or
     through others (imports at any depth of the code count), read from the import statements; the imports
-    of the files named in ``opaque`` are not followed."""
+    of the files named in ``opaque`` are not followed. The module that builds step 4's registered networks
+    (``model_registry.LOADER``) counts as importing each one's module (``model_registry.network_modules``): a
+    class registered by its ``"module:Class"`` name is code the loader runs."""
     import ast
+    import importlib
+
+    registry = importlib.import_module("cpdyn.model_registry")  # by name: the registry is no code step 3 runs
 
     root = Path(__file__).resolve().parent
 
@@ -50,6 +55,8 @@ def cpdyn_sources(module: str, opaque: tuple[str, ...] = ()) -> list[Path]:
         seen[name] = path
         if path.name in opaque:
             continue
+        if name == registry.LOADER:
+            todo += registry.network_modules()
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.Import):
                 todo += [a.name for a in node.names]

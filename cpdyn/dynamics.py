@@ -301,14 +301,46 @@ def videos_window_probabilities(
     }
 
 
+@dataclasses.dataclass
+class TrainedModel:
+    """One model of ``lstm.models`` other than the reference, trained for one task and seed."""
+
+    model: torch.nn.Module
+    history: pd.DataFrame  # one row per epoch
+    epoch: int  # the epoch whose weights were kept
+
+
+@dataclasses.dataclass
+class SeedModels:
+    """What one training seed trained for one task: the paper's LSTM with its history, and every other model of
+    ``lstm.models`` by its registry name."""
+
+    lstm: FeatureLSTM
+    history: pd.DataFrame
+    models: dict[str, TrainedModel]
+
+
+@dataclasses.dataclass
+class TaskModels(SeedModels):
+    """Step 4's result for one task on one fold: the first seed's models (``SeedModels``), the frozen extractor
+    (``net`` and its saved ``state``), the videos and their cached feature maps (split -> video -> maps), and
+    every further seed's models."""
+
+    net: GarmentNet
+    state: dict
+    data: VideoSet
+    cache: dict[str, dict[str, torch.Tensor]]
+    seeds: dict[int, SeedModels]
+
+
 def train_stage(
     videos_csv, segment_dir, ablation_dir, checkpoint_dir, cfg: LstmConfig, progress=True, *, device: str
-) -> dict:
+) -> dict[str, TaskModels]:
     """Step 4 for every task step 3 selected, on one fold: per training seed (``cfg.seed_list()``) one LSTM per
     task on its frozen extractor and the other models of ``lstm.models``.
 
-    Returns task -> dict(lstm, history, net, state, data, cache, motion) of the first seed, with ``seeds``:
-    every further seed -> dict(lstm, history, motion). Feature maps are cached once per extractor (a joint
+    Returns task -> ``TaskModels``: the first seed's models, with ``seeds``: every further seed's
+    (``SeedModels``). Feature maps are cached once per extractor (a joint
     network serves both tasks and every seed). Checkpoints in ``checkpoint_dir`` (a further seed's in its
     ``seed_dir``) make a rerun resume (and let a torchrun launch hand its finished models to the notebook)."""
     from pathlib import Path
@@ -355,10 +387,10 @@ def train_stage(
                 train_cache=cache["train"],
                 val_cache=cache["val"],
             )
-            motion = train_motion_models(task, data, cache, seed_cfg, ckpt_dir, run_params, progress)
-            by_seed[seed] = {"lstm": lstm, "history": history, "motion": motion}
+            models = train_motion_models(task, data, cache, seed_cfg, ckpt_dir, run_params, progress)
+            by_seed[seed] = SeedModels(lstm, history, models)
         first = by_seed.pop(seeds[0])
-        out[task] = {**first, "net": net, "state": state, "data": data, "cache": cache, "seeds": by_seed}
+        out[task] = TaskModels(first.lstm, first.history, first.models, net, state, data, cache, by_seed)
     return out
 
 
@@ -387,10 +419,12 @@ def torch_threads(n: int):
         torch.set_num_threads(before)
 
 
-def train_motion_models(task, data: VideoSet, cache: dict, cfg: LstmConfig, checkpoint_dir, run_params, progress):
+def train_motion_models(
+    task, data: VideoSet, cache: dict, cfg: LstmConfig, checkpoint_dir, run_params, progress
+) -> dict[str, TrainedModel]:
     """The models of ``lstm.models`` beside the paper's LSTM (their registry entries, ``cpdyn.model_registry``),
     trained for ``task`` on the pooled feature cache with their recipe (``cfg.recipe``; checkpoints in
-    ``checkpoint_dir``; None: none): name -> dict(model, history, epoch)."""
+    ``checkpoint_dir``; None: none): registry name -> ``TrainedModel``."""
 
     from cpdyn.motion import train_motion_model
 
@@ -411,7 +445,7 @@ def train_motion_models(task, data: VideoSet, cache: dict, cfg: LstmConfig, chec
             run_params={**run_params, "recipe": recipe, "precision": cfg.precision},
             progress=progress if is_main_process() else False,
         )
-        trained[entry.name] = {"model": model, "history": history, "epoch": epoch}
+        trained[entry.name] = TrainedModel(model, history, epoch)
     return trained
 
 

@@ -35,15 +35,15 @@ def write_outputs(trained: dict, cfg: LstmConfig, out_dir, plots_dir) -> dict:
     metrics = {}
     seeds = cfg.seed_list()
     for task, r in trained.items():
-        test = r["data"].subset("test")
+        test = r.data.subset("test")
         labels = dict(zip(test.videos.video_id, test.labels(task)))
-        runs = {seeds[0]: r, **r["seeds"]}
+        runs = {seeds[0]: r, **r.seeds}
         for seed, run in runs.items():
             seed_cfg = dataclasses.replace(cfg, seed=seed)
             probs = videos_window_probabilities(
-                run["lstm"], r["net"], task, test, cfg.window, cfg.precision, r["cache"]["test"]
+                run.lstm, r.net, task, test, cfg.window, cfg.precision, r.cache["test"]
             )
-            last = run["history"].iloc[-1]
+            last = run.history.iloc[-1]
             entry = {
                 "val_window_acc": round(float(last["val_acc"]), 4),
                 "test_window_acc": round(mean_window_accuracy(probs, labels), 4),
@@ -51,24 +51,24 @@ def write_outputs(trained: dict, cfg: LstmConfig, out_dir, plots_dir) -> dict:
             }
             folder = files.seed_dir(out_dir, seed, seeds[0])
             save_lstm(
-                files.lstm_model(folder, task), run["lstm"], task, seed_cfg, entry, run["history"], r["state"]["spec"]
+                files.lstm_model(folder, task), run.lstm, task, seed_cfg, entry, run.history, r.state["spec"]
             )
-            for kind, m in run["motion"].items():
-                kept = m["history"].set_index("epoch").loc[m["epoch"]]
+            for kind, m in run.models.items():
+                kept = m.history.set_index("epoch").loc[m.epoch]
                 entry[f"{kind}_val_frame_acc"] = round(float(kept["val_acc"]), 4)
                 save_motion_model(
                     get_model(kind).file(folder, task),
-                    m["model"],
+                    m.model,
                     task,
-                    m["history"],
-                    m["epoch"],
+                    m.history,
+                    m.epoch,
                     seed_cfg.recipe(kind),
                 )
                 if seed == seeds[0]:
-                    write_csv(Path(plots_dir) / f"{kind}_{task}.csv", m["history"].round(6))
+                    write_csv(Path(plots_dir) / f"{kind}_{task}.csv", m.history.round(6))
             if seed == seeds[0]:
                 metrics[task] = entry
-                write_csv(Path(plots_dir) / f"{task}.csv", run["history"].round(6))
+                write_csv(Path(plots_dir) / f"{task}.csv", run.history.round(6))
             else:
                 metrics[task].setdefault("seeds", {})[str(seed)] = entry
     write_json(

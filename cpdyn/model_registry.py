@@ -6,21 +6,31 @@ reference, the paper's LSTM, in ``cpdyn.dynamics``; every other on the frozen ex
 as recorded, shuffled and reversed, against the single frames' moving average and against the control; the
 report names it by its ``title``; the streaming predictor and the explorer load it from its file.
 
-Adding a model: write its class (``cls(in_features, n_classes, hidden)``, ``forward(x [B, T, D], state) ->
-(logits [B, T, n], state)``, a ``kind`` attribute equal to its name, a ``norm`` that ``fit``s the training
-frames; ``cpdyn.motion`` has three), then one ``register(DynamicsModel(...))`` below and its name in
-``lstm.models``. This module imports neither torch nor the models: ``config`` checks ``lstm.models`` here
-before any stage runs, and a model class is imported only when it is built (``network_class``).
+Adding a model: write its class, in ``cpdyn.motion`` or a module of its own (the contract,
+``check_network``: a ``kind`` class attribute equal to its name, the constructor ``cls(in_features, n_classes,
+hidden)``, ``forward(x [B, T, D], state) -> (logits [B, T, n], state)``; and on the built model the attributes
+``in_features``, ``hidden`` and a ``norm`` that ``fit``s the training frames, ``check_built``; ``cpdyn.motion``
+has three), then one ``register(DynamicsModel(...))`` below and its name in ``lstm.models``. ``register`` checks
+a class it is given at once, and a ``"module:Class"`` name when the class is first imported. A model's module is
+part of step 4's code: ``checkpoints.cpdyn_sources`` counts it as imported by the loader (``LOADER``), so an edit
+to it retrains that model and reruns the stages that load it. This module imports neither torch nor the models:
+``config`` checks ``lstm.models`` here before any stage runs, and a model class is imported only when it is built
+(``network_class``).
 """
 
 from __future__ import annotations
 
 import importlib
+import inspect
 from dataclasses import dataclass
 from pathlib import Path
 
 from cpdyn import stage_files as files
 from cpdyn.errors import ParamError
+
+LOADER = "cpdyn.motion"  # the module that builds every registered network (``motion.build_model``)
+CONSTRUCTOR = ("in_features", "n_classes", "hidden")  # a per-frame model's constructor arguments, in order
+BUILT_ATTRIBUTES = ("in_features", "hidden", "norm")  # what step 4 reads off a built model (and ``norm.fit``)
 
 # the lstm: fields a model trains with (its checkpoint hashes them, so that another model's change retrains nothing)
 PAPER_PARAMS = (
@@ -51,10 +61,17 @@ class DynamicsModel:
         return self.network is None
 
     def network_class(self) -> type:
+        """Its class (imported from ``"module:Class"`` on first use), checked against the contract
+        (``check_network``)."""
         if self.network is None or not isinstance(self.network, str):
             return self.network
         module, _, name = self.network.partition(":")
-        return getattr(importlib.import_module(module), name)
+        try:
+            cls = getattr(importlib.import_module(module), name)
+        except (ImportError, AttributeError) as err:
+            raise TypeError(f"dynamics model {self.name!r}: {self.network!r} cannot be imported ({err})") from None
+        check_network(self.name, cls)
+        return cls
 
     def file(self, folder: str | Path, task: str) -> Path:
         """Its saved model for ``task`` in a fold's (or a further seed's) folder of step 4."""
@@ -69,14 +86,64 @@ class DynamicsModel:
 DYNAMICS_MODELS: dict[str, DynamicsModel] = {}
 
 
+def check_network(name: str, cls) -> None:
+    """A registered class meets the contract of a per-frame model named ``name``: a ``kind`` class attribute
+    equal to ``name`` (its files and checkpoints are looked up by it), the constructor ``(in_features,
+    n_classes, hidden)`` and a ``forward``; otherwise a ``TypeError`` naming every part it lacks."""
+    where = f"dynamics model {name!r} ({getattr(cls, '__module__', '?')}.{getattr(cls, '__qualname__', cls)!s})"
+    if not isinstance(cls, type):
+        raise TypeError(f"{where}: the network must be a class, not a {type(cls).__name__}")
+    missing = []
+    kind = getattr(cls, "kind", None)
+    if kind != name:
+        missing.append(f"a class attribute kind = {name!r} (it has {kind!r})")
+    try:
+        args = [p for p in inspect.signature(cls.__init__).parameters.values() if p.name != "self"]
+    except (TypeError, ValueError):
+        args = []
+    if [p.name for p in args[: len(CONSTRUCTOR)]] != list(CONSTRUCTOR) or any(
+        p.default is inspect.Parameter.empty for p in args[len(CONSTRUCTOR) :]
+    ):
+        missing.append(f"the constructor ({', '.join(CONSTRUCTOR)}) (it takes ({', '.join(p.name for p in args)}))")
+    if not callable(getattr(cls, "forward", None)):
+        missing.append("a forward(x, state) -> (logits, state)")
+    if missing:
+        raise TypeError(f"{where} lacks " + "; ".join(missing))
+
+
+def check_built(name: str, model) -> None:
+    """A built per-frame model has what step 4 reads off it (``BUILT_ATTRIBUTES``, ``norm.fit``), or a
+    ``TypeError`` naming what is missing."""
+    missing = [a for a in BUILT_ATTRIBUTES if not hasattr(model, a)]
+    if "norm" not in missing and not callable(getattr(model.norm, "fit", None)):
+        missing.append("norm.fit (to standardise by the training frames)")
+    if missing:
+        raise TypeError(f"dynamics model {name!r}: the built {type(model).__name__} lacks {', '.join(missing)}")
+
+
 def register(model: DynamicsModel) -> DynamicsModel:
-    """Add ``model`` (its name new) to ``DYNAMICS_MODELS``; returns it."""
+    """Add ``model`` (its name new) to ``DYNAMICS_MODELS``; returns it. A network given as a class is checked
+    against the contract now (``check_network``), one given as ``"module:Class"`` when first imported."""
     if model.name in DYNAMICS_MODELS:
         raise ValueError(f"dynamics model {model.name!r} is registered already")
     if not model.name.isidentifier():
         raise ValueError(f"dynamics model {model.name!r}: a name is one word (letters, digits, _)")
+    if isinstance(model.network, str):
+        module, colon, cls = model.network.partition(":")
+        if not (colon and module.split(".")[0] == "cpdyn" and cls.isidentifier()):
+            raise ValueError(
+                f"dynamics model {model.name!r}: network {model.network!r} must be 'cpdyn.<module>:<Class>' (a module "
+                "of cpdyn, so that step 4's code fingerprint and the stages' deps cover it)"
+            )
+    elif model.network is not None:
+        check_network(model.name, model.network)
     DYNAMICS_MODELS[model.name] = model
     return model
+
+
+def network_modules() -> list[str]:
+    """The modules of the networks registered by ``"module:Class"`` name (what the loader imports by name)."""
+    return sorted({m.network.partition(":")[0] for m in DYNAMICS_MODELS.values() if isinstance(m.network, str)})
 
 
 def get_model(name: str) -> DynamicsModel:

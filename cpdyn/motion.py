@@ -31,7 +31,7 @@ from cpdyn import stage_files as files
 from cpdyn.checkpoints import BestEpoch, TrainingRun, load_checkpoint, load_weights, save_checkpoint
 from cpdyn.errors import CpdynError
 from cpdyn.labels import TASK_CLASSES
-from cpdyn.model_registry import DYNAMICS_MODELS, get_model
+from cpdyn.model_registry import DYNAMICS_MODELS, check_built, get_model
 from cpdyn.training import epoch_batches
 
 POOLED_SIDE = 3  # the feature maps are average-pooled to at most 3 x 3 cells per channel
@@ -118,7 +118,9 @@ def build_model(kind: str, in_features: int, n_classes: int, hidden: int) -> nn.
     entry = get_model(kind)
     if entry.reference:
         raise CpdynError(f"dynamics model {kind!r} reads windows of feature maps: cpdyn.dynamics trains it")
-    return entry.network_class()(in_features, n_classes, hidden)
+    model = entry.network_class()(in_features, n_classes, hidden)
+    check_built(kind, model)
+    return model
 
 
 def _padded(sequences: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:

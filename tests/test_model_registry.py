@@ -2,6 +2,7 @@
 trained by step 4, saved and read back, tested by step 5, named by the report and streamed."""
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -66,22 +67,18 @@ def test_a_toy_model_added_through_the_registry_is_trained_evaluated_reported_an
     # step 4: trained with its registry entry's recipe, saved under its file name, listed and read back
     lstm, history = dy.train_lstm(net, task, data.subset("train"), data.subset("val"), cfg, progress=False)
     motion = dy.train_motion_models(task, data, cache, cfg, tmp_path / "ck", {"code": "test"}, False)
-    assert set(motion) == {"toy"} and isinstance(motion["toy"]["model"], ToyClassifier)
+    assert set(motion) == {"toy"} and isinstance(motion["toy"].model, ToyClassifier)
     assert TOY.file(tmp_path / "ck", task).is_file()
     assert registry.get_model("toy").recipe(dataclasses.asdict(cfg)) == {
         "seed": 3,
         **{k: getattr(cfg, k) for k in registry.FRAME_MODEL_PARAMS if k != "seed"},
     }
-    trained = {"lstm": lstm, "history": history, "net": net, "state": {"spec": {}}, "data": data, "cache": cache}
-    metrics = lstm_stage.write_outputs(
-        {task: {**trained, "motion": motion, "seeds": {}}}, cfg, tmp_path / "out", tmp_path
-    )
+    trained = dy.TaskModels(lstm, history, motion, net, {"spec": {}}, data, cache, seeds={})
+    metrics = lstm_stage.write_outputs({task: trained}, cfg, tmp_path / "out", tmp_path)
     assert "toy_val_frame_acc" in metrics[task]
     toy = load_trained_models(tmp_path / "out", task)["toy"]
     assert isinstance(toy, ToyClassifier)
-    assert all(
-        torch.equal(a, b) for a, b in zip(toy.state_dict().values(), motion["toy"]["model"].state_dict().values())
-    )
+    assert all(torch.equal(a, b) for a, b in zip(toy.state_dict().values(), motion["toy"].model.state_dict().values()))
 
     # step 5: the toy goes through the time-order control beside the paper's LSTM
     test = data.subset("test")
@@ -112,3 +109,119 @@ def test_a_toy_model_added_through_the_registry_is_trained_evaluated_reported_an
     updates = [predictor.push({"depth": frames[i : i + 1]}) for i in range(len(frames))]
     expected = frame_probabilities(toy, frame_features(cache["test"][video]))
     assert np.allclose(updates[-1].models["toy"][task].moving_average, expected.mean(0), atol=1e-5)
+
+
+class _NoKind(nn.Module):
+    def __init__(self, in_features, n_classes, hidden):
+        super().__init__()
+
+    def forward(self, x, state=None):
+        return x, state
+
+
+class _WrongConstructor(nn.Module):
+    kind = "wrong"
+
+    def __init__(self, n_classes, in_features):
+        super().__init__()
+
+    def forward(self, x, state=None):
+        return x, state
+
+
+def test_register_checks_a_models_contract_and_names_what_it_lacks():
+    with pytest.raises(TypeError, match=r"'nokind'.*lacks a class attribute kind = 'nokind' \(it has None\)"):
+        registry.register(registry.DynamicsModel("nokind", "t", _NoKind, registry.FRAME_MODEL_PARAMS))
+    with pytest.raises(TypeError, match=r"the constructor \(in_features, n_classes, hidden\) \(it takes \(n_classes"):
+        registry.register(registry.DynamicsModel("wrong", "t", _WrongConstructor, registry.FRAME_MODEL_PARAMS))
+    with pytest.raises(TypeError, match=r"kind = 'other' \(it has 'toy'\)"):
+        registry.register(registry.DynamicsModel("other", "t", ToyClassifier, registry.FRAME_MODEL_PARAMS))
+    with pytest.raises(ValueError, match="must be 'cpdyn.<module>:<Class>'"):
+        registry.register(registry.DynamicsModel("outside", "t", "mypackage.models:Net", registry.FRAME_MODEL_PARAMS))
+    assert not {"nokind", "wrong", "other", "outside"} & set(registry.DYNAMICS_MODELS)  # none was registered
+
+    class NoNorm(ToyClassifier):
+        def __init__(self, in_features, n_classes, hidden):
+            super().__init__(in_features, n_classes, hidden)
+            del self.norm
+
+    with pytest.raises(TypeError, match="the built NoNorm lacks norm"):
+        registry.check_built("toy", NoNorm(4, 2, 3))
+
+
+TOY_MODULE = '''"""A toy per-frame model in a module of its own (written by a test)."""
+from torch import nn
+
+from cpdyn.motion import Standardise
+
+
+class Toy(nn.Module):
+    kind = "toyfile"
+
+    def __init__(self, in_features, n_classes, hidden):
+        super().__init__()
+        self.in_features, self.hidden = in_features, hidden
+        self.norm = Standardise(in_features)
+        self.out = nn.Linear(in_features, n_classes)
+
+    def forward(self, x, state=None):
+        return self.out(self.norm(x)), state
+'''
+
+
+@pytest.fixture
+def toy_module():
+    """A model class in a new module of cpdyn, registered by its "module:Class" name; removed afterwards."""
+    import importlib
+    import sys
+    import uuid
+
+    name = f"_toy_model_{uuid.uuid4().hex[:8]}"
+    path = Path(registry.__file__).parent / f"{name}.py"
+    path.write_text(TOY_MODULE)
+    importlib.invalidate_caches()
+    entry = registry.register(
+        registry.DynamicsModel("toyfile", "toy file", f"cpdyn.{name}:Toy", registry.FRAME_MODEL_PARAMS)
+    )
+    try:
+        yield entry, path
+    finally:
+        del registry.DYNAMICS_MODELS[entry.name]
+        sys.modules.pop(f"cpdyn.{name}", None)
+        path.unlink()
+
+
+def test_a_model_in_a_module_of_its_own_is_step_4_code_and_an_edit_to_it_retrains_it(toy_module, tmp_path):
+    from cpdyn.checkpoints import code_fingerprint, cpdyn_sources, result_sources, resume
+    from cpdyn.motion import train_motion_model
+    from tests.test_stage_deps import _closure
+
+    entry, path = toy_module
+    # the loader builds it: its module is in step 4's code fingerprint and in the deps of the stages that load it
+    assert path in cpdyn_sources("cpdyn.dynamics") and path in result_sources("cpdyn.dynamics")
+    assert path.relative_to(path.parents[1]) in _closure({"cpdyn.lstm_stage"})
+    assert path.relative_to(path.parents[1]) in _closure({"cpdyn.evaluation"})
+    assert path.relative_to(path.parents[1]) not in _closure({"cpdyn.ablation"})  # step 3 never loads it
+
+    gen = torch.Generator().manual_seed(0)
+    videos = {f"v{i}": torch.randn(6, 4, generator=gen) for i in range(4)}
+    data = (videos, {v: i % 5 for i, v in enumerate(videos)})
+    checkpoint = tmp_path / "toyfile_shape.pt"
+
+    def train(epochs):
+        params = {"code": code_fingerprint(*result_sources("cpdyn.dynamics"))}
+        model, history, _ = train_motion_model(
+            "toyfile", "shape", data, data, hidden=3, epochs=epochs, lr=0.01, batch_size=2, seed=1,
+            checkpoint=checkpoint, run_params={"kind": "toyfile", "task": "shape", **params}, progress=False,
+        )  # fmt: skip
+        return model, history, params
+
+    model, history, params = train(2)
+    assert type(model).__name__ == "Toy" and len(history) == 2
+    assert resume(checkpoint, {"kind": "toyfile", "task": "shape", **params}) is not None  # resumable as it is
+    path.write_text(
+        TOY_MODULE.replace("nn.Linear(in_features, n_classes)", "nn.Linear(in_features, n_classes, bias=False)")
+    )
+    edited = {"code": code_fingerprint(*result_sources("cpdyn.dynamics"))}
+    assert edited != params
+    assert resume(checkpoint, {"kind": "toyfile", "task": "shape", **edited}) is None  # the edit invalidates it

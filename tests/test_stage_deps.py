@@ -37,6 +37,8 @@ def _imports(source: str) -> set[str]:
 
 
 def _closure(modules: set[str]) -> set[Path]:
+    from cpdyn import model_registry as registry
+
     seen: set[str] = set()
     todo = list(modules)
     while todo:
@@ -45,6 +47,8 @@ def _closure(modules: set[str]) -> set[Path]:
             continue
         seen.add(m)
         todo += list(_imports(_module_path(m).read_text()) - seen)
+        if m == registry.LOADER:  # it builds every registered network, each imported by its "module:Class" name
+            todo += [n for n in registry.network_modules() if n not in seen]
         parts = m.split(".")  # importing cpdyn.synth.cloth runs cpdyn/synth/__init__.py too
         todo += [".".join(parts[:k]) for k in range(2, len(parts)) if ".".join(parts[:k]) not in seen]
     return {_module_path(m).relative_to(REPO) for m in seen}
