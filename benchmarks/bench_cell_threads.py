@@ -31,7 +31,8 @@ def train_cell(backbone: str, modality: str, threads: int, batches: int, params:
     from cpdyn.ablation.grid import train_config
     from cpdyn.augment import Augment
     from cpdyn.labels import TASK_CLASSES
-    from cpdyn.models import build_model, parse_pool
+    from cpdyn.models import parse_pool
+    from cpdyn.weights import build_model
 
     abl = config.load("ablation", params)
     cfg = train_config(abl)

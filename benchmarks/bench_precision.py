@@ -20,8 +20,8 @@ import torch
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from cpdyn.models import build_model  # noqa: E402
 from cpdyn.training import autocast  # noqa: E402
+from cpdyn.weights import build_model  # noqa: E402
 
 
 def step_seconds(backbone: str, precision: str, steps: int) -> float:

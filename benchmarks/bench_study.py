@@ -39,8 +39,8 @@ from cpdyn import config  # noqa: E402
 from cpdyn import dynamics as dy  # noqa: E402
 from cpdyn import feature_cache as fc  # noqa: E402
 from cpdyn.frames import VideoSet, load_videos  # noqa: E402
-from cpdyn.models import build_model  # noqa: E402
 from cpdyn.training import autocast  # noqa: E402
+from cpdyn.weights import build_model  # noqa: E402
 
 TASKS = {"shape": 5, "weight": 3}
 
@@ -152,7 +152,7 @@ def lstm_windows_per_s(
 
 def lstm_kernel_ms(map_side: int, channels: int, batch: int, repeats: int = 10) -> None:
     """Forward + backward of one FeatureLSTM batch per kernel and precision, the same windows for all."""
-    from cpdyn.models import FeatureLSTM
+    from cpdyn.paper_lstm import FeatureLSTM
 
     torch.manual_seed(0)
     lstm = FeatureLSTM(map_side * map_side)

@@ -39,8 +39,8 @@ from cpdyn import stage_files as files
 from cpdyn.augment import Augment, augment_batch, batch_generator
 from cpdyn.frames import load_videos
 from cpdyn.labels import TASK_CLASSES
-from cpdyn.models import build_model
 from cpdyn.training import autocast
+from cpdyn.weights import build_model
 
 
 def _timed(fn, repeat: int = 1) -> float:

@@ -26,7 +26,7 @@ from cpdyn import stage_files as files
 from cpdyn.ablation import fold_runs, plan, train_classifier, training_subset
 from cpdyn.ablation.train import predict_frames
 from cpdyn.frames import TASK_CLASSES, load_videos
-from cpdyn.models import build_model
+from cpdyn.weights import build_model
 
 # name -> the ablation: values of the row (the rest from params.yaml); every row names its frames, epochs and
 # optimiser, so that the table does not move when params.yaml does. BASE: the compact CNN on depth, AdamW

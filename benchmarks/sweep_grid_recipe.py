@@ -28,7 +28,7 @@ from cpdyn import stage_files as files
 from cpdyn.ablation import plan, train_classifier, training_subset
 from cpdyn.ablation.train import frame_flops, predict_frames, training_flops
 from cpdyn.frames import TASK_CLASSES, load_videos
-from cpdyn.models import build_model
+from cpdyn.weights import build_model
 
 
 def video_accuracy(probs: np.ndarray, ids: np.ndarray, labels: np.ndarray) -> float:

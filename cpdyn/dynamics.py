@@ -29,8 +29,10 @@ from cpdyn.config import LstmConfig
 from cpdyn.errors import ParamError
 from cpdyn.feature_cache import cache_features, extractor_videos, feature_maps, freeze, load_extractors
 from cpdyn.frames import TASK_CLASSES, VideoSet
+from cpdyn.frozen_head import frozen_classifier
 from cpdyn.model_registry import get_model, reference
-from cpdyn.models import FeatureLSTM, GarmentNet, frozen_classifier, window_loss
+from cpdyn.models import GarmentNet
+from cpdyn.paper_lstm import FeatureLSTM, window_loss
 from cpdyn.progress import bar
 from cpdyn.training import (
     all_reduce_sum,

@@ -10,7 +10,8 @@ import torch
 
 from cpdyn import stage_files as files
 from cpdyn.frames import VideoSet, load_videos
-from cpdyn.models import GarmentNet, fold_linear_head, load_model
+from cpdyn.frozen_head import fold_linear_head
+from cpdyn.models import GarmentNet, load_model
 from cpdyn.progress import bar
 from cpdyn.training import autocast, device_of
 

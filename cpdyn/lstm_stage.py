@@ -40,9 +40,7 @@ def write_outputs(trained: dict, cfg: LstmConfig, out_dir, plots_dir) -> dict:
         runs = {seeds[0]: r, **r.seeds}
         for seed, run in runs.items():
             seed_cfg = dataclasses.replace(cfg, seed=seed)
-            probs = videos_window_probabilities(
-                run.lstm, r.net, task, test, cfg.window, cfg.precision, r.cache["test"]
-            )
+            probs = videos_window_probabilities(run.lstm, r.net, task, test, cfg.window, cfg.precision, r.cache["test"])
             last = run.history.iloc[-1]
             entry = {
                 "val_window_acc": round(float(last["val_acc"]), 4),
@@ -50,9 +48,7 @@ def write_outputs(trained: dict, cfg: LstmConfig, out_dir, plots_dir) -> dict:
                 "val_mse_per_element": round(float(last["val_mse_per_element"]), 6),
             }
             folder = files.seed_dir(out_dir, seed, seeds[0])
-            save_lstm(
-                files.lstm_model(folder, task), run.lstm, task, seed_cfg, entry, run.history, r.state["spec"]
-            )
+            save_lstm(files.lstm_model(folder, task), run.lstm, task, seed_cfg, entry, run.history, r.state["spec"])
             for kind, m in run.models.items():
                 kept = m.history.set_index("epoch").loc[m.epoch]
                 entry[f"{kind}_val_frame_acc"] = round(float(kept["val_acc"]), 4)

@@ -1,4 +1,5 @@
-"""Networks of steps 3 and 4: torchvision backbones adapted to depth, the paper's classifier, the LSTM.
+"""The networks of step 3: torchvision backbones (and cpdyn's compact CNN) adapted to depth, with the paper's
+classifier; the registry of backbones (``get_backbone``, ``register_backbone``).
 
 ``GarmentNet`` splits a torchvision backbone into the parts the study uses separately:
 
@@ -14,12 +15,13 @@ all three backbones alike, with 3 input channels for RGB. With pretrained weight
 paper's frozen trunk) RGB keeps the backbone's own first convolution, whose ImageNet weights it loads, and
 depth gets the new 1-channel one.
 
-Weights (``weights=``): ``none`` (random initialisation, the whole network trains: a
+Weights (``weights=``, ``cpdyn.weights.build_model``): ``none`` (random initialisation, the whole network trains: a
 deviation from the paper, which froze ImageNet features; frozen *random* features make no
 sense), ``imagenet`` (torchvision's weights API, read from ``$TORCH_HOME``; the trunk is
 frozen as in the paper, only the new first conv and the classifier train), or a path to a
 state dict (torchvision layout of that backbone, or a saved ``GarmentNet``).
-"""
+
+The frozen classifier of steps 4-5 is ``cpdyn.frozen_head``; the paper's LSTM ``cpdyn.paper_lstm``."""
 
 from __future__ import annotations
 
@@ -27,18 +29,22 @@ import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
-from pathlib import Path
 
 import torch
 from torch import nn
 
 from cpdyn.config import head_widths
 from cpdyn.errors import CpdynError
-from cpdyn.lstm_kernel import gemm_dtype, kernel_weights, window_lstm
 
 MODALITIES = ("depth", "rgb")
+
+
 STEMS = ("shared", "torchvision")
+
+
 PAPER_HIDDEN = (9216, 512)
+
+
 Trunk = tuple[nn.Sequential, nn.Module, int]  # a backbone's features, their pooling, the pooled feature count
 
 
@@ -200,9 +206,17 @@ def backbone_names() -> tuple[str, ...]:
 # the paper's three through torchvision's registry, then cpdyn's compact CNNs: the widths of the stride-2 stem
 # and of its three 3x3 conv blocks
 register_backbone(Backbone("alexnet", "AlexNet", partial(features_trunk, channels=256), True, "features.0."))
+
+
 register_backbone(Backbone("vgg16", "VGG16", partial(features_trunk, channels=512), True, "features.0."))
+
+
 register_backbone(Backbone("resnet18", "ResNet18", resnet_trunk, True, "conv1."))
+
+
 register_backbone(Backbone("compact", "compact CNN", partial(compact_trunk, widths=(24, 32, 48, 48))))
+
+
 register_backbone(Backbone("compact-wide", "compact CNN, wide", partial(compact_trunk, widths=(32, 48, 64, 96))))
 
 
@@ -257,281 +271,6 @@ class GarmentNet(nn.Module):
 
     def first_conv(self) -> nn.Conv2d:
         return self.features[0]
-
-
-def fold_linear_head(head: nn.Sequential) -> nn.Module:
-    """A head of Linear layers with nothing between them (the paper's) is one affine map:
-    ``W = W3 W2 W1``, ``b = W3 (W2 b1 + b2) + b3``. Returns that single Linear (computed in
-    float64), or the head unchanged when it has activations. For frozen inference only."""
-    if isinstance(head, nn.Linear):  # already one Linear
-        return head
-    layers = list(head)
-    if not layers or not all(isinstance(m, nn.Linear) for m in layers):
-        return head
-    with torch.no_grad():
-        w = torch.eye(layers[0].in_features, dtype=torch.float64)
-        b = torch.zeros(layers[0].in_features, dtype=torch.float64)
-        for lin in layers:
-            lw = lin.weight.double()
-            w, b = lw @ w, lw @ b + (lin.bias.double() if lin.bias is not None else 0.0)
-        folded = nn.Linear(w.shape[1], w.shape[0])
-        folded.weight.copy_(w.float())
-        folded.bias.copy_(b.float())
-    folded.requires_grad_(False)
-    return folded
-
-
-class FrozenClassifier(nn.Module):
-    """A frozen network's pooling and Linear-only head as the one Linear they compute on the
-    flattened feature map: adaptive average pooling is linear too, so ``pool -> flatten -> W`` is
-    ``flatten -> W P`` with P the pooling matrix. For feature maps of ``map_shape`` (C, h, w) only;
-    the same logits as ``GarmentNet.classify`` (tested), without the pooling's cost per window."""
-
-    def __init__(self, pool: nn.Module, head: nn.Linear, map_shape: tuple[int, int, int]):
-        super().__init__()
-        c, h, w = map_shape
-        device = head.weight.device
-        with torch.no_grad():
-            basis = torch.eye(h * w, dtype=torch.float64, device=device).view(h * w, 1, h, w)
-            pooling = pool(basis).reshape(h * w, -1).T  # [pooled positions, h*w]
-            weight = head.weight.double().view(head.out_features, c, -1) @ pooling
-        self.linear = nn.Linear(c * h * w, head.out_features, device=device)
-        with torch.no_grad():
-            self.linear.weight.copy_(weight.reshape(head.out_features, -1).float())
-            self.linear.bias.copy_(head.bias)
-        self.requires_grad_(False)
-
-    def forward(self, feature_map: torch.Tensor) -> torch.Tensor:
-        return self.linear(torch.flatten(feature_map, 1))
-
-
-def frozen_classifier(net: GarmentNet, task: str, map_shape: tuple[int, int, int]) -> nn.Module:
-    """``task``'s classifier of the frozen ``net`` on feature maps of ``map_shape``: a
-    ``FrozenClassifier`` when the head is Linear-only and the pooling adaptive-average, else
-    ``net.classify`` itself (a head with ReLU/dropout does not fold)."""
-    head = fold_linear_head(net.heads[task])
-    if isinstance(head, nn.Linear) and isinstance(net.pool, nn.AdaptiveAvgPool2d):
-        return FrozenClassifier(net.pool, head, map_shape)
-    return _Classify(net, task)
-
-
-class _Classify(nn.Module):
-    def __init__(self, net: GarmentNet, task: str):
-        super().__init__()
-        self.net, self.task = net, task
-
-    def forward(self, feature_map: torch.Tensor) -> torch.Tensor:
-        return self.net.classify(feature_map, self.task)
-
-
-def imagenet_state_dict(backbone: str, progress: bool = True) -> dict:
-    """torchvision's ImageNet weights of ``backbone`` through its weights API.
-
-    torchvision reads ``$TORCH_HOME/hub/checkpoints/<file>`` and downloads only when the file is
-    missing; offline, a missing file raises a ``CpdynError`` that says where to put it."""
-    import torchvision
-
-    weights = torchvision.models.get_model_weights(backbone).DEFAULT
-    target = Path(torch.hub.get_dir()) / "checkpoints" / os.path.basename(weights.url)
-    try:
-        return weights.get_state_dict(progress=progress, check_hash=False)
-    except Exception as err:  # URLError, timeouts, HTTP errors: all mean "not here and not reachable"
-        raise CpdynError(
-            f"ImageNet weights for {backbone} are not in {target} and could not be downloaded ({type(err).__name__}: "
-            f"{err}). "
-            f"Download {weights.url} on a machine with network access and copy it to {target} "
-            f"(or set TORCH_HOME), or set the weights param to a local state-dict path, or to none."
-        ) from err
-
-
-def _read_state_dict(path: Path) -> dict:
-    if not path.is_file():
-        raise CpdynError(
-            f"weights file {path} does not exist: give a state-dict .pth path, imagenet or none (params.yaml)"
-        )
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:
-        raise CpdynError(
-            f"weights file {path} is not a readable PyTorch state dict ({err}); save one with "
-            "torch.save(model.state_dict(), path)"
-        ) from err
-    if isinstance(state, dict) and "model" in state and isinstance(state["model"], dict):
-        state = state["model"]  # a cpdyn checkpoint
-    if not isinstance(state, dict):
-        raise CpdynError(f"weights file {path} holds a {type(state).__name__}, not a state dict")
-    return state
-
-
-def load_backbone_weights(net: GarmentNet, weights: str, progress: bool = True) -> bool:
-    """Load ``weights`` into ``net``'s trunk; returns True when pretrained weights were loaded.
-
-    A torchvision state dict (keys like ``features.0.weight`` or ``layer1.0.conv1.weight``) fills
-    the trunk; for depth, the 3-channel first conv of that dict is skipped (the 1-channel conv is
-    new, as in the paper). A saved ``GarmentNet`` state dict fills the trunk and any matching heads.
-    """
-    if weights in (None, "", "none"):
-        return False
-    entry = get_backbone(net.backbone)
-    if weights == "imagenet" and not entry.torchvision:
-        raise CpdynError(
-            f"there are no ImageNet weights of {net.backbone} (a network of cpdyn's own): set ablation.weights to "
-            "none, or to the path of a saved cpdyn state dict"
-        )
-    if weights == "imagenet":
-        state, source = imagenet_state_dict(net.backbone, progress), f"torchvision ImageNet weights of {net.backbone}"
-    else:
-        state, source = _read_state_dict(Path(weights)), str(weights)
-    if any(k.startswith(("features.", "heads.")) for k in state) and any(k.startswith("heads.") for k in state):
-        own = net.state_dict()
-        picked = {k: v for k, v in state.items() if k in own and own[k].shape == v.shape}
-        missing = sorted(k for k in own if k.startswith("features.") and k not in picked)
-        if missing:
-            raise CpdynError(
-                f"{source}: a cpdyn {net.backbone}/{net.modality} state dict was expected; {len(missing)} trunk "
-                f"tensors are missing or differ in shape, e.g. {missing[0]}"
-            )
-        net.load_state_dict(picked, strict=False)
-        return True
-    if not entry.torchvision:
-        raise CpdynError(
-            f"{source} is not a cpdyn {net.backbone}/{net.modality} state dict (keys features.* and heads.*): save "
-            "one with torch.save(net.state_dict(), path)"
-        )
-    tv = _torchvision_model(net.backbone)
-    tv_state = tv.state_dict()
-    unknown = sorted(set(state) - set(tv_state))
-    lacking = sorted(set(tv_state) - set(state))
-    if unknown or lacking:
-        example = (unknown or lacking)[0]
-        raise CpdynError(
-            f"{source} is not a torchvision {net.backbone} state dict ({len(unknown)} unexpected and {len(lacking)} "
-            f"missing keys, e.g. {example!r}); "
-            f"save one with torch.save(torchvision.models.{net.backbone}().state_dict(), path)"
-        )
-    for k, v in state.items():
-        if tv_state[k].shape != v.shape:
-            raise CpdynError(
-                f"{source}: tensor {k} has shape {tuple(v.shape)}, torchvision {net.backbone} expects "
-                f"{tuple(tv_state[k].shape)}"
-            )
-    if net.modality == "depth":
-        state = {k: v for k, v in state.items() if not k.startswith(entry.first_conv)}
-    tv.load_state_dict(state, strict=False)
-    features, _, _ = _trunk(net.backbone, tv, "rgb", "backbone", "torchvision")
-    trunk_state = features.state_dict()
-    if net.modality == "depth":
-        trunk_state = {k: v for k, v in trunk_state.items() if not k.startswith("0.")}
-    net.features.load_state_dict(trunk_state, strict=False)
-    return True
-
-
-def freeze_pretrained_trunk(net: GarmentNet) -> None:
-    """The paper's fine-tuning: only the new first conv (depth) and the classifier heads train."""
-    for p in net.features.parameters():
-        p.requires_grad_(False)
-    if net.modality == "depth":
-        for p in net.first_conv().parameters():
-            p.requires_grad_(True)
-
-
-def build_model(
-    backbone: str,
-    modality: str,
-    tasks: dict[str, int],
-    weights: str,
-    head: str,
-    seed: int,
-    depth_input: str,
-    pool: str,
-    progress: bool = True,
-) -> GarmentNet:
-    """A seeded ``GarmentNet``; pretrained ``weights`` freeze the trunk as in the paper."""
-    torch.manual_seed(seed)
-    net = GarmentNet(backbone, modality, tasks, head, depth_input, pool, stem_for(weights))
-    if load_backbone_weights(net, weights, progress):
-        freeze_pretrained_trunk(net)
-    return net
-
-
-class FeatureLSTM(nn.Module):
-    """Predicts the next frame's feature map from a window of feature maps (the paper's LSTM).
-
-    A window ``[B, T, C, H, W]`` is viewed as ``[time=T, batch=B*C, H*W]``: every channel is one
-    sequence of ``H*W`` features, as the original code treats AlexNet's 256 channels as the batch.
-    One LSTM layer with input and hidden size ``H*W`` (225 at 256 x 256); the last output goes
-    through ReLU and back to ``[B, C, H, W]``.
-
-    ``kernel``: ``torch`` runs ``nn.LSTM`` itself (the original code; cuDNN on a GPU); ``window``
-    runs the same layer, with the same parameters, through ``window_lstm`` (hand-written backward,
-    bf16 matrix products under bf16 autocast), several times faster on a CPU, with torch's eager
-    elementwise kernels; ``fused`` is ``window`` with the elementwise work of each step in one
-    pass of the compiled cell (``lstm_kernel.fused_cell``; ``window`` where no C compiler is
-    found); ``auto`` picks ``fused`` on a CPU and ``torch`` elsewhere.
-    """
-
-    KERNELS = ("auto", "torch", "window", "fused")
-    CHUNK_ELEMENTS = 1 << 21  # gate elements per window_lstm call
-
-    def __init__(self, map_hw: int, kernel: str = "auto"):
-        super().__init__()
-        if kernel not in self.KERNELS:
-            raise CpdynError(f"LSTM kernel {kernel!r}: use one of {', '.join(self.KERNELS)}")
-        self.map_hw = map_hw
-        self.kernel = kernel
-        self.lstm = nn.LSTM(map_hw, map_hw, num_layers=1)
-
-    def step_weights(self, dtype: torch.dtype = torch.float32) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """``(W_ih, W_hh, b_ih + b_hh)`` in ``lstm_recurrence``'s gate order (i, f, o, g), the weight
-        matrices in ``dtype`` and the bias as a float32 column, for inference outside ``forward``
-        (a stream projects each frame once and reuses the projection in every window)."""
-        with torch.no_grad():
-            return kernel_weights(
-                self.lstm.weight_ih_l0, self.lstm.weight_hh_l0, self.lstm.bias_ih_l0, self.lstm.bias_hh_l0, dtype
-            )
-
-    def forward(self, windows: torch.Tensor, kernel: str | None = None) -> torch.Tensor:
-        b, t, c, h, w = windows.shape
-        if h * w != self.map_hw:
-            raise ValueError(f"feature maps of {h}x{w} do not match the LSTM's size {self.map_hw}")
-        kernel = kernel or self.kernel
-        if kernel == "auto":
-            kernel = "fused" if windows.device.type == "cpu" else "torch"
-        if kernel == "torch":
-            seq = windows.permute(1, 0, 2, 3, 4).reshape(t, b * c, h * w)
-            out, _ = self.lstm(seq)
-            return torch.relu(out[-1]).reshape(b, c, h, w)
-        # feature-major [H*W, T, b*C] per chunk of b windows (column j*C + c: channel c of window
-        # j); chunks bound the kernel's float32 gate arrays [4H, T, b*C] at any batch size
-        dtype = gemm_dtype(windows)
-        step = max(1, self.CHUNK_ELEMENTS // (4 * h * w * c))
-        out = []
-        for chunk in windows.split(step):
-            n = len(chunk)
-            x = torch.empty((h * w, t, n * c), dtype=dtype, device=windows.device)
-            x.view(h, w, t, n, c).copy_(chunk.permute(3, 4, 1, 0, 2))  # one pass: layout and dtype
-            last = window_lstm(x, self.lstm, fused=kernel == "fused")
-            out.append(torch.relu(last).view(h, w, n, c).permute(2, 3, 0, 1))
-        return out[0] if len(out) == 1 else torch.cat(out)
-
-
-def window_loss(
-    pred_maps: torch.Tensor,
-    target_maps: torch.Tensor,
-    logits: torch.Tensor,
-    labels: torch.Tensor,
-    ce_weight: float,
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """The paper's loss per window, averaged over the windows of a batch:
-    ``sum-MSE(predicted, features of frame t+3) + 1000 * CE(classifier(predicted), label)``.
-
-    Returns (loss, sum-MSE per window, CE per window), both averaged over the batch. With one
-    window per batch this is exactly the original ``mse(reduction='sum') + 1000 * criterion``.
-    """
-    b = pred_maps.shape[0]
-    sum_mse = (pred_maps.float() - target_maps.float()).pow(2).reshape(b, -1).sum(1).mean()
-    ce = nn.functional.cross_entropy(logits.float(), labels)
-    return sum_mse + ce_weight * ce, sum_mse, ce
 
 
 def load_model(path: str | os.PathLike) -> tuple[GarmentNet, dict]:

@@ -8,7 +8,7 @@ the current decision and whether the early-stop rule has fired.
 One backbone pass per new frame, and one LSTM input projection per new frame and task: the
 last ``window`` projections ``W_ih x_t + b`` are kept in a ring, so a window only adds its
 recurrent steps (``lstm_kernel.lstm_recurrence``, the same code as training's window kernel). The
-pooling and the Linear-only head are one Linear (``models.FrozenClassifier``). The arithmetic is
+pooling and the Linear-only head are one Linear (``frozen_head.FrozenClassifier``). The arithmetic is
 step 5's (``cpdyn.continuous``): fed a whole sequence, the per-window probabilities and the final
 decision equal the continuous-evaluation stage's for that sequence.
 """
@@ -32,9 +32,11 @@ from cpdyn.config import ContinuousConfig, ImportConfig, SegmentConfig
 from cpdyn.continuous import EarlyStopRule
 from cpdyn.errors import CpdynError
 from cpdyn.frames import TASK_CLASSES, video_input
+from cpdyn.frozen_head import frozen_classifier
 from cpdyn.lstm_kernel import lstm_recurrence
-from cpdyn.models import FeatureLSTM, GarmentNet, frozen_classifier
+from cpdyn.models import GarmentNet
 from cpdyn.motion import frame_features, load_trained_models
+from cpdyn.paper_lstm import FeatureLSTM
 from cpdyn.segmentation import crop_boxes, frame_mask, mask_crop_resize
 
 

@@ -5,7 +5,7 @@ changes."""
 from __future__ import annotations
 
 from cpdyn.config import LstmConfig, TrainConfig
-from cpdyn.models import build_model
+from cpdyn.weights import build_model
 
 # the paper's extractor recipe: SGD lr 1e-3, momentum 0.9, 35 epochs, batch 100, no augmentation, last epoch
 PAPER_TRAIN = {

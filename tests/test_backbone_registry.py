@@ -9,7 +9,7 @@ import torch
 from torch import nn
 
 from cpdyn import ablation as ab
-from cpdyn import config, models
+from cpdyn import config, models, weights
 from cpdyn.ablation.outputs import paper_table
 from cpdyn.errors import CpdynError
 from cpdyn.feature_cache import load_extractors
@@ -78,4 +78,4 @@ def test_a_toy_backbone_added_through_the_registry_is_trained_tabled_saved_and_l
 def test_a_backbone_of_cpdyn_s_own_refuses_imagenet_weights_with_the_fix(toy_registered):
     net = models.GarmentNet("toy", "depth", {"shape": 5}, "16", "garment", "backbone", "shared")
     with pytest.raises(CpdynError, match="no ImageNet weights of toy.*set ablation.weights to none"):
-        models.load_backbone_weights(net, "imagenet", progress=False)
+        weights.load_backbone_weights(net, "imagenet", progress=False)

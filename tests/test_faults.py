@@ -437,7 +437,8 @@ def test_a_manifest_cut_mid_row_names_the_stage_to_rerun(tmp_path):
 
 def test_model_files_with_the_wrong_contents_name_the_stage_to_rerun(tmp_path):
     from cpdyn.dynamics import load_lstm
-    from cpdyn.models import FeatureLSTM, load_model
+    from cpdyn.models import load_model
+    from cpdyn.paper_lstm import FeatureLSTM
 
     lstm_path = tmp_path / "lstm_shape.pt"
     torch.save({"model": FeatureLSTM(9).state_dict()}, lstm_path)  # no map_hw

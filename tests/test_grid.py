@@ -8,7 +8,7 @@ import torch
 from torch import nn
 
 from cpdyn import ablation as ab
-from cpdyn import config, models
+from cpdyn import config, models, weights
 from cpdyn.ablation.grid import cell_train_config, parse_backbone_lr, validation_score
 from cpdyn.errors import ParamError
 from cpdyn.feature_cache import load_extractors
@@ -26,8 +26,8 @@ def _layers(net: nn.Module) -> list[tuple[str, str]]:
 
 @pytest.mark.parametrize("backbone", ["compact", "alexnet", "vgg16", "resnet18"])
 def test_a_backbones_depth_and_rgb_cells_differ_only_in_the_first_convolutions_input(backbone):
-    depth = models.build_model(backbone, "depth", TASKS, "none", "1024,256", 0, "garment", "3")
-    rgb = models.build_model(backbone, "rgb", TASKS, "none", "1024,256", 0, "garment", "3")
+    depth = weights.build_model(backbone, "depth", TASKS, "none", "1024,256", 0, "garment", "3")
+    rgb = weights.build_model(backbone, "rgb", TASKS, "none", "1024,256", 0, "garment", "3")
     d_layers, r_layers = _layers(depth), _layers(rgb)
     assert len(d_layers) == len(r_layers)
     differ = [(d, r) for d, r in zip(d_layers, r_layers, strict=True) if d != r]
@@ -48,11 +48,11 @@ def test_with_pretrained_weights_rgb_keeps_torchvisions_stem_that_its_weights_fi
     path = tmp_path / "alexnet.pth"
     torch.save(state, path)
     assert models.stem_for(str(path)) == "torchvision" and models.stem_for("none") == "shared"
-    rgb = models.build_model("alexnet", "rgb", TASKS, str(path), "1024,256", 0, "garment", "3")
+    rgb = weights.build_model("alexnet", "rgb", TASKS, str(path), "1024,256", 0, "garment", "3")
     conv = rgb.first_conv()
     assert (conv.in_channels, conv.kernel_size, conv.stride) == (3, (11, 11), (4, 4))  # torchvision's AlexNet stem
     assert torch.equal(conv.weight, state["features.0.weight"])  # and the file's weights in it
-    depth = models.build_model("alexnet", "depth", TASKS, str(path), "1024,256", 0, "garment", "3")
+    depth = weights.build_model("alexnet", "depth", TASKS, str(path), "1024,256", 0, "garment", "3")
     assert (depth.first_conv().in_channels, depth.first_conv().kernel_size) == (1, (7, 7))  # the new depth conv
 
 

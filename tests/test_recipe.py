@@ -162,7 +162,8 @@ def test_the_moving_average_of_single_frames_is_the_lstms_baseline():
 @pytest.mark.slow  # 2.2 s
 def test_the_pool_param_sizes_the_head_and_survives_saving(tmp_path):
     from cpdyn.errors import CpdynError
-    from cpdyn.models import frozen_classifier, parse_pool
+    from cpdyn.frozen_head import frozen_classifier
+    from cpdyn.models import parse_pool
 
     x = torch.rand(2, 1, 64, 64)
     paper = paper_net("alexnet", "depth", {"shape": 5}, head="8", pool="backbone")

@@ -133,7 +133,7 @@ def test_the_compiled_trunk_gives_the_eager_numbers(trained):
         )
     # a second input size in the same process compiles its own graph (torch 2.14's dynamic-shape
     # graph failed on channels_last convolutions here)
-    from cpdyn.models import FeatureLSTM
+    from cpdyn.paper_lstm import FeatureLSTM
 
     bigger = torch.nn.functional.interpolate(frames, scale_factor=2)
     side = fc.feature_maps(net, bigger[:1], "fp32").shape[-1]
@@ -144,7 +144,7 @@ def test_the_compiled_trunk_gives_the_eager_numbers(trained):
 
 def test_tasks_with_different_extractors_stream_separately():
     # shape from an AlexNet, weight from a ResNet18: different map sizes, so two LSTM groups
-    from cpdyn.models import FeatureLSTM
+    from cpdyn.paper_lstm import FeatureLSTM
 
     torch.manual_seed(0)
     nets = {

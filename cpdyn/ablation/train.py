@@ -22,7 +22,7 @@ from cpdyn.checkpoints import BestEpoch, TrainingRun, code_fingerprint, result_s
 from cpdyn.config import AblationConfig, TrainConfig
 from cpdyn.frames import TASK_CLASSES, VideoSet, drop_number, load_videos
 from cpdyn.metrics import ConfusionCounts, confusion_from_predictions
-from cpdyn.models import GarmentNet, build_model, stem_for
+from cpdyn.models import GarmentNet, stem_for
 from cpdyn.progress import bar
 from cpdyn.training import (
     all_reduce_sum,
@@ -34,6 +34,7 @@ from cpdyn.training import (
     is_main_process,
     pick_device,
 )
+from cpdyn.weights import build_model
 
 
 def make_optimiser(params, cfg: TrainConfig) -> torch.optim.Optimizer:

@@ -128,7 +128,7 @@ def dynamics_outcomes(task, models: dict, net, test, cache, paper_probs, single,
     recorded, shuffled and reversed. Returns (model -> {order: 1/0 per sequence, "early": 1/0 per sequence},
     the single frames' moving average 1/0 per sequence, one row per model, test video and frame of the models'
     recorded-order beliefs)."""
-    from cpdyn.models import frozen_classifier
+    from cpdyn.frozen_head import frozen_classifier
     from cpdyn.motion import time_orders
 
     classes = TASK_CLASSES[task]

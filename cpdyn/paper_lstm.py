@@ -1,0 +1,89 @@
+"""The paper's LSTM (step 4): the next frame's feature map from a window of feature maps, and its loss."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from cpdyn.errors import CpdynError
+from cpdyn.lstm_kernel import gemm_dtype, kernel_weights, window_lstm
+
+
+class FeatureLSTM(nn.Module):
+    """Predicts the next frame's feature map from a window of feature maps (the paper's LSTM).
+
+    A window ``[B, T, C, H, W]`` is viewed as ``[time=T, batch=B*C, H*W]``: every channel is one
+    sequence of ``H*W`` features, as the original code treats AlexNet's 256 channels as the batch.
+    One LSTM layer with input and hidden size ``H*W`` (225 at 256 x 256); the last output goes
+    through ReLU and back to ``[B, C, H, W]``.
+
+    ``kernel``: ``torch`` runs ``nn.LSTM`` itself (the original code; cuDNN on a GPU); ``window``
+    runs the same layer, with the same parameters, through ``window_lstm`` (hand-written backward,
+    bf16 matrix products under bf16 autocast), several times faster on a CPU, with torch's eager
+    elementwise kernels; ``fused`` is ``window`` with the elementwise work of each step in one
+    pass of the compiled cell (``lstm_kernel.fused_cell``; ``window`` where no C compiler is
+    found); ``auto`` picks ``fused`` on a CPU and ``torch`` elsewhere.
+    """
+
+    KERNELS = ("auto", "torch", "window", "fused")
+    CHUNK_ELEMENTS = 1 << 21  # gate elements per window_lstm call
+
+    def __init__(self, map_hw: int, kernel: str = "auto"):
+        super().__init__()
+        if kernel not in self.KERNELS:
+            raise CpdynError(f"LSTM kernel {kernel!r}: use one of {', '.join(self.KERNELS)}")
+        self.map_hw = map_hw
+        self.kernel = kernel
+        self.lstm = nn.LSTM(map_hw, map_hw, num_layers=1)
+
+    def step_weights(self, dtype: torch.dtype = torch.float32) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(W_ih, W_hh, b_ih + b_hh)`` in ``lstm_recurrence``'s gate order (i, f, o, g), the weight
+        matrices in ``dtype`` and the bias as a float32 column, for inference outside ``forward``
+        (a stream projects each frame once and reuses the projection in every window)."""
+        with torch.no_grad():
+            return kernel_weights(
+                self.lstm.weight_ih_l0, self.lstm.weight_hh_l0, self.lstm.bias_ih_l0, self.lstm.bias_hh_l0, dtype
+            )
+
+    def forward(self, windows: torch.Tensor, kernel: str | None = None) -> torch.Tensor:
+        b, t, c, h, w = windows.shape
+        if h * w != self.map_hw:
+            raise ValueError(f"feature maps of {h}x{w} do not match the LSTM's size {self.map_hw}")
+        kernel = kernel or self.kernel
+        if kernel == "auto":
+            kernel = "fused" if windows.device.type == "cpu" else "torch"
+        if kernel == "torch":
+            seq = windows.permute(1, 0, 2, 3, 4).reshape(t, b * c, h * w)
+            out, _ = self.lstm(seq)
+            return torch.relu(out[-1]).reshape(b, c, h, w)
+        # feature-major [H*W, T, b*C] per chunk of b windows (column j*C + c: channel c of window
+        # j); chunks bound the kernel's float32 gate arrays [4H, T, b*C] at any batch size
+        dtype = gemm_dtype(windows)
+        step = max(1, self.CHUNK_ELEMENTS // (4 * h * w * c))
+        out = []
+        for chunk in windows.split(step):
+            n = len(chunk)
+            x = torch.empty((h * w, t, n * c), dtype=dtype, device=windows.device)
+            x.view(h, w, t, n, c).copy_(chunk.permute(3, 4, 1, 0, 2))  # one pass: layout and dtype
+            last = window_lstm(x, self.lstm, fused=kernel == "fused")
+            out.append(torch.relu(last).view(h, w, n, c).permute(2, 3, 0, 1))
+        return out[0] if len(out) == 1 else torch.cat(out)
+
+
+def window_loss(
+    pred_maps: torch.Tensor,
+    target_maps: torch.Tensor,
+    logits: torch.Tensor,
+    labels: torch.Tensor,
+    ce_weight: float,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The paper's loss per window, averaged over the windows of a batch:
+    ``sum-MSE(predicted, features of frame t+3) + 1000 * CE(classifier(predicted), label)``.
+
+    Returns (loss, sum-MSE per window, CE per window), both averaged over the batch. With one
+    window per batch this is exactly the original ``mse(reduction='sum') + 1000 * criterion``.
+    """
+    b = pred_maps.shape[0]
+    sum_mse = (pred_maps.float() - target_maps.float()).pow(2).reshape(b, -1).sum(1).mean()
+    ce = nn.functional.cross_entropy(logits.float(), labels)
+    return sum_mse + ce_weight * ce, sum_mse, ce
