@@ -30,6 +30,7 @@ import torch
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from cpdyn import config  # noqa: E402
 from cpdyn.frames import load_videos  # noqa: E402
 from cpdyn.paper_lstm import FeatureLSTM  # noqa: E402
 from cpdyn.stream import StreamingPredictor  # noqa: E402
@@ -165,7 +166,13 @@ def main() -> None:
         ("streaming fp32", "fp32", False),
     ):
         sp = StreamingPredictor(
-            {"shape": net, "weight": net}, lstms, precision=precision, compile=compiled, steady_memory=True
+            {"shape": net, "weight": net},
+            lstms,
+            decision=config.load("continuous", REPO / "params.yaml"),
+            precision=precision,
+            segment=config.load("segment", REPO / "params.yaml"),
+            compile=compiled,
+            steady_memory=True,
         )
         med, p99, fps = latency(lambda x, sp=sp: sp.push({"depth": x}), frames)
         print(f"  {name:26s} median {med:6.2f} ms   p99 {p99:6.2f} ms   {fps:6.1f} frames/s")

@@ -299,7 +299,7 @@ def _net_of(spec: dict, tasks) -> GarmentNet:
         spec["modality"],
         tasks,
         spec["head"],
-        spec.get("depth_input", "paper"),
-        spec.get("pool", "backbone"),
-        spec.get("stem", stem_for(spec.get("weights", "none"))),
+        spec["depth_input"],
+        spec["pool"],
+        stem_for(spec["weights"]),  # the stem its weights gave it (``stem_for``)
     )

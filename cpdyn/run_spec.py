@@ -14,13 +14,15 @@ class RunSpec:
     backbone: str
     modality: str
     tasks: tuple[str, ...]
+    # the params of ablation: that make the cell (no defaults: params.yaml's values, ``grid.ablation_grid``)
+    weights: str
+    head: str
+    depth_input: str  # paper (depth / full scale) | garment (relative to the garment's median depth)
+    frame_stride: int  # every k-th training and validation frame of each drop
+    pool: str  # backbone (torchvision's 6 x 6 / 7 x 7) or a side for AlexNet's and VGG16's pooling
+    # where it runs: the grid's fold and sample, a learning curve's drops
     fold: int = 1
-    weights: str = "none"
-    head: str = "paper"
-    depth_input: str = "paper"  # paper (depth / full scale) | garment (relative to the garment's median depth)
     train_drops: int = 0  # training drops per garment: 0 = all (a learning curve uses fewer)
-    frame_stride: int = 1  # every k-th training and validation frame of each drop
-    pool: str = "backbone"  # backbone (torchvision's 6 x 6 / 7 x 7) or a side for AlexNet's and VGG16's pooling
     test_stride: int = 1  # every k-th test frame (the grid's sample); the extractor's test uses every frame
 
     @property

@@ -189,16 +189,19 @@ class StreamingPredictor:
     it needs a C++ compiler and takes a few seconds at the first frame). The eager and compiled
     trunks agree (tested). ``steady_memory`` (off by default; ``cpdyn stream`` turns it on): call
     ``retain_freed_memory``, which changes how the whole host process allocates memory and
-    removes the page-fault stalls that otherwise set the p99 latency.
+    removes the page-fault stalls that otherwise set the p99 latency. ``decision`` (window, margin,
+    patience), ``precision`` and ``segment`` have no defaults: params.yaml's ``continuous:`` and ``segment:``
+    (``load_predictor`` reads them).
     """
 
     def __init__(
         self,
         extractors: dict[str, GarmentNet],
         lstms: dict[str, FeatureLSTM],
-        decision: ContinuousConfig | None = None,
-        precision: str = "fp32",
-        segment: SegmentConfig | None = None,
+        *,
+        decision: ContinuousConfig,
+        precision: str,
+        segment: SegmentConfig,
         depth_bits: int = 16,
         compile: bool = False,
         steady_memory: bool = False,
@@ -211,12 +214,11 @@ class StreamingPredictor:
         for by_task in self.motion_models.values():
             for model in by_task.values():
                 model.eval()
-        decision = decision if decision is not None else config.load("continuous")  # default: params.yaml's
         self.window, self.margin, self.patience = decision.window, decision.margin, decision.patience
         if precision not in config.PRECISIONS:
             raise CpdynError(f"precision {precision!r}: {config.REMOVED_VALUES.get(precision, 'use fp32 or bf16')}")
         self.precision = precision
-        self.segment = segment if segment is not None else config.load("segment")  # default: params.yaml's
+        self.segment = segment  # step 2's thresholds, for raw camera frames (params.yaml segment:)
         self.depth_bits = depth_bits
         self.nets: list[GarmentNet] = list({id(n): n for n in extractors.values()}.values())
         for net in self.nets:
@@ -257,9 +259,9 @@ class StreamingPredictor:
         """Model inputs ``[1, C, S, S]`` per modality from already-masked, cropped and resized frames
         (uint16 mm or 8-bit depth ``[S, S]``, uint8 RGB ``[S, S, 3]``), scaled by ``frames.video_input``."""
         out = {}
-        if depth is not None:
-            depth_input = next((n.depth_input for n in self.nets if n.modality == "depth"), "paper")
-            out["depth"] = video_input({"depth": depth[None]}, "depth", self.depth_bits, depth_input)
+        depth_nets = [n for n in self.nets if n.modality == "depth"]
+        if depth is not None and depth_nets:  # scaled as its network was trained (ablation.depth_input)
+            out["depth"] = video_input({"depth": depth[None]}, "depth", self.depth_bits, depth_nets[0].depth_input)
         if rgb is not None:
             out["rgb"] = video_input({"rgb": rgb[None]}, "rgb", self.depth_bits, "paper")  # depth_input: unused by RGB
         return out

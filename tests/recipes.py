@@ -62,3 +62,14 @@ PAPER_NET = {"weights": "none", "head": "paper", "seed": 0, "depth_input": "pape
 def paper_net(backbone: str, modality: str, tasks: dict[str, int], **changes):
     """``build_model`` with the paper's network settings and ``changes``."""
     return build_model(backbone, modality, tasks, **{**PAPER_NET, **changes})
+
+
+# the paper's cell: random weights aside (none can be downloaded here), its head, depth scaling, every frame, pooling
+PAPER_CELL = {"weights": "none", "head": "paper", "depth_input": "paper", "frame_stride": 1, "pool": "backbone"}
+
+
+def run_spec(backbone: str, modality: str, tasks: tuple[str, ...], **changes):
+    """A cell of step 3 (``RunSpec``) on the paper's terms (``PAPER_CELL``) with ``changes``."""
+    from cpdyn.run_spec import RunSpec
+
+    return RunSpec(backbone, modality, tasks, **{**PAPER_CELL, **changes})

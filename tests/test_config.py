@@ -418,6 +418,26 @@ def _param_defaults_below_config():
             for name, p in inspect.signature(fn).parameters.items():
                 if name in keys and p.default is not inspect.Parameter.empty:
                     found.append((f"{module.__name__}.{fn.__qualname__}", name, p.default))
+        if module.__name__ == "cpdyn.config":  # the schema: its defaults are params.yaml's (tested above)
+            continue
+        for _, cls in inspect.getmembers(module, inspect.isclass):
+            if cls.__module__ != module.__name__:
+                continue
+            if dataclasses.is_dataclass(cls):
+                defaults = {
+                    f.name: f.default if f.default is not dataclasses.MISSING else f.default_factory()
+                    for f in dataclasses.fields(cls)
+                    if f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING
+                }
+            elif "__init__" in vars(cls):
+                defaults = {
+                    n: p.default
+                    for n, p in inspect.signature(cls.__init__).parameters.items()
+                    if p.default is not inspect.Parameter.empty
+                }
+            else:
+                continue
+            found += [(f"{module.__name__}.{cls.__qualname__}", n, d) for n, d in defaults.items() if n in keys]
     return found
 
 
@@ -434,11 +454,15 @@ NOT_THE_PARAM = {
     ("cpdyn.capture_import.drop_truth.fall_curves", "weights"): "garment masses, not ablation.weights",
     ("cpdyn.capture_import.drop_truth.fall_table", "weights"): "garment masses, not ablation.weights",
     ("cpdyn.training.autocast", "device"): "the tensors' device type, not run.device",
+    ("cpdyn.stream.StreamUpdate", "models"): "a frame's beliefs of step 4's other models, not lstm.models",
+    ("cpdyn.synth.generate.SynthConfig", "seed"): "cpdyn synth's --seed (its own command line, not params.yaml)",
+    ("cpdyn.synth.generate.SynthConfig", "catalogue"): "garments to simulate (cpdyn synth --catalogue), not import's",
 }
 
 
-def test_no_function_below_config_carries_a_default_for_a_param():
-    """Below config, an argument that carries a param's value has no default: the caller passes params.yaml's."""
+def test_no_function_or_class_below_config_carries_a_default_for_a_param():
+    """Below config, an argument or a dataclass field that carries a param's value has no default: the caller
+    passes params.yaml's."""
     found = [
         (fn, arg, default) for fn, arg, default in _param_defaults_below_config() if (fn, arg) not in NOT_THE_PARAM
     ]

@@ -20,6 +20,7 @@ from cpdyn.evaluation import tables
 from cpdyn.labels import TASK_CLASSES
 from cpdyn.motion import Standardise, frame_features, frame_probabilities, load_trained_models
 from cpdyn.stream import StreamingPredictor
+from tests.conftest import REPO
 from tests.recipes import lstm_config
 from tests.test_training import _frozen
 
@@ -102,7 +103,12 @@ def test_a_toy_model_added_through_the_registry_is_trained_evaluated_reported_an
 
     # streamed frame by frame: its belief after the last frame is step 5's, from the same features
     predictor = StreamingPredictor(
-        {task: net}, {task: lstm}, decision=ccfg, precision="fp32", motion_models={"toy": {task: toy}}
+        {task: net},
+        {task: lstm},
+        decision=ccfg,
+        precision="fp32",
+        segment=config.load("segment", REPO / "params.yaml"),
+        motion_models={"toy": {task: toy}},
     )
     video = test.videos.video_id.iloc[0]
     frames = test.inputs[video]

@@ -12,7 +12,7 @@ from cpdyn import config
 from cpdyn.augment import Augment, augment_batch, batch_generator
 from cpdyn.frames import GARMENT_DEPTH_RANGE, drop_number, garment_relative_depth, video_input
 from cpdyn.models import load_model
-from tests.recipes import lstm_config, paper_net, train_config
+from tests.recipes import lstm_config, paper_net, run_spec, train_config
 from tests.test_training import CFG, _net, toy_videos
 
 
@@ -117,7 +117,7 @@ def test_learning_curve_keeps_the_first_training_drops_of_each_garment():
     for bad in ("0", "two", "-1,2"):
         with pytest.raises(ValueError):
             ab.parse_learning_curve(bad)
-    spec = ab.RunSpec("alexnet", "depth", ("shape",), train_drops=2, frame_stride=2)
+    spec = run_spec("alexnet", "depth", ("shape",), train_drops=2, frame_stride=2)
     assert spec.name == "alexnet-depth-shape-fold1-drops2-stride2"
 
 
@@ -180,7 +180,7 @@ def test_the_pool_param_sizes_the_head_and_survives_saving(tmp_path):
     with torch.no_grad():  # the frozen classifier folds this pooling too
         folded = frozen_classifier(small.eval(), "shape", tuple(fmap.shape[1:]))
         assert torch.allclose(folded(fmap), small.classify(fmap, "shape"), atol=1e-5)
-    spec = ab.RunSpec("alexnet", "depth", ("shape",), head="8", pool="3")
+    spec = run_spec("alexnet", "depth", ("shape",), head="8", pool="3")
     ab.save_model(tmp_path / "m.pt", small, spec, train_config(), {}, pd.DataFrame({"epoch": [1]}))
     back, _ = load_model(tmp_path / "m.pt")
     assert back.pool_spec == "3" and torch.equal(back(x)["shape"], small.eval()(x)["shape"])

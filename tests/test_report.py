@@ -18,6 +18,7 @@ from cpdyn.metrics import ConfusionCounts
 from cpdyn.phases import continuous_predictions, frame_phases, selected_frame_predictions, window_predictions
 from cpdyn.report import grid_text
 from tests.conftest import REPO
+from tests.recipes import run_spec
 
 TARGETS = config.load("report", REPO / "params.yaml")  # the study's targets
 
@@ -88,7 +89,7 @@ def test_the_verdict_says_whether_the_lstm_beats_averaging_single_frames():
 
 
 def _run(backbone, task, pairs, fold=1, train_drops=0):
-    spec = ab.RunSpec(backbone, "depth", (task,), fold=fold, train_drops=train_drops)
+    spec = run_spec(backbone, "depth", (task,), fold=fold, train_drops=train_drops)
     cm = ConfusionCounts(TASK_CLASSES[task]).add([a for a, _ in pairs], [p for _, p in pairs])
     return ab.RunResult(spec, pd.DataFrame(), pd.DataFrame(), {task: cm})
 

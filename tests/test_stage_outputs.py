@@ -14,7 +14,8 @@ import pytest  # noqa: E402
 from cpdyn import report  # noqa: E402
 from cpdyn.evaluation import tables  # noqa: E402
 from cpdyn.metrics import ConfusionCounts  # noqa: E402
-from tests.conftest import REPO  # noqa: E402
+from tests.conftest import REPO
+from tests.recipes import run_spec  # noqa: E402
 
 CONTINUOUS = json.loads((REPO / "reports/continuous_summary.json").read_text())
 
@@ -152,7 +153,7 @@ def test_ablation_headline_and_figure_inputs():
     }
     cm = ConfusionCounts(("light", "medium", "heavy")).add([0, 1], [0, 2])
     history = pd.DataFrame({"epoch": [1], "train_loss": [1.0], "train_weight_acc": [0.5], "val_weight_acc": [0.4]})
-    spec = lambda b, fold: ab.RunSpec(b, "depth", ("weight",), fold)  # noqa: E731
+    spec = lambda b, fold: run_spec(b, "depth", ("weight",), fold=fold)  # noqa: E731
     results = [
         ab.RunResult(spec("alexnet", 1), history, pd.DataFrame(), {"weight": cm}, None),
         ab.RunResult(spec("vgg16", 1), history, pd.DataFrame(), {"weight": cm}, None),

@@ -11,6 +11,7 @@ from cpdyn import feature_cache as fc
 from cpdyn.frames import TASK_CLASSES
 from cpdyn.segmentation import SegmentConfig, segment_video
 from cpdyn.stream import StreamingPredictor
+from tests.conftest import REPO
 from tests.importing import run_import
 from tests.recipes import lstm_config, paper_net
 from tests.test_training import _frozen
@@ -29,11 +30,17 @@ def trained():
 
 # the decision rule of the test below: a small margin and patience, so that early decisions happen
 DECISION = config.ContinuousConfig(window=3, margin=0.05, patience=2, n_boot=100, precision="fp32", seed=0)
+SEGMENT = config.load("segment", REPO / "params.yaml")  # step 2's thresholds, for raw frames
+
+
+def predictor_of(extractors, lstms, **kw):
+    """A ``StreamingPredictor`` with the tests' decision and params.yaml's segmentation, unless ``kw`` sets them."""
+    return StreamingPredictor(extractors, lstms, **{"decision": DECISION, "segment": SEGMENT, **kw})
 
 
 def test_streaming_equals_the_continuous_stage_on_whole_sequences(trained):
     data, net, lstms = trained
-    predictor = StreamingPredictor({"shape": net, "weight": net}, lstms, decision=DECISION, precision="fp32")
+    predictor = predictor_of({"shape": net, "weight": net}, lstms, decision=DECISION, precision="fp32")
     calls = []
     assert len(predictor.trunks) == 1  # one network serves both tasks
     next(iter(predictor.trunks.values())).register_forward_hook(lambda m, i, o: calls.append(i[0].shape[0]))
@@ -75,7 +82,7 @@ def test_raw_frames_are_segmented_like_the_pipeline(trained, tmp_path):
     rows = pd.read_csv(tmp_path / "imp" / "manifest.csv")
     p = SegmentConfig(input_px=32, crop="frame")
     seg = segment_video(rows, p, "raw")
-    predictor = StreamingPredictor({"shape": net}, {"shape": lstms["shape"]}, precision="fp32", segment=p)
+    predictor = predictor_of({"shape": net}, {"shape": lstms["shape"]}, precision="fp32", segment=p)
     import cv2
 
     for i, r in enumerate(rows.itertuples()):
@@ -99,7 +106,7 @@ def test_play_captures_validates_the_folder_with_the_import_section_of_the_param
     strict = config.load("import", REPO / "params.yaml")
     assert strict.on_error == "fail"
     p = SegmentConfig(input_px=32, crop="frame")
-    predictor = StreamingPredictor(
+    predictor = predictor_of(
         {"shape": net}, {"shape": lstms["shape"]}, precision="fp32", segment=p, import_config=strict
     )
     with pytest.raises(CpdynError, match="truncated or corrupt PNG"):
@@ -125,8 +132,8 @@ def _stream_probabilities(predictor, frames, task):
 def test_the_compiled_trunk_gives_the_eager_numbers(trained):
     data, net, lstms = trained
     frames = data.inputs[data.videos.video_id[0]]
-    eager = StreamingPredictor({"shape": net, "weight": net}, lstms, precision="bf16")
-    compiled = StreamingPredictor({"shape": net, "weight": net}, lstms, precision="bf16", compile=True)
+    eager = predictor_of({"shape": net, "weight": net}, lstms, precision="bf16")
+    compiled = predictor_of({"shape": net, "weight": net}, lstms, precision="bf16", compile=True)
     for task in ("shape", "weight"):
         assert np.allclose(
             _stream_probabilities(compiled, frames, task), _stream_probabilities(eager, frames, task), atol=1e-3
@@ -138,7 +145,7 @@ def test_the_compiled_trunk_gives_the_eager_numbers(trained):
     bigger = torch.nn.functional.interpolate(frames, scale_factor=2)
     side = fc.feature_maps(net, bigger[:1], "fp32").shape[-1]
     lstm = FeatureLSTM(side * side).eval()
-    both = [StreamingPredictor({"shape": net}, {"shape": lstm}, precision="bf16", compile=c) for c in (True, False)]
+    both = [predictor_of({"shape": net}, {"shape": lstm}, precision="bf16", compile=c) for c in (True, False)]
     assert np.allclose(*(_stream_probabilities(p, bigger, "shape") for p in both), atol=1e-3)
 
 
@@ -154,7 +161,7 @@ def test_tasks_with_different_extractors_stream_separately():
     frames = torch.rand(5, 1, 64, 64)
     maps = {t: fc.feature_maps(n, frames, "fp32") for t, n in nets.items()}
     lstms = {t: FeatureLSTM(m.shape[-1] * m.shape[-2]).eval() for t, m in maps.items()}
-    predictor = StreamingPredictor(nets, lstms, precision="fp32")
+    predictor = predictor_of(nets, lstms, precision="fp32")
     for task in nets:
         expected = dy.window_probabilities(lstms[task], nets[task], task, maps[task], 3, "fp32")
         assert np.allclose(_stream_probabilities(predictor, frames, task), expected, atol=1e-5)

@@ -12,7 +12,7 @@ from cpdyn.errors import ParamError
 from cpdyn.frames import VideoSet
 from cpdyn.labels import SHAPES, TASK_CLASSES, WEIGHT_CLASSES
 from cpdyn.metrics import ConfusionCounts
-from tests.recipes import lstm_config, paper_net, train_config
+from tests.recipes import lstm_config, paper_net, run_spec, train_config
 
 WEIGHT_OF = {"pant": "heavy", "shirt": "medium", "sweater": "heavy", "towel": "light", "tshirt": "light"}
 
@@ -159,7 +159,7 @@ def test_paper_tables_put_ours_next_to_the_papers():
     history = pd.DataFrame({"epoch": [1, 2], "val_shape_loss": [2.0, 1.25], "val_weight_loss": [1.0, 0.9]})
     history["selected"] = [False, True]
     r = ab.RunResult(
-        ab.RunSpec("alexnet", "depth", ("shape", "weight")),
+        run_spec("alexnet", "depth", ("shape", "weight")),
         history,
         pd.DataFrame(),
         {"shape": cm, "weight": wm},
@@ -181,7 +181,7 @@ def test_paper_tables_put_ours_next_to_the_papers():
     assert list(t2.columns)[:4] == ["Light", "Medium", "Heavy", "Average"]
     assert t2.loc[("AlexNet (depth)", "paper")].tolist()[:4] == ["72.0", "18.0", "55.0", "48.3"]
     assert t2.loc[("AlexNet (depth)", "cpdyn")]["95 % CI"] == ""  # no interval given: none shown
-    compact = ab.RunResult(ab.RunSpec("compact", "depth", ("shape",)), history, pd.DataFrame(), {"shape": cm})
+    compact = ab.RunResult(run_spec("compact", "depth", ("shape",)), history, pd.DataFrame(), {"shape": cm})
     t3 = ab.paper_table([r, compact], "shape", {})  # cpdyn's own backbone after the paper's, with no paper row
     assert list(t3.index)[-1] == ("compact CNN (depth)", "cpdyn") and ("compact CNN (depth)", "paper") not in t3.index
 
@@ -228,7 +228,7 @@ def test_the_extractor_is_the_candidate_best_on_the_validation_garments_never_th
             }
         )
         confusion = {"shape": ConfusionCounts(TASK_CLASSES["shape"]).add([0], [0 if test else 1])}
-        return ab.RunResult(ab.RunSpec(backbone, modality, ("shape", "weight")), history, pd.DataFrame(), confusion)
+        return ab.RunResult(run_spec(backbone, modality, ("shape", "weight")), history, pd.DataFrame(), confusion)
 
     # the test garments favour alexnet-rgb; the validation garments' cross-entropy favours compact-depth, which
     # is chosen over compact-rgb too, whose accuracy is higher but which is confidently wrong (a colour memorised)
