@@ -8,16 +8,36 @@ stages:
   # writes the same bytes each time, so the stages after it rerun only for their own params, and dvc status
   # says "up to date" after a complete dvc repro.
   check_params:
-    cmd: python -m cpdyn.cli check-params params.yaml --out build/params_checked.txt
+    cmd: python -m cpdyn.params_check params.yaml --out build/params_checked.txt
     deps:
       - params.yaml
+      - cpdyn/ablation/__init__.py
+      - cpdyn/ablation/grid.py
+      - cpdyn/ablation/outputs.py
+      - cpdyn/ablation/run.py
+      - cpdyn/ablation/train.py
       - cpdyn/atomic.py
-      - cpdyn/cli.py
+      - cpdyn/augment.py
+      - cpdyn/checkpoints.py
       - cpdyn/config.py
       - cpdyn/errors.py
+      - cpdyn/frames.py
       - cpdyn/labels.py
+      - cpdyn/launch.py
+      - cpdyn/metrics.py
       - cpdyn/model_registry.py
+      - cpdyn/models.py
+      - cpdyn/params_check.py
+      - cpdyn/progress.py
+      - cpdyn/run_spec.py
+      - cpdyn/segmentation.py
+      - cpdyn/splits.py
       - cpdyn/stage_files.py
+      - cpdyn/tables.py
+      - cpdyn/torchrun.py
+      - cpdyn/training.py
+      - cpdyn/weights.py
+      - cpdyn/workers.py
     outs:
       - build/params_checked.txt:
           cache: false
@@ -111,8 +131,6 @@ stages:
       - cpdyn/frames.py
       - cpdyn/labels.py
       - cpdyn/launch.py
-      - cpdyn/lstm_cell.c
-      - cpdyn/lstm_kernel.py
       - cpdyn/metrics.py
       - cpdyn/model_registry.py
       - cpdyn/models.py
@@ -124,6 +142,7 @@ stages:
       - cpdyn/tables.py
       - cpdyn/torchrun.py
       - cpdyn/training.py
+      - cpdyn/weights.py
       - cpdyn/workers.py
       - build/import/videos.csv
       - build/segment
@@ -164,6 +183,7 @@ stages:
       - cpdyn/feature_cache.py
       - cpdyn/figures.py
       - cpdyn/frames.py
+      - cpdyn/frozen_head.py
       - cpdyn/labels.py
       - cpdyn/launch.py
       - cpdyn/lstm_cell.c
@@ -172,6 +192,7 @@ stages:
       - cpdyn/model_registry.py
       - cpdyn/models.py
       - cpdyn/motion.py
+      - cpdyn/paper_lstm.py
       - cpdyn/progress.py
       - cpdyn/segmentation.py
       - cpdyn/splits.py
@@ -224,6 +245,7 @@ stages:
       - cpdyn/feature_cache.py
       - cpdyn/figures.py
       - cpdyn/frames.py
+      - cpdyn/frozen_head.py
       - cpdyn/labels.py
       - cpdyn/lstm_cell.c
       - cpdyn/lstm_kernel.py
@@ -231,6 +253,7 @@ stages:
       - cpdyn/model_registry.py
       - cpdyn/models.py
       - cpdyn/motion.py
+      - cpdyn/paper_lstm.py
       - cpdyn/phases.py
       - cpdyn/progress.py
       - cpdyn/run_spec.py
@@ -287,6 +310,7 @@ stages:
       - cpdyn/feature_cache.py
       - cpdyn/figures.py
       - cpdyn/frames.py
+      - cpdyn/frozen_head.py
       - cpdyn/labels.py
       - cpdyn/launch.py
       - cpdyn/lstm_cell.c
@@ -295,6 +319,7 @@ stages:
       - cpdyn/model_registry.py
       - cpdyn/models.py
       - cpdyn/motion.py
+      - cpdyn/paper_lstm.py
       - cpdyn/phases.py
       - cpdyn/progress.py
       - cpdyn/provenance.py
@@ -307,6 +332,7 @@ stages:
       - cpdyn/tables.py
       - cpdyn/torchrun.py
       - cpdyn/training.py
+      - cpdyn/weights.py
       - cpdyn/workers.py
       - build/import
       - build/segment

@@ -24,7 +24,8 @@ import torch
 
 
 def train_cell(backbone: str, modality: str, threads: int, batches: int, params: str) -> dict:
-    """One epoch of ``batches`` batches of one cell at ``threads`` threads: start and end times, the weights' hash."""
+    """One epoch of ``batches`` batches of one cell at ``threads`` threads: start and end times, the weights' hash
+    after the epoch and before it (``initial``)."""
     torch.set_num_threads(threads)
     from cpdyn import ablation as ab
     from cpdyn import config
@@ -55,13 +56,18 @@ def train_cell(backbone: str, modality: str, threads: int, batches: int, params:
     labels = {t: torch.randint(0, k, (n,), generator=g) for t, k in tasks.items()}
     optimiser = ab.make_optimiser([p for p in net.parameters() if p.requires_grad], cfg)
     augment = Augment(cfg.augment_rotate_deg, cfg.augment_flip, cfg.augment_scale, cfg.augment_depth_noise)
+
+    def weights_hash() -> str:
+        digest = hashlib.sha256()
+        for value in net.state_dict().values():
+            digest.update(value.detach().contiguous().numpy().tobytes())
+        return digest.hexdigest()[:16]
+
+    initial = weights_hash()
     start = time.time()
     ab.train_one_epoch(net, net, optimiser, x, labels, cfg=cfg, augment=augment, epoch=1, progress=False)
     end = time.time()
-    digest = hashlib.sha256()
-    for value in net.state_dict().values():
-        digest.update(value.detach().contiguous().numpy().tobytes())
-    return {"start": start, "end": end, "weights": digest.hexdigest()[:16]}
+    return {"start": start, "end": end, "weights": weights_hash(), "initial": initial}
 
 
 def run(cells: list[tuple[str, str]], batches: int, params: str, cores: int) -> dict:

@@ -6,6 +6,7 @@ import argparse
 import sys
 import time
 
+from cpdyn.config import PRECISIONS
 from cpdyn.errors import CpdynError, describe_os_error
 from cpdyn.labels import SHAPES
 
@@ -141,16 +142,9 @@ def _stream(args: argparse.Namespace) -> int:
 
 
 def _check_params(args: argparse.Namespace) -> int:
-    from pathlib import Path
+    from cpdyn.params_check import check
 
-    from cpdyn import config
-
-    config.check_params(args.params)
-    if args.out:
-        from cpdyn.atomic import write_text
-
-        # the same bytes every time, so that the stages that depend on it rerun only for their own params
-        write_text(Path(args.out), "params.yaml checked: every section and key is one cpdyn reads\n")
+    check(args.params, args.out)
     print(f"{args.params}: every section and key is valid")
     return 0
 
@@ -270,7 +264,7 @@ def _add_stream(st: argparse.ArgumentParser) -> None:
     )
     st.add_argument(
         "--precision",
-        choices=("bf16", "fp32"),
+        choices=PRECISIONS,
         default=None,
         help="default: continuous.precision of the params",
     )

@@ -203,8 +203,12 @@ class LstmConfig:
         unknown = [m for m in self.model_list() if m not in DYNAMICS_MODELS]
         if unknown or reference().name not in self.model_list():
             others = [m for m in DYNAMICS_MODELS if m != reference().name]
+            near = difflib.get_close_matches(unknown[0], list(DYNAMICS_MODELS), n=1) if unknown else []
+            hint = f" (did you mean {near[0]}?)" if near else ""
             raise ParamError(
-                f"lstm.models {self.models!r}: give {reference().name} (the paper's LSTM, the reference) and any "
+                f"lstm.models {self.models!r}: "
+                + (f"no model {unknown[0]!r}{hint}; " if unknown else "")
+                + f"give {reference().name} (the paper's LSTM, the reference) and any "
                 f"of {', '.join(others)}, comma-separated (cpdyn/model_registry.py lists them)"
             )
 

@@ -16,7 +16,7 @@ import pandas as pd
 import torch
 
 from cpdyn import stage_files as files
-from cpdyn.errors import CpdynError
+from cpdyn.errors import CpdynError, ParamError
 from cpdyn.labels import TASK_CLASSES, TASK_COLUMN
 from cpdyn.segmentation import load_segmented
 from cpdyn.splits import leave_one_garment_out
@@ -53,18 +53,18 @@ def drop_number(video_id: str) -> int:
 
 def parse_list(value, allowed: tuple[str, ...], name: str) -> list[str]:
     """``"alexnet,vgg16"`` (or a list) -> checked list; a clear error names the param."""
+    import difflib
+
     items = [v.strip() for v in (value.split(",") if isinstance(value, str) else value) if str(v).strip()]
     bad = [v for v in items if v not in allowed]
     if bad or not items:
-        raise CpdynError(
-            f"params.yaml {name}: {', '.join(bad) or 'nothing'} not allowed; choose from {', '.join(allowed)} "
-            "(comma-separated)"
+        near = difflib.get_close_matches(bad[0], allowed, n=1) if bad else []
+        raise ParamError(
+            f"params.yaml {name}: {', '.join(bad) or 'nothing'} not allowed"
+            + (f" (did you mean {near[0]}?)" if near else "")
+            + f"; choose from {', '.join(allowed)} (comma-separated)"
         )
     return items
-
-
-def parse_tasks(value) -> list[str]:
-    return parse_list(value, tuple(TASK_CLASSES), "tasks")
 
 
 def video_input(seg: dict[str, np.ndarray], modality: str, depth_bits: int, depth_input: str) -> torch.Tensor:

@@ -47,7 +47,8 @@ def test_cell_threads_trains_the_recipe_deterministically_at_a_fixed_thread_coun
         again = threads.train_cell("alexnet", "depth", 1, 1, str(REPO / "params.yaml"))
     finally:
         torch.set_num_threads(before)
-    assert first["weights"] == again["weights"] and first["end"] >= first["start"]
+    assert first["weights"] == again["weights"]  # the same weights after the same epoch
+    assert first["weights"] != first["initial"] == again["initial"]  # which moved them from the same start
     other = threads.train_cell("alexnet", "rgb", 1, 1, str(REPO / "params.yaml"))
     torch.set_num_threads(before)
     assert other["weights"] != first["weights"]  # the hash reads the weights

@@ -14,7 +14,6 @@ import yaml
 from cpdyn import config
 from cpdyn.errors import ParamError
 from tests.conftest import REPO
-from tests.recipes import lstm_config
 
 PARAMS = yaml.safe_load((REPO / "params.yaml").read_text())
 KEYS = {k for section in PARAMS.values() for k in section}
@@ -176,8 +175,7 @@ def test_a_stage_notebook_sets_no_param_value_only_paths(notebook):
 def test_dvc_yaml_passes_the_params_file_and_folders_only():
     stages = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"]
     assert (
-        stages.pop("check_params")["cmd"]
-        == "python -m cpdyn.cli check-params params.yaml --out build/params_checked.txt"
+        stages.pop("check_params")["cmd"] == "python -m cpdyn.params_check params.yaml --out build/params_checked.txt"
     )
     for name, stage in stages.items():
         assert "${" not in stage["cmd"], name
@@ -242,12 +240,13 @@ def test_a_stage_never_falls_back_on_a_library_default_for_a_param(notebook):
             t = node.targets[0]
             if isinstance(t.value, ast.Name) and isinstance(t.slice, ast.Constant):
                 dict_keys.setdefault(t.value.id, set()).add(t.slice.value)
-    checked = 0
+    inspected = 0
     for fn, call in _cpdyn_calls(source):
         try:
             sig = inspect.signature(fn)
         except (TypeError, ValueError):
             continue
+        inspected += 1
         if any(isinstance(a, ast.Starred) for a in call.args):
             continue
         bound = list(sig.parameters)[: len(call.args)] + [k.arg for k in call.keywords if k.arg]
@@ -257,10 +256,9 @@ def test_a_stage_never_falls_back_on_a_library_default_for_a_param(notebook):
                 bound += sorted(dict_keys[k.value.id])
         for name, p in sig.parameters.items():
             if name in KEYS and p.default is not inspect.Parameter.empty:
-                checked += 1
                 assert name in bound, f"{notebook.name}: {fn.__qualname__}(...) leaves {name} at its default"
-    # most stage functions now take every param without a default (the test below), so a notebook may have
-    # nothing left to check here
+    # every stage notebook calls its run_stage and config.load at least: a parse that found no call read nothing
+    assert inspected >= 2, f"{notebook.name}: no cpdyn call was inspected"
 
 
 def test_the_command_line_takes_import_options_from_params_yaml():
@@ -343,14 +341,14 @@ def test_a_new_param_of_the_lstm_stage_retrains_nothing_in_stage_3(tmp_path):
 def test_the_resolved_config_is_the_same_whatever_the_cpu_reports(monkeypatch, cuda, amx, avx512_bf16):
     import torch
 
+    here = {s: dataclasses.asdict(config.load(s, REPO / "params.yaml")) for s in ("ablation", "lstm", "continuous")}
     monkeypatch.setattr(torch.cuda, "is_available", lambda: cuda)
     monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: amx, raising=False)
     monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: avx512_bf16, raising=False)
     for section in ("ablation", "lstm", "continuous"):
         cfg = config.load(section, REPO / "params.yaml")
         assert cfg.precision == "fp32", section  # what runs and what the checkpoints hash
-        assert dataclasses.asdict(cfg) == dataclasses.asdict(config.load(section, REPO / "params.yaml"))
-    assert lstm_config(precision="fp32").precision == "fp32"
+        assert dataclasses.asdict(cfg) == here[section]  # the same recipe as on this machine's CPU
     with pytest.raises(ParamError, match="precision auto was removed"):
         config.ContinuousConfig(window=3, margin=0.2, patience=3, n_boot=100, precision="auto", seed=0)
 
@@ -467,3 +465,44 @@ def test_no_function_or_class_below_config_carries_a_default_for_a_param():
         (fn, arg, default) for fn, arg, default in _param_defaults_below_config() if (fn, arg) not in NOT_THE_PARAM
     ]
     assert found == []
+
+
+@pytest.mark.parametrize(
+    "section, key, value, near",
+    [
+        ("ablation", "backbones", "alexnet,resnet81", "resnet18"),
+        ("ablation", "modalities", "depth,rbg", "rgb"),
+        ("ablation", "tasks", "shape,wieght", "weight"),
+        ("ablation", "extractors", "alexnett", "alexnet"),
+        ("lstm", "models", "paper,motoin", "motion"),
+    ],
+)
+def test_the_params_check_names_a_mistyped_list_entry_before_any_stage(tmp_path, section, key, value, near):
+    from cpdyn import params_check
+
+    params = yaml.safe_load((REPO / "params.yaml").read_text())
+    params[section][key] = value
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump(params))
+    with pytest.raises(ParamError, match=rf"{section}\.{key}.*did you mean {near}\?"):
+        params_check.check(path, tmp_path / "marker.txt")
+    assert not (tmp_path / "marker.txt").exists()
+    assert params_check.main([str(path)]) == 2  # the stage's command: one line, exit 2
+    params_check.check(REPO / "params.yaml", tmp_path / "marker.txt")  # the study's own params pass
+    assert (tmp_path / "marker.txt").read_text() == params_check.MARKER
+
+
+def test_every_stage_paths_object_is_built_by_keyword_only():
+    """The notebooks hand each stage 2-12 folders: by name, so two of them cannot be swapped unseen."""
+    from cpdyn.ablation import AblationPaths
+    from cpdyn.capture_import import ImportPaths
+    from cpdyn.evaluation import ContinuousPaths
+    from cpdyn.lstm_stage import LstmPaths
+    from cpdyn.report import ReportPaths
+    from cpdyn.segmentation import SegmentPaths
+
+    for cls in (ImportPaths, SegmentPaths, AblationPaths, LstmPaths, ContinuousPaths, ReportPaths):
+        names = [f.name for f in dataclasses.fields(cls)]
+        with pytest.raises(TypeError, match="positional"):
+            cls(*names)
+        assert dataclasses.asdict(cls(**{n: n for n in names})) == {n: n for n in names}

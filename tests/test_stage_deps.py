@@ -85,13 +85,16 @@ def test_the_params_check_runs_first_on_every_repro_and_every_stage_comes_after_
     check = STAGES["check_params"]
     # it reruns when params.yaml's bytes change (not always: dvc status is clean after a complete repro)
     assert "always_changed" not in check and "params.yaml" in check["deps"]
-    assert "cpdyn.cli check-params params.yaml" in check["cmd"]
-    from cpdyn.checkpoints import cpdyn_sources
-
-    # the checker: the command line's entry (cli, atomic for the marker) and config with what it imports
-    checker = {p.relative_to(REPO).as_posix() for p in cpdyn_sources("cpdyn.config")} | {"cpdyn/cli.py"}
-    checker |= {"cpdyn/atomic.py"}
-    assert checker <= set(check["deps"]), f"check_params: add {sorted(checker - set(check['deps']))} to its deps"
+    assert "python -m cpdyn.params_check params.yaml" in check["cmd"]
+    # the checker's code deps: what cpdyn.params_check imports (config, and step 3's plan for the lists)
+    needed = _closure({"cpdyn.params_check"})
+    needed = {p for p in needed if p.name != "__init__.py" or p.stat().st_size > 0}
+    declared = [Path(d) for d in check["deps"] if d.startswith("cpdyn")]
+    missing = sorted(str(p) for p in needed if not any(p == d or d in p.parents for d in declared))
+    assert not missing, f"check_params: add {missing} to its deps"
+    unused = sorted(str(d) for d in declared if d.suffix == ".py" and d not in needed)
+    assert not unused, f"check_params: {unused} are deps but the check does not import them"
+    assert "cpdyn/continuous.py" not in check["deps"]  # step 5's code is no part of the check
     (marker,) = [next(iter(o)) if isinstance(o, dict) else o for o in check["outs"]]
     assert marker in STAGES["import"]["deps"]  # import, and so every stage after it, waits for the check
 

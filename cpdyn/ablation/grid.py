@@ -213,7 +213,7 @@ def parse_learning_curve(value) -> list[int]:
 def plan(cfg: AblationConfig) -> tuple[TrainConfig, list[int], list[RunSpec]]:
     """The training config, the folds and the grid (every cell on the first fold) of the stage's config, each
     list checked with an error that names its params.yaml key."""
-    from cpdyn.frames import parse_list, parse_tasks
+    from cpdyn.frames import TASK_CLASSES, parse_list
     from cpdyn.models import MODALITIES, backbone_names, parse_pool
 
     folds = parse_folds(cfg.folds)
@@ -222,7 +222,7 @@ def plan(cfg: AblationConfig) -> tuple[TrainConfig, list[int], list[RunSpec]]:
     specs = ablation_grid(
         backbones=backbones,
         modalities=modalities,
-        tasks=parse_tasks(cfg.tasks),
+        tasks=parse_list(cfg.tasks, tuple(TASK_CLASSES), "ablation.tasks"),
         networks=cfg.networks,
         fold=folds[0],
         weights=cfg.weights,
