@@ -28,6 +28,7 @@ stages:
       - cpdyn/model_registry.py
       - cpdyn/models.py
       - cpdyn/params_check.py
+      - cpdyn/params_schema.py
       - cpdyn/progress.py
       - cpdyn/run_spec.py
       - cpdyn/segmentation.py
@@ -57,6 +58,7 @@ stages:
       - cpdyn/errors.py
       - cpdyn/labels.py
       - cpdyn/model_registry.py
+      - cpdyn/params_schema.py
       - cpdyn/stage_files.py
       - cpdyn/synth/camera.py
       - cpdyn/synth/cloth.py
@@ -94,6 +96,7 @@ stages:
       - cpdyn/figures.py
       - cpdyn/labels.py
       - cpdyn/model_registry.py
+      - cpdyn/params_schema.py
       - cpdyn/segmentation.py
       - cpdyn/segmentation_figures.py
       - cpdyn/stage_files.py
@@ -134,6 +137,7 @@ stages:
       - cpdyn/metrics.py
       - cpdyn/model_registry.py
       - cpdyn/models.py
+      - cpdyn/params_schema.py
       - cpdyn/progress.py
       - cpdyn/run_spec.py
       - cpdyn/segmentation.py
@@ -193,6 +197,7 @@ stages:
       - cpdyn/models.py
       - cpdyn/motion.py
       - cpdyn/paper_lstm.py
+      - cpdyn/params_schema.py
       - cpdyn/progress.py
       - cpdyn/segmentation.py
       - cpdyn/splits.py
@@ -254,6 +259,7 @@ stages:
       - cpdyn/models.py
       - cpdyn/motion.py
       - cpdyn/paper_lstm.py
+      - cpdyn/params_schema.py
       - cpdyn/phases.py
       - cpdyn/progress.py
       - cpdyn/run_spec.py
@@ -320,6 +326,7 @@ stages:
       - cpdyn/models.py
       - cpdyn/motion.py
       - cpdyn/paper_lstm.py
+      - cpdyn/params_schema.py
       - cpdyn/phases.py
       - cpdyn/progress.py
       - cpdyn/provenance.py

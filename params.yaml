@@ -1,5 +1,5 @@
 # cpdyn parameters, one section per DVC stage (each stage lists the sections it reads). Every value is
-# set here and only here: each section is a dataclass in cpdyn/config.py, which checks it.
+# set here and only here: each section is a dataclass in cpdyn/params_schema.py; cpdyn/config.py reads and checks it.
 # Default profile: the bundled synthetic sample (data/captures: 160x120, 40 frames per drop at 10 Hz),
 # sized for a 2-core CPU. The real dataset: see docs/real-data.md.
 

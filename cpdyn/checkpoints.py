@@ -67,7 +67,7 @@ def cpdyn_sources(module: str, opaque: tuple[str, ...] = ()) -> list[Path]:
 
 # modules whose code cannot change a trained number: messages, the checks and defaults of params (their values
 # are hashed with the run's params), atomic writing, progress bars, process pools
-RESULT_NEUTRAL = ("config.py", "errors.py", "atomic.py", "progress.py", "workers.py")
+RESULT_NEUTRAL = ("config.py", "params_schema.py", "errors.py", "atomic.py", "progress.py", "workers.py")
 
 
 def result_sources(module: str) -> list:
@@ -77,10 +77,10 @@ def result_sources(module: str) -> list:
     param of another stage (a field in config.py) retrains nothing. What those modules import counts only
     where the module's own code imports it too (config checks lstm.models against the model registry, which
     is step 4's code, not step 3's)."""
-    from cpdyn import config
+    from cpdyn import params_schema
 
     return [p for p in cpdyn_sources(module, opaque=RESULT_NEUTRAL) if p.name not in RESULT_NEUTRAL] + [
-        config.head_widths
+        params_schema.head_widths
     ]
 
 

@@ -1,278 +1,49 @@
-"""Each stage's parameters: one dataclass per section of ``params.yaml``, built and checked here.
+"""Each stage's parameters, read from ``params.yaml`` and checked: the loader over ``cpdyn.params_schema``.
 
 ``params.yaml`` is the one place a value is set. A stage notebook calls ``load("ablation", params_path,
 overrides)`` and gets an ``AblationConfig``; the command line does the same. Every key of a section
 is a field of its dataclass and every field a key (a missing, unknown or ill-typed key is a
-``ParamError`` naming the file, the key and the fix), so a parameter is added in three places:
-``params.yaml``, its dataclass here, and the code that reads it.
-
-Fields carry their checks in ``param(...)``: a type from the annotation, and ``choices``,
-``minimum``, ``maximum``.
-"""
+``ParamError`` naming the file, the key and the fix). ``check_params`` checks the whole file (the first
+stage of ``dvc repro``). The section dataclasses are the schema's, named here too."""
 
 from __future__ import annotations
 
 import dataclasses
 import difflib
 import os
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, get_type_hints
+from typing import get_type_hints
 
 from cpdyn.errors import ParamError
-
-_MISSING = dataclasses.MISSING
-
-
-def param(default=_MISSING, *, choices=None, minimum=None, maximum=None, doc: str = "") -> Any:
-    """A dataclass field with its checks (``choices``, ``minimum``, ``maximum``) in its metadata."""
-    meta = {"choices": choices, "minimum": minimum, "maximum": maximum, "doc": doc}
-    return field(default=default, metadata=meta)
-
-
-PRECISIONS = ("fp32", "bf16")  # fp32: the reference, the same recipe on every machine; bf16: an explicit choice
-PRECISION_CHOICES = PRECISIONS
-# "auto" once probed the CPU (bf16 where AMX or AVX-512 BF16 was found): the same params then gave other
-# numbers, and another verdict, on another CPU. It is refused with this hint.
-REMOVED_VALUES = {
-    "auto": "precision auto was removed (it picked bf16 or fp32 from the CPU's flags, so the numbers changed with "
-    "the machine); set fp32 (the reference) or bf16"
-}
-
-
-SEED_MAX = 2**32 - 1  # numpy's and torch's seeds alike
-HEAD_NAMES = ("paper", "relu-dropout")
-MAX_HEAD_WIDTH = 65536
-DEVICE_NAME = r"auto|cpu|mps|cuda(:\d+)?"
-
-
-def head_widths(head: str) -> tuple[int, ...] | None:
-    """The hidden widths of a Linear-only classifier head (``"1024,256"``), or None for a named head
-    (``paper``, ``relu-dropout``); anything else is a ``ParamError``."""
-    if str(head) in HEAD_NAMES:
-        return None
-    fix = f"use {' or '.join(HEAD_NAMES)} or hidden widths such as '1024,256' (params.yaml ablation.head)"
-    try:
-        widths = tuple(int(h) for h in str(head).split(",") if h.strip())
-    except ValueError:
-        raise ParamError(f"ablation.head {head!r}: {fix}") from None
-    if not all(1 <= w <= MAX_HEAD_WIDTH for w in widths):
-        raise ParamError(f"ablation.head {head!r}: every width must be in 1..{MAX_HEAD_WIDTH}; {fix}")
-    return widths
-
-
-def check_fields(obj, section: str) -> None:
-    """Each field of the config ``obj`` within its ``param(...)`` checks (choices, minimum, maximum): a config
-    built in code is held to the same rules as one read from ``params.yaml`` (``build``)."""
-    for f in dataclasses.fields(obj):
-        value, meta = getattr(obj, f.name), f.metadata
-        choices, lo, hi = meta.get("choices"), meta.get("minimum"), meta.get("maximum")
-        if choices is not None and value not in choices:
-            hint = f" ({REMOVED_VALUES[value]})" if f.name == "precision" and value in REMOVED_VALUES else ""
-            raise ParamError(f"{section}.{f.name} must be one of {', '.join(map(str, choices))}, got {value!r}{hint}")
-        if lo is not None and value < lo or hi is not None and value > hi:
-            raise ParamError(f"{section}.{f.name} must be in {lo}..{hi}, got {value!r}")
-
-
-@dataclass(frozen=True)
-class ImportConfig:
-    """Step 1 (``import:``): which captures, how strictly, and the weight classes."""
-
-    source: str
-    on_error: str = param(choices=("fail", "skip"))
-    min_frames: int = param(minimum=2)
-    release_depth_bits: str = param(choices=("auto", "8", "16"))
-    catalogue: str = param(doc="garment catalogue CSV for release data without split CSVs; empty: none")
-    light_max_g: float = param(minimum=0)
-    heavy_min_g: float = param(minimum=0)
-    max_image_pixels: int = param(minimum=256)
-
-    def __post_init__(self):
-        check_fields(self, "import")
-        if not self.light_max_g < self.heavy_min_g:
-            raise ParamError(
-                f"import.light_max_g ({self.light_max_g:g}) must be below import.heavy_min_g ({self.heavy_min_g:g}): "
-                "light < light_max_g <= medium <= heavy_min_g < heavy"
-            )
-
-
-@dataclass(frozen=True)
-class SegmentConfig:
-    """Step 2 (``segment:``): HSV thresholds of the green background and sleeve, cleaning, crop, input side."""
-
-    hue_min: int = param(35, minimum=0, maximum=179, doc="OpenCV hue, 0..179: green is about 35..90")
-    hue_max: int = param(90, minimum=0, maximum=179)
-    sat_min: int = param(120, minimum=0, maximum=255)
-    val_min: int = param(40, minimum=0, maximum=255, doc="darker pixels stay garment (JPEG chroma bleeds)")
-    open_px: int = param(3, minimum=1)
-    close_px: int = param(5, minimum=1)
-    min_component_frac: float = param(0.002, minimum=0, maximum=1)
-    crop: str = param("frame", choices=("video", "frame", "none"))
-    input_px: int = param(64, minimum=16, maximum=1024, doc="model input side in pixels")
-    pad_frac: float = param(0.08, minimum=0, maximum=1, doc="margin around the garment's box, share of its side")
-    iou_target: float = param(0.95, minimum=0, maximum=1, doc="mean mask IoU the report asks for")
-
-    def __post_init__(self):
-        check_fields(self, "segment")
-        if self.hue_min > self.hue_max:
-            raise ParamError(f"segment.hue_min ({self.hue_min}) must not exceed segment.hue_max ({self.hue_max})")
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """How one ablation cell trains: the training part of ``ablation:``, and exactly what a cell's
-    checkpoint hashes (so that changing the grid does not retrain the other cells). No field has a
-    default: ``params.yaml`` sets every one (its comments give the paper's values)."""
-
-    epochs: int = param(minimum=1)
-    batch_size: int = param(minimum=1)
-    optimiser: str = param(choices=("sgd", "adam", "adamw"), doc="adam(w) trains from random weights")
-    lr: float = param(minimum=0, doc="the peak rate under the onecycle schedule")
-    momentum: float = param(minimum=0, maximum=1, doc="SGD only")
-    weight_decay: float = param(minimum=0, doc="decoupled (adamw) or L2 (sgd, adam)")
-    schedule: str = param(choices=("constant", "onecycle"), doc="onecycle: warm-up, then cosine decay")
-    precision: str = param(choices=PRECISION_CHOICES)
-    seed: int = param(minimum=0, maximum=SEED_MAX, doc="a whole number >= 0")
-    augment_rotate_deg: float = param(minimum=0, maximum=180)
-    augment_flip: bool = param()
-    augment_scale: float = param(minimum=0, maximum=0.9)
-    augment_depth_noise: float = param(minimum=0)
-    select_epoch: str = param(choices=("best", "last"), doc="best: the best validation epoch's weights")
-
-    def __post_init__(self):
-        check_fields(self, "ablation")
-
-
-@dataclass(frozen=True, kw_only=True)
-class AblationConfig(TrainConfig):
-    """Step 3 (``ablation:``): the grid of backbones x modalities x tasks on the first fold, the extractor
-    it selects (trained on every fold), and how each cell trains (the fields of ``TrainConfig``). Lists are
-    comma-separated strings, parsed and checked by ``cpdyn.ablation.plan``."""
-
-    backbones: str
-    modalities: str
-    tasks: str
-    networks: str = param(choices=("joint", "separate"))
-    folds: str
-    weights: str
-    head: str
-    pool: str
-    val_garments: int = param(minimum=0, doc="whole training garments of each shape held out for validation")
-    select: str = param(doc="best: the best candidate on the validation garments; or backbone-modality")
-    extractors: str = param(doc="all, or the backbones whose grid cells may become the extractor (comma-separated)")
-    backbone_lr: str = param(doc="backbone:lr pairs (comma-separated): a backbone's own peak rate; the rest use lr")
-    depth_input: str = param(choices=("garment", "paper"))
-    frame_stride: int = param(minimum=1, doc="the extractor trains and validates on every k-th frame of each fold")
-    grid_frame_stride: int = param(minimum=1, doc="every cell of the grid trains and validates on every k-th frame")
-    grid_epochs: int = param(minimum=1, doc="every cell of the grid trains this many epochs (the extractor: epochs)")
-    grid_test_stride: int = param(minimum=1, maximum=4, doc="the grid's cells are tested on every k-th frame (<= 4)")
-    n_boot: int = param(minimum=100, doc="bootstrap resamples of the grid's garment-level intervals")
-    learning_curve: str
-
-    def __post_init__(self):
-        super().__post_init__()
-        head_widths(self.head)
-
-
-@dataclass(frozen=True)
-class LstmConfig:
-    """Step 4 (``lstm:``): the paper's LSTM (Adam, StepLR, the window, the CE weight) and the recipe of the other
-    dynamics models (``sequence_*``). No field has a default: ``params.yaml`` sets every one."""
-
-    epochs: int = param(minimum=1)
-    batch_size: int = param(minimum=1)
-    lr: float = param(minimum=0)
-    step_size: int = param(minimum=1)
-    gamma: float = param(minimum=0)
-    window: int = param(minimum=1)
-    ce_weight: float = param(minimum=0)
-    scheme: str = param(choices=("cached", "per_window"))
-    precision: str = param(choices=PRECISION_CHOICES)
-    seed: int = param(minimum=0, maximum=SEED_MAX, doc="a whole number >= 0")
-    seeds: int = param(minimum=1, maximum=100, doc="training seeds of every model: seed, seed + 1, ...")
-    models: str = param(doc="comma-separated dynamics models: paper (the LSTM, always), sequence, motion, frame")
-    sequence_hidden: int = param(minimum=1, maximum=4096, doc="hidden width of the sequence and motion models")
-    sequence_epochs: int = param(minimum=1)
-    sequence_lr: float = param(minimum=0)
-    sequence_batch_size: int = param(minimum=1, doc="videos per step")
-
-    def __post_init__(self):
-        from cpdyn.model_registry import DYNAMICS_MODELS, reference
-
-        check_fields(self, "lstm")
-        unknown = [m for m in self.model_list() if m not in DYNAMICS_MODELS]
-        if unknown or reference().name not in self.model_list():
-            others = [m for m in DYNAMICS_MODELS if m != reference().name]
-            near = difflib.get_close_matches(unknown[0], list(DYNAMICS_MODELS), n=1) if unknown else []
-            hint = f" (did you mean {near[0]}?)" if near else ""
-            raise ParamError(
-                f"lstm.models {self.models!r}: "
-                + (f"no model {unknown[0]!r}{hint}; " if unknown else "")
-                + f"give {reference().name} (the paper's LSTM, the reference) and any "
-                f"of {', '.join(others)}, comma-separated (cpdyn/model_registry.py lists them)"
-            )
-
-    def model_list(self) -> tuple[str, ...]:
-        return tuple(m.strip() for m in self.models.split(",") if m.strip())
-
-    def seed_list(self) -> tuple[int, ...]:
-        """The training seeds: ``seed``, ``seed + 1``, ... (``seeds`` of them), the first one's models the reference."""
-        return tuple(self.seed + i for i in range(self.seeds))
-
-    def recipe(self, model: str) -> dict:
-        """The fields dynamics model ``model`` trains with (what its checkpoint hashes): its registry entry's
-        ``params``, not the other models'."""
-        from cpdyn.model_registry import get_model
-
-        return get_model(model).recipe(dataclasses.asdict(self))
-
-
-@dataclass(frozen=True)
-class ContinuousConfig:
-    """Step 5 (``continuous:``): the moving average, the early-stop rule and the bootstrap."""
-
-    window: int = param(minimum=1)
-    margin: float = param(minimum=0, maximum=1)
-    patience: int = param(minimum=1)
-    n_boot: int = param(minimum=100, maximum=100_000, doc="bootstrap resamples (memory grows with it)")
-    precision: str = param(choices=PRECISION_CHOICES)
-    seed: int = param(minimum=0, maximum=SEED_MAX, doc="a whole number >= 0")
-
-    def __post_init__(self):
-        check_fields(self, "continuous")
-
-
-@dataclass(frozen=True)
-class ReportConfig:
-    """The study report (``report:``): the targets the default study is held to, as shares."""
-
-    target_val_shape: float = param(minimum=0, maximum=1, doc="shape on the seen garments' validation drops")
-    target_shape: float = param(minimum=0, maximum=1, doc="continuous shape on the unseen garments")
-    target_shape_lower: float = param(minimum=0, maximum=1, doc="... whose 95 % interval's lower bound exceeds")
-    target_weight: float = param(minimum=0, maximum=1, doc="continuous weight on the unseen garments")
-
-
-@dataclass(frozen=True)
-class RunConfig:
-    """How the training stages run (``run:``): where, and in how many processes. The results do not
-    depend on it beyond floating-point rounding (a GPU), so checkpoints are reused across it."""
-
-    device: str = param(doc="auto (a GPU if there is one), cpu, cuda, cuda:1 ...")
-    nproc: int = param(minimum=1, maximum=256, doc="above 1: train under torchrun with this many processes")
-    fold_processes: int = param(minimum=1, maximum=256, doc="processes that train step 4's folds at once on the CPU")
-
-    def __post_init__(self):
-        import re
-
-        check_fields(self, "run")
-        if not re.fullmatch(DEVICE_NAME, self.device):
-            raise ParamError(f"run.device {self.device!r} is not a device: use auto, cpu, cuda, cuda:N or mps")
-
+from cpdyn.params_schema import (  # noqa: F401 (the schema, named by config.X too)
+    DEVICE_NAME,
+    HEAD_NAMES,
+    MAX_HEAD_WIDTH,
+    PRECISIONS,
+    REMOVED_VALUES,
+    SECTIONS,
+    SEED_MAX,
+    AblationConfig,
+    ContinuousConfig,
+    ImportConfig,
+    LstmConfig,
+    ReportConfig,
+    RunConfig,
+    SegmentConfig,
+    TrainConfig,
+    check_fields,
+    check_value,
+    head_widths,
+    param,
+    pick,
+)
 
 # DVC (3.x) leaves every key of these names, at any depth, out of a stage's run-cache key
 # (dvc/stage/cache.py excludes dvc_data's Meta.PARAM_SIZE and PARAM_NFILES, meant for file sizes): a param
 # so named could change and DVC would restore the output of the old value. No param here has one of them.
 RUN_CACHE_IGNORED_KEYS = ("size", "nfiles")
+
+
 # old key -> (its replacement, why), for a clear error on an old params.yaml
 RENAMED = {
     "segment.size": (
@@ -284,16 +55,6 @@ RENAMED = {
     "ablation.select_backbone": ("select", "best (the grid's best on the validation garments) or backbone-modality"),
     "ablation.select_modality": ("select", "best (the grid's best on the validation garments) or backbone-modality"),
     "ablation.frame_stride_unselected": ("grid_frame_stride", "every cell of the grid sees the same frames"),
-}
-
-SECTIONS: dict[str, type] = {
-    "import": ImportConfig,
-    "segment": SegmentConfig,
-    "ablation": AblationConfig,
-    "lstm": LstmConfig,
-    "continuous": ContinuousConfig,
-    "report": ReportConfig,
-    "run": RunConfig,
 }
 
 
@@ -453,7 +214,7 @@ def build(section: str, values: dict, where: str = "params.yaml"):
     missing = [n for n in names if n not in values]
     if missing:
         raise ParamError(
-            f"{where}: section {section}: lacks {', '.join(missing)}; add them (see cpdyn/config.py "
+            f"{where}: section {section}: lacks {', '.join(missing)}; add them (see cpdyn/params_schema.py "
             f"{cls.__name__} for what each means)"
         )
     hints = get_type_hints(cls)
@@ -500,17 +261,7 @@ def _coerce(key: str, kind: type, value, meta, where: str):
         if isinstance(value, (dict, list)) or value is None:
             raise bad("a single value (comma-separated text for lists)")
         out = str(value)
-    choices, lo, hi = meta.get("choices"), meta.get("minimum"), meta.get("maximum")
-    if choices is not None and out not in choices:
-        hint = REMOVED_VALUES.get(out) if key.endswith(".precision") else None
-        raise bad(f"one of {', '.join(map(str, choices))}" + (f" ({hint})" if hint else ""))
-    if lo is not None and out < lo:
-        raise bad(f">= {lo}")
-    if hi is not None and out > hi:
-        raise bad(f"<= {hi}")
+    expected = check_value(key, out, meta)
+    if expected is not None:
+        raise bad(expected)
     return out
-
-
-def pick(cls: type, cfg):
-    """A dataclass ``cls`` whose fields are taken by name from ``cfg`` (a stage config that has them all)."""
-    return cls(**{f.name: getattr(cfg, f.name) for f in dataclasses.fields(cls)})

@@ -13,8 +13,8 @@ import contextlib
 
 import torch
 
-from cpdyn.config import PRECISION_CHOICES, REMOVED_VALUES
 from cpdyn.errors import CpdynError
+from cpdyn.params_schema import PRECISION_CHOICES, REMOVED_VALUES
 
 
 def autocast(precision: str, device: torch.device | str = "cpu"):

@@ -72,7 +72,7 @@ def test_unknown_and_missing_keys_are_named_with_the_fix(tmp_path):
     params = yaml.safe_load((REPO / "params.yaml").read_text())
     del params["lstm"]["gamma"]
     (tmp_path / "p.yaml").write_text(yaml.safe_dump(params))
-    with pytest.raises(ParamError, match=r"section lstm: lacks gamma; add them \(see cpdyn/config.py LstmConfig"):
+    with pytest.raises(ParamError, match=r"section lstm: lacks gamma; add them \(see cpdyn/params_schema.py Lstm"):
         config.load("lstm", tmp_path / "p.yaml")
     (tmp_path / "broken.yaml").write_text("segment: [1, 2\n")
     with pytest.raises(ParamError, match="not valid YAML"):
@@ -276,20 +276,21 @@ def test_checkpoint_fingerprints_cover_every_module_a_stage_imports():
     root = Path(__file__).resolve().parent.parent / "cpdyn"
     names = lambda module: {str(p.relative_to(root)) for p in cpdyn_sources(module)}  # noqa: E731
     ablation = names("cpdyn.ablation.train")
-    assert {"ablation/grid.py", "models.py", "frames.py", "segmentation.py", "config.py", "metrics.py"} <= ablation
-    assert "ablation/outputs.py" not in ablation  # writing the tables cannot change a trained number
-    assert not {"dynamics.py", "evaluation.py", "continuous.py", "stream.py"} & ablation  # lower layers only
+    assert {"ablation/grid.py", "models.py", "weights.py", "frames.py", "segmentation.py", "config.py"} <= ablation
+    assert "metrics.py" in ablation and "ablation/outputs.py" not in ablation  # tables cannot change a number
+    # lower layers only: neither step 4 nor 5, nor the paper's LSTM (step 4's network)
+    assert not {"dynamics.py", "continuous.py", "stream.py", "paper_lstm.py", "lstm_kernel.py"} & ablation
+    assert not {p for p in ablation if p.startswith("evaluation/")}
     lstm = names("cpdyn.dynamics")
-    assert {"dynamics.py", "models.py", "frames.py", "checkpoints.py", "lstm_kernel.py"} <= lstm
-    assert not {p for p in lstm if p.startswith("ablation/")} | (
-        {"evaluation.py"} & lstm
-    )  # step 4 reads step 3's files
+    assert {"dynamics.py", "models.py", "paper_lstm.py", "frames.py", "checkpoints.py", "lstm_kernel.py"} <= lstm
+    assert "motion.py" in lstm  # the registered networks' module (the loader's)
+    assert not {p for p in lstm if p.startswith(("ablation/", "evaluation/"))}  # step 4 reads step 3's files
     assert cpdyn_sources("cpdyn.nope") == []
 
 
 @pytest.mark.slow  # three interpreters importing torch
 def test_a_new_param_of_the_lstm_stage_retrains_nothing_in_stage_3(tmp_path):
-    """docs/architecture.md's example: a clip_norm field in LstmConfig (config.py changes) leaves stage 3's
+    """docs/architecture.md's example: a clip_norm field in LstmConfig (params_schema.py changes) leaves stage 3's
     checkpoint fingerprint as it was; a change to code stage 3 runs (models.py) does not."""
     import shutil
     import subprocess
@@ -298,7 +299,7 @@ def test_a_new_param_of_the_lstm_stage_retrains_nothing_in_stage_3(tmp_path):
     from cpdyn.checkpoints import RESULT_NEUTRAL, result_sources
 
     names = {getattr(p, "name", None) for p in result_sources("cpdyn.ablation.train")}
-    assert "config.py" not in names and "errors.py" not in names and "models.py" in names
+    assert not {"config.py", "params_schema.py", "errors.py"} & names and "models.py" in names
     assert set(RESULT_NEUTRAL) <= {p.name for p in (REPO / "cpdyn").glob("*.py")}
 
     def fingerprints(package) -> tuple[str, str]:
@@ -321,7 +322,7 @@ def test_a_new_param_of_the_lstm_stage_retrains_nothing_in_stage_3(tmp_path):
     copy = tmp_path / "src" / "cpdyn"
     shutil.copytree(REPO / "cpdyn", copy, ignore=shutil.ignore_patterns("__pycache__"))
     before = fingerprints(copy)
-    config_py = copy / "config.py"
+    config_py = copy / "params_schema.py"
     config_py.write_text(
         config_py.read_text().replace(
             '    sequence_batch_size: int = param(minimum=1, doc="videos per step")\n',
@@ -416,7 +417,7 @@ def _param_defaults_below_config():
             for name, p in inspect.signature(fn).parameters.items():
                 if name in keys and p.default is not inspect.Parameter.empty:
                     found.append((f"{module.__name__}.{fn.__qualname__}", name, p.default))
-        if module.__name__ == "cpdyn.config":  # the schema: its defaults are params.yaml's (tested above)
+        if module.__name__ == "cpdyn.params_schema":  # the schema: its defaults are params.yaml's (tested above)
             continue
         for _, cls in inspect.getmembers(module, inspect.isclass):
             if cls.__module__ != module.__name__:
