@@ -16,6 +16,7 @@ from cpdyn import stage_files as files
 from cpdyn.labels import TASK_CLASSES
 from cpdyn.metrics import ci, pct
 from cpdyn.stage_files import read_stage_json
+from cpdyn.tables import read_stage_table
 
 
 def dataset_table(videos: pd.DataFrame, split: pd.DataFrame | None = None) -> pd.DataFrame:
@@ -81,7 +82,7 @@ def run_stage(cfg: config.ReportConfig, paths: ReportPaths, *, iou_target: float
     checked readers that name the stage to rerun when a file is missing or cut (the learning curve is optional:
     absent without one). ``cfg``: the study's targets; ``iou_target``: step 2's. ``progress``: unused (nothing
     long runs here), for the stages' one shape."""
-    from cpdyn.tables import SPLIT_COLUMNS, VIDEOS_COLUMNS, read_stage_table
+    from cpdyn.tables import SPLIT_COLUMNS, VIDEOS_COLUMNS
 
     build, reports = Path(paths.build_dir), Path(paths.reports_dir)
     folds = files.read_folds(build / "ablation")
@@ -192,7 +193,8 @@ def paper_tables(ablation_dir: str | Path) -> list:
     for t, title in (("shape", "Table 1 · shape"), ("weight", "Table 2 · weight")):
         if not files.paper_table(ablation_dir, t).is_file():
             continue
-        table = pd.read_csv(files.paper_table(ablation_dir, t)).set_index(["Feature extractor", "Source"])
+        index = ["Feature extractor", "Source"]
+        table = read_stage_table(files.paper_table(ablation_dir, t), "ablation", tuple(index)).set_index(index)
         styled = table.style.set_caption(title).format(precision=1, na_rep="")
         for column, digits in (("val CE", "{:.2f}"), ("s", "{:.0f}")):
             if column in table.columns:
