@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 export PATH := $(CURDIR)/$(BIN):$(PATH)
 
-.PHONY: setup browser test test-fast lint repro bench sample clean-reports
+.PHONY: setup browser test test-fast lint repro verify-data bench sample clean-reports
 
 ## setup: create .venv, install pinned requirements and cpdyn, fetch the bundled sample (offline), build the LSTM's C cell
 setup:
@@ -37,6 +37,10 @@ lint:
 
 repro:
 	dvc repro
+
+## verify-data: hash every file of data/ against data.dvc (DVC's md5 of each), naming any that differ
+verify-data:
+	$(BIN)/cpdyn verify-data data.dvc
 
 ## bench: print the capture path's, the study's and the streaming predictor's figures (about 15 min)
 bench:

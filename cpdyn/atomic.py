@@ -1,4 +1,5 @@
-"""Atomic output: a killed run leaves no half-written file that looks complete."""
+"""Atomic output: a killed run leaves no half-written file that looks complete, and a full disk is one named
+error (``DiskFullError``: the path, the bytes free there, the fix) whichever writer met it."""
 
 from __future__ import annotations
 
@@ -9,13 +10,20 @@ import shutil
 import tempfile
 from pathlib import Path
 
+from cpdyn.errors import disk_full_error, is_disk_full
+
 
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike, suffix: str = ""):
     """Yield a temporary path beside ``path``; move it into place only if the block succeeds."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + suffix, dir=path.parent)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + suffix, dir=path.parent)
+    except OSError as err:
+        if is_disk_full(err):
+            raise disk_full_error(path, err) from None
+        raise
     os.close(fd)
     umask = os.umask(0)
     os.umask(umask)
@@ -23,6 +31,10 @@ def atomic_path(path: str | os.PathLike, suffix: str = ""):
     try:
         yield Path(tmp)
         os.replace(tmp, path)
+    except (OSError, RuntimeError) as err:
+        if is_disk_full(err):  # torch.save says so with a RuntimeError
+            raise disk_full_error(path, err) from None
+        raise
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
@@ -33,7 +45,12 @@ def atomic_dir(path: str | os.PathLike):
     """Yield a temporary directory beside ``path``; it replaces ``path`` only if the block succeeds."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
+    try:
+        tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
+    except OSError as err:
+        if is_disk_full(err):
+            raise disk_full_error(path, err) from None
+        raise
     try:
         yield tmp
         if path.exists():
@@ -44,6 +61,10 @@ def atomic_dir(path: str | os.PathLike):
             shutil.rmtree(old, ignore_errors=True)
         else:
             os.replace(tmp, path)
+    except (OSError, RuntimeError) as err:
+        if is_disk_full(err):
+            raise disk_full_error(path, err) from None
+        raise
     finally:
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)

@@ -7,7 +7,7 @@ import sys
 import time
 
 from cpdyn.config import PRECISIONS
-from cpdyn.errors import CpdynError, describe_os_error
+from cpdyn.errors import CpdynError, describe_import_error, describe_os_error
 from cpdyn.labels import SHAPES
 
 
@@ -141,6 +141,15 @@ def _stream(args: argparse.Namespace) -> int:
     return 0
 
 
+def _verify_data(args: argparse.Namespace) -> int:
+    from cpdyn.data_check import report, verify
+
+    check = verify(args.dvc_file, progress="console")
+    for line in report(check, args.dvc_file):
+        print(line, file=sys.stdout if check.ok else sys.stderr)
+    return 0 if check.ok else 2
+
+
 def _check_params(args: argparse.Namespace) -> int:
     from cpdyn.params_check import check
 
@@ -163,6 +172,11 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument("params", nargs="?", default="params.yaml")
     check.add_argument("--out", help="write a constant marker file here when the params are valid")
     check.set_defaults(func=_check_params)
+    verify = sub.add_parser(
+        "verify-data", help="hash every file of the data a .dvc file tracks against DVC's record of it"
+    )
+    verify.add_argument("dvc_file", nargs="?", default="data.dvc")
+    verify.set_defaults(func=_verify_data)
     return parser
 
 
@@ -289,6 +303,12 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"cpdyn {args.command}: interrupted", file=sys.stderr)
         return 130
+    except ImportError as exc:
+        memory = describe_import_error(exc)
+        if memory is None:
+            return _bug(args.command)
+        print(f"cpdyn {args.command}: error: {memory}", file=sys.stderr)
+        return 2
     except (OSError, UnicodeEncodeError) as exc:
         fault = describe_os_error(exc)
         if fault is None:

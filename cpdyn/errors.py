@@ -15,6 +15,10 @@ class FilesystemError(CpdynError):
     not text), naming the path and what to do."""
 
 
+class DiskFullError(FilesystemError):
+    """No space left where cpdyn writes: the path, the bytes free on its file system and the fix."""
+
+
 _FIXES = {
     "EACCES": "permission denied: choose a folder you can write (or read), or fix its permissions",
     "EPERM": "operation not permitted: choose a folder you can write, or fix its permissions",
@@ -34,6 +38,47 @@ def _printable(text: str) -> str:
     return text.encode("utf-8", "backslashreplace").decode("ascii", "backslashreplace")
 
 
+def bytes_free(path) -> int | None:
+    """The bytes free for an unprivileged user on the file system that holds ``path`` (its nearest existing
+    folder); None where that cannot be read."""
+    import os
+    import shutil
+
+    here = os.path.abspath(os.fspath(path))
+    while not os.path.exists(here) and os.path.dirname(here) != here:
+        here = os.path.dirname(here)
+    try:
+        return shutil.disk_usage(here).free
+    except OSError:
+        return None
+
+
+# how torch.save reports a full disk: a RuntimeError from its zip writer, not an OSError
+# ("[enforce fail at inline_container.cc:672] . unexpected pos 1962176 vs 1962064", "file write failed")
+TORCH_WRITE_FAILURES = ("unexpected pos", "file write failed", "PytorchStreamWriter failed writing")
+
+
+def is_disk_full(exc: BaseException) -> bool:
+    """``exc`` says the disk is full: an ``OSError`` ENOSPC or EDQUOT, or torch.save's RuntimeError for a write
+    that stopped short (with its chained ``basic_ios::clear: iostream error``)."""
+    import errno
+
+    if isinstance(exc, OSError):
+        return exc.errno in (errno.ENOSPC, errno.EDQUOT)
+    return isinstance(exc, RuntimeError) and any(m in str(exc) for m in TORCH_WRITE_FAILURES)
+
+
+def disk_full_error(path, exc: BaseException, atomic: bool = True) -> DiskFullError:
+    """The named error for a write to ``path`` that found its disk full (``is_disk_full(exc)``); ``atomic``: the
+    write was cpdyn's atomic one, so nothing half-written was kept."""
+    free = bytes_free(path)
+    room = f"{free} bytes free on its file system" if free is not None else "its file system is full"
+    return DiskFullError(
+        f"{path}: no space left on the device ({room}): free some space or write to another disk, then rerun"
+        + (" (nothing half-written was kept)" if atomic else "")
+    )
+
+
 def describe_os_error(exc: BaseException) -> str | None:
     """The one-line message for an ordinary filesystem fault (``OSError`` with one of the errnos above, or a
     path that cannot be written as UTF-8 text), naming the path; None for anything else (a bug)."""
@@ -47,6 +92,8 @@ def describe_os_error(exc: BaseException) -> str | None:
         return None
     if not isinstance(exc, OSError) or exc.errno is None:
         return None
+    if is_disk_full(exc) and exc.filename is not None:
+        return str(disk_full_error(exc.filename, exc, atomic=False))
     fix = _FIXES.get(errno.errorcode.get(exc.errno, ""))
     if fix is None:
         return None
@@ -65,6 +112,22 @@ def check_path_text(path, what: str) -> None:
         raise FilesystemError(
             f"{_printable(text)}: the {what} path is not valid UTF-8 text; rename it with UTF-8 characters"
         ) from None
+
+
+# how the dynamic loader says that a shared library did not fit in memory (``ulimit -v``, an exhausted machine)
+LOW_MEMORY_SIGNS = ("failed to map segment", "cannot allocate memory", "cannot map zero-fill pages")
+
+
+def describe_import_error(exc: BaseException) -> str | None:
+    """The one line for an ``ImportError`` of a library that did not fit in memory (torch's ``libtorch_cpu.so:
+    failed to map segment from shared object`` under ``ulimit -v``), with the error's own text; None for any
+    other."""
+    if not isinstance(exc, ImportError) or not any(m in str(exc).lower() for m in LOW_MEMORY_SIGNS):
+        return None
+    return (
+        "torch could not be loaded, probably for lack of memory (a limit such as ulimit -v, or a machine out of "
+        f"memory): free memory or raise the limit, then rerun ({exc})"
+    )
 
 
 BUG_LINE = (
@@ -101,10 +164,13 @@ def show_errors_plainly() -> None:
 
     def show(shell, etype, value, tb, tb_offset=None):
         fault = describe_os_error(value)
+        memory = describe_import_error(value)
         if issubclass(etype, CpdynError):
             stb = [f"{etype.__name__}: {value}"]
         elif fault is not None:
-            stb = [f"FilesystemError: {fault}"]
+            stb = [f"{'DiskFullError' if is_disk_full(value) else 'FilesystemError'}: {fault}"]
+        elif memory is not None:
+            stb = [f"MemoryError: {memory}"]
         else:
             stb = shell.InteractiveTB.structured_traceback(etype, value, tb, tb_offset=tb_offset)
             if _raised_in_cpdyn(tb):

@@ -34,7 +34,7 @@ def check(params_path: str | Path, out: str | Path | None = None) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from cpdyn.errors import CpdynError
+    from cpdyn.errors import CpdynError, describe_import_error
 
     ap = argparse.ArgumentParser(prog="python -m cpdyn.params_check", description=__doc__.splitlines()[0])
     ap.add_argument("params", nargs="?", default="params.yaml")
@@ -44,6 +44,11 @@ def main(argv: list[str] | None = None) -> int:
         check(args.params, args.out)
     except CpdynError as err:
         print(f"cpdyn check-params: error: {err}", file=sys.stderr)
+        return 2
+    except ImportError as err:
+        if describe_import_error(err) is None:
+            raise
+        print(f"cpdyn check-params: error: {describe_import_error(err)}", file=sys.stderr)
         return 2
     print(f"{args.params}: every section and key is valid")
     return 0

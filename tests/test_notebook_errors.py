@@ -2,6 +2,7 @@
 cpdyn with its traceback and a line saying it is a bug, an error in the cell's own code as usual."""
 
 import json
+import re
 
 import nbformat
 import pytest
@@ -19,13 +20,13 @@ SETUP = "from cpdyn.errors import show_errors_plainly\nshow_errors_plainly()"
     [
         (
             "from cpdyn import config\nconfig.load('segment', 'nope.yaml')",
-            "ParamError: nope.yaml: no such params file; pass the params.yaml of the cpdyn checkout",
+            r"ParamError: nope\.yaml: no such params file; pass the params\.yaml of the cpdyn checkout",
             False,
         ),
         (
             "raise OSError(28, 'No space left on device', '/data/build/x.csv')  # a full disk, wherever it is met",
-            "FilesystemError: /data/build/x.csv: no space left on the device: free some space or write to another "
-            "disk, then rerun",
+            r"DiskFullError: /data/build/x\.csv: no space left on the device \(\d+ bytes free on its file system\): "
+            r"free some space or write to another disk, then rerun",
             False,
         ),
         ("from cpdyn.continuous import moving_average\nmoving_average([1.0, 2.0])", None, True),
@@ -45,7 +46,7 @@ def test_a_notebook_error_is_shown_as_the_user_needs_it(tmp_path, cell, first_li
     assert len(errors) == 1
     shown = errors[0]["traceback"]
     if first_line:
-        assert shown == [first_line]
+        assert len(shown) == 1 and re.fullmatch(first_line, shown[0]), shown  # the line alone
     else:
         assert len(shown) > 1  # a real traceback
     assert (shown[-1] == BUG_LINE) is bug
