@@ -90,7 +90,7 @@ continuous:
   precision: fp32
   seed: 42
 
-report:                        # the study report: the targets of the default study (shares)
+report:                        # the study's targets (shares): step 5 decides them (reports/metrics/verdicts.json)
   target_val_shape: 0.70       # shape, seen garments (validation drops, per frame)
   target_shape: 0.70           # shape, unseen garments (continuous) ...
   target_shape_lower: 0.40     # ... with the 95 % interval's lower bound above this

@@ -588,3 +588,111 @@ def test_a_stage_that_meets_bad_input_ends_with_the_message_alone(tmp_path):
     executed = json.loads((tmp_path / "out.ipynb").read_text())
     errors = [o for c in executed["cells"] for o in c.get("outputs", []) if o["output_type"] == "error"]
     assert len(errors) == 1 and errors[0]["traceback"] == [lines[-1]]
+
+
+def _popen(cmd, cwd):
+    import subprocess
+
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"}
+    return subprocess.Popen(cmd, cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _text(path) -> str:
+    try:
+        return Path(path).read_text()
+    except OSError:
+        return ""
+
+
+def _metrics(work) -> dict:
+    files = [*sorted((work / "reports/metrics").glob("*.json")), work / "reports/continuous_summary.json"]
+    return {p.name: p.read_bytes() for p in files}
+
+
+def test_a_second_dvc_repro_at_once_is_refused_by_dvcs_lock_and_nothing_is_corrupted(tiny_run):
+    import time
+
+    work = tiny_run
+    before = _metrics(work)
+    first = _popen(["dvc", "repro", "-f", "report"], work)  # the report notebook: some seconds of work
+    lock = work / ".dvc" / "tmp" / "rwlock"
+    deadline = time.time() + 60
+    # DVC writes the stage's deps and outs into its rwlock under the pid of the repro that holds them
+    while first.poll() is None and time.time() < deadline and f'"pid": {first.pid}' not in _text(lock):
+        time.sleep(0.2)
+    second = _run(["dvc", "repro"], work)
+    out, err = first.communicate(timeout=600)
+    assert first.returncode == 0, out[-2000:] + err[-2000:]
+    assert second.returncode != 0 and "lock" in second.stderr.lower(), second.stderr[-2000:]
+    assert _metrics(work) == before
+    assert _run(["dvc", "status"], work).stdout.strip() == "Data and pipelines are up to date."
+
+
+def test_an_output_corrupted_or_deleted_after_a_run_is_restored_by_dvc_with_the_same_metrics(tiny_run):
+    work = tiny_run
+    before = _metrics(work)
+    npz = sorted((work / "build/segment").glob("*.npz"))[0]
+    original = npz.read_bytes()
+    npz.chmod(0o644)
+    npz.write_bytes(original[:-100] + bytes(100))  # corrupted in place
+    manifest = (work / "build/import/manifest.csv").read_bytes()
+    (work / "build/import/manifest.csv").unlink()  # deleted
+    status = _run(["dvc", "status"], work).stdout
+    assert "modified:" in status and "deleted:" in status, status
+    repro = _run(["dvc", "repro"], work)  # restored from DVC's cache: the stages' deps and params are unchanged
+    assert repro.returncode == 0, repro.stdout[-3000:] + repro.stderr[-3000:]
+    assert npz.read_bytes() == original and (work / "build/import/manifest.csv").read_bytes() == manifest
+    assert _metrics(work) == before
+    assert _run(["dvc", "status"], work).stdout.strip() == "Data and pipelines are up to date."
+
+
+def test_two_imports_into_one_folder_at_once_equal_one_import(tiny_run, tmp_path):
+    """Each import writes its tables atomically: two at once leave the tables one import writes, whole."""
+    work = tiny_run
+    cmd = ["cpdyn", "import", "captures", "--out", str(tmp_path / "both"), "--params", "params.yaml"]
+    runs = [_popen(cmd, work) for _ in range(2)]
+    for proc in runs:
+        out, err = proc.communicate(timeout=600)
+        assert proc.returncode == 0, err[-2000:]
+    single = _run(["cpdyn", "import", "captures", "--out", str(tmp_path / "one"), "--params", "params.yaml"], work)
+    assert single.returncode == 0, single.stderr[-2000:]
+    for name in ("manifest.csv", "videos.csv"):
+        assert (tmp_path / "both" / name).read_bytes() == (tmp_path / "one" / name).read_bytes(), name
+    assert not [p for p in (tmp_path / "both").iterdir() if p.name.startswith(".")]  # no temporary file left
+
+
+def test_two_queued_experiments_run_at_once_each_with_its_own_metrics(tiny_run, tmp_path):
+    """``dvc queue start -j 2``: two experiments of step 5's margin, run side by side from the committed run (only
+    the continuous and report stages rerun in each), each with the metrics of its own params."""
+    import time
+
+    work = tiny_run
+    git = ["git", "-c", "user.name=cpdyn tests", "-c", "user.email=tests@cpdyn"]
+    for cmd in ([*git, "add", "-A"], [*git, "commit", "-q", "-m", "the tiny run"]):
+        done = _run(cmd, work)
+        assert done.returncode == 0, done.stderr[-2000:]
+    margins = ("0.15", "0.35")
+    for margin in margins:
+        queued = _run(["dvc", "exp", "run", "--queue", "-S", f"continuous.margin={margin}"], work)
+        assert queued.returncode == 0, queued.stderr[-2000:]
+    started = _run(["dvc", "queue", "start", "-j", "2"], work)
+    assert started.returncode == 0, started.stderr[-2000:]
+    deadline = time.time() + 900
+    while time.time() < deadline:
+        status = _run(["dvc", "queue", "status"], work).stdout
+        if "Running" not in status and "Queued" not in status:
+            break
+        time.sleep(5)
+    assert status.count("Success") == 2, status + _run(["dvc", "queue", "logs", "-a"], work).stdout[-3000:]
+    shown = json.loads(_run(["dvc", "exp", "show", "--json"], work).stdout)
+    exps = [e for commit in shown for e in (commit.get("experiments") or []) for e in e.get("revs", [])]
+    by_margin = {}
+    for exp in exps:
+        data = exp["data"]
+        margin = str(data["params"]["params.yaml"]["data"]["continuous"]["margin"])
+        by_margin[margin] = data["metrics"]["reports/metrics/continuous.json"]["data"]
+    assert set(by_margin) == set(margins), by_margin.keys()
+    ours = json.loads((work / "reports/metrics/continuous.json").read_text())
+    for m, v in by_margin.items():  # the margin moves the early stop only: the full-sequence decision is the run's
+        assert v["shape"]["continuous_acc"] == ours["shape"]["continuous_acc"], m
+        assert v["weight"]["continuous_acc"] == ours["weight"]["continuous_acc"], m
