@@ -481,10 +481,7 @@ def test_no_function_or_class_below_config_carries_a_default_for_a_param():
 def test_the_params_check_names_a_mistyped_list_entry_before_any_stage(tmp_path, section, key, value, near):
     from cpdyn import params_check
 
-    params = yaml.safe_load((REPO / "params.yaml").read_text())
-    params[section][key] = value
-    path = tmp_path / "params.yaml"
-    path.write_text(yaml.safe_dump(params))
+    path = _write(tmp_path, section, **{key: value})
     with pytest.raises(ParamError, match=rf"{section}\.{key}.*did you mean {near}\?"):
         params_check.check(path, tmp_path / "marker.txt")
     assert not (tmp_path / "marker.txt").exists()

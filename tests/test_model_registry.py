@@ -2,6 +2,7 @@
 trained by step 4, saved and read back, tested by step 5, named by the report and streamed."""
 
 import dataclasses
+import inspect
 from pathlib import Path
 
 import numpy as np
@@ -155,24 +156,12 @@ def test_register_checks_a_models_contract_and_names_what_it_lacks():
         registry.check_built("toy", NoNorm(4, 2, 3))
 
 
-TOY_MODULE = '''"""A toy per-frame model in a module of its own (written by a test)."""
-from torch import nn
-
-from cpdyn.motion import Standardise
-
-
-class Toy(nn.Module):
-    kind = "toyfile"
-
-    def __init__(self, in_features, n_classes, hidden):
-        super().__init__()
-        self.in_features, self.hidden = in_features, hidden
-        self.norm = Standardise(in_features)
-        self.out = nn.Linear(in_features, n_classes)
-
-    def forward(self, x, state=None):
-        return self.out(self.norm(x)), state
-'''
+# the toy above, as a module of its own under another name (what a user adds beside cpdyn/motion.py)
+TOY_MODULE = (
+    '"""A toy per-frame model in a module of its own (written by a test)."""\n'
+    "from torch import nn\n\nfrom cpdyn.motion import Standardise\n\n\n"
+    + inspect.getsource(ToyClassifier).replace('kind = "toy"', 'kind = "toyfile"')
+)
 
 
 @pytest.fixture
@@ -187,7 +176,7 @@ def toy_module():
     path.write_text(TOY_MODULE)
     importlib.invalidate_caches()
     entry = registry.register(
-        registry.DynamicsModel("toyfile", "toy file", f"cpdyn.{name}:Toy", registry.FRAME_MODEL_PARAMS)
+        registry.DynamicsModel("toyfile", "toy file", f"cpdyn.{name}:ToyClassifier", registry.FRAME_MODEL_PARAMS)
     )
     try:
         yield entry, path
@@ -223,7 +212,7 @@ def test_a_model_in_a_module_of_its_own_is_step_4_code_and_an_edit_to_it_retrain
         return model, history, params
 
     model, history, params = train(2)
-    assert type(model).__name__ == "Toy" and len(history) == 2
+    assert type(model).__module__ == f"cpdyn.{path.stem}" and model.kind == "toyfile" and len(history) == 2
     assert resume(checkpoint, {"kind": "toyfile", "task": "shape", **params}) is not None  # resumable as it is
     path.write_text(
         TOY_MODULE.replace("nn.Linear(in_features, n_classes)", "nn.Linear(in_features, n_classes, bias=False)")
