@@ -614,7 +614,7 @@ def test_a_second_dvc_repro_at_once_is_refused_by_dvcs_lock_and_nothing_is_corru
 
     work = tiny_run
     before = _metrics(work)
-    first = _popen(["dvc", "repro", "-f", "report"], work)  # the report notebook: some seconds of work
+    first = _popen(["dvc", "repro", "-f", "-s", "report"], work)  # the report stage alone: some seconds of work
     lock = work / ".dvc" / "tmp" / "rwlock"
     deadline = time.time() + 60
     # DVC writes the stage's deps and outs into its rwlock under the pid of the repro that holds them
