@@ -23,6 +23,7 @@ class DataCheck:
     """What ``verify`` found in the folder a ``.dvc`` file tracks."""
 
     folder: Path
+    repo: Path  # the DVC repository it belongs to (its cache holds the objects)
     files: int  # files the listing holds
     changed: list[tuple[str, str, str]] = field(default_factory=list)  # (path, md5 found, md5 recorded)
     missing: list[str] = field(default_factory=list)
@@ -80,8 +81,8 @@ def verify(dvc_file: str | Path, progress=False) -> DataCheck:
     """Every file of the folder ``dvc_file`` tracks, hashed against DVC's record."""
     from cpdyn.progress import bar
 
-    folder, entries, _ = read_listing(Path(dvc_file))
-    check = DataCheck(folder, len(entries))
+    folder, entries, repo = read_listing(Path(dvc_file))
+    check = DataCheck(folder, repo, len(entries))
     recorded = {e["relpath"]: e["md5"] for e in entries}
     for rel, md5 in bar(recorded.items(), progress, desc="hashing", unit="file", total=len(recorded)):
         path = folder / rel
@@ -98,15 +99,12 @@ def verify(dvc_file: str | Path, progress=False) -> DataCheck:
 def report(check: DataCheck, dvc_file: str | Path) -> list[str]:
     """The lines ``cpdyn verify-data`` prints: one per fault, with the fix, or one saying all match."""
     name = Path(dvc_file).name
-    repo = next(
-        p for p in [Path(dvc_file).resolve().parent, *Path(dvc_file).resolve().parents] if (p / ".dvc").is_dir()
-    )
     lines = []
     for rel, found, md5 in check.changed:
         lines.append(
             f"{check.folder / rel}: its bytes differ from {name} (md5 {found}, recorded {md5}): if the cache object "
-            f"{cache_object(repo, md5)} is corrupted too, delete it; then dvc pull {name} (the remote verifies what "
-            f"it serves) and dvc checkout --force {name}"
+            f"{cache_object(check.repo, md5)} is corrupted too, delete it; then dvc pull {name} (the remote verifies "
+            f"what it serves) and dvc checkout --force {name}"
         )
     lines += [f"{check.folder / rel}: missing; restore it with dvc checkout {name}" for rel in check.missing]
     lines += [f"{check.folder / rel}: not tracked by {name} (left as it is)" for rel in check.untracked]

@@ -46,9 +46,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"cpdyn check-params: error: {err}", file=sys.stderr)
         return 2
     except ImportError as err:
-        if describe_import_error(err) is None:
+        memory = describe_import_error(err)
+        if memory is None:
             raise
-        print(f"cpdyn check-params: error: {describe_import_error(err)}", file=sys.stderr)
+        print(f"cpdyn check-params: error: {memory}", file=sys.stderr)
         return 2
     print(f"{args.params}: every section and key is valid")
     return 0

@@ -88,7 +88,7 @@ def run_stage(cfg: config.ReportConfig, paths: ReportPaths, *, iou_target: float
     folds = files.read_folds(build / "ablation")
     curve = build / "ablation" / files.LEARNING_CURVE
     cont = build / "continuous"
-    tasks = list(read_stage_json(reports / "continuous_summary.json", "continuous"))
+    continuous = read_stage_json(reports / "continuous_summary.json", "continuous")
     return Study(
         targets=cfg,
         iou_target=iou_target,
@@ -109,12 +109,12 @@ def run_stage(cfg: config.ReportConfig, paths: ReportPaths, *, iou_target: float
             t: read_stage_table(
                 files.early_decision_plot(reports / "plots" / "continuous", t), "continuous", ("frames", "accuracy")
             )
-            for t in tasks
+            for t in continuous
         },
         metrics={
             name: read_stage_json(reports / "metrics" / f"{name}.json", stage) for name, stage in METRICS_STAGE.items()
         },
-        continuous=read_stage_json(reports / "continuous_summary.json", "continuous"),
+        continuous=continuous,
         grid=read_stage_json(reports / "ablation_grid.json", "ablation"),
     )
 
