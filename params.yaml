@@ -47,6 +47,8 @@ ablation:
   precision: fp32              # fp32 on every machine (the reference); bf16: autocast, an explicit choice (AMX CPUs, GPUs)
   val_garments: 1              # whole training garments of each shape that validate (best epoch, every recipe choice)
   seed: 42
+  seeds: 3                     # every grid cell trains with seeds 42, 43, 44 (initialisation and data order), and so
+                               # does fold 1's extractor (its spread); the other folds' extractors with seed 42
   select: best                 # the extractor handed to step 4: the grid's best candidate cell on the validation garments
                                # (cross-entropy), or a cell, e.g. alexnet-depth
   extractors: all              # the candidates: the grid's cells of these backbones (all: every backbone of the grid)

@@ -110,3 +110,50 @@ def confusion_from_predictions(pred, task: str) -> ConfusionCounts:
 
     sub = pred[pred["task"] == task]
     return ConfusionCounts(TASK_CLASSES[task]).add(sub["actual"].tolist(), sub["predicted"].tolist())
+
+
+def garment_confusions(actual, predicted, clusters, garments, n_classes: int) -> np.ndarray:
+    """One confusion matrix of counts per garment of ``garments`` (in that order, so that the runs of several
+    training seeds line up), ``[G, K, K]``, from frames with class indices ``actual`` and ``predicted`` and each
+    frame's garment ``clusters``."""
+    index = {g: i for i, g in enumerate(garments)}
+    which = np.array([index[g] for g in clusters], dtype=np.int64)
+    counts = np.zeros((len(garments), n_classes, n_classes))
+    np.add.at(counts, (which, np.asarray(actual, dtype=np.int64), np.asarray(predicted, dtype=np.int64)), 1)
+    return counts
+
+
+def class_average(counts: np.ndarray) -> np.ndarray:
+    """The class-average accuracy (mean recall over the classes present) of confusion counts ``[..., K, K]``."""
+    totals = counts.sum(-1)
+    hits = np.diagonal(counts, axis1=-2, axis2=-1)
+    recall = np.divide(hits, totals, out=np.full(totals.shape, np.nan), where=totals > 0)
+    with np.errstate(all="ignore"):
+        return np.nanmean(recall, -1)
+
+
+@dataclass(frozen=True)
+class SeedGarmentDraws:
+    """The resamples of a two-level bootstrap: per resample, training seeds and garments drawn with replacement.
+    Two cells read with the same draws are compared on the same garments and matched seeds (a paired test)."""
+
+    seeds: np.ndarray  # [n_boot, S] indices of the seeds drawn
+    garments: np.ndarray  # [n_boot, G] indices of the garments drawn
+
+    @classmethod
+    def draw(cls, n_seeds: int, n_garments: int, n_boot: int, *, seed: int) -> SeedGarmentDraws:
+        rng = np.random.default_rng(seed)
+        return cls(rng.integers(0, n_seeds, (n_boot, n_seeds)), rng.integers(0, n_garments, (n_boot, n_garments)))
+
+
+def seed_garment_replicates(counts: np.ndarray, draws: SeedGarmentDraws) -> np.ndarray:
+    """Per resample of ``draws``, the mean over the seeds drawn of each seed's class-average accuracy on the
+    garments drawn: ``counts`` ``[S, G, K, K]`` (one confusion matrix per training seed and garment) -> ``[n_boot]``.
+    Its spread covers both what another set of garments and what another training run would give."""
+    picked = counts[draws.seeds[:, :, None], draws.garments[:, None, :]]  # [n_boot, S, G, K, K]
+    return class_average(picked.sum(2)).mean(1)
+
+
+def percentile_interval(values: np.ndarray, level: float = 0.95) -> tuple[float, float]:
+    lo, hi = np.quantile(np.asarray(values, dtype=float), [(1 - level) / 2, 1 - (1 - level) / 2])
+    return float(lo), float(hi)

@@ -182,10 +182,16 @@ class AblationConfig(TrainConfig):
     grid_test_stride: int = param(minimum=1, maximum=4, doc="the grid's cells are tested on every k-th frame (<= 4)")
     n_boot: int = param(minimum=100, doc="bootstrap resamples of the grid's garment-level intervals")
     learning_curve: str
+    seeds: int = param(minimum=1, maximum=100, doc="training seeds of every grid cell: seed, seed + 1, ...")
 
     def __post_init__(self):
         super().__post_init__()
         head_widths(self.head)
+
+    def seed_list(self) -> tuple[int, ...]:
+        """The grid's training seeds: ``seed``, ``seed + 1``, ... (``seeds`` of them); the first one's extractor is
+        handed to step 4."""
+        return tuple(self.seed + i for i in range(self.seeds))
 
 
 @dataclass(frozen=True)

@@ -153,35 +153,79 @@ def fold_caveat(folds: list[int]) -> str:
     )
 
 
+def seed_cell_text(m: dict) -> str:
+    """A cell's seed mean ± seed sd with its interval over garments and seeds: ``38.2 ± 2.1 [25, 55]``."""
+    return f"{pct(m['class_avg_acc'])} ± {pct(m['class_avg_acc_sd'])} {ci(m['class_avg_ci95'])}"
+
+
+def comparison_sentence(task: str, decided: dict, cells: dict) -> str:
+    """Step 3's paired comparisons of one task (``decided``: ``ablation.outputs.grid_comparisons``) in words:
+    "A beats B" only where the paired difference's interval excludes zero; the other pairs this run cannot
+    tell apart."""
+    leader = decided["leader"]
+    beaten = [d["b"] for d in decided["leader_vs_others"] if d["verdict"] == leader]
+    tied = [d for d in decided["leader_vs_others"] if d["verdict"] == "tie"]
+    text = f"highest seed mean: {leader} {seed_cell_text(cells[leader])}; "
+    text += f"it beats {', '.join(beaten)}" if beaten else "it beats no other cell"
+    if tied:
+        gaps = ", ".join(f"{d['b']} ({100 * d['diff']:+.1f} {ci(d['ci95'])})" for d in tied)
+        text += f"; this run cannot tell it from {gaps}"
+    modality = []
+    for d in decided["depth_vs_rgb"]:
+        backbone = d["a"].rpartition("-")[0]
+        if d["verdict"] == "tie":
+            modality.append(f"{backbone}: cannot tell ({100 * d['diff']:+.1f} {ci(d['ci95'])})")
+        else:
+            modality.append(f"{backbone}: {d['verdict'].rpartition('-')[2]} ({100 * d['diff']:+.1f} {ci(d['ci95'])})")
+    if modality:
+        text += ". Depth against RGB, " + "; ".join(modality)
+    return text + "."
+
+
 def grid_text(grid: dict) -> str:
-    """What step 3's grid (``reports/ablation_grid.json``) shows, in words: the terms every cell trained on,
-    each cell's class-average accuracy on the unseen garments with its garment-level interval against chance,
-    and the extractor the validation garments chose."""
+    """What step 3's grid (``reports/ablation_grid.json``) shows, in words: the terms every cell trained on, the
+    rankings step 3 decided (paired over garments and seeds), which cells' intervals clear chance, the extractor
+    the validation garments chose and its seed spread."""
     terms, choice = grid["choice"]["grid"], grid["choice"]
     rates = terms.get("backbone_lr") or "none"
+    seeds = grid["seeds"]
     lines = [
-        f"Every cell trained on every {terms['frame_stride']}th frame of each training drop for {terms['epochs']} "
+        f"Every cell trained with {len(seeds)} seeds ({', '.join(map(str, seeds))}: initial weights and the order "
+        f"of the data) on every {terms['frame_stride']}th frame of each training drop for {terms['epochs']} "
         f"epochs (lr {terms['lr']:g}; a backbone's own rate: `{rates}`, chosen with these terms on the validation "
-        f"garments) and was tested on every {terms['test_stride']}th frame of the unseen garments."
+        f"garments) and was tested on every {terms['test_stride']}th frame of the unseen garments. A cell reads "
+        "seed mean ± seed sd [95 % interval over garments and seeds]; a difference is paired (the same garments, "
+        "matched seeds)."
     ]
     for task, classes in TASK_CLASSES.items():
+        if task not in grid["decided"]:
+            continue
         chance = 1 / len(classes)
         cells = {c: v[task] for c, v in grid["grid"].items() if task in v}
         above = [c for c, m in cells.items() if m["class_avg_ci95"][0] > chance]
-        point = [c for c, m in cells.items() if m["class_avg_acc"] > chance and c not in above]
-        best = max(cells, key=lambda c: cells[c]["class_avg_acc"])
-        m = cells[best]
         lines.append(
-            f"**{task.capitalize()}** (chance {100 * chance:.0f} %): best {best} {pct(m['class_avg_acc'])} % "
-            f"{ci(m['class_avg_ci95'])}; interval above chance: {', '.join(above) or 'none'}"
-            + (f"; above chance, interval reaching it: {', '.join(point)}" if point else "")
-            + f"; at or below chance: {len(cells) - len(above) - len(point)} of {len(cells)} cells."
+            f"**{task.capitalize()}** (chance {100 * chance:.0f} %): "
+            + comparison_sentence(task, grid["decided"][task], cells)
+            + f" Interval above chance: {', '.join(above) or 'none'} ({len(above)} of {len(cells)} cells)."
         )
     scores = ", ".join(f"{c} {v['val_cross_entropy']:.2f}" for c, v in choice["candidates"].items())
+    spread = grid.get("extractor_seeds", {})
+    seed_line = "; ".join(
+        f"{t} {pct(v['class_avg_acc'])} ± {pct(v['class_avg_acc_sd'])} "
+        f"({', '.join(pct(x) for x in v['class_avg_acc_by_seed'])})"
+        for t, v in spread.items()
+        if len(v["seeds"]) > 1
+    )
     lines.append(
-        f"The extractor, chosen by the validation cross-entropy of the kept epoch (mean over tasks; {scores}): "
-        f"**{grid['selected']}**, then trained on every fold for {choice['extractor']['epochs']} epochs on every "
-        f"{choice['extractor']['frame_stride']}th frame."
+        f"The extractor, chosen by the validation cross-entropy of the kept epoch (mean over tasks and seeds; "
+        f"{scores}): **{grid['selected']}**, then trained on every fold for {choice['extractor']['epochs']} epochs "
+        f"on every {choice['extractor']['frame_stride']}th frame; steps 4 and 5 read its first seed"
+        + (
+            f". Its seed spread on fold {next(iter(spread.values()))['fold']} (class average, seed mean ± sd, each "
+            f"seed): {seed_line}."
+            if seed_line
+            else "."
+        )
     )
     return "\n\n".join(lines)
 

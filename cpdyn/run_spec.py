@@ -20,6 +20,7 @@ class RunSpec:
     depth_input: str  # paper (depth / full scale) | garment (relative to the garment's median depth)
     frame_stride: int  # every k-th training and validation frame of each drop
     pool: str  # backbone (torchvision's 6 x 6 / 7 x 7) or a side for AlexNet's and VGG16's pooling
+    seed: int  # the training seed: the initial weights, the order of the batches and the augmentation
     # where it runs: the grid's fold and sample, a learning curve's drops
     fold: int = 1
     train_drops: int = 0  # training drops per garment: 0 = all (a learning curve uses fewer)
@@ -31,5 +32,6 @@ class RunSpec:
             (f"-drops{self.train_drops}" if self.train_drops else "")
             + (f"-stride{self.frame_stride}" if self.frame_stride > 1 else "")
             + (f"-test{self.test_stride}" if self.test_stride > 1 else "")
+            + f"-seed{self.seed}"
         )
         return f"{self.backbone}-{self.modality}-{'+'.join(self.tasks)}-fold{self.fold}{extra}"

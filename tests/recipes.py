@@ -65,7 +65,14 @@ def paper_net(backbone: str, modality: str, tasks: dict[str, int], **changes):
 
 
 # the paper's cell: random weights aside (none can be downloaded here), its head, depth scaling, every frame, pooling
-PAPER_CELL = {"weights": "none", "head": "paper", "depth_input": "paper", "frame_stride": 1, "pool": "backbone"}
+PAPER_CELL = {
+    "weights": "none",
+    "head": "paper",
+    "depth_input": "paper",
+    "frame_stride": 1,
+    "pool": "backbone",
+    "seed": 42,
+}
 
 
 def run_spec(backbone: str, modality: str, tasks: tuple[str, ...], **changes):

@@ -30,6 +30,7 @@ TINY = {
         "batch_size": 16,
         "learning_curve": "1",
         "folds": "1,2",
+        "seeds": 2,
     },
     "lstm": {"epochs": 2, "batch_size": 8, "sequence_epochs": 3, "seeds": 2},
     "continuous": {"n_boot": 100},

@@ -30,11 +30,13 @@ def ablation_grid(
     frame_stride: int,
     test_stride: int,
     pool: str,
+    seeds: tuple[int, ...],
 ) -> list[RunSpec]:
     """Every cell of the grid on ``fold`` (the first fold, as the paper's Tables 1 and 2), all on the same
     frames (every ``frame_stride``-th of each training and validation drop, every ``test_stride``-th of each
-    test drop) and epochs: ``networks`` is ``separate`` (one network per task, the paper) or ``joint`` (one
-    network, one head per task)."""
+    test drop) and epochs, each trained once with every one of ``seeds`` (a cell's seeds one after another):
+    ``networks`` is ``separate`` (one network per task, the paper) or ``joint`` (one network, one head per
+    task)."""
     task_sets = [(t,) for t in tasks] if networks == "separate" else [tuple(tasks)]
     return [
         RunSpec(
@@ -48,22 +50,33 @@ def ablation_grid(
             frame_stride=frame_stride,
             pool=pool,
             test_stride=test_stride,
+            seed=seed,
         )
         for b in backbones
         for m in modalities
         for ts in task_sets
+        for seed in seeds
     ]
 
 
 def fold_runs(grid: list[RunSpec], cells: list[tuple[str, str]], folds: list[int], frame_stride: int) -> list[RunSpec]:
     """The extractor's terms: each of ``cells`` (backbone, modality) of the grid trained on every
-    ``frame_stride``-th frame of each fold of ``folds``, tested on every frame of its unseen garments."""
+    ``frame_stride``-th frame of each fold of ``folds``, tested on every frame of its unseen garments: on the
+    grid's fold with every seed of the grid (the extractor's seed spread), on the others with the first seed
+    (the extractor handed to steps 4 and 5)."""
+    first = grid[0].seed if grid else None
     return [
         dataclasses.replace(s, fold=f, frame_stride=frame_stride, test_stride=1)
         for f in folds
         for s in grid
-        if _cell(s) in cells
+        if _cell(s) in cells and (s.seed == first or f == grid[0].fold)
     ]
+
+
+def first_seed(specs: list[RunSpec]) -> list[RunSpec]:
+    """The runs of ``specs`` with the first training seed (``ablation.seed``): the extractor steps 4 and 5 read."""
+    seeds = sorted({s.seed for s in specs})
+    return [s for s in specs if s.seed == seeds[0]] if seeds else []
 
 
 def _cell(spec: RunSpec) -> tuple[str, str]:
@@ -166,7 +179,7 @@ def candidate_cells(
 def choose_extractor(results: list) -> tuple[str, str]:
     """The extractor handed to step 4: of the candidate cells' runs in the grid (the first fold, every cell on
     the grid's terms), the cell whose kept epoch scores best on the validation garments (``validation_score``,
-    mean over a cell's networks; the first such cell on a tie). Never the test garments."""
+    mean over a cell's networks and training seeds; the first such cell on a tie). Never the test garments."""
     scores: dict[tuple[str, str], list[float]] = {}
     for r in results:
         scores.setdefault(_cell(r.spec), []).append(validation_score(r.history, r.spec.tasks))
@@ -231,6 +244,7 @@ def plan(cfg: AblationConfig) -> tuple[TrainConfig, list[int], list[RunSpec]]:
         frame_stride=cfg.grid_frame_stride,
         test_stride=cfg.grid_test_stride,
         pool=parse_pool(cfg.pool),
+        seeds=cfg.seed_list(),
     )
     candidate_cells(cfg.select, parse_extractors(cfg.extractors, backbones), backbones, modalities)
     parse_backbone_lr(cfg.backbone_lr)

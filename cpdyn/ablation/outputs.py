@@ -27,7 +27,15 @@ from cpdyn.config import AblationConfig, TrainConfig
 from cpdyn.errors import ParamError
 from cpdyn.frames import TASK_CLASSES, video_split
 from cpdyn.labels import SHAPE_ABBREV
-from cpdyn.metrics import ConfusionCounts, accuracy_row, class_average_ci
+from cpdyn.metrics import (
+    ConfusionCounts,
+    SeedGarmentDraws,
+    accuracy_row,
+    class_average,
+    garment_confusions,
+    percentile_interval,
+    seed_garment_replicates,
+)
 from cpdyn.models import GarmentNet, get_backbone
 
 
@@ -59,46 +67,138 @@ PAPER_TABLES = {
 }
 
 
-def _over_folds(values: np.ndarray) -> str:
-    """One cell of Table 1 or 2 from a class's accuracy per fold: the value, ``mean ± std`` over the folds
-    that have the class among their unseen garments, or empty where none has."""
+def _over_runs(values: np.ndarray) -> str:
+    """One cell of Table 1 or 2 (or the per-fold table) from a class's accuracy per run (a training seed, or a
+    fold): the value, ``mean ± sd`` (the sample standard deviation) over the runs that have the class among their
+    unseen garments, or empty where none has."""
     present = values[np.isfinite(values)]
     if len(present) == 0:
         return ""
-    return f"{present[0]:.1f}" if len(present) == 1 else f"{present.mean():.1f} ± {present.std():.1f}"
+    return f"{present[0]:.1f}" if len(present) == 1 else f"{present.mean():.1f} ± {present.std(ddof=1):.1f}"
 
 
-def cell_intervals(
-    results: list[RunResult], garment_of: dict[str, str], n_boot: int, seed: int
-) -> dict[tuple[str, str, str], tuple[float, float]]:
-    """The 95 % interval of each run's class-average test accuracy (a share), resampling the unseen garments
-    (``metrics.class_average_ci``; ``garment_of``: video id -> garment), by (backbone, modality, task)."""
-    out = {}
-    for r in results:
+@dataclass
+class GridCell:
+    """One cell of the grid for one task over its training seeds: per seed the class-average test accuracy
+    (a share), the confusion counts per unseen garment (``[S, G, K, K]``, garments in one order for every
+    cell) and the seed ensemble's (the seeds' probabilities averaged per frame)."""
+
+    backbone: str
+    modality: str
+    task: str
+    runs: list  # RunResult per seed, in seed order
+    counts: np.ndarray  # [S, G, K, K]
+    ensemble: np.ndarray  # [G, K, K]
+
+    @property
+    def name(self) -> str:
+        return f"{self.backbone}-{self.modality}"
+
+    @property
+    def by_seed(self) -> np.ndarray:
+        return class_average(self.counts.sum(1))
+
+
+def _class_indices(pred: pd.DataFrame, task: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(actual, predicted, probabilities ``[N, K]``, video ids) of ``task``'s rows, sorted by video and frame."""
+    classes = TASK_CLASSES[task]
+    index = {c: i for i, c in enumerate(classes)}
+    p = pred[pred["task"] == task].sort_values(["video_id", "frame_index"], kind="stable")
+    probs = p[[f"p_{c}" for c in classes]].to_numpy(dtype=np.float64)
+    return p["actual"].map(index).to_numpy(), p["predicted"].map(index).to_numpy(), probs, p["video_id"].to_numpy()
+
+
+def grid_cells(results: list[RunResult], garment_of: dict[str, str]) -> dict[tuple[str, str, str], GridCell]:
+    """The grid's runs gathered by (backbone, modality, task) over their training seeds (``GridCell``);
+    ``garment_of``: video id -> garment."""
+    gathered: dict[tuple[str, str, str], list[RunResult]] = {}
+    for r in sorted(results, key=lambda r: r.spec.seed):
         for t in r.spec.tasks:
-            p = r.predictions[r.predictions["task"] == t]
-            classes = TASK_CLASSES[t]
-            index = {c: i for i, c in enumerate(classes)}
-            out[r.spec.backbone, r.spec.modality, t] = class_average_ci(
-                p["actual"].map(index).to_numpy(),
-                p["predicted"].map(index).to_numpy(),
-                p["video_id"].map(garment_of).to_numpy(),
-                len(classes),
-                n_boot,
-                seed=seed,
-            )
+            gathered.setdefault((r.spec.backbone, r.spec.modality, t), []).append(r)
+    garments = sorted({garment_of[v] for r in results for v in r.predictions["video_id"].unique()})
+    out = {}
+    for (b, m, t), runs in gathered.items():
+        n = len(TASK_CLASSES[t])
+        counts, probs = [], []
+        for r in runs:
+            actual, predicted, p, videos = _class_indices(r.predictions, t)
+            clusters = [garment_of[v] for v in videos]
+            counts.append(garment_confusions(actual, predicted, clusters, garments, n))
+            probs.append(p)
+        ensemble = garment_confusions(actual, np.mean(probs, 0).argmax(1), clusters, garments, n)
+        out[b, m, t] = GridCell(b, m, t, runs, np.stack(counts), ensemble)
     return out
 
 
-def paper_table(
-    results: list[RunResult], task: str, intervals: dict[tuple[str, str, str], tuple[float, float]]
-) -> pd.DataFrame:
-    """Table 1 (shape) or 2 (weight): this run's per-class accuracy next to the paper's, each cpdyn row with
-    its class average's 95 % garment-level interval (``intervals``: ``cell_intervals``), the validation
-    cross-entropy of its kept epoch (the score that picks the extractor), its training TFLOP and seconds.
+def cell_metrics(cell: GridCell, draws: SeedGarmentDraws, ensemble_draws: np.ndarray) -> dict:
+    """A cell's entry of ``reports/ablation_grid.json`` (shares): the seed mean of the class-average test accuracy
+    with its seeds' sample standard deviation and each seed's value, the 95 % interval over garments and seeds
+    (``seed_garment_replicates``), the seed ensemble's class average with its garment-level interval, and the
+    seed means of the frame accuracy, the validation accuracy and cross-entropy of the kept epochs."""
+    by_seed = cell.by_seed
+    ensemble = class_average(cell.ensemble[ensemble_draws].sum(1))
+    rows = [selected_row(r.history) for r in cell.runs]
+    t = cell.task
+    return {
+        "class_avg_acc": round(float(by_seed.mean()), 4),
+        "class_avg_acc_sd": round(float(by_seed.std(ddof=1)), 4) if len(by_seed) > 1 else 0.0,
+        "class_avg_acc_by_seed": [round(float(v), 4) for v in by_seed],
+        "class_avg_ci95": [round(v, 4) for v in percentile_interval(seed_garment_replicates(cell.counts, draws))],
+        "ensemble_class_avg_acc": round(float(class_average(cell.ensemble.sum(0))), 4),
+        "ensemble_ci95": [round(v, 4) for v in percentile_interval(ensemble)],
+        "frame_acc": round(float(np.mean([r.confusion[t].accuracy() for r in cell.runs])), 4),
+        "val_acc": round(float(np.mean([row[f"val_{t}_acc"] for row in rows])), 4),
+        "val_cross_entropy": round(float(np.mean([row[f"val_{t}_loss"] for row in rows])), 4),
+        "val_cross_entropy_by_seed": [round(float(row[f"val_{t}_loss"]), 4) for row in rows],
+        "epoch": [int(row["epoch"]) for row in rows],
+        "train_tflop": round(sum(r.train_flops for r in cell.runs) / 1e12, 3),
+        "seeds": [int(r.spec.seed) for r in cell.runs],
+    }
 
-    With several folds a cell is ``mean ± std`` over folds; rows follow the paper's order, cpdyn's own
-    backbones (no paper row) after them."""
+
+def paired_difference(a: GridCell, b: GridCell, draws: SeedGarmentDraws) -> dict:
+    """``a`` against ``b`` on the same garments and matched seeds (seed i of one with seed i of the other): the
+    difference of their seed means and its 95 % interval over garments and seeds; ``verdict`` names the better
+    cell where the interval excludes zero and is ``"tie"`` (this run cannot tell them apart) otherwise."""
+    diff = seed_garment_replicates(a.counts, draws) - seed_garment_replicates(b.counts, draws)
+    lo, hi = percentile_interval(diff)
+    point = float(a.by_seed.mean() - b.by_seed.mean())
+    verdict = a.name if lo > 0 else b.name if hi < 0 else "tie"
+    return {"a": a.name, "b": b.name, "diff": round(point, 4), "ci95": [round(lo, 4), round(hi, 4)], "verdict": verdict}
+
+
+def grid_comparisons(cells: dict[tuple[str, str, str], GridCell], draws: SeedGarmentDraws) -> dict[str, dict]:
+    """What step 3 decides of the grid, per task: the cell with the best seed mean (``leader``) against every
+    other cell, and each backbone's depth cell against its RGB cell (the paper's modality question), each a
+    ``paired_difference``."""
+    out = {}
+    for task in TASK_CLASSES:
+        of_task = [c for (_, _, t), c in cells.items() if t == task]
+        if not of_task:
+            continue
+        leader = max(of_task, key=lambda c: float(c.by_seed.mean()))
+        by_name = {(c.backbone, c.modality): c for c in of_task}
+        modality = [
+            paired_difference(by_name[b, "depth"], by_name[b, "rgb"], draws)
+            for b in dict.fromkeys(c.backbone for c in of_task)
+            if (b, "depth") in by_name and (b, "rgb") in by_name
+        ]
+        out[task] = {
+            "leader": leader.name,
+            "leader_vs_others": [paired_difference(leader, c, draws) for c in of_task if c is not leader],
+            "depth_vs_rgb": modality,
+        }
+    return out
+
+
+def paper_table(results: list[RunResult], task: str, grid: dict) -> pd.DataFrame:
+    """Table 1 (shape) or 2 (weight): this run's per-class accuracy next to the paper's, each cpdyn cell as
+    ``mean ± sd`` over its training seeds, with its class average's 95 % interval over garments and seeds, the
+    seed ensemble's class average, the validation cross-entropy of the kept epochs (seed mean: the score that
+    picks the extractor), its training TFLOP and seconds (all seeds) (``grid``: ``cell_metrics`` by cell and
+    task).
+
+    Rows follow the paper's order, cpdyn's own backbones (no paper row) after them."""
     rows = []
     cols = TABLE_COLUMNS[task] + ["Average"]
     cells = list(PAPER_TABLES[task]) + [
@@ -112,11 +212,14 @@ def paper_table(
             continue
         values = np.array([accuracy_row(r.confusion[task]) for r in runs])
         label = f"{backbone_title(backbone)} ({modality})"
-        ours = [_over_folds(values[:, k]) for k in range(values.shape[1])]
-        lo, hi = intervals.get((backbone, modality, task), (float("nan"), float("nan")))
+        ours = [_over_runs(values[:, k]) for k in range(values.shape[1])]
+        m = grid[f"{backbone}-{modality}"][task]
+        lo, hi = m["class_avg_ci95"]
         costs = {
-            "95 % CI": f"[{100 * lo:.0f}, {100 * hi:.0f}]" if np.isfinite(lo) else "",
-            "val CE": f"{np.mean([selected_row(r.history)[f'val_{task}_loss'] for r in runs]):.3f}",
+            "95 % CI": f"[{100 * lo:.0f}, {100 * hi:.0f}]",
+            "ensemble": f"{100 * m['ensemble_class_avg_acc']:.1f}",
+            "seeds": str(len(runs)),
+            "val CE": f"{m['val_cross_entropy']:.3f}",
             "TFLOP": f"{sum(r.train_flops for r in runs) / 1e12:.2f}",
             "s": f"{sum(r.seconds for r in runs):.0f}",
         }
@@ -134,10 +237,58 @@ def paper_table(
     return pd.DataFrame(rows).set_index(["Feature extractor", "Source"]) if rows else pd.DataFrame()
 
 
-def summary_metrics(results: list[RunResult], intervals: dict | None = None) -> dict:
-    """Small, deterministic metrics: per grid cell and task, test accuracy and class-average accuracy
-    (mean and std over folds), the validation cross-entropy of the kept epoch and, for the grid's cells,
-    the class average's 95 % interval (``intervals``: ``cell_intervals``) and the training TFLOP."""
+def grid_metrics(results: list[RunResult], garment_of: dict[str, str], n_boot: int, seed: int) -> tuple[dict, dict]:
+    """The grid's entry of ``reports/ablation_grid.json``: per cell and task ``cell_metrics`` over its training
+    seeds, and per task what step 3 decides of it (``grid_comparisons``), every interval from one set of
+    resamples of the garments and seeds (``n_boot``, ``seed``), so that the comparisons are paired."""
+    cells = grid_cells(results, garment_of)
+    if not cells:
+        return {}, {}
+    shape = next(iter(cells.values())).counts.shape
+    draws = SeedGarmentDraws.draw(shape[0], shape[1], n_boot, seed=seed)
+    out: dict[str, dict] = {}
+    for (b, m, t), cell in cells.items():
+        out.setdefault(f"{b}-{m}", {})[t] = cell_metrics(cell, draws, draws.garments)
+    return out, grid_comparisons(cells, draws)
+
+
+def candidate_scores(candidates: list[RunResult]) -> dict[str, dict]:
+    """Each candidate cell's validation cross-entropy and accuracy of the kept epochs (means over tasks and
+    training seeds: what ``grid.choose_extractor`` compares), with the cross-entropy of each seed."""
+    cells: dict[str, list[RunResult]] = {}
+    for r in sorted(candidates, key=lambda r: r.spec.seed):
+        cells.setdefault(f"{r.spec.backbone}-{r.spec.modality}", []).append(r)
+    return {
+        name: {
+            "val_cross_entropy": round(float(np.mean([-validation_score(r.history, r.spec.tasks) for r in runs])), 4),
+            "val_acc": round(float(np.mean([validation_accuracy(r.history, r.spec.tasks) for r in runs])), 4),
+            "val_cross_entropy_by_seed": [round(-validation_score(r.history, r.spec.tasks), 4) for r in runs],
+        }
+        for name, runs in cells.items()
+    }
+
+
+def extractor_seed_spread(extractor: list[RunResult], fold: int) -> dict:
+    """The selected extractor's class-average single-frame test accuracy on ``fold``'s unseen garments, one
+    value per training seed (shares), with their mean and sample standard deviation, by task: how far another
+    training run of the extractor moves the single-frame figures (steps 4 and 5 read the first seed's)."""
+    runs = sorted((r for r in extractor if r.spec.fold == fold and not r.spec.train_drops), key=lambda r: r.spec.seed)
+    out = {}
+    for t in runs[0].spec.tasks if runs else ():
+        values = np.array([accuracy_row(r.confusion[t])[-1] / 100 for r in runs])
+        out[t] = {
+            "fold": fold,
+            "seeds": [int(r.spec.seed) for r in runs],
+            "class_avg_acc_by_seed": [round(float(v), 4) for v in values],
+            "class_avg_acc": round(float(values.mean()), 4),
+            "class_avg_acc_sd": round(float(values.std(ddof=1)), 4) if len(values) > 1 else 0.0,
+        }
+    return out
+
+
+def summary_metrics(results: list[RunResult]) -> dict:
+    """Small, deterministic metrics of the extractor's runs (one per fold): per cell and task, test accuracy
+    and class-average accuracy (mean and std over folds), and the validation accuracy of the kept epoch."""
     out: dict[str, dict] = {}
     cells: dict[tuple, list] = {}
     for r in results:
@@ -152,13 +303,6 @@ def summary_metrics(results: list[RunResult], intervals: dict | None = None) -> 
             "val_acc": round(float(np.mean([selected_row(r.history)[f"val_{t}_acc"] for r in runs])), 4),
             "epoch": int(np.mean([selected_row(r.history)["epoch"] for r in runs])),
         }
-        if intervals is not None:
-            lo, hi = intervals[b, m, t]
-            entry["class_avg_ci95"] = [round(lo, 4), round(hi, 4)]
-            entry["val_cross_entropy"] = round(
-                float(np.mean([selected_row(r.history)[f"val_{t}_loss"] for r in runs])), 4
-            )
-            entry["train_tflop"] = round(sum(r.train_flops for r in runs) / 1e12, 3)
         if len(runs) > 1:
             entry.update(class_avg_acc_std=round(float(np.std(avg)), 4), folds=len(runs))
         out.setdefault(f"{b}-{m}", {})[t] = entry
@@ -230,7 +374,8 @@ def write_curves(plots_dir, results: list[RunResult], prefix: str = "") -> None:
                     "val_acc": h[f"val_{t}_acc"],
                 }
             ).round(5)
-            write_csv(plots_dir / f"{prefix}{r.spec.backbone}-{r.spec.modality}-{t}-fold{r.spec.fold}.csv", curve)
+            name = f"{prefix}{r.spec.backbone}-{r.spec.modality}-{t}-fold{r.spec.fold}-seed{r.spec.seed}.csv"
+            write_csv(plots_dir / name, curve)
 
 
 def learning_curve_table(
@@ -263,11 +408,14 @@ def learning_curve_table(
     )
 
 
-def headline_metrics(extractor: dict, selected: str, folds: list[int], by_fold: pd.DataFrame | None = None) -> dict:
+def headline_metrics(
+    extractor: dict, selected: str, folds: list[int], by_fold: pd.DataFrame | None = None, spread: dict | None = None
+) -> dict:
     """The few numbers ``dvc metrics show`` prints for this stage: the extractor's test (unseen garments) and
     validation (held-out training garments) accuracy per task, as means over its folds (``extractor``:
-    ``summary_metrics`` of its runs), and its test accuracy on each fold (``by_fold``: ``extractor_by_fold``).
-    The whole grid goes to its own file."""
+    ``summary_metrics`` of its runs), its test accuracy on each fold (``by_fold``: ``extractor_by_fold``) and the
+    standard deviation of its class average over training seeds on the first fold (``spread``:
+    ``extractor_seed_spread``). The whole grid goes to its own file."""
     out: dict = {"selected": selected, "folds": folds}
     rows = [] if by_fold is None else by_fold[["task", "fold", "frame_acc"]].itertuples(index=False)
     frame_acc = {(t, int(f)): float(a) for t, f, a in rows}
@@ -275,6 +423,8 @@ def headline_metrics(extractor: dict, selected: str, folds: list[int], by_fold: 
         out[f"{task}_test_acc"] = m["frame_acc"]
         out[f"{task}_test_class_avg_acc"] = m["class_avg_acc"]
         out[f"{task}_val_acc"] = m["val_acc"]
+        if spread and task in spread and len(spread[task]["seeds"]) > 1:
+            out[f"{task}_test_class_avg_seed_sd"] = spread[task]["class_avg_acc_sd"]
         if frame_acc and len(folds) > 1:
             out[f"{task}_test_acc_by_fold"] = {
                 str(f): round(frame_acc[task, f], 4) for f in folds if (task, f) in frame_acc
@@ -338,8 +488,10 @@ def write_outputs(
     train, folds, _ = grid_plan
     name = "-".join(selected)
     first_split = video_split(videos_csv, folds[0], cfg.val_garments)
-    intervals = cell_intervals(grid_runs, dict(zip(first_split.video_id, first_split.garment)), cfg.n_boot, cfg.seed)
-    grid = summary_metrics(grid_runs, intervals)
+    garment_of = dict(zip(first_split.video_id, first_split.garment))
+    grid, decided = grid_metrics(grid_runs, garment_of, cfg.n_boot, cfg.seed)
+    spread = extractor_seed_spread(extractor, folds[0])
+    every_seed, extractor = extractor, [r for r in extractor if r.spec.seed == cfg.seed]  # steps 4-5 read seed 1
     extractor_metrics = summary_metrics(extractor)
     out_dir = Path(out_dir)
     recipe = cell_train_config(
@@ -353,11 +505,11 @@ def write_outputs(
     write_json(out_dir / files.FOLDS, {"folds": folds})
     write_curves(plots_dir, grid_runs)
     write_curves(plots_dir, extractor, prefix="extractor-")
-    write_predictions(out_dir / files.TEST_PREDICTIONS, grid_runs, extractor)
+    write_predictions(out_dir / files.TEST_PREDICTIONS, grid_runs, every_seed)
     by_fold = extractor_by_fold(extractor, *selected)
     write_csv(out_dir / files.EXTRACTOR_BY_FOLD, by_fold)
     split = first_split
-    tables = {t: paper_table(grid_runs, t, intervals) for t in ("shape", "weight")}
+    tables = {t: paper_table(grid_runs, t, grid) for t in ("shape", "weight")}
     for t, table in tables.items():
         if not table.empty:
             write_csv(files.paper_table(out_dir, t), table.reset_index())
@@ -366,14 +518,11 @@ def write_outputs(
     curve_acc = {f"{t}_test_acc": dict(zip(g.train_drops.astype(str), g.test_acc)) for t, g in learning.groupby("task")}
     choice = {
         "select": cfg.select,
-        "on": f"the validation garments of fold {folds[0]}: cross-entropy of the kept epoch, mean over tasks",
-        "candidates": {
-            f"{r.spec.backbone}-{r.spec.modality}": {
-                "val_cross_entropy": round(-validation_score(r.history, r.spec.tasks), 4),
-                "val_acc": round(validation_accuracy(r.history, r.spec.tasks), 4),
-            }
-            for r in candidates
-        },
+        "on": (
+            f"the validation garments of fold {folds[0]}: cross-entropy of the kept epoch, mean over tasks and "
+            "training seeds"
+        ),
+        "candidates": candidate_scores(candidates),
         "grid": {
             "frame_stride": cfg.grid_frame_stride,
             "epochs": cfg.grid_epochs,
@@ -389,12 +538,15 @@ def write_outputs(
             "selected": name,
             "choice": choice,
             "folds": folds,
+            "seeds": list(cfg.seed_list()),
             "grid": grid,
+            "decided": decided,
             "extractor": extractor_metrics.get(name, {}),
+            "extractor_seeds": spread,
             "learning_curve": curve_acc,
         },
     )
-    write_json(metrics_path, headline_metrics(extractor_metrics, name, folds, by_fold))
+    write_json(metrics_path, headline_metrics(extractor_metrics, name, folds, by_fold, spread))
     return StageOutputs(folds, selected, grid, split, learning, grid_runs, curve, extractor, choice, tables)
 
 
@@ -409,13 +561,14 @@ def selected_confusions(results: list[RunResult], selected: tuple[str, str], fol
 
 
 def task_histories(results: list[RunResult], fold: int) -> dict[str, pd.DataFrame]:
-    """Each grid cell's history on ``fold`` per task, with columns train_loss, val_loss, train_acc, val_acc."""
+    """Each grid cell's history on ``fold`` per task (its first training seed), with columns train_loss, val_loss,
+    train_acc, val_acc."""
     return {
         f"{backbone_title(r.spec.backbone)} ({r.spec.modality}) · {t}": r.history.rename(
             columns={f"train_{t}_acc": "train_acc", f"val_{t}_acc": "val_acc", f"val_{t}_loss": "val_loss"}
         )
         for r in results
-        if r.spec.fold == fold
+        if r.spec.fold == fold and r.spec.seed == min(x.spec.seed for x in results)
         for t in r.spec.tasks
     }
 
@@ -430,5 +583,5 @@ def fold_table(by_fold: pd.DataFrame) -> pd.DataFrame:
     formatted = table.rename(columns=lambda k: f"fold {k}").map(lambda v: f"{v:.1f}" if np.isfinite(v) else "")
     formatted.columns.name = None
     if formatted.shape[1] > 1:
-        formatted["mean ± std"] = [_over_folds(row) for row in values]
+        formatted["mean ± std"] = [_over_runs(row) for row in values]
     return formatted

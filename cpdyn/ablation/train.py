@@ -303,12 +303,14 @@ def run_config(
     device: str,
     progress: bool = True,
 ) -> RunResult:
-    """Train one grid cell on its fold and predict every frame of the unseen (test) garments.
+    """Train one grid cell on its fold, with its own seed (``spec.seed`` replaces ``cfg.seed``), and predict every
+    frame of the unseen (test) garments.
 
     With a ``checkpoint_dir``, training is saved every epoch (``{name}.pt``) and a finished run
     leaves ``{name}.done.pt`` (history, predictions and, with ``keep_model``, the weights), so a
     rerun with the same params and data resumes where it stopped and skips finished cells.
     """
+    cfg = dataclasses.replace(cfg, seed=spec.seed)
     run_params = {
         "name": spec.name,
         "spec": asdict(spec),
@@ -421,10 +423,18 @@ def train_cells(
     with the best validation score, then trained on every other fold on the extractor's terms
     (``frame_stride``, ``epochs``: the same whichever cell won; where they equal the grid's, the grid's cell is
     the first fold's extractor, tested again on every frame); and the learning curve's runs of it. Returns (the
-    grid's runs, the extractor's runs (one per fold), the chosen (backbone, modality), the learning curve's
-    runs, the candidates' runs in the grid). Under torchrun every process trains every run together (DDP), one
+    grid's runs, every seed of each, the extractor's runs (one per fold with the first seed, and on the first
+    fold one per seed of the grid), the chosen (backbone, modality), the learning curve's runs (the first
+    seed), the candidates' runs in the grid). Under torchrun every process trains every run together (DDP), one
     after another."""
-    from cpdyn.ablation.grid import candidate_cells, choose_extractor, fold_runs, parse_backbone_lr, parse_extractors
+    from cpdyn.ablation.grid import (
+        candidate_cells,
+        choose_extractor,
+        first_seed,
+        fold_runs,
+        parse_backbone_lr,
+        parse_extractors,
+    )
     from cpdyn.frames import parse_list
     from cpdyn.models import MODALITIES, backbone_names
 
@@ -441,9 +451,8 @@ def train_cells(
     selected = choose_extractor(tried)
     same_terms = (cfg.frame_stride, cfg.epochs) == (cfg.grid_frame_stride, cfg.grid_epochs)
     extracted = []
-    if same_terms:
-        winner = next(r for r in tried if (r.spec.backbone, r.spec.modality) == selected)
-        extracted.append(
+    if same_terms:  # the grid's cells of the winner (every seed) are the first fold's extractor
+        extracted += [
             every_test_frame(
                 winner,
                 videos_csv=videos_csv,
@@ -452,10 +461,12 @@ def train_cells(
                 precision=train.precision,
                 device=device,
             )
-        )
+            for winner in tried
+            if (winner.spec.backbone, winner.spec.modality) == selected
+        ]
     others = fold_runs(grid, [selected], folds[1:] if same_terms else folds, cfg.frame_stride)
     extracted += _run_cells(cfg, train, others, set(others), folders, **shared, desc=f"{'-'.join(selected)}")
-    chosen = [r.spec for r in extracted if r.spec.fold == folds[0]]
+    chosen = [s for s in first_seed([r.spec for r in extracted]) if s.fold == folds[0]]
     runs = [dataclasses.replace(s, train_drops=n) for n in parse_learning_curve(cfg.learning_curve) for s in chosen]
     curve = _run_cells(cfg, train, runs, set(), folders, **shared, desc="learning curve")
     return results, extracted, selected, curve, tried

@@ -87,8 +87,9 @@ def write_phase_tables(cfg: ContinuousConfig, manifest_csv, ablation_dir, out_di
 def write_verdicts(ev: Evaluation, ablation_metrics: dict, targets, verdicts_path: str | os.PathLike) -> dict:
     """Step 5's verdicts (``verdicts.verdicts``: the motion's, the continuous decision's, the study's ``targets``,
     the validation shape one from step 3's ``ablation_metrics``) to ``verdicts_path``; returns them."""
-    from cpdyn.evaluation.verdicts import verdicts
+    from cpdyn.evaluation.verdicts import noise_verdict, verdicts
 
     decided = verdicts(ev.dynamics, ev.metrics(), ablation_metrics.get("shape_val_acc"), targets)
+    decided["noise"] = noise_verdict(ablation_metrics, len(ev.seeds), list(ev.metrics()))
     write_json(verdicts_path, decided)
     return decided

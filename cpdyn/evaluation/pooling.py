@@ -31,6 +31,7 @@ class Evaluation:
     dynamics_frames: pd.DataFrame = field(default_factory=pd.DataFrame)  # the models' beliefs frame by frame
     fold_summaries: dict[str, dict[str, dict]] = field(default_factory=dict)  # task -> fold -> its own summary
     verdicts: dict = field(default_factory=dict)  # what step 5 decided (``verdicts.verdicts``), once written
+    seeds: list = field(default_factory=list)  # step 4's training seeds (the first one's models are the reference)
 
     def metrics(self) -> dict:
         """Per task the whole summary over the pooled folds with its baselines, and each fold's own summary

@@ -42,6 +42,7 @@ def evaluate(
     seeds = list(by_fold[0])
     ev = pool_folds([parts[seeds[0]] for parts in by_fold], cfg)
     ev.dynamics = pool_seeds({seed: [parts[seed] for parts in by_fold] for seed in seeds}, cfg)
+    ev.seeds = seeds
     return ev
 
 

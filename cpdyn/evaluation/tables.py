@@ -337,15 +337,18 @@ def early_stop_table(continuous: dict) -> pd.DataFrame:
     )
 
 
-def study_table(continuous: dict) -> pd.DataFrame:
-    """The study report's one table of step 5: single frame, continuous with its interval, the paired
-    difference, the early stop and the baselines, per task (%)."""
+def study_table(continuous: dict, noise: dict | None = None) -> pd.DataFrame:
+    """The study report's one table of step 5: single frame (with the extractor's seed sd on step 3's first fold,
+    from ``noise``: ``verdicts.noise_verdict``), continuous with its interval, the paired difference, the early
+    stop and the baselines, per task (%)."""
     rows = []
+    spread = (noise or {}).get("extractor_seed_sd", {})
     for t, s in continuous.items():
         b = s["baselines"]
         row = {
             "task": t,
             "single frame": pct(s["single_frame_acc"]),
+            "single frame: extractor seed sd (fold 1)": pct(spread[t]) if t in spread else "",
             "single frames, MA (no LSTM)": (
                 f"{pct(s['frame_ma_acc'])} {ci(s['frame_ma_ci95'])}" if "frame_ma_acc" in s else "n/a"
             ),
@@ -483,3 +486,18 @@ def study_targets(targets: list[dict]) -> pd.DataFrame:
             }
         )
     return pd.DataFrame(rows).set_index("target")
+
+
+def noise_sentence(noise: dict) -> str:
+    """What step 5's intervals include (``verdicts.noise_verdict``), in words."""
+    spread = noise.get("extractor_seed_sd", {})
+    text = (
+        f"Every interval of step 5 resamples {' and '.join(noise['included'])}; it leaves out {noise['not_included']}."
+    )
+    if spread:
+        text += (
+            " Another training run of the extractor moves the single-frame class average by a seed sd of "
+            + ", ".join(f"{pct(v)} points ({t})" for t, v in spread.items())
+            + " on step 3's first fold: a difference of that size between two runs of the study is noise."
+        )
+    return text

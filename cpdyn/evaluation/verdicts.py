@@ -102,3 +102,20 @@ def verdicts(dynamics: dict, summary: dict, val_shape: float | None, targets) ->
         "continuous": {t: continuous_verdict(s) for t, s in summary.items()},
         "targets": target_verdicts(val_shape, summary, targets),
     }
+
+
+def noise_verdict(ablation_metrics: dict, lstm_seeds: int, tasks: list[str]) -> dict:
+    """Which sources of noise step 5's intervals and verdicts include: the unseen garments (every interval is a
+    cluster bootstrap over them) and, for step 4's models, their ``lstm_seeds`` training seeds (seed means,
+    seed-pooled tests); not the extractor's training run, since steps 4 and 5 read its first seed. How far that
+    one moves the single-frame class average is step 3's measurement on its first fold (``ablation_metrics``'
+    ``{task}_test_class_avg_seed_sd``, a share; absent where step 3 trained one seed)."""
+    return {
+        "included": ["garments"] + ([f"step 4's training seeds ({lstm_seeds})"] if lstm_seeds else []),
+        "not_included": "the extractor's training seed (steps 4 and 5 read its first seed)",
+        "extractor_seed_sd": {
+            t: ablation_metrics[f"{t}_test_class_avg_seed_sd"]
+            for t in tasks
+            if f"{t}_test_class_avg_seed_sd" in ablation_metrics
+        },
+    }

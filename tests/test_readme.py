@@ -1,0 +1,45 @@
+"""The README's results come from the committed metrics: the block between its markers is exactly what
+``cpdyn.readme_results`` makes of ``reports/``, so a rerun that changes a metric fails here until the README
+is made again (``python -m cpdyn.readme_results README.md``)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from cpdyn import readme_results
+from cpdyn.errors import CpdynError
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_the_readmes_results_are_those_of_the_committed_metrics():
+    text = (REPO / "README.md").read_text()
+    assert readme_results.START in text and readme_results.END in text
+    assert readme_results.render(REPO / "reports") in text, (
+        "README.md's results differ from reports/: run python -m cpdyn.readme_results README.md"
+    )
+
+
+def test_a_changed_metric_changes_the_readme(tmp_path):
+    reports = tmp_path / "reports"
+    shutil.copytree(REPO / "reports", reports)
+    path = reports / "ablation_grid.json"
+    grid = json.loads(path.read_text())
+    cell = next(iter(grid["grid"]))
+    grid["grid"][cell]["shape"]["class_avg_acc_by_seed"][0] = 0.9876
+    path.write_text(json.dumps(grid))
+    assert "98.8" in readme_results.render(reports) and "98.8" not in readme_results.render(REPO / "reports")
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# title\n\n{readme_results.START}\nold\n{readme_results.END}\n\nafter\n")
+    assert readme_results.main([str(readme), "--reports", str(reports)]) == 0
+    text = readme.read_text()
+    assert "old" not in text and "98.8" in text and text.startswith("# title") and text.endswith("after\n")
+
+
+def test_a_readme_without_the_markers_is_refused(tmp_path):
+    with pytest.raises(CpdynError, match="no results markers"):
+        readme_results.replace_block("# no markers", "block", tmp_path / "README.md")
