@@ -201,6 +201,8 @@ stages:
       - cpdyn/progress.py
       - cpdyn/segmentation.py
       - cpdyn/splits.py
+      - cpdyn/stacked.py
+      - cpdyn/stacked_ops.py
       - cpdyn/stage_files.py
       - cpdyn/tables.py
       - cpdyn/torchrun.py
@@ -265,6 +267,8 @@ stages:
       - cpdyn/run_spec.py
       - cpdyn/segmentation.py
       - cpdyn/splits.py
+      - cpdyn/stacked.py
+      - cpdyn/stacked_ops.py
       - cpdyn/stage_files.py
       - cpdyn/tables.py
       - cpdyn/training.py
@@ -335,6 +339,8 @@ stages:
       - cpdyn/segmentation.py
       - cpdyn/segmentation_figures.py
       - cpdyn/splits.py
+      - cpdyn/stacked.py
+      - cpdyn/stacked_ops.py
       - cpdyn/stage_files.py
       - cpdyn/tables.py
       - cpdyn/torchrun.py

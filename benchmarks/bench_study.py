@@ -39,6 +39,7 @@ from cpdyn import config  # noqa: E402
 from cpdyn import dynamics as dy  # noqa: E402
 from cpdyn import feature_cache as fc  # noqa: E402
 from cpdyn.frames import VideoSet, load_videos  # noqa: E402
+from cpdyn.paper_lstm import window_index  # noqa: E402
 from cpdyn.training import autocast  # noqa: E402
 from cpdyn.weights import build_model  # noqa: E402
 
@@ -97,7 +98,7 @@ def lstm_windows_per_s(
         fold_head=False,
     )  # as the original code
     net = fc.freeze(copy.deepcopy(original))  # cpdyn's: the frozen Linear-only head folded
-    windows = dy.window_index({v: len(train.inputs[v]) for v in train.videos.video_id}, lp["window"])
+    windows = window_index({v: len(train.inputs[v]) for v in train.videos.video_id}, lp["window"])
     side = next(iter(train.inputs.values())).shape[-1]
     fmap = fc.feature_maps(net, next(iter(train.inputs.values()))[:1], "fp32").shape[1:]
     print(
@@ -112,7 +113,7 @@ def lstm_windows_per_s(
         return VideoSet(rows, {v: train.inputs[v] for v in rows.video_id})
 
     warm, few = videos(train.videos.iloc[:1]), videos(train.videos.iloc[1 : 1 + n_videos])
-    n_few = len(dy.window_index({v: len(few.inputs[v]) for v in few.videos.video_id}, lp["window"]))
+    n_few = len(window_index({v: len(few.inputs[v]) for v in few.videos.video_id}, lp["window"]))
     baseline = {}
     for precision in ("fp32", "bf16"):
         cfg = dataclasses.replace(base, epochs=1, batch_size=1, scheme="per_window", precision=precision, seed=0)

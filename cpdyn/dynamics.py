@@ -32,7 +32,7 @@ from cpdyn.frames import TASK_CLASSES, VideoSet
 from cpdyn.frozen_head import frozen_classifier
 from cpdyn.model_registry import get_model, reference
 from cpdyn.models import GarmentNet
-from cpdyn.paper_lstm import FeatureLSTM, window_loss
+from cpdyn.paper_lstm import FeatureLSTM, window_index, window_loss
 from cpdyn.progress import bar
 from cpdyn.training import (
     all_reduce_sum,
@@ -54,11 +54,6 @@ def check_window(window: int, sets: dict[str, VideoSet], param: str, needed: int
                 f"{param} {window} needs videos of at least {window + needed} frames, but the longest {name} video "
                 f"has {longest}: lower {param} in params.yaml (and import.min_frames with it), or import longer videos"
             )
-
-
-def window_index(lengths: dict[str, int], window: int) -> list[tuple[str, int]]:
-    """(video_id, t) of every window: input frames t .. t+window-1, target frame t+window."""
-    return [(v, t) for v, n in lengths.items() for t in range(n - window)]
 
 
 def _labels(data: VideoSet, task: str) -> dict[str, int]:
@@ -342,9 +337,12 @@ def train_stage(
     task on its frozen extractor and the other models of ``lstm.models``.
 
     Returns task -> ``TaskModels``: the first seed's models, with ``seeds``: every further seed's
-    (``SeedModels``). Feature maps are cached once per extractor (a joint
-    network serves both tasks and every seed). Checkpoints in ``checkpoint_dir`` (a further seed's in its
-    ``seed_dir``) make a rerun resume (and let a torchrun launch hand its finished models to the notebook)."""
+    (``SeedModels``). Feature maps are cached once per extractor (a joint network serves both tasks and every
+    seed). With the cached scheme the models train as stacks (``cpdyn.stacked``): the paper's LSTM of every task
+    and seed as one, each other model of every seed as one per task (a registered class without a
+    ``stacked_forward`` one seed after another); with ``per_window`` (the original code) everything one by one.
+    Checkpoints in ``checkpoint_dir`` make a rerun resume (and let a torchrun launch or a worker process hand its
+    finished models to the notebook)."""
     from pathlib import Path
 
     from cpdyn import lstm_kernel
@@ -353,46 +351,125 @@ def train_stage(
     extractors = load_extractors(ablation_dir)
     split_csv = Path(ablation_dir) / files.SPLIT
     code = code_fingerprint(*result_sources(__name__), lstm_kernel.CELL_SOURCE)
-    loaded, out = {}, {}  # per extractor its videos and feature maps (a joint network serves both tasks)
+    loaded, data, caches, params = {}, {}, {}, {}  # per extractor its videos and maps; per task what it reads
     seeds = cfg.seed_list()
     for task, (net, state) in extractors.items():
         freeze(net.to(pick_device(device)))
         if id(net) not in loaded:
-            data = extractor_videos(net, videos_csv, segment_dir, split_csv)
+            videos = extractor_videos(net, videos_csv, segment_dir, split_csv)
             loaded[id(net)] = (
-                data,
+                videos,
                 {
-                    s: cache_features(net, data.subset(s), cfg.precision, progress if is_main_process() else False)
+                    s: cache_features(net, videos.subset(s), cfg.precision, progress if is_main_process() else False)
                     for s in ("train", "val", "test")
                 },
             )
-        data, cache = loaded[id(net)]
-        run_params = {
+        data[task], caches[task] = loaded[id(net)]
+        params[task] = {
             "extractor": state["spec"],
             "extractor_history": state["history"][-1],
-            "split": data.videos[["video_id", "split"]].values.tolist(),
+            "split": data[task].videos[["video_id", "split"]].values.tolist(),
             "code": code,
         }
-        by_seed = {}
+    nets = {task: net for task, (net, _) in extractors.items()}
+    if cfg.scheme == "cached":
+        by_seed = _train_stacks(nets, data, caches, params, cfg, checkpoint_dir, progress)
+    else:
+        by_seed = _train_one_by_one(nets, data, caches, params, cfg, checkpoint_dir, progress)
+    out = {}
+    for task, (net, state) in extractors.items():
+        runs = dict(by_seed[task])
+        first = runs.pop(seeds[0])
+        out[task] = TaskModels(first.lstm, first.history, first.models, net, state, data[task], caches[task], runs)
+    return out
+
+
+LSTM_STACK = "lstm_stack.pt"  # the checkpoint of the stack of every task's and seed's LSTM, in a fold's folder
+
+
+def motion_stack_file(checkpoint_dir, kind: str, task: str):
+    """The checkpoint of the stack of ``kind``'s models for ``task`` (a member per seed), in a fold's folder."""
+    from pathlib import Path
+
+    return Path(checkpoint_dir) / f"{kind}_{task}_stack.pt"
+
+
+def _train_stacks(nets, data, caches, params, cfg: LstmConfig, checkpoint_dir, progress) -> dict:
+    """Every model of every task and seed, trained as stacks (``cpdyn.stacked``): task -> seed -> ``SeedModels``."""
+    from pathlib import Path
+
+    from cpdyn.stacked import train_lstm_stack, train_motion_stack
+
+    seeds = cfg.seed_list()
+    members = [(task, seed) for task in nets for seed in seeds]
+    shown = progress if is_main_process() else False
+    lstms = train_lstm_stack(
+        nets,
+        data,
+        caches,
+        cfg,
+        members,
+        checkpoint=Path(checkpoint_dir) / LSTM_STACK if checkpoint_dir is not None else None,
+        run_params={"extractors": params},
+        progress=shown,
+    )
+    lstm_of = dict(zip(members, lstms, strict=True))
+    out = {}
+    for task in nets:
+        trained = {seed: {} for seed in seeds}
+        entries = [m for m in map(get_model, cfg.model_list()) if not m.reference]
+        inputs = motion_inputs(data[task], caches[task], task) if entries else {}
+        for entry in entries:
+            recipe = cfg.recipe(entry.name)
+            if not hasattr(entry.network_class(), "stacked_forward"):  # a model with no stacked form: one by one
+                for seed in seeds:
+                    ckpt_dir = files.seed_dir(checkpoint_dir, seed, seeds[0]) if checkpoint_dir is not None else None
+                    one = dataclasses.replace(cfg, seed=seed, models=f"{reference().name},{entry.name}")
+                    trained[seed] |= train_motion_models(
+                        task, data[task], caches[task], one, ckpt_dir, params[task], progress
+                    )
+                continue
+            stacked = train_motion_stack(
+                entry.name,
+                task,
+                inputs["train"],
+                inputs["val"],
+                seeds=seeds,
+                **{k.removeprefix("sequence_"): v for k, v in recipe.items() if k != "seed"},
+                checkpoint=motion_stack_file(checkpoint_dir, entry.name, task) if checkpoint_dir is not None else None,
+                run_params={**params[task], "recipe": recipe, "precision": cfg.precision},
+                progress=shown,
+            )
+            for seed, (model, history, epoch) in zip(seeds, stacked, strict=True):
+                trained[seed][entry.name] = TrainedModel(model, history, epoch)
+        out[task] = {seed: SeedModels(*lstm_of[task, seed], trained[seed]) for seed in seeds}
+    return out
+
+
+def _train_one_by_one(nets, data, caches, params, cfg: LstmConfig, checkpoint_dir, progress) -> dict:
+    """Every model of every task and seed, one after another (the ``per_window`` scheme): task -> seed ->
+    ``SeedModels``."""
+    seeds = cfg.seed_list()
+    out = {}
+    for task, net in nets.items():
+        out[task] = {}
         for seed in seeds:
             seed_cfg = dataclasses.replace(cfg, seed=seed)
             ckpt_dir = files.seed_dir(checkpoint_dir, seed, seeds[0]) if checkpoint_dir is not None else None
             lstm, history = train_lstm(
                 net,
                 task,
-                data.subset("train"),
-                data.subset("val"),
+                data[task].subset("train"),
+                data[task].subset("val"),
                 seed_cfg,
                 files.lstm_model(ckpt_dir, task) if ckpt_dir is not None else None,
-                run_params,
+                params[task],
                 progress,
-                train_cache=cache["train"],
-                val_cache=cache["val"],
+                train_cache=caches[task]["train"],
+                val_cache=caches[task]["val"],
             )
-            models = train_motion_models(task, data, cache, seed_cfg, ckpt_dir, run_params, progress)
-            by_seed[seed] = SeedModels(lstm, history, models)
-        first = by_seed.pop(seeds[0])
-        out[task] = TaskModels(first.lstm, first.history, first.models, net, state, data, cache, by_seed)
+            models = train_motion_models(task, data[task], caches[task], seed_cfg, ckpt_dir, params[task], progress)
+            out[task][seed] = SeedModels(lstm, history, models)
     return out
 
 

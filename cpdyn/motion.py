@@ -27,6 +27,7 @@ import pandas as pd
 import torch
 from torch import nn
 
+from cpdyn import stacked_ops as ops
 from cpdyn import stage_files as files
 from cpdyn.checkpoints import BestEpoch, TrainingRun, load_checkpoint, load_weights, save_checkpoint
 from cpdyn.errors import CpdynError
@@ -77,6 +78,14 @@ class SequenceClassifier(nn.Module):
         y, state = self.gru(self.norm(x), state)
         return self.out(y), state
 
+    @staticmethod
+    def stacked_forward(p: dict[str, torch.Tensor], x: torch.Tensor) -> torch.Tensor:
+        """``forward`` of a stack of M such models (``p``: their state dicts stacked, ``cpdyn.stacked``) over
+        ``x`` ``[M, B, T, D]``: the logits ``[M, B, T, n]``."""
+        x = (x - p["norm.mean"][:, None, None]) / p["norm.std"][:, None, None]
+        y = ops.gru(x, p["gru.weight_ih_l0"], p["gru.weight_hh_l0"], p["gru.bias_ih_l0"], p["gru.bias_hh_l0"])
+        return ops.linear(y, p["out.weight"], p["out.bias"])
+
 
 class MotionClassifier(nn.Module):
     """One frame's class from its features and their change over the last one and two frames."""
@@ -99,6 +108,20 @@ class MotionClassifier(nn.Module):
         change2 = seen[:, 2:] - seen[:, :-2]
         return self.mlp(torch.cat([x, change1, change2], 2)), seen[:, -2:]
 
+    @staticmethod
+    def stacked_forward(p: dict[str, torch.Tensor], x: torch.Tensor, changes: bool = True) -> torch.Tensor:
+        """``forward`` of a stack of M such models (``p``: their state dicts stacked, ``cpdyn.stacked``) over
+        ``x`` ``[M, B, T, D]`` from a video's first frame: the logits ``[M, B, T, n]``; ``changes`` False holds
+        the change inputs at zero (``FrameReadout``)."""
+        x = (x - p["norm.mean"][:, None, None]) / p["norm.std"][:, None, None]
+        if changes:
+            seen = torch.cat([x[:, :, :1].expand(-1, -1, 2, -1), x], 2)
+            inputs = torch.cat([x, seen[:, :, 2:] - seen[:, :, 1:-1], seen[:, :, 2:] - seen[:, :, :-2]], 3)
+        else:
+            inputs = torch.cat([x, torch.zeros_like(x), torch.zeros_like(x)], 3)
+        hidden = torch.relu(ops.linear(inputs, p["mlp.0.weight"], p["mlp.0.bias"]))
+        return ops.linear(hidden, p["mlp.2.weight"], p["mlp.2.bias"])
+
 
 class FrameReadout(MotionClassifier):
     """``MotionClassifier`` with its change inputs held at zero: the same layers (so the same initial weights
@@ -111,6 +134,10 @@ class FrameReadout(MotionClassifier):
         before = x[:, :1].expand(-1, 2, -1) if state is None else state
         zero = torch.zeros_like(x)
         return self.mlp(torch.cat([x, zero, zero], 2)), torch.cat([before, x], 1)[:, -2:]
+
+    @staticmethod
+    def stacked_forward(p: dict[str, torch.Tensor], x: torch.Tensor) -> torch.Tensor:
+        return MotionClassifier.stacked_forward(p, x, changes=False)
 
 
 def build_model(kind: str, in_features: int, n_classes: int, hidden: int) -> nn.Module:

@@ -149,7 +149,9 @@ def test_a_cell_trains_with_the_train_config_fields_of_the_ablation_section():
         (cfg.grid_frame_stride, cfg.grid_test_stride, cfg.weights, cfg.head, cfg.pool)
     }
     extractor = ab_fold_runs(all_specs, [("compact", "depth")], all_folds, cfg.frame_stride)
-    assert [s.fold for s in extractor] == [1, 2, 3, 4]  # the chosen cell on every fold, on its own frames
+    # the chosen cell on every fold, on its own frames: every seed of the grid on the first fold, the first elsewhere
+    seeds = cfg.seed_list()
+    assert [(s.fold, s.seed) for s in extractor] == [(1, x) for x in seeds] + [(f, seeds[0]) for f in (2, 3, 4)]
     assert {(s.frame_stride, s.test_stride) for s in extractor} == {(cfg.frame_stride, 1)}
 
 
@@ -446,6 +448,8 @@ NOT_THE_PARAM = {
     ("cpdyn.feature_cache.feature_maps", "batch_size"): "frames per inference pass, not the training batch",
     ("cpdyn.ablation.train.train_one_epoch", "schedule"): "a learning-rate scheduler object; None: none",
     ("cpdyn.motion._epoch", "optimiser"): "an optimiser object; None: evaluate only",
+    ("cpdyn.stacked._motion_epoch", "optimiser"): "an optimiser object; None: evaluate only",
+    ("cpdyn.evaluation.pooling.Evaluation", "seeds"): "the seeds step 4 ran, set from its files (not lstm.seeds)",
     ("cpdyn.feature_cache.load_extractors", "tasks"): "which tasks to load; None: every task step 3 selected",
     ("cpdyn.frames.load_videos", "val_garments"): "None: the split saved in split_csv",
     ("cpdyn.frames.video_split", "val_garments"): "None: the split saved in split_csv",

@@ -92,7 +92,7 @@ def test_the_grid_tests_every_kth_frame_and_step_4_receives_its_best_cell_on_the
     videos_csv, segment_dir = segmented_videos(tmp_path, frames=9)
     overrides = {"backbones": "compact", "extractors": "all", "modalities": "depth,rgb", "folds": "1"}
     overrides |= {"grid_frame_stride": 2, "grid_epochs": 2, "frame_stride": 2, "epochs": 2, "grid_test_stride": 3}
-    overrides |= {"learning_curve": "", "head": "16", "batch_size": 4, "backbone_lr": "compact:0.01"}
+    overrides |= {"learning_curve": "", "head": "16", "batch_size": 4, "backbone_lr": "compact:0.01", "seeds": 2}
     cfg = config.load("ablation", REPO / "params.yaml", overrides)
 
     def train():
@@ -115,10 +115,17 @@ def test_the_grid_tests_every_kth_frame_and_step_4_receives_its_best_cell_on_the
             assert frames.frame_index.tolist() == [0, 3, 6]  # ... on every 3rd of its 9 frames
         assert r.train_flops > 0 and r.seconds > 0
         assert r.history.shape[0] == 2  # grid_epochs
-    best = min(grid, key=lambda r: -validation_score(r.history, r.spec.tasks))
-    assert selected == (best.spec.backbone, best.spec.modality) and candidates == grid
-    # the grid's terms are the extractor's: fold 1's extractor is the grid's cell itself, tested on every frame
-    (first,) = extractor
+    assert sorted((r.spec.modality, r.spec.seed) for r in grid) == [(m, s) for m in ("depth", "rgb") for s in (42, 43)]
+    mean_ce = {
+        m: np.mean([-validation_score(r.history, r.spec.tasks) for r in grid if r.spec.modality == m])
+        for m in ("depth", "rgb")
+    }  # the extractor: the lowest validation cross-entropy, mean over the seeds
+    assert selected == ("compact", min(mean_ce, key=mean_ce.get)) and candidates == grid
+    best = next(r for r in grid if (r.spec.backbone, r.spec.modality) == selected and r.spec.seed == 42)
+    # the grid's terms are the extractor's: fold 1's extractor is the grid's cell itself (each seed), tested on
+    # every frame; step 4 reads the first seed's
+    assert sorted(r.spec.seed for r in extractor) == [42, 43]
+    first = next(r for r in extractor if r.spec.seed == 42)
     for name, value in best.net.state_dict().items():
         assert torch.equal(first.net.state_dict()[name], value), name
     for _, frames in first.predictions[first.predictions.task == "shape"].groupby("video_id"):
@@ -126,7 +133,7 @@ def test_the_grid_tests_every_kth_frame_and_step_4_receives_its_best_cell_on_the
     assert train()[2] == selected  # read back from the finished checkpoints: the same choice
     out = tmp_path / "ablation"
     out.mkdir()
-    ab.save_selected(out, extractor, *selected, 1, ab.plan(cfg)[0], {})
+    ab.save_selected(out, [first], *selected, 1, ab.plan(cfg)[0], {})
     (net, state), *_ = load_extractors(out).values()  # what step 4 reads
     assert (state["spec"]["backbone"], state["spec"]["modality"]) == selected
     for name, value in best.net.state_dict().items():

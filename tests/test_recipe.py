@@ -118,7 +118,7 @@ def test_learning_curve_keeps_the_first_training_drops_of_each_garment():
         with pytest.raises(ValueError):
             ab.parse_learning_curve(bad)
     spec = run_spec("alexnet", "depth", ("shape",), train_drops=2, frame_stride=2)
-    assert spec.name == "alexnet-depth-shape-fold1-drops2-stride2"
+    assert spec.name == "alexnet-depth-shape-fold1-drops2-stride2-seed42"
 
 
 def test_paired_difference_of_continuous_and_single_frame():

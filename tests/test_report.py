@@ -117,7 +117,8 @@ def test_the_fold_table_gives_each_folds_class_average_and_their_spread():
     table = fold_table(by_fold)
     assert table.loc["weight", "fold 1"] == "50.0"
     assert table.loc["weight", "fold 2"] == "83.3"
-    assert table.loc["weight", "mean ± std"] == "66.7 ± 16.7"  # from the unrounded accuracies
+    # from the unrounded accuracies; the spread is the folds' sample standard deviation
+    assert table.loc["weight", "mean ± sd"] == f"66.7 ± {np.std([50, 250 / 3], ddof=1):.1f}"
     # rounded as the report's other tables round (38.15 is stored as 38.1499...; numpy's round says 38.2)
     tie = pd.DataFrame({"task": ["shape"], "fold": [3], "class_avg_acc": [38.15]})
     assert fold_table(tie).loc["shape", "fold 3"] == "38.1" == f"{38.15:.1f}"
@@ -382,30 +383,52 @@ def test_the_missed_verdict_never_names_the_frame_readout_as_reading_the_order()
     assert "under shuffled time -0.3 (motion input" in text and "+0.0 (frame readout" not in text
 
 
-def test_the_grid_text_tells_cells_whose_interval_clears_chance_from_those_that_only_reach_it():
-    cell = lambda shape, weight, ce: {
-        "shape": {"class_avg_acc": shape[0], "class_avg_ci95": shape[1], "val_cross_entropy": ce},
-        "weight": {"class_avg_acc": weight[0], "class_avg_ci95": weight[1], "val_cross_entropy": ce},
+def test_the_grid_text_words_step_3s_decisions_and_the_intervals_against_chance():
+    cell = lambda shape, weight, ce: {  # noqa: E731
+        t: {"class_avg_acc": v[0], "class_avg_acc_sd": 0.02, "class_avg_ci95": v[1], "val_cross_entropy": ce}
+        for t, v in (("shape", shape), ("weight", weight))
     }
+    pair = lambda a, b, verdict: {"a": a, "b": b, "diff": 0.1, "ci95": [0.01, 0.2], "verdict": verdict}  # noqa: E731
     grid = {
         "selected": "compact-depth",
+        "seeds": [42, 43, 44],
         "grid": {
             "compact-depth": cell((0.42, [0.25, 0.6]), (0.5, [0.3, 0.7]), 1.2),
             "vgg16-rgb": cell((0.2, [0.2, 0.2]), (0.3333, [0.3333, 0.3333]), 1.5),
             "alexnet-depth": cell((0.3, [0.1, 0.5]), (0.55, [0.4, 0.7]), 1.3),
+        },
+        "decided": {
+            "shape": {
+                "leader": "compact-depth",
+                "leader_vs_others": [pair("compact-depth", "vgg16-rgb", "compact-depth")]
+                + [pair("compact-depth", "alexnet-depth", "tie")],
+                "depth_vs_rgb": [],
+            },
+            "weight": {
+                "leader": "alexnet-depth",
+                "leader_vs_others": [pair("alexnet-depth", "compact-depth", "tie")]
+                + [pair("alexnet-depth", "vgg16-rgb", "tie")],
+                "depth_vs_rgb": [],
+            },
         },
         "choice": {
             "grid": {"frame_stride": 8, "epochs": 8, "test_stride": 4, "lr": 0.003, "backbone_lr": "alexnet:0.0003"},
             "extractor": {"frame_stride": 8, "epochs": 8},
             "candidates": {"compact-depth": {"val_cross_entropy": 1.2}, "alexnet-depth": {"val_cross_entropy": 1.3}},
         },
+        "extractor_seeds": {
+            "shape": {"fold": 1, "seeds": [42, 43], "class_avg_acc": 0.4, "class_avg_acc_sd": 0.03}
+            | {"class_avg_acc_by_seed": [0.38, 0.42]}
+        },
     }
     text = grid_text(grid)
-    assert "every 8th frame of each training drop for 8 epochs" in text and "`alexnet:0.0003`" in text
+    assert "3 seeds (42, 43, 44" in text and "`alexnet:0.0003`" in text
     shape, weight = (line for line in text.split("\n\n") if line.startswith(("**Shape", "**Weight")))
-    # shape: compact's interval lies above 20 %, alexnet's reaches below it, vgg16 sits at chance
-    assert "best compact-depth 42.0 % [25, 60]; interval above chance: compact-depth" in shape
-    assert "interval reaching it: alexnet-depth" in shape and "at or below chance: 1 of 3" in shape
-    # weight: alexnet's 40 % lower bound clears 33 %, compact's 30 % does not
-    assert "interval above chance: alexnet-depth;" in weight and "interval reaching it: compact-depth" in weight
+    # a ranking only where step 3 decided one; the rest cannot be told apart
+    assert "it beats vgg16-rgb" in shape and "cannot tell it from alexnet-depth" in shape
+    assert "it beats no other cell" in weight
+    # intervals against chance: compact's clears 20 % for shape; for weight alexnet's 40 % clears 33 %
+    assert "Interval above chance: compact-depth (1 of 3" in shape
+    assert "Interval above chance: alexnet-depth (1 of 3" in weight
     assert "**compact-depth**" in text and "compact-depth 1.20, alexnet-depth 1.30" in text
+    assert "shape 40.0 ± 3.0 (38.0, 42.0)" in text  # the extractor's seeds

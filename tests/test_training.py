@@ -12,6 +12,7 @@ from cpdyn.errors import ParamError
 from cpdyn.frames import VideoSet
 from cpdyn.labels import SHAPES, TASK_CLASSES, WEIGHT_CLASSES
 from cpdyn.metrics import ConfusionCounts
+from cpdyn.paper_lstm import window_index
 from tests.recipes import lstm_config, paper_net, run_spec, train_config
 
 WEIGHT_OF = {"pant": "heavy", "shirt": "medium", "sweater": "heavy", "towel": "light", "tshirt": "light"}
@@ -136,7 +137,7 @@ def test_cached_features_train_exactly_like_the_original_per_window_scheme():
 
 
 def test_windows_and_window_probabilities():
-    assert dy.window_index({"a": 6, "b": 4}, 3) == [("a", 0), ("a", 1), ("a", 2), ("b", 0)]
+    assert window_index({"a": 6, "b": 4}, 3) == [("a", 0), ("a", 1), ("a", 2), ("b", 0)]
     data, net = _frozen()
     lstm, _ = dy.train_lstm(
         net,
@@ -166,23 +167,28 @@ def test_paper_tables_put_ours_next_to_the_papers():
         train_flops=2.5e12,
         seconds=31.4,
     )
-    t1 = ab.paper_table([r], "shape", {("alexnet", "depth", "shape"): (0.2, 0.805)})
-    assert list(t1.columns) == ["P", "SH", "SW", "TW", "TS", "Average", "95 % CI", "val CE", "TFLOP", "s"]
+    entry = {"class_avg_ci95": [0.2, 0.805], "ensemble_class_avg_acc": 0.4, "val_cross_entropy": 1.25}
+    grid = {"alexnet-depth": {"shape": entry, "weight": entry}, "compact-depth": {"shape": entry}}
+    t1 = ab.paper_table([r], "shape", grid)
+    assert list(t1.columns) == [
+        *["P", "SH", "SW", "TW", "TS", "Average"],
+        *["95 % CI", "ensemble", "seeds", "val CE", "TFLOP", "s"],
+    ]
     ours = t1.loc[("AlexNet (depth)", "cpdyn")]
-    # the kept epoch's validation cross-entropy, the interval in whole percent, the cost of the run
-    assert (ours["95 % CI"], ours["val CE"], ours["TFLOP"], ours["s"]) == ("[20, 80]", "1.250", "2.50", "31")
+    # the interval in whole percent, the ensemble, the seeds, the kept epochs' validation cross-entropy, the cost
+    assert (ours["95 % CI"], ours["ensemble"], ours["seeds"], ours["val CE"]) == ("[20, 80]", "40.0", "1", "1.250")
+    assert (ours["TFLOP"], ours["s"]) == ("2.50", "31")
     assert t1.loc[("AlexNet (depth)", "paper")][["95 % CI", "val CE", "TFLOP", "s"]].tolist() == [""] * 4
     assert (
         ours["P"] == "50.0" and ours["SH"] == "100.0" and ours["TW"] == "0.0" and ours["SW"] == ""
     )  # no sweater unseen
     assert ours["Average"] == "50.0"  # mean over the classes present: (50 + 100 + 0) / 3
     assert t1.loc[("AlexNet (depth)", "paper")]["Average"] == "47.6"
-    t2 = ab.paper_table([r], "weight", {})
+    t2 = ab.paper_table([r], "weight", grid)
     assert list(t2.columns)[:4] == ["Light", "Medium", "Heavy", "Average"]
     assert t2.loc[("AlexNet (depth)", "paper")].tolist()[:4] == ["72.0", "18.0", "55.0", "48.3"]
-    assert t2.loc[("AlexNet (depth)", "cpdyn")]["95 % CI"] == ""  # no interval given: none shown
     compact = ab.RunResult(run_spec("compact", "depth", ("shape",)), history, pd.DataFrame(), {"shape": cm})
-    t3 = ab.paper_table([r, compact], "shape", {})  # cpdyn's own backbone after the paper's, with no paper row
+    t3 = ab.paper_table([r, compact], "shape", grid)  # cpdyn's own backbone after the paper's, with no paper row
     assert list(t3.index)[-1] == ("compact CNN (depth)", "cpdyn") and ("compact CNN (depth)", "paper") not in t3.index
 
 
@@ -196,6 +202,7 @@ def test_the_grid_from_params_trains_every_cell_on_the_same_frames():
         fold=1,
         frame_stride=16,
         test_stride=4,
+        seeds=(42,),
         **common,
     )
     assert len(grid) == 8 and {g.tasks for g in grid} == {("shape",), ("weight",)} and {g.fold for g in grid} == {1}
@@ -208,6 +215,7 @@ def test_the_grid_from_params_trains_every_cell_on_the_same_frames():
         fold=1,
         frame_stride=16,
         test_stride=4,
+        seeds=(42,),
         **common,
     )
     extractor = ab.fold_runs(joint, [("alexnet", "depth")], ab.parse_folds("all"), 2)

@@ -1,0 +1,125 @@
+"""Step 4's stacks: the seeds (and, for the paper's LSTM, the tasks) of one model kind trained as one batched
+network equal the models trained one by one, within float rounding; a stack resumes from its checkpoint."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+from cpdyn import dynamics as dy
+from cpdyn import feature_cache as fc
+from cpdyn import stacked_ops as ops
+from cpdyn.motion import build_model, frame_features, train_motion_model
+from cpdyn.paper_lstm import FeatureLSTM, stacked_windows
+from cpdyn.stacked import Stack, train_lstm_stack, train_motion_stack
+from tests.recipes import lstm_config
+from tests.test_training import _frozen
+
+TOL = {"atol": 2e-5, "rtol": 1e-4}
+
+
+def test_the_stacked_recurrences_compute_torchs_gru_and_lstm():
+    torch.manual_seed(0)
+    grus = [torch.nn.GRU(6, 5, batch_first=True) for _ in range(3)]
+    x = torch.randn(3, 4, 7, 6)
+    p = {k: torch.stack([g.state_dict()[k] for g in grus]) for k in grus[0].state_dict()}
+    out = ops.gru(x, p["weight_ih_l0"], p["weight_hh_l0"], p["bias_ih_l0"], p["bias_hh_l0"])
+    for m, g in enumerate(grus):
+        torch.testing.assert_close(out[m], g(x[m])[0], **TOL)
+    lstms = [FeatureLSTM(4) for _ in range(2)]
+    windows = torch.randn(2, 3, 3, 5, 2, 2)  # [M, B, T, C, h, w]
+    state = {k: torch.stack([s.state_dict()[k] for s in lstms]) for k in lstms[0].state_dict()}
+    pred = stacked_windows(state, windows)
+    for m, lstm in enumerate(lstms):
+        for kernel in ("torch", "fused"):
+            torch.testing.assert_close(pred[m], lstm(windows[m], kernel=kernel), **TOL)
+
+
+@pytest.mark.parametrize("kind", ["sequence", "motion", "frame"])
+def test_a_stacked_model_computes_each_members_forward(kind):
+    torch.manual_seed(1)
+    members = [build_model(kind, 8, 3, 6) for _ in range(3)]
+    for m in members:
+        m.norm.fit(torch.randn(20, 8) * 2 + 1)
+    stack = Stack(members, type(members[0]).stacked_forward)
+    x = torch.randn(3, 2, 5, 8)
+    logits = stack(x)
+    for m, model in enumerate(members):
+        torch.testing.assert_close(logits[m], model(x[m])[0], **TOL)
+
+
+def _features(seed: int, videos: int, classes: int, frames=(6, 9)) -> tuple[dict, dict]:
+    """Per video ``[T, 8]`` features (videos of two lengths) and a class; each class shifts the features."""
+    rng = np.random.default_rng(seed)
+    features, labels = {}, {}
+    for v in range(videos):
+        y = v % classes
+        t = frames[v % len(frames)]
+        features[f"v{v:02d}"] = torch.from_numpy(rng.normal(y, 1.0, (t, 8)).astype(np.float32))
+        labels[f"v{v:02d}"] = y
+    return features, labels
+
+
+@pytest.mark.parametrize("kind", ["sequence", "motion", "frame"])
+def test_a_stack_of_seeds_trains_what_each_seed_trains_alone(kind):
+    train, val = _features(0, 12, 3), _features(1, 6, 3)
+    recipe = {"hidden": 6, "epochs": 4, "lr": 1e-2, "batch_size": 4}
+    seeds = (11, 12, 13)
+    stacked = train_motion_stack(kind, "weight", train, val, seeds=seeds, **recipe, progress=False)
+    for seed, (model, history, epoch) in zip(seeds, stacked, strict=True):
+        alone, alone_history, alone_epoch = train_motion_model(
+            kind, "weight", train, val, seed=seed, **recipe, progress=False
+        )
+        assert epoch == alone_epoch
+        pd.testing.assert_frame_equal(history, alone_history, atol=1e-5, rtol=1e-4)
+        for (name, a), b in zip(model.state_dict().items(), alone.state_dict().values(), strict=True):
+            torch.testing.assert_close(a, b, **TOL, msg=f"{kind} seed {seed}: {name}")
+    # the seeds trained differently: initial weights and data order are the seed's
+    first, second = (next(iter(m.parameters())) for m, _, _ in stacked[:2])
+    assert not torch.equal(first, second)
+
+
+LCFG = lstm_config(epochs=3, batch_size=4, lr=1e-3, step_size=2, gamma=0.5, seeds=2, seed=5)
+
+
+def test_a_stack_of_lstms_over_tasks_and_seeds_trains_what_each_trains_alone(tmp_path):
+    data, net = _frozen()
+    cache = {s: fc.cache_features(net, data.subset(s), "fp32", progress=False) for s in ("train", "val")}
+    members = [("shape", 5), ("shape", 6), ("weight", 5), ("weight", 6)]
+    tasks = {"shape": net, "weight": net}
+    stacked = train_lstm_stack(
+        tasks, dict.fromkeys(tasks, data), dict.fromkeys(tasks, cache), LCFG, members, progress=False
+    )
+    for (task, seed), (lstm, history) in zip(members, stacked, strict=True):
+        cfg = dy.LstmConfig(**{**LCFG.__dict__, "seed": seed})
+        alone, alone_history = dy.train_lstm(
+            net,
+            task,
+            data.subset("train"),
+            data.subset("val"),
+            cfg,
+            progress=False,
+            train_cache=cache["train"],
+            val_cache=cache["val"],
+        )
+        pd.testing.assert_frame_equal(history, alone_history, atol=1e-4, rtol=1e-4)
+        for a, b in zip(lstm.state_dict().values(), alone.state_dict().values(), strict=True):
+            torch.testing.assert_close(a, b, **TOL)
+    # resumed from its checkpoint after an interruption: the same members, bit for bit
+    ckpt = tmp_path / "stack.pt"
+    full = train_lstm_stack(
+        tasks, dict.fromkeys(tasks, data), dict.fromkeys(tasks, cache), LCFG, members, checkpoint=ckpt, progress=False
+    )
+    again = train_lstm_stack(
+        tasks, dict.fromkeys(tasks, data), dict.fromkeys(tasks, cache), LCFG, members, checkpoint=ckpt, progress=False
+    )
+    for (a, ha), (b, hb) in zip(full, again, strict=True):
+        pd.testing.assert_frame_equal(ha, hb)
+        assert all(torch.equal(x, y) for x, y in zip(a.state_dict().values(), b.state_dict().values(), strict=True))
+
+
+def test_the_motion_inputs_are_the_pooled_feature_maps():
+    maps = torch.randn(4, 6, 5, 5)
+    assert frame_features(maps).shape == (4, 6 * 9)
