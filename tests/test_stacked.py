@@ -11,6 +11,7 @@ import torch
 from cpdyn import dynamics as dy
 from cpdyn import feature_cache as fc
 from cpdyn import stacked_ops as ops
+from cpdyn.model_registry import DYNAMICS_MODELS
 from cpdyn.motion import build_model, frame_features, train_motion_model
 from cpdyn.paper_lstm import FeatureLSTM, stacked_windows
 from cpdyn.stacked import Stack, train_lstm_stack, train_motion_stack
@@ -37,7 +38,16 @@ def test_the_stacked_recurrences_compute_torchs_gru_and_lstm():
             torch.testing.assert_close(pred[m], lstm(windows[m], kernel=kernel), **TOL)
 
 
-@pytest.mark.parametrize("kind", ["sequence", "motion", "frame"])
+STACKED_KINDS = [
+    k for k, m in DYNAMICS_MODELS.items() if not m.reference and hasattr(m.network_class(), "stacked_forward")
+]
+
+
+def test_the_default_models_have_a_stacked_form():
+    assert {"sequence", "motion", "frame"} <= set(STACKED_KINDS)
+
+
+@pytest.mark.parametrize("kind", STACKED_KINDS)
 def test_a_stacked_model_computes_each_members_forward(kind):
     torch.manual_seed(1)
     members = [build_model(kind, 8, 3, 6) for _ in range(3)]
@@ -123,3 +133,31 @@ def test_a_stack_of_lstms_over_tasks_and_seeds_trains_what_each_trains_alone(tmp
 def test_the_motion_inputs_are_the_pooled_feature_maps():
     maps = torch.randn(4, 6, 5, 5)
     assert frame_features(maps).shape == (4, 6 * 9)
+
+
+def test_a_model_without_a_stacked_form_trains_one_seed_after_another(tmp_path):
+    from cpdyn import model_registry as registry
+    from cpdyn import stage_files as files
+    from tests.test_model_registry import TOY
+
+    registry.register(TOY)
+    try:
+        data, net = _frozen()
+        cfg = lstm_config(models="paper,toy", epochs=1, batch_size=4, sequence_epochs=2, seeds=2, seed=3)
+        cache = {s: fc.cache_features(net, data.subset(s), "fp32", progress=False) for s in ("train", "val")}
+        out = dy._train_stacks(
+            {"shape": net}, {"shape": data}, {"shape": cache}, {"shape": {"code": "t"}}, cfg, tmp_path, False
+        )
+        inputs = dy.motion_inputs(data, cache, "shape")
+        recipe = {k.removeprefix("sequence_"): v for k, v in cfg.recipe("toy").items() if k != "seed"}
+        for seed in (3, 4):
+            toy = out["shape"][seed].models["toy"]
+            alone, history, epoch = train_motion_model(
+                "toy", "shape", inputs["train"], inputs["val"], seed=seed, **recipe, progress=False
+            )
+            assert epoch == toy.epoch and history.equals(toy.history)
+            assert all(torch.equal(a, b) for a, b in zip(alone.state_dict().values(), toy.model.state_dict().values()))
+            assert TOY.file(files.seed_dir(tmp_path, seed, 3), "shape").is_file()  # its own checkpoint per seed
+        assert (tmp_path / dy.LSTM_STACK).is_file()  # the LSTMs of both seeds in one stack
+    finally:
+        del registry.DYNAMICS_MODELS[TOY.name]
