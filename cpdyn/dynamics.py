@@ -338,9 +338,9 @@ def train_stage(
 
     Returns task -> ``TaskModels``: the first seed's models, with ``seeds``: every further seed's
     (``SeedModels``). Feature maps are cached once per extractor (a joint network serves both tasks and every
-    seed). With the cached scheme the models train as stacks (``cpdyn.stacked``): the paper's LSTM of every task
-    and seed as one, each other model of every seed as one per task (a registered class without a
-    ``stacked_forward`` one seed after another); with ``per_window`` (the original code) everything one by one.
+    seed). With the cached scheme the seeds of each model with a stacked form (``stacked_forward``: the GRU and the
+    frame readout) train as one stack per task (``cpdyn.stacked``), the others (the paper's LSTM, the motion-input
+    model) one seed after another; with ``per_window`` (the original code) everything one by one.
     Checkpoints in ``checkpoint_dir`` make a rerun resume (and let a torchrun launch or a worker process hand its
     finished models to the notebook)."""
     from pathlib import Path
@@ -384,9 +384,6 @@ def train_stage(
     return out
 
 
-LSTM_STACK = "lstm_stack.pt"  # the checkpoint of the stack of every task's and seed's LSTM, in a fold's folder
-
-
 def motion_stack_file(checkpoint_dir, kind: str, task: str):
     """The checkpoint of the stack of ``kind``'s models for ``task`` (a member per seed), in a fold's folder."""
     from pathlib import Path
@@ -395,33 +392,36 @@ def motion_stack_file(checkpoint_dir, kind: str, task: str):
 
 
 def _train_stacks(nets, data, caches, params, cfg: LstmConfig, checkpoint_dir, progress) -> dict:
-    """Every model of every task and seed, trained as stacks (``cpdyn.stacked``): task -> seed -> ``SeedModels``."""
-    from pathlib import Path
-
-    from cpdyn.stacked import train_lstm_stack, train_motion_stack
+    """Every model of every task and seed, the seeds of a model kind with a stacked form as one stack per task
+    (``cpdyn.stacked``), the rest one seed after another (the paper's LSTM through its fused cell, which a stack
+    of torch operations does not beat): task -> seed -> ``SeedModels``."""
+    from cpdyn.stacked import train_motion_stack
 
     seeds = cfg.seed_list()
-    members = [(task, seed) for task in nets for seed in seeds]
     shown = progress if is_main_process() else False
-    lstms = train_lstm_stack(
-        nets,
-        data,
-        caches,
-        cfg,
-        members,
-        checkpoint=Path(checkpoint_dir) / LSTM_STACK if checkpoint_dir is not None else None,
-        run_params={"extractors": params},
-        progress=shown,
-    )
-    lstm_of = dict(zip(members, lstms, strict=True))
     out = {}
-    for task in nets:
+    for task, net in nets.items():
+        lstms = {}
+        for seed in seeds:
+            ckpt_dir = files.seed_dir(checkpoint_dir, seed, seeds[0]) if checkpoint_dir is not None else None
+            lstms[seed] = train_lstm(
+                net,
+                task,
+                data[task].subset("train"),
+                data[task].subset("val"),
+                dataclasses.replace(cfg, seed=seed),
+                files.lstm_model(ckpt_dir, task) if ckpt_dir is not None else None,
+                params[task],
+                progress,
+                train_cache=caches[task]["train"],
+                val_cache=caches[task]["val"],
+            )
         trained = {seed: {} for seed in seeds}
         entries = [m for m in map(get_model, cfg.model_list()) if not m.reference]
         inputs = motion_inputs(data[task], caches[task], task) if entries else {}
         for entry in entries:
             recipe = cfg.recipe(entry.name)
-            if not hasattr(entry.network_class(), "stacked_forward"):  # a model with no stacked form: one by one
+            if not hasattr(entry.network_class(), "stacked_forward"):  # no stacked form: one seed after another
                 for seed in seeds:
                     ckpt_dir = files.seed_dir(checkpoint_dir, seed, seeds[0]) if checkpoint_dir is not None else None
                     one = dataclasses.replace(cfg, seed=seed, models=f"{reference().name},{entry.name}")
@@ -442,7 +442,7 @@ def _train_stacks(nets, data, caches, params, cfg: LstmConfig, checkpoint_dir, p
             )
             for seed, (model, history, epoch) in zip(seeds, stacked, strict=True):
                 trained[seed][entry.name] = TrainedModel(model, history, epoch)
-        out[task] = {seed: SeedModels(*lstm_of[task, seed], trained[seed]) for seed in seeds}
+        out[task] = {seed: SeedModels(*lstms[seed], trained[seed]) for seed in seeds}
     return out
 
 

@@ -108,20 +108,6 @@ class MotionClassifier(nn.Module):
         change2 = seen[:, 2:] - seen[:, :-2]
         return self.mlp(torch.cat([x, change1, change2], 2)), seen[:, -2:]
 
-    @staticmethod
-    def stacked_forward(p: dict[str, torch.Tensor], x: torch.Tensor, changes: bool = True) -> torch.Tensor:
-        """``forward`` of a stack of M such models (``p``: their state dicts stacked, ``cpdyn.stacked``) over
-        ``x`` ``[M, B, T, D]`` from a video's first frame: the logits ``[M, B, T, n]``; ``changes`` False holds
-        the change inputs at zero (``FrameReadout``)."""
-        x = (x - p["norm.mean"][:, None, None]) / p["norm.std"][:, None, None]
-        if changes:
-            seen = torch.cat([x[:, :, :1].expand(-1, -1, 2, -1), x], 2)
-            inputs = torch.cat([x, seen[:, :, 2:] - seen[:, :, 1:-1], seen[:, :, 2:] - seen[:, :, :-2]], 3)
-        else:
-            inputs = torch.cat([x, torch.zeros_like(x), torch.zeros_like(x)], 3)
-        hidden = torch.relu(ops.linear(inputs, p["mlp.0.weight"], p["mlp.0.bias"]))
-        return ops.linear(hidden, p["mlp.2.weight"], p["mlp.2.bias"])
-
 
 class FrameReadout(MotionClassifier):
     """``MotionClassifier`` with its change inputs held at zero: the same layers (so the same initial weights
@@ -137,7 +123,15 @@ class FrameReadout(MotionClassifier):
 
     @staticmethod
     def stacked_forward(p: dict[str, torch.Tensor], x: torch.Tensor) -> torch.Tensor:
-        return MotionClassifier.stacked_forward(p, x, changes=False)
+        """``forward`` of a stack of M readouts (``p``: their state dicts stacked, ``cpdyn.stacked``) over ``x``
+        ``[M, B, T, D]``: the logits ``[M, B, T, n]``. The change inputs are zero, so only the frame's columns of
+        the first layer contribute (the others' gradient is zero, and Adam leaves them where they started, as in
+        ``forward``): a third of the products. ``MotionClassifier`` has no stacked form: its products are large
+        enough that a stack of three ran slower on a CPU than the three one after another (1.8 s against 1.2 s
+        for 5 epochs at the default sizes: its 4-d elementwise work spills out of the cache)."""
+        x = (x - p["norm.mean"][:, None, None]) / p["norm.std"][:, None, None]
+        first = ops.linear(x, p["mlp.0.weight"][..., : x.shape[-1]], p["mlp.0.bias"])
+        return ops.linear(torch.relu(first), p["mlp.2.weight"], p["mlp.2.bias"])
 
 
 def build_model(kind: str, in_features: int, n_classes: int, hidden: int) -> nn.Module:

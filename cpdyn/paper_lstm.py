@@ -7,7 +7,6 @@ from torch import nn
 
 from cpdyn.errors import CpdynError
 from cpdyn.lstm_kernel import gemm_dtype, kernel_weights, window_lstm
-from cpdyn.stacked_ops import lstm_last
 
 
 class FeatureLSTM(nn.Module):
@@ -74,15 +73,6 @@ class FeatureLSTM(nn.Module):
 def window_index(lengths: dict[str, int], window: int) -> list[tuple[str, int]]:
     """(video_id, t) of every window: input frames t .. t+window-1, target frame t+window."""
     return [(v, t) for v, n in lengths.items() for t in range(n - window)]
-
-
-def stacked_windows(p: dict[str, torch.Tensor], windows: torch.Tensor) -> torch.Tensor:
-    """``FeatureLSTM.forward`` of a stack of M LSTMs (``p``: their state dicts stacked, ``cpdyn.stacked``) over
-    ``windows`` ``[M, B, T, C, H, W]`` (each model its own batch): the predicted maps ``[M, B, C, H, W]``."""
-    m, b, t, c, h, w = windows.shape
-    seq = windows.permute(0, 2, 1, 3, 4, 5).reshape(m, t, b * c, h * w)
-    last = lstm_last(seq, p["lstm.weight_ih_l0"], p["lstm.weight_hh_l0"], p["lstm.bias_ih_l0"], p["lstm.bias_hh_l0"])
-    return torch.relu(last).view(m, b, c, h, w)
 
 
 def window_loss(

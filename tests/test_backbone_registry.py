@@ -10,10 +10,10 @@ from torch import nn
 
 from cpdyn import ablation as ab
 from cpdyn import config, models, weights
-from cpdyn.ablation.outputs import paper_table
+from cpdyn.ablation.outputs import grid_metrics, paper_table
 from cpdyn.errors import CpdynError
 from cpdyn.feature_cache import load_extractors
-from cpdyn.frames import parse_list
+from cpdyn.frames import parse_list, video_split
 from tests.conftest import REPO
 from tests.test_retrain import segmented_videos
 
@@ -49,7 +49,7 @@ def test_a_toy_backbone_added_through_the_registry_is_trained_tabled_saved_and_l
     videos_csv, segment_dir = segmented_videos(tmp_path)
     overrides = {"backbones": "toy", "extractors": "toy", "modalities": "depth", "epochs": 1, "folds": "1"}
     overrides |= {"grid_frame_stride": 2, "grid_epochs": 1, "frame_stride": 2, "learning_curve": ""}
-    overrides |= {"head": "16", "batch_size": 4}
+    overrides |= {"head": "16", "batch_size": 4, "seeds": 1}
     cfg = config.load("ablation", REPO / "params.yaml", overrides)
     grid_plan = ab.plan(cfg)
     grid, extractor, selected, _, _ = ab.train_cells(
@@ -63,7 +63,9 @@ def test_a_toy_backbone_added_through_the_registry_is_trained_tabled_saved_and_l
     )
     assert [r.spec.backbone for r in grid] == ["toy"] and selected == ("toy", "depth")
     assert isinstance(extractor[0].net.features[0], nn.Conv2d) and extractor[0].net.features[0].out_channels == 6
-    table = paper_table(grid, "shape", {})
+    split = video_split(videos_csv, 1, cfg.val_garments)
+    metrics, _ = grid_metrics(grid, dict(zip(split.video_id, split.garment, strict=True)), 100, seed=0)
+    table = paper_table(grid, "shape", metrics)
     assert ("toy CNN (depth)", "cpdyn") in table.index  # its title, after the paper's rows it has none of
     out = tmp_path / "ablation"
     out.mkdir()

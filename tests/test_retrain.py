@@ -49,7 +49,7 @@ def test_a_refused_checkpoint_retrains_to_the_first_runs_predictions_byte_for_by
     videos_csv, segment_dir = segmented_videos(tmp_path)
     overrides = {"backbones": "alexnet", "extractors": "alexnet", "modalities": "depth", "epochs": 2}
     overrides |= {"grid_frame_stride": 2, "grid_epochs": 1}
-    overrides |= {"frame_stride": 2, "folds": "1", "learning_curve": "", "head": "16", "batch_size": 4}
+    overrides |= {"frame_stride": 2, "folds": "1", "learning_curve": "", "head": "16", "batch_size": 4, "seeds": 1}
     cfg = config.load("ablation", REPO / "params.yaml", overrides)
     checkpoints = tmp_path / "checkpoints"
 

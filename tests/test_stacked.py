@@ -13,15 +13,14 @@ from cpdyn import feature_cache as fc
 from cpdyn import stacked_ops as ops
 from cpdyn.model_registry import DYNAMICS_MODELS
 from cpdyn.motion import build_model, frame_features, train_motion_model
-from cpdyn.paper_lstm import FeatureLSTM, stacked_windows
-from cpdyn.stacked import Stack, train_lstm_stack, train_motion_stack
+from cpdyn.stacked import Stack, train_motion_stack
 from tests.recipes import lstm_config
 from tests.test_training import _frozen
 
 TOL = {"atol": 2e-5, "rtol": 1e-4}
 
 
-def test_the_stacked_recurrences_compute_torchs_gru_and_lstm():
+def test_the_stacked_gru_computes_torchs_gru():
     torch.manual_seed(0)
     grus = [torch.nn.GRU(6, 5, batch_first=True) for _ in range(3)]
     x = torch.randn(3, 4, 7, 6)
@@ -29,13 +28,15 @@ def test_the_stacked_recurrences_compute_torchs_gru_and_lstm():
     out = ops.gru(x, p["weight_ih_l0"], p["weight_hh_l0"], p["bias_ih_l0"], p["bias_hh_l0"])
     for m, g in enumerate(grus):
         torch.testing.assert_close(out[m], g(x[m])[0], **TOL)
-    lstms = [FeatureLSTM(4) for _ in range(2)]
-    windows = torch.randn(2, 3, 3, 5, 2, 2)  # [M, B, T, C, h, w]
-    state = {k: torch.stack([s.state_dict()[k] for s in lstms]) for k in lstms[0].state_dict()}
-    pred = stacked_windows(state, windows)
-    for m, lstm in enumerate(lstms):
-        for kernel in ("torch", "fused"):
-            torch.testing.assert_close(pred[m], lstm(windows[m], kernel=kernel), **TOL)
+
+
+def test_a_stacked_linear_layer_is_each_models_whichever_product_it_runs():
+    torch.manual_seed(2)
+    x, w, b = torch.randn(3, 5, 7), torch.randn(3, 4, 7), torch.randn(3, 4)
+    expected = torch.stack([x[m] @ w[m].T + b[m] for m in range(3)])
+    torch.testing.assert_close(ops.linear(x, w, b), expected, **TOL)  # one batched product
+    big = torch.randn(3, 1 + ops.PER_MODEL_PRODUCTS // (7 * 4), 7)
+    torch.testing.assert_close(ops.linear(big, w, b), torch.stack([big[m] @ w[m].T + b[m] for m in range(3)]), **TOL)
 
 
 STACKED_KINDS = [
@@ -44,7 +45,7 @@ STACKED_KINDS = [
 
 
 def test_the_default_models_have_a_stacked_form():
-    assert {"sequence", "motion", "frame"} <= set(STACKED_KINDS)
+    assert {"sequence", "frame"} <= set(STACKED_KINDS)  # motion trains one seed after another (motion.py)
 
 
 @pytest.mark.parametrize("kind", STACKED_KINDS)
@@ -72,7 +73,7 @@ def _features(seed: int, videos: int, classes: int, frames=(6, 9)) -> tuple[dict
     return features, labels
 
 
-@pytest.mark.parametrize("kind", ["sequence", "motion", "frame"])
+@pytest.mark.parametrize("kind", STACKED_KINDS)
 def test_a_stack_of_seeds_trains_what_each_seed_trains_alone(kind):
     train, val = _features(0, 12, 3), _features(1, 6, 3)
     recipe = {"hidden": 6, "epochs": 4, "lr": 1e-2, "batch_size": 4}
@@ -89,45 +90,6 @@ def test_a_stack_of_seeds_trains_what_each_seed_trains_alone(kind):
     # the seeds trained differently: initial weights and data order are the seed's
     first, second = (next(iter(m.parameters())) for m, _, _ in stacked[:2])
     assert not torch.equal(first, second)
-
-
-LCFG = lstm_config(epochs=3, batch_size=4, lr=1e-3, step_size=2, gamma=0.5, seeds=2, seed=5)
-
-
-def test_a_stack_of_lstms_over_tasks_and_seeds_trains_what_each_trains_alone(tmp_path):
-    data, net = _frozen()
-    cache = {s: fc.cache_features(net, data.subset(s), "fp32", progress=False) for s in ("train", "val")}
-    members = [("shape", 5), ("shape", 6), ("weight", 5), ("weight", 6)]
-    tasks = {"shape": net, "weight": net}
-    stacked = train_lstm_stack(
-        tasks, dict.fromkeys(tasks, data), dict.fromkeys(tasks, cache), LCFG, members, progress=False
-    )
-    for (task, seed), (lstm, history) in zip(members, stacked, strict=True):
-        cfg = dy.LstmConfig(**{**LCFG.__dict__, "seed": seed})
-        alone, alone_history = dy.train_lstm(
-            net,
-            task,
-            data.subset("train"),
-            data.subset("val"),
-            cfg,
-            progress=False,
-            train_cache=cache["train"],
-            val_cache=cache["val"],
-        )
-        pd.testing.assert_frame_equal(history, alone_history, atol=1e-4, rtol=1e-4)
-        for a, b in zip(lstm.state_dict().values(), alone.state_dict().values(), strict=True):
-            torch.testing.assert_close(a, b, **TOL)
-    # resumed from its checkpoint after an interruption: the same members, bit for bit
-    ckpt = tmp_path / "stack.pt"
-    full = train_lstm_stack(
-        tasks, dict.fromkeys(tasks, data), dict.fromkeys(tasks, cache), LCFG, members, checkpoint=ckpt, progress=False
-    )
-    again = train_lstm_stack(
-        tasks, dict.fromkeys(tasks, data), dict.fromkeys(tasks, cache), LCFG, members, checkpoint=ckpt, progress=False
-    )
-    for (a, ha), (b, hb) in zip(full, again, strict=True):
-        pd.testing.assert_frame_equal(ha, hb)
-        assert all(torch.equal(x, y) for x, y in zip(a.state_dict().values(), b.state_dict().values(), strict=True))
 
 
 def test_the_motion_inputs_are_the_pooled_feature_maps():
@@ -158,6 +120,7 @@ def test_a_model_without_a_stacked_form_trains_one_seed_after_another(tmp_path):
             assert epoch == toy.epoch and history.equals(toy.history)
             assert all(torch.equal(a, b) for a, b in zip(alone.state_dict().values(), toy.model.state_dict().values()))
             assert TOY.file(files.seed_dir(tmp_path, seed, 3), "shape").is_file()  # its own checkpoint per seed
-        assert (tmp_path / dy.LSTM_STACK).is_file()  # the LSTMs of both seeds in one stack
+        assert dy.motion_stack_file(tmp_path, "frame", "shape").exists() is False  # frame is not in lstm.models
+        assert TOY.file(tmp_path, "shape").is_file() and not list(tmp_path.glob("*_stack.pt"))
     finally:
         del registry.DYNAMICS_MODELS[TOY.name]

@@ -583,5 +583,5 @@ def fold_table(by_fold: pd.DataFrame) -> pd.DataFrame:
     formatted = table.rename(columns=lambda k: f"fold {k}").map(lambda v: f"{v:.1f}" if np.isfinite(v) else "")
     formatted.columns.name = None
     if formatted.shape[1] > 1:
-        formatted["mean ± std"] = [_over_runs(row) for row in values]
+        formatted["mean ± sd"] = [_over_runs(row) for row in values]
     return formatted
