@@ -463,14 +463,15 @@ def test_the_ablation_notebook_trains_under_torchrun(tiny_run, tmp_path):
     assert run.returncode == 0, run.stderr[-3000:]
     assert (tmp_path / "ck" / "torchrun.json").is_file()
     grid = json.loads((tmp_path / "grid.json").read_text())
-    for cell in ("compact-depth", "alexnet-depth"):  # the grid's cells, all trained: the extractor's candidates
-        assert (tmp_path / "ck" / f"{cell}-shape+weight-fold1-stride4-test4.done.pt").is_file()
+    for cell in ("compact-depth", "alexnet-depth"):  # the grid's cells, every seed: the extractor's candidates
+        for seed in grid["seeds"]:
+            assert (tmp_path / "ck" / f"{cell}-shape+weight-fold1-stride4-test4-seed{seed}.done.pt").is_file()
         assert set(grid["grid"][cell]) == {"shape", "weight"}
     # epochs 1 makes the extractor's terms the grid's: fold 1's extractor is the grid's cell itself (no run of its
-    # own), and only the chosen cell trains on fold 2
-    assert not list((tmp_path / "ck").glob("*-fold1-stride4.done.pt"))
-    assert [p.name for p in (tmp_path / "ck").glob("*-fold2-stride4.done.pt")] == [
-        f"{grid['selected']}-shape+weight-fold2-stride4.done.pt"
+    # own), and only the chosen cell trains on fold 2, with the first seed
+    assert not list((tmp_path / "ck").glob("*-fold1-stride4-seed*.done.pt"))
+    assert [p.name for p in (tmp_path / "ck").glob("*-fold2-stride4-seed*.done.pt")] == [
+        f"{grid['selected']}-shape+weight-fold2-stride4-seed{grid['seeds'][0]}.done.pt"
     ]
     assert (out / "fold1" / "selected.json").is_file()
     assert json.loads((tmp_path / "m.json").read_text())["selected"] == grid["selected"]
