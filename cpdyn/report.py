@@ -240,7 +240,7 @@ def paper_tables(ablation_dir: str | Path) -> list:
         index = ["Feature extractor", "Source"]
         table = read_stage_table(files.paper_table(ablation_dir, t), "ablation", tuple(index)).set_index(index)
         styled = table.style.set_caption(title).format(precision=1, na_rep="")
-        for column, digits in (("val CE", "{:.2f}"), ("s", "{:.0f}")):
+        for column, digits in (("val CE", "{:.2f}"), ("s", "{:.0f}"), ("seeds", "{:.0f}")):
             if column in table.columns:
                 styled = styled.format(digits, subset=[column], na_rep="")
         tables.append(styled)

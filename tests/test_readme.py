@@ -34,10 +34,10 @@ def test_a_changed_metric_changes_the_readme(tmp_path):
     path.write_text(json.dumps(grid))
     assert "98.8" in readme_results.render(reports) and "98.8" not in readme_results.render(REPO / "reports")
     readme = tmp_path / "README.md"
-    readme.write_text(f"# title\n\n{readme_results.START}\nold\n{readme_results.END}\n\nafter\n")
+    readme.write_text(f"# title\n\n{readme_results.START}\nSTALE FIGURES\n{readme_results.END}\n\nafter\n")
     assert readme_results.main([str(readme), "--reports", str(reports)]) == 0
     text = readme.read_text()
-    assert "old" not in text and "98.8" in text and text.startswith("# title") and text.endswith("after\n")
+    assert "STALE FIGURES" not in text and "98.8" in text and text.startswith("# title") and text.endswith("after\n")
 
 
 def test_a_readme_without_the_markers_is_refused(tmp_path):
