@@ -74,8 +74,9 @@ STEP5_MODELS |= {"frame": "frame readout (its control)"}
 
 
 def step5_table(continuous: dict, dynamics: dict) -> str:
-    """Four folds pooled, per task: the single frame, the single frames' moving average, each of step 4's models
-    (seed mean and seed-pooled interval), the majority class and, for weight, the shape prior."""
+    """The folds pooled, per task: the single frame, the single frames' moving average, each of step 4's models
+    (seed mean, seed-pooled interval, and the seed ensemble), the majority class and, for weight, the shape
+    prior."""
     models = [k for k in STEP5_MODELS if any(k in dynamics.get(t, {}) for t in continuous)]
     head = ["single frame", "single frames' MA (no dynamics)", *(STEP5_MODELS[k] for k in models), "majority"]
     rows = [f"| pooled over the folds | {' | '.join(head)} | shape prior, true / predicted shape |"]
@@ -85,7 +86,8 @@ def step5_table(continuous: dict, dynamics: dict) -> str:
         cells = [pct(s["single_frame_acc"]), f"{pct(s['frame_ma_acc'])} {ci(s['frame_ma_ci95'])}"]
         for k in models:
             m = dynamics.get(t, {}).get(k)
-            cells.append(f"{pct(m['continuous_acc'])} {ci(m['continuous_ci95'])}" if m else "")
+            ensemble = f"; ensemble {pct(m['seed_ensemble']['continuous_acc'])}" if m and "seed_ensemble" in m else ""
+            cells.append(f"{pct(m['continuous_acc'])} {ci(m['continuous_ci95'])}{ensemble}" if m else "")
         cells.append(pct(b["majority_acc"]))
         prior = (
             f"{pct(b['shape_prior_true_shape_acc'])} / {pct(b['shape_prior_predicted_shape_acc'])}"
@@ -172,7 +174,8 @@ def render(reports_dir: str | Path) -> str:
         "",
         f"**Step 5**, {len(grid['folds'])} folds pooled ({first['sequences']} unseen test sequences of "
         f"{first['garments']} garments; step 4's models: seed means over "
-        f"{len(lstm_seeds)} seeds, seed-pooled 95 % intervals over garments):",
+        f"{len(lstm_seeds)} seeds with seed-pooled 95 % intervals over garments, and the seed ensemble: the seeds' "
+        "probabilities averaged before the decision):",
         "",
         step5_table(continuous, dynamics),
         "",

@@ -158,12 +158,25 @@ def _short_video(root):
     return root / "pant_1" / "move1" / "depth"
 
 
+def _mask_only(root):
+    for sub in ("rgb", "depth"):
+        (root / "towel_1" / "move1" / sub / "004.png").unlink()
+    return root / "towel_1" / "move1" / "mask" / "004.png"
+
+
+def _misnamed_folder(root):
+    shutil.move(str(root / "towel_1"), str(root / "Towel-1"))
+    return root / "Towel-1"
+
+
 BAD = {
     "truncated png": (_truncate, "truncated or corrupt PNG"),
     "corrupt png": (_corrupt, "corrupt"),
     "depth without rgb": (_remove_rgb, "has no rgb frame"),
     "rgb without depth": (_remove_depth, "has no depth frame"),
-    "gap in numbering": (_gap, "gap in its frame numbering"),
+    "gap in numbering": (_gap, "gap in its frame numbering: frame(s) 3 missing"),  # a frame number, not 3.0
+    "mask without depth or rgb": (_mask_only, "mask frame 4 of towel_1_move1 has no depth and no rgb frame"),
+    "misnamed garment folder": (_misnamed_folder, "matches no garment name, so none of its captures is imported"),
     "duplicate frame": (_duplicate, "duplicate depth frame"),
     "mismatched resolution": (_resolution, "resolution 40x30 differs"),
     "8-bit depth": (_eight_bit, "8-bit depth where 16-bit"),
@@ -271,3 +284,18 @@ def test_unreadable_ground_truth_names_the_file(raw_capture, tmp_path):
     with pytest.raises(CaptureImportError, match=r"towel_1/move1/frames\.csv.*phase.*regenerate"):
         run_import(raw_capture, tmp_path / "out", progress=False)
     assert tree_digest(raw_capture) == before and not (tmp_path / "out").exists()
+
+
+def test_a_misnamed_folder_names_the_pattern_the_closest_garment_and_the_garment_left_without_drops(tmp_path):
+    root = make_raw_capture(tmp_path / "cap")
+    _misnamed_folder(root)
+    with pytest.raises(CaptureImportError) as err:
+        run_import(root, tmp_path / "out", progress=False)
+    text = str(err.value)
+    assert "<shape>_<number>/<drop>" in text and "the closest garment is towel_1" in text
+    assert "rename it to towel_1" in text and "garment towel_1 of the catalogue has no drop" in text
+    res = run_import(root, tmp_path / "out", on_error="skip", progress=False)
+    listed = [p["reason"] for p in res.summary["skipped"]]
+    assert any("Towel-1 matches no garment name" in r for r in listed)
+    assert any("garment towel_1 of the catalogue has no drop" in r for r in listed)
+    assert "towel_1" not in set(res.manifest.garment) and len(set(res.manifest.garment)) > 0

@@ -216,3 +216,52 @@ def test_the_extractors_seed_spread_is_measured_on_the_first_fold_and_named_in_s
     assert spread["shape"]["class_avg_acc_sd"] == pytest.approx(np.std(values, ddof=1), abs=1e-4)
     noise = noise_verdict({"shape_test_class_avg_seed_sd": 0.031}, 3, ["shape", "weight"])
     assert noise["extractor_seed_sd"] == {"shape": 0.031} and "step 4's training seeds (3)" in noise["included"]
+
+
+def test_step_4s_seed_ensemble_averages_each_seeds_beliefs_before_the_decision():
+    from cpdyn.config import ContinuousConfig
+    from cpdyn.evaluation.pooling import seed_ensembles
+    from cpdyn.evaluation.predict import FoldOutcome
+
+    videos = pd.DataFrame(
+        {
+            "video_id": ["pant_1_move1", "shirt_1_move1"],
+            "garment": ["pant_1", "shirt_1"],
+            "shape": ["pant", "shirt"],
+            "weight_class": ["heavy", "medium"],
+        }
+    )
+
+    def belief(p_pant: float) -> np.ndarray:  # 4 frames of one belief: pant or shirt, the rest nothing
+        row = np.zeros(5)
+        row[0], row[1] = p_pant, 1 - p_pant
+        return np.tile(row, (4, 1))
+
+    def part(p_first: float, p_second: float) -> FoldOutcome:
+        beliefs = {"pant_1_move1": belief(p_first), "shirt_1_move1": belief(p_second)}
+        rows = [
+            {"model": "sequence", "task": "shape", "video_id": v, "frame_index": t, **dict(zip(COLUMNS, r))}
+            for v, b in beliefs.items()
+            for t, r in enumerate(b)
+        ]
+        return FoldOutcome(
+            1,
+            probs={"shape": beliefs},
+            sequences={"shape": videos},
+            motion={"shape": {"paper": {}, "sequence": {}}},
+            beliefs=pd.DataFrame(rows),
+            test_videos=videos,
+        )
+
+    # seed 1 is right on the pant only (0.9, 0.9), seed 2 on the shirt only (0.2, 0.2 ... then 0.0): each seed 50 %,
+    # their mean belief (0.55 pant; 0.45 -> shirt) right on both
+    parts = {1: [part(0.9, 0.9)], 2: [part(0.2, 0.0)]}
+    cfg = ContinuousConfig(window=3, margin=0.2, patience=3, n_boot=200, precision="fp32", seed=0)
+    ensembles = seed_ensembles(parts, cfg)
+    for kind in ("paper", "sequence"):
+        assert ensembles["shape"][kind]["continuous_acc"] == 1.0 and ensembles["shape"][kind]["seeds"] == [1, 2]
+    alone = seed_ensembles({1: parts[1]}, cfg)
+    assert alone["shape"]["sequence"]["continuous_acc"] == 0.5
+
+
+COLUMNS = [f"p_{c}" for c in SHAPES]

@@ -42,6 +42,10 @@ def pairing_problems(group: pd.DataFrame, vid: str, frame: int) -> list[Problem]
     """The files of one frame number of a video: exactly one depth and one RGB file."""
     problems = []
     mods = group["modality"].tolist()
+    if "depth" not in mods and "rgb" not in mods:  # a mask alone
+        reason = f"mask frame {frame} of {vid} has no depth and no rgb frame"
+        fix = "add the missing depth and RGB files, or remove the mask"
+        return [frame_problem(group["path"].iloc[0], reason, fix, vid, frame)]
     for modality in ("depth", "rgb"):
         count = mods.count(modality)
         if count == 0:
@@ -185,11 +189,11 @@ def check_numbering(frames: pd.DataFrame, listed: set[tuple[str, int]] = frozens
     problems = []
     for vid, group in frames[frames.modality == "depth"].groupby("video_id"):
         numbers = group["frame"].unique()
-        numbers = np.union1d(numbers, [f for v, f in listed if v == vid and f < numbers.max()])
+        numbers = np.union1d(numbers, np.array([f for v, f in listed if v == vid and f < numbers.max()], dtype=int))
         expected = np.arange(1, numbers.max() + 1)
         missing = np.setdiff1d(expected, numbers)
         if len(missing):
-            shown = ", ".join(str(x) for x in missing[:10]) + (" ..." if len(missing) > 10 else "")
+            shown = ", ".join(str(int(x)) for x in missing[:10]) + (" ..." if len(missing) > 10 else "")
             folder = str(Path(group["path"].iloc[0]).parent)
             problems.append(
                 Problem(
@@ -233,3 +237,44 @@ def left_out_with(frames: pd.DataFrame, kept: pd.DataFrame, problems: list[Probl
             )
         )
     return out
+
+
+def unmatched_folders(source: Path, garments: list[str]) -> list[Problem]:
+    """A problem for every folder of a raw source whose name is no garment name (``<shape>_<number>``): its
+    captures would be left out unsaid. The closest of ``garments`` (the catalogue's, else the scan's) is named."""
+    import difflib
+
+    from cpdyn.capture_import.layouts import RAW_GARMENT
+
+    problems = []
+    for p in sorted(source.iterdir()):
+        if p.name.startswith(".") or not p.is_dir() or RAW_GARMENT.fullmatch(p.name):
+            continue
+        guess = difflib.get_close_matches(re.sub(r"[^a-z0-9]+", "_", p.name.lower()), garments, n=1, cutoff=0.5)
+        reason = (
+            f"folder {p.name} matches no garment name, so none of its captures is imported: a raw source holds "
+            "<shape>_<number>/<drop> folders (e.g. pant_1/move1)"
+            + (f"; the closest garment is {guess[0]}" if guess else "")
+        )
+        fix = (
+            f"rename it to {guess[0]}" if guess else "rename it to <shape>_<number>"
+        ) + ", or move it out of the source"
+        problems.append(Problem(str(p), reason, fix, "garment", p.name))
+    return problems
+
+
+def garments_without_drops(source: Path, labels: dict, rows: list[dict], problems: list[Problem]) -> list[Problem]:
+    """A problem for every garment of the catalogue with no drop in the source (unless a problem already names one
+    of its drops): a catalogue lists the garments the study expects."""
+    found = {garment_id(r["shape"], r["number"]) for r in rows}
+    named = {str(p.video_id).rsplit("_move", 1)[0] for p in problems if p.video_id}
+    return [
+        Problem(
+            str(source),
+            f"garment {g} of the catalogue has no drop in the source (no folder {g}/move<k>)",
+            f"add its captures as {g}/move1, ..., rename its folder to {g}, or remove it from the catalogue",
+            "garment",
+            g,
+        )
+        for g in sorted(set(labels) - found - named)
+    ]

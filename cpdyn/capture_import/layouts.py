@@ -28,6 +28,7 @@ RELEASE_NAME = re.compile(
 
 
 RAW_FRAME = re.compile(r"^(?P<frame>\d+)\.(?P<ext>png|jpg|jpeg)$", re.IGNORECASE)
+RAW_GARMENT = re.compile(r"^(?P<shape>[A-Za-z]+)_(?P<n>\d+)$")  # a raw source's garment folder: <shape>_<number>
 
 
 RELEASE_RESOLUTION = (480, 640)  # height, width
@@ -177,7 +178,7 @@ def scan_raw(source: Path, videos: set[str] | None = None) -> tuple[list[dict], 
     bound = int(session.get("frames_per_drop", MAX_FRAME_NUMBER))
     where = "per drop that session.json declares" if "frames_per_drop" in session else "cpdyn accepts per video"
     rows, problems, seen = [], [], []
-    garment_dir = re.compile(r"^(?P<shape>[A-Za-z]+)_(?P<n>\d+)$")
+    garment_dir = RAW_GARMENT
     for name in (files.SESSION, files.CATALOGUE):
         why = link_refused(source / name, root)
         if why is not None:

@@ -31,7 +31,7 @@ from cpdyn.capture_import.layouts import (
 from cpdyn.capture_import.problems import CaptureImportError, Problem
 from cpdyn.config import ImportConfig
 from cpdyn.errors import check_path_text
-from cpdyn.labels import SHAPES, WEIGHT_CLASSES
+from cpdyn.labels import SHAPES, WEIGHT_CLASSES, garment_id
 
 
 @dataclass
@@ -169,6 +169,10 @@ def scan_source(source: Path, layout: str, cfg: ImportConfig, videos: set[str] |
             labels, cat_problems = read_catalogue(cat_path, thresholds)
             problems += cat_problems
         label_source = str(cat_path) if cat_path.exists() else "none"
+        if videos is None:  # the whole source: nothing in it left out unsaid
+            named = sorted(labels) or sorted({garment_id(r["shape"], r["number"]) for r in rows})
+            problems += checks.unmatched_folders(source, named)
+            problems += checks.garments_without_drops(source, labels, rows, problems)
     else:
         rows, problems, csvs = scan_release(source)
         expected_hw, fps = RELEASE_RESOLUTION, RELEASE_FPS

@@ -12,8 +12,8 @@ from cpdyn import continuous as cp
 from cpdyn.config import ContinuousConfig
 from cpdyn.evaluation.predict import ORDERS, TASK_OF_CLASSES, FoldOutcome
 from cpdyn.labels import TASK_CLASSES
-from cpdyn.metrics import ConfusionCounts, accuracy_row, confusion_from_predictions
-from cpdyn.model_registry import control_among
+from cpdyn.metrics import ConfusionCounts, accuracy_row, bootstrap_ci, confusion_from_predictions
+from cpdyn.model_registry import control_among, get_model
 
 
 @dataclass
@@ -153,6 +153,44 @@ def pool_seeds(parts_by_seed: dict[int, list[FoldOutcome]], cfg: ContinuousConfi
             }
             m["seeds"] = {"seeds": seeds, "per_seed": per_seed, **spread, **every}
         out[task] = pooled
+    return out
+
+
+def seed_ensembles(parts_by_seed: dict[int, list[FoldOutcome]], cfg: ContinuousConfig) -> dict[str, dict[str, dict]]:
+    """Per task and model of step 4 the seed ensemble: every seed's probabilities averaged frame by frame (the
+    paper's LSTM: window by window), then step 5's moving-average decision of every sequence, as each seed's
+    model decides alone. Its accuracy on the pooled folds' sequences with the garment-level interval, beside
+    the seed mean the tests report (it costs no training)."""
+    seeds = list(parts_by_seed)
+    out: dict[str, dict[str, dict]] = {}
+    for task in parts_by_seed[seeds[0]][0].sequences:
+        classes = TASK_CLASSES[task]
+        columns = [f"p_{c}" for c in classes]
+        kinds = list(parts_by_seed[seeds[0]][0].motion.get(task, {}))
+        for kind in kinds:
+            paper = get_model(kind).reference
+            sequences = []
+            for f, first in enumerate(parts_by_seed[seeds[0]]):
+                if paper:
+                    probs = {
+                        v: np.mean([parts_by_seed[s][f].probs[task][v] for s in seeds], 0) for v in first.probs[task]
+                    }
+                else:
+                    frames = pd.concat([parts_by_seed[s][f].beliefs for s in seeds], ignore_index=True)
+                    frames = frames[(frames["model"] == kind) & (frames["task"] == task)]
+                    mean = frames.groupby(["video_id", "frame_index"], sort=True)[columns].mean()
+                    probs = {v: g.to_numpy() for v, g in mean.groupby(level="video_id", sort=True)}
+                window = cfg.window if paper else 1
+                test = first.test_videos[first.test_videos["video_id"].isin(list(probs))]
+                sequences.append(cp.sequence_table(probs, test, task, classes, cfg.margin, cfg.patience, window))
+            seq = pd.concat(sequences, ignore_index=True)
+            ok = (seq["actual"] == seq["predicted"]).to_numpy(float)
+            lo, hi = bootstrap_ci(ok, cfg.n_boot, seed=cfg.seed, clusters=cp.garments_of(seq))
+            out.setdefault(task, {})[kind] = {
+                "continuous_acc": round(float(ok.mean()), 4),
+                "continuous_ci95": [round(lo, 4), round(hi, 4)],
+                "seeds": seeds,
+            }
     return out
 
 

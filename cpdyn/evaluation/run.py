@@ -9,7 +9,7 @@ from pathlib import Path
 from cpdyn import stage_files as files
 from cpdyn.config import ContinuousConfig, ReportConfig
 from cpdyn.evaluation.outputs import write_outputs, write_phase_tables, write_verdicts
-from cpdyn.evaluation.pooling import Evaluation, pool_folds, pool_seeds
+from cpdyn.evaluation.pooling import Evaluation, pool_folds, pool_seeds, seed_ensembles
 from cpdyn.evaluation.predict import evaluate_fold
 from cpdyn.progress import bar
 from cpdyn.stage_files import read_stage_json
@@ -41,7 +41,11 @@ def evaluate(
     ]
     seeds = list(by_fold[0])
     ev = pool_folds([parts[seeds[0]] for parts in by_fold], cfg)
-    ev.dynamics = pool_seeds({seed: [parts[seed] for parts in by_fold] for seed in seeds}, cfg)
+    by_seed = {seed: [parts[seed] for parts in by_fold] for seed in seeds}
+    ev.dynamics = pool_seeds(by_seed, cfg)
+    for task, kinds in seed_ensembles(by_seed, cfg).items():  # beside each model's seed mean
+        for kind, ensemble in kinds.items():
+            ev.dynamics[task][kind]["seed_ensemble"] = ensemble
     ev.seeds = seeds
     return ev
 
