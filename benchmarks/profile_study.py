@@ -23,6 +23,7 @@ wall time when the machine is steady; compare shares and rates, not absolute sec
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import statistics
 import time
@@ -246,16 +247,20 @@ def main() -> None:
         flop_budget(abl, build)
         return
     train_cfg, folds, specs = ab.plan(abl)
+    specs = [s for s in specs if s.seed == abl.seed]  # one seed of each cell: the seeds cost alike
     grid_file = Path(args.grid)
+    extractor = []
     if grid_file.is_file():  # the extractor step 3 chose, on the first fold, beside the grid's cells
         selected = tuple(json.loads(grid_file.read_text())["selected"].rsplit("-", 1))
-        specs = specs + ab.fold_runs(specs, [selected], folds[:1], abl.frame_stride)
+        extractor = ab.fold_runs(specs, [selected], folds[:1], abl.frame_stride)
     print(
         f"torch {torch.__version__}, {torch.get_num_threads()} threads; matmul 1024^3: "
         f"fp32 {matmul_rate(torch.float32):.0f} GFLOP/s, bf16 {matmul_rate(torch.bfloat16):.0f} GFLOP/s\n"
     )
-    if "3" in stages:
-        profile_stage3(build, abl, train_cfg, specs, args.batches)
+    if "3" in stages:  # the grid's cells train grid_epochs, the extractor epochs
+        profile_stage3(build, abl, dataclasses.replace(train_cfg, epochs=abl.grid_epochs), specs, args.batches)
+        if extractor:
+            profile_stage3(build, abl, train_cfg, extractor, args.batches)
     if "4" in stages:
         print("Stage 4: seconds")
         print("| part | seconds |\n| --- | --- |")
