@@ -401,21 +401,10 @@ def _train_stacks(nets, data, caches, params, cfg: LstmConfig, checkpoint_dir, p
     shown = progress if is_main_process() else False
     out = {}
     for task, net in nets.items():
-        lstms = {}
-        for seed in seeds:
-            ckpt_dir = files.seed_dir(checkpoint_dir, seed, seeds[0]) if checkpoint_dir is not None else None
-            lstms[seed] = train_lstm(
-                net,
-                task,
-                data[task].subset("train"),
-                data[task].subset("val"),
-                dataclasses.replace(cfg, seed=seed),
-                files.lstm_model(ckpt_dir, task) if ckpt_dir is not None else None,
-                params[task],
-                progress,
-                train_cache=caches[task]["train"],
-                val_cache=caches[task]["val"],
-            )
+        lstms = {
+            seed: _train_seed_lstm(net, task, data, caches, params, cfg, seed, checkpoint_dir, progress)
+            for seed in seeds
+        }
         trained = {seed: {} for seed in seeds}
         entries = [m for m in map(get_model, cfg.model_list()) if not m.reference]
         inputs = motion_inputs(data[task], caches[task], task) if entries else {}
@@ -446,6 +435,25 @@ def _train_stacks(nets, data, caches, params, cfg: LstmConfig, checkpoint_dir, p
     return out
 
 
+def _train_seed_lstm(net, task, data, caches, params, cfg: LstmConfig, seed: int, checkpoint_dir, progress):
+    """The paper's LSTM of ``task`` with training seed ``seed``, on the task's cached feature maps, its checkpoint
+    in the seed's folder: (LSTM, history)."""
+    seeds = cfg.seed_list()
+    ckpt_dir = files.seed_dir(checkpoint_dir, seed, seeds[0]) if checkpoint_dir is not None else None
+    return train_lstm(
+        net,
+        task,
+        data[task].subset("train"),
+        data[task].subset("val"),
+        dataclasses.replace(cfg, seed=seed),
+        files.lstm_model(ckpt_dir, task) if ckpt_dir is not None else None,
+        params[task],
+        progress,
+        train_cache=caches[task]["train"],
+        val_cache=caches[task]["val"],
+    )
+
+
 def _train_one_by_one(nets, data, caches, params, cfg: LstmConfig, checkpoint_dir, progress) -> dict:
     """Every model of every task and seed, one after another (the ``per_window`` scheme): task -> seed ->
     ``SeedModels``."""
@@ -454,20 +462,9 @@ def _train_one_by_one(nets, data, caches, params, cfg: LstmConfig, checkpoint_di
     for task, net in nets.items():
         out[task] = {}
         for seed in seeds:
-            seed_cfg = dataclasses.replace(cfg, seed=seed)
             ckpt_dir = files.seed_dir(checkpoint_dir, seed, seeds[0]) if checkpoint_dir is not None else None
-            lstm, history = train_lstm(
-                net,
-                task,
-                data[task].subset("train"),
-                data[task].subset("val"),
-                seed_cfg,
-                files.lstm_model(ckpt_dir, task) if ckpt_dir is not None else None,
-                params[task],
-                progress,
-                train_cache=caches[task]["train"],
-                val_cache=caches[task]["val"],
-            )
+            lstm, history = _train_seed_lstm(net, task, data, caches, params, cfg, seed, checkpoint_dir, progress)
+            seed_cfg = dataclasses.replace(cfg, seed=seed)
             models = train_motion_models(task, data[task], caches[task], seed_cfg, ckpt_dir, params[task], progress)
             out[task][seed] = SeedModels(lstm, history, models)
     return out
