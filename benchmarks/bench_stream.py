@@ -96,7 +96,7 @@ def agreement() -> None:
         last = {}
         for precision, sp in predictors.items():
             sp.reset()
-            ups = [sp.push({net.modality: test.inputs[v][i : i + 1]}) for i in range(len(test.inputs[v]))]
+            ups = [sp.push({net.modality: test.inputs[v][i : i + 1].decode("cpu")}) for i in range(len(test.inputs[v]))]
             last[precision] = [u for u in ups if u.beliefs[next(iter(nets))].window_probs is not None]
         n += len(last["fp32"])
         for t in nets:

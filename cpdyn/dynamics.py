@@ -28,7 +28,7 @@ from cpdyn.checkpoints import TrainingRun, code_fingerprint, result_sources, sav
 from cpdyn.config import LstmConfig
 from cpdyn.errors import ParamError
 from cpdyn.feature_cache import cache_features, extractor_videos, feature_maps, freeze, load_extractors
-from cpdyn.frames import TASK_CLASSES, VideoSet
+from cpdyn.frames import TASK_CLASSES, VideoSet, model_input
 from cpdyn.frozen_head import frozen_classifier
 from cpdyn.model_registry import get_model, reference
 from cpdyn.models import GarmentNet
@@ -112,7 +112,9 @@ def _run_epoch_per_window(lstm, net, task, data, labels, windows, *, cfg, epoch,
         device = device_of(net)
         with torch.no_grad(), autocast(cfg.precision, device):  # as the original: one frame per pass, window + 1 passes
             maps = [
-                net.features(frames[i : i + 1].to(device).contiguous(memory_format=torch.channels_last)).float()
+                net.features(
+                    model_input(frames[i : i + 1], device).contiguous(memory_format=torch.channels_last)
+                ).float()
                 for i in range(t, t + cfg.window + 1)
             ]
         feats, target = torch.cat(maps[:-1]), maps[-1]

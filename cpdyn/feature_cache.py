@@ -9,7 +9,7 @@ from pathlib import Path
 import torch
 
 from cpdyn import stage_files as files
-from cpdyn.frames import VideoSet, load_videos
+from cpdyn.frames import Frames, VideoSet, load_videos, model_input
 from cpdyn.frozen_head import fold_linear_head
 from cpdyn.models import GarmentNet, load_model
 from cpdyn.progress import bar
@@ -47,18 +47,15 @@ def freeze(net: GarmentNet, fold_head: bool = True) -> GarmentNet:
 
 
 @torch.no_grad()
-def feature_maps(net: GarmentNet, frames: torch.Tensor, precision: str, batch_size: int = 64) -> torch.Tensor:
+def feature_maps(net: GarmentNet, frames: Frames | torch.Tensor, precision: str, batch_size: int = 64) -> torch.Tensor:
     """The frozen trunk's feature maps ``[T, C, h, w]`` (float32, channels_last: a window stacked
     from them reaches the LSTM's feature-major layout by contiguous copies) for one video's frames."""
     out = []
     device = device_of(net)
     for i in range(0, len(frames), batch_size):
+        x = model_input(frames[i : i + batch_size], device).contiguous(memory_format=torch.channels_last)
         with autocast(precision, device):
-            out.append(
-                net.features(
-                    frames[i : i + batch_size].to(device).contiguous(memory_format=torch.channels_last)
-                ).float()
-            )
+            out.append(net.features(x).float())
     return torch.cat(out).contiguous(memory_format=torch.channels_last)
 
 

@@ -18,7 +18,7 @@ import torch
 from cpdyn import stage_files as files
 from cpdyn.errors import CpdynError, ParamError
 from cpdyn.labels import TASK_CLASSES, TASK_COLUMN
-from cpdyn.segmentation import load_segmented
+from cpdyn.segmentation import map_segmented
 from cpdyn.splits import leave_one_garment_out
 from cpdyn.tables import SPLIT_COLUMNS, read_stage_table
 
@@ -67,30 +67,168 @@ def parse_list(value, allowed: tuple[str, ...], name: str) -> list[str]:
     return items
 
 
+def depth_full_scale(depth_bits: int) -> float:
+    """What depth 1.0 is: 4 m for 16-bit depth (mm), 255 for 8-bit release files."""
+    return DEPTH_FULL_SCALE_MM if depth_bits == 16 else 255.0
+
+
+_MEDIANS: dict[tuple, np.ndarray] = {}  # (file, its size, mtime and inode) -> frame_medians of its depth
+_MEDIANS_KEPT = 4096  # videos; 4 bytes a frame
+
+
+def file_medians(path: Path, depth: np.ndarray) -> np.ndarray:
+    """``frame_medians`` of a segmented file's depth, computed once per file (and version of it) in a process:
+    every run of a stage reads a video's depth medians from here, not from its pages."""
+    st = path.stat()
+    key = (str(path.resolve()), st.st_size, st.st_mtime_ns, st.st_ino)
+    if key not in _MEDIANS:
+        if len(_MEDIANS) >= _MEDIANS_KEPT:
+            _MEDIANS.pop(next(iter(_MEDIANS)))
+        _MEDIANS[key] = frame_medians(depth)
+    return _MEDIANS[key]
+
+
+def frame_medians(depth: np.ndarray) -> np.ndarray:
+    """Each frame's median garment depth (over its non-zero pixels; 0 for a frame without one), float32 as
+    ``garment_relative_depth`` computes it."""
+    out = np.zeros(len(depth), np.float32)
+    for t in range(len(depth)):
+        d = np.asarray(depth[t], np.float32)
+        on = d > 0
+        if on.any():
+            out[t] = np.median(d[on])
+    return out
+
+
 def video_input(seg: dict[str, np.ndarray], modality: str, depth_bits: int, depth_input: str) -> torch.Tensor:
     """``[T, C, S, S]`` float32 in [0, 1] for one segmented video. Depth is scaled by its full scale
     (``paper``, as the original code) or made relative to the garment (``garment``)."""
-    if modality == "depth":
-        scale = DEPTH_FULL_SCALE_MM if depth_bits == 16 else 255.0
-        if depth_input == "garment":
-            x = garment_relative_depth(seg["depth"], scale)[:, None]
-        elif depth_input == "paper":
-            x = np.clip(seg["depth"].astype(np.float32) / scale, 0.0, 1.0)[:, None]
-        else:
-            raise CpdynError(f"depth input {depth_input!r} is not garment or paper (params.yaml ablation.depth_input)")
-    elif modality == "rgb":
-        x = seg["rgb"].astype(np.float32).transpose(0, 3, 1, 2) / 255.0
-    else:
+    return video_frames(seg, modality, depth_bits, depth_input).decode("cpu").contiguous()
+
+
+def video_frames(
+    seg: dict[str, np.ndarray], modality: str, depth_bits: int, depth_input: str, medians: np.ndarray | None = None
+) -> Frames:
+    """One segmented video's frames for ``modality``, held as step 2 stored them (``Frames``); ``medians``:
+    its ``frame_medians``, when known."""
+    if modality not in ("depth", "rgb"):
         raise CpdynError(f"modality {modality!r} is not depth or rgb (params.yaml)")
-    return torch.from_numpy(np.ascontiguousarray(x))
+    if modality == "depth" and depth_input not in DEPTH_INPUTS:
+        raise CpdynError(f"depth input {depth_input!r} is not garment or paper (params.yaml ablation.depth_input)")
+    stored = seg[modality]
+    n = len(stored)
+    scale = depth_full_scale(depth_bits) if modality == "depth" else 255.0
+    garment = modality == "depth" and depth_input == "garment"
+    median = (frame_medians(seg["depth"]) if medians is None else medians) if garment else np.zeros(n, np.float32)
+    return Frames(
+        (torch.from_numpy(stored if stored.flags.writeable else stored.copy()),),
+        torch.from_numpy(median),
+        torch.full((n,), scale, dtype=torch.float32),
+        modality,
+        depth_input if modality == "depth" else "paper",
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class Frames:
+    """Frames as step 2 stored them, the model's float input made per batch (``decode``).
+
+    ``chunks`` are uint8 RGB ``[n, S, S, 3]`` or integer depth ``[n, S, S]`` (mm at 16 bits: 2 bytes a pixel),
+    a quarter (RGB) or half (depth) of the float32 input, one a video, often memory maps of step 2's files:
+    the videos of a split are not copied together, a batch gathers its frames from them. Per frame,
+    ``median`` is the garment's median depth (garment-relative depth) and ``scale`` what 1.0 is. ``decode``
+    gives exactly the floats ``garment_relative_depth`` and the full-scale division give (IEEE division and
+    clipping in float32 either way), ``[N, C, S, S]``, channels-last for RGB."""
+
+    chunks: tuple[torch.Tensor, ...]
+    median: torch.Tensor  # [N] float32
+    scale: torch.Tensor  # [N] float32
+    modality: str
+    depth_input: str
+
+    def __len__(self) -> int:
+        return len(self.median)
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        """The decoded shape ``[N, C, S, S]``."""
+        side = self.chunks[0].shape[1] if self.chunks else 0
+        return (len(self), 3 if self.modality == "rgb" else 1, side, side)
+
+    @property
+    def nbytes_per_frame(self) -> int:
+        """The bytes one frame holds (the float32 input: 4 a pixel and channel)."""
+        c = self.chunks[0] if self.chunks else torch.empty(0)
+        return c[0].numel() * c.element_size() if len(c) else 0
+
+    def __getitem__(self, key) -> Frames:
+        """The frames ``key`` picks (a slice, or indices), still compact: a slice of one video is a view."""
+        if len(self.chunks) == 1 and isinstance(key, slice):
+            chunk = self.chunks[0][key]
+        else:
+            positions = torch.arange(len(self))[
+                key if isinstance(key, slice) else torch.as_tensor(key, dtype=torch.long)
+            ]
+            chunk = self._gather(positions)
+            key = positions
+        return Frames((chunk,), self.median[key], self.scale[key], self.modality, self.depth_input)
+
+    def _gather(self, positions: torch.Tensor) -> torch.Tensor:
+        if len(self.chunks) == 1 or not len(positions):
+            return self.chunks[0][positions]
+        starts = torch.tensor([0] + [len(c) for c in self.chunks]).cumsum(0)
+        video = torch.searchsorted(starts[1:].contiguous(), positions.contiguous(), right=True)
+        local = positions - starts[video]
+        parts, where = [], []
+        for v in torch.unique(video).tolist():  # one gather a video (torch cannot scatter into uint16)
+            pick = torch.nonzero(video == v).flatten()
+            parts.append(self.chunks[v][local[pick]])
+            where.append(pick)
+        return torch.cat(parts)[torch.argsort(torch.cat(where))]
+
+    def decode(self, device) -> torch.Tensor:
+        """The float32 model input on ``device``: the compact frames are moved, then scaled there."""
+        x = (self.chunks[0] if len(self.chunks) == 1 else self._gather(torch.arange(len(self)))).to(device)
+        if self.modality == "rgb":
+            return x.permute(0, 3, 1, 2).float() / 255.0
+        d = x.float()
+        scale = self.scale.to(device)[:, None, None]
+        if self.depth_input == "paper":
+            return torch.clamp(d / scale, 0.0, 1.0)[:, None]
+        span = (scale.double() * GARMENT_DEPTH_RANGE).float()  # as numpy: the float64 product, then float32
+        rel = torch.clamp(0.5 + (self.median.to(device)[:, None, None] - d) / span, 0.02, 1.0)
+        return torch.where(d > 0, rel, torch.zeros((), device=rel.device))[:, None]
+
+    @staticmethod
+    def cat(parts: list[Frames]) -> Frames:
+        """The frames of ``parts`` in order, nothing copied."""
+        if not parts:
+            return Frames((), torch.empty(0), torch.empty(0), "rgb", "paper")
+        chunks = tuple(c for p in parts for c in p.chunks if len(c))
+        if len({c.dtype for c in chunks}) > 1:  # 8- and 16-bit depth files together
+            chunks = tuple(c.to(torch.int32) for c in chunks)
+        return Frames(
+            chunks,
+            torch.cat([p.median for p in parts]),
+            torch.cat([p.scale for p in parts]),
+            parts[0].modality,
+            parts[0].depth_input,
+        )
+
+
+def model_input(x: Frames | torch.Tensor, device) -> torch.Tensor:
+    """``x`` as the network's float input on ``device``: ``Frames`` decoded, a tensor (a frame already scaled,
+    as the streaming predictor makes) moved."""
+    return x.decode(device) if isinstance(x, Frames) else x.to(device)
 
 
 @dataclass
 class VideoSet:
-    """The videos of one split with their labels; ``inputs[video_id]`` is ``[T, C, S, S]``."""
+    """The videos of one split with their labels; ``inputs[video_id]`` is its ``Frames`` (``[T, C, S, S]``
+    decoded)."""
 
     videos: pd.DataFrame  # video_id, garment, shape, weight_class, split, ...
-    inputs: dict[str, torch.Tensor]
+    inputs: dict[str, Frames]
     stride: dict[str, int] = field(default_factory=dict)  # every k-th frame of the video kept (absent: 1)
 
     def frame_index(self, video_id: str) -> np.ndarray:
@@ -112,12 +250,12 @@ class VideoSet:
             )
         return column.map(classes.index).to_numpy(np.int64)
 
-    def frames(self, tasks=None) -> tuple[torch.Tensor, dict[str, torch.Tensor], np.ndarray]:
-        """All frames stacked: (x [N, C, S, S], labels per task of ``tasks`` (default: all) [N], video_id per
-        frame)."""
+    def frames(self, tasks=None) -> tuple[Frames, dict[str, torch.Tensor], np.ndarray]:
+        """All frames in one ``Frames`` (nothing copied): (x [N, C, S, S] decoded, labels per task of ``tasks``
+        (default: all) [N], video_id per frame)."""
         ids = self.videos["video_id"].tolist()
         counts = [len(self.inputs[v]) for v in ids]
-        x = torch.cat([self.inputs[v] for v in ids]) if ids else torch.empty(0)
+        x = Frames.cat([self.inputs[v] for v in ids])
         labels = {t: torch.from_numpy(np.repeat(self.labels(t), counts)) for t in tasks or TASK_CLASSES}
         return x, labels, np.repeat(np.array(ids, dtype=object), counts)
 
@@ -164,7 +302,8 @@ def load_videos(
     fold: int | None = None,
     val_garments: int | None = None,
 ) -> VideoSet:
-    """Every imported video with its split and its model input for ``modality``.
+    """Every imported video with its split and its model input for ``modality`` (``Frames``: memory maps of
+    step 2's files, decoded per batch).
 
     The split is the one saved by step 3 in ``split_csv`` (video_id, split), so that steps 4 and 5 use
     exactly the videos step 3 held out, or else the leave-one-garment-out ``fold`` with ``val_garments``
@@ -180,7 +319,7 @@ def load_videos(
             raise CpdynError(
                 f"{path} is missing for video {row.video_id}: run the segment stage first (dvc repro segment)"
             )
-        inputs[row.video_id] = video_input(
-            load_segmented(path), modality, int(getattr(row, "depth_bits", 16)), depth_input
-        )
+        seg = map_segmented(path)
+        medians = file_medians(path, seg["depth"]) if modality == "depth" and depth_input == "garment" else None
+        inputs[row.video_id] = video_frames(seg, modality, int(getattr(row, "depth_bits", 16)), depth_input, medians)
     return VideoSet(videos, inputs)

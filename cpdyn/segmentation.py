@@ -246,20 +246,68 @@ def load_segmented(path: str | os.PathLike) -> dict[str, np.ndarray]:
     import zipfile
     import zlib
 
-    rerun = "run the segment stage again (dvc repro -f segment)"
     try:
         with np.load(path, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
     except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as err:
-        raise CpdynError(f"{path} cannot be read as a segmented video ({type(err).__name__}: {err}): {rerun}") from None
+        raise CpdynError(f"{path} cannot be read as a segmented video ({type(err).__name__}: {err}): {RERUN}") from None
+    return _checked(path, arrays)
+
+
+RERUN = "run the segment stage again (dvc repro -f segment)"
+
+
+def _checked(path, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     missing = [k for k in SEGMENTED_ARRAYS if k not in arrays]
     if missing:
-        raise CpdynError(f"{path} lacks the array(s) {', '.join(missing)}: {rerun}")
+        raise CpdynError(f"{path} lacks the array(s) {', '.join(missing)}: {RERUN}")
     n = len(arrays["frame"])
     bad = [k for k in SEGMENTED_ARRAYS if arrays[k].dtype == object or len(arrays[k]) != n]
     if bad or arrays["depth"].ndim != 3 or arrays["rgb"].ndim != 4:
-        raise CpdynError(f"{path}: its arrays do not have the shapes the segment stage writes: {rerun}")
+        raise CpdynError(f"{path}: its arrays do not have the shapes the segment stage writes: {RERUN}")
     return arrays
+
+
+def map_segmented(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """``load_segmented`` without reading the frames: each array of the (uncompressed) npz file is a
+    copy-on-write memory map of its bytes in the file, so that a load costs its headers, the pages a run reads
+    are read once and shared by every run and process that maps the file (the page cache), and nothing is
+    written back. numpy maps ``.npy`` files, not the members of an ``.npz``: a member stored without compression
+    (``np.savez``) is a ``.npy`` file at an offset of the zip file. A compressed member is read whole."""
+    import struct
+    import zipfile
+    import zlib
+
+    arrays = {}
+    try:
+        with zipfile.ZipFile(path) as z, open(path, "rb") as f:
+            for info in z.infolist():
+                key = info.filename.removesuffix(".npy")
+                if info.compress_type != zipfile.ZIP_STORED:
+                    with z.open(info) as member:
+                        arrays[key] = np.lib.format.read_array(member, allow_pickle=False)
+                    continue
+                f.seek(info.header_offset)
+                local = f.read(30)  # the member's local header: its name and extra field lengths at bytes 26-29
+                if local[:4] != b"PK\x03\x04":
+                    raise ValueError(f"member {info.filename} has no local header")
+                name_len, extra_len = struct.unpack("<HH", local[26:30])
+                f.seek(info.header_offset + 30 + name_len + extra_len)
+                version = np.lib.format.read_magic(f)
+                header = (
+                    np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+                )
+                shape, fortran, dtype = header(f)
+                if dtype.hasobject:
+                    raise ValueError(f"member {info.filename} holds objects")
+                order = "F" if fortran else "C"
+                if int(np.prod(shape)) == 0:
+                    arrays[key] = np.empty(shape, dtype, order=order)
+                else:
+                    arrays[key] = np.memmap(f, dtype=dtype, mode="c", shape=shape, offset=f.tell(), order=order)
+    except (OSError, ValueError, EOFError, KeyError, struct.error, zipfile.BadZipFile, zlib.error) as err:
+        raise CpdynError(f"{path} cannot be read as a segmented video ({type(err).__name__}: {err}): {RERUN}") from None
+    return _checked(path, arrays)
 
 
 def write_metrics(frames: pd.DataFrame, input_px: int, path: str | os.PathLike) -> dict:

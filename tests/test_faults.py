@@ -193,10 +193,11 @@ def test_cpdyn_stream_of_a_fold_the_run_did_not_train_names_the_folds_it_has(tmp
 
 def test_an_lstm_window_longer_than_the_videos_is_an_error_before_training():
     from cpdyn.dynamics import check_window
-    from cpdyn.frames import VideoSet
+    from cpdyn.frames import VideoSet, video_frames
 
     videos = pd.DataFrame({"video_id": ["a", "b"], "garment": ["towel_1", "towel_2"]})
-    data = VideoSet(videos, {"a": torch.zeros(4, 1, 8, 8), "b": torch.zeros(3, 1, 8, 8)})
+    blank = lambda n: video_frames({"depth": np.zeros((n, 8, 8), np.uint16)}, "depth", 16, "paper")
+    data = VideoSet(videos, {"a": blank(4), "b": blank(3)})
     check_window(3, {"training": data}, "lstm.window")  # 3 frames and the 4th to predict
     with pytest.raises(ParamError, match=r"lstm.window 4 needs videos of at least 5 frames, but the longest training"):
         check_window(4, {"training": data}, "lstm.window")
@@ -358,12 +359,13 @@ def test_a_garment_the_catalogue_does_not_list_is_a_problem_not_an_unknown_weigh
 
 
 def test_a_video_without_a_weight_label_is_a_named_error_for_the_weight_task():
-    from cpdyn.frames import VideoSet
+    from cpdyn.frames import VideoSet, video_frames
 
     videos = pd.DataFrame(
         {"video_id": ["a", "b"], "garment": ["towel_1", "pant_1"], "shape": ["towel", "pant"]}
     ).assign(weight_class=["light", "unknown"])
-    data = VideoSet(videos, {"a": torch.zeros(2, 1, 8, 8), "b": torch.zeros(2, 1, 8, 8)})
+    blank = lambda n: video_frames({"depth": np.zeros((n, 8, 8), np.uint16)}, "depth", 16, "paper")
+    data = VideoSet(videos, {"a": blank(2), "b": blank(2)})
     assert data.labels("shape").tolist() == [3, 0]
     with pytest.raises(CpdynError, match=r"1 garment\(s\) have no weight label .*pant_1.*leave weight out"):
         data.labels("weight")

@@ -112,7 +112,7 @@ def test_a_toy_model_added_through_the_registry_is_trained_evaluated_reported_an
         motion_models={"toy": {task: toy}},
     )
     video = test.videos.video_id.iloc[0]
-    frames = test.inputs[video]
+    frames = test.inputs[video].decode("cpu")
     updates = [predictor.push({"depth": frames[i : i + 1]}) for i in range(len(frames))]
     expected = frame_probabilities(toy, frame_features(cache["test"][video]))
     assert np.allclose(updates[-1].models["toy"][task].moving_average, expected.mean(0), atol=1e-5)

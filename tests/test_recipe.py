@@ -108,11 +108,12 @@ def test_learning_curve_keeps_the_first_training_drops_of_each_garment():
     assert (sub.videos["split"] != "train").sum() == (data.videos["split"] != "train").sum()  # every val and test video
     strided = ab.training_subset(data, train_drops=0, frame_stride=3, test_stride=1)
     vid = train["video_id"].iloc[0]
-    assert torch.equal(strided.inputs[vid], data.inputs[vid][::3])
+    floats = lambda frames: frames.decode("cpu")
+    assert torch.equal(floats(strided.inputs[vid]), floats(data.inputs[vid])[::3])
     val_vid = data.videos.loc[data.videos["split"] == "val", "video_id"].iloc[0]
-    assert torch.equal(strided.inputs[val_vid], data.inputs[val_vid][::3])  # validation is strided too
+    assert torch.equal(floats(strided.inputs[val_vid]), floats(data.inputs[val_vid])[::3])  # validation is strided
     test_vid = data.videos.loc[data.videos["split"] == "test", "video_id"].iloc[0]
-    assert torch.equal(strided.inputs[test_vid], data.inputs[test_vid])  # the test frames stay whole
+    assert torch.equal(floats(strided.inputs[test_vid]), floats(data.inputs[test_vid]))  # test frames stay whole
     assert ab.parse_learning_curve("4,2") == [2, 4] and ab.parse_learning_curve("") == []
     for bad in ("0", "two", "-1,2"):
         with pytest.raises(ValueError):

@@ -45,7 +45,7 @@ def test_streaming_equals_the_continuous_stage_on_whole_sequences(trained):
     assert len(predictor.trunks) == 1  # one network serves both tasks
     next(iter(predictor.trunks.values())).register_forward_hook(lambda m, i, o: calls.append(i[0].shape[0]))
     for video in data.videos.video_id[:4]:
-        frames = data.inputs[video]
+        frames = data.inputs[video].decode("cpu")
         predictor.reset()
         calls.clear()
         updates = [predictor.push({"depth": frames[i : i + 1]}) for i in range(len(frames))]
@@ -131,7 +131,7 @@ def _stream_probabilities(predictor, frames, task):
 @pytest.mark.slow
 def test_the_compiled_trunk_gives_the_eager_numbers(trained):
     data, net, lstms = trained
-    frames = data.inputs[data.videos.video_id[0]]
+    frames = data.inputs[data.videos.video_id[0]].decode("cpu")
     eager = predictor_of({"shape": net, "weight": net}, lstms, precision="bf16")
     compiled = predictor_of({"shape": net, "weight": net}, lstms, precision="bf16", compile=True)
     for task in ("shape", "weight"):

@@ -9,7 +9,7 @@ from cpdyn import ablation as ab
 from cpdyn import dynamics as dy
 from cpdyn import feature_cache as fc
 from cpdyn.errors import ParamError
-from cpdyn.frames import VideoSet
+from cpdyn.frames import DEPTH_FULL_SCALE_MM, VideoSet, video_frames
 from cpdyn.labels import SHAPES, TASK_CLASSES, WEIGHT_CLASSES
 from cpdyn.metrics import ConfusionCounts
 from cpdyn.paper_lstm import window_index
@@ -26,9 +26,10 @@ def toy_videos(frames=6, side=32, drops=2, seed=0) -> VideoSet:
         for g in (1, 2):
             for d in range(1, drops + 1):
                 vid = f"{shape}_{g}_move{d}"
-                x = rng.random((frames, 1, side, side), dtype=np.float32) * 0.1
-                x[:, :, 4 * si : 4 * si + 10, 4:14] += 0.8
-                inputs[vid] = torch.from_numpy(x)
+                x = rng.random((frames, side, side), dtype=np.float32) * 0.1
+                x[:, 4 * si : 4 * si + 10, 4:14] += 0.8
+                depth_mm = np.round(x * DEPTH_FULL_SCALE_MM).astype(np.uint16)  # as step 2 stores depth
+                inputs[vid] = video_frames({"depth": depth_mm}, "depth", 16, "paper")
                 rows.append(
                     {
                         "video_id": vid,

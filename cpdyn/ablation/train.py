@@ -20,7 +20,7 @@ from cpdyn.ablation.grid import RunSpec, parse_learning_curve
 from cpdyn.augment import Augment, augment_batch, batch_generator
 from cpdyn.checkpoints import BestEpoch, TrainingRun, code_fingerprint, result_sources, resume, save_checkpoint
 from cpdyn.config import AblationConfig, TrainConfig
-from cpdyn.frames import TASK_CLASSES, VideoSet, drop_number, load_videos
+from cpdyn.frames import TASK_CLASSES, Frames, VideoSet, drop_number, load_videos, model_input
 from cpdyn.metrics import ConfusionCounts, confusion_from_predictions
 from cpdyn.models import GarmentNet, stem_for
 from cpdyn.progress import bar
@@ -61,14 +61,17 @@ def frame_loss(logits: dict[str, torch.Tensor], labels: dict[str, torch.Tensor])
 
 
 @torch.no_grad()
-def predict_frames(net: GarmentNet, x: torch.Tensor, precision: str, batch_size: int = 128) -> dict[str, np.ndarray]:
+def predict_frames(
+    net: GarmentNet, x: Frames | torch.Tensor, precision: str, batch_size: int = 128
+) -> dict[str, np.ndarray]:
     """Softmax probabilities per task for frames ``x`` ``[N, C, S, S]``."""
     net.eval()
     device = device_of(net)
     out: dict[str, list[np.ndarray]] = {t: [] for t in net.tasks}
     for i in range(0, len(x), batch_size):
+        xb = model_input(x[i : i + batch_size], device).contiguous(memory_format=torch.channels_last)
         with autocast(precision, device):
-            logits = net(x[i : i + batch_size].to(device).contiguous(memory_format=torch.channels_last))
+            logits = net(xb)
         for t, v in logits.items():
             out[t].append(torch.softmax(v.float(), 1).cpu().numpy())
     return {
@@ -77,7 +80,9 @@ def predict_frames(net: GarmentNet, x: torch.Tensor, precision: str, batch_size:
     }
 
 
-def evaluate(net: GarmentNet, x: torch.Tensor, labels: dict[str, torch.Tensor], precision: str) -> dict[str, float]:
+def evaluate(
+    net: GarmentNet, x: Frames | torch.Tensor, labels: dict[str, torch.Tensor], precision: str
+) -> dict[str, float]:
     """Loss and accuracy per task of ``net`` on frames ``x`` (``{task}_loss``, ``{task}_acc``)."""
     probs = predict_frames(net, x, precision)
     row = {}
@@ -94,7 +99,7 @@ def train_one_epoch(
     net: GarmentNet,
     model: nn.Module,
     optimiser: torch.optim.Optimizer,
-    x: torch.Tensor,
+    x: Frames,
     labels: dict[str, torch.Tensor],
     *,
     cfg: TrainConfig,
@@ -112,7 +117,7 @@ def train_one_epoch(
     loss_sum, seen, correct = 0.0, 0, {t: 0 for t in net.tasks}
     batches = epoch_batches(len(x), cfg.batch_size, cfg.seed, epoch)
     for b, idx in enumerate(bar(batches, desc=f"epoch {epoch}", unit="batch", leave=False, progress=progress)):
-        xb = x[idx].to(device, non_blocking=True)
+        xb = model_input(x[idx], device)
         if augment.active:
             xb = augment_batch(xb, augment, batch_generator(cfg.seed, epoch, b), depth)
         with autocast(cfg.precision, device):
@@ -154,7 +159,6 @@ def train_classifier(
     vx, vlabels, _ = val.frames(net.tasks)
     labels = {t: labels[t] for t in net.tasks}
     vlabels = {t: vlabels[t] for t in net.tasks}
-    x = x.contiguous(memory_format=torch.channels_last)
     optimiser = make_optimiser([p for p in net.parameters() if p.requires_grad], cfg)
     schedule = make_schedule(optimiser, cfg, len(epoch_batches(len(x), cfg.batch_size, cfg.seed, 1)))
     best = BestEpoch()  # the epoch with the best validation accuracy (mean over tasks)
