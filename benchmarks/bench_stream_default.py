@@ -106,7 +106,8 @@ def main() -> None:
         depth_input=net.depth_input,
         split_csv=REPO / "build/ablation/fold1/split.csv",
     )
-    frames = [{net.modality: x[None]} for v in data.videos.video_id for x in data.inputs[v].decode("cpu")][: args.frames]
+    decoded = [x for v in data.videos.video_id for x in data.inputs[v].decode("cpu")]
+    frames = [{net.modality: x[None]} for x in decoded][: args.frames]
     compact = compact_predictor(chosen, net.modality)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {chosen.precision}\n")
     print("| extractor | predictor alone, frames/s |\n| --- | --- |")

@@ -38,7 +38,7 @@ from cpdyn import dynamics as dy
 from cpdyn import feature_cache as fc
 from cpdyn import stage_files as files
 from cpdyn.augment import Augment, augment_batch, batch_generator
-from cpdyn.frames import load_videos
+from cpdyn.frames import garment_numbers, load_videos
 from cpdyn.labels import TASK_CLASSES
 from cpdyn.training import autocast
 from cpdyn.weights import build_model
@@ -196,7 +196,7 @@ def flop_budget(abl, build: Path) -> None:
     frames it trains on (x 3: forward and backward) and evaluates on (validation every epoch, the test once)."""
     import dataclasses
 
-    train_cfg, folds, grid = ab.plan(abl)
+    train_cfg, folds, grid = ab.plan(abl, garment_numbers(build / "import" / files.VIDEOS))
     grid_file = build.parent / "reports" / "ablation_grid.json"
     selected = tuple(json.loads(grid_file.read_text())["selected"].rsplit("-", 1)) if grid_file.is_file() else None
     runs = [(s, abl.grid_epochs, "grid") for s in grid]
@@ -246,7 +246,7 @@ def main() -> None:
     if args.flops:
         flop_budget(abl, build)
         return
-    train_cfg, folds, specs = ab.plan(abl)
+    train_cfg, folds, specs = ab.plan(abl, garment_numbers(build / "import" / files.VIDEOS))
     specs = [s for s in specs if s.seed == abl.seed]  # one seed of each cell: the seeds cost alike
     grid_file = Path(args.grid)
     extractor = []

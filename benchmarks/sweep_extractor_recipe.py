@@ -25,7 +25,7 @@ from cpdyn import config
 from cpdyn import stage_files as files
 from cpdyn.ablation import fold_runs, plan, train_classifier, training_subset
 from cpdyn.ablation.train import predict_frames
-from cpdyn.frames import TASK_CLASSES, load_videos
+from cpdyn.frames import TASK_CLASSES, garment_numbers, load_videos
 from cpdyn.weights import build_model
 
 # name -> the ablation: values of the row (the rest from params.yaml); every row names its frames, epochs and
@@ -82,7 +82,7 @@ def run_row(name: str, changes: dict, params: str, build: Path, folds: list[int]
     changes = {**BASE, **changes}
     changes["extractors"] = changes["backbones"]
     cfg = config.load("ablation", params, {**changes, "folds": ",".join(map(str, folds))})
-    train, _, grid = plan(cfg)
+    train, _, grid = plan(cfg, garment_numbers(build / "import" / files.VIDEOS))
     out = []
     # the row's cell as the extractor trains (every frame_stride-th frame of each drop): the grid's first cell
     for spec in fold_runs(grid, [(grid[0].backbone, grid[0].modality)], folds, cfg.frame_stride):

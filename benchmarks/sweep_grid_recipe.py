@@ -30,7 +30,7 @@ from cpdyn import config
 from cpdyn import stage_files as files
 from cpdyn.ablation import plan, train_classifier, training_subset
 from cpdyn.ablation.train import frame_flops, predict_frames, training_flops
-from cpdyn.frames import TASK_CLASSES, load_videos
+from cpdyn.frames import TASK_CLASSES, garment_numbers, load_videos
 from cpdyn.weights import build_model
 
 
@@ -47,7 +47,7 @@ def run_cell(cell: str, lr: float, params: str, build: Path, stride: int, epochs
     backbone, _, modality = cell.rpartition("-")
     changes = {"backbones": backbone, "modalities": modality, "extractors": "all", "backbone_lr": "", "folds": "1"}
     cfg = config.load("ablation", params, {**changes, "lr": lr, "grid_frame_stride": stride, "grid_epochs": epochs})
-    train, _, grid = plan(cfg)
+    train, _, grid = plan(cfg, garment_numbers(build / "import" / files.VIDEOS))
     train = dataclasses.replace(train, epochs=epochs, seed=train.seed if seed is None else seed)
     spec = dataclasses.replace(grid[0], seed=train.seed)
     data = load_videos(

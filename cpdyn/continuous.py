@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from cpdyn.labels import DROP_PHASES, TASK_CLASSES, TASK_COLUMN
+from cpdyn.labels import DROP_PHASES, TASK_COLUMN
 from cpdyn.metrics import ConfusionCounts, bootstrap_ci
 
 
@@ -182,7 +182,7 @@ def baselines(train_by_fold, test_seq: dict[str, pd.DataFrame], n_boot: int, see
     ci = lambda ok, seq: [round(v, 4) for v in bootstrap_ci(ok, n_boot, seed=seed, clusters=garments_of(seq))]  # noqa: E731
     out: dict[str, dict] = {}
     for task, seq in test_seq.items():
-        col, n_classes = TASK_COLUMN[task], len(TASK_CLASSES[task])
+        col, n_classes = TASK_COLUMN[task], seq["actual"].nunique()  # chance over the classes the data has
         majority = {f: majority_class(v[col]) for f, v in train_by_fold.items()}
         ok = (seq["actual"] == fold_of(seq).map(majority)).to_numpy()
         out[task] = {
@@ -338,6 +338,7 @@ def phase_accuracy(predictions: dict[str, pd.DataFrame], phases: pd.DataFrame, n
     for name, pred in predictions.items():
         joined = pred.merge(phases, on=["video_id", "frame_index"], how="inner")
         for task, sub in joined.groupby("task", sort=False):
+            chance = 100 / sub["actual"].nunique()  # over the classes the data has
             for phase in [p for p in DROP_PHASES if p in set(sub["phase"])]:
                 one = sub[sub["phase"] == phase]
                 per_video = (one["actual"] == one["predicted"]).groupby(one["video_id"]).mean()
@@ -353,7 +354,7 @@ def phase_accuracy(predictions: dict[str, pd.DataFrame], phases: pd.DataFrame, n
                         "accuracy": 100 * float(per_video.mean()),
                         "ci_low": 100 * lo,
                         "ci_high": 100 * hi,
-                        "chance": 100 / len(TASK_CLASSES[task]),
+                        "chance": chance,
                     }
                 )
     return pd.DataFrame(rows, columns=columns)

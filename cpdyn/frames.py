@@ -19,7 +19,7 @@ from cpdyn import stage_files as files
 from cpdyn.errors import CpdynError, ParamError
 from cpdyn.labels import TASK_CLASSES, TASK_COLUMN
 from cpdyn.segmentation import map_segmented
-from cpdyn.splits import leave_one_garment_out
+from cpdyn.splits import leave_one_garment_out, shape_garment_numbers
 from cpdyn.tables import SPLIT_COLUMNS, read_stage_table
 
 SPLIT_INPUT_COLUMNS = ("video_id", "garment")  # what the leave-one-garment-out split reads of videos.csv
@@ -290,6 +290,11 @@ def video_split(
             raise TypeError("video_split needs split_csv, or fold and val_garments")
         videos["split"] = leave_one_garment_out(videos, fold=fold, val_garments=val_garments).to_numpy()
     return videos
+
+
+def garment_numbers(videos_csv: str | os.PathLike) -> dict[str, set[int]]:
+    """Per shape, the garment numbers of step 1's videos (what ``ablation.folds`` is checked against)."""
+    return shape_garment_numbers(read_stage_table(videos_csv, "import", SPLIT_INPUT_COLUMNS))
 
 
 def load_videos(

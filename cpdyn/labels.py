@@ -19,6 +19,12 @@ NUMBER_WORDS = ("one", "two", "three", "four", "five", "six", "seven", "eight", 
 DEFAULT_WEIGHT_THRESHOLDS_G = (180.0, 300.0)
 
 
+def classes_present(labels: dict[str, object]) -> dict[str, list[str]]:
+    """Per task, its classes that occur in ``labels`` (task -> the label of every video or frame), in the task's
+    order: chance and every class average are over these; a class the data lacks is left out and named."""
+    return {task: [c for c in TASK_CLASSES[task] if c in set(values)] for task, values in labels.items()}
+
+
 def weight_class_from_grams(grams: float, thresholds: tuple[float, float] = DEFAULT_WEIGHT_THRESHOLDS_G) -> str:
     """Discretise a garment's weight as the paper does.
 

@@ -25,7 +25,7 @@ def check(params_path: str | Path, out: str | Path | None = None) -> dict:
     from cpdyn.ablation.grid import plan
 
     configs = config.check_params(params_path)
-    plan(configs["ablation"])
+    plan(configs["ablation"], None)  # the folds are checked against the data by the stage
     if out:
         from cpdyn.atomic import write_text
 

@@ -12,7 +12,7 @@ from pathlib import Path
 from cpdyn.errors import CpdynError
 from cpdyn.labels import TASK_CLASSES
 from cpdyn.metrics import ci, pct
-from cpdyn.report import comparison_sentence, seed_cell_text
+from cpdyn.report import comparison_sentence, present_classes, seed_cell_text
 from cpdyn.stage_files import read_stage_json
 
 START = "<!-- results: made by `python -m cpdyn.readme_results README.md` from reports/; do not edit by hand -->"
@@ -29,12 +29,13 @@ def grid_tables(grid: dict) -> str:
     """Tables 1 and 2 of the grid, one row per cell: seed mean ± sd, the interval over garments and seeds, the seed
     ensemble, each seed, and the validation cross-entropy (seed mean)."""
     out = []
-    for task, classes in TASK_CLASSES.items():
+    for task in TASK_CLASSES:
         cells = {c: v[task] for c, v in grid["grid"].items() if task in v}
         if not cells:
             continue
         out += [
-            f"| {task} (chance {100 / len(classes):.0f}) | seed mean ± sd [95 % garments × seeds] | seed ensemble | "
+            f"| {task} (chance {100 / len(present_classes(grid, task)):.0f}) | "
+            "seed mean ± sd [95 % garments × seeds] | seed ensemble | "
             "each seed | val CE |",
             "| --- | --- | --- | --- | --- |",
         ]

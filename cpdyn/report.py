@@ -182,6 +182,34 @@ def comparison_sentence(task: str, decided: dict, cells: dict) -> str:
     return text + "."
 
 
+def present_classes(grid: dict, task: str) -> list[str]:
+    """The classes of ``task`` the data set has (step 3's ``data`` record; all of them in a run without it)."""
+    return grid.get("data", {}).get("classes_present", {}).get(task) or list(TASK_CLASSES[task])
+
+
+def data_text(grid: dict) -> str:
+    """The data set's folds in words: the folds, the garments no fold tests, the classes the data lacks."""
+    data = grid.get("data", {})
+    counts = data.get("garments", {})
+    text = (
+        f"Folds {', '.join(map(str, grid['folds']))}: each holds garment k of every shape out "
+        f"({', '.join(f'{s} {n}' for s, n in counts.items())} garments)."
+    )
+    if data.get("untested_garments"):
+        text += (
+            f" Not every shape has a garment of every number, so {', '.join(data['untested_garments'])} "
+            "train in every fold and are never tested."
+        )
+    absent = {t: c for t, c in data.get("classes_absent", {}).items() if c}
+    if absent:
+        text += (
+            " The data has no "
+            + "; ".join(f"{t} {', '.join(c)}" for t, c in absent.items())
+            + (": chance and every class average are over the classes present.")
+        )
+    return text
+
+
 def grid_text(grid: dict) -> str:
     """What step 3's grid (``reports/ablation_grid.json``) shows, in words: the terms every cell trained on, the
     rankings step 3 decided (paired over garments and seeds), which cells' intervals clear chance, the extractor
@@ -195,12 +223,13 @@ def grid_text(grid: dict) -> str:
         f"epochs (lr {terms['lr']:g}; a backbone's own rate: `{rates}`, chosen with these terms on the validation "
         f"garments) and was tested on every {terms['test_stride']}th frame of the unseen garments. A cell reads "
         "seed mean ± seed sd [95 % interval over garments and seeds]; a difference is paired (the same garments, "
-        "matched seeds)."
+        "matched seeds).",
+        data_text(grid),
     ]
-    for task, classes in TASK_CLASSES.items():
+    for task in TASK_CLASSES:
         if task not in grid["decided"]:
             continue
-        chance = 1 / len(classes)
+        chance = 1 / len(present_classes(grid, task))
         cells = {c: v[task] for c, v in grid["grid"].items() if task in v}
         above = [c for c, m in cells.items() if m["class_avg_ci95"][0] > chance]
         lines.append(

@@ -22,6 +22,12 @@ def garment_kind(garment: str) -> str:
     return str(garment).rsplit("_", 1)[0]
 
 
+def shape_garment_numbers(videos: pd.DataFrame) -> dict[str, set[int]]:
+    """Per shape (the garments' name prefix), the garment numbers of ``videos`` (column ``garment``)."""
+    garments = pd.Series(sorted(set(videos["garment"])), dtype=object)
+    return {kind: set(g.map(garment_number)) for kind, g in garments.groupby(garments.map(garment_kind))}
+
+
 def validation_numbers(numbers: list[int], fold: int, val_garments: int) -> list[int]:
     """Of one shape's garment numbers, the ``val_garments`` that validate on ``fold``: those after ``fold``,
     wrapping round."""

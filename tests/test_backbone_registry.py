@@ -13,7 +13,7 @@ from cpdyn import config, models, weights
 from cpdyn.ablation.outputs import grid_metrics, paper_table
 from cpdyn.errors import CpdynError
 from cpdyn.feature_cache import load_extractors
-from cpdyn.frames import parse_list, video_split
+from cpdyn.frames import garment_numbers, parse_list, video_split
 from tests.conftest import REPO
 from tests.test_retrain import segmented_videos
 
@@ -51,7 +51,7 @@ def test_a_toy_backbone_added_through_the_registry_is_trained_tabled_saved_and_l
     overrides |= {"grid_frame_stride": 2, "grid_epochs": 1, "frame_stride": 2, "learning_curve": ""}
     overrides |= {"head": "16", "batch_size": 4, "seeds": 1}
     cfg = config.load("ablation", REPO / "params.yaml", overrides)
-    grid_plan = ab.plan(cfg)
+    grid_plan = ab.plan(cfg, garment_numbers(videos_csv))
     grid, extractor, selected, _, _ = ab.train_cells(
         cfg,
         grid_plan,

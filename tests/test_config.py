@@ -136,13 +136,14 @@ def test_a_cell_trains_with_the_train_config_fields_of_the_ablation_section():
     from cpdyn.ablation import plan
 
     cfg = config.load("ablation", REPO / "params.yaml")
-    train, folds, specs = plan(cfg)
+    four = {shape: {1, 2, 3, 4} for shape in ("pant", "shirt", "sweater", "towel", "tshirt")}  # the sample's garments
+    train, folds, specs = plan(cfg, four)
     assert type(train) is config.TrainConfig and isinstance(cfg, config.TrainConfig)  # the section extends it
     assert dataclasses.asdict(train) == {f.name: getattr(cfg, f.name) for f in dataclasses.fields(config.TrainConfig)}
     assert train.augment_rotate_deg == cfg.augment_rotate_deg and folds == [1, 2, 3, 4] and specs  # the default
-    _, one_fold, one_specs = plan(config.load("ablation", REPO / "params.yaml", {"folds": "1"}))
+    _, one_fold, one_specs = plan(config.load("ablation", REPO / "params.yaml", {"folds": "1"}), four)
     assert one_fold == [1] and {s.fold for s in one_specs} == {1}  # the paper's split
-    _, all_folds, all_specs = plan(config.load("ablation", REPO / "params.yaml", {"folds": "all"}))
+    _, all_folds, all_specs = plan(config.load("ablation", REPO / "params.yaml", {"folds": "all"}), four)
     assert all_folds == [1, 2, 3, 4] and {s.fold for s in all_specs} == {1}  # the grid runs on the first fold ...
     # ... every cell on the same frames and recipe: the grid's sample in training, validation and test alike
     assert {(s.frame_stride, s.test_stride, s.weights, s.head, s.pool) for s in all_specs} == {

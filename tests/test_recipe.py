@@ -197,7 +197,7 @@ def test_params_out_of_range_are_cpdyn_errors_that_name_the_key():
     for call, key in (
         (lambda: config.load("ablation", overrides={"networks": "bogus"}), "ablation.networks"),
         (lambda: lstm_config(scheme="bogus"), "lstm.scheme"),
-        (lambda: ab.parse_folds("7"), "ablation.folds"),
+        (lambda: ab.parse_folds("7", {"pant": {1, 2, 3, 4}}), "ablation.folds"),
         (lambda: train_config(select_epoch="first"), "ablation.select_epoch"),
         (lambda: Augment(rotate_deg=-1), "ablation.augment_"),
     ):

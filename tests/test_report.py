@@ -126,9 +126,9 @@ def test_the_fold_table_gives_each_folds_class_average_and_their_spread():
     assert one.columns.tolist() == ["fold 1"]  # one fold: no spread to show
 
 
-def _phase_predictions(task, video, outcomes):
+def _phase_predictions(task, video, outcomes, right=None):
     """Rows of video_id, frame_index, task, actual, predicted: outcomes are 1 (right) or 0 (wrong) per frame."""
-    right, wrong = {"shape": ("pant", "towel"), "weight": ("light", "heavy")}[task]
+    right, wrong = right or {"shape": "pant", "weight": "light"}[task], {"shape": "shirt", "weight": "heavy"}[task]
     return pd.DataFrame(
         {
             "video_id": video,
@@ -151,15 +151,15 @@ def test_phase_accuracy_averages_each_videos_accuracy_per_phase():
     phases = frame_phases(manifest)
     assert phases[phases.video_id == "v1"].phase.tolist() == ["approach", "lift", "fall", "settled"]
     single = pd.concat(
-        [_phase_predictions("shape", "v1", [1, 1, 0, 0]), _phase_predictions("shape", "v2", [1, 0, 0, 1])]
+        [_phase_predictions("shape", "v1", [1, 1, 0, 0]), _phase_predictions("shape", "v2", [1, 0, 0, 1], "towel")]
     )
     table = phase_accuracy({"single": single}, phases, n_boot=200, seed=0).set_index("phase")
     assert table.index.tolist() == ["approach", "lift", "fall", "settled"]  # the drop's order
     assert table.loc["approach", "accuracy"] == 100.0 and table.loc["lift", "accuracy"] == 50.0
     assert table.loc["settled", "accuracy"] == 50.0 and table.loc["settled", "videos"] == 2
     assert table.loc["lift", "ci_low"] == 0.0 and table.loc["lift", "ci_high"] == 100.0  # one video right, one wrong
-    assert (table["chance"] == 20.0).all()
-    windows = single.assign(predicted="towel")
+    assert (table["chance"] == 50.0).all()  # over the classes the data has: pant, and towel (v2)
+    windows = single.assign(predicted="sweater")  # always wrong
     wide = phase_table(phase_accuracy({"single": single, "window": windows}, phases, n_boot=200, seed=0))
     assert wide.loc["approach", ("shape", "single")] == "100 [100, 100]"
     assert wide.loc["approach", ("shape", "window")] == "0 [0, 0]"
@@ -391,6 +391,7 @@ def test_the_grid_text_words_step_3s_decisions_and_the_intervals_against_chance(
     pair = lambda a, b, verdict: {"a": a, "b": b, "diff": 0.1, "ci95": [0.01, 0.2], "verdict": verdict}  # noqa: E731
     grid = {
         "selected": "compact-depth",
+        "folds": [1, 2, 3, 4],
         "seeds": [42, 43, 44],
         "grid": {
             "compact-depth": cell((0.42, [0.25, 0.6]), (0.5, [0.3, 0.7]), 1.2),
@@ -432,3 +433,17 @@ def test_the_grid_text_words_step_3s_decisions_and_the_intervals_against_chance(
     assert "Interval above chance: alexnet-depth (1 of 3" in weight
     assert "**compact-depth**" in text and "compact-depth 1.20, alexnet-depth 1.30" in text
     assert "shape 40.0 ± 3.0 (38.0, 42.0)" in text  # the extractor's seeds
+    assert "Folds 1, 2, 3, 4" in text and "never tested" not in text and "The data has no" not in text
+    # a data set without sweaters, one of whose shapes lacks a garment 4: chance over the 4 shapes present
+    grid["folds"] = [1, 2, 3]
+    grid["data"] = {
+        "garments": {"pant": 4, "shirt": 3, "towel": 4, "tshirt": 4},
+        "untested_garments": ["pant_4", "towel_4", "tshirt_4"],
+        "classes_present": {"shape": ["pant", "shirt", "towel", "tshirt"], "weight": ["light", "medium", "heavy"]},
+        "classes_absent": {"shape": ["sweater"], "weight": []},
+    }
+    text = grid_text(grid)
+    shape = next(line for line in text.split("\n\n") if line.startswith("**Shape"))
+    assert "(chance 25 %)" in shape and "Interval above chance: none (0 of 3" in shape  # 25 % is not above 25 %
+    assert "pant_4, towel_4, tshirt_4 train in every fold and are never tested" in text
+    assert "The data has no shape sweater: chance and every class average are over the classes present" in text

@@ -11,6 +11,7 @@ from cpdyn import ablation as ab
 from cpdyn import config
 from cpdyn.ablation.outputs import write_predictions
 from cpdyn.checkpoints import load_checkpoint
+from cpdyn.frames import garment_numbers
 from tests.conftest import REPO
 
 GARMENTS = [f"{s}_{n}" for s in ("pant", "towel") for n in (1, 2, 3)]
@@ -56,7 +57,7 @@ def test_a_refused_checkpoint_retrains_to_the_first_runs_predictions_byte_for_by
     def run(name):
         grid, extractor, _, _, _ = ab.train_cells(
             cfg,
-            ab.plan(cfg),
+            ab.plan(cfg, garment_numbers(videos_csv)),
             videos_csv=videos_csv,
             segment_dir=segment_dir,
             checkpoint_dir=checkpoints,

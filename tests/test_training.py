@@ -219,11 +219,33 @@ def test_the_grid_from_params_trains_every_cell_on_the_same_frames():
         seeds=(42,),
         **common,
     )
-    extractor = ab.fold_runs(joint, [("alexnet", "depth")], ab.parse_folds("all"), 2)
+    extractor = ab.fold_runs(joint, [("alexnet", "depth")], ab.parse_folds("all", {"pant": {1, 2, 3, 4}}), 2)
     assert [g.fold for g in extractor] == [1, 2, 3, 4] and extractor[0].tasks == ("shape", "weight")
     assert {(g.frame_stride, g.test_stride) for g in extractor} == {(2, 1)} and extractor[0].name != joint[0].name
     with pytest.raises(ValueError, match="ablation.folds"):
-        ab.parse_folds("5")
+        ab.parse_folds("5", {"pant": {1, 2, 3, 4}})
+
+
+def test_the_folds_are_the_garment_numbers_every_shape_has():
+    five = {"pant": {1, 2, 3, 4, 5}, "towel": {1, 2, 3, 4, 5}}
+    assert ab.parse_folds("all", five) == [1, 2, 3, 4, 5]  # garment 5 is tested too
+    assert ab.parse_folds("all", {"pant": {1, 2, 3}, "towel": {1, 2, 3}}) == [1, 2, 3]  # no fold 4 to fail on
+    uneven = {"pant": {1, 2, 3, 4}, "shirt": {1, 2, 3}, "towel": {1, 2, 3, 4}}
+    assert ab.parse_folds("all", uneven) == [1, 2, 3]
+    assert ab.untested_garments(uneven, [1, 2, 3]) == ["pant_4", "towel_4"]  # named, not silently untested
+    assert ab.parse_folds("3,1", uneven) == [3, 1]
+    with pytest.raises(
+        ParamError,
+        match=r"fold 4 holds out garment 4 of every shape, but shirt has no garment 4 "
+        r"\(pant 1, 2, 3, 4; shirt 1, 2, 3; towel 1, 2, 3, 4\).*every shape has \(1, 2, 3\)",
+    ):
+        ab.parse_folds("1,4", uneven)
+    with pytest.raises(ParamError, match="no garment number is shared by every shape"):
+        ab.parse_folds("all", {"pant": {1}, "towel": {2}})
+    for bad in ("0", "1,1", "x", ""):
+        with pytest.raises(ParamError, match="ablation.folds"):
+            ab.parse_folds(bad, five)
+    assert ab.parse_folds("all", None) == [] and ab.parse_folds("2,7", None) == [2, 7]  # before the data: the form
 
 
 def test_the_extractor_is_the_candidate_best_on_the_validation_garments_never_the_test():

@@ -22,6 +22,7 @@ from cpdyn.ablation.grid import (
     parse_select,
     plan,
     selected_row,
+    untested_garments,
 )
 from cpdyn.ablation.outputs import (
     PAPER_TABLES,
@@ -78,6 +79,7 @@ __all__ = [
     "make_optimiser",
     "paper_table",
     "parse_folds",
+    "untested_garments",
     "parse_learning_curve",
     "plan",
     "predict_frames",

@@ -7,10 +7,11 @@ import pandas as pd
 import seaborn as sns
 
 
-def learning_curve_figure(table: pd.DataFrame):
-    """Accuracy against training drops per garment: test (unseen garments, solid) and validation (dashed), per task."""
+def learning_curve_figure(table: pd.DataFrame, classes: dict[str, list[str]]):
+    """Accuracy against training drops per garment: test (unseen garments, solid) and validation (dashed), per task;
+    chance (dotted) over the ``classes`` present of each task."""
     fig, ax = plt.subplots(figsize=(5.6, 3.2))
-    chance = {"shape": 0.2, "weight": 1 / 3}
+    chance = {task: 1 / len(c) for task, c in classes.items() if c}
     for (task, g), colour in zip(table.groupby("task"), sns.color_palette("deep", 2)):
         ax.plot(g["train_drops"], 100 * g["test_acc"], "o-", color=colour, label=f"{task}: unseen garments")
         ax.plot(

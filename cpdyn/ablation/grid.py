@@ -186,19 +186,51 @@ def choose_extractor(results: list) -> tuple[str, str]:
     return max(scores, key=lambda cell: float(np.mean(scores[cell])))
 
 
-def parse_folds(value) -> list[int]:
-    if str(value).strip() == "all":
-        return [1, 2, 3, 4]
-    try:
-        folds = [int(v) for v in str(value).split(",")]
-    except ValueError:
-        folds = []
-    if not folds or any(f not in (1, 2, 3, 4) for f in folds):
-        raise ParamError(
-            f"folds {value!r}: use 1 (the paper's split), all, or a comma-separated list of 1..4 (params.yaml "
-            "ablation.folds)"
-        )
+def parse_folds(value, numbers: dict[str, set[int]] | None) -> list[int]:
+    """``ablation.folds`` as fold numbers: ``all`` is every garment number that every shape of the data has
+    (``numbers``: per shape, its garment numbers, ``splits.shape_garment_numbers``), a list is checked against
+    them. A number that some shapes lack is never a fold: ``all`` leaves it out (``untested_garments`` names the
+    garments that then always train), a list naming it is an error that says which shapes lack it. Without the
+    data (``numbers`` None: the params check before any stage) only the form is checked."""
+    text = str(value).strip()
+    usage = "use all, or a comma-separated list of garment numbers (params.yaml ablation.folds)"
+    if text == "all":
+        folds = None
+    else:
+        try:
+            folds = [int(v) for v in text.split(",")]
+        except ValueError:
+            folds = []
+        if not folds or any(f < 1 for f in folds) or len(set(folds)) != len(folds):
+            raise ParamError(f"folds {value!r}: {usage}")
+    if numbers is None:
+        return folds or []
+    common = sorted(set.intersection(*map(set, numbers.values()))) if numbers else []
+    if folds is None:
+        if not common:
+            raise ParamError(
+                f"folds all: no garment number is shared by every shape ({_numbering(numbers)}): a fold holds "
+                "garment k of every shape out, so number the garments of each shape from 1 (<shape>_<number>)"
+            )
+        return common
+    for f in folds:
+        lacking = sorted(shape for shape, own in numbers.items() if f not in own)
+        if lacking:
+            raise ParamError(
+                f"folds {value!r}: fold {f} holds out garment {f} of every shape, but {', '.join(lacking)} "
+                f"{'has' if len(lacking) == 1 else 'have'} no garment {f} ({_numbering(numbers)}): {usage}, "
+                f"from the numbers every shape has ({', '.join(map(str, common)) or 'none'})"
+            )
     return folds
+
+
+def _numbering(numbers: dict[str, set[int]]) -> str:
+    return "; ".join(f"{shape} {', '.join(map(str, sorted(own)))}" for shape, own in sorted(numbers.items()))
+
+
+def untested_garments(numbers: dict[str, set[int]], folds: list[int]) -> list[str]:
+    """The garments no fold tests (their number is not a fold): they train (or validate) in every fold."""
+    return sorted(f"{shape}_{n}" for shape, own in numbers.items() for n in own if n not in folds)
 
 
 def train_config(cfg: AblationConfig) -> TrainConfig:
@@ -223,13 +255,15 @@ def parse_learning_curve(value) -> list[int]:
     return drops
 
 
-def plan(cfg: AblationConfig) -> tuple[TrainConfig, list[int], list[RunSpec]]:
+def plan(cfg: AblationConfig, numbers: dict[str, set[int]] | None) -> tuple[TrainConfig, list[int], list[RunSpec]]:
     """The training config, the folds and the grid (every cell on the first fold) of the stage's config, each
-    list checked with an error that names its params.yaml key."""
+    list checked with an error that names its params.yaml key. The folds are the data's (``parse_folds``:
+    ``numbers``, per shape its garment numbers); without the data (None: the params check) the grid is planned
+    on fold 1 to check its lists."""
     from cpdyn.frames import TASK_CLASSES, parse_list
     from cpdyn.models import MODALITIES, backbone_names, parse_pool
 
-    folds = parse_folds(cfg.folds)
+    folds = parse_folds(cfg.folds, numbers) or [1]
     backbones = parse_list(cfg.backbones, backbone_names(), "ablation.backbones")
     modalities = parse_list(cfg.modalities, MODALITIES, "ablation.modalities")
     specs = ablation_grid(

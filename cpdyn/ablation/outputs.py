@@ -17,6 +17,7 @@ from cpdyn.ablation.grid import (
     is_selected,
     parse_backbone_lr,
     selected_row,
+    untested_garments,
     validation_accuracy,
     validation_score,
 )
@@ -26,7 +27,7 @@ from cpdyn.checkpoints import save_checkpoint
 from cpdyn.config import AblationConfig, TrainConfig
 from cpdyn.errors import ParamError
 from cpdyn.frames import TASK_CLASSES, video_split
-from cpdyn.labels import SHAPE_ABBREV
+from cpdyn.labels import SHAPE_ABBREV, TASK_COLUMN, classes_present
 from cpdyn.metrics import (
     ConfusionCounts,
     SeedGarmentDraws,
@@ -37,6 +38,7 @@ from cpdyn.metrics import (
     seed_garment_replicates,
 )
 from cpdyn.models import GarmentNet, get_backbone
+from cpdyn.splits import shape_garment_numbers
 
 
 def backbone_title(backbone: str) -> str:
@@ -464,6 +466,7 @@ class StageOutputs:
     extractor: list[RunResult]  # the extractor handed to step 4, one run per fold
     choice: dict  # how it was chosen: the candidates' validation scores, the grid's and the extractor's terms
     tables: dict[str, pd.DataFrame]  # Tables 1 (shape) and 2 (weight): paper_table, as written
+    data: dict  # what the data set gives the folds and the classes (data_record)
 
 
 def write_outputs(
@@ -502,7 +505,8 @@ def write_outputs(
         save_selected(fold_dir, extractor, *selected, fold, recipe, extractor_metrics)
         split = video_split(videos_csv, fold, cfg.val_garments)
         write_csv(fold_dir / files.SPLIT, split[["video_id", "garment", "shape", "weight_class", "split"]])
-    write_json(out_dir / files.FOLDS, {"folds": folds})
+    data = data_record(first_split, folds)
+    write_json(out_dir / files.FOLDS, {"folds": folds, "untested_garments": data["untested_garments"]})
     write_curves(plots_dir, grid_runs)
     write_curves(plots_dir, extractor, prefix="extractor-")
     write_predictions(out_dir / files.TEST_PREDICTIONS, grid_runs, every_seed)
@@ -538,6 +542,7 @@ def write_outputs(
             "selected": name,
             "choice": choice,
             "folds": folds,
+            "data": data,
             "seeds": list(cfg.seed_list()),
             "grid": grid,
             "decided": decided,
@@ -547,7 +552,21 @@ def write_outputs(
         },
     )
     write_json(metrics_path, headline_metrics(extractor_metrics, name, folds, by_fold, spread))
-    return StageOutputs(folds, selected, grid, split, learning, grid_runs, curve, extractor, choice, tables)
+    return StageOutputs(folds, selected, grid, split, learning, grid_runs, curve, extractor, choice, tables, data)
+
+
+def data_record(videos: pd.DataFrame, folds: list[int]) -> dict:
+    """What the data set gives the folds and the classes: garments per shape, the garments no fold tests (a number
+    some shape lacks), and per task the classes present and absent (chance and every class average are over the
+    classes present)."""
+    numbers = shape_garment_numbers(videos)
+    present = classes_present({task: videos[column] for task, column in TASK_COLUMN.items()})
+    return {
+        "garments": {shape: len(own) for shape, own in sorted(numbers.items())},
+        "untested_garments": untested_garments(numbers, folds),
+        "classes_present": present,
+        "classes_absent": {t: [c for c in TASK_CLASSES[t] if c not in present[t]] for t in TASK_CLASSES},
+    }
 
 
 def selected_confusions(results: list[RunResult], selected: tuple[str, str], fold: int) -> dict[str, ConfusionCounts]:

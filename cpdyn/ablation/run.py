@@ -10,6 +10,7 @@ from cpdyn.ablation.grid import plan
 from cpdyn.ablation.outputs import StageOutputs, write_outputs
 from cpdyn.ablation.train import train_cells
 from cpdyn.config import AblationConfig
+from cpdyn.frames import garment_numbers
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -34,7 +35,7 @@ def run_stage(cfg: AblationConfig, paths: AblationPaths, *, device: str, nproc: 
     runs (``train_cells``), and write every file of the stage. ``nproc`` > 1 (``run.nproc``): torchrun trains
     them first in that many processes (``launch.launch``), into the checkpoint folder, where they are then
     found finished."""
-    grid_plan = plan(cfg)
+    grid_plan = plan(cfg, garment_numbers(paths.videos_csv))
     if nproc > 1:
         from cpdyn.launch import launch
 
@@ -64,4 +65,10 @@ def torchrun_entry(job: dict, device) -> None:
     from cpdyn.config import build
 
     cfg = build("ablation", job["config"])
-    train_cells(cfg, plan(cfg), **job["paths"], progress="console", device=str(device))
+    train_cells(
+        cfg,
+        plan(cfg, garment_numbers(job["paths"]["videos_csv"])),
+        **job["paths"],
+        progress="console",
+        device=str(device),
+    )
