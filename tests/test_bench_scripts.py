@@ -52,3 +52,18 @@ def test_cell_threads_trains_the_recipe_deterministically_at_a_fixed_thread_coun
     other = threads.train_cell("alexnet", "rgb", 1, 1, str(REPO / "params.yaml"))
     torch.set_num_threads(before)
     assert other["weights"] != first["weights"]  # the hash reads the weights
+
+
+def test_frame_store_bench_holds_a_quarter_of_the_float_copys_memory_for_the_same_floats(tmp_path):
+    import torch
+
+    store = _load("bench_frame_store")
+    store.write_data_set(tmp_path, side=96, frames=800)  # 4 drops: 800 RGB frames, 22 MB uint8, 88 MB float32
+    before = torch.get_num_threads()
+    try:
+        rows = {way: store.child(way, tmp_path, 800, "rgb") for way in ("float", "store")}
+    finally:
+        torch.set_num_threads(before)
+    assert rows["float"]["checksum"] == rows["store"]["checksum"]  # the same batches, to the bit
+    # the float copy holds every frame as float32 twice (concatenated, then channels-last): >= 2 x 88 MB
+    assert rows["float"]["peak_anon_gb"] >= 0.15 and rows["store"]["peak_anon_gb"] <= 0.05

@@ -1,0 +1,176 @@
+"""Step 3's frames at the paper's input size: memory, load and data time per epoch against the number of frames,
+for the frame store (step 2's files memory-mapped, each batch decoded to float32) and for the float32 copy it
+replaced (every video scaled to float32 once, concatenated, then made channels-last for training).
+
+    python benchmarks/bench_frame_store.py [--side 256] [--frames 2000,4000,8000] [--modality rgb]
+
+It writes synthetic segmented videos as step 2 writes them (``np.savez``: uint8 RGB, 16-bit depth, the mask;
+200 frames a drop, a garment square on a zero background) into ``--work``, then measures each way at each size in
+a fresh process: the seconds of one load (``frames.load_videos``, or the float copy), the seconds to make every
+training batch of one epoch (64 frames, the seeded order of ``training.epoch_batches``; no model), the peak
+resident memory (VmHWM, including the pages of the mapped files) and the peak anonymous memory (RssAnon, sampled:
+what a process holds of its own, which processes do not share). The last lines extrapolate linearly in frames
+to the paper's 40000 (20 garments x 10 drops x 200 frames) in one process and under torchrun with 4 processes:
+mapped pages are the page cache's, shared by the processes; anonymous memory is each process's.
+Training time is the model's (FLOPs: docs/benchmarks.md), not the data's, and is not measured here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+REPO = Path(__file__).resolve().parents[1]
+FRAMES_PER_DROP = 200
+PAPER_FRAMES = 40000
+
+
+def write_data_set(work: Path, side: int, frames: int) -> None:
+    """``frames`` frames in drops of 200, one drop a garment (5 shapes), as step 2 writes them, and videos.csv."""
+    seg = work / "segment"
+    seg.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(0)
+    rows = []
+    shapes = ("pant", "shirt", "sweater", "towel", "tshirt")
+    for i in range(-(-frames // FRAMES_PER_DROP)):
+        shape, number = shapes[i % 5], i // 5 + 1
+        vid = f"{shape}_{number}_move1"
+        rows.append({"video_id": vid, "garment": f"{shape}_{number}", "shape": shape, "weight_class": "light"})
+        path = seg / f"{vid}.npz"
+        if path.exists():
+            continue
+        mask = np.zeros((FRAMES_PER_DROP, side, side), np.uint8)
+        mask[:, side // 4 : 3 * side // 4, side // 4 : 3 * side // 4] = 1
+        depth = (rng.integers(900, 1400, (FRAMES_PER_DROP, side, side)) * mask).astype(np.uint16)
+        rgb = (rng.integers(0, 256, (FRAMES_PER_DROP, side, side, 3)) * mask[..., None]).astype(np.uint8)
+        np.savez(path, depth=depth, rgb=rgb, mask=mask, frame=np.arange(1, FRAMES_PER_DROP + 1, dtype=np.int32))
+    pd.DataFrame(rows).to_csv(work / f"videos-{frames}.csv", index=False)
+    pd.DataFrame(rows).assign(split="train").to_csv(work / f"split-{frames}.csv", index=False)  # every frame trains
+
+
+class PeakAnonymous:
+    """The largest RssAnon of this process, sampled every 10 ms while the context runs."""
+
+    def __enter__(self):
+        self.peak, self._stop = 0, threading.Event()
+        self._thread = threading.Thread(target=self._sample, daemon=True)
+        self._thread.start()
+        return self
+
+    def _sample(self):
+        while not self._stop.is_set():
+            self.peak = max(self.peak, status_kb("RssAnon"))
+            time.sleep(0.01)
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join()
+        self.peak = max(self.peak, status_kb("RssAnon"))
+
+
+def status_kb(key: str) -> int:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith(key + ":"):
+            return int(line.split()[1])
+    return 0
+
+
+def child(way: str, work: Path, frames: int, modality: str) -> dict:
+    """One way at one size, in this (fresh) process."""
+    import torch
+
+    from cpdyn import stage_files as files
+    from cpdyn.frames import load_videos, model_input, video_input, video_split
+    from cpdyn.segmentation import load_segmented
+    from cpdyn.training import epoch_batches
+
+    torch.set_num_threads(1)
+    videos_csv, split_csv = work / f"videos-{frames}.csv", work / f"split-{frames}.csv"
+    base_anon = status_kb("RssAnon")
+    with PeakAnonymous() as anon:
+        start = time.perf_counter()
+        if way == "store":
+            data = load_videos(videos_csv, work / "segment", modality, depth_input="garment", split_csv=split_csv)
+        else:  # the float copy: every video scaled to float32 as it is loaded
+            videos = video_split(videos_csv, split_csv=split_csv)
+            inputs = {
+                v: video_input(load_segmented(files.segmented_video(work / "segment", v)), modality, 16, "garment")
+                for v in videos["video_id"]
+            }
+        load_s = time.perf_counter() - start
+        start = time.perf_counter()
+        if way == "store":
+            x, _, _ = data.frames(("shape",))
+        else:  # concatenated, then channels-last, as training held it
+            x = torch.cat(list(inputs.values())).contiguous(memory_format=torch.channels_last)
+        checksum = 0.0
+        for idx in epoch_batches(len(x), 64, 42, 1):
+            xb = model_input(x[idx], "cpu") if way == "store" else x[idx]
+            checksum += float(xb[:, :, 0, 0].sum())
+        epoch_s = time.perf_counter() - start
+    return {
+        "way": way,
+        "frames": frames,
+        "load_s": round(load_s, 2),
+        "epoch_data_s": round(epoch_s, 2),
+        "peak_rss_gb": round(status_kb("VmHWM") / 1e6, 2),
+        "peak_anon_gb": round((anon.peak - base_anon) / 1e6, 2),
+        "checksum": checksum,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--side", type=int, default=256)
+    ap.add_argument("--frames", default="2000,4000,8000")
+    ap.add_argument("--modality", default="rgb", choices=("rgb", "depth"))
+    ap.add_argument("--work", default="/tmp/cpdyn-frame-store")
+    ap.add_argument("--child", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    work = Path(args.work) / f"side{args.side}"
+    if args.child:
+        way, frames = args.child.split(":")
+        print(json.dumps(child(way, work, int(frames), args.modality)))
+        return
+    sizes = [int(n) for n in args.frames.split(",")]
+    for n in sizes:
+        write_data_set(work, args.side, n)
+    disk = sum(p.stat().st_size for p in (work / "segment").glob("*.npz")) / len(list((work / "segment").glob("*.npz")))
+    rows = []
+    for n in sizes:
+        for way in ("float", "store"):
+            cmd = [sys.executable, __file__, "--side", str(args.side), "--modality", args.modality]
+            done = subprocess.run(cmd + ["--work", args.work, "--child", f"{way}:{n}"], capture_output=True, text=True)
+            if done.returncode:
+                sys.exit(done.stderr)
+            rows.append(json.loads(done.stdout.strip().splitlines()[-1]))
+    table = pd.DataFrame(rows)
+    same = table.groupby("frames")["checksum"].nunique().eq(1).all()
+    print(f"{args.modality} at {args.side} px, one process, one thread; the same floats both ways: {same}\n")
+    print(table.drop(columns="checksum").to_string(index=False))
+    print(f"\nstep 2's files: {disk / FRAMES_PER_DROP / 1e3:.0f} kB a frame on disk (uncompressed npz)")
+    columns = ["peak_anon_gb", "peak_rss_gb", "load_s"]
+    fit = {way: np.polyfit(g["frames"], g[columns], 1) for way, g in table.groupby("way")}
+    largest = table[table["frames"] == table["frames"].max()].set_index("way")
+    mapped_gb = PAPER_FRAMES * disk / FRAMES_PER_DROP / 1e9
+    print(f"\nextrapolated to {PAPER_FRAMES} frames (linear in frames; disk {mapped_gb:.1f} GB of segmented files):")
+    for way, (slope, icept) in fit.items():
+        # never below what the largest size measured (a fit over noise can fall)
+        anon, rss, load = np.maximum(slope * PAPER_FRAMES + icept, largest.loc[way, columns].to_numpy(float))
+        shared = min(max(rss - anon, 0.0), mapped_gb) if way == "store" else 0.0  # the mapped pages: page cache
+        print(
+            f"  {way}: one process {rss:.1f} GB resident ({anon:.1f} GB its own), load {load:.0f} s; "
+            f"4 processes {4 * (rss - shared) + shared:.1f} GB (each its own, the mapped pages once)"
+        )
+
+
+if __name__ == "__main__":
+    main()
