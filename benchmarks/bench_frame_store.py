@@ -3,6 +3,7 @@ for the frame store (step 2's files memory-mapped, each batch decoded to float32
 replaced (every video scaled to float32 once, concatenated, then made channels-last for training).
 
     python benchmarks/bench_frame_store.py [--side 256] [--frames 2000,4000,8000] [--modality rgb]
+        [--stage [--baseline path/to/a/worktree/of/earlier/code]]
 
 It writes synthetic segmented videos as step 2 writes them (``np.savez``: uint8 RGB, 16-bit depth, the mask;
 200 frames a drop, a garment square on a zero background) into ``--work``, then measures each way at each size in
@@ -12,7 +13,9 @@ resident memory (VmHWM, including the pages of the mapped files) and the peak an
 what a process holds of its own, which processes do not share). The last lines extrapolate linearly in frames
 to the paper's 40000 (20 garments x 10 drops x 200 frames) in one process and under torchrun with 4 processes:
 mapped pages are the page cache's, shared by the processes; anonymous memory is each process's.
-Training time is the model's (FLOPs: docs/benchmarks.md), not the data's, and is not measured here.
+Training time is the model's (FLOPs: docs/benchmarks.md), not the data's. With ``--stage`` it then runs step 3
+itself (``ablation.run_stage``: a one-epoch compact grid on fold 1, one seed, ``STAGE_OVERRIDES``) on each size,
+with this checkout's code and with ``--baseline``'s, and prints the stage's seconds and peak resident memory.
 """
 
 from __future__ import annotations
@@ -127,15 +130,81 @@ def child(way: str, work: Path, frames: int, modality: str) -> dict:
     }
 
 
+STAGE_OVERRIDES = {  # the measurement's step 3: a one-epoch compact grid on fold 1, one seed
+    "backbones": "compact",
+    "extractors": "compact",
+    "grid_epochs": 1,
+    "epochs": 1,
+    "folds": "1",
+    "seeds": 1,
+    "learning_curve": "",
+    "val_garments": 1,
+}
+
+
+def stage_child(work: Path, frames: int, modality: str, tree: Path) -> dict:
+    """Step 3's ``run_stage`` on the data set, as the code of ``tree`` (a checkout) runs it, in this process."""
+    sys.path.insert(0, str(tree))
+    import torch
+
+    from cpdyn import ablation as ab
+    from cpdyn import config
+
+    torch.set_num_threads(1)
+    cfg = config.load("ablation", tree / "params.yaml", {**STAGE_OVERRIDES, "modalities": modality})
+    out = work / f"stage-{frames}-{tree.name}"
+    paths = ab.AblationPaths(
+        videos_csv=work / f"videos-{frames}.csv",
+        segment_dir=work / "segment",
+        checkpoint_dir=out / "checkpoints",
+        out_dir=out / "ablation",
+        plots_dir=out / "plots",
+        metrics_path=out / "ablation.json",
+        grid_path=out / "ablation_grid.json",
+    )
+    start = time.perf_counter()
+    ab.run_stage(cfg, paths, device="cpu", nproc=1, progress=False)
+    metrics = json.loads((out / "ablation.json").read_text())
+    return {
+        "code": tree.name,
+        "frames": frames,
+        "stage_s": round(time.perf_counter() - start, 1),
+        "peak_rss_gb": round(status_kb("VmHWM") / 1e6, 2),
+        "shape_test_acc": metrics.get("shape_test_acc"),
+    }
+
+
+def run_stage_table(args, work: Path, sizes: list[int]) -> None:
+    """Step 3 itself with this checkout's code and with ``--baseline``'s (a git worktree of an earlier commit)."""
+    trees = [REPO] + ([Path(args.baseline)] if args.baseline else [])
+    rows = []
+    for n in sizes:
+        for tree in trees:
+            cmd = [sys.executable, __file__, "--side", str(args.side), "--modality", args.modality, "--work", args.work]
+            done = subprocess.run(cmd + ["--stage-child", f"{tree}:{n}"], capture_output=True, text=True)
+            if done.returncode:
+                sys.exit(done.stderr[-3000:])
+            rows.append(json.loads(done.stdout.strip().splitlines()[-1]))
+    print(f"\nstep 3 ({args.modality}, {STAGE_OVERRIDES}), one thread:")
+    print(pd.DataFrame(rows).to_string(index=False))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--side", type=int, default=256)
     ap.add_argument("--frames", default="2000,4000,8000")
     ap.add_argument("--modality", default="rgb", choices=("rgb", "depth"))
     ap.add_argument("--work", default="/tmp/cpdyn-frame-store")
+    ap.add_argument("--stage", action="store_true", help="also run step 3 itself on the data set (minutes)")
+    ap.add_argument("--baseline", help="with --stage: a checkout of earlier code to run step 3 with too")
     ap.add_argument("--child", help=argparse.SUPPRESS)
+    ap.add_argument("--stage-child", help=argparse.SUPPRESS)
     args = ap.parse_args()
     work = Path(args.work) / f"side{args.side}"
+    if args.stage_child:
+        tree, frames = args.stage_child.rsplit(":", 1)
+        print(json.dumps(stage_child(work, int(frames), args.modality, Path(tree))))
+        return
     if args.child:
         way, frames = args.child.split(":")
         print(json.dumps(child(way, work, int(frames), args.modality)))
@@ -170,6 +239,8 @@ def main() -> None:
             f"  {way}: one process {rss:.1f} GB resident ({anon:.1f} GB its own), load {load:.0f} s; "
             f"4 processes {4 * (rss - shared) + shared:.1f} GB (each its own, the mapped pages once)"
         )
+    if args.stage:
+        run_stage_table(args, work, sizes)
 
 
 if __name__ == "__main__":
