@@ -3,7 +3,7 @@ for the frame store (step 2's files memory-mapped, each batch decoded to float32
 replaced (every video scaled to float32 once, concatenated, then made channels-last for training).
 
     python benchmarks/bench_frame_store.py [--side 256] [--frames 2000,4000,8000] [--modality rgb]
-        [--stage [--baseline path/to/a/worktree/of/earlier/code]]
+        [--stage [--baseline path/to/a/worktree/of/earlier/code] [--stage-frames 4000,8000]]
 
 It writes synthetic segmented videos as step 2 writes them (``np.savez``: uint8 RGB, 16-bit depth, the mask;
 200 frames a drop, a garment square on a zero background) into ``--work``, then measures each way at each size in
@@ -15,13 +15,16 @@ to the paper's 40000 (20 garments x 10 drops x 200 frames) in one process and un
 mapped pages are the page cache's, shared by the processes; anonymous memory is each process's.
 Training time is the model's (FLOPs: docs/benchmarks.md), not the data's. With ``--stage`` it then runs step 3
 itself (``ablation.run_stage``: a one-epoch compact grid on fold 1, one seed, ``STAGE_OVERRIDES``) on each size,
-with this checkout's code and with ``--baseline``'s, and prints the stage's seconds and peak resident memory.
+with this checkout's code and with ``--baseline``'s, and prints the stage's seconds, its peak resident memory and
+its peak anonymous memory (the resident memory less the clean pages of the mapped files, which the kernel can
+drop and read again).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import subprocess
 import sys
 import threading
@@ -153,6 +156,7 @@ def stage_child(work: Path, frames: int, modality: str, tree: Path) -> dict:
     torch.set_num_threads(1)
     cfg = config.load("ablation", tree / "params.yaml", {**STAGE_OVERRIDES, "modalities": modality})
     out = work / f"stage-{frames}-{tree.name}"
+    shutil.rmtree(out, ignore_errors=True)  # a fresh run: no finished cell to resume
     paths = ab.AblationPaths(
         videos_csv=work / f"videos-{frames}.csv",
         segment_dir=work / "segment",
@@ -163,13 +167,15 @@ def stage_child(work: Path, frames: int, modality: str, tree: Path) -> dict:
         grid_path=out / "ablation_grid.json",
     )
     start = time.perf_counter()
-    ab.run_stage(cfg, paths, device="cpu", nproc=1, progress=False)
+    with PeakAnonymous() as anon:
+        ab.run_stage(cfg, paths, device="cpu", nproc=1, progress=False)
     metrics = json.loads((out / "ablation.json").read_text())
     return {
         "code": tree.name,
         "frames": frames,
         "stage_s": round(time.perf_counter() - start, 1),
         "peak_rss_gb": round(status_kb("VmHWM") / 1e6, 2),
+        "peak_anon_gb": round(anon.peak / 1e6, 2),
         "shape_test_acc": metrics.get("shape_test_acc"),
     }
 
@@ -197,6 +203,7 @@ def main() -> None:
     ap.add_argument("--work", default="/tmp/cpdyn-frame-store")
     ap.add_argument("--stage", action="store_true", help="also run step 3 itself on the data set (minutes)")
     ap.add_argument("--baseline", help="with --stage: a checkout of earlier code to run step 3 with too")
+    ap.add_argument("--stage-frames", help="with --stage: its sizes (default: --frames)")
     ap.add_argument("--child", help=argparse.SUPPRESS)
     ap.add_argument("--stage-child", help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -210,7 +217,8 @@ def main() -> None:
         print(json.dumps(child(way, work, int(frames), args.modality)))
         return
     sizes = [int(n) for n in args.frames.split(",")]
-    for n in sizes:
+    stage_sizes = [int(n) for n in (args.stage_frames or args.frames).split(",")]
+    for n in sorted(set(sizes) | (set(stage_sizes) if args.stage else set())):
         write_data_set(work, args.side, n)
     disk = sum(p.stat().st_size for p in (work / "segment").glob("*.npz")) / len(list((work / "segment").glob("*.npz")))
     rows = []
@@ -240,7 +248,7 @@ def main() -> None:
             f"4 processes {4 * (rss - shared) + shared:.1f} GB (each its own, the mapped pages once)"
         )
     if args.stage:
-        run_stage_table(args, work, sizes)
+        run_stage_table(args, work, stage_sizes)
 
 
 if __name__ == "__main__":
