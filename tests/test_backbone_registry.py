@@ -14,6 +14,7 @@ from cpdyn.ablation.outputs import grid_metrics, paper_table
 from cpdyn.errors import CpdynError
 from cpdyn.feature_cache import load_extractors
 from cpdyn.frames import garment_numbers, parse_list, video_split
+from cpdyn.labels import TASK_CLASSES
 from tests.conftest import REPO
 from tests.test_retrain import segmented_videos
 
@@ -65,7 +66,7 @@ def test_a_toy_backbone_added_through_the_registry_is_trained_tabled_saved_and_l
     assert isinstance(extractor[0].net.features[0], nn.Conv2d) and extractor[0].net.features[0].out_channels == 6
     split = video_split(videos_csv, 1, cfg.val_garments)
     metrics, _ = grid_metrics(grid, dict(zip(split.video_id, split.garment, strict=True)), 100, seed=0)
-    table = paper_table(grid, "shape", metrics)
+    table = paper_table(grid, "shape", metrics, list(TASK_CLASSES["shape"]))
     assert ("toy CNN (depth)", "cpdyn") in table.index  # its title, after the paper's rows it has none of
     out = tmp_path / "ablation"
     out.mkdir()

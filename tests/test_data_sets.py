@@ -82,6 +82,8 @@ def test_step_3_runs_every_fold_the_data_has_and_names_the_garments_it_cannot_te
     # a data set of pants and towels: chance and the class averages over those two shapes, and the rest named
     assert grid["data"]["classes_present"]["shape"] == ["pant", "towel"]
     assert grid["data"]["classes_absent"]["shape"] == ["shirt", "sweater", "tshirt"]
+    shape_table = pd.read_csv(root / "ablation" / "table_shape.csv")
+    assert {"P", "TW"} <= set(shape_table.columns) and not {"SH", "SW", "TS"} & set(shape_table.columns)
     text = grid_text(grid)
     assert "**Shape** (chance 50 %)" in text and "The data has no shape shirt, sweater, tshirt" in text
     assert (", ".join(untested) + " train in every fold") in text if untested else "never tested" not in text

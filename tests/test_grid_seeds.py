@@ -127,7 +127,7 @@ def test_a_cells_mean_and_spread_are_those_of_its_seeds():
     assert m["class_avg_acc_sd"] == pytest.approx(np.std(by_seed, ddof=1), abs=1e-4)
     lo, hi = m["class_avg_ci95"]
     assert lo < m["class_avg_acc"] < hi  # garments and seeds resampled: the seeds' spread is inside
-    table = paper_table(runs, "shape", grid)
+    table = paper_table(runs, "shape", grid, list(TASK_CLASSES["shape"]))
     ours = table.loc[("compact CNN (depth)", "cpdyn")]
     assert ours["Average"] == f"{100 * np.mean(by_seed):.1f} ± {100 * np.std(by_seed, ddof=1):.1f}"
     assert ours["seeds"] == "3"

@@ -170,7 +170,7 @@ def test_paper_tables_put_ours_next_to_the_papers():
     )
     entry = {"class_avg_ci95": [0.2, 0.805], "ensemble_class_avg_acc": 0.4, "val_cross_entropy": 1.25}
     grid = {"alexnet-depth": {"shape": entry, "weight": entry}, "compact-depth": {"shape": entry}}
-    t1 = ab.paper_table([r], "shape", grid)
+    t1 = ab.paper_table([r], "shape", grid, list(TASK_CLASSES["shape"]))
     assert list(t1.columns) == [
         *["P", "SH", "SW", "TW", "TS", "Average"],
         *["95 % CI", "ensemble", "seeds", "val CE", "TFLOP", "s"],
@@ -185,11 +185,13 @@ def test_paper_tables_put_ours_next_to_the_papers():
     )  # no sweater unseen
     assert ours["Average"] == "50.0"  # mean over the classes present: (50 + 100 + 0) / 3
     assert t1.loc[("AlexNet (depth)", "paper")]["Average"] == "47.6"
-    t2 = ab.paper_table([r], "weight", grid)
+    t2 = ab.paper_table([r], "weight", grid, list(TASK_CLASSES["weight"]))
     assert list(t2.columns)[:4] == ["Light", "Medium", "Heavy", "Average"]
     assert t2.loc[("AlexNet (depth)", "paper")].tolist()[:4] == ["72.0", "18.0", "55.0", "48.3"]
     compact = ab.RunResult(run_spec("compact", "depth", ("shape",)), history, pd.DataFrame(), {"shape": cm})
-    t3 = ab.paper_table([r, compact], "shape", grid)  # cpdyn's own backbone after the paper's, with no paper row
+    t3 = ab.paper_table(
+        [r, compact], "shape", grid, list(TASK_CLASSES["shape"])
+    )  # cpdyn's own backbone after the paper's, with no paper row
     assert list(t3.index)[-1] == ("compact CNN (depth)", "cpdyn") and ("compact CNN (depth)", "paper") not in t3.index
 
 

@@ -193,12 +193,12 @@ def grid_comparisons(cells: dict[tuple[str, str, str], GridCell], draws: SeedGar
     return out
 
 
-def paper_table(results: list[RunResult], task: str, grid: dict) -> pd.DataFrame:
+def paper_table(results: list[RunResult], task: str, grid: dict, classes: list[str]) -> pd.DataFrame:
     """Table 1 (shape) or 2 (weight): this run's per-class accuracy next to the paper's, each cpdyn cell as
     ``mean ± sd`` over its training seeds, with its class average's 95 % interval over garments and seeds, the
     seed ensemble's class average, the validation cross-entropy of the kept epochs (seed mean: the score that
     picks the extractor), its training TFLOP and seconds (all seeds) (``grid``: ``cell_metrics`` by cell and
-    task).
+    task). A class column is there for each of ``classes`` (those the data has): an absent class has no recall.
 
     Rows follow the paper's order, cpdyn's own backbones (no paper row) after them."""
     rows = []
@@ -236,7 +236,10 @@ def paper_table(results: list[RunResult], task: str, grid: dict) -> pd.DataFrame
                     **dict.fromkeys(costs, ""),
                 }
             )
-    return pd.DataFrame(rows).set_index(["Feature extractor", "Source"]) if rows else pd.DataFrame()
+    if not rows:
+        return pd.DataFrame()
+    absent = [col for col, c in zip(TABLE_COLUMNS[task], TASK_CLASSES[task], strict=True) if c not in classes]
+    return pd.DataFrame(rows).drop(columns=absent).set_index(["Feature extractor", "Source"])
 
 
 def grid_metrics(results: list[RunResult], garment_of: dict[str, str], n_boot: int, seed: int) -> tuple[dict, dict]:
@@ -513,7 +516,7 @@ def write_outputs(
     by_fold = extractor_by_fold(extractor, *selected)
     write_csv(out_dir / files.EXTRACTOR_BY_FOLD, by_fold)
     split = first_split
-    tables = {t: paper_table(grid_runs, t, grid) for t in ("shape", "weight")}
+    tables = {t: paper_table(grid_runs, t, grid, data["classes_present"][t]) for t in ("shape", "weight")}
     for t, table in tables.items():
         if not table.empty:
             write_csv(files.paper_table(out_dir, t), table.reset_index())
