@@ -17,7 +17,8 @@ Training time is the model's (FLOPs: docs/benchmarks.md), not the data's. With `
 itself (``ablation.run_stage``: a one-epoch compact grid on fold 1, one seed, ``STAGE_OVERRIDES``) on each size,
 with this checkout's code and with ``--baseline``'s, and prints the stage's seconds, its peak resident memory and
 its peak anonymous memory (the resident memory less the clean pages of the mapped files, which the kernel can
-drop and read again).
+drop and read again), then steps 4-5's frame path on the extractor it trained (``features_child``): the load, the
+feature cache's seconds and bytes a frame, and the same two peaks.
 """
 
 from __future__ import annotations
@@ -180,6 +181,36 @@ def stage_child(work: Path, frames: int, modality: str, tree: Path) -> dict:
     }
 
 
+def features_child(work: Path, frames: int) -> dict:
+    """Steps 4 and 5's frame path on the data set, in this process: the extractor step 3 trained (``--stage``'s run
+    with this code) frozen, every video of its fold loaded (``feature_cache.extractor_videos``) and its feature
+    maps cached (``cache_features``): what each of steps 4 and 5 does per fold before any dynamics model."""
+    import torch
+
+    from cpdyn import feature_cache as fc
+
+    torch.set_num_threads(1)
+    fold_dir = work / f"stage-{frames}-{REPO.name}" / "ablation" / "fold1"
+    (net, _), *_ = fc.load_extractors(fold_dir).values()
+    net = fc.freeze(net)
+    with PeakAnonymous() as anon:
+        start = time.perf_counter()
+        data = fc.extractor_videos(net, work / f"videos-{frames}.csv", work / "segment", fold_dir / "split.csv")
+        load_s = time.perf_counter() - start
+        start = time.perf_counter()
+        cache = fc.cache_features(net, data, "fp32", progress=False)
+        cache_s = time.perf_counter() - start
+    held = sum(c.numel() * c.element_size() for c in cache.values())
+    return {
+        "frames": frames,
+        "load_s": round(load_s, 2),
+        "feature_cache_s": round(cache_s, 1),
+        "cache_kb_per_frame": round(held / frames / 1e3, 1),
+        "peak_rss_gb": round(status_kb("VmHWM") / 1e6, 2),
+        "peak_anon_gb": round(anon.peak / 1e6, 2),
+    }
+
+
 def run_stage_table(args, work: Path, sizes: list[int]) -> None:
     """Step 3 itself with this checkout's code and with ``--baseline``'s (a git worktree of an earlier commit)."""
     trees = [REPO] + ([Path(args.baseline)] if args.baseline else [])
@@ -192,6 +223,15 @@ def run_stage_table(args, work: Path, sizes: list[int]) -> None:
                 sys.exit(done.stderr[-3000:])
             rows.append(json.loads(done.stdout.strip().splitlines()[-1]))
     print(f"\nstep 3 ({args.modality}, {STAGE_OVERRIDES}), one thread:")
+    print(pd.DataFrame(rows).to_string(index=False))
+    rows = []
+    for n in sizes:  # steps 4-5's frame path on the extractor this code's step 3 trained
+        cmd = [sys.executable, __file__, "--side", str(args.side), "--work", args.work, "--features-child", str(n)]
+        done = subprocess.run(cmd, capture_output=True, text=True)
+        if done.returncode:
+            sys.exit(done.stderr[-3000:])
+        rows.append(json.loads(done.stdout.strip().splitlines()[-1]))
+    print("\nsteps 4-5's frame path (fold 1's extractor, every video loaded and its feature maps cached), one thread:")
     print(pd.DataFrame(rows).to_string(index=False))
 
 
@@ -206,8 +246,12 @@ def main() -> None:
     ap.add_argument("--stage-frames", help="with --stage: its sizes (default: --frames)")
     ap.add_argument("--child", help=argparse.SUPPRESS)
     ap.add_argument("--stage-child", help=argparse.SUPPRESS)
+    ap.add_argument("--features-child", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args()
     work = Path(args.work) / f"side{args.side}"
+    if args.features_child:
+        print(json.dumps(features_child(work, args.features_child)))
+        return
     if args.stage_child:
         tree, frames = args.stage_child.rsplit(":", 1)
         print(json.dumps(stage_child(work, int(frames), args.modality, Path(tree))))
