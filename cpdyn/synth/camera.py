@@ -14,7 +14,6 @@ as the real sensor reports them.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import cv2
@@ -39,10 +38,6 @@ class XtionCamera:
     near_plane_m: float = 0.1
     far_plane_m: float = 8.0
 
-    @property
-    def vertical_fov_deg(self) -> float:
-        return math.degrees(2.0 * math.atan(self.height / 2.0 / self.fy))
-
     def scaled(self, width: int, height: int) -> XtionCamera:
         """The same camera at another resolution (the Xtion also streams QVGA and QQVGA, decimated from VGA).
 
@@ -53,11 +48,6 @@ class XtionCamera:
         return replace(
             self, width=width, height=height, fx=self.fx * width / self.width, fy=self.fy * height / self.height
         )
-
-    def depth_buffer_to_metres(self, zbuffer: np.ndarray) -> np.ndarray:
-        """OpenGL z-buffer values in [0, 1] to metric z along the optical axis."""
-        n, f = self.near_plane_m, self.far_plane_m
-        return (f * n / (f - (f - n) * zbuffer.astype(np.float64))).astype(np.float32)
 
     def sense_depth(self, z_m: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """What the sensor reports for the true depth ``z_m``: uint16 millimetres, 0 = missing.

@@ -208,18 +208,6 @@ def mesh_pattern(polygons: list[np.ndarray], spacing: float) -> tuple[np.ndarray
     return pts[inside.ravel()][used], remap[faces]
 
 
-def write_obj(path: str, vertices_xyz: np.ndarray, faces: np.ndarray, uv: np.ndarray | None = None) -> None:
-    """Write a triangle mesh as Wavefront OBJ (for viewing a pattern's mesh in other tools)."""
-    lines = [f"v {x:.5f} {y:.5f} {z:.5f}" for x, y, z in vertices_xyz]
-    if uv is not None:
-        lines += [f"vt {u:.5f} {v:.5f}" for u, v in uv]
-        lines += [f"f {a + 1}/{a + 1} {b + 1}/{b + 1} {c + 1}/{c + 1}" for a, b, c in faces]
-    else:
-        lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in faces]
-    with open(path, "w") as fh:
-        fh.write("\n".join(lines) + "\n")
-
-
 def _spec(shape, n, scale, gsm, layers, stiffer, colour):
     """A garment of the shape's fabric; ``stiffer`` scales its stretch and bending stiffness (garments differ)."""
     f = FABRICS[SHAPE_FABRIC[shape]]
