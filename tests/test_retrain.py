@@ -3,8 +3,6 @@ gives, byte for byte, the predictions of the first run: the resume keyed on para
 
 import pickle
 
-import numpy as np
-import pandas as pd
 import pytest
 
 from cpdyn import ablation as ab
@@ -13,29 +11,12 @@ from cpdyn.ablation.outputs import write_predictions
 from cpdyn.checkpoints import load_checkpoint
 from cpdyn.frames import garment_numbers
 from tests.conftest import REPO
-
-GARMENTS = [f"{s}_{n}" for s in ("pant", "towel") for n in (1, 2, 3)]
+from tests.test_data_sets import segmented_data_set
 
 
 def segmented_videos(tmp_path, frames=6, side=32):
-    rng = np.random.default_rng(0)
-    seg = tmp_path / "segment"
-    seg.mkdir()
-    rows = []
-    for g in GARMENTS:
-        vid = f"{g}_move1"
-        depth = rng.integers(800, 1600, (frames, side, side)).astype(np.uint16)
-        mask = np.zeros((frames, side, side), bool)
-        mask[:, 8:24, 8:24] = True
-        depth[~mask] = 0
-        rgb = rng.integers(0, 255, (frames, side, side, 3)).astype(np.uint8)
-        np.savez(seg / f"{vid}.npz", depth=depth, rgb=rgb, mask=mask, frame=np.arange(1, frames + 1))
-        shape = g.split("_")[0]
-        rows.append(
-            {"video_id": vid, "garment": g, "shape": shape, "weight_class": "light" if shape == "towel" else "heavy"}
-        )
-    pd.DataFrame(rows).to_csv(tmp_path / "videos.csv", index=False)
-    return tmp_path / "videos.csv", seg
+    """Three pants and three towels, one drop each, as step 2 writes them (``segmented_data_set``)."""
+    return segmented_data_set(tmp_path, {"pant": [1, 2, 3], "towel": [1, 2, 3]}, frames=frames, side=side)
 
 
 class _Payload:
