@@ -84,16 +84,79 @@ def result_sources(module: str) -> list:
     ]
 
 
+def _source_text(source) -> tuple[str, str]:
+    """(name, text) of a module, a function or a source file: a file of the package by its path from the
+    package's parent folder (``cpdyn/frames.py``), code by its dotted name."""
+    import inspect
+
+    if isinstance(source, (str, os.PathLike)):
+        path = Path(source).resolve()
+        root = Path(__file__).resolve().parent.parent
+        return (path.relative_to(root).as_posix() if path.is_relative_to(root) else str(path)), path.read_text()
+    return f"{source.__module__}.{source.__qualname__}", inspect.getsource(source)
+
+
 def code_fingerprint(*sources) -> str:
     """sha256 of the source of ``sources`` (modules, or paths of source files such as the LSTM's C
     cell): checkpoints written by other code are not resumed."""
     import hashlib
-    import inspect
 
     h = hashlib.sha256()
     for m in sources:
-        h.update((Path(m).read_text() if isinstance(m, (str, os.PathLike)) else inspect.getsource(m)).encode())
+        h.update(_source_text(m)[1].encode())
     return h.hexdigest()[:16]
+
+
+def code_files(*sources) -> dict[str, str]:
+    """Per source (``code_fingerprint``'s) its name and the sha256 of its text: a checkpoint's record of the code
+    that wrote it, so that a rerun names the files whose edit made it train afresh (``resume``)."""
+    import hashlib
+
+    named = (_source_text(m) for m in sources)
+    return {name: hashlib.sha256(text.encode()).hexdigest()[:12] for name, text in named}
+
+
+def params_changes(saved, params, where: str = "") -> list[str]:
+    """What differs between a checkpoint's ``saved`` params and a run's ``params`` (both plain data), one
+    phrase a difference: a param's old and new value by its dotted name, a file of the ``code`` record
+    (``code_files``) that changed, came or went."""
+    if isinstance(saved, dict) and isinstance(params, dict):
+        out = []
+        for key in sorted(set(saved) | set(params), key=str):
+            name = f"{where}.{key}" if where else str(key)
+            if key not in saved:
+                out.append(f"{name} is new")
+            elif key not in params:
+                out.append(f"{name} is gone")
+            elif where == "" and key == "code" and isinstance(saved[key], dict) and isinstance(params[key], dict):
+                old, new = saved[key], params[key]
+                out += [f"{f} changed" for f in sorted(set(old) & set(new)) if old[f] != new[f]]
+                out += [f"{f} is new code" for f in sorted(set(new) - set(old))]
+                out += [f"{f} is no longer code of the run" for f in sorted(set(old) - set(new))]
+            else:
+                out += params_changes(saved[key], params[key], name)
+        return out
+    if saved == params:
+        return []
+    if where == "code":
+        return ["the code changed (written by another version of cpdyn)"]
+
+    def short(v) -> str:
+        text = repr(v)
+        return text if len(text) <= 40 else text[:37] + "..."
+
+    return [f"{where or 'params'}: {short(saved)} -> {short(params)}"]
+
+
+def notice(message: str) -> None:
+    """A line for whoever runs the stage: on the process's real stderr (the console under ``dvc repro``, beside
+    the progress bars; papermill keeps the notebook's own stderr), only from the main process."""
+    import sys
+
+    from tqdm import tqdm
+
+    if is_main_process():
+        tqdm.write(message, file=sys.__stderr__ or sys.stderr)
 
 
 def plain_state(value):
@@ -178,7 +241,8 @@ def resume(path: str | os.PathLike | None, params: dict) -> dict | None:
     """The checkpoint at ``path`` if it was written by a run with exactly these ``params``.
 
     A checkpoint that cannot be read safely (another version's, or not ours) is not resumed:
-    a warning names it, and the training starts afresh and overwrites it."""
+    a warning names it, and the training starts afresh and overwrites it. One written with other params,
+    data or code is not resumed either, and ``notice`` says why: what changed (``params_changes``)."""
     if path is None or not Path(path).is_file():
         return None
     try:
@@ -186,7 +250,13 @@ def resume(path: str | os.PathLike | None, params: dict) -> dict | None:
     except CpdynError as err:
         warnings.warn(f"{err} Training afresh.", stacklevel=2)
         return None
-    return state if state.get("params") == plain_state(params) else None
+    params = plain_state(params)
+    if state.get("params") == params:
+        return state
+    changes = params_changes(state.get("params"), params)
+    shown = "; ".join(changes[:4]) + (f"; and {len(changes) - 4} more" if len(changes) > 4 else "")
+    notice(f"training afresh, not from {path}: {shown or 'its params differ'}")
+    return None
 
 
 class BestEpoch:

@@ -24,7 +24,7 @@ import pandas as pd
 import torch
 
 from cpdyn import stage_files as files
-from cpdyn.checkpoints import TrainingRun, code_fingerprint, result_sources, save_checkpoint
+from cpdyn.checkpoints import TrainingRun, code_files, result_sources, save_checkpoint
 from cpdyn.config import LstmConfig
 from cpdyn.errors import ParamError
 from cpdyn.feature_cache import cache_features, extractor_videos, feature_maps, freeze, load_extractors
@@ -352,7 +352,7 @@ def train_stage(
 
     extractors = load_extractors(ablation_dir)
     split_csv = Path(ablation_dir) / files.SPLIT
-    code = code_fingerprint(*result_sources(__name__), lstm_kernel.CELL_SOURCE)
+    code = code_files(*result_sources(__name__), lstm_kernel.CELL_SOURCE)
     loaded, data, caches, params = {}, {}, {}, {}  # per extractor its videos and maps; per task what it reads
     seeds = cfg.seed_list()
     for task, (net, state) in extractors.items():

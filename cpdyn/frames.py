@@ -37,10 +37,9 @@ def garment_relative_depth(depth: np.ndarray, full_scale: float) -> np.ndarray:
     what it is. Frames with no garment pixel stay all zero."""
     d = depth.astype(np.float32)
     out = np.zeros_like(d)
-    for t in range(len(d)):
+    for t, median in enumerate(frame_medians(d)):
         on = d[t] > 0
         if on.any():
-            median = np.median(d[t][on])
             out[t][on] = np.clip(0.5 + (median - d[t][on]) / (GARMENT_DEPTH_RANGE * full_scale), 0.02, 1.0)
     return out
 
@@ -107,10 +106,11 @@ def video_input(seg: dict[str, np.ndarray], modality: str, depth_bits: int, dept
 
 
 def video_frames(
-    seg: dict[str, np.ndarray], modality: str, depth_bits: int, depth_input: str, medians: np.ndarray | None = None
+    seg: dict[str, np.ndarray], modality: str, depth_bits: int, depth_input: str, medians=frame_medians
 ) -> Frames:
-    """One segmented video's frames for ``modality``, held as step 2 stored them (``Frames``); ``medians``:
-    its ``frame_medians``, when known."""
+    """One segmented video's frames for ``modality``, held as step 2 stored them (``Frames``); ``medians``: what
+    gives the garment's median depth of each frame from the video's depth (``frame_medians``, or a cache of it),
+    called only for garment-relative depth."""
     if modality not in ("depth", "rgb"):
         raise CpdynError(f"modality {modality!r} is not depth or rgb (params.yaml)")
     if modality == "depth" and depth_input not in DEPTH_INPUTS:
@@ -119,7 +119,7 @@ def video_frames(
     n = len(stored)
     scale = depth_full_scale(depth_bits) if modality == "depth" else 255.0
     garment = modality == "depth" and depth_input == "garment"
-    median = (frame_medians(seg["depth"]) if medians is None else medians) if garment else np.zeros(n, np.float32)
+    median = medians(seg["depth"]) if garment else np.zeros(n, np.float32)
     return Frames(
         (torch.from_numpy(stored if stored.flags.writeable else stored.copy()),),
         torch.from_numpy(median),
@@ -157,7 +157,8 @@ class Frames:
 
     @property
     def nbytes_per_frame(self) -> int:
-        """The bytes one frame holds (the float32 input: 4 a pixel and channel)."""
+        """The bytes one frame holds as stored (1 a pixel and channel for RGB, 2 a pixel for 16-bit depth), not
+        the 4 a pixel and channel of its float32 input."""
         c = self.chunks[0] if self.chunks else torch.empty(0)
         return c[0].numel() * c.element_size() if len(c) else 0
 
@@ -173,18 +174,22 @@ class Frames:
             key = positions
         return Frames((chunk,), self.median[key], self.scale[key], self.modality, self.depth_input)
 
+    def __post_init__(self):
+        # where each chunk starts among the frames, and the chunks as numpy arrays (views): a batch's gather
+        # (``_gather``) copies frame by frame, several times faster than torch's per-video indexing at a batch
+        object.__setattr__(self, "_starts", np.cumsum([0] + [len(c) for c in self.chunks]))
+        object.__setattr__(self, "_arrays", [c.numpy() for c in self.chunks] if len(self.chunks) > 1 else [])
+
     def _gather(self, positions: torch.Tensor) -> torch.Tensor:
         if len(self.chunks) == 1 or not len(positions):
             return self.chunks[0][positions]
-        starts = torch.tensor([0] + [len(c) for c in self.chunks]).cumsum(0)
-        video = torch.searchsorted(starts[1:].contiguous(), positions.contiguous(), right=True)
-        local = positions - starts[video]
-        parts, where = [], []
-        for v in torch.unique(video).tolist():  # one gather a video (torch cannot scatter into uint16)
-            pick = torch.nonzero(video == v).flatten()
-            parts.append(self.chunks[v][local[pick]])
-            where.append(pick)
-        return torch.cat(parts)[torch.argsort(torch.cat(where))]
+        pos = positions.numpy()
+        video = np.searchsorted(self._starts[1:], pos, side="right")
+        local = pos - self._starts[video]
+        out = np.empty((len(pos), *self._arrays[0].shape[1:]), dtype=self._arrays[0].dtype)
+        for i, (v, t) in enumerate(zip(video.tolist(), local.tolist())):
+            out[i] = self._arrays[v][t]
+        return torch.from_numpy(out)
 
     def decode(self, device) -> torch.Tensor:
         """The float32 model input on ``device``: the compact frames are moved, then scaled there."""
@@ -324,7 +329,11 @@ def load_videos(
             raise CpdynError(
                 f"{path} is missing for video {row.video_id}: run the segment stage first (dvc repro segment)"
             )
-        seg = map_segmented(path)
-        medians = file_medians(path, seg["depth"]) if modality == "depth" and depth_input == "garment" else None
-        inputs[row.video_id] = video_frames(seg, modality, int(getattr(row, "depth_bits", 16)), depth_input, medians)
+        inputs[row.video_id] = video_frames(
+            map_segmented(path),
+            modality,
+            int(getattr(row, "depth_bits", 16)),
+            depth_input,
+            lambda depth, path=path: file_medians(path, depth),
+        )
     return VideoSet(videos, inputs)

@@ -270,7 +270,16 @@ class GarmentNet(nn.Module):
         return {t: self.classify(fmap, t) for t in self.heads}
 
     def first_conv(self) -> nn.Conv2d:
-        return self.features[0]
+        """The trunk's first convolution, at any depth of it (``features[0]``, or MobileNet's ``features[0][0]``)."""
+        return self.features.get_submodule(first_conv_name(self.features))
+
+
+def first_conv_name(trunk: nn.Module) -> str:
+    """The name in ``trunk`` of its first convolution (``"0"``, ``"0.0"``): the one a depth network replaces."""
+    name = next((n for n, m in trunk.named_modules() if isinstance(m, nn.Conv2d)), None)
+    if name is None:
+        raise TypeError(f"a backbone's trunk has no convolution: {type(trunk).__name__}")
+    return name
 
 
 def load_model(path: str | os.PathLike) -> tuple[GarmentNet, dict]:

@@ -10,7 +10,7 @@ from pathlib import Path
 import torch
 
 from cpdyn.errors import CpdynError
-from cpdyn.models import GarmentNet, _torchvision_model, _trunk, get_backbone, stem_for
+from cpdyn.models import GarmentNet, _torchvision_model, _trunk, first_conv_name, get_backbone, stem_for
 
 
 def imagenet_state_dict(backbone: str, progress: bool = True) -> dict:
@@ -109,8 +109,9 @@ def load_backbone_weights(net: GarmentNet, weights: str, progress: bool = True) 
     tv.load_state_dict(state, strict=False)
     features, _, _ = _trunk(net.backbone, tv, "rgb", "backbone", "torchvision")
     trunk_state = features.state_dict()
-    if net.modality == "depth":
-        trunk_state = {k: v for k, v in trunk_state.items() if not k.startswith("0.")}
+    if net.modality == "depth":  # the new 1-channel conv keeps its own initialisation
+        first = first_conv_name(features) + "."
+        trunk_state = {k: v for k, v in trunk_state.items() if not k.startswith(first)}
     net.features.load_state_dict(trunk_state, strict=False)
     return True
 

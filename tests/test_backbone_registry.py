@@ -82,3 +82,40 @@ def test_a_backbone_of_cpdyn_s_own_refuses_imagenet_weights_with_the_fix(toy_reg
     net = models.GarmentNet("toy", "depth", {"shape": 5}, "16", "garment", "backbone", "shared")
     with pytest.raises(CpdynError, match="no ImageNet weights of toy.*set ablation.weights to none"):
         weights.load_backbone_weights(net, "imagenet", progress=False)
+
+
+def mobilenet_trunk(tv, modality, pool):
+    """docs/architecture.md's example: MobileNetV3's features, whose first convolution is nested (features[0][0])."""
+    features = tv.features
+    if modality == "depth":
+        features[0][0] = nn.Conv2d(1, 16, kernel_size=3, stride=2, padding=1, bias=False)
+    return features, tv.avgpool, 576
+
+
+def test_a_torchvision_backbone_with_a_nested_first_conv_loads_its_weights_and_fine_tunes_that_conv(tmp_path):
+    """The docs' MobileNet entry: on depth its new 1-channel conv (``features.0.0``) keeps its own initialisation
+    and trains with the heads; every other trunk tensor comes from the torchvision state dict and stays frozen."""
+    import torchvision
+
+    from tests.recipes import paper_net
+
+    entry = models.Backbone("mobilenet_v3_small", "MobileNetV3-S", mobilenet_trunk, True, "features.0.0.")
+    models.register_backbone(entry)
+    try:
+        torch.manual_seed(7)
+        state = torchvision.models.mobilenet_v3_small().state_dict()
+        path = tmp_path / "mobilenet.pth"
+        torch.save(state, path)
+        net = paper_net("mobilenet_v3_small", "depth", {"shape": 5}, weights=str(path), head="16", pool="1")
+        assert net.first_conv() is net.features[0][0] and net.first_conv().in_channels == 1
+        assert models.first_conv_name(net.features) == "0.0"
+        trunk = net.features.state_dict()
+        assert torch.equal(trunk["0.1.weight"], state["features.0.1.weight"])  # the stem's batch norm: loaded
+        assert torch.equal(trunk["12.0.weight"], state["features.12.0.weight"])
+        trainable = {n for n, p in net.named_parameters() if p.requires_grad}
+        assert {n for n in trainable if n.startswith("features.")} == {"features.0.0.weight"}
+        assert net(torch.rand(2, 1, 64, 64))["shape"].shape == (2, 5)
+        rgb = paper_net("mobilenet_v3_small", "rgb", {"shape": 5}, weights=str(path), head="16", pool="1")
+        assert torch.equal(rgb.first_conv().weight, state["features.0.0.weight"])
+    finally:
+        del models.BACKBONES[entry.name]

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from cpdyn import config
+from cpdyn import checkpoints, config
 from cpdyn.errors import ParamError
 from tests.conftest import REPO
 
@@ -305,11 +305,11 @@ def test_a_new_param_of_the_lstm_stage_retrains_nothing_in_stage_3(tmp_path):
     assert not {"config.py", "params_schema.py", "errors.py"} & names and "models.py" in names
     assert set(RESULT_NEUTRAL) <= {p.name for p in (REPO / "cpdyn").glob("*.py")}
 
-    def fingerprints(package) -> tuple[str, str]:
+    def fingerprints(package) -> tuple[dict, dict]:
         code = (
-            "from cpdyn.ablation import train; from cpdyn import checkpoints as c, lstm_kernel; "
-            "print(train._code_fingerprint());"
-            "print(c.code_fingerprint(*c.result_sources('cpdyn.dynamics'), lstm_kernel.CELL_SOURCE))"
+            "import json; from cpdyn.ablation import train; from cpdyn import checkpoints as c, lstm_kernel; "
+            "print(json.dumps([train._code_fingerprint(), "
+            "c.code_files(*c.result_sources('cpdyn.dynamics'), lstm_kernel.CELL_SOURCE)]))"
         )
         done = subprocess.run(
             [sys.executable, "-c", code],
@@ -320,7 +320,7 @@ def test_a_new_param_of_the_lstm_stage_retrains_nothing_in_stage_3(tmp_path):
             env={"PYTHONPATH": str(package.parent), "PATH": "/usr/bin:/bin"},
         )
         assert done.returncode == 0, done.stderr[-2000:]
-        return tuple(done.stdout.split())
+        return tuple(json.loads(done.stdout))
 
     copy = tmp_path / "src" / "cpdyn"
     shutil.copytree(REPO / "cpdyn", copy, ignore=shutil.ignore_patterns("__pycache__"))
@@ -339,6 +339,10 @@ def test_a_new_param_of_the_lstm_stage_retrains_nothing_in_stage_3(tmp_path):
     models_py.write_text(models_py.read_text() + "\n# a change to code stage 3 runs\n")
     after = fingerprints(copy)
     assert after[0] != before[0] and after[1] != before[1]
+    # the checkpoints' code record names the edited file, and a rerun says so
+    changed = {k for k in before[0] if after[0][k] != before[0][k]}
+    assert changed == {"cpdyn/models.py"} and "cpdyn.params_schema.head_widths" in after[0]
+    assert checkpoints.params_changes({"code": before[0]}, {"code": after[0]}) == ["cpdyn/models.py changed"]
 
 
 @pytest.mark.parametrize("cuda, amx, avx512_bf16", [(False, False, False), (False, True, True), (True, True, True)])

@@ -95,3 +95,34 @@ def test_folds_the_data_cannot_hold_are_refused_by_the_stage_with_the_numbers_it
     with pytest.raises(ParamError, match=r"ablation.folds") as err:
         ab.plan(cfg, garment_numbers(videos_csv))
     assert "pant, towel have no garment 4" in str(err.value) and "(1, 2, 3)" in str(err.value)
+
+
+def test_steps_4_and_5_pool_every_fold_of_five_garments_a_shape(tmp_path):
+    """Five garments of each shape: step 3 tests each in one of five folds, step 4 trains every fold's models on
+    its extractor, and step 5 pools the five folds' ten unseen garments (not the four folds of the sample)."""
+    from cpdyn import lstm_stage
+    from cpdyn.evaluation.run import evaluate
+
+    garments = {"pant": [1, 2, 3, 4, 5], "towel": [1, 2, 3, 4, 5]}
+    _, root = run_step_3(tmp_path, garments)
+    tiny = {"epochs": 1, "batch_size": 8, "sequence_epochs": 1, "seeds": 1}
+    paths = lstm_stage.LstmPaths(
+        videos_csv=root / "videos.csv",
+        segment_dir=root / "segment",
+        ablation_dir=root / "ablation",
+        checkpoint_dir=root / "checkpoints" / "lstm",
+        out_dir=root / "lstm",
+        plots_dir=root / "plots" / "lstm",
+        metrics_path=root / "lstm.json",
+    )
+    cfg = config.load("lstm", REPO / "params.yaml", tiny)
+    trained, metrics = lstm_stage.run_stage(cfg, paths, device="cpu", nproc=1, fold_processes=1, progress=False)
+    assert sorted(trained) == [1, 2, 3, 4, 5] and sorted(metrics) == [f"fold{k}" for k in range(1, 6)]
+    continuous = config.load("continuous", REPO / "params.yaml", {"n_boot": 100})
+    folders = (root / "videos.csv", root / "segment", root / "ablation", root / "lstm")
+    ev = evaluate(continuous, *folders, device="cpu", progress=False)
+    for task, summary in ev.metrics().items():
+        assert summary["garments"] == 10 and summary["sequences"] == 10, task
+        assert sorted(map(str, summary["folds"])) == [str(k) for k in range(1, 6)]
+    pooled = set(ev.sequences["shape"]["video_id"].str.rsplit("_move", n=1).str[0])
+    assert pooled == {f"{s}_{n}" for s, numbers in garments.items() for n in numbers}

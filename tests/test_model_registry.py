@@ -187,7 +187,7 @@ def toy_module():
 
 
 def test_a_model_in_a_module_of_its_own_is_step_4_code_and_an_edit_to_it_retrains_it(toy_module, tmp_path):
-    from cpdyn.checkpoints import code_fingerprint, cpdyn_sources, result_sources, resume
+    from cpdyn.checkpoints import code_files, cpdyn_sources, result_sources, resume
     from cpdyn.motion import train_motion_model
     from tests.test_stage_deps import _closure
 
@@ -204,7 +204,7 @@ def test_a_model_in_a_module_of_its_own_is_step_4_code_and_an_edit_to_it_retrain
     checkpoint = tmp_path / "toyfile_shape.pt"
 
     def train(epochs):
-        params = {"code": code_fingerprint(*result_sources("cpdyn.dynamics"))}
+        params = {"code": code_files(*result_sources("cpdyn.dynamics"))}
         model, history, _ = train_motion_model(
             "toyfile", "shape", data, data, hidden=3, epochs=epochs, lr=0.01, batch_size=2, seed=1,
             checkpoint=checkpoint, run_params={"kind": "toyfile", "task": "shape", **params}, progress=False,
@@ -217,6 +217,6 @@ def test_a_model_in_a_module_of_its_own_is_step_4_code_and_an_edit_to_it_retrain
     path.write_text(
         TOY_MODULE.replace("nn.Linear(in_features, n_classes)", "nn.Linear(in_features, n_classes, bias=False)")
     )
-    edited = {"code": code_fingerprint(*result_sources("cpdyn.dynamics"))}
+    edited = {"code": code_files(*result_sources("cpdyn.dynamics"))}
     assert edited != params
     assert resume(checkpoint, {"kind": "toyfile", "task": "shape", **edited}) is None  # the edit invalidates it

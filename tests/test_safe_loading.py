@@ -148,3 +148,31 @@ def test_a_training_run_saves_every_epoch_and_resumes_after_the_last(tmp_path):
     other = _Counter()
     ran, _ = train(2, other, {"lr": 0.2})
     assert ran == [1, 2] and other.n == 20  # another run's checkpoint is not resumed
+
+
+def test_a_checkpoint_not_resumed_says_what_changed(tmp_path, capfd):
+    """A rerun that trains afresh names its cause: the params that differ, old and new, and the files of its code
+    record that changed, came or went."""
+    from cpdyn.checkpoints import params_changes
+
+    path = tmp_path / "cell.pt"
+    code = {"cpdyn/frames.py": "aaa", "cpdyn/models.py": "bbb", "cpdyn/old.py": "ccc"}
+    saved = {"train": {"lr": 0.001, "epochs": 8}, "code": code, "data": "d1"}
+    save_checkpoint(path, params=saved, epoch=1)
+    assert resume(path, saved) is not None and capfd.readouterr().err == ""  # the same run: resumed, silently
+    now = {"train": {"lr": 0.002, "epochs": 8}, "code": {**code, "cpdyn/models.py": "bbc", "cpdyn/new.py": "d"}}
+    now["data"] = "d1"
+    del now["code"]["cpdyn/old.py"]
+    assert resume(path, now) is None
+    err = capfd.readouterr().err
+    assert str(path) in err and "train.lr: 0.001 -> 0.002" in err and "cpdyn/models.py changed" in err
+    assert "cpdyn/frames.py" not in err and "epochs" not in err
+    assert params_changes(saved, now) == [
+        "cpdyn/models.py changed",
+        "cpdyn/new.py is new code",
+        "cpdyn/old.py is no longer code of the run",
+        "train.lr: 0.001 -> 0.002",
+    ]
+    older = params_changes({"code": "0123abcd"}, {"code": code})  # a checkpoint of the hash-only record
+    assert older == ["the code changed (written by another version of cpdyn)"]
+    assert params_changes({"a": 1}, {"a": 1, "b": [2]}) == ["b is new"]

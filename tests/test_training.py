@@ -278,3 +278,28 @@ def test_the_extractor_is_the_candidate_best_on_the_validation_garments_never_th
         ab.candidate_cells("vgg16-depth", ["compact"], backbones, modalities)
     with pytest.raises(ParamError, match="ablation.extractors 'vgg16'"):
         ab.candidate_cells("best", ["vgg16"], backbones, modalities)
+
+
+def test_inference_batches_hold_a_bounded_number_of_pixels():
+    """Validation and test passes run 128 frames a batch at the default 64 px and fewer at larger inputs (8 at the
+    paper's 256 px), so that they do not set step 3's peak memory; the probabilities are every frame's, in order."""
+    from cpdyn.ablation.train import inference_batch, predict_frames
+
+    class Recorder(torch.nn.Module):
+        tasks = {"shape": 2}
+
+        def __init__(self):
+            super().__init__()
+            self.w = torch.nn.Parameter(torch.ones(1))
+            self.batches = []
+
+        def forward(self, x):
+            self.batches.append(len(x))
+            return {"shape": torch.stack([x.mean((1, 2, 3)), -x.mean((1, 2, 3))], 1)}
+
+    assert (inference_batch(64), inference_batch(256), inference_batch(2048)) == (128, 8, 1)
+    for side, batches in ((64, [128, 72]), (256, [8, 8, 4])):
+        net, x = Recorder(), torch.rand(sum(batches), 1, side, side)
+        probs = predict_frames(net, x, "fp32")["shape"]
+        assert net.batches == batches and probs.shape == (len(x), 2)
+        assert np.array_equal(probs[:, 0] > 0.5, x.mean((1, 2, 3)).numpy() > 0)

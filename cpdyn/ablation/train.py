@@ -18,7 +18,7 @@ from torch import nn
 
 from cpdyn.ablation.grid import RunSpec, parse_learning_curve
 from cpdyn.augment import Augment, augment_batch, batch_generator
-from cpdyn.checkpoints import BestEpoch, TrainingRun, code_fingerprint, result_sources, resume, save_checkpoint
+from cpdyn.checkpoints import BestEpoch, TrainingRun, code_files, result_sources, resume, save_checkpoint
 from cpdyn.config import AblationConfig, TrainConfig
 from cpdyn.frames import TASK_CLASSES, Frames, VideoSet, drop_number, load_videos, model_input
 from cpdyn.metrics import ConfusionCounts, confusion_from_predictions
@@ -60,13 +60,22 @@ def frame_loss(logits: dict[str, torch.Tensor], labels: dict[str, torch.Tensor])
     return sum(nn.functional.cross_entropy(logits[t].float(), labels[t]) for t in logits)
 
 
+# an inference batch holds at most this many pixels (128 frames at 64 px): at the paper's 256 px, 8 frames, so that
+# validation and test passes do not set the stage's peak memory
+INFERENCE_PIXELS = 128 * 64 * 64
+
+
+def inference_batch(side: int) -> int:
+    """The frames of an inference batch at ``side`` x ``side`` pixels: ``INFERENCE_PIXELS``' worth, 1 to 128."""
+    return max(1, min(128, INFERENCE_PIXELS // (side * side)))
+
+
 @torch.no_grad()
-def predict_frames(
-    net: GarmentNet, x: Frames | torch.Tensor, precision: str, batch_size: int = 128
-) -> dict[str, np.ndarray]:
-    """Softmax probabilities per task for frames ``x`` ``[N, C, S, S]``."""
+def predict_frames(net: GarmentNet, x: Frames | torch.Tensor, precision: str) -> dict[str, np.ndarray]:
+    """Softmax probabilities per task for frames ``x`` ``[N, C, S, S]``, in batches of ``inference_batch``."""
     net.eval()
     device = device_of(net)
+    batch_size = inference_batch(x.shape[-1])
     out: dict[str, list[np.ndarray]] = {t: [] for t in net.tasks}
     for i in range(0, len(x), batch_size):
         xb = model_input(x[i : i + batch_size], device).contiguous(memory_format=torch.channels_last)
@@ -279,10 +288,11 @@ def training_subset(data: VideoSet, train_drops: int, frame_stride: int, test_st
     return VideoSet(videos, inputs, strides)
 
 
-def _code_fingerprint() -> str:
-    """Of the code that can change what this module trains (``result_sources``): a cell's checkpoint is not
-    resumed by other code, and a new param of another stage retrains nothing."""
-    return code_fingerprint(*result_sources(__name__))
+def _code_fingerprint() -> dict[str, str]:
+    """Of the code that can change what this module trains (``result_sources``), file by file (``code_files``): a
+    cell's checkpoint is not resumed by other code, a rerun names the files that changed, and a new param of
+    another stage retrains nothing."""
+    return code_files(*result_sources(__name__))
 
 
 def data_fingerprint(videos_csv, segment_dir) -> str:
