@@ -13,18 +13,12 @@ stages:
       - params.yaml
       - cpdyn/ablation/__init__.py
       - cpdyn/ablation/grid.py
-      - cpdyn/ablation/outputs.py
-      - cpdyn/ablation/run.py
-      - cpdyn/ablation/train.py
       - cpdyn/atomic.py
-      - cpdyn/augment.py
       - cpdyn/checkpoints.py
       - cpdyn/config.py
       - cpdyn/errors.py
       - cpdyn/frames.py
       - cpdyn/labels.py
-      - cpdyn/launch.py
-      - cpdyn/metrics.py
       - cpdyn/model_registry.py
       - cpdyn/models.py
       - cpdyn/params_check.py
@@ -35,9 +29,7 @@ stages:
       - cpdyn/splits.py
       - cpdyn/stage_files.py
       - cpdyn/tables.py
-      - cpdyn/torchrun.py
       - cpdyn/training.py
-      - cpdyn/weights.py
       - cpdyn/workers.py
     outs:
       - build/params_checked.txt:
@@ -142,6 +134,7 @@ stages:
       - cpdyn/run_spec.py
       - cpdyn/segmentation.py
       - cpdyn/splits.py
+      - cpdyn/spread.py
       - cpdyn/stage_files.py
       - cpdyn/tables.py
       - cpdyn/torchrun.py
@@ -308,44 +301,27 @@ stages:
     deps:
       - notebooks/06_report.ipynb
       - notebooks/templates/offline.html.j2
-      - cpdyn/ablation
+      - cpdyn/ablation/__init__.py
+      - cpdyn/ablation/figures.py
       - cpdyn/atomic.py
-      - cpdyn/augment.py
-      - cpdyn/checkpoints.py
       - cpdyn/config.py
       - cpdyn/continuous.py
-      - cpdyn/dynamics.py
       - cpdyn/errors.py
-      - cpdyn/evaluation
-      - cpdyn/feature_cache.py
+      - cpdyn/evaluation/__init__.py
+      - cpdyn/evaluation/figures.py
+      - cpdyn/evaluation/tables.py
       - cpdyn/figures.py
-      - cpdyn/frames.py
-      - cpdyn/frozen_head.py
       - cpdyn/labels.py
-      - cpdyn/launch.py
-      - cpdyn/lstm_cell.c
-      - cpdyn/lstm_kernel.py
       - cpdyn/metrics.py
       - cpdyn/model_registry.py
-      - cpdyn/models.py
-      - cpdyn/motion.py
-      - cpdyn/paper_lstm.py
       - cpdyn/params_schema.py
-      - cpdyn/phases.py
-      - cpdyn/progress.py
       - cpdyn/provenance.py
       - cpdyn/report.py
-      - cpdyn/run_spec.py
       - cpdyn/segmentation.py
       - cpdyn/segmentation_figures.py
-      - cpdyn/splits.py
-      - cpdyn/stacked.py
-      - cpdyn/stacked_ops.py
+      - cpdyn/spread.py
       - cpdyn/stage_files.py
       - cpdyn/tables.py
-      - cpdyn/torchrun.py
-      - cpdyn/training.py
-      - cpdyn/weights.py
       - cpdyn/workers.py
       - build/import
       - build/segment

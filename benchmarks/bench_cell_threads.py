@@ -27,9 +27,9 @@ def train_cell(backbone: str, modality: str, threads: int, batches: int, params:
     """One epoch of ``batches`` batches of one cell at ``threads`` threads: start and end times, the weights' hash
     after the epoch and before it (``initial``)."""
     torch.set_num_threads(threads)
-    from cpdyn import ablation as ab
     from cpdyn import config
     from cpdyn.ablation.grid import train_config
+    from cpdyn.ablation.train import make_optimiser, train_one_epoch
     from cpdyn.augment import Augment
     from cpdyn.labels import TASK_CLASSES
     from cpdyn.models import parse_pool
@@ -54,7 +54,7 @@ def train_cell(backbone: str, modality: str, threads: int, batches: int, params:
     x = torch.rand(n, 1 if modality == "depth" else 3, side, side, generator=g)
     x = x.contiguous(memory_format=torch.channels_last)
     labels = {t: torch.randint(0, k, (n,), generator=g) for t, k in tasks.items()}
-    optimiser = ab.make_optimiser([p for p in net.parameters() if p.requires_grad], cfg)
+    optimiser = make_optimiser([p for p in net.parameters() if p.requires_grad], cfg)
     augment = Augment(cfg.augment_rotate_deg, cfg.augment_flip, cfg.augment_scale, cfg.augment_depth_noise)
 
     def weights_hash() -> str:
@@ -65,7 +65,7 @@ def train_cell(backbone: str, modality: str, threads: int, batches: int, params:
 
     initial = weights_hash()
     start = time.time()
-    ab.train_one_epoch(net, net, optimiser, x, labels, cfg=cfg, augment=augment, epoch=1, progress=False)
+    train_one_epoch(net, net, optimiser, x, labels, cfg=cfg, augment=augment, epoch=1, progress=False)
     end = time.time()
     return {"start": start, "end": end, "weights": weights_hash(), "initial": initial}
 

@@ -14,7 +14,7 @@ what a process holds of its own, which processes do not share). The last lines e
 to the paper's 40000 (20 garments x 10 drops x 200 frames) in one process and under torchrun with 4 processes:
 mapped pages are the page cache's, shared by the processes; anonymous memory is each process's.
 Training time is the model's (FLOPs: docs/benchmarks.md), not the data's. With ``--stage`` it then runs step 3
-itself (``ablation.run_stage``: a one-epoch compact grid on fold 1, one seed, ``STAGE_OVERRIDES``) on each size,
+itself (``ablation.run.run_stage``: a one-epoch compact grid on fold 1, one seed, ``STAGE_OVERRIDES``) on each size,
 with this checkout's code and with ``--baseline``'s, and prints the stage's seconds, its peak resident memory and
 its peak anonymous memory (the resident memory less the clean pages of the mapped files, which the kernel can
 drop and read again), then steps 4-5's frame path on the extractor it trained (``features_child``): the load, the
@@ -151,14 +151,14 @@ def stage_child(work: Path, frames: int, modality: str, tree: Path) -> dict:
     sys.path.insert(0, str(tree))
     import torch
 
-    from cpdyn import ablation as ab
     from cpdyn import config
+    from cpdyn.ablation.run import AblationPaths, run_stage
 
     torch.set_num_threads(1)
     cfg = config.load("ablation", tree / "params.yaml", {**STAGE_OVERRIDES, "modalities": modality})
     out = work / f"stage-{frames}-{tree.name}"
     shutil.rmtree(out, ignore_errors=True)  # a fresh run: no finished cell to resume
-    paths = ab.AblationPaths(
+    paths = AblationPaths(
         videos_csv=work / f"videos-{frames}.csv",
         segment_dir=work / "segment",
         checkpoint_dir=out / "checkpoints",
@@ -169,7 +169,7 @@ def stage_child(work: Path, frames: int, modality: str, tree: Path) -> dict:
     )
     start = time.perf_counter()
     with PeakAnonymous() as anon:
-        ab.run_stage(cfg, paths, device="cpu", nproc=1, progress=False)
+        run_stage(cfg, paths, device="cpu", nproc=1, progress=False)
     metrics = json.loads((out / "ablation.json").read_text())
     return {
         "code": tree.name,

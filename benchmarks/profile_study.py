@@ -32,11 +32,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from cpdyn import ablation as ab
 from cpdyn import config
 from cpdyn import dynamics as dy
 from cpdyn import feature_cache as fc
 from cpdyn import stage_files as files
+from cpdyn.ablation.grid import RunSpec, fold_runs, parse_learning_curve, plan
+from cpdyn.ablation.train import frame_loss, make_optimiser, predict_frames, training_subset
 from cpdyn.augment import Augment, augment_batch, batch_generator
 from cpdyn.frames import garment_numbers, load_videos
 from cpdyn.labels import TASK_CLASSES
@@ -69,7 +70,7 @@ def forward_flops(net, x: torch.Tensor) -> int:
     return counter.get_total_flops()
 
 
-def cell_videos(spec: ab.RunSpec, val_garments: int, build: Path):
+def cell_videos(spec: RunSpec, val_garments: int, build: Path):
     """The videos of ``spec``'s fold as its run trains on them: its split, training drops and frame strides."""
     data = load_videos(
         build / "import" / files.VIDEOS,
@@ -79,10 +80,10 @@ def cell_videos(spec: ab.RunSpec, val_garments: int, build: Path):
         fold=spec.fold,
         val_garments=val_garments,
     )
-    return ab.training_subset(data, spec.train_drops, spec.frame_stride, spec.test_stride)
+    return training_subset(data, spec.train_drops, spec.frame_stride, spec.test_stride)
 
 
-def profile_cell(spec: ab.RunSpec, cfg, val_garments: int, build: Path, batches: int) -> dict:
+def profile_cell(spec: RunSpec, cfg, val_garments: int, build: Path, batches: int) -> dict:
     t0 = time.perf_counter()
     data = cell_videos(spec, val_garments, build)
     test = data.subset("test")
@@ -104,7 +105,7 @@ def profile_cell(spec: ab.RunSpec, cfg, val_garments: int, build: Path, batches:
         pool=spec.pool,
     )
     net.to(memory_format=torch.channels_last)
-    optimiser = ab.make_optimiser([p for p in net.parameters() if p.requires_grad], cfg)
+    optimiser = make_optimiser([p for p in net.parameters() if p.requires_grad], cfg)
     augment = Augment(cfg.augment_rotate_deg, cfg.augment_flip, cfg.augment_scale, cfg.augment_depth_noise)
     parts = {"augmentation": [], "forward": [], "backward": [], "optimiser": []}
     net.train()
@@ -117,7 +118,7 @@ def profile_cell(spec: ab.RunSpec, cfg, val_garments: int, build: Path, batches:
         t_aug = time.perf_counter()
         with autocast(cfg.precision, torch.device("cpu")):
             logits = net(xb)
-        loss = ab.frame_loss(logits, {k: labels[k][idx] for k in spec.tasks})
+        loss = frame_loss(logits, {k: labels[k][idx] for k in spec.tasks})
         t_fwd = time.perf_counter()
         optimiser.zero_grad(set_to_none=True)
         loss.backward()
@@ -129,8 +130,8 @@ def profile_cell(spec: ab.RunSpec, cfg, val_garments: int, build: Path, batches:
                 parts[name].append(dt)
     per_batch = {k: statistics.median(v) for k, v in parts.items()}
     steps = cfg.epochs * int(np.ceil(len(x) / cfg.batch_size))
-    val_s = _timed(lambda: ab.predict_frames(net, vx, cfg.precision))
-    test_s = _timed(lambda: ab.predict_frames(net, tx, cfg.precision))
+    val_s = _timed(lambda: predict_frames(net, vx, cfg.precision))
+    test_s = _timed(lambda: predict_frames(net, tx, cfg.precision))
     flops = forward_flops(net.eval(), x[:1])
     train_s = steps * sum(per_batch.values())
     return {
@@ -196,18 +197,16 @@ def flop_budget(abl, build: Path) -> None:
     frames it trains on (x 3: forward and backward) and evaluates on (validation every epoch, the test once)."""
     import dataclasses
 
-    train_cfg, folds, grid = ab.plan(abl, garment_numbers(build / "import" / files.VIDEOS))
+    train_cfg, folds, grid = plan(abl, garment_numbers(build / "import" / files.VIDEOS))
     grid_file = build.parent / "reports" / "ablation_grid.json"
     selected = tuple(json.loads(grid_file.read_text())["selected"].rsplit("-", 1)) if grid_file.is_file() else None
     runs = [(s, abl.grid_epochs, "grid") for s in grid]
     if selected:  # the grid's cell is the first fold's extractor where the terms are the same
         same = (abl.frame_stride, abl.epochs) == (abl.grid_frame_stride, abl.grid_epochs)
         extractor_folds = folds[1:] if same else folds
-        runs += [
-            (s, abl.epochs, "extractor") for s in ab.fold_runs(grid, [selected], extractor_folds, abl.frame_stride)
-        ]
-        first = ab.fold_runs(grid, [selected], folds[:1], abl.frame_stride)
-        for n in ab.parse_learning_curve(abl.learning_curve):
+        runs += [(s, abl.epochs, "extractor") for s in fold_runs(grid, [selected], extractor_folds, abl.frame_stride)]
+        first = fold_runs(grid, [selected], folds[:1], abl.frame_stride)
+        for n in parse_learning_curve(abl.learning_curve):
             runs += [(dataclasses.replace(s, train_drops=n), abl.epochs, "learning curve") for s in first]
     print("| run | role | train frames | epochs | GFLOP/frame (fwd) | TFLOP |\n| --- | --- | --- | --- | --- | --- |")
     total = 0.0
@@ -246,13 +245,13 @@ def main() -> None:
     if args.flops:
         flop_budget(abl, build)
         return
-    train_cfg, folds, specs = ab.plan(abl, garment_numbers(build / "import" / files.VIDEOS))
+    train_cfg, folds, specs = plan(abl, garment_numbers(build / "import" / files.VIDEOS))
     specs = [s for s in specs if s.seed == abl.seed]  # one seed of each cell: the seeds cost alike
     grid_file = Path(args.grid)
     extractor = []
     if grid_file.is_file():  # the extractor step 3 chose, on the first fold, beside the grid's cells
         selected = tuple(json.loads(grid_file.read_text())["selected"].rsplit("-", 1))
-        extractor = ab.fold_runs(specs, [selected], folds[:1], abl.frame_stride)
+        extractor = fold_runs(specs, [selected], folds[:1], abl.frame_stride)
     print(
         f"torch {torch.__version__}, {torch.get_num_threads()} threads; matmul 1024^3: "
         f"fp32 {matmul_rate(torch.float32):.0f} GFLOP/s, bf16 {matmul_rate(torch.bfloat16):.0f} GFLOP/s\n"

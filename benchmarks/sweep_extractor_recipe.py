@@ -23,8 +23,8 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from cpdyn import config
 from cpdyn import stage_files as files
-from cpdyn.ablation import fold_runs, plan, train_classifier, training_subset
-from cpdyn.ablation.train import predict_frames
+from cpdyn.ablation.grid import fold_runs, plan
+from cpdyn.ablation.train import predict_frames, train_classifier, training_subset
 from cpdyn.frames import TASK_CLASSES, garment_numbers, load_videos
 from cpdyn.weights import build_model
 

@@ -28,8 +28,8 @@ import numpy as np
 
 from cpdyn import config
 from cpdyn import stage_files as files
-from cpdyn.ablation import plan, train_classifier, training_subset
-from cpdyn.ablation.train import frame_flops, predict_frames, training_flops
+from cpdyn.ablation.grid import plan
+from cpdyn.ablation.train import frame_flops, predict_frames, train_classifier, training_flops, training_subset
 from cpdyn.frames import TASK_CLASSES, garment_numbers, load_videos
 from cpdyn.weights import build_model
 

@@ -161,7 +161,7 @@ class TrainConfig:
 class AblationConfig(TrainConfig):
     """Step 3 (``ablation:``): the grid of backbones x modalities x tasks on the first fold, the extractor
     it selects (trained on every fold), and how each cell trains (the fields of ``TrainConfig``). Lists are
-    comma-separated strings, parsed and checked by ``cpdyn.ablation.plan``."""
+    comma-separated strings, parsed and checked by ``cpdyn.ablation.grid.plan``."""
 
     backbones: str
     modalities: str

@@ -77,11 +77,11 @@ METRICS_STAGE = {"import": "import", "segment": "segment", "ablation": "ablation
 METRICS_STAGE |= {"dynamics": "continuous", "verdicts": "continuous"}
 
 
-def run_stage(cfg: config.ReportConfig, paths: ReportPaths, *, iou_target: float, progress=False) -> Study:
+def run_stage(cfg: config.ReportConfig, paths: ReportPaths, *, iou_target: float) -> Study:
     """The report stage's inputs: every table and metrics file the study report lays out, each read with the
     checked readers that name the stage to rerun when a file is missing or cut (the learning curve is optional:
-    absent without one). ``cfg``: the study's targets; ``iou_target``: step 2's. ``progress``: unused (nothing
-    long runs here), for the stages' one shape."""
+    absent without one). ``cfg``: the study's targets; ``iou_target``: step 2's. Nothing long runs here, so
+    it shows no progress."""
     from cpdyn.tables import SPLIT_COLUMNS, VIDEOS_COLUMNS
 
     build, reports = Path(paths.build_dir), Path(paths.reports_dir)

@@ -8,9 +8,10 @@ import pytest
 import torch
 from torch import nn
 
-from cpdyn import ablation as ab
 from cpdyn import config, models, weights
-from cpdyn.ablation.outputs import grid_metrics, paper_table
+from cpdyn.ablation.grid import plan
+from cpdyn.ablation.outputs import grid_metrics, paper_table, save_selected
+from cpdyn.ablation.train import train_cells
 from cpdyn.errors import CpdynError
 from cpdyn.feature_cache import load_extractors
 from cpdyn.frames import garment_numbers, parse_list, video_split
@@ -52,8 +53,8 @@ def test_a_toy_backbone_added_through_the_registry_is_trained_tabled_saved_and_l
     overrides |= {"grid_frame_stride": 2, "grid_epochs": 1, "frame_stride": 2, "learning_curve": ""}
     overrides |= {"head": "16", "batch_size": 4, "seeds": 1}
     cfg = config.load("ablation", REPO / "params.yaml", overrides)
-    grid_plan = ab.plan(cfg, garment_numbers(videos_csv))
-    grid, extractor, selected, _, _ = ab.train_cells(
+    grid_plan = plan(cfg, garment_numbers(videos_csv))
+    grid, extractor, selected, _, _ = train_cells(
         cfg,
         grid_plan,
         videos_csv=videos_csv,
@@ -70,7 +71,7 @@ def test_a_toy_backbone_added_through_the_registry_is_trained_tabled_saved_and_l
     assert ("toy CNN (depth)", "cpdyn") in table.index  # its title, after the paper's rows it has none of
     out = tmp_path / "ablation"
     out.mkdir()
-    ab.save_selected(out, extractor, *selected, 1, grid_plan[0], {})
+    save_selected(out, extractor, *selected, 1, grid_plan[0], {})
     loaded = load_extractors(out)
     net, state = loaded["shape"]
     assert net.backbone == "toy" and state["spec"]["backbone"] == "toy"

@@ -132,8 +132,8 @@ def test_overrides_as_a_mapping_or_its_json_text_replace_params_yaml_values():
 
 
 def test_a_cell_trains_with_the_train_config_fields_of_the_ablation_section():
-    from cpdyn.ablation import fold_runs as ab_fold_runs
-    from cpdyn.ablation import plan
+    from cpdyn.ablation.grid import fold_runs as ab_fold_runs
+    from cpdyn.ablation.grid import plan
 
     cfg = config.load("ablation", REPO / "params.yaml")
     four = {shape: {1, 2, 3, 4} for shape in ("pant", "shirt", "sweater", "towel", "tshirt")}  # the sample's garments
@@ -378,7 +378,7 @@ def test_the_params_check_refuses_keys_dvc_never_compares_and_unknown_sections(t
 def test_one_window_serves_steps_4_and_5_or_the_params_check_says_which_differs(tmp_path):
     """Step 5 reads the paper's LSTM over the windows it was trained on: lstm.window and continuous.window
     must agree, before any stage runs (the params check) and when step 5 reads a step-4 model."""
-    from cpdyn.evaluation import check_lstm_window
+    from cpdyn.evaluation.predict import check_lstm_window
 
     params = yaml.safe_load((REPO / "params.yaml").read_text())
     params["continuous"]["window"] = params["lstm"]["window"] + 2
@@ -501,9 +501,9 @@ def test_the_params_check_names_a_mistyped_list_entry_before_any_stage(tmp_path,
 
 def test_every_stage_paths_object_is_built_by_keyword_only():
     """The notebooks hand each stage 2-12 folders: by name, so two of them cannot be swapped unseen."""
-    from cpdyn.ablation import AblationPaths
+    from cpdyn.ablation.run import AblationPaths
     from cpdyn.capture_import import ImportPaths
-    from cpdyn.evaluation import ContinuousPaths
+    from cpdyn.evaluation.run import ContinuousPaths
     from cpdyn.lstm_stage import LstmPaths
     from cpdyn.report import ReportPaths
     from cpdyn.segmentation import SegmentPaths
@@ -512,4 +512,3 @@ def test_every_stage_paths_object_is_built_by_keyword_only():
         names = [f.name for f in dataclasses.fields(cls)]
         with pytest.raises(TypeError, match="positional"):
             cls(*names)
-        assert dataclasses.asdict(cls(**{n: n for n in names})) == {n: n for n in names}

@@ -187,7 +187,7 @@ def test_pooled_baselines_judge_each_sequence_against_its_own_folds_training_gar
 def _seed_outcome(fold, garments, motion_ok, frame_ok, readout_ok):
     import pandas as pd
 
-    from cpdyn.evaluation import FoldOutcome
+    from cpdyn.evaluation.predict import FoldOutcome
 
     n = len(garments)
     seq = pd.DataFrame({"video_id": [f"{g}_move{i}" for i, g in enumerate(garments)], "garment": garments})
@@ -205,7 +205,7 @@ def _seed_outcome(fold, garments, motion_ok, frame_ok, readout_ok):
 
 def test_the_motion_tests_pool_the_training_seeds_and_report_each_seeds_own():
     from cpdyn.config import ContinuousConfig
-    from cpdyn.evaluation import pool_seeds
+    from cpdyn.evaluation.pooling import pool_seeds
 
     cfg = ContinuousConfig(window=3, margin=0.2, patience=3, n_boot=200, precision="fp32", seed=0)
     garments = [f"pant_{g}" for g in range(1, 9) for _ in range(2)]  # 8 garments, 2 sequences each

@@ -8,8 +8,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from cpdyn import ablation as ab
 from cpdyn import config
+from cpdyn.ablation.grid import plan
+from cpdyn.ablation.run import AblationPaths, run_stage
 from cpdyn.errors import ParamError
 from cpdyn.frames import garment_numbers
 from cpdyn.report import grid_text
@@ -45,7 +46,7 @@ def segmented_data_set(root, garments: dict[str, list[int]], frames=6, side=32):
 def run_step_3(root, garments):
     videos_csv, segment_dir = segmented_data_set(root, garments)
     cfg = config.load("ablation", REPO / "params.yaml", TINY_STEP_3)
-    paths = ab.AblationPaths(
+    paths = AblationPaths(
         videos_csv=videos_csv,
         segment_dir=segment_dir,
         checkpoint_dir=root / "checkpoints",
@@ -54,7 +55,7 @@ def run_step_3(root, garments):
         metrics_path=root / "ablation.json",
         grid_path=root / "ablation_grid.json",
     )
-    return ab.run_stage(cfg, paths, device="cpu", nproc=1, progress=False), root
+    return run_stage(cfg, paths, device="cpu", nproc=1, progress=False), root
 
 
 @pytest.mark.parametrize(
@@ -93,7 +94,7 @@ def test_folds_the_data_cannot_hold_are_refused_by_the_stage_with_the_numbers_it
     videos_csv, _ = segmented_data_set(tmp_path, {"pant": [1, 2, 3], "towel": [1, 2, 3]})
     cfg = config.load("ablation", REPO / "params.yaml", {**TINY_STEP_3, "folds": "1,4"})
     with pytest.raises(ParamError, match=r"ablation.folds") as err:
-        ab.plan(cfg, garment_numbers(videos_csv))
+        plan(cfg, garment_numbers(videos_csv))
     assert "pant, towel have no garment 4" in str(err.value) and "(1, 2, 3)" in str(err.value)
 
 

@@ -14,7 +14,7 @@ import sys, torch
 sys.path.insert(0, {repo!r})
 from tests.test_training import toy_videos
 from tests.recipes import paper_net, train_config
-from cpdyn import ablation as ab
+from cpdyn.ablation.train import train_classifier
 from cpdyn.training import dist_info
 if "--single" not in sys.argv:
     torch.distributed.init_process_group("gloo")
@@ -22,7 +22,7 @@ torch.set_num_threads(1)
 data = toy_videos(frames=8)  # 10 training videos x 8 frames = 80 frames: 5 global batches of 16
 net = paper_net("alexnet", "depth", {{"shape": 5, "weight": 3}}, head="16", seed=11)
 cfg = train_config(epochs=2, batch_size=16, lr=0.01, momentum=0.9, optimiser="sgd", precision="fp32", seed=5)
-history = ab.train_classifier(net, data.subset("train"), data.subset("val"), cfg, progress=False)
+history = train_classifier(net, data.subset("train"), data.subset("val"), cfg, progress=False)
 rank, world = dist_info()
 if rank == 0:
     torch.save({{"state": net.state_dict(), "history": history.to_dict("list"), "world": world}}, sys.argv[1])

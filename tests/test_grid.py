@@ -7,9 +7,10 @@ import pytest
 import torch
 from torch import nn
 
-from cpdyn import ablation as ab
 from cpdyn import config, models, weights
-from cpdyn.ablation.grid import cell_train_config, parse_backbone_lr, validation_score
+from cpdyn.ablation.grid import cell_train_config, parse_backbone_lr, plan, validation_score
+from cpdyn.ablation.outputs import save_selected
+from cpdyn.ablation.train import train_cells
 from cpdyn.errors import ParamError
 from cpdyn.feature_cache import load_extractors
 from cpdyn.frames import TASK_CLASSES, garment_numbers, video_split
@@ -65,11 +66,11 @@ def test_each_backbone_trains_at_its_own_rate_and_a_bad_rate_is_named():
     for bad in ("alexnet:fast", "resnet:0.001", "alexnet:0", "alexnet:1e-3,alexnet:1e-4"):
         with pytest.raises(ParamError, match="ablation.backbone_lr"):
             parse_backbone_lr(bad)
-    train = ab.plan(config.load("ablation", REPO / "params.yaml"), None)[0]
+    train = plan(config.load("ablation", REPO / "params.yaml"), None)[0]
     assert cell_train_config(train, "alexnet", {"alexnet": 1e-4}).lr == 1e-4
     assert cell_train_config(train, "compact", {"alexnet": 1e-4}) == train
     with pytest.raises(ParamError, match="ablation.backbone_lr"):
-        ab.plan(config.load("ablation", REPO / "params.yaml", {"backbone_lr": "alexnet:x"}), None)  # before any stage
+        plan(config.load("ablation", REPO / "params.yaml", {"backbone_lr": "alexnet:x"}), None)  # before any stage
 
 
 def test_the_class_average_interval_resamples_garments():
@@ -96,9 +97,9 @@ def test_the_grid_tests_every_kth_frame_and_step_4_receives_its_best_cell_on_the
     cfg = config.load("ablation", REPO / "params.yaml", overrides)
 
     def train():
-        return ab.train_cells(
+        return train_cells(
             cfg,
-            ab.plan(cfg, garment_numbers(videos_csv)),
+            plan(cfg, garment_numbers(videos_csv)),
             videos_csv=videos_csv,
             segment_dir=segment_dir,
             checkpoint_dir=tmp_path / "checkpoints",
@@ -133,7 +134,7 @@ def test_the_grid_tests_every_kth_frame_and_step_4_receives_its_best_cell_on_the
     assert train()[2] == selected  # read back from the finished checkpoints: the same choice
     out = tmp_path / "ablation"
     out.mkdir()
-    ab.save_selected(out, [first], *selected, 1, ab.plan(cfg, None)[0], {})
+    save_selected(out, [first], *selected, 1, plan(cfg, None)[0], {})
     (net, state), *_ = load_extractors(out).values()  # what step 4 reads
     assert (state["spec"]["backbone"], state["spec"]["modality"]) == selected
     for name, value in best.net.state_dict().items():

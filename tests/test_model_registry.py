@@ -10,14 +10,16 @@ import pytest
 import torch
 from torch import nn
 
-from cpdyn import config, evaluation, lstm_stage
+from cpdyn import config, lstm_stage
 from cpdyn import continuous as cp
 from cpdyn import dynamics as dy
 from cpdyn import feature_cache as fc
 from cpdyn import model_registry as registry
-from cpdyn.ablation import frame_predictions
+from cpdyn.ablation.train import frame_predictions
 from cpdyn.errors import ParamError
 from cpdyn.evaluation import tables
+from cpdyn.evaluation.pooling import pool_seeds
+from cpdyn.evaluation.predict import FoldOutcome, dynamics_outcomes
 from cpdyn.labels import TASK_CLASSES
 from cpdyn.motion import Standardise, frame_features, frame_probabilities, load_trained_models
 from cpdyn.stream import StreamingPredictor
@@ -71,9 +73,13 @@ def test_a_toy_model_added_through_the_registry_is_trained_evaluated_reported_an
     motion = dy.train_motion_models(task, data, cache, cfg, tmp_path / "ck", {"code": "test"}, False)
     assert set(motion) == {"toy"} and isinstance(motion["toy"].model, ToyClassifier)
     assert TOY.file(tmp_path / "ck", task).is_file()
+    # what its checkpoint hashes: its seed and the per-frame recipe, none of the paper's LSTM's fields
     assert registry.get_model("toy").recipe(dataclasses.asdict(cfg)) == {
         "seed": 3,
-        **{k: getattr(cfg, k) for k in registry.FRAME_MODEL_PARAMS if k != "seed"},
+        "sequence_hidden": cfg.sequence_hidden,
+        "sequence_epochs": 3,
+        "sequence_lr": cfg.sequence_lr,
+        "sequence_batch_size": cfg.sequence_batch_size,
     }
     trained = dy.TaskModels(lstm, history, motion, net, {"spec": {}}, data, cache, seeds={})
     metrics = lstm_stage.write_outputs({task: trained}, cfg, tmp_path / "out", tmp_path)
@@ -88,14 +94,14 @@ def test_a_toy_model_added_through_the_registry_is_trained_evaluated_reported_an
     paper_probs = dy.videos_window_probabilities(lstm, net, task, test, 3, "fp32", cache["test"])
     single = frame_predictions(net, test, "fp32")
     single = single[single.task == task]
-    outcomes, frame_ok, beliefs = evaluation.dynamics_outcomes(
+    outcomes, frame_ok, beliefs = dynamics_outcomes(
         task, {"paper": lstm, "toy": toy}, net, test, cache["test"], paper_probs, single, ccfg
     )
     assert set(outcomes["toy"]) == {"recorded", "shuffled", "reversed", "early"}
     assert set(beliefs["model"]) == {"toy"} and len(beliefs) == sum(len(m) for m in cache["test"].values())
     seq = cp.sequence_table(paper_probs, test.videos, task, classes, ccfg.margin, ccfg.patience, ccfg.window)
-    part = evaluation.FoldOutcome(1, sequences={task: seq}, motion={task: outcomes}, frame_ma_ok={task: frame_ok})
-    dynamics = evaluation.pool_seeds({3: [part]}, ccfg)
+    part = FoldOutcome(1, sequences={task: seq}, motion={task: outcomes}, frame_ma_ok={task: frame_ok})
+    dynamics = pool_seeds({3: [part]}, ccfg)
     assert set(dynamics[task]) == {"paper", "toy"}
 
     # the report names it by its title, after the registry's earlier models
@@ -195,8 +201,8 @@ def test_a_model_in_a_module_of_its_own_is_step_4_code_and_an_edit_to_it_retrain
     # the loader builds it: its module is in step 4's code fingerprint and in the deps of the stages that load it
     assert path in cpdyn_sources("cpdyn.dynamics") and path in result_sources("cpdyn.dynamics")
     assert path.relative_to(path.parents[1]) in _closure({"cpdyn.lstm_stage"})
-    assert path.relative_to(path.parents[1]) in _closure({"cpdyn.evaluation"})
-    assert path.relative_to(path.parents[1]) not in _closure({"cpdyn.ablation"})  # step 3 never loads it
+    assert path.relative_to(path.parents[1]) in _closure({"cpdyn.evaluation.run"})
+    assert path.relative_to(path.parents[1]) not in _closure({"cpdyn.ablation.run"})  # step 3 never loads it
 
     gen = torch.Generator().manual_seed(0)
     videos = {f"v{i}": torch.randn(6, 4, generator=gen) for i in range(4)}

@@ -7,8 +7,10 @@ import pandas as pd
 import pytest
 import torch
 
-from cpdyn import ablation as ab
 from cpdyn import config
+from cpdyn.ablation.grid import parse_folds, parse_learning_curve
+from cpdyn.ablation.outputs import save_model
+from cpdyn.ablation.train import evaluate, train_classifier, training_subset
 from cpdyn.augment import Augment, augment_batch, batch_generator
 from cpdyn.frames import GARMENT_DEPTH_RANGE, drop_number, garment_relative_depth, video_input
 from cpdyn.models import load_model
@@ -69,15 +71,15 @@ def test_best_epoch_selection_keeps_the_weights_of_the_best_validation_epoch():
     data = toy_videos(drops=3)
     cfg = dataclasses.replace(CFG, epochs=5, lr=3e-3, select_epoch="best")
     net = _net()
-    history = ab.train_classifier(net, data.subset("train"), data.subset("val"), cfg, progress=False)
+    history = train_classifier(net, data.subset("train"), data.subset("val"), cfg, progress=False)
     score = history[["val_shape_acc", "val_weight_acc"]].mean(axis=1)
     chosen = history[history["selected"]]
     assert len(chosen) == 1 and chosen["epoch"].iloc[0] == history["epoch"].iloc[int(np.argmax(score.to_numpy()))]
     vx, vlabels, _ = data.subset("val").frames()
-    again = ab.evaluate(net, vx, vlabels, cfg.precision)
+    again = evaluate(net, vx, vlabels, cfg.precision)
     assert again["shape_acc"] == pytest.approx(chosen["val_shape_acc"].iloc[0])
     assert again["weight_acc"] == pytest.approx(chosen["val_weight_acc"].iloc[0])
-    last = ab.train_classifier(
+    last = train_classifier(
         _net(), data.subset("train"), data.subset("val"), dataclasses.replace(cfg, select_epoch="last"), progress=False
     )
     assert last["selected"].iloc[-1] and last["selected"].sum() == 1
@@ -91,22 +93,22 @@ def test_training_with_augmentation_is_deterministic():
     cfg = dataclasses.replace(
         CFG, epochs=2, augment_rotate_deg=20, augment_flip=True, augment_scale=0.1, augment_depth_noise=0.01
     )
-    h1 = ab.train_classifier(_net(), data.subset("train"), data.subset("val"), cfg, progress=False)
-    h2 = ab.train_classifier(_net(), data.subset("train"), data.subset("val"), cfg, progress=False)
+    h1 = train_classifier(_net(), data.subset("train"), data.subset("val"), cfg, progress=False)
+    h2 = train_classifier(_net(), data.subset("train"), data.subset("val"), cfg, progress=False)
     pd.testing.assert_frame_equal(h1, h2)
-    h0 = ab.train_classifier(_net(), data.subset("train"), data.subset("val"), CFG, progress=False)
+    h0 = train_classifier(_net(), data.subset("train"), data.subset("val"), CFG, progress=False)
     assert not np.isclose(h1["train_loss"].iloc[0], h0["train_loss"].iloc[0])
 
 
 def test_learning_curve_keeps_the_first_training_drops_of_each_garment():
     data = toy_videos(drops=12)
     assert drop_number("pant_2_move10") == 10
-    sub = ab.training_subset(data, train_drops=2, frame_stride=1, test_stride=1)
+    sub = training_subset(data, train_drops=2, frame_stride=1, test_stride=1)
     train = sub.videos[sub.videos["split"] == "train"]
     assert train.groupby("garment").size().eq(2).all()
     assert set(train["video_id"].map(drop_number)) == {1, 2}  # move1, move2: not move1, move10
     assert (sub.videos["split"] != "train").sum() == (data.videos["split"] != "train").sum()  # every val and test video
-    strided = ab.training_subset(data, train_drops=0, frame_stride=3, test_stride=1)
+    strided = training_subset(data, train_drops=0, frame_stride=3, test_stride=1)
     vid = train["video_id"].iloc[0]
     floats = lambda frames: frames.decode("cpu")
     assert torch.equal(floats(strided.inputs[vid]), floats(data.inputs[vid])[::3])
@@ -114,10 +116,10 @@ def test_learning_curve_keeps_the_first_training_drops_of_each_garment():
     assert torch.equal(floats(strided.inputs[val_vid]), floats(data.inputs[val_vid])[::3])  # validation is strided
     test_vid = data.videos.loc[data.videos["split"] == "test", "video_id"].iloc[0]
     assert torch.equal(floats(strided.inputs[test_vid]), floats(data.inputs[test_vid]))  # test frames stay whole
-    assert ab.parse_learning_curve("4,2") == [2, 4] and ab.parse_learning_curve("") == []
+    assert parse_learning_curve("4,2") == [2, 4] and parse_learning_curve("") == []
     for bad in ("0", "two", "-1,2"):
         with pytest.raises(ValueError):
-            ab.parse_learning_curve(bad)
+            parse_learning_curve(bad)
     spec = run_spec("alexnet", "depth", ("shape",), train_drops=2, frame_stride=2)
     assert spec.name == "alexnet-depth-shape-fold1-drops2-stride2-seed42"
 
@@ -182,7 +184,7 @@ def test_the_pool_param_sizes_the_head_and_survives_saving(tmp_path):
         folded = frozen_classifier(small.eval(), "shape", tuple(fmap.shape[1:]))
         assert torch.allclose(folded(fmap), small.classify(fmap, "shape"), atol=1e-5)
     spec = run_spec("alexnet", "depth", ("shape",), head="8", pool="3")
-    ab.save_model(tmp_path / "m.pt", small, spec, train_config(), {}, pd.DataFrame({"epoch": [1]}))
+    save_model(tmp_path / "m.pt", small, spec, train_config(), {}, pd.DataFrame({"epoch": [1]}))
     back, _ = load_model(tmp_path / "m.pt")
     assert back.pool_spec == "3" and torch.equal(back(x)["shape"], small.eval()(x)["shape"])
     assert parse_pool(6) == "6"
@@ -197,7 +199,7 @@ def test_params_out_of_range_are_cpdyn_errors_that_name_the_key():
     for call, key in (
         (lambda: config.load("ablation", overrides={"networks": "bogus"}), "ablation.networks"),
         (lambda: lstm_config(scheme="bogus"), "lstm.scheme"),
-        (lambda: ab.parse_folds("7", {"pant": {1, 2, 3, 4}}), "ablation.folds"),
+        (lambda: parse_folds("7", {"pant": {1, 2, 3, 4}}), "ablation.folds"),
         (lambda: train_config(select_epoch="first"), "ablation.select_epoch"),
         (lambda: Augment(rotate_deg=-1), "ablation.augment_"),
     ):

@@ -6,9 +6,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from cpdyn import ablation as ab
 from cpdyn import config
-from cpdyn.ablation.outputs import extractor_by_fold, fold_table
+from cpdyn.ablation.outputs import extractor_by_fold, headline_metrics
+from cpdyn.ablation.train import RunResult
 from cpdyn.continuous import decision_after, phase_accuracy, sequence_decision
 from cpdyn.evaluation import tables
 from cpdyn.evaluation import verdicts as decide
@@ -17,6 +17,7 @@ from cpdyn.labels import TASK_CLASSES
 from cpdyn.metrics import ConfusionCounts
 from cpdyn.phases import continuous_predictions, frame_phases, selected_frame_predictions, window_predictions
 from cpdyn.report import grid_text
+from cpdyn.spread import fold_table
 from tests.conftest import REPO
 from tests.recipes import run_spec
 
@@ -91,7 +92,7 @@ def test_the_verdict_says_whether_the_lstm_beats_averaging_single_frames():
 def _run(backbone, task, pairs, fold=1, train_drops=0):
     spec = run_spec(backbone, "depth", (task,), fold=fold, train_drops=train_drops)
     cm = ConfusionCounts(TASK_CLASSES[task]).add([a for a, _ in pairs], [p for _, p in pairs])
-    return ab.RunResult(spec, pd.DataFrame(), pd.DataFrame(), {task: cm})
+    return RunResult(spec, pd.DataFrame(), pd.DataFrame(), {task: cm})
 
 
 def test_the_fold_table_gives_each_folds_class_average_and_their_spread():
@@ -106,10 +107,10 @@ def test_the_fold_table_gives_each_folds_class_average_and_their_spread():
     assert by_fold[["task", "fold"]].values.tolist() == [["weight", 1], ["weight", 2]]
     assert by_fold["class_avg_acc"].tolist() == pytest.approx([50.0, 250 / 3])
     assert by_fold["frame_acc"].tolist() == [0.75, 0.75]  # what dvc metrics show prints per fold
-    head = ab.headline_metrics({"alexnet-depth": {}}, "alexnet-depth", [2, 1], by_fold)
+    head = headline_metrics({"alexnet-depth": {}}, "alexnet-depth", [2, 1], by_fold)
     assert head == {"selected": "alexnet-depth", "folds": [2, 1]}  # no task's summary, no per-fold figure
     summary = {"weight": {"frame_acc": 0.75, "class_avg_acc": 0.667, "val_acc": 0.5}}
-    head = ab.headline_metrics({"alexnet-depth": summary}, "alexnet-depth", [2, 1], by_fold)
+    head = headline_metrics({"alexnet-depth": summary}, "alexnet-depth", [2, 1], by_fold)
     assert head["weight_test_acc_by_fold"] == {"2": 0.75, "1": 0.75} and list(head["weight_test_acc_by_fold"]) == [
         "2",
         "1",

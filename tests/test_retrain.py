@@ -5,9 +5,10 @@ import pickle
 
 import pytest
 
-from cpdyn import ablation as ab
 from cpdyn import config
+from cpdyn.ablation.grid import plan
 from cpdyn.ablation.outputs import write_predictions
+from cpdyn.ablation.train import train_cells
 from cpdyn.checkpoints import load_checkpoint
 from cpdyn.frames import garment_numbers
 from tests.conftest import REPO
@@ -36,9 +37,9 @@ def test_a_refused_checkpoint_retrains_to_the_first_runs_predictions_byte_for_by
     checkpoints = tmp_path / "checkpoints"
 
     def run(name):
-        grid, extractor, _, _, _ = ab.train_cells(
+        grid, extractor, _, _, _ = train_cells(
             cfg,
-            ab.plan(cfg, garment_numbers(videos_csv)),
+            plan(cfg, garment_numbers(videos_csv)),
             videos_csv=videos_csv,
             segment_dir=segment_dir,
             checkpoint_dir=checkpoints,

@@ -111,7 +111,7 @@ def _stages_reached(path: str) -> set[str]:
 def test_an_edit_to_one_step_reaches_its_own_stage_and_the_stages_that_import_it_only():
     # step 5's algorithms: step 5 and the report, not the steps before them
     assert _stages_reached("cpdyn/continuous.py") == {"continuous", "report"}
-    assert _stages_reached("cpdyn/evaluation/pooling.py") == {"continuous", "report"}
+    assert _stages_reached("cpdyn/evaluation/pooling.py") == {"continuous"}  # the report reads its files, not its code
     # step 2 leaves step 1 alone
     assert "import" not in _stages_reached("cpdyn/segmentation.py")
     assert "import" not in _stages_reached("cpdyn/segmentation_figures.py")
@@ -153,3 +153,13 @@ def test_cpdyn_imports_form_no_cycle_a_package_aside():
     for module in sorted(graph):
         if module not in state:
             visit(module, [module])
+
+
+def test_the_report_reruns_for_no_training_or_model_code():
+    """The report reads step 3's and step 5's results and draws them: an edit to training or model code reruns the
+    stages that run it, not the report (its notebook imports the figures and tables, never the packages' training)."""
+    for path in ("cpdyn/ablation/train.py", "cpdyn/ablation/grid.py", "cpdyn/dynamics.py", "cpdyn/models.py"):
+        reached = _stages_reached(path)
+        assert "report" not in reached and reached, path
+    assert "report" not in _stages_reached("cpdyn/evaluation/predict.py")
+    assert "report" in _stages_reached("cpdyn/spread.py") and "ablation" in _stages_reached("cpdyn/spread.py")

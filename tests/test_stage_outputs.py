@@ -80,7 +80,7 @@ def test_continuous_tables_print_the_metrics_as_percentages():
 
 
 def test_continuous_confusions_count_one_decision_per_sequence():
-    from cpdyn.evaluation import Evaluation
+    from cpdyn.evaluation.pooling import Evaluation
 
     by_task = {t: g for t, g in _sequences().groupby("task", sort=False)}
     counted = Evaluation({}, by_task, {}, {}, {}, pd.DataFrame()).confusions()  # what step 5 writes
@@ -122,7 +122,8 @@ def test_paper_tables_have_their_titles(tmp_path):
 
 def test_the_evaluation_tables_hold_every_window_and_sequence():
     pytest.importorskip("torch")
-    from cpdyn.evaluation import sequences_table, window_table
+    from cpdyn.evaluation.outputs import window_table
+    from cpdyn.evaluation.pooling import sequences_table
 
     probs = {"weight": {"a": np.array([[0.2, 0.3, 0.5], [0.1, 0.8, 0.1]]), "b": np.array([[1.0, 0.0, 0.0]])}}
     table = window_table(probs, window=3)
@@ -140,10 +141,11 @@ def test_mean_window_accuracy_averages_over_videos_not_windows():
 
 
 def test_ablation_headline_and_figure_inputs():
-    from cpdyn import ablation as ab
+    from cpdyn.ablation.outputs import headline_metrics, selected_confusions, task_histories
+    from cpdyn.ablation.train import RunResult
 
     grid = {"alexnet-depth": {"shape": {"frame_acc": 0.4, "class_avg_acc": 0.41, "val_acc": 0.5, "epoch": 3}}}
-    head = ab.headline_metrics(grid, "alexnet-depth", [1])
+    head = headline_metrics(grid, "alexnet-depth", [1])
     assert head == {
         "selected": "alexnet-depth",
         "folds": [1],
@@ -155,12 +157,12 @@ def test_ablation_headline_and_figure_inputs():
     history = pd.DataFrame({"epoch": [1], "train_loss": [1.0], "train_weight_acc": [0.5], "val_weight_acc": [0.4]})
     spec = lambda b, fold: run_spec(b, "depth", ("weight",), fold=fold)  # noqa: E731
     results = [
-        ab.RunResult(spec("alexnet", 1), history, pd.DataFrame(), {"weight": cm}, None),
-        ab.RunResult(spec("vgg16", 1), history, pd.DataFrame(), {"weight": cm}, None),
-        ab.RunResult(spec("alexnet", 2), history, pd.DataFrame(), {"weight": cm}, None),
+        RunResult(spec("alexnet", 1), history, pd.DataFrame(), {"weight": cm}, None),
+        RunResult(spec("vgg16", 1), history, pd.DataFrame(), {"weight": cm}, None),
+        RunResult(spec("alexnet", 2), history, pd.DataFrame(), {"weight": cm}, None),
     ]
-    assert list(ab.selected_confusions(results, ("alexnet", "depth"), 1)) == ["AlexNet (depth) · weight · fold 1"]
-    curves = ab.task_histories(results, 1)
+    assert list(selected_confusions(results, ("alexnet", "depth"), 1)) == ["AlexNet (depth) · weight · fold 1"]
+    curves = task_histories(results, 1)
     assert list(curves) == ["AlexNet (depth) · weight", "VGG16 (depth) · weight"]
     assert list(curves["AlexNet (depth) · weight"].columns) == ["epoch", "train_loss", "train_acc", "val_acc"]
 
@@ -199,7 +201,7 @@ def test_video_split_matches_the_split_load_videos_uses(tmp_path):
 
 
 def test_continuous_headline_holds_a_few_numbers_per_task():
-    from cpdyn.evaluation import headline
+    from cpdyn.evaluation.pooling import headline
 
     shape, weight = headline(CONTINUOUS["shape"]), headline(CONTINUOUS["weight"])
     figures = ["single_frame_acc", "frame_ma_acc", "continuous_acc", "continuous_minus_single", "early_acc"]

@@ -5,9 +5,19 @@ import pandas as pd
 import pytest
 import torch
 
-from cpdyn import ablation as ab
 from cpdyn import dynamics as dy
 from cpdyn import feature_cache as fc
+from cpdyn.ablation.grid import (
+    ablation_grid,
+    candidate_cells,
+    choose_extractor,
+    fold_runs,
+    parse_folds,
+    untested_garments,
+)
+from cpdyn.ablation.outputs import paper_table
+from cpdyn.ablation.train import RunResult, train_classifier
+from cpdyn.config import TrainConfig
 from cpdyn.errors import ParamError
 from cpdyn.frames import DEPTH_FULL_SCALE_MM, VideoSet, video_frames
 from cpdyn.labels import SHAPES, TASK_CLASSES, WEIGHT_CLASSES
@@ -51,8 +61,8 @@ def _net(seed=7):
 
 def test_classifier_training_is_deterministic_and_learns():
     data = toy_videos()
-    h1 = ab.train_classifier(_net(), data.subset("train"), data.subset("val"), CFG, progress=False)
-    h2 = ab.train_classifier(_net(), data.subset("train"), data.subset("val"), CFG, progress=False)
+    h1 = train_classifier(_net(), data.subset("train"), data.subset("val"), CFG, progress=False)
+    h2 = train_classifier(_net(), data.subset("train"), data.subset("val"), CFG, progress=False)
     pd.testing.assert_frame_equal(h1, h2)
     assert list(h1.epoch) == [1, 2, 3]
     assert h1.train_loss.iloc[-1] < h1.train_loss.iloc[0]
@@ -61,9 +71,9 @@ def test_classifier_training_is_deterministic_and_learns():
 @pytest.mark.slow  # make test runs it; make test-fast keeps under a minute
 def test_bf16_training_is_deterministic_too():
     data = toy_videos()
-    cfg = ab.TrainConfig(**{**CFG.__dict__, "precision": "bf16", "epochs": 2})
-    h1 = ab.train_classifier(_net(), data.subset("train"), data.subset("val"), cfg, progress=False)
-    h2 = ab.train_classifier(_net(), data.subset("train"), data.subset("val"), cfg, progress=False)
+    cfg = TrainConfig(**{**CFG.__dict__, "precision": "bf16", "epochs": 2})
+    h1 = train_classifier(_net(), data.subset("train"), data.subset("val"), cfg, progress=False)
+    h2 = train_classifier(_net(), data.subset("train"), data.subset("val"), cfg, progress=False)
     pd.testing.assert_frame_equal(h1, h2)
 
 
@@ -72,12 +82,12 @@ def test_an_interrupted_classifier_training_resumes_from_its_last_epoch(tmp_path
     ckpt = tmp_path / "run.pt"
 
     def train(net, name="x", **kwargs):
-        return ab.train_classifier(
+        return train_classifier(
             net, data.subset("train"), data.subset("val"), CFG, run_params={"name": name}, progress=False, **kwargs
         )
 
     full_net = _net()
-    full = ab.train_classifier(full_net, data.subset("train"), data.subset("val"), CFG, progress=False)
+    full = train_classifier(full_net, data.subset("train"), data.subset("val"), CFG, progress=False)
     part = train(_net(), checkpoint=ckpt, stop_after_epoch=1)
     assert list(part.epoch) == [1] and ckpt.exists()
     resumed_net = _net(seed=99)  # a fresh process: the weights come from the checkpoint
@@ -98,8 +108,8 @@ LCFG = lstm_config(epochs=3, batch_size=4, lr=1e-3, precision="fp32", seed=3)
 def _frozen():
     data = toy_videos()
     net = _net()
-    ab.train_classifier(
-        net, data.subset("train"), data.subset("val"), ab.TrainConfig(**{**CFG.__dict__, "epochs": 1}), progress=False
+    train_classifier(
+        net, data.subset("train"), data.subset("val"), TrainConfig(**{**CFG.__dict__, "epochs": 1}), progress=False
     )
     return data, fc.freeze(net)
 
@@ -160,7 +170,7 @@ def test_paper_tables_put_ours_next_to_the_papers():
     wm = ConfusionCounts(WEIGHT_CLASSES).add(["light", "heavy"], ["light", "light"])
     history = pd.DataFrame({"epoch": [1, 2], "val_shape_loss": [2.0, 1.25], "val_weight_loss": [1.0, 0.9]})
     history["selected"] = [False, True]
-    r = ab.RunResult(
+    r = RunResult(
         run_spec("alexnet", "depth", ("shape", "weight")),
         history,
         pd.DataFrame(),
@@ -170,7 +180,7 @@ def test_paper_tables_put_ours_next_to_the_papers():
     )
     entry = {"class_avg_ci95": [0.2, 0.805], "ensemble_class_avg_acc": 0.4, "val_cross_entropy": 1.25}
     grid = {"alexnet-depth": {"shape": entry, "weight": entry}, "compact-depth": {"shape": entry}}
-    t1 = ab.paper_table([r], "shape", grid, list(TASK_CLASSES["shape"]))
+    t1 = paper_table([r], "shape", grid, list(TASK_CLASSES["shape"]))
     assert list(t1.columns) == [
         *["P", "SH", "SW", "TW", "TS", "Average"],
         *["95 % CI", "ensemble", "seeds", "val CE", "TFLOP", "s"],
@@ -185,11 +195,11 @@ def test_paper_tables_put_ours_next_to_the_papers():
     )  # no sweater unseen
     assert ours["Average"] == "50.0"  # mean over the classes present: (50 + 100 + 0) / 3
     assert t1.loc[("AlexNet (depth)", "paper")]["Average"] == "47.6"
-    t2 = ab.paper_table([r], "weight", grid, list(TASK_CLASSES["weight"]))
+    t2 = paper_table([r], "weight", grid, list(TASK_CLASSES["weight"]))
     assert list(t2.columns)[:4] == ["Light", "Medium", "Heavy", "Average"]
     assert t2.loc[("AlexNet (depth)", "paper")].tolist()[:4] == ["72.0", "18.0", "55.0", "48.3"]
-    compact = ab.RunResult(run_spec("compact", "depth", ("shape",)), history, pd.DataFrame(), {"shape": cm})
-    t3 = ab.paper_table(
+    compact = RunResult(run_spec("compact", "depth", ("shape",)), history, pd.DataFrame(), {"shape": cm})
+    t3 = paper_table(
         [r, compact], "shape", grid, list(TASK_CLASSES["shape"])
     )  # cpdyn's own backbone after the paper's, with no paper row
     assert list(t3.index)[-1] == ("compact CNN (depth)", "cpdyn") and ("compact CNN (depth)", "paper") not in t3.index
@@ -197,7 +207,7 @@ def test_paper_tables_put_ours_next_to_the_papers():
 
 def test_the_grid_from_params_trains_every_cell_on_the_same_frames():
     common = {"weights": "none", "head": "paper", "depth_input": "paper", "pool": "backbone"}
-    grid = ab.ablation_grid(
+    grid = ablation_grid(
         backbones=["alexnet", "vgg16"],
         modalities=["depth", "rgb"],
         tasks=["shape", "weight"],
@@ -210,7 +220,7 @@ def test_the_grid_from_params_trains_every_cell_on_the_same_frames():
     )
     assert len(grid) == 8 and {g.tasks for g in grid} == {("shape",), ("weight",)} and {g.fold for g in grid} == {1}
     assert {(g.frame_stride, g.test_stride) for g in grid} == {(16, 4)}  # the same frames for all
-    joint = ab.ablation_grid(
+    joint = ablation_grid(
         backbones=["alexnet"],
         modalities=["depth"],
         tasks=["shape", "weight"],
@@ -221,33 +231,33 @@ def test_the_grid_from_params_trains_every_cell_on_the_same_frames():
         seeds=(42,),
         **common,
     )
-    extractor = ab.fold_runs(joint, [("alexnet", "depth")], ab.parse_folds("all", {"pant": {1, 2, 3, 4}}), 2)
+    extractor = fold_runs(joint, [("alexnet", "depth")], parse_folds("all", {"pant": {1, 2, 3, 4}}), 2)
     assert [g.fold for g in extractor] == [1, 2, 3, 4] and extractor[0].tasks == ("shape", "weight")
     assert {(g.frame_stride, g.test_stride) for g in extractor} == {(2, 1)} and extractor[0].name != joint[0].name
     with pytest.raises(ValueError, match="ablation.folds"):
-        ab.parse_folds("5", {"pant": {1, 2, 3, 4}})
+        parse_folds("5", {"pant": {1, 2, 3, 4}})
 
 
 def test_the_folds_are_the_garment_numbers_every_shape_has():
     five = {"pant": {1, 2, 3, 4, 5}, "towel": {1, 2, 3, 4, 5}}
-    assert ab.parse_folds("all", five) == [1, 2, 3, 4, 5]  # garment 5 is tested too
-    assert ab.parse_folds("all", {"pant": {1, 2, 3}, "towel": {1, 2, 3}}) == [1, 2, 3]  # no fold 4 to fail on
+    assert parse_folds("all", five) == [1, 2, 3, 4, 5]  # garment 5 is tested too
+    assert parse_folds("all", {"pant": {1, 2, 3}, "towel": {1, 2, 3}}) == [1, 2, 3]  # no fold 4 to fail on
     uneven = {"pant": {1, 2, 3, 4}, "shirt": {1, 2, 3}, "towel": {1, 2, 3, 4}}
-    assert ab.parse_folds("all", uneven) == [1, 2, 3]
-    assert ab.untested_garments(uneven, [1, 2, 3]) == ["pant_4", "towel_4"]  # named, not silently untested
-    assert ab.parse_folds("3,1", uneven) == [3, 1]
+    assert parse_folds("all", uneven) == [1, 2, 3]
+    assert untested_garments(uneven, [1, 2, 3]) == ["pant_4", "towel_4"]  # named, not silently untested
+    assert parse_folds("3,1", uneven) == [3, 1]
     with pytest.raises(
         ParamError,
         match=r"fold 4 holds out garment 4 of every shape, but shirt has no garment 4 "
         r"\(pant 1, 2, 3, 4; shirt 1, 2, 3; towel 1, 2, 3, 4\).*every shape has \(1, 2, 3\)",
     ):
-        ab.parse_folds("1,4", uneven)
+        parse_folds("1,4", uneven)
     with pytest.raises(ParamError, match="no garment number is shared by every shape"):
-        ab.parse_folds("all", {"pant": {1}, "towel": {2}})
+        parse_folds("all", {"pant": {1}, "towel": {2}})
     for bad in ("0", "1,1", "x", ""):
         with pytest.raises(ParamError, match="ablation.folds"):
-            ab.parse_folds(bad, five)
-    assert ab.parse_folds("all", None) == [] and ab.parse_folds("2,7", None) == [2, 7]  # before the data: the form
+            parse_folds(bad, five)
+    assert parse_folds("all", None) == [] and parse_folds("2,7", None) == [2, 7]  # before the data: the form
 
 
 def test_the_extractor_is_the_candidate_best_on_the_validation_garments_never_the_test():
@@ -261,7 +271,7 @@ def test_the_extractor_is_the_candidate_best_on_the_validation_garments_never_th
             }
         )
         confusion = {"shape": ConfusionCounts(TASK_CLASSES["shape"]).add([0], [0 if test else 1])}
-        return ab.RunResult(run_spec(backbone, modality, ("shape", "weight")), history, pd.DataFrame(), confusion)
+        return RunResult(run_spec(backbone, modality, ("shape", "weight")), history, pd.DataFrame(), confusion)
 
     # the test garments favour alexnet-rgb; the validation garments' cross-entropy favours compact-depth, which
     # is chosen over compact-rgb too, whose accuracy is higher but which is confidently wrong (a colour memorised)
@@ -270,14 +280,14 @@ def test_the_extractor_is_the_candidate_best_on_the_validation_garments_never_th
         run("compact", "depth", 0.5, 1.2, False),
         run("compact", "rgb", 0.55, 13.0, False),
     ]
-    assert ab.choose_extractor(results) == ("compact", "depth")
+    assert choose_extractor(results) == ("compact", "depth")
     backbones, modalities = ["compact", "alexnet"], ["depth", "rgb"]
-    assert ab.candidate_cells("best", ["compact"], backbones, modalities) == [("compact", "depth"), ("compact", "rgb")]
-    assert ab.candidate_cells("alexnet-rgb", ["compact"], backbones, modalities) == [("alexnet", "rgb")]  # fixed
+    assert candidate_cells("best", ["compact"], backbones, modalities) == [("compact", "depth"), ("compact", "rgb")]
+    assert candidate_cells("alexnet-rgb", ["compact"], backbones, modalities) == [("alexnet", "rgb")]  # fixed
     with pytest.raises(ParamError, match="ablation.select 'vgg16-depth'.*compact-depth, compact-rgb"):
-        ab.candidate_cells("vgg16-depth", ["compact"], backbones, modalities)
+        candidate_cells("vgg16-depth", ["compact"], backbones, modalities)
     with pytest.raises(ParamError, match="ablation.extractors 'vgg16'"):
-        ab.candidate_cells("best", ["vgg16"], backbones, modalities)
+        candidate_cells("best", ["vgg16"], backbones, modalities)
 
 
 def test_inference_batches_hold_a_bounded_number_of_pixels():

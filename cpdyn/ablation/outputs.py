@@ -39,6 +39,7 @@ from cpdyn.metrics import (
 )
 from cpdyn.models import GarmentNet, get_backbone
 from cpdyn.splits import shape_garment_numbers
+from cpdyn.spread import over_runs
 
 
 def backbone_title(backbone: str) -> str:
@@ -67,16 +68,6 @@ PAPER_TABLES = {
         ("resnet18", "rgb"): [41.0, 5.0, 10.0, 18.7],
     },
 }
-
-
-def _over_runs(values: np.ndarray) -> str:
-    """One cell of Table 1 or 2 (or the per-fold table) from a class's accuracy per run (a training seed, or a
-    fold): the value, ``mean ± sd`` (the sample standard deviation) over the runs that have the class among their
-    unseen garments, or empty where none has."""
-    present = values[np.isfinite(values)]
-    if len(present) == 0:
-        return ""
-    return f"{present[0]:.1f}" if len(present) == 1 else f"{present.mean():.1f} ± {present.std(ddof=1):.1f}"
 
 
 @dataclass
@@ -214,7 +205,7 @@ def paper_table(results: list[RunResult], task: str, grid: dict, classes: list[s
             continue
         values = np.array([accuracy_row(r.confusion[task]) for r in runs])
         label = f"{backbone_title(backbone)} ({modality})"
-        ours = [_over_runs(values[:, k]) for k in range(values.shape[1])]
+        ours = [over_runs(values[:, k]) for k in range(values.shape[1])]
         m = grid[f"{backbone}-{modality}"][task]
         lo, hi = m["class_avg_ci95"]
         costs = {
@@ -593,17 +584,3 @@ def task_histories(results: list[RunResult], fold: int) -> dict[str, pd.DataFram
         if r.spec.fold == fold and r.spec.seed == min(x.spec.seed for x in results)
         for t in r.spec.tasks
     }
-
-
-def fold_table(by_fold: pd.DataFrame) -> pd.DataFrame:
-    """The selected extractor's class-average single-frame accuracy (%) on the unseen garments of every fold
-    (``extractor_by_fold.csv``: task, fold, class_avg_acc) for reading: one row per task, a column per fold, and
-    with several folds ``mean ± std`` over them, as Tables 1 and 2 give it (``_over_folds``)."""
-    table = by_fold.pivot(index="task", columns="fold", values="class_avg_acc")
-    values = table.to_numpy(dtype=float)  # the spread of the unrounded accuracies
-    # correctly rounded, as every accuracy of the reports: 38.15, stored as 38.1499..., is 38.1 (numpy's round: 38.2)
-    formatted = table.rename(columns=lambda k: f"fold {k}").map(lambda v: f"{v:.1f}" if np.isfinite(v) else "")
-    formatted.columns.name = None
-    if formatted.shape[1] > 1:
-        formatted["mean ± sd"] = [_over_runs(row) for row in values]
-    return formatted
