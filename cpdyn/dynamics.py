@@ -348,11 +348,12 @@ def train_stage(
     from pathlib import Path
 
     from cpdyn import lstm_kernel
+    from cpdyn.models import code_record
     from cpdyn.training import pick_device
 
     extractors = load_extractors(ablation_dir)
     split_csv = Path(ablation_dir) / files.SPLIT
-    code = code_files(*result_sources(__name__), lstm_kernel.CELL_SOURCE)
+    code = step_4_code(lstm_kernel.CELL_SOURCE)
     loaded, data, caches, params = {}, {}, {}, {}  # per extractor its videos and maps; per task what it reads
     seeds = cfg.seed_list()
     for task, (net, state) in extractors.items():
@@ -367,11 +368,13 @@ def train_stage(
                 },
             )
         data[task], caches[task] = loaded[id(net)]
+        extractor_code = code_record(state["spec"]["backbone"])  # what the extractor's network runs of models.py
         params[task] = {
             "extractor": state["spec"],
             "extractor_history": state["history"][-1],
             "split": data[task].videos[["video_id", "split"]].values.tolist(),
-            "code": code,
+            "code": {**code["lstm"], **extractor_code},
+            "motion_code": {**code["motion"], **extractor_code},
         }
     nets = {task: net for task, (net, _) in extractors.items()}
     if cfg.scheme == "cached":
@@ -383,6 +386,37 @@ def train_stage(
         runs = dict(by_seed[task])
         first = runs.pop(seeds[0])
         out[task] = TaskModels(first.lstm, first.history, first.models, net, state, data[task], caches[task], runs)
+    return out
+
+
+# the step-4 code only the paper's LSTM runs, and only the other models (with the modules of their networks,
+# ``model_registry.network_modules``): an edit to one side retrains that side's models only
+LSTM_ONLY = ("cpdyn/paper_lstm.py", "cpdyn/lstm_kernel.py", "cpdyn/lstm_cell.c")
+MOTION_ONLY = ("cpdyn/motion.py", "cpdyn/stacked.py", "cpdyn/stacked_ops.py")
+
+
+def step_4_code(*extra) -> dict[str, dict[str, str]]:
+    """The code records (``checkpoints.code_files``) of step 4's models, ``lstm`` (the paper's LSTM) and ``motion``
+    (every registered model): this module's ``result_sources`` and ``extra`` (the LSTM's C cell), each without
+    the other side's own modules (``LSTM_ONLY``, ``MOTION_ONLY`` and the networks' modules) and without
+    ``models.py``, which a run records as its extractor's backbone runs it (``models.code_record``)."""
+    from cpdyn.model_registry import network_modules
+
+    record = code_files(*result_sources(__name__), *extra)
+    networks = {"cpdyn/" + m.removeprefix("cpdyn.").replace(".", "/") + ".py" for m in network_modules()}
+    motion_only = set(MOTION_ONLY) | networks
+    record = {k: v for k, v in record.items() if k != "cpdyn/models.py"}
+    return {
+        "lstm": {k: v for k, v in record.items() if k not in motion_only},
+        "motion": {k: v for k, v in record.items() if k not in LSTM_ONLY},
+    }
+
+
+def motion_params(params: dict) -> dict:
+    """A task's run params for the models beside the LSTM: their own code record (``motion_code``) as ``code``."""
+    out = {k: v for k, v in params.items() if k != "motion_code"}
+    if "motion_code" in params:
+        out["code"] = params["motion_code"]
     return out
 
 
@@ -428,7 +462,7 @@ def _train_stacks(nets, data, caches, params, cfg: LstmConfig, checkpoint_dir, p
                 seeds=seeds,
                 **{k.removeprefix("sequence_"): v for k, v in recipe.items() if k != "seed"},
                 checkpoint=motion_stack_file(checkpoint_dir, entry.name, task) if checkpoint_dir is not None else None,
-                run_params={**params[task], "recipe": recipe, "precision": cfg.precision},
+                run_params={**motion_params(params[task]), "recipe": recipe, "precision": cfg.precision},
                 progress=shown,
             )
             for seed, (model, history, epoch) in zip(seeds, stacked, strict=True):
@@ -449,7 +483,7 @@ def _train_seed_lstm(net, task, data, caches, params, cfg: LstmConfig, seed: int
         data[task].subset("val"),
         dataclasses.replace(cfg, seed=seed),
         files.lstm_model(ckpt_dir, task) if ckpt_dir is not None else None,
-        params[task],
+        {k: v for k, v in params[task].items() if k != "motion_code"},
         progress,
         train_cache=caches[task]["train"],
         val_cache=caches[task]["val"],
@@ -520,7 +554,7 @@ def train_motion_models(
             inputs["val"],
             **{k.removeprefix("sequence_"): v for k, v in recipe.items()},
             checkpoint=entry.file(checkpoint_dir, task) if checkpoint_dir is not None else None,
-            run_params={**run_params, "recipe": recipe, "precision": cfg.precision},
+            run_params={**motion_params(run_params), "recipe": recipe, "precision": cfg.precision},
             progress=progress if is_main_process() else False,
         )
         trained[entry.name] = TrainedModel(model, history, epoch)

@@ -29,6 +29,7 @@ import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
+from pathlib import Path
 
 import torch
 from torch import nn
@@ -62,7 +63,8 @@ def stem_for(weights: str) -> str:
 def with_input_channels(features: nn.Module, channels: int) -> nn.Module:
     """``features`` with its first convolution rebuilt for ``channels`` input channels (the same kernel,
     stride, padding, width and bias; new weights from torch's generator)."""
-    name, conv = next((n, m) for n, m in features.named_modules() if isinstance(m, nn.Conv2d))
+    name = first_conv_name(features)
+    conv = features.get_submodule(name)
     wider = nn.Conv2d(
         channels,
         conv.out_channels,
@@ -201,6 +203,43 @@ def get_backbone(name: str) -> Backbone:
 
 def backbone_names() -> tuple[str, ...]:
     return tuple(BACKBONES)
+
+
+def code_record(name: str) -> dict[str, str]:
+    """What of this module a network of backbone ``name`` runs, for a checkpoint's code record
+    (``checkpoints.code_files``): the module without the trunk functions and the ``register_backbone`` calls of
+    the registered backbones (every network runs the rest), and ``name``'s own entry and trunk function. So an
+    edit to one backbone's trunk, or a new backbone, retrains the cells of that backbone only (an edit to a
+    trunk function two entries share retrains both)."""
+    import ast
+    import hashlib
+    import inspect
+
+    def trunk_function(entry: Backbone):
+        return entry.trunk.func if isinstance(entry.trunk, partial) else entry.trunk
+
+    source = Path(__file__).read_text()
+    lines = source.splitlines(keepends=True)
+    own_module = {f.__name__ for f in map(trunk_function, BACKBONES.values()) if f.__module__ == __name__}
+    cut = set()
+    for node in ast.parse(source).body:
+        registers = (
+            isinstance(node, ast.Expr)
+            and isinstance(node.value, ast.Call)
+            and getattr(node.value.func, "id", None) == register_backbone.__name__
+        )
+        if registers or (isinstance(node, ast.FunctionDef) and node.name in own_module):
+            first = min([node.lineno] + [d.lineno for d in getattr(node, "decorator_list", [])])
+            cut.update(range(first - 1, node.end_lineno))
+    shared = "".join(line for i, line in enumerate(lines) if i not in cut)
+    entry = get_backbone(name)
+    trunk = trunk_function(entry)
+    bound = (entry.trunk.args, sorted(entry.trunk.keywords.items())) if isinstance(entry.trunk, partial) else ()
+    own = "\n".join(
+        [repr((entry.name, entry.title, entry.torchvision, entry.first_conv, bound)), inspect.getsource(trunk)]
+    )
+    sha = lambda text: hashlib.sha256(text.encode()).hexdigest()[:12]  # noqa: E731
+    return {"cpdyn/models.py": sha(shared), f"cpdyn/models.py:{name}": sha(own)}
 
 
 # the paper's three through torchvision's registry, then cpdyn's compact CNNs: the widths of the stride-2 stem

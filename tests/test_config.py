@@ -291,10 +291,13 @@ def test_checkpoint_fingerprints_cover_every_module_a_stage_imports():
     assert cpdyn_sources("cpdyn.nope") == []
 
 
-@pytest.mark.slow  # three interpreters importing torch
-def test_a_new_param_of_the_lstm_stage_retrains_nothing_in_stage_3(tmp_path):
-    """docs/architecture.md's example: a clip_norm field in LstmConfig (params_schema.py changes) leaves stage 3's
-    checkpoint fingerprint as it was; a change to code stage 3 runs (models.py) does not."""
+@pytest.mark.slow  # seven interpreters importing torch
+def test_an_edit_retrains_only_the_runs_whose_code_it_is(tmp_path):
+    """The checkpoints' code records on a copy of the package, edit after edit: docs/architecture.md's clip_norm field
+    in LstmConfig (params_schema.py) retrains nothing of step 3; an edit to the registry module's shared code
+    retrains every backbone, one to a backbone's trunk function that backbone only, a new backbone nothing else;
+    an edit to the other dynamics models' code leaves the paper's LSTM alone, one to the LSTM's the others; and
+    every record names the edited file, as a rerun says."""
     import shutil
     import subprocess
     import sys
@@ -304,12 +307,13 @@ def test_a_new_param_of_the_lstm_stage_retrains_nothing_in_stage_3(tmp_path):
     names = {getattr(p, "name", None) for p in result_sources("cpdyn.ablation.train")}
     assert not {"config.py", "params_schema.py", "errors.py"} & names and "models.py" in names
     assert set(RESULT_NEUTRAL) <= {p.name for p in (REPO / "cpdyn").glob("*.py")}
+    backbones = ("alexnet", "vgg16", "compact")
 
-    def fingerprints(package) -> tuple[dict, dict]:
+    def records(package) -> dict:
         code = (
-            "import json; from cpdyn.ablation import train; from cpdyn import checkpoints as c, lstm_kernel; "
-            "print(json.dumps([train._code_fingerprint(), "
-            "c.code_files(*c.result_sources('cpdyn.dynamics'), lstm_kernel.CELL_SOURCE)]))"
+            "import json; from cpdyn.ablation import train; from cpdyn import dynamics, lstm_kernel; "
+            f"print(json.dumps({{**{{b: train._code_fingerprint(b) for b in {backbones!r}}}, "
+            "**dynamics.step_4_code(lstm_kernel.CELL_SOURCE)}))"
         )
         done = subprocess.run(
             [sys.executable, "-c", code],
@@ -320,29 +324,50 @@ def test_a_new_param_of_the_lstm_stage_retrains_nothing_in_stage_3(tmp_path):
             env={"PYTHONPATH": str(package.parent), "PATH": "/usr/bin:/bin"},
         )
         assert done.returncode == 0, done.stderr[-2000:]
-        return tuple(json.loads(done.stdout))
+        return json.loads(done.stdout)
+
+    def edit(path, old, new):
+        text = path.read_text()
+        assert old in text, (path, old)
+        path.write_text(text.replace(old, new, 1))
+        return records(path.parent)
+
+    def moved(before, after) -> dict[str, set[str]]:
+        """Run -> the files of its record that changed."""
+        out = {}
+        for run in before:
+            a, b = before[run], after[run]
+            files = {k for k in a.keys() | b.keys() if a.get(k) != b.get(k)}
+            if files:
+                out[run] = files
+        return out
 
     copy = tmp_path / "src" / "cpdyn"
     shutil.copytree(REPO / "cpdyn", copy, ignore=shutil.ignore_patterns("__pycache__"))
-    before = fingerprints(copy)
-    config_py = copy / "params_schema.py"
-    config_py.write_text(
-        config_py.read_text().replace(
-            '    sequence_batch_size: int = param(minimum=1, doc="videos per step")\n',
-            '    sequence_batch_size: int = param(minimum=1, doc="videos per step")\n'
-            "    clip_norm: float = param(minimum=0)\n",
-        )
-    )
-    assert "clip_norm" in config_py.read_text()
-    assert fingerprints(copy)[0] == before[0]  # stage 3's cells resume
+    before = records(copy)
+    assert "cpdyn.params_schema.head_widths" in before["compact"] and "cpdyn/models.py:compact" in before["compact"]
+    field = '    sequence_batch_size: int = param(minimum=1, doc="videos per step")\n'
+    after = edit(copy / "params_schema.py", field, field + "    clip_norm: float = param(minimum=0)\n")
+    assert moved(before, after) == {}  # stage 3's cells and step 4's models resume
     models_py = copy / "models.py"
-    models_py.write_text(models_py.read_text() + "\n# a change to code stage 3 runs\n")
-    after = fingerprints(copy)
-    assert after[0] != before[0] and after[1] != before[1]
-    # the checkpoints' code record names the edited file, and a rerun says so
-    changed = {k for k in before[0] if after[0][k] != before[0][k]}
-    assert changed == {"cpdyn/models.py"} and "cpdyn.params_schema.head_widths" in after[0]
-    assert checkpoints.params_changes({"code": before[0]}, {"code": after[0]}) == ["cpdyn/models.py changed"]
+    before, after = after, edit(models_py, "class GarmentNet", "# shared code every network runs\nclass GarmentNet")
+    assert moved(before, after) == {b: {"cpdyn/models.py"} for b in backbones}
+    assert checkpoints.params_changes({"code": before["compact"]}, {"code": after["compact"]}) == [
+        "cpdyn/models.py changed"
+    ]
+    stem = "    stem, *blocks = widths\n"
+    before, after = after, edit(models_py, stem, stem + "    # an edit to the compact CNN's trunk\n")
+    assert moved(before, after) == {"compact": {"cpdyn/models.py:compact"}}
+    entry = 'register_backbone(Backbone("compact", '
+    new_entry = 'register_backbone(Backbone("compact-xl", "xl", partial(compact_trunk, widths=(48, 64, 96, 128))))\n'
+    before, after = after, edit(models_py, entry, new_entry + entry)
+    assert moved(before, after) == {}  # a new backbone retrains none of the others
+    before, after = after, edit(copy / "motion.py", "class ", "# the models beside the LSTM\nclass ")
+    assert moved(before, after) == {"motion": {"cpdyn/motion.py"}}
+    before, after = after, edit(copy / "paper_lstm.py", "class ", "# the paper's LSTM\nclass ")
+    assert moved(before, after) == {"lstm": {"cpdyn/paper_lstm.py"}}
+    before, after = after, edit(copy / "frames.py", "def ", "# every step reads frames\ndef ")
+    assert moved(before, after) == {run: {"cpdyn/frames.py"} for run in before}
 
 
 @pytest.mark.parametrize("cuda, amx, avx512_bf16", [(False, False, False), (False, True, True), (True, True, True)])

@@ -288,11 +288,15 @@ def training_subset(data: VideoSet, train_drops: int, frame_stride: int, test_st
     return VideoSet(videos, inputs, strides)
 
 
-def _code_fingerprint() -> dict[str, str]:
-    """Of the code that can change what this module trains (``result_sources``), file by file (``code_files``): a
-    cell's checkpoint is not resumed by other code, a rerun names the files that changed, and a new param of
-    another stage retrains nothing."""
-    return code_files(*result_sources(__name__))
+def _code_fingerprint(backbone: str) -> dict[str, str]:
+    """Of the code that can change what this module trains for a cell of ``backbone`` (``result_sources``), file by
+    file (``code_files``), the backbone registry's module as what that backbone runs of it
+    (``models.code_record``): a cell's checkpoint is not resumed by other code, a rerun names the files that
+    changed, a new param of another stage retrains nothing, and another backbone's edit retrains nothing."""
+    from cpdyn.models import code_record
+
+    shared = [s for s in result_sources(__name__) if not (isinstance(s, Path) and s.name == "models.py")]
+    return {**code_files(*shared), **code_record(backbone)}
 
 
 def data_fingerprint(videos_csv, segment_dir) -> str:
@@ -331,7 +335,7 @@ def run_config(
         "val_garments": val_garments,
         "train": asdict(cfg),
         "data": fingerprint or data_fingerprint(videos_csv, segment_dir),
-        "code": _code_fingerprint(),
+        "code": _code_fingerprint(spec.backbone),
     }
     ckpt = Path(checkpoint_dir) / f"{spec.name}.pt" if checkpoint_dir else None
     done = Path(checkpoint_dir) / f"{spec.name}.done.pt" if checkpoint_dir else None
