@@ -49,7 +49,6 @@ stages:
       - cpdyn/config.py
       - cpdyn/errors.py
       - cpdyn/labels.py
-      - cpdyn/model_registry.py
       - cpdyn/params_schema.py
       - cpdyn/stage_files.py
       - cpdyn/synth/camera.py
@@ -87,7 +86,6 @@ stages:
       - cpdyn/errors.py
       - cpdyn/figures.py
       - cpdyn/labels.py
-      - cpdyn/model_registry.py
       - cpdyn/params_schema.py
       - cpdyn/segmentation.py
       - cpdyn/segmentation_figures.py
@@ -127,7 +125,6 @@ stages:
       - cpdyn/labels.py
       - cpdyn/launch.py
       - cpdyn/metrics.py
-      - cpdyn/model_registry.py
       - cpdyn/models.py
       - cpdyn/params_schema.py
       - cpdyn/progress.py

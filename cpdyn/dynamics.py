@@ -30,7 +30,7 @@ from cpdyn.errors import ParamError
 from cpdyn.feature_cache import cache_features, extractor_videos, feature_maps, freeze, load_extractors
 from cpdyn.frames import TASK_CLASSES, VideoSet, model_input
 from cpdyn.frozen_head import frozen_classifier
-from cpdyn.model_registry import get_model, reference
+from cpdyn.model_registry import get_model, recipe_of, reference
 from cpdyn.models import GarmentNet
 from cpdyn.paper_lstm import FeatureLSTM, window_index, window_loss
 from cpdyn.progress import bar
@@ -166,7 +166,7 @@ def train_lstm(
     lstm = FeatureLSTM(h * w).to(device_of(net))
     optimiser = torch.optim.Adam(lstm.parameters(), lr=cfg.lr)
     scheduler = torch.optim.lr_scheduler.StepLR(optimiser, step_size=cfg.step_size, gamma=cfg.gamma)
-    run_params = {"lstm": cfg.recipe(reference().name), "task": task, **(run_params or {})}
+    run_params = {"lstm": recipe_of(cfg, reference().name), "task": task, **(run_params or {})}
     train_labels, val_labels = _labels(train, task), _labels(val, task)
     lengths = lambda d: {v: len(d.inputs[v]) for v in d.videos["video_id"]}
     train_windows, val_windows = window_index(lengths(train), cfg.window), window_index(lengths(val), cfg.window)
@@ -445,7 +445,7 @@ def _train_stacks(nets, data, caches, params, cfg: LstmConfig, checkpoint_dir, p
         entries = [m for m in map(get_model, cfg.model_list()) if not m.reference]
         inputs = motion_inputs(data[task], caches[task], task) if entries else {}
         for entry in entries:
-            recipe = cfg.recipe(entry.name)
+            recipe = recipe_of(cfg, entry.name)
             if not hasattr(entry.network_class(), "stacked_forward"):  # no stacked form: one seed after another
                 for seed in seeds:
                     ckpt_dir = files.seed_dir(checkpoint_dir, seed, seeds[0]) if checkpoint_dir is not None else None
@@ -535,7 +535,7 @@ def train_motion_models(
     task, data: VideoSet, cache: dict, cfg: LstmConfig, checkpoint_dir, run_params, progress
 ) -> dict[str, TrainedModel]:
     """The models of ``lstm.models`` beside the paper's LSTM (their registry entries, ``cpdyn.model_registry``),
-    trained for ``task`` on the pooled feature cache with their recipe (``cfg.recipe``; checkpoints in
+    trained for ``task`` on the pooled feature cache with their recipe (``model_registry.recipe_of``; checkpoints in
     ``checkpoint_dir``; None: none): registry name -> ``TrainedModel``."""
 
     from cpdyn.motion import train_motion_model
@@ -546,7 +546,7 @@ def train_motion_models(
         return trained
     inputs = motion_inputs(data, cache, task)
     for entry in entries:
-        recipe = cfg.recipe(entry.name)
+        recipe = recipe_of(cfg, entry.name)
         model, history, epoch = train_motion_model(
             entry.name,
             task,

@@ -17,7 +17,7 @@ from cpdyn.dynamics import (
     train_stage,
     videos_window_probabilities,
 )
-from cpdyn.model_registry import get_model
+from cpdyn.model_registry import check_models, get_model, recipe_of
 from cpdyn.progress import bar
 from cpdyn.training import dist_info
 
@@ -58,7 +58,7 @@ def write_outputs(trained: dict, cfg: LstmConfig, out_dir, plots_dir) -> dict:
                     task,
                     m.history,
                     m.epoch,
-                    seed_cfg.recipe(kind),
+                    recipe_of(seed_cfg, kind),
                 )
                 if seed == seeds[0]:
                     write_csv(Path(plots_dir) / f"{kind}_{task}.csv", m.history.round(6))
@@ -167,6 +167,7 @@ def run_stage(
 
     from cpdyn.atomic import write_json
 
+    check_models(cfg.models)
     if nproc > 1:
         from cpdyn.launch import launch
 

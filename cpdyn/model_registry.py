@@ -13,9 +13,10 @@ hidden)``, ``forward(x [B, T, D], state) -> (logits [B, T, n], state)``; and on 
 has three), then one ``register(DynamicsModel(...))`` below and its name in ``lstm.models``. ``register`` checks
 a class it is given at once, and a ``"module:Class"`` name when the class is first imported. A model's module is
 part of step 4's code: ``checkpoints.cpdyn_sources`` counts it as imported by the loader (``LOADER``), so an edit
-to it retrains that model and reruns the stages that load it. This module imports neither torch nor the models:
-``config`` checks ``lstm.models`` here before any stage runs, and a model class is imported only when it is built
-(``network_class``).
+to it retrains the models beside the paper's LSTM and reruns the stages that load them. This module imports neither
+torch nor the models: the params check (``check_models``) reads ``lstm.models`` here before any stage runs, and a
+model class is imported only when it is built (``network_class``). No params section imports it, so the stages
+before step 4 do not depend on it.
 """
 
 from __future__ import annotations
@@ -151,6 +152,35 @@ def get_model(name: str) -> DynamicsModel:
     if name not in DYNAMICS_MODELS:
         raise ParamError(f"lstm.models: no dynamics model {name!r}; the models are {', '.join(DYNAMICS_MODELS)}")
     return DYNAMICS_MODELS[name]
+
+
+def check_models(models: str) -> tuple[str, ...]:
+    """``lstm.models`` (``"paper,sequence,..."``) as the names of registered models, the paper's LSTM among them;
+    else a ``ParamError`` with "did you mean" and the known names. The params check runs it before any stage, and
+    step 4 when it starts."""
+    import difflib
+
+    names = tuple(m.strip() for m in models.split(",") if m.strip())
+    unknown = [m for m in names if m not in DYNAMICS_MODELS]
+    if unknown or reference().name not in names:
+        others = [m for m in DYNAMICS_MODELS if m != reference().name]
+        near = difflib.get_close_matches(unknown[0], list(DYNAMICS_MODELS), n=1) if unknown else []
+        hint = f" (did you mean {near[0]}?)" if near else ""
+        raise ParamError(
+            f"lstm.models {models!r}: "
+            + (f"no model {unknown[0]!r}{hint}; " if unknown else "")
+            + f"give {reference().name} (the paper's LSTM, the reference) and any "
+            f"of {', '.join(others)}, comma-separated (cpdyn/model_registry.py lists them)"
+        )
+    return names
+
+
+def recipe_of(cfg, name: str) -> dict:
+    """The ``lstm:`` fields (of the config ``cfg``) model ``name`` trains with, what its checkpoint hashes: its
+    entry's ``params``, not the other models'."""
+    import dataclasses
+
+    return get_model(name).recipe(dataclasses.asdict(cfg))
 
 
 def reference() -> DynamicsModel:

@@ -7,7 +7,6 @@ A parameter is added in three places: ``params.yaml``, its dataclass here, and t
 from __future__ import annotations
 
 import dataclasses
-import difflib
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -217,20 +216,7 @@ class LstmConfig:
     sequence_batch_size: int = param(minimum=1, doc="videos per step")
 
     def __post_init__(self):
-        from cpdyn.model_registry import DYNAMICS_MODELS, reference
-
-        check_fields(self, "lstm")
-        unknown = [m for m in self.model_list() if m not in DYNAMICS_MODELS]
-        if unknown or reference().name not in self.model_list():
-            others = [m for m in DYNAMICS_MODELS if m != reference().name]
-            near = difflib.get_close_matches(unknown[0], list(DYNAMICS_MODELS), n=1) if unknown else []
-            hint = f" (did you mean {near[0]}?)" if near else ""
-            raise ParamError(
-                f"lstm.models {self.models!r}: "
-                + (f"no model {unknown[0]!r}{hint}; " if unknown else "")
-                + f"give {reference().name} (the paper's LSTM, the reference) and any "
-                f"of {', '.join(others)}, comma-separated (cpdyn/model_registry.py lists them)"
-            )
+        check_fields(self, "lstm")  # the names of lstm.models: model_registry.check_models (step 4's code)
 
     def model_list(self) -> tuple[str, ...]:
         return tuple(m.strip() for m in self.models.split(",") if m.strip())
@@ -238,13 +224,6 @@ class LstmConfig:
     def seed_list(self) -> tuple[int, ...]:
         """The training seeds: ``seed``, ``seed + 1``, ... (``seeds`` of them), the first one's models the reference."""
         return tuple(self.seed + i for i in range(self.seeds))
-
-    def recipe(self, model: str) -> dict:
-        """The fields dynamics model ``model`` trains with (what its checkpoint hashes): its registry entry's
-        ``params``, not the other models'."""
-        from cpdyn.model_registry import get_model
-
-        return get_model(model).recipe(dataclasses.asdict(self))
 
 
 @dataclass(frozen=True)

@@ -55,7 +55,12 @@ def toy_registered():
 
 def test_a_model_unknown_to_the_registry_is_a_param_error_naming_the_known_ones():
     with pytest.raises(ParamError, match=r"lstm.models.*toy.*sequence, motion, frame"):
-        lstm_config(models="paper,toy")
+        registry.check_models("paper,toy")
+    with pytest.raises(ParamError, match=r"no model 'sequnce' \(did you mean sequence\?\)"):
+        registry.check_models("paper,sequnce")
+    with pytest.raises(ParamError, match="give paper"):
+        registry.check_models("sequence,motion")  # the reference is always trained
+    assert registry.check_models(" paper, sequence ") == ("paper", "sequence")
     with pytest.raises(ParamError, match="no dynamics model 'toy'"):
         registry.get_model("toy")
     with pytest.raises(ValueError, match="registered already"):

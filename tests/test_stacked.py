@@ -111,7 +111,7 @@ def test_a_model_without_a_stacked_form_trains_one_seed_after_another(tmp_path):
             {"shape": net}, {"shape": data}, {"shape": cache}, {"shape": {"code": "t"}}, cfg, tmp_path, False
         )
         inputs = dy.motion_inputs(data, cache, "shape")
-        recipe = {k.removeprefix("sequence_"): v for k, v in cfg.recipe("toy").items() if k != "seed"}
+        recipe = {k.removeprefix("sequence_"): v for k, v in registry.recipe_of(cfg, "toy").items() if k != "seed"}
         for seed in (3, 4):
             toy = out["shape"][seed].models["toy"]
             alone, history, epoch = train_motion_model(
