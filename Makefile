@@ -22,7 +22,7 @@ browser:
 	command -v chromium >/dev/null || (apt-get update -qq && apt-get install -y -qq chromium) || (sudo apt-get update -qq && sudo apt-get install -y -qq chromium)
 
 ## test: the whole test suite (unit tests and the end-to-end dvc repro on a tiny profile) in two pytest-xdist
-## workers, one test file each at a time (the end-to-end file on one, the rest on the other), about 15 min;
+## workers, one test file each at a time (the end-to-end file on one, the killed run and the rest on the other),
 ## the slowest tests are listed at the end
 test:
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile --durations=12

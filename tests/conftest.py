@@ -123,3 +123,66 @@ def raw_capture(tmp_path):
 @pytest.fixture
 def release(tmp_path):
     return make_release(tmp_path / "release")
+
+
+def _build_tiny_run(root: Path) -> None:
+    """The whole pipeline on the tiny profile in ``root / "repo"``, dvc plots with the offline template (as make
+    setup configures it), and a copy of its metrics, as first written, in ``root / "reference"``."""
+    import shutil
+    import sys
+
+    from tests.tiny_project import make_tiny_project
+    from tests.tiny_project import run as run_in
+
+    # the continuous stage in fp32, so that cpdyn stream's probabilities compare tightly
+    work = make_tiny_project(root / "repo", {"continuous": {"precision": "fp32"}})
+    first = run_in(["dvc", "repro"], work)
+    assert first.returncode == 0, first.stdout[-3000:] + first.stderr[-3000:]
+    assert run_in([sys.executable, "-m", "cpdyn.plots_html", ".dvc/plots/offline.html"], work).returncode == 0
+    assert run_in(["dvc", "config", "plots.html_template", "plots/offline.html"], work).returncode == 0
+    shown = run_in(["dvc", "plots", "show", "-o", "dvc_plots"], work)
+    assert shown.returncode == 0, shown.stderr[-2000:]
+    reference = root / "reference" / "reports"
+    shutil.copytree(work / "reports" / "metrics", reference / "metrics")
+    for name in ("ablation_grid.json", "continuous_summary.json"):
+        shutil.copy(work / "reports" / name, reference / name)
+
+
+@pytest.fixture(scope="session")
+def _tiny_built(tmp_path_factory, worker_id) -> Path:
+    """The tiny run, built once for the whole session: by the first pytest-xdist worker that asks, under a file
+    lock in the folder the workers share, the others waiting for it (a failed build fails theirs with its message)."""
+    import shutil
+    import traceback
+
+    from filelock import FileLock
+
+    base = tmp_path_factory.getbasetemp()
+    shared = base.parent if worker_id != "master" else base
+    root, failed = shared / "tiny", shared / "tiny.failed"
+    with FileLock(str(shared / "tiny.lock")):
+        if failed.is_file():
+            pytest.fail(f"the tiny run failed in another worker:\n{failed.read_text()[-4000:]}")
+        if not (root / "built").is_file():
+            shutil.rmtree(root, ignore_errors=True)
+            try:
+                _build_tiny_run(root)
+            except BaseException:
+                failed.write_text(traceback.format_exc())
+                raise
+            (root / "built").write_text("ok\n")
+    return root
+
+
+@pytest.fixture(scope="session")
+def tiny_run(_tiny_built) -> Path:
+    """The whole pipeline, run once on the tiny profile: the repo dir. The tests of tests/test_pipeline_e2e.py use
+    and change it (one worker runs that file); a test elsewhere reads ``tiny_reference``."""
+    return _tiny_built / "repo"
+
+
+@pytest.fixture(scope="session")
+def tiny_reference(_tiny_built) -> Path:
+    """The tiny run's metrics as its first ``dvc repro`` wrote them (``reports/metrics``, the grid and step 5's
+    summary), apart from the repo the end-to-end tests change."""
+    return _tiny_built / "reference"

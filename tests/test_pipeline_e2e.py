@@ -1,4 +1,5 @@
-"""The whole DVC pipeline on a tiny profile, so that the notebooks never rot."""
+"""The whole DVC pipeline on a tiny profile, so that the notebooks never rot (``tiny_run``: tests/conftest.py; the
+killed run is tests/test_pipeline_killed.py, so that the two run on two workers)."""
 
 import json
 import os
@@ -10,26 +11,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from tests.tiny_project import VIDEOS, make_tiny_project
+from tests.tiny_project import VIDEOS
 from tests.tiny_project import run as _run
 
 pytestmark = pytest.mark.slow  # every test here runs or reads the tiny pipeline
-
-
-@pytest.fixture(scope="module")
-def tiny_run(tmp_path_factory):
-    """The whole pipeline, run once on the tiny profile; yields the repo dir."""
-    tmp_path = tmp_path_factory.mktemp("e2e")
-    # the continuous stage in fp32, so that cpdyn stream's probabilities compare tightly
-    work = make_tiny_project(tmp_path / "repo", {"continuous": {"precision": "fp32"}})
-    first = _run(["dvc", "repro"], work)
-    assert first.returncode == 0, first.stdout[-3000:] + first.stderr[-3000:]
-    # dvc plots with the offline template, as make setup configures it
-    assert _run([sys.executable, "-m", "cpdyn.plots_html", ".dvc/plots/offline.html"], work).returncode == 0
-    assert _run(["dvc", "config", "plots.html_template", "plots/offline.html"], work).returncode == 0
-    shown = _run(["dvc", "plots", "show", "-o", "dvc_plots"], work)
-    assert shown.returncode == 0, shown.stderr[-2000:]
-    return work
 
 
 def test_dvc_repro_tiny_profile(tiny_run, tmp_path):
@@ -500,55 +485,6 @@ def test_step_4_in_one_process_trains_what_two_worker_processes_trained(tiny_run
         ours = torch.load(out / rel, weights_only=True)["model"]
         theirs = torch.load(tiny_run / "build/lstm" / rel, weights_only=True)["model"]
         assert ours.keys() == theirs.keys() and all(torch.equal(ours[k], theirs[k]) for k in ours), rel
-
-
-def _repro_killed_when(work, pattern: str, timeout: float = 600) -> bool:
-    """Start ``dvc repro`` in its own process group and SIGKILL the whole group as soon as a file matching
-    ``pattern`` appears under ``work`` (a stage mid-way); False if the run finished first."""
-    import signal
-    import subprocess
-    import time
-
-    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"}
-    proc = subprocess.Popen(
-        ["dvc", "repro"],
-        cwd=work,
-        env=env,
-        start_new_session=True,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    deadline = time.monotonic() + timeout
-    while proc.poll() is None and time.monotonic() < deadline:
-        if any(work.glob(pattern)):
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-            return True
-        time.sleep(0.05)
-    return False
-
-
-def test_a_killed_dvc_repro_reruns_to_the_same_metrics(tiny_run, tmp_path):
-    """SIGKILL the whole dvc repro once in every stage (import, segmentation, mid-ablation with a per-epoch
-    checkpoint written, mid-LSTM, continuous, report), rerunning after each kill, then run it to the end:
-    the metrics equal those of the uninterrupted run."""
-    work = make_tiny_project(tmp_path / "repo", {"continuous": {"precision": "fp32"}})
-    for stage, pattern in (
-        ("import", "reports/01_import.ipynb"),
-        ("segment", "reports/02_segment.ipynb"),
-        ("ablation", "build/checkpoints/ablation/*-fold1*.pt"),
-        ("lstm", "build/checkpoints/lstm/fold*/*.pt"),
-        ("continuous", "reports/05_continuous.ipynb"),
-        ("report", "reports/06_report.ipynb"),
-    ):
-        assert _repro_killed_when(work, pattern), f"dvc repro finished before it could be killed in {stage}"
-    assert not (work / "reports/index.html").exists()
-    final = _run(["dvc", "repro"], work)
-    assert final.returncode == 0, final.stdout[-3000:] + final.stderr[-3000:]
-    for name in ("import", "segment", "ablation", "lstm", "continuous", "../ablation_grid", "../continuous_summary"):
-        got = json.loads((work / f"reports/metrics/{name}.json").read_text())
-        assert got == json.loads((tiny_run / f"reports/metrics/{name}.json").read_text()), name
-    assert (work / "reports/index.html").is_file()
 
 
 def test_a_stage_that_meets_bad_input_ends_with_the_message_alone(tmp_path):
