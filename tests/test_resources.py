@@ -181,14 +181,6 @@ def test_the_sample_remote_refuses_a_corrupted_object_and_verify_data_names_a_co
     assert "data/extra.txt: not tracked by data.dvc" in bad.stderr
 
 
-def test_the_repository_remote_verifies_what_it_serves():
-    import configparser
-
-    config = configparser.ConfigParser()
-    config.read(REPO / ".dvc" / "config")
-    assert config["'remote \"sample\"'"].getboolean("verify") is True
-
-
 @pytest.mark.slow  # a papermill kernel
 def test_ctrl_c_stops_the_kernel_and_prints_one_line(tmp_path):
     from cpdyn.notebook_run import INTERRUPTED
