@@ -506,30 +506,14 @@ def write_outputs(
     write_predictions(out_dir / files.TEST_PREDICTIONS, grid_runs, every_seed)
     by_fold = extractor_by_fold(extractor, *selected)
     write_csv(out_dir / files.EXTRACTOR_BY_FOLD, by_fold)
-    split = first_split
     tables = {t: paper_table(grid_runs, t, grid, data["classes_present"][t]) for t in ("shape", "weight")}
     for t, table in tables.items():
         if not table.empty:
             write_csv(files.paper_table(out_dir, t), table.reset_index())
-    learning = learning_curve_table(extractor, curve, split, *selected)
+    learning = learning_curve_table(extractor, curve, first_split, *selected)
     write_csv(out_dir / files.LEARNING_CURVE, learning)
     curve_acc = {f"{t}_test_acc": dict(zip(g.train_drops.astype(str), g.test_acc)) for t, g in learning.groupby("task")}
-    choice = {
-        "select": cfg.select,
-        "on": (
-            f"the validation garments of fold {folds[0]}: cross-entropy of the kept epoch, mean over tasks and "
-            "training seeds"
-        ),
-        "candidates": candidate_scores(candidates),
-        "grid": {
-            "frame_stride": cfg.grid_frame_stride,
-            "epochs": cfg.grid_epochs,
-            "test_stride": cfg.grid_test_stride,
-            "backbone_lr": cfg.backbone_lr,
-            "lr": cfg.lr,
-        },
-        "extractor": {"frame_stride": cfg.frame_stride, "epochs": cfg.epochs},
-    }
+    choice = choice_record(cfg, folds[0], candidates)
     write_json(
         grid_path,
         {
@@ -546,7 +530,28 @@ def write_outputs(
         },
     )
     write_json(metrics_path, headline_metrics(extractor_metrics, name, folds, by_fold, spread))
-    return StageOutputs(folds, selected, grid, split, learning, grid_runs, curve, extractor, choice, tables, data)
+    return StageOutputs(folds, selected, grid, first_split, learning, grid_runs, curve, extractor, choice, tables, data)
+
+
+def choice_record(cfg: AblationConfig, fold: int, candidates: list[RunResult]) -> dict:
+    """How the extractor was chosen (``ablation_grid.json``'s ``choice``): the rule, the candidates' validation
+    scores on ``fold``, the grid's terms and the extractor's."""
+    return {
+        "select": cfg.select,
+        "on": (
+            f"the validation garments of fold {fold}: cross-entropy of the kept epoch, mean over tasks and "
+            "training seeds"
+        ),
+        "candidates": candidate_scores(candidates),
+        "grid": {
+            "frame_stride": cfg.grid_frame_stride,
+            "epochs": cfg.grid_epochs,
+            "test_stride": cfg.grid_test_stride,
+            "backbone_lr": cfg.backbone_lr,
+            "lr": cfg.lr,
+        },
+        "extractor": {"frame_stride": cfg.frame_stride, "epochs": cfg.epochs},
+    }
 
 
 def data_record(videos: pd.DataFrame, folds: list[int]) -> dict:
