@@ -412,10 +412,11 @@ def step_4_code(*extra) -> dict[str, dict[str, str]]:
     }
 
 
-def motion_params(params: dict) -> dict:
-    """A task's run params for the models beside the LSTM: their own code record (``motion_code``) as ``code``."""
+def side_params(params: dict, side: str) -> dict:
+    """A task's run params for one side of step 4 (``step_4_code``): the paper's LSTM (``lstm``) keeps ``code``,
+    the models beside it (``motion``) have their own code record (``motion_code``) as ``code``."""
     out = {k: v for k, v in params.items() if k != "motion_code"}
-    if "motion_code" in params:
+    if side == "motion" and "motion_code" in params:
         out["code"] = params["motion_code"]
     return out
 
@@ -462,7 +463,7 @@ def _train_stacks(nets, data, caches, params, cfg: LstmConfig, checkpoint_dir, p
                 seeds=seeds,
                 **{k.removeprefix("sequence_"): v for k, v in recipe.items() if k != "seed"},
                 checkpoint=motion_stack_file(checkpoint_dir, entry.name, task) if checkpoint_dir is not None else None,
-                run_params={**motion_params(params[task]), "recipe": recipe, "precision": cfg.precision},
+                run_params={**side_params(params[task], "motion"), "recipe": recipe, "precision": cfg.precision},
                 progress=shown,
             )
             for seed, (model, history, epoch) in zip(seeds, stacked, strict=True):
@@ -483,7 +484,7 @@ def _train_seed_lstm(net, task, data, caches, params, cfg: LstmConfig, seed: int
         data[task].subset("val"),
         dataclasses.replace(cfg, seed=seed),
         files.lstm_model(ckpt_dir, task) if ckpt_dir is not None else None,
-        {k: v for k, v in params[task].items() if k != "motion_code"},
+        side_params(params[task], "lstm"),
         progress,
         train_cache=caches[task]["train"],
         val_cache=caches[task]["val"],
@@ -554,7 +555,7 @@ def train_motion_models(
             inputs["val"],
             **{k.removeprefix("sequence_"): v for k, v in recipe.items()},
             checkpoint=entry.file(checkpoint_dir, task) if checkpoint_dir is not None else None,
-            run_params={**motion_params(run_params), "recipe": recipe, "precision": cfg.precision},
+            run_params={**side_params(run_params, "motion"), "recipe": recipe, "precision": cfg.precision},
             progress=progress if is_main_process() else False,
         )
         trained[entry.name] = TrainedModel(model, history, epoch)
