@@ -13,8 +13,8 @@ setup:
 	$(BIN)/python -m pip install -q -r requirements.txt
 	$(BIN)/python -m pip install -q --no-deps -e .
 	$(BIN)/dvc pull --quiet data.dvc
-	$(BIN)/python -m cpdyn.plots_html .dvc/plots/offline.html
-	$(BIN)/python -m cpdyn.lstm_kernel
+	$(BIN)/python -m cpdyn.report.plots_html .dvc/plots/offline.html
+	$(BIN)/python -m cpdyn.dynamics.lstm_kernel
 	@echo "cpdyn is set up: run 'source $(BIN)/activate' then 'dvc repro', or 'make repro'"
 
 ## browser: Debian's headless Chromium, for the test that opens every report page (needs root or sudo)

@@ -16,21 +16,21 @@ stages:
       - cpdyn/atomic.py
       - cpdyn/checkpoints.py
       - cpdyn/config.py
+      - cpdyn/dynamics/__init__.py
+      - cpdyn/dynamics/registry.py
       - cpdyn/errors.py
       - cpdyn/frames.py
       - cpdyn/labels.py
-      - cpdyn/model_registry.py
       - cpdyn/models.py
       - cpdyn/params_check.py
       - cpdyn/params_schema.py
       - cpdyn/progress.py
       - cpdyn/run_spec.py
-      - cpdyn/segmentation.py
+      - cpdyn/segmented.py
       - cpdyn/splits.py
       - cpdyn/stage_files.py
       - cpdyn/tables.py
       - cpdyn/training.py
-      - cpdyn/workers.py
     outs:
       - build/params_checked.txt:
           cache: false
@@ -87,8 +87,11 @@ stages:
       - cpdyn/figures.py
       - cpdyn/labels.py
       - cpdyn/params_schema.py
-      - cpdyn/segmentation.py
-      - cpdyn/segmentation_figures.py
+      - cpdyn/segmentation/__init__.py
+      - cpdyn/segmentation/figures.py
+      - cpdyn/segmentation/masks.py
+      - cpdyn/segmentation/run.py
+      - cpdyn/segmented.py
       - cpdyn/stage_files.py
       - cpdyn/tables.py
       - cpdyn/workers.py
@@ -129,7 +132,7 @@ stages:
       - cpdyn/params_schema.py
       - cpdyn/progress.py
       - cpdyn/run_spec.py
-      - cpdyn/segmentation.py
+      - cpdyn/segmented.py
       - cpdyn/splits.py
       - cpdyn/spread.py
       - cpdyn/stage_files.py
@@ -137,7 +140,6 @@ stages:
       - cpdyn/torchrun.py
       - cpdyn/training.py
       - cpdyn/weights.py
-      - cpdyn/workers.py
       - build/import/videos.csv
       - build/segment
     params:
@@ -172,27 +174,28 @@ stages:
       - cpdyn/atomic.py
       - cpdyn/checkpoints.py
       - cpdyn/config.py
-      - cpdyn/dynamics.py
+      - cpdyn/dynamics/__init__.py
+      - cpdyn/dynamics/feature_cache.py
+      - cpdyn/dynamics/frozen_head.py
+      - cpdyn/dynamics/lstm_cell.c
+      - cpdyn/dynamics/lstm_kernel.py
+      - cpdyn/dynamics/motion.py
+      - cpdyn/dynamics/paper_lstm.py
+      - cpdyn/dynamics/registry.py
+      - cpdyn/dynamics/run.py
+      - cpdyn/dynamics/stacked.py
+      - cpdyn/dynamics/stacked_ops.py
+      - cpdyn/dynamics/train.py
       - cpdyn/errors.py
-      - cpdyn/feature_cache.py
       - cpdyn/figures.py
       - cpdyn/frames.py
-      - cpdyn/frozen_head.py
       - cpdyn/labels.py
       - cpdyn/launch.py
-      - cpdyn/lstm_cell.c
-      - cpdyn/lstm_kernel.py
-      - cpdyn/lstm_stage.py
-      - cpdyn/model_registry.py
       - cpdyn/models.py
-      - cpdyn/motion.py
-      - cpdyn/paper_lstm.py
       - cpdyn/params_schema.py
       - cpdyn/progress.py
-      - cpdyn/segmentation.py
+      - cpdyn/segmented.py
       - cpdyn/splits.py
-      - cpdyn/stacked.py
-      - cpdyn/stacked_ops.py
       - cpdyn/stage_files.py
       - cpdyn/tables.py
       - cpdyn/torchrun.py
@@ -236,33 +239,33 @@ stages:
       - cpdyn/checkpoints.py
       - cpdyn/config.py
       - cpdyn/continuous.py
-      - cpdyn/dynamics.py
+      - cpdyn/dynamics/__init__.py
+      - cpdyn/dynamics/feature_cache.py
+      - cpdyn/dynamics/frozen_head.py
+      - cpdyn/dynamics/lstm_cell.c
+      - cpdyn/dynamics/lstm_kernel.py
+      - cpdyn/dynamics/motion.py
+      - cpdyn/dynamics/paper_lstm.py
+      - cpdyn/dynamics/registry.py
+      - cpdyn/dynamics/stacked.py
+      - cpdyn/dynamics/stacked_ops.py
+      - cpdyn/dynamics/train.py
       - cpdyn/errors.py
       - cpdyn/evaluation
-      - cpdyn/feature_cache.py
       - cpdyn/figures.py
       - cpdyn/frames.py
-      - cpdyn/frozen_head.py
       - cpdyn/labels.py
-      - cpdyn/lstm_cell.c
-      - cpdyn/lstm_kernel.py
       - cpdyn/metrics.py
-      - cpdyn/model_registry.py
       - cpdyn/models.py
-      - cpdyn/motion.py
-      - cpdyn/paper_lstm.py
       - cpdyn/params_schema.py
       - cpdyn/phases.py
       - cpdyn/progress.py
       - cpdyn/run_spec.py
-      - cpdyn/segmentation.py
+      - cpdyn/segmented.py
       - cpdyn/splits.py
-      - cpdyn/stacked.py
-      - cpdyn/stacked_ops.py
       - cpdyn/stage_files.py
       - cpdyn/tables.py
       - cpdyn/training.py
-      - cpdyn/workers.py
       - build/import/videos.csv
       - build/import/manifest.csv
       - build/segment
@@ -300,9 +303,10 @@ stages:
       - notebooks/templates/offline.html.j2
       - cpdyn/ablation/__init__.py
       - cpdyn/ablation/figures.py
-      - cpdyn/atomic.py
       - cpdyn/config.py
       - cpdyn/continuous.py
+      - cpdyn/dynamics/__init__.py
+      - cpdyn/dynamics/registry.py
       - cpdyn/errors.py
       - cpdyn/evaluation/__init__.py
       - cpdyn/evaluation/figures.py
@@ -310,16 +314,16 @@ stages:
       - cpdyn/figures.py
       - cpdyn/labels.py
       - cpdyn/metrics.py
-      - cpdyn/model_registry.py
       - cpdyn/params_schema.py
-      - cpdyn/provenance.py
-      - cpdyn/report.py
-      - cpdyn/segmentation.py
-      - cpdyn/segmentation_figures.py
+      - cpdyn/report/__init__.py
+      - cpdyn/report/pages.py
+      - cpdyn/report/provenance.py
+      - cpdyn/segmentation/__init__.py
+      - cpdyn/segmentation/figures.py
+      - cpdyn/segmented.py
       - cpdyn/spread.py
       - cpdyn/stage_files.py
       - cpdyn/tables.py
-      - cpdyn/workers.py
       - build/import
       - build/segment
       - build/ablation

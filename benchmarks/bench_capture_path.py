@@ -24,7 +24,8 @@ sys.path.insert(0, str(REPO))
 
 from cpdyn import config  # noqa: E402
 from cpdyn.capture_import import import_captures  # noqa: E402
-from cpdyn.segmentation import SegmentConfig, segment_frame  # noqa: E402
+from cpdyn.config import SegmentConfig  # noqa: E402
+from cpdyn.segmentation.masks import segment_frame  # noqa: E402
 from cpdyn.synth.generate import SynthConfig, generate  # noqa: E402
 from cpdyn.synth.simulate import DropConfig  # noqa: E402
 

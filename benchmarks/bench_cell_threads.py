@@ -32,7 +32,7 @@ def train_cell(backbone: str, modality: str, threads: int, batches: int, params:
     from cpdyn.ablation.train import make_optimiser, train_one_epoch
     from cpdyn.augment import Augment
     from cpdyn.labels import TASK_CLASSES
-    from cpdyn.models import parse_pool
+    from cpdyn.params_schema import parse_pool
     from cpdyn.weights import build_model
 
     abl = config.load("ablation", params)

@@ -41,15 +41,16 @@ def train(cells: list[str], out: Path) -> None:
     import torch
 
     from cpdyn import config
-    from cpdyn.ablation.grid import cell_train_config, parse_backbone_lr, plan
+    from cpdyn.ablation.grid import cell_train_config, plan
     from cpdyn.ablation.train import run_config
     from cpdyn.frames import garment_numbers
     from cpdyn.metrics import accuracy_row
 
     abl = config.load("ablation", REPO / "params.yaml")
-    train, _, grid = plan(abl, garment_numbers(REPO / "build/import/videos.csv"))
+    planned = plan(abl, garment_numbers(REPO / "build/import/videos.csv"))
+    train, grid = planned.train, planned.grid
     screen = dataclasses.replace(train, epochs=abl.grid_epochs)
-    rates = parse_backbone_lr(abl.backbone_lr)
+    rates = planned.backbone_lr
     results = {"capability": torch.backends.cpu.get_cpu_capability(), "cells": {}}
     for spec in grid:
         name = f"{spec.backbone}-{spec.modality}"

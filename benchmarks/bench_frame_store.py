@@ -96,7 +96,7 @@ def child(way: str, work: Path, frames: int, modality: str) -> dict:
 
     from cpdyn import stage_files as files
     from cpdyn.frames import load_videos, model_input, video_input, video_split
-    from cpdyn.segmentation import load_segmented
+    from cpdyn.segmented import load_segmented
     from cpdyn.training import epoch_batches
 
     torch.set_num_threads(1)
@@ -187,7 +187,7 @@ def features_child(work: Path, frames: int) -> dict:
     maps cached (``cache_features``): what each of steps 4 and 5 does per fold before any dynamics model."""
     import torch
 
-    from cpdyn import feature_cache as fc
+    from cpdyn.dynamics import feature_cache as fc
 
     torch.set_num_threads(1)
     fold_dir = work / f"stage-{frames}-{REPO.name}" / "ablation" / "fold1"

@@ -7,7 +7,7 @@ One LSTM layer over windows of 3 feature maps, forward + backward, as step 4 tra
 (3 x 3 at the CPU profile's 64 px input, 15 x 15 at the paper's 256 px). Under bf16 autocast, median
 milliseconds per step of:
 
-* ``window_lstm`` with the fused C cell (``cpdyn/lstm_cell.c``, the default on a CPU);
+* ``window_lstm`` with the fused C cell (``cpdyn/dynamics/lstm_cell.c``, the default on a CPU);
 * ``window_lstm`` with torch's eager elementwise kernels (no C cell);
 * a plain LSTM written in torch ops, compiled by ``torch.compile`` (TorchInductor's C++ backend, which
   fuses the elementwise work of forward and backward into generated loops).
@@ -30,7 +30,7 @@ from torch import nn
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from cpdyn.lstm_kernel import fused_cell, window_lstm  # noqa: E402
+from cpdyn.dynamics.lstm_kernel import fused_cell, window_lstm  # noqa: E402
 
 
 def plain_lstm(x: torch.Tensor, w_ih, w_hh, b_ih, b_hh) -> torch.Tensor:

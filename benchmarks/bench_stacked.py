@@ -29,9 +29,9 @@ def main() -> None:
     parser.add_argument("--fold", type=int, default=1)
     args = parser.parse_args()
     from cpdyn import config
-    from cpdyn import dynamics as dy
     from cpdyn import stage_files as files
-    from cpdyn.feature_cache import cache_features, extractor_videos, freeze, load_extractors
+    from cpdyn.dynamics import train as dy
+    from cpdyn.dynamics.feature_cache import cache_features, extractor_videos, freeze, load_extractors
 
     torch.set_num_threads(dy.THREADS)
     cfg = config.load("lstm", REPO / "params.yaml")

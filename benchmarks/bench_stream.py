@@ -31,8 +31,8 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from cpdyn import config  # noqa: E402
+from cpdyn.dynamics.paper_lstm import FeatureLSTM  # noqa: E402
 from cpdyn.frames import load_videos  # noqa: E402
-from cpdyn.paper_lstm import FeatureLSTM  # noqa: E402
 from cpdyn.stream import StreamingPredictor  # noqa: E402
 from cpdyn.training import autocast  # noqa: E402
 from cpdyn.weights import build_model  # noqa: E402

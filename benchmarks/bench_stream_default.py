@@ -31,10 +31,10 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from cpdyn import config  # noqa: E402
+from cpdyn.dynamics.motion import build_model as build_motion_model  # noqa: E402
+from cpdyn.dynamics.motion import frame_features  # noqa: E402
+from cpdyn.dynamics.paper_lstm import FeatureLSTM  # noqa: E402
 from cpdyn.frames import load_videos  # noqa: E402
-from cpdyn.motion import build_model as build_motion_model  # noqa: E402
-from cpdyn.motion import frame_features  # noqa: E402
-from cpdyn.paper_lstm import FeatureLSTM  # noqa: E402
 from cpdyn.stream import StreamingPredictor, load_predictor  # noqa: E402
 from cpdyn.weights import build_model  # noqa: E402
 

@@ -36,10 +36,10 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from cpdyn import config  # noqa: E402
-from cpdyn import dynamics as dy  # noqa: E402
-from cpdyn import feature_cache as fc  # noqa: E402
+from cpdyn.dynamics import feature_cache as fc  # noqa: E402
+from cpdyn.dynamics import train as dy  # noqa: E402
+from cpdyn.dynamics.paper_lstm import window_index  # noqa: E402
 from cpdyn.frames import VideoSet, load_videos  # noqa: E402
-from cpdyn.paper_lstm import window_index  # noqa: E402
 from cpdyn.training import autocast  # noqa: E402
 from cpdyn.weights import build_model  # noqa: E402
 
@@ -153,7 +153,7 @@ def lstm_windows_per_s(
 
 def lstm_kernel_ms(map_side: int, channels: int, batch: int, repeats: int = 10) -> None:
     """Forward + backward of one FeatureLSTM batch per kernel and precision, the same windows for all."""
-    from cpdyn.paper_lstm import FeatureLSTM
+    from cpdyn.dynamics.paper_lstm import FeatureLSTM
 
     torch.manual_seed(0)
     lstm = FeatureLSTM(map_side * map_side)
@@ -245,7 +245,8 @@ def main() -> None:
     if size != 256:  # the paper's input size: segment the sample at 256 x 256 into a temporary folder
         import pandas as pd
 
-        from cpdyn.segmentation import SegmentConfig, segment_manifest
+        from cpdyn.config import SegmentConfig
+        from cpdyn.segmentation.run import segment_manifest
 
         with tempfile.TemporaryDirectory() as tmp:
             seg = {k: v for k, v in params["segment"].items() if k in SegmentConfig.__dataclass_fields__}

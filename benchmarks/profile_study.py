@@ -33,12 +33,12 @@ import numpy as np
 import torch
 
 from cpdyn import config
-from cpdyn import dynamics as dy
-from cpdyn import feature_cache as fc
 from cpdyn import stage_files as files
-from cpdyn.ablation.grid import RunSpec, fold_runs, parse_learning_curve, plan
+from cpdyn.ablation.grid import RunSpec, fold_runs, plan
 from cpdyn.ablation.train import frame_loss, make_optimiser, predict_frames, training_subset
 from cpdyn.augment import Augment, augment_batch, batch_generator
+from cpdyn.dynamics import feature_cache as fc
+from cpdyn.dynamics import train as dy
 from cpdyn.frames import garment_numbers, load_videos
 from cpdyn.labels import TASK_CLASSES
 from cpdyn.training import autocast
@@ -197,7 +197,8 @@ def flop_budget(abl, build: Path) -> None:
     frames it trains on (x 3: forward and backward) and evaluates on (validation every epoch, the test once)."""
     import dataclasses
 
-    train_cfg, folds, grid = plan(abl, garment_numbers(build / "import" / files.VIDEOS))
+    planned = plan(abl, garment_numbers(build / "import" / files.VIDEOS))
+    folds, grid = planned.folds, planned.grid
     grid_file = build.parent / "reports" / "ablation_grid.json"
     selected = tuple(json.loads(grid_file.read_text())["selected"].rsplit("-", 1)) if grid_file.is_file() else None
     runs = [(s, abl.grid_epochs, "grid") for s in grid]
@@ -206,7 +207,7 @@ def flop_budget(abl, build: Path) -> None:
         extractor_folds = folds[1:] if same else folds
         runs += [(s, abl.epochs, "extractor") for s in fold_runs(grid, [selected], extractor_folds, abl.frame_stride)]
         first = fold_runs(grid, [selected], folds[:1], abl.frame_stride)
-        for n in parse_learning_curve(abl.learning_curve):
+        for n in planned.learning_curve:
             runs += [(dataclasses.replace(s, train_drops=n), abl.epochs, "learning curve") for s in first]
     print("| run | role | train frames | epochs | GFLOP/frame (fwd) | TFLOP |\n| --- | --- | --- | --- | --- | --- |")
     total = 0.0
@@ -245,7 +246,8 @@ def main() -> None:
     if args.flops:
         flop_budget(abl, build)
         return
-    train_cfg, folds, specs = plan(abl, garment_numbers(build / "import" / files.VIDEOS))
+    planned = plan(abl, garment_numbers(build / "import" / files.VIDEOS))
+    train_cfg, folds, specs = planned.train, planned.folds, planned.grid
     specs = [s for s in specs if s.seed == abl.seed]  # one seed of each cell: the seeds cost alike
     grid_file = Path(args.grid)
     extractor = []

@@ -82,7 +82,8 @@ def run_row(name: str, changes: dict, params: str, build: Path, folds: list[int]
     changes = {**BASE, **changes}
     changes["extractors"] = changes["backbones"]
     cfg = config.load("ablation", params, {**changes, "folds": ",".join(map(str, folds))})
-    train, _, grid = plan(cfg, garment_numbers(build / "import" / files.VIDEOS))
+    planned = plan(cfg, garment_numbers(build / "import" / files.VIDEOS))
+    train, grid = planned.train, planned.grid
     out = []
     # the row's cell as the extractor trains (every frame_stride-th frame of each drop): the grid's first cell
     for spec in fold_runs(grid, [(grid[0].backbone, grid[0].modality)], folds, cfg.frame_stride):

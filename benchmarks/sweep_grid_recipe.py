@@ -47,7 +47,8 @@ def run_cell(cell: str, lr: float, params: str, build: Path, stride: int, epochs
     backbone, _, modality = cell.rpartition("-")
     changes = {"backbones": backbone, "modalities": modality, "extractors": "all", "backbone_lr": "", "folds": "1"}
     cfg = config.load("ablation", params, {**changes, "lr": lr, "grid_frame_stride": stride, "grid_epochs": epochs})
-    train, _, grid = plan(cfg, garment_numbers(build / "import" / files.VIDEOS))
+    planned = plan(cfg, garment_numbers(build / "import" / files.VIDEOS))
+    train, grid = planned.train, planned.grid
     train = dataclasses.replace(train, epochs=epochs, seed=train.seed if seed is None else seed)
     spec = dataclasses.replace(grid[0], seed=train.seed)
     data = load_videos(

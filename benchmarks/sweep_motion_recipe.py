@@ -18,10 +18,10 @@ import time
 from pathlib import Path
 
 from cpdyn import config
-from cpdyn import dynamics as dy
-from cpdyn import feature_cache as fc
 from cpdyn import stage_files as files
-from cpdyn.motion import train_motion_model
+from cpdyn.dynamics import feature_cache as fc
+from cpdyn.dynamics import train as dy
+from cpdyn.dynamics.motion import train_motion_model
 
 
 def main() -> None:

@@ -26,12 +26,13 @@ def cpdyn_sources(module: str, opaque: tuple[str, ...] = ()) -> list[Path]:
     """The source files of cpdyn module ``module`` and of every cpdyn module it imports, directly or
     through others (imports at any depth of the code count), read from the import statements; the imports
     of the files named in ``opaque`` are not followed. The module that builds step 4's registered networks
-    (``model_registry.LOADER``) counts as importing each one's module (``model_registry.network_modules``): a
+    (``registry.LOADER``) counts as importing each one's module (``registry.network_modules``): a
     class registered by its ``"module:Class"`` name is code the loader runs."""
     import ast
     import importlib
+    import sys
 
-    registry = importlib.import_module("cpdyn.model_registry")  # by name: the registry is no code step 3 runs
+    registry = importlib.import_module("cpdyn.dynamics.registry")  # by name: the registry is no code step 3 runs
 
     root = Path(__file__).resolve().parent
 
@@ -39,10 +40,13 @@ def cpdyn_sources(module: str, opaque: tuple[str, ...] = ()) -> list[Path]:
         parts = name.split(".")
         if parts[0] != "cpdyn" or len(parts) < 2:
             return None
-        rel = Path(*parts[1:])
-        for candidate in (root / rel.with_suffix(".py"), root / rel / "__init__.py"):
-            if candidate.is_file():
-                return candidate
+        # the folders of its package: an imported package's own (a folder added to its __path__ counts), else cpdyn's
+        package = sys.modules.get(".".join(parts[:-1]))
+        folders = [Path(p) for p in getattr(package, "__path__", [])] or [root.joinpath(*parts[1:-1])]
+        for folder in folders:
+            for candidate in (folder / f"{parts[-1]}.py", folder / parts[-1] / "__init__.py"):
+                if candidate.is_file():
+                    return candidate
         return None
 
     seen: dict[str, Path] = {}
@@ -73,10 +77,10 @@ RESULT_NEUTRAL = ("config.py", "params_schema.py", "errors.py", "atomic.py", "pr
 def result_sources(module: str) -> list:
     """The code that can change what ``module`` trains: ``cpdyn_sources`` without the ``RESULT_NEUTRAL``
     modules, plus the one derivation of a param value in ``config`` (``head_widths``: the classifier's
-    widths from ``ablation.head``). A checkpoint's code fingerprint is taken over these, so that adding a
+    widths from ``ablation.head``). A checkpoint's code record is taken over these, so that adding a
     param of another stage (a field in config.py) retrains nothing. What those modules import counts only
-    where the module's own code imports it too (config checks lstm.models against the model registry, which
-    is step 4's code, not step 3's)."""
+    where the module's own code imports it too (``RESULT_NEUTRAL`` modules are opaque: what they import is not
+    followed)."""
     from cpdyn import params_schema
 
     return [p for p in cpdyn_sources(module, opaque=RESULT_NEUTRAL) if p.name not in RESULT_NEUTRAL] + [

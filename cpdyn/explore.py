@@ -17,13 +17,13 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from cpdyn import model_registry as registry
 from cpdyn import stage_files as files
 from cpdyn.continuous import moving_average
+from cpdyn.dynamics import registry
 from cpdyn.errors import CpdynError
 from cpdyn.figures import depth_to_colour
 from cpdyn.labels import TASK_CLASSES
-from cpdyn.segmentation import load_segmented
+from cpdyn.segmented import load_segmented
 
 
 def load_tables(build_dir: str | Path = "build") -> dict[str, pd.DataFrame]:

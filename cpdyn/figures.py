@@ -1,5 +1,5 @@
 """Drawing every step shares: depth as colour, frames spread over a drop, confusion heatmaps and training
-curves. A step's own figures live with the step (``cpdyn.capture_import.figures``, ``cpdyn.segmentation_figures``,
+curves. A step's own figures live with the step (``cpdyn.capture_import.figures``, ``cpdyn.segmentation.figures``,
 ``cpdyn.ablation.figures``, ``cpdyn.evaluation.figures``); this module imports no step."""
 
 from __future__ import annotations

@@ -16,9 +16,9 @@ import pandas as pd
 import torch
 
 from cpdyn import stage_files as files
-from cpdyn.errors import CpdynError, ParamError
+from cpdyn.errors import CpdynError
 from cpdyn.labels import TASK_CLASSES, TASK_COLUMN
-from cpdyn.segmentation import map_segmented
+from cpdyn.segmented import StoredFrames, stored_segmented
 from cpdyn.splits import leave_one_garment_out, shape_garment_numbers
 from cpdyn.tables import SPLIT_COLUMNS, read_stage_table
 
@@ -50,22 +50,6 @@ def drop_number(video_id: str) -> int:
     return int(tail) if tail.isdigit() else 0
 
 
-def parse_list(value, allowed: tuple[str, ...], name: str) -> list[str]:
-    """``"alexnet,vgg16"`` (or a list) -> checked list; a clear error names the param."""
-    import difflib
-
-    items = [v.strip() for v in (value.split(",") if isinstance(value, str) else value) if str(v).strip()]
-    bad = [v for v in items if v not in allowed]
-    if bad or not items:
-        near = difflib.get_close_matches(bad[0], allowed, n=1) if bad else []
-        raise ParamError(
-            f"params.yaml {name}: {', '.join(bad) or 'nothing'} not allowed"
-            + (f" (did you mean {near[0]}?)" if near else "")
-            + f"; choose from {', '.join(allowed)} (comma-separated)"
-        )
-    return items
-
-
 def depth_full_scale(depth_bits: int) -> float:
     """What depth 1.0 is: 4 m for 16-bit depth (mm), 255 for 8-bit release files."""
     return DEPTH_FULL_SCALE_MM if depth_bits == 16 else 255.0
@@ -75,7 +59,7 @@ _MEDIANS: dict[tuple, np.ndarray] = {}  # (file, its size, mtime and inode) -> f
 _MEDIANS_KEPT = 4096  # videos; 4 bytes a frame
 
 
-def file_medians(path: Path, depth: np.ndarray) -> np.ndarray:
+def file_medians(path: Path, depth: np.ndarray | StoredFrames) -> np.ndarray:
     """``frame_medians`` of a segmented file's depth, computed once per file (and version of it) in a process:
     every run of a stage reads a video's depth medians from here, not from its pages."""
     st = path.stat()
@@ -87,9 +71,11 @@ def file_medians(path: Path, depth: np.ndarray) -> np.ndarray:
     return _MEDIANS[key]
 
 
-def frame_medians(depth: np.ndarray) -> np.ndarray:
+def frame_medians(depth: np.ndarray | StoredFrames) -> np.ndarray:
     """Each frame's median garment depth (over its non-zero pixels; 0 for a frame without one), float32 as
     ``garment_relative_depth`` computes it."""
+    if isinstance(depth, StoredFrames):
+        depth = depth.array()
     out = np.zeros(len(depth), np.float32)
     for t in range(len(depth)):
         d = np.asarray(depth[t], np.float32)
@@ -106,11 +92,15 @@ def video_input(seg: dict[str, np.ndarray], modality: str, depth_bits: int, dept
 
 
 def video_frames(
-    seg: dict[str, np.ndarray], modality: str, depth_bits: int, depth_input: str, medians=frame_medians
+    seg: dict[str, np.ndarray | StoredFrames],
+    modality: str,
+    depth_bits: int,
+    depth_input: str,
+    medians=frame_medians,
 ) -> Frames:
-    """One segmented video's frames for ``modality``, held as step 2 stored them (``Frames``); ``medians``: what
-    gives the garment's median depth of each frame from the video's depth (``frame_medians``, or a cache of it),
-    called only for garment-relative depth."""
+    """One segmented video's frames for ``modality``, held as step 2 stored them (``Frames``): arrays, or the
+    file's frames (``StoredFrames``, read per batch). ``medians``: what gives the garment's median depth of each
+    frame from the video's depth (``frame_medians``, or a cache of it), called only for garment-relative depth."""
     if modality not in ("depth", "rgb"):
         raise CpdynError(f"modality {modality!r} is not depth or rgb (params.yaml)")
     if modality == "depth" and depth_input not in DEPTH_INPUTS:
@@ -121,7 +111,9 @@ def video_frames(
     garment = modality == "depth" and depth_input == "garment"
     median = medians(seg["depth"]) if garment else np.zeros(n, np.float32)
     return Frames(
-        (torch.from_numpy(stored if stored.flags.writeable else stored.copy()),),
+        (stored if isinstance(stored, StoredFrames) else StoredFrames.holding(stored),),
+        np.zeros(n, np.int32),
+        np.arange(n),
         torch.from_numpy(median),
         torch.full((n,), scale, dtype=torch.float32),
         modality,
@@ -133,14 +125,17 @@ def video_frames(
 class Frames:
     """Frames as step 2 stored them, the model's float input made per batch (``decode``).
 
-    ``chunks`` are uint8 RGB ``[n, S, S, 3]`` or integer depth ``[n, S, S]`` (mm at 16 bits: 2 bytes a pixel),
-    a quarter (RGB) or half (depth) of the float32 input, one a video, often memory maps of step 2's files:
-    the videos of a split are not copied together, a batch gathers its frames from them. Per frame,
-    ``median`` is the garment's median depth (garment-relative depth) and ``scale`` what 1.0 is. ``decode``
-    gives exactly the floats ``garment_relative_depth`` and the full-scale division give (IEEE division and
-    clipping in float32 either way), ``[N, C, S, S]``, channels-last for RGB."""
+    ``sources`` are the videos' uint8 RGB ``[T, S, S, 3]`` or integer depth ``[T, S, S]`` (mm at 16 bits: 2 bytes
+    a pixel), a quarter (RGB) or half (depth) of the float32 input: step 2's files (``StoredFrames``, whose frames
+    are read when a batch is decoded) or arrays. Frame ``i`` is frame ``frame[i]`` of ``sources[source[i]]``:
+    picking frames (``frames[key]``) and joining videos (``Frames.cat``) copy no pixel. Per frame, ``median`` is
+    the garment's median depth (garment-relative depth) and ``scale`` what 1.0 is. ``decode`` gives exactly the
+    floats ``garment_relative_depth`` and the full-scale division give (IEEE division and clipping in float32
+    either way), ``[N, C, S, S]``, channels-last for RGB."""
 
-    chunks: tuple[torch.Tensor, ...]
+    sources: tuple[StoredFrames, ...]
+    source: np.ndarray  # [N] int32: which source each frame is in
+    frame: np.ndarray  # [N] int64: its row there
     median: torch.Tensor  # [N] float32
     scale: torch.Tensor  # [N] float32
     modality: str
@@ -152,48 +147,44 @@ class Frames:
     @property
     def shape(self) -> tuple[int, ...]:
         """The decoded shape ``[N, C, S, S]``."""
-        side = self.chunks[0].shape[1] if self.chunks else 0
+        side = self.sources[0].shape[1] if self.sources else 0
         return (len(self), 3 if self.modality == "rgb" else 1, side, side)
 
     @property
     def nbytes_per_frame(self) -> int:
         """The bytes one frame holds as stored (1 a pixel and channel for RGB, 2 a pixel for 16-bit depth), not
         the 4 a pixel and channel of its float32 input."""
-        c = self.chunks[0] if self.chunks else torch.empty(0)
-        return c[0].numel() * c.element_size() if len(c) else 0
+        s = self.sources[0] if self.sources else None
+        return int(np.prod(s.shape[1:])) * s.dtype.itemsize if s is not None else 0
 
     def __getitem__(self, key) -> Frames:
-        """The frames ``key`` picks (a slice, or indices), still compact: a slice of one video is a view."""
-        if len(self.chunks) == 1 and isinstance(key, slice):
-            chunk = self.chunks[0][key]
-        else:
-            positions = torch.arange(len(self))[
-                key if isinstance(key, slice) else torch.as_tensor(key, dtype=torch.long)
-            ]
-            chunk = self._gather(positions)
-            key = positions
-        return Frames((chunk,), self.median[key], self.scale[key], self.modality, self.depth_input)
+        """The frames ``key`` picks (a slice, or indices): their places, no pixel read."""
+        if not isinstance(key, slice):
+            key = np.asarray(key.numpy() if isinstance(key, torch.Tensor) else key, np.int64)
+        per_frame = key if isinstance(key, slice) else torch.from_numpy(key)
+        return Frames(
+            self.sources,
+            self.source[key],
+            self.frame[key],
+            self.median[per_frame],
+            self.scale[per_frame],
+            self.modality,
+            self.depth_input,
+        )
 
-    def __post_init__(self):
-        # where each chunk starts among the frames, and the chunks as numpy arrays (views): a batch's gather
-        # (``_gather``) copies frame by frame, several times faster than torch's per-video indexing at a batch
-        object.__setattr__(self, "_starts", np.cumsum([0] + [len(c) for c in self.chunks]))
-        object.__setattr__(self, "_arrays", [c.numpy() for c in self.chunks] if len(self.chunks) > 1 else [])
-
-    def _gather(self, positions: torch.Tensor) -> torch.Tensor:
-        if len(self.chunks) == 1 or not len(positions):
-            return self.chunks[0][positions]
-        pos = positions.numpy()
-        video = np.searchsorted(self._starts[1:], pos, side="right")
-        local = pos - self._starts[video]
-        out = np.empty((len(pos), *self._arrays[0].shape[1:]), dtype=self._arrays[0].dtype)
-        for i, (v, t) in enumerate(zip(video.tolist(), local.tolist())):
-            out[i] = self._arrays[v][t]
-        return torch.from_numpy(out)
+    def pixels(self) -> np.ndarray:
+        """The stored frames in order ``[N, S, S(, 3)]``, read from their sources (one ``pread`` a frame from a
+        file)."""
+        dtype = np.result_type(*{s.dtype for s in self.sources}) if self.sources else np.uint8
+        out = np.empty((len(self), *(self.sources[0].shape[1:] if self.sources else ())), dtype)
+        sources = self.sources
+        for row, (source, frame) in enumerate(zip(self.source.tolist(), self.frame.tolist())):
+            sources[source].read_frame(frame, out[row : row + 1])
+        return out
 
     def decode(self, device) -> torch.Tensor:
-        """The float32 model input on ``device``: the compact frames are moved, then scaled there."""
-        x = (self.chunks[0] if len(self.chunks) == 1 else self._gather(torch.arange(len(self)))).to(device)
+        """The float32 model input on ``device``: the compact frames are read, moved, then scaled there."""
+        x = torch.from_numpy(self.pixels()).to(device)
         if self.modality == "rgb":
             return x.permute(0, 3, 1, 2).float() / 255.0
         d = x.float()
@@ -206,14 +197,16 @@ class Frames:
 
     @staticmethod
     def cat(parts: list[Frames]) -> Frames:
-        """The frames of ``parts`` in order, nothing copied."""
+        """The frames of ``parts`` in order, no pixel copied."""
         if not parts:
-            return Frames((), torch.empty(0), torch.empty(0), "rgb", "paper")
-        chunks = tuple(c for p in parts for c in p.chunks if len(c))
-        if len({c.dtype for c in chunks}) > 1:  # 8- and 16-bit depth files together
-            chunks = tuple(c.to(torch.int32) for c in chunks)
+            return Frames(
+                (), np.zeros(0, np.int32), np.zeros(0, np.int64), torch.empty(0), torch.empty(0), "rgb", "paper"
+            )
+        offsets = np.cumsum([0] + [len(p.sources) for p in parts])
         return Frames(
-            chunks,
+            tuple(s for p in parts for s in p.sources),
+            np.concatenate([p.source + o for p, o in zip(parts, offsets)]).astype(np.int32),
+            np.concatenate([p.frame for p in parts]),
             torch.cat([p.median for p in parts]),
             torch.cat([p.scale for p in parts]),
             parts[0].modality,
@@ -312,8 +305,8 @@ def load_videos(
     fold: int | None = None,
     val_garments: int | None = None,
 ) -> VideoSet:
-    """Every imported video with its split and its model input for ``modality`` (``Frames``: memory maps of
-    step 2's files, decoded per batch).
+    """Every imported video with its split and its model input for ``modality`` (``Frames``: step 2's files,
+    their frames read and decoded per batch).
 
     The split is the one saved by step 3 in ``split_csv`` (video_id, split), so that steps 4 and 5 use
     exactly the videos step 3 held out, or else the leave-one-garment-out ``fold`` with ``val_garments``
@@ -330,7 +323,7 @@ def load_videos(
                 f"{path} is missing for video {row.video_id}: run the segment stage first (dvc repro segment)"
             )
         inputs[row.video_id] = video_frames(
-            map_segmented(path),
+            stored_segmented(path),
             modality,
             int(getattr(row, "depth_bits", 16)),
             depth_input,

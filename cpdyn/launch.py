@@ -1,7 +1,7 @@
 """The torchrun launch of a training stage: ``run.nproc`` processes of ``python -m cpdyn.torchrun``, each running
 the stage's own entry function, which trains the stage's runs into its checkpoint folder; the stage then finds
 them finished, as it resumes an interrupted run. Steps 3 and 4 call ``launch`` from their ``run_stage`` with
-their entry (``cpdyn.ablation.run.torchrun_entry``, ``cpdyn.lstm_stage.torchrun_entry``); the processes' side
+their entry (``cpdyn.ablation.run.torchrun_entry``, ``cpdyn.dynamics.run.torchrun_entry``); the processes' side
 is ``cpdyn.torchrun``, which imports no step."""
 
 from __future__ import annotations

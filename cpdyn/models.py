@@ -21,7 +21,7 @@ sense), ``imagenet`` (torchvision's weights API, read from ``$TORCH_HOME``; the 
 frozen as in the paper, only the new first conv and the classifier train), or a path to a
 state dict (torchvision layout of that backbone, or a saved ``GarmentNet``).
 
-The frozen classifier of steps 4-5 is ``cpdyn.frozen_head``; the paper's LSTM ``cpdyn.paper_lstm``."""
+The frozen classifier of steps 4-5 is ``cpdyn.dynamics.frozen_head``; the paper's LSTM ``cpdyn.dynamics.paper_lstm``."""
 
 from __future__ import annotations
 
@@ -36,6 +36,7 @@ from torch import nn
 
 from cpdyn.config import head_widths
 from cpdyn.errors import CpdynError
+from cpdyn.params_schema import parse_pool
 
 MODALITIES = ("depth", "rgb")
 
@@ -104,16 +105,6 @@ def _torchvision_model(backbone: str) -> nn.Module:
     import torchvision  # here, not at the top: 1.5 s of a stream's start-up, needed by torchvision's backbones only
 
     return torchvision.models.get_model(backbone, weights=None)
-
-
-def parse_pool(pool) -> str:
-    """``backbone`` (torchvision's pooling: AlexNet 6 x 6, VGG16 7 x 7) or a side such as ``3``."""
-    text = str(pool).strip()
-    if text == "backbone" or (text.isdigit() and 1 <= int(text) <= 15):
-        return text
-    raise CpdynError(
-        f"pool {pool!r}: use backbone (torchvision's 6x6 / 7x7) or a side from 1 to 15 (params.yaml ablation.pool)"
-    )
 
 
 def _pooling(pool: str, default: nn.Module) -> tuple[nn.Module, int]:

@@ -23,7 +23,7 @@ def check(params_path: str | Path, out: str | Path | None = None) -> dict:
     pass. Returns section -> its config."""
     from cpdyn import config
     from cpdyn.ablation.grid import plan
-    from cpdyn.model_registry import check_models
+    from cpdyn.dynamics.registry import check_models
 
     configs = config.check_params(params_path)
     plan(configs["ablation"], None)  # the folds are checked against the data by the stage

@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from cpdyn import model_registry as registry
 from cpdyn import stage_files as files
 from cpdyn.continuous import moving_average, phase_accuracy
+from cpdyn.dynamics import registry
 from cpdyn.labels import TASK_CLASSES
 
 SINGLE_FRAME = "single frame (step 3)"

@@ -30,14 +30,14 @@ from cpdyn import config
 from cpdyn import stage_files as files
 from cpdyn.config import ContinuousConfig, ImportConfig, SegmentConfig
 from cpdyn.continuous import EarlyStopRule
+from cpdyn.dynamics.frozen_head import frozen_classifier
+from cpdyn.dynamics.lstm_kernel import lstm_recurrence
+from cpdyn.dynamics.motion import frame_features, load_trained_models
+from cpdyn.dynamics.paper_lstm import FeatureLSTM
 from cpdyn.errors import CpdynError
 from cpdyn.frames import TASK_CLASSES, video_input
-from cpdyn.frozen_head import frozen_classifier
-from cpdyn.lstm_kernel import lstm_recurrence
 from cpdyn.models import GarmentNet
-from cpdyn.motion import frame_features, load_trained_models
-from cpdyn.paper_lstm import FeatureLSTM
-from cpdyn.segmentation import crop_boxes, frame_mask, mask_crop_resize
+from cpdyn.segmentation.masks import crop_boxes, frame_mask, mask_crop_resize
 
 
 def retain_freed_memory() -> bool:
@@ -323,8 +323,8 @@ def load_predictor(
     """A predictor from a pipeline run: the models of one leave-one-garment-out ``fold`` (default: the first
     the run trained) of ``{model_dir}/ablation`` (step 3) and ``{model_dir}/lstm`` (step 4), and the
     window/early-stop/segmentation params of ``params_path``."""
-    from cpdyn.dynamics import load_lstm
-    from cpdyn.feature_cache import load_extractors
+    from cpdyn.dynamics.feature_cache import load_extractors
+    from cpdyn.dynamics.train import load_lstm
 
     model_dir = Path(model_dir)
     cont = config.load("continuous", params_path)
@@ -419,7 +419,7 @@ def play_captures(predictor: StreamingPredictor, source, video: str | None = Non
     import pandas as pd
 
     from cpdyn.capture_import import import_captures
-    from cpdyn.segmentation import read_image
+    from cpdyn.segmentation.masks import read_image
 
     cfg = predictor.import_config
     if cfg is None:
@@ -451,7 +451,7 @@ def _played(predictor: StreamingPredictor, video_id: str, rows: list, layout: st
     after another."""
     from concurrent.futures import ThreadPoolExecutor
 
-    from cpdyn.segmentation import read_image
+    from cpdyn.segmentation.masks import read_image
 
     def prepare(r):
         return predictor.raw_input(read_image(r.rgb_path, 1), read_image(r.depth_path, -1), layout, box)

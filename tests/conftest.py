@@ -138,7 +138,7 @@ def _build_tiny_run(root: Path) -> None:
     work = make_tiny_project(root / "repo", {"continuous": {"precision": "fp32"}})
     first = run_in(["dvc", "repro"], work)
     assert first.returncode == 0, first.stdout[-3000:] + first.stderr[-3000:]
-    assert run_in([sys.executable, "-m", "cpdyn.plots_html", ".dvc/plots/offline.html"], work).returncode == 0
+    assert run_in([sys.executable, "-m", "cpdyn.report.plots_html", ".dvc/plots/offline.html"], work).returncode == 0
     assert run_in(["dvc", "config", "plots.html_template", "plots/offline.html"], work).returncode == 0
     shown = run_in(["dvc", "plots", "show", "-o", "dvc_plots"], work)
     assert shown.returncode == 0, shown.stderr[-2000:]

@@ -12,10 +12,11 @@ from cpdyn import config, models, weights
 from cpdyn.ablation.grid import plan
 from cpdyn.ablation.outputs import grid_metrics, paper_table, save_selected
 from cpdyn.ablation.train import train_cells
+from cpdyn.dynamics.feature_cache import load_extractors
 from cpdyn.errors import CpdynError
-from cpdyn.feature_cache import load_extractors
-from cpdyn.frames import garment_numbers, parse_list, video_split
+from cpdyn.frames import garment_numbers, video_split
 from cpdyn.labels import TASK_CLASSES
+from cpdyn.params_schema import parse_list
 from tests.conftest import REPO
 from tests.test_retrain import segmented_videos
 
@@ -71,7 +72,7 @@ def test_a_toy_backbone_added_through_the_registry_is_trained_tabled_saved_and_l
     assert ("toy CNN (depth)", "cpdyn") in table.index  # its title, after the paper's rows it has none of
     out = tmp_path / "ablation"
     out.mkdir()
-    save_selected(out, extractor, *selected, 1, grid_plan[0], {})
+    save_selected(out, extractor, *selected, 1, grid_plan.train, {})
     loaded = load_extractors(out)
     net, state = loaded["shape"]
     assert net.backbone == "toy" and state["spec"]["backbone"] == "toy"

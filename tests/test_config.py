@@ -137,13 +137,16 @@ def test_a_cell_trains_with_the_train_config_fields_of_the_ablation_section():
 
     cfg = config.load("ablation", REPO / "params.yaml")
     four = {shape: {1, 2, 3, 4} for shape in ("pant", "shirt", "sweater", "towel", "tshirt")}  # the sample's garments
-    train, folds, specs = plan(cfg, four)
+    planned = plan(cfg, four)
+    train, folds, specs = planned.train, planned.folds, planned.grid
     assert type(train) is config.TrainConfig and isinstance(cfg, config.TrainConfig)  # the section extends it
     assert dataclasses.asdict(train) == {f.name: getattr(cfg, f.name) for f in dataclasses.fields(config.TrainConfig)}
     assert train.augment_rotate_deg == cfg.augment_rotate_deg and folds == [1, 2, 3, 4] and specs  # the default
-    _, one_fold, one_specs = plan(config.load("ablation", REPO / "params.yaml", {"folds": "1"}), four)
+    one = plan(config.load("ablation", REPO / "params.yaml", {"folds": "1"}), four)
+    one_fold, one_specs = one.folds, one.grid
     assert one_fold == [1] and {s.fold for s in one_specs} == {1}  # the paper's split
-    _, all_folds, all_specs = plan(config.load("ablation", REPO / "params.yaml", {"folds": "all"}), four)
+    every = plan(config.load("ablation", REPO / "params.yaml", {"folds": "all"}), four)
+    all_folds, all_specs = every.folds, every.grid
     assert all_folds == [1, 2, 3, 4] and {s.fold for s in all_specs} == {1}  # the grid runs on the first fold ...
     # ... every cell on the same frames and recipe: the grid's sample in training, validation and test alike
     assert {(s.frame_stride, s.test_stride, s.weights, s.head, s.pool) for s in all_specs} == {
@@ -279,14 +282,14 @@ def test_checkpoint_fingerprints_cover_every_module_a_stage_imports():
     root = Path(__file__).resolve().parent.parent / "cpdyn"
     names = lambda module: {str(p.relative_to(root)) for p in cpdyn_sources(module)}  # noqa: E731
     ablation = names("cpdyn.ablation.train")
-    assert {"ablation/grid.py", "models.py", "weights.py", "frames.py", "segmentation.py", "config.py"} <= ablation
+    assert {"ablation/grid.py", "models.py", "weights.py", "frames.py", "segmented.py", "config.py"} <= ablation
     assert "metrics.py" in ablation and "ablation/outputs.py" not in ablation  # tables cannot change a number
     # lower layers only: neither step 4 nor 5, nor the paper's LSTM (step 4's network)
-    assert not {"dynamics.py", "continuous.py", "stream.py", "paper_lstm.py", "lstm_kernel.py"} & ablation
-    assert not {p for p in ablation if p.startswith("evaluation/")}
-    lstm = names("cpdyn.dynamics")
-    assert {"dynamics.py", "models.py", "paper_lstm.py", "frames.py", "checkpoints.py", "lstm_kernel.py"} <= lstm
-    assert "motion.py" in lstm  # the registered networks' module (the loader's)
+    assert not {"continuous.py", "stream.py"} & ablation
+    assert not {p for p in ablation if p.startswith(("evaluation/", "dynamics/", "segmentation/", "report/"))}
+    lstm = names("cpdyn.dynamics.train")
+    assert {"dynamics/train.py", "models.py", "dynamics/paper_lstm.py", "frames.py", "checkpoints.py"} <= lstm
+    assert {"dynamics/lstm_kernel.py", "dynamics/motion.py"} <= lstm  # the fused cell; the registered networks' module
     assert not {p for p in lstm if p.startswith(("ablation/", "evaluation/"))}  # step 4 reads step 3's files
     assert cpdyn_sources("cpdyn.nope") == []
 
@@ -311,8 +314,8 @@ def test_an_edit_retrains_only_the_runs_whose_code_it_is(tmp_path):
 
     def records(package) -> dict:
         code = (
-            "import json; from cpdyn.ablation import train; from cpdyn import dynamics, lstm_kernel; "
-            f"print(json.dumps({{**{{b: train._code_fingerprint(b) for b in {backbones!r}}}, "
+            "import json; from cpdyn.ablation import train; from cpdyn.dynamics import lstm_kernel, train as dynamics; "
+            f"print(json.dumps({{**{{b: train._code_record(b) for b in {backbones!r}}}, "
             "**dynamics.step_4_code(lstm_kernel.CELL_SOURCE)}))"
         )
         done = subprocess.run(
@@ -330,7 +333,7 @@ def test_an_edit_retrains_only_the_runs_whose_code_it_is(tmp_path):
         text = path.read_text()
         assert old in text, (path, old)
         path.write_text(text.replace(old, new, 1))
-        return records(path.parent)
+        return records(copy)
 
     def moved(before, after) -> dict[str, set[str]]:
         """Run -> the files of its record that changed."""
@@ -362,10 +365,10 @@ def test_an_edit_retrains_only_the_runs_whose_code_it_is(tmp_path):
     new_entry = 'register_backbone(Backbone("compact-xl", "xl", partial(compact_trunk, widths=(48, 64, 96, 128))))\n'
     before, after = after, edit(models_py, entry, new_entry + entry)
     assert moved(before, after) == {}  # a new backbone retrains none of the others
-    before, after = after, edit(copy / "motion.py", "class ", "# the models beside the LSTM\nclass ")
-    assert moved(before, after) == {"motion": {"cpdyn/motion.py"}}
-    before, after = after, edit(copy / "paper_lstm.py", "class ", "# the paper's LSTM\nclass ")
-    assert moved(before, after) == {"lstm": {"cpdyn/paper_lstm.py"}}
+    before, after = after, edit(copy / "dynamics" / "motion.py", "class ", "# the models beside the LSTM\nclass ")
+    assert moved(before, after) == {"motion": {"cpdyn/dynamics/motion.py"}}
+    before, after = after, edit(copy / "dynamics" / "paper_lstm.py", "class ", "# the paper's LSTM\nclass ")
+    assert moved(before, after) == {"lstm": {"cpdyn/dynamics/paper_lstm.py"}}
     before, after = after, edit(copy / "frames.py", "def ", "# every step reads frames\ndef ")
     assert moved(before, after) == {run: {"cpdyn/frames.py"} for run in before}
 
@@ -475,12 +478,12 @@ def _param_defaults_below_config():
 # arguments named like a params key that are not that param: what their default means instead
 NOT_THE_PARAM = {
     ("cpdyn.ablation.train.predict_frames", "batch_size"): "frames per inference pass, not the training batch",
-    ("cpdyn.feature_cache.feature_maps", "batch_size"): "frames per inference pass, not the training batch",
+    ("cpdyn.dynamics.feature_cache.feature_maps", "batch_size"): "frames per inference pass, not the training batch",
     ("cpdyn.ablation.train.train_one_epoch", "schedule"): "a learning-rate scheduler object; None: none",
-    ("cpdyn.motion._epoch", "optimiser"): "an optimiser object; None: evaluate only",
-    ("cpdyn.stacked._motion_epoch", "optimiser"): "an optimiser object; None: evaluate only",
+    ("cpdyn.dynamics.motion._epoch", "optimiser"): "an optimiser object; None: evaluate only",
+    ("cpdyn.dynamics.stacked._motion_epoch", "optimiser"): "an optimiser object; None: evaluate only",
     ("cpdyn.evaluation.pooling.Evaluation", "seeds"): "the seeds step 4 ran, set from its files (not lstm.seeds)",
-    ("cpdyn.feature_cache.load_extractors", "tasks"): "which tasks to load; None: every task step 3 selected",
+    ("cpdyn.dynamics.feature_cache.load_extractors", "tasks"): "which tasks to load; None: every task step 3 selected",
     ("cpdyn.frames.load_videos", "val_garments"): "None: the split saved in split_csv",
     ("cpdyn.frames.video_split", "val_garments"): "None: the split saved in split_csv",
     ("cpdyn.stream.load_predictor", "precision"): "None: the continuous section's precision",
@@ -528,10 +531,10 @@ def test_every_stage_paths_object_is_built_by_keyword_only():
     """The notebooks hand each stage 2-12 folders: by name, so two of them cannot be swapped unseen."""
     from cpdyn.ablation.run import AblationPaths
     from cpdyn.capture_import import ImportPaths
+    from cpdyn.dynamics.run import LstmPaths
     from cpdyn.evaluation.run import ContinuousPaths
-    from cpdyn.lstm_stage import LstmPaths
-    from cpdyn.report import ReportPaths
-    from cpdyn.segmentation import SegmentPaths
+    from cpdyn.report.pages import ReportPaths
+    from cpdyn.segmentation.run import SegmentPaths
 
     for cls in (ImportPaths, SegmentPaths, AblationPaths, LstmPaths, ContinuousPaths, ReportPaths):
         names = [f.name for f in dataclasses.fields(cls)]

@@ -13,7 +13,7 @@ from cpdyn.ablation.grid import plan
 from cpdyn.ablation.run import AblationPaths, run_stage
 from cpdyn.errors import ParamError
 from cpdyn.frames import garment_numbers
-from cpdyn.report import grid_text
+from cpdyn.report.pages import grid_text
 from tests.conftest import REPO
 
 TINY_STEP_3 = {"backbones": "compact", "extractors": "compact", "modalities": "depth", "epochs": 1, "seeds": 1}
@@ -101,13 +101,13 @@ def test_folds_the_data_cannot_hold_are_refused_by_the_stage_with_the_numbers_it
 def test_steps_4_and_5_pool_every_fold_of_five_garments_a_shape(tmp_path):
     """Five garments of each shape: step 3 tests each in one of five folds, step 4 trains every fold's models on
     its extractor, and step 5 pools the five folds' ten unseen garments (not the four folds of the sample)."""
-    from cpdyn import lstm_stage
+    from cpdyn.dynamics.run import LstmPaths, run_stage
     from cpdyn.evaluation.run import evaluate
 
     garments = {"pant": [1, 2, 3, 4, 5], "towel": [1, 2, 3, 4, 5]}
     _, root = run_step_3(tmp_path, garments)
     tiny = {"epochs": 1, "batch_size": 8, "sequence_epochs": 1, "seeds": 1}
-    paths = lstm_stage.LstmPaths(
+    paths = LstmPaths(
         videos_csv=root / "videos.csv",
         segment_dir=root / "segment",
         ablation_dir=root / "ablation",
@@ -117,7 +117,7 @@ def test_steps_4_and_5_pool_every_fold_of_five_garments_a_shape(tmp_path):
         metrics_path=root / "lstm.json",
     )
     cfg = config.load("lstm", REPO / "params.yaml", tiny)
-    trained, metrics = lstm_stage.run_stage(cfg, paths, device="cpu", nproc=1, fold_processes=1, progress=False)
+    trained, metrics = run_stage(cfg, paths, device="cpu", nproc=1, fold_processes=1, progress=False)
     assert sorted(trained) == [1, 2, 3, 4, 5] and sorted(metrics) == [f"fold{k}" for k in range(1, 6)]
     continuous = config.load("continuous", REPO / "params.yaml", {"n_boot": 100})
     folders = (root / "videos.csv", root / "segment", root / "ablation", root / "lstm")

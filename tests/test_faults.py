@@ -192,7 +192,7 @@ def test_cpdyn_stream_of_a_fold_the_run_did_not_train_names_the_folds_it_has(tmp
 
 
 def test_an_lstm_window_longer_than_the_videos_is_an_error_before_training():
-    from cpdyn.dynamics import check_window
+    from cpdyn.dynamics.train import check_window
     from cpdyn.frames import VideoSet, video_frames
 
     videos = pd.DataFrame({"video_id": ["a", "b"], "garment": ["towel_1", "towel_2"]})
@@ -398,7 +398,7 @@ def test_the_import_figures_read_a_garment_grams_catalogue_with_a_capitalised_he
 
 
 def test_a_truncated_or_foreign_segmented_video_names_the_stage_to_rerun(tmp_path):
-    from cpdyn.segmentation import load_segmented
+    from cpdyn.segmented import load_segmented
 
     good = tmp_path / "v.npz"
     arrays = {
@@ -438,9 +438,9 @@ def test_a_manifest_cut_mid_row_names_the_stage_to_rerun(tmp_path):
 
 
 def test_model_files_with_the_wrong_contents_name_the_stage_to_rerun(tmp_path):
-    from cpdyn.dynamics import load_lstm
+    from cpdyn.dynamics.paper_lstm import FeatureLSTM
+    from cpdyn.dynamics.train import load_lstm
     from cpdyn.models import load_model
-    from cpdyn.paper_lstm import FeatureLSTM
 
     lstm_path = tmp_path / "lstm_shape.pt"
     torch.save({"model": FeatureLSTM(9).state_dict()}, lstm_path)  # no map_hw

@@ -1,5 +1,5 @@
-"""The frame store: frames held as step 2 stored them (uint8 RGB, 16-bit depth), memory-mapped from its files,
-and decoded per batch into exactly the floats the float32 copy of every frame gave."""
+"""The frame store: frames held as step 2 stored them (uint8 RGB, 16-bit depth), read from its files per batch,
+and decoded into exactly the floats the float32 copy of every frame gave."""
 
 import numpy as np
 import pytest
@@ -7,7 +7,7 @@ import torch
 
 from cpdyn.errors import CpdynError
 from cpdyn.frames import Frames, garment_relative_depth, load_videos, video_frames
-from cpdyn.segmentation import load_segmented, map_segmented
+from cpdyn.segmented import StoredFrames, load_segmented, stored_segmented
 from tests.test_data_sets import segmented_data_set
 
 
@@ -55,22 +55,42 @@ def test_a_frame_holds_the_bytes_step_2_stored_not_float32(tmp_path, modality, s
     frames = data.inputs["pant_1_move1"]
     channels = 3 if modality == "rgb" else 1
     assert frames.nbytes_per_frame == stored_bytes * 32 * 32  # float32 held 4 * channels * 32 * 32
-    x, _, _ = data.frames(("shape",))  # every video of the split: the videos' own frames, nothing copied together
-    assert sum(c.numel() * c.element_size() for c in x.chunks) == len(x) * frames.nbytes_per_frame
+    x, _, _ = data.frames(("shape",))  # every video of the split: the videos' own files, nothing copied together
+    assert all(isinstance(s, StoredFrames) for s in x.sources) and len(x.sources) == len(data.videos)
     assert x.decode("cpu").element_size() * x.decode("cpu")[0].numel() == 4 * channels * 32 * 32  # float per batch
     seg = load_segmented(segment_dir / "pant_1_move1.npz")
     assert torch.equal(frames.decode("cpu"), float_input(seg, modality, 16, "garment"))
 
 
-def test_step_2s_files_are_mapped_not_read_and_a_cut_file_is_named(tmp_path):
+def test_step_2s_files_are_read_per_frame_never_written_and_a_cut_file_is_named(tmp_path):
     _, segment_dir = segmented_data_set(tmp_path, {"pant": [1]})
     path = segment_dir / "pant_1_move1.npz"
-    mapped = map_segmented(path)
-    assert isinstance(mapped["rgb"], np.memmap) and isinstance(mapped["depth"], np.memmap)
+    before = path.read_bytes()
+    stored = stored_segmented(path)
+    assert isinstance(stored["rgb"], StoredFrames) and isinstance(stored["depth"], StoredFrames)
     read = load_segmented(path)
-    assert all(np.array_equal(mapped[k], read[k]) for k in read)
-    mapped["depth"][0, 0, 0] = 7  # copy-on-write: the file is never modified
-    assert np.array_equal(map_segmented(path)["depth"], read["depth"])
-    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    assert all(np.array_equal(stored[k].array(), read[k]) and stored[k].dtype == read[k].dtype for k in read)
+    picked = np.array([4, 0, 4, len(read["rgb"]) - 1])
+    assert np.array_equal(stored["rgb"].read(picked), read["rgb"][picked])
+    widened = np.zeros((2, *read["depth"].shape[1:]), np.int32)  # into another dtype: 8- and 16-bit files together
+    assert np.array_equal(stored["depth"].read([1, 2], widened, [1, 0]), read["depth"][[2, 1]])
+    with pytest.raises(IndexError, match="pant_1_move1.npz"):
+        stored["rgb"].read([len(read["rgb"])])
+    assert path.read_bytes() == before
+    compressed = tmp_path / "compressed.npz"
+    np.savez_compressed(compressed, **read)
+    held = stored_segmented(compressed)
+    assert all(np.array_equal(held[k].array(), read[k]) for k in read)
+    path.write_bytes(before[: len(before) // 2])
     with pytest.raises(CpdynError, match=r"pant_1_move1.npz cannot be read as a segmented video.*dvc repro -f segment"):
-        map_segmented(path)
+        stored_segmented(path)
+
+
+def test_a_file_cut_after_it_was_opened_is_named_when_its_frames_are_read(tmp_path):
+    _, segment_dir = segmented_data_set(tmp_path, {"pant": [1]})
+    path = segment_dir / "pant_1_move1.npz"
+    stored = stored_segmented(path)
+    path.write_bytes(path.read_bytes()[: stored["rgb"].offset + stored["rgb"].frame_bytes])
+    assert len(stored["rgb"].read([0])) == 1
+    with pytest.raises(CpdynError, match=r"pant_1_move1.npz ends before frame 1 .*dvc repro -f segment"):
+        stored["rgb"].read([1])

@@ -8,13 +8,15 @@ import torch
 from torch import nn
 
 from cpdyn import config, models, weights
-from cpdyn.ablation.grid import cell_train_config, parse_backbone_lr, plan, validation_score
+from cpdyn.ablation.grid import cell_train_config, plan, validation_score
 from cpdyn.ablation.outputs import save_selected
 from cpdyn.ablation.train import train_cells
+from cpdyn.dynamics.feature_cache import load_extractors
 from cpdyn.errors import ParamError
-from cpdyn.feature_cache import load_extractors
 from cpdyn.frames import TASK_CLASSES, garment_numbers, video_split
 from cpdyn.metrics import class_average_ci
+from cpdyn.models import backbone_names
+from cpdyn.params_schema import parse_backbone_lr
 from tests.conftest import REPO
 from tests.test_retrain import segmented_videos
 
@@ -58,15 +60,15 @@ def test_with_pretrained_weights_rgb_keeps_torchvisions_stem_that_its_weights_fi
 
 
 def test_each_backbone_trains_at_its_own_rate_and_a_bad_rate_is_named():
-    assert parse_backbone_lr("alexnet:0.0003, vgg16:1e-4") == {
+    assert parse_backbone_lr("alexnet:0.0003, vgg16:1e-4", backbone_names()) == {
         "alexnet": 0.0003,
         "vgg16": 0.0001,
     }
-    assert parse_backbone_lr("") == {}
+    assert parse_backbone_lr("", backbone_names()) == {}
     for bad in ("alexnet:fast", "resnet:0.001", "alexnet:0", "alexnet:1e-3,alexnet:1e-4"):
         with pytest.raises(ParamError, match="ablation.backbone_lr"):
-            parse_backbone_lr(bad)
-    train = plan(config.load("ablation", REPO / "params.yaml"), None)[0]
+            parse_backbone_lr(bad, backbone_names())
+    train = plan(config.load("ablation", REPO / "params.yaml"), None).train
     assert cell_train_config(train, "alexnet", {"alexnet": 1e-4}).lr == 1e-4
     assert cell_train_config(train, "compact", {"alexnet": 1e-4}) == train
     with pytest.raises(ParamError, match="ablation.backbone_lr"):
@@ -134,7 +136,7 @@ def test_the_grid_tests_every_kth_frame_and_step_4_receives_its_best_cell_on_the
     assert train()[2] == selected  # read back from the finished checkpoints: the same choice
     out = tmp_path / "ablation"
     out.mkdir()
-    save_selected(out, [first], *selected, 1, plan(cfg, None)[0], {})
+    save_selected(out, [first], *selected, 1, plan(cfg, None).train, {})
     (net, state), *_ = load_extractors(out).values()  # what step 4 reads
     assert (state["spec"]["backbone"], state["spec"]["modality"]) == selected
     for name, value in best.net.state_dict().items():

@@ -31,7 +31,7 @@ from cpdyn.metrics import (
     percentile_interval,
     seed_garment_replicates,
 )
-from cpdyn.report import comparison_sentence
+from cpdyn.report.pages import comparison_sentence
 from cpdyn.training import epoch_batches
 from cpdyn.weights import build_model
 

@@ -84,7 +84,8 @@ run_import({str(source)!r}, {str(out)!r}, progress=False)
 
 
 def test_a_segmentation_killed_while_writing_leaves_the_previous_one(tmp_path):
-    from cpdyn.segmentation import SegmentConfig, segment_manifest
+    from cpdyn.config import SegmentConfig
+    from cpdyn.segmentation.run import segment_manifest
 
     source = make_raw_capture(tmp_path / "c")
     run_import(source, tmp_path / "import", progress=False)
@@ -96,7 +97,7 @@ def test_a_segmentation_killed_while_writing_leaves_the_previous_one(tmp_path):
         KILL_AT
         + f"""
 import pandas as pd
-import cpdyn.segmentation as sg
+import cpdyn.segmentation.run as sg
 kill_at(sg, "write_csv")
 sg.segment_manifest(pd.read_csv({str(tmp_path / "import" / "manifest.csv")!r}), {str(seg)!r},
                     sg.SegmentConfig(input_px=48), workers=1, progress=False)

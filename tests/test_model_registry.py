@@ -3,25 +3,25 @@ trained by step 4, saved and read back, tested by step 5, named by the report an
 
 import dataclasses
 import inspect
-from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 from torch import nn
 
-from cpdyn import config, lstm_stage
+from cpdyn import config
 from cpdyn import continuous as cp
-from cpdyn import dynamics as dy
-from cpdyn import feature_cache as fc
-from cpdyn import model_registry as registry
 from cpdyn.ablation.train import frame_predictions
+from cpdyn.dynamics import feature_cache as fc
+from cpdyn.dynamics import registry
+from cpdyn.dynamics import train as dy
+from cpdyn.dynamics.motion import Standardise, frame_features, frame_probabilities, load_trained_models
+from cpdyn.dynamics.run import write_outputs
 from cpdyn.errors import ParamError
 from cpdyn.evaluation import tables
 from cpdyn.evaluation.pooling import pool_seeds
 from cpdyn.evaluation.predict import FoldOutcome, dynamics_outcomes
 from cpdyn.labels import TASK_CLASSES
-from cpdyn.motion import Standardise, frame_features, frame_probabilities, load_trained_models
 from cpdyn.stream import StreamingPredictor
 from tests.conftest import REPO
 from tests.recipes import lstm_config
@@ -67,6 +67,28 @@ def test_a_model_unknown_to_the_registry_is_a_param_error_naming_the_known_ones(
         registry.register(registry.get_model("motion"))
 
 
+def test_an_entrys_params_reach_its_trainer_by_name_and_one_it_does_not_take_is_named(tmp_path):
+    from cpdyn.dynamics.motion import train_motion_model
+    from cpdyn.dynamics.stacked import train_motion_stack
+    from cpdyn.dynamics.train import check_trainers, trainer_arguments
+
+    cfg = config.load("lstm", REPO / "params.yaml", {"models": "paper,sequence,motion,frame"})
+    check_trainers(cfg)  # the registered entries give their trainers what they take
+    recipe = registry.recipe_of(cfg, "sequence")
+    assert trainer_arguments("sequence", recipe, train_motion_model) == {
+        "seed": cfg.seed, "hidden": cfg.sequence_hidden, "epochs": cfg.sequence_epochs, "lr": cfg.sequence_lr,
+        "batch_size": cfg.sequence_batch_size,
+    }  # fmt: skip
+    assert "seed" not in trainer_arguments("sequence", recipe, train_motion_stack, given=("seed",))
+    # the docs' example: an lstm: field added to an entry's params that no trainer takes (here gamma, the LSTM's)
+    registry.register(dataclasses.replace(TOY, params=(*registry.FRAME_MODEL_PARAMS, "gamma")))
+    try:
+        with pytest.raises(ParamError, match=r"'toy'.*gamma.*registry.py.*train_motion_model, which takes .*hidden"):
+            check_trainers(dataclasses.replace(cfg, models="paper,toy"))
+    finally:
+        del registry.DYNAMICS_MODELS["toy"]
+
+
 def test_a_toy_model_added_through_the_registry_is_trained_evaluated_reported_and_streamed(toy_registered, tmp_path):
     task, classes = "shape", TASK_CLASSES["shape"]
     data, net = _frozen()
@@ -87,7 +109,7 @@ def test_a_toy_model_added_through_the_registry_is_trained_evaluated_reported_an
         "sequence_batch_size": cfg.sequence_batch_size,
     }
     trained = dy.TaskModels(lstm, history, motion, net, {"spec": {}}, data, cache, seeds={})
-    metrics = lstm_stage.write_outputs({task: trained}, cfg, tmp_path / "out", tmp_path)
+    metrics = write_outputs({task: trained}, cfg, tmp_path / "out", tmp_path)
     assert "toy_val_frame_acc" in metrics[task]
     toy = load_trained_models(tmp_path / "out", task)["toy"]
     assert isinstance(toy, ToyClassifier)
@@ -167,47 +189,53 @@ def test_register_checks_a_models_contract_and_names_what_it_lacks():
         registry.check_built("toy", NoNorm(4, 2, 3))
 
 
-# the toy above, as a module of its own under another name (what a user adds beside cpdyn/motion.py)
+# the toy above, as a module of its own under another name (what a user adds beside cpdyn/dynamics/motion.py)
 TOY_MODULE = (
     '"""A toy per-frame model in a module of its own (written by a test)."""\n'
-    "from torch import nn\n\nfrom cpdyn.motion import Standardise\n\n\n"
+    "from torch import nn\n\nfrom cpdyn.dynamics.motion import Standardise\n\n\n"
     + inspect.getsource(ToyClassifier).replace('kind = "toy"', 'kind = "toyfile"')
 )
 
 
 @pytest.fixture
-def toy_module():
-    """A model class in a new module of cpdyn, registered by its "module:Class" name; removed afterwards."""
+def toy_module(tmp_path):
+    """A model class in a new module of step 4's package, registered by its "module:Class" name: the file is
+    written into a temporary folder added to the package's ``__path__`` (not into cpdyn/, which other test
+    workers read); removed afterwards."""
     import importlib
     import sys
     import uuid
 
+    import cpdyn.dynamics
+
     name = f"_toy_model_{uuid.uuid4().hex[:8]}"
-    path = Path(registry.__file__).parent / f"{name}.py"
+    folder = tmp_path / "package"
+    folder.mkdir()
+    path = folder / f"{name}.py"
     path.write_text(TOY_MODULE)
+    cpdyn.dynamics.__path__.append(str(folder))
     importlib.invalidate_caches()
+    module = f"cpdyn.dynamics.{name}"
     entry = registry.register(
-        registry.DynamicsModel("toyfile", "toy file", f"cpdyn.{name}:ToyClassifier", registry.FRAME_MODEL_PARAMS)
+        registry.DynamicsModel("toyfile", "toy file", f"{module}:ToyClassifier", registry.FRAME_MODEL_PARAMS)
     )
     try:
         yield entry, path
     finally:
         del registry.DYNAMICS_MODELS[entry.name]
-        sys.modules.pop(f"cpdyn.{name}", None)
-        path.unlink()
+        sys.modules.pop(module, None)
+        cpdyn.dynamics.__path__.remove(str(folder))
 
 
 def test_a_model_in_a_module_of_its_own_is_step_4_code_and_an_edit_to_it_retrains_it(toy_module, tmp_path):
     from cpdyn.checkpoints import code_files, cpdyn_sources, result_sources, resume
-    from cpdyn.motion import train_motion_model
-    from tests.test_stage_deps import _closure
+    from cpdyn.dynamics.motion import train_motion_model
 
     entry, path = toy_module
-    # the loader builds it: its module is in step 4's code fingerprint and in the deps of the stages that load it
-    assert path in cpdyn_sources("cpdyn.dynamics") and path in result_sources("cpdyn.dynamics")
-    assert path.relative_to(path.parents[1]) in _closure({"cpdyn.lstm_stage"})
-    assert path.relative_to(path.parents[1]) in _closure({"cpdyn.evaluation.run"})
-    assert path.relative_to(path.parents[1]) not in _closure({"cpdyn.ablation.run"})  # step 3 never loads it
+    # the loader builds it: its module is in step 4's code record and in the code of the stages that load it
+    assert path in cpdyn_sources("cpdyn.dynamics.train") and path in result_sources("cpdyn.dynamics.train")
+    assert path in cpdyn_sources("cpdyn.dynamics.run") and path in cpdyn_sources("cpdyn.evaluation.run")
+    assert path not in cpdyn_sources("cpdyn.ablation.run")  # step 3 never loads it
 
     gen = torch.Generator().manual_seed(0)
     videos = {f"v{i}": torch.randn(6, 4, generator=gen) for i in range(4)}
@@ -215,7 +243,7 @@ def test_a_model_in_a_module_of_its_own_is_step_4_code_and_an_edit_to_it_retrain
     checkpoint = tmp_path / "toyfile_shape.pt"
 
     def train(epochs):
-        params = {"code": code_files(*result_sources("cpdyn.dynamics"))}
+        params = {"code": code_files(*result_sources("cpdyn.dynamics.train"))}
         model, history, _ = train_motion_model(
             "toyfile", "shape", data, data, hidden=3, epochs=epochs, lr=0.01, batch_size=2, seed=1,
             checkpoint=checkpoint, run_params={"kind": "toyfile", "task": "shape", **params}, progress=False,
@@ -223,11 +251,11 @@ def test_a_model_in_a_module_of_its_own_is_step_4_code_and_an_edit_to_it_retrain
         return model, history, params
 
     model, history, params = train(2)
-    assert type(model).__module__ == f"cpdyn.{path.stem}" and model.kind == "toyfile" and len(history) == 2
+    assert type(model).__module__ == f"cpdyn.dynamics.{path.stem}" and model.kind == "toyfile" and len(history) == 2
     assert resume(checkpoint, {"kind": "toyfile", "task": "shape", **params}) is not None  # resumable as it is
     path.write_text(
         TOY_MODULE.replace("nn.Linear(in_features, n_classes)", "nn.Linear(in_features, n_classes, bias=False)")
     )
-    edited = {"code": code_files(*result_sources("cpdyn.dynamics"))}
+    edited = {"code": code_files(*result_sources("cpdyn.dynamics.train"))}
     assert edited != params
     assert resume(checkpoint, {"kind": "toyfile", "task": "shape", **edited}) is None  # the edit invalidates it

@@ -7,12 +7,12 @@ import torch
 import torchvision
 from torch import nn
 
-from cpdyn import lstm_kernel
+from cpdyn.dynamics import lstm_kernel
+from cpdyn.dynamics.frozen_head import fold_linear_head, frozen_classifier
+from cpdyn.dynamics.lstm_kernel import lstm_recurrence
+from cpdyn.dynamics.paper_lstm import FeatureLSTM, window_loss
 from cpdyn.errors import CpdynError
-from cpdyn.frozen_head import fold_linear_head, frozen_classifier
-from cpdyn.lstm_kernel import lstm_recurrence
 from cpdyn.models import make_head
-from cpdyn.paper_lstm import FeatureLSTM, window_loss
 from tests.recipes import paper_net
 
 TASKS = {"shape": 5, "weight": 3}
@@ -124,7 +124,7 @@ def test_the_fused_cell_is_built_here_and_matches_the_eager_kernels():
 
 
 def test_auto_runs_the_fused_cell_on_a_cpu(monkeypatch):
-    from cpdyn import paper_lstm as models
+    from cpdyn.dynamics import paper_lstm as models
 
     seen = []
     monkeypatch.setattr(
@@ -326,7 +326,7 @@ def test_imagenet_weights_come_from_torch_home_and_say_where_to_put_them(tmp_pat
 
 
 def test_the_papers_linear_head_folds_into_one_linear():
-    from cpdyn.frozen_head import fold_linear_head
+    from cpdyn.dynamics.frozen_head import fold_linear_head
 
     torch.manual_seed(0)
     head = make_head(64, 5, "32,16")

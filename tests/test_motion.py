@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from cpdyn.motion import (
+from cpdyn.dynamics.motion import (
     FrameReadout,
     MotionClassifier,
     SequenceClassifier,

@@ -1,6 +1,6 @@
 """The README's results come from the committed metrics: the block between its markers is exactly what
-``cpdyn.readme_results`` makes of ``reports/``, so a rerun that changes a metric fails here until the README
-is made again (``python -m cpdyn.readme_results README.md``)."""
+``cpdyn.report.readme_results`` makes of ``reports/``, so a rerun that changes a metric fails here until the README
+is made again (``python -m cpdyn.report.readme_results README.md``)."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from cpdyn import readme_results
 from cpdyn.errors import CpdynError
+from cpdyn.report import readme_results
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -20,7 +20,7 @@ def test_the_readmes_results_are_those_of_the_committed_metrics():
     text = (REPO / "README.md").read_text()
     assert readme_results.START in text and readme_results.END in text
     assert readme_results.render(REPO / "reports") in text, (
-        "README.md's results differ from reports/: run python -m cpdyn.readme_results README.md"
+        "README.md's results differ from reports/: run python -m cpdyn.report.readme_results README.md"
     )
 
 

@@ -8,12 +8,12 @@ import pytest
 import torch
 
 from cpdyn import config
-from cpdyn.ablation.grid import parse_folds, parse_learning_curve
 from cpdyn.ablation.outputs import save_model
 from cpdyn.ablation.train import evaluate, train_classifier, training_subset
 from cpdyn.augment import Augment, augment_batch, batch_generator
 from cpdyn.frames import GARMENT_DEPTH_RANGE, drop_number, garment_relative_depth, video_input
 from cpdyn.models import load_model
+from cpdyn.params_schema import parse_folds, parse_learning_curve
 from tests.recipes import lstm_config, paper_net, run_spec, train_config
 from tests.test_training import CFG, _net, toy_videos
 
@@ -164,9 +164,9 @@ def test_the_moving_average_of_single_frames_is_the_lstms_baseline():
 
 @pytest.mark.slow  # 2.2 s
 def test_the_pool_param_sizes_the_head_and_survives_saving(tmp_path):
+    from cpdyn.dynamics.frozen_head import frozen_classifier
     from cpdyn.errors import CpdynError
-    from cpdyn.frozen_head import frozen_classifier
-    from cpdyn.models import parse_pool
+    from cpdyn.params_schema import parse_pool
 
     x = torch.rand(2, 1, 64, 64)
     paper = paper_net("alexnet", "depth", {"shape": 5}, head="8", pool="backbone")

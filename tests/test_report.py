@@ -16,7 +16,7 @@ from cpdyn.evaluation.tables import motion_table, phase_summary, phase_table, se
 from cpdyn.labels import TASK_CLASSES
 from cpdyn.metrics import ConfusionCounts
 from cpdyn.phases import continuous_predictions, frame_phases, selected_frame_predictions, window_predictions
-from cpdyn.report import grid_text
+from cpdyn.report.pages import grid_text
 from cpdyn.spread import fold_table
 from tests.conftest import REPO
 from tests.recipes import run_spec
@@ -324,7 +324,7 @@ def test_the_per_fold_table_gives_each_fold_and_the_pooled_row():
 
 
 def test_the_fold_caveat_says_which_figures_are_an_untouched_test():
-    from cpdyn.report import fold_caveat
+    from cpdyn.report.pages import fold_caveat
 
     pooled = fold_caveat([1, 2, 3, 4])
     assert "pools folds 1, 2, 3, 4" in pooled and "every fold's row is an untouched test" in pooled
@@ -336,7 +336,7 @@ def test_the_run_names_its_machine_and_the_precision_each_stage_ran_in(tmp_path)
     import yaml
 
     from cpdyn import config
-    from cpdyn.provenance import run_machine
+    from cpdyn.report.provenance import run_machine
 
     params = yaml.safe_load((REPO / "params.yaml").read_text())
     params["ablation"]["precision"], params["lstm"]["precision"] = "bf16", "fp32"

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 import torch
 
-from cpdyn import dynamics as dy
-from cpdyn import feature_cache as fc
 from cpdyn.checkpoints import load_checkpoint, plain_state, resume, save_checkpoint
 from cpdyn.cli import main
+from cpdyn.dynamics import feature_cache as fc
+from cpdyn.dynamics import train as dy
 from cpdyn.errors import CpdynError
 from cpdyn.models import load_model
 from tests.conftest import REPO

@@ -3,8 +3,10 @@
 import numpy as np
 import pytest
 
+from cpdyn.config import SegmentConfig
 from cpdyn.errors import CpdynError
-from cpdyn.segmentation import SegmentConfig, crop_square, mask_iou, segment_frame, segment_manifest, square_box
+from cpdyn.segmentation.masks import crop_square, mask_iou, segment_frame, square_box
+from cpdyn.segmentation.run import segment_manifest
 from tests.conftest import REPO, make_release
 from tests.importing import run_import
 

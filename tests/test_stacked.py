@@ -8,12 +8,12 @@ import pandas as pd
 import pytest
 import torch
 
-from cpdyn import dynamics as dy
-from cpdyn import feature_cache as fc
-from cpdyn import stacked_ops as ops
-from cpdyn.model_registry import DYNAMICS_MODELS
-from cpdyn.motion import build_model, frame_features, train_motion_model
-from cpdyn.stacked import Stack, train_motion_stack
+from cpdyn.dynamics import feature_cache as fc
+from cpdyn.dynamics import stacked_ops as ops
+from cpdyn.dynamics import train as dy
+from cpdyn.dynamics.motion import build_model, frame_features, train_motion_model
+from cpdyn.dynamics.registry import DYNAMICS_MODELS
+from cpdyn.dynamics.stacked import Stack, train_motion_stack
 from tests.recipes import lstm_config
 from tests.test_training import _frozen
 
@@ -98,8 +98,8 @@ def test_the_motion_inputs_are_the_pooled_feature_maps():
 
 
 def test_a_model_without_a_stacked_form_trains_one_seed_after_another(tmp_path):
-    from cpdyn import model_registry as registry
     from cpdyn import stage_files as files
+    from cpdyn.dynamics import registry
     from tests.test_model_registry import TOY
 
     registry.register(TOY)

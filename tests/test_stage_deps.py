@@ -37,7 +37,7 @@ def _imports(source: str) -> set[str]:
 
 
 def _closure(modules: set[str]) -> set[Path]:
-    from cpdyn import model_registry as registry
+    from cpdyn.dynamics import registry
 
     seen: set[str] = set()
     todo = list(modules)
@@ -113,11 +113,12 @@ def test_an_edit_to_one_step_reaches_its_own_stage_and_the_stages_that_import_it
     assert _stages_reached("cpdyn/continuous.py") == {"continuous", "report"}
     assert _stages_reached("cpdyn/evaluation/pooling.py") == {"continuous"}  # the report reads its files, not its code
     # step 2 leaves step 1 alone
-    assert "import" not in _stages_reached("cpdyn/segmentation.py")
-    assert "import" not in _stages_reached("cpdyn/segmentation_figures.py")
+    for module in ("masks", "run", "figures"):
+        reached = _stages_reached(f"cpdyn/segmentation/{module}.py")
+        assert "import" not in reached and "ablation" not in reached and "segment" in reached, (module, reached)
     # step 4 leaves step 3 alone
-    for module in ("dynamics", "motion", "lstm_stage", "feature_cache"):
-        reached = _stages_reached(f"cpdyn/{module}.py")
+    for module in ("train", "motion", "run", "feature_cache", "registry"):
+        reached = _stages_reached(f"cpdyn/dynamics/{module}.py")
         assert "ablation" not in reached and "lstm" in reached, (module, reached)
     # step 3 leaves step 4 alone, except for the code step 4 runs itself (the extractor's network)
     assert "lstm" not in _stages_reached("cpdyn/ablation/train.py")
@@ -158,7 +159,7 @@ def test_cpdyn_imports_form_no_cycle_a_package_aside():
 def test_the_report_reruns_for_no_training_or_model_code():
     """The report reads step 3's and step 5's results and draws them: an edit to training or model code reruns the
     stages that run it, not the report (its notebook imports the figures and tables, never the packages' training)."""
-    for path in ("cpdyn/ablation/train.py", "cpdyn/ablation/grid.py", "cpdyn/dynamics.py", "cpdyn/models.py"):
+    for path in ("cpdyn/ablation/train.py", "cpdyn/ablation/grid.py", "cpdyn/dynamics/train.py", "cpdyn/models.py"):
         reached = _stages_reached(path)
         assert "report" not in reached and reached, path
     assert "report" not in _stages_reached("cpdyn/evaluation/predict.py")

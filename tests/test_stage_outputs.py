@@ -11,9 +11,9 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
 
-from cpdyn import report  # noqa: E402
 from cpdyn.evaluation import tables  # noqa: E402
 from cpdyn.metrics import ConfusionCounts  # noqa: E402
+from cpdyn.report import pages as report  # noqa: E402
 from tests.conftest import REPO
 from tests.recipes import run_spec  # noqa: E402
 
@@ -134,7 +134,7 @@ def test_the_evaluation_tables_hold_every_window_and_sequence():
 
 
 def test_mean_window_accuracy_averages_over_videos_not_windows():
-    from cpdyn.dynamics import mean_window_accuracy
+    from cpdyn.dynamics.train import mean_window_accuracy
 
     probs = {"a": np.array([[0.9, 0.1], [0.8, 0.2], [0.1, 0.9], [0.7, 0.3]]), "b": np.array([[0.2, 0.8]])}
     assert mean_window_accuracy(probs, {"a": 0, "b": 0}) == pytest.approx((3 / 4 + 0) / 2)
@@ -168,7 +168,7 @@ def test_ablation_headline_and_figure_inputs():
 
 
 def test_segmentation_metrics_report_iou_only_with_ground_truth(tmp_path):
-    from cpdyn.segmentation import write_metrics
+    from cpdyn.segmentation.run import write_metrics
 
     frames = pd.DataFrame({"video_id": ["p_1_m1", "p_1_m1", "t_1_m1"], "iou": [0.9, 1.0, 0.8]})
     m = write_metrics(frames, 64, tmp_path / "m.json")

@@ -6,10 +6,11 @@ import torch
 
 from cpdyn import config
 from cpdyn import continuous as cp
-from cpdyn import dynamics as dy
-from cpdyn import feature_cache as fc
+from cpdyn.config import SegmentConfig
+from cpdyn.dynamics import feature_cache as fc
+from cpdyn.dynamics import train as dy
 from cpdyn.frames import TASK_CLASSES
-from cpdyn.segmentation import SegmentConfig, segment_video
+from cpdyn.segmentation.masks import segment_video
 from cpdyn.stream import StreamingPredictor
 from tests.conftest import REPO
 from tests.importing import run_import
@@ -140,7 +141,7 @@ def test_the_compiled_trunk_gives_the_eager_numbers(trained):
         )
     # a second input size in the same process compiles its own graph (torch 2.14's dynamic-shape
     # graph failed on channels_last convolutions here)
-    from cpdyn.paper_lstm import FeatureLSTM
+    from cpdyn.dynamics.paper_lstm import FeatureLSTM
 
     bigger = torch.nn.functional.interpolate(frames, scale_factor=2)
     side = fc.feature_maps(net, bigger[:1], "fp32").shape[-1]
@@ -151,7 +152,7 @@ def test_the_compiled_trunk_gives_the_eager_numbers(trained):
 
 def test_tasks_with_different_extractors_stream_separately():
     # shape from an AlexNet, weight from a ResNet18: different map sizes, so two LSTM groups
-    from cpdyn.paper_lstm import FeatureLSTM
+    from cpdyn.dynamics.paper_lstm import FeatureLSTM
 
     torch.manual_seed(0)
     nets = {

@@ -5,24 +5,24 @@ import pandas as pd
 import pytest
 import torch
 
-from cpdyn import dynamics as dy
-from cpdyn import feature_cache as fc
 from cpdyn.ablation.grid import (
     ablation_grid,
     candidate_cells,
     choose_extractor,
     fold_runs,
-    parse_folds,
     untested_garments,
 )
 from cpdyn.ablation.outputs import paper_table
 from cpdyn.ablation.train import RunResult, train_classifier
 from cpdyn.config import TrainConfig
+from cpdyn.dynamics import feature_cache as fc
+from cpdyn.dynamics import train as dy
+from cpdyn.dynamics.paper_lstm import window_index
 from cpdyn.errors import ParamError
 from cpdyn.frames import DEPTH_FULL_SCALE_MM, VideoSet, video_frames
 from cpdyn.labels import SHAPES, TASK_CLASSES, WEIGHT_CLASSES
 from cpdyn.metrics import ConfusionCounts
-from cpdyn.paper_lstm import window_index
+from cpdyn.params_schema import parse_folds
 from tests.recipes import lstm_config, paper_net, run_spec, train_config
 
 WEIGHT_OF = {"pant": "heavy", "shirt": "medium", "sweater": "heavy", "towel": "light", "tshirt": "light"}

@@ -14,6 +14,15 @@ if TYPE_CHECKING:
 
 from cpdyn.config import AblationConfig, TrainConfig, pick
 from cpdyn.errors import ParamError
+from cpdyn.params_schema import (
+    parse_backbone_lr,
+    parse_extractors,
+    parse_folds,
+    parse_learning_curve,
+    parse_list,
+    parse_pool,
+    parse_select,
+)
 from cpdyn.run_spec import RunSpec
 
 
@@ -83,22 +92,6 @@ def _cell(spec: RunSpec) -> tuple[str, str]:
     return spec.backbone, spec.modality
 
 
-def parse_select(value, backbones: list[str], modalities: list[str]) -> tuple[str, str] | None:
-    """``best`` -> None (chosen on the validation garments), or ``backbone-modality`` -> that cell, which must
-    be in the grid."""
-    text = str(value).strip()
-    if text == "best":
-        return None
-    backbone, _, modality = text.rpartition("-")
-    if backbone not in backbones or modality not in modalities:
-        cells = ", ".join(f"{b}-{m}" for b in backbones for m in modalities)
-        raise ParamError(
-            f"ablation.select {value!r}: use best (the grid's best cell on the validation garments) or one of the "
-            f"grid's cells: {cells} (params.yaml)"
-        )
-    return backbone, modality
-
-
 def selected_row(history: pd.DataFrame) -> pd.Series:
     """The history row of the epoch whose weights the run kept (the last one for older histories)."""
     if "selected" in history and history["selected"].any():
@@ -119,39 +112,6 @@ def validation_accuracy(history, tasks) -> float:
     """The validation accuracy, averaged over ``tasks``, of the epoch a run kept (reported beside the score)."""
     row = selected_row(history)
     return float(np.mean([row[f"val_{t}_acc"] for t in tasks]))
-
-
-def parse_extractors(value: str, backbones: list[str]) -> list[str]:
-    """``all`` -> every backbone of the grid; else the comma-separated backbones of ``ablation.extractors``."""
-    from cpdyn.frames import parse_list
-    from cpdyn.models import backbone_names
-
-    if str(value).strip() == "all":
-        return list(backbones)
-    return parse_list(value, backbone_names(), "ablation.extractors")
-
-
-def parse_backbone_lr(value: str) -> dict[str, float]:
-    """``"alexnet:0.0003,vgg16:0.0003"`` -> {backbone: peak lr}: each backbone's own rate (the rest train at
-    ``lr``), every name a registered backbone (one the grid may leave out) and every rate a number > 0."""
-    from cpdyn.models import backbone_names
-
-    backbones = backbone_names()
-    out: dict[str, float] = {}
-    for item in filter(None, (v.strip() for v in str(value).split(","))):
-        name, _, rate = item.partition(":")
-        try:
-            lr = float(rate)
-        except ValueError:
-            lr = -1.0
-        if name not in backbones or lr <= 0 or name in out:
-            raise ParamError(
-                f"ablation.backbone_lr {value!r}: give backbone:lr pairs, comma-separated, each backbone once and "
-                f"one of {', '.join(backbones)}, each lr > 0, e.g. alexnet:0.0003 ('' for "
-                "none: every backbone at ablation.lr) (params.yaml)"
-            )
-        out[name] = lr
-    return out
 
 
 def cell_train_config(train: TrainConfig, backbone: str, backbone_lr: dict[str, float]) -> TrainConfig:
@@ -186,48 +146,6 @@ def choose_extractor(results: list) -> tuple[str, str]:
     return max(scores, key=lambda cell: float(np.mean(scores[cell])))
 
 
-def parse_folds(value, numbers: dict[str, set[int]] | None) -> list[int]:
-    """``ablation.folds`` as fold numbers: ``all`` is every garment number that every shape of the data has
-    (``numbers``: per shape, its garment numbers, ``splits.shape_garment_numbers``), a list is checked against
-    them. A number that some shapes lack is never a fold: ``all`` leaves it out (``untested_garments`` names the
-    garments that then always train), a list naming it is an error that says which shapes lack it. Without the
-    data (``numbers`` None: the params check before any stage) only the form is checked."""
-    text = str(value).strip()
-    usage = "use all, or a comma-separated list of garment numbers (params.yaml ablation.folds)"
-    if text == "all":
-        folds = None
-    else:
-        try:
-            folds = [int(v) for v in text.split(",")]
-        except ValueError:
-            folds = []
-        if not folds or any(f < 1 for f in folds) or len(set(folds)) != len(folds):
-            raise ParamError(f"folds {value!r}: {usage}")
-    if numbers is None:
-        return folds or []
-    common = sorted(set.intersection(*map(set, numbers.values()))) if numbers else []
-    if folds is None:
-        if not common:
-            raise ParamError(
-                f"folds all: no garment number is shared by every shape ({_numbering(numbers)}): a fold holds "
-                "garment k of every shape out, so number the garments of each shape from 1 (<shape>_<number>)"
-            )
-        return common
-    for f in folds:
-        lacking = sorted(shape for shape, own in numbers.items() if f not in own)
-        if lacking:
-            raise ParamError(
-                f"folds {value!r}: fold {f} holds out garment {f} of every shape, but {', '.join(lacking)} "
-                f"{'has' if len(lacking) == 1 else 'have'} no garment {f} ({_numbering(numbers)}): {usage}, "
-                f"from the numbers every shape has ({', '.join(map(str, common)) or 'none'})"
-            )
-    return folds
-
-
-def _numbering(numbers: dict[str, set[int]]) -> str:
-    return "; ".join(f"{shape} {', '.join(map(str, sorted(own)))}" for shape, own in sorted(numbers.items()))
-
-
 def untested_garments(numbers: dict[str, set[int]], folds: list[int]) -> list[str]:
     """The garments no fold tests (their number is not a fold): they train (or validate) in every fold."""
     return sorted(f"{shape}_{n}" for shape, own in numbers.items() for n in own if n not in folds)
@@ -238,30 +156,24 @@ def train_config(cfg: AblationConfig) -> TrainConfig:
     return pick(TrainConfig, cfg)
 
 
-def parse_learning_curve(value) -> list[int]:
-    """``"2,4"`` -> [2, 4]: training drops per garment of the learning curve's extra runs ("" for none)."""
-    text = str(value).strip()
-    if not text:
-        return []
-    try:
-        drops = sorted({int(v) for v in text.split(",")})
-    except ValueError:
-        drops = [0]
-    if any(d < 1 for d in drops):
-        raise ParamError(
-            f"learning_curve {value!r}: comma-separated numbers of training drops per garment, each >= 1, or '' "
-            f"(params.yaml ablation.learning_curve)"
-        )
-    return drops
+@dataclasses.dataclass(frozen=True)
+class GridPlan:
+    """Step 3's params with every list parsed and checked once (``plan``): what the stage trains."""
+
+    train: TrainConfig  # the per-cell recipe (``TrainConfig``'s fields of ``ablation:``)
+    folds: list[int]  # the data's folds (``parse_folds``), the first one the grid's
+    grid: list[RunSpec]  # every cell of the grid on the first fold, every seed
+    cells: list[tuple[str, str]]  # the (backbone, modality) cells that may become the extractor
+    backbone_lr: dict[str, float]  # a backbone's own peak rate (the rest at ``train.lr``)
+    learning_curve: list[int]  # the learning curve's training drops per garment
 
 
-def plan(cfg: AblationConfig, numbers: dict[str, set[int]] | None) -> tuple[TrainConfig, list[int], list[RunSpec]]:
-    """The training config, the folds and the grid (every cell on the first fold) of the stage's config, each
-    list checked with an error that names its params.yaml key. The folds are the data's (``parse_folds``:
-    ``numbers``, per shape its garment numbers); without the data (None: the params check) the grid is planned
-    on fold 1 to check its lists."""
-    from cpdyn.frames import TASK_CLASSES, parse_list
-    from cpdyn.models import MODALITIES, backbone_names, parse_pool
+def plan(cfg: AblationConfig, numbers: dict[str, set[int]] | None) -> GridPlan:
+    """Step 3's ``GridPlan`` of the stage's config, each list checked with an error that names its params.yaml
+    key. The folds are the data's (``parse_folds``: ``numbers``, per shape its garment numbers); without the
+    data (None: the params check) the grid is planned on fold 1 to check its lists."""
+    from cpdyn.frames import TASK_CLASSES
+    from cpdyn.models import MODALITIES, backbone_names
 
     folds = parse_folds(cfg.folds, numbers) or [1]
     backbones = parse_list(cfg.backbones, backbone_names(), "ablation.backbones")
@@ -280,10 +192,15 @@ def plan(cfg: AblationConfig, numbers: dict[str, set[int]] | None) -> tuple[Trai
         pool=parse_pool(cfg.pool),
         seeds=cfg.seed_list(),
     )
-    candidate_cells(cfg.select, parse_extractors(cfg.extractors, backbones), backbones, modalities)
-    parse_backbone_lr(cfg.backbone_lr)
-    parse_learning_curve(cfg.learning_curve)
-    return train_config(cfg), folds, specs
+    extractors = parse_extractors(cfg.extractors, backbones, backbone_names())
+    return GridPlan(
+        train=train_config(cfg),
+        folds=folds,
+        grid=specs,
+        cells=candidate_cells(cfg.select, extractors, backbones, modalities),
+        backbone_lr=parse_backbone_lr(cfg.backbone_lr, backbone_names()),
+        learning_curve=parse_learning_curve(cfg.learning_curve),
+    )
 
 
 def is_selected(spec: RunSpec, backbone: str, modality: str, fold: int | None = None) -> bool:

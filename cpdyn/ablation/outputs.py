@@ -12,10 +12,10 @@ import pandas as pd
 
 from cpdyn import stage_files as files
 from cpdyn.ablation.grid import (
+    GridPlan,
     RunSpec,
     cell_train_config,
     is_selected,
-    parse_backbone_lr,
     selected_row,
     untested_garments,
     validation_accuracy,
@@ -465,7 +465,7 @@ class StageOutputs:
 
 def write_outputs(
     cfg: AblationConfig,
-    grid_plan: tuple,
+    grid_plan: GridPlan,
     grid_runs: list[RunResult],
     extractor: list[RunResult],
     curve: list[RunResult],
@@ -482,7 +482,7 @@ def write_outputs(
     split, the frame predictions, Tables 1 and 2 (the grid), the learning curve, the training curves
     (``plots_dir``), the headline metrics (``metrics_path``: the extractor's) and the whole grid's
     (``grid_path``)."""
-    train, folds, _ = grid_plan
+    train, folds = grid_plan.train, grid_plan.folds
     name = "-".join(selected)
     first_split = video_split(videos_csv, folds[0], cfg.val_garments)
     garment_of = dict(zip(first_split.video_id, first_split.garment))
@@ -491,13 +491,11 @@ def write_outputs(
     every_seed, extractor = extractor, [r for r in extractor if r.spec.seed == cfg.seed]  # steps 4-5 read seed 1
     extractor_metrics = summary_metrics(extractor)
     out_dir = Path(out_dir)
-    recipe = cell_train_config(
-        train, selected[0], parse_backbone_lr(cfg.backbone_lr)
-    )  # the recipe the extractor trained with
+    recipe = cell_train_config(train, selected[0], grid_plan.backbone_lr)  # the recipe the extractor trained with
     for fold in folds:
         fold_dir = files.fold_dir(out_dir, fold)
         save_selected(fold_dir, extractor, *selected, fold, recipe, extractor_metrics)
-        split = video_split(videos_csv, fold, cfg.val_garments)
+        split = first_split if fold == folds[0] else video_split(videos_csv, fold, cfg.val_garments)
         write_csv(fold_dir / files.SPLIT, split[["video_id", "garment", "shape", "weight_class", "split"]])
     data = data_record(first_split, folds)
     write_json(out_dir / files.FOLDS, {"folds": folds, "untested_garments": data["untested_garments"]})

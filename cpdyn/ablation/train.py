@@ -16,7 +16,7 @@ import pandas as pd
 import torch
 from torch import nn
 
-from cpdyn.ablation.grid import RunSpec, parse_learning_curve
+from cpdyn.ablation.grid import GridPlan, RunSpec
 from cpdyn.augment import Augment, augment_batch, batch_generator
 from cpdyn.checkpoints import BestEpoch, TrainingRun, code_files, result_sources, resume, save_checkpoint
 from cpdyn.config import AblationConfig, TrainConfig
@@ -288,7 +288,7 @@ def training_subset(data: VideoSet, train_drops: int, frame_stride: int, test_st
     return VideoSet(videos, inputs, strides)
 
 
-def _code_fingerprint(backbone: str) -> dict[str, str]:
+def _code_record(backbone: str) -> dict[str, str]:
     """Of the code that can change what this module trains for a cell of ``backbone`` (``result_sources``), file by
     file (``code_files``), the backbone registry's module as what that backbone runs of it
     (``models.code_record``): a cell's checkpoint is not resumed by other code, a rerun names the files that
@@ -335,7 +335,7 @@ def run_config(
         "val_garments": val_garments,
         "train": asdict(cfg),
         "data": fingerprint or data_fingerprint(videos_csv, segment_dir),
-        "code": _code_fingerprint(spec.backbone),
+        "code": _code_record(spec.backbone),
     }
     ckpt = Path(checkpoint_dir) / f"{spec.name}.pt" if checkpoint_dir else None
     done = Path(checkpoint_dir) / f"{spec.name}.done.pt" if checkpoint_dir else None
@@ -433,7 +433,7 @@ def as_prediction_dtypes(pred: pd.DataFrame) -> pd.DataFrame:
 
 
 def train_cells(
-    cfg: AblationConfig, grid_plan: tuple, *, videos_csv, segment_dir, checkpoint_dir, progress=True, device: str
+    cfg: AblationConfig, grid_plan: GridPlan, *, videos_csv, segment_dir, checkpoint_dir, progress=True, device: str
 ) -> tuple[list[RunResult], list[RunResult], tuple[str, str], list[RunResult], list[RunResult]]:
     """Every training run of the stage: the grid on the first fold (every cell on the same terms,
     ``grid_frame_stride`` and ``grid_epochs``, each backbone at its own rate, ``backbone_lr``: Tables 1 and 2);
@@ -445,23 +445,11 @@ def train_cells(
     fold one per seed of the grid), the chosen (backbone, modality), the learning curve's runs (the first
     seed), the candidates' runs in the grid). Under torchrun every process trains every run together (DDP), one
     after another."""
-    from cpdyn.ablation.grid import (
-        candidate_cells,
-        choose_extractor,
-        first_seed,
-        fold_runs,
-        parse_backbone_lr,
-        parse_extractors,
-    )
-    from cpdyn.frames import parse_list
-    from cpdyn.models import MODALITIES, backbone_names
+    from cpdyn.ablation.grid import choose_extractor, first_seed, fold_runs
 
-    train, folds, grid = grid_plan
+    train, folds, grid, cells = grid_plan.train, grid_plan.folds, grid_plan.grid, grid_plan.cells
     folders = {"videos_csv": videos_csv, "segment_dir": segment_dir, "checkpoint_dir": checkpoint_dir}
-    backbones = parse_list(cfg.backbones, backbone_names(), "ablation.backbones")
-    modalities = parse_list(cfg.modalities, MODALITIES, "ablation.modalities")
-    cells = candidate_cells(cfg.select, parse_extractors(cfg.extractors, backbones), backbones, modalities)
-    shared = {"progress": progress, "device": device, "backbone_lr": parse_backbone_lr(cfg.backbone_lr)}
+    shared = {"progress": progress, "device": device, "backbone_lr": grid_plan.backbone_lr}
     screen = dataclasses.replace(train, epochs=cfg.grid_epochs)  # the grid's terms, alike for every cell
     keep = {s for s in grid if (s.backbone, s.modality) in cells}  # a candidate's weights: it may be the extractor
     results = _run_cells(cfg, screen, grid, keep, folders, **shared, desc="ablation grid")
@@ -485,7 +473,7 @@ def train_cells(
     others = fold_runs(grid, [selected], folds[1:] if same_terms else folds, cfg.frame_stride)
     extracted += _run_cells(cfg, train, others, set(others), folders, **shared, desc=f"{'-'.join(selected)}")
     chosen = [s for s in first_seed([r.spec for r in extracted]) if s.fold == folds[0]]
-    runs = [dataclasses.replace(s, train_drops=n) for n in parse_learning_curve(cfg.learning_curve) for s in chosen]
+    runs = [dataclasses.replace(s, train_drops=n) for n in grid_plan.learning_curve for s in chosen]
     curve = _run_cells(cfg, train, runs, set(), folders, **shared, desc="learning curve")
     return results, extracted, selected, curve, tried
 

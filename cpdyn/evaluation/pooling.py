@@ -10,10 +10,10 @@ import pandas as pd
 
 from cpdyn import continuous as cp
 from cpdyn.config import ContinuousConfig
+from cpdyn.dynamics.registry import control_among, get_model
 from cpdyn.evaluation.predict import ORDERS, TASK_OF_CLASSES, FoldOutcome
 from cpdyn.labels import TASK_CLASSES
 from cpdyn.metrics import ConfusionCounts, accuracy_row, bootstrap_ci, confusion_from_predictions
-from cpdyn.model_registry import control_among, get_model
 
 
 @dataclass

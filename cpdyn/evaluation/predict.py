@@ -1,5 +1,5 @@
 """Step 5's predictions on one fold's unseen garments: the frozen extractor and step 4's models over every
-window of every test video (``cpdyn.dynamics``), fed as recorded, shuffled and reversed, beside the single
+window of every test video (``cpdyn.dynamics.train``), fed as recorded, shuffled and reversed, beside the single
 frames of step 3."""
 
 from __future__ import annotations
@@ -11,14 +11,14 @@ import numpy as np
 import pandas as pd
 
 from cpdyn import continuous as cp
-from cpdyn import dynamics as dy
-from cpdyn import feature_cache
 from cpdyn import stage_files as files
 from cpdyn.config import ContinuousConfig
+from cpdyn.dynamics import feature_cache
+from cpdyn.dynamics import train as dy
+from cpdyn.dynamics.motion import load_trained_models
+from cpdyn.dynamics.registry import get_model, reference
 from cpdyn.errors import ParamError
 from cpdyn.labels import TASK_CLASSES
-from cpdyn.model_registry import get_model, reference
-from cpdyn.motion import load_trained_models
 from cpdyn.run_spec import RunSpec
 from cpdyn.training import pick_device
 
@@ -36,7 +36,7 @@ def check_lstm_window(lstm_state: dict, cfg: ContinuousConfig, path) -> None:
 
 def trained_seeds(lstm_dir) -> list[int]:
     """The training seeds step 4 ran in a fold's folder (``models.json``; one, unnamed, for an older step 4)."""
-    from cpdyn.motion import listed_models
+    from cpdyn.dynamics.motion import listed_models
 
     seeds = listed_models(lstm_dir).get("seeds")
     return [int(s) for s in seeds] if seeds else [0]
@@ -112,7 +112,7 @@ def _fed_probabilities(kind, model, net, task, maps, cfg: ContinuousConfig, clas
     recorded-order rows, and only the use of the frames' order moves its decision."""
     import torch
 
-    from cpdyn.motion import frame_features, frame_probabilities
+    from cpdyn.dynamics.motion import frame_features, frame_probabilities
 
     if get_model(kind).reference:
         fed = maps[torch.as_tensor(order)].contiguous(memory_format=torch.channels_last)
@@ -128,8 +128,8 @@ def dynamics_outcomes(task, models: dict, net, test, cache, paper_probs, single,
     recorded, shuffled and reversed. Returns (model -> {order: 1/0 per sequence, "early": 1/0 per sequence},
     the single frames' moving average 1/0 per sequence, one row per model, test video and frame of the models'
     recorded-order beliefs)."""
-    from cpdyn.frozen_head import frozen_classifier
-    from cpdyn.motion import time_orders
+    from cpdyn.dynamics.frozen_head import frozen_classifier
+    from cpdyn.dynamics.motion import time_orders
 
     classes = TASK_CLASSES[task]
     frame_ok = None

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from cpdyn import model_registry as registry
+from cpdyn.dynamics import registry
 from cpdyn.labels import TASK_CLASSES
 from cpdyn.metrics import ConfusionCounts, ci, pct
 

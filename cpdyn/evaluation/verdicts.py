@@ -6,7 +6,7 @@ that word them are ``cpdyn.evaluation.tables``."""
 
 from __future__ import annotations
 
-from cpdyn import model_registry as registry
+from cpdyn.dynamics import registry
 
 
 def _sign(bounds) -> str:

@@ -1,4 +1,4 @@
-"""Step 4, dynamics models that can read motion, trained beside the paper's LSTM (``cpdyn.dynamics``).
+"""Step 4, dynamics models that can read motion, trained beside the paper's LSTM (``cpdyn.dynamics.train``).
 
 The paper's LSTM predicts the next feature map, which the frozen single-frame classifier then reads, so it
 can add only what that classifier already sees in one frame. The models here classify from the frozen
@@ -27,12 +27,12 @@ import pandas as pd
 import torch
 from torch import nn
 
-from cpdyn import stacked_ops as ops
 from cpdyn import stage_files as files
 from cpdyn.checkpoints import BestEpoch, TrainingRun, load_checkpoint, load_weights, save_checkpoint
+from cpdyn.dynamics import stacked_ops as ops
+from cpdyn.dynamics.registry import DYNAMICS_MODELS, check_built, get_model
 from cpdyn.errors import CpdynError
 from cpdyn.labels import TASK_CLASSES
-from cpdyn.model_registry import DYNAMICS_MODELS, check_built, get_model
 from cpdyn.training import epoch_batches
 
 POOLED_SIDE = 3  # the feature maps are average-pooled to at most 3 x 3 cells per channel
@@ -80,7 +80,7 @@ class SequenceClassifier(nn.Module):
 
     @staticmethod
     def stacked_forward(p: dict[str, torch.Tensor], x: torch.Tensor) -> torch.Tensor:
-        """``forward`` of a stack of M such models (``p``: their state dicts stacked, ``cpdyn.stacked``) over
+        """``forward`` of a stack of M such models (``p``: their state dicts stacked, ``cpdyn.dynamics.stacked``) over
         ``x`` ``[M, B, T, D]``: the logits ``[M, B, T, n]``."""
         x = (x - p["norm.mean"][:, None, None]) / p["norm.std"][:, None, None]
         y = ops.gru(x, p["gru.weight_ih_l0"], p["gru.weight_hh_l0"], p["gru.bias_ih_l0"], p["gru.bias_hh_l0"])
@@ -123,7 +123,7 @@ class FrameReadout(MotionClassifier):
 
     @staticmethod
     def stacked_forward(p: dict[str, torch.Tensor], x: torch.Tensor) -> torch.Tensor:
-        """``forward`` of a stack of M readouts (``p``: their state dicts stacked, ``cpdyn.stacked``) over ``x``
+        """``forward`` of a stack of M readouts (``p``: their state dicts stacked, ``stacked``) over ``x``
         ``[M, B, T, D]``: the logits ``[M, B, T, n]``. The change inputs are zero, so only the frame's columns of
         the first layer contribute (the others' gradient is zero, and Adam leaves them where they started, as in
         ``forward``): a third of the products. ``MotionClassifier`` has no stacked form: its products are large
@@ -135,10 +135,10 @@ class FrameReadout(MotionClassifier):
 
 
 def build_model(kind: str, in_features: int, n_classes: int, hidden: int) -> nn.Module:
-    """A new per-frame dynamics model ``kind`` (its class from the registry, ``cpdyn.model_registry``)."""
+    """A new per-frame dynamics model ``kind`` (its class from the registry, ``cpdyn.dynamics.registry``)."""
     entry = get_model(kind)
     if entry.reference:
-        raise CpdynError(f"dynamics model {kind!r} reads windows of feature maps: cpdyn.dynamics trains it")
+        raise CpdynError(f"dynamics model {kind!r} reads windows of feature maps: cpdyn.dynamics.train trains it")
     model = entry.network_class()(in_features, n_classes, hidden)
     check_built(kind, model)
     return model

@@ -26,13 +26,13 @@ import torch
 from cpdyn import stage_files as files
 from cpdyn.checkpoints import TrainingRun, code_files, result_sources, save_checkpoint
 from cpdyn.config import LstmConfig
+from cpdyn.dynamics.feature_cache import cache_features, extractor_videos, feature_maps, freeze, load_extractors
+from cpdyn.dynamics.frozen_head import frozen_classifier
+from cpdyn.dynamics.paper_lstm import FeatureLSTM, window_index, window_loss
+from cpdyn.dynamics.registry import get_model, recipe_of, reference
 from cpdyn.errors import ParamError
-from cpdyn.feature_cache import cache_features, extractor_videos, feature_maps, freeze, load_extractors
 from cpdyn.frames import TASK_CLASSES, VideoSet, model_input
-from cpdyn.frozen_head import frozen_classifier
-from cpdyn.model_registry import get_model, recipe_of, reference
 from cpdyn.models import GarmentNet
-from cpdyn.paper_lstm import FeatureLSTM, window_index, window_loss
 from cpdyn.progress import bar
 from cpdyn.training import (
     all_reduce_sum,
@@ -341,13 +341,13 @@ def train_stage(
     Returns task -> ``TaskModels``: the first seed's models, with ``seeds``: every further seed's
     (``SeedModels``). Feature maps are cached once per extractor (a joint network serves both tasks and every
     seed). With the cached scheme the seeds of each model with a stacked form (``stacked_forward``: the GRU and the
-    frame readout) train as one stack per task (``cpdyn.stacked``), the others (the paper's LSTM, the motion-input
+    frame readout) train as one stack per task (``stacked``), the others (the paper's LSTM, the motion-input
     model) one seed after another; with ``per_window`` (the original code) everything one by one.
     Checkpoints in ``checkpoint_dir`` make a rerun resume (and let a torchrun launch or a worker process hand its
     finished models to the notebook)."""
     from pathlib import Path
 
-    from cpdyn import lstm_kernel
+    from cpdyn.dynamics import lstm_kernel
     from cpdyn.models import code_record
     from cpdyn.training import pick_device
 
@@ -391,8 +391,8 @@ def train_stage(
 
 # the step-4 code only the paper's LSTM runs, and only the other models (with the modules of their networks,
 # ``model_registry.network_modules``): an edit to one side retrains that side's models only
-LSTM_ONLY = ("cpdyn/paper_lstm.py", "cpdyn/lstm_kernel.py", "cpdyn/lstm_cell.c")
-MOTION_ONLY = ("cpdyn/motion.py", "cpdyn/stacked.py", "cpdyn/stacked_ops.py")
+LSTM_ONLY = ("cpdyn/dynamics/paper_lstm.py", "cpdyn/dynamics/lstm_kernel.py", "cpdyn/dynamics/lstm_cell.c")
+MOTION_ONLY = ("cpdyn/dynamics/motion.py", "cpdyn/dynamics/stacked.py", "cpdyn/dynamics/stacked_ops.py")
 
 
 def step_4_code(*extra) -> dict[str, dict[str, str]]:
@@ -400,7 +400,7 @@ def step_4_code(*extra) -> dict[str, dict[str, str]]:
     (every registered model): this module's ``result_sources`` and ``extra`` (the LSTM's C cell), each without
     the other side's own modules (``LSTM_ONLY``, ``MOTION_ONLY`` and the networks' modules) and without
     ``models.py``, which a run records as its extractor's backbone runs it (``models.code_record``)."""
-    from cpdyn.model_registry import network_modules
+    from cpdyn.dynamics.registry import network_modules
 
     record = code_files(*result_sources(__name__), *extra)
     networks = {"cpdyn/" + m.removeprefix("cpdyn.").replace(".", "/") + ".py" for m in network_modules()}
@@ -421,6 +421,43 @@ def side_params(params: dict, side: str) -> dict:
     return out
 
 
+def trainer_arguments(entry_name: str, recipe: dict, trainer, given: tuple[str, ...] = ()) -> dict:
+    """A registry entry's recipe (``recipe_of``: its ``params``' values) as ``trainer``'s keyword arguments, by
+    name: ``sequence_lr`` -> ``lr``; those in ``given`` are passed by the caller. A param that is no argument of
+    the trainer is a ``ParamError`` that names it, the entry and the trainer's arguments (its value would
+    otherwise be hashed and never used, or fail as a ``TypeError`` deep in training)."""
+    import inspect
+
+    accepted = {
+        name
+        for name, p in inspect.signature(trainer).parameters.items()
+        if p.kind is inspect.Parameter.KEYWORD_ONLY and name not in ("checkpoint", "run_params", "progress")
+    }
+    args = {k.removeprefix("sequence_"): v for k, v in recipe.items() if k.removeprefix("sequence_") not in given}
+    unknown = sorted(set(args) - accepted)
+    if unknown:
+        raise ParamError(
+            f"dynamics model {entry_name!r}: its param(s) {', '.join(unknown)} (its entry's params in "
+            f"cpdyn/dynamics/registry.py) are no argument of {trainer.__module__}.{trainer.__qualname__}, which "
+            f"takes {', '.join(sorted(accepted))}: give the trainer that argument, or leave the param out of the entry"
+        )
+    return args
+
+
+def check_trainers(cfg: LstmConfig) -> None:
+    """Every model of ``lstm.models`` beside the paper's LSTM gives its trainers only arguments they take
+    (``trainer_arguments``), checked before any training."""
+    from cpdyn.dynamics.motion import train_motion_model
+    from cpdyn.dynamics.stacked import train_motion_stack
+
+    for entry in map(get_model, cfg.model_list()):
+        if not entry.reference:
+            recipe = recipe_of(cfg, entry.name)
+            trainer_arguments(entry.name, recipe, train_motion_model)
+            if hasattr(entry.network_class(), "stacked_forward"):
+                trainer_arguments(entry.name, recipe, train_motion_stack, given=("seed",))
+
+
 def motion_stack_file(checkpoint_dir, kind: str, task: str):
     """The checkpoint of the stack of ``kind``'s models for ``task`` (a member per seed), in a fold's folder."""
     from pathlib import Path
@@ -430,9 +467,9 @@ def motion_stack_file(checkpoint_dir, kind: str, task: str):
 
 def _train_stacks(nets, data, caches, params, cfg: LstmConfig, checkpoint_dir, progress) -> dict:
     """Every model of every task and seed, the seeds of a model kind with a stacked form as one stack per task
-    (``cpdyn.stacked``), the rest one seed after another (the paper's LSTM through its fused cell, which a stack
+    (``stacked``), the rest one seed after another (the paper's LSTM through its fused cell, which a stack
     of torch operations does not beat): task -> seed -> ``SeedModels``."""
-    from cpdyn.stacked import train_motion_stack
+    from cpdyn.dynamics.stacked import train_motion_stack
 
     seeds = cfg.seed_list()
     shown = progress if is_main_process() else False
@@ -461,7 +498,7 @@ def _train_stacks(nets, data, caches, params, cfg: LstmConfig, checkpoint_dir, p
                 inputs["train"],
                 inputs["val"],
                 seeds=seeds,
-                **{k.removeprefix("sequence_"): v for k, v in recipe.items() if k != "seed"},
+                **trainer_arguments(entry.name, recipe, train_motion_stack, given=("seed",)),
                 checkpoint=motion_stack_file(checkpoint_dir, entry.name, task) if checkpoint_dir is not None else None,
                 run_params={**side_params(params[task], "motion"), "recipe": recipe, "precision": cfg.precision},
                 progress=shown,
@@ -510,12 +547,12 @@ def _train_one_by_one(nets, data, caches, params, cfg: LstmConfig, checkpoint_di
 def motion_inputs(data: VideoSet, cache: dict, task: str, splits=("train", "val")) -> dict[str, tuple[dict, dict]]:
     """Per split of ``cache`` (split -> video -> feature maps): the motion models' per-frame feature vectors
     and each video's class index for ``task``."""
-    from cpdyn.motion import frame_features
+    from cpdyn.dynamics.motion import frame_features
 
     return {s: ({v: frame_features(m) for v, m in cache[s].items()}, _labels(data.subset(s), task)) for s in splits}
 
 
-# Every step-4 model trains on one thread (cpdyn.lstm_stage keeps to it): a matrix product's rounding depends on how
+# Every step-4 model trains on one thread (cpdyn.dynamics.run keeps to it): a matrix product's rounding depends on how
 # many threads share it, so with this the numbers depend neither on run.fold_processes nor on the machine's core
 # count. It is here, in the code the checkpoints' fingerprint covers, so that changing it retrains.
 THREADS = 1
@@ -535,11 +572,11 @@ def torch_threads(n: int):
 def train_motion_models(
     task, data: VideoSet, cache: dict, cfg: LstmConfig, checkpoint_dir, run_params, progress
 ) -> dict[str, TrainedModel]:
-    """The models of ``lstm.models`` beside the paper's LSTM (their registry entries, ``cpdyn.model_registry``),
+    """The models of ``lstm.models`` beside the paper's LSTM (their registry entries, ``cpdyn.dynamics.registry``),
     trained for ``task`` on the pooled feature cache with their recipe (``model_registry.recipe_of``; checkpoints in
     ``checkpoint_dir``; None: none): registry name -> ``TrainedModel``."""
 
-    from cpdyn.motion import train_motion_model
+    from cpdyn.dynamics.motion import train_motion_model
 
     trained = {}
     entries = [m for m in map(get_model, cfg.model_list()) if not m.reference]
@@ -553,7 +590,7 @@ def train_motion_models(
             task,
             inputs["train"],
             inputs["val"],
-            **{k.removeprefix("sequence_"): v for k, v in recipe.items()},
+            **trainer_arguments(entry.name, recipe, train_motion_model),
             checkpoint=entry.file(checkpoint_dir, task) if checkpoint_dir is not None else None,
             run_params={**side_params(run_params, "motion"), "recipe": recipe, "precision": cfg.precision},
             progress=progress if is_main_process() else False,

@@ -1,5 +1,5 @@
-"""Step 4's stage: every fold's dynamics models trained (``cpdyn.dynamics``: the paper's LSTM, and the models of
-``lstm.models`` from the registry, ``cpdyn.model_registry``) on its frozen extractor, the folds side by side in
+"""Step 4's stage: every fold's dynamics models trained (``cpdyn.dynamics.train``: the paper's LSTM, and the models of
+``lstm.models`` from the registry, ``cpdyn.dynamics.registry``) on its frozen extractor, the folds side by side in
 worker processes on one thread each, and the stage's files. ``run_stage(cfg, paths)`` is its entry point."""
 
 from __future__ import annotations
@@ -9,15 +9,16 @@ import os
 
 from cpdyn import stage_files as files
 from cpdyn.config import LstmConfig
-from cpdyn.dynamics import (
+from cpdyn.dynamics.registry import check_models, get_model, recipe_of
+from cpdyn.dynamics.train import (
     THREADS,
+    check_trainers,
     mean_window_accuracy,
     save_lstm,
     torch_threads,
     train_stage,
     videos_window_probabilities,
 )
-from cpdyn.model_registry import check_models, get_model, recipe_of
 from cpdyn.progress import bar
 from cpdyn.training import dist_info
 
@@ -30,7 +31,7 @@ def write_outputs(trained: dict, cfg: LstmConfig, out_dir, plots_dir) -> dict:
     from pathlib import Path
 
     from cpdyn.atomic import write_csv, write_json
-    from cpdyn.motion import save_motion_model
+    from cpdyn.dynamics.motion import save_motion_model
 
     metrics = {}
     seeds = cfg.seed_list()
@@ -168,6 +169,7 @@ def run_stage(
     from cpdyn.atomic import write_json
 
     check_models(cfg.models)
+    check_trainers(cfg)
     if nproc > 1:
         from cpdyn.launch import launch
 

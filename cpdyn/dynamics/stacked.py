@@ -1,5 +1,5 @@
 """Step 4's models trained as stacks: the training seeds of one model kind as one batched network, their weights
-stacked along a leading model dimension (``Stack``; the arithmetic is ``cpdyn.stacked_ops`` and each model
+stacked along a leading model dimension (``Stack``; the arithmetic is ``cpdyn.dynamics.stacked_ops`` and each model
 class's ``stacked_forward``).
 
 Each member trains as it would alone: its own initial weights (its seed), its own batches (its seed's order),
@@ -136,9 +136,9 @@ def train_motion_stack(
 ) -> list[tuple[nn.Module, pd.DataFrame, int]]:
     """``motion.train_motion_model`` of ``kind`` for ``task`` with every one of ``seeds``, as one stack: per seed
     (model, history, the epoch kept), each model the best validation epoch's, as the one-by-one run keeps it."""
+    from cpdyn.dynamics.motion import build_model
     from cpdyn.errors import CpdynError
     from cpdyn.labels import TASK_CLASSES
-    from cpdyn.motion import build_model
 
     features, labels = train
     val_features, val_labels = val

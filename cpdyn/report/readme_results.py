@@ -1,5 +1,5 @@
 """The README's results, made from the committed metrics (``reports/``) so that they cannot go stale:
-``python -m cpdyn.readme_results README.md`` rewrites the block between the two markers, and
+``python -m cpdyn.report.readme_results README.md`` rewrites the block between the two markers, and
 ``tests/test_readme.py`` checks that the committed README holds exactly what the committed metrics give.
 Every figure here is read from a stage's file; nothing is computed but rounding."""
 
@@ -12,10 +12,10 @@ from pathlib import Path
 from cpdyn.errors import CpdynError
 from cpdyn.labels import TASK_CLASSES
 from cpdyn.metrics import ci, pct
-from cpdyn.report import comparison_sentence, present_classes, seed_cell_text
+from cpdyn.report.pages import comparison_sentence, present_classes, seed_cell_text
 from cpdyn.stage_files import read_stage_json
 
-START = "<!-- results: made by `python -m cpdyn.readme_results README.md` from reports/; do not edit by hand -->"
+START = "<!-- results: made by `python -m cpdyn.report.readme_results README.md` from reports/; do not edit by hand -->"
 END = "<!-- end of the results made from reports/ -->"
 TITLES = {"compact": "compact CNN", "alexnet": "AlexNet", "vgg16": "VGG16", "resnet18": "ResNet18"}
 

@@ -1,6 +1,6 @@
 """The study report (``reports/index.html``, the last stage): it reads every stage's files through the checked
 readers (``run_stage``) and formats them; each step's own tables, verdicts and figures come from that step
-(``cpdyn.ablation``, ``cpdyn.evaluation``), what ran and where from ``cpdyn.provenance``. Nothing is computed
+(``cpdyn.ablation``, ``cpdyn.evaluation``), what ran and where from ``cpdyn.report.provenance``. Nothing is computed
 here."""
 
 from __future__ import annotations

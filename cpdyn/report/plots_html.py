@@ -3,7 +3,7 @@
 DVC's default page loads Vega, Vega-Lite and vega-embed from a CDN. This template inlines them
 instead (bundled by the pinned ``vl-convert-python``), so the page renders without network:
 
-    python -m cpdyn.plots_html .dvc/plots/offline.html      # make setup does this
+    python -m cpdyn.report.plots_html .dvc/plots/offline.html      # make setup does this
     dvc plots diff exp-a exp-b -o plots/                      # .dvc/config: plots.html_template
 """
 

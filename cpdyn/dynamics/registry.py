@@ -1,15 +1,15 @@
 """Step 4's dynamics models, in one place: a model is one class and one entry here.
 
 ``lstm.models`` in params.yaml names entries of ``DYNAMICS_MODELS``. Step 4 trains each named model (the
-reference, the paper's LSTM, in ``cpdyn.dynamics``; every other on the frozen extractor's per-frame features,
-``cpdyn.motion.train_motion_model``) and saves it as ``file(folder, task)``; step 5 tests it with the frames
+reference, the paper's LSTM, in ``cpdyn.dynamics.train``; every other on the frozen extractor's per-frame features,
+``cpdyn.dynamics.motion.train_motion_model``) and saves it as ``file(folder, task)``; step 5 tests it with the frames
 as recorded, shuffled and reversed, against the single frames' moving average and against the control; the
 report names it by its ``title``; the streaming predictor and the explorer load it from its file.
 
-Adding a model: write its class, in ``cpdyn.motion`` or a module of its own (the contract,
+Adding a model: write its class, in ``cpdyn.dynamics.motion`` or a module of its own (the contract,
 ``check_network``: a ``kind`` class attribute equal to its name, the constructor ``cls(in_features, n_classes,
 hidden)``, ``forward(x [B, T, D], state) -> (logits [B, T, n], state)``; and on the built model the attributes
-``in_features``, ``hidden`` and a ``norm`` that ``fit``s the training frames, ``check_built``; ``cpdyn.motion``
+``in_features``, ``hidden`` and a ``norm`` that ``fit``s the training frames, ``check_built``; ``cpdyn.dynamics.motion``
 has three), then one ``register(DynamicsModel(...))`` below and its name in ``lstm.models``. ``register`` checks
 a class it is given at once, and a ``"module:Class"`` name when the class is first imported. A model's module is
 part of step 4's code: ``checkpoints.cpdyn_sources`` counts it as imported by the loader (``LOADER``), so an edit
@@ -29,7 +29,7 @@ from pathlib import Path
 from cpdyn import stage_files as files
 from cpdyn.errors import ParamError
 
-LOADER = "cpdyn.motion"  # the module that builds every registered network (``motion.build_model``)
+LOADER = "cpdyn.dynamics.motion"  # the module that builds every registered network (``motion.build_model``)
 CONSTRUCTOR = ("in_features", "n_classes", "hidden")  # a per-frame model's constructor arguments, in order
 BUILT_ATTRIBUTES = ("in_features", "hidden", "norm")  # what step 4 reads off a built model (and ``norm.fit``)
 
@@ -46,7 +46,7 @@ class DynamicsModel:
 
     ``name``: its name in ``lstm.models`` and its files; ``title``: what the report and the explorer call it;
     ``network``: its class, or ``"module:Class"`` (imported when built), None for the reference (the paper's
-    LSTM, trained and read over windows by ``cpdyn.dynamics``); ``params``: the ``lstm:`` fields it trains
+    LSTM, trained and read over windows by ``cpdyn.dynamics.train``); ``params``: the ``lstm:`` fields it trains
     with (for a per-frame model ``seed`` and the ``sequence_*`` recipe); ``control``: it reads one frame at a
     time by construction, so it is the other models' control and never counts as reading motion."""
 
@@ -170,7 +170,7 @@ def check_models(models: str) -> tuple[str, ...]:
             f"lstm.models {models!r}: "
             + (f"no model {unknown[0]!r}{hint}; " if unknown else "")
             + f"give {reference().name} (the paper's LSTM, the reference) and any "
-            f"of {', '.join(others)}, comma-separated (cpdyn/model_registry.py lists them)"
+            f"of {', '.join(others)}, comma-separated (cpdyn/dynamics/registry.py lists them)"
         )
     return names
 
@@ -207,17 +207,24 @@ def order_key(name: str) -> int:
 
 
 register(DynamicsModel("paper", "paper's LSTM (next feature map)", None, PAPER_PARAMS))
-register(DynamicsModel("sequence", "sequence classifier (GRU)", "cpdyn.motion:SequenceClassifier", FRAME_MODEL_PARAMS))
 register(
     DynamicsModel(
-        "motion", "motion input (features and their change)", "cpdyn.motion:MotionClassifier", FRAME_MODEL_PARAMS
+        "sequence", "sequence classifier (GRU)", "cpdyn.dynamics.motion:SequenceClassifier", FRAME_MODEL_PARAMS
+    )
+)
+register(
+    DynamicsModel(
+        "motion",
+        "motion input (features and their change)",
+        "cpdyn.dynamics.motion:MotionClassifier",
+        FRAME_MODEL_PARAMS,
     )
 )
 register(
     DynamicsModel(
         "frame",
         "frame readout (no change inputs)",
-        "cpdyn.motion:FrameReadout",
+        "cpdyn.dynamics.motion:FrameReadout",
         FRAME_MODEL_PARAMS,
         control=True,
     )

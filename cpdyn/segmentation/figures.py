@@ -11,7 +11,7 @@ import seaborn as sns
 from cpdyn import stage_files as files
 from cpdyn.figures import depth_to_colour, pick_frames
 from cpdyn.labels import SHAPES
-from cpdyn.segmentation import load_segmented
+from cpdyn.segmented import load_segmented
 
 
 def capture_strip(video_rows: pd.DataFrame, segmented_path: str | None, n_frames: int = 6, title: str = ""):

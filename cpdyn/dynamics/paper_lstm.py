@@ -5,8 +5,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from cpdyn.dynamics.lstm_kernel import gemm_dtype, kernel_weights, window_lstm
 from cpdyn.errors import CpdynError
-from cpdyn.lstm_kernel import gemm_dtype, kernel_weights, window_lstm
 
 
 class FeatureLSTM(nn.Module):

@@ -9,8 +9,8 @@ from pathlib import Path
 import torch
 
 from cpdyn import stage_files as files
+from cpdyn.dynamics.frozen_head import fold_linear_head
 from cpdyn.frames import Frames, VideoSet, load_videos, model_input
-from cpdyn.frozen_head import fold_linear_head
 from cpdyn.models import GarmentNet, load_model
 from cpdyn.progress import bar
 from cpdyn.training import autocast, device_of
