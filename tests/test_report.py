@@ -68,25 +68,36 @@ def test_targets_say_met_or_by_how_much_they_are_missed():
 
 
 def test_the_dynamics_verdict_follows_the_intervals():
-    worse = dynamics_verdict(_continuous(0.4, 0.3, 0.48, 0.34, (-0.24, -0.01), 0.68))
-    assert "for weight, continuous perception is worse than the single frame" in worse.lower()
-    assert "does not beat" in worse and "add nothing beyond 'weight follows shape'" in worse
-    better = dynamics_verdict(_continuous(0.4, 0.3, 0.85, 0.75, (0.05, 0.2), 0.68))
-    assert "adds to the single frame" in better and "beats" in better and "add something beyond" in better
-    assert "not distinguishable" in better  # shape's interval straddles zero
+    worse = _continuous(0.4, 0.3, 0.48, 0.34, (-0.24, -0.01), 0.68)
+    assert {t: decide.continuous_verdict(s) for t, s in worse.items()} == {
+        "shape": {"vs_single": "neither"},
+        "weight": {"vs_single": "below", "beats_shape_prior": False},
+    }
+    better = _continuous(0.4, 0.3, 0.85, 0.75, (0.05, 0.2), 0.68)
+    assert decide.continuous_verdict(better["weight"]) == {"vs_single": "above", "beats_shape_prior": True}
+    on_the_prior = _continuous(0.4, 0.3, 0.85, 0.68, (0.05, 0.2), 0.68)  # a lower bound at the prior does not beat it
+    assert decide.continuous_verdict(on_the_prior["weight"])["beats_shape_prior"] is False
+
+
+def test_the_dynamics_verdict_words_each_side_of_zero_and_the_shape_prior():
+    """The one wording test of ``dynamics_verdict``: each verdict reaches the reader as its own phrase."""
+    worse = dynamics_verdict(_continuous(0.4, 0.3, 0.48, 0.34, (-0.24, -0.01), 0.68)).lower()
+    better = dynamics_verdict(_continuous(0.4, 0.3, 0.85, 0.75, (0.05, 0.2), 0.68)).lower()
+    assert "worse than the single frame" in worse and "not distinguishable" in better
+    assert "adds to the single frame" in better and "add nothing beyond 'weight follows shape'" in worse
 
 
 def test_the_verdict_says_whether_the_lstm_beats_averaging_single_frames():
     m = _continuous(0.6, 0.45, 0.5, 0.4, (-0.1, 0.1), 0.68)
     m["shape"].update(frame_ma_acc=0.62, continuous_minus_frame_ma=-0.02, continuous_minus_frame_ma_ci95=[-0.1, 0.06])
     m["weight"].update(frame_ma_acc=0.3, continuous_minus_frame_ma=0.2, continuous_minus_frame_ma_ci95=[0.08, 0.3])
-    words = dynamics_verdict(m)
-    assert "(no LSTM: 62 %), the LSTM's decision is not distinguishable from it" in words
-    assert "the LSTM's dynamics add nothing measurable here" in words
-    assert "(no LSTM: 30 %), the LSTM's decision is better than it (+20.0 points" in words
-    assert "the gain is the LSTM's" in words
+    assert decide.continuous_verdict(m["shape"])["vs_frame_ma"] == "neither"
+    assert decide.continuous_verdict(m["weight"])["vs_frame_ma"] == "above"
+    words = dynamics_verdict(m)  # and its numbers reach the sentence
+    assert "(no LSTM: 62 %)" in words and "(no LSTM: 30 %)" in words and "+20.0 points" in words
     m["weight"].update(continuous_minus_frame_ma=-0.1, continuous_minus_frame_ma_ci95=[-0.18, -0.02])
-    assert "is worse than it (-10.0 points" in dynamics_verdict(m) and "the LSTM loses part" in dynamics_verdict(m)
+    assert decide.continuous_verdict(m["weight"])["vs_frame_ma"] == "below"
+    assert "-10.0 points" in dynamics_verdict(m)
 
 
 def _run(backbone, task, pairs, fold=1, train_drops=0):
@@ -251,54 +262,55 @@ def test_the_motion_verdict_needs_one_model_to_beat_averaging_and_read_order():
         "shape": {"paper": _motion(0.5, -0.1, [-0.2, 0.0], 0.0, [-0.02, 0.02])},
         "weight": {"sequence": _motion(0.6, 0.05, [-0.05, 0.15], 0.1, [0.02, 0.2])},
     }
-    text = motion_verdict(none)
+    verdict = decide.motion_verdicts(none)
+    assert verdict["motion_tells"] == []
     assert (
-        "Verdict: not shown here; the target is missed." in text and "sequence classifier (GRU) loses accuracy" in text
+        verdict["motion"]["weight"]["reads_order"] == ["sequence"]
+        and verdict["motion"]["weight"]["beats_frame_ma"] == []
     )
-    assert "weight: the highest lower bound against averaging is -5.0 points" in text
-    assert "no model beats the single frames' moving average" in text
     told = {"weight": {"sequence": _motion(0.8, 0.2, [0.05, 0.35], 0.3, [0.1, 0.5])}}
-    assert "Verdict: the motion tells for weight" in motion_verdict(told)
+    assert decide.motion_verdicts(told)["motion_tells"] == ["weight"]
+    assert decide.motion_verdicts(told)["motion"]["weight"]["shows_motion"] == ["sequence"]
     # with the frame readout in the run, beating averaging and reading order is not enough: the motion model
     # must also beat the same model without its change inputs
     readout = _motion(0.78, 0.18, [0.03, 0.33], 0.0, [-0.02, 0.02])
+    motion = {**_motion(0.8, 0.2, [0.05, 0.35], 0.3, [0.1, 0.5]), "minus_readout": 0.02}
     explained = {
-        "shape": {
-            "motion": {
-                **_motion(0.8, 0.2, [0.05, 0.35], 0.3, [0.1, 0.5]),
-                "minus_readout": 0.02,
-                "minus_readout_ci95": [-0.05, 0.09],
-                "beats_readout": False,
-            },
-            "frame": readout,
-        }
+        "shape": {"motion": {**motion, "minus_readout_ci95": [-0.05, 0.09], "beats_readout": False}, "frame": readout}
     }
-    text = motion_verdict(explained)
-    assert "Verdict: not shown here" in text and "the gain is the readout's, not the motion's" in text
-    assert "against it +2.0 [-5, +9] points" in text
+    shape = decide.motion_verdicts(explained)["motion"]["shape"]
+    assert shape["control"] == "frame" and shape["readout_explains"] == ["motion"] and not shape["tells"]
     beyond = {
         "shape": {
-            "motion": {
-                **explained["shape"]["motion"],
-                "minus_readout": 0.15,
-                "minus_readout_ci95": [0.04, 0.26],
-                "beats_readout": True,
-            },
+            "motion": {**motion, "minus_readout": 0.15, "minus_readout_ci95": [0.04, 0.26], "beats_readout": True},
             "frame": readout,
         }
     }
-    text = motion_verdict(beyond)
-    assert "Verdict: the motion tells for shape" in text and "and the same model without its change inputs" in text
+    assert decide.motion_verdicts(beyond)["motion"]["shape"]["shows_motion"] == ["motion"]
     assert motion_table(beyond).loc[("shape", "motion input (features and their change)"), "− frame readout"] == (
         "+15.0 [+4, +26]"
     )
     # the readout itself sees no change between frames: even when it beats averaging and loses under shuffled
     # time (a moving window over a shuffled video), it is the control, not a model that reads the motion
     lucky = {"shape": {"frame": _motion(0.8, 0.2, [0.05, 0.35], 0.1, [0.02, 0.2])}}
-    assert "Verdict: not shown here" in motion_verdict(lucky)
+    assert decide.motion_verdicts(lucky)["motion_tells"] == []
     table = motion_table(none)
     assert table.loc[("weight", "sequence classifier (GRU)"), "lost when shuffled"] == "+10.0 [+2, +20]"
     assert table.loc[("shape", "paper's LSTM (next feature map)"), "continuous (MA)"] == "50.0 [40, 60]"
+
+
+def test_the_motion_verdict_words_what_was_decided():
+    """The one wording test of ``motion_verdict``: shown, not shown, and the readout's gain each in its phrase."""
+    told = {"weight": {"sequence": _motion(0.8, 0.2, [0.05, 0.35], 0.3, [0.1, 0.5])}}
+    none = {"weight": {"sequence": _motion(0.6, 0.05, [-0.05, 0.15], 0.1, [0.02, 0.2])}}
+    readout = _motion(0.78, 0.18, [0.03, 0.33], 0.0, [-0.02, 0.02])
+    motion = {**_motion(0.8, 0.2, [0.05, 0.35], 0.3, [0.1, 0.5]), "minus_readout": 0.02}
+    explained = {
+        "shape": {"motion": {**motion, "minus_readout_ci95": [-0.05, 0.09], "beats_readout": False}, "frame": readout}
+    }
+    assert "Verdict: the motion tells for weight" in motion_verdict(told)
+    assert "Verdict: not shown here" in motion_verdict(none) and "-5.0 points" in motion_verdict(none)
+    assert "the gain is the readout's, not the motion's" in motion_verdict(explained)
 
 
 def test_the_per_fold_table_gives_each_fold_and_the_pooled_row():

@@ -1,0 +1,114 @@
+"""The garment-count curve: fixed test and validation garments, the training garments of each point (k garments
+of each shape, a seeded subset per run), and the trend of accuracy against k fitted with its uncertainty.
+
+A point of the curve is a run: k, its training garments and its seed. The runs at one k differ in both, so
+their spread holds the training noise and the choice of garments. The trend is accuracy = a + b ln k, fitted by
+least squares; its interval comes from resampling the runs within each k (a bootstrap), and so does the k at
+which the trend reaches a target accuracy."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class StudySplit:
+    """Per shape the garment numbers held out for testing, for validation, and those left to train on."""
+
+    test: dict[str, tuple[int, ...]]
+    val: dict[str, tuple[int, ...]]
+    pool: dict[str, tuple[int, ...]]
+
+
+def study_split(numbers: dict[str, list[int]], test_per_shape: int, val_per_shape: int, seed: int) -> StudySplit:
+    """Per shape (``numbers``: its garment numbers), ``test_per_shape`` test and ``val_per_shape`` validation
+    garments drawn with ``seed``, fixed for every point of the curve; the rest is the training pool."""
+    rng = np.random.default_rng(seed)
+    test, val, pool = {}, {}, {}
+    for shape in sorted(numbers):
+        own = sorted(numbers[shape])
+        if len(own) < test_per_shape + val_per_shape + 1:
+            raise ValueError(
+                f"{shape} has {len(own)} garments: the study needs {test_per_shape} test, {val_per_shape} "
+                "validation and at least one training garment of each shape"
+            )
+        drawn = [own[i] for i in rng.permutation(len(own))]
+        test[shape] = tuple(sorted(drawn[:test_per_shape]))
+        val[shape] = tuple(sorted(drawn[test_per_shape : test_per_shape + val_per_shape]))
+        pool[shape] = tuple(sorted(drawn[test_per_shape + val_per_shape :]))
+    return StudySplit(test, val, pool)
+
+
+@dataclass(frozen=True)
+class CurveRun:
+    """One point of the curve: ``k`` training garments of each shape (``train``), trained with ``seed``."""
+
+    k: int
+    seed: int
+    train: dict[str, tuple[int, ...]]
+
+
+def curve_runs(split: StudySplit, ks: list[int], seeds: list[int], subset_seed: int) -> list[CurveRun]:
+    """For each k of ``ks``, one run per seed, each on its own seeded subset of k training garments of each shape
+    (drawn from the pool with ``subset_seed`` and the run's seed, so that a run's garments are fixed by its
+    params); a k larger than some shape's pool is a ``ValueError``."""
+    smallest = min(len(p) for p in split.pool.values())
+    if any(k < 1 or k > smallest for k in ks):
+        raise ValueError(f"k {ks}: each from 1 to {smallest} (the smallest training pool of a shape)")
+    runs = []
+    for k in ks:
+        for seed in seeds:
+            rng = np.random.default_rng([subset_seed, k, seed])
+            train = {
+                s: tuple(sorted(int(g) for g in rng.choice(p, size=k, replace=False))) for s, p in split.pool.items()
+            }
+            runs.append(CurveRun(k, seed, train))
+    return runs
+
+
+def fit_log_trend(k, accuracy, *, target: float, n_boot: int, seed: int, k_max: float) -> dict:
+    """accuracy = a + b ln k over the runs (``k``, ``accuracy``: one value a run), by least squares, with 95 %
+    intervals from ``n_boot`` resamples of the runs within each k; and the k at which the trend reaches
+    ``target`` (``k_target``), with its interval. Where the trend does not reach the target by ``k_max`` in more
+    than 2.5 % of the resamples (a flat or falling trend, or one too shallow), the upper bound is None: the data
+    cannot tell how many garments it would take."""
+    k = np.asarray(k, float)
+    y = np.asarray(accuracy, float)
+    levels = np.unique(k)
+    if len(levels) < 2:
+        raise ValueError("a trend needs runs at two values of k at least")
+
+    def fit(kk, yy):
+        b, a = np.polyfit(np.log(kk), yy, 1)
+        return a, b
+
+    def crossing(a, b):
+        power = (target - a) / b if b > 0 else np.inf
+        return float(np.exp(power)) if power < 700 else np.inf
+
+    a, b = fit(k, y)
+    rng = np.random.default_rng(seed)
+    groups = [np.flatnonzero(k == lv) for lv in levels]
+    draws = np.empty((n_boot, 2))
+    for i in range(n_boot):
+        idx = np.concatenate([rng.choice(g, size=len(g), replace=True) for g in groups])
+        draws[i] = fit(k[idx], y[idx])
+    crossings = np.array([crossing(*d) for d in draws])  # inf where a resample's trend never reaches the target
+    lo = float(np.quantile(crossings, 0.025, method="lower"))
+    hi = float(np.quantile(crossings, 0.975, method="higher"))
+    point = crossing(a, b)
+    return {
+        "model": "accuracy = a + b ln k",
+        "a": float(a),
+        "b": float(b),
+        "a_ci95": [float(v) for v in np.percentile(draws[:, 0], [2.5, 97.5])],
+        "b_ci95": [float(v) for v in np.percentile(draws[:, 1], [2.5, 97.5])],
+        "target": target,
+        "k_target": point if point <= k_max else None,
+        "k_target_ci95": [lo if lo <= k_max else None, hi if hi <= k_max else None],
+        "told": bool(hi <= k_max),
+        "k_max": k_max,
+        "runs": int(len(k)),
+    }
