@@ -1,5 +1,5 @@
 """Step 3's frames at the paper's input size: memory, load and data time per epoch against the number of frames,
-for the frame store (step 2's files memory-mapped, each batch decoded to float32) and for the float32 copy it
+for the frame store (each batch's frames read from step 2's files and decoded to float32) and for the float32 copy it
 replaced (every video scaled to float32 once, concatenated, then made channels-last for training).
 
     python benchmarks/bench_frame_store.py [--side 256] [--frames 2000,4000,8000] [--modality rgb]
@@ -9,14 +9,15 @@ It writes synthetic segmented videos as step 2 writes them (``np.savez``: uint8 
 200 frames a drop, a garment square on a zero background) into ``--work``, then measures each way at each size in
 a fresh process: the seconds of one load (``frames.load_videos``, or the float copy), the seconds to make every
 training batch of one epoch (64 frames, the seeded order of ``training.epoch_batches``; no model), the peak
-resident memory (VmHWM, including the pages of the mapped files) and the peak anonymous memory (RssAnon, sampled:
+resident memory (VmHWM) and the peak anonymous memory (RssAnon, sampled:
 what a process holds of its own, which processes do not share). The last lines extrapolate linearly in frames
 to the paper's 40000 (20 garments x 10 drops x 200 frames) in one process and under torchrun with 4 processes:
-mapped pages are the page cache's, shared by the processes; anonymous memory is each process's.
+file pages a process maps (a ``--baseline`` that maps the files) are the page cache's, shared by the processes;
+anonymous memory is each process's.
 Training time is the model's (FLOPs: docs/benchmarks.md), not the data's. With ``--stage`` it then runs step 3
 itself (``ablation.run.run_stage``: a one-epoch compact grid on fold 1, one seed, ``STAGE_OVERRIDES``) on each size,
 with this checkout's code and with ``--baseline``'s, and prints the stage's seconds, its peak resident memory and
-its peak anonymous memory (the resident memory less the clean pages of the mapped files, which the kernel can
+its peak anonymous memory (the resident memory less any clean pages of files it maps, which the kernel can
 drop and read again), then steps 4-5's frame path on the extractor it trained (``features_child``): the load, the
 feature cache's seconds and bytes a frame, and the same two peaks.
 """
