@@ -1,6 +1,8 @@
 """The garment-count study's pieces: its catalogue (weights that do not follow the shape), its fixed test and
 validation garments and the training subsets of each k, and the trend with its interval on known points."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -96,3 +98,69 @@ def test_the_trend_and_its_interval_come_out_of_known_points():
     assert wide[1] is None or wide[1] - wide[0] > fit["k_target_ci95"][1] - fit["k_target_ci95"][0]
     with pytest.raises(ValueError, match="two values of k"):
         fit_log_trend([2, 2], [0.3, 0.4], target=0.7, n_boot=10, seed=0, k_max=100)
+
+
+def test_the_study_pipelines_stages_list_every_cpdyn_module_they_run():
+    import yaml
+
+    from tests.test_stage_deps import REPO, _closure, _imports, _notebook_source
+
+    study = yaml.safe_load((REPO / "studies/garment_count/dvc.yaml").read_text())["stages"]
+    main = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"]
+    for name, stage in study.items():
+        assert stage["wdir"] == "../..", name  # paths are the repository's, as in dvc.yaml
+        deps = [str(d) for d in stage["deps"]]
+        notebooks = [REPO / d for d in deps if d.endswith(".ipynb")]
+        if notebooks:  # a default stage's notebook: the same code deps as there
+            needed = _closure(set().union(*(_imports(_notebook_source(nb)) for nb in notebooks)))
+            assert [d for d in deps if d.startswith("cpdyn")] == [
+                str(d) for d in main[name]["deps"] if d.startswith("cpdyn")
+            ]
+        else:
+            (module,) = [w for w in stage["cmd"].split() if w.startswith("cpdyn.")]
+            needed = _closure({module})
+        needed = {p for p in needed if p.name != "__init__.py" or p.stat().st_size > 0}
+        declared = [Path(d) for d in deps if d.startswith("cpdyn")]
+        missing = sorted(str(p) for p in needed if not any(p == d or d in p.parents for d in declared))
+        assert not missing, f"studies/garment_count/dvc.yaml stage {name}: add {missing} to its deps"
+        unused = sorted(str(d) for d in declared if d.suffix == ".py" and d not in needed)
+        assert not unused, f"studies/garment_count/dvc.yaml stage {name}: {unused} are not imported"
+
+
+@pytest.mark.slow  # simulates 15 tiny drops, then steps 1 and 2's notebooks
+def test_the_study_pipeline_draws_simulates_imports_and_segments_its_garments_once(tmp_path):
+    """``dvc repro studies/garment_count/dvc.yaml`` on a tiny study (3 garments a shape, one 4-frame drop each):
+    the captures carry the drawn catalogue, step 1 imports every drop with its drawn weight class, step 2 segments
+    them; a second repro runs nothing (DVC keeps the generated data)."""
+    import json
+    import shutil
+
+    import pandas as pd
+    import yaml
+
+    from tests.tiny_project import REPO, run
+
+    work = tmp_path / "project"
+    work.mkdir()
+    for item in ("cpdyn", "notebooks", "docs", "studies"):
+        shutil.copytree(REPO / item, work / item, ignore=shutil.ignore_patterns("__pycache__", "build", "reports"))
+    params_path = work / "studies/garment_count/params.yaml"
+    params = yaml.safe_load(params_path.read_text())
+    params["garment_count"].update(
+        per_shape=3, drops=1, frames=4, width=32, height=24, test_per_shape=1, val_per_shape=1, ks="1"
+    )
+    params["segment"]["input_px"] = 24
+    params_path.write_text(yaml.safe_dump(params, sort_keys=False))
+    for cmd in (["git", "init", "-q"], ["dvc", "init", "-q"], ["dvc", "config", "core.analytics", "false"]):
+        assert run(cmd, work).returncode == 0
+    done = run(["dvc", "repro", "studies/garment_count/dvc.yaml"], work, timeout=900)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    study = work / "studies/garment_count"
+    drawn = pd.read_csv(study / "build/captures/catalogue.csv").set_index("garment")["weight_class"]
+    videos = pd.read_csv(study / "build/import/videos.csv")
+    assert len(videos) == 15 and set(videos["garment"]) == set(drawn.index)
+    assert (videos.set_index("garment")["weight_class"] == drawn[videos["garment"]].to_numpy()).all()
+    assert len(set(videos.loc[videos["shape"] == "pant", "weight_class"])) > 1  # weight does not follow shape
+    assert json.loads((study / "reports/metrics/segment.json").read_text())["videos"] == 15
+    again = run(["dvc", "repro", "studies/garment_count/dvc.yaml"], work, timeout=600)
+    assert again.returncode == 0 and "Running stage" not in again.stdout, again.stdout[-2000:]

@@ -1,0 +1,106 @@
+# The garment-count study: its own captures (a drawn catalogue, simulated), imported and segmented by the default
+# pipeline's notebooks. Run from the repository's root: dvc repro studies/garment_count/dvc.yaml
+# Every value is in studies/garment_count/params.yaml; the default pipeline (dvc.yaml) is untouched.
+stages:
+  captures:
+    wdir: ../..
+    cmd: python -m cpdyn.garment_count.captures studies/garment_count/params.yaml --out studies/garment_count/build/captures --quiet
+    deps:
+      - cpdyn/atomic.py
+      - cpdyn/capture_import
+      - cpdyn/config.py
+      - cpdyn/errors.py
+      - cpdyn/garment_count/__init__.py
+      - cpdyn/garment_count/captures.py
+      - cpdyn/garment_count/catalogue.py
+      - cpdyn/garment_count/params.py
+      - cpdyn/labels.py
+      - cpdyn/params_schema.py
+      - cpdyn/stage_files.py
+      - cpdyn/synth
+      - cpdyn/tables.py
+      - cpdyn/workers.py
+    params:
+      - studies/garment_count/params.yaml:
+          - garment_count
+          - import.light_max_g
+          - import.heavy_min_g
+    outs:
+      - studies/garment_count/build/captures
+
+  import:
+    wdir: ../..
+    cmd: >-
+      mkdir -p studies/garment_count/reports && python -m cpdyn.notebook_run -k python3 --log-level WARNING
+      notebooks/01_import.ipynb studies/garment_count/reports/01_import.ipynb
+      -p params_path studies/garment_count/params.yaml -p out_dir studies/garment_count/build/import
+      -p metrics_path studies/garment_count/reports/metrics/import.json
+      && jupyter nbconvert --log-level ERROR --to html --no-input --template-file notebooks/templates/offline.html.j2
+      --TagRemovePreprocessor.remove_all_outputs_tags=remove_output studies/garment_count/reports/01_import.ipynb
+    deps:
+      - notebooks/01_import.ipynb
+      - notebooks/templates/offline.html.j2
+      - studies/garment_count/build/captures
+      - cpdyn/atomic.py
+      - cpdyn/capture_import
+      - cpdyn/config.py
+      - cpdyn/errors.py
+      - cpdyn/labels.py
+      - cpdyn/params_schema.py
+      - cpdyn/stage_files.py
+      - cpdyn/synth/camera.py
+      - cpdyn/synth/cloth.py
+      - cpdyn/synth/garments.py
+      - cpdyn/synth/preview.py
+      - cpdyn/synth/render.py
+      - cpdyn/synth/simulate.py
+      - cpdyn/tables.py
+      - cpdyn/workers.py
+    params:
+      - studies/garment_count/params.yaml:
+          - import
+    outs:
+      - studies/garment_count/build/import
+      - studies/garment_count/reports/01_import.ipynb
+      - studies/garment_count/reports/01_import.html
+    metrics:
+      - studies/garment_count/reports/metrics/import.json:
+          cache: false
+
+  segment:
+    wdir: ../..
+    cmd: >-
+      mkdir -p studies/garment_count/reports && python -m cpdyn.notebook_run -k python3 --log-level WARNING
+      notebooks/02_segment.ipynb studies/garment_count/reports/02_segment.ipynb
+      -p params_path studies/garment_count/params.yaml -p manifest_path studies/garment_count/build/import/manifest.csv
+      -p out_dir studies/garment_count/build/segment -p metrics_path studies/garment_count/reports/metrics/segment.json
+      && jupyter nbconvert --log-level ERROR --to html --no-input --template-file notebooks/templates/offline.html.j2
+      --TagRemovePreprocessor.remove_all_outputs_tags=remove_output studies/garment_count/reports/02_segment.ipynb
+    deps:
+      - notebooks/02_segment.ipynb
+      - notebooks/templates/offline.html.j2
+      - studies/garment_count/build/import
+      - cpdyn/atomic.py
+      - cpdyn/config.py
+      - cpdyn/errors.py
+      - cpdyn/figures.py
+      - cpdyn/labels.py
+      - cpdyn/params_schema.py
+      - cpdyn/segmentation/__init__.py
+      - cpdyn/segmentation/figures.py
+      - cpdyn/segmentation/masks.py
+      - cpdyn/segmentation/run.py
+      - cpdyn/segmented.py
+      - cpdyn/stage_files.py
+      - cpdyn/tables.py
+      - cpdyn/workers.py
+    params:
+      - studies/garment_count/params.yaml:
+          - segment
+    outs:
+      - studies/garment_count/build/segment
+      - studies/garment_count/reports/02_segment.ipynb
+      - studies/garment_count/reports/02_segment.html
+    metrics:
+      - studies/garment_count/reports/metrics/segment.json:
+          cache: false
