@@ -119,7 +119,10 @@ def test_an_edit_to_one_step_reaches_its_own_stage_and_the_stages_that_import_it
     # step 4 leaves step 3 alone
     for module in ("train", "motion", "run", "feature_cache", "registry"):
         reached = _stages_reached(f"cpdyn/dynamics/{module}.py")
-        assert "ablation" not in reached and "lstm" in reached, (module, reached)
+        assert not {"import", "segment", "ablation"} & reached and "lstm" in reached, (module, reached)
+    # the registry also reaches the params check (it checks lstm.models), which writes the same marker again:
+    # import and the stages after it see an unchanged dep
+    assert _stages_reached("cpdyn/dynamics/registry.py") == {"check_params", "lstm", "continuous", "report"}
     # step 3 leaves step 4 alone, except for the code step 4 runs itself (the extractor's network)
     assert "lstm" not in _stages_reached("cpdyn/ablation/train.py")
     # the figures every step draws with import no step
