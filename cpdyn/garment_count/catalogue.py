@@ -45,12 +45,12 @@ def reachable_classes(shape: str, thresholds: tuple[float, float]) -> dict[str, 
     r = RANGES[shape]
     low = r["gsm"][0] * _area(shape, r["scale"][0]) * r["layers"]
     high = r["gsm"][1] * _area(shape, r["scale"][1]) * r["layers"]
-    bounds = {"light": (0.0, thresholds[0]), "medium": thresholds, "heavy": (thresholds[1], 10 * high)}
+    bounds = {"light": (0.0, thresholds[0]), "medium": thresholds, "heavy": (thresholds[1], np.inf)}
     out = {}
     for name in WEIGHT_CLASSES:
         lo, hi = max(low, bounds[name][0]), min(high, bounds[name][1])
-        margin = CLASS_MARGIN * (min(bounds[name][1], high) - max(bounds[name][0], low))
-        if hi - lo > 2 * margin > 0:
+        if hi > lo:
+            margin = CLASS_MARGIN * (hi - lo)
             out[name] = (lo + margin, hi - margin)
     return out
 
