@@ -146,9 +146,8 @@ def test_the_study_pipeline_draws_simulates_imports_and_segments_its_garments_on
         shutil.copytree(REPO / item, work / item, ignore=shutil.ignore_patterns("__pycache__", "build", "reports"))
     params_path = work / "studies/garment_count/params.yaml"
     params = yaml.safe_load(params_path.read_text())
-    params["garment_count"].update(
-        per_shape=3, drops=1, frames=4, width=32, height=24, test_per_shape=1, val_per_shape=1, ks="1"
-    )
+    params["catalogue"].update(per_shape=3, drops=1, frames=4, width=32, height=24)
+    params["curve"].update(test_per_shape=1, val_per_shape=1, ks="1")
     params["segment"]["input_px"] = 24
     params_path.write_text(yaml.safe_dump(params, sort_keys=False))
     for cmd in (["git", "init", "-q"], ["dvc", "init", "-q"], ["dvc", "config", "core.analytics", "false"]):

@@ -13,11 +13,11 @@ from pathlib import Path
 
 from cpdyn import config
 from cpdyn.errors import CpdynError
-from cpdyn.garment_count.catalogue import draw_catalogue
-from cpdyn.garment_count.params import GarmentCountConfig, load
+from cpdyn.garment_count.catalogue import CatalogueConfig, draw_catalogue
+from cpdyn.garment_count.params import load
 
 
-def synth_config(cfg: GarmentCountConfig, thresholds: tuple[float, float]):
+def synth_config(cfg: CatalogueConfig, thresholds: tuple[float, float]):
     """The generator's config of the study: the drawn catalogue (weight classes by ``thresholds``, grams), the
     study's drops and frames, the sample's PNG compression."""
     from cpdyn.synth.generate import SynthConfig
@@ -46,7 +46,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     try:
         weights = config.load("import", args.params)  # the weight classes' thresholds, as step 1 reads them
-        cfg = synth_config(load(args.params), (weights.light_max_g, weights.heavy_min_g))
+        cfg = synth_config(load(args.params, "catalogue", CatalogueConfig), (weights.light_max_g, weights.heavy_min_g))
         out = generate(cfg, Path(args.out), workers=args.workers, progress=not args.quiet, command=command_line())
     except CpdynError as err:
         print(f"garment-count captures: error: {err}", file=sys.stderr)

@@ -8,10 +8,12 @@ from __future__ import annotations
 import colorsys
 import functools
 from collections import Counter
+from dataclasses import dataclass
 
 import numpy as np
 
 from cpdyn.labels import SHAPES, WEIGHT_CLASSES, weight_class_from_grams
+from cpdyn.params_schema import check_fields, param
 from cpdyn.synth.garments import FABRICS, SHAPE_FABRIC, GarmentSpec, pattern_area_m2, pattern_polygons
 
 # Per shape: the pattern's scale (1: a typical adult garment) and its fabric's areal density (g/m^2 of one layer),
@@ -27,6 +29,23 @@ RANGES = {
 STIFFNESS = (0.8, 1.6)  # a garment's stretch and bending stiffness, times its fabric's
 GREEN_HUES = (0.15, 0.52)  # hues (0..1) the segmentation would take for the background: never drawn
 CLASS_MARGIN = 0.05  # a drawn weight keeps this share of its class's span off the thresholds
+
+
+@dataclass(frozen=True)
+class CatalogueConfig:
+    """What the garment-count study draws and simulates (``catalogue:``)."""
+
+    per_shape: int = param(minimum=3, doc="garments of each shape in the catalogue")
+    catalogue_seed: int = param(minimum=0, doc="draws the garments' sizes, fabrics, weights and colours")
+    drops: int = param(minimum=1, doc="simulated drops of each garment")
+    frames: int = param(minimum=1, doc="frames of a drop")
+    fps: float = param(minimum=1, doc="frames per second")
+    width: int = param(minimum=16, doc="image width (the Xtion's QQVGA is 160)")
+    height: int = param(minimum=16, doc="image height")
+    synth_seed: int = param(minimum=0, doc="the simulation's seed")
+
+    def __post_init__(self):
+        check_fields(self, "catalogue")
 
 
 @functools.cache

@@ -12,6 +12,42 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cpdyn.errors import ParamError
+from cpdyn.params_schema import check_fields, param
+
+
+@dataclass(frozen=True)
+class CurveConfig:
+    """The garment-count curve (``curve:``): its fixed garments, its points, its recipe's choices and its trend."""
+
+    test_per_shape: int = param(minimum=1, doc="test garments of each shape, never trained on")
+    val_per_shape: int = param(minimum=1, doc="validation garments of each shape (the best epoch)")
+    split_seed: int = param(minimum=0, doc="draws the test and validation garments")
+    ks: str = param(doc="training garments of each shape at each point of the curve, comma-separated")
+    seeds: str = param(doc="the training seeds of each point, comma-separated: one garment subset each")
+    subset_seed: int = param(minimum=0, doc="draws each run's training garments")
+    extractor: str = param(doc="the extractor's cell, backbone-modality (the default pipeline's selected one)")
+    dynamics: str = param(doc="the model of the features over time (a dynamics registry entry: sequence, the GRU)")
+    target: float = param(minimum=0, maximum=1, doc="the accuracy the trend is asked about")
+    k_max: float = param(minimum=1, doc="garments a shape beyond which the trend is not extrapolated")
+    n_boot: int = param(minimum=100, doc="bootstrap resamples of the intervals and of the trend")
+
+    def __post_init__(self):
+        check_fields(self, "curve")
+        for name in ("ks", "seeds"):
+            values = self.numbers(name)
+            if not values or len(set(values)) != len(values) or min(values) < (1 if name == "ks" else 0):
+                raise ParamError(f"curve.{name} {getattr(self, name)!r}: distinct whole numbers, comma-separated")
+        if len(self.numbers("ks")) < 2:
+            raise ParamError(f"curve.ks {self.ks!r}: a trend needs two values of k at least")
+
+    def numbers(self, name: str) -> list[int]:
+        """``ks`` or ``seeds`` as numbers (an ill-formed list is an empty one)."""
+        try:
+            return [int(v) for v in str(getattr(self, name)).split(",") if v.strip()]
+        except ValueError:
+            return []
+
 
 @dataclass(frozen=True)
 class StudySplit:

@@ -22,7 +22,7 @@ stages:
       - cpdyn/workers.py
     params:
       - studies/garment_count/params.yaml:
-          - garment_count
+          - catalogue
           - import.light_max_g
           - import.heavy_min_g
     outs:

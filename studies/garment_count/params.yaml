@@ -1,5 +1,7 @@
-# The garment-count study (cpdyn/garment_count/params.py says what each key means). Its stages read this file only.
-garment_count:
+# The garment-count study (cpdyn/garment_count/params.py says what each key means). Its stages read this file,
+# and the curve reads the default recipe's training terms from params.yaml.
+# What the captures stage draws and simulates.
+catalogue:
   per_shape: 8
   catalogue_seed: 2027
   drops: 5
@@ -8,12 +10,18 @@ garment_count:
   width: 160
   height: 120
   synth_seed: 2027
+
+# The curve: its fixed garments, its points (k garments a shape, one run a seed), the recipe's choices (the
+# training terms are the default pipeline's, params.yaml's ablation: and lstm:) and the trend.
+curve:
   test_per_shape: 2
   val_per_shape: 1
   split_seed: 0
   ks: "1,2,3,5"
   seeds: "42,43,44"
   subset_seed: 0
+  extractor: compact-depth     # the default pipeline's selected extractor (reports/metrics/ablation.json)
+  dynamics: sequence           # the GRU, step 4's sequence model
   target: 0.7
   k_max: 1000
   n_boot: 1000
