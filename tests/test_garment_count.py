@@ -100,6 +100,36 @@ def test_the_trend_and_its_interval_come_out_of_known_points():
         fit_log_trend([2, 2], [0.3, 0.4], target=0.7, n_boot=10, seed=0, k_max=100)
 
 
+def test_the_trend_over_test_sequences_resamples_the_garments_and_each_k_holds_its_runs_spread():
+    """Per-sequence outcomes of known runs: the fit is the fit of the runs' accuracies, its interval, which also
+    draws the test garments, is wider than the runs' alone where the garments differ, and each k's summary has
+    the mean and standard deviation of its runs and a garments' interval around the mean."""
+    from cpdyn.garment_count.curve import point_summary
+
+    rng = np.random.default_rng(3)
+    k = np.repeat([1, 2, 4, 8], 3)
+    garments = np.repeat(np.arange(10), 5)  # 10 test garments, 5 sequences each
+    ease = np.repeat(rng.uniform(-0.25, 0.25, 10), 5)  # some garments are easier than others for every run
+    p = np.clip(0.3 + 0.1 * np.log(k)[:, None] + ease[None, :], 0, 1)
+    correct = (rng.random(p.shape) < p).astype(float)  # [runs, sequences]
+    runs_only = fit_log_trend(k, correct.mean(1), target=0.7, n_boot=400, seed=0, k_max=1000)
+    both = fit_log_trend(k, correct, garments=garments, target=0.7, n_boot=400, seed=0, k_max=1000)
+    assert (both["a"], both["b"]) == (runs_only["a"], runs_only["b"]) and both["resamples_garments"]
+    assert both["b_ci95"][0] < 0.1 < both["b_ci95"][1]
+    widths = [f["a_ci95"][1] - f["a_ci95"][0] for f in (both, runs_only)]
+    assert widths[0] > 1.5 * widths[1]  # the garments' sampling is in the interval
+    band = both["band"]
+    assert all(lo <= fit <= hi for lo, fit, hi in zip(band["lo"], band["fit"], band["hi"], strict=True))
+    with pytest.raises(ValueError, match="garment"):
+        fit_log_trend(k, correct, target=0.7, n_boot=10, seed=0, k_max=100)
+    summary = point_summary(k, correct, garments, n_boot=400, seed=0)
+    assert [s["k"] for s in summary] == [1, 2, 4, 8] and all(s["runs"] == 3 for s in summary)
+    for s, level in zip(summary, [1, 2, 4, 8], strict=True):
+        acc = correct[k == level].mean(1)
+        assert s["mean"] == round(acc.mean(), 4) and s["sd"] == round(acc.std(ddof=1), 4)
+        assert s["ci95"][0] <= s["mean"] <= s["ci95"][1] and s["ci95"][1] - s["ci95"][0] > 0.05
+
+
 def test_the_study_pipelines_stages_list_every_cpdyn_module_they_run():
     import yaml
 
@@ -111,11 +141,12 @@ def test_the_study_pipelines_stages_list_every_cpdyn_module_they_run():
         assert stage["wdir"] == "../..", name  # paths are the repository's, as in dvc.yaml
         deps = [str(d) for d in stage["deps"]]
         notebooks = [REPO / d for d in deps if d.endswith(".ipynb")]
-        if notebooks:  # a default stage's notebook: the same code deps as there
+        if notebooks:
             needed = _closure(set().union(*(_imports(_notebook_source(nb)) for nb in notebooks)))
-            assert [d for d in deps if d.startswith("cpdyn")] == [
-                str(d) for d in main[name]["deps"] if d.startswith("cpdyn")
-            ]
+            if name in main:  # a default stage's notebook: the same code deps as there
+                assert [d for d in deps if d.startswith("cpdyn")] == [
+                    str(d) for d in main[name]["deps"] if d.startswith("cpdyn")
+                ]
         else:
             (module,) = [w for w in stage["cmd"].split() if w.startswith("cpdyn.")]
             needed = _closure({module})
@@ -127,27 +158,33 @@ def test_the_study_pipelines_stages_list_every_cpdyn_module_they_run():
         assert not unused, f"studies/garment_count/dvc.yaml stage {name}: {unused} are not imported"
 
 
-@pytest.mark.slow  # simulates 15 tiny drops, then steps 1 and 2's notebooks
-def test_the_study_pipeline_draws_simulates_imports_and_segments_its_garments_once(tmp_path):
-    """``dvc repro studies/garment_count/dvc.yaml`` on a tiny study (3 garments a shape, one 4-frame drop each):
-    the captures carry the drawn catalogue, step 1 imports every drop with its drawn weight class, step 2 segments
-    them; a second repro runs nothing (DVC keeps the generated data)."""
+@pytest.mark.slow  # simulates 20 tiny drops, steps 1 and 2's notebooks, then 2 runs of the curve
+def test_the_study_pipeline_generates_its_garments_once_and_fits_the_curve_on_unseen_ones(tmp_path):
+    """``dvc repro studies/garment_count/dvc.yaml`` on a tiny study (4 garments a shape, one 6-frame drop each,
+    k = 1 and 2, one seed, the default recipe on the tiny profile): the captures carry the drawn catalogue, step 1
+    imports every drop with its drawn weight class, step 2 segments them, the curve trains both runs on their own
+    garments and never on a test or validation garment, and reports each k and the trend for both tasks and both
+    measures; a second repro runs nothing (DVC keeps the generated data)."""
     import json
     import shutil
 
     import pandas as pd
     import yaml
 
-    from tests.tiny_project import REPO, run
+    from tests.tiny_project import REPO, TINY, run
 
     work = tmp_path / "project"
     work.mkdir()
     for item in ("cpdyn", "notebooks", "docs", "studies"):
         shutil.copytree(REPO / item, work / item, ignore=shutil.ignore_patterns("__pycache__", "build", "reports"))
+    recipe = yaml.safe_load((REPO / "params.yaml").read_text())
+    for section in ("ablation", "lstm"):
+        recipe[section].update(TINY[section])
+    (work / "params.yaml").write_text(yaml.safe_dump(recipe, sort_keys=False))
     params_path = work / "studies/garment_count/params.yaml"
     params = yaml.safe_load(params_path.read_text())
-    params["catalogue"].update(per_shape=3, drops=1, frames=4, width=32, height=24)
-    params["curve"].update(test_per_shape=1, val_per_shape=1, ks="1")
+    params["catalogue"].update(per_shape=4, drops=1, frames=6, width=32, height=24)
+    params["curve"].update(test_per_shape=1, val_per_shape=1, ks="1,2", seeds="42", n_boot=100)
     params["segment"]["input_px"] = 24
     params_path.write_text(yaml.safe_dump(params, sort_keys=False))
     for cmd in (["git", "init", "-q"], ["dvc", "init", "-q"], ["dvc", "config", "core.analytics", "false"]):
@@ -157,9 +194,29 @@ def test_the_study_pipeline_draws_simulates_imports_and_segments_its_garments_on
     study = work / "studies/garment_count"
     drawn = pd.read_csv(study / "build/captures/catalogue.csv").set_index("garment")["weight_class"]
     videos = pd.read_csv(study / "build/import/videos.csv")
-    assert len(videos) == 15 and set(videos["garment"]) == set(drawn.index)
+    assert len(videos) == 20 and set(videos["garment"]) == set(drawn.index)
     assert (videos.set_index("garment")["weight_class"] == drawn[videos["garment"]].to_numpy()).all()
     assert len(set(videos.loc[videos["shape"] == "pant", "weight_class"])) > 1  # weight does not follow shape
-    assert json.loads((study / "reports/metrics/segment.json").read_text())["videos"] == 15
+    assert json.loads((study / "reports/metrics/segment.json").read_text())["videos"] == 20
+
+    roles = pd.read_csv(study / "build/curve/split.csv").set_index("garment")["role"]
+    assert roles.value_counts().to_dict() == {"test": 5, "val": 5, "pool": 10}
+    for k in (1, 2):
+        split = pd.read_csv(study / f"build/curve/runs/k{k}-seed42/split.csv").merge(videos[["video_id", "garment"]])
+        used = split.groupby("split")["garment"].apply(set)
+        assert used["test"] == set(roles[roles == "test"].index) and used["val"] == set(roles[roles == "val"].index)
+        assert len(used["train"]) == 5 * k and used["train"] <= set(roles[roles == "pool"].index)
+    metrics = json.loads((study / "reports/metrics/curve.json").read_text())
+    for task in ("shape", "weight"):
+        for measure in ("frame_acc", "continuous"):
+            m = metrics["curve"][task][measure]
+            assert [p["k"] for p in m["points"]] == [1, 2]
+            assert all(0 <= p["mean"] <= 1 and p["ci95"][0] <= p["mean"] <= p["ci95"][1] for p in m["points"])
+            assert m["trend"]["runs"] == 2 and m["trend"]["resamples_garments"]
+    outcomes = pd.read_csv(study / "build/curve/outcomes.csv")
+    assert set(outcomes["garment"]) == set(roles[roles == "test"].index)  # tested on the test garments only
+    assert 0 <= metrics["baselines"]["weight"]["shape_prior"] <= 1
+    html = (study / "reports/curve.html").read_text()
+    assert "data:image/png;base64" in html and "Traceback" not in html
     again = run(["dvc", "repro", "studies/garment_count/dvc.yaml"], work, timeout=600)
     assert again.returncode == 0 and "Running stage" not in again.stdout, again.stdout[-2000:]

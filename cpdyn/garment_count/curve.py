@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cpdyn.errors import ParamError
+from cpdyn.metrics import bootstrap_ci
 from cpdyn.params_schema import check_fields, param
 
 
@@ -104,14 +105,21 @@ def curve_runs(split: StudySplit, ks: list[int], seeds: list[int], subset_seed: 
     return runs
 
 
-def fit_log_trend(k, accuracy, *, target: float, n_boot: int, seed: int, k_max: float) -> dict:
-    """accuracy = a + b ln k over the runs (``k``, ``accuracy``: one value a run), by least squares, with 95 %
-    intervals from ``n_boot`` resamples of the runs within each k; and the k at which the trend reaches
-    ``target`` (``k_target``), with its interval. Where the trend does not reach the target by ``k_max`` in more
-    than 2.5 % of the resamples (a flat or falling trend, or one too shallow), the upper bound is None: the data
-    cannot tell how many garments it would take."""
+def fit_log_trend(k, accuracy, *, target: float, n_boot: int, seed: int, k_max: float, garments=None) -> dict:
+    """accuracy = a + b ln k over the runs (``k``: one value a run), by least squares, with 95 % intervals from
+    ``n_boot`` resamples of the runs within each k; and the k at which the trend reaches ``target``
+    (``k_target``), with its interval. ``accuracy`` is one value a run, or [runs, test sequences] (1/0, or a share,
+    per sequence) with ``garments`` (each sequence's garment): a resample then also draws the test garments with
+    replacement (the same ones for every run), so the interval holds the test garments' sampling as well as the
+    runs'. Where the trend does not reach the target by ``k_max`` in more than 2.5 % of the resamples (a flat or
+    falling trend, or one too shallow), the upper bound is None: the data cannot tell how many garments it would
+    take."""
     k = np.asarray(k, float)
-    y = np.asarray(accuracy, float)
+    per_sequence = np.asarray(accuracy, float)
+    if per_sequence.ndim == 1:
+        per_sequence, garments = per_sequence[:, None], None
+    elif garments is None or len(garments) != per_sequence.shape[1]:
+        raise ValueError("per-sequence accuracies need each sequence's garment (garments)")
     levels = np.unique(k)
     if len(levels) < 2:
         raise ValueError("a trend needs runs at two values of k at least")
@@ -124,27 +132,74 @@ def fit_log_trend(k, accuracy, *, target: float, n_boot: int, seed: int, k_max: 
         power = (target - a) / b if b > 0 else np.inf
         return float(np.exp(power)) if power < 700 else np.inf
 
+    y = per_sequence.mean(1)
     a, b = fit(k, y)
     rng = np.random.default_rng(seed)
     groups = [np.flatnonzero(k == lv) for lv in levels]
+    if garments is not None:
+        _, which = np.unique(np.asarray(garments), return_inverse=True)
+        sums = np.stack([np.bincount(which, weights=row) for row in per_sequence])  # [runs, garments]
+        counts = np.bincount(which).astype(float)
     draws = np.empty((n_boot, 2))
     for i in range(n_boot):
         idx = np.concatenate([rng.choice(g, size=len(g), replace=True) for g in groups])
-        draws[i] = fit(k[idx], y[idx])
+        if garments is None:
+            yy = y[idx]
+        else:
+            drawn = rng.integers(0, len(counts), size=len(counts))
+            yy = sums[idx][:, drawn].sum(1) / counts[drawn].sum()
+        draws[i] = fit(k[idx], yy)
     crossings = np.array([crossing(*d) for d in draws])  # inf where a resample's trend never reaches the target
     lo = float(np.quantile(crossings, 0.025, method="lower"))
     hi = float(np.quantile(crossings, 0.975, method="higher"))
     point = crossing(a, b)
+    grid = np.geomspace(1, 4 * levels.max(), 25)  # the fitted trend and its 95 % band, to k = 4 x the largest run's
+    curves = draws[:, :1] + draws[:, 1:] * np.log(grid)
+
+    def r(v) -> float:
+        return round(float(v), 4)
+
     return {
         "model": "accuracy = a + b ln k",
-        "a": float(a),
-        "b": float(b),
-        "a_ci95": [float(v) for v in np.percentile(draws[:, 0], [2.5, 97.5])],
-        "b_ci95": [float(v) for v in np.percentile(draws[:, 1], [2.5, 97.5])],
+        "a": r(a),
+        "b": r(b),
+        "a_ci95": [r(v) for v in np.percentile(draws[:, 0], [2.5, 97.5])],
+        "b_ci95": [r(v) for v in np.percentile(draws[:, 1], [2.5, 97.5])],
         "target": target,
-        "k_target": point if point <= k_max else None,
-        "k_target_ci95": [lo if lo <= k_max else None, hi if hi <= k_max else None],
+        "k_target": r(point) if point <= k_max else None,
+        "k_target_ci95": [r(lo) if lo <= k_max else None, r(hi) if hi <= k_max else None],
         "told": bool(hi <= k_max),
         "k_max": k_max,
         "runs": int(len(k)),
+        "resamples_garments": garments is not None,
+        "band": {
+            "k": [round(float(v), 4) for v in grid],
+            "fit": [r(v) for v in a + b * np.log(grid)],
+            "lo": [r(v) for v in np.percentile(curves, 2.5, axis=0)],
+            "hi": [r(v) for v in np.percentile(curves, 97.5, axis=0)],
+        },
     }
+
+
+def point_summary(k, per_sequence, garments, *, n_boot: int, seed: int) -> list[dict]:
+    """Per value of k: the runs' mean accuracy, their standard deviation (the seeds and garment subsets), and a
+    95 % interval over the test garments of the runs' averaged per-sequence accuracy (a cluster bootstrap), with
+    the number of runs."""
+    k = np.asarray(k)
+    per_sequence = np.asarray(per_sequence, float)
+    out = []
+    for level in np.unique(k):
+        rows = per_sequence[k == level]
+        acc = rows.mean(1)
+        lo, hi = bootstrap_ci(rows.mean(0), n_boot, seed=seed, clusters=garments)
+        out.append(
+            {
+                "k": int(level),
+                "runs": int(len(rows)),
+                "mean": round(float(acc.mean()), 4),
+                "sd": round(float(acc.std(ddof=1)), 4) if len(rows) > 1 else None,
+                "ci95": [round(lo, 4), round(hi, 4)],
+                "by_run": [round(float(v), 4) for v in acc],
+            }
+        )
+    return out

@@ -15,14 +15,16 @@ import yaml
 from cpdyn.errors import ParamError
 
 
-def load(params_path: str | os.PathLike, section: str, cls):
-    """``section`` of ``params_path`` as the dataclass ``cls``: every key present, none unknown, each checked."""
+def load(params_path: str | os.PathLike, section: str, cls, overrides: dict | None = None):
+    """``section`` of ``params_path`` as the dataclass ``cls``, with ``overrides`` (its keys) on top: every key
+    present, none unknown, each checked."""
     try:
         values = (yaml.safe_load(open(params_path)) or {}).get(section)
     except (OSError, yaml.YAMLError) as err:
         raise ParamError(f"{params_path} cannot be read ({err})") from None
     if not isinstance(values, dict):
         raise ParamError(f"{params_path}: no section {section}: (a mapping of its keys)")
+    values = {**values, **(overrides or {})}
     names = [f.name for f in dataclasses.fields(cls)]
     unknown, missing = sorted(set(values) - set(names)), [n for n in names if n not in values]
     if unknown or missing:
