@@ -26,6 +26,13 @@ stages:
       - cpdyn/params_schema.py
       - cpdyn/progress.py
       - cpdyn/run_spec.py
+      - cpdyn/sections/ablation.py
+      - cpdyn/sections/capture_import.py
+      - cpdyn/sections/continuous.py
+      - cpdyn/sections/lstm.py
+      - cpdyn/sections/report.py
+      - cpdyn/sections/run.py
+      - cpdyn/sections/segment.py
       - cpdyn/segmented.py
       - cpdyn/splits.py
       - cpdyn/stage_files.py
@@ -50,6 +57,7 @@ stages:
       - cpdyn/errors.py
       - cpdyn/labels.py
       - cpdyn/params_schema.py
+      - cpdyn/sections/capture_import.py
       - cpdyn/stage_files.py
       - cpdyn/synth/camera.py
       - cpdyn/synth/cloth.py
@@ -87,6 +95,7 @@ stages:
       - cpdyn/figures.py
       - cpdyn/labels.py
       - cpdyn/params_schema.py
+      - cpdyn/sections/segment.py
       - cpdyn/segmentation/__init__.py
       - cpdyn/segmentation/figures.py
       - cpdyn/segmentation/masks.py
@@ -132,6 +141,8 @@ stages:
       - cpdyn/params_schema.py
       - cpdyn/progress.py
       - cpdyn/run_spec.py
+      - cpdyn/sections/ablation.py
+      - cpdyn/sections/run.py
       - cpdyn/segmented.py
       - cpdyn/splits.py
       - cpdyn/spread.py
@@ -194,6 +205,8 @@ stages:
       - cpdyn/models.py
       - cpdyn/params_schema.py
       - cpdyn/progress.py
+      - cpdyn/sections/lstm.py
+      - cpdyn/sections/run.py
       - cpdyn/segmented.py
       - cpdyn/splits.py
       - cpdyn/stage_files.py
@@ -261,6 +274,9 @@ stages:
       - cpdyn/phases.py
       - cpdyn/progress.py
       - cpdyn/run_spec.py
+      - cpdyn/sections/continuous.py
+      - cpdyn/sections/report.py
+      - cpdyn/sections/run.py
       - cpdyn/segmented.py
       - cpdyn/splits.py
       - cpdyn/stage_files.py
@@ -318,6 +334,13 @@ stages:
       - cpdyn/report/__init__.py
       - cpdyn/report/pages.py
       - cpdyn/report/provenance.py
+      - cpdyn/sections/ablation.py
+      - cpdyn/sections/capture_import.py
+      - cpdyn/sections/continuous.py
+      - cpdyn/sections/lstm.py
+      - cpdyn/sections/report.py
+      - cpdyn/sections/run.py
+      - cpdyn/sections/segment.py
       - cpdyn/segmentation/__init__.py
       - cpdyn/segmentation/figures.py
       - cpdyn/segmented.py

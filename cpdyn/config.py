@@ -1,42 +1,78 @@
-"""Each stage's parameters, read from ``params.yaml`` and checked: the loader over ``cpdyn.params_schema``.
+"""Each stage's parameters, read from ``params.yaml`` and checked: the loader over ``cpdyn.sections``.
 
 ``params.yaml`` is the one place a value is set. A stage notebook calls ``load("ablation", params_path,
 overrides)`` and gets an ``AblationConfig``; the command line does the same. Every key of a section
 is a field of its dataclass and every field a key (a missing, unknown or ill-typed key is a
 ``ParamError`` naming the file, the key and the fix). ``check_params`` checks the whole file (the first
-stage of ``dvc repro``). The section dataclasses are the schema's, named here too."""
+stage of ``dvc repro``).
+
+Each section's dataclass is a module of ``cpdyn/sections/`` (``SECTIONS``), imported by name when the section is
+read or its class named (``config.AblationConfig``, the one import path of a section's class): this module imports
+none of them, so a stage depends on the sections it reads only, and a new key of one section reruns only the
+stages that read it (``tests/test_stage_deps.py`` checks that each stage's deps hold exactly the section modules
+of its ``params:``)."""
 
 from __future__ import annotations
 
 import dataclasses
 import difflib
+import importlib
 import os
 from pathlib import Path
 from typing import get_type_hints
 
 from cpdyn.errors import ParamError
-from cpdyn.params_schema import (  # noqa: F401 (the schema, named by config.X too)
+from cpdyn.params_schema import (  # noqa: F401 (the schema's shared bounds, named by config.X too)
     DEVICE_NAME,
     HEAD_NAMES,
     MAX_HEAD_WIDTH,
     PRECISIONS,
     REMOVED_VALUES,
-    SECTIONS,
     SEED_MAX,
-    AblationConfig,
-    ContinuousConfig,
-    ImportConfig,
-    LstmConfig,
-    ReportConfig,
-    RunConfig,
-    SegmentConfig,
-    TrainConfig,
     check_fields,
     check_value,
     head_widths,
     param,
     pick,
 )
+
+# section -> (its module, its class): the module is imported when the section is read
+SECTIONS: dict[str, tuple[str, str]] = {
+    "import": ("cpdyn.sections.capture_import", "ImportConfig"),
+    "segment": ("cpdyn.sections.segment", "SegmentConfig"),
+    "ablation": ("cpdyn.sections.ablation", "AblationConfig"),
+    "lstm": ("cpdyn.sections.lstm", "LstmConfig"),
+    "continuous": ("cpdyn.sections.continuous", "ContinuousConfig"),
+    "report": ("cpdyn.sections.report", "ReportConfig"),
+    "run": ("cpdyn.sections.run", "RunConfig"),
+}
+# a class of a section's module that is not the section's own, by the module that holds it
+SECTION_PARTS = {"TrainConfig": "cpdyn.sections.ablation"}  # the training part of ablation:
+
+
+def section_modules() -> dict[str, str]:
+    """class name -> the ``cpdyn.sections`` module that defines it (what ``config.X`` imports)."""
+    return {cls: module for module, cls in SECTIONS.values()} | SECTION_PARTS
+
+
+def section_class(section: str) -> type:
+    """The dataclass of ``section`` (a key of ``SECTIONS``), its module imported now."""
+    module, name = SECTIONS[section]
+    return getattr(importlib.import_module(module), name)
+
+
+def section_classes() -> dict[str, type]:
+    """section -> its dataclass, for every section (each module imported)."""
+    return {section: section_class(section) for section in SECTIONS}
+
+
+def __getattr__(name: str):
+    """``config.AblationConfig`` and the other section classes, each imported from its module when first named."""
+    module = section_modules().get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(module), name)
+
 
 # DVC (3.x) leaves every key of these names, at any depth, out of a stage's run-cache key
 # (dvc/stage/cache.py excludes dvc_data's Meta.PARAM_SIZE and PARAM_NFILES, meant for file sizes): a param
@@ -199,8 +235,9 @@ def load_stage(stage: str, params_path: str | os.PathLike | None = None, overrid
 
 
 def build(section: str, values: dict, where: str = "params.yaml"):
-    """``SECTIONS[section]`` from ``values``: every field present, no unknown key, each value coerced."""
-    cls = SECTIONS[section]
+    """``section``'s dataclass (``section_class``) from ``values``: every field present, no unknown key, each value
+    coerced."""
+    cls = section_class(section)
     names = [f.name for f in dataclasses.fields(cls)]
     unknown = [k for k in values if k not in names]
     if unknown:
@@ -214,8 +251,8 @@ def build(section: str, values: dict, where: str = "params.yaml"):
     missing = [n for n in names if n not in values]
     if missing:
         raise ParamError(
-            f"{where}: section {section}: lacks {', '.join(missing)}; add them (see cpdyn/params_schema.py "
-            f"{cls.__name__} for what each means)"
+            f"{where}: section {section}: lacks {', '.join(missing)}; add them (see "
+            f"{cls.__module__.replace('.', '/')}.py {cls.__name__} for what each means)"
         )
     hints = get_type_hints(cls)
     kwargs = {

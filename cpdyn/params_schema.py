@@ -1,14 +1,15 @@
-"""The schema of ``params.yaml``: one frozen dataclass per section, each field a key with its checks in
-``param(...)`` (a type from the annotation, and ``choices``, ``minimum``, ``maximum``), checked once by
-``check_value`` whether a config is read from the file (``cpdyn.config``) or built in code (``check_fields``).
+"""The schema's shared parts: ``param(...)`` (a field's checks: a type from the annotation, and ``choices``,
+``minimum``, ``maximum``), ``check_value`` and ``check_fields`` (each value checked once, whether a config is read
+from the file, ``cpdyn.config``, or built in code), the bounds every section shares, and every parser of a list,
+pair or named choice. Each section's dataclass is a module of ``cpdyn/sections/``.
 
-A parameter is added in three places: ``params.yaml``, its dataclass here, and the code that reads it."""
+A parameter is added in three places: ``params.yaml``, its section's dataclass, and the code that reads it."""
 
 from __future__ import annotations
 
 import dataclasses
 import difflib
-from dataclasses import dataclass, field
+from dataclasses import field
 from typing import Any
 
 from cpdyn.errors import ParamError
@@ -86,198 +87,6 @@ def check_fields(obj, section: str) -> None:
         expected = check_value(f"{section}.{f.name}", value, f.metadata)
         if expected is not None:
             raise ParamError(f"{section}.{f.name} must be {expected}, got {value!r}")
-
-
-@dataclass(frozen=True)
-class ImportConfig:
-    """Step 1 (``import:``): which captures, how strictly, and the weight classes."""
-
-    source: str
-    on_error: str = param(choices=("fail", "skip"))
-    min_frames: int = param(minimum=2)
-    release_depth_bits: str = param(choices=("auto", "8", "16"))
-    catalogue: str = param(doc="garment catalogue CSV for release data without split CSVs; empty: none")
-    light_max_g: float = param(minimum=0)
-    heavy_min_g: float = param(minimum=0)
-    max_image_pixels: int = param(minimum=256)
-
-    def __post_init__(self):
-        check_fields(self, "import")
-        if not self.light_max_g < self.heavy_min_g:
-            raise ParamError(
-                f"import.light_max_g ({self.light_max_g:g}) must be below import.heavy_min_g ({self.heavy_min_g:g}): "
-                "light < light_max_g <= medium <= heavy_min_g < heavy"
-            )
-
-
-@dataclass(frozen=True)
-class SegmentConfig:
-    """Step 2 (``segment:``): HSV thresholds of the green background and sleeve, cleaning, crop, input side."""
-
-    hue_min: int = param(35, minimum=0, maximum=179, doc="OpenCV hue, 0..179: green is about 35..90")
-    hue_max: int = param(90, minimum=0, maximum=179)
-    sat_min: int = param(120, minimum=0, maximum=255)
-    val_min: int = param(40, minimum=0, maximum=255, doc="darker pixels stay garment (JPEG chroma bleeds)")
-    open_px: int = param(3, minimum=1)
-    close_px: int = param(5, minimum=1)
-    min_component_frac: float = param(0.002, minimum=0, maximum=1)
-    crop: str = param("frame", choices=("video", "frame", "none"))
-    input_px: int = param(64, minimum=16, maximum=1024, doc="model input side in pixels")
-    pad_frac: float = param(0.08, minimum=0, maximum=1, doc="margin around the garment's box, share of its side")
-    iou_target: float = param(0.95, minimum=0, maximum=1, doc="mean mask IoU the report asks for")
-
-    def __post_init__(self):
-        check_fields(self, "segment")
-        if self.hue_min > self.hue_max:
-            raise ParamError(f"segment.hue_min ({self.hue_min}) must not exceed segment.hue_max ({self.hue_max})")
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """How one ablation cell trains: the training part of ``ablation:``, and exactly what a cell's
-    checkpoint hashes (so that changing the grid does not retrain the other cells). No field has a
-    default: ``params.yaml`` sets every one (its comments give the paper's values)."""
-
-    epochs: int = param(minimum=1)
-    batch_size: int = param(minimum=1)
-    optimiser: str = param(choices=("sgd", "adam", "adamw"), doc="adam(w) trains from random weights")
-    lr: float = param(minimum=0, doc="the peak rate under the onecycle schedule")
-    momentum: float = param(minimum=0, maximum=1, doc="SGD only")
-    weight_decay: float = param(minimum=0, doc="decoupled (adamw) or L2 (sgd, adam)")
-    schedule: str = param(choices=("constant", "onecycle"), doc="onecycle: warm-up, then cosine decay")
-    precision: str = param(choices=PRECISION_CHOICES)
-    seed: int = param(minimum=0, maximum=SEED_MAX, doc="a whole number >= 0")
-    augment_rotate_deg: float = param(minimum=0, maximum=180)
-    augment_flip: bool = param()
-    augment_scale: float = param(minimum=0, maximum=0.9)
-    augment_depth_noise: float = param(minimum=0)
-    select_epoch: str = param(choices=("best", "last"), doc="best: the best validation epoch's weights")
-
-    def __post_init__(self):
-        check_fields(self, "ablation")
-
-
-@dataclass(frozen=True, kw_only=True)
-class AblationConfig(TrainConfig):
-    """Step 3 (``ablation:``): the grid of backbones x modalities x tasks on the first fold, the extractor
-    it selects (trained on every fold), and how each cell trains (the fields of ``TrainConfig``). Lists are
-    comma-separated strings, parsed and checked by ``cpdyn.ablation.grid.plan``."""
-
-    backbones: str
-    modalities: str
-    tasks: str
-    networks: str = param(choices=("joint", "separate"))
-    folds: str
-    weights: str
-    head: str
-    pool: str
-    val_garments: int = param(minimum=0, doc="whole training garments of each shape held out for validation")
-    select: str = param(doc="best: the best candidate on the validation garments; or backbone-modality")
-    extractors: str = param(doc="all, or the backbones whose grid cells may become the extractor (comma-separated)")
-    backbone_lr: str = param(doc="backbone:lr pairs (comma-separated): a backbone's own peak rate; the rest use lr")
-    depth_input: str = param(choices=("garment", "paper"))
-    frame_stride: int = param(minimum=1, doc="the extractor trains and validates on every k-th frame of each fold")
-    grid_frame_stride: int = param(minimum=1, doc="every cell of the grid trains and validates on every k-th frame")
-    grid_epochs: int = param(minimum=1, doc="every cell of the grid trains this many epochs (the extractor: epochs)")
-    grid_test_stride: int = param(minimum=1, maximum=4, doc="the grid's cells are tested on every k-th frame (<= 4)")
-    n_boot: int = param(minimum=100, doc="bootstrap resamples of the grid's garment-level intervals")
-    learning_curve: str
-    seeds: int = param(minimum=1, maximum=100, doc="training seeds of every grid cell: seed, seed + 1, ...")
-
-    def __post_init__(self):
-        super().__post_init__()
-        head_widths(self.head)
-
-    def seed_list(self) -> tuple[int, ...]:
-        """The grid's training seeds: ``seed``, ``seed + 1``, ... (``seeds`` of them); the first one's extractor is
-        handed to step 4."""
-        return tuple(self.seed + i for i in range(self.seeds))
-
-
-@dataclass(frozen=True)
-class LstmConfig:
-    """Step 4 (``lstm:``): the paper's LSTM (Adam, StepLR, the window, the CE weight) and the recipe of the other
-    dynamics models (``sequence_*``). No field has a default: ``params.yaml`` sets every one."""
-
-    epochs: int = param(minimum=1)
-    batch_size: int = param(minimum=1)
-    lr: float = param(minimum=0)
-    step_size: int = param(minimum=1)
-    gamma: float = param(minimum=0)
-    window: int = param(minimum=1)
-    ce_weight: float = param(minimum=0)
-    scheme: str = param(choices=("cached", "per_window"))
-    precision: str = param(choices=PRECISION_CHOICES)
-    seed: int = param(minimum=0, maximum=SEED_MAX, doc="a whole number >= 0")
-    seeds: int = param(minimum=1, maximum=100, doc="training seeds of every model: seed, seed + 1, ...")
-    models: str = param(doc="comma-separated dynamics models: paper (the LSTM, always), sequence, motion, frame")
-    sequence_hidden: int = param(minimum=1, maximum=4096, doc="hidden width of the sequence and motion models")
-    sequence_epochs: int = param(minimum=1)
-    sequence_lr: float = param(minimum=0)
-    sequence_batch_size: int = param(minimum=1, doc="videos per step")
-
-    def __post_init__(self):
-        check_fields(self, "lstm")  # the names of lstm.models: model_registry.check_models (step 4's code)
-
-    def model_list(self) -> tuple[str, ...]:
-        return tuple(m.strip() for m in self.models.split(",") if m.strip())
-
-    def seed_list(self) -> tuple[int, ...]:
-        """The training seeds: ``seed``, ``seed + 1``, ... (``seeds`` of them), the first one's models the reference."""
-        return tuple(self.seed + i for i in range(self.seeds))
-
-
-@dataclass(frozen=True)
-class ContinuousConfig:
-    """Step 5 (``continuous:``): the moving average, the early-stop rule and the bootstrap."""
-
-    window: int = param(minimum=1)
-    margin: float = param(minimum=0, maximum=1)
-    patience: int = param(minimum=1)
-    n_boot: int = param(minimum=100, maximum=100_000, doc="bootstrap resamples (memory grows with it)")
-    precision: str = param(choices=PRECISION_CHOICES)
-    seed: int = param(minimum=0, maximum=SEED_MAX, doc="a whole number >= 0")
-
-    def __post_init__(self):
-        check_fields(self, "continuous")
-
-
-@dataclass(frozen=True)
-class ReportConfig:
-    """The study report (``report:``): the targets the default study is held to, as shares."""
-
-    target_val_shape: float = param(minimum=0, maximum=1, doc="shape on the seen garments' validation drops")
-    target_shape: float = param(minimum=0, maximum=1, doc="continuous shape on the unseen garments")
-    target_shape_lower: float = param(minimum=0, maximum=1, doc="... whose 95 % interval's lower bound exceeds")
-    target_weight: float = param(minimum=0, maximum=1, doc="continuous weight on the unseen garments")
-
-
-@dataclass(frozen=True)
-class RunConfig:
-    """How the training stages run (``run:``): where, and in how many processes. The results do not
-    depend on it beyond floating-point rounding (a GPU), so checkpoints are reused across it."""
-
-    device: str = param(doc="auto (a GPU if there is one), cpu, cuda, cuda:1 ...")
-    nproc: int = param(minimum=1, maximum=256, doc="above 1: train under torchrun with this many processes")
-    fold_processes: int = param(minimum=1, maximum=256, doc="processes that train step 4's folds at once on the CPU")
-
-    def __post_init__(self):
-        import re
-
-        check_fields(self, "run")
-        if not re.fullmatch(DEVICE_NAME, self.device):
-            raise ParamError(f"run.device {self.device!r} is not a device: use auto, cpu, cuda, cuda:N or mps")
-
-
-SECTIONS: dict[str, type] = {
-    "import": ImportConfig,
-    "segment": SegmentConfig,
-    "ablation": AblationConfig,
-    "lstm": LstmConfig,
-    "continuous": ContinuousConfig,
-    "report": ReportConfig,
-    "run": RunConfig,
-}
 
 
 def pick(cls: type, cfg):

@@ -30,7 +30,7 @@ def _write(tmp_path, section, **changes):
 
 def test_every_section_of_params_yaml_is_its_dataclass_field_for_field():
     assert set(PARAMS) == set(config.SECTIONS)
-    for section, cls in config.SECTIONS.items():
+    for section, cls in config.section_classes().items():
         cfg = config.load(section, REPO / "params.yaml")
         assert isinstance(cfg, cls)
         names = [f.name for f in dataclasses.fields(cls)]
@@ -72,7 +72,7 @@ def test_unknown_and_missing_keys_are_named_with_the_fix(tmp_path):
     params = yaml.safe_load((REPO / "params.yaml").read_text())
     del params["lstm"]["gamma"]
     (tmp_path / "p.yaml").write_text(yaml.safe_dump(params))
-    with pytest.raises(ParamError, match=r"section lstm: lacks gamma; add them \(see cpdyn/params_schema.py Lstm"):
+    with pytest.raises(ParamError, match=r"section lstm: lacks gamma; add them \(see cpdyn/sections/lstm.py Lstm"):
         config.load("lstm", tmp_path / "p.yaml")
     (tmp_path / "broken.yaml").write_text("segment: [1, 2\n")
     with pytest.raises(ParamError, match="not valid YAML"):
@@ -104,7 +104,7 @@ def test_no_param_key_is_one_dvc_leaves_out_of_its_run_cache_key():
         for key, value in values.items():
             other = not value if isinstance(value, bool) else f"{value}-changed"
             assert key_of({section: values}) != key_of({section: {**values, key: other}}), f"{section}.{key}"
-    for cls in config.SECTIONS.values():
+    for cls in config.section_classes().values():
         assert not {f.name for f in dataclasses.fields(cls)} & set(config.RUN_CACHE_IGNORED_KEYS), cls
 
 
@@ -297,7 +297,7 @@ def test_checkpoint_fingerprints_cover_every_module_a_stage_imports():
 @pytest.mark.slow  # seven interpreters importing torch
 def test_an_edit_retrains_only_the_runs_whose_code_it_is(tmp_path):
     """The checkpoints' code records on a copy of the package, edit after edit: docs/architecture.md's clip_norm field
-    in LstmConfig (params_schema.py) retrains nothing of step 3; an edit to the registry module's shared code
+    in LstmConfig (cpdyn/sections/lstm.py) retrains nothing of step 3; an edit to the registry module's shared code
     retrains every backbone, one to a backbone's trunk function that backbone only, a new backbone nothing else;
     an edit to the other dynamics models' code leaves the paper's LSTM alone, one to the LSTM's the others; and
     every record names the edited file, as a rerun says."""
@@ -350,7 +350,7 @@ def test_an_edit_retrains_only_the_runs_whose_code_it_is(tmp_path):
     before = records(copy)
     assert "cpdyn.params_schema.head_widths" in before["compact"] and "cpdyn/models.py:compact" in before["compact"]
     field = '    sequence_batch_size: int = param(minimum=1, doc="videos per step")\n'
-    after = edit(copy / "params_schema.py", field, field + "    clip_norm: float = param(minimum=0)\n")
+    after = edit(copy / "sections" / "lstm.py", field, field + "    clip_norm: float = param(minimum=0)\n")
     assert moved(before, after) == {}  # stage 3's cells and step 4's models resume
     models_py = copy / "models.py"
     before, after = after, edit(models_py, "class GarmentNet", "# shared code every network runs\nclass GarmentNet")
@@ -424,7 +424,7 @@ def test_no_default_of_a_params_dataclass_contradicts_params_yaml():
     another recipe than the study's without saying so."""
     params = yaml.safe_load((REPO / "params.yaml").read_text())
     with_default = 0
-    for section, cls in config.SECTIONS.items():
+    for section, cls in config.section_classes().items():
         for f in dataclasses.fields(cls):
             if f.default is dataclasses.MISSING:
                 continue
@@ -452,7 +452,7 @@ def _param_defaults_below_config():
             for name, p in inspect.signature(fn).parameters.items():
                 if name in keys and p.default is not inspect.Parameter.empty:
                     found.append((f"{module.__name__}.{fn.__qualname__}", name, p.default))
-        if module.__name__ == "cpdyn.params_schema":  # the schema: its defaults are params.yaml's (tested above)
+        if module.__name__.startswith("cpdyn.sections."):  # the schema: its defaults are params.yaml's (tested above)
             continue
         for _, cls in inspect.getmembers(module, inspect.isclass):
             if cls.__module__ != module.__name__:

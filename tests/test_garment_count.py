@@ -133,7 +133,7 @@ def test_the_trend_over_test_sequences_resamples_the_garments_and_each_k_holds_i
 def test_the_study_pipelines_stages_list_every_cpdyn_module_they_run():
     import yaml
 
-    from tests.test_stage_deps import REPO, _closure, _imports, _notebook_source
+    from tests.test_stage_deps import REPO, _closure, _imports, _notebook_source, section_deps
 
     study = yaml.safe_load((REPO / "studies/garment_count/dvc.yaml").read_text())["stages"]
     main = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"]
@@ -150,7 +150,7 @@ def test_the_study_pipelines_stages_list_every_cpdyn_module_they_run():
         else:
             (module,) = [w for w in stage["cmd"].split() if w.startswith("cpdyn.")]
             needed = _closure({module})
-        needed = {p for p in needed if p.name != "__init__.py" or p.stat().st_size > 0}
+        needed = {p for p in needed if p.name != "__init__.py" or p.stat().st_size > 0} | section_deps(stage)
         declared = [Path(d) for d in deps if d.startswith("cpdyn")]
         missing = sorted(str(p) for p in needed if not any(p == d or d in p.parents for d in declared))
         assert not missing, f"studies/garment_count/dvc.yaml stage {name}: add {missing} to its deps"

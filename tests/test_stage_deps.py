@@ -19,10 +19,38 @@ def _module_path(name: str) -> Path | None:
     return None
 
 
-def _imports(source: str) -> set[str]:
-    """cpdyn modules named by the imports in ``source`` (at any depth: function-level imports count)."""
+def _runtime_nodes(tree: ast.AST):
+    """Every node of ``tree`` but those under ``if TYPE_CHECKING:`` (imports for annotations, never run)."""
+    todo = [tree]
+    while todo:
+        node = todo.pop()
+        yield node
+        if isinstance(node, ast.If) and getattr(node.test, "id", getattr(node.test, "attr", None)) == "TYPE_CHECKING":
+            todo += node.orelse
+            continue
+        todo += list(ast.iter_child_nodes(node))
+
+
+def _direct_imports(source: str) -> set[str]:
+    """The modules ``source`` names in its import statements, as written."""
     found = set()
     for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Import):
+            found |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            found |= {node.module} | {f"{node.module}.{a.name}" for a in node.names}
+    return found
+
+
+def _imports(source: str) -> set[str]:
+    """cpdyn modules named by the imports in ``source`` (at any depth: function-level imports count); a section's
+    class imported from ``cpdyn.config`` (``from cpdyn.config import AblationConfig``) names its section module,
+    which config imports by name."""
+    from cpdyn.config import section_modules
+
+    sections = section_modules()
+    found = set()
+    for node in _runtime_nodes(ast.parse(source)):
         if isinstance(node, ast.Import):
             found |= {a.name for a in node.names if a.name.split(".")[0] == "cpdyn"}
         elif (
@@ -33,6 +61,8 @@ def _imports(source: str) -> set[str]:
         ):
             found.add(node.module)
             found |= {f"{node.module}.{a.name}" for a in node.names if _module_path(f"{node.module}.{a.name}")}
+            if node.module == "cpdyn.config":
+                found |= {sections[a.name] for a in node.names if a.name in sections}
     return {m for m in found if _module_path(m) and m != "cpdyn"}
 
 
@@ -66,13 +96,33 @@ def _notebook_source(path: Path) -> str:
 STAGES = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"]
 
 
+def _params_sections(stage: dict) -> set[str]:
+    """The params.yaml sections a stage reads (its ``params:``: a section, or a key of one)."""
+    from cpdyn.config import SECTIONS
+
+    out = set()
+    for entry in stage.get("params", []):
+        if isinstance(entry, dict) and None in entry.values():  # a whole params file: every section
+            return set(SECTIONS)
+        keys = [entry] if isinstance(entry, str) else [k for v in entry.values() for k in v]
+        out |= {str(k).split(".")[0] for k in keys}
+    return out
+
+
+def section_deps(stage: dict) -> set[Path]:
+    """The ``cpdyn/sections`` modules of the sections a stage reads: what ``config.load`` imports for it."""
+    from cpdyn.config import SECTIONS
+
+    return {_module_path(SECTIONS[s][0]).relative_to(REPO) for s in _params_sections(stage) if s in SECTIONS}
+
+
 @pytest.mark.parametrize("stage", sorted(s for s in STAGES if s != "check_params"))
 def test_stage_deps_list_every_cpdyn_module_it_runs(stage):
     deps = [str(d) for d in STAGES[stage]["deps"]]
     notebooks = [REPO / d for d in deps if d.startswith("notebooks/") and d.endswith(".ipynb")]
     assert notebooks, f"stage {stage} has no notebook among its deps"
     needed = _closure(set().union(*(_imports(_notebook_source(nb)) for nb in notebooks)))
-    needed = {p for p in needed if p.name != "__init__.py" or p.stat().st_size > 0}
+    needed = {p for p in needed if p.name != "__init__.py" or p.stat().st_size > 0} | section_deps(STAGES[stage])
     declared = [Path(d) for d in deps if d.startswith("cpdyn")]
     covered = lambda p: any(p == d or d in p.parents for d in declared)  # noqa: E731
     missing = sorted(str(p) for p in needed if not covered(p))
@@ -86,8 +136,9 @@ def test_the_params_check_runs_first_on_every_repro_and_every_stage_comes_after_
     # it reruns when params.yaml's bytes change (not always: dvc status is clean after a complete repro)
     assert "always_changed" not in check and "params.yaml" in check["deps"]
     assert "python -m cpdyn.params_check params.yaml" in check["cmd"]
-    # the checker's code deps: what cpdyn.params_check imports (config, and step 3's plan for the lists)
-    needed = _closure({"cpdyn.params_check"})
+    # the checker's code deps: what cpdyn.params_check imports (config, and step 3's plan for the lists), and every
+    # section's module (it reads every section)
+    needed = _closure({"cpdyn.params_check"}) | section_deps({"params": [{"params.yaml": None}]})
     needed = {p for p in needed if p.name != "__init__.py" or p.stat().st_size > 0}
     declared = [Path(d) for d in check["deps"] if d.startswith("cpdyn")]
     missing = sorted(str(p) for p in needed if not any(p == d or d in p.parents for d in declared))
@@ -157,6 +208,25 @@ def test_cpdyn_imports_form_no_cycle_a_package_aside():
     for module in sorted(graph):
         if module not in state:
             visit(module, [module])
+
+
+def test_a_new_key_of_one_params_section_reruns_only_the_stages_that_read_that_section():
+    """Each section's dataclass is its own module (``cpdyn/sections``), which config imports by name: an edit to it
+    (a new key) reaches the params check and the stages whose ``params:`` read that section, and no other stage."""
+    from cpdyn.config import SECTIONS
+
+    assert _imports((REPO / "cpdyn/config.py").read_text()) == {"cpdyn.errors", "cpdyn.params_schema"}
+    for path in [*(REPO / "cpdyn").rglob("*.py"), *(REPO / "notebooks").glob("*.ipynb")]:  # one import path: config.X
+        source = _notebook_source(path) if path.suffix == ".ipynb" else path.read_text()
+        assert not any(m.startswith("cpdyn.sections") for m in _direct_imports(source)), path
+    for section, (module, _) in SECTIONS.items():
+        path = str(_module_path(module).relative_to(REPO))
+        readers = {name for name, stage in STAGES.items() if section in _params_sections(stage)}
+        assert readers, section
+        assert _stages_reached(path) == readers | {"check_params"}, (section, _stages_reached(path), readers)
+    # the report shows every param (its params: is the whole file), so it reruns for any section, cheaply
+    assert _stages_reached("cpdyn/sections/continuous.py") == {"check_params", "continuous", "report"}
+    assert not {"import", "segment", "ablation", "lstm"} & _stages_reached("cpdyn/sections/report.py")
 
 
 def test_the_report_reruns_for_no_training_or_model_code():

@@ -14,7 +14,7 @@ from cpdyn.ablation.grid import (
 )
 from cpdyn.ablation.outputs import paper_table
 from cpdyn.ablation.train import RunResult, train_classifier
-from cpdyn.config import TrainConfig
+from cpdyn.config import LstmConfig, TrainConfig
 from cpdyn.dynamics import feature_cache as fc
 from cpdyn.dynamics import train as dy
 from cpdyn.dynamics.paper_lstm import window_index
@@ -134,14 +134,14 @@ def test_an_interrupted_lstm_training_resumes_and_is_deterministic(tmp_path):
 @pytest.mark.slow  # make test runs it; make test-fast keeps under a minute
 def test_cached_features_train_exactly_like_the_original_per_window_scheme():
     data, net = _frozen()
-    cfg = dy.LstmConfig(**{**LCFG.__dict__, "batch_size": 1, "epochs": 2})
+    cfg = LstmConfig(**{**LCFG.__dict__, "batch_size": 1, "epochs": 2})
     _, cached = dy.train_lstm(net, "weight", data.subset("train"), data.subset("val"), cfg, progress=False)
     _, original = dy.train_lstm(
         net,
         "weight",
         data.subset("train"),
         data.subset("val"),
-        dy.LstmConfig(**{**cfg.__dict__, "scheme": "per_window"}),
+        LstmConfig(**{**cfg.__dict__, "scheme": "per_window"}),
         progress=False,
     )
     pd.testing.assert_frame_equal(cached, original, rtol=1e-4)
@@ -155,7 +155,7 @@ def test_windows_and_window_probabilities():
         "shape",
         data.subset("train"),
         data.subset("val"),
-        dy.LstmConfig(**{**LCFG.__dict__, "epochs": 1}),
+        LstmConfig(**{**LCFG.__dict__, "epochs": 1}),
         progress=False,
     )
     maps = fc.feature_maps(net, data.inputs["pant_1_move1"], "fp32")

@@ -18,6 +18,7 @@ import contextlib
 import dataclasses
 import os
 from dataclasses import asdict
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
@@ -25,7 +26,6 @@ import torch
 
 from cpdyn import stage_files as files
 from cpdyn.checkpoints import TrainingRun, code_files, result_sources, save_checkpoint
-from cpdyn.config import LstmConfig
 from cpdyn.dynamics.feature_cache import cache_features, extractor_videos, feature_maps, freeze, load_extractors
 from cpdyn.dynamics.frozen_head import frozen_classifier
 from cpdyn.dynamics.paper_lstm import FeatureLSTM, window_index, window_loss
@@ -42,6 +42,9 @@ from cpdyn.training import (
     epoch_batches,
     is_main_process,
 )
+
+if TYPE_CHECKING:  # annotations only: step 5 imports this module and reads no lstm: key
+    from cpdyn.config import LstmConfig
 
 
 def check_window(window: int, sets: dict[str, VideoSet], param: str, needed: int = 1) -> None:

@@ -17,6 +17,7 @@ stages:
       - cpdyn/garment_count/params.py
       - cpdyn/labels.py
       - cpdyn/params_schema.py
+      - cpdyn/sections/capture_import.py
       - cpdyn/stage_files.py
       - cpdyn/synth
       - cpdyn/tables.py
@@ -49,6 +50,7 @@ stages:
       - cpdyn/errors.py
       - cpdyn/labels.py
       - cpdyn/params_schema.py
+      - cpdyn/sections/capture_import.py
       - cpdyn/stage_files.py
       - cpdyn/synth/camera.py
       - cpdyn/synth/cloth.py
@@ -89,6 +91,7 @@ stages:
       - cpdyn/figures.py
       - cpdyn/labels.py
       - cpdyn/params_schema.py
+      - cpdyn/sections/segment.py
       - cpdyn/segmentation/__init__.py
       - cpdyn/segmentation/figures.py
       - cpdyn/segmentation/masks.py
@@ -135,6 +138,7 @@ stages:
       - cpdyn/dynamics/__init__.py
       - cpdyn/dynamics/feature_cache.py
       - cpdyn/dynamics/frozen_head.py
+      - cpdyn/dynamics/lstm_cell.c
       - cpdyn/dynamics/lstm_kernel.py
       - cpdyn/dynamics/motion.py
       - cpdyn/dynamics/paper_lstm.py
@@ -156,13 +160,14 @@ stages:
       - cpdyn/params_schema.py
       - cpdyn/progress.py
       - cpdyn/run_spec.py
+      - cpdyn/sections/ablation.py
+      - cpdyn/sections/lstm.py
       - cpdyn/segmented.py
       - cpdyn/splits.py
       - cpdyn/stage_files.py
       - cpdyn/tables.py
       - cpdyn/training.py
       - cpdyn/weights.py
-      - cpdyn/dynamics/lstm_cell.c
     params:
       - studies/garment_count/params.yaml:
           - curve
