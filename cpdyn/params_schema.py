@@ -98,9 +98,14 @@ def pick(cls: type, cfg):
 # Python values, with an error that names its params.yaml key (``ablation.grid.plan`` holds step 3's).
 
 
+def split_names(value) -> tuple[str, ...]:
+    """``" paper, sequence "`` (or a list) -> ``("paper", "sequence")``: a comma-separated list's names, unchecked."""
+    return tuple(str(v).strip() for v in (value.split(",") if isinstance(value, str) else value) if str(v).strip())
+
+
 def parse_list(value, allowed: tuple[str, ...], name: str) -> list[str]:
     """``"alexnet,vgg16"`` (or a list) -> checked list; a clear error names the param."""
-    items = [v.strip() for v in (value.split(",") if isinstance(value, str) else value) if str(v).strip()]
+    items = list(split_names(value))
     bad = [v for v in items if v not in allowed]
     if bad or not items:
         near = difflib.get_close_matches(bad[0], allowed, n=1) if bad else []

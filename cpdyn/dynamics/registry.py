@@ -160,7 +160,9 @@ def check_models(models: str) -> tuple[str, ...]:
     step 4 when it starts."""
     import difflib
 
-    names = tuple(m.strip() for m in models.split(",") if m.strip())
+    from cpdyn.params_schema import split_names
+
+    names = split_names(models)
     unknown = [m for m in names if m not in DYNAMICS_MODELS]
     if unknown or reference().name not in names:
         others = [m for m in DYNAMICS_MODELS if m != reference().name]

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from cpdyn.params_schema import PRECISIONS, SEED_MAX, check_fields, param
+from cpdyn.params_schema import PRECISIONS, SEED_MAX, check_fields, param, split_names
 
 
 @dataclass(frozen=True)
@@ -35,7 +35,7 @@ class LstmConfig:
         check_fields(self, "lstm")  # the names of lstm.models: model_registry.check_models (step 4's code)
 
     def model_list(self) -> tuple[str, ...]:
-        return tuple(m.strip() for m in self.models.split(",") if m.strip())
+        return split_names(self.models)
 
     def seed_list(self) -> tuple[int, ...]:
         """The training seeds: ``seed``, ``seed + 1``, ... (``seeds`` of them), the first one's models the reference."""
