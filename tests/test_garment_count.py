@@ -202,7 +202,8 @@ def test_the_study_pipeline_generates_its_garments_once_and_fits_the_curve_on_un
     roles = pd.read_csv(study / "build/curve/split.csv").set_index("garment")["role"]
     assert roles.value_counts().to_dict() == {"test": 5, "val": 5, "pool": 10}
     for k in (1, 2):
-        split = pd.read_csv(study / f"build/curve/runs/k{k}-seed42/split.csv").merge(videos[["video_id", "garment"]])
+        split = pd.read_csv(study / f"build/checkpoints/curve/k{k}-seed42/split.csv")
+        split = split.merge(videos[["video_id", "garment"]])
         used = split.groupby("split")["garment"].apply(set)
         assert used["test"] == set(roles[roles == "test"].index) and used["val"] == set(roles[roles == "val"].index)
         assert len(used["train"]) == 5 * k and used["train"] <= set(roles[roles == "pool"].index)

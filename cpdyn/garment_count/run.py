@@ -38,7 +38,8 @@ class CurvePaths:
     recipe_path: str | os.PathLike  # the default pipeline's params file (ablation:, lstm:: the recipe's terms)
     videos_csv: str | os.PathLike  # step 1's videos of the study
     segment_dir: str | os.PathLike  # step 2's frames of the study
-    out_dir: str | os.PathLike  # the runs' folders and the stage's tables
+    out_dir: str | os.PathLike  # the stage's tables (a DVC output)
+    checkpoint_dir: str | os.PathLike  # one folder a run: its split and checkpoints (no DVC output: kept on a rerun)
     metrics_path: str | os.PathLike
 
 
@@ -121,7 +122,7 @@ def run_stage(paths: CurvePaths, overrides: dict | None = None, *, progress: boo
             recipe,
             videos_csv=paths.videos_csv,
             segment_dir=paths.segment_dir,
-            run_dir=out / "runs" / run_name(run),
+            run_dir=Path(paths.checkpoint_dir) / run_name(run),
             progress=False,
         )
         outcomes.append(rows.assign(run=run_name(run), k=run.k, seed=run.seed))
@@ -242,3 +243,32 @@ def trend_rows(metrics: dict) -> pd.DataFrame:
 def beyond_or(k: float | None, k_max: float) -> str:
     """Garments a shape as the report writes them: ``beyond k_max`` where the trend does not get there."""
     return f"beyond {k_max:.0f}" if k is None else f"{k:.0f}" if k >= 10 else f"{k:.1f}"
+
+
+def readme_summary(metrics: dict) -> str:
+    """The study's answer as the README states it, made from its committed metrics (``tests/test_readme.py``
+    checks that the README holds exactly this text): per task, continuous accuracy at the smallest and largest k
+    (the runs' mean, the test garments' interval), the slope per doubling and the garments a shape at the target."""
+    parts = []
+    for task, measures in metrics["curve"].items():
+        m = measures["continuous"]
+        first, last, t = m["points"][0], m["points"][-1], m["trend"]
+        lo, hi = (beyond_or(v, t["k_max"]) for v in t["k_target_ci95"])
+        reach = (
+            f"{100 * t['target']:.0f} % at {beyond_or(t['k_target'], t['k_max'])} garments a shape [{lo}, {hi}]"
+            if t["told"]
+            else f"{100 * t['target']:.0f} %: the data cannot tell when ([{lo}, {hi}])"
+        )
+        parts.append(
+            f"{task} {100 * first['mean']:.1f} % [{100 * first['ci95'][0]:.0f}, {100 * first['ci95'][1]:.0f}] at "
+            f"k = {first['k']} and {100 * last['mean']:.1f} % [{100 * last['ci95'][0]:.0f}, "
+            f"{100 * last['ci95'][1]:.0f}] at k = {last['k']}, {100 * t['b'] * np.log(2) + 0.0:+.1f} points per "
+            f"doubling, {reach}"
+        )
+    base = metrics["baselines"]
+    return (
+        "Continuous accuracy (the GRU) on the unseen garments: "
+        + "; ".join(parts)
+        + f" (chance {100 * base['shape']['chance']:.0f} and {100 * base['weight']['chance']:.0f} %, weight from "
+        f"the true shape {100 * base['weight']['shape_prior']:.0f} %)."
+    )

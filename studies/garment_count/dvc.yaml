@@ -118,7 +118,8 @@ stages:
       notebooks/garment_count_curve.ipynb studies/garment_count/reports/curve.ipynb
       -p params_path studies/garment_count/params.yaml -p recipe_path params.yaml
       -p videos_csv studies/garment_count/build/import/videos.csv -p segment_dir studies/garment_count/build/segment
-      -p out_dir studies/garment_count/build/curve -p metrics_path studies/garment_count/reports/metrics/curve.json
+      -p out_dir studies/garment_count/build/curve -p checkpoint_dir studies/garment_count/build/checkpoints/curve
+      -p metrics_path studies/garment_count/reports/metrics/curve.json
       && jupyter nbconvert --log-level ERROR --to html --no-input --template-file notebooks/templates/garment_count.html.j2
       --TagRemovePreprocessor.remove_all_outputs_tags=remove_output studies/garment_count/reports/curve.ipynb
     deps:
