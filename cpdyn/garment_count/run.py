@@ -174,16 +174,24 @@ def answer_text(metrics: dict) -> str:
         for measure, m in measures.items():
             t = m["trend"]
             lo, hi = (beyond_or(v, t["k_max"]) for v in t["k_target_ci95"])
-            slope = 100 * t["b"] * np.log(2) + 0.0  # no "-0.0"
-            head = f"- **{task}, {MEASURES[measure]}**: {slope:+.1f} points per doubling of the garments"
+            slope, s_lo, s_hi = (100 * np.log(2) * v + 0.0 for v in (t["b"], *t["b_ci95"]))  # + 0.0: no "-0.0"
+            head = (
+                f"- **{task}, {MEASURES[measure]}**: {slope:+.1f} points per doubling of the garments "
+                f"(95 % CI {s_lo:+.1f} to {s_hi:+.1f})"
+            )
             target = f"{100 * t['target']:.0f} %"
+            at = beyond_or(t["k_target"], t["k_max"])
             if t["told"]:
-                at = beyond_or(t["k_target"], t["k_max"])
                 lines.append(f"{head}; the trend reaches {target} at **{at}** garments a shape (95 % CI {lo} to {hi}).")
+            elif t["k_target"] is None:
+                lines.append(
+                    f"{head}; the fitted trend does not reach {target} within {t['k_max']:.0f} garments a shape, and "
+                    f"**the data cannot tell** when it would (the resampled trends give {lo} to {hi})."
+                )
             else:
                 lines.append(
-                    f"{head}; **the data cannot tell** how many garments a shape reach {target} "
-                    f"(the resampled trends give {lo} to {hi})."
+                    f"{head}; the fitted trend reaches {target} at {at} garments a shape, but **the data cannot "
+                    f"tell**: the resampled trends give {lo} to {hi}."
                 )
     return "\n".join(lines)
 
@@ -254,10 +262,9 @@ def readme_summary(metrics: dict) -> str:
         m = measures["continuous"]
         first, last, t = m["points"][0], m["points"][-1], m["trend"]
         lo, hi = (beyond_or(v, t["k_max"]) for v in t["k_target_ci95"])
-        reach = (
-            f"{100 * t['target']:.0f} % at {beyond_or(t['k_target'], t['k_max'])} garments a shape [{lo}, {hi}]"
-            if t["told"]
-            else f"{100 * t['target']:.0f} %: the data cannot tell when ([{lo}, {hi}])"
+        at = beyond_or(t["k_target"], t["k_max"])
+        reach = f"{100 * t['target']:.0f} % at {at} garments a shape [{lo}, {hi}]" + (
+            "" if t["told"] else ": the data cannot tell"
         )
         parts.append(
             f"{task} {100 * first['mean']:.1f} % [{100 * first['ci95'][0]:.0f}, {100 * first['ci95'][1]:.0f}] at "
