@@ -43,3 +43,17 @@ def test_a_changed_metric_changes_the_readme(tmp_path):
 def test_a_readme_without_the_markers_is_refused(tmp_path):
     with pytest.raises(CpdynError, match="no results markers"):
         readme_results.replace_block("# no markers", "block", tmp_path / "README.md")
+
+
+def test_the_garment_count_studys_figures_in_the_readme_and_docs_are_its_committed_metrics():
+    """The README's sentence and docs/study.md's table of the garment-count study are what
+    ``garment_count.run`` makes of its committed metrics (``studies/garment_count/reports/metrics/curve.json``)."""
+    from cpdyn.garment_count.run import markdown_table, readme_summary
+
+    metrics = json.loads((REPO / "studies/garment_count/reports/metrics/curve.json").read_text())
+    assert readme_summary(metrics) in (REPO / "README.md").read_text()
+    assert markdown_table(metrics) in (REPO / "docs/study.md").read_text()
+    moved = json.loads(json.dumps(metrics))
+    moved["curve"]["shape"]["continuous"]["points"][0]["mean"] = 0.987
+    assert "98.7" in readme_summary(moved) and "98.7" in markdown_table(moved)
+

@@ -279,3 +279,32 @@ def readme_summary(metrics: dict) -> str:
         + f" (chance {100 * base['shape']['chance']:.0f} and {100 * base['weight']['chance']:.0f} %, weight from "
         f"the true shape {100 * base['weight']['shape_prior']:.0f} %)."
     )
+
+
+def markdown_table(metrics: dict) -> str:
+    """docs/study.md's table of the study's answer, made from its metrics (``tests/test_readme.py`` checks that the
+    docs hold exactly this table): per task and measure each k's mean ± seed sd [test garments' 95 %], the slope per
+    doubling of k and the k at the target, each with its 95 % interval."""
+    first = next(iter(metrics["curve"].values()))["continuous"]
+    ks = [p["k"] for p in first["points"]]
+    target = f"{100 * first['trend']['target']:.0f} %"
+    lines = [
+        f"| k garments a shape | {' | '.join(map(str, ks))} | per doubling of k [95 %] | k at {target} [95 %] |",
+        "| --- |" + " --- |" * (len(ks) + 2),
+    ]
+    for task, measures in metrics["curve"].items():
+        for measure in ("continuous", "frame_acc"):
+            m = measures[measure]
+            t = m["trend"]
+            cells = [
+                f"{100 * p['mean']:.1f} ± {100 * (p['sd'] or 0):.1f} [{100 * p['ci95'][0]:.0f}, "
+                f"{100 * p['ci95'][1]:.0f}]"
+                for p in m["points"]
+            ]
+            slope, lo, hi = (100 * np.log(2) * v + 0.0 for v in (t["b"], *t["b_ci95"]))
+            k_lo, k_hi = (beyond_or(v, t["k_max"]) for v in t["k_target_ci95"])
+            at = beyond_or(t["k_target"], t["k_max"])
+            reach = at if t["k_target"] is None else f"{at} [{k_lo}, {k_hi}]"
+            name = f"{task}, {MEASURES[measure]}" + (" (GRU)" if measure == "continuous" else "")
+            lines.append(f"| {name} | {' | '.join(cells)} | {slope:+.1f} [{lo:+.1f}, {hi:+.1f}] | {reach} |")
+    return "\n".join(lines)
