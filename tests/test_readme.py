@@ -56,4 +56,3 @@ def test_the_garment_count_studys_figures_in_the_readme_and_docs_are_its_committ
     moved = json.loads(json.dumps(metrics))
     moved["curve"]["shape"]["continuous"]["points"][0]["mean"] = 0.987
     assert "98.7" in readme_summary(moved) and "98.7" in markdown_table(moved)
-
