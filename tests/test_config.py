@@ -299,7 +299,8 @@ def test_an_edit_retrains_only_the_runs_whose_code_it_is(tmp_path):
     """The checkpoints' code records on a copy of the package, edit after edit: docs/architecture.md's clip_norm field
     in LstmConfig (cpdyn/sections/lstm.py) retrains nothing of step 3; an edit to the registry module's shared code
     retrains every backbone, one to a backbone's trunk function that backbone only, a new backbone nothing else;
-    an edit to the other dynamics models' code leaves the paper's LSTM alone, one to the LSTM's the others; and
+    an edit to the other dynamics models' shared code leaves the paper's LSTM alone, one to one model's class
+    retrains that model (and the one derived from it) only, one to the LSTM's code the others; and
     every record names the edited file, as a rerun says."""
     import shutil
     import subprocess
@@ -365,8 +366,15 @@ def test_an_edit_retrains_only_the_runs_whose_code_it_is(tmp_path):
     new_entry = 'register_backbone(Backbone("compact-xl", "xl", partial(compact_trunk, widths=(48, 64, 96, 128))))\n'
     before, after = after, edit(models_py, entry, new_entry + entry)
     assert moved(before, after) == {}  # a new backbone retrains none of the others
-    before, after = after, edit(copy / "dynamics" / "motion.py", "class ", "# the models beside the LSTM\nclass ")
-    assert moved(before, after) == {"motion": {"cpdyn/dynamics/motion.py"}}
+    motion_py = copy / "dynamics" / "motion.py"
+    before, after = after, edit(motion_py, "class ", "# the models beside the LSTM\nclass ")
+    assert moved(before, after) == {k: {"cpdyn/dynamics/motion.py"} for k in ("sequence", "motion", "frame")}
+    gru = "class SequenceClassifier(nn.Module):\n"
+    before, after = after, edit(motion_py, gru, gru + "    # the GRU's own code\n")
+    assert moved(before, after) == {"sequence": {"cpdyn/dynamics/motion.py:SequenceClassifier"}}  # that model only
+    base = "class MotionClassifier(nn.Module):\n"
+    before, after = after, edit(motion_py, base, base + "    # the motion model's, which the readout derives\n")
+    assert moved(before, after) == {k: {"cpdyn/dynamics/motion.py:MotionClassifier"} for k in ("motion", "frame")}
     before, after = after, edit(copy / "dynamics" / "paper_lstm.py", "class ", "# the paper's LSTM\nclass ")
     assert moved(before, after) == {"lstm": {"cpdyn/dynamics/paper_lstm.py"}}
     before, after = after, edit(copy / "frames.py", "def ", "# every step reads frames\ndef ")

@@ -377,7 +377,7 @@ def train_stage(
             "extractor_history": state["history"][-1],
             "split": data[task].videos[["video_id", "split"]].values.tolist(),
             "code": {**code["lstm"], **extractor_code},
-            "motion_code": {**code["motion"], **extractor_code},
+            "model_code": {kind: {**own, **extractor_code} for kind, own in code.items() if kind != "lstm"},
         }
     nets = {task: net for task, (net, _) in extractors.items()}
     if cfg.scheme == "cached":
@@ -393,34 +393,77 @@ def train_stage(
 
 
 # the step-4 code only the paper's LSTM runs, and only the other models (with the modules of their networks,
-# ``model_registry.network_modules``): an edit to one side retrains that side's models only
+# ``registry.network_modules``, recorded per model by ``network_code``): an edit to one side retrains that side only
 LSTM_ONLY = ("cpdyn/dynamics/paper_lstm.py", "cpdyn/dynamics/lstm_kernel.py", "cpdyn/dynamics/lstm_cell.c")
 MOTION_ONLY = ("cpdyn/dynamics/motion.py", "cpdyn/dynamics/stacked.py", "cpdyn/dynamics/stacked_ops.py")
 
 
 def step_4_code(*extra) -> dict[str, dict[str, str]]:
-    """The code records (``checkpoints.code_files``) of step 4's models, ``lstm`` (the paper's LSTM) and ``motion``
-    (every registered model): this module's ``result_sources`` and ``extra`` (the LSTM's C cell), each without
-    the other side's own modules (``LSTM_ONLY``, ``MOTION_ONLY`` and the networks' modules) and without
-    ``models.py``, which a run records as its extractor's backbone runs it (``models.code_record``)."""
-    from cpdyn.dynamics.registry import network_modules
+    """The code records (``checkpoints.code_files``) of step 4's models: ``lstm`` (the paper's LSTM) and one per
+    registered model beside it (its registry name: ``sequence``, ``motion``, ...). Each holds this module's
+    ``result_sources`` and ``extra`` (the LSTM's C cell) without the other side's own modules (``LSTM_ONLY``,
+    ``MOTION_ONLY`` and the networks' modules) and without ``models.py``, which a run records as its extractor's
+    backbone runs it (``models.code_record``); a model beside the LSTM also holds what of the networks' modules it
+    runs (``network_code``). So an edit to one model's class retrains that model only."""
+    from cpdyn.dynamics.registry import DYNAMICS_MODELS, network_modules
 
     record = code_files(*result_sources(__name__), *extra)
-    networks = {"cpdyn/" + m.removeprefix("cpdyn.").replace(".", "/") + ".py" for m in network_modules()}
+    networks = {_module_file(m) for m in network_modules()}
     motion_only = set(MOTION_ONLY) | networks
     record = {k: v for k, v in record.items() if k != "cpdyn/models.py"}
-    return {
-        "lstm": {k: v for k, v in record.items() if k not in motion_only},
-        "motion": {k: v for k, v in record.items() if k not in LSTM_ONLY},
-    }
+    beside = {k: v for k, v in record.items() if k not in LSTM_ONLY and k not in networks}
+    out = {"lstm": {k: v for k, v in record.items() if k not in motion_only}}
+    for name, entry in DYNAMICS_MODELS.items():
+        if not entry.reference:
+            out[name] = {**beside, **network_code(name)}
+    return out
+
+
+def _module_file(module: str) -> str:
+    return "cpdyn/" + module.removeprefix("cpdyn.").replace(".", "/") + ".py"
+
+
+def network_code(kind: str) -> dict[str, str]:
+    """What of the registered networks' modules (``registry.network_modules``) model ``kind`` runs, file by file
+    as ``code_files`` records it: each module without the classes of the registered networks (its shared code:
+    the trainer, the normalisation, the loader) as ``path``, and ``kind``'s class with its cpdyn base classes as
+    ``path:Class``. So an edit to one model's class retrains that model (and those derived from it) only, one
+    to the shared code every model beside the LSTM."""
+    import ast
+    import hashlib
+    import importlib
+    import inspect
+    from pathlib import Path
+
+    from cpdyn.dynamics.registry import DYNAMICS_MODELS, get_model, network_modules
+
+    def digest(text: str) -> str:  # as code_files hashes a file's text
+        return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+    classes = {entry.network.partition(":")[2] for entry in DYNAMICS_MODELS.values() if isinstance(entry.network, str)}
+    out = {}
+    for module in network_modules():
+        path = Path(importlib.import_module(module).__file__)
+        source = path.read_text()
+        lines = source.splitlines(keepends=True)
+        cut = set()
+        for node in ast.parse(source).body:
+            if isinstance(node, ast.ClassDef) and node.name in classes:
+                first = min([node.lineno] + [d.lineno for d in node.decorator_list])
+                cut.update(range(first - 1, node.end_lineno))
+        out[_module_file(module)] = digest("".join(line for i, line in enumerate(lines) if i not in cut))
+    for cls in get_model(kind).network_class().__mro__:
+        if cls.__module__.startswith("cpdyn."):
+            out[f"{_module_file(cls.__module__)}:{cls.__qualname__}"] = digest(inspect.getsource(cls))
+    return out
 
 
 def side_params(params: dict, side: str) -> dict:
-    """A task's run params for one side of step 4 (``step_4_code``): the paper's LSTM (``lstm``) keeps ``code``,
-    the models beside it (``motion``) have their own code record (``motion_code``) as ``code``."""
-    out = {k: v for k, v in params.items() if k != "motion_code"}
-    if side == "motion" and "motion_code" in params:
-        out["code"] = params["motion_code"]
+    """A task's run params for one side of step 4 (``step_4_code``): the paper's LSTM (``lstm``) keeps ``code``;
+    a model beside it (``side``: its registry name) has its own record (``model_code[side]``) as ``code``."""
+    out = {k: v for k, v in params.items() if k != "model_code"}
+    if side != "lstm" and "model_code" in params:
+        out["code"] = params["model_code"][side]
     return out
 
 
@@ -503,7 +546,7 @@ def _train_stacks(nets, data, caches, params, cfg: LstmConfig, checkpoint_dir, p
                 seeds=seeds,
                 **trainer_arguments(entry.name, recipe, train_motion_stack, given=("seed",)),
                 checkpoint=motion_stack_file(checkpoint_dir, entry.name, task) if checkpoint_dir is not None else None,
-                run_params={**side_params(params[task], "motion"), "recipe": recipe, "precision": cfg.precision},
+                run_params={**side_params(params[task], entry.name), "recipe": recipe, "precision": cfg.precision},
                 progress=shown,
             )
             for seed, (model, history, epoch) in zip(seeds, stacked, strict=True):
@@ -595,7 +638,7 @@ def train_motion_models(
             inputs["val"],
             **trainer_arguments(entry.name, recipe, train_motion_model),
             checkpoint=entry.file(checkpoint_dir, task) if checkpoint_dir is not None else None,
-            run_params={**side_params(run_params, "motion"), "recipe": recipe, "precision": cfg.precision},
+            run_params={**side_params(run_params, entry.name), "recipe": recipe, "precision": cfg.precision},
             progress=progress if is_main_process() else False,
         )
         trained[entry.name] = TrainedModel(model, history, epoch)
