@@ -138,7 +138,6 @@ def run_stage(paths: CurvePaths, overrides: dict | None = None, *, progress: boo
         "garments": {role: int((garments["role"] == role).sum()) for role in ("test", "val", "pool")},
         "test_sequences": int(len(test_videos)),
         "runs": int(len(runs_table)),
-        "train_seconds": round(float(runs_table["seconds"].sum()), 1),
     }
     write_json(paths.metrics_path, metrics)
     return CurveOutputs(metrics, runs_table, outcomes, garments, time.perf_counter() - start)
