@@ -221,3 +221,31 @@ def test_the_study_pipeline_generates_its_garments_once_and_fits_the_curve_on_un
     assert "data:image/png;base64" in html and "Traceback" not in html
     again = run(["dvc", "repro", "studies/garment_count/dvc.yaml"], work, timeout=600)
     assert again.returncode == 0 and "Running stage" not in again.stdout, again.stdout[-2000:]
+
+
+def test_the_curves_recipe_is_the_default_pipelines_extractor_and_dynamics_model():
+    """``curve.extractor`` on ``ablation:``'s extractor terms (its frame stride, the backbone's own rate, one network
+    per task set of ``ablation.networks``) and ``curve.dynamics`` on its registry entry's ``lstm:`` terms."""
+    import dataclasses
+
+    from cpdyn import config
+    from cpdyn.errors import ParamError
+    from cpdyn.garment_count.points import default_recipe
+    from tests.test_stage_deps import REPO
+
+    ablation, lstm = config.load("ablation", REPO / "params.yaml"), config.load("lstm", REPO / "params.yaml")
+    recipe = default_recipe("alexnet-depth", "sequence", ablation, lstm)
+    (cell,) = recipe.cells
+    assert (cell.backbone, cell.modality, cell.tasks) == ("alexnet", "depth", ("shape", "weight"))
+    assert cell.frame_stride == ablation.frame_stride and cell.test_stride == 1
+    assert recipe.train.lr == 0.0001 and recipe.train.epochs == ablation.epochs  # AlexNet's own rate
+    assert recipe.dynamics_args == {
+        "hidden": lstm.sequence_hidden, "epochs": lstm.sequence_epochs, "lr": lstm.sequence_lr,
+        "batch_size": lstm.sequence_batch_size,
+    }  # fmt: skip
+    separate = default_recipe("compact-depth", "sequence", dataclasses.replace(ablation, networks="separate"), lstm)
+    assert [c.tasks for c in separate.cells] == [("shape",), ("weight",)] and separate.train.lr == ablation.lr
+    with pytest.raises(ParamError, match="curve.extractor"):
+        default_recipe("best", "sequence", ablation, lstm)
+    with pytest.raises(ParamError, match="curve.dynamics"):
+        default_recipe("compact-depth", "paper", ablation, lstm)

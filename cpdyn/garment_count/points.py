@@ -144,13 +144,14 @@ def train_point(
         frames = training_subset(data, 0, spec.frame_stride, 1)  # the extractor's terms: every k-th frame
         cfg = dataclasses.replace(recipe.train, seed=run.seed)
         net = _extractor(spec)
+        tasks = "+".join(spec.tasks)  # one network per task set (ablation.networks: joint, or one per task)
         history = train_classifier(
             net,
             frames.subset("train"),
             frames.subset("val"),
             cfg,
-            checkpoint=run_dir / "extractor.pt",
-            run_params={"name": f"{run_name(run)} extractor", **params},
+            checkpoint=run_dir / f"extractor-{tasks}.pt",
+            run_params={"name": f"{run_name(run)} extractor {tasks}", **params, "cell": dataclasses.asdict(spec)},
             progress=progress,
         )
         kept = history[history["selected"]].iloc[-1]
@@ -183,8 +184,10 @@ def train_point(
     record["seconds"] = round(time.perf_counter() - start, 1)
     outcomes = pd.DataFrame(rows)
     save_checkpoint(done, params=params, outcomes=outcomes.to_dict("list"), record=record)
-    for partial in [run_dir / "extractor.pt", *(run_dir / f"{recipe.dynamics}_{t}.pt" for t in TASK_CLASSES)]:
-        partial.unlink(missing_ok=True)
+    for cell in recipe.cells:
+        (run_dir / f"extractor-{'+'.join(cell.tasks)}.pt").unlink(missing_ok=True)
+    for task in TASK_CLASSES:
+        (run_dir / f"{recipe.dynamics}_{task}.pt").unlink(missing_ok=True)
     return outcomes, record
 
 
