@@ -62,6 +62,10 @@ def test_the_test_garments_are_never_trained_or_validated_on_at_any_point_of_the
         held = set(split.test[shape]) | set(split.val[shape])
         assert len(split.test[shape]) == 2 and len(split.val[shape]) == 1 and len(held) == 3
         assert set(split.pool[shape]) == set(range(1, 9)) - held
+        roles = {n: split.role(shape, n) for n in range(1, 9)}
+        assert {n for n, r in roles.items() if r == "test"} == set(split.test[shape])
+        assert {n for n, r in roles.items() if r == "val"} == set(split.val[shape])
+        assert {n for n, r in roles.items() if r == "pool"} == set(split.pool[shape])
     runs = curve_runs(split, ks=[1, 2, 3, 5], seeds=[42, 43, 44], subset_seed=7)
     assert [(r.k, r.seed) for r in runs] == [(k, s) for k in (1, 2, 3, 5) for s in (42, 43, 44)]
     for r in runs:

@@ -58,6 +58,10 @@ class StudySplit:
     val: dict[str, tuple[int, ...]]
     pool: dict[str, tuple[int, ...]]
 
+    def role(self, shape: str, number: int) -> str:
+        """``test``, ``val`` or ``pool``: where garment ``number`` of ``shape`` stands at every point of the curve."""
+        return "test" if number in self.test[shape] else "val" if number in self.val[shape] else "pool"
+
 
 def study_split(numbers: dict[str, list[int]], test_per_shape: int, val_per_shape: int, seed: int) -> StudySplit:
     """Per shape (``numbers``: its garment numbers), ``test_per_shape`` test and ``val_per_shape`` validation

@@ -87,11 +87,8 @@ def run_split(videos: pd.DataFrame, split: StudySplit, run: CurveRun) -> pd.Data
     ``train`` for the run's own, ``unused`` for the pool's other garments (read by no step)."""
 
     def which(shape: str, number: int) -> str:
-        if number in split.test[shape]:
-            return "test"
-        if number in split.val[shape]:
-            return "val"
-        return "train" if number in run.train[shape] else "unused"
+        role = split.role(shape, number)
+        return role if role != "pool" else "train" if number in run.train[shape] else "unused"
 
     names = [which(s, garment_number(g)) for s, g in zip(videos["shape"], videos["garment"], strict=True)]
     return pd.DataFrame({"video_id": videos["video_id"], "split": names})

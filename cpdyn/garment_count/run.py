@@ -21,7 +21,7 @@ from cpdyn.garment_count.curve import CurveConfig, curve_runs, fit_log_trend, po
 from cpdyn.garment_count.params import load
 from cpdyn.garment_count.points import default_recipe, outcome_matrix, run_name, run_split, train_point
 from cpdyn.labels import TASK_CLASSES, TASK_COLUMN
-from cpdyn.splits import shape_garment_numbers
+from cpdyn.splits import garment_number, shape_garment_numbers
 from cpdyn.tables import read_stage_table
 
 MEASURES = {"frame_acc": "single frame", "continuous": "continuous"}  # outcome column -> the report's name
@@ -77,13 +77,8 @@ def plan(paths: CurvePaths, overrides: dict | None = None) -> tuple[CurveConfig,
 
 def split_table(videos: pd.DataFrame, split) -> pd.DataFrame:
     """One row per garment of the study: its shape, weight class and role (test, val or pool)."""
-    from cpdyn.splits import garment_number
-
     garments = videos.drop_duplicates("garment")[["garment", "shape", "weight_class"]]
-    role = []
-    for shape, g in zip(garments["shape"], garments["garment"], strict=True):
-        n = garment_number(g)
-        role.append("test" if n in split.test[shape] else "val" if n in split.val[shape] else "pool")
+    role = [split.role(s, garment_number(g)) for s, g in zip(garments["shape"], garments["garment"], strict=True)]
     return garments.assign(role=role).sort_values(["role", "shape", "garment"]).reset_index(drop=True)
 
 
