@@ -136,56 +136,78 @@ def train_point(
     start = time.perf_counter()
     rows, record = [], {"k": run.k, "seed": run.seed}
     for cell in recipe.cells:
-        spec = dataclasses.replace(cell, seed=run.seed)
-        data = load_videos(videos_csv, segment_dir, spec.modality, depth_input=spec.depth_input, split_csv=split_csv)
-        frames = training_subset(data, 0, spec.frame_stride, 1)  # the extractor's terms: every k-th frame
-        cfg = dataclasses.replace(recipe.train, seed=run.seed)
-        net = _extractor(spec)
-        tasks = "+".join(spec.tasks)  # one network per task set (ablation.networks: joint, or one per task)
-        history = train_classifier(
-            net,
-            frames.subset("train"),
-            frames.subset("val"),
-            cfg,
-            checkpoint=run_dir / f"extractor-{tasks}.pt",
-            run_params={"name": f"{run_name(run)} extractor {tasks}", **params, "cell": dataclasses.asdict(spec)},
-            progress=progress,
+        data = load_videos(videos_csv, segment_dir, cell.modality, depth_input=cell.depth_input, split_csv=split_csv)
+        cell_rows, cell_record = _train_cell(
+            dataclasses.replace(cell, seed=run.seed), data, recipe, run_dir, params, progress
         )
-        kept = history[history["selected"]].iloc[-1]
-        test = data.subset("test")
-        single = frame_predictions(net, test, cfg.precision)
-        freeze(net)
-        caches = {s: cache_features(net, data.subset(s), recipe.precision, False) for s in ("train", "val", "test")}
-        for task in spec.tasks:
-            inputs = motion_inputs(data, caches, task)
-            model, dyn_history, epoch = train_motion_model(
-                recipe.dynamics,
-                task,
-                inputs["train"],
-                inputs["val"],
-                seed=run.seed,
-                **recipe.dynamics_args,
-                checkpoint=run_dir / f"{recipe.dynamics}_{task}.pt",
-                run_params=params,
-                progress=progress,
-            )
-            rows += _test_rows(task, test.videos, single, model, caches["test"])
-            record |= {
-                f"{task}_val_acc": float(kept[f"val_{task}_acc"]),
-                f"{task}_epoch": int(kept["epoch"]),
-                f"{task}_{recipe.dynamics}_val_acc": float(
-                    dyn_history.loc[dyn_history["epoch"] == epoch, "val_acc"].iloc[0]
-                ),
-                f"{task}_{recipe.dynamics}_epoch": int(epoch),
-            }
+        rows, record = rows + cell_rows, record | cell_record
     record["seconds"] = round(time.perf_counter() - start, 1)
     outcomes = pd.DataFrame(rows)
     save_checkpoint(done, params=params, outcomes=outcomes.to_dict("list"), record=record)
     for cell in recipe.cells:
-        (run_dir / f"extractor-{'+'.join(cell.tasks)}.pt").unlink(missing_ok=True)
-    for task in TASK_CLASSES:
-        (run_dir / f"{recipe.dynamics}_{task}.pt").unlink(missing_ok=True)
+        _extractor_checkpoint(run_dir, cell).unlink(missing_ok=True)
+        for task in cell.tasks:
+            _dynamics_checkpoint(run_dir, recipe, task).unlink(missing_ok=True)
     return outcomes, record
+
+
+def _extractor_checkpoint(run_dir: Path, spec: RunSpec) -> Path:
+    return run_dir / f"extractor-{'+'.join(spec.tasks)}.pt"  # one network per task set (ablation.networks)
+
+
+def _dynamics_checkpoint(run_dir: Path, recipe: Recipe, task: str) -> Path:
+    return run_dir / f"{recipe.dynamics}_{task}.pt"
+
+
+def _train_cell(spec: RunSpec, data, recipe: Recipe, run_dir: Path, params: dict, progress: bool):
+    """One extractor cell of a run (``spec``, the run's seed) on every ``frame_stride``-th frame of ``data``'s
+    training and validation videos, then the dynamics model of each of its tasks on its frozen features, both
+    tested on ``data``'s test videos: (``_test_rows`` of its tasks, the kept epochs and validation accuracies)."""
+    frames = training_subset(data, 0, spec.frame_stride, 1)  # the extractor's terms: every k-th frame
+    cfg = dataclasses.replace(recipe.train, seed=spec.seed)
+    net = _extractor(spec)
+    history = train_classifier(
+        net,
+        frames.subset("train"),
+        frames.subset("val"),
+        cfg,
+        checkpoint=_extractor_checkpoint(run_dir, spec),
+        run_params={
+            "name": f"{run_dir.name} extractor {'+'.join(spec.tasks)}",
+            **params,
+            "cell": dataclasses.asdict(spec),
+        },
+        progress=progress,
+    )
+    kept = history[history["selected"]].iloc[-1]
+    test = data.subset("test")
+    single = frame_predictions(net, test, cfg.precision)
+    freeze(net)
+    caches = {s: cache_features(net, data.subset(s), recipe.precision, False) for s in ("train", "val", "test")}
+    rows, record = [], {}
+    for task in spec.tasks:
+        inputs = motion_inputs(data, caches, task)
+        model, dyn_history, epoch = train_motion_model(
+            recipe.dynamics,
+            task,
+            inputs["train"],
+            inputs["val"],
+            seed=spec.seed,
+            **recipe.dynamics_args,
+            checkpoint=_dynamics_checkpoint(run_dir, recipe, task),
+            run_params=params,
+            progress=progress,
+        )
+        rows += _test_rows(task, test.videos, single, model, caches["test"])
+        record |= {
+            f"{task}_val_acc": float(kept[f"val_{task}_acc"]),
+            f"{task}_epoch": int(kept["epoch"]),
+            f"{task}_{recipe.dynamics}_val_acc": float(
+                dyn_history.loc[dyn_history["epoch"] == epoch, "val_acc"].iloc[0]
+            ),
+            f"{task}_{recipe.dynamics}_epoch": int(epoch),
+        }
+    return rows, record
 
 
 def _extractor(spec: RunSpec):
