@@ -229,7 +229,7 @@ def test_a_changed_param_of_any_stage_is_not_restored_from_the_run_cache(tiny_ru
     restores the first run's outputs from the cache."""
     import yaml
 
-    from tests.tiny_project import run_cache_has
+    from tests.tiny_project import run_cache_probe
 
     work = tiny_run
     params_path = work / "params.yaml"
@@ -242,15 +242,17 @@ def test_a_changed_param_of_any_stage_is_not_restored_from_the_run_cache(tiny_ru
     try:
         for name, stage in stages.items():
             sections = [s for s in stage["params"] if isinstance(s, str)] or list(params)  # report: params.yaml:
-            assert run_cache_has(work, name) == _keeps_runs(stage), name
-            for section in sections:
-                for key, value in params[section].items():
-                    if "${" + f"{section}.{key}" + "}" in dvc_yaml:
-                        continue  # import.source names a dep: changing it points DVC at another folder
-                    changed = {**params, section: {**params[section], key: _changed(value)}}
-                    params_path.write_text(yaml.safe_dump(changed))
-                    assert not run_cache_has(work, name), f"{name}: a change to {section}.{key} would be restored"
-            params_path.write_text(original)
+            with run_cache_probe(work, name) as has:
+                assert has() == _keeps_runs(stage), name
+                for section in sections:
+                    for key, value in params[section].items():
+                        if "${" + f"{section}.{key}" + "}" in dvc_yaml:
+                            continue  # import.source names a dep: changing it points DVC at another folder
+                        changed = {**params, section: {**params[section], key: _changed(value)}}
+                        params_path.write_text(yaml.safe_dump(changed))
+                        assert not has(), f"{name}: a change to {section}.{key} would be restored"
+                params_path.write_text(original)
+                assert has() == _keeps_runs(stage), f"{name}: the probe no longer finds the unchanged run"
     finally:
         params_path.write_text(original)
 

@@ -7,6 +7,7 @@ import os
 import shutil
 import subprocess
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 
 import pandas as pd
@@ -79,16 +80,33 @@ def make_tiny_project(work: Path, overrides: dict | None = None) -> Path:
     return work
 
 
-def run_cache_has(work: Path, stage_name: str) -> bool:
-    """Whether DVC's run cache holds a run of ``stage_name`` of ``work`` under the key of its deps and params as
-    they are on disk now: what ``dvc repro`` looks up before it runs a changed stage (and, when found, restores:
-    "Stage ... is cached - skipping run"). Asked of DVC itself, the way its restore does; nothing is checked out."""
+@contextmanager
+def run_cache_probe(work: Path, stage_name: str):
+    """A function ``has()``: whether DVC's run cache holds a run of ``stage_name`` of ``work`` under the key of
+    its deps and params as they are on disk when it is called: what ``dvc repro`` looks up before it runs a
+    changed stage (and, when found, restores: "Stage ... is cached - skipping run"). Asked of DVC itself, the
+    way its restore does; nothing is checked out. The stage's other deps are hashed once, on entry; each call
+    has DVC read its params files again (only they may change while the probe is open)."""
     from contextlib import chdir
 
+    from dvc.dependency.param import ParamsDependency
     from dvc.repo import Repo
-    from dvc.stage.cache import _can_hash
+    from dvc.stage.cache import _can_hash, _get_cache_hash
+    from dvc.stage.serialize import to_single_stage_lockfile
 
     with chdir(work), Repo(".") as repo:
         (stage,) = repo.stage.collect(stage_name)
-        stage.save_deps()  # the params and deps as they are now, not as dvc.lock has them
-        return _can_hash(stage) and repo.stage_cache._load(stage) is not None
+        stage.save_deps()  # the deps as they are now, not as dvc.lock has them
+        hashable = _can_hash(stage)  # DVC keeps no run of a stage it cannot hash (nor looks one up)
+
+        def has() -> bool:
+            for dep in stage.deps:
+                if isinstance(dep, ParamsDependency):
+                    dep.save()
+            if not hashable:
+                return False
+            # the run cache's key of the stage as it is now (StageCache._load's lookup, its _can_hash done once)
+            runs = Path(repo.stage_cache._get_cache_dir(_get_cache_hash(to_single_stage_lockfile(stage), key=True)))
+            return runs.is_dir() and any(runs.iterdir())
+
+        yield has
