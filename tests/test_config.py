@@ -295,7 +295,7 @@ def test_checkpoint_fingerprints_cover_every_module_a_stage_imports():
 
 
 @pytest.mark.slow  # seven interpreters importing torch
-def test_an_edit_retrains_only_the_runs_whose_code_it_is(tmp_path):
+def test_an_edit_retrains_only_the_runs_whose_code_it_is(tmp_path, request):
     """The checkpoints' code records on a copy of the package, edit after edit: docs/architecture.md's clip_norm field
     in LstmConfig (cpdyn/sections/lstm.py) retrains nothing of step 3; an edit to the registry module's shared code
     retrains every backbone, one to a backbone's trunk function that backbone only, a new backbone nothing else;
@@ -313,22 +313,39 @@ def test_an_edit_retrains_only_the_runs_whose_code_it_is(tmp_path):
     assert set(RESULT_NEUTRAL) <= {p.name for p in (REPO / "cpdyn").glob("*.py")}
     backbones = ("alexnet", "vgg16", "compact")
 
+    # one interpreter for every record (torch imported once): before each, it forgets every cpdyn module and the
+    # source lines read so far, and writes no bytecode, so each record is read from the package's files as they are
+    script = (
+        "import importlib, json, linecache, sys\n"
+        "for _ in sys.stdin:\n"
+        "    for name in [m for m in sys.modules if m == 'cpdyn' or m.startswith('cpdyn.')]:\n"
+        "        del sys.modules[name]\n"
+        "    importlib.invalidate_caches()\n"
+        "    linecache.clearcache()\n"
+        "    from cpdyn.ablation import train\n"
+        "    from cpdyn.dynamics import lstm_kernel, train as dynamics\n"
+        f"    backbones = {{b: train._code_record(b) for b in {backbones!r}}}\n"
+        "    print(json.dumps({**backbones, **dynamics.step_4_code(lstm_kernel.CELL_SOURCE)}), flush=True)\n"
+    )
+    copy = tmp_path / "src" / "cpdyn"
+    shutil.copytree(REPO / "cpdyn", copy, ignore=shutil.ignore_patterns("__pycache__"))
+    reader = subprocess.Popen(
+        [sys.executable, "-B", "-c", script],
+        cwd=copy.parent,
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={"PYTHONPATH": str(copy.parent), "PATH": "/usr/bin:/bin", "PYTHONDONTWRITEBYTECODE": "1"},
+    )
+    request.addfinalizer(reader.kill)
+
     def records(package) -> dict:
-        code = (
-            "import json; from cpdyn.ablation import train; from cpdyn.dynamics import lstm_kernel, train as dynamics; "
-            f"print(json.dumps({{**{{b: train._code_record(b) for b in {backbones!r}}}, "
-            "**dynamics.step_4_code(lstm_kernel.CELL_SOURCE)}))"
-        )
-        done = subprocess.run(
-            [sys.executable, "-c", code],
-            cwd=package.parent,
-            capture_output=True,
-            text=True,
-            timeout=120,
-            env={"PYTHONPATH": str(package.parent), "PATH": "/usr/bin:/bin"},
-        )
-        assert done.returncode == 0, done.stderr[-2000:]
-        return json.loads(done.stdout)
+        reader.stdin.write("\n")
+        reader.stdin.flush()
+        line = reader.stdout.readline()
+        assert line, reader.stderr.read()[-2000:]
+        return json.loads(line)
 
     def edit(path, old, new):
         text = path.read_text()
@@ -346,8 +363,6 @@ def test_an_edit_retrains_only_the_runs_whose_code_it_is(tmp_path):
                 out[run] = files
         return out
 
-    copy = tmp_path / "src" / "cpdyn"
-    shutil.copytree(REPO / "cpdyn", copy, ignore=shutil.ignore_patterns("__pycache__"))
     before = records(copy)
     assert "cpdyn.params_schema.head_widths" in before["compact"] and "cpdyn/models.py:compact" in before["compact"]
     field = '    sequence_batch_size: int = param(minimum=1, doc="videos per step")\n'

@@ -70,10 +70,12 @@ def test_classifier_training_is_deterministic_and_learns():
 
 @pytest.mark.slow  # make test runs it; make test-fast keeps under a minute
 def test_bf16_training_is_deterministic_too():
+    """On the compact CNN: bf16 is emulated on an AVX2 CPU, and AlexNet takes three times as long."""
     data = toy_videos()
     cfg = TrainConfig(**{**CFG.__dict__, "precision": "bf16", "epochs": 2})
-    h1 = train_classifier(_net(), data.subset("train"), data.subset("val"), cfg, progress=False)
-    h2 = train_classifier(_net(), data.subset("train"), data.subset("val"), cfg, progress=False)
+    net = lambda: paper_net("compact", "depth", {"shape": 5, "weight": 3}, head="16", seed=7)
+    h1 = train_classifier(net(), data.subset("train"), data.subset("val"), cfg, progress=False)
+    h2 = train_classifier(net(), data.subset("train"), data.subset("val"), cfg, progress=False)
     pd.testing.assert_frame_equal(h1, h2)
 
 
