@@ -22,14 +22,15 @@ browser:
 	command -v chromium >/dev/null || (apt-get update -qq && apt-get install -y -qq chromium) || (sudo apt-get update -qq && sudo apt-get install -y -qq chromium)
 
 ## test: the whole test suite (unit tests and the end-to-end dvc repro on a tiny profile) in two pytest-xdist
-## workers, one test file each at a time (the end-to-end file on one, the killed run and the rest on the other),
-## the slowest tests are listed at the end
+## workers, one test file each at a time, the end-to-end files first in the order tests/conftest.py gives them
+## (the tiny run and its file on one, the killed run and the copy's file on the other); the slowest tests are
+## listed at the end
 test:
-	$(BIN)/python -m pytest -q -n 2 --dist loadfile --durations=12
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile --no-loadscope-reorder --durations=12
 
 ## test-fast: the unit tests only (no test marked slow), a few minutes
 test-fast:
-	$(BIN)/python -m pytest -q -m "not slow" -n 2 --dist loadfile
+	$(BIN)/python -m pytest -q -m "not slow" -n 2 --dist loadfile --no-loadscope-reorder
 
 ## lint: ruff's lint and format checks (line length 120, pyproject.toml); 'ruff format .' fixes the format
 lint:

@@ -186,3 +186,33 @@ def tiny_reference(_tiny_built) -> Path:
     """The tiny run's metrics as its first ``dvc repro`` wrote them (``reports/metrics``, the grid and step 5's
     summary), apart from the repo the end-to-end tests change."""
     return _tiny_built / "reference"
+
+
+@pytest.fixture(scope="module")
+def tiny_copy(_tiny_built, tmp_path_factory) -> Path:
+    """A copy of the tiny run's repo for one test file: its tests may change it, and run on another worker than
+    tests/test_pipeline_e2e.py, which changes ``tiny_run`` (DVC hashes the copy's files again once: some seconds)."""
+    import shutil
+
+    copy = tmp_path_factory.mktemp("tiny_copy") / "repo"
+    shutil.copytree(_tiny_built / "repo", copy, symlinks=True)
+    return copy
+
+
+# The end-to-end files first, in this order, then the others by their number of tests, most first (what
+# pytest-xdist's loadscope reorder would do; make test turns that off so that this order holds): one worker
+# builds the tiny run and runs its file, the other runs the killed run and then the copy's file (by then the
+# tiny run is built), and the many short files even the two out at the end.
+FIRST_FILES = ("test_pipeline_e2e.py", "test_pipeline_killed.py", "test_pipeline_processes.py", "test_garment_count.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    from collections import Counter
+
+    tests = Counter(item.path.name for item in items)
+
+    def order(item):
+        name = item.path.name
+        return (FIRST_FILES.index(name), 0) if name in FIRST_FILES else (len(FIRST_FILES), -tests[name])
+
+    items.sort(key=order)  # stable: a file's tests stay together, in their order

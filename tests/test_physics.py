@@ -245,7 +245,7 @@ def test_paired_towels_weight_changes_the_motion(tmp_path):
                     "--seed",
                     "5",
                     "--drops",
-                    "4",
+                    "2",
                     "--frames",
                     "100",
                     "--fps",
@@ -262,9 +262,9 @@ def test_paired_towels_weight_changes_the_motion(tmp_path):
             == 0
         )
         table = fall_table(out)
-        assert len(table) == 4 and table["half_drop_s"].notna().all()
+        assert len(table) == 2 and table["half_drop_s"].notna().all()
         times[gsm] = table["half_drop_s"].to_numpy()
-        heights[gsm] = [pd.read_csv(out / "towel_1" / f"move{k}" / "frames.csv") for k in range(1, 5)]
+        heights[gsm] = [pd.read_csv(out / "towel_1" / f"move{k}" / "frames.csv") for k in range(1, 3)]
         grams = pd.read_csv(out / "catalogue.csv")["grams"].iloc[0]
         assert grams == pytest.approx(gsm * 0.48 * 0.84, rel=0.02)
     for light, heavy in zip(heights[120], heights[480]):

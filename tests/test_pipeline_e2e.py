@@ -1,5 +1,6 @@
-"""The whole DVC pipeline on a tiny profile, so that the notebooks never rot (``tiny_run``: tests/conftest.py; the
-killed run is tests/test_pipeline_killed.py, so that the two run on two workers)."""
+"""The whole DVC pipeline on a tiny profile, so that the notebooks never rot (``tiny_run``: tests/conftest.py). The
+killed run (tests/test_pipeline_killed.py) and the runs in other processes on a copy of this one
+(tests/test_pipeline_processes.py) are files of their own, so that they run on the other worker."""
 
 import json
 import os
@@ -410,125 +411,6 @@ def test_explore_functions_on_the_tiny_run(tiny_run, monkeypatch):
     assert ui.traces.value[:4] == b"\x89PNG" and ui.trace_tables()["shape"]["last_frame"].iloc[0] == 1
 
 
-def test_the_ablation_notebook_trains_under_torchrun(tiny_run, tmp_path):
-    """nproc 2: the notebook launches torchrun (2 CPU processes, Gloo), then picks the finished run up."""
-    out = tmp_path / "abl"
-    run = _run(
-        [
-            "papermill",
-            "-k",
-            "python3",
-            "notebooks/03_ablation.ipynb",
-            str(tmp_path / "03.ipynb"),
-            "-p",
-            "params_path",
-            "params.yaml",
-            "-p",
-            "overrides",
-            '{"epochs": 1, "learning_curve": "", "run.nproc": 2}',
-            "-p",
-            "out_dir",
-            str(out),
-            "-p",
-            "checkpoint_dir",
-            str(tmp_path / "ck"),
-            "-p",
-            "metrics_path",
-            str(tmp_path / "m.json"),
-            "-p",
-            "grid_path",
-            str(tmp_path / "grid.json"),
-            "-p",
-            "plots_dir",
-            str(tmp_path / "plots"),
-            "-p",
-            "progress",
-            "False",
-        ],
-        tiny_run,
-    )
-    assert run.returncode == 0, run.stderr[-3000:]
-    assert (tmp_path / "ck" / "torchrun.json").is_file()
-    grid = json.loads((tmp_path / "grid.json").read_text())
-    for cell in ("compact-depth", "alexnet-depth"):  # the grid's cells, every seed: the extractor's candidates
-        for seed in grid["seeds"]:
-            assert (tmp_path / "ck" / f"{cell}-shape+weight-fold1-stride4-test4-seed{seed}.done.pt").is_file()
-        assert set(grid["grid"][cell]) == {"shape", "weight"}
-    # epochs 1 makes the extractor's terms the grid's: fold 1's extractor is the grid's cell itself (no run of its
-    # own), and only the chosen cell trains on fold 2, with the first seed
-    assert not list((tmp_path / "ck").glob("*-fold1-stride4-seed*.done.pt"))
-    assert [p.name for p in (tmp_path / "ck").glob("*-fold2-stride4-seed*.done.pt")] == [
-        f"{grid['selected']}-shape+weight-fold2-stride4-seed{grid['seeds'][0]}.done.pt"
-    ]
-    assert (out / "fold1" / "selected.json").is_file()
-    assert json.loads((tmp_path / "m.json").read_text())["selected"] == grid["selected"]
-    assert grid["extractor"]["shape"]["epoch"] == 1  # the override, not params.yaml's epochs
-
-
-def test_step_4_in_one_process_trains_what_two_worker_processes_trained(tiny_run, tmp_path):
-    """The pipeline trained step 4's two folds in two worker processes (params.yaml: run.fold_processes 2); one
-    process retrains them to the same metrics and bit-identical models (every model trains on one thread)."""
-    out = tmp_path / "lstm"
-    folders = {"out_dir": out, "checkpoint_dir": tmp_path / "ck", "metrics_path": tmp_path / "m.json"}
-    args = [a for k, v in {**folders, "plots_dir": tmp_path / "plots"}.items() for a in ("-p", k, str(v))]
-    overrides = ["-p", "overrides", '{"run.fold_processes": 1}', "-p", "progress", "False"]
-    cmd = ["papermill", "-k", "python3", "notebooks/04_lstm.ipynb", str(tmp_path / "04.ipynb"), *args, *overrides]
-    run = _run(cmd, tiny_run)
-    assert run.returncode == 0, run.stderr[-3000:]
-    assert "processes)" not in run.stderr  # no worker pool with one worker
-    assert json.loads((tmp_path / "m.json").read_text()) == json.loads(
-        (tiny_run / "reports/metrics/lstm.json").read_text()
-    )
-    import torch
-
-    models = sorted(p.relative_to(out) for p in out.rglob("*.pt"))
-    assert len(models) >= 2 * 2 * 4  # 2 folds x 2 tasks x 4 models, and the further seed's
-    for rel in models:
-        ours = torch.load(out / rel, weights_only=True)["model"]
-        theirs = torch.load(tiny_run / "build/lstm" / rel, weights_only=True)["model"]
-        assert ours.keys() == theirs.keys() and all(torch.equal(ours[k], theirs[k]) for k in ours), rel
-
-
-def test_a_stage_that_meets_bad_input_ends_with_the_message_alone(tmp_path):
-    """A CpdynError in a stage notebook is shown as its message, the last thing papermill prints, without
-    a traceback through cpdyn's code; the stage still fails."""
-    from tests.tiny_project import REPO
-
-    run = _run(
-        [
-            sys.executable,
-            "-m",
-            "cpdyn.notebook_run",  # as dvc.yaml runs every stage: papermill's command line
-            "-k",
-            "python3",
-            "notebooks/01_import.ipynb",
-            str(tmp_path / "out.ipynb"),
-            "-p",
-            "overrides",
-            json.dumps({"source": str(tmp_path / "nope")}),
-            "-p",
-            "out_dir",
-            str(tmp_path / "import"),
-            "-p",
-            "metrics_path",
-            str(tmp_path / "m.json"),
-        ],
-        REPO,
-    )
-    assert run.returncode != 0
-    lines = [line for line in (run.stdout + run.stderr).splitlines() if line.strip()]
-    assert (
-        lines[-1] == f"CaptureImportError: {tmp_path / 'nope'}: the capture folder does not exist; "
-        "check import.source in params.yaml or the SOURCE argument"
-    )
-    assert "cpdyn/capture_import/" not in run.stderr and "raise CaptureImportError" not in run.stderr
-    assert "Traceback" not in run.stderr and "PapermillExecutionError" not in run.stderr  # no wall around it
-    assert run.returncode == 1
-    executed = json.loads((tmp_path / "out.ipynb").read_text())
-    errors = [o for c in executed["cells"] for o in c.get("outputs", []) if o["output_type"] == "error"]
-    assert len(errors) == 1 and errors[0]["traceback"] == [lines[-1]]
-
-
 def _popen(cmd, cwd):
     import subprocess
 
@@ -598,40 +480,3 @@ def test_two_imports_into_one_folder_at_once_equal_one_import(tiny_run, tmp_path
     for name in ("manifest.csv", "videos.csv"):
         assert (tmp_path / "both" / name).read_bytes() == (tmp_path / "one" / name).read_bytes(), name
     assert not [p for p in (tmp_path / "both").iterdir() if p.name.startswith(".")]  # no temporary file left
-
-
-def test_two_queued_experiments_run_at_once_each_with_its_own_metrics(tiny_run, tmp_path):
-    """``dvc queue start -j 2``: two experiments of step 5's margin, run side by side from the committed run (only
-    the continuous and report stages rerun in each), each with the metrics of its own params."""
-    import time
-
-    work = tiny_run
-    git = ["git", "-c", "user.name=cpdyn tests", "-c", "user.email=tests@cpdyn"]
-    for cmd in ([*git, "add", "-A"], [*git, "commit", "-q", "-m", "the tiny run"]):
-        done = _run(cmd, work)
-        assert done.returncode == 0, done.stderr[-2000:]
-    margins = ("0.15", "0.35")
-    for margin in margins:
-        queued = _run(["dvc", "exp", "run", "--queue", "-S", f"continuous.margin={margin}"], work)
-        assert queued.returncode == 0, queued.stderr[-2000:]
-    started = _run(["dvc", "queue", "start", "-j", "2"], work)
-    assert started.returncode == 0, started.stderr[-2000:]
-    deadline = time.time() + 900
-    while time.time() < deadline:
-        status = _run(["dvc", "queue", "status"], work).stdout
-        if "Running" not in status and "Queued" not in status:
-            break
-        time.sleep(5)
-    assert status.count("Success") == 2, status + _run(["dvc", "queue", "logs", "-a"], work).stdout[-3000:]
-    shown = json.loads(_run(["dvc", "exp", "show", "--json"], work).stdout)
-    exps = [e for commit in shown for e in (commit.get("experiments") or []) for e in e.get("revs", [])]
-    by_margin = {}
-    for exp in exps:
-        data = exp["data"]
-        margin = str(data["params"]["params.yaml"]["data"]["continuous"]["margin"])
-        by_margin[margin] = data["metrics"]["reports/metrics/continuous.json"]["data"]
-    assert set(by_margin) == set(margins), by_margin.keys()
-    ours = json.loads((work / "reports/metrics/continuous.json").read_text())
-    for m, v in by_margin.items():  # the margin moves the early stop only: the full-sequence decision is the run's
-        assert v["shape"]["continuous_acc"] == ours["shape"]["continuous_acc"], m
-        assert v["weight"]["continuous_acc"] == ours["weight"]["continuous_acc"], m
