@@ -154,8 +154,7 @@ class Frames:
     def nbytes_per_frame(self) -> int:
         """The bytes one frame holds as stored (1 a pixel and channel for RGB, 2 a pixel for 16-bit depth), not
         the 4 a pixel and channel of its float32 input."""
-        s = self.sources[0] if self.sources else None
-        return int(np.prod(s.shape[1:])) * s.dtype.itemsize if s is not None else 0
+        return self.sources[0].frame_bytes if self.sources else 0
 
     def __getitem__(self, key) -> Frames:
         """The frames ``key`` picks (a slice, or indices): their places, no pixel read."""

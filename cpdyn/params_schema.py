@@ -26,9 +26,6 @@ def param(default=_MISSING, *, choices=None, minimum=None, maximum=None, doc: st
 PRECISIONS = ("fp32", "bf16")  # fp32: the reference, the same recipe on every machine; bf16: an explicit choice
 
 
-PRECISION_CHOICES = PRECISIONS
-
-
 # "auto" once probed the CPU (bf16 where AMX or AVX-512 BF16 was found): the same params then gave other
 # numbers, and another verdict, on another CPU. It is refused with this hint.
 REMOVED_VALUES = {

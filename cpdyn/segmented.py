@@ -48,18 +48,20 @@ _OPEN: dict[tuple, int] = {}  # (path, device, inode) -> a descriptor of that fi
 _OPEN_KEPT = 128
 
 
-def _descriptor(key: tuple) -> int:
-    """A read-only descriptor of the file ``key`` names, kept open for the next reads (at most ``_OPEN_KEPT``,
-    the oldest closed first); a file replaced since its frames were located is an error, not other frames."""
+def _descriptor(path: str, inode: tuple) -> int:
+    """A read-only descriptor of the file ``path`` (``inode``: its device and inode when located), kept open for
+    the next reads (at most ``_OPEN_KEPT``, the oldest closed first); a file replaced since its frames were
+    located is an error, not other frames."""
+    key = (path, *inode)
     fd = _OPEN.get(key)
     if fd is None:
         if len(_OPEN) >= _OPEN_KEPT:
             os.close(_OPEN.pop(next(iter(_OPEN))))
-        fd = os.open(key[0], os.O_RDONLY)
+        fd = os.open(path, os.O_RDONLY)
         st = os.fstat(fd)
-        if (st.st_dev, st.st_ino) != key[1:]:
+        if (st.st_dev, st.st_ino) != tuple(inode):
             os.close(fd)
-            raise CpdynError(f"{key[0]} was replaced after its frames were located: load the videos again")
+            raise CpdynError(f"{path} was replaced after its frames were located: load the videos again")
         _OPEN[key] = fd
     return fd
 
@@ -77,7 +79,7 @@ class StoredFrames:
     shape: tuple[int, ...]  # [T, ...]
     dtype: np.dtype
     held: np.ndarray | None = None
-    file: tuple = ()  # (path, device, inode) of the file located
+    inode: tuple = ()  # (device, inode) of the file located
 
     @staticmethod
     def holding(array: np.ndarray) -> StoredFrames:
@@ -113,8 +115,10 @@ class StoredFrames:
             buf = np.empty((1, *self.shape[1:]), self.dtype)
             self.read_frame(frame, buf)
             target[0] = buf[0]
-        elif os.preadv(_descriptor(self.file), [target], self.offset + frame * self.frame_bytes) != self.frame_bytes:
-            raise CpdynError(f"{self.path} ends before frame {frame} of its {len(self)}: {RERUN}")
+        else:
+            fd = _descriptor(self.path, self.inode)
+            if os.preadv(fd, [target], self.offset + frame * self.frame_bytes) != self.frame_bytes:
+                raise CpdynError(f"{self.path} ends before frame {frame} of its {len(self)}: {RERUN}")
 
     def array(self) -> np.ndarray:
         """Every frame, read."""
@@ -133,7 +137,7 @@ def stored_segmented(path: str | os.PathLike) -> dict[str, StoredFrames]:
     try:
         with zipfile.ZipFile(path) as z, open(path, "rb") as f:
             st = os.fstat(f.fileno())
-            file = (str(path), st.st_dev, st.st_ino)
+            inode = (st.st_dev, st.st_ino)
             for info in z.infolist():
                 key = info.filename.removesuffix(".npy")
                 if info.compress_type != zipfile.ZIP_STORED:
@@ -156,7 +160,7 @@ def stored_segmented(path: str | os.PathLike) -> dict[str, StoredFrames]:
                     raise ValueError(f"member {info.filename} holds objects or is stored column-major")
                 if not shape:
                     raise ValueError(f"member {info.filename} is a scalar, not frames")
-                arrays[key] = StoredFrames(str(path), f.tell(), tuple(shape), dtype, file=file)
+                arrays[key] = StoredFrames(str(path), f.tell(), tuple(shape), dtype, inode=inode)
                 end = f.tell() + arrays[key].frame_bytes * shape[0]
                 if end > info.header_offset + 30 + name_len + extra_len + info.compress_size:
                     raise ValueError(f"member {info.filename} is shorter than its header says")

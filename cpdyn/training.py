@@ -14,13 +14,13 @@ import contextlib
 import torch
 
 from cpdyn.errors import CpdynError
-from cpdyn.params_schema import PRECISION_CHOICES, REMOVED_VALUES
+from cpdyn.params_schema import PRECISIONS, REMOVED_VALUES
 
 
 def autocast(precision: str, device: torch.device | str = "cpu"):
     """Plain fp32 (the reference, on every machine) or bf16 autocast (an explicit choice: fast on AMX CPUs and
     GPUs, emulated and about 12x slower on an AVX2-only CPU); never chosen by probing the hardware."""
-    if precision not in PRECISION_CHOICES:
+    if precision not in PRECISIONS:
         hint = REMOVED_VALUES.get(precision, "use fp32 or bf16 (params.yaml)")
         raise CpdynError(f"precision {precision!r}: {hint}")
     if precision == "fp32":

@@ -351,17 +351,7 @@ def run_config(
         val_garments=val_garments,
     )
     data = training_subset(data, spec.train_drops, spec.frame_stride, spec.test_stride)
-    net = build_model(
-        spec.backbone,
-        spec.modality,
-        {t: len(TASK_CLASSES[t]) for t in spec.tasks},
-        spec.weights,
-        spec.head,
-        seed=cfg.seed,
-        depth_input=spec.depth_input,
-        pool=spec.pool,
-    )
-    net = net.to(pick_device(device), memory_format=torch.channels_last)
+    net = cell_network(spec, device)
     side = next(iter(data.inputs.values())).shape[-1]
     flops = training_flops(frame_flops(net, side), *_frame_counts(data), cfg.epochs)
     start = time.perf_counter()
@@ -385,6 +375,22 @@ def run_config(
             ckpt.unlink(missing_ok=True)
     confusion = {t: confusion_from_predictions(pred, t) for t in spec.tasks}
     return RunResult(spec, history, pred, confusion, net if keep_model else None, flops, seconds)
+
+
+def cell_network(spec: RunSpec, device: str) -> GarmentNet:
+    """A grid cell's untrained network: ``spec``'s backbone, input, heads and weights, initialised with
+    ``spec.seed``, channels-last on ``device``."""
+    net = build_model(
+        spec.backbone,
+        spec.modality,
+        {t: len(TASK_CLASSES[t]) for t in spec.tasks},
+        spec.weights,
+        spec.head,
+        seed=spec.seed,
+        depth_input=spec.depth_input,
+        pool=spec.pool,
+    )
+    return net.to(pick_device(device), memory_format=torch.channels_last)
 
 
 def _frame_counts(data: VideoSet) -> tuple[int, int]:

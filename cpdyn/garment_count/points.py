@@ -17,7 +17,13 @@ import torch
 
 from cpdyn import continuous as cp
 from cpdyn.ablation.grid import ablation_grid, cell_train_config, train_config
-from cpdyn.ablation.train import data_fingerprint, frame_predictions, train_classifier, training_subset
+from cpdyn.ablation.train import (
+    cell_network,
+    data_fingerprint,
+    frame_predictions,
+    train_classifier,
+    training_subset,
+)
 from cpdyn.atomic import write_csv
 from cpdyn.checkpoints import code_files, result_sources, resume, save_checkpoint
 from cpdyn.config import AblationConfig, LstmConfig, TrainConfig
@@ -165,7 +171,7 @@ def _train_cell(spec: RunSpec, data, recipe: Recipe, run_dir: Path, params: dict
     tested on ``data``'s test videos: (``_test_rows`` of its tasks, the kept epochs and validation accuracies)."""
     frames = training_subset(data, 0, spec.frame_stride, 1)  # the extractor's terms: every k-th frame
     cfg = dataclasses.replace(recipe.train, seed=spec.seed)
-    net = _extractor(spec)
+    net = cell_network(spec, "cpu")
     history = train_classifier(
         net,
         frames.subset("train"),
@@ -208,22 +214,6 @@ def _train_cell(spec: RunSpec, data, recipe: Recipe, run_dir: Path, params: dict
             f"{task}_{recipe.dynamics}_epoch": int(epoch),
         }
     return rows, record
-
-
-def _extractor(spec: RunSpec):
-    from cpdyn.weights import build_model
-
-    net = build_model(
-        spec.backbone,
-        spec.modality,
-        {t: len(TASK_CLASSES[t]) for t in spec.tasks},
-        spec.weights,
-        spec.head,
-        seed=spec.seed,
-        depth_input=spec.depth_input,
-        pool=spec.pool,
-    )
-    return net.to(memory_format=torch.channels_last)
 
 
 @torch.no_grad()
