@@ -300,7 +300,8 @@ def test_an_edit_retrains_only_the_runs_whose_code_it_is(tmp_path):
     in LstmConfig (cpdyn/sections/lstm.py) retrains nothing of step 3; an edit to the registry module's shared code
     retrains every backbone, one to a backbone's trunk function that backbone only, a new backbone nothing else;
     an edit to the other dynamics models' shared code leaves the paper's LSTM alone, one to one model's class
-    retrains that model (and the one derived from it) only, one to the LSTM's code the others; and
+    retrains that model (and the one derived from it) only, one to a registry entry that entry's model only, one to
+    the registry's shared code every step-4 model, one to the LSTM's code the others; and
     every record names the edited file, as a rerun says."""
     import shutil
     import subprocess
@@ -375,6 +376,12 @@ def test_an_edit_retrains_only_the_runs_whose_code_it_is(tmp_path):
     base = "class MotionClassifier(nn.Module):\n"
     before, after = after, edit(motion_py, base, base + "    # the motion model's, which the readout derives\n")
     assert moved(before, after) == {k: {"cpdyn/dynamics/motion.py:MotionClassifier"} for k in ("motion", "frame")}
+    registry_py = copy / "dynamics" / "registry.py"
+    title = '"sequence classifier (GRU)"'
+    before, after = after, edit(registry_py, title, '"sequence classifier (a GRU)"')
+    assert moved(before, after) == {"sequence": {"cpdyn/dynamics/registry.py:sequence"}}  # one entry: its model
+    before, after = after, edit(registry_py, "def get_model", "# every model's lookup\ndef get_model")
+    assert moved(before, after) == {k: {"cpdyn/dynamics/registry.py"} for k in ("lstm", "sequence", "motion", "frame")}
     before, after = after, edit(copy / "dynamics" / "paper_lstm.py", "class ", "# the paper's LSTM\nclass ")
     assert moved(before, after) == {"lstm": {"cpdyn/dynamics/paper_lstm.py"}}
     before, after = after, edit(copy / "frames.py", "def ", "# every step reads frames\ndef ")

@@ -18,6 +18,7 @@ import contextlib
 import dataclasses
 import os
 from dataclasses import asdict
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -30,7 +31,7 @@ from cpdyn.dynamics.feature_cache import cache_features, extractor_videos, featu
 from cpdyn.dynamics.frozen_head import frozen_classifier
 from cpdyn.dynamics.paper_lstm import FeatureLSTM, window_index, window_loss
 from cpdyn.dynamics.registry import get_model, recipe_of, reference
-from cpdyn.errors import ParamError
+from cpdyn.errors import CpdynError, ParamError
 from cpdyn.frames import TASK_CLASSES, VideoSet, model_input
 from cpdyn.models import GarmentNet
 from cpdyn.progress import bar
@@ -348,7 +349,6 @@ def train_stage(
     model) one seed after another; with ``per_window`` (the original code) everything one by one.
     Checkpoints in ``checkpoint_dir`` make a rerun resume (and let a torchrun launch or a worker process hand its
     finished models to the notebook)."""
-    from pathlib import Path
 
     from cpdyn.dynamics import lstm_kernel
     from cpdyn.models import code_record
@@ -410,13 +410,48 @@ def step_4_code(*extra) -> dict[str, dict[str, str]]:
     record = code_files(*result_sources(__name__), *extra)
     networks = {_module_file(m) for m in network_modules()}
     motion_only = set(MOTION_ONLY) | networks
-    record = {k: v for k, v in record.items() if k != "cpdyn/models.py"}
+    shared_registry, entries = registry_code()
+    record = {k: v for k, v in record.items() if k != "cpdyn/models.py"} | {REGISTRY_FILE: shared_registry}
     beside = {k: v for k, v in record.items() if k not in LSTM_ONLY and k not in networks}
-    out = {"lstm": {k: v for k, v in record.items() if k not in motion_only}}
+    lstm = {k: v for k, v in record.items() if k not in motion_only}
+    out = {"lstm": lstm | {f"{REGISTRY_FILE}:{reference().name}": entries[reference().name]}}
     for name, entry in DYNAMICS_MODELS.items():
         if not entry.reference:
-            out[name] = {**beside, **network_code(name)}
+            out[name] = {**beside, **network_code(name), f"{REGISTRY_FILE}:{name}": entries[name]}
     return out
+
+
+REGISTRY_FILE = "cpdyn/dynamics/registry.py"
+
+
+def registry_code() -> tuple[str, dict[str, str]]:
+    """The registry module as ``code_files`` would hash it, in parts: its text without the ``register(...)``
+    statements (the code every model runs), and each entry's statement by its name. So an edit to one entry (its
+    title, its params, its network) retrains that model only."""
+    import ast
+
+    from cpdyn.dynamics import registry
+
+    source = Path(registry.__file__).read_text()
+    lines = source.splitlines(keepends=True)
+    entries, cut = {}, set()
+    for node in ast.parse(source).body:
+        call = node.value if isinstance(node, ast.Expr) else None
+        if isinstance(call, ast.Call) and isinstance(call.func, ast.Name) and call.func.id == "register":
+            model = call.args[0]
+            name = model.args[0].value if isinstance(model, ast.Call) and model.args else None
+            if not isinstance(name, str):
+                raise CpdynError(f"{REGISTRY_FILE}:{node.lineno}: register(DynamicsModel(...)) with its name first")
+            entries[name] = _digest(ast.get_source_segment(source, node))
+            cut.update(range(node.lineno - 1, node.end_lineno))
+    return _digest("".join(line for i, line in enumerate(lines) if i not in cut)), entries
+
+
+def _digest(text: str) -> str:
+    """A text's hash as ``code_files`` hashes a file's."""
+    import hashlib
+
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
 
 
 def _module_file(module: str) -> str:
@@ -430,15 +465,10 @@ def network_code(kind: str) -> dict[str, str]:
     ``path:Class``. So an edit to one model's class retrains that model (and those derived from it) only, one
     to the shared code every model beside the LSTM."""
     import ast
-    import hashlib
     import importlib
     import inspect
-    from pathlib import Path
 
     from cpdyn.dynamics.registry import DYNAMICS_MODELS, get_model, network_modules
-
-    def digest(text: str) -> str:  # as code_files hashes a file's text
-        return hashlib.sha256(text.encode()).hexdigest()[:12]
 
     classes = {entry.network.partition(":")[2] for entry in DYNAMICS_MODELS.values() if isinstance(entry.network, str)}
     out = {}
@@ -451,10 +481,10 @@ def network_code(kind: str) -> dict[str, str]:
             if isinstance(node, ast.ClassDef) and node.name in classes:
                 first = min([node.lineno] + [d.lineno for d in node.decorator_list])
                 cut.update(range(first - 1, node.end_lineno))
-        out[_module_file(module)] = digest("".join(line for i, line in enumerate(lines) if i not in cut))
+        out[_module_file(module)] = _digest("".join(line for i, line in enumerate(lines) if i not in cut))
     for cls in get_model(kind).network_class().__mro__:
         if cls.__module__.startswith("cpdyn."):
-            out[f"{_module_file(cls.__module__)}:{cls.__qualname__}"] = digest(inspect.getsource(cls))
+            out[f"{_module_file(cls.__module__)}:{cls.__qualname__}"] = _digest(inspect.getsource(cls))
     return out
 
 
