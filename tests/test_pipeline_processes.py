@@ -133,8 +133,9 @@ def test_a_stage_that_meets_bad_input_ends_with_the_message_alone(tmp_path):
 
 
 def test_two_queued_experiments_run_at_once_each_with_its_own_metrics(tiny_copy, tmp_path):
-    """``dvc queue start -j 2``: two experiments of step 5's margin, run side by side from the committed run (only
-    the continuous and report stages rerun in each), each with the metrics of its own params."""
+    """``dvc queue start -j 2``: two experiments of step 5's margin, run side by side from the committed run (each
+    reproduces the continuous stage, its target: the stages before it are up to date and restored, the report
+    after it is left out), each with the metrics of its own params."""
     import time
 
     work = tiny_copy
@@ -144,7 +145,7 @@ def test_two_queued_experiments_run_at_once_each_with_its_own_metrics(tiny_copy,
         assert done.returncode == 0, done.stderr[-2000:]
     margins = ("0.15", "0.35")
     for margin in margins:
-        queued = _run(["dvc", "exp", "run", "--queue", "-S", f"continuous.margin={margin}"], work)
+        queued = _run(["dvc", "exp", "run", "--queue", "-S", f"continuous.margin={margin}", "continuous"], work)
         assert queued.returncode == 0, queued.stderr[-2000:]
     started = _run(["dvc", "queue", "start", "-j", "2"], work)
     assert started.returncode == 0, started.stderr[-2000:]
@@ -153,7 +154,7 @@ def test_two_queued_experiments_run_at_once_each_with_its_own_metrics(tiny_copy,
         status = _run(["dvc", "queue", "status"], work).stdout
         if "Running" not in status and "Queued" not in status:
             break
-        time.sleep(5)
+        time.sleep(2)
     assert status.count("Success") == 2, status + _run(["dvc", "queue", "logs", "-a"], work).stdout[-3000:]
     shown = json.loads(_run(["dvc", "exp", "show", "--json"], work).stdout)
     exps = [e for commit in shown for e in (commit.get("experiments") or []) for e in e.get("revs", [])]

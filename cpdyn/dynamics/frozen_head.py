@@ -13,16 +13,18 @@ from cpdyn.models import GarmentNet
 def fold_linear_head(head: nn.Sequential) -> nn.Module:
     """A head of Linear layers with nothing between them (the paper's) is one affine map:
     ``W = W3 W2 W1``, ``b = W3 (W2 b1 + b2) + b3``. Returns that single Linear (computed in
-    float64), or the head unchanged when it has activations. For frozen inference only."""
+    float64), or the head unchanged when it has activations. For frozen inference only. The product starts from
+    the first layer's weights, not from an identity of its inputs (VGG16's 25088: 5 GB in float64)."""
     if isinstance(head, nn.Linear):  # already one Linear
         return head
     layers = list(head)
     if not layers or not all(isinstance(m, nn.Linear) for m in layers):
         return head
     with torch.no_grad():
-        w = torch.eye(layers[0].in_features, dtype=torch.float64)
-        b = torch.zeros(layers[0].in_features, dtype=torch.float64)
-        for lin in layers:
+        first = layers[0]
+        w = first.weight.double()
+        b = first.bias.double() if first.bias is not None else torch.zeros(first.out_features, dtype=torch.float64)
+        for lin in layers[1:]:
             lw = lin.weight.double()
             w, b = lw @ w, lw @ b + (lin.bias.double() if lin.bias is not None else 0.0)
         folded = nn.Linear(w.shape[1], w.shape[0])
