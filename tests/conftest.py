@@ -127,7 +127,8 @@ def release(tmp_path):
 
 def _build_tiny_run(root: Path) -> None:
     """The whole pipeline on the tiny profile in ``root / "repo"``, dvc plots with the offline template (as make
-    setup configures it), and a copy of its metrics, as first written, in ``root / "reference"``."""
+    setup configures it), a copy of its metrics, as first written, in ``root / "reference"``, and of the whole
+    repo in ``root / "pristine"``."""
     import shutil
     import sys
 
@@ -146,6 +147,7 @@ def _build_tiny_run(root: Path) -> None:
     shutil.copytree(work / "reports" / "metrics", reference / "metrics")
     for name in ("ablation_grid.json", "continuous_summary.json"):
         shutil.copy(work / "reports" / name, reference / name)
+    shutil.copytree(work, root / "pristine", symlinks=True)  # what ``tiny_copy`` copies: never changed
 
 
 @pytest.fixture(scope="session")
@@ -191,11 +193,12 @@ def tiny_reference(_tiny_built) -> Path:
 @pytest.fixture(scope="module")
 def tiny_copy(_tiny_built, tmp_path_factory) -> Path:
     """A copy of the tiny run's repo for one test file: its tests may change it, and run on another worker than
-    tests/test_pipeline_e2e.py, which changes ``tiny_run`` (DVC hashes the copy's files again once: some seconds)."""
+    tests/test_pipeline_e2e.py, which changes ``tiny_run`` meanwhile (git and DVC locks included), so the copy is
+    made from the snapshot taken when the run was built (DVC hashes the copy's files again once: some seconds)."""
     import shutil
 
     copy = tmp_path_factory.mktemp("tiny_copy") / "repo"
-    shutil.copytree(_tiny_built / "repo", copy, symlinks=True)
+    shutil.copytree(_tiny_built / "pristine", copy, symlinks=True)
     return copy
 
 
