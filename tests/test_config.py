@@ -294,7 +294,7 @@ def test_checkpoint_fingerprints_cover_every_module_a_stage_imports():
     assert cpdyn_sources("cpdyn.nope") == []
 
 
-@pytest.mark.slow  # seven interpreters importing torch
+@pytest.mark.slow  # an interpreter importing torch, then a record a package edit
 def test_an_edit_retrains_only_the_runs_whose_code_it_is(tmp_path, request):
     """The checkpoints' code records on a copy of the package, edit after edit: docs/architecture.md's clip_norm field
     in LstmConfig (cpdyn/sections/lstm.py) retrains nothing of step 3; an edit to the registry module's shared code
@@ -341,7 +341,7 @@ def test_an_edit_retrains_only_the_runs_whose_code_it_is(tmp_path, request):
     )
     request.addfinalizer(reader.kill)
 
-    def records(package) -> dict:
+    def records() -> dict:
         reader.stdin.write("\n")
         reader.stdin.flush()
         line = reader.stdout.readline()
@@ -352,7 +352,7 @@ def test_an_edit_retrains_only_the_runs_whose_code_it_is(tmp_path, request):
         text = path.read_text()
         assert old in text, (path, old)
         path.write_text(text.replace(old, new, 1))
-        return records(copy)
+        return records()
 
     def moved(before, after) -> dict[str, set[str]]:
         """Run -> the files of its record that changed."""
@@ -364,7 +364,7 @@ def test_an_edit_retrains_only_the_runs_whose_code_it_is(tmp_path, request):
                 out[run] = files
         return out
 
-    before = records(copy)
+    before = records()
     assert "cpdyn.params_schema.head_widths" in before["compact"] and "cpdyn/models.py:compact" in before["compact"]
     field = '    sequence_batch_size: int = param(minimum=1, doc="videos per step")\n'
     after = edit(copy / "sections" / "lstm.py", field, field + "    clip_norm: float = param(minimum=0)\n")

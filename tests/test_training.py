@@ -55,8 +55,8 @@ def toy_videos(frames=6, side=32, drops=2, seed=0) -> VideoSet:
 CFG = train_config(epochs=3, batch_size=8, lr=1e-3, optimiser="adam", precision="fp32", seed=7)
 
 
-def _net(seed=7):
-    return paper_net("alexnet", "depth", {"shape": 5, "weight": 3}, head="16", seed=seed)
+def _net(seed=7, backbone="alexnet"):
+    return paper_net(backbone, "depth", {"shape": 5, "weight": 3}, head="16", seed=seed)
 
 
 def test_classifier_training_is_deterministic_and_learns():
@@ -73,9 +73,8 @@ def test_bf16_training_is_deterministic_too():
     """On the compact CNN: bf16 is emulated on an AVX2 CPU, and AlexNet takes three times as long."""
     data = toy_videos()
     cfg = TrainConfig(**{**CFG.__dict__, "precision": "bf16", "epochs": 2})
-    net = lambda: paper_net("compact", "depth", {"shape": 5, "weight": 3}, head="16", seed=7)
-    h1 = train_classifier(net(), data.subset("train"), data.subset("val"), cfg, progress=False)
-    h2 = train_classifier(net(), data.subset("train"), data.subset("val"), cfg, progress=False)
+    h1 = train_classifier(_net(backbone="compact"), data.subset("train"), data.subset("val"), cfg, progress=False)
+    h2 = train_classifier(_net(backbone="compact"), data.subset("train"), data.subset("val"), cfg, progress=False)
     pd.testing.assert_frame_equal(h1, h2)
 
 

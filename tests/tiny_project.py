@@ -7,7 +7,7 @@ import os
 import shutil
 import subprocess
 import sys
-from contextlib import contextmanager
+from contextlib import chdir, contextmanager
 from pathlib import Path
 
 import pandas as pd
@@ -87,8 +87,6 @@ def run_cache_probe(work: Path, stage_name: str):
     changed stage (and, when found, restores: "Stage ... is cached - skipping run"). Asked of DVC itself, the
     way its restore does; nothing is checked out. The stage's other deps are hashed once, on entry; each call
     has DVC read its params files again (only they may change while the probe is open)."""
-    from contextlib import chdir
-
     from dvc.dependency.param import ParamsDependency
     from dvc.repo import Repo
     from dvc.stage.cache import _can_hash, _get_cache_hash
