@@ -90,8 +90,8 @@ def train_folds(
     trained, each fold's extractor and split read from its folder and its checkpoints kept in its own.
 
     ``fold_processes`` > 1 on the CPU: that many processes train the folds at once (``train_in_workers``), and each
-    fold is then read back here from its finished checkpoints, as a resumed run. Under torchrun every rank
-    trains every fold with the threads torchrun gave it."""
+    fold is then read back here from its finished checkpoints, as a resumed run, with the feature maps its worker
+    computed. Under torchrun every rank trains every fold with the threads torchrun gave it."""
     folds = files.read_folds(ablation_dir)
     jobs = {
         fold: {
@@ -107,23 +107,27 @@ def train_folds(
     from cpdyn.training import pick_device
 
     with torch_threads(THREADS):
+        caches = [None] * len(jobs)
         if fold_processes > 1 and len(jobs) > 1 and pick_device(device).type == "cpu":
-            train_in_workers(cfg, list(jobs.values()), min(fold_processes, len(jobs)), progress)
+            caches = train_in_workers(cfg, list(jobs.values()), min(fold_processes, len(jobs)), progress)
         return {
-            fold: train_stage(**job, cfg=cfg, progress=progress, device=device)
-            for fold, job in bar(jobs.items(), progress, desc="folds", unit="fold")
+            fold: train_stage(**job, cfg=cfg, progress=progress, device=device, feature_caches=cache)
+            for (fold, job), cache in bar(
+                zip(jobs.items(), caches, strict=True), progress, total=len(jobs), desc="folds", unit="fold"
+            )
         }
 
 
-def train_checkpoints(cfg: LstmConfig, job: dict) -> None:
+def train_checkpoints(cfg: LstmConfig, job: dict) -> dict:
     """A pool worker's part: ``train_stage`` for one fold's folders (``job``), on the CPU; what it trained stays
-    in the fold's checkpoints (nothing is sent back)."""
-    train_stage(**job, cfg=cfg, progress=False, device="cpu")
+    in the fold's checkpoints, and its feature maps (task -> split -> video -> maps) are sent back."""
+    return {task: r.cache for task, r in train_stage(**job, cfg=cfg, progress=False, device="cpu").items()}
 
 
-def train_in_workers(cfg: LstmConfig, jobs: list[dict], processes: int, progress) -> None:
+def train_in_workers(cfg: LstmConfig, jobs: list[dict], processes: int, progress) -> list[dict]:
     """Every job (``train_stage``'s folders for one fold) trained in a pool of ``processes`` processes on
-    ``THREADS`` thread(s) each, into its checkpoint folder; the first failure is raised here."""
+    ``THREADS`` thread(s) each, into its checkpoint folder; returns each job's feature maps
+    (``train_checkpoints``), in the jobs' order. The first failure is raised here."""
     from concurrent.futures import as_completed
 
     from cpdyn.workers import process_pool
@@ -134,6 +138,7 @@ def train_in_workers(cfg: LstmConfig, jobs: list[dict], processes: int, progress
         desc = f"folds ({processes} processes)"
         for done in bar(as_completed(futures), progress, total=len(futures), desc=desc, unit="fold"):
             done.result()
+        return [f.result() for f in futures]
     finally:
         pool.shutdown(cancel_futures=True)
 

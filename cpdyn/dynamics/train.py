@@ -337,7 +337,15 @@ class TaskModels(SeedModels):
 
 
 def train_stage(
-    videos_csv, segment_dir, ablation_dir, checkpoint_dir, cfg: LstmConfig, progress=True, *, device: str
+    videos_csv,
+    segment_dir,
+    ablation_dir,
+    checkpoint_dir,
+    cfg: LstmConfig,
+    progress=True,
+    *,
+    device: str,
+    feature_caches: dict[str, dict[str, dict[str, torch.Tensor]]] | None = None,
 ) -> dict[str, TaskModels]:
     """Step 4 for every task step 3 selected, on one fold: per training seed (``cfg.seed_list()``) one LSTM per
     task on its frozen extractor and the other models of ``lstm.models``.
@@ -348,7 +356,9 @@ def train_stage(
     frame readout) train as one stack per task (``stacked``), the others (the paper's LSTM, the motion-input
     model) one seed after another; with ``per_window`` (the original code) everything one by one.
     Checkpoints in ``checkpoint_dir`` make a rerun resume (and let a torchrun launch or a worker process hand its
-    finished models to the notebook)."""
+    finished models to the notebook). ``feature_caches``: per task the fold's feature maps (split -> video ->
+    maps) that a worker process computed for the same extractor on the same ``THREADS`` (the same floats), used
+    instead of computing them again; None: computed here."""
 
     from cpdyn.dynamics import lstm_kernel
     from cpdyn.models import code_record
@@ -363,12 +373,12 @@ def train_stage(
         freeze(net.to(pick_device(device)))
         if id(net) not in loaded:
             videos = extractor_videos(net, videos_csv, segment_dir, split_csv)
+            shown = progress if is_main_process() else False
             loaded[id(net)] = (
                 videos,
-                {
-                    s: cache_features(net, videos.subset(s), cfg.precision, progress if is_main_process() else False)
-                    for s in ("train", "val", "test")
-                },
+                feature_caches[task]
+                if feature_caches is not None
+                else {s: cache_features(net, videos.subset(s), cfg.precision, shown) for s in ("train", "val", "test")},
             )
         data[task], caches[task] = loaded[id(net)]
         extractor_code = code_record(state["spec"]["backbone"])  # what the extractor's network runs of models.py
@@ -433,8 +443,7 @@ def registry_code() -> tuple[str, dict[str, str]]:
     from cpdyn.dynamics import registry
 
     source = Path(registry.__file__).read_text()
-    lines = source.splitlines(keepends=True)
-    entries, cut = {}, set()
+    entries, cut = {}, []
     for node in ast.parse(source).body:
         call = node.value if isinstance(node, ast.Expr) else None
         if isinstance(call, ast.Call) and isinstance(call.func, ast.Name) and call.func.id == "register":
@@ -443,8 +452,8 @@ def registry_code() -> tuple[str, dict[str, str]]:
             if not isinstance(name, str):
                 raise CpdynError(f"{REGISTRY_FILE}:{node.lineno}: register(DynamicsModel(...)) with its name first")
             entries[name] = _digest(ast.get_source_segment(source, node))
-            cut.update(range(node.lineno - 1, node.end_lineno))
-    return _digest("".join(line for i, line in enumerate(lines) if i not in cut)), entries
+            cut.append(node)
+    return _digest_without(source, cut), entries
 
 
 def _digest(text: str) -> str:
@@ -452,6 +461,16 @@ def _digest(text: str) -> str:
     import hashlib
 
     return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+def _digest_without(source: str, nodes) -> str:
+    """``_digest`` of a module's ``source`` without the lines of some of its top-level statements (``nodes``, from
+    ``ast.parse(source).body``; a class or function from its first decorator)."""
+    cut = set()
+    for node in nodes:
+        first = min([node.lineno] + [d.lineno for d in getattr(node, "decorator_list", ())])
+        cut.update(range(first - 1, node.end_lineno))
+    return _digest("".join(line for i, line in enumerate(source.splitlines(keepends=True)) if i not in cut))
 
 
 def _module_file(module: str) -> str:
@@ -475,13 +494,8 @@ def network_code(kind: str) -> dict[str, str]:
     for module in network_modules():
         path = Path(importlib.import_module(module).__file__)
         source = path.read_text()
-        lines = source.splitlines(keepends=True)
-        cut = set()
-        for node in ast.parse(source).body:
-            if isinstance(node, ast.ClassDef) and node.name in classes:
-                first = min([node.lineno] + [d.lineno for d in node.decorator_list])
-                cut.update(range(first - 1, node.end_lineno))
-        out[_module_file(module)] = _digest("".join(line for i, line in enumerate(lines) if i not in cut))
+        cut = [node for node in ast.parse(source).body if isinstance(node, ast.ClassDef) and node.name in classes]
+        out[_module_file(module)] = _digest_without(source, cut)
     for cls in get_model(kind).network_class().__mro__:
         if cls.__module__.startswith("cpdyn."):
             out[f"{_module_file(cls.__module__)}:{cls.__qualname__}"] = _digest(inspect.getsource(cls))
