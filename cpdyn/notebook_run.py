@@ -1,5 +1,5 @@
 """``python -m cpdyn.notebook_run -k python3 IN OUT -p ...``: papermill's own command line, with its options, as
-the DVC stages run their notebooks. It differs from the ``papermill`` command in four things:
+the DVC stages run their notebooks. It differs from the ``papermill`` command in three things:
 
 * when a cell fails, it prints what the notebook shows of the error (for a ``CpdynError`` its one-line message,
   which names the file and the fix; for a bug in cpdyn its traceback and a line saying so) instead of
@@ -8,13 +8,12 @@ the DVC stages run their notebooks. It differs from the ``papermill`` command in
 * Ctrl-C (SIGINT) or a SIGTERM stops the kernel and prints one line (interrupted, the stage not finished,
   rerun ``dvc repro``) instead of the tracebacks of papermill's and the kernel's sockets, and exits 130;
 * a full disk met by papermill itself (writing ``OUT``) is one line naming the file and the bytes free, exit 2;
-  torch that could not be loaded for lack of memory is one line too, exit 2;
-* the kernel talks to papermill over Unix sockets, not TCP on localhost (``kernel_over_ipc``), so no stage
-  prints ipykernel's warning that its TCP traffic is unencrypted.
+  torch that could not be loaded for lack of memory is one line too, exit 2.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import sys
@@ -45,11 +44,22 @@ def _kernels_of(pid: int) -> list[int]:
     return children
 
 
+def _connection_file(pid: int) -> str | None:
+    """The connection file a kernel was started with (``-f FILE`` on its command line, from /proc), or None."""
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as fh:
+            args = fh.read().decode(errors="replace").split("\0")
+    except OSError:
+        return None
+    return args[args.index("-f") + 1] if "-f" in args[:-1] else None
+
+
 def _stop(signum, frame):
     """On SIGINT or SIGTERM: stop the kernel (it runs in a session of its own, so the terminal's Ctrl-C does not
-    reach it), say so in one line, and exit 130 without unwinding papermill's sockets (whose cleanup prints
-    tracebacks when a poll is interrupted)."""
+    reach it) and remove its connection file, say so in one line, and exit 130 without unwinding
+    papermill's sockets (whose cleanup prints tracebacks when a poll is interrupted)."""
     for child in _kernels_of(os.getpid()):
+        connection_file = _connection_file(child)
         try:
             os.killpg(child, signal.SIGKILL)  # the kernel and anything it started
         except OSError:
@@ -57,28 +67,11 @@ def _stop(signum, frame):
                 os.kill(child, signal.SIGKILL)
             except OSError:
                 pass
+        if connection_file is not None:  # a shutdown removes it; a killed kernel leaves it
+            with contextlib.suppress(OSError):
+                os.remove(connection_file)
     print(f"\n{INTERRUPTED}", file=sys.stderr, flush=True)
     os._exit(130)
-
-
-# a Unix socket's path holds at most 107 bytes on Linux (103 on macOS and the BSDs): the kernel's longest, in
-# Jupyter's runtime folder, is "kernel-<36-character id>-ipc-<n>"
-SOCKET_PATH_MAX = 107 if sys.platform.startswith("linux") else 103
-IPC_NAME = "/kernel-00000000-0000-0000-0000-000000000000-ipc-5"
-
-
-def kernel_over_ipc() -> bool:
-    """Have the notebook's kernel talk to papermill over Unix sockets in Jupyter's runtime folder, not TCP on
-    localhost, where the platform has them and their paths fit: over TCP ipykernel warns in every stage that its
-    traffic is unencrypted. Sets jupyter_client's default transport for this process (papermill's command line
-    passes no kernel manager options); returns whether it did. Elsewhere the kernel keeps TCP, and the warning."""
-    from jupyter_client.connect import ConnectionFileMixin
-    from jupyter_core.paths import jupyter_runtime_dir
-
-    if os.name != "posix" or len((jupyter_runtime_dir() + IPC_NAME).encode()) > SOCKET_PATH_MAX:
-        return False
-    ConnectionFileMixin.transport.default_value = "ipc"
-    return True
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -90,7 +83,6 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGINT, _stop)
     signal.signal(signal.SIGTERM, _stop)
-    kernel_over_ipc()
     try:
         papermill.main(args=argv, prog_name="papermill", standalone_mode=False)
     except PapermillExecutionError as err:

@@ -3,8 +3,6 @@ cpdyn with its traceback and a line saying it is a bug, an error in the cell's o
 
 import json
 import re
-import tempfile
-from pathlib import Path
 
 import nbformat
 import pytest
@@ -80,26 +78,3 @@ def test_a_stage_with_a_bad_param_ends_with_the_param_error_alone(tmp_path):
         "ParamError: params.yaml with overrides input_px: segment.input_px must be a whole number, got 'big'; "
         "fix it there (or in the overrides)"
     )
-
-
-@pytest.mark.parametrize("long_runtime_dir", [False, True], ids=["ipc", "tcp-where-the-socket-path-is-too-long"])
-def test_a_stage_notebook_runs_its_kernel_over_unix_sockets_where_their_paths_fit(
-    tmp_path, monkeypatch, long_runtime_dir
-):
-    nb = nbformat.v4.new_notebook()
-    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
-    nb.cells = [nbformat.v4.new_code_cell("print(6 * 7)")]
-    nbformat.write(nb, tmp_path / "in.ipynb")
-    # Jupyter's runtime folder, where the sockets go: a short one (pytest's tmp_path is too long for a socket's
-    # path), or one too long
-    with tempfile.TemporaryDirectory(prefix="rt") as short:
-        runtime = tmp_path / ("r" * 120) if long_runtime_dir else Path(short)
-        monkeypatch.setenv("JUPYTER_RUNTIME_DIR", str(runtime))
-        cmd = ["python", "-m", "cpdyn.notebook_run", "-k", "python3", str(tmp_path / "in.ipynb")]
-        done = run([*cmd, str(tmp_path / "out.ipynb")], REPO)
-        assert done.returncode == 0, done.stderr[-2000:]
-        assert not list(runtime.glob("kernel-*"))  # the kernel's sockets and connection file removed after it
-    executed = json.loads((tmp_path / "out.ipynb").read_text())
-    assert "".join(executed["cells"][0]["outputs"][0]["text"]) == "42\n"
-    # over TCP ipykernel warns that the traffic is unencrypted; over Unix sockets it has nothing to say
-    assert ("running over TCP without encryption" in done.stderr) is long_runtime_dir, done.stderr[-2000:]

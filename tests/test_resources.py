@@ -190,7 +190,9 @@ def test_ctrl_c_stops_the_kernel_and_prints_one_line(tmp_path):
     nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
     nb.cells = [
         nbformat.v4.new_code_cell(
-            f"import os, pathlib, time\npathlib.Path({str(marker)!r}).write_text(str(os.getpid()))\ntime.sleep(120)"
+            "import os, pathlib, sys, time\n"
+            f"pathlib.Path({str(marker)!r}).write_text(f'{{os.getpid()}} {{sys.argv[sys.argv.index(\"-f\") + 1]}}')\n"
+            "time.sleep(120)"
         )
     ]
     nbformat.write(nb, tmp_path / "in.ipynb")
@@ -208,7 +210,9 @@ def test_ctrl_c_stops_the_kernel_and_prints_one_line(tmp_path):
     while not marker.exists() and time.time() < deadline and proc.poll() is None:
         time.sleep(0.2)
     assert marker.exists(), proc.communicate(timeout=30)
-    kernel = int(marker.read_text())
+    kernel, connection_file = marker.read_text().split(" ", 1)
+    kernel = int(kernel)
+    assert Path(connection_file).is_file()
     os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C sends to the foreground job
     out, err = proc.communicate(timeout=60)
     lines = [ln for ln in err.splitlines() if ln.strip()]
@@ -216,6 +220,7 @@ def test_ctrl_c_stops_the_kernel_and_prints_one_line(tmp_path):
     assert "Traceback" not in err and "ZMQError" not in err
     time.sleep(1)
     assert not Path(f"/proc/{kernel}").exists() or "zombie" in Path(f"/proc/{kernel}/status").read_text().lower()
+    assert not Path(connection_file).exists()  # the kernel's connection file not left behind
 
 
 def _low_memory():
