@@ -170,7 +170,8 @@ def baselines(train_by_fold, test_seq: dict[str, pd.DataFrame], n_boot: int, see
     """Chance, majority class (of the training videos) and, for weight, the shape-prior baseline: the
     training-majority weight class of the predicted shape (and of the true shape). ``train_by_fold``: fold ->
     that fold's training videos (or one table for a single fold); each test sequence (``fold`` column, else
-    the only fold) is judged against its own fold's training videos. The intervals resample garments."""
+    the only fold) is judged against its own fold's training videos. The intervals resample garments. Sequences
+    of several training seeds (a ``seed`` column in both tasks' tables) read the shape their own seed predicted."""
     if isinstance(train_by_fold, pd.DataFrame):
         train_by_fold = {1: train_by_fold}
 
@@ -199,8 +200,9 @@ def baselines(train_by_fold, test_seq: dict[str, pd.DataFrame], n_boot: int, see
         out["weight"]["shape_prior_true_shape_acc"] = round(float(true_shape_ok.mean()), 4)
         out["weight"]["shape_prior_true_shape_ci95"] = ci(true_shape_ok, seq)
         if "shape" in test_seq:
-            pred_shape = test_seq["shape"].set_index("video_id")["predicted"]
-            shapes = seq["video_id"].map(pred_shape)
+            keys = [k for k in ("seed", "video_id") if k in seq.columns and k in test_seq["shape"].columns]
+            shapes = seq[keys].merge(test_seq["shape"][[*keys, "predicted"]], on=keys, how="left", validate="m:1")
+            shapes = shapes["predicted"].to_numpy()
             ok = np.array([prior[f].get(s) == a for f, s, a in zip(fold, shapes, seq["actual"])])
             out["weight"]["shape_prior_predicted_shape_acc"] = round(float(ok.mean()), 4)
             out["weight"]["shape_prior_predicted_shape_ci95"] = ci(ok, seq)

@@ -225,3 +225,65 @@ def test_the_motion_tests_pool_the_training_seeds_and_report_each_seeds_own():
     assert seeds["beats_frame_ma_every_seed"] is False  # the weak seed's own interval includes zero
     assert seeds["continuous_acc_std"] == pytest.approx(np.std([1.0, 0.5], ddof=1), abs=1e-4)
     assert motion["minus_frame_ma"] == pytest.approx(0.25)  # the seed-pooled paired gain, seeds together
+
+
+def _summary_outcome(fold, garments, shape_predicted, weight_predicted):
+    """One fold's sequences of both tasks (pants, heavy) with the given decisions, each video's single frames
+    (two frames: one right, one wrong, for either task) and its training videos (two heavy pants)."""
+    import pandas as pd
+
+    from cpdyn.evaluation.predict import FoldOutcome
+
+    videos = [f"{g}_move1" for g in garments]
+    common = {"video_id": videos, "garment": garments, "shape": ["pant"] * len(videos), "fold": fold}
+    common |= {"windows": 3, "window_acc": 0.5, "early_windows": 3, "early_frames": 5, "frames": 5}
+    out = FoldOutcome(fold)
+    for task, actual, predicted, other in (
+        ("shape", "pant", shape_predicted, "towel"),
+        ("weight", "heavy", weight_predicted, "light"),
+    ):
+        out.sequences[task] = pd.DataFrame(
+            {**common, "actual": actual, "predicted": predicted, "early_predicted": predicted}
+        )
+        classes = ("pant", "shirt", "sweater", "towel", "tshirt") if task == "shape" else ("light", "medium", "heavy")
+        rows = []
+        for v in videos:
+            for k, said in enumerate((actual, other)):
+                rows.append({"video_id": v, "frame_index": k, "task": task, "actual": actual, "predicted": said})
+                rows[-1] |= {f"p_{c}": 0.1 + 0.8 * (c == said) for c in classes}
+        out.single[task] = pd.DataFrame(rows)
+        out.probs[task] = {v: np.tile([0.1 + 0.8 * (c == predicted) for c in classes], (3, 1)) for v in videos}
+    out.train_videos = pd.DataFrame(
+        {"video_id": ["a", "b"], "garment": ["pant_9", "pant_9"], "shape": "pant", "weight_class": "heavy"}
+    )
+    return out
+
+
+def test_step_5s_summary_is_the_seed_mean_and_the_shape_prior_reads_each_seeds_own_shape():
+    from cpdyn.config import ContinuousConfig
+    from cpdyn.evaluation.pooling import pool_folds
+
+    cfg = ContinuousConfig(window=3, margin=0.2, patience=3, n_boot=200, precision="fp32", seed=0)
+    garments = {1: ["pant_1", "pant_2"], 2: ["pant_3", "pant_4"]}
+    # seed 42 right on every sequence of both tasks; seed 43 wrong on both tasks of fold 1's garments
+    by_seed = {
+        42: [_summary_outcome(f, g, "pant", "heavy") for f, g in garments.items()],
+        43: [
+            _summary_outcome(1, garments[1], "towel", "light"),
+            _summary_outcome(2, garments[2], "pant", "heavy"),
+        ],
+    }
+    ev = pool_folds(by_seed, cfg)
+    shape, weight = ev.summary["shape"], ev.summary["weight"]
+    assert shape["seeds"] == [42, 43] and shape["sequences"] == 4  # four test sequences, each decided per seed
+    assert shape["continuous_acc"] == pytest.approx(0.75) == weight["continuous_acc"]  # mean of 1.0 and 0.5
+    assert shape["single_frame_acc"] == pytest.approx(0.5)  # the single frames once, not once per seed
+    assert shape["continuous_minus_single"] == pytest.approx(0.25)  # the seeds' decisions paired with them
+    assert ev.fold_summaries["shape"]["1"]["continuous_acc"] == pytest.approx(0.5)  # fold 1: 1.0 and 0.0
+    assert (
+        ev.fold_summaries["shape"]["2"]["continuous_acc"] == 1.0 and ev.fold_summaries["shape"]["2"]["sequences"] == 2
+    )
+    # the weight read off the predicted shape: pant -> heavy where a seed said pant; seed 43 said towel on fold 1
+    assert ev.baselines["weight"]["shape_prior_predicted_shape_acc"] == pytest.approx(0.75)
+    assert len(ev.sequences["shape"]) == 4 and set(ev.sequences["shape"]["predicted"]) == {"pant"}  # seed 42's
+    assert ev.curves["shape"]["accuracy"].tolist() == pytest.approx([0.75] * 3)  # after 1, 2, 3 windows: both seeds

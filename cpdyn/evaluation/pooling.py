@@ -74,26 +74,30 @@ def sequences_table(sequences: dict[str, pd.DataFrame]) -> pd.DataFrame:
     return pd.concat([s.assign(task=t) for t, s in sequences.items()], ignore_index=True)
 
 
-def pool_folds(parts: list[FoldOutcome], cfg: ContinuousConfig) -> Evaluation:
-    """Every statistic of step 5 over the pooled test sequences of ``parts`` (each fold's unseen garments),
-    its intervals resampling garments, and each fold's own summary (``Evaluation.fold_summaries``); the tests
-    of the motion hypothesis are ``pool_seeds``' (every seed's parts), which ``evaluate`` adds."""
+def pool_folds(parts_by_seed: dict[int, list[FoldOutcome]], cfg: ContinuousConfig) -> Evaluation:
+    """Every statistic of step 5 over the pooled test sequences of the folds (each fold's unseen garments; per
+    training seed of step 4 its folds' parts): the summary, each fold's own (``Evaluation.fold_summaries``),
+    the baselines (``summaries_over_seeds``) and the accuracy after each number of windows over every seed, and
+    the first seed's sequence table, window probabilities and the models' beliefs, one decision per test
+    sequence. The tests of the motion hypothesis are ``pool_seeds``', which ``evaluate`` adds."""
+    parts = parts_by_seed[next(iter(parts_by_seed))]
     ev = Evaluation({}, {}, {}, {}, {}, pd.concat([p.test_videos for p in parts], ignore_index=True))
     for task in parts[0].sequences:
         classes = TASK_CLASSES[task]
         seq = pd.concat([p.sequences[task] for p in parts], ignore_index=True)
-        single = pd.concat([p.single[task] for p in parts], ignore_index=True)
         probs = {v: x for p in parts for v, x in p.probs[task].items()}
-        labels = dict(zip(seq.video_id, seq.actual))
-        curve = cp.accuracy_by_windows([(probs[v], classes.index(labels[v])) for v in seq.video_id])
+        curve = cp.accuracy_by_windows(
+            [
+                (p.probs[task][v], classes.index(actual))
+                for seed_parts in parts_by_seed.values()
+                for p in seed_parts
+                for v, actual in zip(p.sequences[task].video_id, p.sequences[task].actual, strict=True)
+            ]
+        )
         curve.insert(1, "frames", curve["windows"] + cfg.window - 1)
         ev.window_probs[task], ev.sequences[task], ev.curves[task] = probs, seq, curve
-        ev.summary[task] = task_summary(seq, single, classes, cfg)
-        ev.fold_summaries[task] = {
-            str(p.fold): task_summary(p.sequences[task], p.single[task], classes, cfg) for p in parts
-        }
+    ev.summary, ev.fold_summaries, ev.baselines = summaries_over_seeds(parts_by_seed, cfg)
     ev.dynamics_frames = pd.concat([p.beliefs for p in parts], ignore_index=True)
-    ev.baselines = cp.baselines({p.fold: p.train_videos for p in parts}, ev.sequences, cfg.n_boot, cfg.seed)
     return ev
 
 
@@ -192,6 +196,36 @@ def seed_ensembles(parts_by_seed: dict[int, list[FoldOutcome]], cfg: ContinuousC
                 "seeds": seeds,
             }
     return out
+
+
+def summaries_over_seeds(parts_by_seed: dict[int, list[FoldOutcome]], cfg: ContinuousConfig) -> tuple[dict, dict, dict]:
+    """``pool_folds``' summary, each fold's summary and the baselines over every training seed of step 4: per task
+    every seed's sequences of every fold together (tagged with their ``seed``), each paired with the same single
+    frames (step 3's, which no step-4 seed changes). So every figure of the paper's LSTM is its seed mean, and
+    its interval resamples garments with their sequences of every seed (as ``pool_seeds``' tests); the single
+    frames' figures are those of one seed. Returns (task -> summary, task -> fold -> summary, task -> baselines)."""
+    seeds = list(parts_by_seed)
+    first = parts_by_seed[seeds[0]]
+    summary, by_fold, sequences = {}, {}, {}
+    for task in first[0].sequences:
+        classes = TASK_CLASSES[task]
+        tagged = [[p.sequences[task].assign(seed=s) for p in parts_by_seed[s]] for s in seeds]  # seed -> fold
+        sequences[task] = pd.concat([fold for seed in tagged for fold in seed], ignore_index=True)
+        single = pd.concat([p.single[task] for p in first], ignore_index=True)
+        # "sequences": the test sequences (each decided once per seed)
+        summary[task] = task_summary(sequences[task], single, classes, cfg) | {
+            "sequences": sum(len(p.sequences[task]) for p in first),
+            "seeds": seeds,
+        }
+        by_fold[task] = {
+            str(p.fold): task_summary(
+                pd.concat([seed[f] for seed in tagged], ignore_index=True), p.single[task], classes, cfg
+            )
+            | {"sequences": len(p.sequences[task])}
+            for f, p in enumerate(first)
+        }
+    baselines = cp.baselines({p.fold: p.train_videos for p in first}, sequences, cfg.n_boot, cfg.seed)
+    return summary, by_fold, baselines
 
 
 def task_summary(seq: pd.DataFrame, single: pd.DataFrame, classes, cfg: ContinuousConfig) -> dict:

@@ -22,8 +22,10 @@ def evaluate(
     """Continuous perception of every test video of every fold step 3 trained the selected extractor on
     (each fold's own extractor and step 4's models of that fold, for every training seed step 4 ran), against
     the single-frame network. Every figure pools the folds' unseen garments, its intervals resampling
-    garments; ``fold_summaries`` gives each fold's own. The sequence tables and summaries are the first
-    seed's; the tests of the motion hypothesis (``dynamics``) pool every seed (``pool_seeds``)."""
+    garments; ``fold_summaries`` gives each fold's own. The summaries, each fold's and the baselines pool every
+    training seed (``pooling.summaries_over_seeds``: seed means, intervals over garments and seeds), as the
+    accuracy by windows and the tests of the motion hypothesis (``dynamics``, ``pool_seeds``) do; the sequence
+    table, the window probabilities and the confusions are the first seed's, one decision per test sequence."""
     folds = files.read_folds(ablation_dir)
     frame_pred = read_stage_table(Path(ablation_dir) / files.TEST_PREDICTIONS, "ablation", ("video_id", "task"))
     by_fold = [
@@ -40,8 +42,8 @@ def evaluate(
         for fold in bar(folds, progress, desc="folds", unit="fold")
     ]
     seeds = list(by_fold[0])
-    ev = pool_folds([parts[seeds[0]] for parts in by_fold], cfg)
     by_seed = {seed: [parts[seed] for parts in by_fold] for seed in seeds}
+    ev = pool_folds(by_seed, cfg)
     ev.dynamics = pool_seeds(by_seed, cfg)
     for task, kinds in seed_ensembles(by_seed, cfg).items():  # beside each model's seed mean
         for kind, ensemble in kinds.items():

@@ -501,3 +501,19 @@ def noise_sentence(noise: dict) -> str:
             + " on step 3's first fold: a difference of that size between two runs of the study is noise."
         )
     return text
+
+
+def seeds_sentence(continuous: dict) -> str:
+    """Which of step 4's training seeds step 5's figures rest on (``continuous``: its summary), in words: the
+    paper's LSTM's seed means (intervals over garments and seeds) in the tables, the verdicts, the targets and
+    the accuracy by windows; the first seed's models in the confusion matrices and the traces."""
+    seeds = next(iter(continuous.values()), {}).get("seeds", [])
+    if len(seeds) < 2:
+        return ""
+    return (
+        f"The paper's LSTM's figures (continuous, early stop, their differences, the shape prior of its predicted "
+        f"shape), the verdicts and the targets are its seed means over step 4's {len(seeds)} training seeds "
+        f"({', '.join(map(str, seeds))}), as is the accuracy after each number of windows, each interval resampling "
+        f"garments with their sequences of every seed; the confusion matrices and the traces show the first seed's "
+        f"models ({seeds[0]}), one decision per test sequence."
+    )
