@@ -460,3 +460,10 @@ def test_the_grid_text_words_step_3s_decisions_and_the_intervals_against_chance(
     assert "(chance 25 %)" in shape and "Interval above chance: none (0 of 3" in shape  # 25 % is not above 25 %
     assert "pant_4, towel_4, tshirt_4 train in every fold and are never tested" in text
     assert "The data has no shape sweater: chance and every class average are over the classes present" in text
+
+
+def test_the_seeds_sentence_names_step_4s_seeds_and_is_silent_for_one():
+    three = {"shape": {"seeds": [42, 43, 44]}, "weight": {"seeds": [42, 43, 44]}}
+    text = tables.seeds_sentence(three)
+    assert "3 training seeds (42, 43, 44)" in text and "first seed's models (42)" in text  # the one wording test
+    assert tables.seeds_sentence({"shape": {"seeds": [42]}}) == "" == tables.seeds_sentence({"shape": {}})

@@ -506,7 +506,7 @@ def noise_sentence(noise: dict) -> str:
 def seeds_sentence(continuous: dict) -> str:
     """Which of step 4's training seeds step 5's figures rest on (``continuous``: its summary), in words: the
     paper's LSTM's seed means (intervals over garments and seeds) in the tables, the verdicts, the targets and
-    the accuracy by windows; the first seed's models in the confusion matrices and the traces."""
+    the accuracy by windows; the first seed's models in the confusion matrices, the traces and the phase table."""
     seeds = next(iter(continuous.values()), {}).get("seeds", [])
     if len(seeds) < 2:
         return ""
@@ -514,6 +514,6 @@ def seeds_sentence(continuous: dict) -> str:
         f"The paper's LSTM's figures (continuous, early stop, their differences, the shape prior of its predicted "
         f"shape), the verdicts and the targets are its seed means over step 4's {len(seeds)} training seeds "
         f"({', '.join(map(str, seeds))}), as is the accuracy after each number of windows, each interval resampling "
-        f"garments with their sequences of every seed; the confusion matrices and the traces show the first seed's "
-        f"models ({seeds[0]}), one decision per test sequence."
+        f"garments with their sequences of every seed; the confusion matrices, the traces and the accuracy in each "
+        f"phase of the drop show the first seed's models ({seeds[0]}), one decision per test sequence."
     )
