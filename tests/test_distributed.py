@@ -1,4 +1,5 @@
-"""torchrun with 2 CPU processes (Gloo, DDP) matches one process with the same global batch."""
+"""torchrun with 2 CPU processes (Gloo, DDP) matches one process with the same global batch: step 3's classifier
+and step 4's models beside the paper's LSTM (one by one and as stacks of seeds)."""
 
 import os
 import subprocess
@@ -30,13 +31,41 @@ if world > 1:
     torch.distributed.destroy_process_group()
 """
 
+# step 4's models that read per-frame features, one by one and as a stack of two seeds; the videos are of two
+# lengths, so the two processes' halves of a batch hold different numbers of frames
+MOTION_SCRIPT = r"""
+import sys, torch
+sys.path.insert(0, {repo!r})
+from tests.test_stacked import _features
+from cpdyn.dynamics.motion import train_motion_model
+from cpdyn.dynamics.stacked import train_motion_stack
+from cpdyn.training import dist_info
+if "--single" not in sys.argv:
+    torch.distributed.init_process_group("gloo")
+torch.set_num_threads(1)
+train, val = _features(1, 16, 5), _features(2, 8, 5)  # 16 videos: 2 global batches of 8 an epoch
+recipe = dict(hidden=8, epochs=3, lr=0.01, batch_size=8, progress=False)
+out = {{}}
+kept = lambda model, history, epoch: {{"state": model.state_dict(), "history": history.to_dict("list"), "epoch": epoch}}
+for kind in ("sequence", "motion", "frame"):
+    out[kind] = kept(*train_motion_model(kind, "shape", train, val, seed=3, **recipe))
+for kind in ("sequence", "frame"):
+    stack = train_motion_stack(kind, "shape", train, val, seeds=(3, 4), **recipe)
+    out.update({{f"{{kind}} stack {{seed}}": kept(*trained) for seed, trained in zip((3, 4), stack)}})
+rank, world = dist_info()
+if rank == 0:
+    torch.save({{"models": out, "world": world}}, sys.argv[1])
+if world > 1:
+    torch.distributed.destroy_process_group()
+"""
+
 TOLERANCE = 1e-4  # max abs difference of any weight after 2 epochs (float sums in another order)
 
 
-@pytest.mark.slow
-def test_torchrun_two_processes_match_one(tmp_path):
+def _single_and_torchrun(tmp_path, script_text: str, port: int) -> tuple[dict, dict]:
+    """``script_text`` run in one process and under ``torchrun --nproc_per_node 2``: what rank 0 saved of each."""
     script = tmp_path / "train_tiny.py"
-    script.write_text(SCRIPT.format(repo=str(REPO)))
+    script.write_text(script_text.format(repo=str(REPO)))
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     single = subprocess.run(
         [sys.executable, str(script), str(tmp_path / "single.pt"), "--single"],
@@ -54,7 +83,7 @@ def test_torchrun_two_processes_match_one(tmp_path):
             "--nproc_per_node",
             "2",
             "--master_port",
-            "29517",
+            str(port),
             str(script),
             str(tmp_path / "ddp.pt"),
         ],
@@ -66,8 +95,35 @@ def test_torchrun_two_processes_match_one(tmp_path):
     assert ddp.returncode == 0, ddp.stderr[-3000:]
     a, b = torch.load(tmp_path / "single.pt"), torch.load(tmp_path / "ddp.pt")
     assert a["world"] == 1 and b["world"] == 2
-    diff = max((a["state"][k] - b["state"][k]).abs().max().item() for k in a["state"])
+    return a, b
+
+
+def _weight_gap(a: dict, b: dict) -> float:
+    return max((a[k].float() - b[k].float()).abs().max().item() for k in a)
+
+
+@pytest.mark.slow
+def test_torchrun_two_processes_match_one(tmp_path):
+    a, b = _single_and_torchrun(tmp_path, SCRIPT, 29517)
+    diff = _weight_gap(a["state"], b["state"])
     moved = max((a["state"][k].float() - torch.zeros(1)).abs().max().item() for k in a["state"])
     assert moved > 0 and diff < TOLERANCE, diff
     for key in ("train_loss", "train_shape_acc", "val_shape_acc"):
         assert torch.allclose(torch.tensor(a["history"][key]), torch.tensor(b["history"][key]), atol=1e-4), key
+
+
+@pytest.mark.slow
+def test_step_4s_motion_models_under_torchrun_match_one_process(tmp_path):
+    """Each process trains on its half of every batch, DDP averages the gradients with each half weighed by its
+    frames, and the training tallies are summed over the processes: the models and their histories are the
+    one-process run's (before, each process trained on its half alone, and rank 0's model was kept)."""
+    a, b = _single_and_torchrun(tmp_path, MOTION_SCRIPT, 29518)
+    assert set(a["models"]) == set(b["models"]) and len(a["models"]) == 7
+    for name, one in a["models"].items():
+        two = b["models"][name]
+        assert _weight_gap(one["state"], two["state"]) < TOLERANCE, name
+        assert one["epoch"] == two["epoch"], name
+        for key in ("train_loss", "train_acc", "val_loss", "val_acc"):
+            assert torch.allclose(torch.tensor(one["history"][key]), torch.tensor(two["history"][key]), atol=1e-5), (
+                f"{name}: {key}"
+            )

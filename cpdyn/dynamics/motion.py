@@ -33,7 +33,7 @@ from cpdyn.dynamics import stacked_ops as ops
 from cpdyn.dynamics.registry import DYNAMICS_MODELS, check_built, get_model
 from cpdyn.errors import CpdynError
 from cpdyn.labels import TASK_CLASSES
-from cpdyn.training import epoch_batches
+from cpdyn.training import all_reduce_sum, dist_info, distributed, epoch_batches
 
 POOLED_SIDE = 3  # the feature maps are average-pooled to at most 3 x 3 cells per channel
 
@@ -151,9 +151,24 @@ def _padded(sequences: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
     return x, torch.arange(x.shape[1])[None] < lengths[:, None]
 
 
+def global_batch_weights(counts: torch.Tensor) -> torch.Tensor | None:
+    """Under torchrun, per loss the factor that makes DistributedDataParallel's gradient (the mean of the
+    processes' gradients) the gradient of the mean over the whole global batch, where each process's loss is the
+    mean over its own ``counts`` frames: ``counts * world / (counts summed over the processes)``. Videos differ in
+    length, so the processes' parts of a batch differ in frames, and the plain mean of their means would weigh a
+    frame of a short part more. None in one process (the loss is used as it is)."""
+    world = dist_info()[1]
+    if world == 1:
+        return None
+    total = counts.double().clone()
+    torch.distributed.all_reduce(total)
+    return (counts.double() * world / total.clamp_min(1)).float()
+
+
 def _epoch(model, features, labels, ids, batch_size, seed, epoch, optimiser=None) -> tuple[float, float]:
-    """One pass over the videos ``ids`` (training when an optimiser is given): (mean CE per frame, frame
-    accuracy). Padding is masked out of the loss and the accuracy."""
+    """One pass over the videos ``ids`` (training when an optimiser is given, ``model`` then wrapped by
+    ``distributed``: each process trains on its share of every batch, and the epoch's tallies are summed over
+    the processes): (mean CE per frame, frame accuracy). Padding is masked out of the loss and the accuracy."""
     model.train(optimiser is not None)
     loss_sum, correct, frames = 0.0, 0, 0
     for idx in epoch_batches(len(ids), batch_size, seed, epoch, shuffle=optimiser is not None):
@@ -163,14 +178,17 @@ def _epoch(model, features, labels, ids, batch_size, seed, epoch, optimiser=None
         with torch.set_grad_enabled(optimiser is not None):
             logits, _ = model(x)
             loss = nn.functional.cross_entropy(logits[mask], y[mask])
-        if optimiser is not None:
-            optimiser.zero_grad()
-            loss.backward()
-            optimiser.step()
         n = int(mask.sum())
+        if optimiser is not None:
+            weight = global_batch_weights(torch.tensor([n]))
+            optimiser.zero_grad()
+            (loss if weight is None else loss * weight[0]).backward()
+            optimiser.step()
         loss_sum += loss.item() * n
         correct += int((logits.argmax(2)[mask] == y[mask]).sum())
         frames += n
+    if optimiser is not None:
+        loss_sum, correct, frames = all_reduce_sum([loss_sum, correct, frames])
     return loss_sum / max(frames, 1), correct / max(frames, 1)
 
 
@@ -213,8 +231,9 @@ def train_motion_model(
         desc=f"{kind} {task}",
         postfix=lambda row: {"val_acc": round(row["val_acc"], 3)},
     )
+    trainer = distributed(model)  # under torchrun: DDP, gradients averaged over the processes
     for epoch in run.epochs():
-        train_loss, train_acc = _epoch(model, features, labels, ids, batch_size, seed, epoch, optimiser)
+        train_loss, train_acc = _epoch(trainer, features, labels, ids, batch_size, seed, epoch, optimiser)
         val_loss, val_acc = _epoch(model, val_features, val_labels, val_ids, batch_size, seed, epoch)
         best.update(val_acc, epoch, model)
         row = {"train_loss": train_loss, "train_acc": train_acc, "val_loss": val_loss, "val_acc": val_acc}

@@ -20,7 +20,8 @@ import torch
 from torch import nn
 
 from cpdyn.checkpoints import TrainingRun
-from cpdyn.training import epoch_batches
+from cpdyn.dynamics.motion import global_batch_weights
+from cpdyn.training import all_reduce_sum, distributed, epoch_batches
 
 
 class Stack(nn.Module):
@@ -95,7 +96,8 @@ def _padded_batch(features: dict, labels: dict, batches: list[list[str]]):
 
 def _motion_epoch(stack, features, labels, ids, batch_size, seeds, epoch, optimiser=None) -> tuple[list, list]:
     """One pass of every member over the videos ``ids`` (training with an optimiser, each member in its own seed's
-    order; evaluation in the recorded order): per member (mean CE per frame, frame accuracy), padding masked out."""
+    order, ``stack`` then wrapped by ``distributed``; evaluation in the recorded order): per member (mean CE per
+    frame, frame accuracy), padding masked out."""
     train = optimiser is not None
     stack.train(train)
     orders = [epoch_batches(len(ids), batch_size, s, epoch, shuffle=train) for s in seeds]
@@ -109,12 +111,15 @@ def _motion_epoch(stack, features, labels, ids, batch_size, seeds, epoch, optimi
             counts = mask.sum((1, 2))
             losses = (ce * mask).sum((1, 2)) / counts  # each member's mean over its real frames
         if train:
+            weights = global_batch_weights(counts)  # under torchrun: each member's mean over the global batch
             optimiser.zero_grad()
-            losses.sum().backward()
+            (losses if weights is None else losses * weights).sum().backward()
             optimiser.step()
         loss_sum += losses.detach().numpy() * counts.numpy()
         correct += ((logits.argmax(3) == y) & mask).sum((1, 2)).numpy()
         frames += counts.numpy()
+    if train:  # under torchrun: every process's share of the batches
+        loss_sum, correct, frames = (np.array(all_reduce_sum(list(a))) for a in (loss_sum, correct, frames))
     frames = np.maximum(frames, 1)
     return list(loss_sum / frames), list(correct / frames)
 
@@ -164,8 +169,9 @@ def train_motion_stack(
         desc=f"{kind} {task} ({len(seeds)} seeds)",
         postfix=lambda row: {"val_acc": round(float(np.mean([m["val_acc"] for m in row["members"]])), 3)},
     )
+    trainer = distributed(stack)  # under torchrun: DDP, gradients averaged over the processes
     for epoch in run.epochs():
-        train_loss, train_acc = _motion_epoch(stack, features, labels, ids, batch_size, seeds, epoch, optimiser)
+        train_loss, train_acc = _motion_epoch(trainer, features, labels, ids, batch_size, seeds, epoch, optimiser)
         val_loss, val_acc = _motion_epoch(stack, val_features, val_labels, val_ids, batch_size, seeds, epoch)
         best.update(val_acc, epoch, stack)
         rows = [
