@@ -121,6 +121,8 @@ def test_a_model_without_a_stacked_form_trains_one_seed_after_another(tmp_path):
             assert all(torch.equal(a, b) for a, b in zip(alone.state_dict().values(), toy.model.state_dict().values()))
             assert TOY.file(files.seed_dir(tmp_path, seed, 3), "shape").is_file()  # its own checkpoint per seed
         assert dy.motion_stack_file(tmp_path, "frame", "shape").exists() is False  # frame is not in lstm.models
-        assert TOY.file(tmp_path, "shape").is_file() and not list(tmp_path.glob("*_stack.pt"))
+        assert TOY.file(tmp_path, "shape").is_file()
+        # the one stack is the paper's LSTMs' (every task and seed); the toy's seeds trained one after another
+        assert [p.name for p in tmp_path.glob("*_stack.pt")] == [dy.lstm_stack_file(tmp_path, ("shape",)).name]
     finally:
         del registry.DYNAMICS_MODELS[TOY.name]

@@ -178,6 +178,38 @@ def lstm_recurrence(a, w_hh: torch.Tensor, keep: bool = False):
     return h32, (a, c_all, k_all, h_all)
 
 
+def _layer_forward(x, w_ih, w_hh, b_ih, b_hh, dtype, fused):
+    """One LSTM layer over ``x`` ``[H, T, N]`` from zero state: the last hidden state ``[H, N]`` and what the
+    backward pass needs (``_layer_backward``)."""
+    hidden, steps, n = x.shape
+    with torch.autocast(x.device.type, enabled=False):
+        wi, wh, bias = kernel_weights(w_ih, w_hh, b_ih, b_hh, dtype)
+        xg = x.to(dtype)
+        proj = torch.mm(wi, xg.view(hidden, steps * n)).view(4 * hidden, steps, n)
+        if fused is not None:  # the bias and the dtype's conversion in the cell's pass
+            h, saved = _fused_recurrence(fused, proj, bias, wh)
+        else:  # [4H, 1, 1] bias against the projections [4H, T, N]
+            a = proj.add_(bias[:, :, None]) if proj.dtype == torch.float32 else proj.float().add_(bias[:, :, None])
+            h, saved = lstm_recurrence(a, wh, keep=True)
+    return h, (xg, wh, *saved)
+
+
+def _layer_backward(dh, saved, fused):
+    """The gradients of ``W_ih``, ``W_hh`` and the bias (torch's gate order) from ``dh`` ``[H, N]``, the gradient of
+    ``_layer_forward``'s output, and what it ``saved``."""
+    xg, wh, a, c_all, k_all, h_all = saved
+    hidden, steps, n = xg.shape
+    with torch.autocast(dh.device.type, enabled=False):
+        if fused is not None:
+            dag, db = _fused_backward(fused, dh, a, c_all, k_all, wh)
+        else:
+            dag, db = _eager_backward(dh, a, c_all, k_all, wh)
+        dw_ih = torch.mm(dag.view(4 * hidden, steps * n), xg.view(hidden, steps * n).t()).float()
+        dw_hh = torch.mm(dag[:, 1:].reshape(4 * hidden, -1), h_all[:, :-1].reshape(hidden, -1).t()).float()
+    # back to torch's gate order: swapping g and o is its own inverse
+    return ifog(dw_ih), ifog(dw_hh), ifog(db)
+
+
 class _WindowLSTM(torch.autograd.Function):
     """One LSTM layer over short windows: the input projections of all steps are one matrix
     product, each step adds one recurrent product and a few whole-block elementwise kernels, and
@@ -185,33 +217,40 @@ class _WindowLSTM(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, x, w_ih, w_hh, b_ih, b_hh, dtype, fused):
-        hidden, steps, n = x.shape
-        with torch.autocast(x.device.type, enabled=False):
-            wi, wh, bias = kernel_weights(w_ih, w_hh, b_ih, b_hh, dtype)
-            xg = x.to(dtype)
-            proj = torch.mm(wi, xg.view(hidden, steps * n)).view(4 * hidden, steps, n)
-            if fused is not None:  # the bias and the dtype's conversion in the cell's pass
-                h, saved = _fused_recurrence(fused, proj, bias, wh)
-            else:  # [4H, 1, 1] bias against the projections [4H, T, N]
-                a = proj.add_(bias[:, :, None]) if proj.dtype == torch.float32 else proj.float().add_(bias[:, :, None])
-                h, saved = lstm_recurrence(a, wh, keep=True)
-        ctx.gemm_dtype, ctx.fused = dtype, fused
-        ctx.save_for_backward(xg, wh, *saved)
+        h, saved = _layer_forward(x, w_ih, w_hh, b_ih, b_hh, dtype, fused)
+        ctx.fused = fused
+        ctx.save_for_backward(*saved)
         return h
 
     @staticmethod
     def backward(ctx, dh):
-        xg, wh, a, c_all, k_all, h_all = ctx.saved_tensors
-        hidden, steps, n = xg.shape
-        with torch.autocast(dh.device.type, enabled=False):
-            if ctx.fused is not None:
-                dag, db = _fused_backward(ctx.fused, dh, a, c_all, k_all, wh)
-            else:
-                dag, db = _eager_backward(dh, a, c_all, k_all, wh)
-            dw_ih = torch.mm(dag.view(4 * hidden, steps * n), xg.view(hidden, steps * n).t()).float()
-            dw_hh = torch.mm(dag[:, 1:].reshape(4 * hidden, -1), h_all[:, :-1].reshape(hidden, -1).t()).float()
-            db = ifog(db)  # back to torch's gate order: swapping g and o is its own inverse
-        return None, ifog(dw_ih), ifog(dw_hh), db, db, None, None
+        dw_ih, dw_hh, db = _layer_backward(dh, ctx.saved_tensors, ctx.fused)
+        return None, dw_ih, dw_hh, db, db, None, None
+
+
+class _StackedWindowLSTM(torch.autograd.Function):
+    """M LSTM layers (their weights stacked along a leading member dimension), member m over the inputs
+    ``xs[reads[m]]``: each member's arithmetic is ``_WindowLSTM``'s, so each member's output and gradients are the
+    ones it gets alone, bit for bit; what the stack saves is the work around them (one autograd node, one
+    optimiser step over four tensors, the batch built once for the members that read it)."""
+
+    @staticmethod
+    def forward(ctx, xs, reads, w_ih, w_hh, b_ih, b_hh, dtype, fused):
+        outs, saved = [], []
+        for m, r in enumerate(reads):
+            h, kept = _layer_forward(xs[r], w_ih[m], w_hh[m], b_ih[m], b_hh[m], dtype, fused)
+            outs.append(h)
+            saved += kept
+        ctx.fused, ctx.members = fused, len(reads)
+        ctx.save_for_backward(*saved)
+        return torch.stack(outs)
+
+    @staticmethod
+    def backward(ctx, dh):
+        saved, per = ctx.saved_tensors, len(ctx.saved_tensors) // ctx.members
+        grads = [_layer_backward(dh[m], saved[m * per : (m + 1) * per], ctx.fused) for m in range(ctx.members)]
+        dw_ih, dw_hh, db = (torch.stack(g) for g in zip(*grads, strict=True))
+        return None, None, dw_ih, dw_hh, db, db, None, None
 
 
 def _eager_backward(dh, a, c_all, k_all, wh):
@@ -323,6 +362,16 @@ def window_lstm(x: torch.Tensor, lstm: nn.LSTM, fused: bool = True) -> torch.Ten
     return _WindowLSTM.apply(
         x, lstm.weight_ih_l0, lstm.weight_hh_l0, lstm.bias_ih_l0, lstm.bias_hh_l0, gemm_dtype(x), lib
     )
+
+
+def stacked_window_lstm(
+    xs: torch.Tensor, reads: tuple[int, ...], weights: tuple[torch.Tensor, ...], fused: bool = True
+) -> torch.Tensor:
+    """``window_lstm`` of M layers at once: member m (its ``weights`` ``(W_ih, W_hh, b_ih, b_hh)`` each stacked
+    ``[M, ...]``) over ``xs[reads[m]]`` (``xs`` ``[S, H, T, N]``: the inputs the members read, several members
+    may read one): the last hidden states ``[M, H, N]``, each member's bit for bit what ``window_lstm`` gives it."""
+    lib = fused_cell() if fused and xs.device.type == "cpu" else None
+    return _StackedWindowLSTM.apply(xs, tuple(reads), *weights, gemm_dtype(xs), lib)
 
 
 if __name__ == "__main__":  # make setup: build the fused cell once, so that no stage waits for it

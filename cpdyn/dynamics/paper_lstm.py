@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from cpdyn.dynamics.lstm_kernel import gemm_dtype, kernel_weights, window_lstm
+from cpdyn.dynamics.lstm_kernel import gemm_dtype, kernel_weights, stacked_window_lstm, window_lstm
 from cpdyn.errors import CpdynError
 
 
@@ -62,12 +62,65 @@ class FeatureLSTM(nn.Module):
         step = max(1, self.CHUNK_ELEMENTS // (4 * h * w * c))
         out = []
         for chunk in windows.split(step):
-            n = len(chunk)
-            x = torch.empty((h * w, t, n * c), dtype=dtype, device=windows.device)
-            x.view(h, w, t, n, c).copy_(chunk.permute(3, 4, 1, 0, 2))  # one pass: layout and dtype
-            last = window_lstm(x, self.lstm, fused=kernel == "fused")
-            out.append(torch.relu(last).view(h, w, n, c).permute(2, 3, 0, 1))
+            last = window_lstm(feature_major(chunk, dtype), self.lstm, fused=kernel == "fused")
+            out.append(maps_of(last, chunk.shape))
         return out[0] if len(out) == 1 else torch.cat(out)
+
+
+def feature_major(windows: torch.Tensor, dtype: torch.dtype) -> torch.Tensor:
+    """Windows ``[B, T, C, h, w]`` as the window kernel's input ``[h*w, T, B*C]`` in ``dtype`` (column j*C + c:
+    channel c of window j), in one pass."""
+    b, t, c, h, w = windows.shape
+    x = torch.empty((h * w, t, b * c), dtype=dtype, device=windows.device)
+    x.view(h, w, t, b, c).copy_(windows.permute(3, 4, 1, 0, 2))
+    return x
+
+
+def maps_of(last: torch.Tensor, shape: torch.Size) -> torch.Tensor:
+    """The kernel's last hidden states ``[..., h*w, B*C]`` of windows of ``shape`` ``[B, T, C, h, w]`` as the
+    predicted feature maps ``[..., B, C, h, w]`` (after the ReLU)."""
+    b, _, c, h, w = shape
+    lead = last.shape[:-2]
+    dims = len(lead)
+    order = (*range(dims), dims + 2, dims + 3, dims, dims + 1)
+    return torch.relu(last).view(*lead, h, w, b, c).permute(order)
+
+
+class FeatureLSTMStack(nn.Module):
+    """M ``FeatureLSTM``s of one feature-map size as one module, their LSTM weights stacked along a leading member
+    dimension (``weight_ih_l0`` ``[M, 4H, H]``, ...), trained together on the CPU through the fused cell
+    (``lstm_kernel.stacked_window_lstm``): each member computes what it computes alone, bit for bit, and the stack
+    pays for the work around it once (``cpdyn.dynamics.train.train_lstm_stack``)."""
+
+    NAMES = ("weight_ih_l0", "weight_hh_l0", "bias_ih_l0", "bias_hh_l0")
+
+    def __init__(self, members: list[FeatureLSTM]):
+        super().__init__()
+        if len({m.map_hw for m in members}) != 1:
+            raise ValueError("a FeatureLSTMStack's members read feature maps of one size")
+        self.map_hw = members[0].map_hw
+        for name in self.NAMES:
+            value = torch.stack([getattr(m.lstm, name).detach() for m in members]).clone()
+            self.register_parameter(name, nn.Parameter(value))
+
+    def forward(self, windows: torch.Tensor, reads: tuple[int, ...]) -> torch.Tensor:
+        """``windows`` ``[S, B, T, C, h, w]``: the batches the members read (member m reads ``windows[reads[m]]``)
+        -> the predicted feature maps ``[M, B, C, h, w]``."""
+        shape = windows.shape[1:]
+        if shape[-2] * shape[-1] != self.map_hw:
+            raise ValueError(f"feature maps of {shape[-2]}x{shape[-1]} do not match the LSTM's size {self.map_hw}")
+        dtype = gemm_dtype(windows)
+        xs = torch.stack([feature_major(batch, dtype) for batch in windows])
+        last = stacked_window_lstm(xs, reads, tuple(getattr(self, name) for name in self.NAMES))
+        return maps_of(last, shape)
+
+    def member(self, m: int) -> FeatureLSTM:
+        """Member ``m`` as a ``FeatureLSTM`` of its own (its weights copied, on the CPU)."""
+        lstm = FeatureLSTM(self.map_hw)
+        with torch.no_grad():
+            for name in self.NAMES:
+                getattr(lstm.lstm, name).copy_(getattr(self, name)[m].cpu())
+        return lstm
 
 
 def window_index(lengths: dict[str, int], window: int) -> list[tuple[str, int]]:

@@ -29,7 +29,7 @@ from cpdyn import stage_files as files
 from cpdyn.checkpoints import TrainingRun, code_files, result_sources, save_checkpoint
 from cpdyn.dynamics.feature_cache import cache_features, extractor_videos, feature_maps, freeze, load_extractors
 from cpdyn.dynamics.frozen_head import frozen_classifier
-from cpdyn.dynamics.paper_lstm import FeatureLSTM, window_index, window_loss
+from cpdyn.dynamics.paper_lstm import FeatureLSTM, FeatureLSTMStack, window_index, window_loss
 from cpdyn.dynamics.registry import get_model, recipe_of, reference
 from cpdyn.errors import CpdynError, ParamError
 from cpdyn.frames import TASK_CLASSES, VideoSet, model_input
@@ -200,6 +200,134 @@ def train_lstm(
         if stop_after_epoch is not None and epoch >= stop_after_epoch:
             break
     return lstm, pd.DataFrame(run.history)
+
+
+def train_lstm_stack(
+    net: GarmentNet,
+    tasks: tuple[str, ...],
+    train: VideoSet,
+    val: VideoSet,
+    cfg: LstmConfig,
+    train_cache: dict,
+    val_cache: dict,
+    checkpoint: str | os.PathLike | None = None,
+    run_params: dict | None = None,
+    progress: bool = True,
+    stop_after_epoch: int | None = None,
+) -> dict[tuple[str, int], tuple[FeatureLSTM, pd.DataFrame]]:
+    """``train_lstm`` of every task of ``tasks`` (read off one frozen ``net`` and its cached feature maps) and every
+    training seed of ``cfg.seed_list()``, as one ``FeatureLSTMStack`` through the fused cell on the CPU: (task,
+    seed) -> (its LSTM, its history), each bit for bit what ``train_lstm`` gives it alone (the same initial weights,
+    the seed's batches, its own loss and Adam state; ``tests/test_lstm_stack.py``). One checkpoint holds the
+    stack; a rerun resumes it."""
+    check_window(cfg.window, {"training": train, "validation": val}, "lstm.window")
+    freeze(net)
+    seeds = cfg.seed_list()
+    members = [(task, seed) for task in tasks for seed in seeds]
+    reads = tuple(seeds.index(seed) for _, seed in members)  # the tasks share each seed's batches
+    c, h, w = next(iter(train_cache.values())).shape[1:]
+    classify = {task: frozen_classifier(net, task, (c, h, w)) for task in tasks}
+    lstms = []
+    for _, seed in members:
+        torch.manual_seed(seed)
+        lstms.append(FeatureLSTM(h * w).to(device_of(net)))
+    stack = FeatureLSTMStack(lstms)
+    optimiser = torch.optim.Adam(stack.parameters(), lr=cfg.lr)
+    scheduler = torch.optim.lr_scheduler.StepLR(optimiser, step_size=cfg.step_size, gamma=cfg.gamma)
+    recipe = {k: v for k, v in recipe_of(cfg, reference().name).items() if k != "seed"}
+    run = TrainingRun(
+        checkpoint,
+        {"lstm": recipe, "seeds": list(seeds), "tasks": list(tasks), **(run_params or {})},
+        {"model": stack, "optimiser": optimiser, "scheduler": scheduler},
+        cfg.epochs,
+        progress if is_main_process() else False,
+        desc=f"LSTM {', '.join(tasks)} ({len(seeds)} seeds)",
+        postfix=lambda row: {"val_acc": round(float(np.mean([m["val_acc"] for m in row["members"]])), 3)},
+    )
+    labels = {split: {task: _labels(d, task) for task in tasks} for split, d in (("train", train), ("val", val))}
+    lengths = lambda d: {v: len(d.inputs[v]) for v in d.videos["video_id"]}  # noqa: E731
+    windows = {"train": window_index(lengths(train), cfg.window), "val": window_index(lengths(val), cfg.window)}
+    caches = {"train": train_cache, "val": val_cache}
+    trainer = distributed(stack)
+    for epoch in run.epochs():
+        rows = [{} for _ in members]
+        for split in ("train", "val"):
+            step = {"optimiser": optimiser if split == "train" else None, "cfg": cfg, "epoch": epoch}
+            module = trainer if split == "train" else stack
+            columns = _stack_epoch(
+                module,
+                members,
+                seeds,
+                reads,
+                classify,
+                caches[split],
+                labels[split],
+                windows[split],
+                **step,
+                split=split,
+                elements=c * h * w,
+            )
+            for row, member_columns in zip(rows, columns, strict=True):
+                row.update(member_columns)
+        lr = optimiser.param_groups[0]["lr"]
+        scheduler.step()
+        run.end_epoch(epoch, {"epoch": epoch, "lr": lr, "members": rows})
+        if stop_after_epoch is not None and epoch >= stop_after_epoch:
+            break
+    shared = lambda row: {k: v for k, v in row.items() if k != "members"}  # noqa: E731
+    return {
+        member: (
+            stack.member(m).to(device_of(net)).eval(),
+            pd.DataFrame([shared(r) | r["members"][m] for r in run.history]),
+        )
+        for m, member in enumerate(members)
+    }
+
+
+def _stack_epoch(
+    module, members, seeds, reads, classify, cache, labels, windows, *, optimiser, cfg, epoch, split, elements
+):
+    """One epoch of a ``FeatureLSTMStack`` over one split's windows, member m in the order of seed
+    ``seeds[reads[m]]`` (one batch a seed, cut once for every member that reads it): per member its history
+    columns, as ``lstm_epoch`` writes them."""
+    train = optimiser is not None
+    module.train(train)
+    orders = [epoch_batches(len(windows), cfg.batch_size, s, epoch, shuffle=train) for s in seeds]
+    sums, correct = np.zeros((len(members), 3)), np.zeros(len(members))
+    for k in range(len(orders[0])):
+        batches = [[windows[i] for i in order[k].tolist()] for order in orders]
+        cut = [_cached_batch(cache, index, cfg.window) for index in batches]
+        inputs = torch.stack([x for x, _ in cut])
+        device = inputs.device
+        with torch.set_grad_enabled(train), autocast(cfg.precision, device):
+            pred = module(inputs, reads)
+        losses = []
+        for m, (task, _) in enumerate(members):
+            y = torch.tensor([labels[task][v] for v, _ in batches[reads[m]]], device=device)
+            with torch.set_grad_enabled(train), autocast(cfg.precision, device):
+                logits = classify[task](pred[m])
+            loss, sum_mse, ce = window_loss(pred[m], cut[reads[m]][1].to(device), logits, y, cfg.ce_weight)
+            losses.append(loss)
+            sums[m] += np.array([loss.item(), sum_mse.item(), ce.item()]) * len(y)
+            correct[m] += int((logits.argmax(1) == y).sum())
+        if train:
+            optimiser.zero_grad(set_to_none=True)
+            torch.stack(losses).sum().backward()
+            optimiser.step()
+    if train:  # under torchrun: every process's share of the batches
+        sums = np.array(all_reduce_sum(sums.ravel().tolist())).reshape(sums.shape)
+        correct = np.array(all_reduce_sum(correct.tolist()))
+    n = max(len(windows), 1)
+    return [
+        {
+            f"{split}_loss": s[0] / n,
+            f"{split}_sum_mse": s[1] / n,
+            f"{split}_mse_per_element": s[1] / n / elements,
+            f"{split}_ce": s[2] / n,
+            f"{split}_acc": ok / n,
+        }
+        for s, ok in zip(sums, correct, strict=True)
+    ]
 
 
 def lstm_epoch(
@@ -556,19 +684,16 @@ def motion_stack_file(checkpoint_dir, kind: str, task: str):
 
 
 def _train_stacks(nets, data, caches, params, cfg: LstmConfig, checkpoint_dir, progress) -> dict:
-    """Every model of every task and seed, the seeds of a model kind with a stacked form as one stack per task
-    (``stacked``), the rest one seed after another (the paper's LSTM through its fused cell, which a stack
-    of torch operations does not beat): task -> seed -> ``SeedModels``."""
+    """Every model of every task and seed: the paper's LSTMs of the tasks that read one extractor as one stack of
+    every task and seed (``_train_lstms``), the seeds of each other model kind with a stacked form as one stack per
+    task (``stacked``), the rest one seed after another: task -> seed -> ``SeedModels``."""
     from cpdyn.dynamics.stacked import train_motion_stack
 
     seeds = cfg.seed_list()
     shown = progress if is_main_process() else False
+    lstms = _train_lstms(nets, data, caches, params, cfg, checkpoint_dir, progress)
     out = {}
-    for task, net in nets.items():
-        lstms = {
-            seed: _train_seed_lstm(net, task, data, caches, params, cfg, seed, checkpoint_dir, progress)
-            for seed in seeds
-        }
+    for task in nets:
         trained = {seed: {} for seed in seeds}
         entries = [m for m in map(get_model, cfg.model_list()) if not m.reference]
         inputs = motion_inputs(data[task], caches[task], task) if entries else {}
@@ -595,7 +720,59 @@ def _train_stacks(nets, data, caches, params, cfg: LstmConfig, checkpoint_dir, p
             )
             for seed, (model, history, epoch) in zip(seeds, stacked, strict=True):
                 trained[seed][entry.name] = TrainedModel(model, history, epoch)
-        out[task] = {seed: SeedModels(*lstms[seed], trained[seed]) for seed in seeds}
+        out[task] = {seed: SeedModels(*lstms[task][seed], trained[seed]) for seed in seeds}
+    return out
+
+
+def lstm_stack_file(checkpoint_dir, tasks: tuple[str, ...]) -> Path:
+    """The checkpoint of the stack of the paper's LSTMs of ``tasks`` (a member per task and seed), in a fold's
+    folder."""
+    return Path(checkpoint_dir) / f"lstm_{'+'.join(tasks)}_stack.pt"
+
+
+def _stack_params(task_params: dict[str, dict]) -> dict:
+    """The run params of a stack of the tasks' LSTMs from each task's (``side_params``): the tasks read one
+    extractor, so their code record is one, kept at the top as ``code`` (a rerun names the files that changed,
+    ``checkpoints.resume``), and the rest per task."""
+    out = {"task_params": {t: {k: v for k, v in p.items() if k != "code"} for t, p in task_params.items()}}
+    codes = [p["code"] for p in task_params.values() if "code" in p]
+    return {**({"code": codes[0]} if codes else {}), **out}
+
+
+def _train_lstms(nets, data, caches, params, cfg: LstmConfig, checkpoint_dir, progress) -> dict:
+    """The paper's LSTM of every task and seed: task -> seed -> (LSTM, history). On the CPU with the fused cell the
+    tasks that read one extractor train as one stack (``train_lstm_stack``: every seed of each), else (a GPU, or
+    no C compiler) one seed after another (``train_lstm``); the same numbers either way on a CPU."""
+    from cpdyn.dynamics.lstm_kernel import fused_cell
+
+    seeds = cfg.seed_list()
+    out = {task: {} for task in nets}
+    by_extractor = {}
+    for task, net in nets.items():
+        by_extractor.setdefault(id(net), []).append(task)
+    for tasks in map(tuple, by_extractor.values()):
+        net = nets[tasks[0]]
+        if device_of(net).type != "cpu" or fused_cell() is None:
+            for task in tasks:
+                for seed in seeds:
+                    out[task][seed] = _train_seed_lstm(
+                        net, task, data, caches, params, cfg, seed, checkpoint_dir, progress
+                    )
+            continue
+        stacked = train_lstm_stack(
+            net,
+            tasks,
+            data[tasks[0]].subset("train"),
+            data[tasks[0]].subset("val"),
+            cfg,
+            caches[tasks[0]]["train"],
+            caches[tasks[0]]["val"],
+            lstm_stack_file(checkpoint_dir, tasks) if checkpoint_dir is not None else None,
+            _stack_params({task: side_params(params[task], "lstm") for task in tasks}),
+            progress,
+        )
+        for (task, seed), trained in stacked.items():
+            out[task][seed] = trained
     return out
 
 
