@@ -8,7 +8,8 @@ own, and Adam works element by element. The members are then unstacked into the 
 and the stream read (``nn.GRU``), equal to the one-by-one models within float rounding (``tests/test_stacked.py``).
 A stack pays where a model's steps are small enough that the number of operations, not their memory traffic,
 sets the time: the GRU's recurrence and the frame readout (``benchmarks/bench_stacked.py``; docs/benchmarks.md
-has what did not pay: the paper's LSTM against its fused C cell, the motion-input model's large products)."""
+has what did not pay: the motion-input model's large products). The paper's LSTMs stack in their own way, each
+member through the fused C cell (``paper_lstm.FeatureLSTMStack``)."""
 
 from __future__ import annotations
 

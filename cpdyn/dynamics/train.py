@@ -480,9 +480,10 @@ def train_stage(
 
     Returns task -> ``TaskModels``: the first seed's models, with ``seeds``: every further seed's
     (``SeedModels``). Feature maps are cached once per extractor (a joint network serves both tasks and every
-    seed). With the cached scheme the seeds of each model with a stacked form (``stacked_forward``: the GRU and the
-    frame readout) train as one stack per task (``stacked``), the others (the paper's LSTM, the motion-input
-    model) one seed after another; with ``per_window`` (the original code) everything one by one.
+    seed). With the cached scheme the paper's LSTMs of every task and seed train as one stack on the CPU
+    (``train_lstm_stack``), the seeds of each model with a stacked form (``stacked_forward``: the GRU and the frame
+    readout) as one stack per task (``stacked``), the motion-input model one seed after another; with
+    ``per_window`` (the original code) everything one by one.
     Checkpoints in ``checkpoint_dir`` make a rerun resume (and let a torchrun launch or a worker process hand its
     finished models to the notebook). ``feature_caches``: per task the fold's feature maps (split -> video ->
     maps) that a worker process computed for the same extractor on the same ``THREADS`` (the same floats), used
