@@ -59,6 +59,39 @@ if world > 1:
     torch.distributed.destroy_process_group()
 """
 
+# step 4's paper LSTMs of two tasks and two seeds as one stack, on a frozen extractor trained before the process
+# group starts (the same in both runs); 5 training videos of 7 frames: 20 windows, 5 global batches of 4
+LSTM_SCRIPT = r"""
+import dataclasses, sys, torch
+sys.path.insert(0, {repo!r})
+from tests.test_training import CFG, LCFG, _moved, _net, toy_videos
+from cpdyn.ablation.train import train_classifier
+from cpdyn.config import TrainConfig
+from cpdyn.dynamics import feature_cache as fc
+from cpdyn.dynamics.train import train_lstm_stack
+from cpdyn.training import dist_info
+torch.set_num_threads(1)
+data, net = toy_videos(frames=7), _net(backbone="compact")  # 48 x 2 x 2 feature maps: the LSTM learns on them
+one_epoch = TrainConfig(**{{**CFG.__dict__, "epochs": 1}})
+train_classifier(net, data.subset("train"), data.subset("val"), one_epoch, progress=False)
+fc.freeze(net)
+caches = {{s: fc.cache_features(net, data.subset(s), "fp32", progress=False) for s in ("train", "val")}}
+if "--single" not in sys.argv:
+    torch.distributed.init_process_group("gloo")
+cfg = dataclasses.replace(LCFG, seeds=2, epochs=2)
+stack = train_lstm_stack(net, ("shape", "weight"), data.subset("train"), data.subset("val"), cfg, caches["train"],
+                         caches["val"], progress=False)
+out = {{
+    f"{{t}} {{s}}": {{"state": m.state_dict(), "history": h.to_dict("list"), "moved": _moved(m, s)}}
+    for (t, s), (m, h) in stack.items()
+}}
+rank, world = dist_info()
+if rank == 0:
+    torch.save({{"models": out, "world": world}}, sys.argv[1])
+if world > 1:
+    torch.distributed.destroy_process_group()
+"""
+
 TOLERANCE = 1e-4  # max abs difference of any weight after 2 epochs (float sums in another order)
 
 
@@ -127,3 +160,19 @@ def test_step_4s_motion_models_under_torchrun_match_one_process(tmp_path):
             assert torch.allclose(torch.tensor(one["history"][key]), torch.tensor(two["history"][key]), atol=1e-5), (
                 f"{name}: {key}"
             )
+
+
+@pytest.mark.slow
+def test_step_4s_lstm_stack_under_torchrun_matches_one_process(tmp_path):
+    """The stack of the paper's LSTMs under DDP: each process trains on its half of every seed's batch, and the
+    members and their histories are the one-process run's."""
+    a, b = _single_and_torchrun(tmp_path, LSTM_SCRIPT, 29519)
+    assert sorted(a["models"]) == sorted(b["models"]) == ["shape 3", "shape 4", "weight 3", "weight 4"]
+    for name, one in a["models"].items():
+        two = b["models"][name]
+        assert _weight_gap(one["state"], two["state"]) < TOLERANCE, name
+        assert one["moved"] > 1e-3, name  # it learned: the two runs agree on a moving model
+        for key in ("train_loss", "train_acc", "val_loss", "val_acc", "val_mse_per_element"):
+            assert torch.allclose(
+                torch.tensor(one["history"][key]), torch.tensor(two["history"][key]), rtol=1e-4, atol=1e-5
+            ), f"{name}: {key}"

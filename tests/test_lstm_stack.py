@@ -11,7 +11,7 @@ from cpdyn.dynamics import feature_cache as fc
 from cpdyn.dynamics import train as dy
 from cpdyn.dynamics.lstm_kernel import fused_cell
 from cpdyn.dynamics.paper_lstm import FeatureLSTM, FeatureLSTMStack
-from tests.test_training import LCFG, _frozen
+from tests.test_training import LCFG, _frozen, _moved
 
 pytestmark = pytest.mark.skipif(fused_cell() is None, reason="the stack runs the fused C cell (no C compiler here)")
 
@@ -41,7 +41,7 @@ def _caches(data, net):
 
 
 def test_a_stack_of_tasks_and_seeds_trains_what_each_trains_alone():
-    data, net = _frozen()
+    data, net = _frozen("compact")  # feature maps on which the LSTM learns
     cfg = dataclasses.replace(LCFG, seeds=2, epochs=3, step_size=2)  # the learning rate steps down once
     caches = _caches(data, net)
     train, val = data.subset("train"), data.subset("val")
@@ -56,14 +56,14 @@ def test_a_stack_of_tasks_and_seeds_trains_what_each_trains_alone():
         )  # fmt: skip
         pd.testing.assert_frame_equal(history, alone_history, check_exact=True)
         assert all(torch.equal(a, b) for a, b in zip(lstm.state_dict().values(), alone.state_dict().values()))
-        assert not lstm.training
+        assert not lstm.training and _moved(lstm, seed) > 1e-3
     # the members differ: their seeds' initial weights and batches
     first, second = (stacked[("shape", s)][0].lstm.weight_hh_l0 for s in cfg.seed_list())
     assert not torch.equal(first, second)
 
 
 def test_an_interrupted_stack_resumes_to_the_uninterrupted_run(tmp_path, monkeypatch):
-    data, net = _frozen()
+    data, net = _frozen("compact")
     cfg = dataclasses.replace(LCFG, seeds=2)
     caches = _caches(data, net)
     args = (net, ("shape",), data.subset("train"), data.subset("val"), cfg, caches["train"], caches["val"])

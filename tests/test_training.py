@@ -17,7 +17,7 @@ from cpdyn.ablation.train import RunResult, train_classifier
 from cpdyn.config import LstmConfig, TrainConfig
 from cpdyn.dynamics import feature_cache as fc
 from cpdyn.dynamics import train as dy
-from cpdyn.dynamics.paper_lstm import window_index
+from cpdyn.dynamics.paper_lstm import FeatureLSTM, window_index
 from cpdyn.errors import ParamError
 from cpdyn.frames import DEPTH_FULL_SCALE_MM, VideoSet, video_frames
 from cpdyn.labels import SHAPES, TASK_CLASSES, WEIGHT_CLASSES
@@ -106,18 +106,29 @@ def test_an_interrupted_classifier_training_resumes_from_its_last_epoch(tmp_path
 LCFG = lstm_config(epochs=3, batch_size=4, lr=1e-3, precision="fp32", seed=3)
 
 
-def _frozen():
+def _frozen(backbone="alexnet"):
+    """The toy videos and a frozen extractor trained one epoch on them. ``compact``'s feature maps are 48 x 2 x 2 and
+    the LSTM on them learns; AlexNet's are 256 x 1 x 1, on which the LSTM of seed 3 outputs nothing above zero
+    (ReLU), so its gradients are zero and its weights stay at their start."""
     data = toy_videos()
-    net = _net()
+    net = _net(backbone=backbone)
     train_classifier(
         net, data.subset("train"), data.subset("val"), TrainConfig(**{**CFG.__dict__, "epochs": 1}), progress=False
     )
     return data, fc.freeze(net)
 
 
+def _moved(lstm, seed: int) -> float:
+    """How far an LSTM's weights moved from the ones ``seed`` starts it with."""
+    torch.manual_seed(seed)
+    start = FeatureLSTM(lstm.map_hw).state_dict()
+    return max((v - start[k]).abs().max().item() for k, v in lstm.state_dict().items())
+
+
 def test_an_interrupted_lstm_training_resumes_and_is_deterministic(tmp_path):
-    data, net = _frozen()
+    data, net = _frozen("compact")
     lstm_a, full = dy.train_lstm(net, "shape", data.subset("train"), data.subset("val"), LCFG, progress=False)
+    assert _moved(lstm_a, LCFG.seed) > 1e-3  # it learns: what is resumed is a moving run
     _, again = dy.train_lstm(net, "shape", data.subset("train"), data.subset("val"), LCFG, progress=False)
     pd.testing.assert_frame_equal(full, again)
     ckpt = tmp_path / "lstm.pt"
@@ -134,9 +145,10 @@ def test_an_interrupted_lstm_training_resumes_and_is_deterministic(tmp_path):
 
 @pytest.mark.slow  # make test runs it; make test-fast keeps under a minute
 def test_cached_features_train_exactly_like_the_original_per_window_scheme():
-    data, net = _frozen()
+    data, net = _frozen("compact")
     cfg = LstmConfig(**{**LCFG.__dict__, "batch_size": 1, "epochs": 2})
-    _, cached = dy.train_lstm(net, "weight", data.subset("train"), data.subset("val"), cfg, progress=False)
+    lstm, cached = dy.train_lstm(net, "weight", data.subset("train"), data.subset("val"), cfg, progress=False)
+    assert _moved(lstm, cfg.seed) > 1e-3
     _, original = dy.train_lstm(
         net,
         "weight",
