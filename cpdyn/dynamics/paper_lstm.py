@@ -89,8 +89,9 @@ def maps_of(last: torch.Tensor, shape: torch.Size) -> torch.Tensor:
 class FeatureLSTMStack(nn.Module):
     """M ``FeatureLSTM``s of one feature-map size as one module, their LSTM weights stacked along a leading member
     dimension (``weight_ih_l0`` ``[M, 4H, H]``, ...), trained together on the CPU through the fused cell
-    (``lstm_kernel.stacked_window_lstm``): each member computes what it computes alone, bit for bit, and the stack
-    pays for the work around it once (``cpdyn.dynamics.train.train_lstm_stack``)."""
+    (``lstm_kernel.stacked_window_lstm``): each member computes what it computes alone (bit for bit where the
+    batch is one of ``FeatureLSTM``'s chunks; a stack does not split a batch), and the stack pays for the work
+    around it once (``cpdyn.dynamics.train.train_lstm_stack``)."""
 
     NAMES = ("weight_ih_l0", "weight_hh_l0", "bias_ih_l0", "bias_hh_l0")
 

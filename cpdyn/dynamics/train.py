@@ -217,9 +217,10 @@ def train_lstm_stack(
 ) -> dict[tuple[str, int], tuple[FeatureLSTM, pd.DataFrame]]:
     """``train_lstm`` of every task of ``tasks`` (read off one frozen ``net`` and its cached feature maps) and every
     training seed of ``cfg.seed_list()``, as one ``FeatureLSTMStack`` through the fused cell on the CPU: (task,
-    seed) -> (its LSTM, its history), each bit for bit what ``train_lstm`` gives it alone (the same initial weights,
-    the seed's batches, its own loss and Adam state; ``tests/test_lstm_stack.py``). One checkpoint holds the
-    stack; a rerun resumes it."""
+    seed) -> (its LSTM, its history), each what ``train_lstm`` gives it alone (the same initial weights, the seed's
+    batches, its own loss and Adam state): bit for bit where a batch is one of ``FeatureLSTM``'s chunks (the
+    default sizes; ``tests/test_lstm_stack.py``), else within float rounding (alone, a batch of larger feature maps
+    runs in chunks, and its gradient sums in another order). One checkpoint holds the stack; a rerun resumes it."""
     check_window(cfg.window, {"training": train, "validation": val}, "lstm.window")
     freeze(net)
     seeds = cfg.seed_list()
@@ -742,8 +743,9 @@ def _stack_params(task_params: dict[str, dict]) -> dict:
 
 def _train_lstms(nets, data, caches, params, cfg: LstmConfig, checkpoint_dir, progress) -> dict:
     """The paper's LSTM of every task and seed: task -> seed -> (LSTM, history). On the CPU with the fused cell the
-    tasks that read one extractor train as one stack (``train_lstm_stack``: every seed of each), else (a GPU, or
-    no C compiler) one seed after another (``train_lstm``); the same numbers either way on a CPU."""
+    tasks that read one extractor train as one stack (``train_lstm_stack``: every seed of each, each member what it
+    trains to alone), else (a GPU: cuDNN's LSTM; no C compiler: torch's eager kernels) one seed after another
+    (``train_lstm``)."""
     from cpdyn.dynamics.lstm_kernel import fused_cell
 
     seeds = cfg.seed_list()
