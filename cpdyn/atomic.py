@@ -4,13 +4,14 @@ error (``DiskFullError``: the path, the bytes free there, the fix) whichever wri
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import os
 import shutil
 import tempfile
 from pathlib import Path
 
-from cpdyn.errors import disk_full_error, is_disk_full
+from cpdyn.errors import FilesystemError, disk_full_error, is_disk_full
 
 
 @contextlib.contextmanager
@@ -46,24 +47,44 @@ def atomic_path(path: str | os.PathLike, suffix: str = ""):
 
 @contextlib.contextmanager
 def atomic_dir(path: str | os.PathLike):
-    """Yield a temporary directory beside ``path``; it replaces ``path`` only if the block succeeds."""
+    """Yield a temporary directory beside ``path``; it replaces ``path`` only if the block succeeds. Two
+    processes writing one ``path`` at once both succeed, and the last to finish leaves its folder there."""
     path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise FilesystemError(
+            f"{path} is a file, where cpdyn writes a folder: move the file away or choose another path"
+        )
     with disk_full_named(path):
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
         try:
             yield tmp
-            if path.exists():
-                old = path.with_name(f".{path.name}.old")
-                shutil.rmtree(old, ignore_errors=True)
-                os.replace(path, old)
-                os.replace(tmp, path)
-                shutil.rmtree(old, ignore_errors=True)
-            else:
-                os.replace(tmp, path)
+            _replace_dir(tmp, path)
         finally:
             if tmp.exists():
                 shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _replace_dir(tmp: Path, path: Path) -> None:
+    """Move the folder ``tmp`` to ``path``, whatever folder is there. What is found at ``path`` is first moved into a
+    fresh directory no other process knows, so a writer that put its folder at ``path`` between our two renames
+    is moved aside in turn, never raced."""
+    asides = []
+    try:
+        while True:
+            try:
+                os.replace(tmp, path)
+                return
+            except OSError as err:
+                if err.errno not in (errno.ENOTEMPTY, errno.EEXIST):
+                    raise
+            aside = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".old", dir=path.parent))
+            asides.append(aside)
+            with contextlib.suppress(FileNotFoundError):  # another writer moved it aside first
+                os.replace(path, aside / path.name)
+    finally:
+        for aside in asides:
+            shutil.rmtree(aside, ignore_errors=True)
 
 
 def write_text(path: str | os.PathLike, text: str) -> None:
