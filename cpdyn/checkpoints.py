@@ -14,6 +14,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import torch
 
 from cpdyn.atomic import atomic_path
@@ -111,13 +112,35 @@ def code_fingerprint(*sources) -> str:
     return h.hexdigest()[:16]
 
 
+def member_histories(rows: list[dict], n: int) -> list[pd.DataFrame]:
+    """A stack's history rows (``{"epoch", ..., "members": [one row per member]}``, as a ``TrainingRun`` of a
+    stack of ``n`` models keeps them) as one history (a DataFrame) per member."""
+    shared = lambda row: {k: v for k, v in row.items() if k != "members"}  # noqa: E731
+    return [pd.DataFrame([{**shared(row), **row["members"][m]} for row in rows]) for m in range(n)]
+
+
 def code_files(*sources) -> dict[str, str]:
     """Per source (``code_fingerprint``'s) its name and the sha256 of its text: a checkpoint's record of the code
     that wrote it, so that a rerun names the files whose edit made it train afresh (``resume``)."""
+    return {name: text_digest(text) for name, text in map(_source_text, sources)}
+
+
+def text_digest(text: str) -> str:
+    """A text's hash as ``code_files`` records a file's."""
     import hashlib
 
-    named = (_source_text(m) for m in sources)
-    return {name: hashlib.sha256(text.encode()).hexdigest()[:12] for name, text in named}
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+def digest_without(source: str, nodes) -> str:
+    """``text_digest`` of a module's ``source`` without the lines of some of its top-level statements (``nodes``,
+    from ``ast.parse(source).body``; a class or function from its first decorator): the part of a module that a
+    code record keeps apart from its entries, so that an edit to one entry retrains that entry only."""
+    cut = set()
+    for node in nodes:
+        first = min([node.lineno] + [d.lineno for d in getattr(node, "decorator_list", ())])
+        cut.update(range(first - 1, node.end_lineno))
+    return text_digest("".join(line for i, line in enumerate(source.splitlines(keepends=True)) if i not in cut))
 
 
 def params_changes(saved, params, where: str = "") -> list[str]:

@@ -7,7 +7,7 @@ import sys
 import time
 
 from cpdyn.config import PRECISIONS
-from cpdyn.errors import CpdynError, describe_import_error, describe_os_error
+from cpdyn.errors import CpdynError, run_command
 from cpdyn.labels import SHAPES
 
 
@@ -295,40 +295,7 @@ def _add_stream(st: argparse.ArgumentParser) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    try:
-        return args.func(args)
-    except CpdynError as exc:
-        print(f"cpdyn {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"cpdyn {args.command}: interrupted", file=sys.stderr)
-        return 130
-    except ImportError as exc:
-        memory = describe_import_error(exc)
-        if memory is None:
-            return _bug(args.command)
-        print(f"cpdyn {args.command}: error: {memory}", file=sys.stderr)
-        return 2
-    except (OSError, UnicodeEncodeError) as exc:
-        fault = describe_os_error(exc)
-        if fault is None:
-            return _bug(args.command)
-        print(f"cpdyn {args.command}: error: {fault}", file=sys.stderr)
-        return 2
-    except Exception:
-        return _bug(args.command)
-
-
-def _bug(command: str) -> int:
-    import traceback
-
-    traceback.print_exc()
-    print(
-        f"cpdyn {command}: internal error: this is a bug in cpdyn, not a problem with your input; "
-        "please report it with the command and the traceback above",
-        file=sys.stderr,
-    )
-    return 70
+    return run_command(f"cpdyn {args.command}", args.func, args)
 
 
 if __name__ == "__main__":

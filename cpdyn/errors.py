@@ -179,3 +179,32 @@ def show_errors_plainly() -> None:
         return stb
 
     shell.set_custom_exc((Exception,), show)
+
+
+def run_command(prog: str, func, *args) -> int:
+    """Run a command's ``func(*args)`` and return its exit status, a failure as one line on stderr that starts with
+    ``prog``: a ``CpdynError``, an ordinary fault of the filesystem and a lack of memory while loading torch as
+    their message (status 2), Ctrl-C as "interrupted" (130), anything else as its traceback and a line saying that
+    it is a bug in cpdyn (70)."""
+    import sys
+    import traceback
+
+    try:
+        return func(*args)
+    except CpdynError as exc:
+        message = str(exc)
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:
+        message = describe_import_error(exc) or describe_os_error(exc)
+        if message is None:
+            traceback.print_exc()
+            print(
+                f"{prog}: internal error: this is a bug in cpdyn, not a problem with your input; "
+                "please report it with the command and the traceback above",
+                file=sys.stderr,
+            )
+            return 70
+    print(f"{prog}: error: {message}", file=sys.stderr)
+    return 2

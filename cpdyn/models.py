@@ -203,16 +203,16 @@ def code_record(name: str) -> dict[str, str]:
     edit to one backbone's trunk, or a new backbone, retrains the cells of that backbone only (an edit to a
     trunk function two entries share retrains both)."""
     import ast
-    import hashlib
     import inspect
+
+    from cpdyn.checkpoints import digest_without, text_digest
 
     def trunk_function(entry: Backbone):
         return entry.trunk.func if isinstance(entry.trunk, partial) else entry.trunk
 
     source = Path(__file__).read_text()
-    lines = source.splitlines(keepends=True)
     own_module = {f.__name__ for f in map(trunk_function, BACKBONES.values()) if f.__module__ == __name__}
-    cut = set()
+    cut = []
     for node in ast.parse(source).body:
         registers = (
             isinstance(node, ast.Expr)
@@ -220,17 +220,14 @@ def code_record(name: str) -> dict[str, str]:
             and getattr(node.value.func, "id", None) == register_backbone.__name__
         )
         if registers or (isinstance(node, ast.FunctionDef) and node.name in own_module):
-            first = min([node.lineno] + [d.lineno for d in getattr(node, "decorator_list", [])])
-            cut.update(range(first - 1, node.end_lineno))
-    shared = "".join(line for i, line in enumerate(lines) if i not in cut)
+            cut.append(node)
     entry = get_backbone(name)
     trunk = trunk_function(entry)
     bound = (entry.trunk.args, sorted(entry.trunk.keywords.items())) if isinstance(entry.trunk, partial) else ()
     own = "\n".join(
         [repr((entry.name, entry.title, entry.torchvision, entry.first_conv, bound)), inspect.getsource(trunk)]
     )
-    sha = lambda text: hashlib.sha256(text.encode()).hexdigest()[:12]  # noqa: E731
-    return {"cpdyn/models.py": sha(shared), f"cpdyn/models.py:{name}": sha(own)}
+    return {"cpdyn/models.py": digest_without(source, cut), f"cpdyn/models.py:{name}": text_digest(own)}
 
 
 # the paper's three through torchvision's registry, then cpdyn's compact CNNs: the widths of the stride-2 stem

@@ -12,7 +12,6 @@ holds the same bytes every time, so that the stages after it rerun only for thei
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 MARKER = "params.yaml checked: every section and key is one cpdyn reads\n"
@@ -36,25 +35,19 @@ def check(params_path: str | Path, out: str | Path | None = None) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from cpdyn.errors import CpdynError, describe_import_error
+    from cpdyn.errors import run_command
 
     ap = argparse.ArgumentParser(prog="python -m cpdyn.params_check", description=__doc__.splitlines()[0])
     ap.add_argument("params", nargs="?", default="params.yaml")
     ap.add_argument("--out", help="write a constant marker file here when the params are valid")
     args = ap.parse_args(argv)
-    try:
+
+    def run():
         check(args.params, args.out)
-    except CpdynError as err:
-        print(f"cpdyn check-params: error: {err}", file=sys.stderr)
-        return 2
-    except ImportError as err:
-        memory = describe_import_error(err)
-        if memory is None:
-            raise
-        print(f"cpdyn check-params: error: {memory}", file=sys.stderr)
-        return 2
-    print(f"{args.params}: every section and key is valid")
-    return 0
+        print(f"{args.params}: every section and key is valid")
+        return 0
+
+    return run_command("cpdyn check-params", run)
 
 
 if __name__ == "__main__":

@@ -170,6 +170,7 @@ def _epoch(model, features, labels, ids, batch_size, seed, epoch, optimiser=None
     ``distributed``: each process trains on its share of every batch, and the epoch's tallies are summed over
     the processes): (mean CE per frame, frame accuracy). Padding is masked out of the loss and the accuracy."""
     model.train(optimiser is not None)
+    weigh = optimiser is not None and dist_info()[1] > 1  # under torchrun: global_batch_weights
     loss_sum, correct, frames = 0.0, 0, 0
     for idx in epoch_batches(len(ids), batch_size, seed, epoch, shuffle=optimiser is not None):
         batch = [ids[i] for i in idx.tolist()]
@@ -180,9 +181,8 @@ def _epoch(model, features, labels, ids, batch_size, seed, epoch, optimiser=None
             loss = nn.functional.cross_entropy(logits[mask], y[mask])
         n = int(mask.sum())
         if optimiser is not None:
-            weight = global_batch_weights(torch.tensor([n]))
             optimiser.zero_grad()
-            (loss if weight is None else loss * weight[0]).backward()
+            (loss * global_batch_weights(torch.tensor([n]))[0] if weigh else loss).backward()
             optimiser.step()
         loss_sum += loss.item() * n
         correct += int((logits.argmax(2)[mask] == y[mask]).sum())

@@ -9,6 +9,12 @@ from cpdyn.dynamics.lstm_kernel import gemm_dtype, kernel_weights, stacked_windo
 from cpdyn.errors import CpdynError
 
 
+def auto_kernel(device: torch.device) -> str:
+    """The kernel ``FeatureLSTM``'s ``auto`` runs on ``device``: the fused cell on a CPU, torch's LSTM elsewhere
+    (cuDNN on a GPU)."""
+    return "fused" if device.type == "cpu" else "torch"
+
+
 class FeatureLSTM(nn.Module):
     """Predicts the next frame's feature map from a window of feature maps (the paper's LSTM).
 
@@ -51,7 +57,7 @@ class FeatureLSTM(nn.Module):
             raise ValueError(f"feature maps of {h}x{w} do not match the LSTM's size {self.map_hw}")
         kernel = kernel or self.kernel
         if kernel == "auto":
-            kernel = "fused" if windows.device.type == "cpu" else "torch"
+            kernel = auto_kernel(windows.device)
         if kernel == "torch":
             seq = windows.permute(1, 0, 2, 3, 4).reshape(t, b * c, h * w)
             out, _ = self.lstm(seq)

@@ -20,7 +20,7 @@ import pandas as pd
 import torch
 from torch import nn
 
-from cpdyn.checkpoints import TrainingRun
+from cpdyn.checkpoints import TrainingRun, member_histories
 from cpdyn.dynamics.motion import global_batch_weights
 from cpdyn.training import all_reduce_sum, distributed, epoch_batches
 
@@ -71,12 +71,6 @@ class StackBest:
 
     def load_state_dict(self, state: dict) -> None:
         self.score, self.epoch, self.model = list(state["score"]), list(state["epoch"]), list(state["model"])
-
-
-def _member_histories(rows: list[dict], n: int) -> list[pd.DataFrame]:
-    """The stack's history rows (``{"epoch", ..., "members": [one row per member]}``) as one history per member."""
-    shared = lambda row: {k: v for k, v in row.items() if k != "members"}  # noqa: E731
-    return [pd.DataFrame([{**shared(row), **row["members"][m]} for row in rows]) for m in range(n)]
 
 
 # --- the sequence and motion models: one stack per model kind and task, a member per training seed -------------
@@ -181,7 +175,7 @@ def train_motion_stack(
         ]
         run.end_epoch(epoch, {"epoch": epoch, "members": rows})
     out = []
-    for m, (model, history) in enumerate(zip(members, _member_histories(run.history, len(seeds)), strict=True)):
+    for m, (model, history) in enumerate(zip(members, member_histories(run.history, len(seeds)), strict=True)):
         model.load_state_dict(best.model[m] if best.model[m] is not None else stack.member_state(m))
         model.eval()
         out.append((model, history, best.epoch[m]))

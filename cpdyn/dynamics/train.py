@@ -26,10 +26,18 @@ import pandas as pd
 import torch
 
 from cpdyn import stage_files as files
-from cpdyn.checkpoints import TrainingRun, code_files, result_sources, save_checkpoint
+from cpdyn.checkpoints import (
+    TrainingRun,
+    code_files,
+    digest_without,
+    member_histories,
+    result_sources,
+    save_checkpoint,
+    text_digest,
+)
 from cpdyn.dynamics.feature_cache import cache_features, extractor_videos, feature_maps, freeze, load_extractors
 from cpdyn.dynamics.frozen_head import frozen_classifier
-from cpdyn.dynamics.paper_lstm import FeatureLSTM, FeatureLSTMStack, window_index, window_loss
+from cpdyn.dynamics.paper_lstm import FeatureLSTM, FeatureLSTMStack, auto_kernel, window_index, window_loss
 from cpdyn.dynamics.registry import get_model, recipe_of, reference
 from cpdyn.errors import CpdynError, ParamError
 from cpdyn.frames import TASK_CLASSES, VideoSet, model_input
@@ -84,7 +92,25 @@ def _lstm_step(lstm, classify, inputs, targets, y, cfg, optimiser, kernel="auto"
         optimiser.zero_grad(set_to_none=True)
         loss.backward()
         optimiser.step()
+    return _window_tally(loss, sum_mse, ce, logits, y)
+
+
+def _window_tally(loss, sum_mse, ce, logits, y) -> tuple[np.ndarray, int]:
+    """A batch of windows' summed (loss, sum-MSE, CE) from its means, and its correct predictions."""
     return np.array([loss.item(), sum_mse.item(), ce.item()]) * len(y), int((logits.argmax(1) == y).sum())
+
+
+def _history_columns(split: str, sums, correct, n_windows: int, elements: int) -> dict:
+    """One split's history columns of the LSTM from an epoch's summed (loss, sum-MSE, CE) and correct windows:
+    per window, and the MSE per feature element."""
+    n = max(n_windows, 1)
+    return {
+        f"{split}_loss": sums[0] / n,
+        f"{split}_sum_mse": sums[1] / n,
+        f"{split}_mse_per_element": sums[1] / n / elements,
+        f"{split}_ce": sums[2] / n,
+        f"{split}_acc": correct / n,
+    }
 
 
 def _run_epoch_cached(lstm, classify, cache, labels, windows, *, cfg, epoch, optimiser, progress, desc):
@@ -275,14 +301,8 @@ def train_lstm_stack(
         run.end_epoch(epoch, {"epoch": epoch, "lr": lr, "members": rows})
         if stop_after_epoch is not None and epoch >= stop_after_epoch:
             break
-    shared = lambda row: {k: v for k, v in row.items() if k != "members"}  # noqa: E731
-    return {
-        member: (
-            stack.member(m).to(device_of(net)).eval(),
-            pd.DataFrame([shared(r) | r["members"][m] for r in run.history]),
-        )
-        for m, member in enumerate(members)
-    }
+    histories = member_histories(run.history, len(members))
+    return {member: (stack.member(m).to(device_of(net)).eval(), histories[m]) for m, member in enumerate(members)}
 
 
 def _stack_epoch(
@@ -309,8 +329,9 @@ def _stack_epoch(
                 logits = classify[task](pred[m])
             loss, sum_mse, ce = window_loss(pred[m], cut[reads[m]][1].to(device), logits, y, cfg.ce_weight)
             losses.append(loss)
-            sums[m] += np.array([loss.item(), sum_mse.item(), ce.item()]) * len(y)
-            correct[m] += int((logits.argmax(1) == y).sum())
+            batch_sums, ok = _window_tally(loss, sum_mse, ce, logits, y)
+            sums[m] += batch_sums
+            correct[m] += ok
         if train:
             optimiser.zero_grad(set_to_none=True)
             torch.stack(losses).sum().backward()
@@ -318,17 +339,7 @@ def _stack_epoch(
     if train:  # under torchrun: every process's share of the batches
         sums = np.array(all_reduce_sum(sums.ravel().tolist())).reshape(sums.shape)
         correct = np.array(all_reduce_sum(correct.tolist()))
-    n = max(len(windows), 1)
-    return [
-        {
-            f"{split}_loss": s[0] / n,
-            f"{split}_sum_mse": s[1] / n,
-            f"{split}_mse_per_element": s[1] / n / elements,
-            f"{split}_ce": s[2] / n,
-            f"{split}_acc": ok / n,
-        }
-        for s, ok in zip(sums, correct, strict=True)
-    ]
+    return [_history_columns(split, s, ok, len(windows), elements) for s, ok in zip(sums, correct, strict=True)]
 
 
 def lstm_epoch(
@@ -349,14 +360,7 @@ def lstm_epoch(
     if optimiser is not None:
         *sums, correct = all_reduce_sum([*sums, correct])
         sums = np.array(sums)
-    n = max(len(windows), 1)
-    return {
-        f"{split}_loss": sums[0] / n,
-        f"{split}_sum_mse": sums[1] / n,
-        f"{split}_mse_per_element": sums[1] / n / elements,
-        f"{split}_ce": sums[2] / n,
-        f"{split}_acc": correct / n,
-    }
+    return _history_columns(split, sums, correct, len(windows), elements)
 
 
 @torch.no_grad()
@@ -581,26 +585,9 @@ def registry_code() -> tuple[str, dict[str, str]]:
             name = model.args[0].value if isinstance(model, ast.Call) and model.args else None
             if not isinstance(name, str):
                 raise CpdynError(f"{REGISTRY_FILE}:{node.lineno}: register(DynamicsModel(...)) with its name first")
-            entries[name] = _digest(ast.get_source_segment(source, node))
+            entries[name] = text_digest(ast.get_source_segment(source, node))
             cut.append(node)
-    return _digest_without(source, cut), entries
-
-
-def _digest(text: str) -> str:
-    """A text's hash as ``code_files`` hashes a file's."""
-    import hashlib
-
-    return hashlib.sha256(text.encode()).hexdigest()[:12]
-
-
-def _digest_without(source: str, nodes) -> str:
-    """``_digest`` of a module's ``source`` without the lines of some of its top-level statements (``nodes``, from
-    ``ast.parse(source).body``; a class or function from its first decorator)."""
-    cut = set()
-    for node in nodes:
-        first = min([node.lineno] + [d.lineno for d in getattr(node, "decorator_list", ())])
-        cut.update(range(first - 1, node.end_lineno))
-    return _digest("".join(line for i, line in enumerate(source.splitlines(keepends=True)) if i not in cut))
+    return digest_without(source, cut), entries
 
 
 def _module_file(module: str) -> str:
@@ -625,10 +612,10 @@ def network_code(kind: str) -> dict[str, str]:
         path = Path(importlib.import_module(module).__file__)
         source = path.read_text()
         cut = [node for node in ast.parse(source).body if isinstance(node, ast.ClassDef) and node.name in classes]
-        out[_module_file(module)] = _digest_without(source, cut)
+        out[_module_file(module)] = digest_without(source, cut)
     for cls in get_model(kind).network_class().__mro__:
         if cls.__module__.startswith("cpdyn."):
-            out[f"{_module_file(cls.__module__)}:{cls.__qualname__}"] = _digest(inspect.getsource(cls))
+            out[f"{_module_file(cls.__module__)}:{cls.__qualname__}"] = text_digest(inspect.getsource(cls))
     return out
 
 
@@ -755,7 +742,7 @@ def _train_lstms(nets, data, caches, params, cfg: LstmConfig, checkpoint_dir, pr
         by_extractor.setdefault(id(net), []).append(task)
     for tasks in map(tuple, by_extractor.values()):
         net = nets[tasks[0]]
-        if device_of(net).type != "cpu" or fused_cell() is None:
+        if auto_kernel(device_of(net)) != "fused" or fused_cell() is None:
             for task in tasks:
                 for seed in seeds:
                     out[task][seed] = _train_seed_lstm(

@@ -8,11 +8,10 @@ capture folder that step 1 imports unchanged (``catalogue.csv`` with the drawn g
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 from cpdyn import config
-from cpdyn.errors import CpdynError
+from cpdyn.errors import run_command
 from cpdyn.garment_count.catalogue import CatalogueConfig, draw_catalogue
 from cpdyn.garment_count.params import load
 
@@ -44,15 +43,15 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=None, help="processes (default: every core)")
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)
-    try:
+
+    def run():
         weights = config.load("import", args.params)  # the weight classes' thresholds, as step 1 reads them
         cfg = synth_config(load(args.params, "catalogue", CatalogueConfig), (weights.light_max_g, weights.heavy_min_g))
         out = generate(cfg, Path(args.out), workers=args.workers, progress=not args.quiet, command=command_line())
-    except CpdynError as err:
-        print(f"garment-count captures: error: {err}", file=sys.stderr)
-        return 2
-    print(f"wrote {cfg.drops * len(cfg.garments())} drops of {cfg.frames} frames to {out}")
-    return 0
+        print(f"wrote {cfg.drops * len(cfg.garments())} drops of {cfg.frames} frames to {out}")
+        return 0
+
+    return run_command("garment-count captures", run)
 
 
 if __name__ == "__main__":

@@ -9,7 +9,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from cpdyn.errors import CpdynError
+from cpdyn.errors import CpdynError, run_command
 from cpdyn.labels import TASK_CLASSES
 from cpdyn.metrics import ci, pct
 from cpdyn.report.pages import comparison_sentence, present_classes, seed_cell_text
@@ -202,13 +202,11 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     from cpdyn.atomic import write_text
 
-    try:
-        text = replace_block(args.readme.read_text(), render(args.reports), args.readme)
-    except CpdynError as err:
-        print(f"cpdyn readme_results: error: {err}", file=sys.stderr)
-        return 2
-    write_text(args.readme, text)
-    return 0
+    def run():
+        write_text(args.readme, replace_block(args.readme.read_text(), render(args.reports), args.readme))
+        return 0
+
+    return run_command("cpdyn readme_results", run)
 
 
 if __name__ == "__main__":

@@ -106,9 +106,10 @@ class SceneRenderer:
         zc = pc[:, 2]
         in_front = (zc[faces] > cam.near_plane_m).all(1)
         faces, from_garment = faces[in_front], from_garment[in_front]
-        pix = np.empty((len(pc), 2))
-        pix[:, 0] = pc[:, 0] / zc * cam.fx + W / 2.0
-        pix[:, 1] = pc[:, 1] / zc * cam.fy + H / 2.0
+        pix = np.zeros((len(pc), 2))  # a vertex at or behind the near plane is in no face drawn: left at 0
+        ahead = zc > cam.near_plane_m
+        pix[ahead, 0] = pc[ahead, 0] / zc[ahead] * cam.fx + W / 2.0
+        pix[ahead, 1] = pc[ahead, 1] / zc[ahead] * cam.fy + H / 2.0
         fixed = np.round(pix * (1 << SUBPIXEL_BITS) - 0.5 * (1 << SUBPIXEL_BITS)).astype(np.int32)
         order = np.argsort(-zc[faces].mean(1), kind="stable")  # far to near
         ids = np.full((H, W), -1, dtype=np.int32)
