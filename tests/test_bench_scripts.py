@@ -67,3 +67,81 @@ def test_frame_store_bench_holds_a_quarter_of_the_float_copys_memory_for_the_sam
     assert rows["float"]["checksum"] == rows["store"]["checksum"]  # the same batches, to the bit
     # the float copy holds every frame as float32 twice (concatenated, then channels-last): >= 2 x 88 MB
     assert rows["float"]["peak_anon_gb"] >= 0.15 and rows["store"]["peak_anon_gb"] <= 0.05
+
+
+def _run_reports(*, acc: float, leader: str, verdict: str, reads_order: list[str]) -> dict:
+    """A hand-built run's reports: one grid cell per backbone, one task, one step-4 model."""
+    cell = lambda v: {  # noqa: E731
+        "class_avg_acc": v,
+        "class_avg_ci95": [v - 0.1, v + 0.1],
+        "class_avg_acc_sd": 0.02,
+        "ensemble_class_avg_acc": v,
+        "ensemble_ci95": [v - 0.05, v + 0.05],
+        "seeds": [42, 43],
+        "class_avg_acc_by_seed": [v - 0.01, v + 0.01],
+    }
+    return {
+        "grid": {
+            "grid": {"alexnet-depth": {"shape": cell(acc)}, "vgg16-depth": {"shape": cell(0.3)}},
+            "decided": {
+                "shape": {
+                    "leader": leader,
+                    "leader_vs_others": [{"a": "alexnet-depth", "b": "vgg16-depth", "verdict": verdict}],
+                    "depth_vs_rgb": [],
+                }
+            },
+            "selected": "alexnet-depth",
+        },
+        "ablation": {"shape_test_class_avg_acc": 0.4},
+        "continuous": {"shape": {"frame_ma_acc": 0.5, "frame_ma_ci95": [0.4, 0.6]}},
+        "dynamics": {
+            "shape": {
+                "sequence": {
+                    "continuous_acc": 0.55,
+                    "continuous_ci95": [0.5, 0.6],
+                    "seeds": {"continuous_acc_std": 0.0},
+                }
+            }
+        },
+        "verdicts": {
+            "motion": {"shape": {"control": "frame", "beats_frame_ma": [], "reads_order": reads_order, "tells": False}},
+            "targets": [{"target": "shape", "met": False}],
+        },
+    }
+
+
+def test_compare_runs_flags_a_figure_outside_its_interval_and_tells_kinds_of_moved_claims_apart():
+    compare = _load("compare_runs")
+    committed = _run_reports(acc=0.4, leader="alexnet-depth", verdict="alexnet-depth", reads_order=[])
+    # alexnet moves 0.15 (out of its +-0.1 interval, 7.5 seed sds); the other run's paired test says vgg16 wins
+    moved = _run_reports(acc=0.25, leader="vgg16-depth", verdict="vgg16-depth", reads_order=["sequence"])
+    rows, said = compare.compare(committed, moved)
+    by_name = {r["figure"]: r for r in rows}
+    mean = by_name["grid alexnet-depth shape: seed mean"]
+    assert mean["inside"] is False and abs(mean["difference"] + 0.15) < 1e-12 and abs(mean["in_sd"] - 7.5) < 1e-9
+    assert by_name["grid vgg16-depth shape: seed mean"]["inside"] is True  # unchanged
+    assert by_name["step 5 shape: GRU, seed mean"]["in_sd"] is None  # no spread over seeds: no ratio
+    assert by_name["single frame shape"]["inside"] is None  # a figure without an interval is not judged
+    change = {c["claim"]: c["change"] for c in said}
+    assert change["grid shape: alexnet-depth against vgg16-depth"] == "reversed"
+    assert change["grid shape: highest seed mean"] == "another choice"
+    assert change["step 5 shape: the GRU reads the frames' order"] == "one run only"
+    assert change["extractor chosen"] == change["target shape met"] == "same"
+    tie = _run_reports(acc=0.4, leader="alexnet-depth", verdict="tie", reads_order=[])
+    _, said = compare.compare(committed, tie)
+    assert {c["claim"]: c["change"] for c in said}["grid shape: alexnet-depth against vgg16-depth"] == "one run only"
+    text = compare.markdown(*compare.compare(committed, moved), ("a", "b"))
+    assert "outside: grid alexnet-depth shape: seed mean, grid alexnet-depth shape: seed ensemble" in text
+    assert "1 reversed" in text and "this run tests 1, and 0 of them hold in it" in text
+
+
+def test_the_benchmarks_comparison_across_cpus_is_what_the_committed_metrics_give():
+    """docs/benchmarks.md's comparison of the committed run with the AVX-512 run kept in benchmarks/runs: a rerun
+    that changes the committed metrics fails here until the other machine's run is made again, or the section
+    goes."""
+    compare = _load("compare_runs")
+    rows, said = compare.compare(
+        compare.read_reports(str(REPO / "reports")), compare.read_reports(str(REPO / "benchmarks/runs/epyc-avx512"))
+    )
+    text = compare.markdown(rows, said, ("EPYC, AVX2 (committed)", "EPYC, AVX-512"), only_moved=True)
+    assert text in (REPO / "docs/benchmarks.md").read_text()

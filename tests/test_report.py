@@ -362,6 +362,7 @@ def test_the_run_names_its_machine_and_the_precision_each_stage_ran_in(tmp_path)
     import torch
 
     assert machine["torch"] == torch.__version__ and machine["CPU"].endswith(f", {os.cpu_count()} cores")
+    assert machine["CPU kernels (torch)"] == torch.backends.cpu.get_cpu_capability()
 
 
 def test_the_seed_table_gives_each_seeds_figures_their_spread_and_the_every_seed_verdicts():

@@ -94,7 +94,8 @@ def run_identity(repo: str | Path = ".") -> dict[str, str]:
 
 def run_machine(params_path: str | Path = "params.yaml") -> dict[str, str]:
     """What the networks ran on and in which precision (params.yaml's, the same on every machine): the figures
-    of one precision differ from the other's."""
+    of one precision differ from the other's, and so do those of CPUs whose kernels use other vector
+    instructions."""
     import platform
 
     import torch
@@ -109,7 +110,13 @@ def run_machine(params_path: str | Path = "params.yaml") -> dict[str, str]:
         cpu = names[0] if names else cpu
     except OSError:  # not Linux
         pass
-    out = {"CPU": f"{cpu}, {os.cpu_count()} cores", "torch": torch.__version__}
+    out = {
+        "CPU": f"{cpu}, {os.cpu_count()} cores",
+        # the vector instructions torch's CPU kernels run: another set rounds differently, and the figures move
+        # as with another training seed
+        "CPU kernels (torch)": torch.backends.cpu.get_cpu_capability(),
+        "torch": torch.__version__,
+    }
     if torch.cuda.is_available():
         out["GPU"] = torch.cuda.get_device_name(0)
     for section in ("ablation", "lstm", "continuous"):
