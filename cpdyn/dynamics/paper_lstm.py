@@ -15,6 +15,12 @@ def auto_kernel(device: torch.device) -> str:
     return "fused" if device.type == "cpu" else "torch"
 
 
+def check_map_size(h: int, w: int, map_hw: int) -> None:
+    """A ``ValueError`` unless feature maps of ``h`` x ``w`` fit an LSTM of input size ``map_hw``."""
+    if h * w != map_hw:
+        raise ValueError(f"feature maps of {h}x{w} do not match the LSTM's size {map_hw}")
+
+
 class FeatureLSTM(nn.Module):
     """Predicts the next frame's feature map from a window of feature maps (the paper's LSTM).
 
@@ -53,8 +59,7 @@ class FeatureLSTM(nn.Module):
 
     def forward(self, windows: torch.Tensor, kernel: str | None = None) -> torch.Tensor:
         b, t, c, h, w = windows.shape
-        if h * w != self.map_hw:
-            raise ValueError(f"feature maps of {h}x{w} do not match the LSTM's size {self.map_hw}")
+        check_map_size(h, w, self.map_hw)
         kernel = kernel or self.kernel
         if kernel == "auto":
             kernel = auto_kernel(windows.device)
@@ -114,8 +119,7 @@ class FeatureLSTMStack(nn.Module):
         """``windows`` ``[S, B, T, C, h, w]``: the batches the members read (member m reads ``windows[reads[m]]``)
         -> the predicted feature maps ``[M, B, C, h, w]``."""
         shape = windows.shape[1:]
-        if shape[-2] * shape[-1] != self.map_hw:
-            raise ValueError(f"feature maps of {shape[-2]}x{shape[-1]} do not match the LSTM's size {self.map_hw}")
+        check_map_size(shape[-2], shape[-1], self.map_hw)
         dtype = gemm_dtype(windows)
         xs = torch.stack([feature_major(batch, dtype) for batch in windows])
         last = stacked_window_lstm(xs, reads, tuple(getattr(self, name) for name in self.NAMES))

@@ -163,6 +163,11 @@ def _run_epoch_per_window(lstm, net, task, data, labels, windows, *, cfg, epoch,
     return sums, correct
 
 
+def _split_windows(videos: VideoSet, window: int) -> list[tuple[str, int]]:
+    """Every training window of a split's videos (``window_index`` of their lengths)."""
+    return window_index({v: len(videos.inputs[v]) for v in videos.videos["video_id"]}, window)
+
+
 def train_lstm(
     net: GarmentNet,
     task: str,
@@ -198,8 +203,7 @@ def train_lstm(
     scheduler = torch.optim.lr_scheduler.StepLR(optimiser, step_size=cfg.step_size, gamma=cfg.gamma)
     run_params = {"lstm": recipe_of(cfg, reference().name), "task": task, **(run_params or {})}
     train_labels, val_labels = _labels(train, task), _labels(val, task)
-    lengths = lambda d: {v: len(d.inputs[v]) for v in d.videos["video_id"]}
-    train_windows, val_windows = window_index(lengths(train), cfg.window), window_index(lengths(val), cfg.window)
+    train_windows, val_windows = _split_windows(train, cfg.window), _split_windows(val, cfg.window)
     model = distributed(lstm)
     progress = progress if is_main_process() else False
 
@@ -272,8 +276,7 @@ def train_lstm_stack(
         postfix=lambda row: {"val_acc": round(float(np.mean([m["val_acc"] for m in row["members"]])), 3)},
     )
     labels = {split: {task: _labels(d, task) for task in tasks} for split, d in (("train", train), ("val", val))}
-    lengths = lambda d: {v: len(d.inputs[v]) for v in d.videos["video_id"]}  # noqa: E731
-    windows = {"train": window_index(lengths(train), cfg.window), "val": window_index(lengths(val), cfg.window)}
+    windows = {"train": _split_windows(train, cfg.window), "val": _split_windows(val, cfg.window)}
     caches = {"train": train_cache, "val": val_cache}
     trainer = distributed(stack)
     for epoch in run.epochs():
