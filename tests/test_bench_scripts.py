@@ -145,3 +145,30 @@ def test_the_benchmarks_comparison_across_cpus_is_what_the_committed_metrics_giv
     )
     text = compare.markdown(rows, said, ("EPYC, AVX2 (committed)", "EPYC, AVX-512"), only_moved=True)
     assert text in (REPO / "docs/benchmarks.md").read_text()
+
+
+def test_extractor_seeds_spread_tells_the_extractors_share_from_step_4s():
+    bench = _load("bench_extractor_seeds")
+    # rows: extractor seeds, columns: step 4's seeds; the extractor moves a row by 10, step 4's seeds by 2
+    acc = np.array([[10.0, 12.0, 14.0], [20.0, 22.0, 24.0], [30.0, 32.0, 34.0]])
+    s = bench.spread(acc)
+    assert (s["mean"], s["first_extractor_mean"], s["first_extractor_sd"]) == (22.0, 12.0, 2.0)
+    assert (s["step4_seed_sd"], s["extractor_means_sd"]) == (2.0, 10.0)
+    assert s["extractor_sd"] == round(float(np.sqrt(100 - 4 / 3)), 2)  # less the third of step 4's variance
+    assert (s["matched_mean"], s["matched_sd"]) == (22.0, 12.0)  # the diagonal: 10, 22, 34
+    # the same rows for every extractor: the extractor's share is nil, however noisy step 4's seeds are
+    same = bench.spread(np.array([[10.0, 20.0, 30.0]] * 3))
+    assert same["extractor_means_sd"] == same["extractor_sd"] == 0.0 and same["step4_seed_sd"] == 10.0
+    # rows' means differing by less than step 4's noise allows: the extractor's share is estimated at zero
+    assert bench.spread(np.array([[10.0, 20.0, 30.0], [11.0, 21.0, 31.0]]))["extractor_sd"] == 0.0
+    assert np.isnan(bench.spread(np.ones((2, 3)))["matched_mean"])  # 2 extractors, 3 seeds: no matched pairs
+
+
+def test_docs_table_of_the_extractors_seeds_is_what_the_kept_result_gives():
+    """docs/study.md's table of the extractor's seeds against step 4's: what the script prints from the result kept
+    in benchmarks/runs (with that run's step 5 intervals), so a rerun that changes either fails here."""
+    bench = _load("bench_extractor_seeds")
+    run = REPO / "benchmarks/runs/epyc-avx512"
+    lines = bench.table(bench.load_result(run / "extractor_seeds.json"), *bench.run_reports(run))
+    assert len(lines) == 2 + 2 * (1 + 4 * 3)  # per task the frames' MA and three figures of each of 4 models
+    assert "\n".join(f"  {line}" for line in lines) in (REPO / "docs/study.md").read_text()

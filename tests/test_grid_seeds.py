@@ -216,6 +216,19 @@ def test_the_extractors_seed_spread_is_measured_on_the_first_fold_and_named_in_s
     assert spread["shape"]["class_avg_acc_sd"] == pytest.approx(np.std(values, ddof=1), abs=1e-4)
     noise = noise_verdict({"shape_test_class_avg_seed_sd": 0.031}, 3, ["shape", "weight"])
     assert noise["extractor_seed_sd"] == {"shape": 0.031} and "step 4's training seeds (3)" in noise["included"]
+    from cpdyn.evaluation.tables import noise_sentence
+
+    # the report says what step 5's bootstrap draws: garments, each with its sequences of every seed (the seed
+    # mean's interval), not the seeds themselves
+    text = noise_sentence(noise)
+    assert text.startswith(
+        "Every interval of step 5 resamples garments, each with its sequences of every one of step 4's training "
+        "seeds (3): the interval of their seed mean, with the seeds' spread shown beside it, not resampled. It "
+        "leaves out the extractor's training seed"
+    )
+    assert "by a seed sd of 3.1 points (shape)" in text
+    alone = noise_sentence(noise_verdict({}, 0, ["shape"]))
+    assert alone.startswith("Every interval of step 5 resamples garments. It leaves out") and "seed sd" not in alone
 
 
 def test_step_4s_seed_ensemble_averages_each_seeds_beliefs_before_the_decision():

@@ -92,6 +92,35 @@ def test_step_4_in_one_process_trains_what_two_worker_processes_trained(tiny_cop
         assert ours.keys() == theirs.keys() and all(torch.equal(ours[k], theirs[k]) for k in ours), rel
 
 
+def test_steps_4_and_5_on_each_extractor_seed_give_the_pipelines_own_figures_for_its_first(tiny_copy, tmp_path):
+    """benchmarks/bench_extractor_seeds.py on the tiny run: fold 1's extractor of every step-3 seed through steps 4
+    and 5 (the first one's row read from the pipeline's own models, and checked by the script against step 5's
+    fold-1 figures: it exits non-zero when they differ), every step-4 seed on each; the other extractor's models
+    are trained, so its figures are its own."""
+    out = tmp_path / "seeds.json"
+    from tests.tiny_project import REPO
+
+    script = REPO / "benchmarks/bench_extractor_seeds.py"
+    run = _run([sys.executable, str(script), "--repo", str(tiny_copy), "--out", str(out)], tiny_copy)
+    assert run.returncode == 0, run.stderr[-3000:]
+    result = json.loads(out.read_text())
+    grid = json.loads((tiny_copy / "reports/ablation_grid.json").read_text())
+    assert result["extractor_seeds"] == grid["seeds"] and len(result["step4_seeds"]) == 2
+    figures = result["figures"]
+    assert set(figures) == {str(s) for s in grid["seeds"]}
+    for own in figures.values():
+        assert set(own) == {"shape", "weight"}
+        for models in own.values():
+            kinds = ("paper", "sequence", "motion", "frame")
+            assert set(models) == {"frames_ma", *kinds, *(f"{k} shuffled" for k in kinds)}
+            assert all(
+                len(by_seed) == 2 and all(0 <= a <= 100 for a in by_seed.values()) for by_seed in models.values()
+            )
+    first, second = (figures[str(s)] for s in grid["seeds"])
+    assert first != second  # another extractor's feature maps: other figures
+    assert "| shape | paper |" in run.stdout and "| weight | sequence |" in run.stdout
+
+
 def test_a_stage_that_meets_bad_input_ends_with_the_message_alone(tmp_path):
     """A CpdynError in a stage notebook is shown as its message, the last thing papermill prints, without
     a traceback through cpdyn's code; the stage still fails."""

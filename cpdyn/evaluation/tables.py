@@ -488,12 +488,24 @@ def study_targets(targets: list[dict]) -> pd.DataFrame:
     return pd.DataFrame(rows).set_index("target")
 
 
+def seed_pooled(included: list[str]) -> str:
+    """What step 5's intervals resample (``verdicts.noise_verdict``'s ``included``: the garments, then step 4's
+    training seeds), in words: every garment is drawn with its sequences of every seed, so an interval is the seed
+    mean's over garments, and the seeds' own spread is shown beside it, not resampled."""
+    garments, *seeds = included
+    if not seeds:
+        return garments
+    return (
+        f"{garments}, each with its sequences of every one of {' and '.join(seeds)}: the interval of their seed mean, "
+        "with the seeds' spread shown beside it, not resampled"
+    )
+
+
 def noise_sentence(noise: dict) -> str:
     """What step 5's intervals include (``verdicts.noise_verdict``), in words."""
     spread = noise.get("extractor_seed_sd", {})
-    text = (
-        f"Every interval of step 5 resamples {' and '.join(noise['included'])}; it leaves out {noise['not_included']}."
-    )
+    resampled = seed_pooled(noise["included"])
+    text = f"Every interval of step 5 resamples {resampled}. It leaves out {noise['not_included']}."
     if spread:
         text += (
             " Another training run of the extractor moves the single-frame class average by a seed sd of "

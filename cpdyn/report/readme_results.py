@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 from cpdyn.errors import CpdynError, run_command
+from cpdyn.evaluation.tables import seed_pooled
 from cpdyn.labels import TASK_CLASSES
 from cpdyn.metrics import ci, pct
 from cpdyn.report.pages import comparison_sentence, present_classes, seed_cell_text
@@ -129,7 +130,7 @@ def verdict_lines(verdicts: dict, dynamics: dict) -> str:
     if noise:
         spread = noise.get("extractor_seed_sd", {})
         lines.append(
-            f"* Step 5's intervals resample {' and '.join(noise['included'])}, not {noise['not_included']}"
+            f"* Step 5's intervals resample {seed_pooled(noise['included'])}; they leave out {noise['not_included']}"
             + (
                 "; its seed sd on fold 1: " + ", ".join(f"{t} {pct(v)} points" for t, v in spread.items())
                 if spread
