@@ -40,6 +40,19 @@ def test_a_changed_metric_changes_the_readme(tmp_path):
     assert "STALE FIGURES" not in text and "98.8" in text and text.startswith("# title") and text.endswith("after\n")
 
 
+def test_an_interval_of_one_value_is_said_to_show_no_spread_not_certainty():
+    grid = json.loads((REPO / "reports/ablation_grid.json").read_text())
+    for cells in grid["grid"].values():  # every interval with some spread: no such line
+        for m in cells.values():
+            m["class_avg_ci95"], m["ensemble_ci95"] = [0.1, 0.4], [0.1, 0.4]
+    assert "An interval of one value" not in readme_results.grid_tables(grid)
+    cell = next(iter(grid["grid"].values()))["shape"]
+    cell["class_avg_ci95"], cell["ensemble_ci95"] = [0.0, 0.002], [0.5, 0.5]  # both read as one value
+    text = readme_results.grid_tables(grid)
+    assert "An interval of one value ([0, 0], [50, 50]) belongs to a cell whose resamples all gave" in text
+    assert f"every one of the {len(grid['data']['garments'])} unseen garments" in text
+
+
 def test_a_readme_without_the_markers_is_refused(tmp_path):
     with pytest.raises(CpdynError, match="no results markers"):
         readme_results.replace_block("# no markers", "block", tmp_path / "README.md")

@@ -438,6 +438,9 @@ def test_the_grid_text_words_step_3s_decisions_and_the_intervals_against_chance(
     }
     text = grid_text(grid)
     assert "3 seeds (42, 43, 44" in text and "`alexnet:0.0003`" in text
+    # vgg16-rgb's intervals are single values: said to show no spread on the garments, not a sure figure
+    assert "An interval of one value ([20, 20], [33, 33]) belongs to a cell whose resamples all gave" in text
+    assert "It does not mean the cell is surely there." in text
     shape, weight = (line for line in text.split("\n\n") if line.startswith(("**Shape", "**Weight")))
     # a ranking only where step 3 decided one; the rest cannot be told apart
     assert "it beats vgg16-rgb" in shape and "cannot tell it from alexnet-depth" in shape

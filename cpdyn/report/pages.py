@@ -158,6 +158,24 @@ def seed_cell_text(m: dict) -> str:
     return f"{pct(m['class_avg_acc'])} ± {pct(m['class_avg_acc_sd'])} {ci(m['class_avg_ci95'])}"
 
 
+def point_interval_text(grid: dict) -> str:
+    """A sentence on the grid's intervals that read as one value (``[0, 0]``), or "" where there is none: such an
+    interval shows that the bootstrap had no spread to draw on the few unseen garments, not that the cell is surely
+    there."""
+    keys = ("class_avg_ci95", "ensemble_ci95")  # a grid of one seed has no ensemble
+    shown = [ci(m[k]) for v in grid["grid"].values() for m in v.values() for k in keys if k in m]
+    points = sorted({text for text in shown if text.split(", ")[0][1:] == text.split(", ")[1][:-1]})
+    if not points:
+        return ""
+    shapes = grid.get("data", {}).get("garments")  # the first fold tests one garment of every shape
+    garments = f"the {len(shapes)} unseen garments" if shapes else "the unseen garments"
+    return (
+        f"An interval of one value ({', '.join(points)}) belongs to a cell whose resamples all gave about the same "
+        f"figure: a cell that gets nearly every one of {garments} wrong (or right) with every seed leaves the "
+        "bootstrap no spread to draw. It does not mean the cell is surely there."
+    )
+
+
 def comparison_sentence(task: str, decided: dict, cells: dict) -> str:
     """Step 3's paired comparisons of one task (``decided``: ``ablation.outputs.grid_comparisons``) in words:
     "A beats B" only where the paired difference's interval excludes zero; the other pairs this run cannot
@@ -226,6 +244,8 @@ def grid_text(grid: dict) -> str:
         "matched seeds).",
         data_text(grid),
     ]
+    if point_interval_text(grid):
+        lines.append(point_interval_text(grid))
     for task in TASK_CLASSES:
         if task not in grid["decided"]:
             continue

@@ -13,7 +13,7 @@ from cpdyn.errors import CpdynError, run_command
 from cpdyn.evaluation.tables import seed_pooled
 from cpdyn.labels import TASK_CLASSES
 from cpdyn.metrics import ci, pct
-from cpdyn.report.pages import comparison_sentence, present_classes, seed_cell_text
+from cpdyn.report.pages import comparison_sentence, point_interval_text, present_classes, seed_cell_text
 from cpdyn.stage_files import read_stage_json
 
 START = "<!-- results: made by `python -m cpdyn.report.readme_results README.md` from reports/; do not edit by hand -->"
@@ -47,6 +47,9 @@ def grid_tables(grid: dict) -> str:
                 f"{ci(m['ensemble_ci95'])} | {seeds} | {m['val_cross_entropy']:.2f} |"
             )
         out.append("")
+    points = point_interval_text(grid)
+    if points:
+        out += [points, ""]
     return "\n".join(out)
 
 
