@@ -172,3 +172,22 @@ def test_docs_table_of_the_extractors_seeds_is_what_the_kept_result_gives():
     lines = bench.table(bench.load_result(run / "extractor_seeds.json"), *bench.run_reports(run))
     assert len(lines) == 2 + 2 * (1 + 4 * 3)  # per task the frames' MA and three figures of each of 4 models
     assert "\n".join(f"  {line}" for line in lines) in (REPO / "docs/study.md").read_text()
+
+
+def test_interval_coverage_simulates_cells_of_known_truth_and_scores_the_grids_interval():
+    bench = _load("bench_interval_coverage")
+    rng = np.random.default_rng(0)
+    means = bench.SHAPE_MEANS
+    counts = bench.simulate_counts(rng, means, garments=2, seeds=3, garment_sd=1.0, seed_sd=0.3, frames=100)
+    assert counts.shape == (3, 2 * len(means), len(means), len(means))
+    assert (counts.sum(axis=(2, 3)) == 100).all()  # every garment's test frames, per seed
+    for g in range(counts.shape[1]):  # garment g is of shape g // 2: its frames are counted in that row only
+        assert counts[:, g].sum(axis=2)[:, g // 2].tolist() == [100, 100, 100]
+    # without garment or seed noise the truth is the shapes' mean accuracy, and the frames' noise alone stays
+    # inside the interval about as often as it says
+    assert abs(bench.truth(rng, means, 0.0, 0.0, draws=10) - float(np.mean(means))) < 1e-12
+    quiet = bench.coverage(rng, reps=60, boot=300, garments=4, seeds=3, garment_sd=0.0, seed_sd=0.0)
+    assert quiet["coverage"] >= 0.85 and 0 < quiet["width"] < 15
+    # garments that differ a lot within a shape, one of each: the interval's width does not follow them
+    wide = bench.coverage(rng, reps=60, boot=300, garments=1, seeds=3, garment_sd=3.0, seed_sd=0.0)
+    assert wide["coverage"] < quiet["coverage"]
