@@ -1,6 +1,6 @@
 """How often the grid's 95 % intervals hold the cell's true class average, on simulated cells whose truth is known.
 
-    python benchmarks/bench_interval_coverage.py [--reps 400] [--boot 1000]
+    python benchmarks/bench_interval_coverage.py [--reps 1000] [--boot 2000]
 
 A grid cell's interval (Tables 1 and 2) is a two-level percentile bootstrap over the unseen garments of fold 1 and
 the training seeds (``cpdyn.metrics``: ``SeedGarmentDraws``, ``seed_garment_replicates``, ``percentile_interval``,
@@ -12,7 +12,8 @@ shape's (on the logit scale, sd ``garment_sd``), a training-seed shift of the wh
 seed-by-garment term (sd ``seed_sd``), and binomial test frames (100 a garment, fold 1's every 4th frame of 10
 drops); its truth is the class average expected over garments and seeds, computed once from 200,000 draws. It
 prints, per setting, the share of simulated runs whose 95 % interval holds the truth, with 3 seeds and 1 or 4
-garments of each shape (fold 1 alone, the four folds pooled).
+garments of each shape (fold 1 alone, the four folds pooled); then, for two cells of the same truth on the same
+garments, how often their paired interval (step 3's "A beats B") excludes zero.
 """
 
 from __future__ import annotations
@@ -36,11 +37,16 @@ def sigmoid(x):
     return 1 / (1 + np.exp(-x))
 
 
-def simulate_counts(rng, means, garments: int, seeds: int, garment_sd: float, seed_sd: float, frames: int):
+def simulate_counts(
+    rng, means, garments: int, seeds: int, garment_sd: float, seed_sd: float, frames: int, garment_z=None
+):
     """One simulated cell: confusion counts ``[S, G, K, K]`` for ``garments`` garments of each of the K shapes
-    (garment i of shape k is garment ``k * garments + i``), every wrong frame counted as the next shape."""
+    (garment i of shape k is garment ``k * garments + i``), every wrong frame counted as the next shape.
+    ``garment_z``: the garments' standard normal draws ``[K, garments]`` (None: drawn here), so that two cells can
+    see garments alike (a garment hard for one is hard for the other)."""
     k = len(means)
-    base = logit(np.asarray(means))[:, None] + garment_sd * rng.standard_normal((k, garments))  # [K, Gk]
+    z = rng.standard_normal((k, garments)) if garment_z is None else garment_z
+    base = logit(np.asarray(means))[:, None] + garment_sd * z  # [K, Gk]
     shift = seed_sd * rng.standard_normal((seeds, 1, 1)) + seed_sd * rng.standard_normal((seeds, k, garments))
     right = rng.binomial(frames, sigmoid(base[None] + shift))  # [S, K, Gk]
     counts = np.zeros((seeds, k * garments, k, k), dtype=np.int64)
@@ -76,9 +82,30 @@ def coverage(rng, reps: int, boot: int, garments: int, seeds: int, garment_sd: f
     return {"coverage": held / reps, "width": 100 * float(np.mean(widths)), "truth": 100 * true}
 
 
+def false_claims(rng, reps: int, boot: int, garments: int, seeds: int, garment_sd: float, seed_sd: float, rho: float):
+    """Two cells of the same truth (the same shape accuracies), on the same garments, whose garment effects
+    correlate by ``rho``: the share of ``reps`` simulated pairs whose paired 95 % interval of the difference (step
+    3's: both cells read with the same draws) excludes zero, which the report would state as "A beats B" (nominal
+    5 %)."""
+    from cpdyn.metrics import SeedGarmentDraws, percentile_interval, seed_garment_replicates
+
+    k, said = len(SHAPE_MEANS), 0
+    for rep in range(reps):
+        z = rng.standard_normal((k, garments))
+        other = rho * z + np.sqrt(1 - rho**2) * rng.standard_normal((k, garments))
+        a, b = (
+            simulate_counts(rng, SHAPE_MEANS, garments, seeds, garment_sd, seed_sd, FRAMES, garment_z=g)
+            for g in (z, other)
+        )
+        draws = SeedGarmentDraws.draw(seeds, a.shape[1], boot, seed=rep)
+        lo, hi = percentile_interval(seed_garment_replicates(a, draws) - seed_garment_replicates(b, draws))
+        said += lo > 0 or hi < 0
+    return said / reps
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--reps", type=int, default=400, help="simulated cells per setting")
+    parser.add_argument("--reps", type=int, default=1000, help="simulated cells (or pairs) per row")
     parser.add_argument(
         "--boot", type=int, default=2000, help="bootstrap resamples per interval (the grid's ablation.n_boot)"
     )
@@ -96,6 +123,18 @@ def main() -> None:
             for garments in (1, 4):
                 c = coverage(rng, args.reps, args.boot, garments, 3, garment_sd, seed_sd)
                 print(f"| {garment_sd} | {seed_sd} | {garments} | {100 * c['coverage']:.0f} % | {c['width']:.1f} |")
+    print()
+    print(
+        "Two cells of the same truth on the same garments (garment effects correlated by rho; garment sd 1.25, seed "
+        "sd 0.3): the share of pairs whose paired 95 % interval excludes zero, a claim that one beats the other "
+        "(nominal 5 %):"
+    )
+    print("| rho | garments of each shape | false claims |")
+    print("| --- | --- | --- |")
+    for rho in (0.0, 0.5, 0.8):
+        for garments in (1, 4):
+            rate = false_claims(rng, args.reps, args.boot, garments, 3, 1.25, 0.3, rho)
+            print(f"| {rho} | {garments} | {100 * rate:.1f} % |")
 
 
 if __name__ == "__main__":

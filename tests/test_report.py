@@ -441,6 +441,9 @@ def test_the_grid_text_words_step_3s_decisions_and_the_intervals_against_chance(
     # vgg16-rgb's intervals are single values: said to show no spread on the garments, not a sure figure
     assert "An interval of one value ([20, 20], [33, 33]) belongs to a cell whose resamples all gave" in text
     assert "It does not mean the cell is surely there." in text
+    # the intervals' own reach on so few garments, with the way to its measurement
+    assert "these intervals are narrower than 95 %" in text and "(../docs/study.md#seeds-behind-every-table)" in text
+    assert "## Seeds behind every table" in (REPO / "docs/study.md").read_text()
     shape, weight = (line for line in text.split("\n\n") if line.startswith(("**Shape", "**Weight")))
     # a ranking only where step 3 decided one; the rest cannot be told apart
     assert "it beats vgg16-rgb" in shape and "cannot tell it from alexnet-depth" in shape

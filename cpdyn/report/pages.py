@@ -241,7 +241,10 @@ def grid_text(grid: dict) -> str:
         f"epochs (lr {terms['lr']:g}; a backbone's own rate: `{rates}`, chosen with these terms on the validation "
         f"garments) and was tested on every {terms['test_stride']}th frame of the unseen garments. A cell reads "
         "seed mean ± seed sd [95 % interval over garments and seeds]; a difference is paired (the same garments, "
-        "matched seeds).",
+        "matched seeds). On the first fold's few unseen garments (one of each shape) these intervals are narrower "
+        "than 95 %: in simulation two cells of the same truth are said to differ far more often than 1 time in 20, "
+        "so a difference near the edge of its interval is weak evidence "
+        "([how far the intervals hold](../docs/study.md#seeds-behind-every-table)).",
         data_text(grid),
     ]
     if point_interval_text(grid):
