@@ -13,7 +13,8 @@ seed-by-garment term (sd ``seed_sd``), and binomial test frames (100 a garment, 
 drops); its truth is the class average expected over garments and seeds, computed once from 200,000 draws. It
 prints, per setting, the share of simulated runs whose 95 % interval holds the truth, with 3 seeds and 1 or 4
 garments of each shape (fold 1 alone, the four folds pooled); then, for two cells of the same truth on the same
-garments, how often their paired interval (step 3's "A beats B") excludes zero.
+garments, how often their paired interval (step 3's "A beats B") excludes zero. Beside each, the same with a
+candidate fix, ``small_sample_interval`` (the interval widened to about a t interval over the garments).
 """
 
 from __future__ import annotations
@@ -66,30 +67,53 @@ def truth(rng, means, garment_sd: float, seed_sd: float, draws: int = 200_000) -
     return float(sigmoid(x).mean(1).mean())
 
 
+def small_sample_interval(lo: float, hi: float, estimate: float, clusters: int) -> tuple[float, float]:
+    """A percentile interval widened about the estimate by t(n - 1) / z * sqrt(n / (n - 1)) for ``clusters`` = n
+    garments: the bootstrap's variance over n clusters is (n - 1) / n of the mean's, and its normal tail is too
+    light for a small n; the correction makes it about a t interval (a candidate fix, scored beside the
+    percentile interval)."""
+    from scipy import stats
+
+    c = stats.t.ppf(0.975, clusters - 1) / stats.norm.ppf(0.975) * np.sqrt(clusters / (clusters - 1))
+    return estimate - (estimate - lo) * c, estimate + (hi - estimate) * c
+
+
+def observed(counts) -> float:
+    """The class average of ``counts`` on its own garments and seeds (no resampling): the interval's estimate."""
+    from cpdyn.metrics import SeedGarmentDraws, seed_garment_replicates
+
+    seeds, garments = counts.shape[:2]
+    return float(
+        seed_garment_replicates(counts, SeedGarmentDraws(np.arange(seeds)[None], np.arange(garments)[None]))[0]
+    )
+
+
 def coverage(rng, reps: int, boot: int, garments: int, seeds: int, garment_sd: float, seed_sd: float) -> dict:
     """The share of ``reps`` simulated cells whose 95 % interval (the grid's code) holds the truth, and the mean
-    width of the interval, in points."""
+    width of the interval, in points; ``corrected``: the same with ``small_sample_interval``."""
     from cpdyn.metrics import SeedGarmentDraws, percentile_interval, seed_garment_replicates
 
     true = truth(rng, SHAPE_MEANS, garment_sd, seed_sd)
-    held, widths = 0, []
+    held, fixed, widths = 0, 0, []
     for rep in range(reps):
         counts = simulate_counts(rng, SHAPE_MEANS, garments, seeds, garment_sd, seed_sd, FRAMES)
         draws = SeedGarmentDraws.draw(seeds, counts.shape[1], boot, seed=rep)
         lo, hi = percentile_interval(seed_garment_replicates(counts, draws))
         held += lo <= true <= hi
         widths.append(hi - lo)
-    return {"coverage": held / reps, "width": 100 * float(np.mean(widths)), "truth": 100 * true}
+        low, high = small_sample_interval(lo, hi, observed(counts), counts.shape[1])
+        fixed += low <= true <= high
+    return {"coverage": held / reps, "corrected": fixed / reps, "width": 100 * float(np.mean(widths))}
 
 
 def false_claims(rng, reps: int, boot: int, garments: int, seeds: int, garment_sd: float, seed_sd: float, rho: float):
     """Two cells of the same truth (the same shape accuracies), on the same garments, whose garment effects
-    correlate by ``rho``: the share of ``reps`` simulated pairs whose paired 95 % interval of the difference (step
+    correlate by ``rho``: the shares of ``reps`` simulated pairs whose paired 95 % interval of the difference (step
     3's: both cells read with the same draws) excludes zero, which the report would state as "A beats B" (nominal
-    5 %)."""
+    5 %): with the percentile interval, and with ``small_sample_interval``."""
     from cpdyn.metrics import SeedGarmentDraws, percentile_interval, seed_garment_replicates
 
-    k, said = len(SHAPE_MEANS), 0
+    k, said, fixed = len(SHAPE_MEANS), 0, 0
     for rep in range(reps):
         z = rng.standard_normal((k, garments))
         other = rho * z + np.sqrt(1 - rho**2) * rng.standard_normal((k, garments))
@@ -100,7 +124,9 @@ def false_claims(rng, reps: int, boot: int, garments: int, seeds: int, garment_s
         draws = SeedGarmentDraws.draw(seeds, a.shape[1], boot, seed=rep)
         lo, hi = percentile_interval(seed_garment_replicates(a, draws) - seed_garment_replicates(b, draws))
         said += lo > 0 or hi < 0
-    return said / reps
+        low, high = small_sample_interval(lo, hi, observed(a) - observed(b), a.shape[1])
+        fixed += low > 0 or high < 0
+    return said / reps, fixed / reps
 
 
 def main() -> None:
@@ -116,25 +142,31 @@ def main() -> None:
         f"{args.reps} simulated cells per row, 3 seeds, {FRAMES} test frames a garment, shape accuracies "
         f"{', '.join(f'{100 * m:.0f}' for m in SHAPE_MEANS)} %; the share whose 95 % interval holds the truth:"
     )
-    print("| garment sd (logit) | seed sd (logit) | garments of each shape | coverage | mean width (points) |")
-    print("| --- | --- | --- | --- | --- |")
+    print(
+        "| garment sd (logit) | seed sd (logit) | garments of each shape | coverage | mean width (points) "
+        "| coverage, small-sample correction |"
+    )
+    print("| --- | --- | --- | --- | --- | --- |")
     for garment_sd in (0.5, 1.0, 1.25, 1.5, 2.0):
         for seed_sd in (0.1, 0.3):
             for garments in (1, 4):
                 c = coverage(rng, args.reps, args.boot, garments, 3, garment_sd, seed_sd)
-                print(f"| {garment_sd} | {seed_sd} | {garments} | {100 * c['coverage']:.0f} % | {c['width']:.1f} |")
+                print(
+                    f"| {garment_sd} | {seed_sd} | {garments} | {100 * c['coverage']:.0f} % | {c['width']:.1f} "
+                    f"| {100 * c['corrected']:.0f} % |"
+                )
     print()
     print(
         "Two cells of the same truth on the same garments (garment effects correlated by rho; garment sd 1.25, seed "
         "sd 0.3): the share of pairs whose paired 95 % interval excludes zero, a claim that one beats the other "
         "(nominal 5 %):"
     )
-    print("| rho | garments of each shape | false claims |")
-    print("| --- | --- | --- |")
+    print("| rho | garments of each shape | false claims | false claims, small-sample correction |")
+    print("| --- | --- | --- | --- |")
     for rho in (0.0, 0.5, 0.8):
         for garments in (1, 4):
-            rate = false_claims(rng, args.reps, args.boot, garments, 3, 1.25, 0.3, rho)
-            print(f"| {rho} | {garments} | {100 * rate:.1f} % |")
+            rate, fixed = false_claims(rng, args.reps, args.boot, garments, 3, 1.25, 0.3, rho)
+            print(f"| {rho} | {garments} | {100 * rate:.1f} % | {100 * fixed:.1f} % |")
 
 
 if __name__ == "__main__":
