@@ -14,7 +14,8 @@ drops); its truth is the class average expected over garments and seeds, compute
 prints, per setting, the share of simulated runs whose 95 % interval holds the truth, with 3 seeds and 1 or 4
 garments of each shape (fold 1 alone, the four folds pooled); then, for two cells of the same truth on the same
 garments, how often their paired interval (step 3's "A beats B") excludes zero. Beside each, the same with a
-candidate fix, ``small_sample_interval`` (the interval widened to about a t interval over the garments).
+candidate fix, ``cpdyn.metrics.small_sample_interval`` (the interval widened to about a t interval over the
+garments).
 """
 
 from __future__ import annotations
@@ -67,17 +68,6 @@ def truth(rng, means, garment_sd: float, seed_sd: float, draws: int = 200_000) -
     return float(sigmoid(x).mean(1).mean())
 
 
-def small_sample_interval(lo: float, hi: float, estimate: float, clusters: int) -> tuple[float, float]:
-    """A percentile interval widened about the estimate by t(n - 1) / z * sqrt(n / (n - 1)) for ``clusters`` = n
-    garments: the bootstrap's variance over n clusters is (n - 1) / n of the mean's, and its normal tail is too
-    light for a small n; the correction makes it about a t interval (a candidate fix, scored beside the
-    percentile interval)."""
-    from scipy import stats
-
-    c = stats.t.ppf(0.975, clusters - 1) / stats.norm.ppf(0.975) * np.sqrt(clusters / (clusters - 1))
-    return estimate - (estimate - lo) * c, estimate + (hi - estimate) * c
-
-
 def observed(counts) -> float:
     """The class average of ``counts`` on its own garments and seeds (no resampling): the interval's estimate."""
     from cpdyn.metrics import SeedGarmentDraws, seed_garment_replicates
@@ -90,8 +80,8 @@ def observed(counts) -> float:
 
 def coverage(rng, reps: int, boot: int, garments: int, seeds: int, garment_sd: float, seed_sd: float) -> dict:
     """The share of ``reps`` simulated cells whose 95 % interval (the grid's code) holds the truth, and the mean
-    width of the interval, in points; ``corrected``: the same with ``small_sample_interval``."""
-    from cpdyn.metrics import SeedGarmentDraws, percentile_interval, seed_garment_replicates
+    width of the interval, in points; ``corrected``: the same with ``cpdyn.metrics.small_sample_interval``."""
+    from cpdyn.metrics import SeedGarmentDraws, percentile_interval, seed_garment_replicates, small_sample_interval
 
     true = truth(rng, SHAPE_MEANS, garment_sd, seed_sd)
     held, fixed, widths = 0, 0, []
@@ -101,7 +91,7 @@ def coverage(rng, reps: int, boot: int, garments: int, seeds: int, garment_sd: f
         lo, hi = percentile_interval(seed_garment_replicates(counts, draws))
         held += lo <= true <= hi
         widths.append(hi - lo)
-        low, high = small_sample_interval(lo, hi, observed(counts), counts.shape[1])
+        low, high = small_sample_interval((lo, hi), observed(counts), counts.shape[1])
         fixed += low <= true <= high
     return {"coverage": held / reps, "corrected": fixed / reps, "width": 100 * float(np.mean(widths))}
 
@@ -110,8 +100,8 @@ def false_claims(rng, reps: int, boot: int, garments: int, seeds: int, garment_s
     """Two cells of the same truth (the same shape accuracies), on the same garments, whose garment effects
     correlate by ``rho``: the shares of ``reps`` simulated pairs whose paired 95 % interval of the difference (step
     3's: both cells read with the same draws) excludes zero, which the report would state as "A beats B" (nominal
-    5 %): with the percentile interval, and with ``small_sample_interval``."""
-    from cpdyn.metrics import SeedGarmentDraws, percentile_interval, seed_garment_replicates
+    5 %): with the percentile interval, and with ``cpdyn.metrics.small_sample_interval``."""
+    from cpdyn.metrics import SeedGarmentDraws, percentile_interval, seed_garment_replicates, small_sample_interval
 
     k, said, fixed = len(SHAPE_MEANS), 0, 0
     for rep in range(reps):
@@ -124,7 +114,7 @@ def false_claims(rng, reps: int, boot: int, garments: int, seeds: int, garment_s
         draws = SeedGarmentDraws.draw(seeds, a.shape[1], boot, seed=rep)
         lo, hi = percentile_interval(seed_garment_replicates(a, draws) - seed_garment_replicates(b, draws))
         said += lo > 0 or hi < 0
-        low, high = small_sample_interval(lo, hi, observed(a) - observed(b), a.shape[1])
+        low, high = small_sample_interval((lo, hi), observed(a) - observed(b), a.shape[1])
         fixed += low > 0 or high < 0
     return said / reps, fixed / reps
 

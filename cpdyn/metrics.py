@@ -99,6 +99,19 @@ def pct(value: float) -> str:
     return f"{100 * value:.1f}"
 
 
+def small_sample_interval(bounds, estimate: float, clusters: int) -> tuple[float, float]:
+    """A percentile bootstrap interval over ``clusters`` = n garments widened about its ``estimate`` by
+    t(n - 1) / z * sqrt(n / (n - 1)), about a t interval: the bootstrap puts the variance of a mean over n clusters
+    at (n - 1) / n of what it is, and its normal tail is too light for a small n (1.58 times as wide for 5 garments,
+    1.10 for 20). In simulation it brings the share of "A beats B" between equal cells from 14-18 % to 2-4 % on 5
+    garments (benchmarks/bench_interval_coverage.py); the study's intervals are still the plain percentile ones."""
+    from scipy import stats
+
+    lo, hi = bounds
+    c = stats.t.ppf(0.975, clusters - 1) / stats.norm.ppf(0.975) * np.sqrt(clusters / (clusters - 1))
+    return float(estimate - (estimate - lo) * c), float(estimate + (hi - estimate) * c)
+
+
 def ci(bounds) -> str:
     """A 95 % interval of shares as whole percentages: (0.28, 0.54) -> ``[28, 54]``."""
     return f"[{100 * bounds[0]:.0f}, {100 * bounds[1]:.0f}]"

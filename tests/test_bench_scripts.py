@@ -192,6 +192,8 @@ def test_interval_coverage_simulates_cells_of_known_truth_and_scores_the_grids_i
     wide = bench.coverage(rng, reps=60, boot=300, garments=1, seeds=3, garment_sd=3.0, seed_sd=0.0)
     assert wide["coverage"] < quiet["coverage"] and wide["corrected"] > wide["coverage"]
     # the candidate fix: widened about the estimate by t(4) / z * sqrt(5 / 4) for 5 garments
-    low, high = bench.small_sample_interval(0.4, 0.7, 0.5, clusters=5)
+    from cpdyn.metrics import small_sample_interval
+
+    low, high = small_sample_interval((0.4, 0.7), 0.5, clusters=5)
     factor = 2.7764451 / 1.9599640 * np.sqrt(5 / 4)
     assert abs(low - (0.5 - 0.1 * factor)) < 1e-6 and abs(high - (0.5 + 0.2 * factor)) < 1e-6

@@ -53,6 +53,20 @@ def test_an_interval_of_one_value_is_said_to_show_no_spread_not_certainty():
     assert f"every one of the {len(grid['data']['garments'])} unseen garments" in text
 
 
+def test_step_5s_claims_are_retested_in_the_readme_with_intervals_widened_for_its_garments(tmp_path):
+    reports = tmp_path / "reports"
+    shutil.copytree(REPO / "reports", reports)
+    assert "widened for the 20" not in readme_results.render(reports)  # the committed run claims nothing in step 5
+    path = reports / "metrics/verdicts.json"
+    verdicts = json.loads(path.read_text())
+    verdicts["motion"]["weight"]["reads_order"] = ["sequence"]  # as if step 5 had said it
+    path.write_text(json.dumps(verdicts))
+    garments = json.loads((reports / "continuous_summary.json").read_text())["weight"]["garments"]
+    line = next(x for x in readme_results.render(reports).splitlines() if x.startswith("* With every interval"))
+    assert line.startswith(f"* With every interval widened for the {garments} unseen garments (×")
+    assert "the sequence classifier (GRU) reads the frames' order (weight)" in line
+
+
 def test_a_readme_without_the_markers_is_refused(tmp_path):
     with pytest.raises(CpdynError, match="no results markers"):
         readme_results.replace_block("# no markers", "block", tmp_path / "README.md")

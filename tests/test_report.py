@@ -313,6 +313,32 @@ def test_the_motion_verdict_words_what_was_decided():
     assert "the gain is the readout's, not the motion's" in motion_verdict(explained)
 
 
+def test_the_motion_claims_are_retested_with_intervals_widened_for_the_pooled_garments():
+    # weight: the GRU beats averaging by +20 [+5, +35] and reads the order, +30 [+10, +50]; shape: it reads the
+    # order by +10 [+2, +20] only: widened for 20 garments (x1.10) every claim still holds, for 5 (x1.58) none does
+    dynamics = {
+        "weight": {"sequence": _motion(0.8, 0.2, [0.05, 0.35], 0.3, [0.1, 0.5])},
+        "shape": {"sequence": _motion(0.6, 0.05, [-0.05, 0.15], 0.1, [0.02, 0.2])},
+    }
+    verdict = decide.motion_verdicts(dynamics)
+    assert "widened" not in tables.motion_verdict(dynamics, verdict)  # no garments given: no retest
+    pooled = tables.motion_verdict(dynamics, verdict, garments=20)
+    assert pooled.endswith(
+        "With every interval widened for the 20 unseen garments (×1.10, the small-sample correction), these claims "
+        "still hold: the sequence classifier (GRU) beats the frames' moving average (weight), the sequence "
+        "classifier (GRU) reads the frames' order (weight), the sequence classifier (GRU) reads the frames' order "
+        "(shape)."
+    )
+    few = tables.motion_verdict(dynamics, verdict, garments=5)
+    assert (
+        "none of them holds: " in few
+        and "the sequence classifier (GRU) reads the frames' order (shape) (+10.0 [-3, 26])" in few
+    )
+    none = {"shape": {"sequence": _motion(0.5, 0.0, [-0.1, 0.1], 0.0, [-0.05, 0.05])}}
+    assert "widened" not in tables.motion_verdict(none, decide.motion_verdicts(none), garments=20)  # no claims
+    assert tables.pooled_garments({"shape": {"garments": 20}, "weight": {"garments": 20}}) == 20
+
+
 def test_the_per_fold_table_gives_each_fold_and_the_pooled_row():
     from cpdyn.evaluation.tables import per_fold_table
 
@@ -395,6 +421,28 @@ def test_the_missed_verdict_never_names_the_frame_readout_as_reading_the_order()
 
     text = motion_verdict({"shape": {"motion": m(-0.04, -0.003), "frame": m(-0.05, 0.0)}})
     assert "under shuffled time -0.3 (motion input" in text and "+0.0 (frame readout" not in text
+
+
+def test_the_grids_claims_are_retested_with_intervals_widened_for_few_garments():
+    from cpdyn.report.pages import comparison_sentence
+
+    cell = {"class_avg_acc": 0.5, "class_avg_acc_sd": 0.02, "class_avg_ci95": [0.3, 0.7]}
+    strong = {"a": "alexnet-depth", "b": "alexnet-rgb", "diff": 0.3, "ci95": [0.2, 0.4], "verdict": "alexnet-depth"}
+    weak = {"a": "alexnet-depth", "b": "vgg16-rgb", "diff": 0.1, "ci95": [0.01, 0.2], "verdict": "alexnet-depth"}
+    tie = {"a": "alexnet-depth", "b": "vgg16-depth", "diff": 0.05, "ci95": [-0.02, 0.1], "verdict": "tie"}
+    decided = {"leader": "alexnet-depth", "leader_vs_others": [strong, weak, tie], "depth_vs_rgb": [strong]}
+    cells = {"alexnet-depth": cell}
+    plain = comparison_sentence("shape", decided, cells)
+    assert "it beats alexnet-rgb, vgg16-rgb" in plain and "widened" not in plain  # no garments: no retest
+    text = comparison_sentence("shape", decided, cells, garments=5)
+    # 1.58 times as wide about the estimate: +30 [+14, +46] holds, +10 [-4, +26] does not; the tie is no claim, and
+    # a pair decided twice (the leader's and the modality's) is one claim
+    assert text.endswith(
+        "With every interval widened for the 5 unseen garments (×1.58, the small-sample correction), these claims "
+        "still hold: alexnet-depth over alexnet-rgb; these no longer: alexnet-depth over vgg16-rgb (+10.0 [-4, 26])."
+    )
+    none = comparison_sentence("shape", {**decided, "leader_vs_others": [weak], "depth_vs_rgb": []}, cells, 5)
+    assert none.endswith("none of them holds: alexnet-depth over vgg16-rgb (+10.0 [-4, 26]).")
 
 
 def test_the_grid_text_words_step_3s_decisions_and_the_intervals_against_chance():

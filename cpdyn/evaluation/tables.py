@@ -8,7 +8,7 @@ import pandas as pd
 
 from cpdyn.dynamics import registry
 from cpdyn.labels import TASK_CLASSES
-from cpdyn.metrics import ConfusionCounts, ci, pct
+from cpdyn.metrics import ConfusionCounts, ci, pct, small_sample_interval
 
 
 def dynamics_verdict(continuous: dict, verdict: dict) -> str:
@@ -136,12 +136,63 @@ def seed_sentence(dynamics: dict) -> str:
     )
 
 
-def motion_verdict(dynamics: dict, verdict: dict) -> str:
+def widened_claims(claims: list[tuple[str, float, list]], garments: int | None) -> str:
+    """Which of a run's claims (each: its words, the difference and its 95 % interval, shares) still hold with every
+    interval widened for the ``garments`` it resamples (``metrics.small_sample_interval``: the percentile
+    bootstrap is too narrow on few garments), in words; "" without claims or garments."""
+    if not claims or garments is None or garments < 2:
+        return ""
+    held, lost = [], []
+    for claim, diff, bounds in claims:
+        lo, hi = small_sample_interval(bounds, diff, garments)
+        if lo > 0 or hi < 0:
+            held.append(claim)
+        else:
+            lost.append(f"{claim} ({100 * diff:+.1f} {ci((lo, hi))})")
+    factor = small_sample_interval((-1.0, 1.0), 0.0, garments)[1]
+    text = (
+        f"With every interval widened for the {garments} unseen garments (×{factor:.2f}, the small-sample correction)"
+    )
+    text += f", these claims still hold: {', '.join(held)}" if held else f", none of them holds: {', '.join(lost)}"
+    if lost and held:
+        text += f"; these no longer: {', '.join(lost)}"
+    return text + "."
+
+
+def pooled_garments(summary: dict) -> int | None:
+    """The unseen garments step 5's pooled intervals resample (its summary, ``continuous_summary.json``)."""
+    first = next(iter(summary.values()), {})
+    return first.get("garments")
+
+
+def motion_claims(task: str, models: dict, v: dict) -> list[tuple[str, float, list]]:
+    """One task's claims of the motion verdict (``v``: ``verdicts.task_motion_verdict``) with their differences and
+    intervals: a model beats the single frames' moving average, a model reads the frames' order."""
+    return [
+        (
+            f"the {registry.title(k)} beats the frames' moving average ({task})",
+            models[k]["minus_frame_ma"],
+            models[k]["minus_frame_ma_ci95"],
+        )
+        for k in v["beats_frame_ma"]
+    ] + [
+        (
+            f"the {registry.title(k)} reads the frames' order ({task})",
+            models[k]["minus_shuffled"],
+            models[k]["minus_shuffled_ci95"],
+        )
+        for k in v["reads_order"]
+    ]
+
+
+def motion_verdict(dynamics: dict, verdict: dict, garments: int | None = None) -> str:
     """The motion verdict in words: per task which models beat the single frames' moving average and which read
     the order of the frames, and whether one does both (the motion tells) for shape or weight. ``dynamics``: the
     tests (``reports/metrics/dynamics.json``); ``verdict``: what step 5 decided from their intervals
     (``verdicts.json``: ``motion``, ``motion_tells``). With the frame readout in the run, the motion tells only
-    where such a model also beats that readout: otherwise its gain is a better-trained readout of single frames."""
+    where such a model also beats that readout: otherwise its gain is a better-trained readout of single frames.
+    With ``garments`` (the unseen garments the intervals resample: ``pooled_garments``), each claim is tested again
+    with the intervals widened for so few (``widened_claims``)."""
     told, motion = verdict["motion_tells"], verdict["motion"]
     parts = [_task_motion_text(task, models, motion[task]) for task, models in dynamics.items()]
     if told:
@@ -154,6 +205,9 @@ def motion_verdict(dynamics: dict, verdict: dict) -> str:
     else:
         explained = [t for t in dynamics if motion[t]["readout_explains"]]
         parts.append(_motion_missed(dynamics, explained))
+    claims = [c for task, models in dynamics.items() for c in motion_claims(task, models, motion[task])]
+    if widened_claims(claims, garments):
+        parts.append(widened_claims(claims, garments))
     return "\n\n".join(parts)
 
 

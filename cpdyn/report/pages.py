@@ -13,6 +13,7 @@ import pandas as pd
 
 from cpdyn import config
 from cpdyn import stage_files as files
+from cpdyn.evaluation.tables import widened_claims
 from cpdyn.labels import TASK_CLASSES
 from cpdyn.metrics import ci, pct
 from cpdyn.stage_files import read_stage_json
@@ -158,6 +159,13 @@ def seed_cell_text(m: dict) -> str:
     return f"{pct(m['class_avg_acc'])} ± {pct(m['class_avg_acc_sd'])} {ci(m['class_avg_ci95'])}"
 
 
+def first_fold_garments(grid: dict) -> int | None:
+    """The unseen garments of the grid's fold (one of every shape: fold k holds garment k of each), which its
+    intervals resample; None where the grid does not record the data set."""
+    shapes = grid.get("data", {}).get("garments")
+    return len(shapes) if shapes else None
+
+
 def point_interval_text(grid: dict) -> str:
     """A sentence on the grid's intervals that read as one value (``[0, 0]``), or "" where there is none: such an
     interval shows that the bootstrap had no spread to draw on the few unseen garments, not that the cell is surely
@@ -176,10 +184,11 @@ def point_interval_text(grid: dict) -> str:
     )
 
 
-def comparison_sentence(task: str, decided: dict, cells: dict) -> str:
+def comparison_sentence(task: str, decided: dict, cells: dict, garments: int | None = None) -> str:
     """Step 3's paired comparisons of one task (``decided``: ``ablation.outputs.grid_comparisons``) in words:
     "A beats B" only where the paired difference's interval excludes zero; the other pairs this run cannot
-    tell apart."""
+    tell apart. With ``garments`` (the unseen garments the intervals resample), which of those claims still hold
+    with every interval widened by the small-sample correction (``metrics.small_sample_interval``)."""
     leader = decided["leader"]
     beaten = [d["b"] for d in decided["leader_vs_others"] if d["verdict"] == leader]
     tied = [d for d in decided["leader_vs_others"] if d["verdict"] == "tie"]
@@ -197,6 +206,14 @@ def comparison_sentence(task: str, decided: dict, cells: dict) -> str:
             modality.append(f"{backbone}: {d['verdict'].rpartition('-')[2]} ({100 * d['diff']:+.1f} {ci(d['ci95'])})")
     if modality:
         text += ". Depth against RGB, " + "; ".join(modality)
+    claims = [
+        (f"{d['verdict']} over {d['b'] if d['verdict'] == d['a'] else d['a']}", d["diff"], d["ci95"])
+        for d in {(d["a"], d["b"]): d for d in decided["leader_vs_others"] + decided["depth_vs_rgb"]}.values()
+        if d["verdict"] != "tie"
+    ]  # a pair decided twice (the leader's and the modality's) is one claim
+    retest = widened_claims(claims, garments)
+    if retest:
+        text += ". " + retest[:-1]
     return text + "."
 
 
@@ -257,7 +274,7 @@ def grid_text(grid: dict) -> str:
         above = [c for c, m in cells.items() if m["class_avg_ci95"][0] > chance]
         lines.append(
             f"**{task.capitalize()}** (chance {100 * chance:.0f} %): "
-            + comparison_sentence(task, grid["decided"][task], cells)
+            + comparison_sentence(task, grid["decided"][task], cells, first_fold_garments(grid))
             + f" Interval above chance: {', '.join(above) or 'none'} ({len(above)} of {len(cells)} cells)."
         )
     scores = ", ".join(f"{c} {v['val_cross_entropy']:.2f}" for c, v in choice["candidates"].items())

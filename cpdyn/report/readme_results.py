@@ -10,10 +10,16 @@ import sys
 from pathlib import Path
 
 from cpdyn.errors import CpdynError, run_command
-from cpdyn.evaluation.tables import seed_pooled
+from cpdyn.evaluation.tables import motion_claims, pooled_garments, seed_pooled, widened_claims
 from cpdyn.labels import TASK_CLASSES
 from cpdyn.metrics import ci, pct
-from cpdyn.report.pages import comparison_sentence, point_interval_text, present_classes, seed_cell_text
+from cpdyn.report.pages import (
+    comparison_sentence,
+    first_fold_garments,
+    point_interval_text,
+    present_classes,
+    seed_cell_text,
+)
 from cpdyn.stage_files import read_stage_json
 
 START = "<!-- results: made by `python -m cpdyn.report.readme_results README.md` from reports/; do not edit by hand -->"
@@ -103,9 +109,12 @@ def step5_table(continuous: dict, dynamics: dict) -> str:
     return "\n".join(rows)
 
 
-def verdict_lines(verdicts: dict, dynamics: dict) -> str:
-    """Step 5's verdicts: does the motion tell (per task), which targets are met, which noise they include."""
+def verdict_lines(verdicts: dict, dynamics: dict, garments: int | None = None) -> str:
+    """Step 5's verdicts: does the motion tell (per task), which targets are met, which noise they include; with
+    ``garments`` (those the pooled intervals resample), the motion's claims tested again with the intervals widened
+    for so few (``widened_claims``)."""
     lines = []
+    claims = [c for t, v in verdicts["motion"].items() for c in motion_claims(t, dynamics[t], v)]
     for t, v in verdicts["motion"].items():
         best = v["best_against_frame_ma"]
         m = dynamics[t][best]
@@ -117,6 +126,8 @@ def verdict_lines(verdicts: dict, dynamics: dict) -> str:
             f"{best}, {100 * m['minus_frame_ma']:+.1f} {ci(m['minus_frame_ma_ci95'])} points "
             f"(seeds: {by_seed})."
         )
+    if widened_claims(claims, garments):
+        lines.append(f"* {widened_claims(claims, garments)}")
     met = [r for r in verdicts["targets"] if r["met"]]
     missed = [r for r in verdicts["targets"] if not r["met"]]
     word = lambda r: (
@@ -156,7 +167,9 @@ def render(reports_dir: str | Path) -> str:
     seeds = grid["seeds"]
     rankings = "\n".join(
         f"* **{t.capitalize()}**: "
-        + comparison_sentence(t, grid["decided"][t], {c: v[t] for c, v in grid["grid"].items() if t in v})
+        + comparison_sentence(
+            t, grid["decided"][t], {c: v[t] for c, v in grid["grid"].items() if t in v}, first_fold_garments(grid)
+        )
         for t in TASK_CLASSES
         if t in grid["decided"]
     )
@@ -184,7 +197,7 @@ def render(reports_dir: str | Path) -> str:
         "",
         step5_table(continuous, dynamics),
         "",
-        verdict_lines(verdicts, dynamics),
+        verdict_lines(verdicts, dynamics, pooled_garments(continuous)),
         END,
     ]
     return "\n".join(parts)
