@@ -175,8 +175,8 @@ def point_interval_text(grid: dict) -> str:
     points = sorted({text for text in shown if text.split(", ")[0][1:] == text.split(", ")[1][:-1]})
     if not points:
         return ""
-    shapes = grid.get("data", {}).get("garments")  # the first fold tests one garment of every shape
-    garments = f"the {len(shapes)} unseen garments" if shapes else "the unseen garments"
+    n = first_fold_garments(grid)
+    garments = f"the {n} unseen garments" if n else "the unseen garments"
     return (
         f"An interval of one value ({', '.join(points)}) belongs to a cell whose resamples all gave about the same "
         f"figure: a cell that gets nearly every one of {garments} wrong (or right) with every seed leaves the "
