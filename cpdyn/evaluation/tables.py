@@ -205,10 +205,10 @@ def motion_verdict(dynamics: dict, verdict: dict, garments: int | None = None) -
     else:
         explained = [t for t in dynamics if motion[t]["readout_explains"]]
         parts.append(_motion_missed(dynamics, explained))
-    claims = [c for task, models in dynamics.items() for c in motion_claims(task, models, motion[task])]
-    if widened_claims(claims, garments):
-        parts.append(widened_claims(claims, garments))
-    return "\n\n".join(parts)
+    retest = widened_claims(
+        [c for t, models in dynamics.items() for c in motion_claims(t, models, motion[t])], garments
+    )
+    return "\n\n".join(parts + ([retest] if retest else []))
 
 
 def _task_motion_text(task: str, models: dict, v: dict) -> str:

@@ -171,8 +171,8 @@ def point_interval_text(grid: dict) -> str:
     interval shows that the bootstrap had no spread to draw on the few unseen garments, not that the cell is surely
     there."""
     keys = ("class_avg_ci95", "ensemble_ci95")  # a grid of one seed has no ensemble
-    shown = [ci(m[k]) for v in grid["grid"].values() for m in v.values() for k in keys if k in m]
-    points = sorted({text for text in shown if text.split(", ")[0][1:] == text.split(", ")[1][:-1]})
+    bounds = [m[k] for v in grid["grid"].values() for m in v.values() for k in keys if k in m]
+    points = sorted({ci(b) for b in bounds if ci((b[0], b[0])) == ci(b)})  # both ends print alike
     if not points:
         return ""
     n = first_fold_garments(grid)
@@ -212,9 +212,7 @@ def comparison_sentence(task: str, decided: dict, cells: dict, garments: int | N
         if d["verdict"] != "tie"
     ]  # a pair decided twice (the leader's and the modality's) is one claim
     retest = widened_claims(claims, garments)
-    if retest:
-        text += ". " + retest[:-1]
-    return text + "."
+    return f"{text}. {retest}" if retest else f"{text}."
 
 
 def present_classes(grid: dict, task: str) -> list[str]:
@@ -264,8 +262,7 @@ def grid_text(grid: dict) -> str:
         "([how far the intervals hold](../docs/study.md#seeds-behind-every-table)).",
         data_text(grid),
     ]
-    if point_interval_text(grid):
-        lines.append(point_interval_text(grid))
+    lines += [text for text in (point_interval_text(grid),) if text]
     for task in TASK_CLASSES:
         if task not in grid["decided"]:
             continue

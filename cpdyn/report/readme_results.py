@@ -114,7 +114,6 @@ def verdict_lines(verdicts: dict, dynamics: dict, garments: int | None = None) -
     ``garments`` (those the pooled intervals resample), the motion's claims tested again with the intervals widened
     for so few (``widened_claims``)."""
     lines = []
-    claims = [c for t, v in verdicts["motion"].items() for c in motion_claims(t, dynamics[t], v)]
     for t, v in verdicts["motion"].items():
         best = v["best_against_frame_ma"]
         m = dynamics[t][best]
@@ -126,8 +125,11 @@ def verdict_lines(verdicts: dict, dynamics: dict, garments: int | None = None) -
             f"{best}, {100 * m['minus_frame_ma']:+.1f} {ci(m['minus_frame_ma_ci95'])} points "
             f"(seeds: {by_seed})."
         )
-    if widened_claims(claims, garments):
-        lines.append(f"* {widened_claims(claims, garments)}")
+    retest = widened_claims(
+        [c for t, v in verdicts["motion"].items() for c in motion_claims(t, dynamics[t], v)], garments
+    )
+    if retest:
+        lines.append(f"* {retest}")
     met = [r for r in verdicts["targets"] if r["met"]]
     missed = [r for r in verdicts["targets"] if not r["met"]]
     word = lambda r: (
