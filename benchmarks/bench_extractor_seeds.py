@@ -185,7 +185,7 @@ def run(repo: Path, processes: int) -> dict:
             figures = {seed: f.result() for seed, f in futures.items()}
         finally:
             pool.shutdown(cancel_futures=True)
-    step4_seeds = sorted(next(iter(next(iter(figures[seeds[0]].values())).values())))
+    step4_seeds = list(config.load("lstm", params).seed_list())  # the seeds every job's step 4 trained
     return {"fold": fold, "extractor_seeds": seeds, "step4_seeds": step4_seeds, "figures": figures}
 
 
