@@ -69,13 +69,11 @@ def truth(rng, means, garment_sd: float, seed_sd: float, draws: int = 200_000) -
 
 
 def observed(counts) -> float:
-    """The class average of ``counts`` on its own garments and seeds (no resampling): the interval's estimate."""
-    from cpdyn.metrics import SeedGarmentDraws, seed_garment_replicates
+    """The class average of ``counts`` on its own garments, mean over the seeds: the interval's estimate, as step 3
+    takes a cell's (``GridCell.by_seed``'s mean)."""
+    from cpdyn.metrics import class_average
 
-    seeds, garments = counts.shape[:2]
-    return float(
-        seed_garment_replicates(counts, SeedGarmentDraws(np.arange(seeds)[None], np.arange(garments)[None]))[0]
-    )
+    return float(class_average(counts.sum(1)).mean())
 
 
 def coverage(rng, reps: int, boot: int, garments: int, seeds: int, garment_sd: float, seed_sd: float) -> dict:
